@@ -1,0 +1,309 @@
+//! FLAME's forward pass on a burn device: blendshapes, Rodrigues, pose correctives,
+//! joint regression, kinematic chain and linear blend skinning, batched.
+
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::model::{EXPR_DIM, FRAME_DIM, FlameError, FlameModel, JAW_JOINT};
+
+/// A FLAME model's arrays as tensors on one device, ready for batched forward passes.
+#[derive(Debug, Clone)]
+pub struct FlameLayer {
+    /// `(1, V·3)`
+    template: Tensor<2>,
+    /// `(K, V·3)`, shape components first.
+    shapedirs: Tensor<2>,
+    /// `(9(J−1), V·3)`
+    posedirs: Tensor<2>,
+    /// Joints of the template, `(1, J·3)`, and their blendshapes `(K, J·3)`: the regressor is
+    /// linear, so joints of the shaped head are regressed once here, not per call.
+    joints_template: Tensor<2>,
+    joints_dirs: Tensor<2>,
+    /// `(V, J)`
+    weights: Tensor<2>,
+    parents: Vec<Option<usize>>,
+    n_shape: usize,
+    n_expr: usize,
+    n_verts: usize,
+    n_joints: usize,
+    device: Device,
+}
+
+fn tensor2(data: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(data, shape), device)
+}
+
+impl FlameLayer {
+    pub fn new(model: &FlameModel, device: &Device) -> Self {
+        let (v, j) = (model.n_verts, model.n_joints);
+        let k = model.n_shape + model.n_expr;
+        let p = model.n_pose_basis();
+        let transpose = |src: &[f32], rows: usize, cols: usize| {
+            // src is rows × cols; returns cols × rows.
+            let mut out = vec![0.0f32; rows * cols];
+            for r in 0..rows {
+                for c in 0..cols {
+                    out[c * rows + r] = src[r * cols + c];
+                }
+            }
+            out
+        };
+        // Joint regression of template and blendshapes, in f64 for accuracy.
+        let mut jt = vec![0.0f32; j * 3];
+        let mut jd = vec![0.0f64; k * j * 3];
+        for ji in 0..j {
+            let mut acc = [0.0f64; 3];
+            for vi in 0..v {
+                let w = model.j_regressor[ji * v + vi] as f64;
+                if w == 0.0 {
+                    continue;
+                }
+                for c in 0..3 {
+                    acc[c] += w * model.v_template[vi * 3 + c] as f64;
+                    let row = &model.shapedirs[(vi * 3 + c) * k..(vi * 3 + c + 1) * k];
+                    for (ki, &s) in row.iter().enumerate() {
+                        jd[ki * j * 3 + ji * 3 + c] += w * s as f64;
+                    }
+                }
+            }
+            for c in 0..3 {
+                jt[ji * 3 + c] = acc[c] as f32;
+            }
+        }
+        Self {
+            template: tensor2(model.v_template.clone(), [1, v * 3], device),
+            shapedirs: tensor2(transpose(&model.shapedirs, v * 3, k), [k, v * 3], device),
+            posedirs: tensor2(transpose(&model.posedirs, v * 3, p), [p, v * 3], device),
+            joints_template: tensor2(jt, [1, j * 3], device),
+            joints_dirs: tensor2(jd.iter().map(|&x| x as f32).collect(), [k, j * 3], device),
+            weights: tensor2(model.weights.clone(), [v, j], device),
+            parents: model.parents.clone(),
+            n_shape: model.n_shape,
+            n_expr: model.n_expr,
+            n_verts: v,
+            n_joints: j,
+            device: device.clone(),
+        }
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    pub fn n_verts(&self) -> usize {
+        self.n_verts
+    }
+
+    pub fn n_joints(&self) -> usize {
+        self.n_joints
+    }
+
+    pub fn n_shape(&self) -> usize {
+        self.n_shape
+    }
+
+    pub fn n_expr(&self) -> usize {
+        self.n_expr
+    }
+
+    /// (B, n_shape), (B, n_expr), (B, 3J) axis-angle → vertices (B, V, 3) and joints (B, J, 3).
+    pub fn forward_with_joints(
+        &self,
+        shape: Tensor<2>,
+        expression: Tensor<2>,
+        pose: Tensor<2>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, _] = pose.dims();
+        let (v, j) = (self.n_verts, self.n_joints);
+        let betas = Tensor::cat(vec![shape, expression], 1); // (B, K)
+        let v_shaped = betas.clone().matmul(self.shapedirs.clone()) + self.template.clone(); // (B, V·3)
+        let joints = (betas.matmul(self.joints_dirs.clone()) + self.joints_template.clone())
+            .reshape([b, j, 3]);
+
+        let rot = rodrigues(pose.reshape([b * j, 3])).reshape([b, j, 3, 3]);
+        let v_posed = if j > 1 {
+            let eye: Tensor<2> = Tensor::eye(3, &self.device);
+            let eye = eye.reshape([1, 1, 3, 3]);
+            let feat = (rot.clone().slice([0..b, 1..j]) - eye).reshape([b, 9 * (j - 1)]);
+            v_shaped + feat.matmul(self.posedirs.clone())
+        } else {
+            v_shaped
+        };
+
+        // World transforms down the kinematic chain, as (B, 4, 4) per joint.
+        let bottom = Tensor::<2>::from_data(
+            TensorData::new(vec![0.0f32, 0.0, 0.0, 1.0], [1, 4]),
+            &self.device,
+        )
+        .reshape([1, 1, 4])
+        .repeat_dim(0, b);
+        let mut world: Vec<Tensor<3>> = Vec::with_capacity(j);
+        for i in 0..j {
+            let r = rot.clone().slice([0..b, i..i + 1]).reshape([b, 3, 3]);
+            let ji = joints.clone().slice([0..b, i..i + 1]).reshape([b, 3, 1]);
+            let t = match self.parents[i] {
+                None => ji,
+                Some(p) => ji - joints.clone().slice([0..b, p..p + 1]).reshape([b, 3, 1]),
+            };
+            let local = Tensor::cat(vec![Tensor::cat(vec![r, t], 2), bottom.clone()], 1);
+            let w = match self.parents[i] {
+                None => local,
+                Some(p) => world[p].clone().matmul(local),
+            };
+            world.push(w);
+        }
+        let world = Tensor::stack::<4>(world, 1); // (B, J, 4, 4)
+        let posed_joints = world
+            .clone()
+            .slice([0..b, 0..j, 0..3, 3..4])
+            .reshape([b, j, 3]);
+        // Relative transforms: remove each joint's rest position.
+        let rest = joints.reshape([b, j, 3, 1]);
+        let rest_h = Tensor::cat(vec![rest, Tensor::zeros([b, j, 1, 1], &self.device)], 2);
+        let offset = world.clone().matmul(rest_h); // (B, J, 4, 1)
+        let zeros = Tensor::zeros([b, j, 4, 3], &self.device);
+        let rel = world - Tensor::cat(vec![zeros, offset], 3);
+
+        // Skinning: per-vertex transform = Σ_j w_vj A_j.
+        let a = rel.reshape([b, j, 16]);
+        let w = self.weights.clone().unsqueeze::<3>().repeat_dim(0, b); // (B, V, J)
+        let t = w.matmul(a).reshape([b, v, 4, 4]);
+        let r = t.clone().slice([0..b, 0..v, 0..3, 0..3]);
+        let tr = t.slice([0..b, 0..v, 0..3, 3..4]);
+        let verts = r.matmul(v_posed.reshape([b, v, 3, 1])) + tr;
+        (verts.reshape([b, v, 3]), posed_joints)
+    }
+
+    /// (B, n_shape), (B, n_expr), (B, 3J) → vertices (B, V, 3).
+    pub fn forward(&self, shape: Tensor<2>, expression: Tensor<2>, pose: Tensor<2>) -> Tensor<3> {
+        self.forward_with_joints(shape, expression, pose).0
+    }
+
+    /// Decodes a face-parameter sequence `(T, 103)` = `[expression 100 | jaw 3]` with one fixed
+    /// shape `(S ≤ n_shape)` and zero global, neck and eye pose → vertices `(T, V, 3)`.
+    pub fn decode_sequence(
+        &self,
+        params: Tensor<2>,
+        shape: Tensor<1>,
+    ) -> Result<Tensor<3>, FlameError> {
+        let [t, d] = params.dims();
+        let input = |reason: String| FlameError::Input {
+            what: "face parameters".into(),
+            reason,
+        };
+        if d != FRAME_DIM {
+            return Err(input(format!(
+                "expected (T, {FRAME_DIM}) = [expression 100 | jaw 3], got (T, {d})"
+            )));
+        }
+        if self.n_expr < EXPR_DIM {
+            return Err(input(format!(
+                "the model has {} expression components, sequences need {EXPR_DIM}",
+                self.n_expr
+            )));
+        }
+        if self.n_joints <= JAW_JOINT {
+            return Err(input(format!(
+                "the model has {} joints, no jaw joint",
+                self.n_joints
+            )));
+        }
+        let [s] = shape.dims();
+        if s > self.n_shape {
+            return Err(input(format!(
+                "shape has {s} components, the model {}",
+                self.n_shape
+            )));
+        }
+        let mut shape = shape;
+        if s < self.n_shape {
+            shape = Tensor::cat(
+                vec![shape, Tensor::zeros([self.n_shape - s], &self.device)],
+                0,
+            );
+        }
+        let shape = shape.reshape([1, self.n_shape]).repeat_dim(0, t);
+        let mut expr = params.clone().slice([0..t, 0..EXPR_DIM]);
+        if self.n_expr > EXPR_DIM {
+            expr = Tensor::cat(
+                vec![
+                    expr,
+                    Tensor::zeros([t, self.n_expr - EXPR_DIM], &self.device),
+                ],
+                1,
+            );
+        }
+        let jaw = params.slice([0..t, EXPR_DIM..FRAME_DIM]);
+        let mut parts = Vec::new();
+        if JAW_JOINT > 0 {
+            parts.push(Tensor::zeros([t, 3 * JAW_JOINT], &self.device));
+        }
+        parts.push(jaw);
+        let rest = self.n_joints - JAW_JOINT - 1;
+        if rest > 0 {
+            parts.push(Tensor::zeros([t, 3 * rest], &self.device));
+        }
+        let pose = Tensor::cat(parts, 1);
+        Ok(self.forward(shape, expr, pose))
+    }
+
+    /// Convenience over host slices: `params` is `T × 103` row-major; returns `T × V × 3`.
+    pub fn decode_sequence_host(
+        &self,
+        params: &[f32],
+        shape: &[f32],
+    ) -> Result<Vec<f32>, FlameError> {
+        if params.len() % FRAME_DIM != 0 {
+            return Err(FlameError::Input {
+                what: "face parameters".into(),
+                reason: format!("{} values is not a multiple of {FRAME_DIM}", params.len()),
+            });
+        }
+        let t = params.len() / FRAME_DIM;
+        let p = tensor2(params.to_vec(), [t, FRAME_DIM], &self.device);
+        let s =
+            Tensor::<1>::from_data(TensorData::new(shape.to_vec(), [shape.len()]), &self.device);
+        let verts = self.decode_sequence(p, s)?;
+        Ok(to_vec(verts.reshape([t * self.n_verts * 3])))
+    }
+}
+
+/// Reads a tensor back to the host as f32.
+pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 tensor data")
+}
+
+/// Axis-angle (N, 3) → rotation matrices (N, 3, 3), exactly as FLAME's reference `lbs.py`:
+/// `θ = ‖r + 1e-8‖`, `R = I + sin θ K + (1 − cos θ) K²` with `K` the skew matrix of `r / θ`.
+pub fn rodrigues(rot_vecs: Tensor<2>) -> Tensor<3> {
+    let [n, _] = rot_vecs.dims();
+    let device = rot_vecs.device();
+    let angle = (rot_vecs.clone() + 1e-8).square().sum_dim(1).sqrt(); // (N, 1)
+    let dir = rot_vecs / angle.clone();
+    let rx = dir.clone().slice([0..n, 0..1]);
+    let ry = dir.clone().slice([0..n, 1..2]);
+    let rz = dir.slice([0..n, 2..3]);
+    let zeros = Tensor::<2>::zeros([n, 1], &device);
+    let k = Tensor::cat(
+        vec![
+            zeros.clone(),
+            -rz.clone(),
+            ry.clone(),
+            rz,
+            zeros.clone(),
+            -rx.clone(),
+            -ry,
+            rx,
+            zeros,
+        ],
+        1,
+    )
+    .reshape([n, 3, 3]);
+    let sin = angle.clone().sin().reshape([n, 1, 1]);
+    let cos = angle.cos().reshape([n, 1, 1]);
+    let eye: Tensor<2> = Tensor::eye(3, &device);
+    let eye = eye.unsqueeze::<3>();
+    eye + k.clone() * sin + k.clone().matmul(k) * (-cos + 1.0)
+}

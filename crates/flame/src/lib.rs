@@ -1,0 +1,20 @@
+//! The FLAME head model (Li et al. 2017, 2020 release) as a vertex layer.
+//!
+//! [`FlameModel`] holds the arrays, [`loader`] reads the official `generic_model.pkl` or a
+//! converted `.npz`, [`FlameLayer`] runs FLAME's linear blend skinning on any burn device, and
+//! [`synthetic`] builds the synthetic FLAME-layout head that ships in `data/` so everything
+//! works without the license-gated model.
+
+pub mod layer;
+pub mod loader;
+pub mod mesh;
+pub mod model;
+pub mod npy;
+pub mod pickle;
+pub mod regions;
+pub mod synthetic;
+
+pub use layer::{FlameLayer, rodrigues, to_vec};
+pub use loader::{LoadOptions, load, load_npz, load_pkl, load_with, save_npz};
+pub use model::{EXPR_DIM, FRAME_DIM, FlameError, FlameModel, JAW_DIM, JAW_JOINT, JOINT_NAMES};
+pub use regions::{LIPS, Regions, UPPER_FACE};

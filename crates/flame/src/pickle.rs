@@ -1,0 +1,771 @@
+//! A small, safe unpickler: enough of the pickle virtual machine (protocols 0–5) to read the
+//! official FLAME `generic_model.pkl` without Python.
+//!
+//! Nothing is executed. Globals become [`Value::Global`], calls (`REDUCE`, `NEWOBJ`) become
+//! [`Value::Object`] records of the callable and its arguments, and `BUILD` attaches state to
+//! them. [`to_array`] then recognises the few shapes that matter: NumPy arrays, chumpy `Ch`
+//! wrappers and scipy sparse matrices.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::path::Path;
+use std::rc::Rc;
+
+use crate::npy::{NpyArray, NpyData, decode_raw, fortran_to_c, parse_descr};
+
+/// A decoded pickle value.
+#[derive(Debug, Clone)]
+pub enum Value {
+    None,
+    Bool(bool),
+    Int(i64),
+    Float(f64),
+    Str(String),
+    /// Python 2 `str` and Python 3 `bytes`.
+    Bytes(Vec<u8>),
+    Tuple(Vec<Value>),
+    List(Rc<RefCell<Vec<Value>>>),
+    Dict(Rc<RefCell<Vec<(Value, Value)>>>),
+    Global {
+        module: String,
+        name: String,
+    },
+    /// The result of calling `callable(*args)`, with the state given to `BUILD`, if any.
+    Object(Rc<RefCell<Object>>),
+    Mark,
+}
+
+#[derive(Debug, Clone)]
+pub struct Object {
+    pub callable: Value,
+    pub args: Vec<Value>,
+    pub state: Option<Value>,
+}
+
+impl Value {
+    /// Text of a `str` (or a Python 2 byte string, read as Latin-1).
+    pub fn as_str(&self) -> Option<String> {
+        match self {
+            Value::Str(s) => Some(s.clone()),
+            Value::Bytes(b) => Some(b.iter().map(|&c| c as char).collect()),
+            _ => None,
+        }
+    }
+
+    pub fn as_int(&self) -> Option<i64> {
+        match self {
+            Value::Int(i) => Some(*i),
+            Value::Bool(b) => Some(*b as i64),
+            _ => None,
+        }
+    }
+
+    /// Looks a key up in a dict (keys compared as text).
+    pub fn get(&self, key: &str) -> Option<Value> {
+        match self {
+            Value::Dict(d) => d
+                .borrow()
+                .iter()
+                .find(|(k, _)| k.as_str().as_deref() == Some(key))
+                .map(|(_, v)| v.clone()),
+            _ => None,
+        }
+    }
+
+    /// Keys of a dict that are text.
+    pub fn keys(&self) -> Vec<String> {
+        match self {
+            Value::Dict(d) => d.borrow().iter().filter_map(|(k, _)| k.as_str()).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// `module.name` of the class or function an object was made by.
+    pub fn class_name(&self) -> Option<String> {
+        match self {
+            Value::Object(o) => {
+                let o = o.borrow();
+                match &o.callable {
+                    Value::Global { module, name } => {
+                        // copy_reg._reconstructor(cls, base, state) and copyreg.__newobj__(cls, ...)
+                        if matches!(name.as_str(), "_reconstructor" | "__newobj__")
+                            && let Some(Value::Global { module, name }) = o.args.first()
+                        {
+                            return Some(format!("{module}.{name}"));
+                        }
+                        Some(format!("{module}.{name}"))
+                    }
+                    _ => None,
+                }
+            }
+            Value::Global { module, name } => Some(format!("{module}.{name}")),
+            _ => None,
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Value::None => "None".into(),
+            Value::Bool(_) => "bool".into(),
+            Value::Int(_) => "int".into(),
+            Value::Float(_) => "float".into(),
+            Value::Str(_) => "str".into(),
+            Value::Bytes(_) => "bytes".into(),
+            Value::Tuple(_) => "tuple".into(),
+            Value::List(_) => "list".into(),
+            Value::Dict(_) => "dict".into(),
+            Value::Global { module, name } => format!("{module}.{name}"),
+            Value::Object(_) => self.class_name().unwrap_or_else(|| "object".into()),
+            Value::Mark => "mark".into(),
+        }
+    }
+}
+
+/// Decodes a pickle stream. Errors are plain text; callers add the file name.
+pub fn unpickle(bytes: &[u8]) -> Result<Value, String> {
+    let mut vm = Vm {
+        data: bytes,
+        pos: 0,
+        stack: Vec::new(),
+        memo: HashMap::new(),
+    };
+    vm.run()
+}
+
+struct Vm<'a> {
+    data: &'a [u8],
+    pos: usize,
+    stack: Vec<Value>,
+    memo: HashMap<u64, Value>,
+}
+
+impl<'a> Vm<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        if self.pos + n > self.data.len() {
+            return Err(format!(
+                "truncated pickle: needed {n} more bytes at offset {}, file has {}",
+                self.pos,
+                self.data.len()
+            ));
+        }
+        let s = &self.data[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+
+    fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1)?[0])
+    }
+
+    fn u16(&mut self) -> Result<usize, String> {
+        Ok(u16::from_le_bytes(self.take(2)?.try_into().unwrap()) as usize)
+    }
+
+    fn u32(&mut self) -> Result<usize, String> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().unwrap()) as usize)
+    }
+
+    fn u64(&mut self) -> Result<usize, String> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().unwrap()) as usize)
+    }
+
+    fn line(&mut self) -> Result<String, String> {
+        let rest = &self.data[self.pos..];
+        let end = rest
+            .iter()
+            .position(|&b| b == b'\n')
+            .ok_or("truncated pickle: unterminated text line")?;
+        let s = String::from_utf8_lossy(&rest[..end]).to_string();
+        self.pos += end + 1;
+        Ok(s)
+    }
+
+    fn pop(&mut self) -> Result<Value, String> {
+        self.stack
+            .pop()
+            .ok_or_else(|| "pickle stack underflow".to_string())
+    }
+
+    fn pop_mark(&mut self) -> Result<Vec<Value>, String> {
+        let m = self
+            .stack
+            .iter()
+            .rposition(|v| matches!(v, Value::Mark))
+            .ok_or("pickle has no MARK where one is needed")?;
+        let items = self.stack.split_off(m + 1);
+        self.stack.pop();
+        Ok(items)
+    }
+
+    fn top(&mut self) -> Result<&mut Value, String> {
+        self.stack
+            .last_mut()
+            .ok_or_else(|| "pickle stack underflow".to_string())
+    }
+
+    fn run(&mut self) -> Result<Value, String> {
+        loop {
+            let op = self.u8()?;
+            match op {
+                0x80 => {
+                    let _proto = self.u8()?;
+                }
+                0x95 => {
+                    self.u64()?; // FRAME length
+                }
+                b'.' => return self.pop(),
+                b'(' => self.stack.push(Value::Mark),
+                b'0' => {
+                    self.pop()?;
+                }
+                b'2' => {
+                    let v = self.top()?.clone();
+                    self.stack.push(v);
+                }
+                b'1' => {
+                    self.pop_mark()?;
+                }
+                b'N' => self.stack.push(Value::None),
+                0x88 => self.stack.push(Value::Bool(true)),
+                0x89 => self.stack.push(Value::Bool(false)),
+                b'I' => {
+                    let l = self.line()?;
+                    let v = match l.as_str() {
+                        "00" => Value::Bool(false),
+                        "01" => Value::Bool(true),
+                        s => Value::Int(s.parse().map_err(|_| format!("bad INT {s:?}"))?),
+                    };
+                    self.stack.push(v);
+                }
+                b'L' => {
+                    let l = self.line()?;
+                    let s = l.trim_end_matches('L');
+                    self.stack.push(Value::Int(
+                        s.parse().map_err(|_| format!("bad LONG {s:?}"))?,
+                    ));
+                }
+                b'F' => {
+                    let l = self.line()?;
+                    self.stack.push(Value::Float(
+                        l.parse().map_err(|_| format!("bad FLOAT {l:?}"))?,
+                    ));
+                }
+                b'J' => {
+                    let v = i32::from_le_bytes(self.take(4)?.try_into().unwrap());
+                    self.stack.push(Value::Int(v as i64));
+                }
+                b'K' => {
+                    let v = self.u8()?;
+                    self.stack.push(Value::Int(v as i64));
+                }
+                b'M' => {
+                    let v = self.u16()?;
+                    self.stack.push(Value::Int(v as i64));
+                }
+                0x8a | 0x8b => {
+                    let n = if op == 0x8a {
+                        self.u8()? as usize
+                    } else {
+                        self.u32()?
+                    };
+                    let b = self.take(n)?;
+                    if n > 8 {
+                        return Err(format!("integer of {n} bytes is too large"));
+                    }
+                    let mut buf = [if b.last().is_some_and(|&x| x & 0x80 != 0) {
+                        0xff
+                    } else {
+                        0
+                    }; 8];
+                    buf[..n].copy_from_slice(b);
+                    self.stack.push(Value::Int(i64::from_le_bytes(buf)));
+                }
+                b'G' => {
+                    let v = f64::from_be_bytes(self.take(8)?.try_into().unwrap());
+                    self.stack.push(Value::Float(v));
+                }
+                b'S' => {
+                    let l = self.line()?;
+                    let s = l.trim_matches(|c| c == '\'' || c == '"');
+                    self.stack.push(Value::Bytes(s.as_bytes().to_vec()));
+                }
+                b'U' => {
+                    let n = self.u8()? as usize;
+                    let b = self.take(n)?.to_vec();
+                    self.stack.push(Value::Bytes(b));
+                }
+                b'T' => {
+                    let n = self.u32()?;
+                    let b = self.take(n)?.to_vec();
+                    self.stack.push(Value::Bytes(b));
+                }
+                b'C' => {
+                    let n = self.u8()? as usize;
+                    let b = self.take(n)?.to_vec();
+                    self.stack.push(Value::Bytes(b));
+                }
+                b'B' => {
+                    let n = self.u32()?;
+                    let b = self.take(n)?.to_vec();
+                    self.stack.push(Value::Bytes(b));
+                }
+                0x8e => {
+                    let n = self.u64()?;
+                    let b = self.take(n)?.to_vec();
+                    self.stack.push(Value::Bytes(b));
+                }
+                0x96 => {
+                    let n = self.u64()?;
+                    let b = self.take(n)?.to_vec();
+                    self.stack.push(Value::Bytes(b));
+                }
+                b'V' => {
+                    let l = self.line()?;
+                    self.stack.push(Value::Str(l));
+                }
+                0x8c => {
+                    let n = self.u8()? as usize;
+                    let s = String::from_utf8_lossy(self.take(n)?).to_string();
+                    self.stack.push(Value::Str(s));
+                }
+                b'X' => {
+                    let n = self.u32()?;
+                    let s = String::from_utf8_lossy(self.take(n)?).to_string();
+                    self.stack.push(Value::Str(s));
+                }
+                0x8d => {
+                    let n = self.u64()?;
+                    let s = String::from_utf8_lossy(self.take(n)?).to_string();
+                    self.stack.push(Value::Str(s));
+                }
+                b')' => self.stack.push(Value::Tuple(Vec::new())),
+                b't' => {
+                    let items = self.pop_mark()?;
+                    self.stack.push(Value::Tuple(items));
+                }
+                0x85 => {
+                    let a = self.pop()?;
+                    self.stack.push(Value::Tuple(vec![a]));
+                }
+                0x86 => {
+                    let b = self.pop()?;
+                    let a = self.pop()?;
+                    self.stack.push(Value::Tuple(vec![a, b]));
+                }
+                0x87 => {
+                    let c = self.pop()?;
+                    let b = self.pop()?;
+                    let a = self.pop()?;
+                    self.stack.push(Value::Tuple(vec![a, b, c]));
+                }
+                b']' => self
+                    .stack
+                    .push(Value::List(Rc::new(RefCell::new(Vec::new())))),
+                b'l' => {
+                    let items = self.pop_mark()?;
+                    self.stack.push(Value::List(Rc::new(RefCell::new(items))));
+                }
+                b'}' => self
+                    .stack
+                    .push(Value::Dict(Rc::new(RefCell::new(Vec::new())))),
+                b'd' => {
+                    let items = self.pop_mark()?;
+                    self.stack
+                        .push(Value::Dict(Rc::new(RefCell::new(pairs(items)?))));
+                }
+                0x8f => self
+                    .stack
+                    .push(Value::List(Rc::new(RefCell::new(Vec::new())))), // EMPTY_SET
+                0x90 | 0x91 => {
+                    // ADDITEMS / FROZENSET: keep as a list
+                    let items = self.pop_mark()?;
+                    if op == 0x90 {
+                        if let Value::List(l) = self.top()? {
+                            l.borrow_mut().extend(items);
+                        }
+                    } else {
+                        self.stack.push(Value::List(Rc::new(RefCell::new(items))));
+                    }
+                }
+                b'a' => {
+                    let v = self.pop()?;
+                    match self.top()? {
+                        Value::List(l) => l.borrow_mut().push(v),
+                        other => return Err(format!("APPEND to a {}", other.describe())),
+                    }
+                }
+                b'e' => {
+                    let items = self.pop_mark()?;
+                    match self.top()? {
+                        Value::List(l) => l.borrow_mut().extend(items),
+                        other => return Err(format!("APPENDS to a {}", other.describe())),
+                    }
+                }
+                b's' => {
+                    let v = self.pop()?;
+                    let k = self.pop()?;
+                    match self.top()? {
+                        Value::Dict(d) => d.borrow_mut().push((k, v)),
+                        other => return Err(format!("SETITEM on a {}", other.describe())),
+                    }
+                }
+                b'u' => {
+                    let items = pairs(self.pop_mark()?)?;
+                    match self.top()? {
+                        Value::Dict(d) => d.borrow_mut().extend(items),
+                        other => return Err(format!("SETITEMS on a {}", other.describe())),
+                    }
+                }
+                b'c' => {
+                    let module = self.line()?;
+                    let name = self.line()?;
+                    self.stack.push(Value::Global { module, name });
+                }
+                0x93 => {
+                    let name = self
+                        .pop()?
+                        .as_str()
+                        .ok_or("STACK_GLOBAL name is not text")?;
+                    let module = self
+                        .pop()?
+                        .as_str()
+                        .ok_or("STACK_GLOBAL module is not text")?;
+                    self.stack.push(Value::Global { module, name });
+                }
+                b'R' => {
+                    let args = self.pop()?;
+                    let callable = self.pop()?;
+                    let args = match args {
+                        Value::Tuple(a) => a,
+                        other => return Err(format!("REDUCE with {} arguments", other.describe())),
+                    };
+                    self.stack.push(call(callable, args));
+                }
+                0x81 => {
+                    let args = self.pop()?;
+                    let cls = self.pop()?;
+                    let args = match args {
+                        Value::Tuple(a) => a,
+                        other => return Err(format!("NEWOBJ with {} arguments", other.describe())),
+                    };
+                    self.stack.push(new_object(cls, args));
+                }
+                0x92 => {
+                    let _kwargs = self.pop()?;
+                    let args = self.pop()?;
+                    let cls = self.pop()?;
+                    let args = match args {
+                        Value::Tuple(a) => a,
+                        other => {
+                            return Err(format!("NEWOBJ_EX with {} arguments", other.describe()));
+                        }
+                    };
+                    self.stack.push(new_object(cls, args));
+                }
+                b'o' => {
+                    let mut items = self.pop_mark()?;
+                    if items.is_empty() {
+                        return Err("OBJ without a class".into());
+                    }
+                    let cls = items.remove(0);
+                    self.stack.push(new_object(cls, items));
+                }
+                b'i' => {
+                    let module = self.line()?;
+                    let name = self.line()?;
+                    let items = self.pop_mark()?;
+                    self.stack
+                        .push(new_object(Value::Global { module, name }, items));
+                }
+                b'b' => {
+                    let state = self.pop()?;
+                    match self.top()? {
+                        Value::Object(o) => o.borrow_mut().state = Some(state),
+                        other => return Err(format!("BUILD on a {}", other.describe())),
+                    }
+                }
+                b'p' => {
+                    let n: u64 = self.line()?.parse().map_err(|_| "bad PUT index")?;
+                    let v = self.top()?.clone();
+                    self.memo.insert(n, v);
+                }
+                b'q' => {
+                    let n = self.u8()? as u64;
+                    let v = self.top()?.clone();
+                    self.memo.insert(n, v);
+                }
+                b'r' => {
+                    let n = self.u32()? as u64;
+                    let v = self.top()?.clone();
+                    self.memo.insert(n, v);
+                }
+                0x94 => {
+                    let n = self.memo.len() as u64;
+                    let v = self.top()?.clone();
+                    self.memo.insert(n, v);
+                }
+                b'g' | b'h' | b'j' => {
+                    let n = match op {
+                        b'g' => self.line()?.parse().map_err(|_| "bad GET index")?,
+                        b'h' => self.u8()? as u64,
+                        _ => self.u32()? as u64,
+                    };
+                    let v = self
+                        .memo
+                        .get(&n)
+                        .cloned()
+                        .ok_or(format!("memo {n} is not set"))?;
+                    self.stack.push(v);
+                }
+                op => {
+                    return Err(format!(
+                        "unsupported pickle opcode 0x{op:02x} at offset {}",
+                        self.pos - 1
+                    ));
+                }
+            }
+        }
+    }
+}
+
+fn pairs(items: Vec<Value>) -> Result<Vec<(Value, Value)>, String> {
+    if items.len() % 2 != 0 {
+        return Err("dict with an odd number of items".into());
+    }
+    let mut it = items.into_iter();
+    let mut out = Vec::new();
+    while let (Some(k), Some(v)) = (it.next(), it.next()) {
+        out.push((k, v));
+    }
+    Ok(out)
+}
+
+fn new_object(callable: Value, args: Vec<Value>) -> Value {
+    Value::Object(Rc::new(RefCell::new(Object {
+        callable,
+        args,
+        state: None,
+    })))
+}
+
+/// Python 3 pickles (protocol < 3) write bytes as `_codecs.encode(text, 'latin1')`: undo that here
+/// so array buffers look the same as Python 2's byte strings.
+fn call(callable: Value, args: Vec<Value>) -> Value {
+    if let Value::Global { module, name } = &callable
+        && module == "_codecs"
+        && name == "encode"
+        && let Some(Value::Str(s)) = args.first()
+    {
+        let enc = args.get(1).and_then(Value::as_str).unwrap_or_default();
+        if enc == "latin1" || enc == "latin-1" {
+            return Value::Bytes(s.chars().map(|c| c as u32 as u8).collect());
+        }
+        return Value::Bytes(s.as_bytes().to_vec());
+    }
+    new_object(callable, args)
+}
+
+/// Converts a pickled array-like to an [`NpyArray`]: a NumPy `ndarray`, a chumpy `Ch`
+/// (its `x`, recursively), or a scipy sparse matrix (densified).
+pub fn to_array(v: &Value) -> Result<NpyArray, String> {
+    let class = v.class_name().unwrap_or_else(|| v.describe());
+    if class.ends_with("multiarray._reconstruct") || class.ends_with("numpy.ndarray") {
+        return ndarray(v);
+    }
+    let Value::Object(o) = v else {
+        return Err(format!("expected an array, found a {}", v.describe()));
+    };
+    let state = o.borrow().state.clone();
+    let state = state.ok_or_else(|| format!("{class} object has no state"))?;
+    // Some __setstate__ payloads are (dict, slotstate).
+    let state = match &state {
+        Value::Tuple(t) if matches!(t.first(), Some(Value::Dict(_))) => t[0].clone(),
+        _ => state,
+    };
+    if class.starts_with("chumpy") {
+        let x = state.get("x").ok_or_else(|| {
+            format!(
+                "{class} state has no 'x' (has: {})",
+                state.keys().join(", ")
+            )
+        })?;
+        return to_array(&x);
+    }
+    if class.starts_with("scipy.sparse") {
+        return sparse(&state, &class);
+    }
+    Err(format!("cannot read a {class} as an array"))
+}
+
+fn ndarray(v: &Value) -> Result<NpyArray, String> {
+    let Value::Object(o) = v else {
+        return Err("malformed ndarray".into());
+    };
+    let o = o.borrow();
+    let state = o.state.as_ref().ok_or("ndarray without state")?;
+    let Value::Tuple(st) = state else {
+        return Err("ndarray state is not a tuple".into());
+    };
+    // (version, shape, dtype, is_fortran, rawdata) or, for version-less, (shape, dtype, ...).
+    let st: &[Value] = if st.len() == 5 { &st[1..] } else { st };
+    if st.len() < 4 {
+        return Err(format!("ndarray state has {} fields", st.len()));
+    }
+    let shape = match &st[0] {
+        Value::Tuple(t) => t
+            .iter()
+            .map(|d| d.as_int().map(|d| d as usize))
+            .collect::<Option<Vec<_>>>()
+            .ok_or("ndarray shape is not integers")?,
+        _ => return Err("ndarray shape is not a tuple".into()),
+    };
+    let (kind, size, order) = dtype(&st[1])?;
+    if order == '>' && size > 1 {
+        return Err("big-endian arrays are not supported".into());
+    }
+    let fortran = matches!(st[2], Value::Bool(true)) || st[2].as_int() == Some(1);
+    let raw = match &st[3] {
+        Value::Bytes(b) => b.clone(),
+        Value::Str(s) => s.chars().map(|c| c as u32 as u8).collect(),
+        other => return Err(format!("ndarray data is a {}", other.describe())),
+    };
+    let count: usize = shape.iter().product();
+    if raw.len() != count * size {
+        return Err(format!(
+            "ndarray of shape {shape:?} needs {} bytes, has {}",
+            count * size,
+            raw.len()
+        ));
+    }
+    let data = decode_raw(&raw, kind, size).ok_or(format!("unsupported dtype {kind}{size}"))?;
+    let arr = NpyArray { shape, data };
+    Ok(if fortran && arr.shape.len() > 1 {
+        fortran_to_c(arr)
+    } else {
+        arr
+    })
+}
+
+/// Reads `numpy.dtype(('f8', False, True))` with its `BUILD` state `(3, '<', ...)`.
+fn dtype(v: &Value) -> Result<(char, usize, char), String> {
+    let Value::Object(o) = v else {
+        return Err(format!("ndarray dtype is a {}", v.describe()));
+    };
+    let o = o.borrow();
+    let code = o
+        .args
+        .first()
+        .and_then(Value::as_str)
+        .ok_or("dtype without a type code")?;
+    let order = match &o.state {
+        Some(Value::Tuple(t)) => t.get(1).and_then(Value::as_str).unwrap_or("|".into()),
+        _ => "|".into(),
+    };
+    let (_, kind, size) = parse_descr(&code).ok_or(format!("unsupported dtype {code}"))?;
+    let order = order.chars().next().unwrap_or('|');
+    let order = if order == '=' { '<' } else { order };
+    Ok((kind, size, order))
+}
+
+fn sparse(state: &Value, class: &str) -> Result<NpyArray, String> {
+    let get = |k: &str| {
+        state.get(k).ok_or_else(|| {
+            format!(
+                "{class} state has no '{k}' (has: {})",
+                state.keys().join(", ")
+            )
+        })
+    };
+    let shape = match get("_shape").or_else(|_| get("shape"))? {
+        Value::Tuple(t) if t.len() == 2 => (
+            t[0].as_int().ok_or("bad sparse shape")? as usize,
+            t[1].as_int().ok_or("bad sparse shape")? as usize,
+        ),
+        _ => return Err("sparse shape is not a pair".into()),
+    };
+    let data = to_array(&get("data")?)?
+        .to_f64()
+        .ok_or("sparse data is not numeric")?;
+    let indices = to_array(&get("indices")?)?
+        .to_i64()
+        .ok_or("sparse indices are not integers")?;
+    let indptr = to_array(&get("indptr")?)?
+        .to_i64()
+        .ok_or("sparse indptr is not integers")?;
+    let format = state
+        .get("format")
+        .and_then(|f| f.as_str())
+        .unwrap_or_else(|| {
+            if class.contains("csr") {
+                "csr".into()
+            } else {
+                "csc".into()
+            }
+        });
+    let (rows, cols) = shape;
+    let mut dense = vec![0.0f64; rows * cols];
+    let major = if format == "csr" { rows } else { cols };
+    if indptr.len() != major + 1 {
+        return Err(format!(
+            "{format} indptr has {} entries, expected {}",
+            indptr.len(),
+            major + 1
+        ));
+    }
+    for m in 0..major {
+        let (a, b) = (indptr[m] as usize, indptr[m + 1] as usize);
+        if a > b || b > data.len() || b > indices.len() {
+            return Err(format!("{format} indptr is inconsistent"));
+        }
+        for k in a..b {
+            let minor = indices[k] as usize;
+            let (r, c) = if format == "csr" {
+                (m, minor)
+            } else {
+                (minor, m)
+            };
+            if r >= rows || c >= cols {
+                return Err(format!("{format} index out of range"));
+            }
+            dense[r * cols + c] += data[k];
+        }
+    }
+    Ok(NpyArray {
+        shape: vec![rows, cols],
+        data: NpyData::F64(dense),
+    })
+}
+
+/// Reads a pickle file into a [`Value`], naming the file in any error.
+pub fn read_pickle(path: &Path) -> Result<Value, String> {
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    unpickle(&bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decodes_protocol2_dict() {
+        // pickle.dumps({'a': 1, 'b': [1.5, None]}, protocol=2)
+        let bytes = b"\x80\x02}q\x00(X\x01\x00\x00\x00aq\x01K\x01X\x01\x00\x00\x00bq\x02]q\x03(G?\xf8\x00\x00\x00\x00\x00\x00Neu.";
+        let v = unpickle(bytes).unwrap();
+        assert_eq!(v.get("a").and_then(|x| x.as_int()), Some(1));
+        match v.get("b").unwrap() {
+            Value::List(l) => {
+                let l = l.borrow();
+                assert!(matches!(l[0], Value::Float(x) if x == 1.5));
+                assert!(matches!(l[1], Value::None));
+            }
+            _ => panic!("not a list"),
+        }
+    }
+
+    #[test]
+    fn truncated_stream_is_an_error() {
+        let bytes = b"\x80\x02}q\x00(X\x05\x00\x00\x00ab";
+        let e = unpickle(bytes).unwrap_err();
+        assert!(e.contains("truncated"), "{e}");
+    }
+}
