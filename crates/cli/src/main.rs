@@ -1,1 +1,35 @@
-fn main() {}
+//! `cli`: the vqface command line. Wires the research crates together.
+
+mod flame_cmd;
+mod metrics_cmd;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "cli",
+    version,
+    about = "vqface: emotion-controllable 3D talking faces (FLAME, hierarchical VQ-VAE)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Decode a face-parameter sequence (T, 103) into FLAME vertices (T, V, 3).
+    Flame(flame_cmd::FlameArgs),
+    /// Write the synthetic FLAME-layout head, its regions and a demo sequence to a folder.
+    SyntheticHead(flame_cmd::SyntheticArgs),
+    /// MVE, LVE, FDD, MEE, CE and Diversity of predicted vertices against ground truth.
+    Metrics(metrics_cmd::MetricsArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Flame(a) => flame_cmd::run(a),
+        Command::SyntheticHead(a) => flame_cmd::synthetic(a),
+        Command::Metrics(a) => metrics_cmd::run(a),
+    }
+}

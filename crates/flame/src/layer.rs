@@ -8,18 +8,19 @@ use crate::model::{EXPR_DIM, FRAME_DIM, FlameError, FlameModel, JAW_JOINT};
 /// A FLAME model's arrays as tensors on one device, ready for batched forward passes.
 #[derive(Debug, Clone)]
 pub struct FlameLayer {
-    /// `(1, V·3)`
+    /// `(1, 3·V)`, coordinate-major (all x, then all y, then all z), so skinning runs as
+    /// large `(3J × 4) · (4 × V)` products with no transposes.
     template: Tensor<2>,
-    /// `(K, V·3)`, shape components first.
+    /// `(K, 3·V)` coordinate-major, shape components first.
     shapedirs: Tensor<2>,
-    /// `(9(J−1), V·3)`
+    /// `(9(J−1), 3·V)` coordinate-major.
     posedirs: Tensor<2>,
     /// Joints of the template, `(1, J·3)`, and their blendshapes `(K, J·3)`: the regressor is
     /// linear, so joints of the shaped head are regressed once here, not per call.
     joints_template: Tensor<2>,
     joints_dirs: Tensor<2>,
-    /// `(V, J)`
-    weights: Tensor<2>,
+    /// `(1, J, 1, V)`
+    weights: Tensor<4>,
     parents: Vec<Option<usize>>,
     n_shape: usize,
     n_expr: usize,
@@ -37,12 +38,15 @@ impl FlameLayer {
         let (v, j) = (model.n_verts, model.n_joints);
         let k = model.n_shape + model.n_expr;
         let p = model.n_pose_basis();
-        let transpose = |src: &[f32], rows: usize, cols: usize| {
-            // src is rows × cols; returns cols × rows.
-            let mut out = vec![0.0f32; rows * cols];
-            for r in 0..rows {
-                for c in 0..cols {
-                    out[c * rows + r] = src[r * cols + c];
+        // (V·3) × n, vertex-major rows → n × (3·V), coordinate-major columns.
+        let to_coord_major = |src: &[f32], n: usize| {
+            let mut out = vec![0.0f32; 3 * v * n];
+            for vi in 0..v {
+                for c in 0..3 {
+                    let row = &src[(vi * 3 + c) * n..(vi * 3 + c + 1) * n];
+                    for (k, &x) in row.iter().enumerate() {
+                        out[k * 3 * v + c * v + vi] = x;
+                    }
                 }
             }
             out
@@ -70,12 +74,20 @@ impl FlameLayer {
             }
         }
         Self {
-            template: tensor2(model.v_template.clone(), [1, v * 3], device),
-            shapedirs: tensor2(transpose(&model.shapedirs, v * 3, k), [k, v * 3], device),
-            posedirs: tensor2(transpose(&model.posedirs, v * 3, p), [p, v * 3], device),
+            template: tensor2(to_coord_major(&model.v_template, 1), [1, 3 * v], device),
+            shapedirs: tensor2(to_coord_major(&model.shapedirs, k), [k, 3 * v], device),
+            posedirs: tensor2(to_coord_major(&model.posedirs, p), [p, 3 * v], device),
             joints_template: tensor2(jt, [1, j * 3], device),
             joints_dirs: tensor2(jd.iter().map(|&x| x as f32).collect(), [k, j * 3], device),
-            weights: tensor2(model.weights.clone(), [v, j], device),
+            weights: {
+                let mut w = vec![0.0f32; j * v];
+                for vi in 0..v {
+                    for ji in 0..j {
+                        w[ji * v + vi] = model.weights[vi * j + ji];
+                    }
+                }
+                Tensor::from_data(TensorData::new(w, [1, j, 1, v]), device)
+            },
             parents: model.parents.clone(),
             n_shape: model.n_shape,
             n_expr: model.n_expr,
@@ -105,8 +117,9 @@ impl FlameLayer {
         self.n_expr
     }
 
-    /// (B, n_shape), (B, n_expr), (B, 3J) axis-angle → vertices (B, V, 3) and joints (B, J, 3).
-    pub fn forward_with_joints(
+    /// (B, n_shape), (B, n_expr), (B, 3J) axis-angle → vertices coordinate-major (B, 3, V)
+    /// and joints (B, J, 3). The layout the computation produces; [`Self::forward`] transposes.
+    pub fn forward_coord_major(
         &self,
         shape: Tensor<2>,
         expression: Tensor<2>,
@@ -163,14 +176,31 @@ impl FlameLayer {
         let zeros = Tensor::zeros([b, j, 4, 3], &self.device);
         let rel = world - Tensor::cat(vec![zeros, offset], 3);
 
-        // Skinning: per-vertex transform = Σ_j w_vj A_j.
-        let a = rel.reshape([b, j, 16]);
-        let w = self.weights.clone().unsqueeze::<3>().repeat_dim(0, b); // (B, V, J)
-        let t = w.matmul(a).reshape([b, v, 4, 4]);
-        let r = t.clone().slice([0..b, 0..v, 0..3, 0..3]);
-        let tr = t.slice([0..b, 0..v, 0..3, 3..4]);
-        let verts = r.matmul(v_posed.reshape([b, v, 3, 1])) + tr;
-        (verts.reshape([b, v, 3]), posed_joints)
+        // Skinning: v' = Σ_j w_vj A_j [v; 1], all joints in one (3J × 4) · (4 × V) product.
+        let a = rel.slice([0..b, 0..j, 0..3, 0..4]).reshape([b, 3 * j, 4]);
+        let vh = Tensor::cat(
+            vec![
+                v_posed.reshape([b, 3, v]),
+                Tensor::ones([b, 1, v], &self.device),
+            ],
+            1,
+        );
+        let per_joint = a.matmul(vh).reshape([b, j, 3, v]);
+        let verts = (per_joint * self.weights.clone())
+            .sum_dim(1)
+            .reshape([b, 3, v]);
+        (verts, posed_joints)
+    }
+
+    /// (B, n_shape), (B, n_expr), (B, 3J) axis-angle → vertices (B, V, 3) and joints (B, J, 3).
+    pub fn forward_with_joints(
+        &self,
+        shape: Tensor<2>,
+        expression: Tensor<2>,
+        pose: Tensor<2>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let (verts, joints) = self.forward_coord_major(shape, expression, pose);
+        (verts.swap_dims(1, 2), joints)
     }
 
     /// (B, n_shape), (B, n_expr), (B, 3J) → vertices (B, V, 3).
@@ -178,13 +208,12 @@ impl FlameLayer {
         self.forward_with_joints(shape, expression, pose).0
     }
 
-    /// Decodes a face-parameter sequence `(T, 103)` = `[expression 100 | jaw 3]` with one fixed
-    /// shape `(S ≤ n_shape)` and zero global, neck and eye pose → vertices `(T, V, 3)`.
-    pub fn decode_sequence(
+    /// Shape, expression and full pose for a `(T, 103)` sequence.
+    fn sequence_inputs(
         &self,
         params: Tensor<2>,
         shape: Tensor<1>,
-    ) -> Result<Tensor<3>, FlameError> {
+    ) -> Result<(Tensor<2>, Tensor<2>, Tensor<2>), FlameError> {
         let [t, d] = params.dims();
         let input = |reason: String| FlameError::Input {
             what: "face parameters".into(),
@@ -243,7 +272,18 @@ impl FlameLayer {
             parts.push(Tensor::zeros([t, 3 * rest], &self.device));
         }
         let pose = Tensor::cat(parts, 1);
-        Ok(self.forward(shape, expr, pose))
+        Ok((shape, expr, pose))
+    }
+
+    /// Decodes a face-parameter sequence `(T, 103)` = `[expression 100 | jaw 3]` with one fixed
+    /// shape `(S ≤ n_shape)` and zero global, neck and eye pose → vertices `(T, V, 3)`.
+    pub fn decode_sequence(
+        &self,
+        params: Tensor<2>,
+        shape: Tensor<1>,
+    ) -> Result<Tensor<3>, FlameError> {
+        let (s, e, p) = self.sequence_inputs(params, shape)?;
+        Ok(self.forward(s, e, p))
     }
 
     /// Convenience over host slices: `params` is `T × 103` row-major; returns `T × V × 3`.
@@ -252,7 +292,7 @@ impl FlameLayer {
         params: &[f32],
         shape: &[f32],
     ) -> Result<Vec<f32>, FlameError> {
-        if params.len() % FRAME_DIM != 0 {
+        if !params.len().is_multiple_of(FRAME_DIM) {
             return Err(FlameError::Input {
                 what: "face parameters".into(),
                 reason: format!("{} values is not a multiple of {FRAME_DIM}", params.len()),
@@ -262,8 +302,19 @@ impl FlameLayer {
         let p = tensor2(params.to_vec(), [t, FRAME_DIM], &self.device);
         let s =
             Tensor::<1>::from_data(TensorData::new(shape.to_vec(), [shape.len()]), &self.device);
-        let verts = self.decode_sequence(p, s)?;
-        Ok(to_vec(verts.reshape([t * self.n_verts * 3])))
+        let (s, e, p) = self.sequence_inputs(p, s)?;
+        // Transposing (T, 3, V) → (T, V, 3) is much cheaper on the host than as a tensor op.
+        let cm = to_vec(self.forward_coord_major(s, e, p).0);
+        let v = self.n_verts;
+        let mut out = vec![0.0f32; cm.len()];
+        for (frame, src) in out.chunks_exact_mut(3 * v).zip(cm.chunks_exact(3 * v)) {
+            for c in 0..3 {
+                for (vi, &x) in src[c * v..(c + 1) * v].iter().enumerate() {
+                    frame[vi * 3 + c] = x;
+                }
+            }
+        }
+        Ok(out)
     }
 }
 

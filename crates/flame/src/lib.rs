@@ -5,6 +5,9 @@
 //! [`synthetic`] builds the synthetic FLAME-layout head that ships in `data/` so everything
 //! works without the license-gated model.
 
+// Index loops read more clearly than iterator chains in the numeric kernels here.
+#![allow(clippy::needless_range_loop)]
+
 pub mod layer;
 pub mod loader;
 pub mod mesh;

@@ -325,7 +325,7 @@ pub(crate) fn decode_raw(raw: &[u8], kind: char, size: usize) -> Option<NpyData>
     Some(match (kind, size) {
         ('f', 4) => NpyData::F32(le!(f32, 4).collect()),
         ('f', 8) => NpyData::F64(le!(f64, 8).collect()),
-        ('f', 2) => NpyData::F32(le!(u16, 2).map(|h| half_to_f32(h)).collect()),
+        ('f', 2) => NpyData::F32(le!(u16, 2).map(half_to_f32).collect()),
         ('i', 1) => NpyData::I64(raw.iter().map(|&b| b as i8 as i64).collect()),
         ('i', 2) => NpyData::I64(le!(i16, 2).map(i64::from).collect()),
         ('i', 4) => NpyData::I64(le!(i32, 4).map(i64::from).collect()),

@@ -529,7 +529,7 @@ impl<'a> Vm<'a> {
 }
 
 fn pairs(items: Vec<Value>) -> Result<Vec<(Value, Value)>, String> {
-    if items.len() % 2 != 0 {
+    if !items.len().is_multiple_of(2) {
         return Err("dict with an odd number of items".into());
     }
     let mut it = items.into_iter();

@@ -1,1 +1,784 @@
-//! placeholder
+//! A synthetic head in FLAME's layout: the embedded default that ships in `data/`, so that
+//! training, evaluation and rendering work without the license-gated FLAME model.
+//!
+//! **Synthetic**: it is not FLAME and no number measured with it is comparable with a
+//! published one. It has FLAME's structure — five joints (global, neck, jaw, eyes) in FLAME's
+//! tree, 300 shape and 100 expression blendshapes of decreasing magnitude, 36 pose correctives,
+//! a sparse joint regressor and skinning weights — on a closed surface built as a lathe of
+//! cross-sections: cranium, ears, brow ridge, eye sockets with eyeballs, nose, cheeks, lips
+//! with a mouth slit backed by a mouth cavity whose lower wall (the lower teeth line) moves
+//! with the jaw, chin and neck. Metres, y up, z forward (the face looks along +z), +x is the
+//! head's left.
+//!
+//! The first expression components mean something (see [`EXPRESSION_NAMES`]); the rest are
+//! smooth local deformations of the face.
+
+use std::f64::consts::PI;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::model::FlameModel;
+use crate::regions::{LIPS, Regions, UPPER_FACE};
+
+/// Meaning of the first expression components, in order.
+pub const EXPRESSION_NAMES: [&str; 12] = [
+    "mouth_open_without_jaw",
+    "smile",
+    "lip_pucker",
+    "lip_press",
+    "lip_corner_down",
+    "brow_raise",
+    "brow_furrow",
+    "eye_close_left",
+    "eye_close_right",
+    "cheek_raise",
+    "nose_wrinkle",
+    "upper_lip_raise",
+];
+
+/// File stem of the shipped model; every file derived from it says "synthetic".
+pub const STEM: &str = "synthetic_flame_head";
+
+const N_SHAPE: usize = 300;
+const N_EXPR: usize = 100;
+const N_COLS: usize = 76;
+const MOUTH_Y: f64 = -0.045;
+const MOUTH_HALF_WIDTH: f64 = 0.025;
+const EYE_Y: f64 = 0.030;
+const EYE_X: f64 = 0.033;
+const EYE_R: f64 = 0.0115;
+const NECK_Z: f64 = -0.02;
+
+/// What the generator knows about each vertex, used for weights, regions and blendshapes.
+#[derive(Clone, Copy, Debug, Default)]
+struct Tag {
+    /// On the front (face) half.
+    front: bool,
+    /// +1 above the mouth slit, −1 below it (lower lip side), 0 elsewhere.
+    lip_side: i8,
+    /// 1 = left eye (+x), 2 = right eye, 0 = none.
+    eye: u8,
+    /// Part of the mouth cavity (0 none, 1 upper wall, 2 lower wall / teeth line).
+    cavity: u8,
+    /// Rim of an eyeball cap, for the eye-joint regressor.
+    eye_rim: bool,
+}
+
+/// Generated model plus its regions.
+pub struct SyntheticHead {
+    pub model: FlameModel,
+    pub regions: Regions,
+}
+
+fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+fn gauss(d: f64, s: f64) -> f64 {
+    (-(d * d) / (2.0 * s * s)).exp()
+}
+
+/// Cross-section keyframes: (y, half-width, front depth, back depth, centre z).
+const PROFILE: [(f64, f64, f64, f64, f64); 12] = [
+    (0.118, 0.000, 0.000, 0.000, -0.010),
+    (0.108, 0.036, 0.042, 0.050, -0.010),
+    (0.090, 0.060, 0.072, 0.080, -0.010),
+    (0.060, 0.075, 0.092, 0.097, -0.010),
+    (0.025, 0.078, 0.098, 0.100, -0.008),
+    (-0.010, 0.074, 0.099, 0.094, -0.006),
+    (-0.045, 0.066, 0.096, 0.086, -0.004),
+    (-0.072, 0.054, 0.091, 0.074, -0.004),
+    (-0.092, 0.049, 0.062, 0.068, -0.008),
+    (-0.110, 0.050, 0.050, 0.062, -0.016),
+    (-0.150, 0.052, 0.050, 0.063, NECK_Z),
+    (-0.172, 0.053, 0.050, 0.064, NECK_Z),
+];
+
+fn profile(y: f64) -> (f64, f64, f64, f64) {
+    let p = &PROFILE;
+    if y >= p[0].0 {
+        return (p[0].1, p[0].2, p[0].3, p[0].4);
+    }
+    for w in p.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if y <= a.0 && y >= b.0 {
+            let t = smoothstep(a.0, b.0, y);
+            let l = |u: f64, v: f64| u + (v - u) * t;
+            // The cranium's cap is elliptical, not a cone.
+            let cap = if a.0 == p[0].0 {
+                let s = ((p[0].0 - y) / (p[0].0 - p[1].0)).clamp(0.0, 1.0);
+                (1.0 - (1.0 - s).powi(2)).sqrt()
+            } else {
+                1.0
+            };
+            let scale = |u: f64, v: f64| if a.0 == p[0].0 { v * cap } else { l(u, v) };
+            return (
+                scale(a.1, b.1),
+                scale(a.2, b.2),
+                scale(a.3, b.3),
+                l(a.4, b.4),
+            );
+        }
+    }
+    let last = p[p.len() - 1];
+    (last.1, last.2, last.3, last.4)
+}
+
+/// Row heights: sparse over the cranium and neck, dense over the face.
+fn row_heights() -> Vec<f64> {
+    let mut ys = Vec::new();
+    let seg = |ys: &mut Vec<f64>, a: f64, b: f64, n: usize| {
+        for i in 0..n {
+            ys.push(a + (b - a) * i as f64 / n as f64);
+        }
+    };
+    seg(&mut ys, 0.114, 0.062, 9);
+    seg(&mut ys, 0.062, -0.086, 41);
+    seg(&mut ys, -0.086, -0.172, 12);
+    ys.push(-0.172);
+    // Put one row exactly on the mouth line.
+    let m = ys
+        .iter()
+        .enumerate()
+        .min_by(|a, b| (a.1 - MOUTH_Y).abs().total_cmp(&(b.1 - MOUTH_Y).abs()))
+        .map(|(i, _)| i)
+        .unwrap();
+    ys[m] = MOUTH_Y;
+    ys
+}
+
+/// Azimuth of column `j`: denser over the face (φ = 0 looks along +z, in the middle column;
+/// the seam is at the back).
+fn column_angle(j: usize) -> f64 {
+    let s = j as f64 / N_COLS as f64;
+    2.0 * PI * s + 0.55 * (2.0 * PI * s).sin() - PI
+}
+
+/// Offset of the face surface along its outward normal: nose, brows, sockets, lips, chin,
+/// cheeks and ears.
+fn relief(x: f64, y: f64, front: f64, side: f64) -> f64 {
+    let ax = x.abs();
+    // Nose: a ridge from the brows to the tip, widening at the nostrils.
+    let ridge = smoothstep(0.034, -0.010, y) * (1.0 - smoothstep(-0.012, -0.022, y));
+    let nose_w = 0.006 + 0.010 * smoothstep(0.02, -0.012, y);
+    let nose = 0.026 * ridge * gauss(x, nose_w);
+    let brows = 0.005 * gauss(y - 0.048, 0.006) * (1.0 - smoothstep(0.045, 0.065, ax));
+    let sockets = -0.011 * gauss(ax - EYE_X, 0.013) * gauss(y - EYE_Y, 0.009);
+    let lip_w = 1.0 - smoothstep(0.018, MOUTH_HALF_WIDTH + 0.004, ax);
+    let lips = lip_w
+        * (0.005 * gauss(y - (MOUTH_Y + 0.0055), 0.0035)
+            + 0.0055 * gauss(y - (MOUTH_Y - 0.007), 0.004)
+            - 0.002 * gauss(y - MOUTH_Y, 0.0012));
+    let philtrum = -0.0015 * gauss(x, 0.004) * gauss(y - (MOUTH_Y + 0.014), 0.004);
+    let chin = 0.004 * gauss(x, 0.014) * gauss(y + 0.070, 0.008);
+    let cheeks = 0.004 * gauss(ax - 0.045, 0.014) * gauss(y + 0.012, 0.014);
+    let ears = 0.013 * gauss(side, 0.25) * gauss(y - 0.008, 0.018);
+    front * (nose + brows + sockets + lips + philtrum + chin + cheeks) + ears
+}
+
+/// Builds the synthetic head. Deterministic: the same seed gives the same bytes.
+pub fn generate(seed: u64) -> SyntheticHead {
+    let ys = row_heights();
+    let n_rows = ys.len();
+    let mouth_row = ys.iter().position(|&y| y == MOUTH_Y).unwrap();
+    let mut pos: Vec<[f64; 3]> = Vec::new();
+    let mut tags: Vec<Tag> = Vec::new();
+
+    // Top pole, then the grid rows.
+    pos.push([0.0, PROFILE[0].0, PROFILE[0].4]);
+    tags.push(Tag::default());
+    let mut grid = vec![vec![0usize; N_COLS]; n_rows];
+    for (i, &y) in ys.iter().enumerate() {
+        let (a, bf, bb, zc) = profile(y);
+        for (j, slot) in grid[i].iter_mut().enumerate() {
+            let phi = column_angle(j);
+            let (sn, cs) = (phi.sin(), phi.cos());
+            let depth = if cs > 0.0 { bf } else { bb };
+            let mut p = [a * sn, y, zc + depth * cs];
+            // Outward normal of the elliptical section (horizontal).
+            let (nx, nz) = (sn / a.max(1e-6), cs / depth.max(1e-6));
+            let nl = (nx * nx + nz * nz).sqrt();
+            let (nx, nz) = (nx / nl, nz / nl);
+            let front = smoothstep(0.2, 0.55, cs);
+            let side = (phi.rem_euclid(2.0 * PI) - PI).abs() - PI / 2.0; // 0 at the ears
+            let d = if a > 1e-6 {
+                relief(p[0], y, front, side)
+            } else {
+                0.0
+            };
+            p[0] += d * nx;
+            p[2] += d * nz;
+            *slot = pos.len();
+            pos.push(p);
+            tags.push(Tag {
+                front: cs > 0.35,
+                ..Tag::default()
+            });
+        }
+    }
+    let bottom = pos.len();
+    pos.push([0.0, *ys.last().unwrap(), NECK_Z]);
+    tags.push(Tag::default());
+
+    // Mouth slit: columns of the mouth row inside the lips get a lower-lip duplicate.
+    let slit: Vec<usize> = (0..N_COLS)
+        .filter(|&j| {
+            let p = pos[grid[mouth_row][j]];
+            p[2] > 0.0 && p[0].abs() < MOUTH_HALF_WIDTH
+        })
+        .collect();
+    let (j0, j1) = (slit[0], slit[slit.len() - 1]); // corners, shared
+    let mut lower_of = grid[mouth_row].clone();
+    for &j in &slit[1..slit.len() - 1] {
+        lower_of[j] = pos.len();
+        pos.push(pos[grid[mouth_row][j]]);
+        tags.push(Tag::default());
+    }
+
+    // Faces of the lathe.
+    let mut faces: Vec<[u32; 3]> = Vec::new();
+    let f = |a: usize, b: usize, c: usize| [a as u32, b as u32, c as u32];
+    for j in 0..N_COLS {
+        let jn = (j + 1) % N_COLS;
+        faces.push(f(0, grid[0][j], grid[0][jn]));
+        faces.push(f(bottom, grid[n_rows - 1][jn], grid[n_rows - 1][j]));
+    }
+    for i in 0..n_rows - 1 {
+        let top = if i == mouth_row { &lower_of } else { &grid[i] };
+        for j in 0..N_COLS {
+            let jn = (j + 1) % N_COLS;
+            let (a, b, c, d) = (top[j], top[jn], grid[i + 1][j], grid[i + 1][jn]);
+            faces.push(f(a, c, b));
+            faces.push(f(b, c, d));
+        }
+    }
+    // The loop (i == mouth_row) above used `lower_of` for the faces below the mouth row, so
+    // the upper lip keeps the originals: the slit is open between them.
+
+    // Mouth cavity: inner copies of the upper and lower lip edges, closed by a back wall.
+    let corner_in = |p: [f64; 3]| [p[0] * 0.8, p[1], p[2] - 0.012];
+    let ci0 = pos.len();
+    pos.push(corner_in(pos[grid[mouth_row][j0]]));
+    tags.push(Tag {
+        cavity: 1,
+        ..Tag::default()
+    });
+    let ci1 = pos.len();
+    pos.push(corner_in(pos[grid[mouth_row][j1]]));
+    tags.push(Tag {
+        cavity: 1,
+        ..Tag::default()
+    });
+    let mut upper_in = vec![ci0];
+    let mut lower_in = vec![ci0];
+    for &j in &slit[1..slit.len() - 1] {
+        let p = pos[grid[mouth_row][j]];
+        upper_in.push(pos.len());
+        pos.push([p[0] * 0.85, p[1] + 0.004, p[2] - 0.010]);
+        tags.push(Tag {
+            cavity: 1,
+            ..Tag::default()
+        });
+        lower_in.push(pos.len());
+        pos.push([p[0] * 0.85, p[1] - 0.004, p[2] - 0.010]);
+        tags.push(Tag {
+            cavity: 2,
+            ..Tag::default()
+        });
+    }
+    upper_in.push(ci1);
+    lower_in.push(ci1);
+    let upper_edge: Vec<usize> = slit.iter().map(|&j| grid[mouth_row][j]).collect();
+    let lower_edge: Vec<usize> = slit.iter().map(|&j| lower_of[j]).collect();
+    // Orientation: the outer faces use U_k→U_{k+1} above the slit and L_{k+1}→L_k below it, so
+    // the cavity walls take the reverse edges; corners are shared, and the degenerate
+    // triangles they produce are dropped.
+    for k in 0..slit.len() - 1 {
+        let (u0, u1, ui0, ui1) = (
+            upper_edge[k],
+            upper_edge[k + 1],
+            upper_in[k],
+            upper_in[k + 1],
+        );
+        faces.push(f(u1, u0, ui0));
+        faces.push(f(u1, ui0, ui1));
+        let (l0, l1, li0, li1) = (
+            lower_edge[k],
+            lower_edge[k + 1],
+            lower_in[k],
+            lower_in[k + 1],
+        );
+        faces.push(f(l0, l1, li0));
+        faces.push(f(li0, l1, li1));
+        faces.push(f(ui1, ui0, li0));
+        faces.push(f(ui1, li0, li1));
+    }
+    remove_degenerate(&mut faces);
+
+    let n_verts = pos.len();
+    // Tags: lips and eyes.
+    for &j in &slit {
+        tags[grid[mouth_row][j]].lip_side = 1;
+        tags[lower_of[j]].lip_side = -1;
+    }
+    for (i, row) in grid.iter().enumerate() {
+        for &v in row {
+            let p = pos[v];
+            if p[2] > 0.04
+                && p[0].abs() < MOUTH_HALF_WIDTH + 0.006
+                && (p[1] - MOUTH_Y).abs() < 0.016
+            {
+                if i < mouth_row {
+                    tags[v].lip_side = 1;
+                } else if i > mouth_row {
+                    tags[v].lip_side = -1;
+                }
+            }
+            for (e, sx) in [(1u8, 1.0), (2u8, -1.0)] {
+                let r = ((p[0] - sx * EYE_X).powi(2) + (p[1] - EYE_Y).powi(2)).sqrt();
+                if p[2] > 0.0 && r < EYE_R {
+                    tags[v].eye = e;
+                    tags[v].eye_rim = r > EYE_R - 0.0035;
+                }
+            }
+        }
+    }
+    // Eyeballs: caps of spheres of radius EYE_R centred behind the socket surface.
+    let mut eye_centres = [[0.0f64; 3]; 2];
+    for e in 0..2 {
+        let sx = if e == 0 { 1.0 } else { -1.0 };
+        let members: Vec<usize> = (0..n_verts)
+            .filter(|&v| tags[v].eye == e as u8 + 1)
+            .collect();
+        let zs = members.iter().map(|&v| pos[v][2]).fold(f64::MIN, f64::max);
+        let c = [sx * EYE_X, EYE_Y, zs - EYE_R * 0.55];
+        for &v in &members {
+            let (dx, dy) = (pos[v][0] - c[0], pos[v][1] - c[1]);
+            let dz = (EYE_R * EYE_R - dx * dx - dy * dy).max(0.0).sqrt();
+            pos[v][2] = c[2] + dz;
+        }
+        eye_centres[e] = c;
+    }
+
+    // Skinning weights: global (neck base), neck (head), jaw, eyes.
+    let j_count = 5;
+    let mut weights = vec![0.0f64; n_verts * j_count];
+    for v in 0..n_verts {
+        let p = pos[v];
+        let t = tags[v];
+        let w_global = smoothstep(-0.125, -0.165, p[1]);
+        // The jaw line: the mouth at the centre, rising towards the joints under the ears.
+        let h = MOUTH_Y + (0.040 * smoothstep(0.026, 0.075, p[0].abs()));
+        let width = 0.0025 + 0.012 * smoothstep(0.02, 0.06, p[0].abs());
+        let mut w_jaw = smoothstep(0.0, 1.0, (h - p[1]) / width)
+            * smoothstep(-0.035, 0.0, p[2])
+            * (1.0 - smoothstep(-0.098, -0.118, p[1]));
+        if t.lip_side == 1 || t.cavity == 1 {
+            w_jaw = 0.0;
+        }
+        if t.lip_side == -1 || t.cavity == 2 {
+            w_jaw = 1.0;
+        }
+        w_jaw *= 1.0 - w_global;
+        let mut w = [w_global, 1.0 - w_global - w_jaw, w_jaw, 0.0, 0.0];
+        if t.eye > 0 {
+            w = [0.0; 5];
+            w[2 + t.eye as usize] = 1.0;
+        }
+        weights[v * j_count..(v + 1) * j_count].copy_from_slice(&w);
+    }
+
+    // Joint regressor: rings and groups of vertices whose weighted mean is the joint.
+    let mut jreg = vec![0.0f64; j_count * n_verts];
+    let ring_row = |y: f64| {
+        (0..n_rows)
+            .min_by(|&a, &b| (ys[a] - y).abs().total_cmp(&(ys[b] - y).abs()))
+            .unwrap()
+    };
+    for (jn, y) in [(0usize, -0.165), (1, -0.112)] {
+        let row = &grid[ring_row(y)];
+        for &v in row {
+            jreg[jn * n_verts + v] = 1.0 / row.len() as f64;
+        }
+    }
+    // Jaw: on the midline between the temporomandibular joints, from the vertices near them.
+    let tmj = [0.066, -0.004, -0.004];
+    let dist = |v: usize, sx: f64| {
+        let p = pos[v];
+        (p[0] - sx * tmj[0])
+            .hypot(p[1] - tmj[1])
+            .hypot(p[2] - tmj[2])
+    };
+    let mut near_tmj = Vec::new();
+    for sx in [1.0, -1.0] {
+        let mut side: Vec<usize> = (0..n_verts)
+            .filter(|&v| tags[v].eye == 0 && tags[v].cavity == 0 && pos[v][0] * sx > 0.0)
+            .collect();
+        side.sort_by(|&a, &b| dist(a, sx).total_cmp(&dist(b, sx)));
+        near_tmj.extend_from_slice(&side[..6]);
+    }
+    let jaw_centre = [0.0, tmj[1], tmj[2]];
+    regress_to(
+        &mut jreg[2 * n_verts..3 * n_verts],
+        &pos,
+        &near_tmj,
+        jaw_centre,
+    );
+    // Eyes: the centre of each eyeball from its cap's vertices.
+    for e in 0..2 {
+        let members: Vec<usize> = (0..n_verts)
+            .filter(|&v| tags[v].eye == e as u8 + 1)
+            .collect();
+        regress_to(
+            &mut jreg[(3 + e) * n_verts..(4 + e) * n_verts],
+            &pos,
+            &members,
+            eye_centres[e],
+        );
+    }
+
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let k = N_SHAPE + N_EXPR;
+    let mut shapedirs = vec![0.0f64; n_verts * 3 * k];
+    // Shape: smooth global fields, magnitude falling with the index.
+    for s in 0..N_SHAPE {
+        let amp = 0.008 * (s as f64 + 1.0).powf(-0.6);
+        let freq = 3.0 + 10.0 * (s as f64 / N_SHAPE as f64).sqrt();
+        let waves: Vec<([f64; 3], [f64; 3], f64)> = (0..3)
+            .map(|_| {
+                let dir = unit(&mut rng);
+                let disp = unit(&mut rng);
+                (dir, disp, rng.gen_range(0.0..2.0 * PI))
+            })
+            .collect();
+        for v in 0..n_verts {
+            let p = pos[v];
+            for (dir, disp, ph) in &waves {
+                let arg = freq * (dir[0] * p[0] + dir[1] * p[1] + dir[2] * p[2]) + ph;
+                let g = amp * arg.cos() / 3f64.sqrt();
+                for c in 0..3 {
+                    shapedirs[(v * 3 + c) * k + s] += g * disp[c];
+                }
+            }
+        }
+    }
+    // Expression: the named components, then smooth local bumps on the face.
+    for e in 0..N_EXPR {
+        let col = N_SHAPE + e;
+        let bumps: Vec<([f64; 2], [f64; 3], f64, f64)> = (0..2)
+            .map(|_| {
+                let centre = [rng.gen_range(-0.05..0.05), rng.gen_range(-0.075..0.06)];
+                (
+                    centre,
+                    unit(&mut rng),
+                    rng.gen_range(0.008..0.02),
+                    0.003 * ((e as f64) - 10.0).max(1.0).powf(-0.5),
+                )
+            })
+            .collect();
+        for v in 0..n_verts {
+            let d = expression_displacement(e, pos[v], tags[v], &bumps);
+            for c in 0..3 {
+                shapedirs[(v * 3 + c) * k + col] = d[c];
+            }
+        }
+    }
+
+    // Pose correctives: cheeks draw in and the under-chin folds as the jaw opens; the throat
+    // bulges as the neck bends forward.
+    let p_count = 9 * (j_count - 1);
+    let mut posedirs = vec![0.0f64; n_verts * 3 * p_count];
+    for v in 0..n_verts {
+        let p = pos[v];
+        let cheek = gauss(p[0].abs() - 0.055, 0.012)
+            * gauss(p[1] + 0.03, 0.015)
+            * smoothstep(0.0, 0.04, p[2])
+            * (1.0 - smoothstep(-0.02, -0.005, p[1]));
+        let under_chin = gauss(p[1] + 0.092, 0.01) * smoothstep(0.0, 0.04, p[2]);
+        // Jaw feature R[1][2] − 0 = −sin θ: index 9 + 1·3 + 2.
+        let jf = 9 + 5;
+        posedirs[(v * 3) * p_count + jf] += 0.006 * cheek * p[0].signum();
+        posedirs[(v * 3 + 2) * p_count + jf] += -0.004 * under_chin;
+        // Neck feature R[1][2] (pitch forward): index 0 + 5.
+        let throat = gauss(p[1] + 0.12, 0.015) * smoothstep(-0.01, 0.03, p[2]);
+        posedirs[(v * 3 + 2) * p_count + 5] += -0.01 * throat;
+    }
+
+    let faces_u32 = faces;
+    let model = FlameModel {
+        v_template: pos.iter().flatten().map(|&x| x as f32).collect(),
+        shapedirs: shapedirs.iter().map(|&x| x as f32).collect(),
+        n_shape: N_SHAPE,
+        n_expr: N_EXPR,
+        posedirs: posedirs.iter().map(|&x| x as f32).collect(),
+        j_regressor: jreg.iter().map(|&x| x as f32).collect(),
+        weights: weights.iter().map(|&x| x as f32).collect(),
+        parents: vec![None, Some(0), Some(1), Some(1), Some(1)],
+        faces: faces_u32,
+        n_verts,
+        n_joints: j_count,
+        source: format!("synthetic FLAME-layout head (seed {seed})"),
+    };
+
+    let mut regions = Regions::default();
+    let lips: Vec<usize> = (0..n_verts)
+        .filter(|&v| {
+            let p = pos[v];
+            tags[v].cavity == 0
+                && tags[v].eye == 0
+                && p[2] > 0.04
+                && p[0].abs() < MOUTH_HALF_WIDTH + 0.005
+                && (p[1] - MOUTH_Y).abs() < 0.014
+        })
+        .collect();
+    let upper: Vec<usize> = (0..n_verts)
+        .filter(|&v| {
+            let p = pos[v];
+            tags[v].cavity == 0 && p[2] > 0.03 && p[1] > 0.0 && p[1] < 0.085 && p[0].abs() < 0.07
+        })
+        .collect();
+    regions.insert(LIPS, lips);
+    regions.insert(UPPER_FACE, upper);
+    for (name, e) in [("left_eyeball", 1u8), ("right_eyeball", 2u8)] {
+        regions.insert(name, (0..n_verts).filter(|&v| tags[v].eye == e).collect());
+    }
+    regions.insert(
+        "mouth_cavity",
+        (0..n_verts).filter(|&v| tags[v].cavity > 0).collect(),
+    );
+    regions.insert(
+        "lower_teeth_line",
+        (0..n_verts).filter(|&v| tags[v].cavity == 2).collect(),
+    );
+    regions.insert(
+        "face",
+        (0..n_verts)
+            .filter(|&v| tags[v].front && pos[v][1] > -0.095 && pos[v][1] < 0.075)
+            .collect(),
+    );
+    SyntheticHead { model, regions }
+}
+
+fn unit(rng: &mut ChaCha8Rng) -> [f64; 3] {
+    loop {
+        let v: [f64; 3] = [
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ];
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if n > 0.1 && n <= 1.0 {
+            return [v[0] / n, v[1] / n, v[2] / n];
+        }
+    }
+}
+
+/// Minimum-norm weights over `members` (summing to one) whose weighted mean of positions is
+/// exactly `target`: the joint then follows the surface under any shape change.
+fn regress_to(row: &mut [f64], pos: &[[f64; 3]], members: &[usize], target: [f64; 3]) {
+    let n = members.len() as f64;
+    // w = u + Mᵀ (M Mᵀ)⁻¹ (b − M u), M = [positions; ones] (4 × n), u uniform.
+    let m = |r: usize, v: usize| if r < 3 { pos[v][r] } else { 1.0 };
+    let mut mu = [0.0f64; 4];
+    let mut mmt = [[0.0f64; 4]; 4];
+    for &v in members {
+        for r in 0..4 {
+            mu[r] += m(r, v) / n;
+            for c in 0..4 {
+                mmt[r][c] += m(r, v) * m(c, v);
+            }
+        }
+    }
+    let rhs = [target[0] - mu[0], target[1] - mu[1], target[2] - mu[2], 0.0];
+    let lambda = solve4(mmt, rhs);
+    for &v in members {
+        row[v] = 1.0 / n + (0..4).map(|r| m(r, v) * lambda[r]).sum::<f64>();
+    }
+}
+
+fn solve4(mut a: [[f64; 4]; 4], mut b: [f64; 4]) -> [f64; 4] {
+    for c in 0..4 {
+        let p = (c..4)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap();
+        a.swap(c, p);
+        b.swap(c, p);
+        for r in 0..4 {
+            if r != c {
+                let f = a[r][c] / a[c][c];
+                for k in 0..4 {
+                    a[r][k] -= f * a[c][k];
+                }
+                b[r] -= f * b[c];
+            }
+        }
+    }
+    [
+        b[0] / a[0][0],
+        b[1] / a[1][1],
+        b[2] / a[2][2],
+        b[3] / a[3][3],
+    ]
+}
+
+fn remove_degenerate(faces: &mut Vec<[u32; 3]>) {
+    faces.retain(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2]);
+}
+
+/// Displacement of one vertex under one unit of expression component `e`.
+fn expression_displacement(
+    e: usize,
+    p: [f64; 3],
+    t: Tag,
+    bumps: &[([f64; 2], [f64; 3], f64, f64)],
+) -> [f64; 3] {
+    let (x, y, z) = (p[0], p[1], p[2]);
+    let ax = x.abs();
+    let front = smoothstep(0.02, 0.06, z);
+    let mouth = front * (1.0 - smoothstep(0.02, 0.04, ax)) * gauss(y - MOUTH_Y, 0.014);
+    let cavity = if t.cavity > 0 { 1.0 } else { 0.0 };
+    let lip_sign = match t.lip_side {
+        1 => 1.0,
+        -1 => -1.0,
+        _ if t.cavity == 1 => 1.0,
+        _ if t.cavity == 2 => -1.0,
+        _ => {
+            if y > MOUTH_Y {
+                1.0
+            } else {
+                -1.0
+            }
+        }
+    };
+    let corner =
+        |sx: f64| front * gauss(x - sx * MOUTH_HALF_WIDTH, 0.008) * gauss(y - MOUTH_Y, 0.008);
+    let corners = corner(1.0) + corner(-1.0);
+    let eye_lid = |sx: f64| {
+        if t.eye > 0 {
+            return 0.0;
+        }
+        front * gauss(x - sx * EYE_X, 0.011) * gauss(y - (EYE_Y + 0.006), 0.006)
+    };
+    let brow = front * gauss(y - 0.048, 0.01) * (1.0 - smoothstep(0.045, 0.07, ax));
+    let cheek = front * gauss(ax - 0.042, 0.013) * gauss(y + 0.015, 0.012);
+    match e {
+        0 => {
+            let m = (mouth + cavity * 0.8) * if lip_sign > 0.0 { 0.002 } else { -0.006 };
+            [0.0, m, 0.0]
+        }
+        1 => [
+            0.006 * x.signum() * corners,
+            0.005 * corners + 0.002 * cheek,
+            -0.002 * corners,
+        ],
+        2 => [-0.25 * x * mouth, 0.0, 0.007 * mouth],
+        3 => [0.0, -0.0025 * lip_sign * mouth, -0.0015 * mouth],
+        4 => [0.0, -0.005 * corners, 0.0],
+        5 => [0.0, 0.006 * brow, 0.001 * brow],
+        6 => {
+            let inner = brow * (1.0 - smoothstep(0.0, 0.035, ax));
+            [-0.003 * x.signum() * inner, -0.003 * inner, 0.0]
+        }
+        7 => [0.0, -0.007 * eye_lid(1.0), 0.0015 * eye_lid(1.0)],
+        8 => [0.0, -0.007 * eye_lid(-1.0), 0.0015 * eye_lid(-1.0)],
+        9 => [0.0, 0.004 * cheek, 0.002 * cheek],
+        10 => {
+            let n = front * gauss(ax - 0.012, 0.008) * gauss(y - 0.004, 0.009);
+            [0.0, 0.003 * n, 0.0]
+        }
+        11 => {
+            let u = if lip_sign > 0.0 { mouth } else { 0.0 };
+            [0.0, 0.003 * u, 0.001 * u]
+        }
+        _ => {
+            let mut d = [0.0; 3];
+            for (c, dir, s, amp) in bumps {
+                let g = amp * front * gauss(x - c[0], *s) * gauss(y - c[1], *s);
+                for k in 0..3 {
+                    d[k] += g * dir[k];
+                }
+            }
+            d
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    #[test]
+    fn closed_oriented_surface() {
+        let head = generate(0);
+        let m = &head.model;
+        m.validate(std::path::Path::new("synthetic")).unwrap();
+        // Every directed edge appears once and its reverse once: closed and consistently oriented.
+        let mut edges: HashMap<(u32, u32), usize> = HashMap::new();
+        for f in &m.faces {
+            for k in 0..3 {
+                *edges.entry((f[k], f[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        for (&(a, b), &n) in &edges {
+            assert_eq!(n, 1, "edge {a}-{b} used {n} times in one direction");
+            assert_eq!(
+                edges.get(&(b, a)),
+                Some(&1),
+                "edge {a}-{b} has no twin: surface not closed"
+            );
+        }
+        // Outward orientation: positive signed volume.
+        let p = |i: u32| {
+            let i = i as usize * 3;
+            [
+                m.v_template[i] as f64,
+                m.v_template[i + 1] as f64,
+                m.v_template[i + 2] as f64,
+            ]
+        };
+        let vol: f64 = m
+            .faces
+            .iter()
+            .map(|f| {
+                let (a, b, c) = (p(f[0]), p(f[1]), p(f[2]));
+                (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+                    + a[2] * (b[0] * c[1] - b[1] * c[0]))
+                    / 6.0
+            })
+            .sum();
+        assert!(vol > 1e-3 && vol < 5e-3, "head volume {vol} m³");
+    }
+
+    #[test]
+    fn weights_regressor_and_joints_are_plausible() {
+        let m = generate(0).model;
+        for v in 0..m.n_verts {
+            let s: f32 = m.weights[v * 5..v * 5 + 5].iter().sum();
+            assert!(
+                (s - 1.0).abs() < 1e-5 && m.weights[v * 5..v * 5 + 5].iter().all(|&w| w >= 0.0)
+            );
+        }
+        for j in 0..5 {
+            let s: f32 = m.j_regressor[j * m.n_verts..(j + 1) * m.n_verts]
+                .iter()
+                .sum();
+            assert!((s - 1.0).abs() < 1e-4, "regressor row {j} sums to {s}");
+        }
+        let j = m.template_joints();
+        assert!(
+            j[0][1] < j[1][1] && j[1][1] < j[2][1],
+            "global below neck below jaw"
+        );
+        assert!(j[3][0] > 0.02 && j[4][0] < -0.02, "eyes left and right");
+        assert!((j[3][1] - EYE_Y as f32).abs() < 1e-5 && j[2][0].abs() < 1e-5);
+    }
+
+    #[test]
+    fn deterministic() {
+        assert_eq!(generate(3).model, generate(3).model);
+        assert_ne!(generate(3).model.shapedirs, generate(4).model.shapedirs);
+    }
+}

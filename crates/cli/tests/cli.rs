@@ -1,0 +1,160 @@
+//! The `cli` binary end to end: `flame`, `metrics`, and their errors on bad input.
+
+use std::path::Path;
+use std::process::Command;
+
+use flame::npy::NpyArray;
+
+fn cli(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_cli"))
+        .args(args)
+        .output()
+        .expect("run cli")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn flame_decodes_the_shipped_demo_and_writes_objs() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.npy");
+    let mut p = vec![0.0f32; 3 * 103];
+    p[103 + 100] = 0.2;
+    NpyArray::from_f32(vec![3, 103], p).write(&params).unwrap();
+    let out = dir.path().join("v.npy");
+    let objs = dir.path().join("obj");
+    let o = cli(&[
+        "flame",
+        "--params",
+        s(&params),
+        "--out",
+        s(&out),
+        "--obj-dir",
+        s(&objs),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("SYNTHETIC"));
+    let v = NpyArray::read(&out).unwrap();
+    let model = flame::load(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
+    )
+    .unwrap();
+    assert_eq!(v.shape, vec![3, model.n_verts, 3]);
+    let v = v.to_f32().unwrap();
+    let n = model.n_verts * 3;
+    assert!(
+        v[..n]
+            .iter()
+            .zip(&model.v_template)
+            .all(|(a, b)| (a - b).abs() < 1e-6)
+    );
+    assert!(
+        v[n..2 * n]
+            .iter()
+            .zip(&v[..n])
+            .any(|(a, b)| (a - b).abs() > 1e-3),
+        "jaw frame differs"
+    );
+    assert_eq!(std::fs::read_dir(&objs).unwrap().count(), 3);
+}
+
+#[test]
+fn flame_rejects_bad_parameters_with_the_file_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("wrong.npy");
+    NpyArray::from_f32(vec![2, 50], vec![0.0; 100])
+        .write(&params)
+        .unwrap();
+    let out = dir.path().join("v.npy");
+    let o = cli(&["flame", "--params", s(&params), "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("wrong.npy") && err.contains("103"),
+        "{err}"
+    );
+    let missing = dir.path().join("missing.npy");
+    let o = cli(&["flame", "--params", s(&missing), "--out", s(&out)]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("missing.npy"));
+    let mut nan = vec![0.0f32; 103];
+    nan[7] = f32::NAN;
+    NpyArray::from_f32(vec![1, 103], nan)
+        .write(&params)
+        .unwrap();
+    let o = cli(&["flame", "--params", s(&params), "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("non-finite"), "{err}");
+    assert!(!out.exists(), "no output on failure");
+}
+
+#[test]
+fn metrics_prints_json_and_checks_shapes() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = |name: &str, shape: Vec<usize>, f: &dyn Fn(usize) -> f32| {
+        let n = shape.iter().product();
+        let p = dir.path().join(name);
+        NpyArray::from_f32(shape, (0..n).map(f).collect())
+            .write(&p)
+            .unwrap();
+        p
+    };
+    let template = w("t.npy", vec![4, 3], &|_| 0.0);
+    let gt = w("gt.npy", vec![5, 4, 3], &|i| (i % 7) as f32 * 1e-3);
+    let pred = w("pred.npy", vec![3, 5, 4, 3], &|i| (i % 5) as f32 * 1e-3);
+    let lip = dir.path().join("lip.txt");
+    std::fs::write(&lip, "0\n1\n").unwrap();
+    let upper = dir.path().join("upper.txt");
+    std::fs::write(&upper, "2\n3\n").unwrap();
+    let args = |pred: &Path, lip: &Path| {
+        cli(&[
+            "metrics",
+            "--gt",
+            s(&gt),
+            "--pred",
+            s(pred),
+            "--template",
+            s(&template),
+            "--lip",
+            s(lip),
+            "--upper",
+            s(&upper),
+            "--seed",
+            "3",
+        ])
+    };
+    let o = args(&pred, &lip);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in [
+        "mve",
+        "lve",
+        "fdd_sequence",
+        "fdd_pooled",
+        "mee",
+        "ce",
+        "diversity",
+    ] {
+        assert!(j[k].as_f64().unwrap().is_finite(), "{k}");
+    }
+    assert!(j["mve"].as_f64().unwrap() > 0.0);
+    assert_eq!(j["seed"], 3);
+    assert_eq!(j["units"]["lve"], "m^2");
+
+    let single = w("one.npy", vec![5, 4, 3], &|i| (i % 5) as f32 * 1e-3);
+    let o = args(&single, &lip);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(j.get("mee").is_none() && j["mve"].as_f64().is_some());
+
+    let bad = w("bad.npy", vec![3, 6, 4, 3], &|_| 0.0);
+    let o = args(&bad, &lip);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("bad.npy"), "{err}");
+    std::fs::write(&lip, "0\n9\n").unwrap();
+    let o = args(&pred, &lip);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("lip.txt") && err.contains("vertex 9"),
+        "{err}"
+    );
+}
