@@ -1,1 +1,19 @@
-//! The conditional hierarchical VQ-VAE (stage 1 and stage 2). Not built yet: see issues 4 and 8.
+//! The conditional hierarchical VQ-VAE of "Emotion-controllable 3D Talking Face Generation with
+//! Hierarchical Disentanglement-guided VQ-VAE" (Chen, Sun, Zhu), on burn.
+//!
+//! Stage 1 ([`Stage1`]) learns a two-level discrete prior of face motion, conditioned on
+//! identity and text. The crate takes tensors — face parameters `(B, T, 103)`, valid lengths,
+//! identity `(B, n_ids)`, text embedding `(B, text_dim)` — never files.
+
+// Index loops read more clearly than iterator chains in the numeric code here.
+#![allow(clippy::needless_range_loop)]
+
+pub mod blocks;
+pub mod config;
+pub mod quantizer;
+pub mod stage1;
+pub mod train;
+
+pub use config::{Stage1Config, Variant};
+pub use quantizer::{CodeUsage, Quantizer};
+pub use stage1::{Batch, Stage1, Stage1Output};

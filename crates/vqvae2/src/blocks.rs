@@ -1,0 +1,211 @@
+//! Building blocks: masks per time resolution, masked instance norm, down and up blocks,
+//! sinusoidal positions, and the `S ⊙ T ⊙ (…)` fusion.
+
+use burn::module::{Module, Param};
+use burn::nn::conv::{Conv1d, Conv1dConfig, ConvTranspose1d, ConvTranspose1dConfig};
+use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Bool, Device, Tensor, TensorData};
+
+/// Which frames are valid at one time resolution. Sequences are valid from frame 0 to
+/// `len − 1`; the rest is padding.
+#[derive(Debug, Clone)]
+pub struct Mask {
+    /// Valid lengths per batch item.
+    pub lengths: Vec<usize>,
+    /// `(B, 1, T)`: 1 on valid frames.
+    pub valid: Tensor<3>,
+    /// `(B, 1, T)`: 1 on each item's last valid frame.
+    pub last: Tensor<3>,
+    /// `(B, T)`: true on padding (burn's key-padding convention).
+    pub pad: Tensor<2, Bool>,
+    pub t: usize,
+}
+
+impl Mask {
+    pub fn new(lengths: &[usize], t: usize, device: &Device) -> Self {
+        let b = lengths.len();
+        let mut valid = vec![0.0f32; b * t];
+        let mut last = vec![0.0f32; b * t];
+        let mut pad = vec![true; b * t];
+        for (i, &l) in lengths.iter().enumerate() {
+            let l = l.clamp(1, t);
+            for f in 0..l {
+                valid[i * t + f] = 1.0;
+                pad[i * t + f] = false;
+            }
+            last[i * t + l - 1] = 1.0;
+        }
+        Self {
+            lengths: lengths.to_vec(),
+            valid: Tensor::from_data(TensorData::new(valid, [b, 1, t]), device),
+            last: Tensor::from_data(TensorData::new(last, [b, 1, t]), device),
+            pad: Tensor::from_data(TensorData::new(pad, [b, t]), device),
+            t,
+        }
+    }
+
+    /// The mask at half the time resolution (a frame is valid if either of its two is).
+    pub fn halve(&self, device: &Device) -> Self {
+        let lengths: Vec<usize> = self.lengths.iter().map(|&l| l.div_ceil(2)).collect();
+        Self::new(&lengths, self.t / 2, device)
+    }
+
+    pub fn valid_count(&self) -> usize {
+        self.lengths.iter().map(|&l| l.clamp(1, self.t)).sum()
+    }
+
+    /// `(B, C, T)`: padding frames replaced by the item's last valid frame, so that a
+    /// replicate-padded convolution or a pool sees the sequence as if it ended there.
+    pub fn fill_padding(&self, x: Tensor<3>) -> Tensor<3> {
+        let last = (x.clone() * self.last.clone()).sum_dim(2); // (B, C, 1)
+        x * self.valid.clone() + last * (-self.valid.clone() + 1.0)
+    }
+
+    /// Time-major `(B, T, 1)` copy of the valid mask.
+    pub fn valid_time_major(&self) -> Tensor<3> {
+        self.valid.clone().swap_dims(1, 2)
+    }
+}
+
+/// InstanceNorm1d with affine parameters whose statistics come from valid frames only.
+#[derive(Module, Debug)]
+pub struct MaskedInstanceNorm {
+    pub gamma: Param<Tensor<1>>,
+    pub beta: Param<Tensor<1>>,
+    pub eps: f64,
+}
+
+impl MaskedInstanceNorm {
+    pub fn new(channels: usize, device: &Device) -> Self {
+        Self {
+            gamma: Param::from_tensor(Tensor::ones([channels], device)),
+            beta: Param::from_tensor(Tensor::zeros([channels], device)),
+            eps: 1e-5,
+        }
+    }
+
+    /// (B, C, T) → (B, C, T)
+    pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        let [_, c, _] = x.dims();
+        let m = mask.valid.clone();
+        let count = m.clone().sum_dim(2).clamp_min(1.0); // (B, 1, 1)
+        let mean = (x.clone() * m.clone()).sum_dim(2) / count.clone();
+        let centred = x - mean;
+        let var = (centred.clone().square() * m).sum_dim(2) / count;
+        let y = centred / (var + self.eps).sqrt();
+        y * self.gamma.val().reshape([1, c, 1]) + self.beta.val().reshape([1, c, 1])
+    }
+}
+
+fn leaky_relu(x: Tensor<3>) -> Tensor<3> {
+    x.clone().clamp_min(0.0) + x.clamp_max(0.0) * 0.2
+}
+
+/// `Conv1d(k=3, pad=1, replicate) → InstanceNorm1d(affine) → LeakyReLU(0.2) → MaxPool1d(2)`.
+#[derive(Module, Debug)]
+pub struct DownBlock {
+    pub conv: Conv1d,
+    pub norm: MaskedInstanceNorm,
+    pub pool: MaxPool1d,
+}
+
+impl DownBlock {
+    pub fn new(c_in: usize, c_out: usize, device: &Device) -> Self {
+        Self {
+            conv: Conv1dConfig::new(c_in, c_out, 3).init(device),
+            norm: MaskedInstanceNorm::new(c_out, device),
+            pool: MaxPool1dConfig::new(2).with_stride(2).init(),
+        }
+    }
+
+    /// (B, C_in, T) at `mask` → (B, C_out, T/2)
+    pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        let x = self.conv.forward(replicate_pad(mask.fill_padding(x)));
+        let x = leaky_relu(self.norm.forward(x, mask));
+        self.pool.forward(mask.fill_padding(x))
+    }
+}
+
+/// Pads one frame on each side with copies of the edge frames (PyTorch's `padding_mode="replicate"`).
+pub fn replicate_pad(x: Tensor<3>) -> Tensor<3> {
+    let [b, c, t] = x.dims();
+    let first = x.clone().slice([0..b, 0..c, 0..1]);
+    let last = x.clone().slice([0..b, 0..c, t - 1..t]);
+    Tensor::cat(vec![first, x, last], 2)
+}
+
+/// `ConvTranspose1d(k=3, stride=2, pad=1, output_padding=1) → InstanceNorm1d(affine) → LeakyReLU(0.2)`: exact ×2.
+#[derive(Module, Debug)]
+pub struct UpBlock {
+    pub conv: ConvTranspose1d,
+    pub norm: MaskedInstanceNorm,
+}
+
+impl UpBlock {
+    pub fn new(c_in: usize, c_out: usize, device: &Device) -> Self {
+        Self {
+            conv: ConvTranspose1dConfig::new([c_in, c_out], 3)
+                .with_stride(2)
+                .with_padding(1)
+                .with_padding_out(1)
+                .init(device),
+            norm: MaskedInstanceNorm::new(c_out, device),
+        }
+    }
+
+    /// (B, C_in, T) at `mask_in` → (B, C_out, 2T) at `mask_out`. Padding is zeroed first, so
+    /// valid frames see the sequence end exactly as an unpadded transposed convolution does.
+    pub fn forward(&self, x: Tensor<3>, mask_in: &Mask, mask_out: &Mask) -> Tensor<3> {
+        let x = self.conv.forward(x * mask_in.valid.clone());
+        leaky_relu(self.norm.forward(x, mask_out))
+    }
+}
+
+/// Sinusoidal positions `(T, d)`: `pe[t, 2i] = sin(t / 10000^(2i/d))`, `pe[t, 2i+1] = cos(…)`.
+pub fn sinusoids(t: usize, d: usize, device: &Device) -> Tensor<2> {
+    let mut pe = vec![0.0f32; t * d];
+    for p in 0..t {
+        for i in 0..d / 2 {
+            let angle = p as f64 / 10000f64.powf(2.0 * i as f64 / d as f64);
+            pe[p * d + 2 * i] = angle.sin() as f32;
+            pe[p * d + 2 * i + 1] = angle.cos() as f32;
+        }
+    }
+    Tensor::from_data(TensorData::new(pe, [t, d]), device)
+}
+
+/// `S ⊙ T ⊙ x` with `S = Linear(n_ids → d)(s)` and `T = Linear(text_dim → d)(t)`, broadcast
+/// over time. Without a condition (Table 2's "without s, t") it is the identity.
+#[derive(Module, Debug)]
+pub struct Fusion {
+    pub identity: Option<Linear>,
+    pub text: Option<Linear>,
+}
+
+impl Fusion {
+    pub fn new(
+        n_ids: usize,
+        text_dim: usize,
+        d: usize,
+        conditioned: bool,
+        device: &Device,
+    ) -> Self {
+        Self {
+            identity: conditioned.then(|| LinearConfig::new(n_ids, d).init(device)),
+            text: conditioned.then(|| LinearConfig::new(text_dim, d).init(device)),
+        }
+    }
+
+    /// (B, T, d), (B, n_ids), (B, text_dim) → (B, T, d)
+    pub fn forward(&self, x: Tensor<3>, identity: &Tensor<2>, text: &Tensor<2>) -> Tensor<3> {
+        match (&self.identity, &self.text) {
+            (Some(s), Some(t)) => {
+                let s = s.forward(identity.clone()).unsqueeze_dim::<3>(1);
+                let t = t.forward(text.clone()).unsqueeze_dim::<3>(1);
+                x * s * t
+            }
+            _ => x,
+        }
+    }
+}

@@ -1,0 +1,478 @@
+//! Stage-1 training: Adam with the Noam schedule, the masked loss, a run directory with a CSV
+//! log, atomic checkpoints every epoch (`last` and `best` on validation loss), and exact resume.
+//!
+//! Determinism: the epoch's data order comes from `(seed, epoch)`, each step's crops and
+//! dropout from `(seed, step)`, so a resumed run replays exactly what an uninterrupted one does.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use burn::tensor::{Bytes, Device, Int, Tensor};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::Stage1Config;
+use crate::quantizer::{CodeUsage, usage};
+use crate::stage1::{Batch, Stage1};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{path}: {reason}")]
+    Io { path: PathBuf, reason: String },
+    #[error("{path}: cannot resume: {reason}")]
+    Resume { path: PathBuf, reason: String },
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("training diverged at step {step}: loss is {loss}")]
+    Diverged { step: u64, loss: f32 },
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// Optimisation settings (SPEC.md §3: Adam, Noam with init 1, warmup 5000, batch 64, 800 epochs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    /// Noam `init` factor.
+    pub lr_init: f64,
+    pub warmup: u64,
+    /// Clip the gradient norm to this, if set.
+    pub grad_clip: Option<f64>,
+    pub seed: u64,
+    /// Write a step row to the CSV every this many steps.
+    pub log_every: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 800,
+            batch_size: 64,
+            lr_init: 1.0,
+            warmup: 5000,
+            grad_clip: None,
+            seed: 42,
+            log_every: 10,
+        }
+    }
+}
+
+/// `lr = init · d^−0.5 · min(step^−0.5, step · warmup^−1.5)`, steps counted from 1.
+pub fn noam(step: u64, d_model: usize, init: f64, warmup: u64) -> f64 {
+    let s = step.max(1) as f64;
+    init * (d_model as f64).powf(-0.5) * s.powf(-0.5).min(s * (warmup as f64).powf(-1.5))
+}
+
+/// Where the training data comes from. Implemented by the CLI over a corpus.
+pub trait Stage1Data {
+    fn train_len(&self) -> usize;
+    /// A batch of the given training items; random crops are drawn from `rng`.
+    fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch;
+    /// Validation batches (whole clips).
+    fn val_batches(&self, device: &Device) -> Vec<Batch>;
+}
+
+/// What a run directory's `state.json` records after each completed epoch.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct RunState {
+    /// Completed epochs.
+    pub epoch: usize,
+    /// Optimiser steps taken.
+    pub step: u64,
+    pub best_val: Option<f64>,
+    pub best_epoch: Option<usize>,
+    pub last_val: Option<f64>,
+}
+
+/// Options that are not part of the model's recipe.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop (as if killed) after this many steps in total, without a checkpoint. For tests of
+    /// resume after an interruption.
+    pub stop_after_steps: Option<u64>,
+    pub quiet: bool,
+}
+
+/// File layout of a run directory.
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+    pub fn log(&self) -> PathBuf {
+        self.root.join("log.csv")
+    }
+    pub fn state(&self) -> PathBuf {
+        self.root.join("state.json")
+    }
+    pub fn last_model(&self) -> PathBuf {
+        self.root.join("last.bpk")
+    }
+    pub fn last_optim(&self) -> PathBuf {
+        self.root.join("last.optim")
+    }
+    pub fn best_model(&self) -> PathBuf {
+        self.root.join("best.bpk")
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| io(&tmp, e))?;
+        f.sync_all().map_err(|e| io(&tmp, e))?;
+    }
+    fs::rename(&tmp, path).map_err(|e| io(path, e))
+}
+
+/// Serialises a model's weights (burnpack, parameter ids kept so optimiser state matches).
+pub fn model_bytes(model: &Stage1) -> Result<Vec<u8>, String> {
+    let mut store = BurnpackStore::from_bytes(None);
+    model.save_into(&mut store).map_err(|e| e.to_string())?;
+    store
+        .get_bytes()
+        .map(|b| b.to_vec())
+        .map_err(|e| e.to_string())
+}
+
+/// Loads weights saved by [`model_bytes`] into `model` (built from the same config).
+pub fn load_model_bytes(model: &mut Stage1, bytes: Vec<u8>) -> Result<(), String> {
+    let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes)));
+    model
+        .load_from(&mut store)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+}
+
+/// Loads a checkpoint file into a model built from `config` on `device`.
+pub fn load_checkpoint(
+    path: &Path,
+    config: &Stage1Config,
+    device: &Device,
+) -> Result<Stage1, TrainError> {
+    let bytes = fs::read(path).map_err(|e| io(path, e))?;
+    let mut model = config.init(device);
+    load_model_bytes(&mut model, bytes)
+        .map_err(|e| io(path, format!("not a checkpoint of this model: {e}")))?;
+    Ok(model)
+}
+
+const CSV_HEADER: &str = "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,top_dead,bottom_perplexity,bottom_dead,val_total";
+
+/// Scalars of one step.
+#[derive(Debug, Clone, Copy, Default)]
+struct StepLoss {
+    total: f64,
+    top: f64,
+    bottom: f64,
+    expression: f64,
+    jaw: f64,
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_scalar::<f32>() as f64
+}
+
+fn valid_codes(codes: Tensor<2, Int>, lengths: &[usize], t_level: usize) -> Vec<usize> {
+    let [_, t] = codes.dims();
+    let v: Vec<i64> = codes
+        .into_data()
+        .convert::<i64>()
+        .try_into_vec::<i64>()
+        .unwrap_or_default();
+    let mut out = Vec::new();
+    for (b, &l) in lengths.iter().enumerate() {
+        let n = l.div_ceil(t_level).min(t);
+        out.extend(v[b * t..b * t + n].iter().map(|&x| x as usize));
+    }
+    out
+}
+
+/// Mean validation loss of `model` (evaluation mode: no dropout).
+pub fn validate(model: &Stage1, data: &dyn Stage1Data, device: &Device) -> Option<f64> {
+    let batches = data.val_batches(device);
+    if batches.is_empty() {
+        return None;
+    }
+    let mut total = 0.0;
+    let mut weight = 0.0;
+    for b in &batches {
+        let n: usize = b.lengths.iter().sum();
+        total += scalar(model.forward(b).loss.total) * n as f64;
+        weight += n as f64;
+    }
+    Some(total / weight.max(1.0))
+}
+
+/// Trains (or resumes) stage 1 in `run`. `device` is the plain device; training runs on its
+/// autodiff decorator. Returns the final state.
+pub fn train(
+    run: &RunDir,
+    model_config: &Stage1Config,
+    train_config: &TrainConfig,
+    data: &dyn Stage1Data,
+    device: &Device,
+    resume: bool,
+    opts: &RunOptions,
+) -> Result<RunState, TrainError> {
+    model_config.validate().map_err(TrainError::Config)?;
+    if train_config.batch_size == 0 {
+        return Err(TrainError::Config("batch_size must be at least 1".into()));
+    }
+    if data.train_len() == 0 {
+        return Err(TrainError::Config("no training clips".into()));
+    }
+    fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
+    let ad = device.clone().autodiff();
+    // Seeded initialisation: the same config and seed give the same starting weights.
+    ad.seed(train_config.seed);
+    let mut model = model_config.init(&ad);
+    let mut optim = adam(train_config);
+    let mut state = RunState {
+        epoch: 0,
+        step: 0,
+        best_val: None,
+        best_epoch: None,
+        last_val: None,
+    };
+
+    if resume && run.state().exists() {
+        let bad = |reason: String| TrainError::Resume {
+            path: run.root.clone(),
+            reason,
+        };
+        let saved: serde_json::Value =
+            serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
+                .map_err(|e| bad(format!("config.json: {e}")))?;
+        let saved_model: Stage1Config = serde_json::from_value(saved["model"].clone())
+            .map_err(|e| bad(format!("config.json model: {e}")))?;
+        if &saved_model != model_config {
+            return Err(bad(
+                "the model configuration differs from the run's config.json".into(),
+            ));
+        }
+        state = serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
+            .map_err(|e| bad(format!("state.json: {e}")))?;
+        let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
+        load_model_bytes(&mut model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
+        let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
+        optim = optim
+            .from_bytes(Bytes::from_bytes_vec(ob))
+            .map_err(|e| bad(format!("last.optim: {e:?}")))?;
+        truncate_log(&run.log(), state.step)?;
+    } else {
+        let cfg = serde_json::json!({"model": model_config, "train": train_config});
+        write_atomic(
+            &run.config(),
+            serde_json::to_string_pretty(&cfg).expect("json").as_bytes(),
+        )?;
+        write_atomic(&run.log(), format!("{CSV_HEADER}\n").as_bytes())?;
+    }
+
+    let n = data.train_len();
+    let steps_per_epoch = n.div_ceil(train_config.batch_size);
+    let mut log = fs::OpenOptions::new()
+        .append(true)
+        .open(run.log())
+        .map_err(|e| io(&run.log(), e))?;
+    let has_top = model.has_top();
+
+    while state.epoch < train_config.epochs {
+        let epoch = state.epoch;
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed);
+        rng.set_stream(epoch as u64);
+        order.shuffle(&mut rng);
+        let bar = if opts.quiet {
+            ProgressBar::hidden()
+        } else {
+            let b = ProgressBar::new(steps_per_epoch as u64);
+            b.set_style(
+                ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} {msg}")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            b.set_prefix(format!("{}/{}", epoch + 1, train_config.epochs));
+            b
+        };
+        let started = Instant::now();
+        let mut sum = StepLoss::default();
+        let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
+        for chunk in order.chunks(train_config.batch_size) {
+            if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
+                bar.abandon();
+                return Ok(state);
+            }
+            let step = state.step + 1;
+            let mut crop_rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0x5eed_5eed);
+            crop_rng.set_stream(step);
+            ad.seed(train_config.seed.wrapping_mul(1_000_003).wrapping_add(step));
+            let batch = data.train_batch(chunk, &mut crop_rng, &ad);
+            let out = model.forward(&batch);
+            let lr = noam(
+                step,
+                model_config.d_model,
+                train_config.lr_init,
+                train_config.warmup,
+            );
+            let l = StepLoss {
+                total: scalar(out.loss.total.clone()),
+                top: scalar(out.loss.top.clone()),
+                bottom: scalar(out.loss.bottom.clone()),
+                expression: scalar(out.loss.expression.clone()),
+                jaw: scalar(out.loss.jaw.clone()),
+            };
+            if !l.total.is_finite() {
+                return Err(TrainError::Diverged {
+                    step,
+                    loss: l.total as f32,
+                });
+            }
+            if let Some(c) = out.top_codes.clone() {
+                top_codes.extend(valid_codes(c, &batch.lengths, 16));
+            }
+            bottom_codes.extend(valid_codes(out.bottom_codes.clone(), &batch.lengths, 8));
+            let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
+            model = optim.step(lr, model, grads);
+            state.step = step;
+            sum.total += l.total;
+            sum.top += l.top;
+            sum.bottom += l.bottom;
+            sum.expression += l.expression;
+            sum.jaw += l.jaw;
+            if step.is_multiple_of(train_config.log_every.max(1)) {
+                writeln!(
+                    log,
+                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},,,,,",
+                    l.total, l.top, l.bottom, l.expression, l.jaw
+                )
+                .map_err(|e| io(&run.log(), e))?;
+            }
+            let rate = bar.position() as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!("loss {:.4e} · {rate:.2} steps/s", l.total));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+
+        let steps = steps_per_epoch as f64;
+        let val = validate(&model.valid(), data, device);
+        state.epoch = epoch + 1;
+        state.last_val = val;
+        let tu = has_top.then(|| usage(&top_codes, model_config.top_codes));
+        let bu = usage(&bottom_codes, model_config.bottom_codes);
+        let fmt_u = |u: Option<CodeUsage>| {
+            u.map(|u| format!("{:.4},{:.4}", u.perplexity, u.dead_share))
+                .unwrap_or_else(|| ",".into())
+        };
+        writeln!(
+            log,
+            "epoch,{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{},{}",
+            epoch,
+            state.step,
+            noam(
+                state.step,
+                model_config.d_model,
+                train_config.lr_init,
+                train_config.warmup
+            ),
+            sum.total / steps,
+            sum.top / steps,
+            sum.bottom / steps,
+            sum.expression / steps,
+            sum.jaw / steps,
+            fmt_u(tu),
+            fmt_u(Some(bu)),
+            val.map(|v| format!("{v:.6e}")).unwrap_or_default()
+        )
+        .map_err(|e| io(&run.log(), e))?;
+        log.flush().map_err(|e| io(&run.log(), e))?;
+
+        // Checkpoint: weights and optimiser first, then state.json, the commit point.
+        let mb = model_bytes(&model).map_err(|e| io(&run.last_model(), e))?;
+        if let Some(v) = val
+            && state.best_val.is_none_or(|b| v < b)
+        {
+            write_atomic(&run.best_model(), &mb)?;
+            state.best_val = Some(v);
+            state.best_epoch = Some(state.epoch);
+        }
+        write_atomic(&run.last_model(), &mb)?;
+        let ob = optim
+            .into_bytes()
+            .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
+        write_atomic(&run.last_optim(), &ob)?;
+        write_atomic(
+            &run.state(),
+            serde_json::to_string_pretty(&state)
+                .expect("json")
+                .as_bytes(),
+        )?;
+        if !opts.quiet {
+            eprintln!(
+                "epoch {}/{}: train loss {:.4e}, val loss {}, bottom perplexity {:.1}",
+                state.epoch,
+                train_config.epochs,
+                sum.total / steps,
+                val.map(|v| format!("{v:.4e}"))
+                    .unwrap_or_else(|| "n/a".into()),
+                bu.perplexity
+            );
+        }
+    }
+    Ok(state)
+}
+
+fn adam(c: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8)
+        .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
+        .init()
+}
+
+/// Drops CSV rows written after `step` (the part of an epoch an interruption lost).
+fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
+    let text = fs::read_to_string(path).map_err(|e| io(path, e))?;
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let keep = i == 0
+            || line
+                .split(',')
+                .nth(2)
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= step);
+        if keep {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    write_atomic(path, out.as_bytes())
+}

@@ -1,0 +1,379 @@
+//! Stage 1 end to end on the tiny config: shapes, masking, gradients, variants, checkpoints
+//! and exact resume.
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use vqvae2::stage1::Batch;
+use vqvae2::train::{self, RunDir, RunOptions, Stage1Data, TrainConfig};
+use vqvae2::{Stage1Config, Variant};
+
+/// burn's random numbers come from one process-wide generator (model initialisation, dropout):
+/// the tests here run one at a time so seeded runs stay reproducible.
+static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+/// Smooth deterministic face-like sequences.
+fn face(b: usize, t: usize, seed: f32) -> Vec<f32> {
+    let mut v = vec![0.0f32; b * t * 103];
+    for i in 0..b {
+        for f in 0..t {
+            for c in 0..103 {
+                let x = f as f32 / 10.0 + c as f32 * 0.37 + i as f32 * 1.3 + seed;
+                v[(i * t + f) * 103 + c] = 0.5 * x.sin() + 0.2 * (2.3 * x).cos();
+            }
+        }
+    }
+    v
+}
+
+fn batch(c: &Stage1Config, b: usize, t: usize, lengths: Vec<usize>, device: &Device) -> Batch {
+    let mut ids = vec![0.0f32; b * c.n_ids];
+    for i in 0..b {
+        ids[i * c.n_ids + i % c.n_ids] = 1.0;
+    }
+    let text: Vec<f32> = (0..b * c.text_dim)
+        .map(|i| ((i * 7 % 11) as f32 / 11.0) - 0.3)
+        .collect();
+    Batch {
+        face: Tensor::from_data(TensorData::new(face(b, t, 0.0), [b, t, 103]), device),
+        lengths,
+        identity: Tensor::from_data(TensorData::new(ids, [b, c.n_ids]), device),
+        text: Tensor::from_data(TensorData::new(text, [b, c.text_dim]), device),
+    }
+}
+
+#[test]
+fn shapes_for_any_length_and_every_variant() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    for variant in Variant::ALL {
+        let c = Stage1Config::tiny().with_variant(variant);
+        let m = c.init(&device);
+        for t in [32, 37, 5] {
+            let out = m.forward(&batch(
+                &c,
+                2,
+                t,
+                vec![t, t.saturating_sub(3).max(1)],
+                &device,
+            ));
+            assert_eq!(out.recon.dims(), [2, t, 103], "{variant:?} T={t}");
+            let tp = t.div_ceil(16) * 16;
+            assert_eq!(out.z_bottom.dims(), [2, tp / 8, 16]);
+            assert_eq!(
+                out.z_top.as_ref().map(|z| z.dims()),
+                variant.uses_top().then_some([2, tp / 16, 16])
+            );
+            assert!(host(out.loss.total)[0].is_finite());
+        }
+    }
+}
+
+#[test]
+fn valid_frames_do_not_depend_on_padding() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    let c = Stage1Config::tiny();
+    let m = c.init(&device);
+    // Item 0 has 21 valid frames of 40; its padding holds zeros in one batch, noise in the other.
+    let mut b1 = batch(&c, 2, 40, vec![21, 40], &device);
+    let mut f2 = host(b1.face.clone());
+    for f in 21..40 {
+        for k in 0..103 {
+            f2[f * 103 + k] = ((f * 31 + k * 17) % 13) as f32 - 6.0;
+        }
+    }
+    let mut f1 = host(b1.face.clone());
+    for x in &mut f1[21 * 103..40 * 103] {
+        *x = 0.0;
+    }
+    b1.face = Tensor::from_data(TensorData::new(f1, [2, 40, 103]), &device);
+    let mut b2 = b1.clone();
+    b2.face = Tensor::from_data(TensorData::new(f2, [2, 40, 103]), &device);
+    let (o1, o2) = (m.forward(&b1), m.forward(&b2));
+    let (r1, r2) = (host(o1.recon), host(o2.recon));
+    let worst = (0..21 * 103)
+        .map(|i| (r1[i] - r2[i]).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-5,
+        "valid frames moved by {worst} when only padding changed"
+    );
+    assert_eq!(
+        host(o1.loss.total),
+        host(o2.loss.total),
+        "the loss ignores padding"
+    );
+    // And an unpadded clip of 32 frames equals the same clip padded to 48 beside a longer one.
+    let alone = m.forward(&batch(&c, 1, 32, vec![32], &device));
+    let mut two = batch(&c, 2, 48, vec![32, 48], &device);
+    let mut f = host(two.face.clone());
+    f[..32 * 103].copy_from_slice(&face(1, 32, 0.0));
+    two.face = Tensor::from_data(TensorData::new(f, [2, 48, 103]), &device);
+    let ra = host(alone.recon);
+    let rb = host(m.forward(&two).recon);
+    let worst = (0..32 * 103)
+        .map(|i| (ra[i] - rb[i]).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "padded and unpadded runs differ by {worst}");
+}
+
+#[test]
+fn straight_through_gradients_reach_the_encoder_and_not_the_codebook() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex().autodiff();
+    let c = Stage1Config::tiny();
+    let m = c.init(&device);
+    let out = m.forward(&batch(&c, 2, 32, vec![32, 30], &device));
+    // Reconstruction terms only: the codebook gets nothing, the encoder gets gradients
+    // through the straight-through estimator.
+    let grads = (out.loss.expression.clone() + out.loss.jaw.clone()).backward();
+    let enc = m.down_bottom[0]
+        .conv
+        .weight
+        .grad(&grads)
+        .expect("encoder gradient");
+    assert!(host(enc.abs().sum())[0] > 0.0);
+    let cb = m.quantizer_bottom.codebook.grad(&grads);
+    assert!(
+        cb.is_none_or(|g| host(g.abs().sum())[0] == 0.0),
+        "codebook moved by the reconstruction loss"
+    );
+    // The quantizer loss moves the codebook.
+    let out = m.forward(&batch(&c, 2, 32, vec![32, 30], &device));
+    let grads = out.loss.bottom.backward();
+    let cb = m
+        .quantizer_bottom
+        .codebook
+        .grad(&grads)
+        .expect("codebook gradient");
+    assert!(host(cb.abs().sum())[0] > 0.0);
+}
+
+#[test]
+fn save_load_gives_identical_outputs() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    let c = Stage1Config::tiny();
+    let m = c.init(&device);
+    let bytes = train::model_bytes(&m).unwrap();
+    let mut other = c.init(&device);
+    let b = batch(&c, 1, 20, vec![20], &device);
+    assert_ne!(host(other.forward(&b).recon), host(m.forward(&b).recon));
+    train::load_model_bytes(&mut other, bytes).unwrap();
+    assert_eq!(host(other.forward(&b).recon), host(m.forward(&b).recon));
+}
+
+/// A few fixed clips of varying length, randomly cropped to 32 frames.
+struct Toy {
+    c: Stage1Config,
+    clips: Vec<Vec<f32>>,
+}
+
+impl Toy {
+    fn new(c: &Stage1Config, n: usize) -> Self {
+        Self {
+            c: c.clone(),
+            clips: (0..n).map(|i| face(1, 40 + 3 * i, i as f32)).collect(),
+        }
+    }
+}
+
+impl Stage1Data for Toy {
+    fn train_len(&self) -> usize {
+        self.clips.len()
+    }
+    fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch {
+        let t = 32;
+        let mut faces = Vec::new();
+        for &i in items {
+            let clip = &self.clips[i];
+            let frames = clip.len() / 103;
+            let start = rng.gen_range(0..=frames - t);
+            faces.extend_from_slice(&clip[start * 103..(start + t) * 103]);
+        }
+        let mut b = batch(&self.c, items.len(), t, vec![t; items.len()], device);
+        b.face = Tensor::from_data(TensorData::new(faces, [items.len(), t, 103]), device);
+        b
+    }
+    fn val_batches(&self, device: &Device) -> Vec<Batch> {
+        vec![batch(&self.c, 1, 30, vec![30], device)]
+    }
+}
+
+fn quick_train() -> TrainConfig {
+    TrainConfig {
+        epochs: 3,
+        batch_size: 2,
+        lr_init: 2.0,
+        warmup: 20,
+        log_every: 1,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn tiny_model_overfits_one_batch() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    let c = Stage1Config {
+        dropout: 0.0,
+        ..Stage1Config::tiny()
+    };
+    let data = Toy::new(&c, 1);
+    let dir = tempfile::tempdir().unwrap();
+    let tc = TrainConfig {
+        epochs: 150,
+        batch_size: 1,
+        lr_init: 3.0,
+        warmup: 30,
+        log_every: 1,
+        ..TrainConfig::default()
+    };
+    train::train(
+        &RunDir::new(dir.path()),
+        &c,
+        &tc,
+        &data,
+        &device,
+        false,
+        &RunOptions {
+            quiet: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let log = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
+    let losses: Vec<f64> = log
+        .lines()
+        .filter(|l| l.starts_with("step,"))
+        .map(|l| l.split(',').nth(4).unwrap().parse().unwrap())
+        .collect();
+    let first = losses[0];
+    let last = losses[losses.len() - 5..].iter().sum::<f64>() / 5.0;
+    assert!(last < first / 10.0, "loss fell from {first} only to {last}");
+}
+
+#[test]
+fn every_variant_trains_a_step_and_decodes() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    for v in Variant::ALL {
+        let c = Stage1Config::tiny().with_variant(v);
+        let data = Toy::new(&c, 2);
+        let dir = tempfile::tempdir().unwrap();
+        let tc = TrainConfig {
+            epochs: 1,
+            ..quick_train()
+        };
+        let s = train::train(
+            &RunDir::new(dir.path()),
+            &c,
+            &tc,
+            &data,
+            &device,
+            false,
+            &RunOptions {
+                quiet: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!((s.epoch, s.step), (1, 1));
+        let m = train::load_checkpoint(&dir.path().join("last.bpk"), &c, &device).unwrap();
+        let out = m.forward(&data.val_batches(&device)[0]);
+        assert_eq!(out.recon.dims(), [1, 30, 103]);
+    }
+}
+
+fn params(path: &std::path::Path, c: &Stage1Config) -> Vec<f32> {
+    let m = train::load_checkpoint(path, c, &Device::flex()).unwrap();
+    let b = batch(c, 1, 24, vec![24], &Device::flex());
+    let mut v = host(m.forward(&b).recon);
+    v.extend(host(m.quantizer_bottom.codebook.val()));
+    v.push(m.num_params() as f32);
+    v
+}
+
+#[test]
+fn resume_after_interruption_matches_an_uninterrupted_run() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    let c = Stage1Config::tiny();
+    let data = Toy::new(&c, 5); // 3 steps per epoch
+    let tc = quick_train();
+    let quiet = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let a = tempfile::tempdir().unwrap();
+    let sa = train::train(
+        &RunDir::new(a.path()),
+        &c,
+        &tc,
+        &data,
+        &device,
+        false,
+        &quiet,
+    )
+    .unwrap();
+    assert_eq!((sa.epoch, sa.step), (3, 9));
+
+    // Killed in the middle of epoch 2 (after 5 steps): epoch 1's checkpoint survives.
+    let b = tempfile::tempdir().unwrap();
+    let run = RunDir::new(b.path());
+    let stop = RunOptions {
+        stop_after_steps: Some(5),
+        quiet: true,
+    };
+    let s = train::train(&run, &c, &tc, &data, &device, false, &stop).unwrap();
+    assert_eq!(s.step, 5);
+    let saved: train::RunState =
+        serde_json::from_slice(&std::fs::read(run.state()).unwrap()).unwrap();
+    assert_eq!(
+        (saved.epoch, saved.step),
+        (1, 3),
+        "only completed epochs are checkpointed"
+    );
+    let sb = train::train(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
+    assert_eq!(sb, sa, "same final state");
+    assert_eq!(
+        params(&run.last_model(), &c),
+        params(&RunDir::new(a.path()).last_model(), &c)
+    );
+    // The log has no rows from the lost part of the epoch twice.
+    let log = std::fs::read_to_string(run.log()).unwrap();
+    let steps: Vec<u64> = log
+        .lines()
+        .filter(|l| l.starts_with("step,"))
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(steps, (1..=9).collect::<Vec<_>>());
+    // A different model config refuses to resume.
+    let other = Stage1Config {
+        d_ff: 64,
+        ..c.clone()
+    };
+    let e = train::train(&run, &other, &tc, &data, &device, true, &quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("configuration differs"), "{e}");
+}
+
+#[test]
+fn noam_schedule_values() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    // Peak at the warmup step: init · d^-0.5 · warmup^-0.5.
+    let peak = train::noam(5000, 256, 1.0, 5000);
+    assert!((peak - 1.0 / 16.0 / 5000f64.sqrt()).abs() < 1e-12);
+    assert!(train::noam(100, 256, 1.0, 5000) < peak && train::noam(20000, 256, 1.0, 5000) < peak);
+    assert!((train::noam(1, 256, 1.0, 5000) - 1.0 / 16.0 * 5000f64.powf(-1.5)).abs() < 1e-15);
+}
