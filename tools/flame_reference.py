@@ -161,6 +161,14 @@ def main():
     with open(os.path.join(OUT, "tiny_flame.pkl"), "wb") as fh:
         fh.write(official_pickle(model))
 
+    # FLAME_masks.pkl's structure: a dict of region name → index array (Python 2 pickle).
+    masks = {b"lips": np.array([1, 5, 7, 30], dtype=np.int64), b"forehead": np.arange(10, 16, dtype=np.int64),
+             b"eye_region": np.array([2, 3], dtype=np.int32)}
+    buf = io.BytesIO()
+    Py2Pickler(buf, protocol=2).dump(masks)
+    with open(os.path.join(OUT, "tiny_masks.pkl"), "wb") as fh:
+        fh.write(buf.getvalue().replace(b"numpy._core.multiarray", b"numpy.core.multiarray"))
+
     # Cases: zero, shape only, shape+expression+jaw, and every joint posed.
     m32 = {k: (v.astype(np.float32).astype(np.float64) if v.dtype == np.float64 else v)
            for k, v in model.items()}

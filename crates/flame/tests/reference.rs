@@ -220,3 +220,20 @@ fn npz_save_roundtrip() {
     again.source = model.source.clone();
     assert_eq!(again, model);
 }
+
+#[test]
+fn flame_masks_pickle_loads_and_is_checked() {
+    let r = flame::Regions::from_masks_pkl(&fixture("tiny_masks.pkl"), 40).unwrap();
+    assert_eq!(r.get("lips").unwrap(), &[1, 5, 7, 30]);
+    assert_eq!(r.get("forehead").unwrap(), &[10, 11, 12, 13, 14, 15]);
+    assert_eq!(r.get("eye_region").unwrap(), &[2, 3]);
+    let e = r.require("upper_face").unwrap_err().to_string();
+    assert!(e.contains("upper_face") && e.contains("lips"), "{e}");
+    let e = flame::Regions::from_masks_pkl(&fixture("tiny_masks.pkl"), 20)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("tiny_masks.pkl") && e.contains("vertex 30"),
+        "{e}"
+    );
+}

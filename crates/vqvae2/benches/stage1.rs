@@ -1,0 +1,48 @@
+//! Stage 1 at the paper's size on flex (CPU): forward (B = 1, T = 256) and one training step
+//! (B = 16, T = 256: forward, backward, Adam). The bar to beat, PyTorch on the same 2-core CPU:
+//! 76 ms and 6.6 s.
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Tensor};
+use criterion::{Criterion, criterion_group, criterion_main};
+use vqvae2::Stage1Config;
+use vqvae2::stage1::Batch;
+
+fn batch(c: &Stage1Config, b: usize, t: usize, device: &Device) -> Batch {
+    Batch {
+        face: Tensor::random([b, t, 103], Distribution::Normal(0.0, 0.5), device),
+        lengths: vec![t; b],
+        identity: Tensor::random([b, c.n_ids], Distribution::Uniform(0.0, 1.0), device),
+        text: Tensor::random([b, c.text_dim], Distribution::Normal(0.0, 0.3), device),
+    }
+}
+
+fn bench(cr: &mut Criterion) {
+    let c = Stage1Config::paper();
+    let mut g = cr.benchmark_group("stage1_paper");
+    g.sample_size(10);
+    let device = Device::flex();
+    let m = c.init(&device);
+    let b1 = batch(&c, 1, 256, &device);
+    g.bench_function("forward_b1_t256", |b| {
+        b.iter(|| m.forward(&b1).recon.into_data())
+    });
+    let ad = device.clone().autodiff();
+    let mut model = c.init(&ad);
+    let mut optim = AdamConfig::new().init();
+    let b16 = batch(&c, 16, 256, &ad);
+    g.measurement_time(std::time::Duration::from_secs(60));
+    g.bench_function("train_step_b16_t256", |b| {
+        b.iter(|| {
+            let out = model.forward(&b16);
+            let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
+            model = optim.step(1e-4, model.clone(), grads);
+        })
+    });
+    let _ = model.valid();
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
