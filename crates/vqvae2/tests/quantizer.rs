@@ -22,12 +22,12 @@ fn sampling_is_seeded_and_follows_the_softmax_of_plain_distances() {
     // p ∝ exp(−d / τ) with d = 0, 1, 3 (not squared: 0, 1, 9).
     let w: Vec<f64> = [0.0f64, 1.0, 3.0].iter().map(|d| (-d).exp()).collect();
     let s: f64 = w.iter().sum();
-    for k in 0..3 {
+    for (k, wk) in w.iter().enumerate() {
         let freq = a.iter().filter(|&&i| i == k).count() as f64 / a.len() as f64;
         assert!(
-            (freq - w[k] / s).abs() < 0.03,
+            (freq - wk / s).abs() < 0.03,
             "code {k}: {freq} vs {}",
-            w[k] / s
+            wk / s
         );
     }
     // A tiny temperature gives the nearest code.
