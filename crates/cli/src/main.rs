@@ -2,6 +2,7 @@
 
 mod flame_cmd;
 mod metrics_cmd;
+mod render_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -24,6 +25,8 @@ enum Command {
     SyntheticHead(flame_cmd::SyntheticArgs),
     /// MVE, LVE, FDD, MEE, CE and Diversity of predicted vertices against ground truth.
     Metrics(metrics_cmd::MetricsArgs),
+    /// Render vertex sequences to MP4 (with audio), PNG frames, heatmaps or a .glb.
+    Render(render_cmd::RenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,5 +34,6 @@ fn main() -> anyhow::Result<()> {
         Command::Flame(a) => flame_cmd::run(a),
         Command::SyntheticHead(a) => flame_cmd::synthetic(a),
         Command::Metrics(a) => metrics_cmd::run(a),
+        Command::Render(a) => render_cmd::run(a),
     }
 }

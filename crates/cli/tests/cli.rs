@@ -158,3 +158,83 @@ fn metrics_prints_json_and_checks_shapes() {
         "{err}"
     );
 }
+
+#[test]
+fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.npy");
+    let mut p = vec![0.0f32; 4 * 103];
+    for f in 0..4 {
+        p[f * 103 + 100] = 0.05 * f as f32;
+    }
+    NpyArray::from_f32(vec![4, 103], p).write(&params).unwrap();
+    let verts = dir.path().join("v.npy");
+    assert!(
+        cli(&["flame", "--params", s(&params), "--out", s(&verts)])
+            .status
+            .success()
+    );
+    let frames = dir.path().join("frames");
+    let glb = dir.path().join("v.glb");
+    let o = cli(&[
+        "render",
+        "--verts",
+        s(&verts),
+        "--frames-dir",
+        s(&frames),
+        "--size",
+        "64",
+        "--glb",
+        s(&glb),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 4);
+    assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+    let sbs = dir.path().join("sbs.png");
+    let o = cli(&[
+        "render",
+        "--verts",
+        s(&verts),
+        "--compare",
+        s(&verts),
+        "--labels",
+        "GT,A",
+        "--size",
+        "64",
+        "--out",
+        s(&sbs),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let png = std::fs::read(&sbs).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
+    assert_eq!(width, 128, "two 64-pixel panels");
+    let mp4 = dir.path().join("v.mp4");
+    let o = cli(&[
+        "render",
+        "--verts",
+        s(&verts),
+        "--size",
+        "64",
+        "--out",
+        s(&mp4),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::metadata(&mp4).unwrap().len() > 0);
+
+    let short = dir.path().join("short.npy");
+    NpyArray::from_f32(vec![1, 5, 3], vec![0.0; 15])
+        .write(&short)
+        .unwrap();
+    let o = cli(&["render", "--verts", s(&short), "--out", s(&mp4)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("short.npy"), "{err}");
+    let o = cli(&[
+        "render",
+        "--verts",
+        s(&verts),
+        "--out",
+        s(&dir.path().join("x.gif")),
+    ]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(".mp4 or .png"));
+}

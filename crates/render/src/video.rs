@@ -1,0 +1,147 @@
+//! MP4 output through the `ffmpeg` program: raw RGB frames on its standard input, H.264 at a
+//! fixed frame rate, muxed with an audio file when one is given.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+
+use crate::{Image, RenderError};
+
+/// Whether `ffmpeg` can be run.
+pub fn ffmpeg_available() -> bool {
+    Command::new("ffmpeg")
+        .arg("-version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+const MISSING: &str = "the `ffmpeg` program is needed for MP4 output and was not found \
+    (Debian: apt-get install ffmpeg); use --frames-dir to write PNG frames instead";
+
+/// Streams frames into an MP4 written atomically (temporary file, then rename).
+pub struct VideoWriter {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    path: PathBuf,
+    tmp: PathBuf,
+    width: usize,
+    height: usize,
+    pub frames: usize,
+}
+
+impl VideoWriter {
+    /// `width` and `height` must be even (H.264 with 4:2:0 chroma). Audio longer than the
+    /// frames is cut to their duration.
+    pub fn create(
+        path: &Path,
+        width: usize,
+        height: usize,
+        fps: f64,
+        frames_hint: usize,
+        audio: Option<&Path>,
+    ) -> Result<Self, RenderError> {
+        if !ffmpeg_available() {
+            return Err(RenderError::Tool(MISSING.into()));
+        }
+        if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
+            return Err(RenderError::Input {
+                what: "video size".into(),
+                reason: format!("{width}×{height}: both sides must be even"),
+            });
+        }
+        if let Some(a) = audio
+            && !a.is_file()
+        {
+            return Err(RenderError::Io {
+                path: a.to_path_buf(),
+                reason: "audio file not found".into(),
+            });
+        }
+        let tmp = path.with_extension("mp4.tmp");
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args([
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+        ])
+        .args([
+            "-s",
+            &format!("{width}x{height}"),
+            "-r",
+            &format!("{fps}"),
+            "-i",
+            "-",
+        ]);
+        if let Some(a) = audio {
+            cmd.args(["-t", &format!("{:.3}", frames_hint as f64 / fps)])
+                .arg("-i")
+                .arg(a);
+            cmd.args(["-map", "0:v", "-map", "1:a", "-c:a", "aac", "-b:a", "128k"]);
+        }
+        cmd.args([
+            "-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p", "-f", "mp4",
+        ])
+        .arg(&tmp)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        let mut child = cmd
+            .spawn()
+            .map_err(|e| RenderError::Tool(format!("cannot start ffmpeg: {e}")))?;
+        let stdin = child.stdin.take();
+        Ok(Self {
+            child,
+            stdin,
+            path: path.to_path_buf(),
+            tmp,
+            width,
+            height,
+            frames: 0,
+        })
+    }
+
+    pub fn push(&mut self, img: &Image) -> Result<(), RenderError> {
+        if img.width != self.width || img.height != self.height {
+            return Err(RenderError::Input {
+                what: "video frame".into(),
+                reason: format!(
+                    "{}×{}, the video is {}×{}",
+                    img.width, img.height, self.width, self.height
+                ),
+            });
+        }
+        let stdin = self.stdin.as_mut().expect("open until finish");
+        stdin
+            .write_all(&img.rgb)
+            .map_err(|e| RenderError::Tool(format!("ffmpeg stopped reading frames: {e}")))?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> Result<PathBuf, RenderError> {
+        drop(self.stdin.take());
+        let out = self
+            .child
+            .wait_with_output()
+            .map_err(|e| RenderError::Tool(format!("ffmpeg: {e}")))?;
+        if !out.status.success() {
+            let _ = std::fs::remove_file(&self.tmp);
+            return Err(RenderError::Tool(format!(
+                "ffmpeg failed writing {}: {}",
+                self.path.display(),
+                String::from_utf8_lossy(&out.stderr).trim()
+            )));
+        }
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| RenderError::Io {
+            path: self.path.clone(),
+            reason: e.to_string(),
+        })?;
+        Ok(self.path)
+    }
+}
