@@ -14,6 +14,14 @@ pub fn default_model_path() -> PathBuf {
     data_dir().join(format!("{}.npz", synthetic::STEM))
 }
 
+/// Creates the folder an output file goes into.
+pub fn ensure_parent(path: &Path) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    Ok(())
+}
+
 /// Loads a model, or the shipped synthetic head when `path` is `None`.
 pub fn load_model(path: Option<&Path>) -> Result<FlameModel> {
     let p = path
@@ -89,6 +97,7 @@ pub fn run(a: FlameArgs) -> Result<()> {
     for c in p.chunks(chunk * FRAME_DIM) {
         verts.extend(layer.decode_sequence_host(c, &shape)?);
     }
+    ensure_parent(&a.out)?;
     flame::mesh::write_vertex_sequence(&a.out, &verts, t, model.n_verts)?;
     eprintln!(
         "wrote {} ({t} frames × {} vertices)",

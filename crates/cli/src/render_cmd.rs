@@ -5,7 +5,7 @@ use flame::npy::NpyArray;
 use rayon::prelude::*;
 use render::{Camera, Image, MeshRenderer, colormap, glb, video};
 
-use crate::flame_cmd::load_model;
+use crate::flame_cmd::{ensure_parent, load_model};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -96,6 +96,9 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let model = load_model(a.model.as_deref())?;
     let v = model.n_verts;
     let main = read_sequence(&a.verts, v)?;
+    for p in a.out.iter().chain(&a.glb) {
+        ensure_parent(p)?;
+    }
     let mut seqs = vec![main];
     for c in &a.compare {
         seqs.push(read_sequence(c, v)?);

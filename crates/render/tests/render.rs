@@ -137,26 +137,19 @@ fn jaw_open_changes_only_the_mouth_region() {
 }
 
 fn wav(path: &std::path::Path, seconds: f64) {
-    let sr = 16000u32;
-    let n = (seconds * sr as f64) as u32;
-    let mut b = Vec::new();
-    b.extend_from_slice(b"RIFF");
-    b.extend_from_slice(&(36 + n * 2).to_le_bytes());
-    b.extend_from_slice(b"WAVEfmt ");
-    b.extend_from_slice(&16u32.to_le_bytes());
-    b.extend_from_slice(&1u16.to_le_bytes());
-    b.extend_from_slice(&1u16.to_le_bytes());
-    b.extend_from_slice(&sr.to_le_bytes());
-    b.extend_from_slice(&(sr * 2).to_le_bytes());
-    b.extend_from_slice(&2u16.to_le_bytes());
-    b.extend_from_slice(&16u16.to_le_bytes());
-    b.extend_from_slice(b"data");
-    b.extend_from_slice(&(n * 2).to_le_bytes());
-    for i in 0..n {
-        let s = ((i as f64 / sr as f64 * 440.0 * std::f64::consts::TAU).sin() * 8000.0) as i16;
-        b.extend_from_slice(&s.to_le_bytes());
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: 16000,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(path, spec).unwrap();
+    for i in 0..(seconds * 16000.0) as usize {
+        let t = i as f64 / 16000.0;
+        w.write_sample(((t * 220.0 * std::f64::consts::TAU).sin() * 6000.0) as i16)
+            .unwrap();
     }
-    std::fs::write(path, b).unwrap();
+    w.finalize().unwrap();
 }
 
 fn ffprobe(path: &std::path::Path, stream: &str, entries: &str) -> String {
