@@ -1,1 +1,7 @@
-//! Text encoders (CLIP text tower, MiniLM) and the embedding cache. Not built yet: see issue 6.
+//! Text for vqface's emotion sentences. Today: CLIP's byte-level BPE tokenizer
+//! ([`ClipTokenizer`]), exact against OpenAI's implementation. The CLIP and MiniLM text
+//! encoders and the embedding cache are not built yet (issue 6).
+
+pub mod clip_tokenizer;
+
+pub use clip_tokenizer::{ClipTokenizer, TokenizerError};

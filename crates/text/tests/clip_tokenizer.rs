@@ -1,0 +1,82 @@
+//! CLIP's tokenizer against OpenAI's algorithm run in Python (`tools/text_reference.py`).
+
+use std::path::Path;
+
+use text::ClipTokenizer;
+use text::clip_tokenizer::CONTEXT_LENGTH;
+
+fn fixtures() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures"))
+}
+
+#[test]
+fn token_ids_match_openai_clip() {
+    let tok =
+        ClipTokenizer::from_openai_bpe(&fixtures().join("bpe_simple_vocab_16e6.txt.gz")).unwrap();
+    assert_eq!(tok.vocab_size(), 49408);
+    let j: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("clip_tokens.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!((tok.sot, tok.eot), (49406, 49407));
+    for case in j["cases"].as_array().unwrap() {
+        let text = case["text"].as_str().unwrap();
+        let want: Vec<u32> = case["ids"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_u64().unwrap() as u32)
+            .collect();
+        assert_eq!(tok.encode(text), want, "{text:?}");
+        let framed = tok.tokenize(text).unwrap();
+        assert_eq!(framed.len(), CONTEXT_LENGTH);
+        assert_eq!(framed[0], tok.sot);
+        assert_eq!(framed[want.len() + 1], tok.eot);
+    }
+}
+
+#[test]
+fn long_text_is_an_error_or_truncated() {
+    let tok =
+        ClipTokenizer::from_openai_bpe(&fixtures().join("bpe_simple_vocab_16e6.txt.gz")).unwrap();
+    let long = "word ".repeat(100);
+    let e = tok.tokenize(&long).unwrap_err().to_string();
+    assert!(e.contains("102 tokens") && e.contains("77"), "{e}");
+    let t = tok.tokenize_truncate(&long);
+    assert_eq!(t.len(), 77);
+    assert_eq!(t[76], tok.eot);
+}
+
+#[test]
+fn bad_vocabulary_files_are_reported() {
+    let dir = std::env::temp_dir().join(format!("vqface-tok-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("bpe.txt");
+    std::fs::write(&p, "#version\na b\n").unwrap();
+    let e = ClipTokenizer::from_openai_bpe(&p).unwrap_err().to_string();
+    assert!(e.contains("bpe.txt") && e.contains("merge lines"), "{e}");
+    let e = ClipTokenizer::from_openai_bpe(&dir.join("missing.gz"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing.gz"), "{e}");
+}
+
+#[test]
+fn hugging_face_vocab_and_merges_load() {
+    let dir = fixtures().join("clip_hf_small");
+    let tok =
+        ClipTokenizer::from_hf_files(&dir.join("vocab.json"), &dir.join("merges.txt")).unwrap();
+    assert_eq!(tok.vocab_size(), 512 + 3000 + 2);
+    let cases: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("tokens.json")).unwrap()).unwrap();
+    for case in cases.as_array().unwrap() {
+        let text = case["text"].as_str().unwrap();
+        let want: Vec<u32> = case["ids"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_u64().unwrap() as u32)
+            .collect();
+        assert_eq!(tok.encode(text), want, "{text:?}");
+    }
+}
