@@ -80,3 +80,69 @@ fn hugging_face_vocab_and_merges_load() {
         assert_eq!(tok.encode(text), want, "{text:?}");
     }
 }
+
+#[test]
+fn tiny_clip_text_tower_matches_numpy() {
+    use burn::tensor::{Device, Int, Tensor, TensorData};
+    let dir = fixtures().join("clip_tiny");
+    let clip = text::load_clip(&dir, &Device::flex()).unwrap();
+    assert_eq!(clip.config.projection_dim, 16);
+    assert_eq!(clip.tokenizer.vocab_size(), 3514);
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
+    let rows = j["ids"].as_array().unwrap();
+    let ids: Vec<i64> = rows
+        .iter()
+        .flat_map(|r| r.as_array().unwrap().iter().map(|x| x.as_i64().unwrap()))
+        .collect();
+    let b = rows.len();
+    let t = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, 77]), &Device::flex());
+    let got = clip
+        .model
+        .forward(t)
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let want: Vec<f32> = j["embeddings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|r| {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+        })
+        .collect();
+    let worst = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-4,
+        "CLIP text embeddings differ from NumPy by {worst}"
+    );
+}
+
+#[test]
+fn clip_folder_errors_name_the_file() {
+    let dir = std::env::temp_dir().join(format!("vqface-clip-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let e = text::load_clip(&dir, &burn::tensor::Device::flex())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("config.json"), "{e}");
+    std::fs::copy(
+        fixtures().join("clip_tiny/config.json"),
+        dir.join("config.json"),
+    )
+    .unwrap();
+    let e = text::load_clip(&dir, &burn::tensor::Device::flex())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("model.safetensors"), "{e}");
+}
