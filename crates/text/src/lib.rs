@@ -1,11 +1,15 @@
 //! Text for vqface's emotion sentences: CLIP's byte-level BPE tokenizer ([`ClipTokenizer`]),
 //! exact against OpenAI's implementation, and the CLIP text tower ([`clip::ClipTextModel`])
-//! loaded from a local Hugging Face folder. The MiniLM encoder, the `learned` fallback and the
+//! and the MiniLM sentence encoder ([`bert::BertModel`], WordPiece tokenizer), each loaded from
+//! a local Hugging Face folder. The `learned` fallback, the common encoder interface and the
 //! embedding cache are not built yet (issue 6).
 
+pub mod bert;
 pub mod clip;
 pub mod clip_tokenizer;
 pub mod loader;
+pub mod wordpiece;
 
 pub use clip_tokenizer::{ClipTokenizer, TokenizerError};
-pub use loader::{Clip, LoadError, load_clip};
+pub use loader::{Clip, LoadError, MiniLm, load_clip, load_minilm};
+pub use wordpiece::WordPiece;

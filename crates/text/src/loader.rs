@@ -2,11 +2,16 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
+use burn::store::{
+    KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+};
 use burn::tensor::Device;
+use burn::tensor::{Bool, Int, Tensor, TensorData};
 
+use crate::bert::{BertConfig, BertModel};
 use crate::clip::{ClipTextConfig, ClipTextModel};
 use crate::clip_tokenizer::{ClipTokenizer, TokenizerError};
+use crate::wordpiece::WordPiece;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
@@ -78,4 +83,104 @@ pub fn load_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
         model,
         tokenizer,
     })
+}
+
+/// A loaded sentence-transformers BERT encoder (all-MiniLM-L6-v2) and its tokenizer.
+pub struct MiniLm {
+    pub config: BertConfig,
+    pub model: BertModel,
+    pub tokenizer: WordPiece,
+    /// sentence-transformers' `max_seq_length` (256 for all-MiniLM-L6-v2).
+    pub max_len: usize,
+}
+
+/// Loads a Hugging Face / sentence-transformers BERT folder: `config.json`,
+/// `model.safetensors` or `pytorch_model.bin`, `tokenizer.json` (or `vocab.txt`).
+pub fn load_minilm(dir: &Path, device: &Device) -> Result<MiniLm, LoadError> {
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| file(&cfg_path, e))?;
+    let config: BertConfig = serde_json::from_str(&text)
+        .map_err(|e| file(&cfg_path, format!("not a BERT config: {e}")))?;
+    config.validate().map_err(|e| file(&cfg_path, e))?;
+    let mut model = config.init(device);
+    let remap = KeyRemapper::new()
+        .add_pattern(r"^bert\.", "")
+        .and_then(|r| r.add_pattern(r"\.attention\.self\.", ".attention.self_attn."))
+        .expect("valid patterns");
+    let st = dir.join("model.safetensors");
+    let pt = dir.join("pytorch_model.bin");
+    let (weights, result) = if st.is_file() {
+        let mut store = SafetensorsStore::from_file(&st)
+            .with_from_adapter(PyTorchToBurnAdapter)
+            .remap(remap)
+            .allow_partial(true);
+        let r = model.load_from(&mut store).map_err(|e| file(&st, e))?;
+        (st, r)
+    } else if pt.is_file() {
+        let mut store = PytorchStore::from_file(&pt)
+            .remap(remap)
+            .allow_partial(true);
+        let r = model.load_from(&mut store).map_err(|e| file(&pt, e))?;
+        (pt, r)
+    } else {
+        return Err(file(dir, "no model.safetensors or pytorch_model.bin"));
+    };
+    if !result.missing.is_empty() || !result.errors.is_empty() {
+        let missing: Vec<String> = result.missing.iter().map(|(p, _)| p.clone()).collect();
+        return Err(LoadError::Weights {
+            path: weights,
+            reason: format!(
+                "missing {} (e.g. {}); errors: {:?}",
+                missing.len(),
+                missing
+                    .iter()
+                    .take(3)
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                result.errors
+            ),
+        });
+    }
+    let tj = dir.join("tokenizer.json");
+    let tokenizer = if tj.is_file() {
+        WordPiece::from_tokenizer_json(&tj)?
+    } else {
+        WordPiece::from_vocab_txt(&dir.join("vocab.txt"), true)?
+    };
+    let max_len = std::fs::read_to_string(dir.join("sentence_bert_config.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+        .and_then(|v| v["max_seq_length"].as_u64())
+        .map_or(config.max_position_embeddings, |m| m as usize)
+        .min(config.max_position_embeddings);
+    Ok(MiniLm {
+        config,
+        model,
+        tokenizer,
+        max_len,
+    })
+}
+
+impl MiniLm {
+    /// Sentence embeddings `(N, d)`, L2-normalised.
+    pub fn embed(&self, sentences: &[&str], device: &Device) -> Tensor<2> {
+        let ids: Vec<Vec<u32>> = sentences
+            .iter()
+            .map(|s| self.tokenizer.encode(s, self.max_len))
+            .collect();
+        let t = ids.iter().map(Vec::len).max().unwrap_or(2);
+        let n = ids.len();
+        let mut flat = vec![self.tokenizer.pad as i64; n * t];
+        let mut valid = vec![false; n * t];
+        for (i, row) in ids.iter().enumerate() {
+            for (j, &id) in row.iter().enumerate() {
+                flat[i * t + j] = id as i64;
+                valid[i * t + j] = true;
+            }
+        }
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(flat, [n, t]), device);
+        let valid = Tensor::<2, Bool>::from_data(TensorData::new(valid, [n, t]), device);
+        self.model.embed(ids, valid)
+    }
 }
