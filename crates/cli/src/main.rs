@@ -3,6 +3,7 @@
 mod flame_cmd;
 mod metrics_cmd;
 mod render_cmd;
+mod text_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +28,8 @@ enum Command {
     Metrics(metrics_cmd::MetricsArgs),
     /// Render vertex sequences to MP4 (with audio), PNG frames, heatmaps or a .glb.
     Render(render_cmd::RenderArgs),
+    /// Encode sentences with CLIP's text tower, MiniLM or the learned fallback: (N, D) float32.
+    Text(text_cmd::TextArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -35,5 +38,6 @@ fn main() -> anyhow::Result<()> {
         Command::SyntheticHead(a) => flame_cmd::synthetic(a),
         Command::Metrics(a) => metrics_cmd::run(a),
         Command::Render(a) => render_cmd::run(a),
+        Command::Text(a) => text_cmd::run(a),
     }
 }

@@ -238,3 +238,37 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     ]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(".mp4 or .png"));
 }
+
+#[test]
+fn text_writes_embeddings_for_every_encoder() {
+    let dir = tempfile::tempdir().unwrap();
+    let clip_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../text/tests/fixtures/clip_tiny");
+    for (enc, extra, dim) in [
+        ("clip", Some(clip_dir.to_str().unwrap()), 16),
+        ("minilm", None, 384),
+        ("learned", None, 64),
+    ] {
+        let out = dir.path().join(format!("{enc}.npy"));
+        let mut args = vec!["text", "--encoder", enc, "--out", s(&out)];
+        if let Some(w) = extra {
+            args.extend(["--weights", w]);
+        }
+        args.extend(["A woman feels furious.", "An impassive man."]);
+        let o = cli(&args);
+        assert!(
+            o.status.success(),
+            "{enc}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert_eq!(NpyArray::read(&out).unwrap().shape, vec![2, dim], "{enc}");
+    }
+    let o = cli(&[
+        "text",
+        "--encoder",
+        "clip",
+        "--out",
+        s(&dir.path().join("x.npy")),
+        "hi",
+    ]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--weights"));
+}

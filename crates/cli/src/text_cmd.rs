@@ -1,0 +1,87 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use burn::tensor::Device;
+use flame::npy::NpyArray;
+use text::{LearnedText, LearnedVocab, TextEncoder};
+
+use crate::flame_cmd::ensure_parent;
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum EncoderKind {
+    Clip,
+    Minilm,
+    Learned,
+}
+
+#[derive(clap::Args)]
+pub struct TextArgs {
+    #[arg(long, value_enum)]
+    encoder: EncoderKind,
+    /// Model folder (Hugging Face layout). MiniLM defaults to the copy tools/setup.sh fetches.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Output embeddings (N, D) float32.
+    #[arg(long)]
+    out: PathBuf,
+    /// Width of the `learned` encoder (untrained here: seeded random word vectors).
+    #[arg(long, default_value_t = 64)]
+    dim: usize,
+    /// Sentences to encode.
+    #[arg(required = true)]
+    sentences: Vec<String>,
+}
+
+/// The MiniLM folder that tools/setup.sh fills.
+pub fn default_minilm_dir() -> PathBuf {
+    std::env::var_os("VQFACE_MINILM_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(std::env::var_os("HOME").unwrap_or_else(|| "/root".into()))
+                .join(".cache/vqface/all-MiniLM-L6-v2")
+        })
+}
+
+pub fn run(a: TextArgs) -> Result<()> {
+    let device = Device::flex();
+    let s: Vec<&str> = a.sentences.iter().map(String::as_str).collect();
+    let emb = match a.encoder {
+        EncoderKind::Clip => {
+            let dir = a
+                .weights
+                .context("--encoder clip needs --weights DIR (a Hugging Face CLIP folder)")?;
+            let clip = text::load_clip(&dir, &device)?;
+            clip.encode(&s, &device)?
+        }
+        EncoderKind::Minilm => {
+            let dir = a.weights.unwrap_or_else(default_minilm_dir);
+            if !dir.join("config.json").is_file() {
+                bail!(
+                    "{}: no MiniLM model here; run tools/setup.sh or pass --weights DIR",
+                    dir.display()
+                );
+            }
+            let m = text::load_minilm(&dir, &device)?;
+            m.encode(&s, &device)?
+        }
+        EncoderKind::Learned => {
+            if a.weights.is_some() {
+                bail!("--encoder learned has no pretrained weights; it is trained with the model");
+            }
+            eprintln!("note: the learned encoder is untrained here (seeded random word vectors)");
+            device.seed(0);
+            let vocab = LearnedVocab::build(s.iter().copied());
+            LearnedText::new(&vocab, a.dim, &device).forward(&vocab, &s, &device)
+        }
+    };
+    let [n, d] = emb.dims();
+    let v = emb
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    ensure_parent(&a.out)?;
+    NpyArray::from_f32(vec![n, d], v).write(&a.out)?;
+    eprintln!("wrote {} ({n} × {d})", a.out.display());
+    Ok(())
+}
