@@ -104,6 +104,33 @@ def main():
     emb = forward({k: v.astype(np.float64) for k, v in p.items()}, ids, c)
     with open(os.path.join(OUT, "expected.json"), "w") as fh:
         json.dump({"ids": rows, "embeddings": emb.astype(np.float32).astype(float).tolist()}, fh)
+    # The same weights in OpenCLIP's layout (fused qkv, raw projection matrix) …
+    oc = {"token_embedding.weight": p["text_model.embeddings.token_embedding.weight"],
+          "positional_embedding": p["text_model.embeddings.position_embedding.weight"],
+          "ln_final.weight": p["text_model.final_layer_norm.weight"], "ln_final.bias": p["text_model.final_layer_norm.bias"],
+          "text_projection": p["text_projection.weight"].T.copy(), "logit_scale": p["logit_scale"]}
+    for i in range(c["num_hidden_layers"]):
+        k, o = f"text_model.encoder.layers.{i}.", f"transformer.resblocks.{i}."
+        oc[o + "attn.in_proj_weight"] = np.concatenate([p[k + f"self_attn.{n}_proj.weight"] for n in "qkv"])
+        oc[o + "attn.in_proj_bias"] = np.concatenate([p[k + f"self_attn.{n}_proj.bias"] for n in "qkv"])
+        for a, b in [("attn.out_proj", "self_attn.out_proj"), ("mlp.c_fc", "mlp.fc1"), ("mlp.c_proj", "mlp.fc2"),
+                     ("ln_1", "layer_norm1"), ("ln_2", "layer_norm2")]:
+            oc[o + a + ".weight"] = p[k + b + ".weight"]
+            oc[o + a + ".bias"] = p[k + b + ".bias"]
+    ocdir = os.path.join(OUT, "..", "clip_tiny_openclip")
+    os.makedirs(ocdir, exist_ok=True)
+    write_safetensors(os.path.join(ocdir, "open_clip_model.safetensors"), oc)
+    with open(os.path.join(ocdir, "open_clip_config.json"), "w") as fh:
+        json.dump({"model_cfg": {"embed_dim": c["projection_dim"], "text_cfg": {
+            "context_length": 77, "vocab_size": V, "width": d, "heads": c["num_attention_heads"],
+            "layers": c["num_hidden_layers"], "mlp_ratio": f / d}}}, fh, indent=1)
+    # … and a tokenizer.json (Hugging Face `tokenizers` BPE) for the tiny vocabulary.
+    small = json.load(open(os.path.join(OUT, "..", "clip_hf_small", "vocab.json")))
+    merges = [l for l in open(os.path.join(OUT, "..", "clip_hf_small", "merges.txt")).read().split("\n")[1:] if l]
+    with open(os.path.join(ocdir, "tokenizer.json"), "w") as fh:
+        json.dump({"version": "1.0", "model": {"type": "BPE", "vocab": small, "merges": merges,
+                   "end_of_word_suffix": "</w>", "unk_token": "<|endoftext|>"}}, fh, ensure_ascii=False)
+
     # The tokenizer of the same tiny vocabulary (written by tools/text_reference.py).
     import shutil
     for name in ("vocab.json", "merges.txt"):

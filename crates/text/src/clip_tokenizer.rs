@@ -150,6 +150,43 @@ impl ClipTokenizer {
         Self::new(v, m)
     }
 
+    /// From a Hugging Face `tokenizer.json` with a BPE model (merges as `"a b"` strings or pairs).
+    pub fn from_tokenizer_json(path: &Path) -> Result<Self, TokenizerError> {
+        let err = |reason: String| TokenizerError::File {
+            path: path.display().to_string(),
+            reason,
+        };
+        let j: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(path).map_err(|e| err(e.to_string()))?)
+                .map_err(|e| err(format!("not JSON: {e}")))?;
+        let model = &j["model"];
+        if model["type"] != "BPE" {
+            return Err(err(format!("model type {} is not BPE", model["type"])));
+        }
+        let vocab: HashMap<String, u32> = serde_json::from_value(model["vocab"].clone())
+            .map_err(|e| err(format!("bad vocab: {e}")))?;
+        let mut merges = Vec::new();
+        for (i, m) in model["merges"]
+            .as_array()
+            .ok_or_else(|| err("no merges".into()))?
+            .iter()
+            .enumerate()
+        {
+            let pair = match m {
+                serde_json::Value::String(s) => s
+                    .split_once(' ')
+                    .map(|(a, b)| (a.to_string(), b.to_string())),
+                serde_json::Value::Array(a) if a.len() == 2 => Some((
+                    a[0].as_str().unwrap_or("").to_string(),
+                    a[1].as_str().unwrap_or("").to_string(),
+                )),
+                _ => None,
+            };
+            merges.push(pair.ok_or_else(|| err(format!("merge {i} is not a pair")))?);
+        }
+        Self::new(vocab, merges)
+    }
+
     fn new(
         encoder: HashMap<String, u32>,
         merges: Vec<(String, String)>,

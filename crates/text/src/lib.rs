@@ -9,9 +9,11 @@ pub mod clip;
 pub mod clip_tokenizer;
 pub mod encoder;
 pub mod loader;
+pub mod openclip;
 pub mod wordpiece;
 
 pub use clip_tokenizer::{ClipTokenizer, TokenizerError};
 pub use encoder::{EmbeddingCache, LearnedText, LearnedVocab, TextEncoder, TextError};
 pub use loader::{Clip, LoadError, MiniLm, load_clip, load_minilm};
+pub use openclip::load_open_clip;
 pub use wordpiece::WordPiece;

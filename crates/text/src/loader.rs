@@ -77,11 +77,34 @@ pub fn load_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
             ),
         });
     }
-    let tokenizer = ClipTokenizer::from_hf_files(&dir.join("vocab.json"), &dir.join("merges.txt"))?;
+    let tokenizer = folder_tokenizer(dir)?;
     Ok(Clip {
         config,
         model,
         tokenizer,
+    })
+}
+
+/// CLIP's tokenizer from a model folder: `vocab.json` + `merges.txt`, `tokenizer.json`, or
+/// OpenAI's `bpe_simple_vocab_16e6.txt.gz`.
+pub fn folder_tokenizer(dir: &Path) -> Result<ClipTokenizer, LoadError> {
+    let (v, m, tj, bpe) = (
+        dir.join("vocab.json"),
+        dir.join("merges.txt"),
+        dir.join("tokenizer.json"),
+        dir.join("bpe_simple_vocab_16e6.txt.gz"),
+    );
+    Ok(if v.is_file() && m.is_file() {
+        ClipTokenizer::from_hf_files(&v, &m)?
+    } else if tj.is_file() {
+        ClipTokenizer::from_tokenizer_json(&tj)?
+    } else if bpe.is_file() {
+        ClipTokenizer::from_openai_bpe(&bpe)?
+    } else {
+        return Err(file(
+            dir,
+            "no tokenizer: expected vocab.json + merges.txt, tokenizer.json or bpe_simple_vocab_16e6.txt.gz",
+        ));
     })
 }
 

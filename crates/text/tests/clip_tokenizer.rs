@@ -146,3 +146,41 @@ fn clip_folder_errors_name_the_file() {
         .to_string();
     assert!(e.contains("model.safetensors"), "{e}");
 }
+
+#[test]
+fn openclip_layout_and_tokenizer_json_give_the_same_model() {
+    use burn::tensor::{Device, Int, Tensor, TensorData};
+    let device = Device::flex();
+    let hf = text::load_clip(&fixtures().join("clip_tiny"), &device).unwrap();
+    let oc = text::load_open_clip(&fixtures().join("clip_tiny_openclip"), &device).unwrap();
+    assert_eq!(hf.config, oc.config);
+    for s in ["A woman feels furious.", "Non-ASCII: café, 東京."] {
+        assert_eq!(
+            hf.tokenizer.encode(s),
+            oc.tokenizer.encode(s),
+            "tokenizer.json = vocab.json + merges.txt"
+        );
+    }
+    let ids = hf.tokenizer.tokenize("An impassive man.").unwrap();
+    let t = || {
+        Tensor::<2, Int>::from_data(
+            TensorData::new(ids.iter().map(|&x| x as i64).collect::<Vec<_>>(), [1, 77]),
+            &device,
+        )
+    };
+    let a = hf
+        .model
+        .forward(t())
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let b = oc
+        .model
+        .forward(t())
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6));
+}

@@ -1,0 +1,263 @@
+//! OpenCLIP checkpoints (`open_clip_model.safetensors` + `open_clip_config.json`): the text
+//! tower's tensors are renamed to Hugging Face's layout — the fused `in_proj` split into
+//! q, k, v and the raw `text_projection` matrix transposed — and then loaded like any CLIP.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
+use burn::tensor::Device;
+
+use crate::clip::ClipTextConfig;
+use crate::loader::{Clip, LoadError};
+
+fn file(path: &Path, reason: impl std::fmt::Display) -> LoadError {
+    LoadError::File {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
+/// A float tensor read from safetensors (F32, F16 or BF16), as f32.
+struct Raw {
+    shape: Vec<usize>,
+    data: Vec<f32>,
+}
+
+fn f16_to_f32(h: u16) -> f32 {
+    let sign = if h >> 15 == 1 { -1.0 } else { 1.0 };
+    let exp = ((h >> 10) & 0x1f) as i32;
+    let frac = (h & 0x3ff) as f32;
+    sign * match exp {
+        0 => frac * 2f32.powi(-24),
+        31 => {
+            if frac == 0.0 {
+                f32::INFINITY
+            } else {
+                f32::NAN
+            }
+        }
+        e => (1.0 + frac / 1024.0) * 2f32.powi(e - 15),
+    }
+}
+
+fn read_safetensors(path: &Path) -> Result<BTreeMap<String, Raw>, LoadError> {
+    let bytes = std::fs::read(path).map_err(|e| file(path, e))?;
+    if bytes.len() < 8 {
+        return Err(file(path, "truncated safetensors file"));
+    }
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
+    let header: serde_json::Value = bytes
+        .get(8..8 + n)
+        .and_then(|h| serde_json::from_slice(h).ok())
+        .ok_or_else(|| file(path, "bad safetensors header"))?;
+    let data = &bytes[8 + n..];
+    let mut out = BTreeMap::new();
+    for (name, v) in header
+        .as_object()
+        .ok_or_else(|| file(path, "bad safetensors header"))?
+    {
+        if name == "__metadata__" {
+            continue;
+        }
+        let shape: Vec<usize> = v["shape"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|x| x.as_u64())
+                    .map(|x| x as usize)
+                    .collect()
+            })
+            .unwrap_or_default();
+        let off = v["data_offsets"]
+            .as_array()
+            .ok_or_else(|| file(path, format!("{name}: no data_offsets")))?;
+        let (a, b) = (
+            off[0].as_u64().unwrap_or(0) as usize,
+            off[1].as_u64().unwrap_or(0) as usize,
+        );
+        let raw = data
+            .get(a..b)
+            .ok_or_else(|| file(path, format!("{name}: data past the end of the file")))?;
+        let values = match v["dtype"].as_str() {
+            Some("F32") => raw
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
+                .collect(),
+            Some("F16") => raw
+                .chunks_exact(2)
+                .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+                .collect(),
+            Some("BF16") => raw
+                .chunks_exact(2)
+                .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
+                .collect(),
+            _ => continue, // integer buffers (position ids and the like) are not weights here
+        };
+        out.insert(
+            name.clone(),
+            Raw {
+                shape,
+                data: values,
+            },
+        );
+    }
+    Ok(out)
+}
+
+fn write_safetensors(tensors: &BTreeMap<String, Raw>) -> Vec<u8> {
+    let mut header = serde_json::Map::new();
+    let mut offset = 0usize;
+    for (name, t) in tensors {
+        let len = t.data.len() * 4;
+        header.insert(name.clone(), serde_json::json!({"dtype": "F32", "shape": t.shape, "data_offsets": [offset, offset + len]}));
+        offset += len;
+    }
+    let mut h = serde_json::to_vec(&serde_json::Value::Object(header)).expect("json");
+    while !h.len().is_multiple_of(8) {
+        h.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + h.len() + offset);
+    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h);
+    for t in tensors.values() {
+        for x in &t.data {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// Loads an OpenCLIP folder's text tower. The tokenizer comes from `tokenizer.json`,
+/// `vocab.json` + `merges.txt`, or OpenAI's `bpe_simple_vocab_16e6.txt.gz` in the folder.
+pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
+    let cfg_path = dir.join("open_clip_config.json");
+    let cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&cfg_path).map_err(|e| file(&cfg_path, e))?)
+            .map_err(|e| file(&cfg_path, format!("not JSON: {e}")))?;
+    let m = &cfg["model_cfg"];
+    let t = &m["text_cfg"];
+    let get = |v: &serde_json::Value, k: &str, d: u64| v[k].as_u64().unwrap_or(d) as usize;
+    let width = get(t, "width", 512);
+    let config = ClipTextConfig {
+        vocab_size: get(t, "vocab_size", 49408),
+        hidden_size: width,
+        intermediate_size: (t["mlp_ratio"].as_f64().unwrap_or(4.0) * width as f64).round() as usize,
+        num_hidden_layers: get(t, "layers", 12),
+        num_attention_heads: get(t, "heads", 8),
+        max_position_embeddings: get(t, "context_length", 77),
+        layer_norm_eps: 1e-5,
+        hidden_act: "quick_gelu".into(),
+        projection_dim: get(m, "embed_dim", 512),
+    };
+    let wpath = dir.join("open_clip_model.safetensors");
+    let src = read_safetensors(&wpath)?;
+    let take = |name: &str| {
+        src.get(name)
+            .ok_or_else(|| file(&wpath, format!("missing tensor {name}")))
+    };
+    let mut hf: BTreeMap<String, Raw> = BTreeMap::new();
+    let copy = |r: &Raw| Raw {
+        shape: r.shape.clone(),
+        data: r.data.clone(),
+    };
+    hf.insert(
+        "text_model.embeddings.token_embedding.weight".into(),
+        copy(take("token_embedding.weight")?),
+    );
+    hf.insert(
+        "text_model.embeddings.position_embedding.weight".into(),
+        copy(take("positional_embedding")?),
+    );
+    hf.insert(
+        "text_model.final_layer_norm.weight".into(),
+        copy(take("ln_final.weight")?),
+    );
+    hf.insert(
+        "text_model.final_layer_norm.bias".into(),
+        copy(take("ln_final.bias")?),
+    );
+    let proj = take("text_projection")?; // (width, embed_dim): x @ proj
+    let (r, c) = (proj.shape[0], proj.shape.get(1).copied().unwrap_or(1));
+    let mut tr = vec![0.0f32; r * c];
+    for i in 0..r {
+        for j in 0..c {
+            tr[j * r + i] = proj.data[i * c + j];
+        }
+    }
+    hf.insert(
+        "text_projection.weight".into(),
+        Raw {
+            shape: vec![c, r],
+            data: tr,
+        },
+    );
+    let d = width;
+    for i in 0..config.num_hidden_layers {
+        let (o, k) = (
+            format!("transformer.resblocks.{i}."),
+            format!("text_model.encoder.layers.{i}."),
+        );
+        let w = take(&format!("{o}attn.in_proj_weight"))?;
+        let b = take(&format!("{o}attn.in_proj_bias"))?;
+        if w.data.len() != 3 * d * d || b.data.len() != 3 * d {
+            return Err(file(
+                &wpath,
+                format!(
+                    "{o}attn.in_proj has shape {:?}, expected ({}, {d})",
+                    w.shape,
+                    3 * d
+                ),
+            ));
+        }
+        for (n, name) in ["q", "k", "v"].iter().enumerate() {
+            hf.insert(
+                format!("{k}self_attn.{name}_proj.weight"),
+                Raw {
+                    shape: vec![d, d],
+                    data: w.data[n * d * d..(n + 1) * d * d].to_vec(),
+                },
+            );
+            hf.insert(
+                format!("{k}self_attn.{name}_proj.bias"),
+                Raw {
+                    shape: vec![d],
+                    data: b.data[n * d..(n + 1) * d].to_vec(),
+                },
+            );
+        }
+        for (a, bname) in [
+            ("attn.out_proj", "self_attn.out_proj"),
+            ("mlp.c_fc", "mlp.fc1"),
+            ("mlp.c_proj", "mlp.fc2"),
+            ("ln_1", "layer_norm1"),
+            ("ln_2", "layer_norm2"),
+        ] {
+            for p in ["weight", "bias"] {
+                hf.insert(
+                    format!("{k}{bname}.{p}"),
+                    copy(take(&format!("{o}{a}.{p}"))?),
+                );
+            }
+        }
+    }
+    let mut model = config.init(device);
+    let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf)))
+        .with_from_adapter(PyTorchToBurnAdapter);
+    let result = model.load_from(&mut store).map_err(|e| file(&wpath, e))?;
+    if !result.missing.is_empty() || !result.errors.is_empty() {
+        return Err(LoadError::Weights {
+            path: wpath,
+            reason: format!(
+                "missing {:?}; errors {:?}",
+                result.missing.iter().map(|m| &m.0).collect::<Vec<_>>(),
+                result.errors
+            ),
+        });
+    }
+    Ok(Clip {
+        config,
+        model,
+        tokenizer: crate::loader::folder_tokenizer(dir)?,
+    })
+}
