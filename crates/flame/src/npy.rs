@@ -325,7 +325,11 @@ pub(crate) fn decode_raw(raw: &[u8], kind: char, size: usize) -> Option<NpyData>
     Some(match (kind, size) {
         ('f', 4) => NpyData::F32(le!(f32, 4).collect()),
         ('f', 8) => NpyData::F64(le!(f64, 8).collect()),
-        ('f', 2) => NpyData::F32(le!(u16, 2).map(half_to_f32).collect()),
+        ('f', 2) => NpyData::F32(
+            le!(u16, 2)
+                .map(|h| half::f16::from_bits(h).to_f32())
+                .collect(),
+        ),
         ('i', 1) => NpyData::I64(raw.iter().map(|&b| b as i8 as i64).collect()),
         ('i', 2) => NpyData::I64(le!(i16, 2).map(i64::from).collect()),
         ('i', 4) => NpyData::I64(le!(i32, 4).map(i64::from).collect()),
@@ -337,24 +341,6 @@ pub(crate) fn decode_raw(raw: &[u8], kind: char, size: usize) -> Option<NpyData>
         ('b', 1) => NpyData::Bool(raw.iter().map(|&b| b != 0).collect()),
         _ => return None,
     })
-}
-
-fn half_to_f32(h: u16) -> f32 {
-    let sign = ((h >> 15) & 1) as u32;
-    let exp = ((h >> 10) & 0x1f) as i32;
-    let frac = (h & 0x3ff) as f32;
-    let v = match exp {
-        0 => frac * 2f32.powi(-24),
-        31 => {
-            if frac == 0.0 {
-                f32::INFINITY
-            } else {
-                f32::NAN
-            }
-        }
-        e => (1.0 + frac / 1024.0) * 2f32.powi(e - 15),
-    };
-    if sign == 1 { -v } else { v }
 }
 
 /// Splits a NumPy type string such as `<f4`, `|u1` or `=i8` into (byte order, kind, size).

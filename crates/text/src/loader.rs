@@ -44,22 +44,43 @@ pub fn load_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| file(&cfg_path, e))?;
     let config = ClipTextConfig::from_json(&text).map_err(|e| file(&cfg_path, e))?;
     let mut model = config.init(device);
+    // The text tower only: vision weights in a full CLIPModel checkpoint are left unused,
+    // while a missing text weight is an error.
+    load_weights(&mut model, dir, None)?;
+    let tokenizer = folder_tokenizer(dir)?;
+    Ok(Clip {
+        config,
+        model,
+        tokenizer,
+    })
+}
+
+/// Loads `model.safetensors` (or `pytorch_model.bin`) of `dir` into `model`, PyTorch layouts
+/// adapted to burn's; tensors the model lacks are ignored, tensors the file lacks are an error.
+fn load_weights<M: ModuleSnapshot>(
+    model: &mut M,
+    dir: &Path,
+    remap: Option<KeyRemapper>,
+) -> Result<(), LoadError> {
     let st = dir.join("model.safetensors");
     let pt = dir.join("pytorch_model.bin");
-    // The text tower only: vision weights in a full CLIPModel checkpoint are left unused
-    // (allow_partial), while a missing text weight is an error below.
-    let result = if st.is_file() {
+    let remap = remap.unwrap_or_default();
+    let (weights, result) = if st.is_file() {
         let mut store = SafetensorsStore::from_file(&st)
             .with_from_adapter(PyTorchToBurnAdapter)
+            .remap(remap)
             .allow_partial(true);
-        model.load_from(&mut store).map_err(|e| file(&st, e))?
+        let r = model.load_from(&mut store).map_err(|e| file(&st, e))?;
+        (st, r)
     } else if pt.is_file() {
-        let mut store = PytorchStore::from_file(&pt).allow_partial(true);
-        model.load_from(&mut store).map_err(|e| file(&pt, e))?
+        let mut store = PytorchStore::from_file(&pt)
+            .remap(remap)
+            .allow_partial(true);
+        let r = model.load_from(&mut store).map_err(|e| file(&pt, e))?;
+        (pt, r)
     } else {
         return Err(file(dir, "no model.safetensors or pytorch_model.bin"));
     };
-    let weights = if st.is_file() { st } else { pt };
     if !result.missing.is_empty() || !result.errors.is_empty() {
         let missing: Vec<String> = result.missing.iter().map(|(p, _)| p.clone()).collect();
         return Err(LoadError::Weights {
@@ -77,12 +98,7 @@ pub fn load_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
             ),
         });
     }
-    let tokenizer = folder_tokenizer(dir)?;
-    Ok(Clip {
-        config,
-        model,
-        tokenizer,
-    })
+    Ok(())
 }
 
 /// CLIP's tokenizer from a model folder: `vocab.json` + `merges.txt`, `tokenizer.json`, or
@@ -130,41 +146,7 @@ pub fn load_minilm(dir: &Path, device: &Device) -> Result<MiniLm, LoadError> {
         .add_pattern(r"^bert\.", "")
         .and_then(|r| r.add_pattern(r"\.attention\.self\.", ".attention.self_attn."))
         .expect("valid patterns");
-    let st = dir.join("model.safetensors");
-    let pt = dir.join("pytorch_model.bin");
-    let (weights, result) = if st.is_file() {
-        let mut store = SafetensorsStore::from_file(&st)
-            .with_from_adapter(PyTorchToBurnAdapter)
-            .remap(remap)
-            .allow_partial(true);
-        let r = model.load_from(&mut store).map_err(|e| file(&st, e))?;
-        (st, r)
-    } else if pt.is_file() {
-        let mut store = PytorchStore::from_file(&pt)
-            .remap(remap)
-            .allow_partial(true);
-        let r = model.load_from(&mut store).map_err(|e| file(&pt, e))?;
-        (pt, r)
-    } else {
-        return Err(file(dir, "no model.safetensors or pytorch_model.bin"));
-    };
-    if !result.missing.is_empty() || !result.errors.is_empty() {
-        let missing: Vec<String> = result.missing.iter().map(|(p, _)| p.clone()).collect();
-        return Err(LoadError::Weights {
-            path: weights,
-            reason: format!(
-                "missing {} (e.g. {}); errors: {:?}",
-                missing.len(),
-                missing
-                    .iter()
-                    .take(3)
-                    .cloned()
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                result.errors
-            ),
-        });
-    }
+    load_weights(&mut model, dir, Some(remap))?;
     let tj = dir.join("tokenizer.json");
     let tokenizer = if tj.is_file() {
         WordPiece::from_tokenizer_json(&tj)?

@@ -24,23 +24,6 @@ struct Raw {
     data: Vec<f32>,
 }
 
-fn f16_to_f32(h: u16) -> f32 {
-    let sign = if h >> 15 == 1 { -1.0 } else { 1.0 };
-    let exp = ((h >> 10) & 0x1f) as i32;
-    let frac = (h & 0x3ff) as f32;
-    sign * match exp {
-        0 => frac * 2f32.powi(-24),
-        31 => {
-            if frac == 0.0 {
-                f32::INFINITY
-            } else {
-                f32::NAN
-            }
-        }
-        e => (1.0 + frac / 1024.0) * 2f32.powi(e - 15),
-    }
-}
-
 fn read_safetensors(path: &Path) -> Result<BTreeMap<String, Raw>, LoadError> {
     let bytes = std::fs::read(path).map_err(|e| file(path, e))?;
     if bytes.len() < 8 {
@@ -86,7 +69,7 @@ fn read_safetensors(path: &Path) -> Result<BTreeMap<String, Raw>, LoadError> {
                 .collect(),
             Some("F16") => raw
                 .chunks_exact(2)
-                .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+                .map(|c| half::f16::from_bits(u16::from_le_bytes([c[0], c[1]])).to_f32())
                 .collect(),
             Some("BF16") => raw
                 .chunks_exact(2)
