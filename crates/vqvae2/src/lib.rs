@@ -17,3 +17,18 @@ pub mod train;
 pub use config::{Stage1Config, Variant};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};
+
+/// The compute device named on a command line: `flex` (CPU, always built) or `wgpu` (GPU, with
+/// the crate's `wgpu` feature).
+pub fn device_from_name(name: &str) -> Result<burn::tensor::Device, String> {
+    match name {
+        "flex" | "cpu" => Ok(burn::tensor::Device::flex()),
+        #[cfg(feature = "wgpu")]
+        "wgpu" => Ok(burn::tensor::Device::wgpu(Default::default())),
+        #[cfg(not(feature = "wgpu"))]
+        "wgpu" => {
+            Err("this build has no wgpu backend: rebuild with `--features vqvae2/wgpu`".into())
+        }
+        other => Err(format!("unknown backend {other:?}: expected flex or wgpu")),
+    }
+}

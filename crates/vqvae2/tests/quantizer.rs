@@ -54,3 +54,16 @@ fn usage_statistics() {
     let u = usage(&[3; 10], 8);
     assert!((u.perplexity - 1.0).abs() < 1e-12 && (u.dead_share - 7.0 / 8.0).abs() < 1e-12);
 }
+
+#[test]
+fn backends_are_chosen_by_name() {
+    assert!(vqvae2::device_from_name("flex").is_ok());
+    let e = vqvae2::device_from_name("tpu").unwrap_err();
+    assert!(e.contains("flex or wgpu"), "{e}");
+    #[cfg(not(feature = "wgpu"))]
+    assert!(
+        vqvae2::device_from_name("wgpu")
+            .unwrap_err()
+            .contains("features")
+    );
+}
