@@ -156,13 +156,8 @@ impl ClipTokenizer {
             path: path.display().to_string(),
             reason,
         };
-        let j: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(path).map_err(|e| err(e.to_string()))?)
-                .map_err(|e| err(format!("not JSON: {e}")))?;
+        let j = read_tokenizer_json(path, "BPE")?;
         let model = &j["model"];
-        if model["type"] != "BPE" {
-            return Err(err(format!("model type {} is not BPE", model["type"])));
-        }
         let vocab: HashMap<String, u32> = serde_json::from_value(model["vocab"].clone())
             .map_err(|e| err(format!("bad vocab: {e}")))?;
         let mut merges = Vec::new();
@@ -299,6 +294,27 @@ impl ClipTokenizer {
         out.resize(CONTEXT_LENGTH, 0);
         out
     }
+}
+
+/// Reads a Hugging Face `tokenizer.json` and checks its model type (`BPE`, `WordPiece`, …).
+pub(crate) fn read_tokenizer_json(
+    path: &Path,
+    kind: &str,
+) -> Result<serde_json::Value, TokenizerError> {
+    let err = |reason: String| TokenizerError::File {
+        path: path.display().to_string(),
+        reason,
+    };
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(path).map_err(|e| err(e.to_string()))?)
+            .map_err(|e| err(format!("not JSON: {e}")))?;
+    if j["model"]["type"] != kind {
+        return Err(err(format!(
+            "model type {} is not {kind}",
+            j["model"]["type"]
+        )));
+    }
+    Ok(j)
 }
 
 /// ftfy's repairs of well-formed text, HTML unescaping (twice) and whitespace collapsing.

@@ -29,16 +29,8 @@ impl WordPiece {
             path: path.display().to_string(),
             reason,
         };
-        let j: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(path).map_err(|e| err(e.to_string()))?)
-                .map_err(|e| err(format!("not JSON: {e}")))?;
+        let j = crate::clip_tokenizer::read_tokenizer_json(path, "WordPiece")?;
         let model = &j["model"];
-        if model["type"] != "WordPiece" {
-            return Err(err(format!(
-                "model type {} is not WordPiece",
-                model["type"]
-            )));
-        }
         let vocab: HashMap<String, u32> = serde_json::from_value(model["vocab"].clone())
             .map_err(|e| err(format!("bad vocab: {e}")))?;
         let lowercase = j["normalizer"]["lowercase"].as_bool().unwrap_or(true);
