@@ -61,8 +61,6 @@ struct Tag {
     eye: u8,
     /// Part of the mouth cavity (0 none, 1 upper wall, 2 lower wall / teeth line).
     cavity: u8,
-    /// Rim of an eyeball cap, for the eye-joint regressor.
-    eye_rim: bool,
 }
 
 /// Generated model plus its regions.
@@ -340,7 +338,6 @@ pub fn generate(seed: u64) -> SyntheticHead {
                 let r = ((p[0] - sx * EYE_X).powi(2) + (p[1] - EYE_Y).powi(2)).sqrt();
                 if p[2] > 0.0 && r < EYE_R {
                     tags[v].eye = e;
-                    tags[v].eye_rim = r > EYE_R - 0.0035;
                 }
             }
         }

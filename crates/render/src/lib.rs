@@ -12,9 +12,9 @@ pub mod glb;
 pub mod image;
 pub mod video;
 
+use euc::Pipeline;
 use euc::buffer::Buffer2d;
 use euc::rasterizer::{BackfaceCullingDisabled, Triangles};
-use euc::{Pipeline, Target};
 use vek::{Mat4, Vec3, Vec4};
 
 pub use crate::image::Image;
@@ -270,7 +270,6 @@ impl MeshRenderer {
                 out.rgb[i + 2] = (acc[2] / n) as u8;
             }
         }
-        let _ = depth.size();
         Ok(out)
     }
 }

@@ -51,10 +51,6 @@ impl Mask {
         Self::new(&lengths, self.t / 2, device)
     }
 
-    pub fn valid_count(&self) -> usize {
-        self.lengths.iter().map(|&l| l.clamp(1, self.t)).sum()
-    }
-
     /// `(B, C, T)`: padding frames replaced by the item's last valid frame, so that a
     /// replicate-padded convolution or a pool sees the sequence as if it ended there.
     pub fn fill_padding(&self, x: Tensor<3>) -> Tensor<3> {
