@@ -6,6 +6,8 @@ command -v cc >/dev/null 2>&1 || need_apt+=(gcc libc6-dev)
 command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
 # MP4 output (render) and its tests.
 command -v ffmpeg >/dev/null 2>&1 || need_apt+=(ffmpeg)
+# eSpeak NG speaks the synthetic corpus (corpus synth and its regeneration test load libespeak-ng).
+[ -e /usr/lib/x86_64-linux-gnu/libespeak-ng.so.1 ] || ldconfig -p 2>/dev/null | grep -q libespeak-ng.so.1 || need_apt+=(espeak-ng libespeak-ng1)
 # The browser viewer's end-to-end test (headless Chromium).
 command -v chromium >/dev/null 2>&1 || need_apt+=(chromium)
 if [ ${#need_apt[@]} -gt 0 ]; then

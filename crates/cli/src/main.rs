@@ -1,5 +1,6 @@
 //! `cli`: the vqface command line. Wires the research crates together.
 
+mod corpus_cmd;
 mod flame_cmd;
 mod metrics_cmd;
 mod render_cmd;
@@ -28,6 +29,8 @@ enum Command {
     Metrics(metrics_cmd::MetricsArgs),
     /// Render vertex sequences to MP4 (with audio), PNG frames, heatmaps or a .glb.
     Render(render_cmd::RenderArgs),
+    /// Prepare, synthesise and inspect talking-face corpora.
+    Corpus(corpus_cmd::CorpusArgs),
     /// Encode sentences with CLIP's text tower, MiniLM or the learned fallback: (N, D) float32.
     Text(text_cmd::TextArgs),
 }
@@ -39,5 +42,6 @@ fn main() -> anyhow::Result<()> {
         Command::Metrics(a) => metrics_cmd::run(a),
         Command::Render(a) => render_cmd::run(a),
         Command::Text(a) => text_cmd::run(a),
+        Command::Corpus(a) => corpus_cmd::run(a),
     }
 }

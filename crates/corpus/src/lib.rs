@@ -1,1 +1,44 @@
-//! Talking-face corpora (3DMEAD, MEAD, TA-MEAD, synthetic). Not built yet: see issue 3.
+//! Talking-face corpora in one on-disk format: 3DMEAD + MEAD ([`emote`]) and the synthetic
+//! emotional talking corpus ([`synth`]), with TA-MEAD-style text ([`text`]), deterministic
+//! splits ([`split`]) and frame-exact batching ([`batch`]).
+
+pub mod batch;
+pub mod clip;
+pub mod emote;
+pub mod split;
+pub mod store;
+pub mod synth;
+pub mod text;
+
+use std::path::{Path, PathBuf};
+
+pub use clip::{
+    Clip, ClipMeta, Emotion, FPS, FRAME_DIM, Gender, SAMPLE_RATE, SAMPLES_PER_FRAME, SHAPE_DIM,
+};
+pub use split::{Identity, Split, SplitKind};
+pub use store::Corpus;
+pub use text::TextGenerator;
+
+#[derive(Debug, thiserror::Error)]
+pub enum CorpusError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Audio(#[from] speech::AudioError),
+    #[error("synthesis: {0}")]
+    Synth(String),
+}
+
+impl CorpusError {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        Self::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}

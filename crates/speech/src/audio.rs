@@ -1,0 +1,414 @@
+//! Audio in: any common container and sample format → mono `f32` at a chosen rate.
+//!
+//! WAV goes through hound; FLAC, MP3, AAC in MP4/M4A (MEAD's format) and Ogg Vorbis go
+//! through symphonia. Channels are averaged; the rate is changed with rubato's FFT
+//! resampler (band-limited, anti-aliased), streaming packet by packet so that memory stays
+//! bounded by the output, not the decoded source.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use rubato::{FftFixedIn, Resampler};
+use symphonia::core::audio::SampleBuffer;
+use symphonia::core::codecs::{CODEC_TYPE_NULL, DecoderOptions};
+use symphonia::core::errors::Error as SymError;
+use symphonia::core::formats::FormatOptions;
+use symphonia::core::io::MediaSourceStream;
+use symphonia::core::meta::MetadataOptions;
+use symphonia::core::probe::Hint;
+
+/// The rate every speech encoder here expects.
+pub const SPEECH_RATE: u32 = 16_000;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AudioError {
+    #[error("{path}: cannot open: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a readable audio file: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("{path}: contains no audio samples")]
+    Empty { path: PathBuf },
+    #[error("{path}: invalid sample rate {rate}")]
+    Rate { path: PathBuf, rate: u32 },
+    #[error("resampling {from} Hz → {to} Hz failed: {reason}")]
+    Resample { from: u32, to: u32, reason: String },
+}
+
+/// Mono samples in [−1, 1] and their rate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Audio {
+    pub samples: Vec<f32>,
+    pub sample_rate: u32,
+}
+
+impl Audio {
+    pub fn duration_s(&self) -> f64 {
+        self.samples.len() as f64 / self.sample_rate as f64
+    }
+}
+
+/// Decodes `path` to mono at `rate` Hz.
+pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
+    let fmt_err = |reason: String| AudioError::Format {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if rate == 0 {
+        return Err(AudioError::Rate {
+            path: path.to_path_buf(),
+            rate,
+        });
+    }
+    let is_wav = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("wav"));
+    let audio = if is_wav {
+        load_wav(path, rate).map_err(fmt_err)?
+    } else {
+        load_symphonia(path, rate)?
+    };
+    if audio.samples.is_empty() {
+        return Err(AudioError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(audio)
+}
+
+/// Decodes `path` to mono at 16 kHz.
+pub fn load_16k(path: &Path) -> Result<Audio, AudioError> {
+    load(path, SPEECH_RATE)
+}
+
+fn load_wav(path: &Path, rate: u32) -> Result<Audio, String> {
+    let mut reader = hound::WavReader::open(path).map_err(|e| e.to_string())?;
+    let spec = reader.spec();
+    if spec.sample_rate == 0 || spec.channels == 0 {
+        return Err(format!(
+            "header says {} Hz, {} channels",
+            spec.sample_rate, spec.channels
+        ));
+    }
+    let channels = spec.channels as usize;
+    let mut stream = Stream::new(spec.sample_rate, rate, channels).map_err(|e| e.to_string())?;
+    let mut block = Vec::with_capacity(4096 * channels);
+    macro_rules! pump {
+        ($iter:expr, $scale:expr) => {
+            for s in $iter {
+                let s = s.map_err(|e| format!("truncated or corrupt samples: {e}"))?;
+                block.push(s as f32 * $scale);
+                if block.len() == 4096 * channels {
+                    stream.push_interleaved(&block).map_err(|e| e.to_string())?;
+                    block.clear();
+                }
+            }
+        };
+    }
+    match spec.sample_format {
+        hound::SampleFormat::Float => pump!(reader.samples::<f32>(), 1.0),
+        hound::SampleFormat::Int => {
+            let scale = 1.0 / (1u64 << (spec.bits_per_sample - 1)) as f32;
+            pump!(reader.samples::<i32>(), scale)
+        }
+    }
+    stream.push_interleaved(&block).map_err(|e| e.to_string())?;
+    stream.finish().map_err(|e| e.to_string())
+}
+
+fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
+    let fmt_err = |reason: String| AudioError::Format {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let file = File::open(path).map_err(|source| AudioError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mss = MediaSourceStream::new(Box::new(file), Default::default());
+    let mut hint = Hint::new();
+    if let Some(ext) = path.extension().and_then(|e| e.to_str()) {
+        hint.with_extension(ext);
+    }
+    let probed = symphonia::default::get_probe()
+        .format(
+            &hint,
+            mss,
+            &FormatOptions::default(),
+            &MetadataOptions::default(),
+        )
+        .map_err(|e| fmt_err(e.to_string()))?;
+    let mut format = probed.format;
+    let track = format
+        .tracks()
+        .iter()
+        .find(|t| t.codec_params.codec != CODEC_TYPE_NULL)
+        .ok_or_else(|| fmt_err("no audio track".into()))?;
+    let track_id = track.id;
+    // Containers whose last block is padded (FLAC) state the true length here.
+    let n_frames = track.codec_params.n_frames.map(|n| n as usize);
+    let source_rate = track.codec_params.sample_rate.unwrap_or(0);
+    if source_rate == 0 {
+        return Err(AudioError::Rate {
+            path: path.to_path_buf(),
+            rate: source_rate,
+        });
+    }
+    let mut decoder = symphonia::default::get_codecs()
+        .make(&track.codec_params, &DecoderOptions::default())
+        .map_err(|e| fmt_err(e.to_string()))?;
+    let mut stream: Option<Stream> = None;
+    let mut buf: Option<SampleBuffer<f32>> = None;
+    loop {
+        let packet = match format.next_packet() {
+            Ok(p) => p,
+            Err(SymError::IoError(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => break,
+            Err(SymError::ResetRequired) => break,
+            Err(e) => return Err(fmt_err(format!("reading packets: {e}"))),
+        };
+        if packet.track_id() != track_id {
+            continue;
+        }
+        let decoded = match decoder.decode(&packet) {
+            Ok(d) => d,
+            // A damaged packet is skipped, as every player does.
+            Err(SymError::DecodeError(_)) => continue,
+            Err(e) => return Err(fmt_err(format!("decoding: {e}"))),
+        };
+        let spec = *decoded.spec();
+        let channels = spec.channels.count();
+        if buf
+            .as_ref()
+            .is_none_or(|b| b.capacity() < decoded.capacity() * channels)
+        {
+            buf = Some(SampleBuffer::new(decoded.capacity() as u64, spec));
+        }
+        let b = buf.as_mut().expect("sample buffer was just made");
+        b.copy_interleaved_ref(decoded);
+        if stream.is_none() {
+            let mut s =
+                Stream::new(source_rate, rate, channels).map_err(|e| fmt_err(e.to_string()))?;
+            s.limit = n_frames;
+            stream = Some(s);
+        }
+        let s = stream.as_mut().expect("stream was just made");
+        s.push_interleaved(b.samples())
+            .map_err(|e| fmt_err(e.to_string()))?;
+    }
+    match stream {
+        Some(s) => s.finish().map_err(|e| fmt_err(e.to_string())),
+        None => Err(AudioError::Empty {
+            path: path.to_path_buf(),
+        }),
+    }
+}
+
+/// Downmixes interleaved input and resamples it in fixed chunks as it arrives.
+struct Stream {
+    from: u32,
+    to: u32,
+    channels: usize,
+    pending: Vec<f32>,
+    /// Input frames accepted so far, and the most that will be accepted.
+    received: usize,
+    limit: Option<usize>,
+    consumed: usize,
+    out: Vec<f32>,
+    resampler: Option<FftFixedIn<f32>>,
+}
+
+impl Stream {
+    fn new(from: u32, to: u32, channels: usize) -> Result<Self, AudioError> {
+        let resampler = if from == to {
+            None
+        } else {
+            Some(
+                FftFixedIn::<f32>::new(from as usize, to as usize, 1024, 2, 1).map_err(|e| {
+                    AudioError::Resample {
+                        from,
+                        to,
+                        reason: e.to_string(),
+                    }
+                })?,
+            )
+        };
+        Ok(Self {
+            from,
+            to,
+            channels: channels.max(1),
+            pending: Vec::new(),
+            received: 0,
+            limit: None,
+            consumed: 0,
+            out: Vec::new(),
+            resampler,
+        })
+    }
+
+    fn push_interleaved(&mut self, data: &[f32]) -> Result<(), AudioError> {
+        let c = self.channels;
+        let room = self
+            .limit
+            .map_or(usize::MAX, |l| l.saturating_sub(self.received));
+        let before = self.pending.len();
+        self.pending.extend(
+            data.chunks_exact(c)
+                .take(room)
+                .map(|frame| frame.iter().sum::<f32>() / c as f32),
+        );
+        self.received += self.pending.len() - before;
+        self.drain(false)
+    }
+
+    fn drain(&mut self, last: bool) -> Result<(), AudioError> {
+        let (from, to) = (self.from, self.to);
+        let err = |e: rubato::ResampleError| AudioError::Resample {
+            from,
+            to,
+            reason: e.to_string(),
+        };
+        let Some(r) = self.resampler.as_mut() else {
+            self.consumed += self.pending.len();
+            self.out.append(&mut self.pending);
+            return Ok(());
+        };
+        let mut start = 0;
+        while self.pending.len() - start >= r.input_frames_next() {
+            let n = r.input_frames_next();
+            let chunk = &self.pending[start..start + n];
+            let res = r.process(&[chunk], None).map_err(err)?;
+            self.out.extend_from_slice(&res[0]);
+            start += n;
+        }
+        self.consumed += start;
+        self.pending.drain(..start);
+        if last {
+            let rest = std::mem::take(&mut self.pending);
+            self.consumed += rest.len();
+            let res = r
+                .process_partial(Some(&[rest.as_slice()]), None)
+                .map_err(err)?;
+            self.out.extend_from_slice(&res[0]);
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<Audio, AudioError> {
+        self.drain(true)?;
+        let want = ((self.consumed as u128 * self.to as u128 + self.from as u128 / 2)
+            / self.from as u128) as usize;
+        let mut out = self.out;
+        if let Some(r) = self.resampler.as_mut() {
+            let delay = r.output_delay();
+            // Flush the filter's tail with silence until the delayed output is complete.
+            let (from, to) = (self.from, self.to);
+            while out.len() < delay + want {
+                let res =
+                    r.process_partial::<&[f32]>(None, None)
+                        .map_err(|e| AudioError::Resample {
+                            from,
+                            to,
+                            reason: e.to_string(),
+                        })?;
+                if res[0].is_empty() {
+                    break;
+                }
+                out.extend_from_slice(&res[0]);
+            }
+            out.drain(..delay.min(out.len()));
+        }
+        out.resize(want, 0.0);
+        Ok(Audio {
+            samples: out,
+            sample_rate: self.to,
+        })
+    }
+}
+
+/// Resamples a mono signal held in memory.
+pub fn resample(samples: &[f32], from: u32, to: u32) -> Result<Vec<f32>, AudioError> {
+    let mut s = Stream::new(from, to, 1)?;
+    s.push_interleaved(samples)?;
+    Ok(s.finish()?.samples)
+}
+
+/// Writes mono samples as a 16-bit PCM WAV file.
+pub fn write_wav(path: &Path, samples: &[f32], rate: u32) -> Result<(), AudioError> {
+    let io = |e: hound::Error| AudioError::Format {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: rate,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(path, spec).map_err(io)?;
+    for &s in samples {
+        w.write_sample(to_i16(s)).map_err(io)?;
+    }
+    w.finalize().map_err(io)
+}
+
+/// Rounds a [−1, 1] sample to 16-bit PCM with clipping.
+pub fn to_i16(s: f32) -> i16 {
+    (s * 32768.0).round().clamp(-32768.0, 32767.0) as i16
+}
+
+/// Stretches (or squeezes) a signal to exactly `target` samples with band-limited sinc
+/// interpolation — what the reference pipeline does to make audio cover `T × 40 ms`.
+pub fn stretch(samples: &[f32], target: usize) -> Result<Vec<f32>, AudioError> {
+    use rubato::{SincFixedIn, SincInterpolationParameters, SincInterpolationType, WindowFunction};
+    if samples.is_empty() || target == 0 {
+        return Ok(vec![0.0; target]);
+    }
+    if samples.len() == target {
+        return Ok(samples.to_vec());
+    }
+    let ratio = target as f64 / samples.len() as f64;
+    let err = |e: String| AudioError::Resample {
+        from: samples.len() as u32,
+        to: target as u32,
+        reason: e,
+    };
+    let params = SincInterpolationParameters {
+        sinc_len: 128,
+        f_cutoff: 0.95,
+        oversampling_factor: 128,
+        interpolation: SincInterpolationType::Cubic,
+        window: WindowFunction::BlackmanHarris2,
+    };
+    let mut r =
+        SincFixedIn::<f32>::new(ratio, 1.0, params, 1024, 1).map_err(|e| err(e.to_string()))?;
+    let mut out = Vec::with_capacity(target + 2048);
+    let mut pos = 0;
+    while samples.len() - pos >= r.input_frames_next() {
+        let n = r.input_frames_next();
+        let res = r
+            .process(&[&samples[pos..pos + n]], None)
+            .map_err(|e| err(e.to_string()))?;
+        out.extend_from_slice(&res[0]);
+        pos += n;
+    }
+    let res = r
+        .process_partial(Some(&[&samples[pos..]]), None)
+        .map_err(|e| err(e.to_string()))?;
+    out.extend_from_slice(&res[0]);
+    let delay = r.output_delay();
+    while out.len() < delay + target {
+        let res = r
+            .process_partial::<&[f32]>(None, None)
+            .map_err(|e| err(e.to_string()))?;
+        if res[0].is_empty() {
+            break;
+        }
+        out.extend_from_slice(&res[0]);
+    }
+    out.drain(..delay.min(out.len()));
+    out.resize(target, 0.0);
+    Ok(out)
+}

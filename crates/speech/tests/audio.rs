@@ -1,0 +1,107 @@
+//! Decoding every container and sample format (fixtures from `tools/make_corpus_fixtures.py`)
+//! and the resampler's behaviour.
+
+use std::path::{Path, PathBuf};
+
+use speech::audio::{self, SPEECH_RATE};
+
+fn fx(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+/// Amplitude of `freq` in `x` (single-bin DFT), and the RMS of the rest.
+fn tone_level(x: &[f32], rate: u32, freq: f64) -> (f64, f64) {
+    let n = x.len() as f64;
+    let (mut re, mut im) = (0.0, 0.0);
+    for (i, &v) in x.iter().enumerate() {
+        let p = 2.0 * std::f64::consts::PI * freq * i as f64 / rate as f64;
+        re += v as f64 * p.cos();
+        im -= v as f64 * p.sin();
+    }
+    let amp = 2.0 * (re * re + im * im).sqrt() / n;
+    let total: f64 = x.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / n;
+    let rest = (total - amp * amp / 2.0).max(0.0).sqrt();
+    (amp, rest)
+}
+
+#[test]
+fn every_format_decodes_to_a_1khz_tone_at_16khz() {
+    for (name, exact) in [
+        ("tone_s16.wav", true),
+        ("tone_s24.wav", true),
+        ("tone_s32.wav", true),
+        ("tone_f32.wav", true),
+        ("tone_u8.wav", true),
+        ("tone.flac", true),
+        ("tone.mp3", false),
+        ("tone.m4a", false),
+        ("tone.ogg", false),
+    ] {
+        let a = audio::load_16k(&fx(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(a.sample_rate, SPEECH_RATE);
+        if exact {
+            assert_eq!(a.samples.len(), 8000, "{name}: 0.5 s at 16 kHz");
+        } else {
+            // Lossy codecs add priming and padding of up to a few frames.
+            assert!(
+                (a.samples.len() as i64 - 8000).abs() < 2000,
+                "{name}: {}",
+                a.samples.len()
+            );
+        }
+        // Skip the edges (codec priming, filter ramps).
+        let mid = &a.samples[1000..a.samples.len().min(7000)];
+        let (amp, rest) = tone_level(mid, SPEECH_RATE, 1000.0);
+        let tol = if name.contains("u8") { 0.02 } else { 0.01 };
+        assert!(
+            (amp - 0.5).abs() < tol + if exact { 0.0 } else { 0.02 },
+            "{name}: 1 kHz level {amp}"
+        );
+        assert!(rest < 0.03, "{name}: residual {rest}");
+    }
+}
+
+#[test]
+fn resampler_keeps_frequency_and_level_and_removes_content_above_nyquist() {
+    let rate = 44_100;
+    let sig = |f: f64| -> Vec<f32> {
+        (0..rate)
+            .map(|i| (0.5 * (2.0 * std::f64::consts::PI * f * i as f64 / rate as f64).sin()) as f32)
+            .collect()
+    };
+    let out = audio::resample(&sig(1000.0), rate, 16_000).unwrap();
+    assert_eq!(out.len(), 16_000);
+    let (amp, rest) = tone_level(&out[2000..14000], 16_000, 1000.0);
+    assert!((amp - 0.5).abs() < 0.005, "level {amp}");
+    assert!(rest < 0.005, "residual {rest}");
+    // 10 kHz is above the new Nyquist (8 kHz): it must not alias into the output.
+    let out = audio::resample(&sig(10_000.0), rate, 16_000).unwrap();
+    let rms = (out[2000..14000]
+        .iter()
+        .map(|v| (*v as f64).powi(2))
+        .sum::<f64>()
+        / 12000.0)
+        .sqrt();
+    assert!(rms < 0.005, "aliased energy {rms}");
+    // Upsampling and stretching keep length exact.
+    assert_eq!(audio::resample(&out, 16_000, 48_000).unwrap().len(), 48_000);
+    let s = audio::stretch(&sig(1000.0), 46_000).unwrap();
+    assert_eq!(s.len(), 46_000);
+}
+
+#[test]
+fn bad_audio_gives_an_error_naming_the_file() {
+    for name in [
+        "not_audio.wav",
+        "empty.flac",
+        "truncated.wav",
+        "missing.flac",
+    ] {
+        let e = audio::load_16k(&fx(name)).unwrap_err().to_string();
+        assert!(e.contains(name), "{name}: {e}");
+    }
+    let e = audio::load(&fx("tone.flac"), 0).unwrap_err().to_string();
+    assert!(e.contains("sample rate"), "{e}");
+}
