@@ -1,9 +1,13 @@
 //! Audio decoding and speech encoders.
 //!
-//! `audio` decodes any common format to mono 16 kHz; `align` maps encoder frames onto face
-//! frames.
+//! [`audio`] decodes any common format to mono 16 kHz; [`logmel`] is Whisper's log-mel front
+//! end; [`encoder`] puts encoders behind [`SpeechEncoder`] with a per-clip [`FeatureCache`];
+//! [`align`] maps encoder frames onto face frames.
 
 pub mod align;
 pub mod audio;
+pub mod encoder;
+pub mod logmel;
 
 pub use audio::{Audio, AudioError, SPEECH_RATE, load, load_16k, resample};
+pub use encoder::{EncoderError, FeatureCache, Features, LogMelEncoder, SpeechEncoder};

@@ -1,0 +1,210 @@
+//! Speech encoders behind one interface, and the per-clip feature cache.
+
+use std::path::{Path, PathBuf};
+
+use crate::align;
+use crate::logmel;
+
+/// Features `(frames, dim)` row-major at `fps` frames per second.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Features {
+    pub data: Vec<f32>,
+    pub frames: usize,
+    pub dim: usize,
+    pub fps: f64,
+}
+
+impl Features {
+    /// Linearly interpolated to exactly `t` frames (the face frame count).
+    pub fn to_frames(&self, t: usize) -> Features {
+        Features {
+            data: align::interpolate(&self.data, self.frames, self.dim, t),
+            frames: t,
+            dim: self.dim,
+            fps: if self.frames == 0 {
+                self.fps
+            } else {
+                self.fps * t as f64 / self.frames as f64
+            },
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EncoderError {
+    #[error("{path}: {reason}")]
+    Weights { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Input(String),
+}
+
+/// A frozen speech feature extractor over 16 kHz mono audio in [−1, 1].
+pub trait SpeechEncoder: Send + Sync {
+    /// Identity for caches: encoder kind and weights (a digest), never a path alone.
+    fn id(&self) -> String;
+    fn dim(&self) -> usize;
+    /// Last hidden state at the encoder's own frame rate.
+    fn encode(&self, audio: &[f32]) -> Result<Features, EncoderError>;
+}
+
+/// Log-mel without pretrained weights: Whisper's 80-bin log-mel at 100 Hz, four frames
+/// stacked per 40 ms, i.e. `(T, 320)` at 25 fps. The trainable convolutions that follow are
+/// stage 2's own input layers.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LogMelEncoder;
+
+pub const LOGMEL_STACK: usize = 4;
+
+impl SpeechEncoder for LogMelEncoder {
+    fn id(&self) -> String {
+        "logmel-80x4".into()
+    }
+
+    fn dim(&self) -> usize {
+        logmel::N_MELS * LOGMEL_STACK
+    }
+
+    fn encode(&self, audio: &[f32]) -> Result<Features, EncoderError> {
+        let (mel, frames) = logmel::log_mel(audio);
+        let t = frames / LOGMEL_STACK;
+        let dim = self.dim();
+        let mut data = mel;
+        data.truncate(t * dim);
+        Ok(Features {
+            data,
+            frames: t,
+            dim,
+            fps: logmel::RATE as f64 / (logmel::HOP * LOGMEL_STACK) as f64,
+        })
+    }
+}
+
+/// Features of each clip computed once: `DIR/{encoder}/{audio digest}.f32` (a tiny header,
+/// then little-endian f32), keyed by the audio's content and the encoder's identity.
+#[derive(Clone, Debug)]
+pub struct FeatureCache {
+    pub dir: PathBuf,
+}
+
+const MAGIC: &[u8; 8] = b"VQFEAT01";
+
+impl FeatureCache {
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self { dir: dir.into() }
+    }
+
+    fn path(&self, encoder: &str, audio: &[f32], frames: usize) -> PathBuf {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        for v in audio {
+            for b in v.to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+        let safe: String = encoder
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        self.dir
+            .join(safe)
+            .join(format!("{h:016x}-{}-{frames}.f32", audio.len()))
+    }
+
+    /// Cached features for `audio` aligned to `frames` face frames, computing them on a miss.
+    pub fn get(
+        &self,
+        encoder: &dyn SpeechEncoder,
+        audio: &[f32],
+        frames: usize,
+    ) -> Result<Features, EncoderError> {
+        let path = self.path(&encoder.id(), audio, frames);
+        if let Some(f) = read(&path) {
+            if f.frames == frames && f.dim == encoder.dim() {
+                return Ok(f);
+            }
+        }
+        let feats = encoder.encode(audio)?.to_frames(frames);
+        write(&path, &feats).map_err(|e| EncoderError::Weights {
+            path: path.clone(),
+            reason: format!("cannot write feature cache: {e}"),
+        })?;
+        Ok(feats)
+    }
+}
+
+fn read(path: &Path) -> Option<Features> {
+    let bytes = std::fs::read(path).ok()?;
+    if bytes.len() < 32 || &bytes[..8] != MAGIC {
+        return None;
+    }
+    let u = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
+    let (frames, dim) = (u(8) as usize, u(16) as usize);
+    let fps = f64::from_le_bytes(bytes[24..32].try_into().expect("8 bytes"));
+    let body = &bytes[32..];
+    if body.len() != frames * dim * 4 {
+        return None;
+    }
+    let data = body
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+        .collect();
+    Some(Features {
+        data,
+        frames,
+        dim,
+        fps,
+    })
+}
+
+fn write(path: &Path, f: &Features) -> std::io::Result<()> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    let mut bytes = Vec::with_capacity(32 + f.data.len() * 4);
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&(f.frames as u64).to_le_bytes());
+    bytes.extend_from_slice(&(f.dim as u64).to_le_bytes());
+    bytes.extend_from_slice(&f.fps.to_le_bytes());
+    for v in &f.data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp{}", std::process::id()));
+    let tmp = path.with_file_name(name);
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logmel_encoder_gives_25_fps_and_the_cache_returns_the_same_features() {
+        let audio: Vec<f32> = (0..16_000).map(|i| (i as f32 * 0.3).sin() * 0.2).collect();
+        let f = LogMelEncoder.encode(&audio).unwrap();
+        assert_eq!((f.frames, f.dim), (25, 320));
+        assert!((f.fps - 25.0).abs() < 1e-9);
+        let dir = std::env::temp_dir().join(format!("vqface-cache-test-{}", std::process::id()));
+        let cache = FeatureCache::new(&dir);
+        let a = cache.get(&LogMelEncoder, &audio, 25).unwrap();
+        let files = std::fs::read_dir(dir.join("logmel-80x4")).unwrap().count();
+        assert_eq!(files, 1);
+        let b = cache.get(&LogMelEncoder, &audio, 25).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.data, f.data);
+        // Other audio, other entry.
+        cache.get(&LogMelEncoder, &audio[..8000], 12).unwrap();
+        assert_eq!(
+            std::fs::read_dir(dir.join("logmel-80x4")).unwrap().count(),
+            2
+        );
+        std::fs::remove_dir_all(dir).ok();
+    }
+}
