@@ -1,10 +1,15 @@
 //! `cli`: the vqface command line. Wires the research crates together.
 
 mod corpus_cmd;
+mod eval_cmd;
 mod flame_cmd;
+mod generate_cmd;
 mod metrics_cmd;
+mod pipeline;
+mod plot;
 mod render_cmd;
 mod text_cmd;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -29,10 +34,31 @@ enum Command {
     Metrics(metrics_cmd::MetricsArgs),
     /// Render vertex sequences to MP4 (with audio), PNG frames, heatmaps or a .glb.
     Render(render_cmd::RenderArgs),
+    /// Train stage 1 then stage 2 (default: the synthetic corpus, quick preset).
+    Train(train_cmd::TrainArgs),
+    /// Evaluate a run: Table 1 and/or Table 2 beside the published numbers, Figure-3 heatmaps.
+    Eval(eval_cmd::EvalArgs),
+    /// Speech + an emotion sentence → animated face (.npy, .glb, OBJ, MP4).
+    Generate(generate_cmd::GenerateArgs),
     /// Prepare, synthesise and inspect talking-face corpora.
     Corpus(corpus_cmd::CorpusArgs),
     /// Encode sentences with CLIP's text tower, MiniLM or the learned fallback: (N, D) float32.
     Text(text_cmd::TextArgs),
+}
+
+/// A progress bar for long work (hidden when `quiet`).
+pub fn progress(n: usize, what: &str, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(n as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{what} {{bar:40}} {{pos}}/{{len}} {{eta}}"
+        ))
+        .expect("template"),
+    );
+    b
 }
 
 fn main() -> anyhow::Result<()> {
@@ -43,5 +69,8 @@ fn main() -> anyhow::Result<()> {
         Command::Render(a) => render_cmd::run(a),
         Command::Text(a) => text_cmd::run(a),
         Command::Corpus(a) => corpus_cmd::run(a),
+        Command::Eval(a) => eval_cmd::run(a),
+        Command::Generate(a) => generate_cmd::run(a),
+        Command::Train(a) => train_cmd::run(a).map(|_| ()),
     }
 }

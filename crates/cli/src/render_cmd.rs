@@ -298,3 +298,35 @@ pub fn run(a: RenderArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// Renders a `(frames, V, 3)` sequence to an MP4 (with audio when given), 384² frames.
+pub fn render_video(
+    verts: &[f32],
+    frames: usize,
+    model: &flame::FlameModel,
+    out: &Path,
+    audio: Option<&Path>,
+) -> Result<()> {
+    let v = model.n_verts;
+    let renderer = MeshRenderer::new(&model.faces, v)?;
+    let cam = Camera {
+        width: 384,
+        height: 384,
+        ..Camera::default()
+    }
+    .centred_on(&model.v_template);
+    let mut writer = video::VideoWriter::create(out, 384, 384, 25.0, frames, audio)?;
+    let chunks: Vec<usize> = (0..frames).collect();
+    for chunk in chunks.chunks(16) {
+        let imgs: Vec<Result<Image, render::RenderError>> = chunk
+            .par_iter()
+            .map(|&f| renderer.render(&verts[f * v * 3..(f + 1) * v * 3], None, &cam))
+            .collect();
+        for img in imgs {
+            writer.push(&img?)?;
+        }
+    }
+    writer.finish()?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}

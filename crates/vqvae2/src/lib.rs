@@ -12,11 +12,14 @@ pub mod blocks;
 pub mod config;
 pub mod quantizer;
 pub mod stage1;
+pub mod stage2;
 pub mod train;
+pub mod train2;
 
 pub use config::{Stage1Config, Variant};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};
+pub use stage2::{Stage2, Stage2Batch, Stage2Config};
 
 /// The compute device named on a command line: `flex` (CPU, always built) or `wgpu` (GPU, with
 /// the crate's `wgpu` feature).

@@ -283,6 +283,26 @@ impl Stage1 {
         to_channels(self.output.forward(replicate_pad(h)))
     }
 
+    /// Pre-quantisation latents of the encoder, `(z_top (B, T/16, d), z_bottom (B, T/8, d))`
+    /// at padded lengths: the alignment targets of stage 2.
+    pub fn latents(&self, batch: &Batch) -> (Option<Tensor<3>>, Tensor<3>) {
+        let [_, t, _] = batch.face.dims();
+        let device = batch.face.device();
+        let tp = Self::padded_len(t);
+        let masks = Masks::new(&batch.lengths, tp, &device);
+        let face = pad_time(batch.face.clone(), tp);
+        let (f_bottom, top) = self.encode_top(face, &masks, &batch.identity, &batch.text);
+        let q_top = top.as_ref().map(|t| t.1.clone());
+        let z_bottom = self.bottom_latent(
+            f_bottom,
+            q_top.as_ref(),
+            &masks,
+            &batch.identity,
+            &batch.text,
+        );
+        (top.map(|t| t.0), z_bottom)
+    }
+
     /// Full pass with arg-min codes and the stage-1 loss.
     pub fn forward(&self, batch: &Batch) -> Stage1Output {
         let [b, t, _] = batch.face.dims();

@@ -36,7 +36,7 @@ pub enum TrainError {
     Diverged { step: u64, loss: f32 },
 }
 
-fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
+pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
     TrainError::Io {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -153,7 +153,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
 }
 
 /// Serialises a model's weights (burnpack, parameter ids kept so optimiser state matches).
-pub fn model_bytes(model: &Stage1) -> Result<Vec<u8>, String> {
+pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>, String> {
     let mut store = BurnpackStore::from_bytes(None);
     model.save_into(&mut store).map_err(|e| e.to_string())?;
     store
@@ -163,7 +163,7 @@ pub fn model_bytes(model: &Stage1) -> Result<Vec<u8>, String> {
 }
 
 /// Loads weights saved by [`model_bytes`] into `model` (built from the same config).
-pub fn load_model_bytes(model: &mut Stage1, bytes: Vec<u8>) -> Result<(), String> {
+pub fn load_model_bytes<M: Module>(model: &mut M, bytes: Vec<u8>) -> Result<(), String> {
     let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes)));
     model
         .load_from(&mut store)
@@ -196,7 +196,7 @@ struct StepLoss {
     jaw: f64,
 }
 
-fn scalar(t: Tensor<1>) -> f64 {
+pub(crate) fn scalar(t: Tensor<1>) -> f64 {
     t.into_scalar::<f32>() as f64
 }
 
@@ -449,7 +449,7 @@ pub fn train(
     Ok(state)
 }
 
-fn adam(c: &TrainConfig) -> ModuleOptimizer {
+pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
     AdamConfig::new()
         .with_beta_1(0.9)
         .with_beta_2(0.999)
@@ -459,7 +459,7 @@ fn adam(c: &TrainConfig) -> ModuleOptimizer {
 }
 
 /// Drops CSV rows written after `step` (the part of an epoch an interruption lost).
-fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
+pub(crate) fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
     let text = fs::read_to_string(path).map_err(|e| io(path, e))?;
     let mut out = String::new();
     for (i, line) in text.lines().enumerate() {

@@ -1,0 +1,627 @@
+//! `cli eval --table1 / --table2`: the paper's tables, measured on a run's test split beside
+//! the published rows, with Figure-3-style motion heatmaps.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::tensor::Tensor;
+use corpus::FRAME_DIM;
+use corpus::batch::Span;
+use flame::{FlameLayer, Regions};
+use metrics::{Evaluator, Report};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use render::{Camera, Image, MeshRenderer, colormap};
+use serde::Serialize;
+use vqvae2::stage2::Codes;
+use vqvae2::{Stage1, Stage2, Variant};
+
+use crate::pipeline::{self, Prepared, RunConfig};
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// Print and write Table 1.
+    #[arg(long)]
+    table1: bool,
+    /// Print and write Table 2 (the four ablation variants; trains missing ones).
+    #[arg(long)]
+    table2: bool,
+    /// The run to evaluate (default: the newest under --runs).
+    #[arg(long)]
+    run: Option<PathBuf>,
+    #[arg(long, default_value = "runs")]
+    runs: PathBuf,
+    /// For --table2: run directories of the variants (each run.json names its variant).
+    #[arg(long, num_args = 1..)]
+    variant_runs: Vec<PathBuf>,
+    /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2).
+    #[arg(long, default_value_t = 10)]
+    samples: usize,
+    /// Evaluate only the first N test clips.
+    #[arg(long)]
+    max_clips: Option<usize>,
+    /// FLAME model (default: the synthetic head in data/) and its region files.
+    #[arg(long)]
+    flame: Option<PathBuf>,
+    #[arg(long)]
+    lips: Option<PathBuf>,
+    #[arg(long)]
+    upper: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// One row of a table, in SI units.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub model: String,
+    pub source: String,
+    pub mve: Option<f64>,
+    pub lve: Option<f64>,
+    pub fdd: Option<f64>,
+    pub mee: Option<f64>,
+    pub ce: Option<f64>,
+    pub diversity: Option<f64>,
+    pub fdd_variant: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+const PUBLISHED_SOURCE: &str = "published on 3DMEAD";
+
+fn published(model: &str, v: [Option<f64>; 6], note: Option<&str>) -> Row {
+    Row {
+        model: model.into(),
+        source: PUBLISHED_SOURCE.into(),
+        mve: v[0],
+        lve: v[1],
+        fdd: v[2],
+        mee: v[3],
+        ce: v[4],
+        diversity: v[5],
+        fdd_variant: "as published".into(),
+        note: note.map(str::to_string),
+    }
+}
+
+/// SPEC.md §7, Table 1 (metres / m², the reference code's units).
+fn published_table1() -> Vec<Row> {
+    let n = None;
+    let not_built = Some("not built in vqface: published number only");
+    vec![
+        published("FaceFormer", [n, Some(6.168e-5), n, n, n, n], not_built),
+        published(
+            "CodeTalker",
+            [
+                n,
+                Some(1.6243e-4),
+                n,
+                Some(1.2918e-4),
+                Some(1.2713e-4),
+                Some(1.2901e-3),
+            ],
+            not_built,
+        ),
+        published("FaceDiffuser", [n, Some(4.887e-5), n, n, n, n], not_built),
+        published(
+            "ProbTalk3D",
+            [
+                Some(7.157e-4),
+                Some(6.245e-5),
+                Some(5.1e-7),
+                Some(5.605e-5),
+                Some(5.325e-5),
+                Some(3.576e-4),
+            ],
+            not_built,
+        ),
+        published(
+            "paper, full",
+            [
+                Some(6.738e-4),
+                Some(5.867e-5),
+                Some(1.554e-5),
+                Some(5.374e-5),
+                Some(4.886e-5),
+                Some(2.547e-4),
+            ],
+            None,
+        ),
+    ]
+}
+
+/// SPEC.md §7, Table 2.
+fn published_table2() -> Vec<Row> {
+    vec![
+        published(
+            "paper, full",
+            [
+                Some(6.738e-4),
+                Some(5.867e-5),
+                Some(1.554e-5),
+                Some(5.374e-5),
+                Some(4.886e-5),
+                Some(2.547e-4),
+            ],
+            None,
+        ),
+        published(
+            "paper, without s,t",
+            [
+                Some(1.0305e-3),
+                Some(1.060e-4),
+                Some(8.465e-5),
+                Some(1.0009e-4),
+                Some(8.676e-5),
+                Some(3.411e-4),
+            ],
+            None,
+        ),
+        published(
+            "paper, without Q_top",
+            [
+                Some(7.118e-4),
+                Some(6.707e-5),
+                Some(2.021e-5),
+                Some(6.430e-5),
+                Some(6.054e-5),
+                Some(1.315e-4),
+            ],
+            None,
+        ),
+        published(
+            "paper, without s,t,Q_top",
+            [
+                Some(1.0417e-3),
+                Some(1.0796e-4),
+                Some(5.775e-5),
+                Some(1.0489e-4),
+                Some(9.705e-5),
+                Some(1.600e-4),
+            ],
+            None,
+        ),
+    ]
+}
+
+fn measured(model: &str, source: &str, r: &Report, note: Option<String>) -> Row {
+    Row {
+        model: model.into(),
+        source: source.into(),
+        mve: Some(r.mve),
+        lve: Some(r.lve),
+        fdd: Some(r.fdd_pooled),
+        mee: r.mee,
+        ce: r.ce,
+        diversity: r.diversity,
+        fdd_variant: "pooled (paper's code)".into(),
+        note,
+    }
+}
+
+/// Per-vertex running mean/std of motion magnitude `‖v − template‖`, for Figure 3.
+struct Motion {
+    sum: Vec<f64>,
+    sq: Vec<f64>,
+    n: usize,
+}
+
+impl Motion {
+    fn new(v: usize) -> Self {
+        Self {
+            sum: vec![0.0; v],
+            sq: vec![0.0; v],
+            n: 0,
+        }
+    }
+    fn add(&mut self, verts: &[f32], template: &[f32]) {
+        for frame in verts.chunks_exact(template.len()) {
+            for (i, (p, q)) in frame
+                .chunks_exact(3)
+                .zip(template.chunks_exact(3))
+                .enumerate()
+            {
+                let d = (((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+                    as f64)
+                    .sqrt();
+                self.sum[i] += d;
+                self.sq[i] += d * d;
+            }
+            self.n += 1;
+        }
+    }
+    fn mean_std(&self) -> (Vec<f32>, Vec<f32>) {
+        let n = self.n.max(1) as f64;
+        let mean: Vec<f32> = self.sum.iter().map(|s| (s / n) as f32).collect();
+        let std = self
+            .sq
+            .iter()
+            .zip(&self.sum)
+            .map(|(q, s)| ((q / n - (s / n).powi(2)).max(0.0)).sqrt() as f32)
+            .collect();
+        (mean, std)
+    }
+}
+
+struct Measured {
+    rows: Vec<Row>,
+    motions: Vec<(String, Motion)>,
+    template: Vec<f32>,
+}
+
+fn host(t: Tensor<3>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32")
+}
+
+/// Measures a run on its test split: the model, the stage-1 reconstruction and the mean face.
+fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> {
+    let cfg = RunConfig::read(&run.join("run.json"))?;
+    let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
+    let data = Prepared::load(&cfg, run, &device, true, a.quiet)?;
+    let stage1: Stage1 = vqvae2::train::load_checkpoint(
+        &pipeline::checkpoint(&run.join("stage1"))?,
+        &cfg.stage1,
+        &device,
+    )?
+    .valid();
+    let stage2: Stage2 = vqvae2::train2::load_stage2(
+        &pipeline::checkpoint(&run.join("stage2"))?,
+        &cfg.stage1,
+        &cfg.stage2,
+        &device,
+    )?
+    .valid();
+    let model = crate::flame_cmd::load_model(a.flame.as_deref())?;
+    let v = model.n_verts;
+    let stem = crate::flame_cmd::data_dir().join(flame::synthetic::STEM);
+    let lips_path = a
+        .lips
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}_lips.txt", stem.display())));
+    let upper_path = a
+        .upper
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}_upper_face.txt", stem.display())));
+    let lips = Regions::read_index_file(&lips_path, v)?;
+    let upper = Regions::read_index_file(&upper_path, v)?;
+    let layer = FlameLayer::new(&model, &device);
+    let mut test = data.split.test.clone();
+    if let Some(n) = a.max_clips {
+        test.truncate(n);
+    }
+    if test.is_empty() {
+        bail!("{}: the test split is empty", cfg.corpus.display());
+    }
+    let decode = |params: &[f32], c: usize| layer.decode_sequence_host(params, &data.shapes[c]);
+    // Template: mean ground-truth vertex position over the test set.
+    let mut template = vec![0.0f64; v * 3];
+    let mut n_frames = 0usize;
+    for &c in &test {
+        let gt = decode(&data.faces[c], c)?;
+        for frame in gt.chunks_exact(v * 3) {
+            for (t, x) in template.iter_mut().zip(frame) {
+                *t += *x as f64;
+            }
+            n_frames += 1;
+        }
+    }
+    let template: Vec<f32> = template
+        .iter()
+        .map(|t| (t / n_frames as f64) as f32)
+        .collect();
+    let new_eval = || Evaluator::new(template.clone(), lips.clone(), upper.clone(), a.seed);
+    let (mut e_model, mut e_rec, mut e_mean) = (new_eval()?, new_eval()?, new_eval()?);
+    let mut motions = vec![
+        ("ground truth".to_string(), Motion::new(v)),
+        (
+            format!("vqface {}", cfg.stage1.variant.name()),
+            Motion::new(v),
+        ),
+    ];
+    if with_references {
+        motions.push(("stage-1 reconstruction".into(), Motion::new(v)));
+        motions.push(("mean face".into(), Motion::new(v)));
+    }
+    let mean_face = data.mean_face();
+    let s = a.samples.max(1);
+    let bar = crate::progress(test.len(), "evaluating clips", a.quiet);
+    for (k, &c) in test.iter().enumerate() {
+        let t = data.frames[c];
+        let gt = decode(&data.faces[c], c)?;
+        motions[0].1.add(&gt, &template);
+        let spans = vec![
+            Span {
+                clip: c,
+                start: 0,
+                len: t
+            };
+            s
+        ];
+        let b2 = data.stage2_batch(&spans, &device);
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            a.seed ^ corpus::text::fnv1a(data.corpus.clips()[c].name.as_bytes()),
+        );
+        let out = stage2.forward(
+            &stage1,
+            b2.speech.clone(),
+            &b2.stage1.lengths,
+            &b2.stage1.identity,
+            &b2.stage1.text,
+            Codes::Sample {
+                tau: cfg.stage2.tau,
+                rng: &mut rng,
+            },
+        );
+        let params = host(out.face);
+        let mut sample_verts = Vec::with_capacity(s);
+        for p in params.chunks_exact(t * FRAME_DIM) {
+            sample_verts.push(decode(p, c)?);
+        }
+        motions[1].1.add(&sample_verts[0], &template);
+        let refs: Vec<&[f32]> = sample_verts.iter().map(Vec::as_slice).collect();
+        e_model
+            .add_clip(&gt, &refs)
+            .with_context(|| data.corpus.clips()[c].name.clone())?;
+        if with_references {
+            let b1 = data.stage1_batch(&spans[..1], &device);
+            let rec = host(stage1.forward(&b1).recon);
+            let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
+            motions[2].1.add(&rec_v, &template);
+            e_rec.add_clip(&gt, &[&rec_v])?;
+            let mf: Vec<f32> = mean_face
+                .iter()
+                .copied()
+                .cycle()
+                .take(t * FRAME_DIM)
+                .collect();
+            let mf_v = decode(&mf, c)?;
+            motions[3].1.add(&mf_v, &template);
+            e_mean.add_clip(&gt, &[&mf_v])?;
+        }
+        bar.inc(1);
+        let _ = k;
+    }
+    bar.finish_and_clear();
+    let corpus_label = if cfg.synthetic {
+        "SYNTHETIC corpus"
+    } else {
+        "corpus"
+    };
+    let source = format!(
+        "measured here on {corpus_label} {} ({:?} split, {} test clips, {} samples each, FLAME: {})",
+        cfg.corpus
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        cfg.split,
+        test.len(),
+        s,
+        if a.flame.is_none() {
+            "synthetic head"
+        } else {
+            "given model"
+        }
+    );
+    let note = Some(format!(
+        "run {}; text {}, speech {}, preset {}",
+        run.display(),
+        cfg.text,
+        cfg.speech,
+        cfg.preset
+    ));
+    let mut rows = vec![measured(
+        &format!("vqface, {}", variant_label(cfg.stage1.variant)),
+        &source,
+        &e_model.finish()?,
+        note,
+    )];
+    if with_references {
+        rows.push(measured(
+            "stage-1 reconstruction",
+            &source,
+            &e_rec.finish()?,
+            Some("upper bound of the frozen decoder".into()),
+        ));
+        rows.push(measured(
+            "mean face",
+            &source,
+            &e_mean.finish()?,
+            Some("training mean parameters for every frame".into()),
+        ));
+    }
+    Ok(Measured {
+        rows,
+        motions,
+        template,
+    })
+}
+
+fn variant_label(v: Variant) -> &'static str {
+    match v {
+        Variant::Full => "full",
+        Variant::NoSt => "without s,t",
+        Variant::NoQtop => "without Q_top",
+        Variant::NoStQtop => "without s,t,Q_top",
+    }
+}
+
+fn cell(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.4e}")).unwrap_or_else(|| "–".into())
+}
+
+fn markdown(title: &str, rows: &[Row]) -> String {
+    let mut s = format!(
+        "## {title}\n\nSI units: MVE, FDD (pooled) and Diversity in m; LVE, MEE and CE in m². \
+         Measured rows on a SYNTHETIC corpus are not comparable with published 3DMEAD numbers.\n\n\
+         | model | MVE | LVE | FDD | MEE | CE | Diversity | source |\n|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        let note = r
+            .note
+            .as_deref()
+            .map(|n| format!(" — {n}"))
+            .unwrap_or_default();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            r.model,
+            cell(r.mve),
+            cell(r.lve),
+            cell(r.fdd),
+            cell(r.mee),
+            cell(r.ce),
+            cell(r.diversity),
+            r.source,
+            note
+        ));
+    }
+    s
+}
+
+fn print_table(title: &str, rows: &[Row]) {
+    println!("{title}  (SI: m, m²; FDD pooled for measured rows)");
+    println!(
+        "{:<28} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}  source",
+        "model", "MVE", "LVE", "FDD", "MEE", "CE", "Diversity"
+    );
+    for r in rows {
+        println!(
+            "{:<28} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}  {}",
+            r.model,
+            cell(r.mve),
+            cell(r.lve),
+            cell(r.fdd),
+            cell(r.mee),
+            cell(r.ce),
+            cell(r.diversity),
+            r.source
+        );
+    }
+}
+
+fn write_outputs(dir: &Path, stem: &str, title: &str, rows: &[Row]) -> Result<()> {
+    std::fs::write(dir.join(format!("{stem}.md")), markdown(title, rows))?;
+    std::fs::write(
+        dir.join(format!("{stem}.json")),
+        serde_json::to_vec_pretty(rows)?,
+    )?;
+    eprintln!(
+        "wrote {} and {}",
+        dir.join(format!("{stem}.md")).display(),
+        dir.join(format!("{stem}.json")).display()
+    );
+    Ok(())
+}
+
+/// Figure 3: per-vertex mean and standard deviation of motion, one panel per source.
+fn figure3(dir: &Path, m: &Measured, flame_path: Option<&Path>) -> Result<()> {
+    let model = crate::flame_cmd::load_model(flame_path)?;
+    let renderer = MeshRenderer::new(&model.faces, model.n_verts)?;
+    let cam = Camera {
+        width: 320,
+        height: 320,
+        ..Camera::default()
+    }
+    .centred_on(&m.template);
+    for (k, what) in ["mean", "std"].iter().enumerate() {
+        let stats: Vec<Vec<f32>> = m
+            .motions
+            .iter()
+            .map(|(_, mo)| {
+                if k == 0 {
+                    mo.mean_std().0
+                } else {
+                    mo.mean_std().1
+                }
+            })
+            .collect();
+        let max = stats
+            .iter()
+            .flatten()
+            .cloned()
+            .fold(0.0f32, f32::max)
+            .max(1e-9);
+        let mut panels = Vec::new();
+        for s in &stats {
+            panels.push(renderer.render(&m.template, Some(&colormap::colors(s, max)), &cam)?);
+        }
+        let labels: Vec<&str> = m.motions.iter().map(|(n, _)| n.as_str()).collect();
+        let img = colormap::with_colorbar(&Image::side_by_side(&panels, &labels), max);
+        let path = dir.join(format!("fig3_motion_{what}.png"));
+        img.save_png(&path)?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+pub fn run(a: EvalArgs) -> Result<()> {
+    if !a.table1 && !a.table2 {
+        bail!("say what to evaluate: --table1 and/or --table2");
+    }
+    let run = match &a.run {
+        Some(r) => r.clone(),
+        None => pipeline::newest_run(&a.runs)?,
+    };
+    if a.table1 {
+        let m = measure(&run, &a, true)?;
+        let mut rows = published_table1();
+        rows.extend(m.rows.iter().cloned());
+        let title = "Table 1";
+        print_table(title, &rows);
+        write_outputs(&run, "table1", title, &rows)?;
+        figure3(&run, &m, a.flame.as_deref())?;
+    }
+    if a.table2 {
+        let base = RunConfig::read(&run.join("run.json"))?;
+        let mut runs: Vec<(Variant, PathBuf)> = Vec::new();
+        for r in &a.variant_runs {
+            let c = RunConfig::read(&r.join("run.json"))?;
+            runs.push((c.stage1.variant, r.clone()));
+        }
+        if !runs.iter().any(|(v, _)| *v == base.stage1.variant) {
+            runs.push((base.stage1.variant, run.clone()));
+        }
+        for v in Variant::ALL {
+            if runs.iter().any(|(rv, _)| *rv == v) {
+                continue;
+            }
+            let dir = run.with_file_name(format!(
+                "{}-{}",
+                run.file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                v.name()
+            ));
+            if !dir.join("stage2").join("last.bpk").exists() {
+                eprintln!(
+                    "table 2: training variant {} into {}",
+                    v.name(),
+                    dir.display()
+                );
+                let mut cfg = base.clone();
+                cfg.stage1 = cfg.stage1.with_variant(v);
+                std::fs::create_dir_all(&dir)?;
+                let cfg_path = dir.join("requested.json");
+                std::fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg)?)?;
+                crate::train_cmd::run(crate::train_cmd::TrainArgs::from_config(
+                    &cfg_path, &dir, a.quiet,
+                ))?;
+            }
+            runs.push((v, dir));
+        }
+        runs.sort_by_key(|(v, _)| Variant::ALL.iter().position(|x| x == v));
+        let mut rows = published_table2();
+        for (_, r) in &runs {
+            rows.extend(measure(r, &a, false)?.rows);
+        }
+        let title = "Table 2 (ablations)";
+        print_table(title, &rows);
+        write_outputs(&run, "table2", title, &rows)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,269 @@
+//! `cli train`: stage 1 then stage 2 on a prepared corpus (the synthetic one by default).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use corpus::SplitKind;
+use vqvae2::train::{RunDir, RunOptions};
+use vqvae2::{Stage1Config, Stage2Config, Variant};
+
+use crate::pipeline::{self, Prepared, RunConfig};
+
+#[derive(clap::Args, Clone)]
+pub struct TrainArgs {
+    /// Prepared corpus (default: the synthetic talking corpus in data/).
+    #[arg(long)]
+    pub corpus: Option<PathBuf>,
+    /// Model size and recipe: quick (default, ~15 min on 2 cores), tiny, paper.
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    /// 1, 2 or both.
+    #[arg(long, default_value = "both")]
+    pub stage: String,
+    /// full, no-st, no-qtop, no-st-qtop (Table 2).
+    #[arg(long, default_value = "full")]
+    pub variant: String,
+    /// Speech encoder: auto (best available offline), logmel.
+    #[arg(long, default_value = "auto")]
+    pub speech: String,
+    #[arg(long)]
+    pub speech_weights: Option<PathBuf>,
+    /// Text encoder: auto (MiniLM when found, else hashed), minilm, clip, hashed.
+    #[arg(long, default_value = "auto")]
+    pub text: String,
+    #[arg(long)]
+    pub text_weights: Option<PathBuf>,
+    /// flex (CPU) or wgpu (needs the vqvae2/wgpu feature).
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+    /// Epochs of each stage (overrides the preset).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Epochs of stage 2 only (overrides --epochs for stage 2).
+    #[arg(long)]
+    pub epochs2: Option<usize>,
+    /// Continue this run directory.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// A run configuration (JSON or TOML, the format of run.json) instead of the flags.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run directory name under --runs (default: derived from corpus, preset and variant).
+    #[arg(long)]
+    pub name: Option<String>,
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// reference (80/10/10 clips, seed 42) or benchmark (by sentence).
+    #[arg(long, default_value = "reference")]
+    pub split: String,
+    /// Use a subset of N clips (smoke tests).
+    #[arg(long)]
+    pub max_clips: Option<usize>,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl TrainArgs {
+    /// Arguments that train exactly the configuration in `config` into `dir`.
+    pub fn from_config(config: &Path, dir: &Path, quiet: bool) -> Self {
+        let runs = dir
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("runs"));
+        Self {
+            corpus: None,
+            preset: "quick".into(),
+            stage: "both".into(),
+            variant: "full".into(),
+            speech: "auto".into(),
+            speech_weights: None,
+            text: "auto".into(),
+            text_weights: None,
+            backend: "flex".into(),
+            epochs: None,
+            epochs2: None,
+            resume: None,
+            config: Some(config.to_path_buf()),
+            name: dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+            runs,
+            split: "reference".into(),
+            max_clips: None,
+            quiet,
+        }
+    }
+}
+
+fn resolve(a: &TrainArgs) -> Result<RunConfig> {
+    if let Some(p) = &a.config {
+        return RunConfig::read(p);
+    }
+    let corpus = a
+        .corpus
+        .clone()
+        .unwrap_or_else(|| crate::flame_cmd::data_dir().join("synthetic_talking_corpus"));
+    let variant = Variant::parse(&a.variant).with_context(|| {
+        format!(
+            "--variant {:?}: full, no-st, no-qtop or no-st-qtop",
+            a.variant
+        )
+    })?;
+    let stage1 = Stage1Config::preset(&a.preset)
+        .with_context(|| format!("--preset {:?}: quick, tiny or paper", a.preset))?
+        .with_variant(variant);
+    let stage2 = Stage2Config::preset(&a.preset).context("stage-2 preset")?;
+    let (mut train1, mut train2) = pipeline::train_configs(&a.preset)?;
+    if let Some(e) = a.epochs {
+        train1.epochs = e;
+        train2.epochs = e;
+    }
+    if let Some(e) = a.epochs2 {
+        train2.epochs = e;
+    }
+    let split: SplitKind = a.split.parse().map_err(anyhow::Error::msg)?;
+    Ok(RunConfig {
+        corpus,
+        synthetic: false,
+        preset: a.preset.clone(),
+        split,
+        split_seed: corpus::split::REFERENCE_SEED,
+        max_clips: a.max_clips,
+        speech: a.speech.clone(),
+        speech_weights: a.speech_weights.clone(),
+        text: a.text.clone(),
+        text_weights: a.text_weights.clone(),
+        text_seed: 0,
+        backend: a.backend.clone(),
+        window: corpus::batch::DEFAULT_WINDOW,
+        subjects: Vec::new(),
+        stage1,
+        stage2,
+        train1,
+        train2,
+    })
+}
+
+/// Trains as the arguments say; returns the run directory.
+pub fn run(a: TrainArgs) -> Result<PathBuf> {
+    let started = Instant::now();
+    let (dir, mut cfg, resume) = match &a.resume {
+        Some(dir) => {
+            let cfg = RunConfig::read(&dir.join("run.json"))
+                .with_context(|| format!("{}: not a run directory", dir.display()))?;
+            (dir.clone(), cfg, true)
+        }
+        None => {
+            let mut cfg = resolve(&a)?;
+            let stem = cfg
+                .corpus
+                .file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let name = a.name.clone().unwrap_or_else(|| {
+                let secs = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                format!("{stem}-{}-{}-{secs}", cfg.preset, cfg.stage1.variant.name())
+            });
+            // Resolve "auto" encoders now, so the run records what it used.
+            let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
+            cfg.text = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?.0;
+            cfg.speech = pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref())?.0;
+            (a.runs.join(name), cfg, false)
+        }
+    };
+    let stages = match a.stage.as_str() {
+        "1" => [true, false],
+        "2" => [false, true],
+        "both" => [true, true],
+        s => bail!("--stage {s:?}: 1, 2 or both"),
+    };
+    let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
+    cfg.synthetic = data.corpus.index.synthetic;
+    cfg.subjects = data.identity.subjects.clone();
+    cfg.stage1.n_ids = data.identity.len().max(1);
+    cfg.stage1.text_dim = data.text_dim;
+    cfg.stage2.speech_dim = data.speech_dim;
+    write_run_json(&dir, &cfg)?;
+    let label = if cfg.synthetic {
+        "SYNTHETIC corpus"
+    } else {
+        "corpus"
+    };
+    eprintln!(
+        "run {}: {label} {} ({} train / {} val / {} test clips), preset {}, variant {}, text {}, speech {}, backend {}",
+        dir.display(),
+        cfg.corpus.display(),
+        data.split.train.len(),
+        data.split.val.len(),
+        data.split.test.len(),
+        cfg.preset,
+        cfg.stage1.variant.name(),
+        cfg.text,
+        cfg.speech,
+        cfg.backend
+    );
+    if let Some(&c) = data.split.train.first() {
+        eprintln!(
+            "text for {}: {:?}",
+            data.corpus.clips()[c].name,
+            data.sentences[c]
+        );
+    }
+    let opts = RunOptions {
+        quiet: a.quiet,
+        ..RunOptions::default()
+    };
+    let s1 = RunDir::new(dir.join("stage1"));
+    if stages[0] {
+        vqvae2::train::train(&s1, &cfg.stage1, &cfg.train1, &data, &device, resume, &opts)?;
+        let png = crate::plot::loss_curve(&s1.root, "stage 1 loss")?;
+        eprintln!(
+            "stage 1: {} (log {}, curve {})",
+            s1.root.display(),
+            s1.log().display(),
+            png.display()
+        );
+    }
+    if stages[1] {
+        let ckpt = pipeline::checkpoint(&s1.root)?;
+        let stage1 = vqvae2::train::load_checkpoint(&ckpt, &cfg.stage1, &device)?;
+        let s2 = RunDir::new(dir.join("stage2"));
+        vqvae2::train2::train_stage2(
+            &s2,
+            &cfg.stage1,
+            &stage1,
+            &cfg.stage2,
+            &cfg.train2,
+            &data,
+            &device,
+            resume,
+            &opts,
+        )?;
+        let png = crate::plot::loss_curve(&s2.root, "stage 2 loss")?;
+        eprintln!(
+            "stage 2: {} (frozen stage 1 from {}; curve {})",
+            s2.root.display(),
+            ckpt.display(),
+            png.display()
+        );
+    }
+    eprintln!(
+        "trained in {:.1} min; evaluate with `cargo run --release -p cli -- eval --table1 --run {}`",
+        started.elapsed().as_secs_f64() / 60.0,
+        dir.display()
+    );
+    Ok(dir)
+}
+
+fn write_run_json(dir: &Path, cfg: &RunConfig) -> Result<()> {
+    let path = dir.join("run.json");
+    let json = serde_json::to_vec_pretty(cfg)?;
+    let tmp = dir.join("run.json.tmp");
+    std::fs::write(&tmp, json).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,427 @@
+//! Stage 2: speech (and text, identity) → codes of the **frozen** stage-1 codebooks → the
+//! **frozen** stage-1 decoder (SPEC.md §4).
+//!
+//! Only [`Stage2`]'s own parameters are trained: the frozen stage-1 model is a separate value,
+//! its parameters marked as not requiring gradients, so the optimiser never sees them.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::blocks::{DownBlock, Fusion, UpBlock};
+use crate::config::{Stage1Config, flame_dims};
+use crate::quantizer::Quantizer;
+use crate::stage1::{Batch, Masks, Stack, Stage1, masked_mse, pad_time};
+
+fn six() -> usize {
+    6
+}
+fn four() -> usize {
+    4
+}
+fn eight() -> usize {
+    8
+}
+fn tau() -> f64 {
+    0.2
+}
+fn speech_dim() -> usize {
+    768
+}
+fn weights() -> [f64; 4] {
+    [0.2, 0.1, 6.0, 8.0]
+}
+
+/// Stage-2 settings; width, condition sizes and variant come from the stage-1 model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stage2Config {
+    /// Speech feature width (768 for HuBERT-Base).
+    #[serde(default = "speech_dim")]
+    pub speech_dim: usize,
+    #[serde(default = "six")]
+    pub top_layers: usize,
+    #[serde(default = "four")]
+    pub bottom_layers: usize,
+    #[serde(default = "eight")]
+    pub n_heads: usize,
+    /// Sampling temperature on plain distances at test time.
+    #[serde(default = "tau")]
+    pub tau: f64,
+    /// `[Z_top, Z_bottom, ψ, θ_jaw]` loss weights.
+    #[serde(default = "weights")]
+    pub weights: [f64; 4],
+}
+
+impl Default for Stage2Config {
+    fn default() -> Self {
+        Self {
+            speech_dim: speech_dim(),
+            top_layers: six(),
+            bottom_layers: four(),
+            n_heads: eight(),
+            tau: tau(),
+            weights: weights(),
+        }
+    }
+}
+
+impl Stage2Config {
+    pub fn with_speech_dim(mut self, d: usize) -> Self {
+        self.speech_dim = d;
+        self
+    }
+
+    /// Fewer layers for the `tiny`/`quick` presets.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::default()),
+            "quick" => Some(Self {
+                top_layers: 2,
+                bottom_layers: 2,
+                n_heads: 4,
+                ..Self::default()
+            }),
+            "tiny" => Some(Self {
+                top_layers: 1,
+                bottom_layers: 1,
+                n_heads: 2,
+                ..Self::default()
+            }),
+            _ => None,
+        }
+    }
+
+    pub fn validate(&self, s1: &Stage1Config) -> Result<(), String> {
+        if self.speech_dim == 0 {
+            return Err("speech_dim must be positive".into());
+        }
+        if self.n_heads == 0 || !s1.d_model.is_multiple_of(self.n_heads) {
+            return Err(format!(
+                "n_heads {} must divide d_model {}",
+                self.n_heads, s1.d_model
+            ));
+        }
+        if self.tau <= 0.0 {
+            return Err("tau must be positive".into());
+        }
+        Ok(())
+    }
+
+    pub fn init(&self, s1: &Stage1Config, device: &Device) -> Stage2 {
+        let d = s1.d_model;
+        let top = s1.variant.uses_top();
+        let cond = s1.variant.uses_condition();
+        let fusion = || Fusion::new(s1.n_ids, s1.text_dim, d, cond, device);
+        let stack_cfg = Stage1Config {
+            n_heads: self.n_heads,
+            ..s1.clone()
+        };
+        Stage2 {
+            speech_proj: LinearConfig::new(self.speech_dim, d).init(device),
+            down_bottom: (0..3).map(|_| DownBlock::new(d, d, device)).collect(),
+            down_top: top.then(|| DownBlock::new(d, d, device)),
+            fusion_top: top.then(fusion),
+            transformer_top: top
+                .then(|| Stack::new(&stack_cfg, self.top_layers, self.n_heads, device)),
+            up_top_bottom: top.then(|| UpBlock::new(d, d, device)),
+            linear_top_bottom: top.then(|| LinearConfig::new(d, d).init(device)),
+            fusion_bottom: fusion(),
+            transformer_bottom: Stack::new(&stack_cfg, self.bottom_layers, self.n_heads, device),
+            weights: self.weights,
+        }
+    }
+}
+
+/// The stage-2 model (its trainable part).
+#[derive(Module, Debug)]
+pub struct Stage2 {
+    /// `Linear(D_speech → d)`.
+    pub speech_proj: Linear,
+    /// d → d, to T/8.
+    pub down_bottom: Vec<DownBlock>,
+    pub down_top: Option<DownBlock>,
+    pub fusion_top: Option<Fusion>,
+    pub transformer_top: Option<Stack>,
+    pub up_top_bottom: Option<UpBlock>,
+    pub linear_top_bottom: Option<Linear>,
+    pub fusion_bottom: Fusion,
+    pub transformer_bottom: Stack,
+    pub weights: [f64; 4],
+}
+
+/// One stage-2 batch: speech features aligned to face frames `(B, T, D_speech)` plus the
+/// stage-1 batch of the same clips (face, lengths, identity, text).
+#[derive(Debug, Clone)]
+pub struct Stage2Batch {
+    pub speech: Tensor<3>,
+    pub stage1: Batch,
+}
+
+/// How codes are chosen.
+pub enum Codes<'a, R: Rng> {
+    /// Nearest code (training).
+    ArgMin,
+    /// `multinomial(softmax(−dist / τ))` (test time).
+    Sample { tau: f64, rng: &'a mut R },
+}
+
+#[derive(Debug, Clone)]
+pub struct Stage2Output {
+    /// `(B, T, 103)` generated parameters (unpadded length).
+    pub face: Tensor<3>,
+    pub z_top: Option<Tensor<3>>,
+    pub z_bottom: Tensor<3>,
+    pub top_codes: Option<Vec<usize>>,
+    pub bottom_codes: Vec<usize>,
+}
+
+#[derive(Debug, Clone)]
+pub struct Stage2Losses {
+    pub total: Tensor<1>,
+    pub top: Tensor<1>,
+    pub bottom: Tensor<1>,
+    pub expression: Tensor<1>,
+    pub jaw: Tensor<1>,
+}
+
+fn to_channels(x: Tensor<3>) -> Tensor<3> {
+    x.swap_dims(1, 2)
+}
+
+fn quantize<R: Rng>(
+    q: &Quantizer,
+    z: Tensor<3>,
+    codes: &mut Codes<'_, R>,
+) -> (Tensor<3>, Vec<usize>) {
+    let [b, t, d] = z.dims();
+    let device = z.device();
+    let flat = z.clone().reshape([b * t, d]);
+    let idx: Vec<usize> = match codes {
+        Codes::ArgMin => q
+            .nearest(flat)
+            .into_data()
+            .convert::<i64>()
+            .try_into_vec::<i64>()
+            .expect("int codes")
+            .into_iter()
+            .map(|v| v as usize)
+            .collect(),
+        Codes::Sample { tau, rng } => q.sample(flat, *tau, *rng),
+    };
+    let ids: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
+    let indices = Tensor::<1, Int>::from_data(TensorData::new(ids, [b * t]), &device);
+    let hard = q.lookup(indices).reshape([b, t, d]);
+    // Straight-through: the codebook's value, the gradient of z.
+    (z.clone() + (hard - z).detach(), idx)
+}
+
+impl Stage2 {
+    /// Speech → codes → frozen decoder. `speech (B, T, D)`, lengths, identity, text →
+    /// `(B, T, 103)`.
+    pub fn forward<R: Rng>(
+        &self,
+        frozen: &Stage1,
+        speech: Tensor<3>,
+        lengths: &[usize],
+        identity: &Tensor<2>,
+        text: &Tensor<2>,
+        mut codes: Codes<'_, R>,
+    ) -> Stage2Output {
+        let [b, t, _] = speech.dims();
+        let device = speech.device();
+        let tp = Stage1::padded_len(t);
+        let lengths: Vec<usize> = lengths.iter().map(|&l| l.min(t)).collect();
+        let masks = Masks::new(&lengths, tp, &device);
+        let x = masks.levels[0]
+            .fill_padding(to_channels(pad_time(self.speech_proj.forward(speech), tp)));
+        let mut x = x; // (B, d, T)
+        for (i, block) in self.down_bottom.iter().enumerate() {
+            x = block.forward(x, &masks.levels[i]);
+        }
+        let f_bottom = x; // (B, d, T/8)
+        let mut top_codes = None;
+        let (z_top, q_top) = match (
+            &self.down_top,
+            &self.fusion_top,
+            &self.transformer_top,
+            &frozen.quantizer_top,
+        ) {
+            (Some(down), Some(fusion), Some(stack), Some(quant)) => {
+                let f_top = to_channels(down.forward(f_bottom.clone(), &masks.levels[3]));
+                let z = stack.forward(fusion.forward(f_top, identity, text), &masks.levels[4]);
+                let (q, idx) = quantize(quant, z.clone(), &mut codes);
+                top_codes = Some(idx);
+                (Some(z), Some(q))
+            }
+            _ => (None, None),
+        };
+        let mut xb = to_channels(f_bottom); // (B, T/8, d)
+        if let (Some(q), Some(up), Some(lin)) =
+            (&q_top, &self.up_top_bottom, &self.linear_top_bottom)
+        {
+            let u = up.forward(to_channels(q.clone()), &masks.levels[4], &masks.levels[3]);
+            xb = lin.forward(to_channels(u)) + xb;
+        }
+        let z_bottom = self.transformer_bottom.forward(
+            self.fusion_bottom.forward(xb, identity, text),
+            &masks.levels[3],
+        );
+        let (q_bottom, bottom_codes) =
+            quantize(&frozen.quantizer_bottom, z_bottom.clone(), &mut codes);
+        let face_p = frozen.decode(q_top.as_ref(), &q_bottom, &masks, identity, text);
+        let fd = face_p.dims()[2];
+        Stage2Output {
+            face: face_p.slice([0..b, 0..t, 0..fd]),
+            z_top,
+            z_bottom,
+            top_codes,
+            bottom_codes,
+        }
+    }
+
+    /// The stage-2 loss against the frozen encoder's latents of the same clips.
+    /// `frozen` runs with gradients off; `targets` are its latents in evaluation mode.
+    pub fn loss(
+        &self,
+        frozen: &Stage1,
+        targets: (Option<Tensor<3>>, Tensor<3>),
+        batch: &Stage2Batch,
+    ) -> (Stage2Losses, Stage2Output) {
+        let b1 = &batch.stage1;
+        let out = self.forward::<rand_chacha::ChaCha8Rng>(
+            frozen,
+            batch.speech.clone(),
+            &b1.lengths,
+            &b1.identity,
+            &b1.text,
+            Codes::ArgMin,
+        );
+        let [bsz, t, fd] = b1.face.dims();
+        let device = b1.face.device();
+        let tp = Stage1::padded_len(t);
+        let masks = Masks::new(&b1.lengths, tp, &device);
+        let zero = Tensor::<1>::zeros([1], &device);
+        let top = match (&out.z_top, targets.0) {
+            (Some(z2), Some(z1)) => {
+                masked_mse(z2.clone(), z1.detach(), &masks.levels[4].valid_time_major())
+            }
+            _ => zero,
+        };
+        let bottom = masked_mse(
+            out.z_bottom.clone(),
+            targets.1.detach(),
+            &masks.levels[3].valid_time_major(),
+        );
+        let valid = masks.levels[0]
+            .valid_time_major()
+            .slice([0..bsz, 0..t, 0..1]);
+        let e = flame_dims::EXPR;
+        let expression = masked_mse(
+            out.face.clone().slice([0..bsz, 0..t, 0..e]),
+            b1.face.clone().slice([0..bsz, 0..t, 0..e]),
+            &valid,
+        );
+        let jaw = masked_mse(
+            out.face.clone().slice([0..bsz, 0..t, e..fd]),
+            b1.face.clone().slice([0..bsz, 0..t, e..fd]),
+            &valid,
+        );
+        let [w_top, w_bottom, w_exp, w_jaw] = self.weights;
+        let total = top.clone() * w_top
+            + bottom.clone() * w_bottom
+            + expression.clone() * w_exp
+            + jaw.clone() * w_jaw;
+        (
+            Stage2Losses {
+                total,
+                top,
+                bottom,
+                expression,
+                jaw,
+            },
+            out,
+        )
+    }
+}
+
+/// Generates any length: windows of `window` frames (a multiple of 16) overlapping by
+/// `overlap`, linearly cross-faded, so long audio has no seams. `speech` is `(T, D)` host
+/// data; returns `(T, 103)`.
+#[allow(clippy::too_many_arguments)]
+pub fn generate_long<R: Rng>(
+    model: &Stage2,
+    frozen: &Stage1,
+    speech: &[f32],
+    frames: usize,
+    identity: &[f32],
+    text: &[f32],
+    window: usize,
+    overlap: usize,
+    tau: f64,
+    rng: &mut R,
+    device: &Device,
+) -> Vec<f32> {
+    let dim = if frames == 0 {
+        0
+    } else {
+        speech.len() / frames
+    };
+    let fd = flame_dims::FRAME;
+    let mut out = vec![0.0f32; frames * fd];
+    let mut weight = vec![0.0f32; frames];
+    let window = window.max(32);
+    let overlap = overlap.min(window / 2);
+    let hop = window - overlap;
+    let id = Tensor::<2>::from_data(
+        TensorData::new(identity.to_vec(), [1, identity.len()]),
+        device,
+    );
+    let tx = Tensor::<2>::from_data(TensorData::new(text.to_vec(), [1, text.len()]), device);
+    let mut start = 0;
+    loop {
+        let end = (start + window).min(frames);
+        let len = end - start;
+        let chunk = speech[start * dim..end * dim].to_vec();
+        let x = Tensor::<3>::from_data(TensorData::new(chunk, [1, len, dim]), device);
+        let face = model
+            .forward(frozen, x, &[len], &id, &tx, Codes::Sample { tau, rng })
+            .face
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32");
+        for i in 0..len {
+            // Triangular cross-fade inside overlaps; full weight elsewhere.
+            let ramp_in = if start > 0 {
+                ((i + 1) as f32 / (overlap + 1) as f32).min(1.0)
+            } else {
+                1.0
+            };
+            let ramp_out = if end < frames {
+                ((len - i) as f32 / (overlap + 1) as f32).min(1.0)
+            } else {
+                1.0
+            };
+            let w = ramp_in.min(ramp_out);
+            let t = start + i;
+            weight[t] += w;
+            for c in 0..fd {
+                out[t * fd + c] += w * face[i * fd + c];
+            }
+        }
+        if end >= frames {
+            break;
+        }
+        start += hop;
+    }
+    for t in 0..frames {
+        let w = weight[t].max(1e-12);
+        for c in 0..fd {
+            out[t * fd + c] /= w;
+        }
+    }
+    out
+}

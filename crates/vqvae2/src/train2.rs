@@ -1,0 +1,283 @@
+//! Stage-2 training: the same recipe, run directory and exact resume as stage 1
+//! ([`crate::train`]), with the frozen stage-1 model beside the trained one.
+//!
+//! The frozen model is [`Module::freeze`]d on the training device — no parameter requires a
+//! gradient and dropout is off, so the alignment targets are deterministic (SPEC.md §4) — and
+//! only [`Stage2`]'s gradients reach the optimiser.
+
+use std::fs;
+use std::io::Write;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::{Bytes, Device};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use crate::Stage1Config;
+use crate::quantizer::usage;
+use crate::stage1::Stage1;
+use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
+use crate::train::{
+    RunDir, RunOptions, RunState, TrainConfig, TrainError, adam, io, load_model_bytes, model_bytes,
+    noam, scalar, truncate_log, write_atomic,
+};
+
+/// Where stage-2 batches come from.
+pub trait Stage2Data {
+    fn train_len(&self) -> usize;
+    fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Stage2Batch;
+    fn val_batches(&self, device: &Device) -> Vec<Stage2Batch>;
+}
+
+const CSV_HEADER: &str =
+    "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,bottom_perplexity,val_total";
+
+/// Mean validation loss (evaluation mode: arg-min codes, no dropout).
+pub fn validate2(
+    model: &Stage2,
+    frozen: &Stage1,
+    data: &dyn Stage2Data,
+    device: &Device,
+) -> Option<f64> {
+    let batches = data.val_batches(device);
+    if batches.is_empty() {
+        return None;
+    }
+    let (mut total, mut weight) = (0.0, 0.0);
+    for b in &batches {
+        let n: usize = b.stage1.lengths.iter().sum();
+        let targets = frozen.latents(&b.stage1);
+        total += scalar(model.loss(frozen, targets, b).0.total) * n as f64;
+        weight += n as f64;
+    }
+    Some(total / weight.max(1.0))
+}
+
+/// Trains (or resumes) stage 2 in `run` against the frozen `stage1` (plain-device weights).
+#[allow(clippy::too_many_arguments)]
+pub fn train_stage2(
+    run: &RunDir,
+    stage1_config: &Stage1Config,
+    stage1: &Stage1,
+    config: &Stage2Config,
+    train_config: &TrainConfig,
+    data: &dyn Stage2Data,
+    device: &Device,
+    resume: bool,
+    opts: &RunOptions,
+) -> Result<RunState, TrainError> {
+    config.validate(stage1_config).map_err(TrainError::Config)?;
+    if data.train_len() == 0 {
+        return Err(TrainError::Config("no training clips".into()));
+    }
+    if train_config.batch_size == 0 {
+        return Err(TrainError::Config("batch_size must be at least 1".into()));
+    }
+    fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
+    let ad = device.clone().autodiff();
+    let frozen_ad = stage1.clone().fork(&ad).freeze();
+    let frozen_valid = stage1.valid();
+    ad.seed(train_config.seed);
+    let mut model = config.init(stage1_config, &ad);
+    let mut optim = adam(train_config);
+    let mut state = RunState {
+        epoch: 0,
+        step: 0,
+        best_val: None,
+        best_epoch: None,
+        last_val: None,
+    };
+    if resume && run.state().exists() {
+        let bad = |reason: String| TrainError::Resume {
+            path: run.root.clone(),
+            reason,
+        };
+        let saved: serde_json::Value =
+            serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
+                .map_err(|e| bad(format!("config.json: {e}")))?;
+        let saved_model: Stage2Config = serde_json::from_value(saved["stage2"].clone())
+            .map_err(|e| bad(format!("config.json stage2: {e}")))?;
+        if &saved_model != config {
+            return Err(bad(
+                "the stage-2 configuration differs from the run's config.json".into(),
+            ));
+        }
+        state = serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
+            .map_err(|e| bad(format!("state.json: {e}")))?;
+        let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
+        load_model_bytes(&mut model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
+        let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
+        optim = optim
+            .from_bytes(Bytes::from_bytes_vec(ob))
+            .map_err(|e| bad(format!("last.optim: {e:?}")))?;
+        truncate_log(&run.log(), state.step)?;
+    } else {
+        let cfg =
+            serde_json::json!({"stage1": stage1_config, "stage2": config, "train": train_config});
+        write_atomic(
+            &run.config(),
+            serde_json::to_string_pretty(&cfg).expect("json").as_bytes(),
+        )?;
+        write_atomic(&run.log(), format!("{CSV_HEADER}\n").as_bytes())?;
+    }
+    let n = data.train_len();
+    let steps_per_epoch = n.div_ceil(train_config.batch_size);
+    let mut log = fs::OpenOptions::new()
+        .append(true)
+        .open(run.log())
+        .map_err(|e| io(&run.log(), e))?;
+    while state.epoch < train_config.epochs {
+        let epoch = state.epoch;
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed);
+        rng.set_stream(epoch as u64);
+        order.shuffle(&mut rng);
+        let bar = if opts.quiet {
+            ProgressBar::hidden()
+        } else {
+            let b = ProgressBar::new(steps_per_epoch as u64);
+            b.set_style(
+                ProgressStyle::with_template("stage 2 epoch {prefix} [{bar:30}] {pos}/{len} {msg}")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            b.set_prefix(format!("{}/{}", epoch + 1, train_config.epochs));
+            b
+        };
+        let started = Instant::now();
+        let mut sums = [0.0f64; 5];
+        let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
+        for chunk in order.chunks(train_config.batch_size) {
+            if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
+                bar.abandon();
+                return Ok(state);
+            }
+            let step = state.step + 1;
+            let mut crop_rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0x5eed_5eed);
+            crop_rng.set_stream(step);
+            ad.seed(train_config.seed.wrapping_mul(1_000_003).wrapping_add(step));
+            let batch = data.train_batch(chunk, &mut crop_rng, &ad);
+            let targets = frozen_ad.latents(&batch.stage1);
+            let (loss, out) = model.loss(&frozen_ad, targets, &batch);
+            let lr = noam(
+                step,
+                stage1_config.d_model,
+                train_config.lr_init,
+                train_config.warmup,
+            );
+            let l = [
+                scalar(loss.total.clone()),
+                scalar(loss.top.clone()),
+                scalar(loss.bottom.clone()),
+                scalar(loss.expression.clone()),
+                scalar(loss.jaw.clone()),
+            ];
+            if !l[0].is_finite() {
+                return Err(TrainError::Diverged {
+                    step,
+                    loss: l[0] as f32,
+                });
+            }
+            top_codes.extend(out.top_codes.unwrap_or_default());
+            bottom_codes.extend(out.bottom_codes);
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = optim.step(lr, model, grads);
+            state.step = step;
+            for (s, v) in sums.iter_mut().zip(l) {
+                *s += v;
+            }
+            if step.is_multiple_of(train_config.log_every.max(1)) {
+                writeln!(
+                    log,
+                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},,,",
+                    l[0], l[1], l[2], l[3], l[4]
+                )
+                .map_err(|e| io(&run.log(), e))?;
+            }
+            let rate = bar.position() as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!("loss {:.4e} · {rate:.2} steps/s", l[0]));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let val = validate2(&model.valid(), &frozen_valid, data, device);
+        state.epoch = epoch + 1;
+        state.last_val = val;
+        let steps = steps_per_epoch as f64;
+        let tp = if top_codes.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "{:.4}",
+                usage(&top_codes, stage1_config.top_codes).perplexity
+            )
+        };
+        let bp = usage(&bottom_codes, stage1_config.bottom_codes).perplexity;
+        writeln!(
+            log,
+            "epoch,{epoch},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{tp},{bp:.4},{}",
+            state.step,
+            noam(
+                state.step,
+                stage1_config.d_model,
+                train_config.lr_init,
+                train_config.warmup
+            ),
+            sums[0] / steps,
+            sums[1] / steps,
+            sums[2] / steps,
+            sums[3] / steps,
+            sums[4] / steps,
+            val.map(|v| format!("{v:.6e}")).unwrap_or_default()
+        )
+        .map_err(|e| io(&run.log(), e))?;
+        log.flush().map_err(|e| io(&run.log(), e))?;
+        let mb = model_bytes(&model).map_err(|e| io(&run.last_model(), e))?;
+        if let Some(v) = val
+            && state.best_val.is_none_or(|b| v < b)
+        {
+            write_atomic(&run.best_model(), &mb)?;
+            state.best_val = Some(v);
+            state.best_epoch = Some(state.epoch);
+        }
+        write_atomic(&run.last_model(), &mb)?;
+        let ob = optim
+            .into_bytes()
+            .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
+        write_atomic(&run.last_optim(), &ob)?;
+        write_atomic(
+            &run.state(),
+            serde_json::to_string_pretty(&state)
+                .expect("json")
+                .as_bytes(),
+        )?;
+        if !opts.quiet {
+            eprintln!(
+                "stage 2 epoch {}/{}: train loss {:.4e}, val loss {}",
+                state.epoch,
+                train_config.epochs,
+                sums[0] / steps,
+                val.map(|v| format!("{v:.4e}"))
+                    .unwrap_or_else(|| "n/a".into()),
+            );
+        }
+    }
+    Ok(state)
+}
+
+/// Loads a stage-2 checkpoint into a model built from the configs.
+pub fn load_stage2(
+    path: &std::path::Path,
+    stage1_config: &Stage1Config,
+    config: &Stage2Config,
+    device: &Device,
+) -> Result<Stage2, TrainError> {
+    let bytes = fs::read(path).map_err(|e| io(path, e))?;
+    let mut model = config.init(stage1_config, device);
+    load_model_bytes(&mut model, bytes)
+        .map_err(|e| io(path, format!("not a stage-2 checkpoint of this model: {e}")))?;
+    Ok(model)
+}
