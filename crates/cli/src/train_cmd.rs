@@ -148,8 +148,16 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
     let started = Instant::now();
     let (dir, mut cfg, resume) = match &a.resume {
         Some(dir) => {
-            let cfg = RunConfig::read(&dir.join("run.json"))
+            let mut cfg = RunConfig::read(&dir.join("run.json"))
                 .with_context(|| format!("{}: not a run directory", dir.display()))?;
+            // More epochs may be asked of a resumed run; nothing else changes.
+            if let Some(e) = a.epochs {
+                cfg.train1.epochs = e;
+                cfg.train2.epochs = e;
+            }
+            if let Some(e) = a.epochs2 {
+                cfg.train2.epochs = e;
+            }
             (dir.clone(), cfg, true)
         }
         None => {

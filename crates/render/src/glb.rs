@@ -1,6 +1,7 @@
 //! Binary glTF 2.0 (`.glb`) export of a vertex sequence: the first frame as the mesh and every
-//! frame as a morph target (position deltas), with the frame rate in `extras`. The browser
-//! viewer in `viewer/` plays it in sync with its audio.
+//! frame as a morph target (position deltas), animated by a morph-weight animation at the frame
+//! rate (so standard glTF viewers play it), with the frame rate in `extras`. The browser viewer
+//! in `viewer/` plays it in sync with its audio.
 
 use std::path::Path;
 
@@ -44,9 +45,11 @@ pub fn encode(
         let offset = bin.len();
         bin.extend_from_slice(bytes);
         pad4(bin, 0);
-        views.push(
-            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target}),
-        );
+        views.push(if target == 0 {
+            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len()})
+        } else {
+            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target})
+        });
         views.len() - 1
     };
     let minmax = |p: &[f32]| {
@@ -83,7 +86,32 @@ pub fn encode(
         accessors.push(json!({"bufferView": dv, "componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}));
         targets.push(json!({"POSITION": accessors.len() - 1}));
     }
+    // The animation: keyframe k at k / fps shows frame k (weight 1 on its target), linearly
+    // blended between keys; a last key at frames / fps holds the last frame, so the clip lasts
+    // exactly as long as the audio.
+    let keys = frames + 1;
+    let times: Vec<f32> = (0..keys).map(|k| (k as f64 / fps) as f32).collect();
+    let mut weights = vec![0.0f32; keys * frames];
+    for k in 0..keys {
+        weights[k * frames + k.min(frames - 1)] = 1.0;
+    }
+    let tv = push_view(&mut bin, &f32_bytes(&times), 0);
+    accessors.push(
+        json!({"bufferView": tv, "componentType": 5126, "count": keys, "type": "SCALAR",
+                          "min": [times[0]], "max": [times[keys - 1]]}),
+    );
+    let time_accessor = accessors.len() - 1;
+    let wv = push_view(&mut bin, &f32_bytes(&weights), 0);
+    accessors.push(
+        json!({"bufferView": wv, "componentType": 5126, "count": keys * frames, "type": "SCALAR"}),
+    );
+    let weight_accessor = accessors.len() - 1;
     let gltf = json!({
+        "animations": [{
+            "name": "talking",
+            "samplers": [{"input": time_accessor, "output": weight_accessor, "interpolation": "LINEAR"}],
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
+        }],
         "asset": {"version": "2.0", "generator": "vqface"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],

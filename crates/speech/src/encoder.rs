@@ -124,10 +124,11 @@ impl FeatureCache {
         frames: usize,
     ) -> Result<Features, EncoderError> {
         let path = self.path(&encoder.id(), audio, frames);
-        if let Some(f) = read(&path) {
-            if f.frames == frames && f.dim == encoder.dim() {
-                return Ok(f);
-            }
+        if let Some(f) = read(&path)
+            && f.frames == frames
+            && f.dim == encoder.dim()
+        {
+            return Ok(f);
         }
         let feats = encoder.encode(audio)?.to_frames(frames);
         write(&path, &feats).map_err(|e| EncoderError::Weights {

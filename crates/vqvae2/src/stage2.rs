@@ -364,11 +364,10 @@ pub fn generate_long<R: Rng>(
     rng: &mut R,
     device: &Device,
 ) -> Vec<f32> {
-    let dim = if frames == 0 {
-        0
-    } else {
-        speech.len() / frames
-    };
+    if frames == 0 {
+        return Vec::new();
+    }
+    let dim = speech.len() / frames;
     let fd = flame_dims::FRAME;
     let mut out = vec![0.0f32; frames * fd];
     let mut weight = vec![0.0f32; frames];

@@ -1,0 +1,232 @@
+//! The whole tool on a subset of the shipped synthetic corpus with the tiny preset:
+//! `train` (both stages), `--resume`, `eval --table1`, `generate`.
+
+use std::path::Path;
+use std::process::Command;
+
+use flame::npy::NpyArray;
+
+fn cli(args: &[&str]) -> std::process::Output {
+    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
+        .args(args)
+        .env(
+            "VQFACE_CACHE_DIR",
+            std::env::temp_dir().join("vqface-test-features"),
+        )
+        .output()
+        .expect("run cli");
+    assert!(
+        o.status.success(),
+        "cli {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap()
+}
+
+/// The JSON chunk of a binary glTF, after checking the container.
+fn glb_json(path: &Path) -> serde_json::Value {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[..4], b"glTF");
+    assert_eq!(u32::from_le_bytes(b[4..8].try_into().unwrap()), 2);
+    assert_eq!(
+        u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize,
+        b.len()
+    );
+    let len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+    assert_eq!(&b[16..20], b"JSON");
+    serde_json::from_slice(&b[20..20 + len]).unwrap()
+}
+
+#[test]
+fn train_resume_eval_generate_on_the_synthetic_corpus() {
+    let runs = tempfile::tempdir().unwrap();
+    let r = runs.path();
+    cli(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--max-clips",
+        "40",
+        "--epochs",
+        "1",
+        "--runs",
+        s(r),
+        "--name",
+        "t",
+        "--quiet",
+    ]);
+    let run = r.join("t");
+    let cfg = json(&run.join("run.json"));
+    assert_eq!(cfg["synthetic"], true);
+    assert_eq!(cfg["preset"], "tiny");
+    for f in [
+        "stage1/best.bpk",
+        "stage1/last.bpk",
+        "stage1/state.json",
+        "stage1/log.csv",
+        "stage1/loss.png",
+        "stage2/last.bpk",
+        "stage2/state.json",
+        "stage2/loss.png",
+    ] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    assert_eq!(json(&run.join("stage1/state.json"))["epoch"], 1);
+
+    // --resume continues the same run for one more epoch of each stage.
+    cli(&["train", "--resume", s(&run), "--epochs", "2", "--quiet"]);
+    assert_eq!(json(&run.join("stage1/state.json"))["epoch"], 2);
+    assert_eq!(json(&run.join("stage2/state.json"))["epoch"], 2);
+    let log = std::fs::read_to_string(run.join("stage2/log.csv")).unwrap();
+    assert_eq!(log.lines().filter(|l| l.starts_with("epoch,")).count(), 2);
+
+    let o = cli(&[
+        "eval",
+        "--table1",
+        "--run",
+        s(&run),
+        "--samples",
+        "3",
+        "--quiet",
+    ]);
+    let table = String::from_utf8_lossy(&o.stdout);
+    for col in ["MVE", "LVE", "FDD", "MEE", "CE", "Diversity"] {
+        assert!(table.contains(col), "{table}");
+    }
+    let rows = json(&run.join("table1.json"));
+    let rows = rows.as_array().unwrap();
+    let ours = rows
+        .iter()
+        .find(|r| r["model"] == "vqface, full")
+        .expect("measured row");
+    assert!(ours["source"].as_str().unwrap().contains("SYNTHETIC"));
+    for k in ["mve", "lve", "fdd", "mee", "ce", "diversity"] {
+        let v = ours[k].as_f64().unwrap_or_else(|| panic!("{k} missing"));
+        assert!(v.is_finite() && v >= 0.0, "{k} = {v}");
+    }
+    assert!(
+        ours["diversity"].as_f64().unwrap() > 0.0,
+        "sampled codes give diverse outputs"
+    );
+    assert!(rows.iter().any(|r| r["model"] == "mean face"));
+    assert!(rows.iter().any(|r| r["model"] == "stage-1 reconstruction"));
+    assert!(
+        rows.iter()
+            .any(|r| r["model"] == "paper, full" && r["source"] == "published on 3DMEAD")
+    );
+    assert!(run.join("table1.md").is_file());
+    for f in ["fig3_motion_mean.png", "fig3_motion_std.png"] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+
+    // generate: 3.3 s of a corpus clip's audio, written as WAV at 44.1 kHz stereo to
+    // exercise decoding and resampling.
+    let out = r.join("gen");
+    let wav = r.join("speech.wav");
+    let spec = hound::WavSpec {
+        channels: 2,
+        sample_rate: 44_100,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(&wav, spec).unwrap();
+    for i in 0..(3.3 * 44_100.0) as usize {
+        let v = ((i as f32 * 0.05).sin() * 8000.0 * ((i / 4000) % 2) as f32) as i16;
+        w.write_sample(v).unwrap();
+        w.write_sample(v).unwrap();
+    }
+    w.finalize().unwrap();
+    let o = cli(&[
+        "generate",
+        "--run",
+        s(&run),
+        "--audio",
+        s(&wav),
+        "--text",
+        "A woman feels furious.",
+        "--subject",
+        "WS01",
+        "--samples",
+        "2",
+        "--out",
+        s(&out),
+        "--obj",
+        "--window",
+        "32",
+        "--overlap",
+        "8",
+    ]);
+    let report = String::from_utf8_lossy(&o.stdout);
+    assert!(report.contains("real-time factor"), "{report}");
+    let frames = 83; // round(3.3 s × 25)
+    let params = NpyArray::read(out.join("params.npy")).unwrap();
+    assert_eq!(params.shape, vec![2, frames, 103]);
+    assert!(params.to_f32().unwrap().iter().all(|v| v.is_finite()));
+    let verts = NpyArray::read(out.join("verts.npy")).unwrap();
+    assert_eq!(verts.shape, vec![2, frames, 4843, 3]);
+    assert_eq!(std::fs::read_dir(out.join("obj")).unwrap().count(), frames);
+    let g = glb_json(&out.join("face.glb"));
+    let prim = &g["meshes"][0]["primitives"][0];
+    assert_eq!(prim["targets"].as_array().unwrap().len(), frames);
+    let pos = prim["attributes"]["POSITION"].as_u64().unwrap() as usize;
+    assert_eq!(g["accessors"][pos]["count"], 4843);
+    let sampler = &g["animations"][0]["samplers"][0];
+    let input = sampler["input"].as_u64().unwrap() as usize;
+    assert_eq!(
+        g["accessors"][input]["count"].as_u64().unwrap() as usize,
+        frames + 1
+    );
+    let output = sampler["output"].as_u64().unwrap() as usize;
+    assert_eq!(
+        g["accessors"][output]["count"].as_u64().unwrap() as usize,
+        (frames + 1) * frames
+    );
+    assert_eq!(
+        g["animations"][0]["channels"][0]["target"]["path"],
+        "weights"
+    );
+    // The animation lasts exactly as long as the audio (frames × 40 ms).
+    let duration = g["accessors"][input]["max"][0].as_f64().unwrap();
+    assert!((duration - frames as f64 / 25.0).abs() < 1e-4, "{duration}");
+}
+
+#[test]
+fn generate_and_eval_fail_clearly_without_a_run() {
+    let runs = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
+        .args(["eval", "--table1", "--runs", s(runs.path())])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no run directory") || err.contains("no runs"),
+        "{err}"
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
+        .args([
+            "generate",
+            "--run",
+            s(runs.path()),
+            "--audio",
+            "/nonexistent.wav",
+            "--text",
+            "A man.",
+            "--out",
+            s(runs.path()),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("run.json"));
+}
