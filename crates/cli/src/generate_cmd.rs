@@ -87,7 +87,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     if frames == 0 {
         bail!("{}: shorter than one face frame (40 ms)", a.audio.display());
     }
-    let (_, enc) = pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref())?;
+    let (_, enc) = pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?;
     let feats = enc.encode(&audio.samples)?.to_frames(frames);
     let (_, text_enc) = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?;
     let text = text_enc

@@ -8,6 +8,7 @@ mod metrics_cmd;
 mod pipeline;
 mod plot;
 mod render_cmd;
+mod speech_cmd;
 mod text_cmd;
 mod train_cmd;
 
@@ -40,6 +41,8 @@ enum Command {
     Eval(eval_cmd::EvalArgs),
     /// Speech + an emotion sentence → animated face (.npy, .glb, OBJ, MP4).
     Generate(generate_cmd::GenerateArgs),
+    /// Speech features (log-mel, Whisper, HuBERT, wav2vec 2.0) of an audio file as .npy.
+    Speech(speech_cmd::SpeechArgs),
     /// Prepare, synthesise and inspect talking-face corpora.
     Corpus(corpus_cmd::CorpusArgs),
     /// Encode sentences with CLIP's text tower, MiniLM or the learned fallback: (N, D) float32.
@@ -71,6 +74,7 @@ fn main() -> anyhow::Result<()> {
         Command::Corpus(a) => corpus_cmd::run(a),
         Command::Eval(a) => eval_cmd::run(a),
         Command::Generate(a) => generate_cmd::run(a),
+        Command::Speech(a) => speech_cmd::run(a),
         Command::Train(a) => train_cmd::run(a).map(|_| ()),
     }
 }

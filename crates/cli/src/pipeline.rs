@@ -68,15 +68,18 @@ impl RunConfig {
 pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     let (e1, e2, batch, warmup) = match preset {
         "paper" => (800, 200, 64, 5000),
-        "quick" => (80, 60, 16, 200),
+        "quick" => (60, 40, 16, 200),
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),
     };
+    // The small presets reset dead codes (see `TrainConfig::code_reset`); `paper` is the
+    // reference recipe exactly.
     let t1 = TrainConfig {
         epochs: e1,
         batch_size: batch,
         warmup,
         log_every: 1,
+        code_reset: preset != "paper",
         ..TrainConfig::default()
     };
     let t2 = TrainConfig {
@@ -154,19 +157,48 @@ pub fn text_encoder(
     }
 }
 
-/// The speech encoder a run names. Only `logmel` is built so far (issue 5 has HuBERT,
-/// wav2vec 2.0 and Whisper).
+pub fn default_whisper_dir() -> PathBuf {
+    std::env::var_os("VQFACE_WHISPER_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(std::env::var_os("HOME").unwrap_or_else(|| "/root".into()))
+                .join(".cache/vqface/whisper-tiny.en")
+        })
+}
+
+/// The speech encoder a run names: `auto` is Whisper tiny when its files are found (see
+/// `tools/setup.sh`), else `logmel`; `hubert`, `wav2vec2` and `whisper` load `weights`.
 pub fn speech_encoder(
     name: &str,
-    _weights: Option<&Path>,
+    weights: Option<&Path>,
+    device: &Device,
 ) -> Result<(String, Box<dyn SpeechEncoder>)> {
+    let whisper_dir = weights
+        .map(Path::to_path_buf)
+        .unwrap_or_else(default_whisper_dir);
     match name {
+        "auto"
+            if whisper_dir.join("model.bin").is_file()
+                || whisper_dir.join("config.json").is_file() =>
+        {
+            speech_encoder("whisper", Some(&whisper_dir), device)
+        }
         "auto" | "logmel" => Ok(("logmel".into(), Box::new(LogMelEncoder))),
-        "hubert" | "wav2vec2" | "whisper" => bail!(
-            "--speech {name}: this encoder is not built yet (see issue 5); use --speech logmel"
-        ),
+        "whisper" => {
+            let w = speech::whisper::load(&whisper_dir, device)
+                .with_context(|| format!("loading Whisper from {}", whisper_dir.display()))?;
+            Ok(("whisper".into(), Box::new(w)))
+        }
+        "hubert" | "wav2vec2" => {
+            let dir = weights.with_context(|| {
+                format!("--speech {name} needs --speech-weights DIR (a Hugging Face model folder)")
+            })?;
+            let m = speech::wav2vec2::load(dir, device)
+                .with_context(|| format!("loading {name} from {}", dir.display()))?;
+            Ok((name.into(), Box::new(m)))
+        }
         other => {
-            bail!("unknown speech encoder {other:?}: logmel (hubert, wav2vec2, whisper to come)")
+            bail!("unknown speech encoder {other:?}: auto, logmel, whisper, hubert or wav2vec2")
         }
     }
 }
@@ -255,7 +287,7 @@ impl Prepared {
         std::fs::create_dir_all(run_dir).ok();
         cache.save(&cache_path)?;
         let text_dim = enc.dim();
-        let (_, speech_enc) = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref())?;
+        let (_, speech_enc) = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), device)?;
         let speech_dim = speech_enc.dim();
         let mut speech = Vec::new();
         if with_speech {

@@ -177,7 +177,14 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
             // Resolve "auto" encoders now, so the run records what it used.
             let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
             cfg.text = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?.0;
-            cfg.speech = pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref())?.0;
+            if cfg.text == "minilm" && cfg.text_weights.is_none() {
+                cfg.text_weights = Some(crate::text_cmd::default_minilm_dir());
+            }
+            if cfg.speech == "auto" && pipeline::default_whisper_dir().join("model.bin").is_file() {
+                cfg.speech_weights = Some(pipeline::default_whisper_dir());
+            }
+            cfg.speech =
+                pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
             (a.runs.join(name), cfg, false)
         }
     };

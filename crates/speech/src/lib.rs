@@ -9,6 +9,7 @@ pub mod audio;
 pub mod encoder;
 pub mod logmel;
 pub mod wav2vec2;
+pub mod whisper;
 
 pub use audio::{Audio, AudioError, SPEECH_RATE, load, load_16k, resample};
 pub use encoder::{EncoderError, FeatureCache, Features, LogMelEncoder, SpeechEncoder};

@@ -135,6 +135,47 @@ impl Quantizer {
         out
     }
 
+    /// Dead-code reset (not in the reference; opt-in via `TrainConfig::code_reset`): every code
+    /// with `counts[k] == 0` is moved onto a randomly drawn row of `candidates` (recent
+    /// pre-quantisation latents, `N × D`). The parameter keeps its id, so optimiser state
+    /// stays attached. Returns how many codes moved.
+    pub fn reset_dead(
+        &mut self,
+        counts: &[usize],
+        candidates: &[f32],
+        rng: &mut impl Rng,
+    ) -> usize {
+        let k = self.codes();
+        let [_, d] = self.codebook.val().dims();
+        let n = candidates.len() / d.max(1);
+        if n == 0 || counts.len() != k {
+            return 0;
+        }
+        let mut values = self
+            .codebook
+            .val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 codebook");
+        let mut moved = 0;
+        for (code, &c) in counts.iter().enumerate() {
+            if c == 0 {
+                let row = rng.gen_range(0..n);
+                values[code * d..(code + 1) * d]
+                    .copy_from_slice(&candidates[row * d..(row + 1) * d]);
+                moved += 1;
+            }
+        }
+        if moved > 0 {
+            self.codebook = self.codebook.clone().map(|old| {
+                let device = old.device();
+                Tensor::from_data(TensorData::new(values, [k, d]), &device).require_grad()
+            });
+        }
+        moved
+    }
+
     /// Codes of valid frames → perplexity and share of dead codes.
     pub fn usage(&self, indices: &[usize]) -> CodeUsage {
         usage(indices, self.codes())

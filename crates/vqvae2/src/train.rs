@@ -57,6 +57,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Write a step row to the CSV every this many steps.
     pub log_every: u64,
+    /// Move codes unused in an epoch onto recent encoder outputs (and seed the codebooks from
+    /// the first batch). Not in the reference, whose uniform(−1/K, 1/K) codebooks can collapse
+    /// to a single code on small data; off by default so the paper recipe stays exact.
+    pub code_reset: bool,
 }
 
 impl Default for TrainConfig {
@@ -69,6 +73,7 @@ impl Default for TrainConfig {
             grad_clip: None,
             seed: 42,
             log_every: 10,
+            code_reset: false,
         }
     }
 }
@@ -215,6 +220,69 @@ fn valid_codes(codes: Tensor<2, Int>, lengths: &[usize], t_level: usize) -> Vec<
     out
 }
 
+/// Host rows `(N, d)` of the valid frames of latents `(B, T/level, d)`.
+fn valid_rows(z: Tensor<3>, lengths: &[usize], level: usize) -> Vec<f32> {
+    let [_, t, d] = z.dims();
+    let v = z
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap_or_default();
+    let mut out = Vec::new();
+    for (b, &l) in lengths.iter().enumerate() {
+        let n = l.div_ceil(level).min(t);
+        out.extend_from_slice(&v[b * t * d..(b * t + n) * d]);
+    }
+    out
+}
+
+const POOL_ROWS: usize = 4096;
+
+/// Adds latent rows to a bounded candidate pool.
+fn pool(pool: &mut Vec<f32>, rows: Vec<f32>, d: usize, rng: &mut ChaCha8Rng) {
+    use rand::Rng;
+    for row in rows.chunks_exact(d) {
+        let n = pool.len() / d;
+        if n < POOL_ROWS {
+            pool.extend_from_slice(row);
+        } else {
+            let i = rng.gen_range(0..n);
+            pool[i * d..(i + 1) * d].copy_from_slice(row);
+        }
+    }
+}
+
+/// Dead-code reset of both codebooks; with empty code lists every code counts as unused.
+fn reset_codes(
+    model: &mut Stage1,
+    top_codes: &[usize],
+    bottom_codes: &[usize],
+    recent_top: &[f32],
+    recent_bottom: &[f32],
+    c: &Stage1Config,
+    rng: &mut ChaCha8Rng,
+) -> usize {
+    let counts = |codes: &[usize], k: usize| {
+        let mut h = vec![0usize; k];
+        for &i in codes {
+            if i < k {
+                h[i] += 1;
+            }
+        }
+        h
+    };
+    let mut moved = 0;
+    if let Some(q) = model.quantizer_top.as_mut() {
+        moved += q.reset_dead(&counts(top_codes, c.top_codes), recent_top, rng);
+    }
+    moved += model.quantizer_bottom.reset_dead(
+        &counts(bottom_codes, c.bottom_codes),
+        recent_bottom,
+        rng,
+    );
+    moved
+}
+
 /// Mean validation loss of `model` (evaluation mode: no dropout).
 pub fn validate(model: &Stage1, data: &dyn Stage1Data, device: &Device) -> Option<f64> {
     let batches = data.val_batches(device);
@@ -325,6 +393,7 @@ pub fn train(
         let started = Instant::now();
         let mut sum = StepLoss::default();
         let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
+        let (mut recent_top, mut recent_bottom) = (Vec::new(), Vec::new());
         for chunk in order.chunks(train_config.batch_size) {
             if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
                 bar.abandon();
@@ -359,9 +428,41 @@ pub fn train(
                 top_codes.extend(valid_codes(c, &batch.lengths, 16));
             }
             bottom_codes.extend(valid_codes(out.bottom_codes.clone(), &batch.lengths, 8));
+            if train_config.code_reset {
+                // Candidates for dead codes: this epoch's latents (the latest batch replaces
+                // a random half when the pool is full).
+                let d = model_config.d_model;
+                pool(
+                    &mut recent_bottom,
+                    valid_rows(out.z_bottom.clone(), &batch.lengths, 8),
+                    d,
+                    &mut crop_rng,
+                );
+                if let Some(z) = out.z_top.clone() {
+                    pool(
+                        &mut recent_top,
+                        valid_rows(z, &batch.lengths, 16),
+                        d,
+                        &mut crop_rng,
+                    );
+                }
+            }
             let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
             model = optim.step(lr, model, grads);
             state.step = step;
+            if train_config.code_reset && step == 1 {
+                // Data-dependent start: every code on an encoder output of the first batch.
+                let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0xc0de);
+                reset_codes(
+                    &mut model,
+                    &[],
+                    &[],
+                    &recent_top,
+                    &recent_bottom,
+                    model_config,
+                    &mut rng,
+                );
+            }
             sum.total += l.total;
             sum.top += l.top;
             sum.bottom += l.bottom;
@@ -380,6 +481,22 @@ pub fn train(
             bar.inc(1);
         }
         bar.finish_and_clear();
+        if train_config.code_reset {
+            let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0xc0de);
+            rng.set_stream(epoch as u64 + 1);
+            let moved = reset_codes(
+                &mut model,
+                &top_codes,
+                &bottom_codes,
+                &recent_top,
+                &recent_bottom,
+                model_config,
+                &mut rng,
+            );
+            if moved > 0 && !opts.quiet {
+                eprintln!("epoch {}: reset {moved} unused codes", epoch + 1);
+            }
+        }
 
         let steps = steps_per_epoch as f64;
         let val = validate(&model.valid(), data, device);

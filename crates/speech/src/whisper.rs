@@ -1,0 +1,604 @@
+//! Whisper's audio encoder (tiny, base, small, …): log-mel → two GELU convolutions →
+//! positions → pre-LN Transformer → final layer norm. Loads a Hugging Face folder
+//! (`config.json` + `model.safetensors`/`pytorch_model.bin`, `WhisperModel` or
+//! `WhisperForConditionalGeneration`) or a CTranslate2 folder as faster-whisper uses
+//! (`model.bin`, converted in memory to the same names).
+//!
+//! Whisper sees 30 s at a time: shorter audio is zero-padded as Whisper does (the log-mel
+//! floor is taken over the padded window) and only the frames covering the audio are kept;
+//! longer audio goes through overlapping 30 s windows, cross-faded where they overlap.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use burn::module::{Module, Param};
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig, PaddingConfig1d};
+use burn::store::{
+    KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+};
+use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::Deserialize;
+
+use crate::encoder::{EncoderError, Features, SpeechEncoder};
+use crate::logmel;
+
+/// Samples in one Whisper window (30 s at 16 kHz) and encoder frames per window.
+pub const WINDOW_SAMPLES: usize = 480_000;
+pub const WINDOW_FRAMES: usize = 1500;
+/// Overlap between consecutive windows for long audio.
+pub const OVERLAP_SAMPLES: usize = 80_000;
+
+/// Encoder dimensions (Hugging Face `WhisperConfig` names).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+pub struct WhisperConfig {
+    pub d_model: usize,
+    pub encoder_layers: usize,
+    pub encoder_attention_heads: usize,
+    pub encoder_ffn_dim: usize,
+    #[serde(default = "mels")]
+    pub num_mel_bins: usize,
+    #[serde(default = "positions")]
+    pub max_source_positions: usize,
+}
+
+fn mels() -> usize {
+    80
+}
+fn positions() -> usize {
+    1500
+}
+
+impl WhisperConfig {
+    pub fn init(&self, device: &Device) -> WhisperEncoder {
+        let d = self.d_model;
+        let ln = || LayerNormConfig::new(d).with_epsilon(1e-5).init(device);
+        WhisperEncoder {
+            conv1: Conv1dConfig::new(self.num_mel_bins, d, 3)
+                .with_padding(PaddingConfig1d::Explicit(1, 1))
+                .init(device),
+            conv2: Conv1dConfig::new(d, d, 3)
+                .with_stride(2)
+                .with_padding(PaddingConfig1d::Explicit(1, 1))
+                .init(device),
+            embed_positions: Positions {
+                weight: Param::from_tensor(Tensor::zeros([self.max_source_positions, d], device)),
+            },
+            layers: (0..self.encoder_layers)
+                .map(|_| Block {
+                    self_attn: SelfAttention {
+                        q_proj: LinearConfig::new(d, d).init(device),
+                        k_proj: LinearConfig::new(d, d).with_bias(false).init(device),
+                        v_proj: LinearConfig::new(d, d).init(device),
+                        out_proj: LinearConfig::new(d, d).init(device),
+                        heads: self.encoder_attention_heads,
+                    },
+                    self_attn_layer_norm: ln(),
+                    fc1: LinearConfig::new(d, self.encoder_ffn_dim).init(device),
+                    fc2: LinearConfig::new(self.encoder_ffn_dim, d).init(device),
+                    final_layer_norm: ln(),
+                })
+                .collect(),
+            layer_norm: ln(),
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Positions {
+    pub weight: Param<Tensor<2>>,
+}
+
+#[derive(Module, Debug)]
+pub struct SelfAttention {
+    pub q_proj: Linear,
+    pub k_proj: Linear,
+    pub v_proj: Linear,
+    pub out_proj: Linear,
+    pub heads: usize,
+}
+
+#[derive(Module, Debug)]
+pub struct Block {
+    pub self_attn: SelfAttention,
+    pub self_attn_layer_norm: LayerNorm,
+    pub fc1: Linear,
+    pub fc2: Linear,
+    pub final_layer_norm: LayerNorm,
+}
+
+/// The encoder, names as in Hugging Face's `WhisperEncoder`.
+#[derive(Module, Debug)]
+pub struct WhisperEncoder {
+    pub conv1: Conv1d,
+    pub conv2: Conv1d,
+    pub embed_positions: Positions,
+    pub layers: Vec<Block>,
+    pub layer_norm: LayerNorm,
+}
+
+impl WhisperEncoder {
+    /// Log-mel `(B, 80, 3000)` → `(B, 1500, d)`.
+    pub fn forward(&self, mel: Tensor<3>) -> Tensor<3> {
+        let x = gelu(self.conv1.forward(mel));
+        let x = gelu(self.conv2.forward(x)).swap_dims(1, 2); // (B, T, d)
+        let [_, t, d] = x.dims();
+        let pos = self.embed_positions.weight.val().slice([0..t, 0..d]);
+        let mut h = x + pos.unsqueeze::<3>();
+        for b in &self.layers {
+            h = h.clone() + b.self_attn.forward(b.self_attn_layer_norm.forward(h));
+            h = h.clone()
+                + b.fc2
+                    .forward(gelu(b.fc1.forward(b.final_layer_norm.forward(h))));
+        }
+        self.layer_norm.forward(h)
+    }
+}
+
+impl SelfAttention {
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, t, d] = x.dims();
+        let h = self.heads;
+        let hd = d / h;
+        let split = |y: Tensor<3>| y.reshape([b, t, h, hd]).swap_dims(1, 2);
+        let q = split(self.q_proj.forward(x.clone()) * (hd as f64).powf(-0.5));
+        let k = split(self.k_proj.forward(x.clone()));
+        let v = split(self.v_proj.forward(x));
+        let o = softmax(q.matmul(k.swap_dims(2, 3)), 3).matmul(v);
+        self.out_proj.forward(o.swap_dims(1, 2).reshape([b, t, d]))
+    }
+}
+
+/// A loaded Whisper encoder.
+#[derive(Debug)]
+pub struct Whisper {
+    pub config: WhisperConfig,
+    pub model: WhisperEncoder,
+    pub device: Device,
+    pub identity: String,
+}
+
+fn werr(path: &Path, reason: impl std::fmt::Display) -> EncoderError {
+    EncoderError::Weights {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
+/// A tensor read from a CTranslate2 file, as f32.
+struct Ct2Tensor {
+    dims: Vec<usize>,
+    data: Vec<f32>,
+}
+
+/// Parses a CTranslate2 `model.bin` (format versions 3–6: named variables with rank, dims and
+/// dtype, then aliases).
+fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
+    let b = std::fs::read(path).map_err(|e| werr(path, e))?;
+    let bad = |r: &str| werr(path, format!("not a CTranslate2 model: {r}"));
+    let mut o = 0usize;
+    let take = |o: &mut usize, n: usize| -> Result<&[u8], EncoderError> {
+        let s = b.get(*o..*o + n).ok_or_else(|| bad("truncated"))?;
+        *o += n;
+        Ok(s)
+    };
+    let u32_ = |o: &mut usize| -> Result<u32, EncoderError> {
+        Ok(u32::from_le_bytes(take(o, 4)?.try_into().expect("4")))
+    };
+    let u16_ = |o: &mut usize| -> Result<u16, EncoderError> {
+        Ok(u16::from_le_bytes(take(o, 2)?.try_into().expect("2")))
+    };
+    let string = |o: &mut usize| -> Result<String, EncoderError> {
+        let n = u16_(o)? as usize;
+        let s = take(o, n)?;
+        Ok(String::from_utf8_lossy(s)
+            .trim_end_matches('\0')
+            .to_string())
+    };
+    let version = u32_(&mut o)?;
+    if !(3..=6).contains(&version) {
+        return Err(bad(&format!(
+            "binary version {version}, this reader knows 3–6"
+        )));
+    }
+    let _spec = string(&mut o)?;
+    let _revision = u32_(&mut o)?;
+    let n = u32_(&mut o)?;
+    let mut out = BTreeMap::new();
+    for _ in 0..n {
+        let name = string(&mut o)?;
+        let rank = take(&mut o, 1)?[0] as usize;
+        let mut dims = Vec::with_capacity(rank);
+        for _ in 0..rank {
+            dims.push(u32_(&mut o)? as usize);
+        }
+        let dtype = take(&mut o, 1)?[0];
+        let nbytes = u32_(&mut o)? as usize;
+        let raw = take(&mut o, nbytes)?;
+        let data: Vec<f32> = match dtype {
+            0 => raw
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
+                .collect(),
+            4 => raw
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes(c.try_into().expect("2")).to_f32())
+                .collect(),
+            5 => raw
+                .chunks_exact(2)
+                .map(|c| half::bf16::from_le_bytes(c.try_into().expect("2")).to_f32())
+                .collect(),
+            2 => raw
+                .chunks_exact(2)
+                .map(|c| i16::from_le_bytes(c.try_into().expect("2")) as f32)
+                .collect(),
+            3 => raw
+                .chunks_exact(4)
+                .map(|c| i32::from_le_bytes(c.try_into().expect("4")) as f32)
+                .collect(),
+            1 => {
+                if name.starts_with("encoder/") && name.ends_with("weight") {
+                    return Err(werr(
+                        path,
+                        format!(
+                            "{name}: int8-quantised weights are not supported; convert with --quantization float16 or float32"
+                        ),
+                    ));
+                }
+                raw.iter().map(|&v| v as i8 as f32).collect()
+            }
+            d => return Err(bad(&format!("{name}: unknown dtype {d}"))),
+        };
+        out.insert(name, Ct2Tensor { dims, data });
+    }
+    Ok(out)
+}
+
+/// Serialises named f32 tensors as safetensors bytes.
+fn safetensors_bytes(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> Vec<u8> {
+    let mut header = serde_json::Map::new();
+    let mut offset = 0usize;
+    for (name, dims, data) in tensors {
+        let n = data.len() * 4;
+        header.insert(
+            name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": dims, "data_offsets": [offset, offset + n]}),
+        );
+        offset += n;
+    }
+    let mut h = serde_json::to_vec(&serde_json::Value::Object(header)).expect("json");
+    while !h.len().is_multiple_of(8) {
+        h.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + h.len() + offset);
+    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h);
+    for (_, _, data) in tensors {
+        for v in data {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// CTranslate2 encoder variables → Hugging Face names (fused q/k/v split), plus the config.
+fn ct2_to_hf(
+    path: &Path,
+    vars: &BTreeMap<String, Ct2Tensor>,
+) -> Result<(WhisperConfig, Vec<u8>), EncoderError> {
+    let get = |n: &str| {
+        vars.get(n)
+            .ok_or_else(|| werr(path, format!("missing variable {n}")))
+    };
+    let conv1 = get("encoder/conv1/weight")?;
+    let (d, mels) = (conv1.dims[0], conv1.dims[1]);
+    let heads = get("encoder/num_heads")?
+        .data
+        .first()
+        .copied()
+        .unwrap_or(0.0) as usize;
+    let layers = (0..)
+        .take_while(|i| vars.contains_key(&format!("encoder/layer_{i}/ffn/linear_0/weight")))
+        .count();
+    let ffn = get("encoder/layer_0/ffn/linear_0/weight")?.dims[0];
+    let positions = get("encoder/position_encodings/encodings")?.dims[0];
+    let mut t: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
+    let put = |t: &mut Vec<(String, Vec<usize>, Vec<f32>)>,
+               name: &str,
+               src: &str|
+     -> Result<(), EncoderError> {
+        let v = get(src)?;
+        t.push((name.into(), v.dims.clone(), v.data.clone()));
+        Ok(())
+    };
+    for c in ["conv1", "conv2"] {
+        put(
+            &mut t,
+            &format!("{c}.weight"),
+            &format!("encoder/{c}/weight"),
+        )?;
+        put(&mut t, &format!("{c}.bias"), &format!("encoder/{c}/bias"))?;
+    }
+    put(
+        &mut t,
+        "embed_positions.weight",
+        "encoder/position_encodings/encodings",
+    )?;
+    put(&mut t, "layer_norm.weight", "encoder/layer_norm/gamma")?;
+    put(&mut t, "layer_norm.bias", "encoder/layer_norm/beta")?;
+    for i in 0..layers {
+        let p = format!("encoder/layer_{i}");
+        let h = format!("layers.{i}");
+        put(
+            &mut t,
+            &format!("{h}.self_attn_layer_norm.weight"),
+            &format!("{p}/self_attention/layer_norm/gamma"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.self_attn_layer_norm.bias"),
+            &format!("{p}/self_attention/layer_norm/beta"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.final_layer_norm.weight"),
+            &format!("{p}/ffn/layer_norm/gamma"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.final_layer_norm.bias"),
+            &format!("{p}/ffn/layer_norm/beta"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.fc1.weight"),
+            &format!("{p}/ffn/linear_0/weight"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.fc1.bias"),
+            &format!("{p}/ffn/linear_0/bias"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.fc2.weight"),
+            &format!("{p}/ffn/linear_1/weight"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.fc2.bias"),
+            &format!("{p}/ffn/linear_1/bias"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.self_attn.out_proj.weight"),
+            &format!("{p}/self_attention/linear_1/weight"),
+        )?;
+        put(
+            &mut t,
+            &format!("{h}.self_attn.out_proj.bias"),
+            &format!("{p}/self_attention/linear_1/bias"),
+        )?;
+        let qkv = get(&format!("{p}/self_attention/linear_0/weight"))?;
+        let qkv_b = get(&format!("{p}/self_attention/linear_0/bias"))?;
+        if qkv.dims != [3 * d, d] {
+            return Err(werr(
+                path,
+                format!("{p}: fused q/k/v is {:?}, want [{}, {d}]", qkv.dims, 3 * d),
+            ));
+        }
+        for (k, name) in ["q_proj", "k_proj", "v_proj"].iter().enumerate() {
+            t.push((
+                format!("{h}.self_attn.{name}.weight"),
+                vec![d, d],
+                qkv.data[k * d * d..(k + 1) * d * d].to_vec(),
+            ));
+            if *name != "k_proj" {
+                t.push((
+                    format!("{h}.self_attn.{name}.bias"),
+                    vec![d],
+                    qkv_b.data[k * d..(k + 1) * d].to_vec(),
+                ));
+            }
+        }
+    }
+    let config = WhisperConfig {
+        d_model: d,
+        encoder_layers: layers,
+        encoder_attention_heads: heads,
+        encoder_ffn_dim: ffn,
+        num_mel_bins: mels,
+        max_source_positions: positions,
+    };
+    Ok((config, safetensors_bytes(&t)))
+}
+
+/// Loads a Hugging Face or CTranslate2 Whisper folder.
+pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
+    let ct2 = dir.join("model.bin");
+    let remap = KeyRemapper::new()
+        .add_pattern(r"^(model\.)?encoder\.", "")
+        .expect("valid pattern");
+    let (config, mut model, path, result) = if ct2.is_file() {
+        let vars = read_ct2(&ct2)?;
+        let (config, bytes) = ct2_to_hf(&ct2, &vars)?;
+        let mut model = config.init(device);
+        let mut store = SafetensorsStore::from_bytes(Some(bytes))
+            .with_from_adapter(PyTorchToBurnAdapter)
+            .allow_partial(true);
+        let r = model.load_from(&mut store).map_err(|e| werr(&ct2, e))?;
+        (config, model, ct2, r)
+    } else {
+        let cfg_path = dir.join("config.json");
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| werr(&cfg_path, e))?;
+        let config: WhisperConfig = serde_json::from_str(&text)
+            .map_err(|e| werr(&cfg_path, format!("not a Whisper config: {e}")))?;
+        let mut model = config.init(device);
+        let st = dir.join("model.safetensors");
+        let pt = dir.join("pytorch_model.bin");
+        if st.is_file() {
+            let mut store = SafetensorsStore::from_file(&st)
+                .with_from_adapter(PyTorchToBurnAdapter)
+                .remap(remap)
+                .allow_partial(true);
+            let r = model.load_from(&mut store).map_err(|e| werr(&st, e))?;
+            (config, model, st, r)
+        } else if pt.is_file() {
+            let mut store = PytorchStore::from_file(&pt)
+                .remap(remap)
+                .allow_partial(true);
+            let r = model.load_from(&mut store).map_err(|e| werr(&pt, e))?;
+            (config, model, pt, r)
+        } else {
+            return Err(werr(
+                dir,
+                "no model.bin (CTranslate2), model.safetensors or pytorch_model.bin",
+            ));
+        }
+    };
+    if config.num_mel_bins != logmel::N_MELS {
+        return Err(werr(
+            &path,
+            format!(
+                "{} mel bins; this front end computes {}",
+                config.num_mel_bins,
+                logmel::N_MELS
+            ),
+        ));
+    }
+    if !result.missing.is_empty() || !result.errors.is_empty() {
+        let missing: Vec<String> = result
+            .missing
+            .iter()
+            .take(3)
+            .map(|(p, _)| p.clone())
+            .collect();
+        return Err(werr(
+            &path,
+            format!(
+                "missing {} tensors (e.g. {}); errors: {:?}",
+                result.missing.len(),
+                missing.join(", "),
+                result.errors
+            ),
+        ));
+    }
+    model = model.valid();
+    let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let identity = format!(
+        "whisper-{}x{}-{size}",
+        config.encoder_layers, config.d_model
+    );
+    Ok(Whisper {
+        config,
+        model,
+        device: device.clone(),
+        identity,
+    })
+}
+
+impl Whisper {
+    /// One window of at most 30 s → its `(frames, d)` features (frames = mel frames / 2).
+    pub fn encode_window(&self, audio: &[f32]) -> Vec<f32> {
+        let mut padded = audio[..audio.len().min(WINDOW_SAMPLES)].to_vec();
+        let valid_mel = padded.len() / logmel::HOP;
+        // Whisper pads by 30 s of silence before the log-mel, then keeps 3000 frames.
+        padded.resize(padded.len() + WINDOW_SAMPLES, 0.0);
+        let (mel, frames) = logmel::log_mel(&padded);
+        let n_mel = 2 * WINDOW_FRAMES;
+        let mut chan = vec![0.0f32; logmel::N_MELS * n_mel];
+        for f in 0..n_mel.min(frames) {
+            for m in 0..logmel::N_MELS {
+                chan[m * n_mel + f] = mel[f * logmel::N_MELS + m];
+            }
+        }
+        let x = Tensor::<3>::from_data(
+            TensorData::new(chan, [1, logmel::N_MELS, n_mel]),
+            &self.device,
+        );
+        let h = self.model.forward(x);
+        let d = self.config.d_model;
+        let keep = valid_mel.div_ceil(2).clamp(1, WINDOW_FRAMES);
+        let all = h
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32");
+        all[..keep * d].to_vec()
+    }
+}
+
+impl SpeechEncoder for Whisper {
+    fn id(&self) -> String {
+        self.identity.clone()
+    }
+    fn dim(&self) -> usize {
+        self.config.d_model
+    }
+    fn encode(&self, audio: &[f32]) -> Result<Features, EncoderError> {
+        if audio.len() < logmel::HOP {
+            return Err(EncoderError::Input(format!(
+                "{} samples is shorter than one 10 ms hop",
+                audio.len()
+            )));
+        }
+        let d = self.config.d_model;
+        let fps = 50.0;
+        let spf = 2 * logmel::HOP; // samples per encoder frame
+        if audio.len() <= WINDOW_SAMPLES {
+            let data = self.encode_window(audio);
+            return Ok(Features {
+                frames: data.len() / d,
+                data,
+                dim: d,
+                fps,
+            });
+        }
+        let total = audio.len() / spf;
+        let mut acc = vec![0.0f32; total * d];
+        let mut weight = vec![0.0f32; total];
+        let hop = WINDOW_SAMPLES - OVERLAP_SAMPLES;
+        let ramp = OVERLAP_SAMPLES / spf;
+        let mut start = 0;
+        loop {
+            let end = (start + WINDOW_SAMPLES).min(audio.len());
+            let w = self.encode_window(&audio[start..end]);
+            let f0 = start / spf;
+            let n = (w.len() / d).min(total - f0);
+            for i in 0..n {
+                let up = if start > 0 {
+                    ((i + 1) as f32 / (ramp + 1) as f32).min(1.0)
+                } else {
+                    1.0
+                };
+                let down = if end < audio.len() {
+                    ((n - i) as f32 / (ramp + 1) as f32).min(1.0)
+                } else {
+                    1.0
+                };
+                let wt = up.min(down);
+                weight[f0 + i] += wt;
+                for c in 0..d {
+                    acc[(f0 + i) * d + c] += wt * w[i * d + c];
+                }
+            }
+            if end >= audio.len() {
+                break;
+            }
+            start += hop;
+        }
+        for (t, w) in weight.iter().enumerate() {
+            let w = w.max(1e-12);
+            for c in 0..d {
+                acc[t * d + c] /= w;
+            }
+        }
+        Ok(Features {
+            data: acc,
+            frames: total,
+            dim: d,
+            fps,
+        })
+    }
+}
