@@ -9,7 +9,7 @@ in CTranslate2 format (float16 weights) — with reference.json. With a real CTr
 to ~/.cache/vqface/whisper-tiny.en), also writes whisper_tiny_en_reference.json: the first
 frames of its encoder output on a fixed 2 s utterance.
 """
-import json, os, struct, sys
+import json, os, re, struct, sys
 import numpy as np
 from math import erf
 
@@ -129,6 +129,35 @@ def tiny():
     y = encoder(W, audio)[:25]  # 0.5 s → 25 frames at 50 Hz
     json.dump({"audio": [float(v) for v in audio], "frames": 25, "dim": d,
                "features": [round(float(v), 7) for v in y.reshape(-1)]}, open(os.path.join(out, "reference.json"), "w"))
+    # The same weights in Hugging Face layout (WhisperForConditionalGeneration key names).
+    from safetensors.numpy import save_file
+    hf = {}
+    for k, v in W.items():
+        if k == "encoder/num_heads":
+            continue
+        name = k.replace("encoder/", "model.encoder.").replace("/", ".")
+        name = (name.replace(".self_attention.layer_norm.", ".self_attn_layer_norm.")
+                .replace(".ffn.layer_norm.", ".final_layer_norm.")
+                .replace(".ffn.linear_0.", ".fc1.").replace(".ffn.linear_1.", ".fc2.")
+                .replace(".self_attention.linear_1.", ".self_attn.out_proj.")
+                .replace("position_encodings.encodings", "embed_positions.weight")
+                .replace(".gamma", ".weight").replace(".beta", ".bias"))
+        name = re.sub(r"\.layer_(\d+)\.", r".layers.\1.", name)
+        if ".self_attention.linear_0." in name:
+            base = name.split(".self_attention.linear_0.")[0]
+            kind = name.rsplit(".", 1)[1]
+            for j, proj in enumerate(["q_proj", "k_proj", "v_proj"]):
+                part = v[j * d:(j + 1) * d]
+                if proj == "k_proj" and kind == "bias":
+                    continue
+                hf[f"{base}.self_attn.{proj}.{kind}"] = part.astype(np.float32)
+        else:
+            hf[name] = v.astype(np.float32)
+    hf_dir = os.path.join(FIX, "whisper_tiny_hf")
+    os.makedirs(hf_dir, exist_ok=True)
+    save_file(hf, os.path.join(hf_dir, "model.safetensors"))
+    json.dump({"model_type": "whisper", "d_model": d, "encoder_layers": layers, "encoder_attention_heads": heads,
+               "encoder_ffn_dim": ff, "num_mel_bins": 80, "max_source_positions": 1500}, open(os.path.join(hf_dir, "config.json"), "w"), indent=1)
     print("tiny", y.shape)
 
 

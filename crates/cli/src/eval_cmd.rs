@@ -87,6 +87,16 @@ fn published(model: &str, v: [Option<f64>; 6], note: Option<&str>) -> Row {
     }
 }
 
+/// The paper's full model (SPEC.md §7), in both tables.
+const PAPER_FULL: [Option<f64>; 6] = [
+    Some(6.738e-4),
+    Some(5.867e-5),
+    Some(1.554e-5),
+    Some(5.374e-5),
+    Some(4.886e-5),
+    Some(2.547e-4),
+];
+
 /// SPEC.md §7, Table 1 (metres / m², the reference code's units).
 fn published_table1() -> Vec<Row> {
     let n = None;
@@ -118,36 +128,14 @@ fn published_table1() -> Vec<Row> {
             ],
             not_built,
         ),
-        published(
-            "paper, full",
-            [
-                Some(6.738e-4),
-                Some(5.867e-5),
-                Some(1.554e-5),
-                Some(5.374e-5),
-                Some(4.886e-5),
-                Some(2.547e-4),
-            ],
-            None,
-        ),
+        published("paper, full", PAPER_FULL, None),
     ]
 }
 
 /// SPEC.md §7, Table 2.
 fn published_table2() -> Vec<Row> {
     vec![
-        published(
-            "paper, full",
-            [
-                Some(6.738e-4),
-                Some(5.867e-5),
-                Some(1.554e-5),
-                Some(5.374e-5),
-                Some(4.886e-5),
-                Some(2.547e-4),
-            ],
-            None,
-        ),
+        published("paper, full", PAPER_FULL, None),
         published(
             "paper, without s,t",
             [

@@ -129,6 +129,40 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         assert!(run.join(f).is_file(), "missing {f}");
     }
 
+    // Table 2 trains the three missing variants beside the run (same recipe) and measures all four.
+    cli(&[
+        "eval",
+        "--table2",
+        "--run",
+        s(&run),
+        "--samples",
+        "2",
+        "--max-clips",
+        "2",
+        "--quiet",
+    ]);
+    let rows = json(&run.join("table2.json"));
+    let rows = rows.as_array().unwrap();
+    for m in [
+        "vqface, full",
+        "vqface, without s,t",
+        "vqface, without Q_top",
+        "vqface, without s,t,Q_top",
+    ] {
+        let row = rows
+            .iter()
+            .find(|r| r["model"] == m)
+            .unwrap_or_else(|| panic!("no row {m}"));
+        assert!(row["lve"].as_f64().unwrap().is_finite(), "{m}");
+    }
+    assert_eq!(
+        rows.iter()
+            .filter(|r| r["source"] == "published on 3DMEAD")
+            .count(),
+        4
+    );
+    assert!(r.join("t-no-st-qtop/stage2/last.bpk").is_file());
+
     // generate: 3.3 s of a corpus clip's audio, written as WAV at 44.1 kHz stereo to
     // exercise decoding and resampling.
     let out = r.join("gen");

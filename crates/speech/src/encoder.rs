@@ -15,6 +15,23 @@ pub struct Features {
 }
 
 impl Features {
+    /// The first item of a `(B, T, D)` tensor.
+    pub fn from_tensor(h: burn::tensor::Tensor<3>, fps: f64) -> Self {
+        let [_, t, d] = h.dims();
+        let mut data = h
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 features");
+        data.truncate(t * d);
+        Features {
+            data,
+            frames: t,
+            dim: d,
+            fps,
+        }
+    }
+
     /// Linearly interpolated to exactly `t` frames (the face frame count).
     pub fn to_frames(&self, t: usize) -> Features {
         Features {
@@ -36,6 +53,28 @@ pub enum EncoderError {
     Weights { path: PathBuf, reason: String },
     #[error("{0}")]
     Input(String),
+}
+
+/// Turns a store's load report into an error naming the weights file when tensors are missing.
+pub fn check_loaded(path: &Path, result: &burn::store::ApplyResult) -> Result<(), EncoderError> {
+    if result.missing.is_empty() && result.errors.is_empty() {
+        return Ok(());
+    }
+    let missing: Vec<String> = result
+        .missing
+        .iter()
+        .take(3)
+        .map(|(p, _)| p.clone())
+        .collect();
+    Err(EncoderError::Weights {
+        path: path.to_path_buf(),
+        reason: format!(
+            "missing {} tensors (e.g. {}); errors: {:?}",
+            result.missing.len(),
+            missing.join(", "),
+            result.errors
+        ),
+    })
 }
 
 /// A frozen speech feature extractor over 16 kHz mono audio in [−1, 1].

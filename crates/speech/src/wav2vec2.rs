@@ -455,23 +455,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<Wav2Vec2, EncoderError> {
     } else {
         return Err(werr(dir, "no model.safetensors or pytorch_model.bin"));
     };
-    if !result.missing.is_empty() || !result.errors.is_empty() {
-        let missing: Vec<String> = result
-            .missing
-            .iter()
-            .take(3)
-            .map(|(p, _)| p.clone())
-            .collect();
-        return Err(werr(
-            &path,
-            format!(
-                "missing {} tensors (e.g. {}); errors: {:?}",
-                result.missing.len(),
-                missing.join(", "),
-                result.errors
-            ),
-        ));
-    }
+    crate::encoder::check_loaded(&path, &result)?;
     let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let family = if config.model_type.is_empty() {
         "wav2vec2"
@@ -527,19 +511,7 @@ impl Wav2Vec2 {
             .model
             .hidden_states(self.input(audio))
             .into_iter()
-            .map(|h| {
-                let [_, t, d] = h.dims();
-                Features {
-                    data: h
-                        .into_data()
-                        .convert::<f32>()
-                        .try_into_vec::<f32>()
-                        .expect("f32"),
-                    frames: t,
-                    dim: d,
-                    fps,
-                }
-            })
+            .map(|h| Features::from_tensor(h, fps))
             .collect())
     }
 
@@ -563,18 +535,11 @@ impl SpeechEncoder for Wav2Vec2 {
     }
     fn encode(&self, audio: &[f32]) -> Result<Features, EncoderError> {
         self.check(audio)?;
-        let h = self.model.forward(self.input(audio));
-        let [_, t, d] = h.dims();
-        Ok(Features {
-            data: h
-                .into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .expect("f32"),
-            frames: t,
-            dim: d,
-            fps: crate::SPEECH_RATE as f64
-                / self.config.conv_stride.iter().product::<usize>() as f64,
-        })
+        let fps =
+            crate::SPEECH_RATE as f64 / self.config.conv_stride.iter().product::<usize>() as f64;
+        Ok(Features::from_tensor(
+            self.model.forward(self.input(audio)),
+            fps,
+        ))
     }
 }

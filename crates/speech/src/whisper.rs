@@ -467,23 +467,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
             ),
         ));
     }
-    if !result.missing.is_empty() || !result.errors.is_empty() {
-        let missing: Vec<String> = result
-            .missing
-            .iter()
-            .take(3)
-            .map(|(p, _)| p.clone())
-            .collect();
-        return Err(werr(
-            &path,
-            format!(
-                "missing {} tensors (e.g. {}); errors: {:?}",
-                result.missing.len(),
-                missing.join(", "),
-                result.errors
-            ),
-        ));
-    }
+    crate::encoder::check_loaded(&path, &result)?;
     model = model.valid();
     let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let identity = format!(

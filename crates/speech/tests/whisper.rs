@@ -58,6 +58,26 @@ fn tiny_ctranslate2_encoder_matches_numpy() {
 }
 
 #[test]
+fn hugging_face_layout_gives_the_same_features() {
+    let ct2 = speech::whisper::load(&fixtures().join("whisper_tiny_ct2"), &Device::flex()).unwrap();
+    let hf = speech::whisper::load(&fixtures().join("whisper_tiny_hf"), &Device::flex()).unwrap();
+    assert_eq!(ct2.config, hf.config);
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("whisper_tiny_ct2/reference.json")).unwrap(),
+    )
+    .unwrap();
+    let a = floats(&v["audio"]);
+    let (x, y) = (ct2.encode(&a).unwrap(), hf.encode(&a).unwrap());
+    let err = x
+        .data
+        .iter()
+        .zip(&y.data)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(err < 1e-5, "{err}");
+}
+
+#[test]
 fn real_whisper_tiny_en_matches_numpy() {
     let dir = std::env::var_os("VQFACE_WHISPER_DIR")
         .map(PathBuf::from)

@@ -332,29 +332,16 @@ pub fn train(
     };
 
     if resume && run.state().exists() {
-        let bad = |reason: String| TrainError::Resume {
-            path: run.root.clone(),
-            reason,
-        };
-        let saved: serde_json::Value =
-            serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
-                .map_err(|e| bad(format!("config.json: {e}")))?;
+        let (saved, st, o) = resume_from(run, &mut model, optim)?;
         let saved_model: Stage1Config = serde_json::from_value(saved["model"].clone())
-            .map_err(|e| bad(format!("config.json model: {e}")))?;
+            .map_err(|e| resume_err(run, format!("config.json model: {e}")))?;
         if &saved_model != model_config {
-            return Err(bad(
+            return Err(resume_err(
+                run,
                 "the model configuration differs from the run's config.json".into(),
             ));
         }
-        state = serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
-            .map_err(|e| bad(format!("state.json: {e}")))?;
-        let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
-        load_model_bytes(&mut model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
-        let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
-        optim = optim
-            .from_bytes(Bytes::from_bytes_vec(ob))
-            .map_err(|e| bad(format!("last.optim: {e:?}")))?;
-        truncate_log(&run.log(), state.step)?;
+        (state, optim) = (st, o);
     } else {
         let cfg = serde_json::json!({"model": model_config, "train": train_config});
         write_atomic(
@@ -531,26 +518,7 @@ pub fn train(
         .map_err(|e| io(&run.log(), e))?;
         log.flush().map_err(|e| io(&run.log(), e))?;
 
-        // Checkpoint: weights and optimiser first, then state.json, the commit point.
-        let mb = model_bytes(&model).map_err(|e| io(&run.last_model(), e))?;
-        if let Some(v) = val
-            && state.best_val.is_none_or(|b| v < b)
-        {
-            write_atomic(&run.best_model(), &mb)?;
-            state.best_val = Some(v);
-            state.best_epoch = Some(state.epoch);
-        }
-        write_atomic(&run.last_model(), &mb)?;
-        let ob = optim
-            .into_bytes()
-            .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
-        write_atomic(&run.last_optim(), &ob)?;
-        write_atomic(
-            &run.state(),
-            serde_json::to_string_pretty(&state)
-                .expect("json")
-                .as_bytes(),
-        )?;
+        save_epoch(run, &model, &optim, &mut state, val)?;
         if !opts.quiet {
             eprintln!(
                 "epoch {}/{}: train loss {:.4e}, val loss {}, bottom perplexity {:.1}",
@@ -573,6 +541,67 @@ pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
         .with_epsilon(1e-8)
         .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
         .init()
+}
+
+pub(crate) fn resume_err(run: &RunDir, reason: String) -> TrainError {
+    TrainError::Resume {
+        path: run.root.clone(),
+        reason,
+    }
+}
+
+/// Reads what resuming needs: the run's config.json (for the caller to compare), state.json,
+/// the last weights into `model`, the optimiser state; drops log rows past the saved step.
+pub(crate) fn resume_from<M: Module>(
+    run: &RunDir,
+    model: &mut M,
+    optim: ModuleOptimizer,
+) -> Result<(serde_json::Value, RunState, ModuleOptimizer), TrainError> {
+    let bad = |reason: String| resume_err(run, reason);
+    let saved: serde_json::Value =
+        serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
+            .map_err(|e| bad(format!("config.json: {e}")))?;
+    let state: RunState =
+        serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
+            .map_err(|e| bad(format!("state.json: {e}")))?;
+    let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
+    load_model_bytes(model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
+    let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
+    let optim = optim
+        .from_bytes(Bytes::from_bytes_vec(ob))
+        .map_err(|e| bad(format!("last.optim: {e:?}")))?;
+    truncate_log(&run.log(), state.step)?;
+    Ok((saved, state, optim))
+}
+
+/// The end-of-epoch checkpoint: weights (and `best` when validation improved) and optimiser
+/// first, then state.json, the commit point.
+pub(crate) fn save_epoch<M: Module>(
+    run: &RunDir,
+    model: &M,
+    optim: &ModuleOptimizer,
+    state: &mut RunState,
+    val: Option<f64>,
+) -> Result<(), TrainError> {
+    let mb = model_bytes(model).map_err(|e| io(&run.last_model(), e))?;
+    if let Some(v) = val
+        && state.best_val.is_none_or(|b| v < b)
+    {
+        write_atomic(&run.best_model(), &mb)?;
+        state.best_val = Some(v);
+        state.best_epoch = Some(state.epoch);
+    }
+    write_atomic(&run.last_model(), &mb)?;
+    let ob = optim
+        .into_bytes()
+        .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
+    write_atomic(&run.last_optim(), &ob)?;
+    write_atomic(
+        &run.state(),
+        serde_json::to_string_pretty(&state)
+            .expect("json")
+            .as_bytes(),
+    )
 }
 
 /// Drops CSV rows written after `step` (the part of an epoch an interruption lost).

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::GradientsParams;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::Device;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -22,8 +22,8 @@ use crate::quantizer::usage;
 use crate::stage1::Stage1;
 use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
 use crate::train::{
-    RunDir, RunOptions, RunState, TrainConfig, TrainError, adam, io, load_model_bytes, model_bytes,
-    noam, scalar, truncate_log, write_atomic,
+    RunDir, RunOptions, RunState, TrainConfig, TrainError, adam, io, load_model_bytes, noam,
+    resume_err, resume_from, save_epoch, scalar, write_atomic,
 };
 
 /// Where stage-2 batches come from.
@@ -92,29 +92,16 @@ pub fn train_stage2(
         last_val: None,
     };
     if resume && run.state().exists() {
-        let bad = |reason: String| TrainError::Resume {
-            path: run.root.clone(),
-            reason,
-        };
-        let saved: serde_json::Value =
-            serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
-                .map_err(|e| bad(format!("config.json: {e}")))?;
+        let (saved, st, o) = resume_from(run, &mut model, optim)?;
         let saved_model: Stage2Config = serde_json::from_value(saved["stage2"].clone())
-            .map_err(|e| bad(format!("config.json stage2: {e}")))?;
+            .map_err(|e| resume_err(run, format!("config.json stage2: {e}")))?;
         if &saved_model != config {
-            return Err(bad(
+            return Err(resume_err(
+                run,
                 "the stage-2 configuration differs from the run's config.json".into(),
             ));
         }
-        state = serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
-            .map_err(|e| bad(format!("state.json: {e}")))?;
-        let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
-        load_model_bytes(&mut model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
-        let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
-        optim = optim
-            .from_bytes(Bytes::from_bytes_vec(ob))
-            .map_err(|e| bad(format!("last.optim: {e:?}")))?;
-        truncate_log(&run.log(), state.step)?;
+        (state, optim) = (st, o);
     } else {
         let cfg =
             serde_json::json!({"stage1": stage1_config, "stage2": config, "train": train_config});
@@ -235,25 +222,7 @@ pub fn train_stage2(
         )
         .map_err(|e| io(&run.log(), e))?;
         log.flush().map_err(|e| io(&run.log(), e))?;
-        let mb = model_bytes(&model).map_err(|e| io(&run.last_model(), e))?;
-        if let Some(v) = val
-            && state.best_val.is_none_or(|b| v < b)
-        {
-            write_atomic(&run.best_model(), &mb)?;
-            state.best_val = Some(v);
-            state.best_epoch = Some(state.epoch);
-        }
-        write_atomic(&run.last_model(), &mb)?;
-        let ob = optim
-            .into_bytes()
-            .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
-        write_atomic(&run.last_optim(), &ob)?;
-        write_atomic(
-            &run.state(),
-            serde_json::to_string_pretty(&state)
-                .expect("json")
-                .as_bytes(),
-        )?;
+        save_epoch(run, &model, &optim, &mut state, val)?;
         if !opts.quiet {
             eprintln!(
                 "stage 2 epoch {}/{}: train loss {:.4e}, val loss {}",

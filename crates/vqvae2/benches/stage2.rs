@@ -1,0 +1,59 @@
+//! Stage-2 generation at the paper's size on flex (CPU): 10 s of speech features (250 face
+//! frames, HuBERT width 768) → sampled codes → frozen decoder → `(250, 103)`, in one window and
+//! in 64-frame windows with overlap. The bar to beat, PyTorch on the same 2-core CPU: 80 ms.
+
+use burn::module::Module;
+use burn::tensor::{Device, Distribution, Tensor};
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use vqvae2::stage2::generate_long;
+use vqvae2::{Stage1Config, Stage2Config};
+
+fn host(t: Tensor<2>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+fn bench(cr: &mut Criterion) {
+    let device = Device::flex();
+    let c1 = Stage1Config::paper();
+    let c2 = Stage2Config::default();
+    let stage1 = c1.init(&device).valid();
+    let stage2 = c2.init(&c1, &device).valid();
+    let frames = 250;
+    let speech = host(Tensor::random(
+        [frames, c2.speech_dim],
+        Distribution::Normal(0.0, 1.0),
+        &device,
+    ));
+    let mut ids = vec![0.0f32; c1.n_ids];
+    ids[0] = 1.0;
+    let text = host(Tensor::random(
+        [1, c1.text_dim],
+        Distribution::Normal(0.0, 0.3),
+        &device,
+    ));
+    let mut g = cr.benchmark_group("stage2_paper");
+    g.sample_size(10);
+    for (name, window, overlap) in [
+        ("generate_10s_one_window", 256, 0),
+        ("generate_10s_windows_64", 64, 16),
+    ] {
+        g.bench_function(name, |b| {
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            b.iter(|| {
+                generate_long(
+                    &stage2, &stage1, &speech, frames, &ids, &text, window, overlap, 0.2, &mut rng,
+                    &device,
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
