@@ -291,14 +291,19 @@ impl Prepared {
         let speech_dim = speech_enc.dim();
         let mut speech = Vec::new();
         if with_speech {
+            use rayon::prelude::*;
             let fc = FeatureCache::new(feature_cache_dir());
             let bar = crate::progress(metas.len(), "speech features", quiet);
-            for m in &metas {
-                let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
-                let f = fc.get(speech_enc.as_ref(), &audio.samples, m.frames)?;
-                speech.push(f.data);
-                bar.inc(1);
-            }
+            // Clips in parallel: the encoders run mostly on one core each.
+            speech = metas
+                .par_iter()
+                .map(|m| -> Result<Vec<f32>> {
+                    let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
+                    let f = fc.get(speech_enc.as_ref(), &audio.samples, m.frames)?;
+                    bar.inc(1);
+                    Ok(f.data)
+                })
+                .collect::<Result<Vec<_>>>()?;
             bar.finish_and_clear();
         }
         // Re-index the corpus view to the used clips.

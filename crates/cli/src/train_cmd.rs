@@ -60,6 +60,9 @@ pub struct TrainArgs {
     /// Use a subset of N clips (smoke tests).
     #[arg(long)]
     pub max_clips: Option<usize>,
+    /// Training crop length in frames (with the matching audio span).
+    #[arg(long, default_value_t = corpus::batch::DEFAULT_WINDOW)]
+    pub window: usize,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -89,6 +92,7 @@ impl TrainArgs {
             runs,
             split: "reference".into(),
             max_clips: None,
+            window: corpus::batch::DEFAULT_WINDOW,
             quiet,
         }
     }
@@ -121,6 +125,9 @@ fn resolve(a: &TrainArgs) -> Result<RunConfig> {
         train2.epochs = e;
     }
     let split: SplitKind = a.split.parse().map_err(anyhow::Error::msg)?;
+    if a.window < 16 {
+        bail!("--window {}: at least 16 frames", a.window);
+    }
     Ok(RunConfig {
         corpus,
         synthetic: false,
@@ -134,7 +141,7 @@ fn resolve(a: &TrainArgs) -> Result<RunConfig> {
         text_weights: a.text_weights.clone(),
         text_seed: 0,
         backend: a.backend.clone(),
-        window: corpus::batch::DEFAULT_WINDOW,
+        window: a.window,
         subjects: Vec::new(),
         stage1,
         stage2,

@@ -170,7 +170,12 @@ impl Quantizer {
         if moved > 0 {
             self.codebook = self.codebook.clone().map(|old| {
                 let device = old.device();
-                Tensor::from_data(TensorData::new(values, [k, d]), &device).require_grad()
+                let t = Tensor::from_data(TensorData::new(values, [k, d]), &device);
+                if old.is_autodiff() {
+                    t.require_grad()
+                } else {
+                    t
+                }
             });
         }
         moved

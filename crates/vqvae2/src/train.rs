@@ -332,16 +332,17 @@ pub fn train(
     };
 
     if resume && run.state().exists() {
-        let (saved, st, o) = resume_from(run, &mut model, optim)?;
-        let saved_model: Stage1Config = serde_json::from_value(saved["model"].clone())
-            .map_err(|e| resume_err(run, format!("config.json model: {e}")))?;
-        if &saved_model != model_config {
-            return Err(resume_err(
-                run,
-                "the model configuration differs from the run's config.json".into(),
-            ));
-        }
-        (state, optim) = (st, o);
+        (state, optim) = resume_from(run, &mut model, optim, |saved| {
+            let saved_model: Stage1Config = serde_json::from_value(saved["model"].clone())
+                .map_err(|e| resume_err(run, format!("config.json model: {e}")))?;
+            if &saved_model != model_config {
+                return Err(resume_err(
+                    run,
+                    "the model configuration differs from the run's config.json".into(),
+                ));
+            }
+            Ok(())
+        })?;
     } else {
         let cfg = serde_json::json!({"model": model_config, "train": train_config});
         write_atomic(
@@ -550,17 +551,20 @@ pub(crate) fn resume_err(run: &RunDir, reason: String) -> TrainError {
     }
 }
 
-/// Reads what resuming needs: the run's config.json (for the caller to compare), state.json,
-/// the last weights into `model`, the optimiser state; drops log rows past the saved step.
+/// Reads what resuming needs: the run's config.json (`check` refuses a different model before
+/// any weights are read), state.json, the last weights into `model`, the optimiser state;
+/// drops log rows past the saved step.
 pub(crate) fn resume_from<M: Module>(
     run: &RunDir,
     model: &mut M,
     optim: ModuleOptimizer,
-) -> Result<(serde_json::Value, RunState, ModuleOptimizer), TrainError> {
+    check: impl Fn(&serde_json::Value) -> Result<(), TrainError>,
+) -> Result<(RunState, ModuleOptimizer), TrainError> {
     let bad = |reason: String| resume_err(run, reason);
     let saved: serde_json::Value =
         serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
             .map_err(|e| bad(format!("config.json: {e}")))?;
+    check(&saved)?;
     let state: RunState =
         serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
             .map_err(|e| bad(format!("state.json: {e}")))?;
@@ -571,7 +575,7 @@ pub(crate) fn resume_from<M: Module>(
         .from_bytes(Bytes::from_bytes_vec(ob))
         .map_err(|e| bad(format!("last.optim: {e:?}")))?;
     truncate_log(&run.log(), state.step)?;
-    Ok((saved, state, optim))
+    Ok((state, optim))
 }
 
 /// The end-of-epoch checkpoint: weights (and `best` when validation improved) and optimiser

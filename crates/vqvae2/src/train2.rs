@@ -92,16 +92,17 @@ pub fn train_stage2(
         last_val: None,
     };
     if resume && run.state().exists() {
-        let (saved, st, o) = resume_from(run, &mut model, optim)?;
-        let saved_model: Stage2Config = serde_json::from_value(saved["stage2"].clone())
-            .map_err(|e| resume_err(run, format!("config.json stage2: {e}")))?;
-        if &saved_model != config {
-            return Err(resume_err(
-                run,
-                "the stage-2 configuration differs from the run's config.json".into(),
-            ));
-        }
-        (state, optim) = (st, o);
+        (state, optim) = resume_from(run, &mut model, optim, |saved| {
+            let saved_model: Stage2Config = serde_json::from_value(saved["stage2"].clone())
+                .map_err(|e| resume_err(run, format!("config.json stage2: {e}")))?;
+            if &saved_model != config {
+                return Err(resume_err(
+                    run,
+                    "the stage-2 configuration differs from the run's config.json".into(),
+                ));
+            }
+            Ok(())
+        })?;
     } else {
         let cfg =
             serde_json::json!({"stage1": stage1_config, "stage2": config, "train": train_config});

@@ -67,3 +67,38 @@ fn backends_are_chosen_by_name() {
             .contains("features")
     );
 }
+
+#[test]
+fn dead_codes_move_onto_latents_and_keep_their_parameter_id() {
+    use rand::SeedableRng;
+    let device = Device::flex();
+    let mut q = vqvae2::quantizer::codebook_from((0..8).map(|v| v as f32).collect(), 4, 2, &device);
+    let id = q.codebook.id;
+    let candidates = vec![100.0, 101.0, 200.0, 201.0];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let moved = q.reset_dead(&[1, 0, 2, 0], &candidates, &mut rng);
+    assert_eq!(moved, 2);
+    assert_eq!(q.codebook.id, id, "optimiser state stays attached");
+    let v: Vec<f32> = q
+        .codebook
+        .val()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert_eq!(&v[0..2], &[0.0, 1.0], "used codes stay");
+    assert_eq!(&v[4..6], &[4.0, 5.0]);
+    for code in [1usize, 3] {
+        let row = &v[code * 2..code * 2 + 2];
+        assert!(
+            row == [100.0, 101.0] || row == [200.0, 201.0],
+            "code {code} = {row:?}"
+        );
+    }
+    assert_eq!(q.reset_dead(&[1, 1, 1, 1], &candidates, &mut rng), 0);
+    assert_eq!(
+        q.reset_dead(&[0, 0, 0, 0], &[], &mut rng),
+        0,
+        "no candidates, nothing moves"
+    );
+}
