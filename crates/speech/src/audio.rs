@@ -22,10 +22,10 @@ pub const SPEECH_RATE: u32 = 16_000;
 
 #[derive(Debug, thiserror::Error)]
 pub enum AudioError {
-    #[error("{path}: cannot open: {source}")]
+    #[error("{path}: cannot open: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: not a readable audio file: {reason}")]
     Format { path: PathBuf, reason: String },
@@ -124,9 +124,9 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         path: path.to_path_buf(),
         reason,
     };
-    let file = File::open(path).map_err(|source| AudioError::Io {
+    let file = File::open(path).map_err(|error| AudioError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let mss = MediaSourceStream::new(Box::new(file), Default::default());
     let mut hint = Hint::new();
