@@ -8,6 +8,7 @@
 // Index loops read more clearly than iterator chains in the numeric code here.
 #![allow(clippy::needless_range_loop)]
 
+pub mod attention;
 pub mod blocks;
 pub mod config;
 pub mod quantizer;

@@ -7,7 +7,7 @@ use burn::nn::transformer::{
     TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput,
 };
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Device, Int, Tensor};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::blocks::{DownBlock, Fusion, Mask, UpBlock, replicate_pad, sinusoids};
 use crate::config::{Stage1Config, flame_dims};
@@ -82,12 +82,50 @@ impl Stack {
         }
     }
 
-    /// (B, T, d) → (B, T, d)
+    /// (B, T, d) → (B, T, d). Without autodiff (inference) the attention runs on the host
+    /// ([`crate::attention`]); the result is the same as burn's layer to float rounding.
     pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        let [_, t, d] = x.dims();
+        let x = x + sinusoids(t, d, &mask.valid.device()).unsqueeze::<3>();
+        if x.is_autodiff() {
+            self.encoder
+                .forward(TransformerEncoderInput::new(x).mask_pad(mask.pad.clone()))
+        } else {
+            self.forward_inference(x, &mask.lengths)
+        }
+    }
+
+    /// burn's differentiable path, always (for tests and training).
+    pub fn forward_reference(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
         let [_, t, d] = x.dims();
         let x = x + sinusoids(t, d, &mask.valid.device()).unsqueeze::<3>();
         self.encoder
             .forward(TransformerEncoderInput::new(x).mask_pad(mask.pad.clone()))
+    }
+
+    /// Post-LN encoder layers as burn computes them without dropout:
+    /// `x = norm_1(x + MHA(x)); x = norm_2(x + FFN(x))`, with host attention.
+    fn forward_inference(&self, mut x: Tensor<3>, lengths: &[usize]) -> Tensor<3> {
+        let host = |y: Tensor<3>| -> Vec<f32> {
+            y.into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32 activations")
+        };
+        let [b, t, d] = x.dims();
+        let device = x.device();
+        for layer in &self.encoder.layers {
+            let mha = &layer.mha;
+            let q = host(mha.query.forward(x.clone()));
+            let k = host(mha.key.forward(x.clone()));
+            let v = host(mha.value.forward(x.clone()));
+            let ctx =
+                crate::attention::attention(&q, &k, &v, [b, t, mha.n_heads, mha.d_k], lengths);
+            let ctx = Tensor::<3>::from_data(TensorData::new(ctx, [b, t, d]), &device);
+            x = layer.norm_1.forward(x + mha.output.forward(ctx));
+            x = layer.norm_2.forward(x.clone() + layer.pwff.forward(x));
+        }
+        x
     }
 }
 
