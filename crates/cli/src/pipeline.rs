@@ -37,6 +37,10 @@ pub struct RunConfig {
     #[serde(default)]
     pub text_weights: Option<PathBuf>,
     pub text_seed: u64,
+    /// Sentences drawn per clip for training (1: one fixed sentence; more: each training item
+    /// takes one of them at random, as the reference draws a fresh sentence per epoch).
+    #[serde(default = "one")]
+    pub text_variants: usize,
     pub backend: String,
     /// Training crop length in frames.
     pub window: usize,
@@ -62,6 +66,10 @@ impl RunConfig {
                 .with_context(|| format!("{}: not a run configuration", path.display()))
         }
     }
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Training recipes per preset: (stage-1 epochs, stage-2 epochs, batch, warmup).
@@ -222,7 +230,8 @@ pub struct Prepared {
     pub shapes: Vec<Vec<f32>>,
     pub frames: Vec<usize>,
     pub sentences: Vec<String>,
-    pub text: Vec<Vec<f32>>,
+    /// Every drawn sentence's embedding per clip; the first is the clip's evaluation sentence.
+    pub text_variants: Vec<Vec<Vec<f32>>>,
     pub speech: Vec<Vec<f32>>,
     pub speech_dim: usize,
     pub text_dim: usize,
@@ -274,16 +283,25 @@ impl Prepared {
         }
         bar.finish_and_clear();
         let frames: Vec<usize> = metas.iter().map(|m| m.frames).collect();
-        let text_gen = TextGenerator::new(cfg.text_seed, false);
-        let sentences: Vec<String> = metas
+        // Variant 0 is the clip's sentence for validation, evaluation and the fixed setting.
+        let variants = cfg.text_variants.max(1);
+        let text_gen = TextGenerator::new(cfg.text_seed, variants > 1);
+        let all_sentences: Vec<String> = metas
             .iter()
-            .map(|m| text_gen.for_clip(&m.name, m.gender, m.emotion, m.intensity, 0))
+            .flat_map(|m| {
+                (0..variants as u64)
+                    .map(|v| text_gen.for_clip(&m.name, m.gender, m.emotion, m.intensity, v))
+                    .collect::<Vec<_>>()
+            })
             .collect();
         let (_, enc) = text_encoder(&cfg.text, cfg.text_weights.as_deref(), device)?;
         let cache_path = run_dir.join("text_cache.json");
         let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
-        let refs: Vec<&str> = sentences.iter().map(String::as_str).collect();
-        let text = cache.get(enc.as_ref(), &refs, device)?;
+        let refs: Vec<&str> = all_sentences.iter().map(String::as_str).collect();
+        let embedded = cache.get(enc.as_ref(), &refs, device)?;
+        let text_variants: Vec<Vec<Vec<f32>>> =
+            embedded.chunks(variants).map(|c| c.to_vec()).collect();
+        let sentences: Vec<String> = all_sentences.iter().step_by(variants).cloned().collect();
         std::fs::create_dir_all(run_dir).ok();
         cache.save(&cache_path)?;
         let text_dim = enc.dim();
@@ -317,7 +335,7 @@ impl Prepared {
             shapes,
             frames,
             sentences,
-            text,
+            text_variants,
             speech,
             speech_dim,
             text_dim,
@@ -325,15 +343,22 @@ impl Prepared {
         })
     }
 
-    fn conditions(&self, spans: &[Span], device: &Device) -> (Tensor<2>, Tensor<2>) {
+    /// Identity one-hots and text embeddings; `variants[i]` picks item i's sentence.
+    fn conditions(
+        &self,
+        spans: &[Span],
+        variants: Option<&[usize]>,
+        device: &Device,
+    ) -> (Tensor<2>, Tensor<2>) {
         let n = self.identity.len().max(1);
         let mut ids = Vec::with_capacity(spans.len() * n);
         let mut tx = Vec::with_capacity(spans.len() * self.text_dim);
-        for s in spans {
+        for (i, s) in spans.iter().enumerate() {
             let mut oh = self.identity.one_hot(&self.corpus.clips()[s.clip].subject);
             oh.resize(n, 0.0);
             ids.extend(oh);
-            tx.extend_from_slice(&self.text[s.clip]);
+            let v = variants.map_or(0, |v| v[i]);
+            tx.extend_from_slice(&self.text_variants[s.clip][v]);
         }
         (
             Tensor::from_data(TensorData::new(ids, [spans.len(), n]), device),
@@ -342,8 +367,17 @@ impl Prepared {
     }
 
     pub fn stage1_batch(&self, spans: &[Span], device: &Device) -> Batch {
+        self.stage1_batch_with(spans, None, device)
+    }
+
+    fn stage1_batch_with(
+        &self,
+        spans: &[Span],
+        variants: Option<&[usize]>,
+        device: &Device,
+    ) -> Batch {
         let fb = FaceBatch::assemble(spans, |c| &self.faces[c]);
-        let (identity, text) = self.conditions(spans, device);
+        let (identity, text) = self.conditions(spans, variants, device);
         Batch {
             face: Tensor::from_data(
                 TensorData::new(fb.face, [spans.len(), fb.t_padded, FRAME_DIM]),
@@ -356,7 +390,16 @@ impl Prepared {
     }
 
     pub fn stage2_batch(&self, spans: &[Span], device: &Device) -> Stage2Batch {
-        let b1 = self.stage1_batch(spans, device);
+        self.stage2_batch_with(spans, None, device)
+    }
+
+    fn stage2_batch_with(
+        &self,
+        spans: &[Span],
+        variants: Option<&[usize]>,
+        device: &Device,
+    ) -> Stage2Batch {
+        let b1 = self.stage1_batch_with(spans, variants, device);
         let tp = b1.face.dims()[1];
         let d = self.speech_dim;
         let mut sp = vec![0.0f32; spans.len() * tp * d];
@@ -370,14 +413,19 @@ impl Prepared {
         }
     }
 
-    fn train_spans(&self, items: &[usize], rng: &mut ChaCha8Rng) -> Vec<Span> {
+    /// Training windows and, per item, which of its sentences it takes (all from `rng`, so a
+    /// resumed run draws the same).
+    fn train_spans(&self, items: &[usize], rng: &mut ChaCha8Rng) -> (Vec<Span>, Vec<usize>) {
+        use rand::Rng;
         items
             .iter()
             .map(|&i| {
                 let c = self.split.train[i];
-                random_crop(c, self.frames[c], self.window, rng)
+                let span = random_crop(c, self.frames[c], self.window, rng);
+                let n = self.text_variants[c].len();
+                (span, if n > 1 { rng.gen_range(0..n) } else { 0 })
             })
-            .collect()
+            .unzip()
     }
 
     pub fn eval_spans(&self, clips: &[usize], batch: usize) -> Vec<Vec<Span>> {
@@ -406,8 +454,8 @@ impl Stage1Data for Prepared {
         self.split.train.len()
     }
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch {
-        let spans = self.train_spans(items, rng);
-        self.stage1_batch(&spans, device)
+        let (spans, variants) = self.train_spans(items, rng);
+        self.stage1_batch_with(&spans, Some(&variants), device)
     }
     fn val_batches(&self, device: &Device) -> Vec<Batch> {
         self.eval_spans(&self.split.val, 16)
@@ -422,8 +470,8 @@ impl Stage2Data for Prepared {
         self.split.train.len()
     }
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Stage2Batch {
-        let spans = self.train_spans(items, rng);
-        self.stage2_batch(&spans, device)
+        let (spans, variants) = self.train_spans(items, rng);
+        self.stage2_batch_with(&spans, Some(&variants), device)
     }
     fn val_batches(&self, device: &Device) -> Vec<Stage2Batch> {
         self.eval_spans(&self.split.val, 16)

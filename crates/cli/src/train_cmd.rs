@@ -60,6 +60,10 @@ pub struct TrainArgs {
     /// Use a subset of N clips (smoke tests).
     #[arg(long)]
     pub max_clips: Option<usize>,
+    /// Sentences drawn per clip for training (1 = one fixed sentence per clip; more = a fresh
+    /// one per training item, as the reference draws per epoch).
+    #[arg(long, default_value_t = 1)]
+    pub text_variants: usize,
     /// Training crop length in frames (with the matching audio span).
     #[arg(long, default_value_t = corpus::batch::DEFAULT_WINDOW)]
     pub window: usize,
@@ -92,6 +96,7 @@ impl TrainArgs {
             runs,
             split: "reference".into(),
             max_clips: None,
+            text_variants: 1,
             window: corpus::batch::DEFAULT_WINDOW,
             quiet,
         }
@@ -140,6 +145,7 @@ fn resolve(a: &TrainArgs) -> Result<RunConfig> {
         text: a.text.clone(),
         text_weights: a.text_weights.clone(),
         text_seed: 0,
+        text_variants: a.text_variants.max(1),
         backend: a.backend.clone(),
         window: a.window,
         subjects: Vec::new(),

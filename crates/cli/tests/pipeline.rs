@@ -59,6 +59,8 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         "40",
         "--epochs",
         "1",
+        "--text-variants",
+        "3",
         "--runs",
         s(r),
         "--name",
@@ -69,6 +71,13 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let cfg = json(&run.join("run.json"));
     assert_eq!(cfg["synthetic"], true);
     assert_eq!(cfg["preset"], "tiny");
+    assert_eq!(cfg["text_variants"], 3);
+    // Three sentences drawn per clip were embedded (once each, in the run's cache).
+    let cache = json(&run.join("text_cache.json"));
+    assert!(
+        cache["entries"].as_object().unwrap().len() > 40,
+        "one sentence per clip only"
+    );
     for f in [
         "stage1/best.bpk",
         "stage1/last.bpk",
