@@ -190,7 +190,7 @@ fn measured(model: &str, source: &str, r: &Report, note: Option<String>) -> Row 
     }
 }
 
-/// Per-vertex running mean/std of motion magnitude `‖v − template‖`, for Figure 3.
+/// Per-vertex running mean/std of motion magnitude `‖v − neutral‖`, for Figure 3.
 struct Motion {
     sum: Vec<f64>,
     sq: Vec<f64>,
@@ -322,7 +322,10 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
     for (k, &c) in test.iter().enumerate() {
         let t = data.frames[c];
         let gt = decode(&data.faces[c], c)?;
-        motions[0].1.add(&gt, &template);
+        // Motion is measured from the clip's own neutral face (its shape, zero expression and
+        // jaw), so the figure shows what moves, not how subjects' shapes differ.
+        let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
+        motions[0].1.add(&gt, &neutral);
         let spans = vec![
             Span {
                 clip: c,
@@ -351,7 +354,7 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
         for p in params.chunks_exact(t * FRAME_DIM) {
             sample_verts.push(decode(p, c)?);
         }
-        motions[1].1.add(&sample_verts[0], &template);
+        motions[1].1.add(&sample_verts[0], &neutral);
         let refs: Vec<&[f32]> = sample_verts.iter().map(Vec::as_slice).collect();
         e_model
             .add_clip(&gt, &refs)
@@ -360,7 +363,7 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             let b1 = data.stage1_batch(&spans[..1], &device);
             let rec = host(stage1.forward(&b1).recon);
             let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
-            motions[2].1.add(&rec_v, &template);
+            motions[2].1.add(&rec_v, &neutral);
             e_rec.add_clip(&gt, &[&rec_v])?;
             let mf: Vec<f32> = mean_face
                 .iter()
@@ -369,7 +372,7 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
                 .take(t * FRAME_DIM)
                 .collect();
             let mf_v = decode(&mf, c)?;
-            motions[3].1.add(&mf_v, &template);
+            motions[3].1.add(&mf_v, &neutral);
             e_mean.add_clip(&gt, &[&mf_v])?;
         }
         bar.inc(1);
@@ -539,7 +542,9 @@ fn figure3(dir: &Path, m: &Measured, flame_path: Option<&Path>) -> Result<()> {
             panels.push(renderer.render(&m.template, Some(&colormap::colors(s, max)), &cam)?);
         }
         let labels: Vec<&str> = m.motions.iter().map(|(n, _)| n.as_str()).collect();
-        let img = colormap::with_colorbar(&Image::side_by_side(&panels, &labels), max);
+        let title = if k == 0 { "motion mm" } else { "motion std mm" };
+        let img =
+            colormap::with_colorbar_titled(&Image::side_by_side(&panels, &labels), max, title);
         let path = dir.join(format!("fig3_motion_{what}.png"));
         img.save_png(&path)?;
         eprintln!("wrote {}", path.display());

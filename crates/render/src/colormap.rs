@@ -43,6 +43,11 @@ pub fn colors(errors: &[f32], max: f32) -> Vec<[f32; 3]> {
 
 /// Appends a vertical colour bar labelled 0 … `max` (in millimetres) to the right of `img`.
 pub fn with_colorbar(img: &Image, max_m: f32) -> Image {
+    with_colorbar_titled(img, max_m, "error mm")
+}
+
+/// [`with_colorbar`] with another title under the bar (what the colours measure).
+pub fn with_colorbar_titled(img: &Image, max_m: f32, title: &str) -> Image {
     let bar_w = 120;
     let mut out = Image::new(img.width + bar_w, img.height, [255, 255, 255]);
     out.paste(img, 0, 0);
@@ -71,6 +76,6 @@ pub fn with_colorbar(img: &Image, max_m: f32) -> Image {
         [20, 20, 20],
     );
     out.text(x0 + 26, bottom.saturating_sub(4), "0", 1, [20, 20, 20]);
-    out.text(x0 - 4, bottom + 8, "error mm", 1, [20, 20, 20]);
+    out.text(x0 - 4, bottom + 8, title, 1, [20, 20, 20]);
     out
 }
