@@ -278,8 +278,8 @@ pub struct Attention {
 }
 
 impl Attention {
-    /// (B, T, d) → (B, T, d)
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+    /// Unmasked multi-head self-attention (also Whisper's encoder's): (B, T, d) → (B, T, d)
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [b, t, d] = x.dims();
         let h = self.heads;
         let hd = d / h;

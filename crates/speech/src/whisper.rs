@@ -17,7 +17,7 @@ use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig, PaddingConfig1d
 use burn::store::{
     KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
 };
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 
@@ -90,14 +90,8 @@ pub struct Positions {
     pub weight: Param<Tensor<2>>,
 }
 
-#[derive(Module, Debug)]
-pub struct SelfAttention {
-    pub q_proj: Linear,
-    pub k_proj: Linear,
-    pub v_proj: Linear,
-    pub out_proj: Linear,
-    pub heads: usize,
-}
+/// The same attention as HuBERT's, under Whisper's names.
+pub type SelfAttention = crate::wav2vec2::Attention;
 
 #[derive(Module, Debug)]
 pub struct Block {
@@ -133,20 +127,6 @@ impl WhisperEncoder {
                     .forward(gelu(b.fc1.forward(b.final_layer_norm.forward(h))));
         }
         self.layer_norm.forward(h)
-    }
-}
-
-impl SelfAttention {
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [b, t, d] = x.dims();
-        let h = self.heads;
-        let hd = d / h;
-        let split = |y: Tensor<3>| y.reshape([b, t, h, hd]).swap_dims(1, 2);
-        let q = split(self.q_proj.forward(x.clone()) * (hd as f64).powf(-0.5));
-        let k = split(self.k_proj.forward(x.clone()));
-        let v = split(self.v_proj.forward(x));
-        let o = softmax(q.matmul(k.swap_dims(2, 3)), 3).matmul(v);
-        self.out_proj.forward(o.swap_dims(1, 2).reshape([b, t, d]))
     }
 }
 

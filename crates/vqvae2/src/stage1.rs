@@ -85,14 +85,12 @@ impl Stack {
     /// (B, T, d) → (B, T, d). Without autodiff (inference) the attention runs on the host
     /// ([`crate::attention`]); the result is the same as burn's layer to float rounding.
     pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        if x.is_autodiff() {
+            return self.forward_reference(x, mask);
+        }
         let [_, t, d] = x.dims();
         let x = x + sinusoids(t, d, &mask.valid.device()).unsqueeze::<3>();
-        if x.is_autodiff() {
-            self.encoder
-                .forward(TransformerEncoderInput::new(x).mask_pad(mask.pad.clone()))
-        } else {
-            self.forward_inference(x, &mask.lengths)
-        }
+        self.forward_inference(x, &mask.lengths)
     }
 
     /// burn's differentiable path, always (for tests and training).
