@@ -94,7 +94,7 @@ pub trait Stage1Data {
 }
 
 /// What a run directory's `state.json` records after each completed epoch.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct RunState {
     /// Completed epochs.
     pub epoch: usize,
@@ -311,37 +311,18 @@ pub fn train(
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
     model_config.validate().map_err(TrainError::Config)?;
-    if train_config.batch_size == 0 {
-        return Err(TrainError::Config("batch_size must be at least 1".into()));
-    }
-    if data.train_len() == 0 {
-        return Err(TrainError::Config("no training clips".into()));
-    }
+    check_recipe(train_config, data.train_len())?;
     fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
     let ad = device.clone().autodiff();
     // Seeded initialisation: the same config and seed give the same starting weights.
     ad.seed(train_config.seed);
     let mut model = model_config.init(&ad);
     let mut optim = adam(train_config);
-    let mut state = RunState {
-        epoch: 0,
-        step: 0,
-        best_val: None,
-        best_epoch: None,
-        last_val: None,
-    };
+    let mut state = RunState::default();
 
     if resume && run.state().exists() {
         (state, optim) = resume_from(run, &mut model, optim, |saved| {
-            let saved_model: Stage1Config = serde_json::from_value(saved["model"].clone())
-                .map_err(|e| resume_err(run, format!("config.json model: {e}")))?;
-            if &saved_model != model_config {
-                return Err(resume_err(
-                    run,
-                    "the model configuration differs from the run's config.json".into(),
-                ));
-            }
-            Ok(())
+            same_config(run, saved, "model", model_config, "model")
         })?;
     } else {
         let cfg = serde_json::json!({"model": model_config, "train": train_config});
@@ -362,22 +343,14 @@ pub fn train(
 
     while state.epoch < train_config.epochs {
         let epoch = state.epoch;
-        let mut order: Vec<usize> = (0..n).collect();
-        let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed);
-        rng.set_stream(epoch as u64);
-        order.shuffle(&mut rng);
-        let bar = if opts.quiet {
-            ProgressBar::hidden()
-        } else {
-            let b = ProgressBar::new(steps_per_epoch as u64);
-            b.set_style(
-                ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} {msg}")
-                    .expect("template")
-                    .progress_chars("=> "),
-            );
-            b.set_prefix(format!("{}/{}", epoch + 1, train_config.epochs));
-            b
-        };
+        let order = epoch_order(train_config.seed, epoch, n);
+        let bar = epoch_bar(
+            "epoch",
+            epoch,
+            train_config.epochs,
+            steps_per_epoch,
+            opts.quiet,
+        );
         let started = Instant::now();
         let mut sum = StepLoss::default();
         let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
@@ -388,9 +361,7 @@ pub fn train(
                 return Ok(state);
             }
             let step = state.step + 1;
-            let mut crop_rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0x5eed_5eed);
-            crop_rng.set_stream(step);
-            ad.seed(train_config.seed.wrapping_mul(1_000_003).wrapping_add(step));
+            let mut crop_rng = step_rng(train_config.seed, step, &ad);
             let batch = data.train_batch(chunk, &mut crop_rng, &ad);
             let out = model.forward(&batch);
             let lr = noam(
@@ -542,6 +513,77 @@ pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
         .with_epsilon(1e-8)
         .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
         .init()
+}
+
+/// Refuses a recipe that cannot train.
+pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), TrainError> {
+    if c.batch_size == 0 {
+        return Err(TrainError::Config("batch_size must be at least 1".into()));
+    }
+    if train_len == 0 {
+        return Err(TrainError::Config("no training clips".into()));
+    }
+    Ok(())
+}
+
+/// Resume check: `saved[key]` (the run's config.json) must equal the current configuration.
+pub(crate) fn same_config<T: serde::de::DeserializeOwned + PartialEq>(
+    run: &RunDir,
+    saved: &serde_json::Value,
+    key: &str,
+    current: &T,
+    what: &str,
+) -> Result<(), TrainError> {
+    let saved: T = serde_json::from_value(saved[key].clone())
+        .map_err(|e| resume_err(run, format!("config.json {key}: {e}")))?;
+    if &saved != current {
+        return Err(resume_err(
+            run,
+            format!("the {what} configuration differs from the run's config.json"),
+        ));
+    }
+    Ok(())
+}
+
+/// An epoch's data order, from `(seed, epoch)` only.
+pub(crate) fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(epoch as u64);
+    order.shuffle(&mut rng);
+    order
+}
+
+/// The epoch's progress bar (hidden when quiet).
+pub(crate) fn epoch_bar(
+    label: &str,
+    epoch: usize,
+    epochs: usize,
+    steps: usize,
+    quiet: bool,
+) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(steps as u64);
+    b.set_style(
+        ProgressStyle::with_template(&format!(
+            "{label} {{prefix}} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
+        ))
+        .expect("template")
+        .progress_chars("=> "),
+    );
+    b.set_prefix(format!("{}/{epochs}", epoch + 1));
+    b
+}
+
+/// A step's randomness, from `(seed, step)` only: the crop stream, and burn's global seed
+/// (dropout) on the training device.
+pub(crate) fn step_rng(seed: u64, step: u64, ad: &Device) -> ChaCha8Rng {
+    let mut crop_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed);
+    crop_rng.set_stream(step);
+    ad.seed(seed.wrapping_mul(1_000_003).wrapping_add(step));
+    crop_rng
 }
 
 pub(crate) fn resume_err(run: &RunDir, reason: String) -> TrainError {

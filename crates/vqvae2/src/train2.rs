@@ -12,9 +12,6 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::Device;
-use indicatif::{ProgressBar, ProgressStyle};
-use rand::SeedableRng;
-use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::Stage1Config;
@@ -22,8 +19,9 @@ use crate::quantizer::usage;
 use crate::stage1::Stage1;
 use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
 use crate::train::{
-    RunDir, RunOptions, RunState, TrainConfig, TrainError, adam, io, load_model_bytes, noam,
-    resume_err, resume_from, save_epoch, scalar, write_atomic,
+    RunDir, RunOptions, RunState, TrainConfig, TrainError, adam, check_recipe, epoch_bar,
+    epoch_order, io, load_model_bytes, noam, resume_from, same_config, save_epoch, scalar,
+    step_rng, write_atomic,
 };
 
 /// Where stage-2 batches come from.
@@ -71,12 +69,7 @@ pub fn train_stage2(
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
     config.validate(stage1_config).map_err(TrainError::Config)?;
-    if data.train_len() == 0 {
-        return Err(TrainError::Config("no training clips".into()));
-    }
-    if train_config.batch_size == 0 {
-        return Err(TrainError::Config("batch_size must be at least 1".into()));
-    }
+    check_recipe(train_config, data.train_len())?;
     fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
     let ad = device.clone().autodiff();
     let frozen_ad = stage1.clone().fork(&ad).freeze();
@@ -84,24 +77,10 @@ pub fn train_stage2(
     ad.seed(train_config.seed);
     let mut model = config.init(stage1_config, &ad);
     let mut optim = adam(train_config);
-    let mut state = RunState {
-        epoch: 0,
-        step: 0,
-        best_val: None,
-        best_epoch: None,
-        last_val: None,
-    };
+    let mut state = RunState::default();
     if resume && run.state().exists() {
         (state, optim) = resume_from(run, &mut model, optim, |saved| {
-            let saved_model: Stage2Config = serde_json::from_value(saved["stage2"].clone())
-                .map_err(|e| resume_err(run, format!("config.json stage2: {e}")))?;
-            if &saved_model != config {
-                return Err(resume_err(
-                    run,
-                    "the stage-2 configuration differs from the run's config.json".into(),
-                ));
-            }
-            Ok(())
+            same_config(run, saved, "stage2", config, "stage-2")
         })?;
     } else {
         let cfg =
@@ -120,22 +99,14 @@ pub fn train_stage2(
         .map_err(|e| io(&run.log(), e))?;
     while state.epoch < train_config.epochs {
         let epoch = state.epoch;
-        let mut order: Vec<usize> = (0..n).collect();
-        let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed);
-        rng.set_stream(epoch as u64);
-        order.shuffle(&mut rng);
-        let bar = if opts.quiet {
-            ProgressBar::hidden()
-        } else {
-            let b = ProgressBar::new(steps_per_epoch as u64);
-            b.set_style(
-                ProgressStyle::with_template("stage 2 epoch {prefix} [{bar:30}] {pos}/{len} {msg}")
-                    .expect("template")
-                    .progress_chars("=> "),
-            );
-            b.set_prefix(format!("{}/{}", epoch + 1, train_config.epochs));
-            b
-        };
+        let order = epoch_order(train_config.seed, epoch, n);
+        let bar = epoch_bar(
+            "stage 2 epoch",
+            epoch,
+            train_config.epochs,
+            steps_per_epoch,
+            opts.quiet,
+        );
         let started = Instant::now();
         let mut sums = [0.0f64; 5];
         let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
@@ -145,9 +116,7 @@ pub fn train_stage2(
                 return Ok(state);
             }
             let step = state.step + 1;
-            let mut crop_rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0x5eed_5eed);
-            crop_rng.set_stream(step);
-            ad.seed(train_config.seed.wrapping_mul(1_000_003).wrapping_add(step));
+            let mut crop_rng = step_rng(train_config.seed, step, &ad);
             let batch = data.train_batch(chunk, &mut crop_rng, &ad);
             let targets = frozen_ad.latents(&batch.stage1);
             let (loss, out) = model.loss(&frozen_ad, targets, &batch);
