@@ -326,19 +326,12 @@ pub fn train(
         })?;
     } else {
         let cfg = serde_json::json!({"model": model_config, "train": train_config});
-        write_atomic(
-            &run.config(),
-            serde_json::to_string_pretty(&cfg).expect("json").as_bytes(),
-        )?;
-        write_atomic(&run.log(), format!("{CSV_HEADER}\n").as_bytes())?;
+        start_run(run, &cfg, CSV_HEADER)?;
     }
 
     let n = data.train_len();
     let steps_per_epoch = n.div_ceil(train_config.batch_size);
-    let mut log = fs::OpenOptions::new()
-        .append(true)
-        .open(run.log())
-        .map_err(|e| io(&run.log(), e))?;
+    let mut log = open_log(run)?;
     let has_top = model.has_top();
 
     while state.epoch < train_config.epochs {
@@ -513,6 +506,27 @@ pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
         .with_epsilon(1e-8)
         .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
         .init()
+}
+
+/// A fresh run: its config.json and a log with only the header.
+pub(crate) fn start_run(
+    run: &RunDir,
+    cfg: &serde_json::Value,
+    header: &str,
+) -> Result<(), TrainError> {
+    write_atomic(
+        &run.config(),
+        serde_json::to_string_pretty(cfg).expect("json").as_bytes(),
+    )?;
+    write_atomic(&run.log(), format!("{header}\n").as_bytes())
+}
+
+/// The run's log, for appending.
+pub(crate) fn open_log(run: &RunDir) -> Result<fs::File, TrainError> {
+    fs::OpenOptions::new()
+        .append(true)
+        .open(run.log())
+        .map_err(|e| io(&run.log(), e))
 }
 
 /// Refuses a recipe that cannot train.

@@ -20,8 +20,8 @@ use crate::stage1::Stage1;
 use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
 use crate::train::{
     RunDir, RunOptions, RunState, TrainConfig, TrainError, adam, check_recipe, epoch_bar,
-    epoch_order, io, load_model_bytes, noam, resume_from, same_config, save_epoch, scalar,
-    step_rng, write_atomic,
+    epoch_order, io, load_model_bytes, noam, open_log, resume_from, same_config, save_epoch,
+    scalar, start_run, step_rng,
 };
 
 /// Where stage-2 batches come from.
@@ -85,18 +85,11 @@ pub fn train_stage2(
     } else {
         let cfg =
             serde_json::json!({"stage1": stage1_config, "stage2": config, "train": train_config});
-        write_atomic(
-            &run.config(),
-            serde_json::to_string_pretty(&cfg).expect("json").as_bytes(),
-        )?;
-        write_atomic(&run.log(), format!("{CSV_HEADER}\n").as_bytes())?;
+        start_run(run, &cfg, CSV_HEADER)?;
     }
     let n = data.train_len();
     let steps_per_epoch = n.div_ceil(train_config.batch_size);
-    let mut log = fs::OpenOptions::new()
-        .append(true)
-        .open(run.log())
-        .map_err(|e| io(&run.log(), e))?;
+    let mut log = open_log(run)?;
     while state.epoch < train_config.epochs {
         let epoch = state.epoch;
         let order = epoch_order(train_config.seed, epoch, n);
