@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use corpus::{Corpus, SAMPLES_PER_FRAME};
 
@@ -32,11 +32,19 @@ enum CorpusCommand {
     Synth {
         #[arg(long, default_value = corpus::synth::DEFAULT_DIR)]
         out: PathBuf,
+        /// Training subjects (ids MS01, WS01, MS02, …, each with its own voice).
         #[arg(long, default_value_t = 6)]
         subjects: usize,
-        /// Sentences per emotion × intensity.
+        /// Further subjects only ever tested on (the unseen-voice test).
+        #[arg(long, default_value_t = 1)]
+        held_out: usize,
+        /// Sentences per training subject and emotion × intensity.
         #[arg(long, default_value_t = 2)]
         sentences: usize,
+        /// Speak these sentences (one per line) instead of the built-in Harvard sentences;
+        /// split by line order into train / validation / test ranges (80 / 10 / 10).
+        #[arg(long)]
+        sentence_file: Option<PathBuf>,
         #[arg(long, default_value_t = 7)]
         seed: u64,
         #[arg(long)]
@@ -71,17 +79,25 @@ pub fn run(args: CorpusArgs) -> Result<()> {
         CorpusCommand::Synth {
             out,
             subjects,
+            held_out,
             sentences,
+            sentence_file,
             seed,
             quiet,
         } => {
             anyhow::ensure!(
-                subjects > 0 && sentences > 0,
-                "--subjects and --sentences must be at least 1"
+                (1..=100).contains(&subjects) && (1..=100).contains(&sentences) && held_out <= 100,
+                "--subjects and --sentences must be 1 to 100, --held-out at most 100"
             );
+            let sentence_list = match &sentence_file {
+                Some(path) => Some(read_sentences(path)?),
+                None => None,
+            };
             let cfg = corpus::synth::SynthConfig {
                 subjects,
+                held_out,
                 sentences,
+                sentence_list,
                 seed,
                 quiet,
             };
@@ -95,6 +111,34 @@ pub fn run(args: CorpusArgs) -> Result<()> {
         }
         CorpusCommand::Stats { dir } => stats(&dir),
     }
+}
+
+/// One sentence per line; blank lines and lines starting with `#` are skipped.
+fn read_sentences(path: &std::path::Path) -> Result<Vec<String>> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading sentence file {}", path.display()))?;
+    let list: Vec<String> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(str::to_string)
+        .collect();
+    if list.len() < 3 {
+        bail!(
+            "{}: {} sentence(s); at least 3 are needed (train, validation and test ranges)",
+            path.display(),
+            list.len()
+        );
+    }
+    if let Some(l) = list.iter().find(|l| l.chars().count() > 500) {
+        bail!(
+            "{}: a sentence of {} characters (at most 500): {:.40}…",
+            path.display(),
+            l.chars().count(),
+            l
+        );
+    }
+    Ok(list)
 }
 
 fn stats(dir: &std::path::Path) -> Result<()> {

@@ -4,18 +4,15 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use burn::module::Module;
 use burn::tensor::Tensor;
-use corpus::FRAME_DIM;
 use corpus::batch::Span;
+use corpus::{FRAME_DIM, SplitKind};
+use flame::npy::NpyArray;
 use flame::{FlameLayer, Regions};
 use metrics::{Evaluator, Report};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use render::{Camera, Image, MeshRenderer, colormap};
 use serde::Serialize;
-use vqvae2::stage2::Codes;
-use vqvae2::{Stage1, Stage2, Variant};
+use vqvae2::Variant;
 
 use crate::pipeline::{self, Prepared, RunConfig};
 
@@ -35,9 +32,12 @@ pub struct EvalArgs {
     /// For --table2: run directories of the variants (each run.json names its variant).
     #[arg(long, num_args = 1..)]
     variant_runs: Vec<PathBuf>,
-    /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2).
+    /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2; at most 100).
     #[arg(long, default_value_t = 10)]
     samples: usize,
+    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy` (S, T, 103).
+    #[arg(long)]
+    save_samples: bool,
     /// Evaluate only the first N test clips.
     #[arg(long)]
     max_clips: Option<usize>,
@@ -65,7 +65,12 @@ pub struct Row {
     pub mee: Option<f64>,
     pub ce: Option<f64>,
     pub diversity: Option<f64>,
+    /// Which FDD the `fdd` column holds: `pooled` (the paper's code, m) or `sequence`
+    /// (CodeTalker / ProbTalk3D, m²).
     pub fdd_variant: String,
+    /// Measured rows also give the per-sequence FDD (m²), comparable with ProbTalk3D's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fdd_sequence: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
 }
@@ -73,6 +78,12 @@ pub struct Row {
 const PUBLISHED_SOURCE: &str = "published on 3DMEAD";
 
 fn published(model: &str, v: [Option<f64>; 6], note: Option<&str>) -> Row {
+    // ProbTalk3D publishes the per-sequence FDD; the paper's rows come from its code (pooled).
+    let fdd_variant = match (v[2], model) {
+        (None, _) => "–",
+        (Some(_), "ProbTalk3D") => "sequence",
+        (Some(_), _) => "pooled",
+    };
     Row {
         model: model.into(),
         source: PUBLISHED_SOURCE.into(),
@@ -82,7 +93,8 @@ fn published(model: &str, v: [Option<f64>; 6], note: Option<&str>) -> Row {
         mee: v[3],
         ce: v[4],
         diversity: v[5],
-        fdd_variant: "as published".into(),
+        fdd_variant: fdd_variant.into(),
+        fdd_sequence: None,
         note: note.map(str::to_string),
     }
 }
@@ -185,7 +197,8 @@ fn measured(model: &str, source: &str, r: &Report, note: Option<String>) -> Row 
         mee: r.mee,
         ce: r.ce,
         diversity: r.diversity,
-        fdd_variant: "pooled (paper's code)".into(),
+        fdd_variant: "pooled".into(),
+        fdd_sequence: Some(r.fdd_sequence),
         note,
     }
 }
@@ -238,6 +251,34 @@ struct Measured {
     rows: Vec<Row>,
     motions: Vec<(String, Motion)>,
     template: Vec<f32>,
+    per_clip: Vec<ClipResult>,
+}
+
+/// One evaluated clip, as `per_clip.json` lists it: `generate --text TEXT --subject SUBJECT
+/// --seed SEED --samples SAMPLES` on the clip's audio writes exactly the measured samples.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClipResult {
+    pub clip: String,
+    /// `test` (seen subjects, held-out material) or `unseen` (a voice never trained on).
+    pub part: String,
+    pub subject: String,
+    pub emotion: String,
+    pub level: u8,
+    /// What is spoken.
+    pub sentence: String,
+    /// The emotion sentence the model was given.
+    pub text: String,
+    pub seed: u64,
+    pub samples: usize,
+    pub frames: usize,
+    pub mve: f64,
+    pub lve: f64,
+    /// Per-sequence FDD (CodeTalker / ProbTalk3D variant, m²): the pooled variant exists only
+    /// over a whole test set.
+    pub fdd: f64,
+    pub mee: Option<f64>,
+    pub ce: Option<f64>,
+    pub diversity: Option<f64>,
 }
 
 fn host(t: Tensor<3>) -> Vec<f32> {
@@ -247,24 +288,26 @@ fn host(t: Tensor<3>) -> Vec<f32> {
         .expect("f32")
 }
 
-/// Measures a run on its test split: the model, the stage-1 reconstruction and the mean face.
+/// What a split's held-out part measures, in words for the table.
+fn part_label(split: SplitKind, part: &str) -> &'static str {
+    match (split, part) {
+        (SplitKind::Sentence, "unseen") => "unseen sentences, unseen voice",
+        (SplitKind::Sentence, _) => "unseen sentences",
+        (SplitKind::Benchmark, _) => "unseen MEAD sentence numbers",
+        (SplitKind::Reference, _) => "held-out clips; their sentences also occur in training",
+    }
+}
+
+/// Measures a run on its held-out clips (the test part, and the unseen-voice part where the
+/// split has one): the model through the one [`vqvae2::Generator`], and the stage-1
+/// reconstruction and the mean face on the same clips.
 fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> {
     let cfg = RunConfig::read(&run.join("run.json"))?;
     let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
+    // The checkpoints first: a bad one is reported before minutes of feature extraction.
+    let generator = pipeline::load_generator(run, &cfg, &device)
+        .with_context(|| format!("loading the model of run {}", run.display()))?;
     let data = Prepared::load(&cfg, run, &device, true, a.quiet)?;
-    let stage1: Stage1 = vqvae2::train::load_checkpoint(
-        &pipeline::checkpoint(&run.join("stage1"))?,
-        &cfg.stage1,
-        &device,
-    )?
-    .valid();
-    let stage2: Stage2 = vqvae2::train2::load_stage2(
-        &pipeline::checkpoint(&run.join("stage2"))?,
-        &cfg.stage1,
-        &cfg.stage2,
-        &device,
-    )?
-    .valid();
     let model = crate::flame_cmd::load_model(a.flame.as_deref())?;
     let v = model.n_verts;
     let stem = crate::flame_cmd::data_dir().join(flame::synthetic::STEM);
@@ -279,18 +322,29 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
     let lips = Regions::read_index_file(&lips_path, v)?;
     let upper = Regions::read_index_file(&upper_path, v)?;
     let layer = FlameLayer::new(&model, &device);
-    let mut test = data.split.test.clone();
-    if let Some(n) = a.max_clips {
-        test.truncate(n);
+    let mut parts = vec![
+        ("test", data.split.test.clone()),
+        ("unseen", data.split.unseen.clone()),
+    ];
+    for (_, clips) in &mut parts {
+        if let Some(n) = a.max_clips {
+            clips.truncate(n);
+        }
     }
-    if test.is_empty() {
-        bail!("{}: the test split is empty", cfg.corpus.display());
+    parts.retain(|(_, clips)| !clips.is_empty());
+    if parts.is_empty() {
+        bail!(
+            "{}: the {} split has no test clips",
+            cfg.corpus.display(),
+            cfg.split.name()
+        );
     }
     let decode = |params: &[f32], c: usize| layer.decode_sequence_host(params, &data.shapes[c]);
-    // Template: mean ground-truth vertex position over the test set.
+    // Template (SPEC.md §6, used by both FDDs): the mean vertex position over the training
+    // set's ground truth, so no test statistic leaks into it.
     let mut template = vec![0.0f64; v * 3];
     let mut n_frames = 0usize;
-    for &c in &test {
+    for &c in &data.split.train {
         let gt = decode(&data.faces[c], c)?;
         for frame in gt.chunks_exact(v * 3) {
             for (t, x) in template.iter_mut().zip(frame) {
@@ -301,10 +355,9 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
     }
     let template: Vec<f32> = template
         .iter()
-        .map(|t| (t / n_frames as f64) as f32)
+        .map(|t| (t / n_frames.max(1) as f64) as f32)
         .collect();
     let new_eval = || Evaluator::new(template.clone(), lips.clone(), upper.clone(), a.seed);
-    let (mut e_model, mut e_rec, mut e_mean) = (new_eval()?, new_eval()?, new_eval()?);
     let mut motions = vec![
         ("ground truth".to_string(), Motion::new(v)),
         (
@@ -317,119 +370,159 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
         motions.push(("mean face".into(), Motion::new(v)));
     }
     let mean_face = data.mean_face();
-    let s = a.samples.max(1);
-    let bar = crate::progress(test.len(), "evaluating clips", a.quiet);
-    for (k, &c) in test.iter().enumerate() {
-        let t = data.frames[c];
-        let gt = decode(&data.faces[c], c)?;
-        // Motion is measured from the clip's own neutral face (its shape, zero expression and
-        // jaw), so the figure shows what moves, not how subjects' shapes differ.
-        let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
-        motions[0].1.add(&gt, &neutral);
-        let spans = vec![
-            Span {
-                clip: c,
-                start: 0,
-                len: t
-            };
-            s
-        ];
-        let b2 = data.stage2_batch(&spans, &device);
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            a.seed ^ corpus::text::fnv1a(data.corpus.clips()[c].name.as_bytes()),
-        );
-        let out = stage2.forward(
-            &stage1,
-            b2.speech.clone(),
-            &b2.stage1.lengths,
-            &b2.stage1.identity,
-            &b2.stage1.text,
-            Codes::Sample {
-                tau: cfg.stage2.tau,
-                rng: &mut rng,
-            },
-        );
-        let params = host(out.face);
-        let mut sample_verts = Vec::with_capacity(s);
-        for p in params.chunks_exact(t * FRAME_DIM) {
-            sample_verts.push(decode(p, c)?);
-        }
-        motions[1].1.add(&sample_verts[0], &neutral);
-        let refs: Vec<&[f32]> = sample_verts.iter().map(Vec::as_slice).collect();
-        e_model
-            .add_clip(&gt, &refs)
-            .with_context(|| data.corpus.clips()[c].name.clone())?;
-        if with_references {
-            let b1 = data.stage1_batch(&spans[..1], &device);
-            let rec = host(stage1.forward(&b1).recon);
-            let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
-            motions[2].1.add(&rec_v, &neutral);
-            e_rec.add_clip(&gt, &[&rec_v])?;
-            let mf: Vec<f32> = mean_face
-                .iter()
-                .copied()
-                .cycle()
-                .take(t * FRAME_DIM)
-                .collect();
-            let mf_v = decode(&mf, c)?;
-            motions[3].1.add(&mf_v, &neutral);
-            e_mean.add_clip(&gt, &[&mf_v])?;
-        }
-        bar.inc(1);
-        let _ = k;
+    let s = a.samples;
+    let samples_dir = run.join("eval_samples");
+    if a.save_samples {
+        std::fs::create_dir_all(&samples_dir)
+            .with_context(|| format!("creating {}", samples_dir.display()))?;
     }
-    bar.finish_and_clear();
     let corpus_label = if cfg.synthetic {
         "SYNTHETIC corpus"
     } else {
         "corpus"
     };
-    let source = format!(
-        "measured here on {corpus_label} {} ({:?} split, {} test clips, {} samples each, FLAME: {})",
-        cfg.corpus
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default(),
-        cfg.split,
-        test.len(),
-        s,
-        if a.flame.is_none() {
-            "synthetic head"
-        } else {
-            "given model"
-        }
-    );
+    let corpus_name = cfg
+        .corpus
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let note = Some(format!(
-        "run {}; text {}, speech {}, preset {}",
+        "run {}; text {}, speech {}, preset {}, window {}/{}",
         run.display(),
         cfg.text,
         cfg.speech,
-        cfg.preset
+        cfg.preset,
+        generator.window().0,
+        generator.window().1
     ));
-    let mut rows = vec![measured(
-        &format!("vqface, {}", variant_label(cfg.stage1.variant)),
-        &source,
-        &e_model.finish()?,
-        note,
-    )];
-    if with_references {
+    let mut rows = Vec::new();
+    let mut per_clip = Vec::new();
+    for (pi, (part, clips)) in parts.iter().enumerate() {
+        let (mut e_model, mut e_rec, mut e_mean) = (new_eval()?, new_eval()?, new_eval()?);
+        let bar = crate::progress(clips.len(), &format!("evaluating {part} clips"), a.quiet);
+        for &c in clips {
+            let meta = &data.corpus.clips()[c];
+            let t = data.frames[c];
+            let gt = decode(&data.faces[c], c)?;
+            // Motion is measured from the clip's own neutral face (its shape, zero expression
+            // and jaw), so the figure shows what moves, not how subjects' shapes differ.
+            let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
+            let seed = pipeline::clip_seed(a.seed, &meta.name);
+            let ids = pipeline::identity_vector(&cfg, Some(&meta.subject));
+            let samples = generator
+                .generate(
+                    &data.speech[c],
+                    t,
+                    &ids,
+                    &data.text_variants[c][0],
+                    s,
+                    seed,
+                    &device,
+                )
+                .with_context(|| meta.name.clone())?;
+            if a.save_samples {
+                let path = samples_dir.join(format!("{}.npy", meta.name));
+                NpyArray::from_f32(vec![s, t, FRAME_DIM], samples.concat()).write(&path)?;
+            }
+            let mut sample_verts = Vec::with_capacity(s);
+            for p in &samples {
+                sample_verts.push(decode(p, c)?);
+            }
+            let refs: Vec<&[f32]> = sample_verts.iter().map(Vec::as_slice).collect();
+            let m = e_model
+                .add_clip(&gt, &refs)
+                .with_context(|| meta.name.clone())?;
+            per_clip.push(ClipResult {
+                clip: meta.name.clone(),
+                part: part.to_string(),
+                subject: meta.subject.clone(),
+                emotion: meta.emotion.to_string(),
+                level: meta.intensity,
+                sentence: meta.transcript.clone().unwrap_or_default(),
+                text: data.sentences[c].clone(),
+                seed,
+                samples: s,
+                frames: t,
+                mve: m.mve,
+                lve: m.lve,
+                fdd: m.fdd_sequence,
+                mee: m.mee,
+                ce: m.ce,
+                diversity: m.diversity,
+            });
+            if pi == 0 {
+                motions[0].1.add(&gt, &neutral);
+                motions[1].1.add(&sample_verts[0], &neutral);
+            }
+            if with_references {
+                let span = [Span {
+                    clip: c,
+                    start: 0,
+                    len: t,
+                }];
+                let b1 = data.stage1_batch(&span, &device);
+                let rec = host(generator.stage1.forward(&b1).recon);
+                let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
+                e_rec.add_clip(&gt, &[&rec_v])?;
+                let mf: Vec<f32> = mean_face
+                    .iter()
+                    .copied()
+                    .cycle()
+                    .take(t * FRAME_DIM)
+                    .collect();
+                let mf_v = decode(&mf, c)?;
+                e_mean.add_clip(&gt, &[&mf_v])?;
+                if pi == 0 {
+                    motions[2].1.add(&rec_v, &neutral);
+                    motions[3].1.add(&mf_v, &neutral);
+                }
+            }
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let source = format!(
+            "measured here on {corpus_label} {corpus_name}, {} split, {part}: {} ({} clips, {s} sample{} each; FLAME: {})",
+            cfg.split.name(),
+            part_label(cfg.split, part),
+            clips.len(),
+            if s == 1 { "" } else { "s" },
+            if a.flame.is_none() {
+                "synthetic head"
+            } else {
+                "given model"
+            }
+        );
+        let suffix = if *part == "unseen" {
+            ", unseen voice"
+        } else {
+            ""
+        };
         rows.push(measured(
-            "stage-1 reconstruction",
+            &format!("vqface, {}{suffix}", variant_label(cfg.stage1.variant)),
             &source,
-            &e_rec.finish()?,
-            Some("upper bound of the frozen decoder".into()),
+            &e_model.finish()?,
+            note.clone(),
         ));
-        rows.push(measured(
-            "mean face",
-            &source,
-            &e_mean.finish()?,
-            Some("training mean parameters for every frame".into()),
-        ));
+        if with_references {
+            rows.push(measured(
+                &format!("stage-1 reconstruction{suffix}"),
+                &source,
+                &e_rec.finish()?,
+                Some("upper bound of the frozen decoder (sees the ground truth)".into()),
+            ));
+            rows.push(measured(
+                &format!("mean face{suffix}"),
+                &source,
+                &e_mean.finish()?,
+                Some("training mean parameters for every frame".into()),
+            ));
+        }
     }
     Ok(Measured {
         rows,
         motions,
         template,
+        per_clip,
     })
 }
 
@@ -448,9 +541,12 @@ fn cell(v: Option<f64>) -> String {
 
 fn markdown(title: &str, rows: &[Row]) -> String {
     let mut s = format!(
-        "## {title}\n\nSI units: MVE, FDD (pooled) and Diversity in m; LVE, MEE and CE in m². \
-         Measured rows on a SYNTHETIC corpus are not comparable with published 3DMEAD numbers.\n\n\
-         | model | MVE | LVE | FDD | MEE | CE | Diversity | source |\n|---|---|---|---|---|---|---|---|\n"
+        "## {title}\n\nSI units: MVE and Diversity in m; LVE, MEE and CE in m²; FDD in m when \
+         pooled (the paper's code), in m² when per sequence (CodeTalker/ProbTalk3D): each row \
+         names its variant, and measured rows give the per-sequence value too. Measured rows on \
+         a SYNTHETIC corpus are not comparable with published 3DMEAD numbers.\n\n\
+         | model | MVE | LVE | FDD | FDD variant | FDD (sequence) | MEE | CE | Diversity | source |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
         let note = r
@@ -459,11 +555,13 @@ fn markdown(title: &str, rows: &[Row]) -> String {
             .map(|n| format!(" — {n}"))
             .unwrap_or_default();
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
             r.model,
             cell(r.mve),
             cell(r.lve),
             cell(r.fdd),
+            r.fdd_variant,
+            cell(r.fdd_sequence),
             cell(r.mee),
             cell(r.ce),
             cell(r.diversity),
@@ -475,18 +573,19 @@ fn markdown(title: &str, rows: &[Row]) -> String {
 }
 
 fn print_table(title: &str, rows: &[Row]) {
-    println!("{title}  (SI: m, m²; FDD pooled for measured rows)");
+    println!("{title}  (SI: m, m²; FDD: pooled in m or sequence in m², as each row says)");
     println!(
-        "{:<28} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}  source",
-        "model", "MVE", "LVE", "FDD", "MEE", "CE", "Diversity"
+        "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11}  source",
+        "model", "MVE", "LVE", "FDD", "FDD var", "MEE", "CE", "Diversity"
     );
     for r in rows {
         println!(
-            "{:<28} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}  {}",
+            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11}  {}",
             r.model,
             cell(r.mve),
             cell(r.lve),
             cell(r.fdd),
+            r.fdd_variant,
             cell(r.mee),
             cell(r.ce),
             cell(r.diversity),
@@ -531,6 +630,7 @@ fn figure3(dir: &Path, m: &Measured, flame_path: Option<&Path>) -> Result<()> {
                 }
             })
             .collect();
+        // In metres: the colour bar prints its labels in millimetres.
         let max = stats
             .iter()
             .flatten()
@@ -542,7 +642,11 @@ fn figure3(dir: &Path, m: &Measured, flame_path: Option<&Path>) -> Result<()> {
             panels.push(renderer.render(&m.template, Some(&colormap::colors(s, max)), &cam)?);
         }
         let labels: Vec<&str> = m.motions.iter().map(|(n, _)| n.as_str()).collect();
-        let title = if k == 0 { "motion mm" } else { "motion std mm" };
+        let title = if k == 0 {
+            "motion (mm)"
+        } else {
+            "motion std (mm)"
+        };
         let img =
             colormap::with_colorbar_titled(&Image::side_by_side(&panels, &labels), max, title);
         let path = dir.join(format!("fig3_motion_{what}.png"));
@@ -556,6 +660,15 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if !a.table1 && !a.table2 {
         bail!("say what to evaluate: --table1 and/or --table2");
     }
+    if !(1..=100).contains(&a.samples) {
+        bail!(
+            "--samples {}: 1 to 100 per clip (MEE, CE and Diversity need at least 2)",
+            a.samples
+        );
+    }
+    if a.max_clips == Some(0) {
+        bail!("--max-clips 0: evaluate at least one clip");
+    }
     let run = match &a.run {
         Some(r) => r.clone(),
         None => pipeline::newest_run(&a.runs)?,
@@ -567,6 +680,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let title = "Table 1";
         print_table(title, &rows);
         write_outputs(&run, "table1", title, &rows)?;
+        let path = run.join("per_clip.json");
+        std::fs::write(&path, serde_json::to_vec_pretty(&m.per_clip)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("wrote {} ({} clips)", path.display(), m.per_clip.len());
         figure3(&run, &m, a.flame.as_deref())?;
     }
     if a.table2 {

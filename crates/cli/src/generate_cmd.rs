@@ -5,11 +5,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use burn::module::Module;
 use flame::FlameLayer;
 use flame::npy::NpyArray;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::pipeline::{self, RunConfig};
 
@@ -24,7 +21,7 @@ pub struct GenerateArgs {
     /// A training subject id (its identity one-hot); unknown ids use the zero vector.
     #[arg(long)]
     subject: Option<String>,
-    /// Sampled generations (each its own seed).
+    /// Sampled generations: sample k is drawn with seed SEED + k.
     #[arg(long, default_value_t = 1)]
     samples: usize,
     #[arg(long, default_value_t = 0)]
@@ -48,17 +45,24 @@ pub struct GenerateArgs {
     /// Also render OUT/face.mp4 with the audio (needs ffmpeg).
     #[arg(long)]
     video: bool,
-    /// Window and overlap in frames for long audio.
-    #[arg(long, default_value_t = 256)]
+    /// Window and overlap in frames for long audio (window: a multiple of 16, at least 32;
+    /// overlap: at most half the window).
+    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
     window: usize,
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
     overlap: usize,
 }
 
+/// Most samples one `generate` call writes.
+pub const MAX_SAMPLES: usize = 100;
+
 pub fn run(a: GenerateArgs) -> Result<()> {
     let started = Instant::now();
-    if a.samples == 0 {
-        bail!("--samples must be at least 1");
+    if !(1..=MAX_SAMPLES).contains(&a.samples) {
+        bail!(
+            "--samples {}: 1 to {MAX_SAMPLES} (each sample's vertices are kept in memory)",
+            a.samples
+        );
     }
     if a.text.trim().is_empty() {
         bail!("--text is empty: give a sentence such as \"A woman feels furious.\"");
@@ -69,26 +73,21 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     };
     let cfg = RunConfig::read(&run.join("run.json"))?;
     let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
-    let stage1 = vqvae2::train::load_checkpoint(
-        &pipeline::checkpoint(&run.join("stage1"))?,
-        &cfg.stage1,
-        &device,
-    )?
-    .valid();
-    let stage2 = vqvae2::train2::load_stage2(
-        &pipeline::checkpoint(&run.join("stage2"))?,
-        &cfg.stage1,
-        &cfg.stage2,
-        &device,
-    )?
-    .valid();
+    let generator = pipeline::load_generator(&run, &cfg, &device)?
+        .with_window(a.window, a.overlap)
+        .map_err(|e| anyhow::anyhow!("--window/--overlap: {e}"))?;
     let audio = speech::load_16k(&a.audio)?;
     let frames = speech::align::face_frames(audio.samples.len(), speech::SPEECH_RATE, corpus::FPS);
     if frames == 0 {
         bail!("{}: shorter than one face frame (40 ms)", a.audio.display());
     }
+    // The same features `train` and `eval` use: through the feature cache.
     let (_, enc) = pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?;
-    let feats = enc.encode(&audio.samples)?.to_frames(frames);
+    let feats = speech::FeatureCache::new(pipeline::feature_cache_dir()).get(
+        enc.as_ref(),
+        &audio.samples,
+        frames,
+    )?;
     let (_, text_enc) = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?;
     let text = text_enc
         .encode(&[a.text.as_str()], &device)?
@@ -96,42 +95,19 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let identity = corpus::Identity {
-        subjects: cfg.subjects.clone(),
-    };
-    let mut ids = a
-        .subject
-        .as_deref()
-        .map(|s| identity.one_hot(s))
-        .unwrap_or_else(|| vec![0.0; identity.len()]);
     if let Some(s) = &a.subject
-        && identity.index(s).is_none()
+        && !cfg.subjects.contains(s)
     {
         eprintln!(
             "subject {s:?} was not in training ({}): using the zero identity",
             cfg.subjects.join(", ")
         );
     }
-    ids.resize(cfg.stage1.n_ids, 0.0);
-    let window = a.window.div_ceil(16) * 16;
-    let mut params = Vec::with_capacity(a.samples * frames * corpus::FRAME_DIM);
+    let ids = pipeline::identity_vector(&cfg, a.subject.as_deref());
     let gen_started = Instant::now();
-    for k in 0..a.samples {
-        let mut rng = ChaCha8Rng::seed_from_u64(a.seed.wrapping_add(k as u64));
-        params.extend(vqvae2::stage2::generate_long(
-            &stage2,
-            &stage1,
-            &feats.data,
-            frames,
-            &ids,
-            &text,
-            window,
-            a.overlap,
-            cfg.stage2.tau,
-            &mut rng,
-            &device,
-        ));
-    }
+    let params: Vec<f32> = generator
+        .generate(&feats.data, frames, &ids, &text, a.samples, a.seed, &device)?
+        .concat();
     let gen_s = gen_started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let model = crate::flame_cmd::load_model(a.flame.as_deref())?;

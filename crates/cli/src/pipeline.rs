@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use corpus::batch::{FaceBatch, Span, eval_spans, random_crop};
 use corpus::{Corpus, FRAME_DIM, Identity, Split, SplitKind, TextGenerator};
@@ -14,7 +15,7 @@ use text::TextEncoder;
 use vqvae2::stage2::Stage2Batch;
 use vqvae2::train::{Stage1Data, TrainConfig};
 use vqvae2::train2::Stage2Data;
-use vqvae2::{Batch, Stage1Config, Stage2Config};
+use vqvae2::{Batch, Generator, Stage1Config, Stage2Config};
 
 /// Everything a run was made with; written as `run.json` (the `--config` format).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -257,7 +258,8 @@ impl Prepared {
         }
         let metas: Vec<corpus::ClipMeta> =
             clips.iter().map(|&i| corpus.clips()[i].clone()).collect();
-        let split = Split::new(cfg.split, &metas, cfg.split_seed);
+        let split = Split::new(cfg.split, &metas, &corpus.index, cfg.split_seed)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", cfg.corpus.display()))?;
         if split.train.is_empty() {
             bail!(
                 "{}: the {:?} split has no training clips",
@@ -514,4 +516,38 @@ pub fn checkpoint(stage_dir: &Path) -> Result<PathBuf> {
         "{}: no checkpoint (best.bpk or last.bpk); has this stage been trained?",
         stage_dir.display()
     )
+}
+
+/// The run's generator: both stages from their checkpoints (best on validation, else last).
+pub fn load_generator(run: &Path, cfg: &RunConfig, device: &Device) -> Result<Generator> {
+    let stage1 =
+        vqvae2::train::load_checkpoint(&checkpoint(&run.join("stage1"))?, &cfg.stage1, device)?
+            .valid();
+    let stage2 = vqvae2::train2::load_stage2(
+        &checkpoint(&run.join("stage2"))?,
+        &cfg.stage1,
+        &cfg.stage2,
+        device,
+    )?
+    .valid();
+    Ok(Generator::new(stage1, stage2, &cfg.stage1, &cfg.stage2))
+}
+
+/// The identity vector the run's model takes for `subject`: its training one-hot, or zeros
+/// for a subject it was not trained on (or none).
+pub fn identity_vector(cfg: &RunConfig, subject: Option<&str>) -> Vec<f32> {
+    let identity = Identity {
+        subjects: cfg.subjects.clone(),
+    };
+    let mut v = subject
+        .map(|s| identity.one_hot(s))
+        .unwrap_or_else(|| vec![0.0; identity.len()]);
+    v.resize(cfg.stage1.n_ids, 0.0);
+    v
+}
+
+/// The seed of a test clip's samples in `eval`; `generate --seed` with it writes the same
+/// samples.
+pub fn clip_seed(eval_seed: u64, clip_name: &str) -> u64 {
+    eval_seed ^ corpus::text::fnv1a(clip_name.as_bytes())
 }

@@ -54,8 +54,10 @@ pub struct TrainArgs {
     pub name: Option<String>,
     #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
-    /// reference (80/10/10 clips, seed 42) or benchmark (by sentence).
-    #[arg(long, default_value = "reference")]
+    /// auto (sentence where the corpus records sentence ranges, else reference), sentence
+    /// (sentence-disjoint, unseen-voice test), reference (80/10/10 clips, seed 42, the paper's
+    /// protocol on 3DMEAD) or benchmark (ProbTalk3D's MEAD sentence numbers).
+    #[arg(long, default_value = "auto")]
     pub split: String,
     /// Use a subset of N clips (smoke tests).
     #[arg(long)]
@@ -94,7 +96,7 @@ impl TrainArgs {
             config: Some(config.to_path_buf()),
             name: dir.file_name().map(|n| n.to_string_lossy().into_owned()),
             runs,
-            split: "reference".into(),
+            split: "auto".into(),
             max_clips: None,
             text_variants: 1,
             window: corpus::batch::DEFAULT_WINDOW,
@@ -129,7 +131,17 @@ fn resolve(a: &TrainArgs) -> Result<RunConfig> {
     if let Some(e) = a.epochs2 {
         train2.epochs = e;
     }
-    let split: SplitKind = a.split.parse().map_err(anyhow::Error::msg)?;
+    let split: SplitKind = if a.split == "auto" {
+        let c = corpus::Corpus::open(&corpus)
+            .with_context(|| format!("opening corpus {}", corpus.display()))?;
+        if c.index.sentence_split.is_some() {
+            SplitKind::Sentence
+        } else {
+            SplitKind::Reference
+        }
+    } else {
+        a.split.parse().map_err(anyhow::Error::msg)?
+    };
     if a.window < 16 {
         bail!("--window {}: at least 16 frames", a.window);
     }
@@ -222,12 +234,14 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
         "corpus"
     };
     eprintln!(
-        "run {}: {label} {} ({} train / {} val / {} test clips), preset {}, variant {}, text {}, speech {}, backend {}",
+        "run {}: {label} {} ({} split: {} train / {} val / {} test / {} unseen-voice clips), preset {}, variant {}, text {}, speech {}, backend {}",
         dir.display(),
         cfg.corpus.display(),
+        cfg.split.name(),
         data.split.train.len(),
         data.split.val.len(),
         data.split.test.len(),
+        data.split.unseen.len(),
         cfg.preset,
         cfg.stage1.variant.name(),
         cfg.text,

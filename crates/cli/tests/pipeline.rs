@@ -106,6 +106,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         s(&run),
         "--samples",
         "3",
+        "--save-samples",
         "--quiet",
     ]);
     let table = String::from_utf8_lossy(&o.stdout);
@@ -127,6 +128,100 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         ours["diversity"].as_f64().unwrap() > 0.0,
         "sampled codes give diverse outputs"
     );
+    // Every measured row names the split, what is held out, the clip and sample counts.
+    let source = ours["source"].as_str().unwrap();
+    assert!(
+        source.contains("sentence split") && source.contains("unseen sentences"),
+        "{source}"
+    );
+    assert!(source.contains("3 samples each"), "{source}");
+
+    // per_clip.json: one entry per evaluated clip; the table's row is what they add up to.
+    let per_clip = json(&run.join("per_clip.json"));
+    let per_clip = per_clip.as_array().unwrap();
+    let test: Vec<&serde_json::Value> = per_clip.iter().filter(|c| c["part"] == "test").collect();
+    assert!(!test.is_empty());
+    assert!(
+        source.contains(&format!("({} clips,", test.len())),
+        "{source}"
+    );
+    let f = |c: &serde_json::Value, k: &str| c[k].as_f64().unwrap_or_else(|| panic!("{k}: {c}"));
+    let frames: f64 = test.iter().map(|c| f(c, "frames")).sum();
+    let by_frames = |k: &str| test.iter().map(|c| f(c, k) * f(c, "frames")).sum::<f64>() / frames;
+    let by_clip = |k: &str| test.iter().map(|c| f(c, k)).sum::<f64>() / test.len() as f64;
+    for (k, v) in [
+        ("mve", by_frames("mve")),
+        ("lve", by_frames("lve")),
+        ("mee", by_frames("mee")),
+        ("ce", by_clip("ce")),
+        ("diversity", by_clip("diversity")),
+        ("fdd_sequence", by_clip("fdd")),
+    ] {
+        let row = f(ours, k);
+        assert!(
+            (row - v).abs() <= 1e-9 * row.abs(),
+            "{k}: row {row}, per clip {v}"
+        );
+    }
+    for c in per_clip {
+        for k in [
+            "clip", "subject", "emotion", "level", "sentence", "text", "seed", "samples",
+        ] {
+            assert!(!c[k].is_null(), "{k} missing in {c}");
+        }
+        assert_eq!(c["samples"], 3);
+    }
+    // The unseen voice (MS04, in this 40-clip subset too) is measured apart, with its own rows.
+    assert!(
+        per_clip
+            .iter()
+            .any(|c| c["part"] == "unseen" && c["subject"] == "MS04")
+    );
+    assert!(
+        rows.iter()
+            .any(|r| r["model"] == "vqface, full, unseen voice")
+    );
+    assert!(rows.iter().any(|r| r["model"] == "mean face, unseen voice"));
+
+    // What eval measured is what generate writes for the same audio, text, subject and seed,
+    // bit for bit, for a seen and an unseen subject.
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus");
+    let mut checked = 0;
+    for part in ["test", "unseen"] {
+        let Some(c) = per_clip.iter().find(|c| c["part"] == part) else {
+            continue;
+        };
+        let name = c["clip"].as_str().unwrap();
+        let out = r.join(format!("regen-{name}"));
+        cli(&[
+            "generate",
+            "--run",
+            s(&run),
+            "--audio",
+            s(&corpus.join("audio").join(format!("{name}.flac"))),
+            "--text",
+            c["text"].as_str().unwrap(),
+            "--subject",
+            c["subject"].as_str().unwrap(),
+            "--seed",
+            &c["seed"].as_u64().unwrap().to_string(),
+            "--samples",
+            "3",
+            "--out",
+            s(&out),
+        ]);
+        let generated = NpyArray::read(out.join("params.npy")).unwrap();
+        let measured =
+            NpyArray::read(run.join("eval_samples").join(format!("{name}.npy"))).unwrap();
+        assert_eq!(generated.shape, measured.shape, "{name}");
+        let (g, m) = (generated.to_f32().unwrap(), measured.to_f32().unwrap());
+        assert!(
+            g.iter().zip(&m).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{name}: generate and eval differ"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
     assert!(rows.iter().any(|r| r["model"] == "mean face"));
     assert!(rows.iter().any(|r| r["model"] == "stage-1 reconstruction"));
     assert!(

@@ -9,14 +9,28 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::clip::{ClipMeta, Emotion};
+use crate::store::{Index, SentenceSplit};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SplitKind {
     /// The reference code's clip-level random 80/10/10 (seed 42); subjects shared.
     Reference,
-    /// ProbTalk3D's split by sentence over the training subjects.
+    /// ProbTalk3D's split by sentence over the training subjects (MEAD's sentence numbers).
     Benchmark,
+    /// Sentence-disjoint by the id ranges the corpus records (the shipped synthetic corpus):
+    /// no test sentence is ever trained on; held-out subjects form the unseen-voice test.
+    Sentence,
+}
+
+impl SplitKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reference => "reference",
+            Self::Benchmark => "benchmark",
+            Self::Sentence => "sentence",
+        }
+    }
 }
 
 impl std::str::FromStr for SplitKind {
@@ -25,7 +39,10 @@ impl std::str::FromStr for SplitKind {
         match s {
             "reference" => Ok(Self::Reference),
             "benchmark" => Ok(Self::Benchmark),
-            _ => Err(format!("unknown split {s:?} (reference or benchmark)")),
+            "sentence" => Ok(Self::Sentence),
+            _ => Err(format!(
+                "unknown split {s:?} (reference, benchmark or sentence)"
+            )),
         }
     }
 }
@@ -36,6 +53,9 @@ pub struct Split {
     pub train: Vec<usize>,
     pub val: Vec<usize>,
     pub test: Vec<usize>,
+    /// Test clips of subjects never trained on (the sentence split's unseen-voice test).
+    #[serde(default)]
+    pub unseen: Vec<usize>,
 }
 
 pub const REFERENCE_SEED: u64 = 42;
@@ -43,11 +63,49 @@ pub const REFERENCE_SEED: u64 = 42;
 pub const BENCHMARK_SUBJECTS: usize = 32;
 
 impl Split {
-    pub fn new(kind: SplitKind, clips: &[ClipMeta], seed: u64) -> Self {
+    /// The split of `clips` of a corpus `index` (which holds the sentence ranges and held-out
+    /// subjects the `sentence` split needs).
+    pub fn new(
+        kind: SplitKind,
+        clips: &[ClipMeta],
+        index: &Index,
+        seed: u64,
+    ) -> Result<Self, String> {
         match kind {
-            SplitKind::Reference => Self::reference(clips, seed),
-            SplitKind::Benchmark => Self::benchmark(clips, None),
+            SplitKind::Reference => Ok(Self::reference(clips, seed)),
+            SplitKind::Benchmark => Ok(Self::benchmark(clips, None)),
+            SplitKind::Sentence => {
+                let ranges = index.sentence_split.as_ref().ok_or(
+                    "the corpus records no sentence ranges (made before the sentence split, or \
+                     not synthetic): use --split reference or benchmark",
+                )?;
+                Ok(Self::sentence(clips, ranges, &index.held_out_subjects))
+            }
         }
+    }
+
+    /// Sentence-disjoint: a clip's part is the range its sentence id falls in; held-out
+    /// subjects' test-range clips go to `unseen`, their other clips nowhere.
+    pub fn sentence(clips: &[ClipMeta], ranges: &SentenceSplit, held_out: &[String]) -> Self {
+        let within = |r: [u32; 2], id: u32| r[0] <= id && id <= r[1];
+        let mut s = Self::default();
+        for (i, c) in clips.iter().enumerate() {
+            let unseen = held_out.contains(&c.subject);
+            let part = if within(ranges.test, c.sentence) {
+                if unseen { &mut s.unseen } else { &mut s.test }
+            } else if unseen {
+                continue;
+            } else if within(ranges.val, c.sentence) {
+                &mut s.val
+            } else if within(ranges.train, c.sentence) {
+                &mut s.train
+            } else {
+                continue;
+            };
+            part.push(i);
+        }
+        s.sort();
+        s
     }
 
     /// Clip-level 80/10/10 of the clips sorted by name, shuffled with `seed`.
@@ -62,6 +120,7 @@ impl Split {
             train: order[..n_train].to_vec(),
             val: order[n_train..n_train + n_val].to_vec(),
             test: order[n_train + n_val..].to_vec(),
+            unseen: Vec::new(),
         };
         s.sort();
         s
@@ -105,6 +164,7 @@ impl Split {
         self.train.sort_unstable();
         self.val.sort_unstable();
         self.test.sort_unstable();
+        self.unseen.sort_unstable();
     }
 }
 
@@ -222,6 +282,44 @@ mod tests {
                 c.sentence >= 28
             });
         }
+    }
+
+    #[test]
+    fn sentence_split_is_disjoint_by_sentence_and_holds_out_subjects() {
+        let clips = corpus();
+        let ranges = SentenceSplit::consecutive(20, 5, 5);
+        let s = Split::sentence(&clips, &ranges, &["M005".into()]);
+        // Two subjects × (neutral 1–20 + angry 1–20) train; ids 31–40 (neutral only) nowhere.
+        assert_eq!(s.train.len(), 2 * 2 * 20);
+        assert_eq!(s.val.len(), 2 * 2 * 5);
+        assert_eq!(s.test.len(), 2 * 2 * 5);
+        assert_eq!(s.unseen.len(), 2 * 5);
+        let ids = |v: &[usize]| {
+            v.iter()
+                .map(|&i| clips[i].sentence)
+                .collect::<BTreeSet<_>>()
+        };
+        assert!(ids(&s.train).is_disjoint(&ids(&s.test)));
+        assert!(ids(&s.train).is_disjoint(&ids(&s.val)));
+        assert!(s.unseen.iter().all(|&i| clips[i].subject == "M005"));
+        assert!(
+            s.train
+                .iter()
+                .chain(&s.val)
+                .chain(&s.test)
+                .all(|&i| clips[i].subject != "M005")
+        );
+        // Without ranges in the index the split says what to do instead.
+        let index = Index {
+            format: crate::store::FORMAT.into(),
+            synthetic: true,
+            description: String::new(),
+            sentence_split: None,
+            held_out_subjects: vec![],
+            clips: clips.clone(),
+        };
+        let e = Split::new(SplitKind::Sentence, &clips, &index, 0).unwrap_err();
+        assert!(e.contains("--split reference"), "{e}");
     }
 
     #[test]

@@ -26,7 +26,33 @@ pub struct Index {
     /// True for generated corpora: numbers measured on them are not paper numbers.
     pub synthetic: bool,
     pub description: String,
+    /// Sentence-id ranges of a sentence-disjoint split (ProbTalk3D-style), where the corpus
+    /// was built for one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sentence_split: Option<SentenceSplit>,
+    /// Subjects whose clips are never trained on (the unseen-voice test).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub held_out_subjects: Vec<String>,
     pub clips: Vec<ClipMeta>,
+}
+
+/// Inclusive ranges of `ClipMeta::sentence` ids: every id is in at most one part.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SentenceSplit {
+    pub train: [u32; 2],
+    pub val: [u32; 2],
+    pub test: [u32; 2],
+}
+
+impl SentenceSplit {
+    /// Consecutive ranges: ids `1..=train`, then `val` ids, then `test` ids.
+    pub fn consecutive(train: u32, val: u32, test: u32) -> Self {
+        Self {
+            train: [1, train],
+            val: [train + 1, train + val],
+            test: [train + val + 1, train + val + test],
+        }
+    }
 }
 
 /// An opened corpus directory.
@@ -168,6 +194,17 @@ pub fn write_clip(root: &Path, clip: &Clip) -> Result<(), CorpusError> {
 
 /// Collects every prepared clip's sidecar into `index.json`, sorted by name.
 pub fn write_index(root: &Path, synthetic: bool, description: &str) -> Result<Index, CorpusError> {
+    write_index_with(root, synthetic, description, None, Vec::new())
+}
+
+/// [`write_index`] with a sentence split and held-out subjects recorded.
+pub fn write_index_with(
+    root: &Path,
+    synthetic: bool,
+    description: &str,
+    sentence_split: Option<SentenceSplit>,
+    held_out_subjects: Vec<String>,
+) -> Result<Index, CorpusError> {
     let dir = root.join("clips");
     let mut clips = Vec::new();
     let entries = std::fs::read_dir(&dir).map_err(|e| CorpusError::io(&dir, e))?;
@@ -190,6 +227,8 @@ pub fn write_index(root: &Path, synthetic: bool, description: &str) -> Result<In
         format: FORMAT.into(),
         synthetic,
         description: description.into(),
+        sentence_split,
+        held_out_subjects,
         clips,
     };
     let json = serde_json::to_vec_pretty(&index).expect("index serialises");

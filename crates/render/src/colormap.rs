@@ -41,9 +41,20 @@ pub fn colors(errors: &[f32], max: f32) -> Vec<[f32; 3]> {
     errors.iter().map(|&e| heat(e / m)).collect()
 }
 
-/// Appends a vertical colour bar labelled 0 … `max` (in millimetres) to the right of `img`.
+/// A millimetre value with three significant digits (0.0123, 0.123, 1.23, 12.3).
+pub fn mm_label(mm: f32) -> String {
+    let digits = if mm <= 0.0 {
+        1
+    } else {
+        (2 - mm.log10().floor() as i32).clamp(0, 6) as usize
+    };
+    format!("{mm:.digits$}")
+}
+
+/// Appends a vertical colour bar labelled 0 … `max_m` (given in metres, labelled in
+/// millimetres) to the right of `img`.
 pub fn with_colorbar(img: &Image, max_m: f32) -> Image {
-    with_colorbar_titled(img, max_m, "error mm")
+    with_colorbar_titled(img, max_m, "error (mm)")
 }
 
 /// [`with_colorbar`] with another title under the bar (what the colours measure).
@@ -64,18 +75,33 @@ pub fn with_colorbar_titled(img: &Image, max_m: f32, title: &str) -> Image {
     out.text(
         x0 + 26,
         top.saturating_sub(4),
-        &format!("{mm:.1}"),
+        &mm_label(mm),
         1,
         [20, 20, 20],
     );
     out.text(
         x0 + 26,
         (top + bottom) / 2,
-        &format!("{:.1}", mm / 2.0),
+        &mm_label(mm / 2.0),
         1,
         [20, 20, 20],
     );
     out.text(x0 + 26, bottom.saturating_sub(4), "0", 1, [20, 20, 20]);
     out.text(x0 - 4, bottom + 8, title, 1, [20, 20, 20]);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::mm_label;
+
+    #[test]
+    fn colour_bar_labels_keep_three_significant_millimetre_digits() {
+        // Motion of a tenth of a millimetre must not print as "0.1" or "0.0".
+        assert_eq!(mm_label(0.1234), "0.123");
+        assert_eq!(mm_label(0.0123), "0.0123");
+        assert_eq!(mm_label(1.5), "1.50");
+        assert_eq!(mm_label(12.34), "12.3");
+        assert_eq!(mm_label(0.0), "0.0");
+    }
 }

@@ -212,16 +212,17 @@ impl EmbeddingCache {
         todo.dedup();
         self.hits += sentences.len() - todo.len();
         self.misses += todo.len();
-        if !todo.is_empty() {
-            let e = encoder.encode(&todo, device)?;
-            let v = e
+        // One sentence at a time: a sentence's embedding then never depends on what else was
+        // encoded with it (padding in a batch moves the last bits), so the cache holds exactly
+        // what encoding the sentence alone gives — what `generate` computes.
+        for s in todo {
+            let v = encoder
+                .encode(&[s], device)?
                 .into_data()
                 .convert::<f32>()
                 .try_into_vec::<f32>()
                 .expect("f32");
-            for (s, row) in todo.iter().zip(v.chunks(self.dim)) {
-                self.entries.insert(s.to_string(), row.to_vec());
-            }
+            self.entries.insert(s.to_string(), v);
         }
         Ok(sentences.iter().map(|s| self.entries[*s].clone()).collect())
     }

@@ -5,10 +5,7 @@
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use vqvae2::stage2::generate_long;
-use vqvae2::{Stage1Config, Stage2Config};
+use vqvae2::{Generator, Stage1Config, Stage2Config};
 
 fn host(t: Tensor<2>) -> Vec<f32> {
     t.into_data()
@@ -42,13 +39,14 @@ fn bench(cr: &mut Criterion) {
         ("generate_10s_one_window", 256, 0),
         ("generate_10s_windows_64", 64, 16),
     ] {
+        let generator = Generator::new(stage1.clone(), stage2.clone(), &c1, &c2)
+            .with_window(window, overlap)
+            .unwrap();
         g.bench_function(name, |b| {
-            let mut rng = ChaCha8Rng::seed_from_u64(0);
             b.iter(|| {
-                generate_long(
-                    &stage2, &stage1, &speech, frames, &ids, &text, window, overlap, 0.2, &mut rng,
-                    &device,
-                )
+                generator
+                    .generate(&speech, frames, &ids, &text, 1, 0, &device)
+                    .unwrap()
             })
         });
     }

@@ -11,6 +11,7 @@
 pub mod attention;
 pub mod blocks;
 pub mod config;
+pub mod generator;
 pub mod quantizer;
 pub mod stage1;
 pub mod stage2;
@@ -18,6 +19,7 @@ pub mod train;
 pub mod train2;
 
 pub use config::{Stage1Config, Variant};
+pub use generator::{GenerateError, Generator};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};
 pub use stage2::{Stage2, Stage2Batch, Stage2Config};

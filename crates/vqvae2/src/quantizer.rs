@@ -99,9 +99,22 @@ impl Quantizer {
 
     /// Samples codes from `softmax(−‖z − c‖ / τ)` (plain, not squared, distances, as
     /// `torch.cdist` gives them): (N, D) → (N,) indices, drawn on the host from `rng`.
-    pub fn sample(&self, z: Tensor<2>, tau: f64, rng: &mut impl Rng) -> Vec<usize> {
+    pub fn sample<R: Rng>(&self, z: Tensor<2>, tau: f64, rng: &mut R) -> Vec<usize> {
+        self.sample_per_item(z, tau, std::slice::from_mut(rng))
+    }
+
+    /// As [`Quantizer::sample`] for a batch of items with one random stream each: the N rows
+    /// are `rngs.len()` equal runs, and run `i` draws from `rngs[i]` in row order, so an item
+    /// gets the same codes in a batch as alone.
+    pub fn sample_per_item<R: Rng>(&self, z: Tensor<2>, tau: f64, rngs: &mut [R]) -> Vec<usize> {
         let [n, _] = z.dims();
         let k = self.codes();
+        let items = rngs.len().max(1);
+        assert!(
+            n.is_multiple_of(items),
+            "{n} rows do not split into {items} items"
+        );
+        let per_item = n / items;
         let d2 = self
             .squared_distances(z)
             .into_data()
@@ -110,7 +123,8 @@ impl Quantizer {
             .expect("f32");
         let mut out = Vec::with_capacity(n);
         let mut p = vec![0.0f64; k];
-        for row in d2.chunks_exact(k) {
+        for (r, row) in d2.chunks_exact(k).enumerate() {
+            let rng = &mut rngs[r / per_item.max(1)];
             let logits: Vec<f64> = row
                 .iter()
                 .map(|&x| -(x.max(0.0) as f64).sqrt() / tau)

@@ -164,8 +164,8 @@ pub struct Stage2Batch {
 pub enum Codes<'a, R: Rng> {
     /// Nearest code (training).
     ArgMin,
-    /// `multinomial(softmax(−dist / τ))` (test time).
-    Sample { tau: f64, rng: &'a mut R },
+    /// `multinomial(softmax(−dist / τ))` (test time), one random stream per batch item.
+    Sample { tau: f64, rngs: &'a mut [R] },
 }
 
 #[derive(Debug, Clone)]
@@ -209,7 +209,7 @@ fn quantize<R: Rng>(
             .into_iter()
             .map(|v| v as usize)
             .collect(),
-        Codes::Sample { tau, rng } => q.sample(flat, *tau, *rng),
+        Codes::Sample { tau, rngs } => q.sample_per_item(flat, *tau, rngs),
     };
     let ids: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
     let indices = Tensor::<1, Int>::from_data(TensorData::new(ids, [b * t]), &device);
@@ -345,82 +345,4 @@ impl Stage2 {
             out,
         )
     }
-}
-
-/// Generates any length: windows of `window` frames (a multiple of 16) overlapping by
-/// `overlap`, linearly cross-faded, so long audio has no seams. `speech` is `(T, D)` host
-/// data; returns `(T, 103)`.
-#[allow(clippy::too_many_arguments)]
-pub fn generate_long<R: Rng>(
-    model: &Stage2,
-    frozen: &Stage1,
-    speech: &[f32],
-    frames: usize,
-    identity: &[f32],
-    text: &[f32],
-    window: usize,
-    overlap: usize,
-    tau: f64,
-    rng: &mut R,
-    device: &Device,
-) -> Vec<f32> {
-    if frames == 0 {
-        return Vec::new();
-    }
-    let dim = speech.len() / frames;
-    let fd = flame_dims::FRAME;
-    let mut out = vec![0.0f32; frames * fd];
-    let mut weight = vec![0.0f32; frames];
-    let window = window.max(32);
-    let overlap = overlap.min(window / 2);
-    let hop = window - overlap;
-    let id = Tensor::<2>::from_data(
-        TensorData::new(identity.to_vec(), [1, identity.len()]),
-        device,
-    );
-    let tx = Tensor::<2>::from_data(TensorData::new(text.to_vec(), [1, text.len()]), device);
-    let mut start = 0;
-    loop {
-        let end = (start + window).min(frames);
-        let len = end - start;
-        let chunk = speech[start * dim..end * dim].to_vec();
-        let x = Tensor::<3>::from_data(TensorData::new(chunk, [1, len, dim]), device);
-        let face = model
-            .forward(frozen, x, &[len], &id, &tx, Codes::Sample { tau, rng })
-            .face
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32");
-        for i in 0..len {
-            // Triangular cross-fade inside overlaps; full weight elsewhere.
-            let ramp_in = if start > 0 {
-                ((i + 1) as f32 / (overlap + 1) as f32).min(1.0)
-            } else {
-                1.0
-            };
-            let ramp_out = if end < frames {
-                ((len - i) as f32 / (overlap + 1) as f32).min(1.0)
-            } else {
-                1.0
-            };
-            let w = ramp_in.min(ramp_out);
-            let t = start + i;
-            weight[t] += w;
-            for c in 0..fd {
-                out[t * fd + c] += w * face[i * fd + c];
-            }
-        }
-        if end >= frames {
-            break;
-        }
-        start += hop;
-    }
-    for t in 0..frames {
-        let w = weight[t].max(1e-12);
-        for c in 0..fd {
-            out[t * fd + c] /= w;
-        }
-    }
-    out
 }

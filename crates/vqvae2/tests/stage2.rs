@@ -6,8 +6,8 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use vqvae2::stage2::{Codes, Stage2Batch, generate_long};
-use vqvae2::{Batch, Stage1Config, Stage2Config};
+use vqvae2::stage2::{Codes, Stage2Batch};
+use vqvae2::{Batch, GenerateError, Generator, Stage1Config, Stage2Config};
 
 static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -116,7 +116,7 @@ fn sampled_codes_vary_with_the_seed_and_long_audio_has_no_seams() {
             &b.stage1.text,
             Codes::Sample {
                 tau: 0.2,
-                rng: &mut rng,
+                rngs: std::slice::from_mut(&mut rng),
             },
         )
     };
@@ -133,10 +133,13 @@ fn sampled_codes_vary_with_the_seed_and_long_audio_has_no_seams() {
         .collect();
     let ids = vec![1.0, 0.0, 0.0, 0.0];
     let text = vec![0.1; c1.text_dim];
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let out = generate_long(
-        &model, &stage1, &speech, frames, &ids, &text, 64, 16, 0.2, &mut rng, &device,
-    );
+    let generator = Generator::new(stage1, model, &c1, &c2)
+        .with_window(64, 16)
+        .unwrap();
+    let out = generator
+        .generate(&speech, frames, &ids, &text, 1, 5, &device)
+        .unwrap()
+        .remove(0);
     assert_eq!(out.len(), frames * 103);
     assert!(out.iter().all(|v| v.is_finite()));
     let jump = |t: usize| {
@@ -146,4 +149,118 @@ fn sampled_codes_vary_with_the_seed_and_long_audio_has_no_seams() {
     };
     let max_inside = (1..frames - 1).map(jump).fold(0.0f32, f32::max);
     assert!(max_inside.is_finite() && max_inside > 0.0);
+}
+
+/// Speech-like features and conditions for the generator tests.
+fn request(c1: &Stage1Config, frames: usize, dim: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let speech: Vec<f32> = (0..frames * dim)
+        .map(|i| ((i as f32) * 0.013).sin() + ((i * 7 % 13) as f32 / 13.0 - 0.5))
+        .collect();
+    let mut ids = vec![0.0; c1.n_ids];
+    ids[1] = 1.0;
+    let text: Vec<f32> = (0..c1.text_dim)
+        .map(|i| (i as f32 * 0.37).cos() * 0.5)
+        .collect();
+    (speech, ids, text)
+}
+
+#[test]
+fn every_sample_of_a_batch_equals_the_same_sample_run_alone() {
+    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let device = Device::flex();
+    device.seed(4);
+    let c1 = Stage1Config::tiny();
+    let c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
+    let generator = Generator::new(
+        c1.init(&device).valid(),
+        c2.init(&c1, &device).valid(),
+        &c1,
+        &c2,
+    );
+    // 37 frames: padded to 48 inside the model; 150 frames with a 64-frame window: windowed.
+    for (frames, window) in [(37usize, 256usize), (150, 64)] {
+        let g = generator_with(&generator, window);
+        let (speech, ids, text) = request(&c1, frames, 12);
+        let batch = g
+            .generate(&speech, frames, &ids, &text, 5, 11, &device)
+            .unwrap();
+        assert_eq!(batch.len(), 5);
+        for (k, sample) in batch.iter().enumerate() {
+            assert_eq!(
+                sample.len(),
+                frames * 103,
+                "sample {k} cut to exactly T frames"
+            );
+            let alone = g
+                .generate(
+                    &speech,
+                    frames,
+                    &ids,
+                    &text,
+                    1,
+                    Generator::sample_seed(11, k),
+                    &device,
+                )
+                .unwrap();
+            assert_eq!(
+                &alone[0], sample,
+                "{frames} frames: sample {k} differs when run alone"
+            );
+        }
+        // Samples differ from each other (τ-sampled codes), and asking for more samples
+        // leaves the first ones unchanged.
+        assert!(batch.windows(2).any(|w| w[0] != w[1]));
+        let more = g
+            .generate(&speech, frames, &ids, &text, 7, 11, &device)
+            .unwrap();
+        assert_eq!(&more[..5], &batch[..]);
+    }
+}
+
+fn generator_with(g: &Generator, window: usize) -> Generator {
+    Generator::new(
+        g.stage1.clone(),
+        g.stage2.clone(),
+        &Stage1Config::tiny(),
+        &tiny2(),
+    )
+    .with_window(window, window / 4)
+    .unwrap()
+}
+
+fn tiny2() -> Stage2Config {
+    Stage2Config::preset("tiny").unwrap().with_speech_dim(12)
+}
+
+#[test]
+fn the_generator_refuses_bad_requests_with_a_reason() {
+    let device = Device::flex();
+    let c1 = Stage1Config::tiny();
+    let c2 = tiny2();
+    let g = Generator::new(
+        c1.init(&device).valid(),
+        c2.init(&c1, &device).valid(),
+        &c1,
+        &c2,
+    );
+    let (speech, ids, text) = request(&c1, 20, 12);
+    let err = |r: Result<Vec<Vec<f32>>, GenerateError>| r.unwrap_err().to_string();
+    assert!(err(g.generate(&speech, 21, &ids, &text, 1, 0, &device)).contains("(21, 12)"));
+    assert!(err(g.generate(&speech, 20, &ids[..2], &text, 1, 0, &device)).contains("identity"));
+    assert!(err(g.generate(&speech, 20, &ids, &text, 0, 0, &device)).contains("at least one"));
+    let mut nan = speech.clone();
+    nan[3] = f32::NAN;
+    assert!(err(g.generate(&nan, 20, &ids, &text, 1, 0, &device)).contains("non-finite"));
+    for (w, o) in [(0, 0), (40, 0), (64, 33)] {
+        let g = Generator::new(
+            c1.init(&device).valid(),
+            c2.init(&c1, &device).valid(),
+            &c1,
+            &c2,
+        );
+        assert!(
+            g.with_window(w, o).is_err(),
+            "window {w} overlap {o} accepted"
+        );
+    }
 }

@@ -132,6 +132,25 @@ pub struct Espeak {
 
 static LOCK: Mutex<()> = Mutex::new(());
 
+unsafe extern "C" {
+    /// The C library's generator, which eSpeak's breathy voice variants draw noise from.
+    fn srand(seed: c_uint);
+}
+
+/// FNV-1a of the utterance's text and voice: the noise seed of that utterance.
+fn utterance_seed(text: &str, voice: &Voice) -> c_uint {
+    let key = format!(
+        "{text}\u{0}{}\u{0}{}\u{0}{}\u{0}{}\u{0}{}",
+        voice.name, voice.rate, voice.pitch, voice.range, voice.volume
+    );
+    let mut h = 0x811c_9dc5u32;
+    for b in key.bytes() {
+        h ^= b as u32;
+        h = h.wrapping_mul(0x0100_0193);
+    }
+    h
+}
+
 impl Espeak {
     pub fn new() -> Result<Self, EspeakError> {
         let mut last = String::new();
@@ -190,6 +209,10 @@ impl Espeak {
         *CAPTURE.lock().unwrap_or_else(|p| p.into_inner()) = Some(Capture::default());
         // SAFETY: signatures as declared in speak_lib.h; strings outlive the calls.
         unsafe {
+            // eSpeak's breath noise comes from the C library's `rand()`: seeding it per
+            // utterance makes every clip's audio independent of what was spoken before it
+            // (otherwise a clip's samples depend on the generation order).
+            srand(utterance_seed(text, voice));
             let set_voice: Symbol<unsafe extern "C" fn(*const c_char) -> c_int> =
                 self.lib.get(b"espeak_SetVoiceByName\0").map_err(sym)?;
             if set_voice(cvoice.as_ptr()) != 0 {

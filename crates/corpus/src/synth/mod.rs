@@ -14,7 +14,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::CorpusError;
 use crate::clip::{Clip, ClipMeta, Emotion, Gender, SAMPLE_RATE, SAMPLES_PER_FRAME};
-use crate::store::{self, Index};
+use crate::store::{self, Index, SentenceSplit};
 use crate::text::fnv1a;
 use espeak::{Espeak, Voice};
 
@@ -23,8 +23,9 @@ pub const DEFAULT_DIR: &str = "data/synthetic_talking_corpus";
 pub const DESCRIPTION: &str = "SYNTHETIC talking corpus: espeak-ng speech (Harvard sentences), rule-based \
 faces on the synthetic FLAME-layout head (see corpus::synth::face). Not 3DMEAD; not comparable with published numbers.";
 
-/// Harvard sentences, lists 1–3.
-pub const SENTENCES: [&str; 30] = [
+/// Harvard sentences, lists 1–6: ids 1–42 train, 43–50 validation, 51–60 test
+/// ([`DEFAULT_SPLIT`]).
+pub const SENTENCES: [&str; 60] = [
     "The birch canoe slid on the smooth planks.",
     "Glue the sheet to the dark blue background.",
     "It's easy to tell the depth of a well.",
@@ -55,17 +56,58 @@ pub const SENTENCES: [&str; 30] = [
     "Ten pins were set in order.",
     "The bill was paid every third week.",
     "Oak is strong and also gives shade.",
+    "A king ruled the state in the early days.",
+    "The ship was torn apart on the sharp reef.",
+    "Sickness kept him home the third week.",
+    "The wide road shimmered in the hot sun.",
+    "The lazy cow lay in the cool grass.",
+    "Lift the square stone over the fence.",
+    "The rope will bind the seven books at once.",
+    "Hop over the fence and plunge in.",
+    "The friendly gang left the drug store.",
+    "Mesh wire keeps chicks inside.",
+    "The frosty air passed through the coat.",
+    "The crooked maze failed to fool the mouse.",
+    "Adding fast leads to wrong sums.",
+    "The show was a flop from the very start.",
+    "A saw is a tool used for making boards.",
+    "The wagon moved on well oiled wheels.",
+    "March the soldiers past the next hill.",
+    "A cup of sugar makes sweet fudge.",
+    "Place a rosebush near the porch steps.",
+    "Both lost their lives in the raging storm.",
+    "We talked of the side show in the circus.",
+    "Use a pencil to write the first draft.",
+    "He ran half way to the hardware store.",
+    "The clock struck to mark the third period.",
+    "A small creek cut across the field.",
+    "Cars and busses stalled in snow drifts.",
+    "The set of china hit the floor with a crash.",
+    "This is a grand season for hikes on the road.",
+    "The dune rose from the edge of the water.",
+    "Those words were the cue for the actor to leave.",
 ];
+
+/// Sentence ids of the shipped corpus's sentence-disjoint split.
+pub const DEFAULT_SPLIT: (u32, u32, u32) = (42, 8, 10);
 
 const MALE_VOICES: [&str; 4] = ["en+m1", "en+m3", "en+m7", "en+m2"];
 const FEMALE_VOICES: [&str; 4] = ["en+f1", "en+f2", "en+f4", "en+f3"];
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct SynthConfig {
-    /// Subjects, alternating men and women (ids MS01, WS01, MS02, …).
+    /// Training subjects, alternating men and women (ids MS01, WS01, MS02, …).
     pub subjects: usize,
-    /// Sentences per emotion × intensity.
+    /// Further subjects (the next ids; with at most 6 training subjects their eSpeak voices
+    /// are ones no training subject uses) whose clips are only tested on: the unseen-voice
+    /// test. Each speaks one test sentence per
+    /// emotion × intensity.
+    pub held_out: usize,
+    /// Sentences per training subject and emotion × intensity.
     pub sentences: usize,
+    /// What is spoken: `None` is [`SENTENCES`] with [`DEFAULT_SPLIT`]; a list (e.g. from
+    /// `corpus synth --sentence-file`) is split by line order, 80 / 10 / 10.
+    pub sentence_list: Option<Vec<String>>,
     pub seed: u64,
     pub quiet: bool,
 }
@@ -74,11 +116,62 @@ impl Default for SynthConfig {
     fn default() -> Self {
         Self {
             subjects: 6,
+            held_out: 1,
             sentences: 2,
+            sentence_list: None,
             seed: 7,
             quiet: false,
         }
     }
+}
+
+impl SynthConfig {
+    /// The sentences (id `i + 1` is `list[i]`) and their split into id ranges.
+    pub fn sentence_pool(&self) -> Result<(Vec<String>, SentenceSplit), CorpusError> {
+        match &self.sentence_list {
+            None => {
+                let (a, b, c) = DEFAULT_SPLIT;
+                Ok((
+                    SENTENCES.iter().map(|s| s.to_string()).collect(),
+                    SentenceSplit::consecutive(a, b, c),
+                ))
+            }
+            Some(list) => {
+                let n = list.len();
+                if n < 3 {
+                    return Err(CorpusError::Synth(format!(
+                        "{n} sentence(s): at least 3 are needed (train, validation, test)"
+                    )));
+                }
+                if let Some(i) = list.iter().position(|s| s.trim().is_empty()) {
+                    return Err(CorpusError::Synth(format!("sentence {} is empty", i + 1)));
+                }
+                let test = (n / 10).max(1);
+                let val = (n / 10).max(1);
+                let split =
+                    SentenceSplit::consecutive((n - test - val) as u32, val as u32, test as u32);
+                Ok((list.clone(), split))
+            }
+        }
+    }
+}
+
+/// Which part a training subject's slot belongs to: of every ten consecutive (condition,
+/// sentence) slots one is a test and one a validation slot, shifted per subject so that every
+/// condition is tested for some subjects.
+fn part_of(subject_index: usize, slot: usize) -> Part {
+    match (slot + 3 * subject_index) % 10 {
+        0 => Part::Test,
+        5 => Part::Val,
+        _ => Part::Train,
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Part {
+    Train,
+    Val,
+    Test,
 }
 
 /// Subject ids: `MS01`, `WS01`, `MS02`, … ("S" marks them synthetic).
@@ -119,40 +212,65 @@ pub fn voice(subject_index: usize, gender: Gender, emotion: Emotion, level: u8) 
     }
 }
 
-/// The clips the configuration asks for, without audio or faces.
-pub fn plan(config: &SynthConfig) -> Vec<(usize, ClipMeta)> {
+/// The clips the configuration asks for, without audio or faces. A clip's `sentence` is the
+/// id of its text in the sentence pool, so the id ranges of the split are sentence-disjoint.
+pub fn plan(config: &SynthConfig) -> Result<Vec<(usize, ClipMeta)>, CorpusError> {
+    let (pool, split) = config.sentence_pool()?;
+    let range = |r: [u32; 2]| (r[0]..=r[1]).collect::<Vec<u32>>();
+    let parts = [range(split.train), range(split.val), range(split.test)];
+    let ids = subject_ids(config.subjects + config.held_out);
     let mut out = Vec::new();
-    for (si, subject) in subject_ids(config.subjects).iter().enumerate() {
+    for (si, subject) in ids.iter().enumerate() {
         let gender = Gender::from_subject(subject).expect("M/W ids");
-        let mut condition = 0usize;
+        let held_out = si >= config.subjects;
+        // Each part's sentences are taken in turn, from a per-subject offset.
+        let mut taken = [0usize; 3];
+        let mut slot = 0usize;
         for emotion in Emotion::ALL {
             for level in emotion.levels() {
-                for k in 1..=config.sentences {
-                    let text = SENTENCES[(condition * config.sentences + k - 1) % SENTENCES.len()];
+                let per_condition = if held_out { 1 } else { config.sentences };
+                for _ in 0..per_condition {
+                    let part = if held_out {
+                        Part::Test
+                    } else {
+                        part_of(si, slot)
+                    };
+                    slot += 1;
+                    let p = part as usize;
+                    let id = parts[p][(si * 7 + taken[p]) % parts[p].len()];
+                    taken[p] += 1;
+                    let text = &pool[id as usize - 1];
                     out.push((
                         si,
                         ClipMeta {
-                            name: ClipMeta::clip_name(subject, emotion, level, &format!("{k:03}")),
+                            name: ClipMeta::clip_name(subject, emotion, level, &format!("{id:03}")),
                             subject: subject.clone(),
                             gender,
                             emotion,
                             intensity: level,
-                            sentence: k as u32,
+                            sentence: id,
                             frames: 0,
                             source_face: Some("synthetic: corpus::synth::face rules".into()),
                             source_audio: Some(format!(
                                 "synthetic: espeak-ng {}",
                                 voice(si, gender, emotion, level).name
                             )),
-                            transcript: Some(text.into()),
+                            transcript: Some(text.clone()),
                         },
                     ));
                 }
-                condition += 1;
             }
         }
     }
-    out
+    let mut names: Vec<&str> = out.iter().map(|(_, m)| m.name.as_str()).collect();
+    names.sort_unstable();
+    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+        return Err(CorpusError::Synth(format!(
+            "clip {} would be made twice: use fewer sentences per condition or more sentences",
+            w[0]
+        )));
+    }
+    Ok(out)
 }
 
 /// Synthesises one clip.
@@ -193,7 +311,8 @@ pub fn synth_clip(
 /// Generates the corpus into `out` (clips already there are kept) and writes its index.
 pub fn generate(out: &Path, config: &SynthConfig) -> Result<Index, CorpusError> {
     let espeak = Espeak::new().map_err(|e| CorpusError::Synth(e.to_string()))?;
-    let plan = plan(config);
+    let (_, split) = config.sentence_pool()?;
+    let plan = plan(config)?;
     let bar = if config.quiet {
         ProgressBar::hidden()
     } else {
@@ -212,5 +331,6 @@ pub fn generate(out: &Path, config: &SynthConfig) -> Result<Index, CorpusError> 
         bar.inc(1);
     }
     bar.finish_and_clear();
-    store::write_index(out, true, DESCRIPTION)
+    let held_out = subject_ids(config.subjects + config.held_out)[config.subjects..].to_vec();
+    store::write_index_with(out, true, DESCRIPTION, Some(split), held_out)
 }

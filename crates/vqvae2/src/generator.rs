@@ -1,0 +1,279 @@
+//! The one generator: speech features, identity and a text embedding → N sampled `(T, 103)`
+//! face-parameter sequences. `eval`, `generate` and every later consumer call this, so what is
+//! measured is what users run.
+//!
+//! - Any length: windows of `window` frames overlapping by `overlap`, linearly cross-faded.
+//! - Sample `k` draws its codes from its own stream, seeded with `seed + k`
+//!   ([`Generator::sample_seed`]), so a sample is the same whether it runs alone or in a batch
+//!   and whether 1 or 100 samples are asked for.
+//! - Samples run as one batch per window (up to [`MAX_BATCH`] at a time), each cut to exactly
+//!   T frames.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{Stage1Config, flame_dims};
+use crate::stage1::Stage1;
+use crate::stage2::{Codes, Stage2, Stage2Config};
+
+/// Default window and overlap in frames (10.24 s and 1.28 s at 25 fps).
+pub const DEFAULT_WINDOW: usize = 256;
+pub const DEFAULT_OVERLAP: usize = 32;
+/// Samples run together in one forward pass at most (bounds memory for large `samples`).
+pub const MAX_BATCH: usize = 16;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum GenerateError {
+    #[error("window {window}, overlap {overlap}: {reason}")]
+    Window {
+        window: usize,
+        overlap: usize,
+        reason: &'static str,
+    },
+    #[error("{what}: {reason}")]
+    Input { what: &'static str, reason: String },
+}
+
+fn input(what: &'static str, reason: String) -> GenerateError {
+    GenerateError::Input { what, reason }
+}
+
+/// A trained model ready to generate: the frozen stage 1 and stage 2, both in evaluation mode.
+pub struct Generator {
+    pub stage1: Stage1,
+    pub stage2: Stage2,
+    /// Sampling temperature on plain code distances (SPEC.md §4: 0.2).
+    pub tau: f64,
+    window: usize,
+    overlap: usize,
+    speech_dim: usize,
+    n_ids: usize,
+    text_dim: usize,
+}
+
+impl Generator {
+    /// Wraps trained models (call `.valid()` on them first) with the default windowing.
+    pub fn new(
+        stage1: Stage1,
+        stage2: Stage2,
+        stage1_config: &Stage1Config,
+        stage2_config: &Stage2Config,
+    ) -> Self {
+        Self {
+            stage1,
+            stage2,
+            tau: stage2_config.tau,
+            window: DEFAULT_WINDOW,
+            overlap: DEFAULT_OVERLAP,
+            speech_dim: stage2_config.speech_dim,
+            n_ids: stage1_config.n_ids,
+            text_dim: stage1_config.text_dim,
+        }
+    }
+
+    /// Sets the windowing for long audio: `window` a multiple of 16 of at least 32 frames,
+    /// `overlap` at most half of it.
+    pub fn with_window(mut self, window: usize, overlap: usize) -> Result<Self, GenerateError> {
+        let bad = |reason| {
+            Err(GenerateError::Window {
+                window,
+                overlap,
+                reason,
+            })
+        };
+        if window < 32 || !window.is_multiple_of(16) {
+            return bad("the window must be a multiple of 16 frames, at least 32");
+        }
+        if overlap > window / 2 {
+            return bad("the overlap must be at most half the window");
+        }
+        self.window = window;
+        self.overlap = overlap;
+        Ok(self)
+    }
+
+    pub fn window(&self) -> (usize, usize) {
+        (self.window, self.overlap)
+    }
+
+    pub fn speech_dim(&self) -> usize {
+        self.speech_dim
+    }
+
+    pub fn n_ids(&self) -> usize {
+        self.n_ids
+    }
+
+    pub fn text_dim(&self) -> usize {
+        self.text_dim
+    }
+
+    /// The seed of sample `k` of a request seeded with `seed`.
+    pub fn sample_seed(seed: u64, k: usize) -> u64 {
+        seed.wrapping_add(k as u64)
+    }
+
+    /// `speech (T, D)` host data, identity `(n_ids,)`, text `(text_dim,)` → `samples`
+    /// sequences of exactly `(T, 103)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate(
+        &self,
+        speech: &[f32],
+        frames: usize,
+        identity: &[f32],
+        text: &[f32],
+        samples: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Vec<Vec<f32>>, GenerateError> {
+        self.check(speech, frames, identity, text, samples)?;
+        let mut out = Vec::with_capacity(samples);
+        for first in (0..samples).step_by(MAX_BATCH) {
+            let n = MAX_BATCH.min(samples - first);
+            out.extend(self.generate_batch(speech, frames, identity, text, first, n, seed, device));
+        }
+        Ok(out)
+    }
+
+    fn check(
+        &self,
+        speech: &[f32],
+        frames: usize,
+        identity: &[f32],
+        text: &[f32],
+        samples: usize,
+    ) -> Result<(), GenerateError> {
+        if frames == 0 {
+            return Err(input("speech", "no frames".into()));
+        }
+        if speech.len() != frames * self.speech_dim {
+            return Err(input(
+                "speech",
+                format!(
+                    "{} values is not ({frames}, {}) features",
+                    speech.len(),
+                    self.speech_dim
+                ),
+            ));
+        }
+        if let Some(i) = speech.iter().position(|x| !x.is_finite()) {
+            return Err(input("speech", format!("non-finite feature at {i}")));
+        }
+        if identity.len() != self.n_ids {
+            return Err(input(
+                "identity",
+                format!(
+                    "{} values, the model has {} ids",
+                    identity.len(),
+                    self.n_ids
+                ),
+            ));
+        }
+        if text.len() != self.text_dim {
+            return Err(input(
+                "text embedding",
+                format!("{} values, the model takes {}", text.len(), self.text_dim),
+            ));
+        }
+        if identity.iter().chain(text).any(|x| !x.is_finite()) {
+            return Err(input("conditions", "non-finite value".into()));
+        }
+        if samples == 0 {
+            return Err(input("samples", "at least one sample is needed".into()));
+        }
+        Ok(())
+    }
+
+    /// Samples `first..first + n` in one batch per window.
+    #[allow(clippy::too_many_arguments)]
+    fn generate_batch(
+        &self,
+        speech: &[f32],
+        frames: usize,
+        identity: &[f32],
+        text: &[f32],
+        first: usize,
+        n: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Vec<Vec<f32>> {
+        let dim = self.speech_dim;
+        let fd = flame_dims::FRAME;
+        let mut rngs: Vec<ChaCha8Rng> = (first..first + n)
+            .map(|k| ChaCha8Rng::seed_from_u64(Self::sample_seed(seed, k)))
+            .collect();
+        let mut out = vec![vec![0.0f32; frames * fd]; n];
+        let mut weight = vec![0.0f32; frames];
+        let repeat =
+            |row: &[f32]| -> Vec<f32> { row.iter().copied().cycle().take(row.len() * n).collect() };
+        let id = Tensor::<2>::from_data(
+            TensorData::new(repeat(identity), [n, identity.len()]),
+            device,
+        );
+        let tx = Tensor::<2>::from_data(TensorData::new(repeat(text), [n, text.len()]), device);
+        let (window, overlap) = (self.window, self.overlap);
+        let hop = window - overlap;
+        let mut start = 0;
+        loop {
+            let end = (start + window).min(frames);
+            let len = end - start;
+            let chunk = &speech[start * dim..end * dim];
+            let x = Tensor::<3>::from_data(TensorData::new(repeat(chunk), [n, len, dim]), device);
+            let face = self
+                .stage2
+                .forward(
+                    &self.stage1,
+                    x,
+                    &vec![len; n],
+                    &id,
+                    &tx,
+                    Codes::Sample {
+                        tau: self.tau,
+                        rngs: &mut rngs,
+                    },
+                )
+                .face
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32 faces");
+            for i in 0..len {
+                // Triangular cross-fade inside overlaps; full weight elsewhere.
+                let ramp_in = if start > 0 {
+                    ((i + 1) as f32 / (overlap + 1) as f32).min(1.0)
+                } else {
+                    1.0
+                };
+                let ramp_out = if end < frames {
+                    ((len - i) as f32 / (overlap + 1) as f32).min(1.0)
+                } else {
+                    1.0
+                };
+                let w = ramp_in.min(ramp_out);
+                let t = start + i;
+                weight[t] += w;
+                for (s, o) in out.iter_mut().enumerate() {
+                    let src = &face[(s * len + i) * fd..(s * len + i + 1) * fd];
+                    for (dst, v) in o[t * fd..(t + 1) * fd].iter_mut().zip(src) {
+                        *dst += w * v;
+                    }
+                }
+            }
+            if end >= frames {
+                break;
+            }
+            start += hop;
+        }
+        for o in &mut out {
+            for (t, w) in weight.iter().enumerate() {
+                if *w != 1.0 {
+                    for v in &mut o[t * fd..(t + 1) * fd] {
+                        *v /= w.max(1e-12);
+                    }
+                }
+            }
+        }
+        out
+    }
+}
