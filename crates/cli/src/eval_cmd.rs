@@ -409,16 +409,14 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
             let seed = pipeline::clip_seed(a.seed, &meta.name);
             let ids = pipeline::identity_vector(&cfg, Some(&meta.subject));
+            let request = vqvae2::Request {
+                speech: &data.speech[c],
+                frames: t,
+                identity: &ids,
+                text: &data.text_variants[c][0],
+            };
             let samples = generator
-                .generate(
-                    &data.speech[c],
-                    t,
-                    &ids,
-                    &data.text_variants[c][0],
-                    s,
-                    seed,
-                    &device,
-                )
+                .generate(&request, s, seed, &device)
                 .with_context(|| meta.name.clone())?;
             if a.save_samples {
                 let path = samples_dir.join(format!("{}.npy", meta.name));

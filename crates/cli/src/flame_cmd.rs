@@ -10,6 +10,26 @@ pub fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data")
 }
 
+/// A `(n,)` shape vector from `.npy`: at most the model's `n_shape` finite numbers.
+pub fn read_shape(path: &Path, n_shape: usize) -> Result<Vec<f32>> {
+    let arr = NpyArray::read(path)?;
+    arr.expect_shape(path, &[None])?;
+    if arr.shape[0] > n_shape {
+        bail!(
+            "{}: {} shape components, the model has {n_shape}",
+            path.display(),
+            arr.shape[0],
+        );
+    }
+    let v = arr
+        .to_f32()
+        .with_context(|| format!("{}: shape must be numbers", path.display()))?;
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        bail!("{}: non-finite shape value at element {i}", path.display());
+    }
+    Ok(v)
+}
+
 pub fn default_model_path() -> PathBuf {
     data_dir().join(format!("{}.npz", synthetic::STEM))
 }
@@ -73,20 +93,7 @@ pub fn run(a: FlameArgs) -> Result<()> {
         bail!("{}: non-finite value at element {i}", a.params.display());
     }
     let shape = match &a.shape {
-        Some(s) => {
-            let arr = NpyArray::read(s)?;
-            arr.expect_shape(s, &[None])?;
-            if arr.shape[0] > model.n_shape {
-                bail!(
-                    "{}: {} shape components, the model has {}",
-                    s.display(),
-                    arr.shape[0],
-                    model.n_shape
-                );
-            }
-            arr.to_f32()
-                .with_context(|| format!("{}: shape must be numbers", s.display()))?
-        }
+        Some(s) => read_shape(s, model.n_shape)?,
         None => Vec::new(),
     };
     let t = params.shape[0];

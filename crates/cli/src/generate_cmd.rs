@@ -106,15 +106,23 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let ids = pipeline::identity_vector(&cfg, a.subject.as_deref());
     let gen_started = Instant::now();
     let params: Vec<f32> = generator
-        .generate(&feats.data, frames, &ids, &text, a.samples, a.seed, &device)?
+        .generate(
+            &vqvae2::Request {
+                speech: &feats.data,
+                frames,
+                identity: &ids,
+                text: &text,
+            },
+            a.samples,
+            a.seed,
+            &device,
+        )?
         .concat();
     let gen_s = gen_started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let model = crate::flame_cmd::load_model(a.flame.as_deref())?;
     let shape = match &a.shape {
-        Some(p) => NpyArray::read(p)?
-            .to_f32()
-            .with_context(|| format!("{}: not numeric", p.display()))?,
+        Some(p) => crate::flame_cmd::read_shape(p, model.n_shape)?,
         None => vec![0.0; model.n_shape.min(300)],
     };
     let layer = FlameLayer::new(&model, &device);

@@ -49,19 +49,14 @@ enum Command {
     Text(text_cmd::TextArgs),
 }
 
-/// A progress bar for long work (hidden when `quiet`).
+/// A progress bar for long work: drawn on a terminal, a log line every few seconds otherwise
+/// (hidden when `quiet`).
 pub fn progress(n: usize, what: &str, quiet: bool) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let b = indicatif::ProgressBar::new(n as u64);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{what} {{bar:40}} {{pos}}/{{len}} {{eta}}"
-        ))
-        .expect("template"),
-    );
-    b
+    let style = indicatif::ProgressStyle::with_template(&format!(
+        "{what} {{bar:40}} {{pos}}/{{len}} ETA {{eta}}"
+    ))
+    .expect("template");
+    vqvae2::progress::bar(n, style, quiet)
 }
 
 fn main() -> anyhow::Result<()> {

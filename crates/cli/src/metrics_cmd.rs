@@ -39,6 +39,9 @@ pub fn run(a: MetricsArgs) -> Result<()> {
     let v = template.shape[0];
     let gt = NpyArray::read(&a.gt)?;
     gt.expect_shape(&a.gt, &[None, Some(v), Some(3)])?;
+    if gt.shape[0] == 0 {
+        bail!("{}: no frames", a.gt.display());
+    }
     let pred = NpyArray::read(&a.pred)?;
     let (s, t) = match pred.shape.len() {
         3 => (1, pred.shape[0]),

@@ -175,8 +175,9 @@ pub fn default_whisper_dir() -> PathBuf {
         })
 }
 
-/// The speech encoder a run names: `auto` is Whisper tiny when its files are found (see
-/// `tools/setup.sh`), else `logmel`; `hubert`, `wav2vec2` and `whisper` load `weights`.
+/// The speech encoder a run names: `auto` is Whisper tiny with the trimmed window
+/// (`whisper-trim`) when its files are found (see `tools/setup.sh`), else `logmel`; `hubert`,
+/// `wav2vec2`, `whisper` (Whisper's own 30 s window) and `whisper-trim` load `weights`.
 pub fn speech_encoder(
     name: &str,
     weights: Option<&Path>,
@@ -190,13 +191,22 @@ pub fn speech_encoder(
             if whisper_dir.join("model.bin").is_file()
                 || whisper_dir.join("config.json").is_file() =>
         {
-            speech_encoder("whisper", Some(&whisper_dir), device)
+            speech_encoder("whisper-trim", Some(&whisper_dir), device)
         }
         "auto" | "logmel" => Ok(("logmel".into(), Box::new(LogMelEncoder))),
-        "whisper" => {
+        "whisper" | "whisper-trim" => {
             let w = speech::whisper::load(&whisper_dir, device)
                 .with_context(|| format!("loading Whisper from {}", whisper_dir.display()))?;
-            Ok(("whisper".into(), Box::new(w)))
+            // `whisper-trim` encodes the audio plus 1 s of Whisper's padding instead of the
+            // whole 30 s window (see `speech::whisper::Window`): ~15× cheaper for 2 s clips.
+            let w = if name == "whisper-trim" {
+                w.with_window(speech::whisper::Window::Trimmed {
+                    context: speech::whisper::TRIM_CONTEXT,
+                })
+            } else {
+                w
+            };
+            Ok((name.into(), Box::new(w)))
         }
         "hubert" | "wav2vec2" => {
             let dir = weights.with_context(|| {
@@ -207,7 +217,9 @@ pub fn speech_encoder(
             Ok((name.into(), Box::new(m)))
         }
         other => {
-            bail!("unknown speech encoder {other:?}: auto, logmel, whisper, hubert or wav2vec2")
+            bail!(
+                "unknown speech encoder {other:?}: auto, logmel, whisper, whisper-trim, hubert or wav2vec2"
+            )
         }
     }
 }

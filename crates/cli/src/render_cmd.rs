@@ -89,9 +89,20 @@ fn frame(s: &Sequence, f: usize) -> &[f32] {
     &s.verts[f * per..(f + 1) * per]
 }
 
+/// Frame sizes and rates `render` accepts (a 4096² frame is 48 MiB before supersampling).
+pub const MIN_SIZE: usize = 16;
+pub const MAX_SIZE: usize = 4096;
+pub const MAX_FPS: f64 = 240.0;
+
 pub fn run(a: RenderArgs) -> Result<()> {
     if a.out.is_none() && a.frames_dir.is_none() && a.glb.is_none() {
         bail!("nothing to write: give --out (.mp4 or .png), --frames-dir or --glb");
+    }
+    if !(MIN_SIZE..=MAX_SIZE).contains(&a.size) {
+        bail!("--size {}: {MIN_SIZE} to {MAX_SIZE} pixels", a.size);
+    }
+    if !(a.fps.is_finite() && (1.0..=MAX_FPS).contains(&a.fps)) {
+        bail!("--fps {}: 1 to {MAX_FPS} frames per second", a.fps);
     }
     let model = load_model(a.model.as_deref())?;
     let v = model.n_verts;

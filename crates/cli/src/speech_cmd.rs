@@ -28,7 +28,15 @@ pub struct SpeechArgs {
     all_layers: bool,
 }
 
+/// Highest frame rate `speech --fps` interpolates to.
+pub const MAX_FPS: u32 = 1000;
+
 pub fn run(a: SpeechArgs) -> Result<()> {
+    if let Some(fps) = a.fps
+        && !(1..=MAX_FPS).contains(&fps)
+    {
+        bail!("--fps {fps}: 1 to {MAX_FPS} frames per second");
+    }
     let device = burn::tensor::Device::flex();
     let audio = speech::load_16k(&a.audio)?;
     let started = Instant::now();

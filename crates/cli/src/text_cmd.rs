@@ -42,7 +42,13 @@ pub fn default_minilm_dir() -> PathBuf {
         })
 }
 
+/// Widest embedding the `learned` text encoder makes.
+pub const MAX_DIM: usize = 8192;
+
 pub fn run(a: TextArgs) -> Result<()> {
+    if !(1..=MAX_DIM).contains(&a.dim) {
+        anyhow::bail!("--dim {}: 1 to {MAX_DIM}", a.dim);
+    }
     let device = Device::flex();
     let s: Vec<&str> = a.sentences.iter().map(String::as_str).collect();
     let emb = match a.encoder {

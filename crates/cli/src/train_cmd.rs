@@ -24,7 +24,8 @@ pub struct TrainArgs {
     /// full, no-st, no-qtop, no-st-qtop (Table 2).
     #[arg(long, default_value = "full")]
     pub variant: String,
-    /// Speech encoder: auto (best available offline), logmel.
+    /// Speech encoder: auto (whisper-trim when Whisper tiny is found, else logmel), logmel,
+    /// whisper (its own 30 s window), whisper-trim, hubert, wav2vec2.
     #[arg(long, default_value = "auto")]
     pub speech: String,
     #[arg(long)]
@@ -171,6 +172,9 @@ fn resolve(a: &TrainArgs) -> Result<RunConfig> {
 /// Trains as the arguments say; returns the run directory.
 pub fn run(a: TrainArgs) -> Result<PathBuf> {
     let started = Instant::now();
+    if a.epochs == Some(0) || a.epochs2 == Some(0) {
+        bail!("--epochs/--epochs2 0: train at least one epoch");
+    }
     let (dir, mut cfg, resume) = match &a.resume {
         Some(dir) => {
             let mut cfg = RunConfig::read(&dir.join("run.json"))
@@ -182,6 +186,17 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
             }
             if let Some(e) = a.epochs2 {
                 cfg.train2.epochs = e;
+            }
+            // Fewer epochs than a stage already trained would silently do nothing.
+            for (stage, want) in [("stage1", cfg.train1.epochs), ("stage2", cfg.train2.epochs)] {
+                let done = trained_epochs(&dir.join(stage));
+                if done > want {
+                    bail!(
+                        "{}: {stage} has already trained {done} epochs; --epochs {want} would not \
+                         continue it (ask for more than {done})",
+                        dir.display()
+                    );
+                }
             }
             (dir.clone(), cfg, true)
         }
@@ -210,6 +225,7 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
             }
             cfg.speech =
                 pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
+            check_run_name(&name)?;
             (a.runs.join(name), cfg, false)
         }
     };
@@ -221,6 +237,8 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
     };
     let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // One training process per run directory, for as long as it trains.
+    let _lock = vqvae2::train::RunLock::acquire(&dir)?;
     let data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
     cfg.synthetic = data.corpus.index.synthetic;
     cfg.subjects = data.identity.subjects.clone();
@@ -299,6 +317,33 @@ pub fn run(a: TrainArgs) -> Result<PathBuf> {
         dir.display()
     );
     Ok(dir)
+}
+
+/// Epochs a stage directory's `state.json` says were completed (0 if none).
+fn trained_epochs(stage_dir: &Path) -> usize {
+    std::fs::read(stage_dir.join("state.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v["epoch"].as_u64())
+        .unwrap_or(0) as usize
+}
+
+/// A run name is one folder under `--runs`: letters, digits, `-`, `_` and `.`, not starting
+/// with `.` (so `..` and `a/b` cannot leave it).
+fn check_run_name(name: &str) -> Result<()> {
+    let ok = !name.is_empty()
+        && name.len() <= 200
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !ok {
+        bail!(
+            "--name {name:?}: a run name is one folder under --runs (letters, digits, '-', '_', \
+             '.'; not starting with '.'; at most 200 characters)"
+        );
+    }
+    Ok(())
 }
 
 fn write_run_json(dir: &Path, cfg: &RunConfig) -> Result<()> {

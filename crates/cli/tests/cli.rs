@@ -272,3 +272,193 @@ fn text_writes_embeddings_for_every_encoder() {
     ]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--weights"));
 }
+
+/// A command that must fail with a clear message (exit status 1 from anyhow, never a panic's
+/// 101 or an abort's signal) whose text contains every one of `want`.
+fn refused(args: &[&str], want: &[&str]) {
+    let o = cli(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+    }
+}
+
+#[test]
+fn sizes_and_counts_out_of_range_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Zero-frame sequences for `metrics` (once a chunk size of 0).
+    let model = flame::load(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
+    )
+    .unwrap();
+    let v = model.n_verts;
+    let empty = d.join("empty.npy");
+    NpyArray::from_f32(vec![0, v, 3], vec![])
+        .write(&empty)
+        .unwrap();
+    let template = d.join("template.npy");
+    NpyArray::from_f32(vec![v, 3], model.v_template.clone())
+        .write(&template)
+        .unwrap();
+    let stem = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head");
+    let lips = format!("{}_lips.txt", stem.display());
+    let upper = format!("{}_upper_face.txt", stem.display());
+    refused(
+        &[
+            "metrics",
+            "--gt",
+            s(&empty),
+            "--pred",
+            s(&empty),
+            "--template",
+            s(&template),
+            "--lip",
+            &lips,
+            "--upper",
+            &upper,
+        ],
+        &["empty.npy", "no frames"],
+    );
+    // `render --size 0` (once a panic) and `--size 200000` (once terabytes), `--fps 0`.
+    let seq = d.join("seq.npy");
+    NpyArray::from_f32(vec![1, v, 3], model.v_template.clone())
+        .write(&seq)
+        .unwrap();
+    let png = d.join("f.png");
+    for size in ["0", "200000"] {
+        refused(
+            &[
+                "render",
+                "--verts",
+                s(&seq),
+                "--out",
+                s(&png),
+                "--size",
+                size,
+            ],
+            &["--size", "4096"],
+        );
+    }
+    refused(
+        &[
+            "render",
+            "--verts",
+            s(&seq),
+            "--glb",
+            s(&d.join("x.glb")),
+            "--fps",
+            "0",
+        ],
+        &["--fps", "240"],
+    );
+    // `text --encoder learned --dim 0` (once a burn shape panic).
+    refused(
+        &[
+            "text",
+            "--encoder",
+            "learned",
+            "--dim",
+            "0",
+            "--out",
+            s(&d.join("t.npy")),
+            "a b",
+        ],
+        &["--dim 0"],
+    );
+    // `speech --fps 0` (once a (0, 320) array) and `--fps 4000000000` (once terabytes).
+    let wav = d.join("a.wav");
+    speech::audio::write_wav(&wav, &vec![0.1; 16_000], 16_000).unwrap();
+    for fps in ["0", "4000000000"] {
+        refused(
+            &[
+                "speech",
+                "--encoder",
+                "logmel",
+                "--audio",
+                s(&wav),
+                "--out",
+                s(&d.join("f.npy")),
+                "--fps",
+                fps,
+            ],
+            &["--fps", "1000"],
+        );
+    }
+    // A NaN or oversized shape for `flame` names the file.
+    let params = d.join("p.npy");
+    NpyArray::from_f32(vec![2, 103], vec![0.0; 206])
+        .write(&params)
+        .unwrap();
+    for (name, shape, want) in [
+        ("nan_shape.npy", vec![0.0, f32::NAN, 0.0], "non-finite"),
+        ("big_shape.npy", vec![0.0; 5000], "5000 shape components"),
+    ] {
+        let path = d.join(name);
+        NpyArray::from_f32(vec![shape.len()], shape)
+            .write(&path)
+            .unwrap();
+        refused(
+            &[
+                "flame",
+                "--params",
+                s(&params),
+                "--shape",
+                s(&path),
+                "--out",
+                s(&d.join("v.npy")),
+            ],
+            &[name, want],
+        );
+    }
+}
+
+#[test]
+fn training_runs_are_confined_locked_and_never_resumed_backwards() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    for name in ["../../x", "a/b", ".hidden", ""] {
+        refused(
+            &[
+                "train",
+                "--runs",
+                s(&runs),
+                "--name",
+                name,
+                "--preset",
+                "tiny",
+                "--quiet",
+            ],
+            &["--name", "one folder under --runs"],
+        );
+    }
+    assert!(!dir.path().join("x").exists());
+    refused(
+        &["train", "--runs", s(&runs), "--epochs", "0", "--quiet"],
+        &["--epochs", "at least one epoch"],
+    );
+    // A run directory held by a live process is refused, naming the pid …
+    let run = runs.join("held");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("lock"), format!("{}\n", std::process::id())).unwrap();
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny_run.json");
+    std::fs::copy(&cfg, run.join("run.json")).unwrap();
+    refused(
+        &["train", "--resume", s(&run), "--quiet"],
+        &[
+            "in use by another training process",
+            &std::process::id().to_string(),
+        ],
+    );
+    // … and resuming with fewer epochs than a stage has done is refused, not ignored.
+    let done = runs.join("done");
+    std::fs::create_dir_all(done.join("stage1")).unwrap();
+    std::fs::write(done.join("stage1/state.json"), r#"{"epoch": 30}"#).unwrap();
+    std::fs::copy(&cfg, done.join("run.json")).unwrap();
+    refused(
+        &["train", "--resume", s(&done), "--epochs", "5", "--quiet"],
+        &["already trained 30 epochs", "--epochs 5"],
+    );
+}

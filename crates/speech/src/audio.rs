@@ -285,7 +285,9 @@ impl Stream {
         }
         self.consumed += start;
         self.pending.drain(..start);
-        if last {
+        // An empty remainder (the input was an exact multiple of the block) has nothing to
+        // add: rubato refuses a zero-length partial block, and `finish` flushes the tail.
+        if last && !self.pending.is_empty() {
             let rest = std::mem::take(&mut self.pending);
             self.consumed += rest.len();
             let res = r
@@ -394,10 +396,12 @@ pub fn stretch(samples: &[f32], target: usize) -> Result<Vec<f32>, AudioError> {
         out.extend_from_slice(&res[0]);
         pos += n;
     }
-    let res = r
-        .process_partial(Some(&[&samples[pos..]]), None)
-        .map_err(|e| err(e.to_string()))?;
-    out.extend_from_slice(&res[0]);
+    if pos < samples.len() {
+        let res = r
+            .process_partial(Some(&[&samples[pos..]]), None)
+            .map_err(|e| err(e.to_string()))?;
+        out.extend_from_slice(&res[0]);
+    }
     let delay = r.output_delay();
     while out.len() < delay + target {
         let res = r

@@ -130,6 +130,22 @@ impl WhisperEncoder {
     }
 }
 
+/// How much of Whisper's 30 s window is encoded for audio shorter than it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Window {
+    /// Whisper's own: every clip is padded to 30 s and all 1500 positions are encoded.
+    Full,
+    /// Only the positions covering the audio plus `context` positions (20 ms each) of the
+    /// padding after it are encoded; the log-mel is still computed over the padded 30 s, so
+    /// its floor is Whisper's. Not Whisper's behaviour (attention no longer sees the rest of
+    /// the padding), so features move a little: an explicit option, recorded in the
+    /// encoder's id and so in every cache key and run.
+    Trimmed { context: usize },
+}
+
+/// The context kept after the audio by `whisper-trim` (1 s).
+pub const TRIM_CONTEXT: usize = 50;
+
 /// A loaded Whisper encoder.
 #[derive(Debug)]
 pub struct Whisper {
@@ -137,6 +153,7 @@ pub struct Whisper {
     pub model: WhisperEncoder,
     pub device: Device,
     pub identity: String,
+    pub window: Window,
 }
 
 fn werr(path: &Path, reason: impl std::fmt::Display) -> EncoderError {
@@ -459,10 +476,17 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
         model,
         device: device.clone(),
         identity,
+        window: Window::Full,
     })
 }
 
 impl Whisper {
+    /// The same encoder with another windowing for short audio.
+    pub fn with_window(mut self, window: Window) -> Self {
+        self.window = window;
+        self
+    }
+
     /// One window of at most 30 s → its `(frames, d)` features (frames = mel frames / 2).
     pub fn encode_window(&self, audio: &[f32]) -> Vec<f32> {
         let mut padded = audio[..audio.len().min(WINDOW_SAMPLES)].to_vec();
@@ -470,7 +494,11 @@ impl Whisper {
         // Whisper pads by 30 s of silence before the log-mel, then keeps 3000 frames.
         padded.resize(padded.len() + WINDOW_SAMPLES, 0.0);
         let (mel, frames) = logmel::log_mel(&padded);
-        let n_mel = 2 * WINDOW_FRAMES;
+        let keep = valid_mel.div_ceil(2).clamp(1, WINDOW_FRAMES);
+        let n_mel = match self.window {
+            Window::Full => 2 * WINDOW_FRAMES,
+            Window::Trimmed { context } => 2 * (keep + context).min(WINDOW_FRAMES),
+        };
         let mut chan = vec![0.0f32; logmel::N_MELS * n_mel];
         for f in 0..n_mel.min(frames) {
             for m in 0..logmel::N_MELS {
@@ -483,7 +511,6 @@ impl Whisper {
         );
         let h = self.model.forward(x);
         let d = self.config.d_model;
-        let keep = valid_mel.div_ceil(2).clamp(1, WINDOW_FRAMES);
         let all = h
             .into_data()
             .convert::<f32>()
@@ -495,7 +522,10 @@ impl Whisper {
 
 impl SpeechEncoder for Whisper {
     fn id(&self) -> String {
-        self.identity.clone()
+        match self.window {
+            Window::Full => self.identity.clone(),
+            Window::Trimmed { context } => format!("{}-trim{context}", self.identity),
+        }
     }
     fn dim(&self) -> usize {
         self.config.d_model

@@ -105,3 +105,32 @@ fn bad_audio_gives_an_error_naming_the_file() {
     let e = audio::load(&fx("tone.flac"), 0).unwrap_err().to_string();
     assert!(e.contains("sample rate"), "{e}");
 }
+
+#[test]
+fn audio_whose_length_is_an_exact_multiple_of_the_resampler_block_resamples() {
+    // 43 × 1024 samples at 44.1 kHz once failed ("Insufficient buffer size 0"): the last,
+    // empty partial block was handed to the resampler. One sample more always worked.
+    for (rate, n) in [
+        (44_100u32, 43 * 1024usize),
+        (44_100, 43 * 1024 + 1),
+        (96_000, 96 * 1024),
+    ] {
+        let x: Vec<f32> = (0..n)
+            .map(|i| 0.5 * (2.0 * std::f32::consts::PI * 1000.0 * i as f32 / rate as f32).sin())
+            .collect();
+        let y = audio::resample(&x, rate, SPEECH_RATE)
+            .unwrap_or_else(|e| panic!("{n} samples at {rate} Hz: {e}"));
+        let want = (n as u64 * SPEECH_RATE as u64 + rate as u64 / 2) / rate as u64;
+        assert_eq!(y.len() as u64, want, "{n} samples at {rate} Hz");
+        let (amp, _) = tone_level(&y[200..y.len() - 200], SPEECH_RATE, 1000.0);
+        assert!((amp - 0.5).abs() < 0.01, "{n} at {rate} Hz: level {amp}");
+        // The same through a file, as `generate` reads it.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("block.wav");
+        audio::write_wav(&path, &x, rate).unwrap();
+        assert_eq!(audio::load_16k(&path).unwrap().samples.len() as u64, want);
+    }
+    // The exact-length stretch has the same boundary.
+    let x = vec![0.1f32; 4 * 1024];
+    assert_eq!(audio::stretch(&x, 3000).unwrap().len(), 3000);
+}

@@ -20,6 +20,22 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
 }
 
+/// The real Whisper tiny.en folder (`tools/setup.sh` fetches it; `VQFACE_WHISPER_DIR`).
+fn real_whisper_dir() -> PathBuf {
+    let dir = std::env::var_os("VQFACE_WHISPER_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
+                .join(".cache/vqface/whisper-tiny.en")
+        });
+    assert!(
+        dir.join("model.bin").is_file(),
+        "{}: Whisper tiny.en is missing; `bash tools/setup.sh` fetches it",
+        dir.display()
+    );
+    dir
+}
+
 /// The utterance of `whisper_reference.py`'s `utterance()` without noise.
 fn utterance(seconds: f64) -> Vec<f32> {
     let n = (seconds * 16000.0) as usize;
@@ -79,17 +95,7 @@ fn hugging_face_layout_gives_the_same_features() {
 
 #[test]
 fn real_whisper_tiny_en_matches_numpy() {
-    let dir = std::env::var_os("VQFACE_WHISPER_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
-                .join(".cache/vqface/whisper-tiny.en")
-        });
-    assert!(
-        dir.join("model.bin").is_file(),
-        "{}: Whisper tiny.en is missing; `bash tools/setup.sh` fetches it",
-        dir.display()
-    );
+    let dir = real_whisper_dir();
     let v: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(fixtures().join("whisper_tiny_en_reference.json")).unwrap(),
     )
@@ -136,4 +142,60 @@ fn long_audio_goes_through_overlapping_windows_without_seams() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("/nonexistent"), "{e}");
+}
+
+/// `whisper-trim` (the `Window::Trimmed` option) against Whisper's own 30 s window, on the
+/// real tiny.en: the same frames, features close to the padded ones (the measured distance is
+/// what the README states), and the full window when the context covers it.
+#[test]
+fn trimmed_window_stays_close_to_whisper_s_own_padding() {
+    use speech::whisper::{TRIM_CONTEXT, Window};
+    let dir = real_whisper_dir();
+    let audio = utterance(2.0);
+    let full = speech::whisper::load(&dir, &Device::flex()).unwrap();
+    let a = full.encode(&audio).unwrap();
+    let trimmed = speech::whisper::load(&dir, &Device::flex())
+        .unwrap()
+        .with_window(Window::Trimmed {
+            context: TRIM_CONTEXT,
+        });
+    assert_ne!(trimmed.id(), full.id(), "cache keys must differ");
+    let b = trimmed.encode(&audio).unwrap();
+    assert_eq!((a.frames, a.dim), (b.frames, b.dim));
+    // Relative RMS distance and the worst per-frame cosine similarity.
+    let d: f64 = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| ((x - y) as f64).powi(2))
+        .sum();
+    let n: f64 = a.data.iter().map(|x| (*x as f64).powi(2)).sum();
+    let rel = (d / n).sqrt();
+    let worst_cos = (0..a.frames)
+        .map(|t| {
+            let (x, y) = (&a.data[t * a.dim..][..a.dim], &b.data[t * b.dim..][..b.dim]);
+            let dot: f64 = x
+                .iter()
+                .zip(y)
+                .map(|(p, q)| (*p as f64) * (*q as f64))
+                .sum();
+            let nx: f64 = x.iter().map(|p| (*p as f64).powi(2)).sum::<f64>().sqrt();
+            let ny: f64 = y.iter().map(|q| (*q as f64).powi(2)).sum::<f64>().sqrt();
+            dot / (nx * ny)
+        })
+        .fold(1.0f64, f64::min);
+    eprintln!("whisper-trim vs full: relative RMS {rel:.4}, worst frame cosine {worst_cos:.4}");
+    assert!(rel > 1e-4, "trimming changed nothing: is it applied?");
+    // Measured on this 2 s utterance: relative RMS 0.41, worst frame cosine 0.84 (the
+    // features at speech positions depend on the whole padded window: 0.34 / 0.26 / 0.21 /
+    // 0.16 / 0.10 with 100 / 200 / 300 / 500 / 800 positions of context).
+    assert!(
+        rel < 0.45 && worst_cos > 0.8,
+        "relative RMS {rel}, worst cosine {worst_cos}"
+    );
+    // A context covering the whole window is Whisper's own computation, bit for bit.
+    let covering = speech::whisper::load(&dir, &Device::flex())
+        .unwrap()
+        .with_window(Window::Trimmed { context: 1500 });
+    assert_eq!(covering.encode(&audio).unwrap().data, a.data);
 }

@@ -5,7 +5,7 @@
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
-use vqvae2::{Generator, Stage1Config, Stage2Config};
+use vqvae2::{Generator, Request, Stage1Config, Stage2Config};
 
 fn host(t: Tensor<2>) -> Vec<f32> {
     t.into_data()
@@ -45,7 +45,17 @@ fn bench(cr: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 generator
-                    .generate(&speech, frames, &ids, &text, 1, 0, &device)
+                    .generate(
+                        &Request {
+                            speech: &speech,
+                            frames,
+                            identity: &ids,
+                            text: &text,
+                        },
+                        1,
+                        0,
+                        &device,
+                    )
                     .unwrap()
             })
         });

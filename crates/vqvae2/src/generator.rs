@@ -39,6 +39,16 @@ fn input(what: &'static str, reason: String) -> GenerateError {
     GenerateError::Input { what, reason }
 }
 
+/// What to generate from: speech features `(frames, speech_dim)` row-major on the host, the
+/// identity vector `(n_ids,)` and the text embedding `(text_dim,)`.
+#[derive(Debug, Clone, Copy)]
+pub struct Request<'a> {
+    pub speech: &'a [f32],
+    pub frames: usize,
+    pub identity: &'a [f32],
+    pub text: &'a [f32],
+}
+
 /// A trained model ready to generate: the frozen stage 1 and stage 2, both in evaluation mode.
 pub struct Generator {
     pub stage1: Stage1,
@@ -114,36 +124,31 @@ impl Generator {
         seed.wrapping_add(k as u64)
     }
 
-    /// `speech (T, D)` host data, identity `(n_ids,)`, text `(text_dim,)` → `samples`
-    /// sequences of exactly `(T, 103)`.
-    #[allow(clippy::too_many_arguments)]
+    /// A request → `samples` sequences of exactly `(T, 103)`; sample `k` is drawn with
+    /// [`Generator::sample_seed`]`(seed, k)`.
     pub fn generate(
         &self,
-        speech: &[f32],
-        frames: usize,
-        identity: &[f32],
-        text: &[f32],
+        request: &Request,
         samples: usize,
         seed: u64,
         device: &Device,
     ) -> Result<Vec<Vec<f32>>, GenerateError> {
-        self.check(speech, frames, identity, text, samples)?;
+        self.check(request, samples)?;
         let mut out = Vec::with_capacity(samples);
         for first in (0..samples).step_by(MAX_BATCH) {
             let n = MAX_BATCH.min(samples - first);
-            out.extend(self.generate_batch(speech, frames, identity, text, first, n, seed, device));
+            out.extend(self.generate_batch(request, first..first + n, seed, device));
         }
         Ok(out)
     }
 
-    fn check(
-        &self,
-        speech: &[f32],
-        frames: usize,
-        identity: &[f32],
-        text: &[f32],
-        samples: usize,
-    ) -> Result<(), GenerateError> {
+    fn check(&self, request: &Request, samples: usize) -> Result<(), GenerateError> {
+        let Request {
+            speech,
+            frames,
+            identity,
+            text,
+        } = *request;
         if frames == 0 {
             return Err(input("speech", "no frames".into()));
         }
@@ -185,22 +190,24 @@ impl Generator {
         Ok(())
     }
 
-    /// Samples `first..first + n` in one batch per window.
-    #[allow(clippy::too_many_arguments)]
+    /// The samples `ks` in one batch per window.
     fn generate_batch(
         &self,
-        speech: &[f32],
-        frames: usize,
-        identity: &[f32],
-        text: &[f32],
-        first: usize,
-        n: usize,
+        request: &Request,
+        ks: std::ops::Range<usize>,
         seed: u64,
         device: &Device,
     ) -> Vec<Vec<f32>> {
+        let Request {
+            speech,
+            frames,
+            identity,
+            text,
+        } = *request;
+        let n = ks.len();
         let dim = self.speech_dim;
         let fd = flame_dims::FRAME;
-        let mut rngs: Vec<ChaCha8Rng> = (first..first + n)
+        let mut rngs: Vec<ChaCha8Rng> = ks
             .map(|k| ChaCha8Rng::seed_from_u64(Self::sample_seed(seed, k)))
             .collect();
         let mut out = vec![vec![0.0f32; frames * fd]; n];

@@ -12,6 +12,7 @@ pub mod attention;
 pub mod blocks;
 pub mod config;
 pub mod generator;
+pub mod progress;
 pub mod quantizer;
 pub mod stage1;
 pub mod stage2;
@@ -19,7 +20,7 @@ pub mod train;
 pub mod train2;
 
 pub use config::{Stage1Config, Variant};
-pub use generator::{GenerateError, Generator};
+pub use generator::{GenerateError, Generator, Request};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};
 pub use stage2::{Stage2, Stage2Batch, Stage2Config};

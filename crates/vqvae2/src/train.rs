@@ -143,6 +143,61 @@ impl RunDir {
     }
 }
 
+/// An exclusive lock on a run directory, held while a process trains into it: `DIR/lock`
+/// holds the owner's pid and is removed on drop. A lock whose process is gone (no
+/// `/proc/PID`) is stale and taken over.
+#[derive(Debug)]
+pub struct RunLock {
+    path: PathBuf,
+}
+
+impl RunLock {
+    pub fn acquire(dir: &Path) -> Result<Self, TrainError> {
+        let path = dir.join("lock");
+        for _ in 0..2 {
+            match fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
+                Ok(mut f) => {
+                    writeln!(f, "{}", std::process::id()).map_err(|e| io(&path, e))?;
+                    return Ok(Self { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = fs::read_to_string(&path).unwrap_or_default();
+                    let pid: Option<u32> = holder.trim().parse().ok();
+                    let alive = match pid {
+                        Some(p) => {
+                            Path::new(&format!("/proc/{p}")).exists() || !cfg!(target_os = "linux")
+                        }
+                        None => false,
+                    };
+                    if alive {
+                        return Err(TrainError::Config(format!(
+                            "{} is in use by another training process (pid {}); wait for it to \
+                             finish, or remove {} if that process is gone",
+                            dir.display(),
+                            holder.trim(),
+                            path.display()
+                        )));
+                    }
+                    // Stale: its process is gone (or it never wrote a pid).
+                    fs::remove_file(&path).map_err(|e| io(&path, e))?;
+                }
+                Err(e) => return Err(io(&path, e)),
+            }
+        }
+        Err(io(&path, "could not take the lock"))
+    }
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
     let tmp = path.with_extension(format!(
@@ -576,18 +631,13 @@ pub(crate) fn epoch_bar(
     steps: usize,
     quiet: bool,
 ) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let b = ProgressBar::new(steps as u64);
-    b.set_style(
-        ProgressStyle::with_template(&format!(
-            "{label} {{prefix}} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
-        ))
-        .expect("template")
-        .progress_chars("=> "),
-    );
-    b.set_prefix(format!("{}/{epochs}", epoch + 1));
+    let style = ProgressStyle::with_template(&format!(
+        "{label} {{prefix}} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
+    ))
+    .expect("template")
+    .progress_chars("=> ");
+    let b = crate::progress::bar(steps, style, quiet);
+    b.set_prefix(format!("epoch {}/{epochs}", epoch + 1));
     b
 }
 

@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use vqvae2::stage2::{Codes, Stage2Batch};
-use vqvae2::{Batch, GenerateError, Generator, Stage1Config, Stage2Config};
+use vqvae2::{Batch, GenerateError, Generator, Request, Stage1Config, Stage2Config};
 
 static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -137,7 +137,7 @@ fn sampled_codes_vary_with_the_seed_and_long_audio_has_no_seams() {
         .with_window(64, 16)
         .unwrap();
     let out = generator
-        .generate(&speech, frames, &ids, &text, 1, 5, &device)
+        .generate(&req(&speech, frames, &ids, &text), 1, 5, &device)
         .unwrap()
         .remove(0);
     assert_eq!(out.len(), frames * 103);
@@ -182,7 +182,7 @@ fn every_sample_of_a_batch_equals_the_same_sample_run_alone() {
         let g = generator_with(&generator, window);
         let (speech, ids, text) = request(&c1, frames, 12);
         let batch = g
-            .generate(&speech, frames, &ids, &text, 5, 11, &device)
+            .generate(&req(&speech, frames, &ids, &text), 5, 11, &device)
             .unwrap();
         assert_eq!(batch.len(), 5);
         for (k, sample) in batch.iter().enumerate() {
@@ -193,10 +193,7 @@ fn every_sample_of_a_batch_equals_the_same_sample_run_alone() {
             );
             let alone = g
                 .generate(
-                    &speech,
-                    frames,
-                    &ids,
-                    &text,
+                    &req(&speech, frames, &ids, &text),
                     1,
                     Generator::sample_seed(11, k),
                     &device,
@@ -211,7 +208,7 @@ fn every_sample_of_a_batch_equals_the_same_sample_run_alone() {
         // leaves the first ones unchanged.
         assert!(batch.windows(2).any(|w| w[0] != w[1]));
         let more = g
-            .generate(&speech, frames, &ids, &text, 7, 11, &device)
+            .generate(&req(&speech, frames, &ids, &text), 7, 11, &device)
             .unwrap();
         assert_eq!(&more[..5], &batch[..]);
     }
@@ -245,12 +242,16 @@ fn the_generator_refuses_bad_requests_with_a_reason() {
     );
     let (speech, ids, text) = request(&c1, 20, 12);
     let err = |r: Result<Vec<Vec<f32>>, GenerateError>| r.unwrap_err().to_string();
-    assert!(err(g.generate(&speech, 21, &ids, &text, 1, 0, &device)).contains("(21, 12)"));
-    assert!(err(g.generate(&speech, 20, &ids[..2], &text, 1, 0, &device)).contains("identity"));
-    assert!(err(g.generate(&speech, 20, &ids, &text, 0, 0, &device)).contains("at least one"));
+    assert!(err(g.generate(&req(&speech, 21, &ids, &text), 1, 0, &device)).contains("(21, 12)"));
+    assert!(
+        err(g.generate(&req(&speech, 20, &ids[..2], &text), 1, 0, &device)).contains("identity")
+    );
+    assert!(
+        err(g.generate(&req(&speech, 20, &ids, &text), 0, 0, &device)).contains("at least one")
+    );
     let mut nan = speech.clone();
     nan[3] = f32::NAN;
-    assert!(err(g.generate(&nan, 20, &ids, &text, 1, 0, &device)).contains("non-finite"));
+    assert!(err(g.generate(&req(&nan, 20, &ids, &text), 1, 0, &device)).contains("non-finite"));
     for (w, o) in [(0, 0), (40, 0), (64, 33)] {
         let g = Generator::new(
             c1.init(&device).valid(),
@@ -262,5 +263,14 @@ fn the_generator_refuses_bad_requests_with_a_reason() {
             g.with_window(w, o).is_err(),
             "window {w} overlap {o} accepted"
         );
+    }
+}
+
+fn req<'a>(speech: &'a [f32], frames: usize, identity: &'a [f32], text: &'a [f32]) -> Request<'a> {
+    Request {
+        speech,
+        frames,
+        identity,
+        text,
     }
 }
