@@ -119,6 +119,10 @@ fn load_wav(path: &Path, rate: u32) -> Result<Audio, String> {
     stream.finish().map_err(|e| e.to_string())
 }
 
+/// Samples a decoded file may fall short of its header's length (encoder priming and padding)
+/// before it counts as truncated.
+const TRUNCATION_SLACK: usize = 4608;
+
 fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
     let fmt_err = |reason: String| AudioError::Format {
         path: path.to_path_buf(),
@@ -197,6 +201,16 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         let s = stream.as_mut().expect("stream was just made");
         s.push_interleaved(b.samples())
             .map_err(|e| fmt_err(e.to_string()))?;
+    }
+    // A file cut short decodes without error up to where it stops: compare with the length
+    // its header states (allowing one block of slack), so it is not silently half a clip.
+    if let (Some(n), Some(s)) = (n_frames, stream.as_ref())
+        && s.received + TRUNCATION_SLACK < n
+    {
+        return Err(fmt_err(format!(
+            "truncated: the header says {n} samples at {source_rate} Hz, only {} could be decoded",
+            s.received
+        )));
     }
     match stream {
         Some(s) => s.finish().map_err(|e| fmt_err(e.to_string())),

@@ -134,3 +134,17 @@ fn audio_whose_length_is_an_exact_multiple_of_the_resampler_block_resamples() {
     let x = vec![0.1f32; 4 * 1024];
     assert_eq!(audio::stretch(&x, 3000).unwrap().len(), 3000);
 }
+
+#[test]
+fn a_file_cut_short_is_an_error_not_a_shorter_clip() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["tone.flac", "tone.mp3"] {
+        let bytes = std::fs::read(fx(name)).unwrap();
+        let cut = dir.path().join(format!("cut_{name}"));
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let e = audio::load_16k(&cut).unwrap_err().to_string();
+        assert!(e.contains("truncated") && e.contains(&format!("cut_{name}")), "{name}: {e}");
+        // The whole file still loads.
+        assert!(audio::load_16k(&fx(name)).is_ok());
+    }
+}
