@@ -77,7 +77,9 @@ fn one() -> usize {
 pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     let (e1, e2, batch, warmup) = match preset {
         "paper" => (800, 200, 64, 5000),
-        "quick" => (60, 40, 16, 200),
+        // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
+        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1.
+        "quick" => (60, 20, 16, 200),
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),
     };

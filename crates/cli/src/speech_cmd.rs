@@ -10,7 +10,8 @@ use crate::pipeline;
 
 #[derive(clap::Args)]
 pub struct SpeechArgs {
-    /// logmel, whisper, hubert or wav2vec2.
+    /// logmel, whisper (its own 30 s window), whisper-trim (audio + 1 s of padding), hubert or
+    /// wav2vec2.
     #[arg(long)]
     encoder: String,
     /// Model folder (Hugging Face, or CTranslate2 for Whisper; default Whisper tiny.en from setup).

@@ -143,7 +143,10 @@ fn a_file_cut_short_is_an_error_not_a_shorter_clip() {
         let cut = dir.path().join(format!("cut_{name}"));
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         let e = audio::load_16k(&cut).unwrap_err().to_string();
-        assert!(e.contains("truncated") && e.contains(&format!("cut_{name}")), "{name}: {e}");
+        assert!(
+            e.contains("truncated") && e.contains(&format!("cut_{name}")),
+            "{name}: {e}"
+        );
         // The whole file still loads.
         assert!(audio::load_16k(&fx(name)).is_ok());
     }

@@ -637,7 +637,7 @@ pub(crate) fn epoch_bar(
     .expect("template")
     .progress_chars("=> ");
     let b = crate::progress::bar(steps, style, quiet);
-    b.set_prefix(format!("epoch {}/{epochs}", epoch + 1));
+    b.set_prefix(format!("{}/{epochs}", epoch + 1));
     b
 }
 
