@@ -23,7 +23,8 @@ pub enum Value {
     Str(String),
     /// Python 2 `str` and Python 3 `bytes`.
     Bytes(Vec<u8>),
-    Tuple(Vec<Value>),
+    /// Shared like the mutable containers, so copying a value (memo `GET`) is shallow.
+    Tuple(Rc<Vec<Value>>),
     List(Rc<RefCell<Vec<Value>>>),
     Dict(Rc<RefCell<Vec<(Value, Value)>>>),
     Global {
@@ -129,7 +130,109 @@ pub fn unpickle(bytes: &[u8]) -> Result<Value, String> {
         stack: Vec::new(),
         memo: HashMap::new(),
     };
-    vm.run()
+    let v = vm.run()?;
+    let depth = nesting(&v);
+    if depth > MAX_DEPTH {
+        dismantle(v);
+        return Err(format!(
+            "values nested more than {MAX_DEPTH} deep: not a model file"
+        ));
+    }
+    Ok(v)
+}
+
+/// Deepest container nesting accepted. FLAME's files nest a few levels; a hostile 200 KB file
+/// can nest 100,000 deep, which a recursive drop would overflow the stack on.
+pub const MAX_DEPTH: usize = 1000;
+
+/// Moves out the children of a container that `v` alone owns (others keep theirs).
+fn detach(v: &mut Value, out: &mut Vec<Value>) {
+    match v {
+        Value::Tuple(rc) => {
+            if let Some(items) = Rc::get_mut(rc) {
+                out.append(items);
+            }
+        }
+        Value::List(rc) if Rc::strong_count(rc) == 1 => out.append(&mut rc.borrow_mut()),
+        Value::Dict(rc) if Rc::strong_count(rc) == 1 => {
+            for (k, x) in rc.borrow_mut().drain(..) {
+                out.push(k);
+                out.push(x);
+            }
+        }
+        Value::Object(rc) if Rc::strong_count(rc) == 1 => {
+            let mut o = rc.borrow_mut();
+            out.push(std::mem::replace(&mut o.callable, Value::None));
+            out.append(&mut o.args);
+            out.extend(o.state.take());
+        }
+        _ => {}
+    }
+}
+
+/// Drops values without recursion, however deeply they nest.
+fn dismantle(v: Value) {
+    let mut work = vec![v];
+    while let Some(mut x) = work.pop() {
+        detach(&mut x, &mut work);
+    }
+}
+
+/// How deeply containers nest in `v`, walked without recursion and without copying; every
+/// shared container is entered once, so cycles through the memo end. Stops past
+/// [`MAX_DEPTH`].
+fn nesting(v: &Value) -> usize {
+    let mut seen = std::collections::HashSet::new();
+    let mut work: Vec<(&Value, usize)> = vec![(v, 1)];
+    let mut deepest = 0;
+    while let Some((x, d)) = work.pop() {
+        deepest = deepest.max(d);
+        if deepest > MAX_DEPTH {
+            break;
+        }
+        // SAFETY (`try_borrow_unguarded`): nothing mutates any value during the walk, and the
+        // references do not outlive `v`, which owns (a share of) every container reached.
+        match x {
+            Value::Tuple(rc) if seen.insert(Rc::as_ptr(rc) as usize) => {
+                work.extend(rc.iter().map(|c| (c, d + 1)));
+            }
+            Value::List(rc) if seen.insert(Rc::as_ptr(rc) as usize) => {
+                if let Ok(items) = unsafe { rc.try_borrow_unguarded() } {
+                    work.extend(items.iter().map(|c| (c, d + 1)));
+                }
+            }
+            Value::Dict(rc) if seen.insert(Rc::as_ptr(rc) as usize) => {
+                if let Ok(items) = unsafe { rc.try_borrow_unguarded() } {
+                    for (k, c) in items {
+                        work.push((k, d + 1));
+                        work.push((c, d + 1));
+                    }
+                }
+            }
+            Value::Object(rc) if seen.insert(Rc::as_ptr(rc) as usize) => {
+                if let Ok(o) = unsafe { rc.try_borrow_unguarded() } {
+                    work.push((&o.callable, d + 1));
+                    work.extend(o.args.iter().map(|c| (c, d + 1)));
+                    work.extend(o.state.iter().map(|c| (c, d + 1)));
+                }
+            }
+            _ => {}
+        }
+    }
+    deepest
+}
+
+impl Drop for Vm<'_> {
+    /// A stream that fails half-way leaves its stack and memo here: drop them without
+    /// recursion too.
+    fn drop(&mut self) {
+        for v in self.stack.drain(..) {
+            dismantle(v);
+        }
+        for (_, v) in self.memo.drain() {
+            dismantle(v);
+        }
+    }
 }
 
 struct Vm<'a> {
@@ -338,25 +441,25 @@ impl<'a> Vm<'a> {
                     let s = String::from_utf8_lossy(self.take(n)?).to_string();
                     self.stack.push(Value::Str(s));
                 }
-                b')' => self.stack.push(Value::Tuple(Vec::new())),
+                b')' => self.stack.push(Value::Tuple(Rc::new(Vec::new()))),
                 b't' => {
                     let items = self.pop_mark()?;
-                    self.stack.push(Value::Tuple(items));
+                    self.stack.push(Value::Tuple(Rc::new(items)));
                 }
                 0x85 => {
                     let a = self.pop()?;
-                    self.stack.push(Value::Tuple(vec![a]));
+                    self.stack.push(Value::Tuple(Rc::new(vec![a])));
                 }
                 0x86 => {
                     let b = self.pop()?;
                     let a = self.pop()?;
-                    self.stack.push(Value::Tuple(vec![a, b]));
+                    self.stack.push(Value::Tuple(Rc::new(vec![a, b])));
                 }
                 0x87 => {
                     let c = self.pop()?;
                     let b = self.pop()?;
                     let a = self.pop()?;
-                    self.stack.push(Value::Tuple(vec![a, b, c]));
+                    self.stack.push(Value::Tuple(Rc::new(vec![a, b, c])));
                 }
                 b']' => self
                     .stack
@@ -436,7 +539,7 @@ impl<'a> Vm<'a> {
                     let args = self.pop()?;
                     let callable = self.pop()?;
                     let args = match args {
-                        Value::Tuple(a) => a,
+                        Value::Tuple(a) => Rc::unwrap_or_clone(a),
                         other => return Err(format!("REDUCE with {} arguments", other.describe())),
                     };
                     self.stack.push(call(callable, args));
@@ -445,7 +548,7 @@ impl<'a> Vm<'a> {
                     let args = self.pop()?;
                     let cls = self.pop()?;
                     let args = match args {
-                        Value::Tuple(a) => a,
+                        Value::Tuple(a) => Rc::unwrap_or_clone(a),
                         other => return Err(format!("NEWOBJ with {} arguments", other.describe())),
                     };
                     self.stack.push(new_object(cls, args));
@@ -455,7 +558,7 @@ impl<'a> Vm<'a> {
                     let args = self.pop()?;
                     let cls = self.pop()?;
                     let args = match args {
-                        Value::Tuple(a) => a,
+                        Value::Tuple(a) => Rc::unwrap_or_clone(a),
                         other => {
                             return Err(format!("NEWOBJ_EX with {} arguments", other.describe()));
                         }
@@ -767,5 +870,37 @@ mod tests {
         let bytes = b"\x80\x02}q\x00(X\x05\x00\x00\x00ab";
         let e = unpickle(bytes).unwrap_err();
         assert!(e.contains("truncated"), "{e}");
+    }
+
+    /// 200 KB streams nesting 100,000 deep once overflowed the stack (a recursive drop):
+    /// lists, tuples, memoised lists, and a stream that stops half-way.
+    #[test]
+    fn deeply_nested_values_are_refused_without_overflowing_the_stack() {
+        let n = 100_000;
+        let mut lists = b"\x80\x02".to_vec();
+        lists.extend(std::iter::repeat_n(b']', n));
+        lists.extend(std::iter::repeat_n(b'a', n - 1));
+        let mut memoised = b"\x80\x02".to_vec();
+        for i in 0..n {
+            memoised.push(b']');
+            memoised.push(b'r'); // LONG_BINPUT
+            memoised.extend((i as u32).to_le_bytes());
+        }
+        memoised.extend(std::iter::repeat_n(b'a', n - 1));
+        let mut tuples = b"\x80\x02N".to_vec();
+        tuples.extend(std::iter::repeat_n(0x85u8, n)); // TUPLE1
+        let unfinished = lists.clone();
+        for mut bytes in [lists, memoised, tuples] {
+            bytes.push(b'.');
+            let e = unpickle(&bytes).unwrap_err();
+            assert!(e.contains("nested more than 1000"), "{e}");
+        }
+        assert!(unpickle(&unfinished).unwrap_err().contains("truncated"));
+        // Nesting within the limit still reads.
+        let mut ok = b"\x80\x02".to_vec();
+        ok.extend(std::iter::repeat_n(b']', 900));
+        ok.extend(std::iter::repeat_n(b'a', 899));
+        ok.push(b'.');
+        assert!(matches!(unpickle(&ok), Ok(Value::List(_))));
     }
 }

@@ -198,12 +198,8 @@ impl Generator {
         seed: u64,
         device: &Device,
     ) -> Vec<Vec<f32>> {
-        let Request {
-            speech,
-            frames,
-            identity,
-            text,
-        } = *request;
+        let (speech, frames) = (request.speech, request.frames);
+        let (identity, text) = (request.identity, request.text);
         let n = ks.len();
         let dim = self.speech_dim;
         let fd = flame_dims::FRAME;
