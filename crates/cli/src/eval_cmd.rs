@@ -404,9 +404,14 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             let meta = &data.corpus.clips()[c];
             let t = data.frames[c];
             let gt = decode(&data.faces[c], c)?;
-            // Motion is measured from the clip's own neutral face (its shape, zero expression
-            // and jaw), so the figure shows what moves, not how subjects' shapes differ.
-            let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
+            // Motion (Figure 3, first part only) is measured from the clip's own neutral face
+            // (its shape, zero expression and jaw): the figure shows what moves, not how
+            // subjects' shapes differ.
+            let neutral = if pi == 0 {
+                decode(&vec![0.0; FRAME_DIM], c)?
+            } else {
+                Vec::new()
+            };
             let seed = pipeline::clip_seed(a.seed, &meta.name);
             let ids = pipeline::identity_vector(&cfg, Some(&meta.subject));
             let request = vqvae2::Request {

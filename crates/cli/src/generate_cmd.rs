@@ -76,6 +76,12 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let generator = pipeline::load_generator(&run, &cfg, &device)?
         .with_window(a.window, a.overlap)
         .map_err(|e| anyhow::anyhow!("--window/--overlap: {e}"))?;
+    // The FLAME model and shape are checked before any audio is encoded.
+    let model = crate::flame_cmd::load_model(a.flame.as_deref())?;
+    let shape = match &a.shape {
+        Some(p) => crate::flame_cmd::read_shape(p, model.n_shape)?,
+        None => vec![0.0; model.n_shape.min(300)],
+    };
     let audio = speech::load_16k(&a.audio)?;
     let frames = speech::align::face_frames(audio.samples.len(), speech::SPEECH_RATE, corpus::FPS);
     if frames == 0 {
@@ -120,11 +126,6 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         .concat();
     let gen_s = gen_started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let model = crate::flame_cmd::load_model(a.flame.as_deref())?;
-    let shape = match &a.shape {
-        Some(p) => crate::flame_cmd::read_shape(p, model.n_shape)?,
-        None => vec![0.0; model.n_shape.min(300)],
-    };
     let layer = FlameLayer::new(&model, &device);
     let per = frames * corpus::FRAME_DIM;
     let mut verts = Vec::new();
