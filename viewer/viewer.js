@@ -1,5 +1,7 @@
 // vqface browser viewer: plays a .glb written by `cli render --glb` (one morph target per
-// frame, frame rate in extras.vqface.fps) in sync with its audio. No build step, no CDN.
+// frame) or by `cli generate` (a rig: expression morph targets, skinned joints and an
+// animation; extras.vqface.rig), frame rate in extras.vqface.fps, in sync with its audio.
+// No build step, no CDN.
 //
 // URL parameters: ?glb=PATH&audio=PATH&autoplay=1&frame=N. Files can also be picked below the canvas.
 // The audio clock drives the frame when audio plays; otherwise a wall clock does. If the audio
@@ -27,6 +29,7 @@ const camera = new THREE.PerspectiveCamera(25, 1, 0.01, 10);
 
 const state = { loaded: false, frames: 0, fps: 25, frame: 0, playing: false, error: null, clock: 'none' };
 let mesh = null, base = null, deltas = [], audio = null, startWall = 0, startFrame = 0;
+let root = null, mixer = null;
 let lastAudioTime = -1, lastAudioWall = 0;
 
 function report() { statusEl.textContent = JSON.stringify(state); window.vqfaceViewer = state; }
@@ -42,6 +45,14 @@ window.addEventListener('resize', resize);
 function showFrame(f) {
   if (!mesh) return;
   f = Math.max(0, Math.min(state.frames - 1, f | 0));
+  if (mixer) {
+    // A rig: the animation itself is sampled at the frame's time.
+    mixer.setTime(f / state.fps);
+    state.frame = f;
+    scrub.value = f;
+    timeLabel.textContent = `${(f / state.fps).toFixed(2)} s · frame ${f + 1}/${state.frames}`;
+    return;
+  }
   const pos = mesh.geometry.attributes.position;
   const d = deltas[f].array;
   for (let i = 0; i < base.length; i++) pos.array[i] = base[i] + d[i];
@@ -119,26 +130,38 @@ scrub.addEventListener('input', () => {
 
 function load(url, audioUrl, autoplay, firstFrame = 0) {
   new GLTFLoader().load(url, (gltf) => {
-    if (mesh) scene.remove(mesh);
+    if (root) scene.remove(root);
     let found = null;
     gltf.scene.traverse((o) => { if (o.isMesh && !found) found = o; });
     if (!found) { state.error = 'no mesh in the file'; report(); return; }
     mesh = found;
     const g = mesh.geometry;
-    deltas = g.morphAttributes.position || [];
-    // Apply frames on the CPU (with fresh normals) instead of as shader morphs.
-    g.morphAttributes = {};
-    mesh.morphTargetInfluences = undefined;
-    mesh.updateMorphTargets();
-    base = Float32Array.from(g.attributes.position.array);
     const x = (gltf.parser.json.extras || {}).vqface || {};
     state.fps = x.fps || 25;
-    state.frames = Math.max(deltas.length, 1);
-    if (!deltas.length) deltas = [{ array: new Float32Array(base.length) }];
+    mixer = null;
+    if (x.rig && gltf.animations.length) {
+      // A rig: three.js morphs and skins on the GPU; the mixer is driven by our clock.
+      mixer = new THREE.AnimationMixer(gltf.scene);
+      mixer.clipAction(gltf.animations[0]).play();
+      state.frames = Math.max(x.frames || 1, 1);
+      if (!g.attributes.normal) g.computeVertexNormals();
+      root = gltf.scene;
+    } else {
+      deltas = g.morphAttributes.position || [];
+      // Apply frames on the CPU (with fresh normals) instead of as shader morphs.
+      g.morphAttributes = {};
+      mesh.morphTargetInfluences = undefined;
+      mesh.updateMorphTargets();
+      base = Float32Array.from(g.attributes.position.array);
+      state.frames = Math.max(deltas.length, 1);
+      if (!deltas.length) deltas = [{ array: new Float32Array(base.length) }];
+      root = mesh;
+    }
+    state.rig = !!mixer;
     mesh.material.flatShading = false;
     mesh.material.side = THREE.DoubleSide;
     mesh.material.needsUpdate = true;
-    scene.add(mesh);
+    scene.add(root);
     g.computeBoundingBox();
     const c = g.boundingBox.getCenter(new THREE.Vector3());
     const size = g.boundingBox.getSize(new THREE.Vector3()).length();

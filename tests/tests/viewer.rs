@@ -218,3 +218,75 @@ fn viewer_loads_plays_and_shows_a_face() {
     );
     assert!(shades.len() > 5, "smooth shading, not a flat silhouette");
 }
+
+/// The `.glb` `generate` writes (a rig: morph targets, skinned joints, an animation) loads
+/// and plays in the viewer too, and shows the face.
+#[test]
+fn viewer_plays_a_rig() {
+    let media = tempfile::tempdir().unwrap();
+    let m = flame::load(e2e::data_dir().join("synthetic_flame_head.npz")).unwrap();
+    let frames = 50;
+    let mut p = vec![0.0f32; frames * 103];
+    for f in 0..frames {
+        p[f * 103] = 0.8 * (f as f32 / 5.0).sin();
+        p[f * 103 + 100] = 0.15 * (f as f32 / 4.0).sin().abs();
+    }
+    let rig = flame::rig::Rig::new(&m, &[]).unwrap();
+    let weights: Vec<f32> = p
+        .chunks(103)
+        .flat_map(flame::rig::Rig::frame_weights)
+        .collect();
+    let jaw: Vec<f32> = p.chunks(103).flat_map(flame::rig::Rig::frame_jaw).collect();
+    let glb = render::glb::encode_rig(
+        &render::glb::SkinnedMesh {
+            base: &rig.base,
+            faces: &m.faces,
+            targets: &rig.targets,
+            target_names: &rig.target_names,
+            joints: &rig.joints,
+            parents: &rig.parents,
+            joint_names: &rig.joint_names,
+            weights: &rig.weights,
+        },
+        &render::glb::RigAnimation {
+            fps: 25.0,
+            frames,
+            morph_weights: &weights,
+            rotations: vec![(flame::model::JAW_JOINT, &jaw)],
+        },
+        Some("clip.wav"),
+    )
+    .unwrap();
+    std::fs::write(media.path().join("rig.glb"), glb).unwrap();
+    wav(&media.path().join("clip.wav"), frames as f64 / 25.0);
+    let viewer = Path::new(env!("CARGO_MANIFEST_DIR")).join("../viewer");
+    let port = serve(viewer, media.path().to_path_buf());
+    let base = format!(
+        "http://127.0.0.1:{port}/viewer/index.html?glb=../media/rig.glb&audio=../media/clip.wav"
+    );
+    let mut s = serde_json::Value::Null;
+    for _ in 0..3 {
+        let profile = tempfile::tempdir().unwrap();
+        let out = run_chromium(
+            profile.path(),
+            &["--dump-dom"],
+            &format!("{base}&autoplay=1"),
+        );
+        let dom = String::from_utf8_lossy(&out.stdout);
+        let status = dom
+            .split("<pre id=\"status\">")
+            .nth(1)
+            .and_then(|s| s.split("</pre>").next())
+            .unwrap_or_else(|| panic!("no status in the page: {dom}"));
+        s = serde_json::from_str(&status.replace("&quot;", "\"")).unwrap();
+        if s["frame"].as_u64().unwrap_or(0) > 0 {
+            break;
+        }
+    }
+    eprintln!("viewer status (rig): {s}");
+    assert_eq!(s["loaded"], true, "{s}");
+    assert!(s["error"].is_null(), "{s}");
+    assert_eq!(s["rig"], true, "{s}");
+    assert_eq!(s["frames"], frames);
+    assert!(s["frame"].as_u64().unwrap() > 0, "playback advanced: {s}");
+}

@@ -63,7 +63,14 @@ pub fn run(args: CorpusArgs) -> Result<()> {
             quiet,
         } => {
             let report = corpus::emote::prepare(&emote_root, &mead_root, &out, quiet)
-                .with_context(|| format!("preparing {}", out.display()))?;
+                .with_context(|| {
+                    format!(
+                        "preparing {} from {} (audio from {})",
+                        out.display(),
+                        emote_root.display(),
+                        mead_root.display()
+                    )
+                })?;
             println!(
                 "prepared {} clips ({} already there), skipped {}",
                 report.prepared,
@@ -177,6 +184,19 @@ fn stats(dir: &std::path::Path) -> Result<()> {
         frames as f64 / 25.0,
         frames as f64 / 25.0 / 60.0
     );
+    // Every clip's arrays are opened and checked against the index (not only counted).
+    let mut bad_faces = 0usize;
+    for m in clips {
+        if let Err(e) = c.load_face(m) {
+            bad_faces += 1;
+            println!("  unreadable face: {e}");
+        }
+    }
+    println!(
+        "faces: {}/{} clips open with the frames and shape the index records",
+        clips.len() - bad_faces,
+        clips.len()
+    );
     let mut bad = 0usize;
     for m in clips {
         let path = c.audio_path(m);
@@ -203,5 +223,13 @@ fn stats(dir: &std::path::Path) -> Result<()> {
         clips.len() - bad,
         clips.len()
     );
+    if bad_faces + bad > 0 {
+        bail!(
+            "{}: {} clip(s) with unreadable faces and {} with unreadable or misaligned audio (listed above)",
+            dir.display(),
+            bad_faces,
+            bad
+        );
+    }
     Ok(())
 }

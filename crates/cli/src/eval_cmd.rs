@@ -50,6 +50,9 @@ pub struct EvalArgs {
     upper: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Skip the controllability measurement of --table1 (emotion and identity swaps).
+    #[arg(long)]
+    no_control: bool,
     #[arg(long)]
     quiet: bool,
 }
@@ -252,6 +255,88 @@ struct Measured {
     motions: Vec<(String, Motion)>,
     template: Vec<f32>,
     per_clip: Vec<ClipResult>,
+    sync: Vec<SyncSummary>,
+    codes: Vec<CodeSummary>,
+    control: Option<crate::control::Controllability>,
+}
+
+/// Index of the jaw opening (pitch) in a face frame, and of its yaw and roll.
+const JAW_OPEN: usize = corpus::FRAME_DIM - 3;
+
+/// Lip sync over one part of the test split, for one source (model sample 0 or the stage-1
+/// reconstruction): per-clip Pearson correlation of the jaw opening with the ground truth's
+/// over time, and the ratio of their standard deviations, averaged over clips; and the mean
+/// over clips of the std over time of jaw yaw and roll (motion the ground truth may not have).
+#[derive(Debug, Clone, Serialize)]
+pub struct SyncSummary {
+    pub part: String,
+    pub source: String,
+    pub clips: usize,
+    pub jaw_correlation: f64,
+    /// Share of clips whose correlation is at least 0.8.
+    pub correlated_share: f64,
+    pub jaw_amplitude: f64,
+    pub jaw_side_std: f64,
+    pub ground_truth_side_std: f64,
+}
+
+/// How the codebooks are used on one part: arg-min codes of the stage-1 encoder on the ground
+/// truth, and the codes stage 2 picks with τ sampling; the gap between nearest and
+/// second-nearest code (plain distances) of stage 2's latents and the mean probability that τ
+/// sampling keeps the nearest code (1 means the samples cannot differ).
+#[derive(Debug, Clone, Serialize)]
+pub struct CodeSummary {
+    pub part: String,
+    pub level: String,
+    pub codes: usize,
+    pub stage1_perplexity: f64,
+    pub stage1_used: usize,
+    pub stage2_used: usize,
+    pub median_gap: f64,
+    pub tau: f64,
+    pub nearest_probability: f64,
+}
+
+#[derive(Default)]
+struct SyncAcc {
+    corr: Vec<f64>,
+    amp: Vec<f64>,
+    side: Vec<f64>,
+    gt_side: Vec<f64>,
+}
+
+impl SyncAcc {
+    fn add(&mut self, generated: &[f32], truth: &[f32]) -> metrics::sync::Sync {
+        let s = metrics::sync::sync(generated, truth, FRAME_DIM, JAW_OPEN);
+        if let Some(c) = s.correlation {
+            self.corr.push(c);
+        }
+        if let Some(a) = s.amplitude {
+            self.amp.push(a);
+        }
+        let side = |seq: &[f32]| {
+            (1..3)
+                .map(|k| metrics::sync::std(&metrics::sync::channel(seq, FRAME_DIM, JAW_OPEN + k)))
+                .fold(0.0f64, f64::max)
+        };
+        self.side.push(side(generated));
+        self.gt_side.push(side(truth));
+        s
+    }
+    fn summary(&self, part: &str, source: &str) -> SyncSummary {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        SyncSummary {
+            part: part.into(),
+            source: source.into(),
+            clips: self.side.len(),
+            jaw_correlation: mean(&self.corr),
+            correlated_share: self.corr.iter().filter(|&&c| c >= 0.8).count() as f64
+                / self.corr.len().max(1) as f64,
+            jaw_amplitude: mean(&self.amp),
+            jaw_side_std: mean(&self.side),
+            ground_truth_side_std: mean(&self.gt_side),
+        }
+    }
 }
 
 /// One evaluated clip, as `per_clip.json` lists it: `generate --text TEXT --subject SUBJECT
@@ -279,6 +364,10 @@ pub struct ClipResult {
     pub mee: Option<f64>,
     pub ce: Option<f64>,
     pub diversity: Option<f64>,
+    /// Lip sync of sample 0: correlation of the jaw opening with the ground truth's over
+    /// time, and the ratio of their standard deviations.
+    pub jaw_correlation: Option<f64>,
+    pub jaw_amplitude: Option<f64>,
 }
 
 fn host(t: Tensor<3>) -> Vec<f32> {
@@ -301,7 +390,7 @@ fn part_label(split: SplitKind, part: &str) -> &'static str {
 /// Measures a run on its held-out clips (the test part, and the unseen-voice part where the
 /// split has one): the model through the one [`vqvae2::Generator`], and the stage-1
 /// reconstruction and the mean face on the same clips.
-fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> {
+fn measure(run: &Path, a: &EvalArgs, with_references: bool, control: bool) -> Result<Measured> {
     let cfg = RunConfig::read(&run.join("run.json"))?;
     let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
     // The checkpoints first: a bad one is reported before minutes of feature extraction.
@@ -339,7 +428,9 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             cfg.split.name()
         );
     }
-    let decode = |params: &[f32], c: usize| layer.decode_sequence_host(params, &data.shapes[c]);
+    let decode = |params: &[f32], c: usize| -> Result<Vec<f32>> {
+        Ok(layer.decode_sequence_host(params, &data.shapes[c])?)
+    };
     // Template (SPEC.md §6, used by both FDDs): the mean vertex position over the training
     // set's ground truth, so no test statistic leaks into it.
     let mut template = vec![0.0f64; v * 3];
@@ -397,8 +488,13 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
     ));
     let mut rows = Vec::new();
     let mut per_clip = Vec::new();
+    let mut sync = Vec::new();
+    let mut codes = Vec::new();
     for (pi, (part, clips)) in parts.iter().enumerate() {
         let (mut e_model, mut e_rec, mut e_mean) = (new_eval()?, new_eval()?, new_eval()?);
+        let (mut sync_model, mut sync_rec) = (SyncAcc::default(), SyncAcc::default());
+        let mut code_stats = CodeStats::new(&generator);
+        let mut stage2_used = [Vec::new(), Vec::new()];
         let bar = crate::progress(clips.len(), &format!("evaluating {part} clips"), a.quiet);
         for &c in clips {
             let meta = &data.corpus.clips()[c];
@@ -435,6 +531,8 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             let m = e_model
                 .add_clip(&gt, &refs)
                 .with_context(|| meta.name.clone())?;
+            let jaw = sync_model.add(&samples[0], &data.faces[c]);
+            code_stats.add(&generator, &request, &device, &mut stage2_used);
             per_clip.push(ClipResult {
                 clip: meta.name.clone(),
                 part: part.to_string(),
@@ -452,6 +550,8 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
                 mee: m.mee,
                 ce: m.ce,
                 diversity: m.diversity,
+                jaw_correlation: jaw.correlation,
+                jaw_amplitude: jaw.amplitude,
             });
             if pi == 0 {
                 motions[0].1.add(&gt, &neutral);
@@ -464,7 +564,10 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
                     len: t,
                 }];
                 let b1 = data.stage1_batch(&span, &device);
-                let rec = host(generator.stage1.forward(&b1).recon);
+                let out1 = generator.stage1.forward(&b1);
+                code_stats.add_stage1(&out1, t);
+                let rec = host(out1.recon);
+                sync_rec.add(&rec[..t * FRAME_DIM], &data.faces[c]);
                 let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
                 e_rec.add_clip(&gt, &[&rec_v])?;
                 let mf: Vec<f32> = mean_face
@@ -483,6 +586,11 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             bar.inc(1);
         }
         bar.finish_and_clear();
+        sync.push(sync_model.summary(part, "vqface sample 0"));
+        if with_references {
+            sync.push(sync_rec.summary(part, "stage-1 reconstruction"));
+        }
+        codes.extend(code_stats.summary(part, &stage2_used, cfg.stage2.tau));
         let source = format!(
             "measured here on {corpus_label} {corpus_name}, {} split, {part}: {} ({} clips, {s} sample{} each; FLAME: {})",
             cfg.split.name(),
@@ -521,12 +629,246 @@ fn measure(run: &Path, a: &EvalArgs, with_references: bool) -> Result<Measured> 
             ));
         }
     }
+    let control = if control && !a.no_control && !data.split.test.is_empty() {
+        let c = crate::control::measure(&crate::control::Inputs {
+            cfg: &cfg,
+            run,
+            generator: &generator,
+            data: &data,
+            decode: &decode,
+            template: &template,
+            lips: &lips,
+            upper: &upper,
+            seed: a.seed,
+            device: &device,
+            quiet: a.quiet,
+        })?;
+        Some(c)
+    } else {
+        None
+    };
     Ok(Measured {
         rows,
         motions,
         template,
         per_clip,
+        sync,
+        codes,
+        control,
     })
+}
+
+/// Code usage and distance gaps over one part (see [`CodeSummary`]).
+struct CodeStats {
+    levels: Vec<(&'static str, usize)>,
+    stage1: [Vec<usize>; 2],
+    gaps: [Vec<f64>; 2],
+    keep: [Vec<f64>; 2],
+    tau: f64,
+}
+
+impl CodeStats {
+    fn new(g: &vqvae2::Generator) -> Self {
+        let mut levels = Vec::new();
+        if let Some(q) = &g.stage1.quantizer_top {
+            levels.push(("top", q.codes()));
+        }
+        levels.push(("bottom", g.stage1.quantizer_bottom.codes()));
+        Self {
+            levels,
+            stage1: [Vec::new(), Vec::new()],
+            gaps: [Vec::new(), Vec::new()],
+            keep: [Vec::new(), Vec::new()],
+            tau: g.tau,
+        }
+    }
+
+    fn slot(&self, level: &str) -> usize {
+        usize::from(level == "bottom")
+    }
+
+    fn add_stage1(&mut self, out: &vqvae2::stage1::Stage1Output, t: usize) {
+        let ints = |c: burn::tensor::Tensor<2, burn::tensor::Int>, per: usize| -> Vec<usize> {
+            let v: Vec<i64> = c
+                .into_data()
+                .convert::<i64>()
+                .try_into_vec::<i64>()
+                .unwrap_or_default();
+            v.into_iter()
+                .take(t.div_ceil(per))
+                .map(|x| x as usize)
+                .collect()
+        };
+        if let Some(c) = out.top_codes.clone() {
+            self.stage1[0].extend(ints(c, 16));
+        }
+        self.stage1[1].extend(ints(out.bottom_codes.clone(), 8));
+    }
+
+    /// Stage 2's plain distances to every code at each position of the clip's first window.
+    fn add(
+        &mut self,
+        g: &vqvae2::Generator,
+        request: &vqvae2::Request,
+        device: &burn::tensor::Device,
+        used: &mut [Vec<usize>; 2],
+    ) {
+        let Ok(levels) = g.code_distances(request, device) else {
+            return;
+        };
+        for (name, k, d) in levels {
+            let slot = self.slot(name);
+            for row in d.chunks_exact(k.max(1)) {
+                let mut order: Vec<usize> = (0..k).collect();
+                order.sort_by(|&a, &b| row[a].total_cmp(&row[b]));
+                used[slot].push(order[0]);
+                if k >= 2 {
+                    self.gaps[slot].push((row[order[1]] - row[order[0]]) as f64);
+                }
+                let z: f64 = row
+                    .iter()
+                    .map(|&x| (-((x - row[order[0]]) as f64) / self.tau).exp())
+                    .sum();
+                self.keep[slot].push(1.0 / z);
+            }
+        }
+    }
+
+    fn summary(&self, part: &str, used: &[Vec<usize>; 2], tau: f64) -> Vec<CodeSummary> {
+        self.levels
+            .iter()
+            .map(|&(name, k)| {
+                let slot = self.slot(name);
+                let mut gaps = self.gaps[slot].clone();
+                gaps.sort_by(f64::total_cmp);
+                let distinct = |v: &[usize]| {
+                    let mut v = v.to_vec();
+                    v.sort_unstable();
+                    v.dedup();
+                    v.len()
+                };
+                CodeSummary {
+                    part: part.into(),
+                    level: name.into(),
+                    codes: k,
+                    stage1_perplexity: vqvae2::quantizer::usage(&self.stage1[slot], k).perplexity,
+                    stage1_used: distinct(&self.stage1[slot]),
+                    stage2_used: distinct(&used[slot]),
+                    median_gap: gaps.get(gaps.len() / 2).copied().unwrap_or(f64::NAN),
+                    tau,
+                    nearest_probability: self.keep[slot].iter().sum::<f64>()
+                        / self.keep[slot].len().max(1) as f64,
+                }
+            })
+            .collect()
+    }
+}
+
+/// The paper's Table 2 order, checked on measured rows of the test part: the full model best
+/// on MVE, MEE and CE; removing `s, t` hurts more than removing `Q_top`; and (ours) the
+/// variant without `s, t` beats the mean face, i.e. the codes carry the speech.
+fn table2_order(rows: &[Row]) -> String {
+    let find = |name: &str| rows.iter().find(|r| r.model == name);
+    let variants: Vec<&Row> = Variant::ALL
+        .iter()
+        .filter_map(|v| find(&format!("vqface, {}", variant_label(*v))))
+        .collect();
+    let mut lines = Vec::new();
+    let yes = |b: bool| if b { "yes" } else { "**no**" };
+    for (metric, get) in [
+        ("MVE", (|r: &Row| r.mve) as fn(&Row) -> Option<f64>),
+        ("MEE", |r: &Row| r.mee),
+        ("CE", |r: &Row| r.ce),
+    ] {
+        let best = variants
+            .iter()
+            .filter_map(|r| get(r).map(|v| (v, r.model.as_str())))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((v, who)) = best {
+            lines.push(format!(
+                "- full model best on {metric}: {} (best: {who}, {v:.4e})",
+                yes(who == "vqface, full")
+            ));
+        }
+    }
+    if let (Some(st), Some(qt)) = (find("vqface, without s,t"), find("vqface, without Q_top"))
+        && let (Some(a), Some(b)) = (st.mve, qt.mve)
+    {
+        lines.push(format!(
+            "- removing s,t hurts more than removing Q_top (MVE {a:.4e} vs {b:.4e}): {}",
+            yes(a > b)
+        ));
+    }
+    if let (Some(st), Some(mf)) = (find("vqface, without s,t"), find("mean face"))
+        && let (Some(a), Some(b), Some(la), Some(lb)) = (st.mve, mf.mve, st.lve, mf.lve)
+    {
+        lines.push(format!(
+            "- without s,t beats the mean face (MVE {a:.4e} vs {b:.4e}, LVE {la:.4e} vs {lb:.4e}): {}",
+            yes(a < b && la < lb)
+        ));
+    }
+    if lines.is_empty() {
+        "not enough measured variants to check the order".into()
+    } else {
+        lines.join("\n")
+    }
+}
+
+fn print_sync(m: &Measured) {
+    println!(
+        "\nLip sync (jaw opening vs ground truth, per clip, averaged) and jaw yaw/roll motion"
+    );
+    println!(
+        "{:<8} {:<24} {:>6} {:>11} {:>9} {:>10} {:>13} {:>10}",
+        "part",
+        "source",
+        "clips",
+        "correlation",
+        "r ≥ 0.8",
+        "amplitude",
+        "yaw/roll std",
+        "GT yaw/roll"
+    );
+    for s in &m.sync {
+        println!(
+            "{:<8} {:<24} {:>6} {:>11.3} {:>8.0}% {:>10.3} {:>13.2e} {:>10.2e}",
+            s.part,
+            s.source,
+            s.clips,
+            s.jaw_correlation,
+            100.0 * s.correlated_share,
+            s.jaw_amplitude,
+            s.jaw_side_std,
+            s.ground_truth_side_std
+        );
+    }
+    println!("\nCodebooks (stage 1 on the ground truth; stage 2's nearest codes and τ sampling)");
+    println!(
+        "{:<8} {:<7} {:>6} {:>12} {:>12} {:>12} {:>11} {:>6} {:>14}",
+        "part",
+        "level",
+        "codes",
+        "s1 perplex.",
+        "s1 used",
+        "s2 used",
+        "median gap",
+        "τ",
+        "P(nearest)"
+    );
+    for c in &m.codes {
+        println!(
+            "{:<8} {:<7} {:>6} {:>12.1} {:>12} {:>12} {:>11.4} {:>6} {:>14.3}",
+            c.part,
+            c.level,
+            c.codes,
+            c.stage1_perplexity,
+            c.stage1_used,
+            c.stage2_used,
+            c.median_gap,
+            c.tau,
+            c.nearest_probability
+        );
+    }
 }
 
 fn variant_label(v: Variant) -> &'static str {
@@ -677,7 +1019,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         None => pipeline::newest_run(&a.runs)?,
     };
     if a.table1 {
-        let m = measure(&run, &a, true)?;
+        let m = measure(&run, &a, true, true)?;
         let mut rows = published_table1();
         rows.extend(m.rows.iter().cloned());
         let title = "Table 1";
@@ -687,6 +1029,24 @@ pub fn run(a: EvalArgs) -> Result<()> {
         std::fs::write(&path, serde_json::to_vec_pretty(&m.per_clip)?)
             .with_context(|| format!("writing {}", path.display()))?;
         eprintln!("wrote {} ({} clips)", path.display(), m.per_clip.len());
+        print_sync(&m);
+        let path = run.join("lip_sync.json");
+        std::fs::write(
+            &path,
+            serde_json::to_vec_pretty(&serde_json::json!({"sync": m.sync, "codes": m.codes}))?,
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+        if let Some(c) = &m.control {
+            let md = crate::control::markdown(c);
+            println!("\n{md}");
+            std::fs::write(run.join("controllability.md"), &md)?;
+            std::fs::write(
+                run.join("controllability.json"),
+                serde_json::to_vec_pretty(c)?,
+            )?;
+            eprintln!("wrote {}", run.join("controllability.md").display());
+        }
         figure3(&run, &m, a.flame.as_deref())?;
     }
     if a.table2 {
@@ -729,12 +1089,24 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
         runs.sort_by_key(|(v, _)| Variant::ALL.iter().position(|x| x == v));
         let mut rows = published_table2();
-        for (_, r) in &runs {
-            rows.extend(measure(r, &a, false)?.rows);
+        let mut measured = Vec::new();
+        for (v, r) in &runs {
+            // The base run also gives the mean face, the reference the order check needs.
+            let m = measure(r, &a, *v == base.stage1.variant, false)?;
+            measured.extend(m.rows.iter().cloned());
+            rows.extend(m.rows);
         }
         let title = "Table 2 (ablations)";
         print_table(title, &rows);
         write_outputs(&run, "table2", title, &rows)?;
+        let check = table2_order(&measured);
+        println!("\n{check}");
+        let md = run.join("table2.md");
+        let mut text = std::fs::read_to_string(&md).unwrap_or_default();
+        text.push_str(&format!(
+            "\n## Does the published order hold here?\n\n{check}\n"
+        ));
+        std::fs::write(&md, text).with_context(|| format!("writing {}", md.display()))?;
     }
     Ok(())
 }

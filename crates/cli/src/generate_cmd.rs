@@ -39,6 +39,10 @@ pub struct GenerateArgs {
     /// Shape (300,) .npy for the vertices (default zeros).
     #[arg(long)]
     shape: Option<PathBuf>,
+    /// Also write the vertices, OUT/verts.npy ((T, V, 3), or (S, T, V, 3)), decoded and
+    /// written in chunks (an hour of speech is ~5 GB of vertices: off by default).
+    #[arg(long)]
+    verts: bool,
     /// Also write one OBJ per frame (first sample) under OUT/obj/.
     #[arg(long)]
     obj: bool,
@@ -52,6 +56,9 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
     overlap: usize,
 }
+
+/// Frames decoded to vertices at a time (bounded memory for any length).
+const DECODE_CHUNK: usize = 256;
 
 /// Most samples one `generate` call writes.
 pub const MAX_SAMPLES: usize = 100;
@@ -128,49 +135,100 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let layer = FlameLayer::new(&model, &device);
     let per = frames * corpus::FRAME_DIM;
-    let mut verts = Vec::new();
-    for p in params.chunks_exact(per) {
-        verts.extend(layer.decode_sequence_host(p, &shape)?);
-    }
     let v = model.n_verts;
-    let (pshape, vshape) = if a.samples == 1 {
-        (vec![frames, corpus::FRAME_DIM], vec![frames, v, 3])
+    let pshape = if a.samples == 1 {
+        vec![frames, corpus::FRAME_DIM]
     } else {
-        (
-            vec![a.samples, frames, corpus::FRAME_DIM],
-            vec![a.samples, frames, v, 3],
-        )
+        vec![a.samples, frames, corpus::FRAME_DIM]
     };
     let params_path = a.out.join("params.npy");
-    NpyArray::from_f32(pshape, params).write(&params_path)?;
-    let verts_path = a.out.join("verts.npy");
-    let first = &verts[..frames * v * 3];
-    NpyArray::from_f32(vshape, verts.clone()).write(&verts_path)?;
+    let mut written = vec![params_path.display().to_string()];
+    // Vertices are decoded DECODE_CHUNK frames at a time and streamed to their outputs, so
+    // memory does not grow with the audio's length.
+    let decode = |sample: &[f32], range: std::ops::Range<usize>| -> Result<Vec<f32>> {
+        let p = &sample[range.start * corpus::FRAME_DIM..range.end * corpus::FRAME_DIM];
+        Ok(layer.decode_sequence_host(p, &shape)?)
+    };
+    if a.verts {
+        let vshape = if a.samples == 1 {
+            vec![frames, v, 3]
+        } else {
+            vec![a.samples, frames, v, 3]
+        };
+        let path = a.out.join("verts.npy");
+        let mut w = flame::npy::NpyStreamWriter::create(&path, vshape)?;
+        for sample in params.chunks_exact(per) {
+            for start in (0..frames).step_by(DECODE_CHUNK) {
+                w.push(&decode(sample, start..(start + DECODE_CHUNK).min(frames))?)?;
+            }
+        }
+        w.finish()?;
+        written.push(path.display().to_string());
+    }
+    let first = &params[..per];
+    // The .glb is a rig: the expression components and the jaw's pose correctives as morph
+    // targets, the joints skinned, the animation as weights and a jaw rotation per frame.
+    let rig = flame::rig::Rig::new(&model, &shape)?;
+    let weights: Vec<f32> = first
+        .chunks_exact(corpus::FRAME_DIM)
+        .flat_map(flame::rig::Rig::frame_weights)
+        .collect();
+    let jaw: Vec<f32> = first
+        .chunks_exact(corpus::FRAME_DIM)
+        .flat_map(flame::rig::Rig::frame_jaw)
+        .collect();
     let glb_path = a.out.join("face.glb");
-    render::glb::write(
-        &glb_path,
-        first,
-        frames,
-        &model.faces,
-        corpus::FPS as f64,
+    let glb = render::glb::encode_rig(
+        &render::glb::SkinnedMesh {
+            base: &rig.base,
+            faces: &model.faces,
+            targets: &rig.targets,
+            target_names: &rig.target_names,
+            joints: &rig.joints,
+            parents: &rig.parents,
+            joint_names: &rig.joint_names,
+            weights: &rig.weights,
+        },
+        &render::glb::RigAnimation {
+            fps: corpus::FPS as f64,
+            frames,
+            morph_weights: &weights,
+            rotations: vec![(flame::model::JAW_JOINT, &jaw)],
+        },
         a.audio.file_name().and_then(|n| n.to_str()),
     )?;
+    drop((weights, jaw));
+    render::glb::write_bytes(&glb_path, &glb)?;
+    drop(glb);
+    written.push(glb_path.display().to_string());
     if a.obj {
         let dir = a.out.join("obj");
         std::fs::create_dir_all(&dir)?;
-        for (t, f) in first.chunks_exact(v * 3).enumerate() {
-            flame::mesh::write_obj(&dir.join(format!("{t:05}.obj")), f, &model.faces)?;
+        for start in (0..frames).step_by(DECODE_CHUNK) {
+            let end = (start + DECODE_CHUNK).min(frames);
+            let chunk = decode(first, start..end)?;
+            for (i, f) in chunk.chunks_exact(v * 3).enumerate() {
+                flame::mesh::write_obj(
+                    &dir.join(format!("{:05}.obj", start + i)),
+                    f,
+                    &model.faces,
+                )?;
+            }
         }
+        written.push(dir.display().to_string());
     }
     if a.video {
+        let path = a.out.join("face.mp4");
         crate::render_cmd::render_video(
-            first,
+            &|range| decode(first, range),
             frames,
             &model,
-            &a.out.join("face.mp4"),
+            &path,
             Some(&a.audio),
         )?;
+        written.push(path.display().to_string());
     }
+    NpyArray::from_f32(pshape, params).write(&params_path)?;
     let duration = frames as f64 / corpus::FPS as f64;
     println!(
         "{frames} frames ({duration:.2} s of audio), {} sample(s): generation {gen_s:.2} s = real-time factor {:.3} (total {:.1} s)",
@@ -178,11 +236,6 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         gen_s / duration / a.samples as f64,
         started.elapsed().as_secs_f64()
     );
-    println!(
-        "wrote {}, {}, {}",
-        params_path.display(),
-        verts_path.display(),
-        glb_path.display()
-    );
+    println!("wrote {}", written.join(", "));
     Ok(())
 }

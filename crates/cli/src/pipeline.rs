@@ -83,14 +83,19 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),
     };
-    // The small presets reset dead codes (see `TrainConfig::code_reset`); `paper` is the
-    // reference recipe exactly.
+    // `paper` is the reference recipe exactly. `quick` starts its codebooks by k-means on
+    // the encoder's outputs (its EMA codebooks restart dead codes every step) and uses a
+    // lower learning-rate factor (0.3: the Noam peak at d = 128 and warmup 200 is then
+    // 1.9e-3; with 1.0 the codebooks collapse within two epochs, see README "Codebook
+    // learning"); `tiny` resets dead codes per epoch.
     let t1 = TrainConfig {
         epochs: e1,
         batch_size: batch,
         warmup,
         log_every: 1,
-        code_reset: preset != "paper",
+        code_reset: preset == "tiny",
+        kmeans_init: preset == "quick",
+        lr_init: if preset == "quick" { 0.3 } else { 1.0 },
         ..TrainConfig::default()
     };
     let t2 = TrainConfig {
@@ -332,7 +337,23 @@ impl Prepared {
             speech = metas
                 .par_iter()
                 .map(|m| -> Result<Vec<f32>> {
-                    let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
+                    let path = corpus.audio_path(m);
+                    let audio = speech::audio::load(&path, corpus::SAMPLE_RATE)?;
+                    // The corpus format stores exactly 640 samples per face frame; speech
+                    // that does not match its faces would train on misaligned lips.
+                    let want = m.frames * corpus::SAMPLES_PER_FRAME;
+                    if audio.samples.len().abs_diff(want) >= corpus::SAMPLES_PER_FRAME {
+                        bail!(
+                            "{}: {:.3} s of audio for {} face frames ({:.3} s); the corpus format \
+                             needs exactly {} samples per frame (run `corpus stats` on the corpus, \
+                             and prepare the clip again)",
+                            path.display(),
+                            audio.samples.len() as f64 / corpus::SAMPLE_RATE as f64,
+                            m.frames,
+                            m.frames as f64 / corpus::FPS as f64,
+                            corpus::SAMPLES_PER_FRAME
+                        );
+                    }
                     let f = fc.get(speech_enc.as_ref(), &audio.samples, m.frames)?;
                     bar.inc(1);
                     Ok(f.data)
@@ -449,6 +470,26 @@ impl Prepared {
         eval_spans(&list, batch)
     }
 
+    /// Per-dimension mean and standard deviation of the training frames.
+    pub fn face_mean_std(&self) -> (Vec<f32>, Vec<f32>) {
+        let mean = self.mean_face();
+        let mut sq = vec![0.0f64; FRAME_DIM];
+        let mut n = 0usize;
+        for &c in &self.split.train {
+            for row in self.faces[c].chunks_exact(FRAME_DIM) {
+                for ((s, v), m) in sq.iter_mut().zip(row).zip(&mean) {
+                    *s += ((v - m) as f64).powi(2);
+                }
+                n += 1;
+            }
+        }
+        let std = sq
+            .iter()
+            .map(|s| (s / n.max(1) as f64).sqrt() as f32)
+            .collect();
+        (mean, std)
+    }
+
     /// Mean training face parameters (the "mean face" reference row).
     pub fn mean_face(&self) -> Vec<f32> {
         let mut sum = vec![0.0f64; FRAME_DIM];
@@ -478,6 +519,9 @@ impl Stage1Data for Prepared {
             .iter()
             .map(|s| self.stage1_batch(s, device))
             .collect()
+    }
+    fn face_stats(&self) -> Option<(Vec<f32>, Vec<f32>)> {
+        Some(self.face_mean_std())
     }
 }
 

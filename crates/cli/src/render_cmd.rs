@@ -311,8 +311,11 @@ pub fn run(a: RenderArgs) -> Result<()> {
 }
 
 /// Renders a `(frames, V, 3)` sequence to an MP4 (with audio when given), 384² frames.
+/// Vertices `(frames in range, V, 3)` for a range of frames, on demand.
+pub type FrameSource<'a> = dyn Fn(std::ops::Range<usize>) -> Result<Vec<f32>> + 'a;
+
 pub fn render_video(
-    verts: &[f32],
+    source: &FrameSource,
     frames: usize,
     model: &flame::FlameModel,
     out: &Path,
@@ -327,8 +330,10 @@ pub fn render_video(
     }
     .centred_on(&model.v_template);
     let mut writer = video::VideoWriter::create(out, 384, 384, 25.0, frames, audio)?;
-    let chunks: Vec<usize> = (0..frames).collect();
-    for chunk in chunks.chunks(16) {
+    for start in (0..frames).step_by(16) {
+        let end = (start + 16).min(frames);
+        let verts = source(start..end)?;
+        let chunk: Vec<usize> = (0..end - start).collect();
         let imgs: Vec<Result<Image, render::RenderError>> = chunk
             .par_iter()
             .map(|&f| renderer.render(&verts[f * v * 3..(f + 1) * v * 3], None, &cam))

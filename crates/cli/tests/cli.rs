@@ -462,3 +462,123 @@ fn training_runs_are_confined_locked_and_never_resumed_backwards() {
         &["already trained 30 epochs", "--epochs 5"],
     );
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), &dst).unwrap();
+        }
+    }
+}
+
+/// `corpus stats` opens every clip's arrays (a missing one is reported, not counted), and
+/// `train` refuses a clip whose audio does not match its face frames, naming it.
+#[test]
+fn corpus_faults_are_reported_by_stats_and_refused_by_train() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus");
+    let dir = tempfile::tempdir().unwrap();
+    let c = dir.path().join("c");
+    copy_dir(&data, &c);
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(c.join("index.json")).unwrap()).unwrap();
+    let clips = index["clips"].as_array().unwrap();
+    let name = |i: usize| clips[i]["name"].as_str().unwrap().to_string();
+    let frames = |i: usize| clips[i]["frames"].as_u64().unwrap();
+    // A clip's face arrays gone.
+    let gone = name(3);
+    std::fs::remove_file(c.join("clips").join(format!("{gone}.npz"))).unwrap();
+    let o = cli(&["corpus", "stats", s(&c)]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(
+        out.contains("unreadable face") && out.contains(&gone),
+        "{out}"
+    );
+    assert!(
+        out.contains(&format!("faces: {}/{}", clips.len() - 1, clips.len())),
+        "{out}"
+    );
+    // Restore it, then give clip 0 the (longer) audio of another clip.
+    std::fs::copy(
+        data.join("clips").join(format!("{gone}.npz")),
+        c.join("clips").join(format!("{gone}.npz")),
+    )
+    .unwrap();
+    let longer = (1..clips.len())
+        .find(|&i| frames(i) >= frames(0) + 25)
+        .expect("a clip 1 s longer");
+    std::fs::copy(
+        c.join("audio").join(format!("{}.flac", name(longer))),
+        c.join("audio").join(format!("{}.flac", name(0))),
+    )
+    .unwrap();
+    let runs = dir.path().join("runs");
+    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
+        .args([
+            "train",
+            "--corpus",
+            s(&c),
+            "--preset",
+            "tiny",
+            "--speech",
+            "logmel",
+            "--text",
+            "hashed",
+            "--runs",
+            s(&runs),
+            "--quiet",
+        ])
+        .env("VQFACE_CACHE_DIR", dir.path().join("features"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("{}.flac", name(0))) && err.contains("samples per frame"),
+        "{err}"
+    );
+}
+
+/// An MP4 render whose audio ffmpeg cannot read names the audio and says what ffmpeg said
+/// (it used to say only "ffmpeg stopped reading frames: Broken pipe").
+#[test]
+fn a_video_with_unreadable_audio_names_the_audio() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = flame::load(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
+    )
+    .unwrap();
+    let frames = 200;
+    let verts: Vec<f32> = m
+        .v_template
+        .iter()
+        .copied()
+        .cycle()
+        .take(frames * m.v_template.len())
+        .collect();
+    let vpath = dir.path().join("v.npy");
+    NpyArray::from_f32(vec![frames, m.n_verts, 3], verts)
+        .write(&vpath)
+        .unwrap();
+    let bad = dir.path().join("speech.wav");
+    std::fs::write(&bad, b"this is not audio at all").unwrap();
+    let out = dir.path().join("x.mp4");
+    let o = cli(&[
+        "render",
+        "--verts",
+        s(&vpath),
+        "--audio",
+        s(&bad),
+        "--out",
+        s(&out),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("speech.wav"), "{err}");
+    assert!(!out.exists());
+}

@@ -299,6 +299,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         "--out",
         s(&out),
         "--obj",
+        "--verts",
         "--window",
         "32",
         "--overlap",
@@ -313,11 +314,27 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let verts = NpyArray::read(out.join("verts.npy")).unwrap();
     assert_eq!(verts.shape, vec![2, frames, 4843, 3]);
     assert_eq!(std::fs::read_dir(out.join("obj")).unwrap().count(), frames);
+    // The streamed vertices are the layer's decoding of the written parameters.
+    let layer = flame::FlameLayer::new(
+        &flame::load(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
+        )
+        .unwrap(),
+        &burn::tensor::Device::flex(),
+    );
+    let p = params.to_f32().unwrap();
+    let v = verts.to_f32().unwrap();
+    let second = layer.decode_sequence_host(&p[frames * 103..], &[]).unwrap();
+    assert_eq!(&v[frames * 4843 * 3..], &second[..], "sample 1's vertices");
+    // The .glb is a rig: 100 expression + 9 jaw-corrective morph targets and a skinned jaw,
+    // animated with 109 weights and one rotation per frame (not a morph target per frame).
     let g = glb_json(&out.join("face.glb"));
+    assert_eq!(g["extras"]["vqface"]["rig"], true);
     let prim = &g["meshes"][0]["primitives"][0];
-    assert_eq!(prim["targets"].as_array().unwrap().len(), frames);
+    assert_eq!(prim["targets"].as_array().unwrap().len(), 109);
     let pos = prim["attributes"]["POSITION"].as_u64().unwrap() as usize;
     assert_eq!(g["accessors"][pos]["count"], 4843);
+    assert_eq!(g["skins"][0]["joints"].as_array().unwrap().len(), 5);
     let sampler = &g["animations"][0]["samplers"][0];
     let input = sampler["input"].as_u64().unwrap() as usize;
     assert_eq!(
@@ -327,7 +344,11 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let output = sampler["output"].as_u64().unwrap() as usize;
     assert_eq!(
         g["accessors"][output]["count"].as_u64().unwrap() as usize,
-        (frames + 1) * frames
+        (frames + 1) * 109
+    );
+    assert_eq!(
+        g["animations"][0]["channels"][1]["target"]["path"],
+        "rotation"
     );
     assert_eq!(
         g["animations"][0]["channels"][0]["target"]["path"],

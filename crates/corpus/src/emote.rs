@@ -231,6 +231,17 @@ pub fn prepare(
     quiet: bool,
 ) -> Result<PrepareReport, CorpusError> {
     let (found, mut skipped) = discover(emote_root)?;
+    if found.is_empty() {
+        return Err(CorpusError::Format {
+            path: emote_root.to_path_buf(),
+            reason: format!(
+                "no clips found ({} folders skipped): expected \
+                 SUBJECT/front/EMOTION/level_K/CLIP/shape_pose_cam.hdf5 under it (EMOTE's \
+                 reconstructions/EMICA-MEAD_flame2020 or the folder above it)",
+                skipped.len()
+            ),
+        });
+    }
     std::fs::create_dir_all(out).map_err(|e| CorpusError::io(out, e))?;
     let bar = if quiet {
         ProgressBar::hidden()

@@ -95,3 +95,20 @@ fn corrupt_and_wrong_shape_hdf5_are_clear_errors() {
         .to_string();
     assert!(missing.contains("/nonexistent/x.hdf5"), "{missing}");
 }
+
+#[test]
+fn an_empty_root_is_an_error_naming_it_not_zero_clips_prepared() {
+    let empty = tempfile::tempdir().unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let e = corpus::emote::prepare(empty.path(), empty.path(), &out.path().join("c"), true)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no clips found") && e.contains(&empty.path().display().to_string()),
+        "{e}"
+    );
+    assert!(
+        !out.path().join("c").exists(),
+        "nothing is created for an empty root"
+    );
+}

@@ -15,6 +15,7 @@ pub mod model;
 pub mod npy;
 pub mod pickle;
 pub mod regions;
+pub mod rig;
 pub mod synthetic;
 
 pub use layer::{FlameLayer, rodrigues, to_vec};

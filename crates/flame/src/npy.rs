@@ -526,8 +526,100 @@ pub fn write_npz(path: impl AsRef<Path>, arrays: &[(&str, &NpyArray)]) -> Result
     std::fs::rename(&tmp, path).map_err(io)
 }
 
+/// Writes an `f32` `.npy` of a known shape in pieces, so a large array never has to be in
+/// memory at once: the header first, then [`NpyStreamWriter::push`] chunks in row-major order,
+/// then [`NpyStreamWriter::finish`], which checks the count and renames the temporary file
+/// into place (an interrupted write leaves no truncated array behind).
+pub struct NpyStreamWriter {
+    file: std::io::BufWriter<File>,
+    tmp: PathBuf,
+    path: PathBuf,
+    expected: usize,
+    written: usize,
+}
+
+impl NpyStreamWriter {
+    pub fn create(path: impl AsRef<Path>, shape: Vec<usize>) -> Result<Self, NpyError> {
+        let path = path.as_ref().to_path_buf();
+        let tmp = path.with_extension("npy.tmp");
+        let io = |source: std::io::Error| NpyError::Io {
+            path: path.clone(),
+            source,
+        };
+        let expected = shape.iter().product();
+        let header = NpyArray {
+            shape,
+            data: NpyData::F32(Vec::new()),
+        };
+        let mut file = std::io::BufWriter::new(File::create(&tmp).map_err(io)?);
+        header.write_to(&mut file).map_err(io)?;
+        Ok(Self {
+            file,
+            tmp,
+            path,
+            expected,
+            written: 0,
+        })
+    }
+
+    pub fn push(&mut self, values: &[f32]) -> Result<(), NpyError> {
+        let io = |source: std::io::Error| NpyError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        if self.written + values.len() > self.expected {
+            return Err(io(std::io::Error::other(format!(
+                "more than the {} values of the array's shape",
+                self.expected
+            ))));
+        }
+        for x in values {
+            self.file.write_all(&x.to_le_bytes()).map_err(io)?;
+        }
+        self.written += values.len();
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> Result<(), NpyError> {
+        let path = self.path.clone();
+        let io = |source: std::io::Error| NpyError::Io {
+            path: path.clone(),
+            source,
+        };
+        if self.written != self.expected {
+            return Err(io(std::io::Error::other(format!(
+                "{} of {} values written",
+                self.written, self.expected
+            ))));
+        }
+        self.file.flush().map_err(io)?;
+        drop(self.file);
+        std::fs::rename(&self.tmp, &self.path).map_err(io)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_streamed_array_reads_back_and_a_short_one_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.npy");
+        let mut w = NpyStreamWriter::create(&path, vec![3, 2]).unwrap();
+        w.push(&[1.0, 2.0]).unwrap();
+        w.push(&[3.0, 4.0, 5.0, 6.0]).unwrap();
+        assert!(w.push(&[7.0]).is_err(), "more than the shape holds");
+        w.finish().unwrap();
+        let a = NpyArray::read(&path).unwrap();
+        assert_eq!(a.shape, vec![3, 2]);
+        assert_eq!(a.to_f32().unwrap(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        // Fewer values than the shape: an error, and no file left at the path.
+        let short = dir.path().join("short.npy");
+        let mut w = NpyStreamWriter::create(&short, vec![4]).unwrap();
+        w.push(&[1.0]).unwrap();
+        assert!(w.finish().is_err());
+        assert!(!short.exists());
+    }
     use super::*;
 
     #[test]

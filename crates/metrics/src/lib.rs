@@ -19,6 +19,9 @@
 // Index loops read more clearly than iterator chains in the numeric kernels here.
 #![allow(clippy::needless_range_loop)]
 
+pub mod probe;
+pub mod sync;
+
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;

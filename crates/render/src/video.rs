@@ -29,6 +29,7 @@ pub struct VideoWriter {
     width: usize,
     height: usize,
     pub frames: usize,
+    audio: Option<PathBuf>,
 }
 
 impl VideoWriter {
@@ -103,6 +104,7 @@ impl VideoWriter {
             width,
             height,
             frames: 0,
+            audio: audio.map(Path::to_path_buf),
         })
     }
 
@@ -117,9 +119,31 @@ impl VideoWriter {
             });
         }
         let stdin = self.stdin.as_mut().expect("open until finish");
-        stdin
-            .write_all(&img.rgb)
-            .map_err(|e| RenderError::Tool(format!("ffmpeg stopped reading frames: {e}")))?;
+        if let Err(e) = stdin.write_all(&img.rgb) {
+            // ffmpeg quit (most often on an input it cannot read): say why, with its own words.
+            drop(self.stdin.take());
+            let mut why = String::new();
+            if let Some(mut err) = self.child.stderr.take() {
+                use std::io::Read;
+                let _ = err.read_to_string(&mut why);
+            }
+            let _ = self.child.wait();
+            let _ = std::fs::remove_file(&self.tmp);
+            let audio = self
+                .audio
+                .as_ref()
+                .map(|a| format!(" with audio {}", a.display()))
+                .unwrap_or_default();
+            return Err(RenderError::Tool(format!(
+                "ffmpeg stopped while writing {}{audio} ({e}): {}",
+                self.path.display(),
+                if why.trim().is_empty() {
+                    "it printed nothing"
+                } else {
+                    why.trim()
+                }
+            )));
+        }
         self.frames += 1;
         Ok(())
     }

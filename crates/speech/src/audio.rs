@@ -62,6 +62,11 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
             rate,
         });
     }
+    if path.is_dir() {
+        return Err(fmt_err(
+            "is a folder; give one audio file (WAV, FLAC, MP3, M4A/AAC or Ogg Vorbis)".into(),
+        ));
+    }
     let is_wav = path
         .extension()
         .and_then(|e| e.to_str())

@@ -104,6 +104,13 @@ fn bad_audio_gives_an_error_naming_the_file() {
     }
     let e = audio::load(&fx("tone.flac"), 0).unwrap_err().to_string();
     assert!(e.contains("sample rate"), "{e}");
+    // A folder is named as a folder (it used to say "no suitable format reader found").
+    let dir = tempfile::tempdir().unwrap();
+    let e = audio::load_16k(dir.path()).unwrap_err().to_string();
+    assert!(
+        e.contains("is a folder") && e.contains(&dir.path().display().to_string()),
+        "{e}"
+    );
 }
 
 #[test]

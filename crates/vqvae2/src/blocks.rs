@@ -193,6 +193,37 @@ impl Fusion {
         }
     }
 
+    /// As [`Fusion::new`], with both biases set to 1 so that `S ⊙ T ⊙ x` starts near `x`.
+    /// With the default initialisation `S ⊙ T` is about 0.02 in size, so the fused features
+    /// enter the transformer some 50× below its unit-size sinusoidal positions and the
+    /// content is drowned until the weights grow (see [`crate::Stage1Config::fusion_unit_init`]).
+    pub fn new_unit(
+        n_ids: usize,
+        text_dim: usize,
+        d: usize,
+        conditioned: bool,
+        device: &Device,
+    ) -> Self {
+        let mut f = Self::new(n_ids, text_dim, d, conditioned, device);
+        // `ones_like` makes a fresh tensor: keep the parameter trainable as it was (a bias
+        // that silently stopped training would also train again after a resume).
+        let unit = |l: &mut Linear| {
+            if let Some(b) = l.bias.take() {
+                l.bias = Some(b.map(|t| {
+                    let trainable = t.is_require_grad();
+                    t.ones_like().set_require_grad(trainable)
+                }));
+            }
+        };
+        if let Some(l) = f.identity.as_mut() {
+            unit(l);
+        }
+        if let Some(l) = f.text.as_mut() {
+            unit(l);
+        }
+        f
+    }
+
     /// (B, T, d), (B, n_ids), (B, text_dim) → (B, T, d)
     pub fn forward(&self, x: Tensor<3>, identity: &Tensor<2>, text: &Tensor<2>) -> Tensor<3> {
         match (&self.identity, &self.text) {

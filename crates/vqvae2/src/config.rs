@@ -95,6 +95,9 @@ fn w_exp() -> f64 {
 fn w_jaw() -> f64 {
     8.0
 }
+fn restart_share() -> f64 {
+    0.03
+}
 
 /// Width of one face frame, `[expression 100 | jaw 3]` (kept here so the crate does not depend
 /// on `flame`).
@@ -149,7 +152,35 @@ pub struct Stage1Config {
     pub w_jaw: f64,
     #[serde(default)]
     pub variant: Variant,
+    /// How the codebooks learn: `None` by gradient of `‖sg(z) − q‖²` (the reference);
+    /// `Some(γ)` by exponential moving averages with decay γ (VQ-VAE-2), with dead-code
+    /// restart. Not in the paper; see README "Codebook learning".
+    #[serde(default)]
+    pub ema_decay: Option<f64>,
+    /// With EMA: a code whose frame count falls below this share of the mean restarts on a
+    /// latent of the current batch.
+    #[serde(default = "restart_share")]
+    pub restart_share: f64,
+    /// Standardise face frames with the training set's per-dimension mean and standard
+    /// deviation (floored at [`SCALE_FLOOR`]): the encoder reads `(x − μ) / σ` and the output
+    /// layer predicts `x = μ + σ · y`, so a dimension that never moves in the data starts
+    /// still and stays near it. The loss is unchanged (raw parameters). Not in the reference.
+    #[serde(default)]
+    pub normalize: bool,
+    /// Start every fusion `S ⊙ T ⊙ x` near the identity (biases of `S` and `T` at 1). With the
+    /// reference initialisation the fused features start ~50× smaller than the transformers'
+    /// sinusoidal positions. Not in the reference.
+    #[serde(default)]
+    pub fusion_unit_init: bool,
+    /// Low-dimensional, l2-normalised code lookup of this width (ViT-VQGAN's factorised
+    /// codes); `None` looks codes up in `d_model` dimensions on raw distances (the reference).
+    #[serde(default)]
+    pub code_dim: Option<usize>,
 }
+
+/// Smallest per-dimension scale used by [`Stage1Config::normalize`] (parameter units:
+/// expression coefficients, jaw radians).
+pub const SCALE_FLOOR: f32 = 1e-3;
 
 impl Default for Stage1Config {
     fn default() -> Self {
@@ -163,7 +194,11 @@ impl Stage1Config {
         Self::default()
     }
 
-    /// Small enough to train on the synthetic corpus in about ten minutes on 2 cores.
+    /// Small enough to train on the synthetic corpus in about ten minutes on 2 cores, with
+    /// the codebook learning that makes a few hundred steps enough (README "Codebook
+    /// learning"; none of it is in the reference): EMA codebooks with dead-code restart, a
+    /// 16-dimensional l2-normalised lookup, standardised face frames, fusions that start at
+    /// the identity, and a weaker commitment (β = 0.02).
     pub fn quick() -> Self {
         Self {
             d_model: 128,
@@ -172,6 +207,12 @@ impl Stage1Config {
             bottom_layers: 2,
             decoder_layers: 2,
             n_heads: 8,
+            beta: 0.02,
+            ema_decay: Some(0.95),
+            restart_share: 0.1,
+            normalize: true,
+            fusion_unit_init: true,
+            code_dim: Some(16),
             ..Self::default()
         }
     }
@@ -227,6 +268,20 @@ impl Stage1Config {
         }
         if self.top_codes == 0 || self.bottom_codes == 0 {
             return Err("codebooks need at least one code".into());
+        }
+        if let Some(g) = self.ema_decay
+            && !(g > 0.0 && g < 1.0)
+        {
+            return Err(format!("ema_decay {g} must lie in (0, 1)"));
+        }
+        if self.code_dim == Some(0) {
+            return Err("code_dim must be at least 1".into());
+        }
+        if !(0.0..1.0).contains(&self.restart_share) {
+            return Err(format!(
+                "restart_share {} must lie in [0, 1)",
+                self.restart_share
+            ));
         }
         Ok(())
     }

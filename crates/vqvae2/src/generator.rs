@@ -142,6 +142,59 @@ impl Generator {
         Ok(out)
     }
 
+    /// Plain distances from stage 2's latents to every code, per level, over the valid
+    /// positions of the request's first window, times the lookup's
+    /// [`crate::Quantizer::distance_scale`] (what τ divides): `(level, K, (positions × K))`.
+    /// What τ sampling draws from; `eval` reports the nearest/second-nearest gap.
+    #[allow(clippy::type_complexity)]
+    pub fn code_distances(
+        &self,
+        request: &Request,
+        device: &Device,
+    ) -> Result<Vec<(&'static str, usize, Vec<f32>)>, GenerateError> {
+        self.check(request, 1)?;
+        let len = request.frames.min(self.window);
+        let dim = self.speech_dim;
+        let x = Tensor::<3>::from_data(
+            TensorData::new(request.speech[..len * dim].to_vec(), [1, len, dim]),
+            device,
+        );
+        let id = Tensor::<2>::from_data(
+            TensorData::new(request.identity.to_vec(), [1, request.identity.len()]),
+            device,
+        );
+        let tx = Tensor::<2>::from_data(
+            TensorData::new(request.text.to_vec(), [1, request.text.len()]),
+            device,
+        );
+        let out =
+            self.stage2
+                .forward::<ChaCha8Rng>(&self.stage1, x, &[len], &id, &tx, Codes::ArgMin);
+        let mut levels = Vec::new();
+        let mut level =
+            |name: &'static str, z: Tensor<3>, q: &crate::quantizer::Quantizer, per: usize| {
+                let [_, t, d] = z.dims();
+                let n = len.div_ceil(per).min(t);
+                let flat = z.reshape([t, d]).slice([0..n, 0..d]);
+                let scale = q.distance_scale() as f32;
+                let dist: Vec<f32> = q
+                    .squared_distances(flat)
+                    .into_data()
+                    .convert::<f32>()
+                    .try_into_vec::<f32>()
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(|x| scale * x.max(0.0).sqrt())
+                    .collect();
+                levels.push((name, q.codes(), dist));
+            };
+        if let (Some(z), Some(q)) = (out.z_top, &self.stage1.quantizer_top) {
+            level("top", z, q, 16);
+        }
+        level("bottom", out.z_bottom, &self.stage1.quantizer_bottom, 8);
+        Ok(levels)
+    }
+
     fn check(&self, request: &Request, samples: usize) -> Result<(), GenerateError> {
         let Request {
             speech,

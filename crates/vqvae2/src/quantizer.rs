@@ -2,6 +2,7 @@
 //! codebook/commitment loss, temperature sampling, and code-usage statistics.
 
 use burn::module::{Module, Param};
+use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use rand::Rng;
 
@@ -10,6 +11,26 @@ use rand::Rng;
 pub struct Quantizer {
     /// `(K, D)`, initialised uniform(−1/K, 1/K).
     pub codebook: Param<Tensor<2>>,
+    /// Exponential-moving-average statistics when the codebook learns by EMA (VQ-VAE-2)
+    /// instead of by gradient (the reference): frames per code `(K,)` and the sum of the
+    /// latents assigned to each code `(K, D)`. Saved with the weights so a resumed run
+    /// continues exactly; never touched by the optimiser (no gradient reaches them).
+    pub ema_count: Option<Param<Tensor<1>>>,
+    pub ema_sum: Option<Param<Tensor<2>>>,
+    /// Low-dimensional, l2-normalised lookup (Yu et al. 2022, ViT-VQGAN): latents are
+    /// projected `d → c` and normalised, compared with normalised codes (so distances lie in
+    /// [0, 2] whatever the latents' scale), and the chosen code is projected back `c → d`.
+    /// Absent in the reference (lookup in `d` dimensions on raw distances).
+    pub proj_in: Option<Linear>,
+    pub proj_out: Option<Linear>,
+}
+
+/// What one EMA step did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EmaStep {
+    /// Codes moved onto a latent of the batch because their share of frames fell below the
+    /// restart threshold.
+    pub restarted: usize,
 }
 
 /// What quantizing a batch gives.
@@ -19,6 +40,9 @@ pub struct Quantized {
     pub q: Tensor<3>,
     /// `(B, T)` code indices.
     pub indices: Tensor<2, Int>,
+    /// `(B, T, c)` the latents as the codebook sees them (projected and normalised with the
+    /// low-dimensional lookup, else `z` itself): what EMA updates and restarts use.
+    pub z_code: Tensor<3>,
     /// `‖sg(z) − q‖² + β‖z − sg(q)‖²` over valid frames, divided by `D × valid count`.
     pub loss: Tensor<1>,
 }
@@ -41,16 +65,92 @@ impl Quantizer {
                 Distribution::Uniform(-r, r),
                 device,
             )),
+            ema_count: None,
+            ema_sum: None,
+            proj_in: None,
+            proj_out: None,
         }
+    }
+
+    /// Builds a quantizer of `codes` codes for `d`-wide latents: with `code_dim = Some(c)` the
+    /// lookup is low-dimensional and l2-normalised; with `ema` the codebook learns by EMA.
+    pub fn build(
+        codes: usize,
+        d: usize,
+        code_dim: Option<usize>,
+        ema: bool,
+        device: &Device,
+    ) -> Self {
+        let width = code_dim.unwrap_or(d);
+        let mut q = if ema {
+            Self::new_ema(codes, width, device)
+        } else {
+            Self::new(codes, width, device)
+        };
+        if let Some(c) = code_dim {
+            q.proj_in = Some(LinearConfig::new(d, c).init(device));
+            q.proj_out = Some(LinearConfig::new(c, d).init(device));
+        }
+        q
+    }
+
+    /// Whether lookups are low-dimensional and l2-normalised.
+    pub fn is_normalised(&self) -> bool {
+        self.proj_in.is_some()
+    }
+
+    /// `d`-wide latents `(…, d)` → what the codebook compares, `(…, c)`.
+    pub fn project<const D: usize>(&self, z: Tensor<D>) -> Tensor<D> {
+        match &self.proj_in {
+            Some(p) => l2_normalise(p.forward(z)),
+            None => z,
+        }
+    }
+
+    /// The codes as compared and looked up: `(K, c)`, normalised with the low-dimensional
+    /// lookup.
+    pub fn code_vectors(&self) -> Tensor<2> {
+        if self.is_normalised() {
+            l2_normalise(self.codebook.val())
+        } else {
+            self.codebook.val()
+        }
+    }
+
+    /// A code-space vector `(…, c)` → the `d`-wide quantized latent.
+    fn unproject<const D: usize>(&self, q: Tensor<D>) -> Tensor<D> {
+        match &self.proj_out {
+            Some(p) => p.forward(q),
+            None => q,
+        }
+    }
+
+    /// A codebook that learns by EMA: statistics start as one frame per code at its value.
+    pub fn new_ema(codes: usize, dim: usize, device: &Device) -> Self {
+        let mut q = Self::new(codes, dim, device);
+        q.ema_count = Some(Param::from_tensor(Tensor::ones([codes], device)));
+        q.ema_sum = Some(Param::from_tensor(q.codebook.val().detach()));
+        q
+    }
+
+    /// Whether the codebook learns by EMA rather than by gradient.
+    pub fn is_ema(&self) -> bool {
+        self.ema_count.is_some()
     }
 
     pub fn codes(&self) -> usize {
         self.codebook.val().dims()[0]
     }
 
-    /// Squared distances `‖z‖² − 2 z Cᵀ + ‖C‖²`: (N, D) → (N, K).
+    /// Squared distances `‖z‖² − 2 z Cᵀ + ‖C‖²` of `d`-wide latents to the codes (after the
+    /// projection, with the low-dimensional lookup): (N, d) → (N, K).
     pub fn squared_distances(&self, z: Tensor<2>) -> Tensor<2> {
-        let c = self.codebook.val();
+        self.code_distances(self.project(z))
+    }
+
+    /// Squared distances of code-space rows: (N, c) → (N, K).
+    pub fn code_distances(&self, z: Tensor<2>) -> Tensor<2> {
+        let c = self.code_vectors();
         let zz = z.clone().square().sum_dim(1); // (N, 1)
         let cc = c.clone().square().sum_dim(1).reshape([1, self.codes()]); // (1, K)
         zz + cc - z.matmul(c.transpose()) * 2.0
@@ -62,17 +162,21 @@ impl Quantizer {
         self.squared_distances(z).argmin(1).reshape([n])
     }
 
-    /// Codes `(N,)` → vectors `(N, D)`.
+    /// Codes `(N,)` → `d`-wide vectors `(N, d)`.
     pub fn lookup(&self, indices: Tensor<1, Int>) -> Tensor<2> {
-        self.codebook.val().select(0, indices)
+        self.unproject(self.code_vectors().select(0, indices))
     }
 
-    /// Quantizes `z (B, T, D)` with arg-min codes; `valid (B, T, 1)` masks the loss.
+    /// Quantizes `z (B, T, d)` with arg-min codes; `valid (B, T, 1)` masks the loss.
     pub fn forward(&self, z: Tensor<3>, valid: &Tensor<3>, beta: f64) -> Quantized {
-        let [b, t, d] = z.dims();
-        let flat = z.clone().reshape([b * t, d]);
-        let idx = self.nearest(flat.clone().detach());
-        self.quantize_with(z, idx.reshape([b, t]), valid, beta)
+        let [b, t, _] = z.dims();
+        let zc = self.project(z.clone());
+        let c = zc.dims()[2];
+        let idx = self
+            .code_distances(zc.reshape([b * t, c]).detach())
+            .argmin(1)
+            .reshape([b, t]);
+        self.quantize_with(z, idx, valid, beta)
     }
 
     /// Quantizes with given codes (arg-min or sampled).
@@ -83,22 +187,48 @@ impl Quantizer {
         valid: &Tensor<3>,
         beta: f64,
     ) -> Quantized {
-        let [b, t, d] = z.dims();
+        let [b, t, _] = z.dims();
+        let z = self.project(z);
+        let d = z.dims()[2];
         let q = self
-            .lookup(indices.clone().reshape([b * t]))
+            .code_vectors()
+            .select(0, indices.clone().reshape([b * t]))
             .reshape([b, t, d]);
         let count = valid.clone().sum().clamp_min(1.0) * d as f64;
-        let codebook =
-            ((z.clone().detach() - q.clone()).square() * valid.clone()).sum() / count.clone();
-        let commit = ((z.clone() - q.clone().detach()).square() * valid.clone()).sum() / count;
-        let loss = codebook + commit * beta;
+        let commit =
+            ((z.clone() - q.clone().detach()).square() * valid.clone()).sum() / count.clone();
+        let loss = if self.is_ema() {
+            // The codebook follows its EMA statistics, not a loss: only the commitment term.
+            commit * beta
+        } else {
+            let codebook =
+                ((z.clone().detach() - q.clone()).square() * valid.clone()).sum() / count;
+            codebook + commit * beta
+        };
         // Straight-through: the value of q, the gradient of z.
-        let q = z.clone() + (q - z).detach();
-        Quantized { q, indices, loss }
+        let q = self.unproject(z.clone() + (q - z.clone()).detach());
+        Quantized {
+            q,
+            indices,
+            loss,
+            z_code: z,
+        }
     }
 
-    /// Samples codes from `softmax(−‖z − c‖ / τ)` (plain, not squared, distances, as
-    /// `torch.cdist` gives them): (N, D) → (N,) indices, drawn on the host from `rng`.
+    /// The factor on plain distances before τ: 1 for the reference lookup; `√d` with the
+    /// low-dimensional l2-normalised lookup, whose unit-sphere distances would otherwise be
+    /// about `√d` times smaller than the reference's (its latents are LayerNorm outputs of
+    /// norm ≈ √d), so that τ = 0.2 keeps the meaning it has in the reference.
+    pub fn distance_scale(&self) -> f64 {
+        match &self.proj_in {
+            Some(p) => (p.weight.val().dims()[0] as f64).sqrt(),
+            None => 1.0,
+        }
+    }
+
+    /// Samples codes from `softmax(−s·‖z − c‖ / τ)` (plain, not squared, distances, as
+    /// `torch.cdist` gives them; `s` is [`Quantizer::distance_scale`]): (N, D) → (N,)
+    /// indices, drawn on the host from `rng`.
     pub fn sample<R: Rng>(&self, z: Tensor<2>, tau: f64, rng: &mut R) -> Vec<usize> {
         self.sample_per_item(z, tau, std::slice::from_mut(rng))
     }
@@ -123,11 +253,12 @@ impl Quantizer {
             .expect("f32");
         let mut out = Vec::with_capacity(n);
         let mut p = vec![0.0f64; k];
+        let scale = self.distance_scale();
         for (r, row) in d2.chunks_exact(k).enumerate() {
             let rng = &mut rngs[r / per_item.max(1)];
             let logits: Vec<f64> = row
                 .iter()
-                .map(|&x| -(x.max(0.0) as f64).sqrt() / tau)
+                .map(|&x| -scale * (x.max(0.0) as f64).sqrt() / tau)
                 .collect();
             let m = logits.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
             let mut total = 0.0;
@@ -165,34 +296,172 @@ impl Quantizer {
         if n == 0 || counts.len() != k {
             return 0;
         }
-        let mut values = self
-            .codebook
-            .val()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32 codebook");
+        let mut values = Self::host(self.codebook.val());
+        let mut stats = self
+            .ema_count
+            .as_ref()
+            .zip(self.ema_sum.as_ref())
+            .map(|(c, s)| (Self::host(c.val()), Self::host(s.val())));
+        let mean = stats
+            .as_ref()
+            .map(|(c, _)| c.iter().sum::<f32>() / k as f32)
+            .unwrap_or(1.0);
         let mut moved = 0;
         for (code, &c) in counts.iter().enumerate() {
             if c == 0 {
                 let row = rng.gen_range(0..n);
-                values[code * d..(code + 1) * d]
-                    .copy_from_slice(&candidates[row * d..(row + 1) * d]);
+                let src = &candidates[row * d..(row + 1) * d];
+                values[code * d..(code + 1) * d].copy_from_slice(src);
+                if let Some((count, sum)) = stats.as_mut() {
+                    count[code] = mean;
+                    for (a, b) in sum[code * d..(code + 1) * d].iter_mut().zip(src) {
+                        *a = b * mean;
+                    }
+                }
                 moved += 1;
             }
         }
         if moved > 0 {
-            self.codebook = self.codebook.clone().map(|old| {
-                let device = old.device();
-                let t = Tensor::from_data(TensorData::new(values, [k, d]), &device);
-                if old.is_autodiff() {
-                    t.require_grad()
-                } else {
-                    t
-                }
-            });
+            self.set_values(values, stats);
         }
         moved
+    }
+
+    /// Host copy of a tensor's values.
+    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 tensor")
+    }
+
+    /// Replaces the codebook's values (and the EMA statistics, if given), keeping the
+    /// parameters' ids so checkpoints and optimiser state stay attached.
+    fn set_values(&mut self, values: Vec<f32>, stats: Option<(Vec<f32>, Vec<f32>)>) {
+        let k = self.codes();
+        let [_, d] = self.codebook.val().dims();
+        fn put<const D: usize>(
+            p: &Param<Tensor<D>>,
+            v: Vec<f32>,
+            shape: [usize; D],
+        ) -> Param<Tensor<D>> {
+            p.clone().map(|old| {
+                let t = Tensor::from_data(TensorData::new(v, shape), &old.device());
+                t.set_require_grad(old.is_require_grad())
+            })
+        }
+        self.codebook = put(&self.codebook, values, [k, d]);
+        if let (Some((count, sum)), Some(c), Some(s)) = (stats, &self.ema_count, &self.ema_sum) {
+            let (c, s) = (put(c, count, [k]), put(s, sum, [k, d]));
+            self.ema_count = Some(c);
+            self.ema_sum = Some(s);
+        }
+    }
+
+    /// One EMA codebook step (van den Oord et al. 2017, appendix; VQ-VAE-2): with the batch's
+    /// latents `rows (N × D)` and their codes, `count ← γ·count + (1−γ)·n_k`,
+    /// `sum ← γ·sum + (1−γ)·Σ z`, code = sum / Laplace-smoothed count. A code whose count
+    /// falls below `restart_share` × the mean count is dead: it moves onto a random row of the
+    /// batch with the mean count, so every code stays in play. No-op without EMA statistics.
+    pub fn ema_update(
+        &mut self,
+        rows: &[f32],
+        codes: &[usize],
+        decay: f64,
+        restart_share: f64,
+        rng: &mut impl Rng,
+    ) -> EmaStep {
+        let (Some(count_p), Some(sum_p)) = (&self.ema_count, &self.ema_sum) else {
+            return EmaStep::default();
+        };
+        let k = self.codes();
+        let [_, d] = self.codebook.val().dims();
+        let n = codes.len().min(rows.len() / d.max(1));
+        if n == 0 {
+            return EmaStep::default();
+        }
+        let mut count = Self::host(count_p.val());
+        let mut sum = Self::host(sum_p.val());
+        let g = decay as f32;
+        let mut n_k = vec![0f32; k];
+        let mut s_k = vec![0f32; k * d];
+        for (i, &c) in codes.iter().take(n).enumerate() {
+            if c < k {
+                n_k[c] += 1.0;
+                for (a, b) in s_k[c * d..(c + 1) * d]
+                    .iter_mut()
+                    .zip(&rows[i * d..(i + 1) * d])
+                {
+                    *a += b;
+                }
+            }
+        }
+        for j in 0..k {
+            count[j] = g * count[j] + (1.0 - g) * n_k[j];
+        }
+        for (a, b) in sum.iter_mut().zip(&s_k) {
+            *a = g * *a + (1.0 - g) * b;
+        }
+        let total: f32 = count.iter().sum();
+        let mean = total / k as f32;
+        let mut restarted = 0;
+        for j in 0..k {
+            if (count[j] as f64) < restart_share * mean as f64 {
+                let r = rng.gen_range(0..n);
+                count[j] = mean;
+                for (a, b) in sum[j * d..(j + 1) * d]
+                    .iter_mut()
+                    .zip(&rows[r * d..(r + 1) * d])
+                {
+                    *a = b * mean;
+                }
+                restarted += 1;
+            }
+        }
+        let total: f32 = count.iter().sum();
+        let eps = 1e-5f32;
+        let mut values = vec![0f32; k * d];
+        for j in 0..k {
+            let smoothed = (count[j] + eps) / (total + k as f32 * eps) * total;
+            for (v, s) in values[j * d..(j + 1) * d]
+                .iter_mut()
+                .zip(&sum[j * d..(j + 1) * d])
+            {
+                *v = s / smoothed.max(1e-12);
+            }
+        }
+        self.set_values(values, Some((count, sum)));
+        EmaStep { restarted }
+    }
+
+    /// k-means initialisation from encoder outputs `rows (N × D)`: k-means++ seeding then
+    /// `iters` Lloyd steps on the host; a cluster left empty takes a random row. With EMA
+    /// statistics, each code starts with count `rows_per_step / K` (the scale the EMA
+    /// counts settle at) at its centre. Returns the final mean squared distance of the rows
+    /// to their centres (per dimension).
+    pub fn kmeans_init(
+        &mut self,
+        rows: &[f32],
+        rows_per_step: f64,
+        iters: usize,
+        rng: &mut impl Rng,
+    ) -> f64 {
+        let k = self.codes();
+        let [_, d] = self.codebook.val().dims();
+        let n = rows.len() / d.max(1);
+        if n == 0 {
+            return f64::NAN;
+        }
+        let (centres, err) = kmeans(rows, n, d, k, iters, rng);
+        let per = (rows_per_step as f32 / k as f32).max(1e-3);
+        let stats = self.is_ema().then(|| {
+            (
+                vec![per; k],
+                centres.iter().map(|c| c * per).collect::<Vec<f32>>(),
+            )
+        });
+        self.set_values(centres, stats);
+        err
     }
 
     /// Codes of valid frames → perplexity and share of dead codes.
@@ -223,6 +492,87 @@ pub fn usage(indices: &[usize], codes: usize) -> CodeUsage {
     }
 }
 
+/// k-means on `rows (n × d)`: k-means++ seeding, then `iters` Lloyd steps. Returns the
+/// centres `(k × d)` and the mean squared distance per dimension.
+pub fn kmeans(
+    rows: &[f32],
+    n: usize,
+    d: usize,
+    k: usize,
+    iters: usize,
+    rng: &mut impl Rng,
+) -> (Vec<f32>, f64) {
+    let dist =
+        |a: &[f32], b: &[f32]| -> f32 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
+    let row = |i: usize| &rows[i * d..(i + 1) * d];
+    let mut centres = Vec::with_capacity(k * d);
+    centres.extend_from_slice(row(rng.gen_range(0..n)));
+    let mut best: Vec<f32> = (0..n).map(|i| dist(row(i), &centres[0..d])).collect();
+    while centres.len() < k * d {
+        let total: f64 = best.iter().map(|&x| x as f64).sum();
+        let pick = if total <= 0.0 {
+            rng.gen_range(0..n)
+        } else {
+            let mut u = rng.r#gen::<f64>() * total;
+            let mut p = n - 1;
+            for (i, &b) in best.iter().enumerate() {
+                if u < b as f64 {
+                    p = i;
+                    break;
+                }
+                u -= b as f64;
+            }
+            p
+        };
+        let c = centres.len() / d;
+        centres.extend_from_slice(row(pick));
+        for (i, b) in best.iter_mut().enumerate() {
+            *b = b.min(dist(row(i), &centres[c * d..(c + 1) * d]));
+        }
+    }
+    let mut assign = vec![0usize; n];
+    let mut err = 0.0f64;
+    for it in 0..=iters {
+        err = 0.0;
+        for (i, a) in assign.iter_mut().enumerate() {
+            let (mut bj, mut bd) = (0, f32::INFINITY);
+            for j in 0..k {
+                let dd = dist(row(i), &centres[j * d..(j + 1) * d]);
+                if dd < bd {
+                    (bj, bd) = (j, dd);
+                }
+            }
+            *a = bj;
+            err += bd as f64;
+        }
+        if it == iters {
+            break;
+        }
+        let mut sums = vec![0f32; k * d];
+        let mut counts = vec![0usize; k];
+        for (i, &a) in assign.iter().enumerate() {
+            counts[a] += 1;
+            for (s, x) in sums[a * d..(a + 1) * d].iter_mut().zip(row(i)) {
+                *s += x;
+            }
+        }
+        for j in 0..k {
+            if counts[j] == 0 {
+                let r = rng.gen_range(0..n);
+                centres[j * d..(j + 1) * d].copy_from_slice(row(r));
+            } else {
+                for (c, s) in centres[j * d..(j + 1) * d]
+                    .iter_mut()
+                    .zip(&sums[j * d..(j + 1) * d])
+                {
+                    *c = s / counts[j] as f32;
+                }
+            }
+        }
+    }
+    (centres, err / (n * d).max(1) as f64)
+}
+
 /// Helper for tests and tools: a codebook from host values.
 pub fn codebook_from(values: Vec<f32>, codes: usize, dim: usize, device: &Device) -> Quantizer {
     Quantizer {
@@ -230,5 +580,15 @@ pub fn codebook_from(values: Vec<f32>, codes: usize, dim: usize, device: &Device
             TensorData::new(values, [codes, dim]),
             device,
         )),
+        ema_count: None,
+        ema_sum: None,
+        proj_in: None,
+        proj_out: None,
     }
+}
+
+/// Rows scaled to unit length along the last dimension.
+pub fn l2_normalise<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    let n = x.clone().square().sum_dim(D - 1).add_scalar(1e-12).sqrt();
+    x / n
 }

@@ -1,6 +1,6 @@
 //! Stage 1: the conditional hierarchical VQ-VAE that learns a discrete prior of face motion.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::activation::ActivationConfig;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::transformer::{
@@ -52,6 +52,9 @@ pub struct Stage1Output {
     pub z_bottom: Tensor<3>,
     pub top_codes: Option<Tensor<2, Int>>,
     pub bottom_codes: Tensor<2, Int>,
+    /// The latents as each codebook compares them (see [`crate::quantizer::Quantized::z_code`]).
+    pub z_top_code: Option<Tensor<3>>,
+    pub z_bottom_code: Tensor<3>,
     pub loss: Losses,
 }
 
@@ -127,9 +130,49 @@ impl Stack {
     }
 }
 
+/// Per-dimension standardisation of face frames (see [`Stage1Config::normalize`]): set from
+/// the training set before training, saved with the weights, never trained.
+#[derive(Module, Debug)]
+pub struct FaceNorm {
+    /// `(103,)` mean and scale.
+    pub mean: Param<Tensor<1>>,
+    pub scale: Param<Tensor<1>>,
+}
+
+impl FaceNorm {
+    fn new(dim: usize, device: &Device) -> Self {
+        Self {
+            mean: Param::from_tensor(Tensor::zeros([dim], device)),
+            scale: Param::from_tensor(Tensor::ones([dim], device)),
+        }
+    }
+
+    fn stats(&self) -> (Tensor<3>, Tensor<3>) {
+        let d = self.mean.val().dims()[0];
+        (
+            self.mean.val().detach().reshape([1, 1, d]),
+            self.scale.val().detach().reshape([1, 1, d]),
+        )
+    }
+
+    /// `(B, T, C)` raw → standardised.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let (m, s) = self.stats();
+        (x - m) / s
+    }
+
+    /// `(B, T, C)` standardised → raw.
+    pub fn inverse(&self, y: Tensor<3>) -> Tensor<3> {
+        let (m, s) = self.stats();
+        y * s + m
+    }
+}
+
 /// The stage-1 model. Field names follow the paper.
 #[derive(Module, Debug)]
 pub struct Stage1 {
+    /// Face standardisation (absent in the reference configuration).
+    pub norm: Option<FaceNorm>,
     /// 103 → d → d → d, to T/8.
     pub down_bottom: Vec<DownBlock>,
     /// d → d, to T/16 (absent without the top level).
@@ -162,8 +205,17 @@ impl Stage1Config {
         let d = c.d_model;
         let cond = c.variant.uses_condition();
         let top = c.variant.uses_top();
-        let fusion = || Fusion::new(c.n_ids, c.text_dim, d, cond, device);
+        let fusion = || {
+            if c.fusion_unit_init {
+                Fusion::new_unit(c.n_ids, c.text_dim, d, cond, device)
+            } else {
+                Fusion::new(c.n_ids, c.text_dim, d, cond, device)
+            }
+        };
+        let quantizer =
+            |k: usize| Quantizer::build(k, d, c.code_dim, c.ema_decay.is_some(), device);
         Stage1 {
+            norm: c.normalize.then(|| FaceNorm::new(c.face_dim, device)),
             down_bottom: vec![
                 DownBlock::new(c.face_dim, d, device),
                 DownBlock::new(d, d, device),
@@ -172,12 +224,12 @@ impl Stage1Config {
             down_top: top.then(|| DownBlock::new(d, d, device)),
             fusion_top: top.then(fusion),
             transformer_top: top.then(|| Stack::new(c, c.top_layers, c.n_heads, device)),
-            quantizer_top: top.then(|| Quantizer::new(c.top_codes, d, device)),
+            quantizer_top: top.then(|| quantizer(c.top_codes)),
             up_top_bottom: top.then(|| UpBlock::new(d, d, device)),
             linear_top_bottom: top.then(|| LinearConfig::new(d, d).init(device)),
             fusion_bottom: fusion(),
             transformer_bottom: Stack::new(c, c.bottom_layers, c.n_heads, device),
-            quantizer_bottom: Quantizer::new(c.bottom_codes, d, device),
+            quantizer_bottom: quantizer(c.bottom_codes),
             up_top_decoder: if top {
                 (0..4).map(|_| UpBlock::new(d, d, device)).collect()
             } else {
@@ -239,8 +291,12 @@ impl Stage1 {
         text: &Tensor<2>,
     ) -> (
         Tensor<3>,
-        Option<(Tensor<3>, Tensor<3>, Tensor<1>, Tensor<2, Int>)>,
+        Option<(Tensor<3>, Tensor<3>, Tensor<1>, Tensor<2, Int>, Tensor<3>)>,
     ) {
+        let face = match &self.norm {
+            Some(n) => n.forward(face),
+            None => face,
+        };
         let mut x = to_channels(face); // (B, 103, T)
         for (i, block) in self.down_bottom.iter().enumerate() {
             x = block.forward(x, &masks.levels[i]);
@@ -260,7 +316,7 @@ impl Stage1 {
                     &masks.levels[4].valid_time_major(),
                     self.beta,
                 );
-                Some((z_top, qt.q, qt.loss, qt.indices))
+                Some((z_top, qt.q, qt.loss, qt.indices, qt.z_code))
             }
             _ => None,
         };
@@ -316,7 +372,33 @@ impl Stage1 {
             &masks.levels[0],
         );
         let h = masks.levels[0].fill_padding(to_channels(h));
-        to_channels(self.output.forward(replicate_pad(h)))
+        let y = to_channels(self.output.forward(replicate_pad(h)));
+        match &self.norm {
+            Some(n) => n.inverse(y),
+            None => y,
+        }
+    }
+
+    /// Sets the face standardisation from training statistics (per-dimension mean and
+    /// standard deviation; the scale is floored at [`crate::config::SCALE_FLOOR`]). No-op
+    /// without [`Stage1Config::normalize`].
+    pub fn set_face_stats(&mut self, mean: &[f32], std: &[f32]) {
+        let Some(norm) = self.norm.as_mut() else {
+            return;
+        };
+        let put = |p: &Param<Tensor<1>>, v: Vec<f32>| {
+            p.clone().map(|old| {
+                let n = v.len();
+                let t = Tensor::from_data(TensorData::new(v, [n]), &old.device());
+                t.set_require_grad(old.is_require_grad())
+            })
+        };
+        let scale: Vec<f32> = std
+            .iter()
+            .map(|s| s.max(crate::config::SCALE_FLOOR))
+            .collect();
+        norm.mean = put(&norm.mean, mean.to_vec());
+        norm.scale = put(&norm.scale, scale);
     }
 
     /// Pre-quantisation latents of the encoder, `(z_top (B, T/16, d), z_bottom (B, T/8, d))`
@@ -390,8 +472,10 @@ impl Stage1 {
             recon: recon_p.slice([0..b, 0..t, 0..fd]),
             z_top: top.as_ref().map(|t| t.0.clone()),
             z_bottom,
+            z_top_code: top.as_ref().map(|t| t.4.clone()),
             top_codes: top.map(|t| t.3),
             bottom_codes: qb.indices,
+            z_bottom_code: qb.z_code,
             loss: Losses {
                 total,
                 top: top_loss,

@@ -114,7 +114,13 @@ impl Stage2Config {
         let d = s1.d_model;
         let top = s1.variant.uses_top();
         let cond = s1.variant.uses_condition();
-        let fusion = || Fusion::new(s1.n_ids, s1.text_dim, d, cond, device);
+        let fusion = || {
+            if s1.fusion_unit_init {
+                Fusion::new_unit(s1.n_ids, s1.text_dim, d, cond, device)
+            } else {
+                Fusion::new(s1.n_ids, s1.text_dim, d, cond, device)
+            }
+        };
         let stack_cfg = Stage1Config {
             n_heads: self.n_heads,
             ..s1.clone()
@@ -212,10 +218,13 @@ fn quantize<R: Rng>(
         Codes::Sample { tau, rngs } => q.sample_per_item(flat, *tau, rngs),
     };
     let ids: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
-    let indices = Tensor::<1, Int>::from_data(TensorData::new(ids, [b * t]), &device);
-    let hard = q.lookup(indices).reshape([b, t, d]);
-    // Straight-through: the codebook's value, the gradient of z.
-    (z.clone() + (hard - z).detach(), idx)
+    let indices = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, t]), &device);
+    // The quantizer's own straight-through path: the code's value, the gradient of z through
+    // the lookup's projection (with the low-dimensional lookup the code is compared in the
+    // projected space, so that is where the straight-through copy belongs).
+    let valid = Tensor::<3>::ones([b, t, 1], &device);
+    let _ = d;
+    (q.quantize_with(z, indices, &valid, 0.0).q, idx)
 }
 
 impl Stage2 {

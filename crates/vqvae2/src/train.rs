@@ -61,6 +61,9 @@ pub struct TrainConfig {
     /// the first batch). Not in the reference, whose uniform(−1/K, 1/K) codebooks can collapse
     /// to a single code on small data; off by default so the paper recipe stays exact.
     pub code_reset: bool,
+    /// Before the first step, set each codebook by k-means on the encoder's outputs over the
+    /// training set (top first, then bottom through the new top codes). Not in the reference.
+    pub kmeans_init: bool,
 }
 
 impl Default for TrainConfig {
@@ -74,6 +77,7 @@ impl Default for TrainConfig {
             seed: 42,
             log_every: 10,
             code_reset: false,
+            kmeans_init: false,
         }
     }
 }
@@ -91,6 +95,11 @@ pub trait Stage1Data {
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch;
     /// Validation batches (whole clips).
     fn val_batches(&self, device: &Device) -> Vec<Batch>;
+    /// Per-dimension mean and standard deviation of the training frames (for
+    /// [`Stage1Config::normalize`]); `None` if the data cannot say.
+    fn face_stats(&self) -> Option<(Vec<f32>, Vec<f32>)> {
+        None
+    }
 }
 
 /// What a run directory's `state.json` records after each completed epoch.
@@ -244,7 +253,7 @@ pub fn load_checkpoint(
     Ok(model)
 }
 
-const CSV_HEADER: &str = "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,top_dead,bottom_perplexity,bottom_dead,val_total";
+const CSV_HEADER: &str = "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,top_dead,bottom_perplexity,bottom_dead,val_total,val_expression,val_jaw,val_top_perplexity,val_top_dead,val_bottom_perplexity,val_bottom_dead,restarted";
 
 /// Scalars of one step.
 #[derive(Debug, Clone, Copy, Default)]
@@ -338,20 +347,100 @@ fn reset_codes(
     moved
 }
 
-/// Mean validation loss of `model` (evaluation mode: no dropout).
-pub fn validate(model: &Stage1, data: &dyn Stage1Data, device: &Device) -> Option<f64> {
+/// Stage 1 on the validation clips (evaluation mode, arg-min codes): losses averaged over
+/// frames, and how each codebook is used.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Validation {
+    pub total: f64,
+    pub expression: f64,
+    pub jaw: f64,
+    pub top: Option<CodeUsage>,
+    pub bottom: CodeUsage,
+}
+
+/// Validation of `model` (no dropout); `None` without validation clips.
+pub fn validate(model: &Stage1, data: &dyn Stage1Data, device: &Device) -> Option<Validation> {
     let batches = data.val_batches(device);
     if batches.is_empty() {
         return None;
     }
-    let mut total = 0.0;
-    let mut weight = 0.0;
+    let (mut total, mut expression, mut jaw, mut weight) = (0.0, 0.0, 0.0, 0.0);
+    let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
     for b in &batches {
         let n: usize = b.lengths.iter().sum();
-        total += scalar(model.forward(b).loss.total) * n as f64;
+        let out = model.forward(b);
+        total += scalar(out.loss.total) * n as f64;
+        expression += scalar(out.loss.expression) * n as f64;
+        jaw += scalar(out.loss.jaw) * n as f64;
         weight += n as f64;
+        if let Some(c) = out.top_codes {
+            top_codes.extend(valid_codes(c, &b.lengths, 16));
+        }
+        bottom_codes.extend(valid_codes(out.bottom_codes, &b.lengths, 8));
     }
-    Some(total / weight.max(1.0))
+    let w = weight.max(1.0);
+    Some(Validation {
+        total: total / w,
+        expression: expression / w,
+        jaw: jaw / w,
+        top: model
+            .quantizer_top
+            .as_ref()
+            .map(|q| usage(&top_codes, q.codes())),
+        bottom: usage(&bottom_codes, model.quantizer_bottom.codes()),
+    })
+}
+
+/// k-means initialisation of both codebooks on the encoder's outputs over the training set
+/// (evaluation mode): the top codebook first, then the bottom one on latents computed
+/// through the new top codes. Returns the rows used per level.
+fn kmeans_codebooks(
+    model: &mut Stage1,
+    data: &dyn Stage1Data,
+    seed: u64,
+    batch_size: usize,
+    device: &Device,
+) -> (usize, usize) {
+    let n = data.train_len();
+    let order: Vec<usize> = (0..n).collect();
+    let collect = |m: &Stage1, top: bool| -> (Vec<f32>, usize) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6b6d);
+        let mut rows = Vec::new();
+        for chunk in order.chunks(batch_size.max(1)) {
+            let batch = data.train_batch(chunk, &mut rng, device);
+            let (z_top, z_bottom) = m.latents(&batch);
+            match (top, z_top, &m.quantizer_top) {
+                (true, Some(z), Some(q)) => {
+                    rows.extend(valid_rows(q.project(z), &batch.lengths, 16))
+                }
+                (false, _, _) => rows.extend(valid_rows(
+                    m.quantizer_bottom.project(z_bottom),
+                    &batch.lengths,
+                    8,
+                )),
+                _ => {}
+            }
+        }
+        let d = m.quantizer_bottom.codebook.val().dims()[1];
+        let count = rows.len() / d.max(1);
+        (rows, count)
+    };
+    let steps = n.div_ceil(batch_size.max(1)).max(1) as f64;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6b6d_6561);
+    let mut used = (0, 0);
+    if model.quantizer_top.is_some() {
+        let (rows, count) = collect(&model.valid(), true);
+        if let Some(q) = model.quantizer_top.as_mut() {
+            q.kmeans_init(&rows, count as f64 / steps, 20, &mut rng);
+        }
+        used.0 = count;
+    }
+    let (rows, count) = collect(&model.valid(), false);
+    model
+        .quantizer_bottom
+        .kmeans_init(&rows, count as f64 / steps, 20, &mut rng);
+    used.1 = count;
+    used
 }
 
 /// Trains (or resumes) stage 1 in `run`. `device` is the plain device; training runs on its
@@ -388,6 +477,31 @@ pub fn train(
     let steps_per_epoch = n.div_ceil(train_config.batch_size);
     let mut log = open_log(run)?;
     let has_top = model.has_top();
+    if model_config.normalize && state.step == 0 {
+        let (mean, std) = data.face_stats().ok_or_else(|| {
+            TrainError::Config("normalize needs training-set face statistics".into())
+        })?;
+        if mean.len() != model_config.face_dim || std.len() != model_config.face_dim {
+            return Err(TrainError::Config(format!(
+                "face statistics have {} values, the model {}",
+                mean.len(),
+                model_config.face_dim
+            )));
+        }
+        model.set_face_stats(&mean, &std);
+    }
+    if train_config.kmeans_init && state.step == 0 {
+        let (top, bottom) = kmeans_codebooks(
+            &mut model,
+            data,
+            train_config.seed,
+            train_config.batch_size,
+            device,
+        );
+        if !opts.quiet {
+            eprintln!("codebooks: k-means on {top} top and {bottom} bottom encoder outputs");
+        }
+    }
 
     while state.epoch < train_config.epochs {
         let epoch = state.epoch;
@@ -403,6 +517,7 @@ pub fn train(
         let mut sum = StepLoss::default();
         let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
         let (mut recent_top, mut recent_bottom) = (Vec::new(), Vec::new());
+        let mut restarted = 0usize;
         for chunk in order.chunks(train_config.batch_size) {
             if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
                 bar.abandon();
@@ -431,21 +546,35 @@ pub fn train(
                     loss: l.total as f32,
                 });
             }
-            if let Some(c) = out.top_codes.clone() {
-                top_codes.extend(valid_codes(c, &batch.lengths, 16));
-            }
-            bottom_codes.extend(valid_codes(out.bottom_codes.clone(), &batch.lengths, 8));
+            let step_top = out
+                .top_codes
+                .clone()
+                .map(|c| valid_codes(c, &batch.lengths, 16))
+                .unwrap_or_default();
+            let step_bottom = valid_codes(out.bottom_codes.clone(), &batch.lengths, 8);
+            top_codes.extend_from_slice(&step_top);
+            bottom_codes.extend_from_slice(&step_bottom);
+            // EMA statistics come from this step's latents and codes (before the update).
+            let ema_rows = model_config.ema_decay.map(|_| {
+                (
+                    out.z_top_code
+                        .clone()
+                        .map(|z| valid_rows(z.detach(), &batch.lengths, 16))
+                        .unwrap_or_default(),
+                    valid_rows(out.z_bottom_code.clone().detach(), &batch.lengths, 8),
+                )
+            });
             if train_config.code_reset {
                 // Candidates for dead codes: this epoch's latents (the latest batch replaces
                 // a random half when the pool is full).
-                let d = model_config.d_model;
+                let d = model.quantizer_bottom.codebook.val().dims()[1];
                 pool(
                     &mut recent_bottom,
-                    valid_rows(out.z_bottom.clone(), &batch.lengths, 8),
+                    valid_rows(out.z_bottom_code.clone(), &batch.lengths, 8),
                     d,
                     &mut crop_rng,
                 );
-                if let Some(z) = out.z_top.clone() {
+                if let Some(z) = out.z_top_code.clone() {
                     pool(
                         &mut recent_top,
                         valid_rows(z, &batch.lengths, 16),
@@ -457,7 +586,20 @@ pub fn train(
             let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
             model = optim.step(lr, model, grads);
             state.step = step;
-            if train_config.code_reset && step == 1 {
+            if let (Some(decay), Some((rows_top, rows_bottom))) = (model_config.ema_decay, ema_rows)
+            {
+                let share = model_config.restart_share;
+                if let Some(q) = model.quantizer_top.as_mut() {
+                    restarted += q
+                        .ema_update(&rows_top, &step_top, decay, share, &mut crop_rng)
+                        .restarted;
+                }
+                restarted += model
+                    .quantizer_bottom
+                    .ema_update(&rows_bottom, &step_bottom, decay, share, &mut crop_rng)
+                    .restarted;
+            }
+            if train_config.code_reset && step == 1 && !train_config.kmeans_init {
                 // Data-dependent start: every code on an encoder output of the first batch.
                 let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0xc0de);
                 reset_codes(
@@ -478,7 +620,7 @@ pub fn train(
             if step.is_multiple_of(train_config.log_every.max(1)) {
                 writeln!(
                     log,
-                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},,,,,",
+                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},,,,,,,,,,,,",
                     l.total, l.top, l.bottom, l.expression, l.jaw
                 )
                 .map_err(|e| io(&run.log(), e))?;
@@ -500,13 +642,12 @@ pub fn train(
                 model_config,
                 &mut rng,
             );
-            if moved > 0 && !opts.quiet {
-                eprintln!("epoch {}: reset {moved} unused codes", epoch + 1);
-            }
+            restarted += moved;
         }
 
         let steps = steps_per_epoch as f64;
-        let val = validate(&model.valid(), data, device);
+        let vstats = validate(&model.valid(), data, device);
+        let val = vstats.map(|v| v.total);
         state.epoch = epoch + 1;
         state.last_val = val;
         let tu = has_top.then(|| usage(&top_codes, model_config.top_codes));
@@ -515,9 +656,21 @@ pub fn train(
             u.map(|u| format!("{:.4},{:.4}", u.perplexity, u.dead_share))
                 .unwrap_or_else(|| ",".into())
         };
+        let val_cols = vstats
+            .map(|v| {
+                format!(
+                    "{:.6e},{:.6e},{:.6e},{},{}",
+                    v.total,
+                    v.expression,
+                    v.jaw,
+                    fmt_u(v.top),
+                    fmt_u(Some(v.bottom))
+                )
+            })
+            .unwrap_or_else(|| ",,,,,,".into());
         writeln!(
             log,
-            "epoch,{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{},{}",
+            "epoch,{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{},{},{}",
             epoch,
             state.step,
             noam(
@@ -533,20 +686,31 @@ pub fn train(
             sum.jaw / steps,
             fmt_u(tu),
             fmt_u(Some(bu)),
-            val.map(|v| format!("{v:.6e}")).unwrap_or_default()
+            val_cols,
+            restarted
         )
         .map_err(|e| io(&run.log(), e))?;
         log.flush().map_err(|e| io(&run.log(), e))?;
 
         save_epoch(run, &model, &optim, &mut state, val)?;
         if !opts.quiet {
+            let perplexity = |u: Option<CodeUsage>| {
+                u.map(|u| format!("{:.1}", u.perplexity))
+                    .unwrap_or_else(|| "-".into())
+            };
             eprintln!(
-                "epoch {}/{}: train loss {:.4e}, val loss {}, bottom perplexity {:.1}",
+                "epoch {}/{}: train loss {:.4e}, val loss {}, val jaw {}, val perplexity top {} \
+                 bottom {} (train {:.1}), codes restarted {restarted}",
                 state.epoch,
                 train_config.epochs,
                 sum.total / steps,
                 val.map(|v| format!("{v:.4e}"))
                     .unwrap_or_else(|| "n/a".into()),
+                vstats
+                    .map(|v| format!("{:.3e}", v.jaw))
+                    .unwrap_or_else(|| "n/a".into()),
+                perplexity(vstats.and_then(|v| v.top)),
+                perplexity(vstats.map(|v| v.bottom)),
                 bu.perplexity
             );
         }

@@ -207,6 +207,99 @@ impl Stage1Data for Toy {
     fn val_batches(&self, device: &Device) -> Vec<Batch> {
         vec![batch(&self.c, 1, 30, vec![30], device)]
     }
+    fn face_stats(&self) -> Option<(Vec<f32>, Vec<f32>)> {
+        let rows: Vec<&[f32]> = self.clips.iter().flat_map(|c| c.chunks(103)).collect();
+        let n = rows.len() as f32;
+        let mean: Vec<f32> = (0..103)
+            .map(|k| rows.iter().map(|r| r[k]).sum::<f32>() / n)
+            .collect();
+        let std = (0..103)
+            .map(|k| (rows.iter().map(|r| (r[k] - mean[k]).powi(2)).sum::<f32>() / n).sqrt())
+            .collect();
+        Some((mean, std))
+    }
+}
+
+/// The tiny model with the `quick` preset's codebook learning.
+fn tiny_codebook_learning() -> Stage1Config {
+    Stage1Config {
+        beta: 0.02,
+        ema_decay: Some(0.9),
+        restart_share: 0.1,
+        normalize: true,
+        fusion_unit_init: true,
+        code_dim: Some(4),
+        ..Stage1Config::tiny()
+    }
+}
+
+#[test]
+fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    let c = tiny_codebook_learning();
+    let data = Toy::new(&c, 5);
+    let tc = TrainConfig {
+        kmeans_init: true,
+        ..quick_train()
+    };
+    let quiet = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let a = tempfile::tempdir().unwrap();
+    let sa = train::train(
+        &RunDir::new(a.path()),
+        &c,
+        &tc,
+        &data,
+        &device,
+        false,
+        &quiet,
+    )
+    .unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let run = RunDir::new(b.path());
+    let stop = RunOptions {
+        stop_after_steps: Some(5),
+        quiet: true,
+    };
+    train::train(&run, &c, &tc, &data, &device, false, &stop).unwrap();
+    let sb = train::train(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
+    assert_eq!(sb, sa, "same final state");
+    // EMA statistics and face statistics travel in the checkpoint: identical outputs.
+    assert_eq!(
+        params(&run.last_model(), &c),
+        params(&RunDir::new(a.path()).last_model(), &c)
+    );
+    let m = train::load_checkpoint(&run.last_model(), &c, &device).unwrap();
+    let norm = m.norm.as_ref().expect("face statistics");
+    let (mean, std) = data.face_stats().unwrap();
+    let got_mean = host(norm.mean.val());
+    let got_scale = host(norm.scale.val());
+    for k in 0..103 {
+        assert!((got_mean[k] - mean[k]).abs() < 1e-6);
+        assert!((got_scale[k] - std[k].max(vqvae2::config::SCALE_FLOOR)).abs() < 1e-6);
+    }
+    // The EMA codebook takes no gradient from any loss term.
+    let ad = Device::flex().autodiff();
+    let m = c.init(&ad);
+    let out = m.forward(&batch(&c, 2, 32, vec![32, 30], &ad));
+    let grads = out.loss.total.backward();
+    let cb = m.quantizer_bottom.codebook.grad(&grads);
+    assert!(
+        cb.is_none_or(|g| host(g.abs().sum())[0] == 0.0),
+        "EMA codebook moved by a gradient"
+    );
+    assert!(
+        m.quantizer_bottom
+            .proj_in
+            .as_ref()
+            .unwrap()
+            .weight
+            .grad(&grads)
+            .is_some()
+    );
 }
 
 fn quick_train() -> TrainConfig {

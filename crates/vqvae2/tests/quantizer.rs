@@ -102,3 +102,157 @@ fn dead_codes_move_onto_latents_and_keep_their_parameter_id() {
         "no candidates, nothing moves"
     );
 }
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+/// An EMA quantizer with given codes (one dimension each) and counts.
+fn ema_quantizer(codes: &[f32], counts: &[f32], device: &Device) -> vqvae2::quantizer::Quantizer {
+    use burn::module::Param;
+    let k = codes.len();
+    let mut q = vqvae2::quantizer::Quantizer::new_ema(k, 1, device);
+    q.codebook = Param::from_tensor(Tensor::from_data(
+        TensorData::new(codes.to_vec(), [k, 1]),
+        device,
+    ));
+    q.ema_count = Some(Param::from_tensor(Tensor::from_data(
+        TensorData::new(counts.to_vec(), [k]),
+        device,
+    )));
+    let sums: Vec<f32> = codes.iter().zip(counts).map(|(c, n)| c * n).collect();
+    q.ema_sum = Some(Param::from_tensor(Tensor::from_data(
+        TensorData::new(sums, [k, 1]),
+        device,
+    )));
+    q
+}
+
+#[test]
+fn ema_update_follows_the_vq_vae_2_formula() {
+    let device = Device::flex();
+    // Codes 0 and 10 with one frame each; rows 2, 4 → code 0 and 12 → code 1; γ = 0.5:
+    // count = [1.5, 1], sum = [3, 11] → codes [2, 11] (Laplace smoothing moves them < 1e-4).
+    let mut q = ema_quantizer(&[0.0, 10.0], &[1.0, 1.0], &device);
+    let id = q.codebook.id;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let step = q.ema_update(&[2.0, 4.0, 12.0], &[0, 0, 1], 0.5, 0.0, &mut rng);
+    assert_eq!(step.restarted, 0);
+    assert_eq!(q.codebook.id, id, "the parameter keeps its id");
+    let c = values(q.codebook.val());
+    assert!(
+        (c[0] - 2.0).abs() < 1e-4 && (c[1] - 11.0).abs() < 1e-4,
+        "{c:?}"
+    );
+    let n = values(q.ema_count.as_ref().unwrap().val());
+    assert!(
+        (n[0] - 1.5).abs() < 1e-6 && (n[1] - 1.0).abs() < 1e-6,
+        "{n:?}"
+    );
+}
+
+#[test]
+fn ema_restarts_a_code_that_falls_below_its_share() {
+    let device = Device::flex();
+    // Code 1 is never chosen: its count decays 0.5 per step while code 0 takes 4 rows a
+    // step. With restart share 0.2 it must be moved onto one of the batch's rows.
+    let mut q = ema_quantizer(&[0.0, 50.0], &[1.0, 1.0], &device);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let rows = [1.0, 2.0, 3.0, 4.0];
+    let mut restarted = 0;
+    for _ in 0..6 {
+        restarted += q
+            .ema_update(&rows, &[0, 0, 0, 0], 0.5, 0.2, &mut rng)
+            .restarted;
+    }
+    assert!(restarted >= 1);
+    let c = values(q.codebook.val());
+    assert!(
+        rows.contains(&c[1]) || (c[1] - 2.5).abs() < 1.6,
+        "code 1 = {}",
+        c[1]
+    );
+    assert!(c[1] < 10.0, "code 1 left its dead position: {c:?}");
+}
+
+#[test]
+fn kmeans_finds_separated_clusters() {
+    let device = Device::flex();
+    let mut rows = Vec::new();
+    for centre in [-10.0f32, 0.0, 10.0] {
+        for k in 0..20 {
+            rows.push(centre + (k as f32 - 9.5) * 0.01);
+            rows.push(2.0 * centre);
+        }
+    }
+    let mut q = vqvae2::quantizer::Quantizer::new(3, 2, &device);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let err = q.kmeans_init(&rows, 20.0, 10, &mut rng);
+    let mut c: Vec<(f32, f32)> = values(q.codebook.val())
+        .chunks(2)
+        .map(|r| (r[0], r[1]))
+        .collect();
+    c.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (got, want) in c.iter().zip([-10.0f32, 0.0, 10.0]) {
+        assert!(
+            (got.0 - want).abs() < 1e-3 && (got.1 - 2.0 * want).abs() < 1e-3,
+            "{c:?}"
+        );
+    }
+    // Within-cluster spread: x offsets 0.01·(k − 9.5), k < 20, variance 1e-4·(20² − 1)/12,
+    // none in y: per-dimension mean squared distance 1.6625e-3.
+    assert!((err - 1.6625e-3).abs() < 1e-6, "{err}");
+}
+
+#[test]
+fn normalised_lookup_has_distances_on_a_fixed_scale() {
+    let device = Device::flex();
+    let q = vqvae2::quantizer::Quantizer::build(8, 6, Some(3), false, &device);
+    assert!(q.is_normalised());
+    // Latents of very different sizes: plain distances to unit codes stay within [0, 2].
+    let z = Tensor::<2>::random(
+        [32, 6],
+        burn::tensor::Distribution::Normal(0.0, 100.0),
+        &device,
+    );
+    let d = values(q.squared_distances(z.clone()));
+    assert!(
+        d.iter().all(|&x| (-1e-4..=4.0 + 1e-4).contains(&x)),
+        "{d:?}"
+    );
+    // Quantizing gives a d-wide latent equal to the projected-back nearest code.
+    let z3 = z.reshape([1, 32, 6]);
+    let valid = Tensor::<3>::ones([1, 32, 1], &device);
+    let out = q.forward(z3, &valid, 0.25);
+    assert_eq!(out.q.dims(), [1, 32, 6]);
+    assert_eq!(out.z_code.dims(), [1, 32, 3]);
+    let idx = out.indices.clone().reshape([32]);
+    let expected = values(q.lookup(idx));
+    let got = values(out.q);
+    for (a, b) in got.iter().zip(&expected) {
+        assert!((a - b).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn ema_statistics_travel_in_a_checkpoint() {
+    let device = Device::flex();
+    let mut q = ema_quantizer(&[0.0, 10.0], &[1.0, 1.0], &device);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    q.ema_update(&[2.0, 4.0, 12.0], &[0, 0, 1], 0.5, 0.0, &mut rng);
+    let bytes = vqvae2::train::model_bytes(&q).unwrap();
+    let mut fresh = vqvae2::quantizer::Quantizer::new_ema(2, 1, &device);
+    vqvae2::train::load_model_bytes(&mut fresh, bytes).unwrap();
+    assert_eq!(values(fresh.codebook.val()), values(q.codebook.val()));
+    assert_eq!(
+        values(fresh.ema_count.as_ref().unwrap().val()),
+        values(q.ema_count.as_ref().unwrap().val())
+    );
+    assert_eq!(
+        values(fresh.ema_sum.as_ref().unwrap().val()),
+        values(q.ema_sum.as_ref().unwrap().val())
+    );
+}

@@ -1,0 +1,353 @@
+//! Controllability, the paper's central claim, measured: does a generation show the emotion
+//! (and the subject's motion style) it was asked for?
+//!
+//! Two classifiers are fitted on the training split's ground truth: emotion (8 classes) from
+//! upper-face motion, subject from lip and upper-face motion. Features per clip: for every
+//! vertex of the region and each coordinate, the mean and the standard deviation over time of
+//! its displacement from the clip's neutral face (its shape, zero expression and jaw), i.e.
+//! [`metrics::probe::motion_features`]; classifier: [`metrics::probe::RidgeClassifier`] with
+//! ridge 0.1. On the test part (seen subjects, unseen sentences) each clip is generated
+//! (one sample, the clip's `eval` seed) with its own sentence, with the sentence of each other
+//! emotion (same audio, same subject, same intensity where the emotion has it), and with each
+//! other training subject's one-hot (its own sentence).
+
+use anyhow::{Context, Result};
+use corpus::{Emotion, FRAME_DIM, TextGenerator};
+use metrics::Evaluator;
+use metrics::probe::{RidgeClassifier, motion_features};
+use serde::Serialize;
+
+use crate::pipeline::{self, Prepared, RunConfig};
+
+/// Ridge factor of both classifiers (λ = 0.1 · mean diagonal of the kernel).
+pub const RIDGE: f64 = 0.1;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EmotionRow {
+    pub emotion: String,
+    pub test_clips: usize,
+    /// Classifier accuracy on the ground truth of this emotion's test clips.
+    pub ground_truth: f64,
+    /// On generations with the clip's own sentence.
+    pub own_sentence: f64,
+    /// Share of swaps *to* this emotion that the classifier reads as this emotion.
+    pub swap_success: f64,
+    pub swaps: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SubjectRow {
+    pub subject: String,
+    pub test_clips: usize,
+    pub ground_truth: f64,
+    pub own_sentence: f64,
+    /// Share of identity swaps *to* this subject read as this subject.
+    pub swap_success: f64,
+    pub swaps: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Controllability {
+    pub synthetic: bool,
+    pub classifier: String,
+    pub train_clips: usize,
+    pub test_clips: usize,
+    pub emotion_ground_truth: f64,
+    pub emotion_own_sentence: f64,
+    pub emotion_swap_success: f64,
+    pub emotion_swaps: usize,
+    /// Subject classifier accuracy on the ground truth, on own-sentence generations, and on
+    /// emotion-swapped generations (identity preserved under an emotion swap).
+    pub subject_ground_truth: f64,
+    pub subject_own_sentence: f64,
+    pub subject_under_emotion_swap: f64,
+    pub subject_swap_success: f64,
+    pub subject_swaps: usize,
+    /// Emotion read correctly after an identity swap (emotion preserved).
+    pub emotion_under_subject_swap: f64,
+    /// Pooled LVE (m²) of own-sentence generations, emotion swaps and identity swaps against
+    /// the clip's ground truth: what a swap costs the lips.
+    pub lve_own: f64,
+    pub lve_emotion_swap: f64,
+    pub lve_subject_swap: f64,
+    pub per_emotion: Vec<EmotionRow>,
+    pub per_subject: Vec<SubjectRow>,
+}
+
+/// Parameters `(T, 103)` of clip `c` → its vertices `(T, V, 3)` (with the clip's shape).
+pub type Decode<'a> = dyn Fn(&[f32], usize) -> Result<Vec<f32>> + 'a;
+
+/// What the measurement needs from `eval`.
+pub struct Inputs<'a> {
+    pub cfg: &'a RunConfig,
+    pub run: &'a std::path::Path,
+    pub generator: &'a vqvae2::Generator,
+    pub data: &'a Prepared,
+    pub decode: &'a Decode<'a>,
+    pub template: &'a [f32],
+    pub lips: &'a [usize],
+    pub upper: &'a [usize],
+    pub seed: u64,
+    pub device: &'a burn::tensor::Device,
+    pub quiet: bool,
+}
+
+fn share(hits: usize, n: usize) -> f64 {
+    if n == 0 {
+        f64::NAN
+    } else {
+        hits as f64 / n as f64
+    }
+}
+
+pub fn measure(inp: &Inputs) -> Result<Controllability> {
+    let Inputs {
+        cfg,
+        data,
+        generator,
+        decode,
+        ..
+    } = *inp;
+    let clips = data.corpus.clips();
+    let subjects = &cfg.subjects;
+    let style_region: Vec<usize> = {
+        let mut r: Vec<usize> = inp.lips.iter().chain(inp.upper).copied().collect();
+        r.sort_unstable();
+        r.dedup();
+        r
+    };
+    let features = |verts: &[f32], c: usize| -> Result<(Vec<f64>, Vec<f64>)> {
+        let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
+        Ok((
+            motion_features(verts, &neutral, inp.upper),
+            motion_features(verts, &neutral, &style_region),
+        ))
+    };
+    // Classifiers on the training split's ground truth.
+    let (mut fe, mut le, mut fs, mut ls) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for &c in &data.split.train {
+        let gt = decode(&data.faces[c], c)?;
+        let (e, s) = features(&gt, c)?;
+        fe.push(e);
+        le.push(clips[c].emotion.index());
+        if let Some(k) = subjects.iter().position(|x| *x == clips[c].subject) {
+            fs.push(s);
+            ls.push(k);
+        }
+    }
+    let emo = RidgeClassifier::fit(&fe, &le, Emotion::ALL.len(), RIDGE)
+        .context("fitting the emotion classifier")?;
+    let sub = RidgeClassifier::fit(&fs, &ls, subjects.len().max(1), RIDGE)
+        .context("fitting the subject classifier")?;
+
+    let (_, enc) = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), inp.device)?;
+    let cache_path = inp.run.join("text_cache.json");
+    let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
+    let text_gen = TextGenerator::new(cfg.text_seed, false);
+    let new_eval = || {
+        Evaluator::new(
+            inp.template.to_vec(),
+            inp.lips.to_vec(),
+            inp.upper.to_vec(),
+            inp.seed,
+        )
+    };
+    let (mut e_own, mut e_eswap, mut e_sswap) = (new_eval()?, new_eval()?, new_eval()?);
+    let n_e = Emotion::ALL.len();
+    // Per emotion: [test clips, gt hits, own hits, swaps to it, swap hits].
+    let mut per_e = vec![[0usize; 5]; n_e];
+    let mut per_s = vec![[0usize; 5]; subjects.len()];
+    let (mut sub_eswap_hits, mut eswaps) = (0usize, 0usize);
+    let (mut emo_sswap_hits, mut sswaps) = (0usize, 0usize);
+    let test: Vec<usize> = data.split.test.clone();
+    let bar = crate::progress(test.len(), "controllability", inp.quiet);
+    for &c in &test {
+        let meta = &clips[c];
+        let Some(k_sub) = subjects.iter().position(|x| *x == meta.subject) else {
+            bar.inc(1);
+            continue;
+        };
+        let k_emo = meta.emotion.index();
+        let t = data.frames[c];
+        let seed = pipeline::clip_seed(inp.seed, &meta.name);
+        let gt = decode(&data.faces[c], c)?;
+        let (ge, gs) = features(&gt, c)?;
+        per_e[k_emo][0] += 1;
+        per_s[k_sub][0] += 1;
+        per_e[k_emo][1] += usize::from(emo.predict(&ge) == k_emo);
+        per_s[k_sub][1] += usize::from(sub.predict(&gs) == k_sub);
+        let gen_one = |identity: &[f32], text: &[f32]| -> Result<Vec<f32>> {
+            let request = vqvae2::Request {
+                speech: &data.speech[c],
+                frames: t,
+                identity,
+                text,
+            };
+            let s = generator
+                .generate(&request, 1, seed, inp.device)
+                .with_context(|| meta.name.clone())?;
+            decode(&s[0], c)
+        };
+        let own_id = pipeline::identity_vector(cfg, Some(&meta.subject));
+        let own = gen_one(&own_id, &data.text_variants[c][0])?;
+        e_own.add_clip(&gt, &[&own])?;
+        let (oe, os) = features(&own, c)?;
+        per_e[k_emo][2] += usize::from(emo.predict(&oe) == k_emo);
+        per_s[k_sub][2] += usize::from(sub.predict(&os) == k_sub);
+        // Emotion swaps: same audio and subject, another emotion's sentence.
+        for target in Emotion::ALL {
+            if target == meta.emotion {
+                continue;
+            }
+            let level = meta.intensity.clamp(1, *target.levels().end());
+            let sentence = text_gen.for_clip(&meta.name, meta.gender, target, level, 0);
+            let emb = cache.get(enc.as_ref(), &[sentence.as_str()], inp.device)?;
+            let v = gen_one(&own_id, &emb[0])?;
+            e_eswap.add_clip(&gt, &[&v])?;
+            let (ve, vs) = features(&v, c)?;
+            per_e[target.index()][3] += 1;
+            per_e[target.index()][4] += usize::from(emo.predict(&ve) == target.index());
+            sub_eswap_hits += usize::from(sub.predict(&vs) == k_sub);
+            eswaps += 1;
+        }
+        // Identity swaps: same audio and sentence, another training subject's one-hot.
+        for (k, other) in subjects.iter().enumerate() {
+            if k == k_sub {
+                continue;
+            }
+            let id = pipeline::identity_vector(cfg, Some(other));
+            let v = gen_one(&id, &data.text_variants[c][0])?;
+            e_sswap.add_clip(&gt, &[&v])?;
+            let (ve, vs) = features(&v, c)?;
+            per_s[k][3] += 1;
+            per_s[k][4] += usize::from(sub.predict(&vs) == k);
+            emo_sswap_hits += usize::from(emo.predict(&ve) == k_emo);
+            sswaps += 1;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    cache.save(&cache_path)?;
+    let sum = |rows: &[[usize; 5]], i: usize| rows.iter().map(|r| r[i]).sum::<usize>();
+    let n_test = sum(&per_e, 0);
+    Ok(Controllability {
+        synthetic: cfg.synthetic,
+        classifier: format!(
+            "ridge (dual form, λ = {RIDGE} · mean kernel diagonal) on standardised per-clip \
+             mean and std over time of each vertex coordinate's displacement from the clip's \
+             neutral face; emotion: {} upper-face vertices, subject: {} lip + upper-face \
+             vertices; fitted on the {} training clips' ground truth",
+            inp.upper.len(),
+            style_region.len(),
+            fe.len()
+        ),
+        train_clips: fe.len(),
+        test_clips: n_test,
+        emotion_ground_truth: share(sum(&per_e, 1), n_test),
+        emotion_own_sentence: share(sum(&per_e, 2), n_test),
+        emotion_swap_success: share(sum(&per_e, 4), sum(&per_e, 3)),
+        emotion_swaps: sum(&per_e, 3),
+        subject_ground_truth: share(sum(&per_s, 1), n_test),
+        subject_own_sentence: share(sum(&per_s, 2), n_test),
+        subject_under_emotion_swap: share(sub_eswap_hits, eswaps),
+        subject_swap_success: share(sum(&per_s, 4), sum(&per_s, 3)),
+        subject_swaps: sswaps,
+        emotion_under_subject_swap: share(emo_sswap_hits, sswaps),
+        lve_own: e_own.finish()?.lve,
+        lve_emotion_swap: e_eswap.finish()?.lve,
+        lve_subject_swap: if sswaps > 0 {
+            e_sswap.finish()?.lve
+        } else {
+            f64::NAN
+        },
+        per_emotion: Emotion::ALL
+            .iter()
+            .zip(&per_e)
+            .map(|(e, r)| EmotionRow {
+                emotion: e.name().into(),
+                test_clips: r[0],
+                ground_truth: share(r[1], r[0]),
+                own_sentence: share(r[2], r[0]),
+                swap_success: share(r[4], r[3]),
+                swaps: r[3],
+            })
+            .collect(),
+        per_subject: subjects
+            .iter()
+            .zip(&per_s)
+            .map(|(s, r)| SubjectRow {
+                subject: s.clone(),
+                test_clips: r[0],
+                ground_truth: share(r[1], r[0]),
+                own_sentence: share(r[2], r[0]),
+                swap_success: share(r[4], r[3]),
+                swaps: r[3],
+            })
+            .collect(),
+    })
+}
+
+fn pct(x: f64) -> String {
+    if x.is_nan() {
+        "–".into()
+    } else {
+        format!("{:.1} %", 100.0 * x)
+    }
+}
+
+/// `controllability.md`.
+pub fn markdown(c: &Controllability) -> String {
+    let mut s = format!(
+        "# Controllability{}\n\nClassifier: {}.\n\n\
+         | | ground truth | own sentence | swap success | under the other swap |\n|---|---|---|---|---|\n\
+         | emotion ({} test clips, {} emotion swaps) | {} | {} | {} | {} (after identity swaps) |\n\
+         | subject ({} identity swaps) | {} | {} | {} | {} (after emotion swaps) |\n\n\
+         LVE (m², pooled) against the clip's ground truth: own sentence {:.4e}, emotion swap \
+         {:.4e}, identity swap {:.4e}.\n\n\
+         | emotion | test clips | ground truth | own sentence | swaps to it | swap success |\n|---|---|---|---|---|---|\n",
+        if c.synthetic {
+            " (SYNTHETIC corpus)"
+        } else {
+            ""
+        },
+        c.classifier,
+        c.test_clips,
+        c.emotion_swaps,
+        pct(c.emotion_ground_truth),
+        pct(c.emotion_own_sentence),
+        pct(c.emotion_swap_success),
+        pct(c.emotion_under_subject_swap),
+        c.subject_swaps,
+        pct(c.subject_ground_truth),
+        pct(c.subject_own_sentence),
+        pct(c.subject_swap_success),
+        pct(c.subject_under_emotion_swap),
+        c.lve_own,
+        c.lve_emotion_swap,
+        c.lve_subject_swap,
+    );
+    for r in &c.per_emotion {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r.emotion,
+            r.test_clips,
+            pct(r.ground_truth),
+            pct(r.own_sentence),
+            r.swaps,
+            pct(r.swap_success)
+        ));
+    }
+    s.push_str("\n| subject | test clips | ground truth | own sentence | swaps to it | swap success |\n|---|---|---|---|---|---|\n");
+    for r in &c.per_subject {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r.subject,
+            r.test_clips,
+            pct(r.ground_truth),
+            pct(r.own_sentence),
+            r.swaps,
+            pct(r.swap_success)
+        ));
+    }
+    s
+}
