@@ -499,6 +499,12 @@ fn corpus_faults_are_reported_by_stats_and_refused_by_train() {
         out.contains("unreadable face") && out.contains(&gone),
         "{out}"
     );
+    let line = out.lines().find(|l| l.contains("unreadable face")).unwrap();
+    assert_eq!(
+        line.matches(&format!("{gone}.npz")).count(),
+        1,
+        "the path is printed once: {line}"
+    );
     assert!(
         out.contains(&format!("faces: {}/{}", clips.len() - 1, clips.len())),
         "{out}"

@@ -28,6 +28,9 @@ pub enum CorpusError {
     },
     #[error("{path}: {reason}")]
     Format { path: PathBuf, reason: String },
+    /// An array file's own error (it names the file).
+    #[error(transparent)]
+    Npy(#[from] flame::npy::NpyError),
     #[error(transparent)]
     Audio(#[from] speech::AudioError),
     #[error("synthesis: {0}")]

@@ -121,15 +121,16 @@ fn load_face(root: &Path, meta: &ClipMeta) -> Result<(Vec<f32>, Vec<f32>), Corpu
         path: path.clone(),
         reason,
     };
-    let mut npz = NpzReader::open(&path).map_err(|e| fmt(e.to_string()))?;
-    let face = npz.read("face").map_err(|e| fmt(e.to_string()))?;
+    // The reader's errors name the file themselves (wrapping them printed the path twice).
+    let mut npz = NpzReader::open(&path)?;
+    let face = npz.read("face")?;
     if face.shape != [meta.frames, FRAME_DIM] {
         return Err(fmt(format!(
             "face is {:?}, index says ({}, {FRAME_DIM})",
             face.shape, meta.frames
         )));
     }
-    let shape = npz.read("shape").map_err(|e| fmt(e.to_string()))?;
+    let shape = npz.read("shape")?;
     if shape.shape != [SHAPE_DIM] {
         return Err(fmt(format!(
             "shape is {:?}, want ({SHAPE_DIM},)",
