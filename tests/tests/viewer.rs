@@ -128,6 +128,31 @@ fn wav(path: &Path, seconds: f64) {
     w.finalize().unwrap();
 }
 
+/// The viewer's status after autoplaying `base`. A cold browser start can use up the
+/// virtual-time budget before playback starts, so up to three tries.
+fn autoplay_status(base: &str) -> serde_json::Value {
+    let mut s = serde_json::Value::Null;
+    for _ in 0..3 {
+        let profile = tempfile::tempdir().unwrap();
+        let out = run_chromium(
+            profile.path(),
+            &["--dump-dom"],
+            &format!("{base}&autoplay=1"),
+        );
+        let dom = String::from_utf8_lossy(&out.stdout);
+        let status = dom
+            .split("<pre id=\"status\">")
+            .nth(1)
+            .and_then(|s| s.split("</pre>").next())
+            .unwrap_or_else(|| panic!("no status in the page: {dom}"));
+        s = serde_json::from_str(&status.replace("&quot;", "\"")).unwrap();
+        if s["frame"].as_u64().unwrap_or(0) > 0 {
+            break;
+        }
+    }
+    s
+}
+
 #[test]
 fn viewer_loads_plays_and_shows_a_face() {
     let media = tempfile::tempdir().unwrap();
@@ -157,25 +182,7 @@ fn viewer_loads_plays_and_shows_a_face() {
 
     // Loads and plays: the status line reports the frames advancing. A cold browser start can
     // use up the virtual-time budget before playback starts, so allow two more tries.
-    let mut s = serde_json::Value::Null;
-    for _ in 0..3 {
-        let profile = tempfile::tempdir().unwrap();
-        let out = run_chromium(
-            profile.path(),
-            &["--dump-dom"],
-            &format!("{base}&autoplay=1"),
-        );
-        let dom = String::from_utf8_lossy(&out.stdout);
-        let status = dom
-            .split("<pre id=\"status\">")
-            .nth(1)
-            .and_then(|s| s.split("</pre>").next())
-            .unwrap_or_else(|| panic!("no status in the page: {dom}"));
-        s = serde_json::from_str(&status.replace("&quot;", "\"")).unwrap();
-        if s["frame"].as_u64().unwrap_or(0) > 0 {
-            break;
-        }
-    }
+    let s = autoplay_status(&base);
     eprintln!("viewer status: {s}");
     assert_eq!(s["loaded"], true, "{s}");
     assert!(s["error"].is_null(), "{s}");
@@ -232,11 +239,7 @@ fn viewer_plays_a_rig() {
         p[f * 103 + 100] = 0.15 * (f as f32 / 4.0).sin().abs();
     }
     let rig = flame::rig::Rig::new(&m, &[]).unwrap();
-    let weights: Vec<f32> = p
-        .chunks(103)
-        .flat_map(flame::rig::Rig::frame_weights)
-        .collect();
-    let jaw: Vec<f32> = p.chunks(103).flat_map(flame::rig::Rig::frame_jaw).collect();
+    let (weights, jaw) = flame::rig::Rig::animation(&p);
     let glb = render::glb::encode_rig(
         &render::glb::SkinnedMesh {
             base: &rig.base,
@@ -264,25 +267,7 @@ fn viewer_plays_a_rig() {
     let base = format!(
         "http://127.0.0.1:{port}/viewer/index.html?glb=../media/rig.glb&audio=../media/clip.wav"
     );
-    let mut s = serde_json::Value::Null;
-    for _ in 0..3 {
-        let profile = tempfile::tempdir().unwrap();
-        let out = run_chromium(
-            profile.path(),
-            &["--dump-dom"],
-            &format!("{base}&autoplay=1"),
-        );
-        let dom = String::from_utf8_lossy(&out.stdout);
-        let status = dom
-            .split("<pre id=\"status\">")
-            .nth(1)
-            .and_then(|s| s.split("</pre>").next())
-            .unwrap_or_else(|| panic!("no status in the page: {dom}"));
-        s = serde_json::from_str(&status.replace("&quot;", "\"")).unwrap();
-        if s["frame"].as_u64().unwrap_or(0) > 0 {
-            break;
-        }
-    }
+    let s = autoplay_status(&base);
     eprintln!("viewer status (rig): {s}");
     assert_eq!(s["loaded"], true, "{s}");
     assert!(s["error"].is_null(), "{s}");

@@ -169,14 +169,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     // The .glb is a rig: the expression components and the jaw's pose correctives as morph
     // targets, the joints skinned, the animation as weights and a jaw rotation per frame.
     let rig = flame::rig::Rig::new(&model, &shape)?;
-    let weights: Vec<f32> = first
-        .chunks_exact(corpus::FRAME_DIM)
-        .flat_map(flame::rig::Rig::frame_weights)
-        .collect();
-    let jaw: Vec<f32> = first
-        .chunks_exact(corpus::FRAME_DIM)
-        .flat_map(flame::rig::Rig::frame_jaw)
-        .collect();
+    let (weights, jaw) = flame::rig::Rig::animation(first);
     let glb_path = a.out.join("face.glb");
     let glb = render::glb::encode_rig(
         &render::glb::SkinnedMesh {

@@ -155,6 +155,16 @@ impl Rig {
         quaternion([frame[EXPR_DIM], frame[EXPR_DIM + 1], frame[EXPR_DIM + 2]])
     }
 
+    /// The animation of a `(T, 103)` sequence: morph weights `(T, 109)` and jaw quaternions
+    /// `(T, 4)`.
+    pub fn animation(params: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let frames = params.chunks_exact(FRAME_DIM);
+        (
+            frames.clone().flat_map(Self::frame_weights).collect(),
+            frames.flat_map(Self::frame_jaw).collect(),
+        )
+    }
+
     /// Checks a `(T, 103)` sequence for the rig: whole frames, finite values.
     pub fn check_params(params: &[f32]) -> Result<usize, FlameError> {
         if params.is_empty() || !params.len().is_multiple_of(FRAME_DIM) {

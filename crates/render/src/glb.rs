@@ -15,6 +15,50 @@ fn pad4(buf: &mut Vec<u8>, byte: u8) {
     }
 }
 
+fn f32_bytes(p: &[f32]) -> Vec<u8> {
+    p.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Per-axis minimum and maximum of `(N, 3)` positions (glTF wants them on POSITION).
+fn minmax(p: &[f32]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for c in p.chunks_exact(3) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The GLB container: header, JSON chunk (space-padded), BIN chunk.
+fn container(gltf: &serde_json::Value, bin: &[u8]) -> Result<Vec<u8>, RenderError> {
+    let bad = |reason: String| RenderError::Input {
+        what: "glb export".into(),
+        reason,
+    };
+    let mut js = serde_json::to_vec(gltf).map_err(|e| bad(e.to_string()))?;
+    pad4(&mut js, b' ');
+    let total = 12 + 8 + js.len() + 8 + bin.len();
+    if total > u32::MAX as usize {
+        return Err(bad(format!(
+            "{total} bytes exceed the 4 GiB a .glb can hold"
+        )));
+    }
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&js);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(bin);
+    Ok(out)
+}
+
 /// Encodes `frames × V × 3` vertices with `faces` as GLB bytes.
 pub fn encode(
     verts: &[f32],
@@ -52,18 +96,6 @@ pub fn encode(
         });
         views.len() - 1
     };
-    let minmax = |p: &[f32]| {
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for c in p.chunks_exact(3) {
-            for k in 0..3 {
-                lo[k] = lo[k].min(c[k]);
-                hi[k] = hi[k].max(c[k]);
-            }
-        }
-        (lo, hi)
-    };
-    let f32_bytes = |p: &[f32]| p.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
     let (lo, hi) = minmax(base);
     let pv = push_view(&mut bin, &f32_bytes(base), 34962);
     accessors.push(json!({"bufferView": pv, "componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}));
@@ -129,20 +161,7 @@ pub fn encode(
         "accessors": accessors,
         "extras": {"vqface": {"fps": fps, "frames": frames, "audio": audio}}
     });
-    let mut js = serde_json::to_vec(&gltf).map_err(|e| bad(e.to_string()))?;
-    pad4(&mut js, b' ');
-    let total = 12 + 8 + js.len() + 8 + bin.len();
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&js);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(&bin);
-    Ok(out)
+    container(&gltf, &bin)
 }
 
 /// Writes a `.glb` atomically.
@@ -154,14 +173,7 @@ pub fn write(
     fps: f64,
     audio: Option<&str>,
 ) -> Result<(), RenderError> {
-    let bytes = encode(verts, frames, faces, fps, audio)?;
-    let tmp = path.with_extension("glb.tmp");
-    let err = |e: std::io::Error| RenderError::Io {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    };
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    write_bytes(path, &encode(verts, frames, faces, fps, audio)?)
 }
 
 /// A skinned mesh with morph targets: what [`encode_rig`] animates. Plain arrays, so this
@@ -274,18 +286,6 @@ pub fn encode_rig(
         a["bufferView"] = json!(views.len() - 1);
         accessors.push(a);
         accessors.len() - 1
-    };
-    let f32_bytes = |p: &[f32]| p.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let minmax = |p: &[f32]| {
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for c in p.chunks_exact(3) {
-            for k in 0..3 {
-                lo[k] = lo[k].min(c[k]);
-                hi[k] = hi[k].max(c[k]);
-            }
-        }
-        (lo, hi)
     };
     let (lo, hi) = minmax(mesh.base);
     let pos = push(
@@ -440,25 +440,7 @@ pub fn encode_rig(
         "accessors": accessors,
         "extras": {"vqface": {"fps": anim.fps, "frames": frames, "audio": audio, "rig": true}}
     });
-    let mut js = serde_json::to_vec(&gltf).map_err(|e| bad(e.to_string()))?;
-    pad4(&mut js, b' ');
-    let total = 12 + 8 + js.len() + 8 + bin.len();
-    if total > u32::MAX as usize {
-        return Err(bad(format!(
-            "{total} bytes exceed the 4 GiB a .glb can hold"
-        )));
-    }
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&js);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(&bin);
-    Ok(out)
+    container(&gltf, &bin)
 }
 
 /// Writes bytes atomically (temporary file, then rename).

@@ -77,8 +77,7 @@ fn rig_glb_reproduces_the_flame_layer() {
         params[f * 103 + 102] = -0.01 * f as f32;
     }
     let rig = Rig::new(&model, &shape).unwrap();
-    let weights: Vec<f32> = params.chunks(103).flat_map(Rig::frame_weights).collect();
-    let jaw: Vec<f32> = params.chunks(103).flat_map(Rig::frame_jaw).collect();
+    let (weights, jaw) = Rig::animation(&params);
     let mesh = render::glb::SkinnedMesh {
         base: &rig.base,
         faces: &model.faces,
