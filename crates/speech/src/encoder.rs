@@ -221,6 +221,28 @@ fn write(path: &Path, f: &Features) -> std::io::Result<()> {
     std::fs::rename(tmp, path)
 }
 
+/// Refuses a configuration whose parameters could not fit in its weights file (at least one
+/// byte per parameter: int8 is the smallest storage any loader here reads). Checked before
+/// any tensor is allocated, so a corrupt or hostile `config.json` / `model.bin` header is an
+/// error naming the file instead of an attempt to allocate terabytes.
+pub fn check_size(path: &Path, params: u128, weights: &Path) -> Result<(), EncoderError> {
+    // A missing weights file is reported where it is opened, by its name.
+    let Ok(meta) = std::fs::metadata(weights) else {
+        return Ok(());
+    };
+    let bytes = meta.len() as u128;
+    if params > bytes.max(1) {
+        return Err(EncoderError::Weights {
+            path: path.to_path_buf(),
+            reason: format!(
+                "the configuration describes {params} parameters, more than the {bytes} bytes of {} can hold",
+                weights.display()
+            ),
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

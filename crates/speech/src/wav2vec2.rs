@@ -418,6 +418,29 @@ pub fn load(dir: &Path, device: &Device) -> Result<Wav2Vec2, EncoderError> {
     let config: Wav2Vec2Config = serde_json::from_str(&text)
         .map_err(|e| werr(&cfg_path, format!("not a HuBERT/wav2vec 2.0 config: {e}")))?;
     config.validate().map_err(|e| werr(&cfg_path, e))?;
+    {
+        // Parameters before any tensor is allocated: feature convolutions, projection, the
+        // positional convolution and the blocks (a lower bound; enough to refuse absurd sizes).
+        let mut params: u128 = 0;
+        let mut c_in: u128 = 1;
+        for (&c, &k) in config.conv_dim.iter().zip(&config.conv_kernel) {
+            params += c_in * c as u128 * k as u128;
+            c_in = c as u128;
+        }
+        let h = config.hidden_size as u128;
+        let f = config.intermediate_size as u128;
+        params += c_in * h;
+        params += h * h * config.num_conv_pos_embeddings as u128
+            / config.num_conv_pos_embedding_groups.max(1) as u128;
+        params += config.num_hidden_layers as u128 * (4 * h * h + 2 * h * f);
+        let st = dir.join("model.safetensors");
+        let weights = if st.is_file() {
+            st
+        } else {
+            dir.join("pytorch_model.bin")
+        };
+        crate::encoder::check_size(&cfg_path, params, &weights)?;
+    }
     let pre_path = dir.join("preprocessor_config.json");
     let normalize = match std::fs::read_to_string(&pre_path) {
         Ok(t) => {

@@ -51,6 +51,50 @@ fn positions() -> usize {
 }
 
 impl WhisperConfig {
+    /// Parameters the encoder this configuration builds holds (convolutions, positions,
+    /// blocks, final norm), in wide arithmetic so absurd sizes cannot overflow.
+    pub fn parameters(&self) -> u128 {
+        let (d, f, m) = (
+            self.d_model as u128,
+            self.encoder_ffn_dim as u128,
+            self.num_mel_bins as u128,
+        );
+        let block = 4 * d * d + 4 * d + 2 * d * f + f + d + 4 * d;
+        m * d * 3
+            + d
+            + d * d * 3
+            + d
+            + self.max_source_positions as u128 * d
+            + self.encoder_layers as u128 * block
+            + 2 * d
+    }
+
+    /// Sizes that fit together, before anything is built.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.d_model == 0 || self.encoder_layers == 0 || self.encoder_ffn_dim == 0 {
+            return Err("d_model, encoder_layers and encoder_ffn_dim must be positive".into());
+        }
+        if self.encoder_attention_heads == 0
+            || !self.d_model.is_multiple_of(self.encoder_attention_heads)
+        {
+            return Err(format!(
+                "d_model {} is not a multiple of {} heads",
+                self.d_model, self.encoder_attention_heads
+            ));
+        }
+        if self.num_mel_bins != logmel::N_MELS {
+            return Err(format!(
+                "{} mel bins; this front end computes {}",
+                self.num_mel_bins,
+                logmel::N_MELS
+            ));
+        }
+        if self.max_source_positions == 0 {
+            return Err("max_source_positions must be positive".into());
+        }
+        Ok(())
+    }
+
     pub fn init(&self, device: &Device) -> WhisperEncoder {
         let d = self.d_model;
         let ln = || LayerNormConfig::new(d).with_epsilon(1e-5).init(device);
@@ -420,6 +464,8 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
     let (config, mut model, path, result) = if ct2.is_file() {
         let vars = read_ct2(&ct2)?;
         let (config, bytes) = ct2_to_hf(&ct2, &vars)?;
+        config.validate().map_err(|e| werr(&ct2, e))?;
+        crate::encoder::check_size(&ct2, config.parameters(), &ct2)?;
         let mut model = config.init(device);
         let mut store = SafetensorsStore::from_bytes(Some(bytes))
             .with_from_adapter(PyTorchToBurnAdapter)
@@ -431,9 +477,12 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| werr(&cfg_path, e))?;
         let config: WhisperConfig = serde_json::from_str(&text)
             .map_err(|e| werr(&cfg_path, format!("not a Whisper config: {e}")))?;
-        let mut model = config.init(device);
+        config.validate().map_err(|e| werr(&cfg_path, e))?;
         let st = dir.join("model.safetensors");
         let pt = dir.join("pytorch_model.bin");
+        let weights = if st.is_file() { &st } else { &pt };
+        crate::encoder::check_size(&cfg_path, config.parameters(), weights)?;
+        let mut model = config.init(device);
         if st.is_file() {
             let mut store = SafetensorsStore::from_file(&st)
                 .with_from_adapter(PyTorchToBurnAdapter)

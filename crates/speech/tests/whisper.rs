@@ -199,3 +199,46 @@ fn trimmed_window_stays_close_to_whisper_s_own_padding() {
         .with_window(Window::Trimmed { context: 1500 });
     assert_eq!(covering.encode(&audio).unwrap().data, a.data);
 }
+
+/// A configuration larger than its weights file is refused by name before anything is
+/// allocated (the fuzzer found a CTranslate2 header that made `init` ask for 275 GB).
+#[test]
+fn a_configuration_bigger_than_its_weights_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fixtures().join("whisper_tiny_hf");
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("config.json")).unwrap()).unwrap();
+    cfg["d_model"] = serde_json::json!(1_048_576);
+    cfg["encoder_attention_heads"] = serde_json::json!(1);
+    std::fs::write(dir.path().join("config.json"), cfg.to_string()).unwrap();
+    let e = match speech::whisper::load(dir.path(), &burn::tensor::Device::flex()) {
+        Ok(_) => panic!("loaded an impossible configuration"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("config.json") && e.contains("parameters, more than"),
+        "{e}"
+    );
+}
+
+/// The same for HuBERT / wav2vec 2.0 folders.
+#[test]
+fn a_wav2vec2_configuration_bigger_than_its_weights_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fixtures().join("hubert_tiny");
+    for f in ["config.json", "model.safetensors", "preprocessor_config.json"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("config.json")).unwrap()).unwrap();
+    cfg["num_hidden_layers"] = serde_json::json!(100_000);
+    std::fs::write(dir.path().join("config.json"), cfg.to_string()).unwrap();
+    let e = match speech::wav2vec2::load(dir.path(), &burn::tensor::Device::flex()) {
+        Ok(_) => panic!("loaded an impossible configuration"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("parameters, more than"), "{e}");
+}
