@@ -229,7 +229,11 @@ fn a_configuration_bigger_than_its_weights_is_refused_before_allocating() {
 fn a_wav2vec2_configuration_bigger_than_its_weights_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let src = fixtures().join("hubert_tiny");
-    for f in ["config.json", "model.safetensors", "preprocessor_config.json"] {
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "preprocessor_config.json",
+    ] {
         std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
     }
     let mut cfg: serde_json::Value =
