@@ -74,7 +74,18 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
     let audio = if is_wav {
         load_wav(path, rate).map_err(fmt_err)?
     } else {
-        load_symphonia(path, rate)?
+        // symphonia 0.5 can panic on malformed containers (found by `crates/fuzz`: an MP4
+        // `esds` atom without its ES descriptor unwraps a `None`); a bad file must be an error
+        // naming it, not a crash.
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| load_symphonia(path, rate)))
+            .map_err(|p| {
+                let what = p
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| p.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "unknown".into());
+                fmt_err(format!("malformed file: the decoder failed ({what})"))
+            })??
     };
     if audio.samples.is_empty() {
         return Err(AudioError::Empty {

@@ -158,3 +158,25 @@ fn a_file_cut_short_is_an_error_not_a_shorter_clip() {
         assert!(audio::load_16k(&fx(name)).is_ok());
     }
 }
+
+/// An M4A whose `esds` atom lacks its ES descriptor (a fuzzer finding: symphonia unwraps a
+/// `None` there) is an error naming the file, not a panic.
+#[test]
+fn a_malformed_m4a_is_an_error_not_a_panic() {
+    let mut bytes = std::fs::read(fx("tone.m4a")).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"esds")
+        .expect("tone.m4a has an esds atom");
+    // After "esds": version and flags (4 bytes), then the ES descriptor's tag (0x03).
+    assert_eq!(bytes[at + 8], 0x03);
+    bytes[at + 8] = 0x7f;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("broken.m4a");
+    std::fs::write(&path, bytes).unwrap();
+    let e = audio::load_16k(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("broken.m4a") && e.contains("the decoder failed"),
+        "{e}"
+    );
+}
