@@ -74,6 +74,9 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
     let audio = if is_wav {
         load_wav(path, rate).map_err(fmt_err)?
     } else {
+        if let Err(reason) = check_mp4_tables(path) {
+            return Err(fmt_err(format!("malformed MP4: {reason}")));
+        }
         // symphonia 0.5 can panic on malformed containers (found by `crates/fuzz`: an MP4
         // `esds` atom without its ES descriptor unwraps a `None`); a bad file must be an error
         // naming it, not a crash.
@@ -445,4 +448,78 @@ pub fn stretch(samples: &[f32], target: usize) -> Result<Vec<f32>, AudioError> {
     out.drain(..delay.min(out.len()));
     out.resize(target, 0.0);
     Ok(out)
+}
+
+/// For MP4/M4A files (an `ftyp` box first): every sample-table atom's entry count must fit in
+/// the atom. symphonia 0.5 allocates `count × entry` bytes before reading them, so a corrupt
+/// count (found by `crates/fuzz`: an `stsc` atom asking for 68 GB) aborts the process; this
+/// walk refuses such a file first. Hand-written because it is the one check the decoder lacks.
+fn check_mp4_tables(path: &Path) -> Result<(), String> {
+    let mut head = [0u8; 8];
+    {
+        use std::io::Read;
+        let Ok(mut f) = std::fs::File::open(path) else {
+            return Ok(()); // the decoder reports it
+        };
+        if f.read_exact(&mut head).is_err() || &head[4..8] != b"ftyp" {
+            return Ok(());
+        }
+    }
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    walk_mp4(&bytes, 0)
+}
+
+fn walk_mp4(b: &[u8], depth: usize) -> Result<(), String> {
+    const CONTAINERS: [&[u8; 4]; 5] = [b"moov", b"trak", b"mdia", b"minf", b"stbl"];
+    let mut at = 0usize;
+    while at + 8 <= b.len() {
+        let mut size = u32::from_be_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]) as u64;
+        let kind: [u8; 4] = [b[at + 4], b[at + 5], b[at + 6], b[at + 7]];
+        let mut header = 8usize;
+        if size == 1 {
+            if at + 16 > b.len() {
+                return Err("truncated 64-bit box size".into());
+            }
+            size = u64::from_be_bytes(b[at + 8..at + 16].try_into().expect("8 bytes"));
+            header = 16;
+        } else if size == 0 {
+            size = (b.len() - at) as u64;
+        }
+        if size < header as u64 || at as u64 + size > b.len() as u64 {
+            // Let the decoder describe box-level damage; only table counts are checked here.
+            return Ok(());
+        }
+        let body = &b[at + header..at + size as usize];
+        if depth < 8 && CONTAINERS.iter().any(|c| **c == kind) {
+            walk_mp4(body, depth + 1)?;
+        } else {
+            let entry = match &kind {
+                b"stsc" => Some((4, 12)),
+                b"stts" | b"ctts" | b"co64" => Some((4, 8)),
+                b"stco" | b"stss" => Some((4, 4)),
+                b"stsz" => Some((8, 4)),
+                _ => None,
+            };
+            if let Some((count_at, width)) = entry
+                && body.len() >= count_at + 4
+            {
+                let count =
+                    u32::from_be_bytes(body[count_at..count_at + 4].try_into().expect("4 bytes"))
+                        as u64;
+                // stsz with a fixed sample size has no table.
+                let fixed = &kind == b"stsz"
+                    && body.len() >= 8
+                    && u32::from_be_bytes(body[4..8].try_into().expect("4 bytes")) != 0;
+                let room = (body.len() - count_at - 4) as u64;
+                if !fixed && count * width > room {
+                    return Err(format!(
+                        "its {} atom claims {count} entries in {room} bytes",
+                        String::from_utf8_lossy(&kind)
+                    ));
+                }
+            }
+        }
+        at += size as usize;
+    }
+    Ok(())
 }

@@ -180,3 +180,24 @@ fn a_malformed_m4a_is_an_error_not_a_panic() {
         "{e}"
     );
 }
+
+/// An M4A whose `stsc` table claims more entries than its atom holds (a fuzzer finding:
+/// symphonia allocated 68 GB for it and the process aborted) is refused by name.
+#[test]
+fn an_m4a_with_an_impossible_table_count_is_refused_before_decoding() {
+    let mut bytes = std::fs::read(fx("tone.m4a")).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"stsc")
+        .expect("tone.m4a has an stsc atom");
+    // After "stsc": version and flags (4 bytes), then the entry count.
+    bytes[at + 8..at + 12].copy_from_slice(&0x4000_0000u32.to_be_bytes());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("huge.m4a");
+    std::fs::write(&path, bytes).unwrap();
+    let e = audio::load_16k(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("huge.m4a") && e.contains("stsc atom claims 1073741824 entries"),
+        "{e}"
+    );
+}
