@@ -340,16 +340,6 @@ impl Quantizer {
     fn set_values(&mut self, values: Vec<f32>, stats: Option<(Vec<f32>, Vec<f32>)>) {
         let k = self.codes();
         let [_, d] = self.codebook.val().dims();
-        fn put<const D: usize>(
-            p: &Param<Tensor<D>>,
-            v: Vec<f32>,
-            shape: [usize; D],
-        ) -> Param<Tensor<D>> {
-            p.clone().map(|old| {
-                let t = Tensor::from_data(TensorData::new(v, shape), &old.device());
-                t.set_require_grad(old.is_require_grad())
-            })
-        }
         self.codebook = put(&self.codebook, values, [k, d]);
         if let (Some((count, sum)), Some(c), Some(s)) = (stats, &self.ema_count, &self.ema_sum) {
             let (c, s) = (put(c, count, [k]), put(s, sum, [k, d]));
@@ -585,6 +575,19 @@ pub fn codebook_from(values: Vec<f32>, codes: usize, dim: usize, device: &Device
         proj_in: None,
         proj_out: None,
     }
+}
+
+/// A parameter with new host values, keeping its id (checkpoints and optimiser state stay
+/// attached) and whether it trains.
+pub(crate) fn put<const D: usize>(
+    p: &Param<Tensor<D>>,
+    v: Vec<f32>,
+    shape: [usize; D],
+) -> Param<Tensor<D>> {
+    p.clone().map(|old| {
+        let t = Tensor::from_data(TensorData::new(v, shape), &old.device());
+        t.set_require_grad(old.is_require_grad())
+    })
 }
 
 /// Rows scaled to unit length along the last dimension.

@@ -387,11 +387,8 @@ impl Stage1 {
             return;
         };
         let put = |p: &Param<Tensor<1>>, v: Vec<f32>| {
-            p.clone().map(|old| {
-                let n = v.len();
-                let t = Tensor::from_data(TensorData::new(v, [n]), &old.device());
-                t.set_require_grad(old.is_require_grad())
-            })
+            let n = v.len();
+            crate::quantizer::put(p, v, [n])
         };
         let scale: Vec<f32> = std
             .iter()
