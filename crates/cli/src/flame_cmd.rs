@@ -1,67 +1,10 @@
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 use flame::npy::NpyArray;
-use flame::{FRAME_DIM, FlameLayer, FlameModel, Regions, synthetic};
-
-/// Where the shipped synthetic assets live.
-pub fn data_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data")
-}
-
-/// A `(n,)` shape vector from `.npy`: at most the model's `n_shape` finite numbers.
-pub fn read_shape(path: &Path, n_shape: usize) -> Result<Vec<f32>> {
-    let arr = NpyArray::read(path)?;
-    arr.expect_shape(path, &[None])?;
-    if arr.shape[0] > n_shape {
-        bail!(
-            "{}: {} shape components, the model has {n_shape}",
-            path.display(),
-            arr.shape[0],
-        );
-    }
-    let v = arr
-        .to_f32()
-        .with_context(|| format!("{}: shape must be numbers", path.display()))?;
-    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        bail!("{}: non-finite shape value at element {i}", path.display());
-    }
-    Ok(v)
-}
-
-pub fn default_model_path() -> PathBuf {
-    data_dir().join(format!("{}.npz", synthetic::STEM))
-}
-
-/// Creates the folder an output file goes into.
-pub fn ensure_parent(path: &Path) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    Ok(())
-}
-
-/// Loads a model, or the shipped synthetic head when `path` is `None`.
-pub fn load_model(path: Option<&Path>) -> Result<FlameModel> {
-    let p = path
-        .map(Path::to_path_buf)
-        .unwrap_or_else(default_model_path);
-    if path.is_none() && !p.exists() {
-        bail!(
-            "{}: the synthetic head is missing; regenerate it with `cargo run --release -p cli -- synthetic-head --out data`",
-            p.display()
-        );
-    }
-    let m = flame::load(&p)?;
-    if path.is_none() {
-        eprintln!(
-            "model: {} (SYNTHETIC FLAME-layout head, not FLAME)",
-            p.display()
-        );
-    }
-    Ok(m)
-}
+use flame::{FRAME_DIM, FlameLayer, Regions, synthetic};
+use vqface::assets::{ensure_parent, load_flame as load_model, read_shape};
 
 #[derive(clap::Args)]
 pub struct FlameArgs {

@@ -1,234 +1,26 @@
-//! `cli generate`: speech + a sentence about emotion → animated face (parameters, vertices,
-//! OBJ sequence, .glb), any audio length, windowed with cross-fade.
+//! `cli generate`: speech + a sentence about emotion → animated face.
 
-use std::path::PathBuf;
-use std::time::Instant;
-
-use anyhow::{Context, Result, bail};
-use flame::FlameLayer;
-use flame::npy::NpyArray;
-
-use crate::pipeline::{self, RunConfig};
+use anyhow::Result;
+use vqface::generate::GenerateRequest;
 
 #[derive(clap::Args)]
 pub struct GenerateArgs {
-    /// Speech: WAV, FLAC, MP3, M4A/AAC, Ogg Vorbis; any rate and channel count.
-    #[arg(long)]
-    audio: PathBuf,
-    /// The emotion sentence, e.g. "A woman feels furious.".
-    #[arg(long)]
-    text: String,
-    /// A training subject id (its identity one-hot); unknown ids use the zero vector.
-    #[arg(long)]
-    subject: Option<String>,
-    /// Sampled generations: sample k is drawn with seed SEED + k.
-    #[arg(long, default_value_t = 1)]
-    samples: usize,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    #[arg(long)]
-    out: PathBuf,
-    /// The run (default: the newest under --runs).
-    #[arg(long)]
-    run: Option<PathBuf>,
-    #[arg(long, default_value = "runs")]
-    runs: PathBuf,
-    /// FLAME model (default: the synthetic head in data/).
-    #[arg(long)]
-    flame: Option<PathBuf>,
-    /// Shape (300,) .npy for the vertices (default zeros).
-    #[arg(long)]
-    shape: Option<PathBuf>,
-    /// Also write the vertices, OUT/verts.npy ((T, V, 3), or (S, T, V, 3)), decoded and
-    /// written in chunks (an hour of speech is ~5 GB of vertices: off by default).
-    #[arg(long)]
-    verts: bool,
-    /// Also write one OBJ per frame (first sample) under OUT/obj/.
-    #[arg(long)]
-    obj: bool,
-    /// Also render OUT/face.mp4 with the audio (needs ffmpeg).
-    #[arg(long)]
-    video: bool,
-    /// Window and overlap in frames for long audio (window: a multiple of 16, at least 32;
-    /// overlap: at most half the window).
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
-    window: usize,
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
-    overlap: usize,
+    #[command(flatten)]
+    request: GenerateRequest,
 }
 
-/// Frames decoded to vertices at a time (bounded memory for any length).
-const DECODE_CHUNK: usize = 256;
-
-/// Most samples one `generate` call writes.
-pub const MAX_SAMPLES: usize = 100;
-
 pub fn run(a: GenerateArgs) -> Result<()> {
-    let started = Instant::now();
-    if !(1..=MAX_SAMPLES).contains(&a.samples) {
-        bail!(
-            "--samples {}: 1 to {MAX_SAMPLES} (each sample's vertices are kept in memory)",
-            a.samples
-        );
-    }
-    if a.text.trim().is_empty() {
-        bail!("--text is empty: give a sentence such as \"A woman feels furious.\"");
-    }
-    let run = match &a.run {
-        Some(r) => r.clone(),
-        None => pipeline::newest_run(&a.runs)?,
-    };
-    let cfg = RunConfig::read(&run.join("run.json"))?;
-    let device = vqvae2::device_from_name(&cfg.backend).map_err(anyhow::Error::msg)?;
-    let generator = pipeline::load_generator(&run, &cfg, &device)?
-        .with_window(a.window, a.overlap)
-        .map_err(|e| anyhow::anyhow!("--window/--overlap: {e}"))?;
-    // The FLAME model and shape are checked before any audio is encoded.
-    let model = crate::flame_cmd::load_model(a.flame.as_deref())?;
-    let shape = match &a.shape {
-        Some(p) => crate::flame_cmd::read_shape(p, model.n_shape)?,
-        None => vec![0.0; model.n_shape.min(300)],
-    };
-    let audio = speech::load_16k(&a.audio)?;
-    let frames = speech::align::face_frames(audio.samples.len(), speech::SPEECH_RATE, corpus::FPS);
-    if frames == 0 {
-        bail!("{}: shorter than one face frame (40 ms)", a.audio.display());
-    }
-    // The same features `train` and `eval` use: through the feature cache.
-    let (_, enc) = pipeline::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?;
-    let feats = speech::FeatureCache::new(pipeline::feature_cache_dir()).get(
-        enc.as_ref(),
-        &audio.samples,
-        frames,
-    )?;
-    let (_, text_enc) = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?;
-    let text = text_enc
-        .encode(&[a.text.as_str()], &device)?
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    if let Some(s) = &a.subject
-        && !cfg.subjects.contains(s)
-    {
-        eprintln!(
-            "subject {s:?} was not in training ({}): using the zero identity",
-            cfg.subjects.join(", ")
-        );
-    }
-    let ids = pipeline::identity_vector(&cfg, a.subject.as_deref());
-    let gen_started = Instant::now();
-    let params: Vec<f32> = generator
-        .generate(
-            &vqvae2::Request {
-                speech: &feats.data,
-                frames,
-                identity: &ids,
-                text: &text,
-            },
-            a.samples,
-            a.seed,
-            &device,
-        )?
-        .concat();
-    let gen_s = gen_started.elapsed().as_secs_f64();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let layer = FlameLayer::new(&model, &device);
-    let per = frames * corpus::FRAME_DIM;
-    let v = model.n_verts;
-    let pshape = if a.samples == 1 {
-        vec![frames, corpus::FRAME_DIM]
-    } else {
-        vec![a.samples, frames, corpus::FRAME_DIM]
-    };
-    let params_path = a.out.join("params.npy");
-    let mut written = vec![params_path.display().to_string()];
-    // Vertices are decoded DECODE_CHUNK frames at a time and streamed to their outputs, so
-    // memory does not grow with the audio's length.
-    let decode = |sample: &[f32], range: std::ops::Range<usize>| -> Result<Vec<f32>> {
-        let p = &sample[range.start * corpus::FRAME_DIM..range.end * corpus::FRAME_DIM];
-        Ok(layer.decode_sequence_host(p, &shape)?)
-    };
-    if a.verts {
-        let vshape = if a.samples == 1 {
-            vec![frames, v, 3]
-        } else {
-            vec![a.samples, frames, v, 3]
-        };
-        let path = a.out.join("verts.npy");
-        let mut w = flame::npy::NpyStreamWriter::create(&path, vshape)?;
-        for sample in params.chunks_exact(per) {
-            for start in (0..frames).step_by(DECODE_CHUNK) {
-                w.push(&decode(sample, start..(start + DECODE_CHUNK).min(frames))?)?;
-            }
-        }
-        w.finish()?;
-        written.push(path.display().to_string());
-    }
-    let first = &params[..per];
-    // The .glb is a rig: the expression components and the jaw's pose correctives as morph
-    // targets, the joints skinned, the animation as weights and a jaw rotation per frame.
-    let rig = flame::rig::Rig::new(&model, &shape)?;
-    let (weights, jaw) = flame::rig::Rig::animation(first);
-    let glb_path = a.out.join("face.glb");
-    let glb = render::glb::encode_rig(
-        &render::glb::SkinnedMesh {
-            base: &rig.base,
-            faces: &model.faces,
-            targets: &rig.targets,
-            target_names: &rig.target_names,
-            joints: &rig.joints,
-            parents: &rig.parents,
-            joint_names: &rig.joint_names,
-            weights: &rig.weights,
-        },
-        &render::glb::RigAnimation {
-            fps: corpus::FPS as f64,
-            frames,
-            morph_weights: &weights,
-            rotations: vec![(flame::model::JAW_JOINT, &jaw)],
-        },
-        a.audio.file_name().and_then(|n| n.to_str()),
-    )?;
-    drop((weights, jaw));
-    render::glb::write_bytes(&glb_path, &glb)?;
-    drop(glb);
-    written.push(glb_path.display().to_string());
-    if a.obj {
-        let dir = a.out.join("obj");
-        std::fs::create_dir_all(&dir)?;
-        for start in (0..frames).step_by(DECODE_CHUNK) {
-            let end = (start + DECODE_CHUNK).min(frames);
-            let chunk = decode(first, start..end)?;
-            for (i, f) in chunk.chunks_exact(v * 3).enumerate() {
-                flame::mesh::write_obj(
-                    &dir.join(format!("{:05}.obj", start + i)),
-                    f,
-                    &model.faces,
-                )?;
-            }
-        }
-        written.push(dir.display().to_string());
-    }
-    if a.video {
-        let path = a.out.join("face.mp4");
-        crate::render_cmd::render_video(
-            &|range| decode(first, range),
-            frames,
-            &model,
-            &path,
-            Some(&a.audio),
-        )?;
-        written.push(path.display().to_string());
-    }
-    NpyArray::from_f32(pshape, params).write(&params_path)?;
-    let duration = frames as f64 / corpus::FPS as f64;
+    let g = vqface::generate::generate(&a.request)?;
+    let duration = g.frames as f64 / corpus::FPS as f64;
     println!(
-        "{frames} frames ({duration:.2} s of audio), {} sample(s): generation {gen_s:.2} s = real-time factor {:.3} (total {:.1} s)",
-        a.samples,
-        gen_s / duration / a.samples as f64,
-        started.elapsed().as_secs_f64()
+        "{} frames ({duration:.2} s of audio), {} sample(s): generation {:.2} s = real-time factor {:.3} (total {:.1} s)",
+        g.frames,
+        g.samples,
+        g.generation_s,
+        g.generation_s / duration / g.samples as f64,
+        g.total_s
     );
+    let written: Vec<String> = g.written.iter().map(|p| p.display().to_string()).collect();
     println!("wrote {}", written.join(", "));
     Ok(())
 }

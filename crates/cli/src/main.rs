@@ -1,13 +1,10 @@
 //! `cli`: the vqface command line. Wires the research crates together.
 
-mod control;
 mod corpus_cmd;
 mod eval_cmd;
 mod flame_cmd;
 mod generate_cmd;
 mod metrics_cmd;
-mod pipeline;
-mod plot;
 mod render_cmd;
 mod speech_cmd;
 mod text_cmd;
@@ -50,16 +47,6 @@ enum Command {
     Text(text_cmd::TextArgs),
 }
 
-/// A progress bar for long work: drawn on a terminal, a log line every few seconds otherwise
-/// (hidden when `quiet`).
-pub fn progress(n: usize, what: &str, quiet: bool) -> indicatif::ProgressBar {
-    let style = indicatif::ProgressStyle::with_template(&format!(
-        "{what} {{bar:40}} {{pos}}/{{len}} ETA {{eta}}"
-    ))
-    .expect("template");
-    vqvae2::progress::bar(n, style, quiet)
-}
-
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Flame(a) => flame_cmd::run(a),
@@ -71,6 +58,6 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(a) => eval_cmd::run(a),
         Command::Generate(a) => generate_cmd::run(a),
         Command::Speech(a) => speech_cmd::run(a),
-        Command::Train(a) => train_cmd::run(a).map(|_| ()),
+        Command::Train(a) => train_cmd::run(a),
     }
 }

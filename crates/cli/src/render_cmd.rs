@@ -5,7 +5,7 @@ use flame::npy::NpyArray;
 use rayon::prelude::*;
 use render::{Camera, Image, MeshRenderer, colormap, glb, video};
 
-use crate::flame_cmd::{ensure_parent, load_model};
+use vqface::assets::{ensure_parent, load_flame as load_model};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -307,42 +307,5 @@ pub fn run(a: RenderArgs) -> Result<()> {
             })?;
         eprintln!("wrote {frames} PNG frames to {}", dir.display());
     }
-    Ok(())
-}
-
-/// Renders a `(frames, V, 3)` sequence to an MP4 (with audio when given), 384² frames.
-/// Vertices `(frames in range, V, 3)` for a range of frames, on demand.
-pub type FrameSource<'a> = dyn Fn(std::ops::Range<usize>) -> Result<Vec<f32>> + 'a;
-
-pub fn render_video(
-    source: &FrameSource,
-    frames: usize,
-    model: &flame::FlameModel,
-    out: &Path,
-    audio: Option<&Path>,
-) -> Result<()> {
-    let v = model.n_verts;
-    let renderer = MeshRenderer::new(&model.faces, v)?;
-    let cam = Camera {
-        width: 384,
-        height: 384,
-        ..Camera::default()
-    }
-    .centred_on(&model.v_template);
-    let mut writer = video::VideoWriter::create(out, 384, 384, 25.0, frames, audio)?;
-    for start in (0..frames).step_by(16) {
-        let end = (start + 16).min(frames);
-        let verts = source(start..end)?;
-        let chunk: Vec<usize> = (0..end - start).collect();
-        let imgs: Vec<Result<Image, render::RenderError>> = chunk
-            .par_iter()
-            .map(|&f| renderer.render(&verts[f * v * 3..(f + 1) * v * 3], None, &cam))
-            .collect();
-        for img in imgs {
-            writer.push(&img?)?;
-        }
-    }
-    writer.finish()?;
-    eprintln!("wrote {}", out.display());
     Ok(())
 }

@@ -6,8 +6,6 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use flame::npy::NpyArray;
 
-use crate::pipeline;
-
 #[derive(clap::Args)]
 pub struct SpeechArgs {
     /// logmel, whisper (its own 30 s window), whisper-trim (audio + 1 s of padding), hubert or
@@ -56,12 +54,12 @@ pub fn run(a: SpeechArgs) -> Result<()> {
         }
         let (n, t, d) = (layers.len(), layers[0].frames, layers[0].dim);
         let data: Vec<f32> = layers.into_iter().flat_map(|f| f.data).collect();
-        crate::flame_cmd::ensure_parent(&a.out)?;
+        vqface::assets::ensure_parent(&a.out)?;
         NpyArray::from_f32(vec![n, t, d], data).write(&a.out)?;
         println!("wrote {} ({n} × {t} × {d})", a.out.display());
         return Ok(());
     }
-    let (name, enc) = pipeline::speech_encoder(&a.encoder, a.weights.as_deref(), &device)?;
+    let (name, enc) = vqface::encoders::speech_encoder(&a.encoder, a.weights.as_deref(), &device)?;
     let mut f = enc.encode(&audio.samples)?;
     if let Some(fps) = a.fps {
         f = f.to_frames(speech::align::face_frames(
@@ -71,7 +69,7 @@ pub fn run(a: SpeechArgs) -> Result<()> {
         ));
     }
     let secs = started.elapsed().as_secs_f64();
-    crate::flame_cmd::ensure_parent(&a.out)?;
+    vqface::assets::ensure_parent(&a.out)?;
     NpyArray::from_f32(vec![f.frames, f.dim], f.data).write(&a.out)?;
     println!(
         "{name}: {} frames × {} at {:.1} fps; {:.2} s for {:.2} s of audio (real-time factor {:.3}); wrote {}",

@@ -5,7 +5,7 @@ use burn::tensor::Device;
 use flame::npy::NpyArray;
 use text::{LearnedText, LearnedVocab, TextEncoder};
 
-use crate::flame_cmd::ensure_parent;
+use vqface::assets::ensure_parent;
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 pub enum EncoderKind {
@@ -32,16 +32,6 @@ pub struct TextArgs {
     sentences: Vec<String>,
 }
 
-/// The MiniLM folder that tools/setup.sh fills.
-pub fn default_minilm_dir() -> PathBuf {
-    std::env::var_os("VQFACE_MINILM_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(std::env::var_os("HOME").unwrap_or_else(|| "/root".into()))
-                .join(".cache/vqface/all-MiniLM-L6-v2")
-        })
-}
-
 /// Widest embedding the `learned` text encoder makes.
 pub const MAX_DIM: usize = 8192;
 
@@ -60,7 +50,9 @@ pub fn run(a: TextArgs) -> Result<()> {
             clip.encode(&s, &device)?
         }
         EncoderKind::Minilm => {
-            let dir = a.weights.unwrap_or_else(default_minilm_dir);
+            let dir = a
+                .weights
+                .unwrap_or_else(vqface::encoders::default_minilm_dir);
             if !dir.join("config.json").is_file() {
                 bail!(
                     "{}: no MiniLM model here; run tools/setup.sh or pass --weights DIR",

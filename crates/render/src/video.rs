@@ -169,3 +169,39 @@ impl VideoWriter {
         Ok(self.path)
     }
 }
+
+/// Renders a mesh sequence to an MP4 (with audio when given), 384² frames at 25 fps, 16
+/// frames at a time: `source(range)` gives the vertices `(frames in range, V, 3)` on demand,
+/// so memory does not grow with the sequence's length.
+pub fn render_mesh_video<E: From<RenderError>>(
+    source: &dyn Fn(std::ops::Range<usize>) -> Result<Vec<f32>, E>,
+    frames: usize,
+    faces: &[[u32; 3]],
+    v_template: &[f32],
+    out: &Path,
+    audio: Option<&Path>,
+) -> Result<(), E> {
+    use rayon::prelude::*;
+    let v = v_template.len() / 3;
+    let renderer = crate::MeshRenderer::new(faces, v)?;
+    let cam = crate::Camera {
+        width: 384,
+        height: 384,
+        ..crate::Camera::default()
+    }
+    .centred_on(v_template);
+    let mut writer = VideoWriter::create(out, 384, 384, 25.0, frames, audio)?;
+    for start in (0..frames).step_by(16) {
+        let end = (start + 16).min(frames);
+        let verts = source(start..end)?;
+        let imgs: Vec<Result<Image, RenderError>> = (0..end - start)
+            .into_par_iter()
+            .map(|f| renderer.render(&verts[f * v * 3..(f + 1) * v * 3], None, &cam))
+            .collect();
+        for img in imgs {
+            writer.push(&img?)?;
+        }
+    }
+    writer.finish()?;
+    Ok(())
+}

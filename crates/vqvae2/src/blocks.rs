@@ -1,4 +1,4 @@
-//! Building blocks: masks per time resolution, masked instance norm, down and up blocks,
+//! Building blocks: masks per time resolution, padding, masked instance norm, down and up blocks,
 //! sinusoidal positions, and the `S ⊙ T ⊙ (…)` fusion.
 
 use burn::module::{Module, Param};
@@ -62,6 +62,41 @@ impl Mask {
     pub fn valid_time_major(&self) -> Tensor<3> {
         self.valid.clone().swap_dims(1, 2)
     }
+}
+
+/// Masks at the five resolutions the model uses.
+#[derive(Debug, Clone)]
+pub struct Masks {
+    /// T, T/2, T/4, T/8, T/16 (padded length a multiple of 16).
+    pub levels: Vec<Mask>,
+}
+
+impl Masks {
+    pub fn new(lengths: &[usize], t_padded: usize, device: &Device) -> Self {
+        let mut levels = vec![Mask::new(lengths, t_padded, device)];
+        for _ in 0..4 {
+            let next = levels.last().expect("level").halve(device);
+            levels.push(next);
+        }
+        Self { levels }
+    }
+}
+
+/// Pads `(B, T, C)` along time to `t_padded` with zeros.
+pub fn pad_time(x: Tensor<3>, t_padded: usize) -> Tensor<3> {
+    let [b, t, c] = x.dims();
+    if t == t_padded {
+        return x;
+    }
+    Tensor::cat(
+        vec![x.clone(), Tensor::zeros([b, t_padded - t, c], &x.device())],
+        1,
+    )
+}
+
+/// `(B, T, C)` ↔ `(B, C, T)`.
+pub fn to_channels(x: Tensor<3>) -> Tensor<3> {
+    x.swap_dims(1, 2)
 }
 
 /// InstanceNorm1d with affine parameters whose statistics come from valid frames only.

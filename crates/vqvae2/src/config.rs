@@ -248,6 +248,16 @@ impl Stage1Config {
         self
     }
 
+    /// The four loss weights by name.
+    pub fn loss_weights(&self) -> crate::losses::LossWeights {
+        crate::losses::LossWeights {
+            top: self.w_top,
+            bottom: self.w_bottom,
+            expression: self.w_exp,
+            jaw: self.w_jaw,
+        }
+    }
+
     /// Checks the sizes fit together.
     pub fn validate(&self) -> Result<(), String> {
         if self.d_model == 0 || self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {

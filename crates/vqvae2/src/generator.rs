@@ -188,10 +188,10 @@ impl Generator {
                     .collect();
                 levels.push((name, q.codes(), dist));
             };
-        if let (Some(z), Some(q)) = (out.z_top, &self.stage1.quantizer_top) {
+        if let (Some(z), Some(q)) = (out.z_top, &self.stage1.quantizers.top) {
             level("top", z, q, 16);
         }
-        level("bottom", out.z_bottom, &self.stage1.quantizer_bottom, 8);
+        level("bottom", out.z_bottom, &self.stage1.quantizers.bottom, 8);
         Ok(levels)
     }
 

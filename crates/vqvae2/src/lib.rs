@@ -11,19 +11,26 @@
 pub mod attention;
 pub mod blocks;
 pub mod config;
+pub mod encoder;
 pub mod generator;
+pub mod loader;
+pub mod losses;
 pub mod progress;
 pub mod quantizer;
 pub mod stage1;
 pub mod stage2;
 pub mod train;
-pub mod train2;
+pub mod trainer;
+pub mod transformer;
 
 pub use config::{Stage1Config, Variant};
+pub use encoder::{Decoder, Encoder};
 pub use generator::{GenerateError, Generator, Request};
+pub use losses::{LossWeights, Losses};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};
 pub use stage2::{Stage2, Stage2Batch, Stage2Config};
+pub use transformer::Transformer;
 
 /// The compute device named on a command line: `flex` (CPU, always built) or `wgpu` (GPU, with
 /// the crate's `wgpu` feature).
@@ -38,4 +45,23 @@ pub fn device_from_name(name: &str) -> Result<burn::tensor::Device, String> {
         }
         other => Err(format!("unknown backend {other:?}: expected flex or wgpu")),
     }
+}
+
+/// A tensor's values on the host as `f32` (every float tensor of the model converts).
+pub fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("float tensor converts to f32")
+}
+
+/// An integer tensor's values on the host as `usize` (codes, indices: never negative).
+pub fn host_codes<const D: usize>(t: burn::tensor::Tensor<D, burn::tensor::Int>) -> Vec<usize> {
+    t.into_data()
+        .convert::<i64>()
+        .try_into_vec::<i64>()
+        .expect("int tensor converts to i64")
+        .into_iter()
+        .map(|v| v as usize)
+        .collect()
 }

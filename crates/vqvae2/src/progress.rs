@@ -68,3 +68,12 @@ impl TermLike for LogLines {
         Ok(())
     }
 }
+
+/// A counter bar for long work: `WHAT [bar] pos/len ETA` on a terminal, a log line every few
+/// seconds otherwise (hidden when `quiet`).
+pub fn counter(n: usize, what: &str, quiet: bool) -> ProgressBar {
+    let style =
+        ProgressStyle::with_template(&format!("{what} {{bar:40}} {{pos}}/{{len}} ETA {{eta}}"))
+            .expect("template");
+    bar(n, style, quiet)
+}

@@ -10,10 +10,13 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::blocks::{DownBlock, Fusion, UpBlock};
-use crate::config::{Stage1Config, flame_dims};
+use crate::blocks::{Fusion, Masks, pad_time, to_channels};
+use crate::config::Stage1Config;
+use crate::encoder::{BottomLevel, Encoder, TopLevel, down_path};
+use crate::losses::{LossWeights, Losses, face_losses, masked_mse};
 use crate::quantizer::Quantizer;
-use crate::stage1::{Batch, Masks, Stack, Stage1, masked_mse, pad_time};
+use crate::stage1::{Batch, Stage1};
+use crate::transformer::Transformer;
 
 fn six() -> usize {
     6
@@ -30,8 +33,13 @@ fn tau() -> f64 {
 fn speech_dim() -> usize {
     768
 }
-fn weights() -> [f64; 4] {
-    [0.2, 0.1, 6.0, 8.0]
+fn weights() -> LossWeights {
+    LossWeights {
+        top: 0.2,
+        bottom: 0.1,
+        expression: 6.0,
+        jaw: 8.0,
+    }
 }
 
 /// Stage-2 settings; width, condition sizes and variant come from the stage-1 model.
@@ -50,9 +58,10 @@ pub struct Stage2Config {
     /// Sampling temperature on plain distances at test time.
     #[serde(default = "tau")]
     pub tau: f64,
-    /// `[Z_top, Z_bottom, ψ, θ_jaw]` loss weights.
+    /// Loss weights of the latent alignment (`top`, `bottom`) and face (`expression`, `jaw`)
+    /// terms (run files holding the older `[top, bottom, expression, jaw]` array still load).
     #[serde(default = "weights")]
-    pub weights: [f64; 4],
+    pub weights: LossWeights,
 }
 
 impl Default for Stage2Config {
@@ -125,37 +134,36 @@ impl Stage2Config {
             n_heads: self.n_heads,
             ..s1.clone()
         };
+        let transformer =
+            |layers: usize| Transformer::new(&stack_cfg, layers, self.n_heads, device);
         Stage2 {
             speech_proj: LinearConfig::new(self.speech_dim, d).init(device),
-            down_bottom: (0..3).map(|_| DownBlock::new(d, d, device)).collect(),
-            down_top: top.then(|| DownBlock::new(d, d, device)),
-            fusion_top: top.then(fusion),
-            transformer_top: top
-                .then(|| Stack::new(&stack_cfg, self.top_layers, self.n_heads, device)),
-            up_top_bottom: top.then(|| UpBlock::new(d, d, device)),
-            linear_top_bottom: top.then(|| LinearConfig::new(d, d).init(device)),
-            fusion_bottom: fusion(),
-            transformer_bottom: Stack::new(&stack_cfg, self.bottom_layers, self.n_heads, device),
+            encoder: Encoder {
+                down: down_path(d, d, device),
+                top: top.then(|| TopLevel::new(d, fusion, || transformer(self.top_layers), device)),
+                bottom: BottomLevel::new(
+                    d,
+                    top,
+                    fusion,
+                    || transformer(self.bottom_layers),
+                    device,
+                ),
+            },
             weights: self.weights,
         }
     }
 }
 
-/// The stage-2 model (its trainable part).
+/// The stage-2 model (its trainable part): the speech projection and an [`Encoder`] of the
+/// same form as stage 1's, whose latents pick codes of the frozen stage-1 codebooks.
 #[derive(Module, Debug)]
 pub struct Stage2 {
     /// `Linear(D_speech → d)`.
     pub speech_proj: Linear,
-    /// d → d, to T/8.
-    pub down_bottom: Vec<DownBlock>,
-    pub down_top: Option<DownBlock>,
-    pub fusion_top: Option<Fusion>,
-    pub transformer_top: Option<Stack>,
-    pub up_top_bottom: Option<UpBlock>,
-    pub linear_top_bottom: Option<Linear>,
-    pub fusion_bottom: Fusion,
-    pub transformer_bottom: Stack,
-    pub weights: [f64; 4],
+    /// Speech `(B, d, T)` → `z_top (B, T/16, d)`, `z_bottom (B, T/8, d)`.
+    pub encoder: Encoder,
+    #[module(skip)]
+    pub weights: LossWeights,
 }
 
 /// One stage-2 batch: speech features aligned to face frames `(B, T, D_speech)` plus the
@@ -184,19 +192,6 @@ pub struct Stage2Output {
     pub bottom_codes: Vec<usize>,
 }
 
-#[derive(Debug, Clone)]
-pub struct Stage2Losses {
-    pub total: Tensor<1>,
-    pub top: Tensor<1>,
-    pub bottom: Tensor<1>,
-    pub expression: Tensor<1>,
-    pub jaw: Tensor<1>,
-}
-
-fn to_channels(x: Tensor<3>) -> Tensor<3> {
-    x.swap_dims(1, 2)
-}
-
 fn quantize<R: Rng>(
     q: &Quantizer,
     z: Tensor<3>,
@@ -206,15 +201,7 @@ fn quantize<R: Rng>(
     let device = z.device();
     let flat = z.clone().reshape([b * t, d]);
     let idx: Vec<usize> = match codes {
-        Codes::ArgMin => q
-            .nearest(flat)
-            .into_data()
-            .convert::<i64>()
-            .try_into_vec::<i64>()
-            .expect("int codes")
-            .into_iter()
-            .map(|v| v as usize)
-            .collect(),
+        Codes::ArgMin => crate::host_codes(q.nearest(flat)),
         Codes::Sample { tau, rngs } => q.sample_per_item(flat, *tau, rngs),
     };
     let ids: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
@@ -223,7 +210,6 @@ fn quantize<R: Rng>(
     // the lookup's projection (with the low-dimensional lookup the code is compared in the
     // projected space, so that is where the straight-through copy belongs).
     let valid = Tensor::<3>::ones([b, t, 1], &device);
-    let _ = d;
     (q.quantize_with(z, indices, &valid, 0.0).q, idx)
 }
 
@@ -245,41 +231,20 @@ impl Stage2 {
         let lengths: Vec<usize> = lengths.iter().map(|&l| l.min(t)).collect();
         let masks = Masks::new(&lengths, tp, &device);
         let x = masks.levels[0]
-            .fill_padding(to_channels(pad_time(self.speech_proj.forward(speech), tp)));
-        let mut x = x; // (B, d, T)
-        for (i, block) in self.down_bottom.iter().enumerate() {
-            x = block.forward(x, &masks.levels[i]);
-        }
-        let f_bottom = x; // (B, d, T/8)
-        let mut top_codes = None;
-        let (z_top, q_top) = match (
-            &self.down_top,
-            &self.fusion_top,
-            &self.transformer_top,
-            &frozen.quantizer_top,
-        ) {
-            (Some(down), Some(fusion), Some(stack), Some(quant)) => {
-                let f_top = to_channels(down.forward(f_bottom.clone(), &masks.levels[3]));
-                let z = stack.forward(fusion.forward(f_top, identity, text), &masks.levels[4]);
+            .fill_padding(to_channels(pad_time(self.speech_proj.forward(speech), tp))); // (B, d, T)
+        let (f_bottom, z_top) = self.encoder.top(x, &masks, identity, text);
+        let (q_top, top_codes) = match (&z_top, &frozen.quantizers.top) {
+            (Some(z), Some(quant)) => {
                 let (q, idx) = quantize(quant, z.clone(), &mut codes);
-                top_codes = Some(idx);
-                (Some(z), Some(q))
+                (Some(q), Some(idx))
             }
             _ => (None, None),
         };
-        let mut xb = to_channels(f_bottom); // (B, T/8, d)
-        if let (Some(q), Some(up), Some(lin)) =
-            (&q_top, &self.up_top_bottom, &self.linear_top_bottom)
-        {
-            let u = up.forward(to_channels(q.clone()), &masks.levels[4], &masks.levels[3]);
-            xb = lin.forward(to_channels(u)) + xb;
-        }
-        let z_bottom = self.transformer_bottom.forward(
-            self.fusion_bottom.forward(xb, identity, text),
-            &masks.levels[3],
-        );
+        let z_bottom = self
+            .encoder
+            .bottom(f_bottom, q_top.as_ref(), &masks, identity, text);
         let (q_bottom, bottom_codes) =
-            quantize(&frozen.quantizer_bottom, z_bottom.clone(), &mut codes);
+            quantize(&frozen.quantizers.bottom, z_bottom.clone(), &mut codes);
         let face_p = frozen.decode(q_top.as_ref(), &q_bottom, &masks, identity, text);
         let fd = face_p.dims()[2];
         Stage2Output {
@@ -298,7 +263,7 @@ impl Stage2 {
         frozen: &Stage1,
         targets: (Option<Tensor<3>>, Tensor<3>),
         batch: &Stage2Batch,
-    ) -> (Stage2Losses, Stage2Output) {
+    ) -> (Losses, Stage2Output) {
         let b1 = &batch.stage1;
         let out = self.forward::<rand_chacha::ChaCha8Rng>(
             frozen,
@@ -308,7 +273,7 @@ impl Stage2 {
             &b1.text,
             Codes::ArgMin,
         );
-        let [bsz, t, fd] = b1.face.dims();
+        let [bsz, t, _] = b1.face.dims();
         let device = b1.face.device();
         let tp = Stage1::padded_len(t);
         let masks = Masks::new(&b1.lengths, tp, &device);
@@ -327,30 +292,9 @@ impl Stage2 {
         let valid = masks.levels[0]
             .valid_time_major()
             .slice([0..bsz, 0..t, 0..1]);
-        let e = flame_dims::EXPR;
-        let expression = masked_mse(
-            out.face.clone().slice([0..bsz, 0..t, 0..e]),
-            b1.face.clone().slice([0..bsz, 0..t, 0..e]),
-            &valid,
-        );
-        let jaw = masked_mse(
-            out.face.clone().slice([0..bsz, 0..t, e..fd]),
-            b1.face.clone().slice([0..bsz, 0..t, e..fd]),
-            &valid,
-        );
-        let [w_top, w_bottom, w_exp, w_jaw] = self.weights;
-        let total = top.clone() * w_top
-            + bottom.clone() * w_bottom
-            + expression.clone() * w_exp
-            + jaw.clone() * w_jaw;
+        let (expression, jaw) = face_losses(out.face.clone(), b1.face.clone(), &valid);
         (
-            Stage2Losses {
-                total,
-                top,
-                bottom,
-                expression,
-                jaw,
-            },
+            Losses::weighted(top, bottom, expression, jaw, &self.weights),
             out,
         )
     }

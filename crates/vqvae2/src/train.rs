@@ -1,92 +1,30 @@
-//! Stage-1 training: Adam with the Noam schedule, the masked loss, a run directory with a CSV
-//! log, atomic checkpoints every epoch (`last` and `best` on validation loss), and exact resume.
+//! The two stages as [`Task`]s of the shared [`crate::trainer`]: stage 1 (the autoencoder, with
+//! its codebook work: face statistics, k-means start, EMA updates, dead-code restarts) and
+//! stage 2 (speech → the frozen stage-1 codes).
 //!
-//! Determinism: the epoch's data order comes from `(seed, epoch)`, each step's crops and
-//! dropout from `(seed, step)`, so a resumed run replays exactly what an uninterrupted one does.
+//! Stage 2's frozen model is [`Module::freeze`]d on the training device — no parameter
+//! requires a gradient and dropout is off, so the alignment targets are deterministic
+//! (SPEC.md §4) — and only [`Stage2`]'s gradients reach the optimiser.
 
 use std::fs;
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::store::{BurnpackStore, ModuleSnapshot};
-use burn::tensor::{Bytes, Device, Int, Tensor};
-use indicatif::{ProgressBar, ProgressStyle};
+use burn::tensor::{Device, Int, Tensor};
 use rand::SeedableRng;
-use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::Stage1Config;
+pub use crate::loader::{load_model_bytes, model_bytes};
+use crate::losses::Losses;
 use crate::quantizer::{CodeUsage, usage};
 use crate::stage1::{Batch, Stage1};
-
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    #[error("{path}: {reason}")]
-    Io { path: PathBuf, reason: String },
-    #[error("{path}: cannot resume: {reason}")]
-    Resume { path: PathBuf, reason: String },
-    #[error("configuration: {0}")]
-    Config(String),
-    #[error("training diverged at step {step}: loss is {loss}")]
-    Diverged { step: u64, loss: f32 },
-}
-
-pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
-    TrainError::Io {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    }
-}
-
-/// Optimisation settings (SPEC.md §3: Adam, Noam with init 1, warmup 5000, batch 64, 800 epochs).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainConfig {
-    pub epochs: usize,
-    pub batch_size: usize,
-    /// Noam `init` factor.
-    pub lr_init: f64,
-    pub warmup: u64,
-    /// Clip the gradient norm to this, if set.
-    pub grad_clip: Option<f64>,
-    pub seed: u64,
-    /// Write a step row to the CSV every this many steps.
-    pub log_every: u64,
-    /// Move codes unused in an epoch onto recent encoder outputs (and seed the codebooks from
-    /// the first batch). Not in the reference, whose uniform(−1/K, 1/K) codebooks can collapse
-    /// to a single code on small data; off by default so the paper recipe stays exact.
-    pub code_reset: bool,
-    /// Before the first step, set each codebook by k-means on the encoder's outputs over the
-    /// training set (top first, then bottom through the new top codes). Not in the reference.
-    pub kmeans_init: bool,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            epochs: 800,
-            batch_size: 64,
-            lr_init: 1.0,
-            warmup: 5000,
-            grad_clip: None,
-            seed: 42,
-            log_every: 10,
-            code_reset: false,
-            kmeans_init: false,
-        }
-    }
-}
-
-/// `lr = init · d^−0.5 · min(step^−0.5, step · warmup^−1.5)`, steps counted from 1.
-pub fn noam(step: u64, d_model: usize, init: f64, warmup: u64) -> f64 {
-    let s = step.max(1) as f64;
-    init * (d_model as f64).powf(-0.5) * s.powf(-0.5).min(s * (warmup as f64).powf(-1.5))
-}
+use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
+use crate::trainer::{EpochReport, Task, fit, io, same_config};
+pub use crate::trainer::{
+    RunDir, RunLock, RunOptions, RunState, TrainConfig, TrainError, noam, scalar, write_atomic,
+};
 
 /// Where the training data comes from. Implemented by the CLI over a corpus.
 pub trait Stage1Data {
@@ -102,173 +40,16 @@ pub trait Stage1Data {
     }
 }
 
-/// What a run directory's `state.json` records after each completed epoch.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
-pub struct RunState {
-    /// Completed epochs.
-    pub epoch: usize,
-    /// Optimiser steps taken.
-    pub step: u64,
-    pub best_val: Option<f64>,
-    pub best_epoch: Option<usize>,
-    pub last_val: Option<f64>,
-}
-
-/// Options that are not part of the model's recipe.
-#[derive(Debug, Clone, Default)]
-pub struct RunOptions {
-    /// Stop (as if killed) after this many steps in total, without a checkpoint. For tests of
-    /// resume after an interruption.
-    pub stop_after_steps: Option<u64>,
-    pub quiet: bool,
-}
-
-/// File layout of a run directory.
-pub struct RunDir {
-    pub root: PathBuf,
-}
-
-impl RunDir {
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
-    }
-    pub fn config(&self) -> PathBuf {
-        self.root.join("config.json")
-    }
-    pub fn log(&self) -> PathBuf {
-        self.root.join("log.csv")
-    }
-    pub fn state(&self) -> PathBuf {
-        self.root.join("state.json")
-    }
-    pub fn last_model(&self) -> PathBuf {
-        self.root.join("last.bpk")
-    }
-    pub fn last_optim(&self) -> PathBuf {
-        self.root.join("last.optim")
-    }
-    pub fn best_model(&self) -> PathBuf {
-        self.root.join("best.bpk")
-    }
-}
-
-/// An exclusive lock on a run directory, held while a process trains into it: `DIR/lock`
-/// holds the owner's pid and is removed on drop. A lock whose process is gone (no
-/// `/proc/PID`) is stale and taken over.
-#[derive(Debug)]
-pub struct RunLock {
-    path: PathBuf,
-}
-
-impl RunLock {
-    pub fn acquire(dir: &Path) -> Result<Self, TrainError> {
-        let path = dir.join("lock");
-        for _ in 0..2 {
-            match fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&path)
-            {
-                Ok(mut f) => {
-                    writeln!(f, "{}", std::process::id()).map_err(|e| io(&path, e))?;
-                    return Ok(Self { path });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let holder = fs::read_to_string(&path).unwrap_or_default();
-                    let pid: Option<u32> = holder.trim().parse().ok();
-                    let alive = match pid {
-                        Some(p) => {
-                            Path::new(&format!("/proc/{p}")).exists() || !cfg!(target_os = "linux")
-                        }
-                        None => false,
-                    };
-                    if alive {
-                        return Err(TrainError::Config(format!(
-                            "{} is in use by another training process (pid {}); wait for it to \
-                             finish, or remove {} if that process is gone",
-                            dir.display(),
-                            holder.trim(),
-                            path.display()
-                        )));
-                    }
-                    // Stale: its process is gone (or it never wrote a pid).
-                    fs::remove_file(&path).map_err(|e| io(&path, e))?;
-                }
-                Err(e) => return Err(io(&path, e)),
-            }
-        }
-        Err(io(&path, "could not take the lock"))
-    }
-}
-
-impl Drop for RunLock {
-    fn drop(&mut self) {
-        let _ = fs::remove_file(&self.path);
-    }
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    {
-        let mut f = fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| io(&tmp, e))?;
-        f.sync_all().map_err(|e| io(&tmp, e))?;
-    }
-    fs::rename(&tmp, path).map_err(|e| io(path, e))
-}
-
-/// Serialises a model's weights (burnpack, parameter ids kept so optimiser state matches).
-pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>, String> {
-    let mut store = BurnpackStore::from_bytes(None);
-    model.save_into(&mut store).map_err(|e| e.to_string())?;
-    store
-        .get_bytes()
-        .map(|b| b.to_vec())
-        .map_err(|e| e.to_string())
-}
-
-/// Loads weights saved by [`model_bytes`] into `model` (built from the same config).
-pub fn load_model_bytes<M: Module>(model: &mut M, bytes: Vec<u8>) -> Result<(), String> {
-    let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes)));
-    model
-        .load_from(&mut store)
-        .map(|_| ())
-        .map_err(|e| e.to_string())
-}
-
-/// Loads a checkpoint file into a model built from `config` on `device`.
-pub fn load_checkpoint(
-    path: &Path,
-    config: &Stage1Config,
-    device: &Device,
-) -> Result<Stage1, TrainError> {
-    let bytes = fs::read(path).map_err(|e| io(path, e))?;
-    let mut model = config.init(device);
-    load_model_bytes(&mut model, bytes)
-        .map_err(|e| io(path, format!("not a checkpoint of this model: {e}")))?;
-    Ok(model)
+/// Where stage-2 batches come from.
+pub trait Stage2Data {
+    fn train_len(&self) -> usize;
+    fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Stage2Batch;
+    fn val_batches(&self, device: &Device) -> Vec<Stage2Batch>;
 }
 
 const CSV_HEADER: &str = "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,top_dead,bottom_perplexity,bottom_dead,val_total,val_expression,val_jaw,val_top_perplexity,val_top_dead,val_bottom_perplexity,val_bottom_dead,restarted";
 
-/// Scalars of one step.
-#[derive(Debug, Clone, Copy, Default)]
-struct StepLoss {
-    total: f64,
-    top: f64,
-    bottom: f64,
-    expression: f64,
-    jaw: f64,
-}
-
-pub(crate) fn scalar(t: Tensor<1>) -> f64 {
-    t.into_scalar::<f32>() as f64
-}
-
+/// Host codes of the valid frames of `(B, T/level)` codes.
 fn valid_codes(codes: Tensor<2, Int>, lengths: &[usize], t_level: usize) -> Vec<usize> {
     let [_, t] = codes.dims();
     let v: Vec<i64> = codes
@@ -336,10 +117,10 @@ fn reset_codes(
         h
     };
     let mut moved = 0;
-    if let Some(q) = model.quantizer_top.as_mut() {
+    if let Some(q) = model.quantizers.top.as_mut() {
         moved += q.reset_dead(&counts(top_codes, c.top_codes), recent_top, rng);
     }
-    moved += model.quantizer_bottom.reset_dead(
+    moved += model.quantizers.bottom.reset_dead(
         &counts(bottom_codes, c.bottom_codes),
         recent_bottom,
         rng,
@@ -359,7 +140,11 @@ pub struct Validation {
 }
 
 /// Validation of `model` (no dropout); `None` without validation clips.
-pub fn validate(model: &Stage1, data: &dyn Stage1Data, device: &Device) -> Option<Validation> {
+pub fn validate_stage1(
+    model: &Stage1,
+    data: &dyn Stage1Data,
+    device: &Device,
+) -> Option<Validation> {
     let batches = data.val_batches(device);
     if batches.is_empty() {
         return None;
@@ -384,10 +169,11 @@ pub fn validate(model: &Stage1, data: &dyn Stage1Data, device: &Device) -> Optio
         expression: expression / w,
         jaw: jaw / w,
         top: model
-            .quantizer_top
+            .quantizers
+            .top
             .as_ref()
             .map(|q| usage(&top_codes, q.codes())),
-        bottom: usage(&bottom_codes, model.quantizer_bottom.codes()),
+        bottom: usage(&bottom_codes, model.quantizers.bottom.codes()),
     })
 }
 
@@ -409,249 +195,213 @@ fn kmeans_codebooks(
         for chunk in order.chunks(batch_size.max(1)) {
             let batch = data.train_batch(chunk, &mut rng, device);
             let (z_top, z_bottom) = m.latents(&batch);
-            match (top, z_top, &m.quantizer_top) {
+            match (top, z_top, &m.quantizers.top) {
                 (true, Some(z), Some(q)) => {
                     rows.extend(valid_rows(q.project(z), &batch.lengths, 16))
                 }
                 (false, _, _) => rows.extend(valid_rows(
-                    m.quantizer_bottom.project(z_bottom),
+                    m.quantizers.bottom.project(z_bottom),
                     &batch.lengths,
                     8,
                 )),
                 _ => {}
             }
         }
-        let d = m.quantizer_bottom.codebook.val().dims()[1];
+        let d = m.quantizers.bottom.codebook.val().dims()[1];
         let count = rows.len() / d.max(1);
         (rows, count)
     };
     let steps = n.div_ceil(batch_size.max(1)).max(1) as f64;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6b6d_6561);
     let mut used = (0, 0);
-    if model.quantizer_top.is_some() {
+    if model.quantizers.top.is_some() {
         let (rows, count) = collect(&model.valid(), true);
-        if let Some(q) = model.quantizer_top.as_mut() {
+        if let Some(q) = model.quantizers.top.as_mut() {
             q.kmeans_init(&rows, count as f64 / steps, 20, &mut rng);
         }
         used.0 = count;
     }
     let (rows, count) = collect(&model.valid(), false);
     model
-        .quantizer_bottom
+        .quantizers
+        .bottom
         .kmeans_init(&rows, count as f64 / steps, 20, &mut rng);
     used.1 = count;
     used
 }
 
-/// Trains (or resumes) stage 1 in `run`. `device` is the plain device; training runs on its
-/// autodiff decorator. Returns the final state.
-pub fn train(
-    run: &RunDir,
-    model_config: &Stage1Config,
-    train_config: &TrainConfig,
-    data: &dyn Stage1Data,
-    device: &Device,
-    resume: bool,
-    opts: &RunOptions,
-) -> Result<RunState, TrainError> {
-    model_config.validate().map_err(TrainError::Config)?;
-    check_recipe(train_config, data.train_len())?;
-    fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
-    let ad = device.clone().autodiff();
-    // Seeded initialisation: the same config and seed give the same starting weights.
-    ad.seed(train_config.seed);
-    let mut model = model_config.init(&ad);
-    let mut optim = adam(train_config);
-    let mut state = RunState::default();
+/// Stage 1 as a [`Task`]: the batch's forward pass and loss; EMA codebook updates and
+/// dead-code restarts between steps; validation and code usage at each epoch's end.
+struct Stage1Task<'a> {
+    config: &'a Stage1Config,
+    train: &'a TrainConfig,
+    data: &'a dyn Stage1Data,
+    device: &'a Device,
+    quiet: bool,
+    /// This epoch's codes (valid frames), per level.
+    top_codes: Vec<usize>,
+    bottom_codes: Vec<usize>,
+    /// Candidate latents for dead codes (with `code_reset`).
+    recent_top: Vec<f32>,
+    recent_bottom: Vec<f32>,
+    restarted: usize,
+    /// The last step's codes and latents, for the EMA update after the optimiser step.
+    step_top: Vec<usize>,
+    step_bottom: Vec<usize>,
+    ema_rows: Option<(Vec<f32>, Vec<f32>)>,
+}
 
-    if resume && run.state().exists() {
-        (state, optim) = resume_from(run, &mut model, optim, |saved| {
-            same_config(run, saved, "model", model_config, "model")
-        })?;
-    } else {
-        let cfg = serde_json::json!({"model": model_config, "train": train_config});
-        start_run(run, &cfg, CSV_HEADER)?;
+impl Task for Stage1Task<'_> {
+    type Model = Stage1;
+
+    fn label(&self) -> &'static str {
+        "epoch"
     }
 
-    let n = data.train_len();
-    let steps_per_epoch = n.div_ceil(train_config.batch_size);
-    let mut log = open_log(run)?;
-    let has_top = model.has_top();
-    if model_config.normalize && state.step == 0 {
-        let (mean, std) = data.face_stats().ok_or_else(|| {
-            TrainError::Config("normalize needs training-set face statistics".into())
-        })?;
-        if mean.len() != model_config.face_dim || std.len() != model_config.face_dim {
-            return Err(TrainError::Config(format!(
-                "face statistics have {} values, the model {}",
-                mean.len(),
-                model_config.face_dim
-            )));
-        }
-        model.set_face_stats(&mean, &std);
-    }
-    if train_config.kmeans_init && state.step == 0 {
-        let (top, bottom) = kmeans_codebooks(
-            &mut model,
-            data,
-            train_config.seed,
-            train_config.batch_size,
-            device,
-        );
-        if !opts.quiet {
-            eprintln!("codebooks: k-means on {top} top and {bottom} bottom encoder outputs");
-        }
+    fn header(&self) -> &'static str {
+        CSV_HEADER
     }
 
-    while state.epoch < train_config.epochs {
-        let epoch = state.epoch;
-        let order = epoch_order(train_config.seed, epoch, n);
-        let bar = epoch_bar(
-            "epoch",
-            epoch,
-            train_config.epochs,
-            steps_per_epoch,
-            opts.quiet,
-        );
-        let started = Instant::now();
-        let mut sum = StepLoss::default();
-        let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
-        let (mut recent_top, mut recent_bottom) = (Vec::new(), Vec::new());
-        let mut restarted = 0usize;
-        for chunk in order.chunks(train_config.batch_size) {
-            if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
-                bar.abandon();
-                return Ok(state);
+    fn d_model(&self) -> usize {
+        self.config.d_model
+    }
+
+    fn train_len(&self) -> usize {
+        self.data.train_len()
+    }
+
+    fn prepare(&mut self, model: &mut Stage1) -> Result<(), TrainError> {
+        let c = self.config;
+        if c.normalize {
+            let (mean, std) = self.data.face_stats().ok_or_else(|| {
+                TrainError::Config("normalize needs training-set face statistics".into())
+            })?;
+            if mean.len() != c.face_dim || std.len() != c.face_dim {
+                return Err(TrainError::Config(format!(
+                    "face statistics have {} values, the model {}",
+                    mean.len(),
+                    c.face_dim
+                )));
             }
-            let step = state.step + 1;
-            let mut crop_rng = step_rng(train_config.seed, step, &ad);
-            let batch = data.train_batch(chunk, &mut crop_rng, &ad);
-            let out = model.forward(&batch);
-            let lr = noam(
-                step,
-                model_config.d_model,
-                train_config.lr_init,
-                train_config.warmup,
+            model.set_face_stats(&mean, &std);
+        }
+        if self.train.kmeans_init {
+            let (top, bottom) = kmeans_codebooks(
+                model,
+                self.data,
+                self.train.seed,
+                self.train.batch_size,
+                self.device,
             );
-            let l = StepLoss {
-                total: scalar(out.loss.total.clone()),
-                top: scalar(out.loss.top.clone()),
-                bottom: scalar(out.loss.bottom.clone()),
-                expression: scalar(out.loss.expression.clone()),
-                jaw: scalar(out.loss.jaw.clone()),
-            };
-            if !l.total.is_finite() {
-                return Err(TrainError::Diverged {
-                    step,
-                    loss: l.total as f32,
-                });
+            if !self.quiet {
+                eprintln!("codebooks: k-means on {top} top and {bottom} bottom encoder outputs");
             }
-            let step_top = out
-                .top_codes
-                .clone()
-                .map(|c| valid_codes(c, &batch.lengths, 16))
-                .unwrap_or_default();
-            let step_bottom = valid_codes(out.bottom_codes.clone(), &batch.lengths, 8);
-            top_codes.extend_from_slice(&step_top);
-            bottom_codes.extend_from_slice(&step_bottom);
-            // EMA statistics come from this step's latents and codes (before the update).
-            let ema_rows = model_config.ema_decay.map(|_| {
-                (
-                    out.z_top_code
-                        .clone()
-                        .map(|z| valid_rows(z.detach(), &batch.lengths, 16))
-                        .unwrap_or_default(),
-                    valid_rows(out.z_bottom_code.clone().detach(), &batch.lengths, 8),
-                )
-            });
-            if train_config.code_reset {
-                // Candidates for dead codes: this epoch's latents (the latest batch replaces
-                // a random half when the pool is full).
-                let d = model.quantizer_bottom.codebook.val().dims()[1];
+        }
+        Ok(())
+    }
+
+    fn step(
+        &mut self,
+        model: &Stage1,
+        items: &[usize],
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Losses {
+        let batch = self.data.train_batch(items, rng, device);
+        let out = model.forward(&batch);
+        self.step_top = out
+            .top_codes
+            .clone()
+            .map(|c| valid_codes(c, &batch.lengths, 16))
+            .unwrap_or_default();
+        self.step_bottom = valid_codes(out.bottom_codes.clone(), &batch.lengths, 8);
+        self.top_codes.extend_from_slice(&self.step_top);
+        self.bottom_codes.extend_from_slice(&self.step_bottom);
+        // EMA statistics come from this step's latents and codes (before the update).
+        self.ema_rows = self.config.ema_decay.map(|_| {
+            (
+                out.z_top_code
+                    .clone()
+                    .map(|z| valid_rows(z.detach(), &batch.lengths, 16))
+                    .unwrap_or_default(),
+                valid_rows(out.z_bottom_code.clone().detach(), &batch.lengths, 8),
+            )
+        });
+        if self.train.code_reset {
+            // Candidates for dead codes: this epoch's latents (the latest batch replaces
+            // a random half when the pool is full).
+            let d = model.quantizers.bottom.codebook.val().dims()[1];
+            pool(
+                &mut self.recent_bottom,
+                valid_rows(out.z_bottom_code.clone(), &batch.lengths, 8),
+                d,
+                rng,
+            );
+            if let Some(z) = out.z_top_code.clone() {
                 pool(
-                    &mut recent_bottom,
-                    valid_rows(out.z_bottom_code.clone(), &batch.lengths, 8),
+                    &mut self.recent_top,
+                    valid_rows(z, &batch.lengths, 16),
                     d,
-                    &mut crop_rng,
+                    rng,
                 );
-                if let Some(z) = out.z_top_code.clone() {
-                    pool(
-                        &mut recent_top,
-                        valid_rows(z, &batch.lengths, 16),
-                        d,
-                        &mut crop_rng,
-                    );
-                }
             }
-            let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
-            model = optim.step(lr, model, grads);
-            state.step = step;
-            if let (Some(decay), Some((rows_top, rows_bottom))) = (model_config.ema_decay, ema_rows)
-            {
-                let share = model_config.restart_share;
-                if let Some(q) = model.quantizer_top.as_mut() {
-                    restarted += q
-                        .ema_update(&rows_top, &step_top, decay, share, &mut crop_rng)
-                        .restarted;
-                }
-                restarted += model
-                    .quantizer_bottom
-                    .ema_update(&rows_bottom, &step_bottom, decay, share, &mut crop_rng)
+        }
+        out.loss
+    }
+
+    fn after_update(&mut self, model: &mut Stage1, step: u64, rng: &mut ChaCha8Rng) {
+        let c = self.config;
+        if let (Some(decay), Some((rows_top, rows_bottom))) = (c.ema_decay, self.ema_rows.take()) {
+            let share = c.restart_share;
+            if let Some(q) = model.quantizers.top.as_mut() {
+                self.restarted += q
+                    .ema_update(&rows_top, &self.step_top, decay, share, rng)
                     .restarted;
             }
-            if train_config.code_reset && step == 1 && !train_config.kmeans_init {
-                // Data-dependent start: every code on an encoder output of the first batch.
-                let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0xc0de);
-                reset_codes(
-                    &mut model,
-                    &[],
-                    &[],
-                    &recent_top,
-                    &recent_bottom,
-                    model_config,
-                    &mut rng,
-                );
-            }
-            sum.total += l.total;
-            sum.top += l.top;
-            sum.bottom += l.bottom;
-            sum.expression += l.expression;
-            sum.jaw += l.jaw;
-            if step.is_multiple_of(train_config.log_every.max(1)) {
-                writeln!(
-                    log,
-                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},,,,,,,,,,,,",
-                    l.total, l.top, l.bottom, l.expression, l.jaw
-                )
-                .map_err(|e| io(&run.log(), e))?;
-            }
-            let rate = bar.position() as f64 / started.elapsed().as_secs_f64().max(1e-9);
-            bar.set_message(format!("loss {:.4e} · {rate:.2} steps/s", l.total));
-            bar.inc(1);
+            self.restarted += model
+                .quantizers
+                .bottom
+                .ema_update(&rows_bottom, &self.step_bottom, decay, share, rng)
+                .restarted;
         }
-        bar.finish_and_clear();
-        if train_config.code_reset {
-            let mut rng = ChaCha8Rng::seed_from_u64(train_config.seed ^ 0xc0de);
-            rng.set_stream(epoch as u64 + 1);
-            let moved = reset_codes(
-                &mut model,
-                &top_codes,
-                &bottom_codes,
-                &recent_top,
-                &recent_bottom,
-                model_config,
+        if self.train.code_reset && step == 1 && !self.train.kmeans_init {
+            // Data-dependent start: every code on an encoder output of the first batch.
+            let mut rng = ChaCha8Rng::seed_from_u64(self.train.seed ^ 0xc0de);
+            reset_codes(
+                model,
+                &[],
+                &[],
+                &self.recent_top,
+                &self.recent_bottom,
+                c,
                 &mut rng,
             );
-            restarted += moved;
         }
+    }
 
-        let steps = steps_per_epoch as f64;
-        let vstats = validate(&model.valid(), data, device);
-        let val = vstats.map(|v| v.total);
-        state.epoch = epoch + 1;
-        state.last_val = val;
-        let tu = has_top.then(|| usage(&top_codes, model_config.top_codes));
-        let bu = usage(&bottom_codes, model_config.bottom_codes);
+    fn end_epoch(&mut self, model: &mut Stage1, epoch: usize) -> EpochReport {
+        let c = self.config;
+        let top_codes = std::mem::take(&mut self.top_codes);
+        let bottom_codes = std::mem::take(&mut self.bottom_codes);
+        if self.train.code_reset {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.train.seed ^ 0xc0de);
+            rng.set_stream(epoch as u64 + 1);
+            self.restarted += reset_codes(
+                model,
+                &top_codes,
+                &bottom_codes,
+                &self.recent_top,
+                &self.recent_bottom,
+                c,
+                &mut rng,
+            );
+        }
+        self.recent_top.clear();
+        self.recent_bottom.clear();
+        let restarted = std::mem::take(&mut self.restarted);
+        let vstats = validate_stage1(&model.valid(), self.data, self.device);
+        let tu = model.has_top().then(|| usage(&top_codes, c.top_codes));
+        let bu = usage(&bottom_codes, c.bottom_codes);
         let fmt_u = |u: Option<CodeUsage>| {
             u.map(|u| format!("{:.4},{:.4}", u.perplexity, u.dead_share))
                 .unwrap_or_else(|| ",".into())
@@ -668,231 +418,234 @@ pub fn train(
                 )
             })
             .unwrap_or_else(|| ",,,,,,".into());
-        writeln!(
-            log,
-            "epoch,{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{},{},{}",
-            epoch,
-            state.step,
-            noam(
-                state.step,
-                model_config.d_model,
-                train_config.lr_init,
-                train_config.warmup
+        let perplexity = |u: Option<CodeUsage>| {
+            u.map(|u| format!("{:.1}", u.perplexity))
+                .unwrap_or_else(|| "-".into())
+        };
+        EpochReport {
+            val: vstats.map(|v| v.total),
+            columns: format!(
+                "{},{},{},{}",
+                fmt_u(tu),
+                fmt_u(Some(bu)),
+                val_cols,
+                restarted
             ),
-            sum.total / steps,
-            sum.top / steps,
-            sum.bottom / steps,
-            sum.expression / steps,
-            sum.jaw / steps,
-            fmt_u(tu),
-            fmt_u(Some(bu)),
-            val_cols,
-            restarted
-        )
-        .map_err(|e| io(&run.log(), e))?;
-        log.flush().map_err(|e| io(&run.log(), e))?;
-
-        save_epoch(run, &model, &optim, &mut state, val)?;
-        if !opts.quiet {
-            let perplexity = |u: Option<CodeUsage>| {
-                u.map(|u| format!("{:.1}", u.perplexity))
-                    .unwrap_or_else(|| "-".into())
-            };
-            eprintln!(
-                "epoch {}/{}: train loss {:.4e}, val loss {}, val jaw {}, val perplexity top {} \
-                 bottom {} (train {:.1}), codes restarted {restarted}",
-                state.epoch,
-                train_config.epochs,
-                sum.total / steps,
-                val.map(|v| format!("{v:.4e}"))
-                    .unwrap_or_else(|| "n/a".into()),
+            console: format!(
+                ", val jaw {}, val perplexity top {} bottom {} (train {:.1}), codes restarted \
+                 {restarted}",
                 vstats
                     .map(|v| format!("{:.3e}", v.jaw))
                     .unwrap_or_else(|| "n/a".into()),
                 perplexity(vstats.and_then(|v| v.top)),
                 perplexity(vstats.map(|v| v.bottom)),
                 bu.perplexity
-            );
+            ),
         }
     }
-    Ok(state)
 }
 
-pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
-    AdamConfig::new()
-        .with_beta_1(0.9)
-        .with_beta_2(0.999)
-        .with_epsilon(1e-8)
-        .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
-        .init()
-}
-
-/// A fresh run: its config.json and a log with only the header.
-pub(crate) fn start_run(
+/// Trains (or resumes) stage 1 in `run`. `device` is the plain device; training runs on its
+/// autodiff decorator. Returns the final state.
+pub fn train_stage1(
     run: &RunDir,
-    cfg: &serde_json::Value,
-    header: &str,
-) -> Result<(), TrainError> {
-    write_atomic(
-        &run.config(),
-        serde_json::to_string_pretty(cfg).expect("json").as_bytes(),
-    )?;
-    write_atomic(&run.log(), format!("{header}\n").as_bytes())
-}
-
-/// The run's log, for appending.
-pub(crate) fn open_log(run: &RunDir) -> Result<fs::File, TrainError> {
-    fs::OpenOptions::new()
-        .append(true)
-        .open(run.log())
-        .map_err(|e| io(&run.log(), e))
-}
-
-/// Refuses a recipe that cannot train.
-pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), TrainError> {
-    if c.batch_size == 0 {
-        return Err(TrainError::Config("batch_size must be at least 1".into()));
-    }
-    if train_len == 0 {
-        return Err(TrainError::Config("no training clips".into()));
-    }
-    Ok(())
-}
-
-/// Resume check: `saved[key]` (the run's config.json) must equal the current configuration.
-pub(crate) fn same_config<T: serde::de::DeserializeOwned + PartialEq>(
-    run: &RunDir,
-    saved: &serde_json::Value,
-    key: &str,
-    current: &T,
-    what: &str,
-) -> Result<(), TrainError> {
-    let saved: T = serde_json::from_value(saved[key].clone())
-        .map_err(|e| resume_err(run, format!("config.json {key}: {e}")))?;
-    if &saved != current {
-        return Err(resume_err(
-            run,
-            format!("the {what} configuration differs from the run's config.json"),
-        ));
-    }
-    Ok(())
-}
-
-/// An epoch's data order, from `(seed, epoch)` only.
-pub(crate) fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..n).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(epoch as u64);
-    order.shuffle(&mut rng);
-    order
-}
-
-/// The epoch's progress bar (hidden when quiet).
-pub(crate) fn epoch_bar(
-    label: &str,
-    epoch: usize,
-    epochs: usize,
-    steps: usize,
-    quiet: bool,
-) -> ProgressBar {
-    let style = ProgressStyle::with_template(&format!(
-        "{label} {{prefix}} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
-    ))
-    .expect("template")
-    .progress_chars("=> ");
-    let b = crate::progress::bar(steps, style, quiet);
-    b.set_prefix(format!("{}/{epochs}", epoch + 1));
-    b
-}
-
-/// A step's randomness, from `(seed, step)` only: the crop stream, and burn's global seed
-/// (dropout) on the training device.
-pub(crate) fn step_rng(seed: u64, step: u64, ad: &Device) -> ChaCha8Rng {
-    let mut crop_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed);
-    crop_rng.set_stream(step);
-    ad.seed(seed.wrapping_mul(1_000_003).wrapping_add(step));
-    crop_rng
-}
-
-pub(crate) fn resume_err(run: &RunDir, reason: String) -> TrainError {
-    TrainError::Resume {
-        path: run.root.clone(),
-        reason,
-    }
-}
-
-/// Reads what resuming needs: the run's config.json (`check` refuses a different model before
-/// any weights are read), state.json, the last weights into `model`, the optimiser state;
-/// drops log rows past the saved step.
-pub(crate) fn resume_from<M: Module>(
-    run: &RunDir,
-    model: &mut M,
-    optim: ModuleOptimizer,
-    check: impl Fn(&serde_json::Value) -> Result<(), TrainError>,
-) -> Result<(RunState, ModuleOptimizer), TrainError> {
-    let bad = |reason: String| resume_err(run, reason);
-    let saved: serde_json::Value =
-        serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
-            .map_err(|e| bad(format!("config.json: {e}")))?;
-    check(&saved)?;
-    let state: RunState =
-        serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
-            .map_err(|e| bad(format!("state.json: {e}")))?;
-    let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
-    load_model_bytes(model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
-    let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
-    let optim = optim
-        .from_bytes(Bytes::from_bytes_vec(ob))
-        .map_err(|e| bad(format!("last.optim: {e:?}")))?;
-    truncate_log(&run.log(), state.step)?;
-    Ok((state, optim))
-}
-
-/// The end-of-epoch checkpoint: weights (and `best` when validation improved) and optimiser
-/// first, then state.json, the commit point.
-pub(crate) fn save_epoch<M: Module>(
-    run: &RunDir,
-    model: &M,
-    optim: &ModuleOptimizer,
-    state: &mut RunState,
-    val: Option<f64>,
-) -> Result<(), TrainError> {
-    let mb = model_bytes(model).map_err(|e| io(&run.last_model(), e))?;
-    if let Some(v) = val
-        && state.best_val.is_none_or(|b| v < b)
-    {
-        write_atomic(&run.best_model(), &mb)?;
-        state.best_val = Some(v);
-        state.best_epoch = Some(state.epoch);
-    }
-    write_atomic(&run.last_model(), &mb)?;
-    let ob = optim
-        .into_bytes()
-        .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
-    write_atomic(&run.last_optim(), &ob)?;
-    write_atomic(
-        &run.state(),
-        serde_json::to_string_pretty(&state)
-            .expect("json")
-            .as_bytes(),
+    model_config: &Stage1Config,
+    train_config: &TrainConfig,
+    data: &dyn Stage1Data,
+    device: &Device,
+    resume: bool,
+    opts: &RunOptions,
+) -> Result<RunState, TrainError> {
+    model_config.validate().map_err(TrainError::Config)?;
+    let ad = device.clone().autodiff();
+    // Seeded initialisation: the same config and seed give the same starting weights.
+    ad.seed(train_config.seed);
+    let model = model_config.init(&ad);
+    let mut task = Stage1Task {
+        config: model_config,
+        train: train_config,
+        data,
+        device,
+        quiet: opts.quiet,
+        top_codes: Vec::new(),
+        bottom_codes: Vec::new(),
+        recent_top: Vec::new(),
+        recent_bottom: Vec::new(),
+        restarted: 0,
+        step_top: Vec::new(),
+        step_bottom: Vec::new(),
+        ema_rows: None,
+    };
+    let cfg = serde_json::json!({"model": model_config, "train": train_config});
+    fit(
+        run,
+        &mut task,
+        model,
+        train_config,
+        &ad,
+        resume,
+        opts,
+        &cfg,
+        |saved| same_config(run, saved, "model", model_config, "model"),
     )
 }
 
-/// Drops CSV rows written after `step` (the part of an epoch an interruption lost).
-pub(crate) fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
-    let text = fs::read_to_string(path).map_err(|e| io(path, e))?;
-    let mut out = String::new();
-    for (i, line) in text.lines().enumerate() {
-        let keep = i == 0
-            || line
-                .split(',')
-                .nth(2)
-                .and_then(|s| s.parse::<u64>().ok())
-                .is_some_and(|s| s <= step);
-        if keep {
-            out.push_str(line);
-            out.push('\n');
+/// Loads a stage-1 checkpoint into a model built from `config` on `device`.
+pub fn load_stage1(
+    path: &Path,
+    config: &Stage1Config,
+    device: &Device,
+) -> Result<Stage1, TrainError> {
+    let bytes = fs::read(path).map_err(|e| io(path, e))?;
+    let mut model = config.init(device);
+    load_model_bytes(&mut model, bytes)
+        .map_err(|e| io(path, format!("not a checkpoint of this model: {e}")))?;
+    Ok(model)
+}
+
+/// Mean validation loss (evaluation mode: arg-min codes, no dropout).
+pub fn validate_stage2(
+    model: &Stage2,
+    frozen: &Stage1,
+    data: &dyn Stage2Data,
+    device: &Device,
+) -> Option<f64> {
+    let batches = data.val_batches(device);
+    if batches.is_empty() {
+        return None;
+    }
+    let (mut total, mut weight) = (0.0, 0.0);
+    for b in &batches {
+        let n: usize = b.stage1.lengths.iter().sum();
+        let targets = frozen.latents(&b.stage1);
+        total += scalar(model.loss(frozen, targets, b).0.total) * n as f64;
+        weight += n as f64;
+    }
+    Some(total / weight.max(1.0))
+}
+
+const CSV_HEADER_STAGE2: &str =
+    "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,bottom_perplexity,val_total";
+
+/// Stage 2 as a [`Task`]: the frozen stage-1 model gives the alignment targets.
+struct Stage2Task<'a> {
+    stage1_config: &'a Stage1Config,
+    data: &'a dyn Stage2Data,
+    device: &'a Device,
+    frozen_ad: Stage1,
+    frozen_valid: Stage1,
+    top_codes: Vec<usize>,
+    bottom_codes: Vec<usize>,
+}
+
+impl Task for Stage2Task<'_> {
+    type Model = Stage2;
+
+    fn label(&self) -> &'static str {
+        "stage 2 epoch"
+    }
+
+    fn header(&self) -> &'static str {
+        CSV_HEADER_STAGE2
+    }
+
+    fn d_model(&self) -> usize {
+        self.stage1_config.d_model
+    }
+
+    fn train_len(&self) -> usize {
+        self.data.train_len()
+    }
+
+    fn step(
+        &mut self,
+        model: &Stage2,
+        items: &[usize],
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Losses {
+        let batch = self.data.train_batch(items, rng, device);
+        let targets = self.frozen_ad.latents(&batch.stage1);
+        let (loss, out) = model.loss(&self.frozen_ad, targets, &batch);
+        self.top_codes.extend(out.top_codes.unwrap_or_default());
+        self.bottom_codes.extend(out.bottom_codes);
+        loss
+    }
+
+    fn end_epoch(&mut self, model: &mut Stage2, _epoch: usize) -> EpochReport {
+        let top_codes = std::mem::take(&mut self.top_codes);
+        let bottom_codes = std::mem::take(&mut self.bottom_codes);
+        let val = validate_stage2(&model.valid(), &self.frozen_valid, self.data, self.device);
+        let tp = if top_codes.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "{:.4}",
+                usage(&top_codes, self.stage1_config.top_codes).perplexity
+            )
+        };
+        let bp = usage(&bottom_codes, self.stage1_config.bottom_codes).perplexity;
+        EpochReport {
+            val,
+            columns: format!(
+                "{tp},{bp:.4},{}",
+                val.map(|v| format!("{v:.6e}")).unwrap_or_default()
+            ),
+            console: String::new(),
         }
     }
-    write_atomic(path, out.as_bytes())
+}
+
+/// Trains (or resumes) stage 2 in `run` against the frozen `stage1` (plain-device weights).
+#[allow(clippy::too_many_arguments)]
+pub fn train_stage2(
+    run: &RunDir,
+    stage1_config: &Stage1Config,
+    stage1: &Stage1,
+    config: &Stage2Config,
+    train_config: &TrainConfig,
+    data: &dyn Stage2Data,
+    device: &Device,
+    resume: bool,
+    opts: &RunOptions,
+) -> Result<RunState, TrainError> {
+    config.validate(stage1_config).map_err(TrainError::Config)?;
+    let ad = device.clone().autodiff();
+    let mut task = Stage2Task {
+        stage1_config,
+        data,
+        device,
+        frozen_ad: stage1.clone().fork(&ad).freeze(),
+        frozen_valid: stage1.valid(),
+        top_codes: Vec::new(),
+        bottom_codes: Vec::new(),
+    };
+    ad.seed(train_config.seed);
+    let model = config.init(stage1_config, &ad);
+    let cfg = serde_json::json!({"stage1": stage1_config, "stage2": config, "train": train_config});
+    fit(
+        run,
+        &mut task,
+        model,
+        train_config,
+        &ad,
+        resume,
+        opts,
+        &cfg,
+        |saved| same_config(run, saved, "stage2", config, "stage-2"),
+    )
+}
+
+/// Loads a stage-2 checkpoint into a model built from the configs.
+pub fn load_stage2(
+    path: &Path,
+    stage1_config: &Stage1Config,
+    config: &Stage2Config,
+    device: &Device,
+) -> Result<Stage2, TrainError> {
+    let bytes = fs::read(path).map_err(|e| io(path, e))?;
+    let mut model = config.init(stage1_config, device);
+    load_model_bytes(&mut model, bytes)
+        .map_err(|e| io(path, format!("not a stage-2 checkpoint of this model: {e}")))?;
+    Ok(model)
 }

@@ -4,8 +4,8 @@
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use vqvae2::Stage1Config;
+use vqvae2::Transformer;
 use vqvae2::blocks::Mask;
-use vqvae2::stage1::Stack;
 
 fn host(t: Tensor<3>) -> Vec<f32> {
     t.into_data()
@@ -23,7 +23,7 @@ fn host_attention_matches_burn_with_padding() {
             d_ff: 2 * d,
             ..Stage1Config::tiny()
         };
-        let stack = Stack::new(&c, 2, heads, &device).valid();
+        let stack = Transformer::new(&c, 2, heads, &device).valid();
         let x = Tensor::<3>::random([2, 48, d], Distribution::Normal(0.0, 1.0), &device);
         let mask = Mask::new(&[48, 23], 48, &device);
         let fast = host(stack.forward(x.clone(), &mask));

@@ -136,13 +136,13 @@ fn straight_through_gradients_reach_the_encoder_and_not_the_codebook() {
     // Reconstruction terms only: the codebook gets nothing, the encoder gets gradients
     // through the straight-through estimator.
     let grads = (out.loss.expression.clone() + out.loss.jaw.clone()).backward();
-    let enc = m.down_bottom[0]
+    let enc = m.encoder.down[0]
         .conv
         .weight
         .grad(&grads)
         .expect("encoder gradient");
     assert!(host(enc.abs().sum())[0] > 0.0);
-    let cb = m.quantizer_bottom.codebook.grad(&grads);
+    let cb = m.quantizers.bottom.codebook.grad(&grads);
     assert!(
         cb.is_none_or(|g| host(g.abs().sum())[0] == 0.0),
         "codebook moved by the reconstruction loss"
@@ -151,7 +151,8 @@ fn straight_through_gradients_reach_the_encoder_and_not_the_codebook() {
     let out = m.forward(&batch(&c, 2, 32, vec![32, 30], &device));
     let grads = out.loss.bottom.backward();
     let cb = m
-        .quantizer_bottom
+        .quantizers
+        .bottom
         .codebook
         .grad(&grads)
         .expect("codebook gradient");
@@ -248,7 +249,7 @@ fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
         ..Default::default()
     };
     let a = tempfile::tempdir().unwrap();
-    let sa = train::train(
+    let sa = train::train_stage1(
         &RunDir::new(a.path()),
         &c,
         &tc,
@@ -264,15 +265,15 @@ fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
         stop_after_steps: Some(5),
         quiet: true,
     };
-    train::train(&run, &c, &tc, &data, &device, false, &stop).unwrap();
-    let sb = train::train(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
+    train::train_stage1(&run, &c, &tc, &data, &device, false, &stop).unwrap();
+    let sb = train::train_stage1(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
     assert_eq!(sb, sa, "same final state");
     // EMA statistics and face statistics travel in the checkpoint: identical outputs.
     assert_eq!(
         params(&run.last_model(), &c),
         params(&RunDir::new(a.path()).last_model(), &c)
     );
-    let m = train::load_checkpoint(&run.last_model(), &c, &device).unwrap();
+    let m = train::load_stage1(&run.last_model(), &c, &device).unwrap();
     let norm = m.norm.as_ref().expect("face statistics");
     let (mean, std) = data.face_stats().unwrap();
     let got_mean = host(norm.mean.val());
@@ -286,13 +287,14 @@ fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
     let m = c.init(&ad);
     let out = m.forward(&batch(&c, 2, 32, vec![32, 30], &ad));
     let grads = out.loss.total.backward();
-    let cb = m.quantizer_bottom.codebook.grad(&grads);
+    let cb = m.quantizers.bottom.codebook.grad(&grads);
     assert!(
         cb.is_none_or(|g| host(g.abs().sum())[0] == 0.0),
         "EMA codebook moved by a gradient"
     );
     assert!(
-        m.quantizer_bottom
+        m.quantizers
+            .bottom
             .proj_in
             .as_ref()
             .unwrap()
@@ -331,7 +333,7 @@ fn tiny_model_overfits_one_batch() {
         log_every: 1,
         ..TrainConfig::default()
     };
-    train::train(
+    train::train_stage1(
         &RunDir::new(dir.path()),
         &c,
         &tc,
@@ -367,7 +369,7 @@ fn every_variant_trains_a_step_and_decodes() {
             epochs: 1,
             ..quick_train()
         };
-        let s = train::train(
+        let s = train::train_stage1(
             &RunDir::new(dir.path()),
             &c,
             &tc,
@@ -381,17 +383,17 @@ fn every_variant_trains_a_step_and_decodes() {
         )
         .unwrap();
         assert_eq!((s.epoch, s.step), (1, 1));
-        let m = train::load_checkpoint(&dir.path().join("last.bpk"), &c, &device).unwrap();
+        let m = train::load_stage1(&dir.path().join("last.bpk"), &c, &device).unwrap();
         let out = m.forward(&data.val_batches(&device)[0]);
         assert_eq!(out.recon.dims(), [1, 30, 103]);
     }
 }
 
 fn params(path: &std::path::Path, c: &Stage1Config) -> Vec<f32> {
-    let m = train::load_checkpoint(path, c, &Device::flex()).unwrap();
+    let m = train::load_stage1(path, c, &Device::flex()).unwrap();
     let b = batch(c, 1, 24, vec![24], &Device::flex());
     let mut v = host(m.forward(&b).recon);
-    v.extend(host(m.quantizer_bottom.codebook.val()));
+    v.extend(host(m.quantizers.bottom.codebook.val()));
     v.push(m.num_params() as f32);
     v
 }
@@ -408,7 +410,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         ..Default::default()
     };
     let a = tempfile::tempdir().unwrap();
-    let sa = train::train(
+    let sa = train::train_stage1(
         &RunDir::new(a.path()),
         &c,
         &tc,
@@ -427,7 +429,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         stop_after_steps: Some(5),
         quiet: true,
     };
-    let s = train::train(&run, &c, &tc, &data, &device, false, &stop).unwrap();
+    let s = train::train_stage1(&run, &c, &tc, &data, &device, false, &stop).unwrap();
     assert_eq!(s.step, 5);
     let saved: train::RunState =
         serde_json::from_slice(&std::fs::read(run.state()).unwrap()).unwrap();
@@ -436,7 +438,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         (1, 3),
         "only completed epochs are checkpointed"
     );
-    let sb = train::train(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
+    let sb = train::train_stage1(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
     assert_eq!(sb, sa, "same final state");
     assert_eq!(
         params(&run.last_model(), &c),
@@ -455,7 +457,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         d_ff: 64,
         ..c.clone()
     };
-    let e = train::train(&run, &other, &tc, &data, &device, true, &quiet)
+    let e = train::train_stage1(&run, &other, &tc, &data, &device, true, &quiet)
         .unwrap_err()
         .to_string();
     assert!(e.contains("configuration differs"), "{e}");

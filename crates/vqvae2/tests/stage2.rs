@@ -77,7 +77,7 @@ fn frozen_stage1_gets_no_gradient_and_no_update_while_stage2_learns() {
         .grad(&grads)
         .expect("speech_proj gradient");
     assert!(host(proj.abs().sum()).iter().all(|&v| v > 0.0));
-    let decoder_out = frozen.output.weight.grad(&grads);
+    let decoder_out = frozen.decoder.output.weight.grad(&grads);
     assert!(decoder_out.is_none(), "the frozen decoder has a gradient");
     // … and no stage-1 parameter has one.
     let frozen_grads = GradientsParams::from_grads(grads, &frozen);

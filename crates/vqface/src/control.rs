@@ -11,13 +11,14 @@
 //! emotion (same audio, same subject, same intensity where the emotion has it), and with each
 //! other training subject's one-hot (its own sentence).
 
-use anyhow::{Context, Result};
+use crate::error::{Context, Result};
 use corpus::{Emotion, FRAME_DIM, TextGenerator};
 use metrics::Evaluator;
 use metrics::probe::{RidgeClassifier, motion_features};
 use serde::Serialize;
 
-use crate::pipeline::{self, Prepared, RunConfig};
+use crate::dataset::Prepared;
+use crate::run::{self as pipeline, RunConfig};
 
 /// Ridge factor of both classifiers (λ = 0.1 · mean diagonal of the kernel).
 pub const RIDGE: f64 = 0.1;
@@ -140,7 +141,8 @@ pub fn measure(inp: &Inputs) -> Result<Controllability> {
     let sub = RidgeClassifier::fit(&fs, &ls, subjects.len().max(1), RIDGE)
         .context("fitting the subject classifier")?;
 
-    let (_, enc) = pipeline::text_encoder(&cfg.text, cfg.text_weights.as_deref(), inp.device)?;
+    let (_, enc) =
+        crate::encoders::text_encoder(&cfg.text, cfg.text_weights.as_deref(), inp.device)?;
     let cache_path = inp.run.join("text_cache.json");
     let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
     let text_gen = TextGenerator::new(cfg.text_seed, false);
@@ -160,7 +162,7 @@ pub fn measure(inp: &Inputs) -> Result<Controllability> {
     let (mut sub_eswap_hits, mut eswaps) = (0usize, 0usize);
     let (mut emo_sswap_hits, mut sswaps) = (0usize, 0usize);
     let test: Vec<usize> = data.split.test.clone();
-    let bar = crate::progress(test.len(), "controllability", inp.quiet);
+    let bar = vqvae2::progress::counter(test.len(), "controllability", inp.quiet);
     for &c in &test {
         let meta = &clips[c];
         let Some(k_sub) = subjects.iter().position(|x| *x == meta.subject) else {

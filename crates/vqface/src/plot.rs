@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{Context, Result};
 use render::Image;
 
 /// Reads `(step, value)` series from a training `log.csv`: step rows of column `column`.

@@ -1,0 +1,319 @@
+//! The dataset: a corpus in memory with its text and speech features, turned into stage-1 and
+//! stage-2 batches.
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use corpus::batch::{FaceBatch, Span, eval_spans, random_crop};
+use corpus::{Corpus, FRAME_DIM, Identity, Split, TextGenerator};
+use rand_chacha::ChaCha8Rng;
+use speech::FeatureCache;
+use vqvae2::Batch;
+use vqvae2::stage2::Stage2Batch;
+use vqvae2::train::{Stage1Data, Stage2Data};
+
+use crate::bail;
+use crate::encoders::{feature_cache_dir, speech_encoder, text_encoder};
+use crate::error::{Context, Result};
+use crate::run::RunConfig;
+
+/// The corpus in memory, ready for batching.
+pub struct Prepared {
+    pub corpus: Corpus,
+    /// Indices into `corpus.clips()` that are used (all, or the first `max_clips`).
+    pub split: Split,
+    pub identity: Identity,
+    pub faces: Vec<Vec<f32>>,
+    pub shapes: Vec<Vec<f32>>,
+    pub frames: Vec<usize>,
+    pub sentences: Vec<String>,
+    /// Every drawn sentence's embedding per clip; the first is the clip's evaluation sentence.
+    pub text_variants: Vec<Vec<Vec<f32>>>,
+    pub speech: Vec<Vec<f32>>,
+    pub speech_dim: usize,
+    pub text_dim: usize,
+    pub window: usize,
+}
+
+impl Prepared {
+    /// Loads faces, encodes text (cached) and speech (cached) for every clip used.
+    pub fn load(
+        cfg: &RunConfig,
+        run_dir: &Path,
+        device: &Device,
+        with_speech: bool,
+        quiet: bool,
+    ) -> Result<Self> {
+        let corpus = Corpus::open(&cfg.corpus)
+            .with_context(|| format!("opening corpus {}", cfg.corpus.display()))?;
+        let mut clips: Vec<usize> = (0..corpus.clips().len()).collect();
+        if let Some(n) = cfg.max_clips {
+            // A balanced subset: every k-th clip in name order.
+            let step = (clips.len() / n.max(1)).max(1);
+            clips = clips.into_iter().step_by(step).take(n).collect();
+        }
+        let metas: Vec<corpus::ClipMeta> =
+            clips.iter().map(|&i| corpus.clips()[i].clone()).collect();
+        let split = Split::new(cfg.split, &metas, &corpus.index, cfg.split_seed)
+            .map_err(|e| crate::Error::msg(format!("{}: {e}", cfg.corpus.display())))?;
+        if split.train.is_empty() {
+            bail!(
+                "{}: the {:?} split has no training clips",
+                cfg.corpus.display(),
+                cfg.split
+            );
+        }
+        let identity = if cfg.subjects.is_empty() {
+            Identity::from_clips(split.train.iter().map(|&i| &metas[i]))
+        } else {
+            Identity {
+                subjects: cfg.subjects.clone(),
+            }
+        };
+        let bar = vqvae2::progress::counter(metas.len(), "loading clips", quiet);
+        let mut faces = Vec::new();
+        let mut shapes = Vec::new();
+        for m in &metas {
+            let (f, s) = corpus.load_face(m)?;
+            faces.push(f);
+            shapes.push(s);
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let frames: Vec<usize> = metas.iter().map(|m| m.frames).collect();
+        // Variant 0 is the clip's sentence for validation, evaluation and the fixed setting.
+        let variants = cfg.text_variants.max(1);
+        let text_gen = TextGenerator::new(cfg.text_seed, variants > 1);
+        let all_sentences: Vec<String> = metas
+            .iter()
+            .flat_map(|m| {
+                (0..variants as u64)
+                    .map(|v| text_gen.for_clip(&m.name, m.gender, m.emotion, m.intensity, v))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let (_, enc) = text_encoder(&cfg.text, cfg.text_weights.as_deref(), device)?;
+        let cache_path = run_dir.join("text_cache.json");
+        let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
+        let refs: Vec<&str> = all_sentences.iter().map(String::as_str).collect();
+        let embedded = cache.get(enc.as_ref(), &refs, device)?;
+        let text_variants: Vec<Vec<Vec<f32>>> =
+            embedded.chunks(variants).map(|c| c.to_vec()).collect();
+        let sentences: Vec<String> = all_sentences.iter().step_by(variants).cloned().collect();
+        std::fs::create_dir_all(run_dir).ok();
+        cache.save(&cache_path)?;
+        let text_dim = enc.dim();
+        let (_, speech_enc) = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), device)?;
+        let speech_dim = speech_enc.dim();
+        let mut speech = Vec::new();
+        if with_speech {
+            use rayon::prelude::*;
+            let fc = FeatureCache::new(feature_cache_dir());
+            let bar = vqvae2::progress::counter(metas.len(), "speech features", quiet);
+            // Clips in parallel: the encoders run mostly on one core each.
+            speech = metas
+                .par_iter()
+                .map(|m| -> Result<Vec<f32>> {
+                    let path = corpus.audio_path(m);
+                    let audio = speech::audio::load(&path, corpus::SAMPLE_RATE)?;
+                    // The corpus format stores exactly 640 samples per face frame; speech
+                    // that does not match its faces would train on misaligned lips.
+                    let want = m.frames * corpus::SAMPLES_PER_FRAME;
+                    if audio.samples.len().abs_diff(want) >= corpus::SAMPLES_PER_FRAME {
+                        bail!(
+                            "{}: {:.3} s of audio for {} face frames ({:.3} s); the corpus format \
+                             needs exactly {} samples per frame (run `corpus stats` on the corpus, \
+                             and prepare the clip again)",
+                            path.display(),
+                            audio.samples.len() as f64 / corpus::SAMPLE_RATE as f64,
+                            m.frames,
+                            m.frames as f64 / corpus::FPS as f64,
+                            corpus::SAMPLES_PER_FRAME
+                        );
+                    }
+                    let f = fc.get(speech_enc.as_ref(), &audio.samples, m.frames)?;
+                    bar.inc(1);
+                    Ok(f.data)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            bar.finish_and_clear();
+        }
+        // Re-index the corpus view to the used clips.
+        let mut corpus = corpus;
+        corpus.index.clips = metas;
+        Ok(Self {
+            corpus,
+            split,
+            identity,
+            faces,
+            shapes,
+            frames,
+            sentences,
+            text_variants,
+            speech,
+            speech_dim,
+            text_dim,
+            window: cfg.window,
+        })
+    }
+
+    /// Identity one-hots and text embeddings; `variants[i]` picks item i's sentence.
+    fn conditions(
+        &self,
+        spans: &[Span],
+        variants: Option<&[usize]>,
+        device: &Device,
+    ) -> (Tensor<2>, Tensor<2>) {
+        let n = self.identity.len().max(1);
+        let mut ids = Vec::with_capacity(spans.len() * n);
+        let mut tx = Vec::with_capacity(spans.len() * self.text_dim);
+        for (i, s) in spans.iter().enumerate() {
+            let mut oh = self.identity.one_hot(&self.corpus.clips()[s.clip].subject);
+            oh.resize(n, 0.0);
+            ids.extend(oh);
+            let v = variants.map_or(0, |v| v[i]);
+            tx.extend_from_slice(&self.text_variants[s.clip][v]);
+        }
+        (
+            Tensor::from_data(TensorData::new(ids, [spans.len(), n]), device),
+            Tensor::from_data(TensorData::new(tx, [spans.len(), self.text_dim]), device),
+        )
+    }
+
+    pub fn stage1_batch(&self, spans: &[Span], device: &Device) -> Batch {
+        self.stage1_batch_with(spans, None, device)
+    }
+
+    fn stage1_batch_with(
+        &self,
+        spans: &[Span],
+        variants: Option<&[usize]>,
+        device: &Device,
+    ) -> Batch {
+        let fb = FaceBatch::assemble(spans, |c| &self.faces[c]);
+        let (identity, text) = self.conditions(spans, variants, device);
+        Batch {
+            face: Tensor::from_data(
+                TensorData::new(fb.face, [spans.len(), fb.t_padded, FRAME_DIM]),
+                device,
+            ),
+            lengths: fb.lengths,
+            identity,
+            text,
+        }
+    }
+
+    pub fn stage2_batch(&self, spans: &[Span], device: &Device) -> Stage2Batch {
+        self.stage2_batch_with(spans, None, device)
+    }
+
+    fn stage2_batch_with(
+        &self,
+        spans: &[Span],
+        variants: Option<&[usize]>,
+        device: &Device,
+    ) -> Stage2Batch {
+        let b1 = self.stage1_batch_with(spans, variants, device);
+        let tp = b1.face.dims()[1];
+        let d = self.speech_dim;
+        let mut sp = vec![0.0f32; spans.len() * tp * d];
+        for (b, s) in spans.iter().enumerate() {
+            let src = &self.speech[s.clip][s.start * d..(s.start + s.len) * d];
+            sp[b * tp * d..][..src.len()].copy_from_slice(src);
+        }
+        Stage2Batch {
+            speech: Tensor::from_data(TensorData::new(sp, [spans.len(), tp, d]), device),
+            stage1: b1,
+        }
+    }
+
+    /// Training windows and, per item, which of its sentences it takes (all from `rng`, so a
+    /// resumed run draws the same).
+    fn train_spans(&self, items: &[usize], rng: &mut ChaCha8Rng) -> (Vec<Span>, Vec<usize>) {
+        use rand::Rng;
+        items
+            .iter()
+            .map(|&i| {
+                let c = self.split.train[i];
+                let span = random_crop(c, self.frames[c], self.window, rng);
+                let n = self.text_variants[c].len();
+                (span, if n > 1 { rng.gen_range(0..n) } else { 0 })
+            })
+            .unzip()
+    }
+
+    pub fn eval_spans(&self, clips: &[usize], batch: usize) -> Vec<Vec<Span>> {
+        let list: Vec<(usize, usize)> = clips.iter().map(|&c| (c, self.frames[c])).collect();
+        eval_spans(&list, batch)
+    }
+
+    /// Per-dimension mean and standard deviation of the training frames.
+    pub fn face_mean_std(&self) -> (Vec<f32>, Vec<f32>) {
+        let mean = self.mean_face();
+        let mut sq = vec![0.0f64; FRAME_DIM];
+        let mut n = 0usize;
+        for &c in &self.split.train {
+            for row in self.faces[c].chunks_exact(FRAME_DIM) {
+                for ((s, v), m) in sq.iter_mut().zip(row).zip(&mean) {
+                    *s += ((v - m) as f64).powi(2);
+                }
+                n += 1;
+            }
+        }
+        let std = sq
+            .iter()
+            .map(|s| (s / n.max(1) as f64).sqrt() as f32)
+            .collect();
+        (mean, std)
+    }
+
+    /// Mean training face parameters (the "mean face" reference row).
+    pub fn mean_face(&self) -> Vec<f32> {
+        let mut sum = vec![0.0f64; FRAME_DIM];
+        let mut n = 0usize;
+        for &c in &self.split.train {
+            for row in self.faces[c].chunks_exact(FRAME_DIM) {
+                for (s, v) in sum.iter_mut().zip(row) {
+                    *s += *v as f64;
+                }
+                n += 1;
+            }
+        }
+        sum.iter().map(|s| (s / n.max(1) as f64) as f32).collect()
+    }
+}
+
+impl Stage1Data for Prepared {
+    fn train_len(&self) -> usize {
+        self.split.train.len()
+    }
+    fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch {
+        let (spans, variants) = self.train_spans(items, rng);
+        self.stage1_batch_with(&spans, Some(&variants), device)
+    }
+    fn val_batches(&self, device: &Device) -> Vec<Batch> {
+        self.eval_spans(&self.split.val, 16)
+            .iter()
+            .map(|s| self.stage1_batch(s, device))
+            .collect()
+    }
+    fn face_stats(&self) -> Option<(Vec<f32>, Vec<f32>)> {
+        Some(self.face_mean_std())
+    }
+}
+
+impl Stage2Data for Prepared {
+    fn train_len(&self) -> usize {
+        self.split.train.len()
+    }
+    fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Stage2Batch {
+        let (spans, variants) = self.train_spans(items, rng);
+        self.stage2_batch_with(&spans, Some(&variants), device)
+    }
+    fn val_batches(&self, device: &Device) -> Vec<Stage2Batch> {
+        self.eval_spans(&self.split.val, 16)
+            .iter()
+            .map(|s| self.stage2_batch(s, device))
+            .collect()
+    }
+}

@@ -1,0 +1,1138 @@
+//! `cli eval --table1 / --table2`: the paper's tables, measured on a run's test split beside
+//! the published rows, with Figure-3-style motion heatmaps.
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Tensor;
+use corpus::batch::Span;
+use corpus::{FRAME_DIM, SplitKind};
+use flame::FlameLayer;
+use flame::npy::NpyArray;
+use metrics::{Evaluator, Report};
+use render::{Camera, Image, MeshRenderer, colormap};
+use serde::Serialize;
+use vqvae2::Variant;
+
+use crate::bail;
+use crate::dataset::Prepared;
+use crate::error::{Context, Error, Result};
+use crate::run::{self as pipeline, RunConfig};
+
+/// How a run is measured: the `cli eval` options (the type doubles as their argument group).
+#[derive(clap::Args, Clone, Debug)]
+pub struct EvalOptions {
+    /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2; at most 100).
+    #[arg(long, default_value_t = 10)]
+    pub samples: usize,
+    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy` (S, T, 103).
+    #[arg(long)]
+    pub save_samples: bool,
+    /// Evaluate only the first N test clips.
+    #[arg(long)]
+    pub max_clips: Option<usize>,
+    /// FLAME model (default: the synthetic head in data/) and its region files.
+    #[arg(long)]
+    pub flame: Option<PathBuf>,
+    #[arg(long)]
+    pub lips: Option<PathBuf>,
+    #[arg(long)]
+    pub upper: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Skip the controllability measurement of --table1 (emotion and identity swaps).
+    #[arg(long)]
+    pub no_control: bool,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl EvalOptions {
+    /// Refuses options that cannot measure anything.
+    pub fn check(&self) -> Result<()> {
+        if !(1..=100).contains(&self.samples) {
+            bail!(
+                "--samples {}: 1 to 100 per clip (MEE, CE and Diversity need at least 2)",
+                self.samples
+            );
+        }
+        if self.max_clips == Some(0) {
+            bail!("--max-clips 0: evaluate at least one clip");
+        }
+        Ok(())
+    }
+}
+
+/// One row of a table, in SI units.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub model: String,
+    pub source: String,
+    pub mve: Option<f64>,
+    pub lve: Option<f64>,
+    pub fdd: Option<f64>,
+    pub mee: Option<f64>,
+    pub ce: Option<f64>,
+    pub diversity: Option<f64>,
+    /// Which FDD the `fdd` column holds: `pooled` (the paper's code, m) or `sequence`
+    /// (CodeTalker / ProbTalk3D, m²).
+    pub fdd_variant: String,
+    /// Measured rows also give the per-sequence FDD (m²), comparable with ProbTalk3D's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fdd_sequence: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+const PUBLISHED_SOURCE: &str = "published on 3DMEAD";
+
+fn published(model: &str, v: [Option<f64>; 6], note: Option<&str>) -> Row {
+    // ProbTalk3D publishes the per-sequence FDD; the paper's rows come from its code (pooled).
+    let fdd_variant = match (v[2], model) {
+        (None, _) => "–",
+        (Some(_), "ProbTalk3D") => "sequence",
+        (Some(_), _) => "pooled",
+    };
+    Row {
+        model: model.into(),
+        source: PUBLISHED_SOURCE.into(),
+        mve: v[0],
+        lve: v[1],
+        fdd: v[2],
+        mee: v[3],
+        ce: v[4],
+        diversity: v[5],
+        fdd_variant: fdd_variant.into(),
+        fdd_sequence: None,
+        note: note.map(str::to_string),
+    }
+}
+
+/// The paper's full model (SPEC.md §7), in both tables.
+const PAPER_FULL: [Option<f64>; 6] = [
+    Some(6.738e-4),
+    Some(5.867e-5),
+    Some(1.554e-5),
+    Some(5.374e-5),
+    Some(4.886e-5),
+    Some(2.547e-4),
+];
+
+/// SPEC.md §7, Table 1 (metres / m², the reference code's units).
+fn published_table1() -> Vec<Row> {
+    let n = None;
+    let not_built = Some("not built in vqface: published number only");
+    vec![
+        published("FaceFormer", [n, Some(6.168e-5), n, n, n, n], not_built),
+        published(
+            "CodeTalker",
+            [
+                n,
+                Some(1.6243e-4),
+                n,
+                Some(1.2918e-4),
+                Some(1.2713e-4),
+                Some(1.2901e-3),
+            ],
+            not_built,
+        ),
+        published("FaceDiffuser", [n, Some(4.887e-5), n, n, n, n], not_built),
+        published(
+            "ProbTalk3D",
+            [
+                Some(7.157e-4),
+                Some(6.245e-5),
+                Some(5.1e-7),
+                Some(5.605e-5),
+                Some(5.325e-5),
+                Some(3.576e-4),
+            ],
+            not_built,
+        ),
+        published("paper, full", PAPER_FULL, None),
+    ]
+}
+
+/// SPEC.md §7, Table 2.
+fn published_table2() -> Vec<Row> {
+    vec![
+        published("paper, full", PAPER_FULL, None),
+        published(
+            "paper, without s,t",
+            [
+                Some(1.0305e-3),
+                Some(1.060e-4),
+                Some(8.465e-5),
+                Some(1.0009e-4),
+                Some(8.676e-5),
+                Some(3.411e-4),
+            ],
+            None,
+        ),
+        published(
+            "paper, without Q_top",
+            [
+                Some(7.118e-4),
+                Some(6.707e-5),
+                Some(2.021e-5),
+                Some(6.430e-5),
+                Some(6.054e-5),
+                Some(1.315e-4),
+            ],
+            None,
+        ),
+        published(
+            "paper, without s,t,Q_top",
+            [
+                Some(1.0417e-3),
+                Some(1.0796e-4),
+                Some(5.775e-5),
+                Some(1.0489e-4),
+                Some(9.705e-5),
+                Some(1.600e-4),
+            ],
+            None,
+        ),
+    ]
+}
+
+fn measured(model: &str, source: &str, r: &Report, note: Option<String>) -> Row {
+    Row {
+        model: model.into(),
+        source: source.into(),
+        mve: Some(r.mve),
+        lve: Some(r.lve),
+        fdd: Some(r.fdd_pooled),
+        mee: r.mee,
+        ce: r.ce,
+        diversity: r.diversity,
+        fdd_variant: "pooled".into(),
+        fdd_sequence: Some(r.fdd_sequence),
+        note,
+    }
+}
+
+/// Per-vertex running mean/std of motion magnitude `‖v − neutral‖`, for Figure 3.
+struct Motion {
+    sum: Vec<f64>,
+    sq: Vec<f64>,
+    n: usize,
+}
+
+impl Motion {
+    fn new(v: usize) -> Self {
+        Self {
+            sum: vec![0.0; v],
+            sq: vec![0.0; v],
+            n: 0,
+        }
+    }
+    fn add(&mut self, verts: &[f32], template: &[f32]) {
+        for frame in verts.chunks_exact(template.len()) {
+            for (i, (p, q)) in frame
+                .chunks_exact(3)
+                .zip(template.chunks_exact(3))
+                .enumerate()
+            {
+                let d = (((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+                    as f64)
+                    .sqrt();
+                self.sum[i] += d;
+                self.sq[i] += d * d;
+            }
+            self.n += 1;
+        }
+    }
+    fn mean_std(&self) -> (Vec<f32>, Vec<f32>) {
+        let n = self.n.max(1) as f64;
+        let mean: Vec<f32> = self.sum.iter().map(|s| (s / n) as f32).collect();
+        let std = self
+            .sq
+            .iter()
+            .zip(&self.sum)
+            .map(|(q, s)| ((q / n - (s / n).powi(2)).max(0.0)).sqrt() as f32)
+            .collect();
+        (mean, std)
+    }
+}
+
+pub struct Measured {
+    /// The measured rows of the table (each part: the model, its stage-1 reconstruction, the
+    /// mean face).
+    pub rows: Vec<Row>,
+    motions: Vec<(String, Motion)>,
+    template: Vec<f32>,
+    pub per_clip: Vec<ClipResult>,
+    pub sync: Vec<SyncSummary>,
+    pub codes: Vec<CodeSummary>,
+    pub control: Option<crate::control::Controllability>,
+}
+
+/// Index of the jaw opening (pitch) in a face frame, and of its yaw and roll.
+const JAW_OPEN: usize = corpus::FRAME_DIM - 3;
+
+/// Lip sync over one part of the test split, for one source (model sample 0 or the stage-1
+/// reconstruction): per-clip Pearson correlation of the jaw opening with the ground truth's
+/// over time, and the ratio of their standard deviations, averaged over clips; and the mean
+/// over clips of the std over time of jaw yaw and roll (motion the ground truth may not have).
+#[derive(Debug, Clone, Serialize)]
+pub struct SyncSummary {
+    pub part: String,
+    pub source: String,
+    pub clips: usize,
+    pub jaw_correlation: f64,
+    /// Share of clips whose correlation is at least 0.8.
+    pub correlated_share: f64,
+    pub jaw_amplitude: f64,
+    pub jaw_side_std: f64,
+    pub ground_truth_side_std: f64,
+}
+
+/// How the codebooks are used on one part: arg-min codes of the stage-1 encoder on the ground
+/// truth, and the codes stage 2 picks with τ sampling; the gap between nearest and
+/// second-nearest code (plain distances) of stage 2's latents and the mean probability that τ
+/// sampling keeps the nearest code (1 means the samples cannot differ).
+#[derive(Debug, Clone, Serialize)]
+pub struct CodeSummary {
+    pub part: String,
+    pub level: String,
+    pub codes: usize,
+    pub stage1_perplexity: f64,
+    pub stage1_used: usize,
+    pub stage2_used: usize,
+    pub median_gap: f64,
+    pub tau: f64,
+    pub nearest_probability: f64,
+}
+
+#[derive(Default)]
+struct SyncAcc {
+    corr: Vec<f64>,
+    amp: Vec<f64>,
+    side: Vec<f64>,
+    gt_side: Vec<f64>,
+}
+
+impl SyncAcc {
+    fn add(&mut self, generated: &[f32], truth: &[f32]) -> metrics::sync::Sync {
+        let s = metrics::sync::sync(generated, truth, FRAME_DIM, JAW_OPEN);
+        if let Some(c) = s.correlation {
+            self.corr.push(c);
+        }
+        if let Some(a) = s.amplitude {
+            self.amp.push(a);
+        }
+        let side = |seq: &[f32]| {
+            (1..3)
+                .map(|k| metrics::sync::std(&metrics::sync::channel(seq, FRAME_DIM, JAW_OPEN + k)))
+                .fold(0.0f64, f64::max)
+        };
+        self.side.push(side(generated));
+        self.gt_side.push(side(truth));
+        s
+    }
+    fn summary(&self, part: &str, source: &str) -> SyncSummary {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        SyncSummary {
+            part: part.into(),
+            source: source.into(),
+            clips: self.side.len(),
+            jaw_correlation: mean(&self.corr),
+            correlated_share: self.corr.iter().filter(|&&c| c >= 0.8).count() as f64
+                / self.corr.len().max(1) as f64,
+            jaw_amplitude: mean(&self.amp),
+            jaw_side_std: mean(&self.side),
+            ground_truth_side_std: mean(&self.gt_side),
+        }
+    }
+}
+
+/// One evaluated clip, as `per_clip.json` lists it: `generate --text TEXT --subject SUBJECT
+/// --seed SEED --samples SAMPLES` on the clip's audio writes exactly the measured samples.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClipResult {
+    pub clip: String,
+    /// `test` (seen subjects, held-out material) or `unseen` (a voice never trained on).
+    pub part: String,
+    pub subject: String,
+    pub emotion: String,
+    pub level: u8,
+    /// What is spoken.
+    pub sentence: String,
+    /// The emotion sentence the model was given.
+    pub text: String,
+    pub seed: u64,
+    pub samples: usize,
+    pub frames: usize,
+    pub mve: f64,
+    pub lve: f64,
+    /// Per-sequence FDD (CodeTalker / ProbTalk3D variant, m²): the pooled variant exists only
+    /// over a whole test set.
+    pub fdd: f64,
+    pub mee: Option<f64>,
+    pub ce: Option<f64>,
+    pub diversity: Option<f64>,
+    /// Lip sync of sample 0: correlation of the jaw opening with the ground truth's over
+    /// time, and the ratio of their standard deviations.
+    pub jaw_correlation: Option<f64>,
+    pub jaw_amplitude: Option<f64>,
+}
+
+fn host(t: Tensor<3>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32")
+}
+
+/// What a split's held-out part measures, in words for the table.
+fn part_label(split: SplitKind, part: &str) -> &'static str {
+    match (split, part) {
+        (SplitKind::Sentence, "unseen") => "unseen sentences, unseen voice",
+        (SplitKind::Sentence, _) => "unseen sentences",
+        (SplitKind::Benchmark, _) => "unseen MEAD sentence numbers",
+        (SplitKind::Reference, _) => "held-out clips; their sentences also occur in training",
+    }
+}
+
+/// Measures a run on its held-out clips (the test part, and the unseen-voice part where the
+/// split has one): the model through the one [`vqvae2::Generator`], and the stage-1
+/// reconstruction and the mean face on the same clips.
+fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) -> Result<Measured> {
+    let cfg = RunConfig::read(&run.join("run.json"))?;
+    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+    // The checkpoints first: a bad one is reported before minutes of feature extraction.
+    let generator = pipeline::load_generator(run, &cfg, &device)
+        .with_context(|| format!("loading the model of run {}", run.display()))?;
+    let data = Prepared::load(&cfg, run, &device, true, a.quiet)?;
+    let model = crate::assets::load_flame(a.flame.as_deref())?;
+    let v = model.n_verts;
+    let (lips, upper) = crate::assets::regions(a.lips.as_deref(), a.upper.as_deref(), v)?;
+    let layer = FlameLayer::new(&model, &device);
+    let mut parts = vec![
+        ("test", data.split.test.clone()),
+        ("unseen", data.split.unseen.clone()),
+    ];
+    for (_, clips) in &mut parts {
+        if let Some(n) = a.max_clips {
+            clips.truncate(n);
+        }
+    }
+    parts.retain(|(_, clips)| !clips.is_empty());
+    if parts.is_empty() {
+        bail!(
+            "{}: the {} split has no test clips",
+            cfg.corpus.display(),
+            cfg.split.name()
+        );
+    }
+    let decode = |params: &[f32], c: usize| -> Result<Vec<f32>> {
+        Ok(layer.decode_sequence_host(params, &data.shapes[c])?)
+    };
+    // Template (SPEC.md §6, used by both FDDs): the mean vertex position over the training
+    // set's ground truth, so no test statistic leaks into it.
+    let mut template = vec![0.0f64; v * 3];
+    let mut n_frames = 0usize;
+    for &c in &data.split.train {
+        let gt = decode(&data.faces[c], c)?;
+        for frame in gt.chunks_exact(v * 3) {
+            for (t, x) in template.iter_mut().zip(frame) {
+                *t += *x as f64;
+            }
+            n_frames += 1;
+        }
+    }
+    let template: Vec<f32> = template
+        .iter()
+        .map(|t| (t / n_frames.max(1) as f64) as f32)
+        .collect();
+    let new_eval = || Evaluator::new(template.clone(), lips.clone(), upper.clone(), a.seed);
+    let mut motions = vec![
+        ("ground truth".to_string(), Motion::new(v)),
+        (
+            format!("vqface {}", cfg.stage1.variant.name()),
+            Motion::new(v),
+        ),
+    ];
+    if with_references {
+        motions.push(("stage-1 reconstruction".into(), Motion::new(v)));
+        motions.push(("mean face".into(), Motion::new(v)));
+    }
+    let mean_face = data.mean_face();
+    let s = a.samples;
+    let samples_dir = run.join("eval_samples");
+    if a.save_samples {
+        std::fs::create_dir_all(&samples_dir)
+            .with_context(|| format!("creating {}", samples_dir.display()))?;
+    }
+    let corpus_label = if cfg.synthetic {
+        "SYNTHETIC corpus"
+    } else {
+        "corpus"
+    };
+    let corpus_name = cfg
+        .corpus
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let note = Some(format!(
+        "run {}; text {}, speech {}, preset {}, window {}/{}",
+        run.display(),
+        cfg.text,
+        cfg.speech,
+        cfg.preset,
+        generator.window().0,
+        generator.window().1
+    ));
+    let mut rows = Vec::new();
+    let mut per_clip = Vec::new();
+    let mut sync = Vec::new();
+    let mut codes = Vec::new();
+    for (pi, (part, clips)) in parts.iter().enumerate() {
+        let (mut e_model, mut e_rec, mut e_mean) = (new_eval()?, new_eval()?, new_eval()?);
+        let (mut sync_model, mut sync_rec) = (SyncAcc::default(), SyncAcc::default());
+        let mut code_stats = CodeStats::new(&generator);
+        let mut stage2_used = [Vec::new(), Vec::new()];
+        let bar =
+            vqvae2::progress::counter(clips.len(), &format!("evaluating {part} clips"), a.quiet);
+        for &c in clips {
+            let meta = &data.corpus.clips()[c];
+            let t = data.frames[c];
+            let gt = decode(&data.faces[c], c)?;
+            // Motion (Figure 3, first part only) is measured from the clip's own neutral face
+            // (its shape, zero expression and jaw): the figure shows what moves, not how
+            // subjects' shapes differ.
+            let neutral = if pi == 0 {
+                decode(&vec![0.0; FRAME_DIM], c)?
+            } else {
+                Vec::new()
+            };
+            let seed = pipeline::clip_seed(a.seed, &meta.name);
+            let ids = pipeline::identity_vector(&cfg, Some(&meta.subject));
+            let request = vqvae2::Request {
+                speech: &data.speech[c],
+                frames: t,
+                identity: &ids,
+                text: &data.text_variants[c][0],
+            };
+            let samples = generator
+                .generate(&request, s, seed, &device)
+                .with_context(|| meta.name.clone())?;
+            if a.save_samples {
+                let path = samples_dir.join(format!("{}.npy", meta.name));
+                NpyArray::from_f32(vec![s, t, FRAME_DIM], samples.concat()).write(&path)?;
+            }
+            let mut sample_verts = Vec::with_capacity(s);
+            for p in &samples {
+                sample_verts.push(decode(p, c)?);
+            }
+            let refs: Vec<&[f32]> = sample_verts.iter().map(Vec::as_slice).collect();
+            let m = e_model
+                .add_clip(&gt, &refs)
+                .with_context(|| meta.name.clone())?;
+            let jaw = sync_model.add(&samples[0], &data.faces[c]);
+            code_stats.add(&generator, &request, &device, &mut stage2_used);
+            per_clip.push(ClipResult {
+                clip: meta.name.clone(),
+                part: part.to_string(),
+                subject: meta.subject.clone(),
+                emotion: meta.emotion.to_string(),
+                level: meta.intensity,
+                sentence: meta.transcript.clone().unwrap_or_default(),
+                text: data.sentences[c].clone(),
+                seed,
+                samples: s,
+                frames: t,
+                mve: m.mve,
+                lve: m.lve,
+                fdd: m.fdd_sequence,
+                mee: m.mee,
+                ce: m.ce,
+                diversity: m.diversity,
+                jaw_correlation: jaw.correlation,
+                jaw_amplitude: jaw.amplitude,
+            });
+            if pi == 0 {
+                motions[0].1.add(&gt, &neutral);
+                motions[1].1.add(&sample_verts[0], &neutral);
+            }
+            if with_references {
+                let span = [Span {
+                    clip: c,
+                    start: 0,
+                    len: t,
+                }];
+                let b1 = data.stage1_batch(&span, &device);
+                let out1 = generator.stage1.forward(&b1);
+                code_stats.add_stage1(&out1, t);
+                let rec = host(out1.recon);
+                sync_rec.add(&rec[..t * FRAME_DIM], &data.faces[c]);
+                let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
+                e_rec.add_clip(&gt, &[&rec_v])?;
+                let mf: Vec<f32> = mean_face
+                    .iter()
+                    .copied()
+                    .cycle()
+                    .take(t * FRAME_DIM)
+                    .collect();
+                let mf_v = decode(&mf, c)?;
+                e_mean.add_clip(&gt, &[&mf_v])?;
+                if pi == 0 {
+                    motions[2].1.add(&rec_v, &neutral);
+                    motions[3].1.add(&mf_v, &neutral);
+                }
+            }
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        sync.push(sync_model.summary(part, "vqface sample 0"));
+        if with_references {
+            sync.push(sync_rec.summary(part, "stage-1 reconstruction"));
+        }
+        codes.extend(code_stats.summary(part, &stage2_used, cfg.stage2.tau));
+        let source = format!(
+            "measured here on {corpus_label} {corpus_name}, {} split, {part}: {} ({} clips, {s} sample{} each; FLAME: {})",
+            cfg.split.name(),
+            part_label(cfg.split, part),
+            clips.len(),
+            if s == 1 { "" } else { "s" },
+            if a.flame.is_none() {
+                "synthetic head"
+            } else {
+                "given model"
+            }
+        );
+        let suffix = if *part == "unseen" {
+            ", unseen voice"
+        } else {
+            ""
+        };
+        rows.push(measured(
+            &format!("vqface, {}{suffix}", variant_label(cfg.stage1.variant)),
+            &source,
+            &e_model.finish()?,
+            note.clone(),
+        ));
+        if with_references {
+            rows.push(measured(
+                &format!("stage-1 reconstruction{suffix}"),
+                &source,
+                &e_rec.finish()?,
+                Some("upper bound of the frozen decoder (sees the ground truth)".into()),
+            ));
+            rows.push(measured(
+                &format!("mean face{suffix}"),
+                &source,
+                &e_mean.finish()?,
+                Some("training mean parameters for every frame".into()),
+            ));
+        }
+    }
+    let control = if control && !a.no_control && !data.split.test.is_empty() {
+        let c = crate::control::measure(&crate::control::Inputs {
+            cfg: &cfg,
+            run,
+            generator: &generator,
+            data: &data,
+            decode: &decode,
+            template: &template,
+            lips: &lips,
+            upper: &upper,
+            seed: a.seed,
+            device: &device,
+            quiet: a.quiet,
+        })?;
+        Some(c)
+    } else {
+        None
+    };
+    Ok(Measured {
+        rows,
+        motions,
+        template,
+        per_clip,
+        sync,
+        codes,
+        control,
+    })
+}
+
+/// Code usage and distance gaps over one part (see [`CodeSummary`]).
+struct CodeStats {
+    levels: Vec<(&'static str, usize)>,
+    stage1: [Vec<usize>; 2],
+    gaps: [Vec<f64>; 2],
+    keep: [Vec<f64>; 2],
+    tau: f64,
+}
+
+impl CodeStats {
+    fn new(g: &vqvae2::Generator) -> Self {
+        let mut levels = Vec::new();
+        if let Some(q) = &g.stage1.quantizers.top {
+            levels.push(("top", q.codes()));
+        }
+        levels.push(("bottom", g.stage1.quantizers.bottom.codes()));
+        Self {
+            levels,
+            stage1: [Vec::new(), Vec::new()],
+            gaps: [Vec::new(), Vec::new()],
+            keep: [Vec::new(), Vec::new()],
+            tau: g.tau,
+        }
+    }
+
+    fn slot(&self, level: &str) -> usize {
+        usize::from(level == "bottom")
+    }
+
+    fn add_stage1(&mut self, out: &vqvae2::stage1::Stage1Output, t: usize) {
+        let ints = |c: burn::tensor::Tensor<2, burn::tensor::Int>, per: usize| -> Vec<usize> {
+            let v: Vec<i64> = c
+                .into_data()
+                .convert::<i64>()
+                .try_into_vec::<i64>()
+                .unwrap_or_default();
+            v.into_iter()
+                .take(t.div_ceil(per))
+                .map(|x| x as usize)
+                .collect()
+        };
+        if let Some(c) = out.top_codes.clone() {
+            self.stage1[0].extend(ints(c, 16));
+        }
+        self.stage1[1].extend(ints(out.bottom_codes.clone(), 8));
+    }
+
+    /// Stage 2's plain distances to every code at each position of the clip's first window.
+    fn add(
+        &mut self,
+        g: &vqvae2::Generator,
+        request: &vqvae2::Request,
+        device: &burn::tensor::Device,
+        used: &mut [Vec<usize>; 2],
+    ) {
+        let Ok(levels) = g.code_distances(request, device) else {
+            return;
+        };
+        for (name, k, d) in levels {
+            let slot = self.slot(name);
+            for row in d.chunks_exact(k.max(1)) {
+                let mut order: Vec<usize> = (0..k).collect();
+                order.sort_by(|&a, &b| row[a].total_cmp(&row[b]));
+                used[slot].push(order[0]);
+                if k >= 2 {
+                    self.gaps[slot].push((row[order[1]] - row[order[0]]) as f64);
+                }
+                let z: f64 = row
+                    .iter()
+                    .map(|&x| (-((x - row[order[0]]) as f64) / self.tau).exp())
+                    .sum();
+                self.keep[slot].push(1.0 / z);
+            }
+        }
+    }
+
+    fn summary(&self, part: &str, used: &[Vec<usize>; 2], tau: f64) -> Vec<CodeSummary> {
+        self.levels
+            .iter()
+            .map(|&(name, k)| {
+                let slot = self.slot(name);
+                let mut gaps = self.gaps[slot].clone();
+                gaps.sort_by(f64::total_cmp);
+                let distinct = |v: &[usize]| {
+                    let mut v = v.to_vec();
+                    v.sort_unstable();
+                    v.dedup();
+                    v.len()
+                };
+                CodeSummary {
+                    part: part.into(),
+                    level: name.into(),
+                    codes: k,
+                    stage1_perplexity: vqvae2::quantizer::usage(&self.stage1[slot], k).perplexity,
+                    stage1_used: distinct(&self.stage1[slot]),
+                    stage2_used: distinct(&used[slot]),
+                    median_gap: gaps.get(gaps.len() / 2).copied().unwrap_or(f64::NAN),
+                    tau,
+                    nearest_probability: self.keep[slot].iter().sum::<f64>()
+                        / self.keep[slot].len().max(1) as f64,
+                }
+            })
+            .collect()
+    }
+}
+
+/// The paper's Table 2 order, checked on measured rows of the test part: the full model best
+/// on MVE, MEE and CE; removing `s, t` hurts more than removing `Q_top`; and (ours) the
+/// variant without `s, t` beats the mean face, i.e. the codes carry the speech.
+fn table2_order(rows: &[Row]) -> String {
+    let find = |name: &str| rows.iter().find(|r| r.model == name);
+    let variants: Vec<&Row> = Variant::ALL
+        .iter()
+        .filter_map(|v| find(&format!("vqface, {}", variant_label(*v))))
+        .collect();
+    let mut lines = Vec::new();
+    let yes = |b: bool| if b { "yes" } else { "**no**" };
+    for (metric, get) in [
+        ("MVE", (|r: &Row| r.mve) as fn(&Row) -> Option<f64>),
+        ("MEE", |r: &Row| r.mee),
+        ("CE", |r: &Row| r.ce),
+    ] {
+        let best = variants
+            .iter()
+            .filter_map(|r| get(r).map(|v| (v, r.model.as_str())))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((v, who)) = best {
+            lines.push(format!(
+                "- full model best on {metric}: {} (best: {who}, {v:.4e})",
+                yes(who == "vqface, full")
+            ));
+        }
+    }
+    if let (Some(st), Some(qt)) = (find("vqface, without s,t"), find("vqface, without Q_top"))
+        && let (Some(a), Some(b)) = (st.mve, qt.mve)
+    {
+        lines.push(format!(
+            "- removing s,t hurts more than removing Q_top (MVE {a:.4e} vs {b:.4e}): {}",
+            yes(a > b)
+        ));
+    }
+    if let (Some(st), Some(mf)) = (find("vqface, without s,t"), find("mean face"))
+        && let (Some(a), Some(b), Some(la), Some(lb)) = (st.mve, mf.mve, st.lve, mf.lve)
+    {
+        lines.push(format!(
+            "- without s,t beats the mean face (MVE {a:.4e} vs {b:.4e}, LVE {la:.4e} vs {lb:.4e}): {}",
+            yes(a < b && la < lb)
+        ));
+    }
+    if lines.is_empty() {
+        "not enough measured variants to check the order".into()
+    } else {
+        lines.join("\n")
+    }
+}
+
+/// The lip-sync and codebook summary as a text table.
+pub fn sync_text(m: &Measured) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "\nLip sync (jaw opening vs ground truth, per clip, averaged) and jaw yaw/roll motion"
+    );
+    let _ = writeln!(
+        out,
+        "{:<8} {:<24} {:>6} {:>11} {:>9} {:>10} {:>13} {:>10}",
+        "part",
+        "source",
+        "clips",
+        "correlation",
+        "r ≥ 0.8",
+        "amplitude",
+        "yaw/roll std",
+        "GT yaw/roll"
+    );
+    for s in &m.sync {
+        let _ = writeln!(
+            out,
+            "{:<8} {:<24} {:>6} {:>11.3} {:>8.0}% {:>10.3} {:>13.2e} {:>10.2e}",
+            s.part,
+            s.source,
+            s.clips,
+            s.jaw_correlation,
+            100.0 * s.correlated_share,
+            s.jaw_amplitude,
+            s.jaw_side_std,
+            s.ground_truth_side_std
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nCodebooks (stage 1 on the ground truth; stage 2's nearest codes and τ sampling)"
+    );
+    let _ = writeln!(
+        out,
+        "{:<8} {:<7} {:>6} {:>12} {:>12} {:>12} {:>11} {:>6} {:>14}",
+        "part",
+        "level",
+        "codes",
+        "s1 perplex.",
+        "s1 used",
+        "s2 used",
+        "median gap",
+        "τ",
+        "P(nearest)"
+    );
+    for c in &m.codes {
+        let _ = writeln!(
+            out,
+            "{:<8} {:<7} {:>6} {:>12.1} {:>12} {:>12} {:>11.4} {:>6} {:>14.3}",
+            c.part,
+            c.level,
+            c.codes,
+            c.stage1_perplexity,
+            c.stage1_used,
+            c.stage2_used,
+            c.median_gap,
+            c.tau,
+            c.nearest_probability
+        );
+    }
+    out
+}
+
+fn variant_label(v: Variant) -> &'static str {
+    match v {
+        Variant::Full => "full",
+        Variant::NoSt => "without s,t",
+        Variant::NoQtop => "without Q_top",
+        Variant::NoStQtop => "without s,t,Q_top",
+    }
+}
+
+fn cell(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.4e}")).unwrap_or_else(|| "–".into())
+}
+
+fn markdown(title: &str, rows: &[Row]) -> String {
+    let mut s = format!(
+        "## {title}\n\nSI units: MVE and Diversity in m; LVE, MEE and CE in m²; FDD in m when \
+         pooled (the paper's code), in m² when per sequence (CodeTalker/ProbTalk3D): each row \
+         names its variant, and measured rows give the per-sequence value too. Measured rows on \
+         a SYNTHETIC corpus are not comparable with published 3DMEAD numbers.\n\n\
+         | model | MVE | LVE | FDD | FDD variant | FDD (sequence) | MEE | CE | Diversity | source |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        let note = r
+            .note
+            .as_deref()
+            .map(|n| format!(" — {n}"))
+            .unwrap_or_default();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            r.model,
+            cell(r.mve),
+            cell(r.lve),
+            cell(r.fdd),
+            r.fdd_variant,
+            cell(r.fdd_sequence),
+            cell(r.mee),
+            cell(r.ce),
+            cell(r.diversity),
+            r.source,
+            note
+        ));
+    }
+    s
+}
+
+/// A table as fixed-width text.
+pub fn table_text(title: &str, rows: &[Row]) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{title}  (SI: m, m²; FDD: pooled in m or sequence in m², as each row says)"
+    );
+    let _ = writeln!(
+        out,
+        "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11}  source",
+        "model", "MVE", "LVE", "FDD", "FDD var", "MEE", "CE", "Diversity"
+    );
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11}  {}",
+            r.model,
+            cell(r.mve),
+            cell(r.lve),
+            cell(r.fdd),
+            r.fdd_variant,
+            cell(r.mee),
+            cell(r.ce),
+            cell(r.diversity),
+            r.source
+        );
+    }
+    out
+}
+
+fn write_outputs(dir: &Path, stem: &str, title: &str, rows: &[Row]) -> Result<()> {
+    std::fs::write(dir.join(format!("{stem}.md")), markdown(title, rows))?;
+    std::fs::write(
+        dir.join(format!("{stem}.json")),
+        serde_json::to_vec_pretty(rows)?,
+    )?;
+    eprintln!(
+        "wrote {} and {}",
+        dir.join(format!("{stem}.md")).display(),
+        dir.join(format!("{stem}.json")).display()
+    );
+    Ok(())
+}
+
+/// Figure 3: per-vertex mean and standard deviation of motion, one panel per source.
+fn figure3(dir: &Path, m: &Measured, flame_path: Option<&Path>) -> Result<()> {
+    let model = crate::assets::load_flame(flame_path)?;
+    let renderer = MeshRenderer::new(&model.faces, model.n_verts)?;
+    let cam = Camera {
+        width: 320,
+        height: 320,
+        ..Camera::default()
+    }
+    .centred_on(&m.template);
+    for (k, what) in ["mean", "std"].iter().enumerate() {
+        let stats: Vec<Vec<f32>> = m
+            .motions
+            .iter()
+            .map(|(_, mo)| {
+                if k == 0 {
+                    mo.mean_std().0
+                } else {
+                    mo.mean_std().1
+                }
+            })
+            .collect();
+        // In metres: the colour bar prints its labels in millimetres.
+        let max = stats
+            .iter()
+            .flatten()
+            .cloned()
+            .fold(0.0f32, f32::max)
+            .max(1e-9);
+        let mut panels = Vec::new();
+        for s in &stats {
+            panels.push(renderer.render(&m.template, Some(&colormap::colors(s, max)), &cam)?);
+        }
+        let labels: Vec<&str> = m.motions.iter().map(|(n, _)| n.as_str()).collect();
+        let title = if k == 0 {
+            "motion (mm)"
+        } else {
+            "motion std (mm)"
+        };
+        let img =
+            colormap::with_colorbar_titled(&Image::side_by_side(&panels, &labels), max, title);
+        let path = dir.join(format!("fig3_motion_{what}.png"));
+        img.save_png(&path)?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// What `table1` measured and wrote.
+pub struct Table1 {
+    /// Published rows, then the measured ones.
+    pub rows: Vec<Row>,
+    pub measured: Measured,
+    /// The controllability report as markdown (absent with `no_control`).
+    pub control_markdown: Option<String>,
+}
+
+/// Table 1 of `run`: measures it, writes `table1.md/json`, `per_clip.json`, `lip_sync.json`,
+/// `controllability.md/json` and Figure 3 into the run directory.
+pub fn table1(run: &Path, a: &EvalOptions) -> Result<Table1> {
+    a.check()?;
+    let m = measure(run, a, true, true)?;
+    let mut rows = published_table1();
+    rows.extend(m.rows.iter().cloned());
+    write_outputs(run, "table1", "Table 1", &rows)?;
+    let write = |name: &str, bytes: Vec<u8>| -> Result<()> {
+        let path = run.join(name);
+        vqvae2::train::write_atomic(&path, &bytes)?;
+        eprintln!("wrote {}", path.display());
+        Ok(())
+    };
+    write("per_clip.json", serde_json::to_vec_pretty(&m.per_clip)?)?;
+    write(
+        "lip_sync.json",
+        serde_json::to_vec_pretty(&serde_json::json!({"sync": m.sync, "codes": m.codes}))?,
+    )?;
+    let control_markdown = match &m.control {
+        Some(c) => {
+            let md = crate::control::markdown(c);
+            write("controllability.md", md.clone().into_bytes())?;
+            write("controllability.json", serde_json::to_vec_pretty(c)?)?;
+            Some(md)
+        }
+        None => None,
+    };
+    figure3(run, &m, a.flame.as_deref())?;
+    Ok(Table1 {
+        rows,
+        measured: m,
+        control_markdown,
+    })
+}
+
+/// What `table2` measured and wrote.
+pub struct Table2 {
+    pub rows: Vec<Row>,
+    /// Whether the published order holds, in words.
+    pub order: String,
+}
+
+/// Table 2: the four variants of `run`'s configuration (given in `variant_runs`, or trained
+/// beside `run` as `RUN-VARIANT`), measured alike; writes `table2.md/json` into `run`.
+pub fn table2(run: &Path, variant_runs: &[PathBuf], a: &EvalOptions) -> Result<Table2> {
+    a.check()?;
+    let base = RunConfig::read(&run.join("run.json"))?;
+    let mut runs: Vec<(Variant, PathBuf)> = Vec::new();
+    for r in variant_runs {
+        let c = RunConfig::read(&r.join("run.json"))?;
+        runs.push((c.stage1.variant, r.clone()));
+    }
+    if !runs.iter().any(|(v, _)| *v == base.stage1.variant) {
+        runs.push((base.stage1.variant, run.to_path_buf()));
+    }
+    for v in Variant::ALL {
+        if runs.iter().any(|(rv, _)| *rv == v) {
+            continue;
+        }
+        let dir = run.with_file_name(format!(
+            "{}-{}",
+            run.file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            v.name()
+        ));
+        if !vqvae2::train::RunDir::new(dir.join("stage2"))
+            .last_model()
+            .exists()
+        {
+            eprintln!(
+                "table 2: training variant {} into {}",
+                v.name(),
+                dir.display()
+            );
+            let mut cfg = base.clone();
+            cfg.stage1 = cfg.stage1.with_variant(v);
+            std::fs::create_dir_all(&dir)?;
+            let cfg_path = dir.join("requested.json");
+            vqvae2::train::write_atomic(&cfg_path, &serde_json::to_vec_pretty(&cfg)?)?;
+            crate::train::train(&crate::train::TrainRequest::from_config(
+                &cfg_path, &dir, a.quiet,
+            ))?;
+        }
+        runs.push((v, dir));
+    }
+    runs.sort_by_key(|(v, _)| Variant::ALL.iter().position(|x| x == v));
+    let mut rows = published_table2();
+    let mut measured = Vec::new();
+    for (v, r) in &runs {
+        // The base run also gives the mean face, the reference the order check needs.
+        let m = measure(r, a, *v == base.stage1.variant, false)?;
+        measured.extend(m.rows.iter().cloned());
+        rows.extend(m.rows);
+    }
+    let title = "Table 2 (ablations)";
+    write_outputs(run, "table2", title, &rows)?;
+    let order = table2_order(&measured);
+    let md = run.join("table2.md");
+    let mut text = std::fs::read_to_string(&md).unwrap_or_default();
+    text.push_str(&format!(
+        "\n## Does the published order hold here?\n\n{order}\n"
+    ));
+    vqvae2::train::write_atomic(&md, text.as_bytes())?;
+    Ok(Table2 { rows, order })
+}

@@ -1,0 +1,174 @@
+//! A run: its resolved configuration (`run.json`), the training presets, where its
+//! checkpoints are, and the generator its two stages make.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::tensor::Device;
+use corpus::{Identity, SplitKind};
+use serde::{Deserialize, Serialize};
+use vqvae2::train::TrainConfig;
+use vqvae2::{Generator, Stage1Config, Stage2Config};
+
+use crate::bail;
+use crate::error::{Context, Result};
+
+/// Everything a run was made with; written as `run.json` (the `--config` format).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub corpus: PathBuf,
+    /// Copied from the corpus index: numbers measured on a synthetic corpus are labelled so.
+    #[serde(default)]
+    pub synthetic: bool,
+    pub preset: String,
+    pub split: SplitKind,
+    pub split_seed: u64,
+    /// Use only the first N clips (sorted by name); for tests and smoke runs.
+    #[serde(default)]
+    pub max_clips: Option<usize>,
+    pub speech: String,
+    #[serde(default)]
+    pub speech_weights: Option<PathBuf>,
+    pub text: String,
+    #[serde(default)]
+    pub text_weights: Option<PathBuf>,
+    pub text_seed: u64,
+    /// Sentences drawn per clip for training (1: one fixed sentence; more: each training item
+    /// takes one of them at random, as the reference draws a fresh sentence per epoch).
+    #[serde(default = "one")]
+    pub text_variants: usize,
+    pub backend: String,
+    /// Training crop length in frames.
+    pub window: usize,
+    /// Training subjects (identity one-hot order).
+    #[serde(default)]
+    pub subjects: Vec<String>,
+    pub stage1: Stage1Config,
+    pub stage2: Stage2Config,
+    pub train1: TrainConfig,
+    pub train2: TrainConfig,
+}
+
+impl RunConfig {
+    pub fn read(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let is_toml = path.extension().and_then(|e| e.to_str()) == Some("toml");
+        if is_toml {
+            toml::from_str(&text)
+                .with_context(|| format!("{}: not a run configuration", path.display()))
+        } else {
+            serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a run configuration", path.display()))
+        }
+    }
+}
+
+fn one() -> usize {
+    1
+}
+
+/// Training recipes per preset: (stage-1 epochs, stage-2 epochs, batch, warmup).
+pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
+    let (e1, e2, batch, warmup) = match preset {
+        "paper" => (800, 200, 64, 5000),
+        // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
+        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1.
+        "quick" => (60, 20, 16, 200),
+        "tiny" => (1, 1, 4, 10),
+        other => bail!("unknown preset {other:?}: paper, quick or tiny"),
+    };
+    // `paper` is the reference recipe exactly. `quick` starts its codebooks by k-means on
+    // the encoder's outputs (its EMA codebooks restart dead codes every step) and uses a
+    // lower learning-rate factor (0.3: the Noam peak at d = 128 and warmup 200 is then
+    // 1.9e-3; with 1.0 the codebooks collapse within two epochs, see README "Codebook
+    // learning"); `tiny` resets dead codes per epoch.
+    let t1 = TrainConfig {
+        epochs: e1,
+        batch_size: batch,
+        warmup,
+        log_every: 1,
+        code_reset: preset == "tiny",
+        kmeans_init: preset == "quick",
+        lr_init: if preset == "quick" { 0.3 } else { 1.0 },
+        ..TrainConfig::default()
+    };
+    let t2 = TrainConfig {
+        epochs: e2,
+        batch_size: if preset == "paper" { 16 } else { batch },
+        lr_init: if preset == "paper" { 0.1 } else { 0.5 },
+        warmup: if preset == "paper" { 10_000 } else { warmup },
+        log_every: 1,
+        ..TrainConfig::default()
+    };
+    Ok((t1, t2))
+}
+
+/// The newest run under `runs/` (by its run.json's modification time).
+pub fn newest_run(root: &Path) -> Result<PathBuf> {
+    let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
+    let entries = std::fs::read_dir(root).with_context(|| {
+        format!(
+            "{}: no runs yet; train one with `cargo run --release -p cli -- train`",
+            root.display()
+        )
+    })?;
+    for e in entries.flatten() {
+        let p = e.path().join("run.json");
+        if let Ok(t) = p.metadata().and_then(|m| m.modified())
+            && best.as_ref().is_none_or(|(bt, _)| t > *bt)
+        {
+            best = Some((t, e.path()));
+        }
+    }
+    best.map(|b| b.1)
+        .with_context(|| format!("{}: no run directory with a run.json", root.display()))
+}
+
+/// The checkpoint to use in a stage directory: best on validation, else the last.
+pub fn checkpoint(stage_dir: &Path) -> Result<PathBuf> {
+    for name in ["best.bpk", "last.bpk"] {
+        let p = stage_dir.join(name);
+        if p.exists() {
+            return Ok(p);
+        }
+    }
+    bail!(
+        "{}: no checkpoint (best.bpk or last.bpk); has this stage been trained?",
+        stage_dir.display()
+    )
+}
+
+/// The run's generator: both stages from their checkpoints (best on validation, else last).
+pub fn load_generator(run: &Path, cfg: &RunConfig, device: &Device) -> Result<Generator> {
+    let stage1 =
+        vqvae2::train::load_stage1(&checkpoint(&run.join("stage1"))?, &cfg.stage1, device)?.valid();
+    let stage2 = vqvae2::train::load_stage2(
+        &checkpoint(&run.join("stage2"))?,
+        &cfg.stage1,
+        &cfg.stage2,
+        device,
+    )?
+    .valid();
+    Ok(Generator::new(stage1, stage2, &cfg.stage1, &cfg.stage2))
+}
+
+/// The identity vector the run's model takes for `subject`: its training one-hot, or zeros
+/// for a subject it was not trained on (or none).
+pub fn identity_vector(cfg: &RunConfig, subject: Option<&str>) -> Vec<f32> {
+    let identity = Identity {
+        subjects: cfg.subjects.clone(),
+    };
+    let mut v = subject
+        .map(|s| identity.one_hot(s))
+        .unwrap_or_else(|| vec![0.0; identity.len()]);
+    v.resize(cfg.stage1.n_ids, 0.0);
+    v
+}
+
+/// The seed of a test clip's samples in `eval`; `generate --seed` with it writes the same
+/// samples.
+pub fn clip_seed(eval_seed: u64, clip_name: &str) -> u64 {
+    eval_seed ^ corpus::text::fnv1a(clip_name.as_bytes())
+}

@@ -1,0 +1,357 @@
+//! Training a run: the request (flags or a run configuration) resolved into a `RunConfig`,
+//! then stage 1 and stage 2 on the prepared corpus (the synthetic one by default).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use corpus::SplitKind;
+use vqvae2::train::{RunDir, RunOptions};
+use vqvae2::{Stage1Config, Stage2Config, Variant};
+
+use crate::bail;
+use crate::dataset::Prepared;
+use crate::encoders::{default_minilm_dir, default_whisper_dir, speech_encoder, text_encoder};
+use crate::error::{Context, Error, Result};
+use crate::run::{RunConfig, checkpoint, train_configs};
+
+/// What to train: the `cli train` flags (the type doubles as their argument group, so flags
+/// and library options cannot drift apart).
+#[derive(clap::Args, Clone, Debug)]
+pub struct TrainRequest {
+    /// Prepared corpus (default: the synthetic talking corpus in data/).
+    #[arg(long)]
+    pub corpus: Option<PathBuf>,
+    /// Model size and recipe: quick (default, ~11 min on 2 cores), tiny, paper.
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    /// 1, 2 or both.
+    #[arg(long, default_value = "both")]
+    pub stage: String,
+    /// full, no-st, no-qtop, no-st-qtop (Table 2).
+    #[arg(long, default_value = "full")]
+    pub variant: String,
+    /// Speech encoder: auto (whisper-trim when Whisper tiny is found, else logmel), logmel,
+    /// whisper (its own 30 s window), whisper-trim, hubert, wav2vec2.
+    #[arg(long, default_value = "auto")]
+    pub speech: String,
+    #[arg(long)]
+    pub speech_weights: Option<PathBuf>,
+    /// Text encoder: auto (MiniLM when found, else hashed), minilm, clip, hashed.
+    #[arg(long, default_value = "auto")]
+    pub text: String,
+    #[arg(long)]
+    pub text_weights: Option<PathBuf>,
+    /// flex (CPU) or wgpu (needs the vqvae2/wgpu feature).
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+    /// Epochs of each stage (overrides the preset).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Epochs of stage 2 only (overrides --epochs for stage 2).
+    #[arg(long)]
+    pub epochs2: Option<usize>,
+    /// Continue this run directory.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// A run configuration (JSON or TOML, the format of run.json) instead of the flags.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run directory name under --runs (default: derived from corpus, preset and variant).
+    #[arg(long)]
+    pub name: Option<String>,
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// auto (sentence where the corpus records sentence ranges, else reference), sentence
+    /// (sentence-disjoint, unseen-voice test), reference (80/10/10 clips, seed 42, the paper's
+    /// protocol on 3DMEAD) or benchmark (ProbTalk3D's MEAD sentence numbers).
+    #[arg(long, default_value = "auto")]
+    pub split: String,
+    /// Use a subset of N clips (smoke tests).
+    #[arg(long)]
+    pub max_clips: Option<usize>,
+    /// Sentences drawn per clip for training (1 = one fixed sentence per clip; more = a fresh
+    /// one per training item, as the reference draws per epoch).
+    #[arg(long, default_value_t = 1)]
+    pub text_variants: usize,
+    /// Training crop length in frames (with the matching audio span).
+    #[arg(long, default_value_t = corpus::batch::DEFAULT_WINDOW)]
+    pub window: usize,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl TrainRequest {
+    /// Arguments that train exactly the configuration in `config` into `dir`.
+    pub fn from_config(config: &Path, dir: &Path, quiet: bool) -> Self {
+        let runs = dir
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("runs"));
+        Self {
+            corpus: None,
+            preset: "quick".into(),
+            stage: "both".into(),
+            variant: "full".into(),
+            speech: "auto".into(),
+            speech_weights: None,
+            text: "auto".into(),
+            text_weights: None,
+            backend: "flex".into(),
+            epochs: None,
+            epochs2: None,
+            resume: None,
+            config: Some(config.to_path_buf()),
+            name: dir.file_name().map(|n| n.to_string_lossy().into_owned()),
+            runs,
+            split: "auto".into(),
+            max_clips: None,
+            text_variants: 1,
+            window: corpus::batch::DEFAULT_WINDOW,
+            quiet,
+        }
+    }
+}
+
+fn resolve(a: &TrainRequest) -> Result<RunConfig> {
+    if let Some(p) = &a.config {
+        return RunConfig::read(p);
+    }
+    let corpus = a
+        .corpus
+        .clone()
+        .unwrap_or_else(|| crate::assets::data_dir().join("synthetic_talking_corpus"));
+    let variant = Variant::parse(&a.variant).with_context(|| {
+        format!(
+            "--variant {:?}: full, no-st, no-qtop or no-st-qtop",
+            a.variant
+        )
+    })?;
+    let stage1 = Stage1Config::preset(&a.preset)
+        .with_context(|| format!("--preset {:?}: quick, tiny or paper", a.preset))?
+        .with_variant(variant);
+    let stage2 = Stage2Config::preset(&a.preset).context("stage-2 preset")?;
+    let (mut train1, mut train2) = train_configs(&a.preset)?;
+    if let Some(e) = a.epochs {
+        train1.epochs = e;
+        train2.epochs = e;
+    }
+    if let Some(e) = a.epochs2 {
+        train2.epochs = e;
+    }
+    let split: SplitKind = if a.split == "auto" {
+        let c = corpus::Corpus::open(&corpus)
+            .with_context(|| format!("opening corpus {}", corpus.display()))?;
+        if c.index.sentence_split.is_some() {
+            SplitKind::Sentence
+        } else {
+            SplitKind::Reference
+        }
+    } else {
+        a.split.parse().map_err(Error::msg)?
+    };
+    if a.window < 16 {
+        bail!("--window {}: at least 16 frames", a.window);
+    }
+    Ok(RunConfig {
+        corpus,
+        synthetic: false,
+        preset: a.preset.clone(),
+        split,
+        split_seed: corpus::split::REFERENCE_SEED,
+        max_clips: a.max_clips,
+        speech: a.speech.clone(),
+        speech_weights: a.speech_weights.clone(),
+        text: a.text.clone(),
+        text_weights: a.text_weights.clone(),
+        text_seed: 0,
+        text_variants: a.text_variants.max(1),
+        backend: a.backend.clone(),
+        window: a.window,
+        subjects: Vec::new(),
+        stage1,
+        stage2,
+        train1,
+        train2,
+    })
+}
+
+/// Trains as the arguments say; returns the run directory.
+pub fn train(a: &TrainRequest) -> Result<PathBuf> {
+    let started = Instant::now();
+    if a.epochs == Some(0) || a.epochs2 == Some(0) {
+        bail!("--epochs/--epochs2 0: train at least one epoch");
+    }
+    let (dir, mut cfg, resume) = match &a.resume {
+        Some(dir) => {
+            let mut cfg = RunConfig::read(&dir.join("run.json"))
+                .with_context(|| format!("{}: not a run directory", dir.display()))?;
+            // More epochs may be asked of a resumed run; nothing else changes.
+            if let Some(e) = a.epochs {
+                cfg.train1.epochs = e;
+                cfg.train2.epochs = e;
+            }
+            if let Some(e) = a.epochs2 {
+                cfg.train2.epochs = e;
+            }
+            // Fewer epochs than a stage already trained would silently do nothing.
+            for (stage, want) in [("stage1", cfg.train1.epochs), ("stage2", cfg.train2.epochs)] {
+                let done = trained_epochs(&dir.join(stage));
+                if done > want {
+                    bail!(
+                        "{}: {stage} has already trained {done} epochs; --epochs {want} would not \
+                         continue it (ask for more than {done})",
+                        dir.display()
+                    );
+                }
+            }
+            (dir.clone(), cfg, true)
+        }
+        None => {
+            let mut cfg = resolve(a)?;
+            let stem = cfg
+                .corpus
+                .file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let name = a.name.clone().unwrap_or_else(|| {
+                let secs = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                format!("{stem}-{}-{}-{secs}", cfg.preset, cfg.stage1.variant.name())
+            });
+            // Resolve "auto" encoders now, so the run records what it used.
+            let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+            cfg.text = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?.0;
+            if cfg.text == "minilm" && cfg.text_weights.is_none() {
+                cfg.text_weights = Some(default_minilm_dir());
+            }
+            if cfg.speech == "auto" && default_whisper_dir().join("model.bin").is_file() {
+                cfg.speech_weights = Some(default_whisper_dir());
+            }
+            cfg.speech = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
+            check_run_name(&name)?;
+            (a.runs.join(name), cfg, false)
+        }
+    };
+    let stages = match a.stage.as_str() {
+        "1" => [true, false],
+        "2" => [false, true],
+        "both" => [true, true],
+        s => bail!("--stage {s:?}: 1, 2 or both"),
+    };
+    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // One training process per run directory, for as long as it trains.
+    let _lock = vqvae2::train::RunLock::acquire(&dir)?;
+    let data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
+    cfg.synthetic = data.corpus.index.synthetic;
+    cfg.subjects = data.identity.subjects.clone();
+    cfg.stage1.n_ids = data.identity.len().max(1);
+    cfg.stage1.text_dim = data.text_dim;
+    cfg.stage2.speech_dim = data.speech_dim;
+    write_run_json(&dir, &cfg)?;
+    let label = if cfg.synthetic {
+        "SYNTHETIC corpus"
+    } else {
+        "corpus"
+    };
+    eprintln!(
+        "run {}: {label} {} ({} split: {} train / {} val / {} test / {} unseen-voice clips), preset {}, variant {}, text {}, speech {}, backend {}",
+        dir.display(),
+        cfg.corpus.display(),
+        cfg.split.name(),
+        data.split.train.len(),
+        data.split.val.len(),
+        data.split.test.len(),
+        data.split.unseen.len(),
+        cfg.preset,
+        cfg.stage1.variant.name(),
+        cfg.text,
+        cfg.speech,
+        cfg.backend
+    );
+    if let Some(&c) = data.split.train.first() {
+        eprintln!(
+            "text for {}: {:?}",
+            data.corpus.clips()[c].name,
+            data.sentences[c]
+        );
+    }
+    let opts = RunOptions {
+        quiet: a.quiet,
+        ..RunOptions::default()
+    };
+    let s1 = RunDir::new(dir.join("stage1"));
+    if stages[0] {
+        vqvae2::train::train_stage1(&s1, &cfg.stage1, &cfg.train1, &data, &device, resume, &opts)?;
+        let png = crate::plot::loss_curve(&s1.root, "stage 1 loss")?;
+        eprintln!(
+            "stage 1: {} (log {}, curve {})",
+            s1.root.display(),
+            s1.log().display(),
+            png.display()
+        );
+    }
+    if stages[1] {
+        let ckpt = checkpoint(&s1.root)?;
+        let stage1 = vqvae2::train::load_stage1(&ckpt, &cfg.stage1, &device)?;
+        let s2 = RunDir::new(dir.join("stage2"));
+        vqvae2::train::train_stage2(
+            &s2,
+            &cfg.stage1,
+            &stage1,
+            &cfg.stage2,
+            &cfg.train2,
+            &data,
+            &device,
+            resume,
+            &opts,
+        )?;
+        let png = crate::plot::loss_curve(&s2.root, "stage 2 loss")?;
+        eprintln!(
+            "stage 2: {} (frozen stage 1 from {}; curve {})",
+            s2.root.display(),
+            ckpt.display(),
+            png.display()
+        );
+    }
+    eprintln!(
+        "trained in {:.1} min; evaluate with `cargo run --release -p cli -- eval --table1 --run {}`",
+        started.elapsed().as_secs_f64() / 60.0,
+        dir.display()
+    );
+    Ok(dir)
+}
+
+/// Epochs a stage directory's `state.json` says were completed (0 if none).
+fn trained_epochs(stage_dir: &Path) -> usize {
+    std::fs::read(stage_dir.join("state.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v["epoch"].as_u64())
+        .unwrap_or(0) as usize
+}
+
+/// A run name is one folder under `--runs`: letters, digits, `-`, `_` and `.`, not starting
+/// with `.` (so `..` and `a/b` cannot leave it).
+fn check_run_name(name: &str) -> Result<()> {
+    let ok = !name.is_empty()
+        && name.len() <= 200
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !ok {
+        bail!(
+            "--name {name:?}: a run name is one folder under --runs (letters, digits, '-', '_', \
+             '.'; not starting with '.'; at most 200 characters)"
+        );
+    }
+    Ok(())
+}
+
+fn write_run_json(dir: &Path, cfg: &RunConfig) -> Result<()> {
+    let json = serde_json::to_vec_pretty(cfg)?;
+    Ok(vqvae2::train::write_atomic(&dir.join("run.json"), &json)?)
+}

@@ -1,0 +1,578 @@
+//! The trainer both stages (and any later model) share: Adam with the Noam schedule, a run
+//! directory with a CSV log, atomic checkpoints every epoch (`last`, and `best` on validation
+//! loss), exact resume, progress bars and per-epoch console lines. A model supplies only its
+//! step and its epoch-end work through [`Task`].
+//!
+//! Determinism: the epoch's data order comes from `(seed, epoch)`, each step's crops and
+//! dropout from `(seed, step)`, so a resumed run replays exactly what an uninterrupted one does.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::loader::{load_model_bytes, model_bytes};
+use crate::losses::Losses;
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{path}: {reason}")]
+    Io { path: PathBuf, reason: String },
+    #[error("{path}: cannot resume: {reason}")]
+    Resume { path: PathBuf, reason: String },
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("training diverged at step {step}: loss is {loss}")]
+    Diverged { step: u64, loss: f32 },
+}
+
+pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// Optimisation settings (SPEC.md §3: Adam, Noam with init 1, warmup 5000, batch 64, 800 epochs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    /// Noam `init` factor.
+    pub lr_init: f64,
+    pub warmup: u64,
+    /// Clip the gradient norm to this, if set.
+    pub grad_clip: Option<f64>,
+    pub seed: u64,
+    /// Write a step row to the CSV every this many steps.
+    pub log_every: u64,
+    /// Move codes unused in an epoch onto recent encoder outputs (and seed the codebooks from
+    /// the first batch). Not in the reference, whose uniform(−1/K, 1/K) codebooks can collapse
+    /// to a single code on small data; off by default so the paper recipe stays exact.
+    pub code_reset: bool,
+    /// Before the first step, set each codebook by k-means on the encoder's outputs over the
+    /// training set (top first, then bottom through the new top codes). Not in the reference.
+    pub kmeans_init: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 800,
+            batch_size: 64,
+            lr_init: 1.0,
+            warmup: 5000,
+            grad_clip: None,
+            seed: 42,
+            log_every: 10,
+            code_reset: false,
+            kmeans_init: false,
+        }
+    }
+}
+
+/// `lr = init · d^−0.5 · min(step^−0.5, step · warmup^−1.5)`, steps counted from 1.
+pub fn noam(step: u64, d_model: usize, init: f64, warmup: u64) -> f64 {
+    let s = step.max(1) as f64;
+    init * (d_model as f64).powf(-0.5) * s.powf(-0.5).min(s * (warmup as f64).powf(-1.5))
+}
+
+/// What a run directory's `state.json` records after each completed epoch.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct RunState {
+    /// Completed epochs.
+    pub epoch: usize,
+    /// Optimiser steps taken.
+    pub step: u64,
+    pub best_val: Option<f64>,
+    pub best_epoch: Option<usize>,
+    pub last_val: Option<f64>,
+}
+
+/// Options that are not part of the model's recipe.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop (as if killed) after this many steps in total, without a checkpoint. For tests of
+    /// resume after an interruption.
+    pub stop_after_steps: Option<u64>,
+    pub quiet: bool,
+}
+
+/// File layout of a run directory.
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+    pub fn log(&self) -> PathBuf {
+        self.root.join("log.csv")
+    }
+    pub fn state(&self) -> PathBuf {
+        self.root.join("state.json")
+    }
+    pub fn last_model(&self) -> PathBuf {
+        self.root.join("last.bpk")
+    }
+    pub fn last_optim(&self) -> PathBuf {
+        self.root.join("last.optim")
+    }
+    pub fn best_model(&self) -> PathBuf {
+        self.root.join("best.bpk")
+    }
+}
+
+/// An exclusive lock on a run directory, held while a process trains into it: `DIR/lock`
+/// holds the owner's pid and is removed on drop. A lock whose process is gone (no
+/// `/proc/PID`) is stale and taken over.
+#[derive(Debug)]
+pub struct RunLock {
+    path: PathBuf,
+}
+
+impl RunLock {
+    pub fn acquire(dir: &Path) -> Result<Self, TrainError> {
+        let path = dir.join("lock");
+        for _ in 0..2 {
+            match fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
+                Ok(mut f) => {
+                    writeln!(f, "{}", std::process::id()).map_err(|e| io(&path, e))?;
+                    return Ok(Self { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = fs::read_to_string(&path).unwrap_or_default();
+                    let pid: Option<u32> = holder.trim().parse().ok();
+                    let alive = match pid {
+                        Some(p) => {
+                            Path::new(&format!("/proc/{p}")).exists() || !cfg!(target_os = "linux")
+                        }
+                        None => false,
+                    };
+                    if alive {
+                        return Err(TrainError::Config(format!(
+                            "{} is in use by another training process (pid {}); wait for it to \
+                             finish, or remove {} if that process is gone",
+                            dir.display(),
+                            holder.trim(),
+                            path.display()
+                        )));
+                    }
+                    // Stale: its process is gone (or it never wrote a pid).
+                    fs::remove_file(&path).map_err(|e| io(&path, e))?;
+                }
+                Err(e) => return Err(io(&path, e)),
+            }
+        }
+        Err(io(&path, "could not take the lock"))
+    }
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| io(&tmp, e))?;
+        f.sync_all().map_err(|e| io(&tmp, e))?;
+    }
+    fs::rename(&tmp, path).map_err(|e| io(path, e))
+}
+
+/// The loss terms of one step, as host numbers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepLoss {
+    pub total: f64,
+    pub top: f64,
+    pub bottom: f64,
+    pub expression: f64,
+    pub jaw: f64,
+}
+
+impl StepLoss {
+    fn of(l: &Losses) -> Self {
+        Self {
+            total: scalar(l.total.clone()),
+            top: scalar(l.top.clone()),
+            bottom: scalar(l.bottom.clone()),
+            expression: scalar(l.expression.clone()),
+            jaw: scalar(l.jaw.clone()),
+        }
+    }
+
+    fn add(&mut self, o: &StepLoss) {
+        self.total += o.total;
+        self.top += o.top;
+        self.bottom += o.bottom;
+        self.expression += o.expression;
+        self.jaw += o.jaw;
+    }
+}
+
+/// What an epoch's end reports: the validation loss (`best` follows it), the model's own log
+/// columns after the five training-loss means, and a tail for the console line.
+#[derive(Debug, Clone, Default)]
+pub struct EpochReport {
+    pub val: Option<f64>,
+    pub columns: String,
+    pub console: String,
+}
+
+/// What a model brings to the [`fit`] loop.
+pub trait Task {
+    /// The trained module (on the autodiff device).
+    type Model: Module;
+    /// The progress label (`"epoch"`, `"stage 2 epoch"`).
+    fn label(&self) -> &'static str;
+    /// The CSV header: `kind,epoch,step,lr,total,top,bottom,expression,jaw,…` with the
+    /// model's own columns after the nine shared ones.
+    fn header(&self) -> &'static str;
+    /// Model width for the Noam schedule.
+    fn d_model(&self) -> usize;
+    fn train_len(&self) -> usize;
+    /// Once before the first step of a fresh run (data-dependent initialisation).
+    fn prepare(&mut self, _model: &mut Self::Model) -> Result<(), TrainError> {
+        Ok(())
+    }
+    /// The loss of one batch of training items; `rng` is the step's stream (crops).
+    fn step(
+        &mut self,
+        model: &Self::Model,
+        items: &[usize],
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Losses;
+    /// After the optimiser step (codebook updates that are not gradient steps).
+    fn after_update(&mut self, _model: &mut Self::Model, _step: u64, _rng: &mut ChaCha8Rng) {}
+    /// At the end of each epoch: epoch-level updates, validation, the log columns.
+    fn end_epoch(&mut self, model: &mut Self::Model, epoch: usize) -> EpochReport;
+}
+
+/// Trains (or resumes, when `resume` and the run has a state) `model` — freshly initialised on
+/// `ad`, the autodiff device — in `run`. `config` is written to config.json on a fresh run;
+/// on resume `check` compares it with the saved one before any weights are read.
+#[allow(clippy::too_many_arguments)]
+pub fn fit<T: Task>(
+    run: &RunDir,
+    task: &mut T,
+    mut model: T::Model,
+    train_config: &TrainConfig,
+    ad: &Device,
+    resume: bool,
+    opts: &RunOptions,
+    config: &serde_json::Value,
+    check: impl Fn(&serde_json::Value) -> Result<(), TrainError>,
+) -> Result<RunState, TrainError> {
+    check_recipe(train_config, task.train_len())?;
+    fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
+    let mut optim = adam(train_config);
+    let mut state = RunState::default();
+    if resume && run.state().exists() {
+        (state, optim) = resume_from(run, &mut model, optim, check)?;
+    } else {
+        start_run(run, config, task.header())?;
+    }
+    let n = task.train_len();
+    let steps_per_epoch = n.div_ceil(train_config.batch_size);
+    let mut log = open_log(run)?;
+    if state.step == 0 {
+        task.prepare(&mut model)?;
+    }
+    let d_model = task.d_model();
+    let lr_at = |step: u64| noam(step, d_model, train_config.lr_init, train_config.warmup);
+    // Step rows leave the model's own columns empty.
+    let empty = ",".repeat(task.header().split(',').count().saturating_sub(9));
+    while state.epoch < train_config.epochs {
+        let epoch = state.epoch;
+        let order = epoch_order(train_config.seed, epoch, n);
+        let bar = epoch_bar(
+            task.label(),
+            epoch,
+            train_config.epochs,
+            steps_per_epoch,
+            opts.quiet,
+        );
+        let started = Instant::now();
+        let mut sum = StepLoss::default();
+        for chunk in order.chunks(train_config.batch_size) {
+            if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
+                bar.abandon();
+                return Ok(state);
+            }
+            let step = state.step + 1;
+            let mut rng = step_rng(train_config.seed, step, ad);
+            let loss = task.step(&model, chunk, &mut rng, ad);
+            let lr = lr_at(step);
+            let l = StepLoss::of(&loss);
+            if !l.total.is_finite() {
+                return Err(TrainError::Diverged {
+                    step,
+                    loss: l.total as f32,
+                });
+            }
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = optim.step(lr, model, grads);
+            state.step = step;
+            task.after_update(&mut model, step, &mut rng);
+            sum.add(&l);
+            if step.is_multiple_of(train_config.log_every.max(1)) {
+                writeln!(
+                    log,
+                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}{empty}",
+                    l.total, l.top, l.bottom, l.expression, l.jaw
+                )
+                .map_err(|e| io(&run.log(), e))?;
+            }
+            let rate = bar.position() as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!("loss {:.4e} · {rate:.2} steps/s", l.total));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let report = task.end_epoch(&mut model, epoch);
+        state.epoch = epoch + 1;
+        state.last_val = report.val;
+        let steps = steps_per_epoch as f64;
+        writeln!(
+            log,
+            "epoch,{epoch},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{}",
+            state.step,
+            lr_at(state.step),
+            sum.total / steps,
+            sum.top / steps,
+            sum.bottom / steps,
+            sum.expression / steps,
+            sum.jaw / steps,
+            report.columns
+        )
+        .map_err(|e| io(&run.log(), e))?;
+        log.flush().map_err(|e| io(&run.log(), e))?;
+        save_epoch(run, &model, &optim, &mut state, report.val)?;
+        if !opts.quiet {
+            eprintln!(
+                "{} {}/{}: train loss {:.4e}, val loss {}{}",
+                task.label(),
+                state.epoch,
+                train_config.epochs,
+                sum.total / steps,
+                report
+                    .val
+                    .map(|v| format!("{v:.4e}"))
+                    .unwrap_or_else(|| "n/a".into()),
+                report.console
+            );
+        }
+    }
+    Ok(state)
+}
+
+/// A `(1,)` tensor's value.
+pub fn scalar(t: Tensor<1>) -> f64 {
+    t.into_scalar::<f32>() as f64
+}
+
+pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8)
+        .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
+        .init()
+}
+
+/// A fresh run: its config.json and a log with only the header.
+pub(crate) fn start_run(
+    run: &RunDir,
+    cfg: &serde_json::Value,
+    header: &str,
+) -> Result<(), TrainError> {
+    write_atomic(
+        &run.config(),
+        serde_json::to_string_pretty(cfg).expect("json").as_bytes(),
+    )?;
+    write_atomic(&run.log(), format!("{header}\n").as_bytes())
+}
+
+/// The run's log, for appending.
+pub(crate) fn open_log(run: &RunDir) -> Result<fs::File, TrainError> {
+    fs::OpenOptions::new()
+        .append(true)
+        .open(run.log())
+        .map_err(|e| io(&run.log(), e))
+}
+
+/// Refuses a recipe that cannot train.
+pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), TrainError> {
+    if c.batch_size == 0 {
+        return Err(TrainError::Config("batch_size must be at least 1".into()));
+    }
+    if train_len == 0 {
+        return Err(TrainError::Config("no training clips".into()));
+    }
+    Ok(())
+}
+
+/// Resume check: `saved[key]` (the run's config.json) must equal the current configuration.
+pub(crate) fn same_config<T: serde::de::DeserializeOwned + PartialEq>(
+    run: &RunDir,
+    saved: &serde_json::Value,
+    key: &str,
+    current: &T,
+    what: &str,
+) -> Result<(), TrainError> {
+    let saved: T = serde_json::from_value(saved[key].clone())
+        .map_err(|e| resume_err(run, format!("config.json {key}: {e}")))?;
+    if &saved != current {
+        return Err(resume_err(
+            run,
+            format!("the {what} configuration differs from the run's config.json"),
+        ));
+    }
+    Ok(())
+}
+
+/// An epoch's data order, from `(seed, epoch)` only.
+pub(crate) fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(epoch as u64);
+    order.shuffle(&mut rng);
+    order
+}
+
+/// The epoch's progress bar (hidden when quiet).
+pub(crate) fn epoch_bar(
+    label: &str,
+    epoch: usize,
+    epochs: usize,
+    steps: usize,
+    quiet: bool,
+) -> ProgressBar {
+    let style = ProgressStyle::with_template(&format!(
+        "{label} {{prefix}} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
+    ))
+    .expect("template")
+    .progress_chars("=> ");
+    let b = crate::progress::bar(steps, style, quiet);
+    b.set_prefix(format!("{}/{epochs}", epoch + 1));
+    b
+}
+
+/// A step's randomness, from `(seed, step)` only: the crop stream, and burn's global seed
+/// (dropout) on the training device.
+pub(crate) fn step_rng(seed: u64, step: u64, ad: &Device) -> ChaCha8Rng {
+    let mut crop_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed);
+    crop_rng.set_stream(step);
+    ad.seed(seed.wrapping_mul(1_000_003).wrapping_add(step));
+    crop_rng
+}
+
+pub(crate) fn resume_err(run: &RunDir, reason: String) -> TrainError {
+    TrainError::Resume {
+        path: run.root.clone(),
+        reason,
+    }
+}
+
+/// Reads what resuming needs: the run's config.json (`check` refuses a different model before
+/// any weights are read), state.json, the last weights into `model`, the optimiser state;
+/// drops log rows past the saved step.
+pub(crate) fn resume_from<M: Module>(
+    run: &RunDir,
+    model: &mut M,
+    optim: ModuleOptimizer,
+    check: impl Fn(&serde_json::Value) -> Result<(), TrainError>,
+) -> Result<(RunState, ModuleOptimizer), TrainError> {
+    let bad = |reason: String| resume_err(run, reason);
+    let saved: serde_json::Value =
+        serde_json::from_slice(&fs::read(run.config()).map_err(|e| io(&run.config(), e))?)
+            .map_err(|e| bad(format!("config.json: {e}")))?;
+    check(&saved)?;
+    let state: RunState =
+        serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
+            .map_err(|e| bad(format!("state.json: {e}")))?;
+    let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
+    load_model_bytes(model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
+    let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
+    let optim = optim
+        .from_bytes(Bytes::from_bytes_vec(ob))
+        .map_err(|e| bad(format!("last.optim: {e:?}")))?;
+    truncate_log(&run.log(), state.step)?;
+    Ok((state, optim))
+}
+
+/// The end-of-epoch checkpoint: weights (and `best` when validation improved) and optimiser
+/// first, then state.json, the commit point.
+pub(crate) fn save_epoch<M: Module>(
+    run: &RunDir,
+    model: &M,
+    optim: &ModuleOptimizer,
+    state: &mut RunState,
+    val: Option<f64>,
+) -> Result<(), TrainError> {
+    let mb = model_bytes(model).map_err(|e| io(&run.last_model(), e))?;
+    if let Some(v) = val
+        && state.best_val.is_none_or(|b| v < b)
+    {
+        write_atomic(&run.best_model(), &mb)?;
+        state.best_val = Some(v);
+        state.best_epoch = Some(state.epoch);
+    }
+    write_atomic(&run.last_model(), &mb)?;
+    let ob = optim
+        .into_bytes()
+        .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
+    write_atomic(&run.last_optim(), &ob)?;
+    write_atomic(
+        &run.state(),
+        serde_json::to_string_pretty(&state)
+            .expect("json")
+            .as_bytes(),
+    )
+}
+
+/// Drops CSV rows written after `step` (the part of an epoch an interruption lost).
+pub(crate) fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
+    let text = fs::read_to_string(path).map_err(|e| io(path, e))?;
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let keep = i == 0
+            || line
+                .split(',')
+                .nth(2)
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= step);
+        if keep {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    write_atomic(path, out.as_bytes())
+}

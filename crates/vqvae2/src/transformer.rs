@@ -1,0 +1,70 @@
+//! `Transformer`: the post-LN transformer encoder stack of SPEC §3 with sinusoidal positions
+//! and a key-padding mask, used by every level of both stages.
+
+use burn::module::Module;
+use burn::nn::activation::ActivationConfig;
+use burn::nn::transformer::{
+    TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput,
+};
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::blocks::{Mask, sinusoids};
+use crate::config::Stage1Config;
+
+/// A transformer stack with sinusoidal positions and a key-padding mask.
+#[derive(Module, Debug)]
+pub struct Transformer {
+    pub encoder: TransformerEncoder,
+}
+
+impl Transformer {
+    /// `layers` post-LN layers of width `c.d_model` (feed-forward `c.d_ff`, ReLU, dropout
+    /// `c.dropout`) with `heads` heads.
+    pub fn new(c: &Stage1Config, layers: usize, heads: usize, device: &Device) -> Self {
+        Self {
+            encoder: TransformerEncoderConfig::new(c.d_model, c.d_ff, heads, layers.max(1))
+                .with_dropout(c.dropout)
+                .with_norm_first(false)
+                .with_activation(ActivationConfig::Relu)
+                .init(device),
+        }
+    }
+
+    /// (B, T, d) → (B, T, d). Without autodiff (inference) the attention runs on the host
+    /// ([`crate::attention`]); the result is the same as burn's layer to float rounding.
+    pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        if x.is_autodiff() {
+            return self.forward_reference(x, mask);
+        }
+        let [_, t, d] = x.dims();
+        let x = x + sinusoids(t, d, &mask.valid.device()).unsqueeze::<3>();
+        self.forward_inference(x, &mask.lengths)
+    }
+
+    /// burn's differentiable path, always (for tests and training).
+    pub fn forward_reference(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        let [_, t, d] = x.dims();
+        let x = x + sinusoids(t, d, &mask.valid.device()).unsqueeze::<3>();
+        self.encoder
+            .forward(TransformerEncoderInput::new(x).mask_pad(mask.pad.clone()))
+    }
+
+    /// Post-LN encoder layers as burn computes them without dropout:
+    /// `x = norm_1(x + MHA(x)); x = norm_2(x + FFN(x))`, with host attention.
+    fn forward_inference(&self, mut x: Tensor<3>, lengths: &[usize]) -> Tensor<3> {
+        let [b, t, d] = x.dims();
+        let device = x.device();
+        for layer in &self.encoder.layers {
+            let mha = &layer.mha;
+            let q = crate::host(mha.query.forward(x.clone()));
+            let k = crate::host(mha.key.forward(x.clone()));
+            let v = crate::host(mha.value.forward(x.clone()));
+            let ctx =
+                crate::attention::attention(&q, &k, &v, [b, t, mha.n_heads, mha.d_k], lengths);
+            let ctx = Tensor::<3>::from_data(TensorData::new(ctx, [b, t, d]), &device);
+            x = layer.norm_1.forward(x + mha.output.forward(ctx));
+            x = layer.norm_2.forward(x.clone() + layer.pwff.forward(x));
+        }
+        x
+    }
+}

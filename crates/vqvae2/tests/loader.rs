@@ -1,0 +1,113 @@
+//! Checkpoints written with the first module layout (flat `down_bottom`, `quantizer_top`, …,
+//! `output` fields) load into today's grouped models through the key-remapping table and give
+//! the same outputs, bit for bit. The fixtures were written by the first layout's code on the
+//! tiny configuration with every optional part on (face statistics, 4-d lookup, EMA), seed 7.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use serde_json::Value;
+use vqvae2::stage2::Codes;
+use vqvae2::{Batch, Stage1Config, Stage2Config, host};
+
+static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn outputs() -> Value {
+    serde_json::from_slice(&std::fs::read(fixture("v1_tiny_outputs.json")).expect("fixture"))
+        .expect("json")
+}
+
+fn floats(v: &Value) -> Vec<f32> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number") as f32)
+        .collect()
+}
+
+fn batch(device: &Device) -> Batch {
+    let (b, t) = (2, 40);
+    let face: Vec<f32> = (0..b * t * 103)
+        .map(|i| ((i % 103) as f32 * 0.1 + (i / 103) as f32 * 0.05).sin() * 0.3)
+        .collect();
+    let ids = vec![1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let text: Vec<f32> = (0..b * 8)
+        .map(|i| ((i * 7 % 11) as f32 / 11.0) - 0.3)
+        .collect();
+    Batch {
+        face: Tensor::from_data(TensorData::new(face, [b, t, 103]), device),
+        lengths: vec![40, 23],
+        identity: Tensor::from_data(TensorData::new(ids, [b, 4]), device),
+        text: Tensor::from_data(TensorData::new(text, [b, 8]), device),
+    }
+}
+
+#[test]
+fn first_layout_checkpoints_load_and_give_the_same_outputs() {
+    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let device = Device::flex();
+    let expected = outputs();
+    let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();
+    // The stage-2 config of the first layout holds its loss weights as an array.
+    assert!(expected["stage2_config"]["weights"].is_array());
+    let c2: Stage2Config = serde_json::from_value(expected["stage2_config"].clone()).unwrap();
+    assert_eq!(c2.weights.expression, 6.0);
+    let mut s1 = c1.init(&device);
+    let bytes = std::fs::read(fixture("v1_tiny_stage1.bpk")).unwrap();
+    vqvae2::loader::load_model_bytes(&mut s1, bytes).expect("first-layout stage 1 loads");
+    let mut s2 = c2.init(&c1, &device);
+    let bytes = std::fs::read(fixture("v1_tiny_stage2.bpk")).unwrap();
+    vqvae2::loader::load_model_bytes(&mut s2, bytes).expect("first-layout stage 2 loads");
+
+    let batch = batch(&device);
+    let out = s1.forward(&batch);
+    assert_eq!(host(out.recon), floats(&expected["stage1_recon"]));
+    assert_eq!(
+        host(out.bottom_codes.float()),
+        floats(&expected["stage1_bottom_codes"])
+    );
+    assert_eq!(
+        host(out.loss.total)[0],
+        expected["stage1_total"].as_f64().unwrap() as f32
+    );
+    let speech: Vec<f32> = (0..2 * 40 * 12)
+        .map(|i| ((i * 13 % 17) as f32 / 17.0) - 0.5)
+        .collect();
+    let speech = Tensor::<3>::from_data(TensorData::new(speech, [2, 40, 12]), &device);
+    let o2 = s2.forward::<rand_chacha::ChaCha8Rng>(
+        &s1,
+        speech,
+        &batch.lengths,
+        &batch.identity,
+        &batch.text,
+        Codes::ArgMin,
+    );
+    assert_eq!(host(o2.face), floats(&expected["stage2_face"]));
+    let codes: Vec<usize> =
+        serde_json::from_value(expected["stage2_bottom_codes"].clone()).unwrap();
+    assert_eq!(o2.bottom_codes, codes);
+}
+
+#[test]
+fn a_seed_draws_the_same_initial_model_as_the_first_layout() {
+    // Grouping the modules must not change the order in which parameters are drawn: the
+    // fresh model from the fixture writer's seed reproduces the first layout's outputs.
+    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let device = Device::flex();
+    let expected = outputs();
+    let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();
+    let c2: Stage2Config = serde_json::from_value(expected["stage2_config"].clone()).unwrap();
+    // As the writer did: both models built, then stage 1 run (burn draws some parameters
+    // when first used).
+    device.seed(7);
+    let s1 = c1.init(&device);
+    let _s2 = c2.init(&c1, &device);
+    assert_eq!(
+        host(s1.forward(&batch(&device)).recon),
+        floats(&expected["stage1_recon"])
+    );
+}
