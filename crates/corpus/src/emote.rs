@@ -191,7 +191,7 @@ pub fn prepare_clip(f: &Found, mead_root: &Path) -> Result<Clip, CorpusError> {
             reason: "missing MEAD audio for this clip".into(),
         });
     }
-    let audio = speech::audio::load(&apath, SAMPLE_RATE)?;
+    let audio = audio::load(&apath, SAMPLE_RATE)?;
     let ratio = audio.duration_s() / frames as f64;
     if !(MIN_SECONDS_PER_FRAME..=MAX_SECONDS_PER_FRAME).contains(&ratio) {
         return Err(CorpusError::Format {
@@ -202,7 +202,7 @@ pub fn prepare_clip(f: &Found, mead_root: &Path) -> Result<Clip, CorpusError> {
             ),
         });
     }
-    let audio = speech::audio::stretch(&audio.samples, frames * SAMPLES_PER_FRAME)?;
+    let audio = audio::stretch(&audio.samples, frames * SAMPLES_PER_FRAME)?;
     let gender = Gender::from_subject(&f.subject).expect("discover checked the id");
     Ok(Clip {
         meta: ClipMeta {

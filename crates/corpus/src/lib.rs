@@ -32,7 +32,7 @@ pub enum CorpusError {
     #[error(transparent)]
     Npy(#[from] flame::npy::NpyError),
     #[error(transparent)]
-    Audio(#[from] speech::AudioError),
+    Audio(#[from] audio::AudioError),
     #[error("synthesis: {0}")]
     Synth(String),
 }

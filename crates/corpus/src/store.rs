@@ -149,7 +149,7 @@ fn load_face(root: &Path, meta: &ClipMeta) -> Result<(Vec<f32>, Vec<f32>), Corpu
 fn load_clip(root: &Path, meta: &ClipMeta) -> Result<Clip, CorpusError> {
     let (face, shape) = load_face(root, meta)?;
     let apath = audio_path(root, &meta.name);
-    let audio = speech::audio::load(&apath, SAMPLE_RATE).map_err(CorpusError::Audio)?;
+    let audio = audio::load(&apath, SAMPLE_RATE).map_err(CorpusError::Audio)?;
     let clip = Clip {
         meta: meta.clone(),
         face,
@@ -238,11 +238,7 @@ pub fn write_index_with(
 }
 
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CorpusError> {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".tmp{}", std::process::id()));
-    let tmp = path.with_file_name(name);
-    std::fs::write(&tmp, bytes).map_err(|e| CorpusError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| CorpusError::io(path, e))
+    formats::write_atomic(path, bytes).map_err(|e| CorpusError::io(path, e))
 }
 
 /// Mono 16-bit FLAC (lossless: what is read back is the 16-bit rounding of `samples`).
@@ -251,10 +247,7 @@ pub fn write_flac(path: &Path, samples: &[f32], rate: u32) -> Result<(), CorpusE
         path: path.to_path_buf(),
         reason,
     };
-    let pcm: Vec<i32> = samples
-        .iter()
-        .map(|&s| speech::audio::to_i16(s) as i32)
-        .collect();
+    let pcm: Vec<i32> = samples.iter().map(|&s| audio::to_i16(s) as i32).collect();
     // The encoder pads its last block, and not every decoder trims to STREAMINFO's length;
     // a block size that divides the signal keeps the file exact everywhere.
     let block = (1..=7)

@@ -253,14 +253,7 @@ impl TextGenerator {
 }
 
 /// Stable 64-bit FNV-1a (std's hasher is not guaranteed stable across releases).
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+pub use formats::fnv1a;
 
 #[cfg(test)]
 mod tests {

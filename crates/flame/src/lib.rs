@@ -12,8 +12,8 @@ pub mod layer;
 pub mod loader;
 pub mod mesh;
 pub mod model;
-pub mod npy;
-pub mod pickle;
+/// `.npy`/`.npz` and the safe pickle reader live in [`formats`], shared with the other crates.
+pub use formats::{npy, pickle};
 pub mod regions;
 pub mod rig;
 pub mod synthetic;

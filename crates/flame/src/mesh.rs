@@ -4,7 +4,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use crate::npy::{NpyArray, NpyError, tmp_path};
+use crate::npy::{NpyArray, NpyError};
 
 /// Writes one frame as a Wavefront OBJ (vertices in metres, 1-based faces), atomically.
 pub fn write_obj(path: &Path, verts: &[f32], faces: &[[u32; 3]]) -> std::io::Result<()> {
@@ -63,13 +63,7 @@ fn atomic(
     path: &Path,
     body: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let tmp = tmp_path(path);
-    {
-        let mut w = BufWriter::new(File::create(&tmp)?);
-        body(&mut w)?;
-        w.flush()?;
-    }
-    std::fs::rename(tmp, path)
+    formats::write_atomic_with(path, body)
 }
 
 #[cfg(test)]

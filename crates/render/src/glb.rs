@@ -445,11 +445,8 @@ pub fn encode_rig(
 
 /// Writes bytes atomically (temporary file, then rename).
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), RenderError> {
-    let tmp = path.with_extension("glb.tmp");
-    let err = |e: std::io::Error| RenderError::Io {
+    formats::write_atomic(path, bytes).map_err(|e| RenderError::Io {
         path: path.to_path_buf(),
         reason: e.to_string(),
-    };
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    })
 }

@@ -105,12 +105,9 @@ impl Image {
 
     /// Writes a PNG through a temporary file and a rename.
     pub fn save_png(&self, path: &Path) -> Result<(), RenderError> {
-        let tmp = path.with_extension("png.tmp");
-        let err = |e: std::io::Error| RenderError::Io {
+        formats::write_atomic(path, &self.png_bytes()).map_err(|e| RenderError::Io {
             path: path.to_path_buf(),
             reason: e.to_string(),
-        };
-        std::fs::write(&tmp, self.png_bytes()).map_err(err)?;
-        std::fs::rename(&tmp, path).map_err(err)
+        })
     }
 }

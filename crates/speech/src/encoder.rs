@@ -133,13 +133,11 @@ impl FeatureCache {
     }
 
     fn path(&self, encoder: &str, audio: &[f32], frames: usize) -> PathBuf {
-        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut hash = formats::Fnv1a::default();
         for v in audio {
-            for b in v.to_le_bytes() {
-                h ^= b as u64;
-                h = h.wrapping_mul(0x0100_0000_01b3);
-            }
+            hash.update(&v.to_le_bytes());
         }
+        let h = hash.finish();
         let safe: String = encoder
             .chars()
             .map(|c| {
@@ -214,11 +212,7 @@ fn write(path: &Path, f: &Features) -> std::io::Result<()> {
     for v in &f.data {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".tmp{}", std::process::id()));
-    let tmp = path.with_file_name(name);
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(tmp, path)
+    formats::write_atomic(path, &bytes)
 }
 
 /// Refuses a configuration whose parameters could not fit in its weights file (at least one

@@ -5,11 +5,12 @@
 //! [`align`] maps encoder frames onto face frames.
 
 pub mod align;
-pub mod audio;
 pub mod encoder;
 pub mod logmel;
 pub mod wav2vec2;
 pub mod whisper;
 
-pub use audio::{Audio, AudioError, SPEECH_RATE, load, load_16k, resample};
+/// Audio decoding lives in the [`audio`](::audio) crate (usable without the speech models).
+pub use ::audio;
+pub use ::audio::{Audio, AudioError, SPEECH_RATE, load, load_16k, resample};
 pub use encoder::{EncoderError, FeatureCache, Features, LogMelEncoder, SpeechEncoder};

@@ -233,8 +233,6 @@ impl EmbeddingCache {
             path: path.display().to_string(),
             reason: e.to_string(),
         };
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_vec(self).expect("json")).map_err(err)?;
-        std::fs::rename(&tmp, path).map_err(err)
+        formats::write_atomic(path, &serde_json::to_vec(self).expect("json")).map_err(err)
     }
 }

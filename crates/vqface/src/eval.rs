@@ -3,7 +3,6 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::Tensor;
 use corpus::batch::Span;
 use corpus::{FRAME_DIM, SplitKind};
 use flame::FlameLayer;
@@ -377,13 +376,6 @@ pub struct ClipResult {
     pub jaw_amplitude: Option<f64>,
 }
 
-fn host(t: Tensor<3>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .expect("f32")
-}
-
 /// What a split's held-out part measures, in words for the table.
 fn part_label(split: SplitKind, part: &str) -> &'static str {
     match (split, part) {
@@ -564,7 +556,7 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                 let b1 = data.stage1_batch(&span, &device);
                 let out1 = generator.stage1.forward(&b1);
                 code_stats.add_stage1(&out1, t);
-                let rec = host(out1.recon);
+                let rec = vqvae2::host(out1.recon);
                 sync_rec.add(&rec[..t * FRAME_DIM], &data.faces[c]);
                 let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
                 e_rec.add_clip(&gt, &[&rec_v])?;

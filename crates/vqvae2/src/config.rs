@@ -47,58 +47,6 @@ impl Variant {
     }
 }
 
-fn d256() -> usize {
-    256
-}
-fn d1024() -> usize {
-    1024
-}
-fn face_dim() -> usize {
-    flame_dims::FRAME
-}
-fn n_ids() -> usize {
-    46
-}
-fn text_dim() -> usize {
-    512
-}
-fn top_layers() -> usize {
-    6
-}
-fn four() -> usize {
-    4
-}
-fn heads() -> usize {
-    32
-}
-fn dropout() -> f64 {
-    0.1
-}
-fn top_codes() -> usize {
-    64
-}
-fn bottom_codes() -> usize {
-    256
-}
-fn beta() -> f64 {
-    0.25
-}
-fn w_top() -> f64 {
-    2.0
-}
-fn w_bottom() -> f64 {
-    1.0
-}
-fn w_exp() -> f64 {
-    6.0
-}
-fn w_jaw() -> f64 {
-    8.0
-}
-fn restart_share() -> f64 {
-    0.03
-}
-
 /// Width of one face frame, `[expression 100 | jaw 3]` (kept here so the crate does not depend
 /// on `flame`).
 pub mod flame_dims {
@@ -107,74 +55,52 @@ pub mod flame_dims {
 }
 
 /// Stage-1 model configuration (SPEC.md §3). `Default` is the paper's model.
+/// Missing fields take the paper's values ([`Stage1Config::default`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Stage1Config {
     /// Width `d` of every feature.
-    #[serde(default = "d256")]
     pub d_model: usize,
-    #[serde(default = "d1024")]
     pub d_ff: usize,
     /// Face frame width (103 = expression 100 + jaw 3).
-    #[serde(default = "face_dim")]
     pub face_dim: usize,
     /// Number of training subjects (identity one-hot width).
-    #[serde(default = "n_ids")]
     pub n_ids: usize,
     /// Text-embedding width (512 for CLIP ViT-B/32).
-    #[serde(default = "text_dim")]
     pub text_dim: usize,
     /// Transformer layers of the top path (the reference code's wiring: 6).
-    #[serde(default = "top_layers")]
     pub top_layers: usize,
-    #[serde(default = "four")]
     pub bottom_layers: usize,
-    #[serde(default = "four")]
     pub decoder_layers: usize,
-    #[serde(default = "heads")]
     pub n_heads: usize,
-    #[serde(default = "dropout")]
     pub dropout: f64,
-    #[serde(default = "top_codes")]
     pub top_codes: usize,
-    #[serde(default = "bottom_codes")]
     pub bottom_codes: usize,
     /// Commitment weight β.
-    #[serde(default = "beta")]
     pub beta: f64,
-    #[serde(default = "w_top")]
     pub w_top: f64,
-    #[serde(default = "w_bottom")]
     pub w_bottom: f64,
-    #[serde(default = "w_exp")]
     pub w_exp: f64,
-    #[serde(default = "w_jaw")]
     pub w_jaw: f64,
-    #[serde(default)]
     pub variant: Variant,
     /// How the codebooks learn: `None` by gradient of `‖sg(z) − q‖²` (the reference);
     /// `Some(γ)` by exponential moving averages with decay γ (VQ-VAE-2), with dead-code
     /// restart. Not in the paper; see README "Codebook learning".
-    #[serde(default)]
     pub ema_decay: Option<f64>,
     /// With EMA: a code whose frame count falls below this share of the mean restarts on a
     /// latent of the current batch.
-    #[serde(default = "restart_share")]
     pub restart_share: f64,
     /// Standardise face frames with the training set's per-dimension mean and standard
     /// deviation (floored at [`SCALE_FLOOR`]): the encoder reads `(x − μ) / σ` and the output
     /// layer predicts `x = μ + σ · y`, so a dimension that never moves in the data starts
     /// still and stays near it. The loss is unchanged (raw parameters). Not in the reference.
-    #[serde(default)]
     pub normalize: bool,
     /// Start every fusion `S ⊙ T ⊙ x` near the identity (biases of `S` and `T` at 1). With the
     /// reference initialisation the fused features start ~50× smaller than the transformers'
     /// sinusoidal positions. Not in the reference.
-    #[serde(default)]
     pub fusion_unit_init: bool,
     /// Low-dimensional, l2-normalised code lookup of this width (ViT-VQGAN's factorised
     /// codes); `None` looks codes up in `d_model` dimensions on raw distances (the reference).
-    #[serde(default)]
     pub code_dim: Option<usize>,
 }
 
@@ -183,8 +109,33 @@ pub struct Stage1Config {
 pub const SCALE_FLOOR: f32 = 1e-3;
 
 impl Default for Stage1Config {
+    /// The paper's model (SPEC §3).
     fn default() -> Self {
-        serde_json::from_str("{}").expect("defaults")
+        Self {
+            d_model: 256,
+            d_ff: 1024,
+            face_dim: flame_dims::FRAME,
+            n_ids: 46,
+            text_dim: 512,
+            top_layers: 6,
+            bottom_layers: 4,
+            decoder_layers: 4,
+            n_heads: 32,
+            dropout: 0.1,
+            top_codes: 64,
+            bottom_codes: 256,
+            beta: 0.25,
+            w_top: 2.0,
+            w_bottom: 1.0,
+            w_exp: 6.0,
+            w_jaw: 8.0,
+            variant: Variant::Full,
+            ema_decay: None,
+            restart_share: 0.03,
+            normalize: false,
+            fusion_unit_init: false,
+            code_dim: None,
+        }
     }
 }
 
@@ -246,6 +197,17 @@ impl Stage1Config {
     pub fn with_variant(mut self, variant: Variant) -> Self {
         self.variant = variant;
         self
+    }
+
+    /// A fusion `S ⊙ T ⊙ (…)` of width `d_model` as this configuration builds them (unit start
+    /// with [`Self::fusion_unit_init`]; no condition in the variants without `s, t`).
+    pub fn fusion(&self, device: &burn::tensor::Device) -> crate::blocks::Fusion {
+        let cond = self.variant.uses_condition();
+        if self.fusion_unit_init {
+            crate::blocks::Fusion::new_unit(self.n_ids, self.text_dim, self.d_model, cond, device)
+        } else {
+            crate::blocks::Fusion::new(self.n_ids, self.text_dim, self.d_model, cond, device)
+        }
     }
 
     /// The four loss weights by name.

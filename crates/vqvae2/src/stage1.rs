@@ -6,7 +6,7 @@ use burn::nn::LinearConfig;
 use burn::nn::conv::Conv1dConfig;
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::blocks::{Fusion, Masks, UpBlock, pad_time, to_channels};
+use crate::blocks::{Masks, UpBlock, pad_time, to_channels};
 use crate::config::Stage1Config;
 use crate::encoder::{BottomLevel, Decoder, Encoder, TopLevel, down_path};
 use crate::losses::{LossWeights, Losses, face_losses};
@@ -78,6 +78,15 @@ impl FaceNorm {
     }
 }
 
+/// What [`Stage1::encode`] computes.
+struct Encoded {
+    masks: Masks,
+    face: Tensor<3>,
+    z_top: Option<Tensor<3>>,
+    qt: Option<crate::quantizer::Quantized>,
+    z_bottom: Tensor<3>,
+}
+
 /// The two codebooks: `Q_top` (absent without the top level) and `Q_bottom`.
 #[derive(Module, Debug)]
 pub struct Quantizers {
@@ -105,15 +114,8 @@ impl Stage1Config {
     pub fn init(&self, device: &Device) -> Stage1 {
         let c = self;
         let d = c.d_model;
-        let cond = c.variant.uses_condition();
         let top = c.variant.uses_top();
-        let fusion = || {
-            if c.fusion_unit_init {
-                Fusion::new_unit(c.n_ids, c.text_dim, d, cond, device)
-            } else {
-                Fusion::new(c.n_ids, c.text_dim, d, cond, device)
-            }
-        };
+        let fusion = || c.fusion(device);
         let quantizer =
             |k: usize| Quantizer::build(k, d, c.code_dim, c.ema_decay.is_some(), device);
         let transformer = |layers: usize| Transformer::new(c, layers, c.n_heads, device);
@@ -210,35 +212,10 @@ impl Stage1 {
         norm.scale = put(&norm.scale, scale);
     }
 
-    /// Pre-quantisation latents of the encoder, `(z_top (B, T/16, d), z_bottom (B, T/8, d))`
-    /// at padded lengths: the alignment targets of stage 2.
-    pub fn latents(&self, batch: &Batch) -> (Option<Tensor<3>>, Tensor<3>) {
+    /// The encoder and both quantisers with arg-min codes: padded face, masks, `z_top`,
+    /// `Q_top` (with its loss and codes), `z_bottom`, `Q_bottom`.
+    fn encode(&self, batch: &Batch) -> Encoded {
         let [_, t, _] = batch.face.dims();
-        let device = batch.face.device();
-        let tp = Self::padded_len(t);
-        let masks = Masks::new(&batch.lengths, tp, &device);
-        let x = self.encoder_input(pad_time(batch.face.clone(), tp));
-        let (f_bottom, z_top) = self.encoder.top(x, &masks, &batch.identity, &batch.text);
-        let q_top = match (&z_top, &self.quantizers.top) {
-            (Some(z), Some(q)) => Some(
-                q.forward(z.clone(), &masks.levels[4].valid_time_major(), self.beta)
-                    .q,
-            ),
-            _ => None,
-        };
-        let z_bottom = self.encoder.bottom(
-            f_bottom,
-            q_top.as_ref(),
-            &masks,
-            &batch.identity,
-            &batch.text,
-        );
-        (z_top, z_bottom)
-    }
-
-    /// Full pass with arg-min codes and the stage-1 loss.
-    pub fn forward(&self, batch: &Batch) -> Stage1Output {
-        let [b, t, _] = batch.face.dims();
         let device = batch.face.device();
         let tp = Self::padded_len(t);
         let lengths: Vec<usize> = batch.lengths.iter().map(|&l| l.min(t)).collect();
@@ -252,14 +229,41 @@ impl Stage1 {
             }
             _ => None,
         };
-        let q_top = qt.as_ref().map(|q| q.q.clone());
         let z_bottom = self.encoder.bottom(
             f_bottom,
-            q_top.as_ref(),
+            qt.as_ref().map(|q| &q.q),
             &masks,
             &batch.identity,
             &batch.text,
         );
+        Encoded {
+            masks,
+            face,
+            z_top,
+            qt,
+            z_bottom,
+        }
+    }
+
+    /// Pre-quantisation latents of the encoder, `(z_top (B, T/16, d), z_bottom (B, T/8, d))`
+    /// at padded lengths: the alignment targets of stage 2.
+    pub fn latents(&self, batch: &Batch) -> (Option<Tensor<3>>, Tensor<3>) {
+        let e = self.encode(batch);
+        (e.z_top, e.z_bottom)
+    }
+
+    /// Full pass with arg-min codes and the stage-1 loss.
+    pub fn forward(&self, batch: &Batch) -> Stage1Output {
+        let [b, t, _] = batch.face.dims();
+        let device = batch.face.device();
+        let Encoded {
+            masks,
+            face,
+            z_top,
+            qt,
+            z_bottom,
+        } = self.encode(batch);
+        let q_top = qt.as_ref().map(|q| q.q.clone());
         let qb = self.quantizers.bottom.forward(
             z_bottom.clone(),
             &masks.levels[3].valid_time_major(),

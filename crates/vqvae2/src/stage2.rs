@@ -10,7 +10,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::blocks::{Fusion, Masks, pad_time, to_channels};
+use crate::blocks::{Masks, pad_time, to_channels};
 use crate::config::Stage1Config;
 use crate::encoder::{BottomLevel, Encoder, TopLevel, down_path};
 use crate::losses::{LossWeights, Losses, face_losses, masked_mse};
@@ -18,61 +18,36 @@ use crate::quantizer::Quantizer;
 use crate::stage1::{Batch, Stage1};
 use crate::transformer::Transformer;
 
-fn six() -> usize {
-    6
-}
-fn four() -> usize {
-    4
-}
-fn eight() -> usize {
-    8
-}
-fn tau() -> f64 {
-    0.2
-}
-fn speech_dim() -> usize {
-    768
-}
-fn weights() -> LossWeights {
-    LossWeights {
-        top: 0.2,
-        bottom: 0.1,
-        expression: 6.0,
-        jaw: 8.0,
-    }
-}
-
 /// Stage-2 settings; width, condition sizes and variant come from the stage-1 model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Stage2Config {
     /// Speech feature width (768 for HuBERT-Base).
-    #[serde(default = "speech_dim")]
     pub speech_dim: usize,
-    #[serde(default = "six")]
     pub top_layers: usize,
-    #[serde(default = "four")]
     pub bottom_layers: usize,
-    #[serde(default = "eight")]
     pub n_heads: usize,
     /// Sampling temperature on plain distances at test time.
-    #[serde(default = "tau")]
     pub tau: f64,
     /// Loss weights of the latent alignment (`top`, `bottom`) and face (`expression`, `jaw`)
     /// terms (run files holding the older `[top, bottom, expression, jaw]` array still load).
-    #[serde(default = "weights")]
     pub weights: LossWeights,
 }
 
 impl Default for Stage2Config {
     fn default() -> Self {
         Self {
-            speech_dim: speech_dim(),
-            top_layers: six(),
-            bottom_layers: four(),
-            n_heads: eight(),
-            tau: tau(),
-            weights: weights(),
+            speech_dim: 768,
+            top_layers: 6,
+            bottom_layers: 4,
+            n_heads: 8,
+            tau: 0.2,
+            weights: LossWeights {
+                top: 0.2,
+                bottom: 0.1,
+                expression: 6.0,
+                jaw: 8.0,
+            },
         }
     }
 }
@@ -122,14 +97,7 @@ impl Stage2Config {
     pub fn init(&self, s1: &Stage1Config, device: &Device) -> Stage2 {
         let d = s1.d_model;
         let top = s1.variant.uses_top();
-        let cond = s1.variant.uses_condition();
-        let fusion = || {
-            if s1.fusion_unit_init {
-                Fusion::new_unit(s1.n_ids, s1.text_dim, d, cond, device)
-            } else {
-                Fusion::new(s1.n_ids, s1.text_dim, d, cond, device)
-            }
-        };
+        let fusion = || s1.fusion(device);
         let stack_cfg = Stage1Config {
             n_heads: self.n_heads,
             ..s1.clone()

@@ -21,7 +21,7 @@ use crate::losses::Losses;
 use crate::quantizer::{CodeUsage, usage};
 use crate::stage1::{Batch, Stage1};
 use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
-use crate::trainer::{EpochReport, Task, fit, io, same_config};
+use crate::trainer::{EpochReport, Task, TaskInfo, fit, io, same_config};
 pub use crate::trainer::{
     RunDir, RunLock, RunOptions, RunState, TrainConfig, TrainError, noam, scalar, write_atomic,
 };
@@ -254,20 +254,13 @@ struct Stage1Task<'a> {
 impl Task for Stage1Task<'_> {
     type Model = Stage1;
 
-    fn label(&self) -> &'static str {
-        "epoch"
-    }
-
-    fn header(&self) -> &'static str {
-        CSV_HEADER
-    }
-
-    fn d_model(&self) -> usize {
-        self.config.d_model
-    }
-
-    fn train_len(&self) -> usize {
-        self.data.train_len()
+    fn info(&self) -> TaskInfo {
+        TaskInfo {
+            label: "epoch",
+            header: CSV_HEADER,
+            d_model: self.config.d_model,
+            train_len: self.data.train_len(),
+        }
     }
 
     fn prepare(&mut self, model: &mut Stage1) -> Result<(), TrainError> {
@@ -541,20 +534,13 @@ struct Stage2Task<'a> {
 impl Task for Stage2Task<'_> {
     type Model = Stage2;
 
-    fn label(&self) -> &'static str {
-        "stage 2 epoch"
-    }
-
-    fn header(&self) -> &'static str {
-        CSV_HEADER_STAGE2
-    }
-
-    fn d_model(&self) -> usize {
-        self.stage1_config.d_model
-    }
-
-    fn train_len(&self) -> usize {
-        self.data.train_len()
+    fn info(&self) -> TaskInfo {
+        TaskInfo {
+            label: "stage 2 epoch",
+            header: CSV_HEADER_STAGE2,
+            d_model: self.stage1_config.d_model,
+            train_len: self.data.train_len(),
+        }
     }
 
     fn step(

@@ -195,16 +195,7 @@ impl Drop for RunLock {
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    {
-        let mut f = fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| io(&tmp, e))?;
-        f.sync_all().map_err(|e| io(&tmp, e))?;
-    }
-    fs::rename(&tmp, path).map_err(|e| io(path, e))
+    formats::write_atomic(path, bytes).map_err(|e| io(path, e))
 }
 
 /// The loss terms of one step, as host numbers.
@@ -246,18 +237,25 @@ pub struct EpochReport {
     pub console: String,
 }
 
+/// How the trainer names and schedules a task.
+#[derive(Debug, Clone, Copy)]
+pub struct TaskInfo {
+    /// The progress label (`"epoch"`, `"stage 2 epoch"`).
+    pub label: &'static str,
+    /// The CSV header: `kind,epoch,step,lr,total,top,bottom,expression,jaw,…` with the
+    /// model's own columns after the nine shared ones.
+    pub header: &'static str,
+    /// Model width for the Noam schedule.
+    pub d_model: usize,
+    /// Training items per epoch.
+    pub train_len: usize,
+}
+
 /// What a model brings to the [`fit`] loop.
 pub trait Task {
     /// The trained module (on the autodiff device).
     type Model: Module;
-    /// The progress label (`"epoch"`, `"stage 2 epoch"`).
-    fn label(&self) -> &'static str;
-    /// The CSV header: `kind,epoch,step,lr,total,top,bottom,expression,jaw,…` with the
-    /// model's own columns after the nine shared ones.
-    fn header(&self) -> &'static str;
-    /// Model width for the Noam schedule.
-    fn d_model(&self) -> usize;
-    fn train_len(&self) -> usize;
+    fn info(&self) -> TaskInfo;
     /// Once before the first step of a fresh run (data-dependent initialisation).
     fn prepare(&mut self, _model: &mut Self::Model) -> Result<(), TrainError> {
         Ok(())
@@ -291,30 +289,37 @@ pub fn fit<T: Task>(
     config: &serde_json::Value,
     check: impl Fn(&serde_json::Value) -> Result<(), TrainError>,
 ) -> Result<RunState, TrainError> {
-    check_recipe(train_config, task.train_len())?;
+    let info = task.info();
+    check_recipe(train_config, info.train_len)?;
     fs::create_dir_all(&run.root).map_err(|e| io(&run.root, e))?;
     let mut optim = adam(train_config);
     let mut state = RunState::default();
     if resume && run.state().exists() {
         (state, optim) = resume_from(run, &mut model, optim, check)?;
     } else {
-        start_run(run, config, task.header())?;
+        start_run(run, config, info.header)?;
     }
-    let n = task.train_len();
+    let n = info.train_len;
     let steps_per_epoch = n.div_ceil(train_config.batch_size);
     let mut log = open_log(run)?;
     if state.step == 0 {
         task.prepare(&mut model)?;
     }
-    let d_model = task.d_model();
-    let lr_at = |step: u64| noam(step, d_model, train_config.lr_init, train_config.warmup);
+    let lr_at = |step: u64| {
+        noam(
+            step,
+            info.d_model,
+            train_config.lr_init,
+            train_config.warmup,
+        )
+    };
     // Step rows leave the model's own columns empty.
-    let empty = ",".repeat(task.header().split(',').count().saturating_sub(9));
+    let empty = ",".repeat(info.header.split(',').count().saturating_sub(9));
     while state.epoch < train_config.epochs {
         let epoch = state.epoch;
         let order = epoch_order(train_config.seed, epoch, n);
         let bar = epoch_bar(
-            task.label(),
+            info.label,
             epoch,
             train_config.epochs,
             steps_per_epoch,
@@ -378,7 +383,7 @@ pub fn fit<T: Task>(
         if !opts.quiet {
             eprintln!(
                 "{} {}/{}: train loss {:.4e}, val loss {}{}",
-                task.label(),
+                info.label,
                 state.epoch,
                 train_config.epochs,
                 sum.total / steps,

@@ -287,7 +287,7 @@ pub fn synth_clip(
         .map_err(|e| CorpusError::Synth(format!("{}: {e}", meta.name)))?;
     let raw: Vec<f32> = utt.samples.iter().map(|&s| s as f32 / 32768.0).collect();
     let mut audio =
-        speech::resample(&raw, utt.sample_rate, SAMPLE_RATE).map_err(CorpusError::Audio)?;
+        audio::resample(&raw, utt.sample_rate, SAMPLE_RATE).map_err(CorpusError::Audio)?;
     let frames = audio.len().div_ceil(SAMPLES_PER_FRAME).max(1);
     audio.resize(frames * SAMPLES_PER_FRAME, 0.0);
     let style = face::Style::draw(seed ^ fnv1a(meta.subject.as_bytes()));

@@ -232,10 +232,8 @@ impl NpyArray {
     }
 }
 
-pub(crate) fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".tmp{}", std::process::id()));
-    path.with_file_name(name)
+fn tmp_path(path: &Path) -> PathBuf {
+    crate::temp_path(path)
 }
 
 /// Parses `.npy` bytes from a reader. `path` is only used in error messages.
