@@ -2,6 +2,7 @@
 //! joint regression, kinematic chain and linear blend skinning, batched.
 
 use burn::tensor::{Device, Tensor, TensorData};
+use rayon::prelude::*;
 
 use crate::model::{EXPR_DIM, FRAME_DIM, FlameError, FlameModel, JAW_JOINT};
 
@@ -27,6 +28,30 @@ pub struct FlameLayer {
     n_verts: usize,
     n_joints: usize,
     device: Device,
+    /// The sequence path ([`Self::decode_sequence_host`]), when the kinematic tree allows it.
+    jaw_only: Option<JawOnly>,
+}
+
+/// What decoding a `[expression | jaw]` sequence needs when every joint but the jaw keeps
+/// zero pose and no joint hangs below the jaw: then each non-jaw joint's skinning transform
+/// is the identity and only the jaw's pose correctives are non-zero, so a frame is one row
+/// of a `(T, 100 + 9) · (100 + 9, 3V)` product plus a per-vertex jaw blend — the same LBS,
+/// without the work whose result is known to be zero.
+#[derive(Debug, Clone)]
+struct JawOnly {
+    /// `(100 + 9, 3·V)` coordinate-major: the first 100 expression blendshapes, then the
+    /// jaw's 9 pose-corrective rows.
+    dirs: Tensor<2>,
+    /// Per vertex: the sum of its skinning weights, and its jaw weight.
+    weight_sum: Vec<f32>,
+    jaw_weight: Vec<f32>,
+    /// The jaw joint's rest position: template `(3,)` and its blendshapes `(K, 3)`.
+    jaw_template: [f32; 3],
+    jaw_dirs: Vec<f32>,
+    /// Host copies, coordinate-major: the template `(3V,)` and the shape blendshapes
+    /// `(n_shape, 3V)`.
+    template: Vec<f32>,
+    shapedirs: Vec<f32>,
 }
 
 fn tensor2(data: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
@@ -73,10 +98,48 @@ impl FlameLayer {
                 jt[ji * 3 + c] = acc[c] as f32;
             }
         }
+        let below_jaw = (0..j).any(|i| {
+            let mut p = model.parents[i];
+            while let Some(q) = p {
+                if q == JAW_JOINT {
+                    return true;
+                }
+                p = model.parents[q];
+            }
+            false
+        });
+        let posedirs_cm = to_coord_major(&model.posedirs, p);
+        let shapedirs_cm = to_coord_major(&model.shapedirs, k);
+        let jaw_only = (j > JAW_JOINT && model.n_expr >= EXPR_DIM && !below_jaw).then(|| {
+            let row = 3 * v;
+            let e0 = model.n_shape * row;
+            let p0 = (JAW_JOINT - 1) * 9 * row;
+            let mut dirs = shapedirs_cm[e0..e0 + EXPR_DIM * row].to_vec();
+            dirs.extend_from_slice(&posedirs_cm[p0..p0 + 9 * row]);
+            JawOnly {
+                dirs: tensor2(dirs, [EXPR_DIM + 9, row], device),
+                weight_sum: (0..v)
+                    .map(|vi| model.weights[vi * j..(vi + 1) * j].iter().sum())
+                    .collect(),
+                jaw_weight: (0..v).map(|vi| model.weights[vi * j + JAW_JOINT]).collect(),
+                jaw_template: [
+                    jt[JAW_JOINT * 3],
+                    jt[JAW_JOINT * 3 + 1],
+                    jt[JAW_JOINT * 3 + 2],
+                ],
+                template: to_coord_major(&model.v_template, 1),
+                shapedirs: shapedirs_cm[..model.n_shape * row].to_vec(),
+                jaw_dirs: (0..k)
+                    .flat_map(|ki| (0..3).map(move |c| (ki, c)))
+                    .map(|(ki, c)| jd[ki * j * 3 + JAW_JOINT * 3 + c] as f32)
+                    .collect(),
+            }
+        });
         Self {
+            jaw_only,
             template: tensor2(to_coord_major(&model.v_template, 1), [1, 3 * v], device),
-            shapedirs: tensor2(to_coord_major(&model.shapedirs, k), [k, 3 * v], device),
-            posedirs: tensor2(to_coord_major(&model.posedirs, p), [p, 3 * v], device),
+            shapedirs: tensor2(shapedirs_cm, [k, 3 * v], device),
+            posedirs: tensor2(posedirs_cm, [p, 3 * v], device),
             joints_template: tensor2(jt, [1, j * 3], device),
             joints_dirs: tensor2(jd.iter().map(|&x| x as f32).collect(), [k, j * 3], device),
             weights: {
@@ -208,13 +271,9 @@ impl FlameLayer {
         self.forward_with_joints(shape, expression, pose).0
     }
 
-    /// Shape, expression and full pose for a `(T, 103)` sequence.
-    fn sequence_inputs(
-        &self,
-        params: Tensor<2>,
-        shape: Tensor<1>,
-    ) -> Result<(Tensor<2>, Tensor<2>, Tensor<2>), FlameError> {
-        let [t, d] = params.dims();
+    /// What every sequence decode checks: `(T, d)` parameters with `d = 103`, a model with
+    /// the 100 expression components and a jaw joint, a shape of at most `n_shape` values.
+    fn check_sequence(&self, d: usize, s: usize) -> Result<(), FlameError> {
         let input = |reason: String| FlameError::Input {
             what: "face parameters".into(),
             reason,
@@ -236,13 +295,24 @@ impl FlameLayer {
                 self.n_joints
             )));
         }
-        let [s] = shape.dims();
         if s > self.n_shape {
             return Err(input(format!(
                 "shape has {s} components, the model {}",
                 self.n_shape
             )));
         }
+        Ok(())
+    }
+
+    /// Shape, expression and full pose for a `(T, 103)` sequence.
+    fn sequence_inputs(
+        &self,
+        params: Tensor<2>,
+        shape: Tensor<1>,
+    ) -> Result<(Tensor<2>, Tensor<2>, Tensor<2>), FlameError> {
+        let [t, d] = params.dims();
+        let [s] = shape.dims();
+        self.check_sequence(d, s)?;
         let mut shape = shape;
         if s < self.n_shape {
             shape = Tensor::cat(
@@ -298,6 +368,18 @@ impl FlameLayer {
                 reason: format!("{} values is not a multiple of {FRAME_DIM}", params.len()),
             });
         }
+        if let Some(fast) = &self.jaw_only {
+            self.check_sequence(FRAME_DIM, shape.len())?;
+            if let Some(i) = shape.iter().position(|x| !x.is_finite()) {
+                return Err(FlameError::Input {
+                    what: "shape".into(),
+                    reason: format!("non-finite value at element {i}"),
+                });
+            }
+            let mut full = shape.to_vec();
+            full.resize(self.n_shape, 0.0);
+            return Ok(self.decode_jaw_only(fast, params, &full));
+        }
         let t = params.len() / FRAME_DIM;
         let p = tensor2(params.to_vec(), [t, FRAME_DIM], &self.device);
         let s =
@@ -316,6 +398,112 @@ impl FlameLayer {
         }
         Ok(out)
     }
+
+    /// The generic path of [`Self::decode_sequence_host`] (full LBS over every joint), for
+    /// checking the sequence path against.
+    pub fn decode_sequence_host_generic(
+        &self,
+        params: &[f32],
+        shape: &[f32],
+    ) -> Result<Vec<f32>, FlameError> {
+        let t = params.len() / FRAME_DIM;
+        let p = tensor2(params.to_vec(), [t, FRAME_DIM], &self.device);
+        let s =
+            Tensor::<1>::from_data(TensorData::new(shape.to_vec(), [shape.len()]), &self.device);
+        let (s, e, p) = self.sequence_inputs(p, s)?;
+        let verts = to_vec(self.forward(s, e, p));
+        Ok(verts)
+    }
+
+    /// `(T, 103)` checked parameters and the full shape `(n_shape,)` → `(T, V, 3)`.
+    fn decode_jaw_only(&self, fast: &JawOnly, params: &[f32], shape: &[f32]) -> Vec<f32> {
+        let t = params.len() / FRAME_DIM;
+        let v = self.n_verts;
+        let ns = self.n_shape;
+        // The shaped head, once per call: template + shape · shapedirs (zero components skipped).
+        let mut base = fast.template.clone();
+        for (ki, &b) in shape.iter().enumerate() {
+            if b != 0.0 {
+                let row = &fast.shapedirs[ki * 3 * v..(ki + 1) * 3 * v];
+                for (x, &d) in base.iter_mut().zip(row) {
+                    *x += b * d;
+                }
+            }
+        }
+        // Per frame: the jaw rotation (FLAME's Rodrigues), the expression, R − I.
+        let mut x = vec![0.0f32; t * (EXPR_DIM + 9)];
+        let mut rot = vec![[0.0f32; 9]; t];
+        for f in 0..t {
+            let frame = &params[f * FRAME_DIM..(f + 1) * FRAME_DIM];
+            let r = rodrigues_host([frame[EXPR_DIM], frame[EXPR_DIM + 1], frame[EXPR_DIM + 2]]);
+            let row = &mut x[f * (EXPR_DIM + 9)..(f + 1) * (EXPR_DIM + 9)];
+            row[..EXPR_DIM].copy_from_slice(&frame[..EXPR_DIM]);
+            for (i, out) in row[EXPR_DIM..].iter_mut().enumerate() {
+                *out = r[i] - if i % 4 == 0 { 1.0 } else { 0.0 };
+            }
+            rot[f] = r;
+        }
+        let offsets = to_vec(tensor2(x, [t, EXPR_DIM + 9], &self.device).matmul(fast.dirs.clone()));
+        // The jaw's rest position per frame (the joint regressor is linear in the betas).
+        let mut jaw_base = fast.jaw_template;
+        for (ki, &b) in shape.iter().enumerate() {
+            for c in 0..3 {
+                jaw_base[c] += b * fast.jaw_dirs[ki * 3 + c];
+            }
+        }
+        let mut out = vec![0.0f32; t * v * 3];
+        // Frames in parallel (each is independent); the blend itself is a few flops a vertex.
+        out.par_chunks_exact_mut(v * 3)
+            .enumerate()
+            .for_each(|(f, dst)| {
+                let frame = &params[f * FRAME_DIM..(f + 1) * FRAME_DIM];
+                let mut j = jaw_base;
+                for (e, &b) in frame[..EXPR_DIM].iter().enumerate() {
+                    for c in 0..3 {
+                        j[c] += b * fast.jaw_dirs[(ns + e) * 3 + c];
+                    }
+                }
+                let r = &rot[f];
+                // Relative transform [R | j − R j]; skinned: s_v · p + w_v · ((R − I) p + t).
+                let tr = [
+                    j[0] - (r[0] * j[0] + r[1] * j[1] + r[2] * j[2]),
+                    j[1] - (r[3] * j[0] + r[4] * j[1] + r[5] * j[2]),
+                    j[2] - (r[6] * j[0] + r[7] * j[1] + r[8] * j[2]),
+                ];
+                let off = &offsets[f * 3 * v..(f + 1) * 3 * v];
+                for vi in 0..v {
+                    let p = [
+                        base[vi] + off[vi],
+                        base[v + vi] + off[v + vi],
+                        base[2 * v + vi] + off[2 * v + vi],
+                    ];
+                    let (s, w) = (fast.weight_sum[vi], fast.jaw_weight[vi]);
+                    for c in 0..3 {
+                        let rp = r[c * 3] * p[0] + r[c * 3 + 1] * p[1] + r[c * 3 + 2] * p[2];
+                        dst[vi * 3 + c] = s * p[c] + w * (rp - p[c] + tr[c]);
+                    }
+                }
+            });
+        out
+    }
+}
+
+/// [`rodrigues`] for one axis-angle vector on the host, row-major `3 × 3`, with FLAME's
+/// `θ = ‖r + 1e-8‖`.
+fn rodrigues_host(r: [f32; 3]) -> [f32; 9] {
+    let angle = ((r[0] + 1e-8).powi(2) + (r[1] + 1e-8).powi(2) + (r[2] + 1e-8).powi(2)).sqrt();
+    let [x, y, z] = [r[0] / angle, r[1] / angle, r[2] / angle];
+    let k = [0.0, -z, y, z, 0.0, -x, -y, x, 0.0];
+    let (sin, cos) = (angle.sin(), angle.cos());
+    let mut out = [0.0f32; 9];
+    for i in 0..3 {
+        for jj in 0..3 {
+            let kk: f32 = (0..3).map(|m| k[i * 3 + m] * k[m * 3 + jj]).sum();
+            let eye = if i == jj { 1.0 } else { 0.0 };
+            out[i * 3 + jj] = eye + k[i * 3 + jj] * sin + kk * (1.0 - cos);
+        }
+    }
+    out
 }
 
 /// Reads a tensor back to the host as f32.

@@ -237,3 +237,38 @@ fn flame_masks_pickle_loads_and_is_checked() {
         "{e}"
     );
 }
+
+/// The sequence path (jaw-only skinning, one fused blendshape product) against full LBS, on
+/// the NumPy-checked tiny model and the full-size synthetic head, with a shape and large jaw
+/// rotations about every axis.
+#[test]
+fn sequence_path_equals_full_lbs() {
+    let device = Device::flex();
+    for model in [
+        flame::load(fixture("tiny_flame.npz")).unwrap(),
+        flame::synthetic::generate(0).model,
+    ] {
+        let layer = FlameLayer::new(&model, &device);
+        let t = 37;
+        let params: Vec<f32> = (0..t * 103)
+            .map(|i| {
+                let (f, d) = (i / 103, i % 103);
+                if d >= 100 {
+                    (((f * 7 + d * 13) % 17) as f32 / 17.0 - 0.5) * 1.2
+                } else {
+                    (((i * 37) % 101) as f32 / 101.0 - 0.5) * 2.0
+                }
+            })
+            .collect();
+        let shape: Vec<f32> = (0..6).map(|i| (i as f32 - 2.5) * 0.4).collect();
+        let fast = layer.decode_sequence_host(&params, &shape).unwrap();
+        let full = layer.decode_sequence_host_generic(&params, &shape).unwrap();
+        let d = max_abs_diff(&fast, &full);
+        assert!(d < 2e-6, "sequence path differs from full LBS by {d} m");
+        // And it is not trivially equal because nothing moved.
+        let rest = layer
+            .decode_sequence_host_generic(&vec![0.0; t * 103], &shape)
+            .unwrap();
+        assert!(max_abs_diff(&full, &rest) > 1e-3);
+    }
+}

@@ -1,6 +1,6 @@
 //! Stage 1 at the paper's size on flex (CPU): forward (B = 1, T = 256) and one training step
-//! (B = 16, T = 256: forward, backward, Adam). The bar to beat, PyTorch on the same 2-core CPU:
-//! 76 ms and 6.6 s.
+//! (B = 16, T = 256: forward, backward, Adam), and the `quick` preset's training step (the
+//! main job's). `tools/bench.sh` puts them beside PyTorch's.
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -33,6 +33,23 @@ fn bench(cr: &mut Criterion) {
     let mut optim = AdamConfig::new().init();
     let b16 = batch(&c, 16, 256, &ad);
     g.measurement_time(std::time::Duration::from_secs(60));
+    g.bench_function("train_step_b16_t256", |b| {
+        b.iter(|| {
+            let out = model.forward(&b16);
+            let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
+            model = optim.step(1e-4, model.clone(), grads);
+        })
+    });
+    let _ = model.valid();
+    g.finish();
+
+    // The main job's step: the `quick` preset, its batch (16) and crop (256 frames).
+    let c = Stage1Config::quick();
+    let mut g = cr.benchmark_group("stage1_quick");
+    g.sample_size(10);
+    let mut model = c.init(&ad);
+    let mut optim = AdamConfig::new().init();
+    let b16 = batch(&c, 16, 256, &ad);
     g.bench_function("train_step_b16_t256", |b| {
         b.iter(|| {
             let out = model.forward(&b16);

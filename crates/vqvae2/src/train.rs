@@ -489,10 +489,14 @@ pub fn load_stage1(
     config: &Stage1Config,
     device: &Device,
 ) -> Result<Stage1, TrainError> {
+    load_file(path, config.init(device), "stage-1")
+}
+
+/// Reads the weight file `path` into `model` (built from the run's configuration).
+fn load_file<M: Module>(path: &Path, mut model: M, what: &str) -> Result<M, TrainError> {
     let bytes = fs::read(path).map_err(|e| io(path, e))?;
-    let mut model = config.init(device);
     load_model_bytes(&mut model, bytes)
-        .map_err(|e| io(path, format!("not a checkpoint of this model: {e}")))?;
+        .map_err(|e| io(path, format!("not a {what} checkpoint of this model: {e}")))?;
     Ok(model)
 }
 
@@ -629,9 +633,5 @@ pub fn load_stage2(
     config: &Stage2Config,
     device: &Device,
 ) -> Result<Stage2, TrainError> {
-    let bytes = fs::read(path).map_err(|e| io(path, e))?;
-    let mut model = config.init(stage1_config, device);
-    load_model_bytes(&mut model, bytes)
-        .map_err(|e| io(path, format!("not a stage-2 checkpoint of this model: {e}")))?;
-    Ok(model)
+    load_file(path, config.init(stage1_config, device), "stage-2")
 }

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# vqface's speed figures (criterion medians) beside the PyTorch reference of SPEC §3–4.
+#
+#   tools/bench.sh                    run the benches, print vqface beside the stored PyTorch JSON
+#   tools/bench.sh --json OUT         also write the figures as JSON
+#   tools/bench.sh --torch PYTHON     also run ../shared/bench/torch_reference.py with PYTHON in
+#                                     the same sitting (it waits for a quiet machine) and print
+#                                     ratios; the JSON then has `torch` and `ratio` objects
+#   tools/bench.sh --only flame,...   only these groups: stage1, stage2, codebook, flame
+#
+# Criterion is the source of vqface's figures (its reports stay in $CARGO_TARGET_DIR/criterion).
+# `--workspace` keeps the feature set of `cargo test --workspace`, so burn is not rebuilt.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${VQFACE_TARGET_DIR:-${HOME:-/root}/.cache/vqface/target}}"
+JSON="" TORCH="" ONLY="stage1,stage2,codebook,flame"
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --json) JSON="$2"; shift 2 ;;
+    --torch) TORCH="$2"; shift 2 ;;
+    --only) ONLY="$2"; shift 2 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    *) echo "bench.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+benches=()
+for g in ${ONLY//,/ }; do
+  case "$g" in
+    stage1) benches+=(--bench stage1) ;;
+    stage2) benches+=(--bench stage2) ;;
+    codebook) benches+=(--bench codebook_lookup) ;;
+    flame) benches+=(--bench flame_forward) ;;
+    *) echo "bench.sh: unknown group $g (stage1, stage2, codebook, flame)" >&2; exit 2 ;;
+  esac
+done
+cargo bench --workspace "${benches[@]}" -- --noplot
+TORCH_JSON=""
+if [ -n "$TORCH" ]; then
+  TORCH_JSON="$CARGO_TARGET_DIR/torch_reference_$(date -u +%Y%m%dT%H%M%S).json"
+  "$TORCH" ../shared/bench/torch_reference.py --out "$TORCH_JSON"
+fi
+python3 tools/bench_report.py "$CARGO_TARGET_DIR/criterion" "${TORCH_JSON:-}" "${JSON:-}"

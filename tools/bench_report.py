@@ -1,0 +1,79 @@
+"""Reads criterion's medians and a PyTorch reference JSON; prints the table tools/bench.sh
+shows and optionally writes the figures as JSON. Usage: bench_report.py CRITERION_DIR
+[TORCH_JSON|""] [OUT_JSON|""]."""
+import datetime
+import json
+import os
+import platform
+import sys
+
+CRIT, TORCH, OUT = sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else "", sys.argv[3] if len(sys.argv) > 3 else ""
+STORED = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "bench", "torch_reference_2core_xeon_avx512.json")
+LOOKUP_FLOPS = 2 * 16384 * 256 * 256  # the distance matmul of N = 16384, K = 256, D = 256
+
+# key: (criterion group/bench path, PyTorch timings key, what)
+KEYS = [
+    ("stage1_train_step_b16_t256_s", "stage1_paper/train_step_b16_t256", "stage1_train_step_B16_T256", "stage-1 training step, paper, B = 16, T = 256"),
+    ("stage1_forward_b1_t256_s", "stage1_paper/forward_b1_t256", "stage1_infer_B1_T256", "stage-1 forward, paper, B = 1, T = 256"),
+    ("stage2_generate_10s_s", "stage2_paper/generate_10s_one_window", "stage2_infer_B1_T250", "stage-2 generation of 10 s (features given)"),
+    ("flame_256_frames_s", "flame/decode_sequence_host_256_frames", None, "FLAME decoding, 256 frames"),
+    ("quick_train_step_s", "stage1_quick/train_step_b16_t256", None, "stage-1 training step, quick, B = 16, T = 256"),
+]
+
+
+def median_s(path):
+    f = os.path.join(CRIT, path, "new", "estimates.json")
+    if not os.path.exists(f):
+        return None
+    return json.load(open(f))["median"]["point_estimate"] / 1e9
+
+
+def torch_figures(path):
+    d = json.load(open(path))
+    out = {}
+    for key, _, tkey, _ in KEYS:
+        if tkey and tkey in d.get("timings", {}):
+            out[key] = d["timings"][tkey]["median_s"]
+    best = [c["gflops"] for c in d.get("codebook_lookup", []) if c["N"] == 16384 and c["K"] == 256]
+    if best:
+        out["codebook_lookup_gflops"] = max(best)
+    return out, d.get("created_utc", "?"), d.get("env", {}).get("cpu", "?")
+
+
+ours = {key: median_s(path) for key, path, _, _ in KEYS}
+look = median_s("codebook_lookup/matmul_k256/16384")
+ours["codebook_lookup_gflops"] = LOOKUP_FLOPS / look / 1e9 if look else None
+measured_together = bool(TORCH)
+ref_path = TORCH if TORCH else STORED
+torch, created, cpu = torch_figures(ref_path) if os.path.exists(ref_path) else ({}, "?", "?")
+
+print()
+print("vqface (criterion medians, this run) beside PyTorch 2 threads (%s, %s, %s)" % (
+    "measured in this sitting" if measured_together else "STORED reference, NOT measured together", cpu, created))
+print("%-48s %12s %12s %9s" % ("path", "vqface", "PyTorch", "ratio"))
+ratio = {}
+for key, _, _, what in KEYS + [("codebook_lookup_gflops", None, None, "codebook lookup N=16384 K=256 D=256 (GFLOP/s)")]:
+    o, t = ours.get(key), torch.get(key)
+    r = None
+    if o and t:
+        # Times: vqface / PyTorch (lower is better); GFLOP/s: vqface / PyTorch (higher is better).
+        r = o / t
+        ratio[key] = r
+    fmt = (lambda x: "%.4g" % x if x is not None else "-")
+    print("%-48s %12s %12s %9s" % (what, fmt(o), fmt(t), ("%.2f×" % r) if r else "-"))
+if not measured_together:
+    print("(ratios against a stored reference move with the machine; run with --torch PYTHON for same-sitting ratios)")
+if OUT:
+    doc = {
+        "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": platform.processor() or platform.machine(),
+        "units": "seconds (medians) except codebook_lookup_gflops",
+        **{k: v for k, v in ours.items()},
+    }
+    if measured_together:
+        doc["torch"] = torch
+        doc["ratio"] = ratio
+    else:
+        doc["torch_stored"] = {"path": os.path.abspath(ref_path), "created_utc": created, **torch}
+    json.dump(doc, open(OUT, "w"), indent=2)
+    print("wrote", OUT)
