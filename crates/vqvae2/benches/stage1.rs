@@ -29,27 +29,26 @@ fn bench(cr: &mut Criterion) {
         b.iter(|| m.forward(&b1).recon.into_data())
     });
     let ad = device.clone().autodiff();
-    let mut model = c.init(&ad);
-    let mut optim = AdamConfig::new().init();
-    let b16 = batch(&c, 16, 256, &ad);
     g.measurement_time(std::time::Duration::from_secs(60));
-    g.bench_function("train_step_b16_t256", |b| {
-        b.iter(|| {
-            let out = model.forward(&b16);
-            let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
-            model = optim.step(1e-4, model.clone(), grads);
-        })
-    });
-    let _ = model.valid();
+    train_step(&mut g, &c, &ad);
     g.finish();
 
     // The main job's step: the `quick` preset, its batch (16) and crop (256 frames).
-    let c = Stage1Config::quick();
     let mut g = cr.benchmark_group("stage1_quick");
     g.sample_size(10);
-    let mut model = c.init(&ad);
+    train_step(&mut g, &Stage1Config::quick(), &ad);
+    g.finish();
+}
+
+/// One training step (forward, backward, Adam) at B = 16, T = 256.
+fn train_step(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    c: &Stage1Config,
+    ad: &Device,
+) {
+    let mut model = c.init(ad);
     let mut optim = AdamConfig::new().init();
-    let b16 = batch(&c, 16, 256, &ad);
+    let b16 = batch(c, 16, 256, ad);
     g.bench_function("train_step_b16_t256", |b| {
         b.iter(|| {
             let out = model.forward(&b16);
@@ -58,7 +57,6 @@ fn bench(cr: &mut Criterion) {
         })
     });
     let _ = model.valid();
-    g.finish();
 }
 
 criterion_group!(benches, bench);

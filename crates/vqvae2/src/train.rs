@@ -263,6 +263,14 @@ impl Task for Stage1Task<'_> {
         }
     }
 
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({"model": self.config, "train": self.train})
+    }
+
+    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
+        same_config(run, saved, "model", self.config, "model")
+    }
+
     fn prepare(&mut self, model: &mut Stage1) -> Result<(), TrainError> {
         let c = self.config;
         if c.normalize {
@@ -469,18 +477,7 @@ pub fn train_stage1(
         step_bottom: Vec::new(),
         ema_rows: None,
     };
-    let cfg = serde_json::json!({"model": model_config, "train": train_config});
-    fit(
-        run,
-        &mut task,
-        model,
-        train_config,
-        &ad,
-        resume,
-        opts,
-        &cfg,
-        |saved| same_config(run, saved, "model", model_config, "model"),
-    )
+    fit(run, &mut task, model, train_config, &ad, resume, opts)
 }
 
 /// Loads a stage-1 checkpoint into a model built from `config` on `device`.
@@ -527,6 +524,8 @@ const CSV_HEADER_STAGE2: &str =
 /// Stage 2 as a [`Task`]: the frozen stage-1 model gives the alignment targets.
 struct Stage2Task<'a> {
     stage1_config: &'a Stage1Config,
+    config: &'a Stage2Config,
+    train: &'a TrainConfig,
     data: &'a dyn Stage2Data,
     device: &'a Device,
     frozen_ad: Stage1,
@@ -545,6 +544,14 @@ impl Task for Stage2Task<'_> {
             d_model: self.stage1_config.d_model,
             train_len: self.data.train_len(),
         }
+    }
+
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({"stage1": self.stage1_config, "stage2": self.config, "train": self.train})
+    }
+
+    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
+        same_config(run, saved, "stage2", self.config, "stage-2")
     }
 
     fn step(
@@ -603,6 +610,8 @@ pub fn train_stage2(
     let ad = device.clone().autodiff();
     let mut task = Stage2Task {
         stage1_config,
+        config,
+        train: train_config,
         data,
         device,
         frozen_ad: stage1.clone().fork(&ad).freeze(),
@@ -612,18 +621,7 @@ pub fn train_stage2(
     };
     ad.seed(train_config.seed);
     let model = config.init(stage1_config, &ad);
-    let cfg = serde_json::json!({"stage1": stage1_config, "stage2": config, "train": train_config});
-    fit(
-        run,
-        &mut task,
-        model,
-        train_config,
-        &ad,
-        resume,
-        opts,
-        &cfg,
-        |saved| same_config(run, saved, "stage2", config, "stage-2"),
-    )
+    fit(run, &mut task, model, train_config, &ad, resume, opts)
 }
 
 /// Loads a stage-2 checkpoint into a model built from the configs.

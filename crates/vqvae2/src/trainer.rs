@@ -256,6 +256,10 @@ pub trait Task {
     /// The trained module (on the autodiff device).
     type Model: Module;
     fn info(&self) -> TaskInfo;
+    /// What config.json records for this run (the model's and the recipe's configuration).
+    fn config(&self) -> serde_json::Value;
+    /// On resume: refuses a run whose config.json (`saved`) describes another model.
+    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError>;
     /// Once before the first step of a fresh run (data-dependent initialisation).
     fn prepare(&mut self, _model: &mut Self::Model) -> Result<(), TrainError> {
         Ok(())
@@ -275,9 +279,8 @@ pub trait Task {
 }
 
 /// Trains (or resumes, when `resume` and the run has a state) `model` — freshly initialised on
-/// `ad`, the autodiff device — in `run`. `config` is written to config.json on a fresh run;
-/// on resume `check` compares it with the saved one before any weights are read.
-#[allow(clippy::too_many_arguments)]
+/// `ad`, the autodiff device — in `run`. The task's [`Task::config`] is written to config.json
+/// on a fresh run; on resume [`Task::check_config`] compares it before any weights are read.
 pub fn fit<T: Task>(
     run: &RunDir,
     task: &mut T,
@@ -286,8 +289,6 @@ pub fn fit<T: Task>(
     ad: &Device,
     resume: bool,
     opts: &RunOptions,
-    config: &serde_json::Value,
-    check: impl Fn(&serde_json::Value) -> Result<(), TrainError>,
 ) -> Result<RunState, TrainError> {
     let info = task.info();
     check_recipe(train_config, info.train_len)?;
@@ -295,9 +296,11 @@ pub fn fit<T: Task>(
     let mut optim = adam(train_config);
     let mut state = RunState::default();
     if resume && run.state().exists() {
-        (state, optim) = resume_from(run, &mut model, optim, check)?;
+        (state, optim) = resume_from(run, &mut model, optim, |saved| {
+            task.check_config(run, saved)
+        })?;
     } else {
-        start_run(run, config, info.header)?;
+        start_run(run, &task.config(), info.header)?;
     }
     let n = info.train_len;
     let steps_per_epoch = n.div_ceil(train_config.batch_size);
