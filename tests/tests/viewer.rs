@@ -238,28 +238,7 @@ fn viewer_plays_a_rig() {
         p[f * 103] = 0.8 * (f as f32 / 5.0).sin();
         p[f * 103 + 100] = 0.15 * (f as f32 / 4.0).sin().abs();
     }
-    let rig = flame::rig::Rig::new(&m, &[]).unwrap();
-    let (weights, jaw) = flame::rig::Rig::animation(&p);
-    let glb = render::glb::encode_rig(
-        &render::glb::SkinnedMesh {
-            base: &rig.base,
-            faces: &m.faces,
-            targets: &rig.targets,
-            target_names: &rig.target_names,
-            joints: &rig.joints,
-            parents: &rig.parents,
-            joint_names: &rig.joint_names,
-            weights: &rig.weights,
-        },
-        &render::glb::RigAnimation {
-            fps: 25.0,
-            frames,
-            morph_weights: &weights,
-            rotations: vec![(flame::model::JAW_JOINT, &jaw)],
-        },
-        Some("clip.wav"),
-    )
-    .unwrap();
+    let glb = vqface::assets::rig_glb(&m, &[], &p, frames, Some("clip.wav")).unwrap();
     std::fs::write(media.path().join("rig.glb"), glb).unwrap();
     wav(&media.path().join("clip.wav"), frames as f64 / 25.0);
     let viewer = Path::new(env!("CARGO_MANIFEST_DIR")).join("../viewer");

@@ -38,6 +38,12 @@ pub fn default_model_path() -> PathBuf {
     data_dir().join(format!("{}.npz", synthetic::STEM))
 }
 
+/// Writes a whole output file atomically (a temporary file, then a rename); the error names
+/// the file.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    formats::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
 /// Creates the folder an output file goes into.
 pub fn ensure_parent(path: &Path) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -84,4 +90,37 @@ pub fn regions(
         Regions::read_index_file(&lips, n_verts)?,
         Regions::read_index_file(&upper, n_verts)?,
     ))
+}
+
+/// A FLAME rig as `.glb` bytes animated by a `(frames, 103)` parameter sequence: the
+/// expression components and the jaw's pose correctives as morph targets, the joints skinned,
+/// the animation as weights and a jaw rotation per frame (25 fps), with the audio's name.
+pub fn rig_glb(
+    model: &FlameModel,
+    shape: &[f32],
+    params: &[f32],
+    frames: usize,
+    audio: Option<&str>,
+) -> Result<Vec<u8>> {
+    let rig = flame::rig::Rig::new(model, shape)?;
+    let (weights, jaw) = flame::rig::Rig::animation(params);
+    Ok(render::glb::encode_rig(
+        &render::glb::SkinnedMesh {
+            base: &rig.base,
+            faces: &model.faces,
+            targets: &rig.targets,
+            target_names: &rig.target_names,
+            joints: &rig.joints,
+            parents: &rig.parents,
+            joint_names: &rig.joint_names,
+            weights: &rig.weights,
+        },
+        &render::glb::RigAnimation {
+            fps: corpus::FPS as f64,
+            frames,
+            morph_weights: &weights,
+            rotations: vec![(flame::model::JAW_JOINT, &jaw)],
+        },
+        audio,
+    )?)
 }

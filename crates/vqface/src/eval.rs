@@ -951,10 +951,13 @@ pub fn table_text(title: &str, rows: &[Row]) -> String {
 }
 
 fn write_outputs(dir: &Path, stem: &str, title: &str, rows: &[Row]) -> Result<()> {
-    std::fs::write(dir.join(format!("{stem}.md")), markdown(title, rows))?;
-    std::fs::write(
-        dir.join(format!("{stem}.json")),
-        serde_json::to_vec_pretty(rows)?,
+    crate::assets::write_file(
+        &dir.join(format!("{stem}.md")),
+        markdown(title, rows).as_bytes(),
+    )?;
+    crate::assets::write_file(
+        &dir.join(format!("{stem}.json")),
+        &serde_json::to_vec_pretty(rows)?,
     )?;
     eprintln!(
         "wrote {} and {}",
@@ -1031,7 +1034,7 @@ pub fn table1(run: &Path, a: &EvalOptions) -> Result<Table1> {
     write_outputs(run, "table1", "Table 1", &rows)?;
     let write = |name: &str, bytes: Vec<u8>| -> Result<()> {
         let path = run.join(name);
-        vqvae2::train::write_atomic(&path, &bytes)?;
+        crate::assets::write_file(&path, &bytes)?;
         eprintln!("wrote {}", path.display());
         Ok(())
     };
@@ -1101,7 +1104,7 @@ pub fn table2(run: &Path, variant_runs: &[PathBuf], a: &EvalOptions) -> Result<T
             cfg.stage1 = cfg.stage1.with_variant(v);
             std::fs::create_dir_all(&dir)?;
             let cfg_path = dir.join("requested.json");
-            vqvae2::train::write_atomic(&cfg_path, &serde_json::to_vec_pretty(&cfg)?)?;
+            crate::assets::write_file(&cfg_path, &serde_json::to_vec_pretty(&cfg)?)?;
             crate::train::train(&crate::train::TrainRequest::from_config(
                 &cfg_path, &dir, a.quiet,
             ))?;
@@ -1125,6 +1128,6 @@ pub fn table2(run: &Path, variant_runs: &[PathBuf], a: &EvalOptions) -> Result<T
     text.push_str(&format!(
         "\n## Does the published order hold here?\n\n{order}\n"
     ));
-    vqvae2::train::write_atomic(&md, text.as_bytes())?;
+    crate::assets::write_file(&md, text.as_bytes())?;
     Ok(Table2 { rows, order })
 }

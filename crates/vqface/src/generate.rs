@@ -176,29 +176,14 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     let first = &params[..per];
     // The .glb is a rig: the expression components and the jaw's pose correctives as morph
     // targets, the joints skinned, the animation as weights and a jaw rotation per frame.
-    let rig = flame::rig::Rig::new(&model, &shape)?;
-    let (weights, jaw) = flame::rig::Rig::animation(first);
     let glb_path = a.out.join("face.glb");
-    let glb = render::glb::encode_rig(
-        &render::glb::SkinnedMesh {
-            base: &rig.base,
-            faces: &model.faces,
-            targets: &rig.targets,
-            target_names: &rig.target_names,
-            joints: &rig.joints,
-            parents: &rig.parents,
-            joint_names: &rig.joint_names,
-            weights: &rig.weights,
-        },
-        &render::glb::RigAnimation {
-            fps: corpus::FPS as f64,
-            frames,
-            morph_weights: &weights,
-            rotations: vec![(flame::model::JAW_JOINT, &jaw)],
-        },
+    let glb = crate::assets::rig_glb(
+        &model,
+        &shape,
+        first,
+        frames,
         a.audio.file_name().and_then(|n| n.to_str()),
     )?;
-    drop((weights, jaw));
     render::glb::write_bytes(&glb_path, &glb)?;
     drop(glb);
     written.push(glb_path);

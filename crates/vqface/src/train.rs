@@ -353,5 +353,5 @@ fn check_run_name(name: &str) -> Result<()> {
 
 fn write_run_json(dir: &Path, cfg: &RunConfig) -> Result<()> {
     let json = serde_json::to_vec_pretty(cfg)?;
-    Ok(vqvae2::train::write_atomic(&dir.join("run.json"), &json)?)
+    crate::assets::write_file(&dir.join("run.json"), &json)
 }
