@@ -29,7 +29,7 @@ const camera = new THREE.PerspectiveCamera(25, 1, 0.01, 10);
 
 const state = { loaded: false, frames: 0, fps: 25, frame: 0, playing: false, error: null, clock: 'none' };
 let mesh = null, base = null, deltas = [], audio = null, startWall = 0, startFrame = 0;
-let root = null, mixer = null;
+let root = null, mixer = null, jawBone = null, live = false;
 let lastAudioTime = -1, lastAudioWall = 0;
 
 function report() { statusEl.textContent = JSON.stringify(state); window.vqfaceViewer = state; }
@@ -139,6 +139,8 @@ function load(url, audioUrl, autoplay, firstFrame = 0) {
     const x = (gltf.parser.json.extras || {}).vqface || {};
     state.fps = x.fps || 25;
     mixer = null;
+    live = false;
+    jawBone = gltf.scene.getObjectByName('jaw') || null;
     if (x.rig && gltf.animations.length) {
       // A rig: three.js morphs and skins on the GPU; the mixer is driven by our clock.
       mixer = new THREE.AnimationMixer(gltf.scene);
@@ -174,8 +176,33 @@ function load(url, audioUrl, autoplay, firstFrame = 0) {
     state.loaded = true;
     showFrame(firstFrame);
     if (autoplay) play();
+    if (onLoaded) onLoaded(state);
   }, undefined, (err) => { state.error = String(err && err.message || err); report(); });
 }
+
+// Live playback (the studio's streaming mode): the rig's morph weights and jaw rotation of
+// one frame at a time, as they arrive; the animation clip is set aside.
+function applyRigFrame(weights, jaw, frame) {
+  if (!mesh || !mesh.morphTargetInfluences) return false;
+  if (mixer) { mixer.stopAllAction(); mixer = null; }
+  live = true;
+  pause();
+  const inf = mesh.morphTargetInfluences;
+  for (let i = 0; i < inf.length && i < weights.length; i++) inf[i] = weights[i];
+  if (jawBone && jaw) jawBone.quaternion.set(jaw[0], jaw[1], jaw[2], jaw[3]);
+  state.frame = frame;
+  state.live = true;
+  timeLabel.textContent = `live · frame ${frame + 1}`;
+  return true;
+}
+
+let onLoaded = null;
+// The studio drives the viewer through these.
+window.vqfaceViewerApi = {
+  load: (url, audioUrl, autoplay, cb) => { onLoaded = cb || null; load(url, audioUrl, autoplay); },
+  applyRigFrame,
+  state,
+};
 
 document.getElementById('pick-glb').addEventListener('change', (e) => {
   const f = e.target.files[0];

@@ -183,7 +183,7 @@ pub fn measure(inp: &Inputs) -> Result<Controllability> {
                 speech: &data.speech[c],
                 frames: t,
                 identity,
-                text,
+                text: vqvae2::TextInput::Clip(text),
             };
             let s = generator
                 .generate(&request, 1, seed, inp.device)

@@ -504,7 +504,7 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                 speech: &data.speech[c],
                 frames: t,
                 identity: &ids,
-                text: &data.text_variants[c][0],
+                text: vqvae2::TextInput::Clip(&data.text_variants[c][0]),
             };
             let samples = generator
                 .generate(&request, s, seed, &device)

@@ -9,9 +9,9 @@ use flame::FlameLayer;
 use flame::npy::NpyArray;
 
 use crate::bail;
-use crate::encoders::{feature_cache_dir, speech_encoder, text_encoder};
-use crate::error::{Context, Error, Result};
-use crate::run::{RunConfig, identity_vector, load_generator, newest_run};
+use crate::error::{Context, Result};
+use crate::run::newest_run;
+use crate::service::{KeyedText, Service};
 
 /// What to generate: the `cli generate` flags (the type doubles as their argument group).
 #[derive(clap::Args, Clone, Debug)]
@@ -19,9 +19,11 @@ pub struct GenerateRequest {
     /// Speech: WAV, FLAC, MP3, M4A/AAC, Ogg Vorbis; any rate and channel count.
     #[arg(long)]
     pub audio: PathBuf,
-    /// The emotion sentence, e.g. "A woman feels furious.".
-    #[arg(long)]
-    pub text: String,
+    /// The emotion sentence, e.g. "A woman feels furious.". Repeat it with times in seconds
+    /// for emotion that changes over time: `--text "A man feels calm.@0" --text "A man feels
+    /// furious.@2.5"` (the conditioning is interpolated between keys, frame by frame).
+    #[arg(long, required = true)]
+    pub text: Vec<String>,
     /// A training subject id (its identity one-hot); unknown ids use the zero vector.
     #[arg(long)]
     pub subject: Option<String>,
@@ -87,18 +89,17 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
             a.samples
         );
     }
-    if a.text.trim().is_empty() {
-        bail!("--text is empty: give a sentence such as \"A woman feels furious.\"");
-    }
+    let texts = a
+        .text
+        .iter()
+        .map(|t| KeyedText::parse(t))
+        .collect::<Result<Vec<_>>>()?;
+    crate::service::check_texts(&texts)?;
     let run = match &a.run {
         Some(r) => r.clone(),
         None => newest_run(&a.runs)?,
     };
-    let cfg = RunConfig::read(&run.join("run.json"))?;
-    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
-    let generator = load_generator(&run, &cfg, &device)?
-        .with_window(a.window, a.overlap)
-        .map_err(|e| Error::msg(format!("--window/--overlap: {e}")))?;
+    let service = Service::load(&run, a.window, a.overlap)?;
     // The FLAME model and shape are checked before any audio is encoded.
     let model = crate::assets::load_flame(a.flame.as_deref())?;
     let shape = match &a.shape {
@@ -106,40 +107,17 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         None => vec![0.0; model.n_shape.min(300)],
     };
     let audio = speech::load_16k(&a.audio)?;
-    let frames = speech::align::face_frames(audio.samples.len(), speech::SPEECH_RATE, corpus::FPS);
-    if frames == 0 {
-        bail!("{}: shorter than one face frame (40 ms)", a.audio.display());
-    }
+    let frames = Service::check_audio(&audio.samples, &a.audio.display().to_string())?;
     // The same features `train` and `eval` use: through the feature cache.
-    let (_, enc) = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?;
-    let feats =
-        speech::FeatureCache::new(feature_cache_dir()).get(enc.as_ref(), &audio.samples, frames)?;
-    let (_, text_enc) = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?;
-    let text = vqvae2::host(text_enc.encode(&[a.text.as_str()], &device)?);
-    if let Some(s) = &a.subject
-        && !cfg.subjects.contains(s)
-    {
-        eprintln!(
-            "subject {s:?} was not in training ({}): using the zero identity",
-            cfg.subjects.join(", ")
-        );
-    }
-    let ids = identity_vector(&cfg, a.subject.as_deref());
+    let feats = service.features(&audio.samples, frames, true)?;
+    let condition = service.condition(&texts)?;
+    let ids = service.identity(a.subject.as_deref(), false)?;
     let gen_started = Instant::now();
-    let params: Vec<f32> = generator
-        .generate(
-            &vqvae2::Request {
-                speech: &feats.data,
-                frames,
-                identity: &ids,
-                text: &text,
-            },
-            a.samples,
-            a.seed,
-            &device,
-        )?
+    let params: Vec<f32> = service
+        .generate_features(&feats, frames, &ids, &condition, a.samples, a.seed)?
         .concat();
     let gen_s = gen_started.elapsed().as_secs_f64();
+    let device = service.device.clone();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let layer = FlameLayer::new(&model, &device);
     let per = frames * corpus::FRAME_DIM;

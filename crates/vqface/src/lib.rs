@@ -14,8 +14,10 @@ pub mod encoders;
 pub mod error;
 pub mod eval;
 pub mod generate;
+pub mod live;
 pub mod plot;
 pub mod run;
+pub mod service;
 pub mod train;
 
 pub use error::{Context, Error, Result};

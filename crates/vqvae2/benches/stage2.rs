@@ -50,7 +50,7 @@ fn bench(cr: &mut Criterion) {
                             speech: &speech,
                             frames,
                             identity: &ids,
-                            text: &text,
+                            text: vqvae2::TextInput::Clip(&text),
                         },
                         1,
                         0,

@@ -206,8 +206,54 @@ pub fn sinusoids(t: usize, d: usize, device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(pe, [t, d]), device)
 }
 
+/// The text condition: one embedding per clip, broadcast over time (the paper), or one per
+/// frame of the padded length (emotion that changes over time: keyed sentences interpolated).
+/// `T = Linear(t)` is affine, so a level that runs at 1/k of the frame rate sees the mean of
+/// its k frames' embeddings, i.e. the mean of their `T`.
+#[derive(Clone, Debug)]
+pub enum Text {
+    /// `(B, text_dim)`.
+    Clip(Tensor<2>),
+    /// `(B, T_p, text_dim)`.
+    Frames(Tensor<3>),
+}
+
+impl From<&Tensor<2>> for Text {
+    fn from(t: &Tensor<2>) -> Self {
+        Text::Clip(t.clone())
+    }
+}
+
+impl From<&Text> for Text {
+    fn from(t: &Text) -> Self {
+        t.clone()
+    }
+}
+
+impl Text {
+    /// The condition at a level of `t_level` time steps: `(B, 1, text_dim)` for a clip,
+    /// `(B, t_level, text_dim)` (frame means) for frames.
+    fn at(&self, t_level: usize) -> Tensor<3> {
+        match self {
+            Text::Clip(t) => t.clone().unsqueeze_dim::<3>(1),
+            Text::Frames(f) => {
+                let [b, tp, d] = f.dims();
+                let k = (tp / t_level.max(1)).max(1);
+                if k == 1 {
+                    return f.clone().slice([0..b, 0..t_level.min(tp), 0..d]);
+                }
+                f.clone()
+                    .slice([0..b, 0..t_level * k, 0..d])
+                    .reshape([b, t_level, k, d])
+                    .mean_dim(2)
+                    .reshape([b, t_level, d])
+            }
+        }
+    }
+}
+
 /// `S ⊙ T ⊙ x` with `S = Linear(n_ids → d)(s)` and `T = Linear(text_dim → d)(t)`, broadcast
-/// over time. Without a condition (Table 2's "without s, t") it is the identity.
+/// over time (or per time step, for [`Text::Frames`]). Without a condition (Table 2's "without s, t") it is the identity.
 #[derive(Module, Debug)]
 pub struct Fusion {
     pub identity: Option<Linear>,
@@ -259,12 +305,16 @@ impl Fusion {
         f
     }
 
-    /// (B, T, d), (B, n_ids), (B, text_dim) → (B, T, d)
-    pub fn forward(&self, x: Tensor<3>, identity: &Tensor<2>, text: &Tensor<2>) -> Tensor<3> {
+    /// (B, T, d), (B, n_ids), text (B, text_dim) or (B, T_p, text_dim) → (B, T, d)
+    pub fn forward(&self, x: Tensor<3>, identity: &Tensor<2>, text: &Text) -> Tensor<3> {
         match (&self.identity, &self.text) {
             (Some(s), Some(t)) => {
                 let s = s.forward(identity.clone()).unsqueeze_dim::<3>(1);
-                let t = t.forward(text.clone()).unsqueeze_dim::<3>(1);
+                let t = match text {
+                    // Exactly the paper's broadcast (and the first layout's numbers).
+                    Text::Clip(c) => t.forward(c.clone()).unsqueeze_dim::<3>(1),
+                    Text::Frames(_) => t.forward(text.at(x.dims()[1])),
+                };
                 x * s * t
             }
             _ => x,

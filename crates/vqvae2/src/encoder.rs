@@ -6,7 +6,7 @@ use burn::nn::conv::Conv1d;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
 
-use crate::blocks::{DownBlock, Fusion, Masks, UpBlock, replicate_pad, to_channels};
+use crate::blocks::{DownBlock, Fusion, Masks, Text, UpBlock, replicate_pad, to_channels};
 use crate::transformer::Transformer;
 
 /// Down path, top level and bottom fusion.
@@ -92,7 +92,7 @@ impl Encoder {
         x: Tensor<3>,
         masks: &Masks,
         identity: &Tensor<2>,
-        text: &Tensor<2>,
+        text: &Text,
     ) -> (Tensor<3>, Option<Tensor<3>>) {
         let mut x = x;
         for (i, block) in self.down.iter().enumerate() {
@@ -115,7 +115,7 @@ impl Encoder {
         q_top: Option<&Tensor<3>>,
         masks: &Masks,
         identity: &Tensor<2>,
-        text: &Tensor<2>,
+        text: &Text,
     ) -> Tensor<3> {
         let level = &self.bottom;
         let mut x = to_channels(f_bottom); // (B, T/8, d)
@@ -151,7 +151,7 @@ impl Decoder {
         q_bottom: &Tensor<3>,
         masks: &Masks,
         identity: &Tensor<2>,
-        text: &Tensor<2>,
+        text: &Text,
     ) -> Tensor<3> {
         let mut b = to_channels(q_bottom.clone());
         for (i, up) in self.up_bottom.iter().enumerate() {

@@ -15,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{Stage1Config, flame_dims};
 use crate::stage1::Stage1;
+use crate::blocks::Text;
 use crate::stage2::{Codes, Stage2, Stage2Config};
 
 /// Default window and overlap in frames (10.24 s and 1.28 s at 25 fps).
@@ -40,13 +41,13 @@ fn input(what: &'static str, reason: String) -> GenerateError {
 }
 
 /// What to generate from: speech features `(frames, speech_dim)` row-major on the host, the
-/// identity vector `(n_ids,)` and the text embedding `(text_dim,)`.
+/// identity vector `(n_ids,)` and the text condition (one embedding `(text_dim,)`, or keys).
 #[derive(Debug, Clone, Copy)]
 pub struct Request<'a> {
     pub speech: &'a [f32],
     pub frames: usize,
     pub identity: &'a [f32],
-    pub text: &'a [f32],
+    pub text: TextInput<'a>,
 }
 
 /// A trained model ready to generate: the frozen stage 1 and stage 2, both in evaluation mode.
@@ -137,7 +138,7 @@ impl Generator {
         let mut out = Vec::with_capacity(samples);
         for first in (0..samples).step_by(MAX_BATCH) {
             let n = MAX_BATCH.min(samples - first);
-            out.extend(self.generate_batch(request, first..first + n, seed, device));
+            out.extend(self.generate_batch(request, first..first + n, seed, device)?);
         }
         Ok(out)
     }
@@ -163,10 +164,11 @@ impl Generator {
             TensorData::new(request.identity.to_vec(), [1, request.identity.len()]),
             device,
         );
-        let tx = Tensor::<2>::from_data(
-            TensorData::new(request.text.to_vec(), [1, request.text.len()]),
-            device,
-        );
+        let text = match request.text {
+            TextInput::Clip(t) => StreamText::Clip(t.to_vec()),
+            TextInput::Keys(k) => StreamText::Keys(k.to_vec()),
+        };
+        let tx = self.text_tensor(&text, 1, 0, crate::Stage1::padded_len(len), device);
         let out =
             self.stage2
                 .forward::<ChaCha8Rng>(&self.stage1, x, &[len], &id, &tx, Codes::ArgMin);
@@ -228,72 +230,333 @@ impl Generator {
                 ),
             ));
         }
-        if text.len() != self.text_dim {
-            return Err(input(
-                "text embedding",
-                format!("{} values, the model takes {}", text.len(), self.text_dim),
-            ));
-        }
-        if identity.iter().chain(text).any(|x| !x.is_finite()) {
-            return Err(input("conditions", "non-finite value".into()));
-        }
+        self.check_conditions(identity, &text)?;
         if samples == 0 {
             return Err(input("samples", "at least one sample is needed".into()));
         }
         Ok(())
     }
 
-    /// The samples `ks` in one batch per window.
+    fn check_conditions(&self, identity: &[f32], text: &TextInput) -> Result<(), GenerateError> {
+        if identity.len() != self.n_ids {
+            return Err(input(
+                "identity",
+                format!(
+                    "{} values, the model has {} ids",
+                    identity.len(),
+                    self.n_ids
+                ),
+            ));
+        }
+        let embeddings: Vec<&[f32]> = match text {
+            TextInput::Clip(t) => vec![t],
+            TextInput::Keys(keys) => {
+                if keys.is_empty() {
+                    return Err(input("text keys", "no key".into()));
+                }
+                if let Some(w) = keys.windows(2).find(|w| !(w[1].frame > w[0].frame)) {
+                    return Err(input(
+                        "text keys",
+                        format!(
+                            "key times must increase (frame {} then {})",
+                            w[0].frame, w[1].frame
+                        ),
+                    ));
+                }
+                if let Some(k) = keys.iter().find(|k| !k.frame.is_finite()) {
+                    return Err(input("text keys", format!("time {} is not finite", k.frame)));
+                }
+                keys.iter().map(|k| k.embedding.as_slice()).collect()
+            }
+        };
+        for t in embeddings {
+            if t.len() != self.text_dim {
+                return Err(input(
+                    "text embedding",
+                    format!("{} values, the model takes {}", t.len(), self.text_dim),
+                ));
+            }
+            if t.iter().any(|x| !x.is_finite()) {
+                return Err(input("conditions", "non-finite value".into()));
+            }
+        }
+        if identity.iter().any(|x| !x.is_finite()) {
+            return Err(input("conditions", "non-finite value".into()));
+        }
+        Ok(())
+    }
+
+    /// The samples `ks` in one batch per window: the stream path fed everything at once, so
+    /// streamed and offline generation are one computation.
     fn generate_batch(
         &self,
         request: &Request,
         ks: std::ops::Range<usize>,
         seed: u64,
         device: &Device,
-    ) -> Vec<Vec<f32>> {
-        let (speech, frames) = (request.speech, request.frames);
-        let (identity, text) = (request.identity, request.text);
-        let n = ks.len();
+    ) -> Result<Vec<Vec<f32>>, GenerateError> {
+        let mut stream = self.stream(request.identity, request.text, ks, seed)?;
+        let mut out = stream.push(self, request.speech, 0, true, device)?;
+        for o in &mut out {
+            debug_assert_eq!(o.len(), request.frames * flame_dims::FRAME);
+            o.truncate(request.frames * flame_dims::FRAME);
+        }
+        Ok(out)
+    }
+
+    /// Starts incremental generation of samples `ks` (seeded as [`Generator::generate`]):
+    /// feed speech features with [`Stream::push`] as they arrive; frames come back as soon as
+    /// no later window can change them. With the same features the frames are bit-identical
+    /// to [`Generator::generate`]'s.
+    pub fn stream(
+        &self,
+        identity: &[f32],
+        text: TextInput,
+        ks: std::ops::Range<usize>,
+        seed: u64,
+    ) -> Result<Stream, GenerateError> {
+        if ks.is_empty() {
+            return Err(input("samples", "at least one sample is needed".into()));
+        }
+        self.check_conditions(identity, &text)?;
+        Ok(Stream {
+            rngs: ks
+                .map(|k| ChaCha8Rng::seed_from_u64(Self::sample_seed(seed, k)))
+                .collect(),
+            identity: identity.to_vec(),
+            text: match text {
+                TextInput::Clip(t) => StreamText::Clip(t.to_vec()),
+                TextInput::Keys(k) => StreamText::Keys(k.to_vec()),
+            },
+            acc: Vec::new(),
+            weight: Vec::new(),
+            base: 0,
+            next_start: 0,
+            finished: false,
+        })
+    }
+
+    /// The text condition of `n` items for frames `start..start + tp`.
+    fn text_tensor(&self, text: &StreamText, n: usize, start: usize, tp: usize, device: &Device) -> Text {
+        let d = self.text_dim;
+        match text {
+            StreamText::Clip(t) => Text::Clip(Tensor::<2>::from_data(
+                TensorData::new(t.iter().copied().cycle().take(d * n).collect(), [n, d]),
+                device,
+            )),
+            StreamText::Keys(keys) => {
+                let mut one = Vec::with_capacity(tp * d);
+                for f in start..start + tp {
+                    one.extend(interpolate_keys(keys, f as f64));
+                }
+                let all: Vec<f32> = one.iter().copied().cycle().take(one.len() * n).collect();
+                Text::Frames(Tensor::<3>::from_data(TensorData::new(all, [n, tp, d]), device))
+            }
+        }
+    }
+
+    /// One window `[start, end)` of `n` items → `(n × len × 103)` row-major faces.
+    #[allow(clippy::too_many_arguments)]
+    fn window_faces(
+        &self,
+        chunk: &[f32],
+        len: usize,
+        identity: &[f32],
+        text: &StreamText,
+        start: usize,
+        rngs: &mut [ChaCha8Rng],
+        device: &Device,
+    ) -> Vec<f32> {
+        let n = rngs.len();
         let dim = self.speech_dim;
-        let fd = flame_dims::FRAME;
-        let mut rngs: Vec<ChaCha8Rng> = ks
-            .map(|k| ChaCha8Rng::seed_from_u64(Self::sample_seed(seed, k)))
-            .collect();
-        let mut out = vec![vec![0.0f32; frames * fd]; n];
-        let mut weight = vec![0.0f32; frames];
         let repeat =
             |row: &[f32]| -> Vec<f32> { row.iter().copied().cycle().take(row.len() * n).collect() };
         let id = Tensor::<2>::from_data(
             TensorData::new(repeat(identity), [n, identity.len()]),
             device,
         );
-        let tx = Tensor::<2>::from_data(TensorData::new(repeat(text), [n, text.len()]), device);
-        let (window, overlap) = (self.window, self.overlap);
+        let tx = self.text_tensor(text, n, start, Stage1::padded_len(len), device);
+        let x = Tensor::<3>::from_data(TensorData::new(repeat(chunk), [n, len, dim]), device);
+        self.stage2
+            .forward(
+                &self.stage1,
+                x,
+                &vec![len; n],
+                &id,
+                &tx,
+                Codes::Sample {
+                    tau: self.tau,
+                    rngs,
+                },
+            )
+            .face
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 faces")
+    }
+}
+
+/// One sentence's embedding from a time on: keyed emotion (`generate --text "…@2.5"`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TextKey {
+    /// Face frame (25 fps) at which the conditioning equals this embedding.
+    pub frame: f64,
+    pub embedding: Vec<f32>,
+}
+
+/// The text condition of a request.
+#[derive(Debug, Clone, Copy)]
+pub enum TextInput<'a> {
+    /// One embedding `(text_dim,)` for the whole clip (the paper).
+    Clip(&'a [f32]),
+    /// Keys sorted by frame: the embedding is linearly interpolated between neighbouring keys
+    /// (held before the first and after the last), frame by frame; each level of the model
+    /// sees the mean over its frames.
+    Keys(&'a [TextKey]),
+}
+
+/// The embedding at `frame` of keys sorted by frame.
+pub fn interpolate_keys(keys: &[TextKey], frame: f64) -> Vec<f32> {
+    let Some(first) = keys.first() else {
+        return Vec::new();
+    };
+    if frame <= first.frame {
+        return first.embedding.clone();
+    }
+    for w in keys.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        if frame < b.frame {
+            let u = ((frame - a.frame) / (b.frame - a.frame).max(1e-9)) as f32;
+            return a
+                .embedding
+                .iter()
+                .zip(&b.embedding)
+                .map(|(x, y)| x + u * (y - x))
+                .collect();
+        }
+    }
+    keys[keys.len() - 1].embedding.clone()
+}
+
+#[derive(Debug, Clone)]
+enum StreamText {
+    Clip(Vec<f32>),
+    Keys(Vec<TextKey>),
+}
+
+/// Incremental generation ([`Generator::stream`]): the windowed, cross-faded generator run
+/// window by window as speech features arrive.
+#[derive(Debug, Clone)]
+pub struct Stream {
+    rngs: Vec<ChaCha8Rng>,
+    identity: Vec<f32>,
+    text: StreamText,
+    /// Per sample, the weighted sums of frames `base..`; `weight` their weights.
+    acc: Vec<Vec<f32>>,
+    weight: Vec<f32>,
+    /// The first frame not yet returned.
+    base: usize,
+    next_start: usize,
+    finished: bool,
+}
+
+impl Stream {
+    /// The first frame whose features the next window needs: `push` may drop earlier ones.
+    pub fn next_needed(&self) -> usize {
+        self.next_start
+    }
+
+    /// Frames returned so far.
+    pub fn emitted(&self) -> usize {
+        self.base
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+
+    /// Frames of look-ahead the stream needs beyond a frame before that frame is final, at
+    /// most: a window's first frame waits for the whole window (plus one frame to know it is
+    /// not the last).
+    pub fn max_lookahead(generator: &Generator) -> usize {
+        generator.window + 1
+    }
+
+    /// Speech features of frames `offset..offset + speech.len() / dim` (all frames known so
+    /// far; `offset <= next_needed()`), and whether the clip ends with them → the frames that
+    /// became final since the last call, per sample `(new_frames × 103)`.
+    pub fn push(
+        &mut self,
+        generator: &Generator,
+        speech: &[f32],
+        offset: usize,
+        end: bool,
+        device: &Device,
+    ) -> Result<Vec<Vec<f32>>, GenerateError> {
+        let dim = generator.speech_dim;
+        let n = self.rngs.len();
+        let mut out = vec![Vec::new(); n];
+        if self.finished {
+            return Ok(out);
+        }
+        if !speech.len().is_multiple_of(dim) {
+            return Err(input(
+                "speech",
+                format!("{} values is not a whole number of {dim}-d frames", speech.len()),
+            ));
+        }
+        if offset > self.next_start {
+            return Err(input(
+                "speech",
+                format!(
+                    "features start at frame {offset}, the next window needs frame {}",
+                    self.next_start
+                ),
+            ));
+        }
+        if let Some(i) = speech.iter().position(|x| !x.is_finite()) {
+            return Err(input("speech", format!("non-finite feature at {i}")));
+        }
+        let available = offset + speech.len() / dim;
+        if end && available == 0 {
+            return Err(input("speech", "no frames".into()));
+        }
+        let (window, overlap) = (generator.window, generator.overlap);
         let hop = window - overlap;
-        let mut start = 0;
+        let fd = flame_dims::FRAME;
         loop {
-            let end = (start + window).min(frames);
-            let len = end - start;
-            let chunk = &speech[start * dim..end * dim];
-            let x = Tensor::<3>::from_data(TensorData::new(repeat(chunk), [n, len, dim]), device);
-            let face = self
-                .stage2
-                .forward(
-                    &self.stage1,
-                    x,
-                    &vec![len; n],
-                    &id,
-                    &tx,
-                    Codes::Sample {
-                        tau: self.tau,
-                        rngs: &mut rngs,
-                    },
-                )
-                .face
-                .into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .expect("f32 faces");
+            let start = self.next_start;
+            // A window that is not the clip's last needs a frame after it (offline: it is the
+            // last exactly when it reaches the clip's end).
+            let stop = if start + window < available {
+                start + window
+            } else if end {
+                available
+            } else {
+                break;
+            };
+            let last = stop >= available && end;
+            let len = stop - start;
+            let chunk = &speech[(start - offset) * dim..(stop - offset) * dim];
+            let face = generator.window_faces(
+                chunk,
+                len,
+                &self.identity,
+                &self.text,
+                start,
+                &mut self.rngs,
+                device,
+            );
+            // Accumulate into frames base.. (start >= base always: hop >= overlap).
+            let need = stop - self.base;
+            self.weight.resize(need, 0.0);
+            for a in &mut self.acc {
+                a.resize(need * fd, 0.0);
+            }
+            if self.acc.is_empty() {
+                self.acc = vec![vec![0.0; need * fd]; n];
+            }
             for i in 0..len {
                 // Triangular cross-fade inside overlaps; full weight elsewhere.
                 let ramp_in = if start > 0 {
@@ -301,35 +564,43 @@ impl Generator {
                 } else {
                     1.0
                 };
-                let ramp_out = if end < frames {
+                let ramp_out = if !last {
                     ((len - i) as f32 / (overlap + 1) as f32).min(1.0)
                 } else {
                     1.0
                 };
                 let w = ramp_in.min(ramp_out);
-                let t = start + i;
-                weight[t] += w;
-                for (s, o) in out.iter_mut().enumerate() {
+                let t = start + i - self.base;
+                self.weight[t] += w;
+                for (s, o) in self.acc.iter_mut().enumerate() {
                     let src = &face[(s * len + i) * fd..(s * len + i + 1) * fd];
                     for (dst, v) in o[t * fd..(t + 1) * fd].iter_mut().zip(src) {
                         *dst += w * v;
                     }
                 }
             }
-            if end >= frames {
-                break;
-            }
-            start += hop;
-        }
-        for o in &mut out {
-            for (t, w) in weight.iter().enumerate() {
-                if *w != 1.0 {
-                    for v in &mut o[t * fd..(t + 1) * fd] {
-                        *v /= w.max(1e-12);
+            // Frames no later window reaches are final.
+            let final_end = if last { stop } else { start + hop };
+            let k = final_end - self.base;
+            for (o, a) in out.iter_mut().zip(&mut self.acc) {
+                for (t, w) in self.weight[..k].iter().enumerate() {
+                    let f = &mut a[t * fd..(t + 1) * fd];
+                    if *w != 1.0 {
+                        for v in f.iter_mut() {
+                            *v /= w.max(1e-12);
+                        }
                     }
                 }
+                o.extend(a.drain(..k * fd));
             }
+            self.weight.drain(..k);
+            self.base = final_end;
+            if last {
+                self.finished = true;
+                break;
+            }
+            self.next_start += hop;
         }
-        out
+        Ok(out)
     }
 }

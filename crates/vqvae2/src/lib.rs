@@ -25,7 +25,8 @@ pub mod transformer;
 
 pub use config::{Stage1Config, Variant};
 pub use encoder::{Decoder, Encoder};
-pub use generator::{GenerateError, Generator, Request};
+pub use blocks::Text;
+pub use generator::{GenerateError, Generator, Request, Stream, TextInput, TextKey};
 pub use losses::{LossWeights, Losses};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};

@@ -6,7 +6,7 @@ use burn::nn::LinearConfig;
 use burn::nn::conv::Conv1dConfig;
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::blocks::{Masks, UpBlock, pad_time, to_channels};
+use crate::blocks::{Masks, Text, UpBlock, pad_time, to_channels};
 use crate::config::Stage1Config;
 use crate::encoder::{BottomLevel, Decoder, Encoder, TopLevel, down_path};
 use crate::losses::{LossWeights, Losses, face_losses};
@@ -184,7 +184,7 @@ impl Stage1 {
         q_bottom: &Tensor<3>,
         masks: &Masks,
         identity: &Tensor<2>,
-        text: &Tensor<2>,
+        text: &Text,
     ) -> Tensor<3> {
         let y = self.decoder.forward(q_top, q_bottom, masks, identity, text);
         match &self.norm {
@@ -222,7 +222,8 @@ impl Stage1 {
         let masks = Masks::new(&lengths, tp, &device);
         let face = pad_time(batch.face.clone(), tp);
         let x = self.encoder_input(face.clone());
-        let (f_bottom, z_top) = self.encoder.top(x, &masks, &batch.identity, &batch.text);
+        let text = Text::Clip(batch.text.clone());
+        let (f_bottom, z_top) = self.encoder.top(x, &masks, &batch.identity, &text);
         let qt = match (&z_top, &self.quantizers.top) {
             (Some(z), Some(q)) => {
                 Some(q.forward(z.clone(), &masks.levels[4].valid_time_major(), self.beta))
@@ -234,7 +235,7 @@ impl Stage1 {
             qt.as_ref().map(|q| &q.q),
             &masks,
             &batch.identity,
-            &batch.text,
+            &text,
         );
         Encoded {
             masks,
@@ -269,7 +270,13 @@ impl Stage1 {
             &masks.levels[3].valid_time_major(),
             self.beta,
         );
-        let recon_p = self.decode(q_top.as_ref(), &qb.q, &masks, &batch.identity, &batch.text);
+        let recon_p = self.decode(
+            q_top.as_ref(),
+            &qb.q,
+            &masks,
+            &batch.identity,
+            &Text::Clip(batch.text.clone()),
+        );
 
         let valid = masks.levels[0].valid_time_major();
         let (expression, jaw) = face_losses(recon_p.clone(), face, &valid);

@@ -10,7 +10,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::blocks::{Masks, pad_time, to_channels};
+use crate::blocks::{Masks, Text, pad_time, to_channels};
 use crate::config::Stage1Config;
 use crate::encoder::{BottomLevel, Encoder, TopLevel, down_path};
 use crate::losses::{LossWeights, Losses, face_losses, masked_mse};
@@ -190,9 +190,10 @@ impl Stage2 {
         speech: Tensor<3>,
         lengths: &[usize],
         identity: &Tensor<2>,
-        text: &Tensor<2>,
+        text: impl Into<Text>,
         mut codes: Codes<'_, R>,
     ) -> Stage2Output {
+        let text = &text.into();
         let [b, t, _] = speech.dims();
         let device = speech.device();
         let tp = Stage1::padded_len(t);

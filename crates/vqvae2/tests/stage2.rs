@@ -271,6 +271,148 @@ fn req<'a>(speech: &'a [f32], frames: usize, identity: &'a [f32], text: &'a [f32
         speech,
         frames,
         identity,
-        text,
+        text: vqvae2::TextInput::Clip(text),
     }
+}
+
+fn tiny_generator(seed: u64, window: usize, overlap: usize) -> Generator {
+    let device = Device::flex();
+    device.seed(seed);
+    let c1 = Stage1Config::tiny();
+    let c2 = tiny2();
+    Generator::new(
+        c1.init(&device).valid(),
+        c2.init(&c1, &device).valid(),
+        &c1,
+        &c2,
+    )
+    .with_window(window, overlap)
+    .unwrap()
+}
+
+#[test]
+fn streamed_frames_equal_offline_generation_bit_for_bit() {
+    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let device = Device::flex();
+    let c1 = Stage1Config::tiny();
+    for (frames, window, overlap) in [(150usize, 32usize, 8usize), (64, 32, 16), (20, 32, 8)] {
+        let g = tiny_generator(9, window, overlap);
+        let (speech, ids, text) = request(&c1, frames, 12);
+        let offline = g
+            .generate(&req(&speech, frames, &ids, &text), 2, 3, &device)
+            .unwrap();
+        // Features arrive 7 frames at a time; the stream only ever sees the features from
+        // the frame its next window needs.
+        let mut stream = g
+            .stream(&ids, vqvae2::TextInput::Clip(&text), 0..2, 3)
+            .unwrap();
+        let mut got = vec![Vec::new(), Vec::new()];
+        let mut arrived = 0;
+        let mut final_at = Vec::new();
+        while !stream.is_finished() {
+            arrived = (arrived + 7).min(frames);
+            let end = arrived == frames;
+            let from = stream.next_needed();
+            let out = stream
+                .push(&g, &speech[from * 12..arrived * 12], from, end, &device)
+                .unwrap();
+            for (g, o) in got.iter_mut().zip(out) {
+                g.extend(o);
+            }
+            final_at.push((arrived, stream.emitted()));
+        }
+        assert_eq!(got, offline, "{frames} frames, window {window}/{overlap}");
+        // A frame is final once no later window reaches it: before the end, emitted frames
+        // trail the arrived ones by at least the overlap.
+        for &(arrived, emitted) in &final_at {
+            if arrived < frames {
+                assert!(
+                    emitted == 0 || emitted + overlap < arrived,
+                    "{emitted} emitted at {arrived}"
+                );
+            }
+        }
+    }
+    // Features that start after the frame the next window needs are refused.
+    let g = tiny_generator(9, 32, 8);
+    let (speech, ids, text) = request(&c1, 40, 12);
+    let mut s = g.stream(&ids, vqvae2::TextInput::Clip(&text), 0..1, 0).unwrap();
+    let e = s.push(&g, &speech[12..], 1, false, &device).unwrap_err();
+    assert!(e.to_string().contains("next window needs frame 0"), "{e}");
+}
+
+#[test]
+fn keyed_text_interpolates_the_condition_over_time() {
+    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let device = Device::flex();
+    let c1 = Stage1Config::tiny();
+    let g = tiny_generator(12, 256, 32);
+    let frames = 96;
+    let (speech, ids, a) = request(&c1, frames, 12);
+    let b: Vec<f32> = a.iter().map(|x| -2.0 * x + 0.3).collect();
+    let key = |frame: f64, e: &[f32]| vqvae2::TextKey {
+        frame,
+        embedding: e.to_vec(),
+    };
+    let run = |text: vqvae2::TextInput| {
+        g.generate(
+            &Request {
+                speech: &speech,
+                frames,
+                identity: &ids,
+                text,
+            },
+            1,
+            5,
+            &device,
+        )
+        .unwrap()
+        .remove(0)
+    };
+    let clip_a = run(vqvae2::TextInput::Clip(&a));
+    let clip_b = run(vqvae2::TextInput::Clip(&b));
+    // Keys that all carry one sentence are that sentence.
+    let same = run(vqvae2::TextInput::Keys(&[key(0.0, &a), key(50.0, &a)]));
+    let max = same
+        .iter()
+        .zip(&clip_a)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(max < 1e-4, "equal keys differ from the clip by {max}");
+    // A → B across frame 48: the first frames follow A, the last follow B.
+    let keyed = run(vqvae2::TextInput::Keys(&[key(40.0, &a), key(56.0, &b)]));
+    let dist = |x: &[f32], y: &[f32], r: std::ops::Range<usize>| -> f32 {
+        x[r.start * 103..r.end * 103]
+            .iter()
+            .zip(&y[r.start * 103..r.end * 103])
+            .map(|(p, q)| (p - q) * (p - q))
+            .sum::<f32>()
+    };
+    let (early, late) = (0..32, 64..96);
+    assert!(
+        dist(&keyed, &clip_a, early.clone()) < 0.1 * dist(&keyed, &clip_b, early.clone()),
+        "early frames follow the first key"
+    );
+    assert!(
+        dist(&keyed, &clip_b, late.clone()) < 0.1 * dist(&keyed, &clip_a, late.clone()),
+        "late frames follow the second key"
+    );
+    // Interpolation itself: halfway between two keys is the mean.
+    let mid = vqvae2::generator::interpolate_keys(&[key(0.0, &[0.0, 2.0]), key(10.0, &[1.0, 4.0])], 5.0);
+    assert_eq!(mid, vec![0.5, 3.0]);
+    // Keys out of order are refused with a reason.
+    let e = g
+        .generate(
+            &Request {
+                speech: &speech,
+                frames,
+                identity: &ids,
+                text: vqvae2::TextInput::Keys(&[key(5.0, &a), key(5.0, &b)]),
+            },
+            1,
+            0,
+            &device,
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("must increase"), "{e}");
 }

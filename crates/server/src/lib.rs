@@ -1,0 +1,226 @@
+//! vqface live: an HTTP + WebSocket server over a trained run (axum on tokio) and the browser
+//! studio it serves at `/`.
+//!
+//! - `POST /v1/generate?text=…&subject=…&samples=1&seed=0&format=npy|glb|json[&verts=1]`:
+//!   the audio file as the body; the same numbers as `cli generate` for the same inputs.
+//! - `GET /v1/stream` (WebSocket): a JSON start message, PCM16 mono binary messages, then
+//!   `{"end": true}`; face frames come back as soon as they are final ([`vqface::live`]).
+//! - `GET /v1/health`, `GET /v1/info`, `GET /v1/rig.glb` (the neutral rig for live playback).
+//!
+//! The run loads once per worker thread; every request is a job on one bounded queue (503
+//! with `Retry-After` when it is full), with a body limit, an audio-length limit and a
+//! timeout, and every bad input gets a JSON error naming the problem.
+
+mod api;
+mod studio;
+mod ws;
+pub mod worker;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::Json;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+
+pub use worker::{Format, ModelSpec};
+
+/// How the server runs (the `cli serve` flags).
+#[derive(clap::Args, Debug, Clone)]
+pub struct Config {
+    /// The run (default: the newest under --runs).
+    #[arg(long)]
+    pub run: Option<PathBuf>,
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// Address to listen on; localhost unless told otherwise.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// FLAME model for .glb / vertices (default: the synthetic head in data/).
+    #[arg(long)]
+    pub flame: Option<PathBuf>,
+    /// Model threads, each with its own copy of the run (each already uses every core).
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Jobs waiting beyond the running ones before requests get 503.
+    #[arg(long, default_value_t = 8)]
+    pub queue: usize,
+    /// Largest request body in bytes.
+    #[arg(long, default_value_t = 20 * 1024 * 1024)]
+    pub max_body: usize,
+    /// Longest audio, offline or streamed, in seconds.
+    #[arg(long, default_value_t = 120.0)]
+    pub max_audio_s: f64,
+    /// Seconds a request may wait and run before 504.
+    #[arg(long, default_value_t = 60.0)]
+    pub timeout_s: f64,
+    /// Offline windowing (as `cli generate`).
+    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
+    pub window: usize,
+    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
+    pub overlap: usize,
+    /// Streaming windowing: the look-ahead is between overlap + 3 and window + 2 frames.
+    #[arg(long, default_value_t = 32)]
+    pub stream_window: usize,
+    #[arg(long, default_value_t = 8)]
+    pub stream_overlap: usize,
+}
+
+impl Config {
+    /// The defaults for `run`, as `cli serve --run RUN` gives them.
+    pub fn for_run(run: PathBuf) -> Self {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct P {
+            #[command(flatten)]
+            c: Config,
+        }
+        let mut c = P::parse_from(["serve"]).c;
+        c.run = Some(run);
+        c
+    }
+}
+
+/// An error answer: the status and a JSON body `{"error": "…"}`.
+#[derive(Debug, Clone)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub message: String,
+    pub retry_after: Option<u64>,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
+        Self {
+            status,
+            message: message.into(),
+            retry_after: None,
+        }
+    }
+    pub fn bad(e: impl std::fmt::Display) -> Self {
+        Self::new(StatusCode::BAD_REQUEST, e.to_string())
+    }
+    pub fn internal(e: impl std::fmt::Display) -> Self {
+        Self::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string())
+    }
+    pub fn timeout() -> Self {
+        Self::new(
+            StatusCode::GATEWAY_TIMEOUT,
+            "the request timed out before the model reached it",
+        )
+    }
+    pub fn busy() -> Self {
+        Self {
+            retry_after: Some(1),
+            ..Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "the work queue is full: retry shortly",
+            )
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut r = (
+            self.status,
+            Json(serde_json::json!({"error": self.message, "status": self.status.as_u16()})),
+        )
+            .into_response();
+        if let Some(s) = self.retry_after {
+            r.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        r
+    }
+}
+
+/// What every handler shares.
+pub struct State {
+    pub queue: worker::Queue,
+    pub config: Config,
+    pub info: serde_json::Value,
+    /// Requests admitted (reading a body, queued or running): bounds memory.
+    pub admitted: Arc<tokio::sync::Semaphore>,
+}
+
+impl State {
+    fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.config.timeout_s.max(0.001))
+    }
+}
+
+/// Loads the run (every worker) and builds the application.
+pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
+    let run = match &config.run {
+        Some(r) => r.clone(),
+        None => vqface::run::newest_run(&config.runs)?,
+    };
+    if !(config.max_audio_s > 0.0 && config.max_audio_s.is_finite()) {
+        return Err(vqface::Error::msg("--max-audio-s must be a positive number"));
+    }
+    let spec = ModelSpec {
+        run: run.clone(),
+        flame: config.flame.clone(),
+        window: config.window,
+        overlap: config.overlap,
+        stream_window: config.stream_window,
+        stream_overlap: config.stream_overlap,
+        max_stream_samples: (config.max_audio_s * speech::SPEECH_RATE as f64) as usize,
+    };
+    let queue = worker::start(&spec, config.workers, config.queue)?;
+    let cfg = vqface::run::RunConfig::read(&run.join("run.json"))?;
+    let (lo, hi) = vqface::live::lookahead(config.stream_window, config.stream_overlap);
+    let info = serde_json::json!({
+        "run": run.display().to_string(),
+        "preset": cfg.preset,
+        "speech": cfg.speech,
+        "text": cfg.text,
+        "subjects": cfg.subjects,
+        "fps": corpus::FPS,
+        "frame_dim": corpus::FRAME_DIM,
+        "sample_rate": speech::SPEECH_RATE,
+        "window": config.window,
+        "overlap": config.overlap,
+        "stream": {
+            "window": config.stream_window,
+            "overlap": config.stream_overlap,
+            "lookahead_frames": [lo, hi],
+            "right_margin_frames": vqface::live::RIGHT_MARGIN,
+            "feature_context_frames": vqface::live::FEATURE_CONTEXT,
+        },
+        "limits": {
+            "max_body_bytes": config.max_body,
+            "max_audio_s": config.max_audio_s,
+            "timeout_s": config.timeout_s,
+            "workers": config.workers.max(1),
+            "queue": config.queue,
+            "max_samples": vqface::generate::MAX_SAMPLES,
+            "max_text_chars": vqface::service::MAX_TEXT_CHARS,
+        },
+        "synthetic": cfg.synthetic,
+    });
+    let state = Arc::new(State {
+        queue,
+        admitted: Arc::new(tokio::sync::Semaphore::new(
+            config.queue + config.workers.max(1),
+        )),
+        config,
+        info,
+    });
+    Ok((api::router(state.clone()), state))
+}
+
+/// Serves until the process ends.
+pub async fn serve(config: Config) -> vqface::Result<()> {
+    let addr = config.addr;
+    let (app, _) = build(config)?;
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| vqface::Error::msg(format!("cannot listen on {addr}: {e}")))?;
+    eprintln!("vqface serving on http://{addr}/ (studio) and http://{addr}/v1/");
+    axum::serve(listener, app)
+        .await
+        .map_err(|e| vqface::Error::msg(format!("server: {e}")))
+}

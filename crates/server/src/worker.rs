@@ -1,0 +1,335 @@
+//! The model's threads: each loads the run once and takes jobs from one bounded queue, so
+//! requests share a loaded model and a flood of requests waits in (or is refused by) the
+//! queue instead of growing memory.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use flame::FlameModel;
+use tokio::sync::oneshot;
+use vqface::live::{Frames, Session};
+use vqface::service::{KeyedText, Service};
+
+use crate::ApiError;
+
+/// What an offline generation asks for (the query of `POST /v1/generate`).
+#[derive(Debug, Clone)]
+pub struct GenerateJob {
+    pub audio: Vec<u8>,
+    pub texts: Vec<KeyedText>,
+    pub subject: Option<String>,
+    pub samples: usize,
+    pub seed: u64,
+    pub format: Format,
+    pub verts: bool,
+    pub deadline: Instant,
+    pub max_audio_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Npy,
+    Glb,
+    Json,
+}
+
+/// A response body with its content type.
+pub struct Output {
+    pub content_type: &'static str,
+    pub body: Vec<u8>,
+    pub frames: usize,
+}
+
+pub struct StreamStart {
+    pub texts: Vec<KeyedText>,
+    pub subject: Option<String>,
+    pub seed: u64,
+}
+
+pub enum Job {
+    Generate(GenerateJob, oneshot::Sender<Result<Output, ApiError>>),
+    StreamStart(StreamStart, oneshot::Sender<Result<Box<Session>, ApiError>>),
+    StreamPush {
+        session: Box<Session>,
+        samples: Vec<f32>,
+        end: bool,
+        reply: oneshot::Sender<(Box<Session>, Result<Frames, ApiError>)>,
+    },
+    /// The neutral rig (`GET /v1/rig.glb`).
+    Rig(oneshot::Sender<Result<Output, ApiError>>),
+}
+
+/// The sending side of the queue.
+#[derive(Clone)]
+pub struct Queue {
+    tx: SyncSender<Job>,
+}
+
+impl Queue {
+    /// Queues a job; `Err(job)` when the queue is full.
+    pub fn try_send(&self, job: Job) -> Result<(), Job> {
+        self.tx.try_send(job).map_err(|e| match e {
+            TrySendError::Full(j) | TrySendError::Disconnected(j) => j,
+        })
+    }
+}
+
+/// What every worker loads.
+#[derive(Debug, Clone)]
+pub struct ModelSpec {
+    pub run: PathBuf,
+    pub flame: Option<PathBuf>,
+    pub window: usize,
+    pub overlap: usize,
+    pub stream_window: usize,
+    pub stream_overlap: usize,
+    pub max_stream_samples: usize,
+}
+
+/// Starts `workers` threads; returns the queue once every worker has loaded the run (or the
+/// first load error).
+pub fn start(spec: &ModelSpec, workers: usize, queue: usize) -> vqface::Result<Queue> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(queue);
+    let rx = Arc::new(Mutex::new(rx));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    for i in 0..workers.max(1) {
+        let (spec, rx, ready) = (spec.clone(), rx.clone(), ready_tx.clone());
+        std::thread::Builder::new()
+            .name(format!("vqface-worker-{i}"))
+            .spawn(move || match Worker::load(&spec) {
+                Ok(w) => {
+                    let _ = ready.send(Ok(()));
+                    w.run(&rx);
+                }
+                Err(e) => {
+                    let _ = ready.send(Err(e));
+                }
+            })
+            .map_err(|e| vqface::Error::msg(format!("starting a worker thread: {e}")))?;
+    }
+    drop(ready_tx);
+    for _ in 0..workers.max(1) {
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(e),
+            Err(_) => return Err(vqface::Error::msg("a worker thread died while loading")),
+        }
+    }
+    Ok(Queue { tx })
+}
+
+struct Worker {
+    service: Service,
+    /// The same run with the streaming windowing.
+    stream_service: Service,
+    model: FlameModel,
+    max_stream_samples: usize,
+}
+
+impl Worker {
+    fn load(spec: &ModelSpec) -> vqface::Result<Self> {
+        Ok(Self {
+            service: Service::load(&spec.run, spec.window, spec.overlap)?,
+            stream_service: Service::load(&spec.run, spec.stream_window, spec.stream_overlap)?,
+            model: vqface::assets::load_flame(spec.flame.as_deref())?,
+            max_stream_samples: spec.max_stream_samples,
+        })
+    }
+
+    fn run(&self, rx: &Mutex<Receiver<Job>>) {
+        loop {
+            let job = match rx.lock() {
+                Ok(r) => match r.recv() {
+                    Ok(j) => j,
+                    Err(_) => return,
+                },
+                Err(_) => return,
+            };
+            // A job must never take the worker down: a panic becomes a 500 for that job.
+            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.handle(job)));
+        }
+    }
+
+    fn handle(&self, job: Job) {
+        match job {
+            Job::Generate(g, reply) => {
+                if reply.is_closed() {
+                    return;
+                }
+                let r = if Instant::now() > g.deadline {
+                    Err(ApiError::timeout())
+                } else {
+                    caught(|| self.generate(&g))
+                };
+                let _ = reply.send(r);
+            }
+            Job::StreamStart(s, reply) => {
+                let r = caught(|| {
+                    let ids = self
+                        .stream_service
+                        .identity(s.subject.as_deref(), true)
+                        .map_err(ApiError::bad)?;
+                    let condition = self
+                        .stream_service
+                        .condition(&s.texts)
+                        .map_err(ApiError::bad)?;
+                    Session::new(
+                        &self.stream_service,
+                        &ids,
+                        &condition,
+                        s.seed,
+                        self.max_stream_samples,
+                    )
+                    .map(Box::new)
+                    .map_err(ApiError::bad)
+                });
+                let _ = reply.send(r);
+            }
+            Job::StreamPush {
+                mut session,
+                samples,
+                end,
+                reply,
+            } => {
+                let r = caught(|| {
+                    session
+                        .push(&self.stream_service, &samples, end)
+                        .map_err(ApiError::bad)
+                });
+                let _ = reply.send((session, r));
+            }
+            Job::Rig(reply) => {
+                let r = caught(|| {
+                    let shape = vec![0.0; self.model.n_shape.min(300)];
+                    let zeros = vec![0.0; corpus::FRAME_DIM];
+                    let body = vqface::assets::rig_glb(&self.model, &shape, &zeros, 1, None)
+                        .map_err(ApiError::internal)?;
+                    Ok(Output {
+                        content_type: "model/gltf-binary",
+                        body,
+                        frames: 1,
+                    })
+                });
+                let _ = reply.send(r);
+            }
+        }
+    }
+
+    fn generate(&self, g: &GenerateJob) -> Result<Output, ApiError> {
+        let s = &self.service;
+        let audio = decode_upload(&g.audio)?;
+        let seconds = audio.len() as f64 / speech::SPEECH_RATE as f64;
+        if seconds > g.max_audio_s {
+            return Err(ApiError::new(
+                axum::http::StatusCode::PAYLOAD_TOO_LARGE,
+                format!(
+                    "{seconds:.1} s of audio: at most {} s (--max-audio-s)",
+                    g.max_audio_s
+                ),
+            ));
+        }
+        let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
+        let ids = s.identity(g.subject.as_deref(), true).map_err(ApiError::bad)?;
+        let condition = s.condition(&g.texts).map_err(ApiError::bad)?;
+        let feats = s.features(&audio, frames, false).map_err(ApiError::internal)?;
+        let samples = s
+            .generate_features(&feats, frames, &ids, &condition, g.samples, g.seed)
+            .map_err(ApiError::internal)?;
+        let shape = vec![0.0; self.model.n_shape.min(300)];
+        let body = match g.format {
+            Format::Npy => {
+                let mut out = Vec::new();
+                formats::npy::NpyArray::from_f32(
+                    vec![g.samples, frames, corpus::FRAME_DIM],
+                    samples.concat(),
+                )
+                .write_to(&mut out)
+                .map_err(ApiError::internal)?;
+                return Ok(Output {
+                    content_type: "application/octet-stream",
+                    body: out,
+                    frames,
+                });
+            }
+            Format::Glb => {
+                vqface::assets::rig_glb(&self.model, &shape, &samples[0], frames, None)
+                    .map_err(ApiError::internal)?
+            }
+            Format::Json => {
+                let verts = if g.verts {
+                    let layer = flame::FlameLayer::new(&self.model, &s.device);
+                    let v = layer
+                        .decode_sequence_host(&samples[0], &shape)
+                        .map_err(ApiError::internal)?;
+                    let per = v.len() / frames;
+                    Some(v.chunks_exact(per).map(<[f32]>::to_vec).collect::<Vec<_>>())
+                } else {
+                    None
+                };
+                let params: Vec<Vec<Vec<f32>>> = samples
+                    .iter()
+                    .map(|p| p.chunks_exact(corpus::FRAME_DIM).map(<[f32]>::to_vec).collect())
+                    .collect();
+                let mut j = serde_json::json!({
+                    "fps": corpus::FPS,
+                    "frames": frames,
+                    "samples": g.samples,
+                    "seed": g.seed,
+                    "params": params,
+                });
+                if let Some(v) = verts {
+                    j["verts"] = serde_json::json!(v);
+                }
+                serde_json::to_vec(&j).map_err(ApiError::internal)?
+            }
+        };
+        Ok(Output {
+            content_type: match g.format {
+                Format::Glb => "model/gltf-binary",
+                _ => "application/json",
+            },
+            body,
+            frames,
+        })
+    }
+}
+
+fn caught<T>(f: impl FnOnce() -> Result<T, ApiError>) -> Result<T, ApiError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
+        .unwrap_or_else(|_| Err(ApiError::internal("the generator failed on this input")))
+}
+
+/// The container an upload's first bytes name (the decoder picks the codec by content; the
+/// extension only routes WAV to its own reader).
+fn sniff_extension(b: &[u8]) -> &'static str {
+    if b.starts_with(b"RIFF") || b.starts_with(b"RIFX") {
+        "wav"
+    } else if b.starts_with(b"fLaC") {
+        "flac"
+    } else if b.starts_with(b"OggS") {
+        "ogg"
+    } else if b.len() > 8 && &b[4..8] == b"ftyp" {
+        "m4a"
+    } else {
+        "mp3"
+    }
+}
+
+/// An uploaded audio file → 16 kHz mono, through the same decoder as `cli generate`.
+pub fn decode_upload(bytes: &[u8]) -> Result<Vec<f32>, ApiError> {
+    if bytes.is_empty() {
+        return Err(ApiError::bad("the request body is empty: send an audio file"));
+    }
+    let dir = tempfile::tempdir().map_err(ApiError::internal)?;
+    let path = dir.path().join(format!("upload.{}", sniff_extension(bytes)));
+    std::fs::write(&path, bytes).map_err(ApiError::internal)?;
+    let audio = speech::load_16k(&path).map_err(|e| {
+        ApiError::bad(
+            e.to_string()
+                .replace(&path.display().to_string(), "the uploaded audio"),
+        )
+    })?;
+    Ok(audio.samples)
+}

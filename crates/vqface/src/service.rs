@@ -1,0 +1,233 @@
+//! A run loaded once for many generations: the generator, both encoders and the FLAME model.
+//! `generate` (the CLI) and the server both go through [`Service::generate`], so the same
+//! audio, sentence, subject and seed give the same numbers on every path.
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use speech::SpeechEncoder;
+use text::TextEncoder;
+use vqvae2::{Generator, TextInput, TextKey};
+
+use crate::bail;
+use crate::encoders::{feature_cache_dir, speech_encoder, text_encoder};
+use crate::error::{Error, Result};
+use crate::run::{RunConfig, identity_vector, load_generator};
+
+/// Sentences longer than this are refused (a sentence about emotion, not a document).
+pub const MAX_TEXT_CHARS: usize = 1000;
+/// Keys of one request at most.
+pub const MAX_KEYS: usize = 64;
+
+/// One emotion sentence, optionally from a time on: `"A man feels calm.@0"`,
+/// `"A man feels furious.@2.5"` (seconds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyedText {
+    pub text: String,
+    pub at_s: Option<f64>,
+}
+
+impl KeyedText {
+    /// `TEXT` or `TEXT@SECONDS` (the last `@` followed by a number starts the time).
+    pub fn parse(s: &str) -> Result<Self> {
+        if let Some((text, t)) = s.rsplit_once('@')
+            && let Ok(at) = t.trim().parse::<f64>()
+        {
+            if !at.is_finite() || at < 0.0 {
+                bail!("text key {s:?}: the time must be a number of seconds ≥ 0");
+            }
+            return Ok(Self {
+                text: text.trim().to_string(),
+                at_s: Some(at),
+            });
+        }
+        Ok(Self {
+            text: s.trim().to_string(),
+            at_s: None,
+        })
+    }
+}
+
+/// Checks a request's sentences: one plain sentence, or keys with increasing times.
+pub fn check_texts(texts: &[KeyedText]) -> Result<()> {
+    if texts.is_empty() {
+        bail!("no emotion sentence: give one such as \"A woman feels furious.\"");
+    }
+    if texts.len() > MAX_KEYS {
+        bail!("{} text keys: at most {MAX_KEYS}", texts.len());
+    }
+    for t in texts {
+        if t.text.is_empty() {
+            bail!("the emotion sentence is empty: give one such as \"A woman feels furious.\"");
+        }
+        if t.text.chars().count() > MAX_TEXT_CHARS {
+            bail!(
+                "an emotion sentence of {} characters: at most {MAX_TEXT_CHARS}",
+                t.text.chars().count()
+            );
+        }
+    }
+    if texts.len() > 1 {
+        if let Some(t) = texts.iter().find(|t| t.at_s.is_none()) {
+            bail!(
+                "{:?} has no time: with several sentences each needs one, as \"{}@2.5\"",
+                t.text,
+                t.text
+            );
+        }
+        if let Some(w) = texts.windows(2).find(|w| w[1].at_s <= w[0].at_s) {
+            bail!(
+                "text key times must increase: {:?}@{} then {:?}@{}",
+                w[0].text,
+                w[0].at_s.unwrap_or(0.0),
+                w[1].text,
+                w[1].at_s.unwrap_or(0.0)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The text condition of a request, owned.
+#[derive(Debug, Clone)]
+pub enum Condition {
+    Clip(Vec<f32>),
+    Keys(Vec<TextKey>),
+}
+
+impl Condition {
+    pub fn input(&self) -> TextInput<'_> {
+        match self {
+            Condition::Clip(t) => TextInput::Clip(t),
+            Condition::Keys(k) => TextInput::Keys(k),
+        }
+    }
+}
+
+/// A run ready to generate.
+pub struct Service {
+    pub run: PathBuf,
+    pub cfg: RunConfig,
+    pub device: Device,
+    pub generator: Generator,
+    pub speech_name: String,
+    speech: Box<dyn SpeechEncoder>,
+    pub text_name: String,
+    text: Box<dyn TextEncoder>,
+}
+
+impl Service {
+    /// Loads the run's generator (with the given windowing) and encoders.
+    pub fn load(run: &Path, window: usize, overlap: usize) -> Result<Self> {
+        let cfg = RunConfig::read(&run.join("run.json"))?;
+        let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+        let generator = load_generator(run, &cfg, &device)?
+            .with_window(window, overlap)
+            .map_err(|e| Error::msg(format!("--window/--overlap: {e}")))?;
+        let (speech_name, speech) =
+            speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?;
+        let (text_name, text) = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?;
+        Ok(Self {
+            run: run.to_path_buf(),
+            cfg,
+            device,
+            generator,
+            speech_name,
+            speech,
+            text_name,
+            text,
+        })
+    }
+
+    pub fn speech_encoder(&self) -> &dyn SpeechEncoder {
+        self.speech.as_ref()
+    }
+
+    /// Face frames of `samples` of 16 kHz audio.
+    pub fn frames_of(samples: usize) -> usize {
+        speech::align::face_frames(samples, speech::SPEECH_RATE, corpus::FPS)
+    }
+
+    /// Speech features `(frames, dim)` of 16 kHz audio; through the feature cache of
+    /// `train`/`eval` when `cached` (what `cli generate` does), computed alike otherwise.
+    pub fn features(&self, audio: &[f32], frames: usize, cached: bool) -> Result<Vec<f32>> {
+        let feats = if cached {
+            speech::FeatureCache::new(feature_cache_dir()).get(self.speech.as_ref(), audio, frames)?
+        } else {
+            self.speech.encode(audio)?.to_frames(frames)
+        };
+        Ok(feats.data)
+    }
+
+    /// The sentences' condition: one embedding, or keys at their frames (25 fps).
+    pub fn condition(&self, texts: &[KeyedText]) -> Result<Condition> {
+        check_texts(texts)?;
+        let sentences: Vec<&str> = texts.iter().map(|t| t.text.as_str()).collect();
+        let emb = vqvae2::host(self.text.encode(&sentences, &self.device)?);
+        let d = emb.len() / sentences.len();
+        if texts.len() == 1 {
+            return Ok(Condition::Clip(emb));
+        }
+        Ok(Condition::Keys(
+            texts
+                .iter()
+                .zip(emb.chunks_exact(d))
+                .map(|(t, e)| TextKey {
+                    frame: t.at_s.unwrap_or(0.0) * corpus::FPS as f64,
+                    embedding: e.to_vec(),
+                })
+                .collect(),
+        ))
+    }
+
+    /// A subject's identity vector; `Err` for an id the run was not trained on when `strict`.
+    pub fn identity(&self, subject: Option<&str>, strict: bool) -> Result<Vec<f32>> {
+        if let Some(s) = subject
+            && !self.cfg.subjects.iter().any(|k| k == s)
+        {
+            if strict {
+                bail!(
+                    "unknown subject {s:?}: the run knows {}",
+                    self.cfg.subjects.join(", ")
+                );
+            }
+            eprintln!(
+                "subject {s:?} was not in training ({}): using the zero identity",
+                self.cfg.subjects.join(", ")
+            );
+        }
+        Ok(identity_vector(&self.cfg, subject))
+    }
+
+    /// Speech features → `samples` sequences of `(frames, 103)`.
+    pub fn generate_features(
+        &self,
+        feats: &[f32],
+        frames: usize,
+        identity: &[f32],
+        condition: &Condition,
+        samples: usize,
+        seed: u64,
+    ) -> Result<Vec<Vec<f32>>> {
+        Ok(self.generator.generate(
+            &vqvae2::Request {
+                speech: feats,
+                frames,
+                identity,
+                text: condition.input(),
+            },
+            samples,
+            seed,
+            &self.device,
+        )?)
+    }
+
+    /// Checks that the audio gives at least one face frame.
+    pub fn check_audio(audio: &[f32], name: &str) -> Result<usize> {
+        let frames = Self::frames_of(audio.len());
+        if frames == 0 {
+            bail!("{name}: shorter than one face frame (40 ms)");
+        }
+        Ok(frames)
+    }
+}
