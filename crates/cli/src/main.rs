@@ -6,6 +6,7 @@ mod flame_cmd;
 mod generate_cmd;
 mod metrics_cmd;
 mod render_cmd;
+mod retarget_cmd;
 mod serve_cmd;
 mod speech_cmd;
 mod text_cmd;
@@ -40,6 +41,8 @@ enum Command {
     Eval(eval_cmd::EvalArgs),
     /// Speech + an emotion sentence → animated face (.npy, .glb, OBJ, MP4).
     Generate(generate_cmd::GenerateArgs),
+    /// Vertices → blendshape weights of a rig (OBJ targets or a .glb): JSON, Live Link CSV, .glb.
+    Retarget(retarget_cmd::RetargetArgs),
     /// Serve the run over HTTP and WebSocket (generate, stream) with the browser studio at /.
     Serve(serve_cmd::ServeArgs),
     /// Speech features (log-mel, Whisper, HuBERT, wav2vec 2.0) of an audio file as .npy.
@@ -62,6 +65,7 @@ fn main() -> anyhow::Result<()> {
         Command::Generate(a) => generate_cmd::run(a),
         Command::Speech(a) => speech_cmd::run(a),
         Command::Serve(a) => serve_cmd::run(a),
+        Command::Retarget(a) => retarget_cmd::run(a),
         Command::Train(a) => train_cmd::run(a),
     }
 }

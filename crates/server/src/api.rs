@@ -23,7 +23,9 @@ pub fn router(state: Arc<State>) -> axum::Router {
         .route("/v1/rig.glb", get(rig))
         .route("/v1/stream", any(crate::ws::stream))
         .merge(crate::studio::routes())
-        .fallback(|| async { ApiError::new(StatusCode::NOT_FOUND, "no such route: see GET /v1/info") })
+        .fallback(|| async {
+            ApiError::new(StatusCode::NOT_FOUND, "no such route: see GET /v1/info")
+        })
         // Bodies are read under our own limit (a JSON 413 instead of a plain-text one).
         .layer(DefaultBodyLimit::disable())
         .with_state(state)
@@ -60,7 +62,10 @@ fn body(o: Output) -> Response {
     (
         [
             (header::CONTENT_TYPE, o.content_type.to_string()),
-            (header::HeaderName::from_static("x-vqface-frames"), o.frames.to_string()),
+            (
+                header::HeaderName::from_static("x-vqface-frames"),
+                o.frames.to_string(),
+            ),
         ],
         o.body,
     )
@@ -68,7 +73,11 @@ fn body(o: Output) -> Response {
 }
 
 async fn rig(AxState(s): AxState<Arc<State>>) -> Result<Response, ApiError> {
-    let _permit = s.admitted.clone().try_acquire_owned().map_err(|_| ApiError::busy())?;
+    let _permit = s
+        .admitted
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ApiError::busy())?;
     Ok(body(submit(&s, Job::Rig).await?))
 }
 
@@ -127,7 +136,11 @@ async fn generate(
     let Query(pairs) = query.map_err(|e| ApiError::bad(format!("bad query: {e}")))?;
     let (texts, subject, samples, seed, format, verts) = parse_query(&pairs)?;
     // Admission first: a full server refuses before reading a body.
-    let _permit = s.admitted.clone().try_acquire_owned().map_err(|_| ApiError::busy())?;
+    let _permit = s
+        .admitted
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ApiError::busy())?;
     let limit = s.config.max_body;
     let too_big = || {
         ApiError::new(

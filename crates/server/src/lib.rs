@@ -13,8 +13,8 @@
 
 mod api;
 mod studio;
-mod ws;
 pub mod worker;
+mod ws;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -66,6 +66,10 @@ pub struct Config {
     pub stream_window: usize,
     #[arg(long, default_value_t = 8)]
     pub stream_overlap: usize,
+    /// A rig's blendshape targets (OBJ folder or .glb, the FLAME model's topology): JSON
+    /// answers and streamed frames then carry its weights.
+    #[arg(long)]
+    pub targets: Option<PathBuf>,
 }
 
 impl Config {
@@ -130,7 +134,8 @@ impl IntoResponse for ApiError {
         )
             .into_response();
         if let Some(s) = self.retry_after {
-            r.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+            r.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(s));
         }
         r
     }
@@ -158,7 +163,9 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
         None => vqface::run::newest_run(&config.runs)?,
     };
     if !(config.max_audio_s > 0.0 && config.max_audio_s.is_finite()) {
-        return Err(vqface::Error::msg("--max-audio-s must be a positive number"));
+        return Err(vqface::Error::msg(
+            "--max-audio-s must be a positive number",
+        ));
     }
     let spec = ModelSpec {
         run: run.clone(),
@@ -168,6 +175,7 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
         stream_window: config.stream_window,
         stream_overlap: config.stream_overlap,
         max_stream_samples: (config.max_audio_s * speech::SPEECH_RATE as f64) as usize,
+        targets: config.targets.clone(),
     };
     let queue = worker::start(&spec, config.workers, config.queue)?;
     let cfg = vqface::run::RunConfig::read(&run.join("run.json"))?;
@@ -200,6 +208,7 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
             "max_text_chars": vqface::service::MAX_TEXT_CHARS,
         },
         "synthetic": cfg.synthetic,
+        "blendshapes": config.targets.as_ref().map(|t| t.display().to_string()),
     });
     let state = Arc::new(State {
         queue,

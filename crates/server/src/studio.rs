@@ -28,9 +28,18 @@ const ASSETS: &[(&str, &str, &[u8])] = &[
     asset!("viewer.js", "text/javascript"),
     asset!("vendor/three/build/three.module.js", "text/javascript"),
     asset!("vendor/three/build/three.core.js", "text/javascript"),
-    asset!("vendor/three/examples/jsm/loaders/GLTFLoader.js", "text/javascript"),
-    asset!("vendor/three/examples/jsm/utils/BufferGeometryUtils.js", "text/javascript"),
-    asset!("vendor/three/examples/jsm/utils/SkeletonUtils.js", "text/javascript"),
+    asset!(
+        "vendor/three/examples/jsm/loaders/GLTFLoader.js",
+        "text/javascript"
+    ),
+    asset!(
+        "vendor/three/examples/jsm/utils/BufferGeometryUtils.js",
+        "text/javascript"
+    ),
+    asset!(
+        "vendor/three/examples/jsm/utils/SkeletonUtils.js",
+        "text/javascript"
+    ),
     asset!("vendor/three/LICENSE", "text/plain"),
 ];
 
@@ -45,5 +54,8 @@ fn file(path: &str) -> Response {
 pub fn routes() -> axum::Router<Arc<State>> {
     axum::Router::new()
         .route("/", get(|| async { file("studio.html") }))
-        .route("/viewer/{*path}", get(|Path(p): Path<String>| async move { file(&p) }))
+        .route(
+            "/viewer/{*path}",
+            get(|Path(p): Path<String>| async move { file(&p) }),
+        )
 }

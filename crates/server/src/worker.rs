@@ -55,7 +55,10 @@ pub enum Job {
         session: Box<Session>,
         samples: Vec<f32>,
         end: bool,
-        reply: oneshot::Sender<(Box<Session>, Result<Frames, ApiError>)>,
+        reply: oneshot::Sender<(
+            Box<Session>,
+            Result<(Frames, Option<Vec<Vec<f32>>>), ApiError>,
+        )>,
     },
     /// The neutral rig (`GET /v1/rig.glb`).
     Rig(oneshot::Sender<Result<Output, ApiError>>),
@@ -86,6 +89,7 @@ pub struct ModelSpec {
     pub stream_window: usize,
     pub stream_overlap: usize,
     pub max_stream_samples: usize,
+    pub targets: Option<PathBuf>,
 }
 
 /// Starts `workers` threads; returns the queue once every worker has loaded the run (or the
@@ -126,16 +130,57 @@ struct Worker {
     stream_service: Service,
     model: FlameModel,
     max_stream_samples: usize,
+    blendshapes: Option<(retarget::Targets, retarget::Solver)>,
 }
 
 impl Worker {
     fn load(spec: &ModelSpec) -> vqface::Result<Self> {
+        let model = vqface::assets::load_flame(spec.flame.as_deref())?;
+        let blendshapes = match &spec.targets {
+            Some(p) => {
+                let t = retarget::Targets::load(p)?;
+                if t.n_verts() != model.n_verts {
+                    return Err(vqface::Error::msg(format!(
+                        "{}: the targets have {} vertices, the FLAME model {}",
+                        p.display(),
+                        t.n_verts(),
+                        model.n_verts
+                    )));
+                }
+                let solver = retarget::Solver::new(&t, 0.0);
+                Some((t, solver))
+            }
+            None => None,
+        };
         Ok(Self {
             service: Service::load(&spec.run, spec.window, spec.overlap)?,
             stream_service: Service::load(&spec.run, spec.stream_window, spec.stream_overlap)?,
-            model: vqface::assets::load_flame(spec.flame.as_deref())?,
+            model,
             max_stream_samples: spec.max_stream_samples,
+            blendshapes,
         })
+    }
+
+    /// Blendshape weights of `(frames, 103)` parameters, when the server has targets.
+    fn blendshapes(
+        &self,
+        params: &[f32],
+        device: &burn::tensor::Device,
+    ) -> Result<Option<Vec<Vec<f32>>>, ApiError> {
+        let Some((t, solver)) = &self.blendshapes else {
+            return Ok(None);
+        };
+        if params.is_empty() {
+            return Ok(Some(Vec::new()));
+        }
+        let shape = vec![0.0; self.model.n_shape.min(300)];
+        let verts = flame::FlameLayer::new(&self.model, device)
+            .decode_sequence_host(params, &shape)
+            .map_err(ApiError::internal)?;
+        let solved = solver
+            .solve_sequence(t, &verts, corpus::FPS as f64)
+            .map_err(ApiError::internal)?;
+        Ok(Some(solved.weights))
     }
 
     fn run(&self, rx: &Mutex<Receiver<Job>>) {
@@ -194,9 +239,11 @@ impl Worker {
                 reply,
             } => {
                 let r = caught(|| {
-                    session
+                    let frames = session
                         .push(&self.stream_service, &samples, end)
-                        .map_err(ApiError::bad)
+                        .map_err(ApiError::bad)?;
+                    let b = self.blendshapes(&frames.params, &self.stream_service.device)?;
+                    Ok((frames, b))
                 });
                 let _ = reply.send((session, r));
             }
@@ -231,9 +278,13 @@ impl Worker {
             ));
         }
         let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
-        let ids = s.identity(g.subject.as_deref(), true).map_err(ApiError::bad)?;
+        let ids = s
+            .identity(g.subject.as_deref(), true)
+            .map_err(ApiError::bad)?;
         let condition = s.condition(&g.texts).map_err(ApiError::bad)?;
-        let feats = s.features(&audio, frames, false).map_err(ApiError::internal)?;
+        let feats = s
+            .features(&audio, frames, false)
+            .map_err(ApiError::internal)?;
         let samples = s
             .generate_features(&feats, frames, &ids, &condition, g.samples, g.seed)
             .map_err(ApiError::internal)?;
@@ -253,10 +304,8 @@ impl Worker {
                     frames,
                 });
             }
-            Format::Glb => {
-                vqface::assets::rig_glb(&self.model, &shape, &samples[0], frames, None)
-                    .map_err(ApiError::internal)?
-            }
+            Format::Glb => vqface::assets::rig_glb(&self.model, &shape, &samples[0], frames, None)
+                .map_err(ApiError::internal)?,
             Format::Json => {
                 let verts = if g.verts {
                     let layer = flame::FlameLayer::new(&self.model, &s.device);
@@ -270,7 +319,11 @@ impl Worker {
                 };
                 let params: Vec<Vec<Vec<f32>>> = samples
                     .iter()
-                    .map(|p| p.chunks_exact(corpus::FRAME_DIM).map(<[f32]>::to_vec).collect())
+                    .map(|p| {
+                        p.chunks_exact(corpus::FRAME_DIM)
+                            .map(<[f32]>::to_vec)
+                            .collect()
+                    })
                     .collect();
                 let mut j = serde_json::json!({
                     "fps": corpus::FPS,
@@ -281,6 +334,10 @@ impl Worker {
                 });
                 if let Some(v) = verts {
                     j["verts"] = serde_json::json!(v);
+                }
+                if let Some(w) = self.blendshapes(&samples[0], &s.device)? {
+                    let names = self.blendshapes.as_ref().map(|(t, _)| t.names.clone());
+                    j["blendshapes"] = serde_json::json!({"names": names, "weights": w});
                 }
                 serde_json::to_vec(&j).map_err(ApiError::internal)?
             }
@@ -320,10 +377,14 @@ fn sniff_extension(b: &[u8]) -> &'static str {
 /// An uploaded audio file → 16 kHz mono, through the same decoder as `cli generate`.
 pub fn decode_upload(bytes: &[u8]) -> Result<Vec<f32>, ApiError> {
     if bytes.is_empty() {
-        return Err(ApiError::bad("the request body is empty: send an audio file"));
+        return Err(ApiError::bad(
+            "the request body is empty: send an audio file",
+        ));
     }
     let dir = tempfile::tempdir().map_err(ApiError::internal)?;
-    let path = dir.path().join(format!("upload.{}", sniff_extension(bytes)));
+    let path = dir
+        .path()
+        .join(format!("upload.{}", sniff_extension(bytes)));
     std::fs::write(&path, bytes).map_err(ApiError::internal)?;
     let audio = speech::load_16k(&path).map_err(|e| {
         ApiError::bad(

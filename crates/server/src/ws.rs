@@ -6,7 +6,8 @@
 //! then `{"end": true}`. Server → client: `{"start": {window, overlap, lookahead_frames}}`,
 //! then `{"frame": i, "params": [103], "audio_samples": n}` for every frame as soon as it is
 //! final (with `"weights": [109], "jaw": [x, y, z, w]` for the rig when `"rig": true`;
-//! `audio_samples` is how much audio had arrived when it was computed), and
+//! `audio_samples` is how much audio had arrived when it was computed; `"blendshapes": [K]`
+//! when the server has targets), and
 //! `{"done": true, "frames": N}` at the end. A bad message gets `{"error": "…"}` and the
 //! connection closes.
 
@@ -134,7 +135,11 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
     let rig = start.rig;
     let mut pending: Vec<f32> = Vec::new();
     let mut ended = false;
-    let mut inflight: Option<oneshot::Receiver<(Box<Session>, Result<Frames, ApiError>)>> = None;
+    type Pushed = (
+        Box<Session>,
+        Result<(Frames, Option<Vec<Vec<f32>>>), ApiError>,
+    );
+    let mut inflight: Option<oneshot::Receiver<Pushed>> = None;
     let mut retry = false;
     loop {
         if inflight.is_none()
@@ -173,8 +178,8 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
             r = async { inflight.as_mut().expect("in flight").await }, if inflight.is_some() => {
                 inflight = None;
                 match r {
-                    Ok((sess, Ok(frames))) => {
-                        if !send_frames(&mut socket, &frames, rig).await {
+                    Ok((sess, Ok((frames, blend)))) => {
+                        if !send_frames(&mut socket, &frames, rig, blend.as_deref()).await {
                             return;
                         }
                         if sess.is_finished() {
@@ -216,7 +221,12 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
     }
 }
 
-async fn send_frames(socket: &mut WebSocket, frames: &Frames, rig: bool) -> bool {
+async fn send_frames(
+    socket: &mut WebSocket,
+    frames: &Frames,
+    rig: bool,
+    blendshapes: Option<&[Vec<f32>]>,
+) -> bool {
     let fd = corpus::FRAME_DIM;
     let (weights, jaw) = if rig && !frames.params.is_empty() {
         flame::rig::Rig::animation(&frames.params)
@@ -233,6 +243,9 @@ async fn send_frames(socket: &mut WebSocket, frames: &Frames, rig: bool) -> bool
         if rig {
             m["weights"] = serde_json::json!(&weights[i * nw..(i + 1) * nw]);
             m["jaw"] = serde_json::json!(&jaw[i * 4..(i + 1) * 4]);
+        }
+        if let Some(b) = blendshapes.and_then(|b| b.get(i)) {
+            m["blendshapes"] = serde_json::json!(b);
         }
         if !send_json(socket, m).await {
             return false;

@@ -58,6 +58,7 @@ from_errors!(
     text::TokenizerError,
     metrics::probe::ProbeError,
     vqvae2::GenerateError,
+    retarget::RetargetError,
     vqvae2::train::TrainError,
 );
 

@@ -61,6 +61,11 @@ pub struct GenerateRequest {
     pub window: usize,
     #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
     pub overlap: usize,
+    /// Also solve blendshape weights of this rig for the first sample (a folder of OBJ targets
+    /// or a .glb with morph targets, in the FLAME model's topology): OUT/weights.json,
+    /// weights_livelink.csv, blendshapes.glb.
+    #[arg(long)]
+    pub targets: Option<PathBuf>,
 }
 
 /// Frames decoded to vertices at a time (bounded memory for any length).
@@ -100,6 +105,13 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         None => newest_run(&a.runs)?,
     };
     let service = Service::load(&run, a.window, a.overlap)?;
+    let targets = match &a.targets {
+        Some(t) => {
+            let t = retarget::Targets::load(t)?;
+            Some(t)
+        }
+        None => None,
+    };
     // The FLAME model and shape are checked before any audio is encoded.
     let model = crate::assets::load_flame(a.flame.as_deref())?;
     let shape = match &a.shape {
@@ -180,6 +192,30 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
             }
         }
         written.push(dir);
+    }
+    if let Some(t) = &targets {
+        if t.n_verts() != v {
+            bail!(
+                "{}: the targets have {} vertices, the FLAME model {v}",
+                a.targets
+                    .as_ref()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default(),
+                t.n_verts()
+            );
+        }
+        let solver = retarget::Solver::new(t, 0.0);
+        let mut verts = Vec::with_capacity(frames * v * 3);
+        for start in (0..frames).step_by(DECODE_CHUNK) {
+            verts.extend(decode(first, start..(start + DECODE_CHUNK).min(frames))?);
+        }
+        let solved = solver.solve_sequence(t, &verts, corpus::FPS as f64)?;
+        eprintln!(
+            "blendshapes: {} weights per frame, fit RMS error {:.3e} m",
+            solved.names.len(),
+            solved.rms_error
+        );
+        written.extend(retarget::write_outputs(&solved, t, &a.out)?);
     }
     if a.video {
         let path = a.out.join("face.mp4");

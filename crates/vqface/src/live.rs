@@ -59,7 +59,9 @@ impl Session {
         max_samples: usize,
     ) -> Result<Self> {
         Ok(Self {
-            stream: service.generator.stream(identity, condition.input(), 0..1, seed)?,
+            stream: service
+                .generator
+                .stream(identity, condition.input(), 0..1, seed)?,
             audio: Vec::new(),
             audio_base: 0,
             received: 0,
@@ -134,7 +136,8 @@ impl Session {
             &service.device,
         )?;
         // Drop the audio no later window needs.
-        let keep_from = self.stream.next_needed().saturating_sub(FEATURE_CONTEXT) * SAMPLES_PER_FRAME;
+        let keep_from =
+            self.stream.next_needed().saturating_sub(FEATURE_CONTEXT) * SAMPLES_PER_FRAME;
         if keep_from > self.audio_base {
             self.audio.drain(..keep_from - self.audio_base);
             self.audio_base = keep_from;

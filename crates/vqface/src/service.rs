@@ -152,7 +152,11 @@ impl Service {
     /// `train`/`eval` when `cached` (what `cli generate` does), computed alike otherwise.
     pub fn features(&self, audio: &[f32], frames: usize, cached: bool) -> Result<Vec<f32>> {
         let feats = if cached {
-            speech::FeatureCache::new(feature_cache_dir()).get(self.speech.as_ref(), audio, frames)?
+            speech::FeatureCache::new(feature_cache_dir()).get(
+                self.speech.as_ref(),
+                audio,
+                frames,
+            )?
         } else {
             self.speech.encode(audio)?.to_frames(frames)
         };

@@ -13,9 +13,9 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::blocks::Text;
 use crate::config::{Stage1Config, flame_dims};
 use crate::stage1::Stage1;
-use crate::blocks::Text;
 use crate::stage2::{Codes, Stage2, Stage2Config};
 
 /// Default window and overlap in frames (10.24 s and 1.28 s at 25 fps).
@@ -264,7 +264,10 @@ impl Generator {
                     ));
                 }
                 if let Some(k) = keys.iter().find(|k| !k.frame.is_finite()) {
-                    return Err(input("text keys", format!("time {} is not finite", k.frame)));
+                    return Err(input(
+                        "text keys",
+                        format!("time {} is not finite", k.frame),
+                    ));
                 }
                 keys.iter().map(|k| k.embedding.as_slice()).collect()
             }
@@ -337,7 +340,14 @@ impl Generator {
     }
 
     /// The text condition of `n` items for frames `start..start + tp`.
-    fn text_tensor(&self, text: &StreamText, n: usize, start: usize, tp: usize, device: &Device) -> Text {
+    fn text_tensor(
+        &self,
+        text: &StreamText,
+        n: usize,
+        start: usize,
+        tp: usize,
+        device: &Device,
+    ) -> Text {
         let d = self.text_dim;
         match text {
             StreamText::Clip(t) => Text::Clip(Tensor::<2>::from_data(
@@ -350,7 +360,10 @@ impl Generator {
                     one.extend(interpolate_keys(keys, f as f64));
                 }
                 let all: Vec<f32> = one.iter().copied().cycle().take(one.len() * n).collect();
-                Text::Frames(Tensor::<3>::from_data(TensorData::new(all, [n, tp, d]), device))
+                Text::Frames(Tensor::<3>::from_data(
+                    TensorData::new(all, [n, tp, d]),
+                    device,
+                ))
             }
         }
     }
@@ -503,7 +516,10 @@ impl Stream {
         if !speech.len().is_multiple_of(dim) {
             return Err(input(
                 "speech",
-                format!("{} values is not a whole number of {dim}-d frames", speech.len()),
+                format!(
+                    "{} values is not a whole number of {dim}-d frames",
+                    speech.len()
+                ),
             ));
         }
         if offset > self.next_start {

@@ -23,9 +23,9 @@ pub mod train;
 pub mod trainer;
 pub mod transformer;
 
+pub use blocks::Text;
 pub use config::{Stage1Config, Variant};
 pub use encoder::{Decoder, Encoder};
-pub use blocks::Text;
 pub use generator::{GenerateError, Generator, Request, Stream, TextInput, TextKey};
 pub use losses::{LossWeights, Losses};
 pub use quantizer::{CodeUsage, Quantizer};

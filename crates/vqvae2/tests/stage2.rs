@@ -336,7 +336,9 @@ fn streamed_frames_equal_offline_generation_bit_for_bit() {
     // Features that start after the frame the next window needs are refused.
     let g = tiny_generator(9, 32, 8);
     let (speech, ids, text) = request(&c1, 40, 12);
-    let mut s = g.stream(&ids, vqvae2::TextInput::Clip(&text), 0..1, 0).unwrap();
+    let mut s = g
+        .stream(&ids, vqvae2::TextInput::Clip(&text), 0..1, 0)
+        .unwrap();
     let e = s.push(&g, &speech[12..], 1, false, &device).unwrap_err();
     assert!(e.to_string().contains("next window needs frame 0"), "{e}");
 }
@@ -398,7 +400,8 @@ fn keyed_text_interpolates_the_condition_over_time() {
         "late frames follow the second key"
     );
     // Interpolation itself: halfway between two keys is the mean.
-    let mid = vqvae2::generator::interpolate_keys(&[key(0.0, &[0.0, 2.0]), key(10.0, &[1.0, 4.0])], 5.0);
+    let mid =
+        vqvae2::generator::interpolate_keys(&[key(0.0, &[0.0, 2.0]), key(10.0, &[1.0, 4.0])], 5.0);
     assert_eq!(mid, vec![0.5, 3.0]);
     // Keys out of order are refused with a reason.
     let e = g

@@ -1,0 +1,541 @@
+//! The server against a real (tiny, log-mel) run trained on the shipped synthetic corpus:
+//! the same numbers as `cli generate`, every format, a JSON error for every bad input, a full
+//! queue answered with 503, and streaming that matches offline generation.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use clap::Parser;
+use futures_util::{SinkExt, StreamExt};
+use tokio_tungstenite::tungstenite::Message;
+
+#[derive(Parser)]
+struct TrainArgs {
+    #[command(flatten)]
+    t: vqface::train::TrainRequest,
+}
+
+#[derive(Parser)]
+struct GenArgs {
+    #[command(flatten)]
+    g: vqface::generate::GenerateRequest,
+}
+
+struct Fixture {
+    _dir: tempfile::TempDir,
+    run: PathBuf,
+}
+
+fn data() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data")
+}
+
+fn clip_audio() -> PathBuf {
+    data().join("synthetic_talking_corpus/audio/MS01_front_angry_level1_026.flac")
+}
+
+/// One tiny run for every test of this file.
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let runs = dir.path().join("runs");
+        let a = TrainArgs::parse_from([
+            "train",
+            "--preset",
+            "tiny",
+            "--max-clips",
+            "30",
+            "--epochs",
+            "1",
+            "--speech",
+            "logmel",
+            "--text",
+            "hashed",
+            "--runs",
+            runs.to_str().unwrap(),
+            "--name",
+            "t",
+            "--quiet",
+        ]);
+        let run = vqface::train::train(&a.t).unwrap();
+        Fixture { _dir: dir, run }
+    })
+}
+
+/// Starts a server on a free port in its own runtime; returns its address.
+fn start(mut config: server::Config) -> SocketAddr {
+    let (tx, rx) = std::sync::mpsc::channel();
+    config.addr = "127.0.0.1:0".parse().unwrap();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        rt.block_on(async move {
+            let (app, _) = server::build(config).unwrap();
+            let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+            tx.send(l.local_addr().unwrap()).unwrap();
+            axum::serve(l, app).await.unwrap();
+        });
+    });
+    rx.recv().unwrap()
+}
+
+struct Reply {
+    status: u16,
+    headers: String,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn json(&self) -> serde_json::Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
+    }
+}
+
+/// A minimal HTTP/1.1 client (one request per connection).
+fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> Reply {
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        body.len()
+    )
+    .unwrap();
+    let _ = s.write_all(body);
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw).unwrap();
+    let split = raw
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a header block");
+    let headers = String::from_utf8_lossy(&raw[..split]).to_string();
+    let status = headers[9..12].parse().unwrap();
+    Reply {
+        status,
+        headers,
+        body: raw[split + 4..].to_vec(),
+    }
+}
+
+fn enc(s: &str) -> String {
+    s.bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' => (b as char).to_string(),
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
+}
+
+fn npy_f32(bytes: &[u8]) -> (Vec<usize>, Vec<f32>) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("a.npy");
+    std::fs::write(&p, bytes).unwrap();
+    let a = formats::npy::NpyArray::read(&p).unwrap();
+    (a.shape.clone(), a.to_f32().unwrap())
+}
+
+#[test]
+fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
+    let f = fixture();
+    let addr = start(server::Config::for_run(f.run.clone()));
+    let h = http(addr, "GET", "/v1/health", b"");
+    assert_eq!((h.status, h.json()["status"].as_str()), (200, Some("ok")));
+    let info = http(addr, "GET", "/v1/info", b"").json();
+    assert_eq!(info["speech"], "logmel");
+    assert_eq!(info["fps"], 25);
+    let subject = info["subjects"][0].as_str().unwrap().to_string();
+
+    // The same numbers as `cli generate` for the same audio, sentence, subject and seed.
+    let audio = std::fs::read(clip_audio()).unwrap();
+    let text = "A woman feels furious.";
+    let out = tempfile::tempdir().unwrap();
+    let g = GenArgs::parse_from([
+        "generate",
+        "--audio",
+        clip_audio().to_str().unwrap(),
+        "--text",
+        text,
+        "--subject",
+        &subject,
+        "--samples",
+        "2",
+        "--seed",
+        "4",
+        "--run",
+        f.run.to_str().unwrap(),
+        "--out",
+        out.path().to_str().unwrap(),
+    ]);
+    vqface::generate::generate(&g.g).unwrap();
+    let cli = formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap();
+    let q = format!("text={}&subject={subject}&samples=2&seed=4", enc(text));
+    let r = http(
+        addr,
+        "POST",
+        &format!("/v1/generate?{q}&format=npy"),
+        &audio,
+    );
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let (shape, served) = npy_f32(&r.body);
+    assert_eq!(shape, cli.shape, "(samples, T, 103)");
+    assert_eq!(
+        served,
+        cli.to_f32().unwrap(),
+        "bit-identical to cli generate"
+    );
+    let frames = shape[1];
+
+    // JSON with vertices, and the .glb rig.
+    let j = http(
+        addr,
+        "POST",
+        &format!("/v1/generate?{q}&format=json&verts=1"),
+        &audio,
+    );
+    assert_eq!(j.status, 200);
+    let j = j.json();
+    assert_eq!(
+        j["params"][1][frames - 1][102].as_f64().unwrap() as f32,
+        served[served.len() - 1]
+    );
+    assert_eq!(j["verts"].as_array().unwrap().len(), frames);
+    let glb = http(
+        addr,
+        "POST",
+        &format!("/v1/generate?{q}&format=glb"),
+        &audio,
+    );
+    assert_eq!(&glb.body[..4], b"glTF");
+    assert!(glb.headers.contains("model/gltf-binary"));
+
+    // Keyed sentences are accepted; out-of-order keys are not.
+    let keyed = format!(
+        "/v1/generate?text={}&text={}",
+        enc("A man feels calm.@0"),
+        enc("A man feels furious.@1.5")
+    );
+    assert_eq!(http(addr, "POST", &keyed, &audio).status, 200);
+
+    // Every bad input: a JSON error naming the problem.
+    let bad = |path: &str, body: &[u8], status: u16, words: &str| {
+        let r = http(addr, "POST", path, body);
+        assert_eq!(
+            r.status,
+            status,
+            "{path}: {}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let msg = r.json()["error"].as_str().unwrap().to_string();
+        assert!(msg.contains(words), "{path}: {msg:?} lacks {words:?}");
+    };
+    let t = enc(text);
+    bad(
+        &format!("/v1/generate?text={t}"),
+        b"RIFF this is not audio",
+        400,
+        "uploaded audio",
+    );
+    bad(&format!("/v1/generate?text={t}"), b"", 400, "body is empty");
+    bad(
+        &format!("/v1/generate?text={t}&subject=NOBODY"),
+        &audio,
+        400,
+        "unknown subject",
+    );
+    bad("/v1/generate?text=%20", &audio, 400, "empty");
+    bad("/v1/generate", &audio, 400, "no emotion sentence");
+    bad(
+        &format!("/v1/generate?text={t}&format=obj"),
+        &audio,
+        400,
+        "npy, glb or json",
+    );
+    bad(
+        &format!("/v1/generate?text={t}&samples=0"),
+        &audio,
+        400,
+        "samples=0",
+    );
+    bad(
+        &format!("/v1/generate?text={t}&samples=x"),
+        &audio,
+        400,
+        "not a whole number",
+    );
+    bad(
+        &format!("/v1/generate?text={t}&colour=red"),
+        &audio,
+        400,
+        "unknown parameter",
+    );
+    bad(
+        &format!("/v1/generate?text={t}&verts=1"),
+        &audio,
+        400,
+        "format=json",
+    );
+    bad(
+        &format!("/v1/generate?text={}&text={}", enc("a@2"), enc("b@1")),
+        &audio,
+        400,
+        "must increase",
+    );
+    let r = http(addr, "GET", "/v1/nothing", b"");
+    assert_eq!(r.status, 404);
+    assert!(
+        r.json()["error"]
+            .as_str()
+            .unwrap()
+            .contains("no such route")
+    );
+
+    // Limits: body size and audio length.
+    let mut small = server::Config::for_run(f.run.clone());
+    small.max_body = 1000;
+    small.max_audio_s = 0.5;
+    let a2 = start(small);
+    let r = http(a2, "POST", &format!("/v1/generate?text={t}"), &audio);
+    assert_eq!(r.status, 413);
+    assert!(
+        r.json()["error"]
+            .as_str()
+            .unwrap()
+            .contains("exceeds 1000 bytes")
+    );
+    let mut short = server::Config::for_run(f.run.clone());
+    short.max_audio_s = 0.5;
+    let a3 = start(short);
+    let r = http(a3, "POST", &format!("/v1/generate?text={t}"), &audio);
+    assert_eq!(r.status, 413);
+    assert!(
+        r.json()["error"]
+            .as_str()
+            .unwrap()
+            .contains("at most 0.5 s")
+    );
+}
+
+#[test]
+fn a_full_queue_answers_503_with_retry_after_and_the_server_stays_up() {
+    let f = fixture();
+    let mut c = server::Config::for_run(f.run.clone());
+    c.workers = 1;
+    c.queue = 1;
+    let addr = start(c);
+    let audio = std::fs::read(clip_audio()).unwrap();
+    let path = format!("/v1/generate?text={}&samples=20", enc("A woman feels sad."));
+    let replies: Vec<Reply> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..8)
+            .map(|_| s.spawn(|| http(addr, "POST", &path, &audio)))
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let ok = replies.iter().filter(|r| r.status == 200).count();
+    let busy: Vec<&Reply> = replies.iter().filter(|r| r.status == 503).collect();
+    assert_eq!(ok + busy.len(), 8, "only 200 or 503");
+    assert!(ok >= 1 && !busy.is_empty(), "{ok} ok, {} busy", busy.len());
+    for b in busy {
+        assert!(
+            b.headers.to_ascii_lowercase().contains("retry-after: 1"),
+            "{}",
+            b.headers
+        );
+        assert!(
+            b.json()["error"]
+                .as_str()
+                .unwrap()
+                .contains("queue is full")
+        );
+    }
+    assert_eq!(http(addr, "GET", "/v1/health", b"").status, 200);
+}
+
+/// Streams `samples` as PCM16 in pieces of varying size; returns the frames and messages.
+async fn stream_clip(
+    addr: SocketAddr,
+    start: serde_json::Value,
+    samples: &[f32],
+) -> (Vec<f32>, Vec<serde_json::Value>) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/stream"))
+        .await
+        .unwrap();
+    ws.send(Message::Text(start.to_string().into()))
+        .await
+        .unwrap();
+    let pcm: Vec<u8> = samples
+        .iter()
+        .flat_map(|&x| audio::to_i16(x).to_le_bytes())
+        .collect();
+    let mut at = 0;
+    let mut k = 0;
+    while at < pcm.len() {
+        let n = [640usize, 3000, 1282, 9000][k % 4].min(pcm.len() - at);
+        ws.send(Message::Binary(pcm[at..at + n].to_vec().into()))
+            .await
+            .unwrap();
+        at += n;
+        k += 1;
+    }
+    ws.send(Message::Text(r#"{"end": true}"#.into()))
+        .await
+        .unwrap();
+    let mut params = Vec::new();
+    let mut msgs = Vec::new();
+    while let Some(Ok(m)) = ws.next().await {
+        if let Message::Text(t) = m {
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if let Some(p) = v["params"].as_array() {
+                assert_eq!(v["frame"].as_u64().unwrap() as usize, params.len() / 103);
+                params.extend(p.iter().map(|x| x.as_f64().unwrap() as f32));
+            }
+            let done = v["done"] == true || v.get("error").is_some();
+            msgs.push(v);
+            if done {
+                break;
+            }
+        }
+    }
+    (params, msgs)
+}
+
+async fn stream_error(addr: SocketAddr, first: Message, second: Option<Message>) -> String {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/stream"))
+        .await
+        .unwrap();
+    ws.send(first).await.unwrap();
+    if let Some(m) = second {
+        ws.send(m).await.unwrap();
+    }
+    while let Some(Ok(m)) = ws.next().await {
+        if let Message::Text(t) = m {
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if let Some(e) = v["error"].as_str() {
+                return e.to_string();
+            }
+        }
+    }
+    panic!("no error message")
+}
+
+/// Blendshape targets from the synthetic head: the neutral and two expression components.
+fn targets(dir: &Path) {
+    let m = flame::load(data().join("synthetic_flame_head.npz")).unwrap();
+    flame::mesh::write_obj(&dir.join("neutral.obj"), &m.v_template, &m.faces).unwrap();
+    let layer = flame::FlameLayer::new(&m, &burn::tensor::Device::flex());
+    for (i, name) in ["JawOpen", "MouthSmileLeft"].iter().enumerate() {
+        let mut p = vec![0.0f32; 103];
+        p[i] = 2.0;
+        let v = layer.decode_sequence_host(&p, &[]).unwrap();
+        flame::mesh::write_obj(&dir.join(format!("{name}.obj")), &v, &m.faces).unwrap();
+    }
+}
+
+#[test]
+fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
+    let f = fixture();
+    let tdir = tempfile::tempdir().unwrap();
+    targets(tdir.path());
+    let mut c = server::Config::for_run(f.run.clone());
+    c.targets = Some(tdir.path().to_path_buf());
+    let addr = start(c);
+    // With targets, JSON answers carry the rig's weights.
+    let audio = std::fs::read(clip_audio()).unwrap();
+    let j = http(
+        addr,
+        "POST",
+        &format!("/v1/generate?text={}&format=json", enc("A man.")),
+        &audio,
+    )
+    .json();
+    assert_eq!(
+        j["blendshapes"]["names"],
+        serde_json::json!(["JawOpen", "MouthSmileLeft"])
+    );
+    let w = j["blendshapes"]["weights"].as_array().unwrap();
+    assert_eq!(w.len(), j["frames"].as_u64().unwrap() as usize);
+    assert!(
+        w.iter()
+            .flat_map(|r| r.as_array().unwrap())
+            .all(|x| (0.0..=1.0).contains(&x.as_f64().unwrap()))
+    );
+    let samples = speech::load_16k(&clip_audio()).unwrap().samples;
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let start = serde_json::json!({"text": "A woman feels furious.", "sample_rate": 16000, "seed": 4, "rig": true});
+    let (streamed, msgs) = rt.block_on(stream_clip(addr, start, &samples));
+    let last = msgs.last().unwrap();
+    assert_eq!(last["done"], true, "{last}");
+    let frames = vqface::service::Service::frames_of(samples.len());
+    assert_eq!(last["frames"].as_u64().unwrap() as usize, frames);
+    assert_eq!(streamed.len(), frames * 103);
+    assert_eq!(msgs[0]["start"]["window"], 32);
+    let with_rig = msgs.iter().find(|m| m.get("weights").is_some()).unwrap();
+    assert_eq!(with_rig["weights"].as_array().unwrap().len(), 109);
+    assert_eq!(with_rig["jaw"].as_array().unwrap().len(), 4);
+    assert_eq!(with_rig["blendshapes"].as_array().unwrap().len(), 2);
+
+    // Offline with the streaming windowing: the same frames up to the features (computed on
+    // the audio around each window instead of the whole clip).
+    let service = vqface::service::Service::load(&f.run, 32, 8).unwrap();
+    let cond = service
+        .condition(&[vqface::service::KeyedText::parse("A woman feels furious.").unwrap()])
+        .unwrap();
+    let ids = service.identity(None, true).unwrap();
+    let feats = service.features(&samples, frames, false).unwrap();
+    let offline = service
+        .generate_features(&feats, frames, &ids, &cond, 1, 4)
+        .unwrap()
+        .remove(0);
+    let rms = |a: &[f32], b: &[f32]| {
+        (a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>() / a.len() as f32).sqrt()
+    };
+    let motion = rms(&offline, &vec![0.0; offline.len()]);
+    let diff = rms(&streamed, &offline);
+    eprintln!("streamed vs offline: rms difference {diff:.3e} (parameters' rms {motion:.3e})");
+    // On this clip the log-mel floor is never reached, so the features and frames are the
+    // same; real speech with digital silence may differ where the floor differs.
+    assert!(
+        diff <= 1e-3 * motion,
+        "streamed differs by {diff} (rms of params {motion})"
+    );
+
+    // Malformed messages: each a JSON error naming the problem.
+    let e = rt.block_on(stream_error(
+        addr,
+        Message::Binary(vec![0u8; 64].into()),
+        None,
+    ));
+    assert!(e.contains("first message must be the JSON start"), "{e}");
+    let e = rt.block_on(stream_error(
+        addr,
+        Message::Text("{\"txt\": 1}".into()),
+        None,
+    ));
+    assert!(e.contains("start message"), "{e}");
+    let e = rt.block_on(stream_error(
+        addr,
+        Message::Text(r#"{"text": "A man.", "sample_rate": 44100}"#.into()),
+        None,
+    ));
+    assert!(e.contains("16000"), "{e}");
+    let e = rt.block_on(stream_error(
+        addr,
+        Message::Text(r#"{"text": "A man.", "subject": "NOBODY"}"#.into()),
+        None,
+    ));
+    assert!(e.contains("unknown subject"), "{e}");
+    let e = rt.block_on(stream_error(
+        addr,
+        Message::Text(r#"{"text": "A man."}"#.into()),
+        Some(Message::Binary(vec![0u8; 3].into())),
+    ));
+    assert!(e.contains("even number"), "{e}");
+    let e = rt.block_on(stream_error(
+        addr,
+        Message::Text(r#"{"text": "A man."}"#.into()),
+        Some(Message::Text("hello".into())),
+    ));
+    assert!(e.contains("end"), "{e}");
+    assert_eq!(http(addr, "GET", "/v1/health", b"").status, 200);
+}
