@@ -4,7 +4,6 @@
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use burn::tensor::Device;
 
@@ -73,44 +72,7 @@ fn serve(viewer: PathBuf, media: PathBuf) -> u16 {
     port
 }
 
-fn chromium() -> String {
-    for c in ["chromium", "chromium-browser", "google-chrome"] {
-        if Command::new(c)
-            .arg("--version")
-            .output()
-            .is_ok_and(|o| o.status.success())
-        {
-            return c.to_string();
-        }
-    }
-    panic!(
-        "headless Chromium is needed for the viewer test: run tools/setup.sh (Debian package `chromium`)"
-    );
-}
-
-fn run_chromium(profile: &Path, extra: &[&str], url: &str) -> std::process::Output {
-    Command::new(chromium())
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--enable-unsafe-swiftshader",
-            "--use-angle=swiftshader",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--disable-quic",
-            "--no-first-run",
-            "--autoplay-policy=no-user-gesture-required",
-            "--window-size=640,520",
-            "--virtual-time-budget=6000",
-        ])
-        .arg(format!("--user-data-dir={}", profile.display()))
-        .args(extra)
-        .arg(url)
-        .output()
-        .expect("run chromium")
-}
+use e2e::run_chromium;
 
 fn wav(path: &Path, seconds: f64) {
     let spec = hound::WavSpec {
@@ -136,7 +98,7 @@ fn autoplay_status(base: &str) -> serde_json::Value {
         let profile = tempfile::tempdir().unwrap();
         let out = run_chromium(
             profile.path(),
-            &["--dump-dom"],
+            &["--dump-dom", "--virtual-time-budget=6000"],
             &format!("{base}&autoplay=1"),
         );
         let dom = String::from_utf8_lossy(&out.stdout);
@@ -193,7 +155,11 @@ fn viewer_loads_plays_and_shows_a_face() {
     let shot = media.path().join("shot.png");
     let profile = tempfile::tempdir().unwrap();
     let arg = format!("--screenshot={}", shot.display());
-    run_chromium(profile.path(), &[&arg], &format!("{base}&frame=6"));
+    run_chromium(
+        profile.path(),
+        &[&arg, "--virtual-time-budget=6000"],
+        &format!("{base}&frame=6"),
+    );
     let decoder = png::Decoder::new(std::io::BufReader::new(
         std::fs::File::open(&shot).expect("screenshot written"),
     ));

@@ -221,6 +221,18 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
     Ok((api::router(state.clone()), state))
 }
 
+/// Frames are small messages sent as soon as they are final: without TCP_NODELAY, Nagle's
+/// algorithm holds each one back until the previous is acknowledged, and the client's delayed
+/// ACK adds about 40 ms (measured: stream latency p50 40.1 ms → see the README).
+pub fn nodelay(
+    listener: tokio::net::TcpListener,
+) -> impl axum::serve::Listener<Io = tokio::net::TcpStream, Addr = SocketAddr> {
+    use axum::serve::ListenerExt;
+    listener.tap_io(|s| {
+        let _ = s.set_nodelay(true);
+    })
+}
+
 /// Serves until the process ends.
 pub async fn serve(config: Config) -> vqface::Result<()> {
     let addr = config.addr;
@@ -229,7 +241,7 @@ pub async fn serve(config: Config) -> vqface::Result<()> {
         .await
         .map_err(|e| vqface::Error::msg(format!("cannot listen on {addr}: {e}")))?;
     eprintln!("vqface serving on http://{addr}/ (studio) and http://{addr}/v1/");
-    axum::serve(listener, app)
+    axum::serve(nodelay(listener), app)
         .await
         .map_err(|e| vqface::Error::msg(format!("server: {e}")))
 }

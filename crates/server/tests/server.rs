@@ -75,7 +75,7 @@ fn start(mut config: server::Config) -> SocketAddr {
             let (app, _) = server::build(config).unwrap();
             let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
             tx.send(l.local_addr().unwrap()).unwrap();
-            axum::serve(l, app).await.unwrap();
+            axum::serve(server::nodelay(l), app).await.unwrap();
         });
     });
     rx.recv().unwrap()
