@@ -82,9 +82,16 @@ async fn rig(AxState(s): AxState<Arc<State>>) -> Result<Response, ApiError> {
 }
 
 /// The query of `POST /v1/generate`, checked.
-pub(crate) fn parse_query(
-    pairs: &[(String, String)],
-) -> Result<(Vec<KeyedText>, Option<String>, usize, u64, Format, bool), ApiError> {
+pub(crate) struct GenerateQuery {
+    texts: Vec<KeyedText>,
+    subject: Option<String>,
+    samples: usize,
+    seed: u64,
+    format: Format,
+    verts: bool,
+}
+
+pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, ApiError> {
     let mut texts = Vec::new();
     let (mut subject, mut samples, mut seed, mut format, mut verts) =
         (None, 1usize, 0u64, Format::Npy, false);
@@ -123,7 +130,14 @@ pub(crate) fn parse_query(
     if verts && format != Format::Json {
         return Err(ApiError::bad("verts=1 needs format=json"));
     }
-    Ok((texts, subject, samples, seed, format, verts))
+    Ok(GenerateQuery {
+        texts,
+        subject,
+        samples,
+        seed,
+        format,
+        verts,
+    })
 }
 
 async fn generate(
@@ -134,7 +148,14 @@ async fn generate(
 ) -> Result<Response, ApiError> {
     let started = Instant::now();
     let Query(pairs) = query.map_err(|e| ApiError::bad(format!("bad query: {e}")))?;
-    let (texts, subject, samples, seed, format, verts) = parse_query(&pairs)?;
+    let GenerateQuery {
+        texts,
+        subject,
+        samples,
+        seed,
+        format,
+        verts,
+    } = parse_query(&pairs)?;
     // Admission first: a full server refuses before reading a body.
     let _permit = s
         .admitted
@@ -162,7 +183,7 @@ async fn generate(
     let max_audio_s = s.config.max_audio_s;
     let out = submit(&s, |tx| {
         Job::Generate(
-            GenerateJob {
+            Box::new(GenerateJob {
                 audio: audio.to_vec(),
                 texts,
                 subject,
@@ -172,7 +193,7 @@ async fn generate(
                 verts,
                 deadline: started + s.timeout(),
                 max_audio_s,
-            },
+            }),
             tx,
         )
     })

@@ -48,17 +48,21 @@ pub struct StreamStart {
     pub seed: u64,
 }
 
+/// A stream push's answer: the session back, and the frames that became final with their
+/// blendshape weights (when the server has targets).
+pub type Pushed = (
+    Box<Session>,
+    Result<(Frames, Option<Vec<Vec<f32>>>), ApiError>,
+);
+
 pub enum Job {
-    Generate(GenerateJob, oneshot::Sender<Result<Output, ApiError>>),
+    Generate(Box<GenerateJob>, oneshot::Sender<Result<Output, ApiError>>),
     StreamStart(StreamStart, oneshot::Sender<Result<Box<Session>, ApiError>>),
     StreamPush {
         session: Box<Session>,
         samples: Vec<f32>,
         end: bool,
-        reply: oneshot::Sender<(
-            Box<Session>,
-            Result<(Frames, Option<Vec<Vec<f32>>>), ApiError>,
-        )>,
+        reply: oneshot::Sender<Pushed>,
     },
     /// The neutral rig (`GET /v1/rig.glb`).
     Rig(oneshot::Sender<Result<Output, ApiError>>),

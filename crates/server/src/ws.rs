@@ -19,10 +19,10 @@ use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::Response;
 use serde::Deserialize;
 use tokio::sync::oneshot;
-use vqface::live::{Frames, Session};
+use vqface::live::Frames;
 use vqface::service::KeyedText;
 
-use crate::worker::{Job, StreamStart};
+use crate::worker::{Job, Pushed, StreamStart};
 use crate::{ApiError, State};
 
 #[derive(Deserialize)]
@@ -135,10 +135,6 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
     let rig = start.rig;
     let mut pending: Vec<f32> = Vec::new();
     let mut ended = false;
-    type Pushed = (
-        Box<Session>,
-        Result<(Frames, Option<Vec<Vec<f32>>>), ApiError>,
-    );
     let mut inflight: Option<oneshot::Receiver<Pushed>> = None;
     let mut retry = false;
     loop {

@@ -23,7 +23,7 @@ pub const FEATURE_CONTEXT: usize = 16;
 /// Frames of audio past a frame before its features are used.
 pub const RIGHT_MARGIN: usize = 2;
 /// Samples of 16 kHz audio per face frame.
-pub const SAMPLES_PER_FRAME: usize = (speech::SPEECH_RATE / corpus::FPS as u32) as usize;
+pub const SAMPLES_PER_FRAME: usize = (speech::SPEECH_RATE / corpus::FPS) as usize;
 
 /// Frames `first..first + n` of one stream, `(n, 103)` row-major, and the samples of audio
 /// received when they were computed.

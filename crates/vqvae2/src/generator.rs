@@ -254,19 +254,19 @@ impl Generator {
                 if keys.is_empty() {
                     return Err(input("text keys", "no key".into()));
                 }
-                if let Some(w) = keys.windows(2).find(|w| !(w[1].frame > w[0].frame)) {
+                if let Some(k) = keys.iter().find(|k| !k.frame.is_finite()) {
+                    return Err(input(
+                        "text keys",
+                        format!("time {} is not finite", k.frame),
+                    ));
+                }
+                if let Some(w) = keys.windows(2).find(|w| w[1].frame <= w[0].frame) {
                     return Err(input(
                         "text keys",
                         format!(
                             "key times must increase (frame {} then {})",
                             w[0].frame, w[1].frame
                         ),
-                    ));
-                }
-                if let Some(k) = keys.iter().find(|k| !k.frame.is_finite()) {
-                    return Err(input(
-                        "text keys",
-                        format!("time {} is not finite", k.frame),
                     ));
                 }
                 keys.iter().map(|k| k.embedding.as_slice()).collect()
