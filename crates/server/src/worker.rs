@@ -156,9 +156,12 @@ impl Worker {
             }
             None => None,
         };
+        // The run and its encoders load once; the streaming windowing shares them.
+        let service = Service::load(&spec.run, spec.window, spec.overlap)?;
+        let stream_service = service.windowed(spec.stream_window, spec.stream_overlap)?;
         Ok(Self {
-            service: Service::load(&spec.run, spec.window, spec.overlap)?,
-            stream_service: Service::load(&spec.run, spec.stream_window, spec.stream_overlap)?,
+            service,
+            stream_service,
             model,
             max_stream_samples: spec.max_stream_samples,
             blendshapes,
@@ -302,11 +305,7 @@ impl Worker {
                 )
                 .write_to(&mut out)
                 .map_err(ApiError::internal)?;
-                return Ok(Output {
-                    content_type: "application/octet-stream",
-                    body: out,
-                    frames,
-                });
+                out
             }
             Format::Glb => vqface::assets::rig_glb(&self.model, &shape, &samples[0], frames, None)
                 .map_err(ApiError::internal)?,
@@ -348,8 +347,9 @@ impl Worker {
         };
         Ok(Output {
             content_type: match g.format {
+                Format::Npy => "application/octet-stream",
                 Format::Glb => "model/gltf-binary",
-                _ => "application/json",
+                Format::Json => "application/json",
             },
             body,
             frames,

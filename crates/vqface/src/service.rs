@@ -3,6 +3,7 @@
 //! audio, sentence, subject and seed give the same numbers on every path.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use burn::tensor::Device;
 use speech::SpeechEncoder;
@@ -104,16 +105,17 @@ impl Condition {
     }
 }
 
-/// A run ready to generate.
+/// A run ready to generate. Cloning shares the model and the encoders.
+#[derive(Clone)]
 pub struct Service {
     pub run: PathBuf,
     pub cfg: RunConfig,
     pub device: Device,
     pub generator: Generator,
     pub speech_name: String,
-    speech: Box<dyn SpeechEncoder>,
+    speech: Arc<dyn SpeechEncoder>,
     pub text_name: String,
-    text: Box<dyn TextEncoder>,
+    text: Arc<dyn TextEncoder>,
 }
 
 impl Service {
@@ -133,9 +135,23 @@ impl Service {
             device,
             generator,
             speech_name,
-            speech,
+            speech: Arc::from(speech),
             text_name,
-            text,
+            text: Arc::from(text),
+        })
+    }
+
+    /// The same run and encoders (shared, not loaded again) with another windowing, e.g. the
+    /// server's streaming one.
+    pub fn windowed(&self, window: usize, overlap: usize) -> Result<Self> {
+        let generator = self
+            .generator
+            .clone()
+            .with_window(window, overlap)
+            .map_err(|e| Error::msg(format!("window/overlap: {e}")))?;
+        Ok(Self {
+            generator,
+            ..self.clone()
         })
     }
 

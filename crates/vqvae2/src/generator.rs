@@ -51,6 +51,8 @@ pub struct Request<'a> {
 }
 
 /// A trained model ready to generate: the frozen stage 1 and stage 2, both in evaluation mode.
+/// Cloning shares the parameters' storage (burn tensors are reference-counted).
+#[derive(Clone)]
 pub struct Generator {
     pub stage1: Stage1,
     pub stage2: Stage2,
