@@ -240,11 +240,36 @@ fn compute_mode(a: &Args) {
             }
         }
     }
+    // Streamed against offline generation with the same windowing (whole-clip features).
+    let mut s = vqface::live::Session::new(&service, &ids, &cond, 0, usize::MAX).expect("s");
+    let streamed = s.push(&service, &samples, true).expect("push").params;
+    let frames = vqface::service::Service::frames_of(samples.len());
+    let feats = service.features(&samples, frames, false).expect("features");
+    let offline = service
+        .generate_features(&feats, frames, &ids, &cond, 1, 0)
+        .expect("offline")
+        .remove(0);
+    let rms = |a: &[f32], b: &[f32]| {
+        (a.iter()
+            .zip(b)
+            .map(|(x, y)| ((x - y) as f64).powi(2))
+            .sum::<f64>()
+            / a.len() as f64)
+            .sqrt()
+    };
+    let scale = rms(&offline, &vec![0.0; offline.len()]);
+    let diff = rms(&streamed, &offline) / scale;
+    // The scale of sampling itself: another seed's offline sample.
+    let other = service
+        .generate_features(&feats, frames, &ids, &cond, 1, 1)
+        .expect("offline")
+        .remove(0);
+    let seeds = rms(&other, &offline) / scale;
     let total: f64 = times.iter().map(|t| t.0).sum::<f64>() + idle.iter().sum::<f64>();
     let hops = 2.0 * (samples.len() as f64 / 640.0);
     let mut win: Vec<f64> = times.iter().map(|t| t.0).collect();
     println!(
-        "{{\"mode\": \"compute\", \"speech\": {:?}, \"window\": {}, \"overlap\": {}, \"windows\": {}, \"window_compute_ms_p50\": {:.1}, \"window_compute_ms_p95\": {:.1}, \"compute_per_40ms_hop_ms\": {:.2}}}",
+        "{{\"mode\": \"compute\", \"speech\": {:?}, \"window\": {}, \"overlap\": {}, \"windows\": {}, \"window_compute_ms_p50\": {:.1}, \"window_compute_ms_p95\": {:.1}, \"compute_per_40ms_hop_ms\": {:.2}, \"streamed_vs_offline_rms_relative\": {:.4}, \"seed1_vs_seed0_rms_relative\": {:.4}}}",
         service.cfg.speech,
         a.stream_window,
         a.stream_overlap,
@@ -252,6 +277,8 @@ fn compute_mode(a: &Args) {
         1e3 * pct(&mut win, 0.5),
         1e3 * pct(&mut win, 0.95),
         1e3 * total / hops,
+        diff,
+        seeds,
     );
 }
 

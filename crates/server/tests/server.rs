@@ -357,6 +357,7 @@ async fn stream_clip(
     addr: SocketAddr,
     start: serde_json::Value,
     samples: &[f32],
+    pieces: &[usize],
 ) -> (Vec<f32>, Vec<serde_json::Value>) {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/stream"))
         .await
@@ -371,7 +372,7 @@ async fn stream_clip(
     let mut at = 0;
     let mut k = 0;
     while at < pcm.len() {
-        let n = [640usize, 3000, 1282, 9000][k % 4].min(pcm.len() - at);
+        let n = pieces[k % pieces.len()].min(pcm.len() - at);
         ws.send(Message::Binary(pcm[at..at + n].to_vec().into()))
             .await
             .unwrap();
@@ -463,7 +464,17 @@ fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
     let samples = speech::load_16k(&clip_audio()).unwrap().samples;
     let rt = tokio::runtime::Runtime::new().unwrap();
     let start = serde_json::json!({"text": "A woman feels furious.", "sample_rate": 16000, "seed": 4, "rig": true});
-    let (streamed, msgs) = rt.block_on(stream_clip(addr, start, &samples));
+    let (streamed, msgs) = rt.block_on(stream_clip(
+        addr,
+        start.clone(),
+        &samples,
+        &[640, 3000, 1282, 9000],
+    ));
+    // However the audio is cut into messages, the frames are the same.
+    let (again, _) = rt.block_on(stream_clip(addr, start.clone(), &samples, &[50_000]));
+    assert_eq!(again, streamed, "frames depend on how the audio was cut");
+    let (small, _) = rt.block_on(stream_clip(addr, start, &samples, &[2]));
+    assert_eq!(small, streamed, "frames depend on how the audio was cut");
     let last = msgs.last().unwrap();
     assert_eq!(last["done"], true, "{last}");
     let frames = vqface::service::Service::frames_of(samples.len());
@@ -493,8 +504,10 @@ fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
     let motion = rms(&offline, &vec![0.0; offline.len()]);
     let diff = rms(&streamed, &offline);
     eprintln!("streamed vs offline: rms difference {diff:.3e} (parameters' rms {motion:.3e})");
-    // On this clip the log-mel floor is never reached, so the features and frames are the
-    // same; real speech with digital silence may differ where the floor differs.
+    // The generator is bit-exact given the same features (vqvae2's stream test); each window's
+    // log-mel is computed on its own segment, which on this clip gives the whole clip's
+    // features (the per-clip floor is not reached). A segment's features stretched to another
+    // frame count, or segments that follow the message timing, fail this by ~1 %.
     assert!(
         diff <= 1e-3 * motion,
         "streamed differs by {diff} (rms of params {motion})"

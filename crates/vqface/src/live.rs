@@ -3,11 +3,12 @@
 //! ([`vqvae2::Stream`]) run window by window, so with the same features and windowing the
 //! frames equal `generate --window W --overlap O`'s bit for bit.
 //!
-//! What can differ from offline is only the speech features: they are computed on the audio
-//! from [`FEATURE_CONTEXT`] frames before the next window to the newest sample, not on the
+//! What can differ from offline is only the speech features: each window's are computed on
+//! a segment fixed by the window (from [`FEATURE_CONTEXT`] frames before it to
+//! [`RIGHT_MARGIN`] frames past the frame after it; the last window to the end), not on the
 //! whole clip (log-mel floors each clip at 8 decades below its loudest bin; an encoder's
-//! padding at the right edge). A frame's features are used once the audio reaches
-//! [`RIGHT_MARGIN`] frames past it.
+//! padding at the edges). The segments do not depend on how the audio was cut into
+//! messages, so the frames do not either.
 //!
 //! Latency by design (the look-ahead): window `k` covers frames `[k·hop, k·hop + W)` and its
 //! first `hop` frames are final once the audio reaches frame `k·hop + W + RIGHT_MARGIN`
@@ -109,42 +110,56 @@ impl Session {
         if end && total_frames == 0 {
             bail!("the stream ended before one face frame (40 ms) of audio");
         }
+        // One window at a time, each from a segment of audio fixed by the window alone
+        // (FEATURE_CONTEXT frames before it to RIGHT_MARGIN frames past the frame after it),
+        // so the frames do not depend on how the audio was cut into messages.
         let (window, _) = service.generator.window();
-        let next = self.stream.next_needed();
-        let usable = if end {
-            total_frames
-        } else {
-            total_frames.saturating_sub(RIGHT_MARGIN)
-        };
-        // Nothing to compute until a window is complete (see vqvae2::Stream::push).
-        if !end && next + window >= usable {
-            return Ok(none(self));
-        }
-        // Features of the audio from FEATURE_CONTEXT frames before the next window.
-        let seg_first = next.saturating_sub(FEATURE_CONTEXT);
-        let seg_start = seg_first * SAMPLES_PER_FRAME - self.audio_base;
-        let segment = &self.audio[seg_start..];
-        let seg_frames = Service::frames_of(segment.len()).min(usable - seg_first);
-        let feats = service.features(segment, seg_frames, false)?;
         let dim = service.generator.speech_dim();
-        let from = (next - seg_first) * dim;
-        let out = self.stream.push(
-            &service.generator,
-            &feats[from..],
-            next,
-            end,
-            &service.device,
-        )?;
-        // Drop the audio no later window needs.
-        let keep_from =
-            self.stream.next_needed().saturating_sub(FEATURE_CONTEXT) * SAMPLES_PER_FRAME;
-        if keep_from > self.audio_base {
-            self.audio.drain(..keep_from - self.audio_base);
-            self.audio_base = keep_from;
+        let mut params = Vec::new();
+        loop {
+            let next = self.stream.next_needed();
+            // A window that is not the last needs the frame after it (vqvae2::Stream::push).
+            let not_last = next + window < total_frames.saturating_sub(RIGHT_MARGIN);
+            if !not_last && !end {
+                break;
+            }
+            let seg_first = next.saturating_sub(FEATURE_CONTEXT);
+            let seg_start = seg_first * SAMPLES_PER_FRAME - self.audio_base;
+            let (stop, seg_end) = if not_last {
+                let stop = next + window + 1;
+                let seg_end = (stop + RIGHT_MARGIN) * SAMPLES_PER_FRAME - self.audio_base;
+                (stop, seg_end.min(self.audio.len()))
+            } else {
+                (total_frames, self.audio.len())
+            };
+            let segment = &self.audio[seg_start..seg_end];
+            // The segment's own frame count, so that its frames keep the clip's 25 fps grid
+            // (asking for fewer would stretch them); then the frames the window uses.
+            let feats = service.features(segment, Service::frames_of(segment.len()), false)?;
+            let from = (next - seg_first) * dim;
+            let to = ((stop - seg_first) * dim).min(feats.len());
+            let out = self.stream.push(
+                &service.generator,
+                &feats[from..to],
+                next,
+                !not_last,
+                &service.device,
+            )?;
+            params.extend(out.into_iter().next().unwrap_or_default());
+            // Drop the audio no later window needs.
+            let keep_from =
+                self.stream.next_needed().saturating_sub(FEATURE_CONTEXT) * SAMPLES_PER_FRAME;
+            if keep_from > self.audio_base {
+                self.audio.drain(..keep_from - self.audio_base);
+                self.audio_base = keep_from;
+            }
+            if self.stream.is_finished() {
+                break;
+            }
         }
         Ok(Frames {
             first,
-            params: out.into_iter().next().unwrap_or_default(),
+            params,
             audio_samples: self.received,
         })
     }
