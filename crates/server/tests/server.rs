@@ -552,3 +552,34 @@ fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
     assert!(e.contains("end"), "{e}");
     assert_eq!(http(addr, "GET", "/v1/health", b"").status, 200);
 }
+
+/// The streaming session itself, without the network: however the audio is cut (one sample
+/// at a time, odd sizes, all at once), the frames are the same.
+#[test]
+fn a_stream_session_gives_the_same_frames_however_the_audio_is_cut() {
+    let f = fixture();
+    let service = vqface::service::Service::load(&f.run, 32, 8).unwrap();
+    let cond = service
+        .condition(&[vqface::service::KeyedText::parse("A woman feels sad.").unwrap()])
+        .unwrap();
+    let ids = service.identity(None, true).unwrap();
+    let samples = speech::load_16k(&clip_audio()).unwrap().samples;
+    let run = |piece: usize| -> Vec<f32> {
+        let mut s = vqface::live::Session::new(&service, &ids, &cond, 2, usize::MAX).unwrap();
+        let mut out = Vec::new();
+        let chunks: Vec<&[f32]> = samples.chunks(piece).collect();
+        for (i, c) in chunks.iter().enumerate() {
+            out.extend(s.push(&service, c, i + 1 == chunks.len()).unwrap().params);
+        }
+        assert!(s.is_finished());
+        out
+    };
+    let whole = run(samples.len());
+    assert_eq!(
+        whole.len(),
+        vqface::service::Service::frames_of(samples.len()) * 103
+    );
+    for piece in [1usize, 77, 319, 641, 5000] {
+        assert_eq!(run(piece), whole, "pieces of {piece} samples");
+    }
+}

@@ -118,17 +118,21 @@ impl Session {
         let mut params = Vec::new();
         loop {
             let next = self.stream.next_needed();
-            // A window that is not the last needs the frame after it (vqvae2::Stream::push).
-            let not_last = next + window < total_frames.saturating_sub(RIGHT_MARGIN);
+            // A window that is not the last needs the frame after it (vqvae2::Stream::push)
+            // and RIGHT_MARGIN more, as whole frames of audio (`total_frames` rounds a half
+            // frame up: a segment cut there would depend on when the audio arrived).
+            let stop = next + window + 1;
+            let not_last = stop + RIGHT_MARGIN <= self.received / SAMPLES_PER_FRAME;
             if !not_last && !end {
                 break;
             }
             let seg_first = next.saturating_sub(FEATURE_CONTEXT);
             let seg_start = seg_first * SAMPLES_PER_FRAME - self.audio_base;
             let (stop, seg_end) = if not_last {
-                let stop = next + window + 1;
-                let seg_end = (stop + RIGHT_MARGIN) * SAMPLES_PER_FRAME - self.audio_base;
-                (stop, seg_end.min(self.audio.len()))
+                (
+                    stop,
+                    (stop + RIGHT_MARGIN) * SAMPLES_PER_FRAME - self.audio_base,
+                )
             } else {
                 (total_frames, self.audio.len())
             };
