@@ -136,7 +136,10 @@ pub fn run(a: RenderArgs) -> Result<()> {
             })
             .collect(),
     };
-    let renderer = MeshRenderer::new(&model.faces, v)?;
+    let mut renderer = MeshRenderer::new(&model.faces, v)?;
+    if let Some(paint) = vqface::assets::face_paint(&model, a.model.as_deref()) {
+        renderer.set_paint(paint)?;
+    }
     let size = a.size + a.size % 2;
     let cam = Camera {
         width: size,

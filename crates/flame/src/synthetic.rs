@@ -78,50 +78,78 @@ fn gauss(d: f64, s: f64) -> f64 {
     (-(d * d) / (2.0 * s * s)).exp()
 }
 
-/// Cross-section keyframes: (y, half-width, front depth, back depth, centre z).
-const PROFILE: [(f64, f64, f64, f64, f64); 12] = [
-    (0.118, 0.000, 0.000, 0.000, -0.010),
-    (0.108, 0.036, 0.042, 0.050, -0.010),
-    (0.090, 0.060, 0.072, 0.080, -0.010),
-    (0.060, 0.075, 0.092, 0.097, -0.010),
+/// Cross-section keyframes below the cranium: (y, half-width, front depth, back depth,
+/// centre z). The first row is the widest section; the cranium above it is a superellipse cap.
+const PROFILE: [(f64, f64, f64, f64, f64); 9] = [
     (0.025, 0.078, 0.098, 0.100, -0.008),
-    (-0.010, 0.074, 0.099, 0.094, -0.006),
-    (-0.045, 0.066, 0.096, 0.086, -0.004),
-    (-0.072, 0.054, 0.091, 0.074, -0.004),
-    (-0.092, 0.049, 0.062, 0.068, -0.008),
-    (-0.110, 0.050, 0.050, 0.062, -0.016),
+    (-0.010, 0.075, 0.098, 0.095, -0.006),
+    (-0.045, 0.068, 0.095, 0.087, -0.004),
+    (-0.072, 0.057, 0.088, 0.076, -0.004),
+    (-0.092, 0.050, 0.064, 0.068, -0.008),
+    (-0.110, 0.049, 0.052, 0.062, -0.015),
+    (-0.130, 0.050, 0.050, 0.062, NECK_Z),
     (-0.150, 0.052, 0.050, 0.063, NECK_Z),
     (-0.172, 0.053, 0.050, 0.064, NECK_Z),
 ];
+/// Height of the top of the cranium.
+const CROWN_Y: f64 = 0.118;
 
+/// Monotone cubic (Fritsch–Carlson) through `(x_k, f_k)` with `x` decreasing: C¹ and without
+/// overshoot, so the lathe has neither terraces at the keyframes (a per-segment smoothstep has
+/// zero slope at each one, which rendered as ridges) nor bulges between them.
+fn monotone_cubic(xs: &[f64], fs: &[f64], x: f64) -> f64 {
+    let n = xs.len();
+    if x >= xs[0] {
+        return fs[0];
+    }
+    if x <= xs[n - 1] {
+        return fs[n - 1];
+    }
+    let secant = |k: usize| (fs[k + 1] - fs[k]) / (xs[k + 1] - xs[k]);
+    let slope = |k: usize| {
+        if k == 0 {
+            // The widest section: horizontal, to meet the cranium cap smoothly.
+            return 0.0;
+        }
+        if k == n - 1 {
+            return secant(k - 1);
+        }
+        let (a, b) = (secant(k - 1), secant(k));
+        if a * b <= 0.0 {
+            0.0
+        } else {
+            2.0 * a * b / (a + b)
+        }
+    };
+    let k = (0..n - 1)
+        .find(|&k| x <= xs[k] && x >= xs[k + 1])
+        .unwrap_or(n - 2);
+    let h = xs[k + 1] - xs[k];
+    let t = (x - xs[k]) / h;
+    let (t2, t3) = (t * t, t * t * t);
+    (2.0 * t3 - 3.0 * t2 + 1.0) * fs[k]
+        + (t3 - 2.0 * t2 + t) * h * slope(k)
+        + (-2.0 * t3 + 3.0 * t2) * fs[k + 1]
+        + (t3 - t2) * h * slope(k + 1)
+}
+
+/// Section at height `y`: (half-width, front depth, back depth, centre z).
 fn profile(y: f64) -> (f64, f64, f64, f64) {
     let p = &PROFILE;
-    if y >= p[0].0 {
-        return (p[0].1, p[0].2, p[0].3, p[0].4);
+    if y > p[0].0 {
+        // Cranium: a superellipse from the widest section to the crown (slope 0 at both ends
+        // of the section's radius, so it joins the face below without a crease).
+        let s = ((y - p[0].0) / (CROWN_Y - p[0].0)).clamp(0.0, 1.0);
+        let n = 2.4;
+        let r = (1.0 - s.powf(n)).max(0.0).powf(1.0 / n);
+        return (p[0].1 * r, p[0].2 * r, p[0].3 * r, p[0].4 - 0.002 * s);
     }
-    for w in p.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        if y <= a.0 && y >= b.0 {
-            let t = smoothstep(a.0, b.0, y);
-            let l = |u: f64, v: f64| u + (v - u) * t;
-            // The cranium's cap is elliptical, not a cone.
-            let cap = if a.0 == p[0].0 {
-                let s = ((p[0].0 - y) / (p[0].0 - p[1].0)).clamp(0.0, 1.0);
-                (1.0 - (1.0 - s).powi(2)).sqrt()
-            } else {
-                1.0
-            };
-            let scale = |u: f64, v: f64| if a.0 == p[0].0 { v * cap } else { l(u, v) };
-            return (
-                scale(a.1, b.1),
-                scale(a.2, b.2),
-                scale(a.3, b.3),
-                l(a.4, b.4),
-            );
-        }
-    }
-    let last = p[p.len() - 1];
-    (last.1, last.2, last.3, last.4)
+    let xs: Vec<f64> = p.iter().map(|r| r.0).collect();
+    let col = |f: fn(&(f64, f64, f64, f64, f64)) -> f64| {
+        let fs: Vec<f64> = p.iter().map(f).collect();
+        monotone_cubic(&xs, &fs, y)
+    };
+    (col(|r| r.1), col(|r| r.2), col(|r| r.3), col(|r| r.4))
 }
 
 /// Row heights: sparse over the cranium and neck, dense over the face.
@@ -132,7 +160,16 @@ fn row_heights() -> Vec<f64> {
             ys.push(a + (b - a) * i as f64 / n as f64);
         }
     };
-    seg(&mut ys, 0.114, 0.062, 9);
+    // Cranium: equal steps of the superellipse's angle, so rows are evenly spaced along the
+    // surface from the crown down (equal steps in y crowd the sides and leave a cone on top).
+    let (y_w, n) = (PROFILE[0].0, 2.4);
+    let s_of = |th: f64| th.sin().powf(2.0 / n);
+    let th_end = ((0.062 - y_w) / (CROWN_Y - y_w)).powf(n / 2.0).asin();
+    let th_top = 1.40;
+    for i in 0..9 {
+        let th = th_top + (th_end - th_top) * i as f64 / 9.0;
+        ys.push(y_w + (CROWN_Y - y_w) * s_of(th));
+    }
     seg(&mut ys, 0.062, -0.086, 41);
     seg(&mut ys, -0.086, -0.172, 12);
     ys.push(-0.172);
@@ -164,15 +201,16 @@ fn relief(x: f64, y: f64, front: f64, side: f64) -> f64 {
     let nose = 0.026 * ridge * gauss(x, nose_w);
     let brows = 0.005 * gauss(y - 0.048, 0.006) * (1.0 - smoothstep(0.045, 0.065, ax));
     let sockets = -0.011 * gauss(ax - EYE_X, 0.013) * gauss(y - EYE_Y, 0.009);
-    let lip_w = 1.0 - smoothstep(0.018, MOUTH_HALF_WIDTH + 0.004, ax);
+    let lip_w = 1.0 - smoothstep(0.012, MOUTH_HALF_WIDTH + 0.003, ax);
+    // Upper and lower lip: rounded volumes that meet at the slit, the lower one fuller.
     let lips = lip_w
-        * (0.005 * gauss(y - (MOUTH_Y + 0.0055), 0.0035)
-            + 0.0055 * gauss(y - (MOUTH_Y - 0.007), 0.004)
-            - 0.002 * gauss(y - MOUTH_Y, 0.0012));
+        * (0.0065 * gauss(y - (MOUTH_Y + 0.0045), 0.0036)
+            + 0.0075 * gauss(y - (MOUTH_Y - 0.0065), 0.0042)
+            - 0.0012 * gauss(y - MOUTH_Y, 0.0011));
     let philtrum = -0.0015 * gauss(x, 0.004) * gauss(y - (MOUTH_Y + 0.014), 0.004);
     let chin = 0.004 * gauss(x, 0.014) * gauss(y + 0.070, 0.008);
     let cheeks = 0.004 * gauss(ax - 0.045, 0.014) * gauss(y + 0.012, 0.014);
-    let ears = 0.013 * gauss(side, 0.25) * gauss(y - 0.008, 0.018);
+    let ears = 0.009 * gauss(side, 0.2) * gauss(y - 0.006, 0.015);
     front * (nose + brows + sockets + lips + philtrum + chin + cheeks) + ears
 }
 
@@ -185,7 +223,7 @@ pub fn generate(seed: u64) -> SyntheticHead {
     let mut tags: Vec<Tag> = Vec::new();
 
     // Top pole, then the grid rows.
-    pos.push([0.0, PROFILE[0].0, PROFILE[0].4]);
+    pos.push([0.0, CROWN_Y, PROFILE[0].4 - 0.002]);
     tags.push(Tag::default());
     let mut grid = vec![vec![0usize; N_COLS]; n_rows];
     for (i, &y) in ys.iter().enumerate() {
@@ -273,14 +311,16 @@ pub fn generate(seed: u64) -> SyntheticHead {
     let mut lower_in = vec![ci0];
     for &j in &slit[1..slit.len() - 1] {
         let p = pos[grid[mouth_row][j]];
+        // The walls part less towards the corners: a rounded opening, not a box.
+        let open = 0.004 * (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
         upper_in.push(pos.len());
-        pos.push([p[0] * 0.85, p[1] + 0.004, p[2] - 0.010]);
+        pos.push([p[0] * 0.85, p[1] + open, p[2] - 0.010]);
         tags.push(Tag {
             cavity: 1,
             ..Tag::default()
         });
         lower_in.push(pos.len());
-        pos.push([p[0] * 0.85, p[1] - 0.004, p[2] - 0.010]);
+        pos.push([p[0] * 0.85, p[1] - open, p[2] - 0.010]);
         tags.push(Tag {
             cavity: 2,
             ..Tag::default()
@@ -335,8 +375,7 @@ pub fn generate(seed: u64) -> SyntheticHead {
                 }
             }
             for (e, sx) in [(1u8, 1.0), (2u8, -1.0)] {
-                let r = ((p[0] - sx * EYE_X).powi(2) + (p[1] - EYE_Y).powi(2)).sqrt();
-                if p[2] > 0.0 && r < EYE_R {
+                if p[2] > 0.0 && eye_opening(p[0] - sx * EYE_X, p[1] - EYE_Y) < 1.0 {
                     tags[v].eye = e;
                 }
             }
@@ -357,6 +396,23 @@ pub fn generate(seed: u64) -> SyntheticHead {
             pos[v][2] = c[2] + dz;
         }
         eye_centres[e] = c;
+        // Eyelids: the skin around the opening rises onto the eyeball's sphere (1.2 mm above
+        // it), so lids cover its top and bottom and only an almond of the eyeball shows.
+        for v in 0..n_verts {
+            let (dx, dy) = (pos[v][0] - c[0], pos[v][1] - c[1]);
+            let a = eye_opening(dx, dy);
+            let r2 = dx * dx + dy * dy;
+            if tags[v].eye == 0
+                && tags[v].cavity == 0
+                && pos[v][2] > 0.0
+                && a < 2.4
+                && r2 < EYE_R * EYE_R
+            {
+                let lid = c[2] + (EYE_R * EYE_R - r2).sqrt() + 0.0012;
+                let w = 1.0 - smoothstep(1.0, 2.4, a);
+                pos[v][2] += w * (lid - pos[v][2]).max(0.0);
+            }
+        }
     }
 
     // Skinning weights: global (neck base), neck (head), jaw, eyes.
@@ -375,8 +431,15 @@ pub fn generate(seed: u64) -> SyntheticHead {
         if t.lip_side == 1 || t.cavity == 1 {
             w_jaw = 0.0;
         }
-        if t.lip_side == -1 || t.cavity == 2 {
+        if t.cavity == 2 {
             w_jaw = 1.0;
+        }
+        if t.lip_side == -1 {
+            // The lower lip follows the jaw less towards the corners (fully 12 mm below the
+            // slit): the mouth opens to an oval instead of a box.
+            let corner = (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
+            let below = smoothstep(0.0, 0.012, MOUTH_Y - p[1]);
+            w_jaw = (0.35 + 0.65 * corner) * (1.0 - below) + below;
         }
         w_jaw *= 1.0 - w_global;
         let mut w = [w_global, 1.0 - w_global - w_jaw, w_jaw, 0.0, 0.0];
@@ -558,6 +621,12 @@ pub fn generate(seed: u64) -> SyntheticHead {
     SyntheticHead { model, regions }
 }
 
+/// Distance in units of the eye opening's half-axes: below 1 is inside the almond (the visible
+/// eyeball), 1 at the lid margin.
+fn eye_opening(dx: f64, dy: f64) -> f64 {
+    ((dx / EYE_R).powi(2) + (dy / (0.62 * EYE_R)).powi(2)).sqrt()
+}
+
 fn unit(rng: &mut ChaCha8Rng) -> [f64; 3] {
     loop {
         let v: [f64; 3] = [
@@ -658,7 +727,7 @@ fn expression_displacement(
         }
         front * gauss(x - sx * EYE_X, 0.011) * gauss(y - (EYE_Y + 0.006), 0.006)
     };
-    let brow = front * gauss(y - 0.048, 0.01) * (1.0 - smoothstep(0.045, 0.07, ax));
+    let brow = front * gauss(y - 0.048, 0.014) * (1.0 - smoothstep(0.045, 0.07, ax));
     let cheek = front * gauss(ax - 0.042, 0.013) * gauss(y + 0.015, 0.012);
     match e {
         0 => {
@@ -673,10 +742,12 @@ fn expression_displacement(
         2 => [-0.25 * x * mouth, 0.0, 0.007 * mouth],
         3 => [0.0, -0.0025 * lip_sign * mouth, -0.0015 * mouth],
         4 => [0.0, -0.005 * corners, 0.0],
-        5 => [0.0, 0.006 * brow, 0.001 * brow],
+        // Along the forehead (which leans back as it rises), so the skin slides, not folds.
+        5 => [0.0, 0.005 * brow, -0.0015 * brow],
         6 => {
             let inner = brow * (1.0 - smoothstep(0.0, 0.035, ax));
-            [-0.003 * x.signum() * inner, -0.003 * inner, 0.0]
+            // tanh, not signum: the two brows draw together without a fold at x = 0.
+            [-0.003 * (x / 0.02).tanh() * inner, -0.003 * inner, 0.0]
         }
         7 => [0.0, -0.007 * eye_lid(1.0), 0.0015 * eye_lid(1.0)],
         8 => [0.0, -0.007 * eye_lid(-1.0), 0.0015 * eye_lid(-1.0)],
@@ -771,6 +842,166 @@ mod tests {
         );
         assert!(j[3][0] > 0.02 && j[4][0] < -0.02, "eyes left and right");
         assert!((j[3][1] - EYE_Y as f32).abs() < 1e-5 && j[2][0].abs() < 1e-5);
+    }
+
+    fn face_normal(v: &[f64], f: [u32; 3]) -> [f64; 3] {
+        let p = |i: u32| {
+            [
+                v[i as usize * 3],
+                v[i as usize * 3 + 1],
+                v[i as usize * 3 + 2],
+            ]
+        };
+        let (a, b, c) = (p(f[0]), p(f[1]), p(f[2]));
+        let (u, w) = (
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        );
+        let n = [
+            u[1] * w[2] - u[2] * w[1],
+            u[2] * w[0] - u[0] * w[2],
+            u[0] * w[1] - u[1] * w[0],
+        ];
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-30);
+        [n[0] / l, n[1] / l, n[2] / l]
+    }
+
+    fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    }
+
+    /// The template with expression components `e` set to `w` each.
+    fn deformed(m: &FlameModel, comps: &[(usize, f64)]) -> Vec<f64> {
+        let k = m.n_shape + m.n_expr;
+        (0..m.n_verts * 3)
+            .map(|i| {
+                m.v_template[i] as f64
+                    + comps
+                        .iter()
+                        .map(|&(e, w)| w * m.shapedirs[i * k + m.n_shape + e] as f64)
+                        .sum::<f64>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cranium_is_smooth() {
+        // Largest angle between neighbouring faces over the cranium (y > 7 cm): the lathe's
+        // sections are C¹ in height (a per-segment smoothstep made terraces: 43.7°).
+        let m = generate(0).model;
+        let v: Vec<f64> = m.v_template.iter().map(|&x| x as f64).collect();
+        let mut by_edge: HashMap<(u32, u32), Vec<usize>> = HashMap::new();
+        for (fi, f) in m.faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (f[k], f[(k + 1) % 3]);
+                by_edge.entry((a.min(b), a.max(b))).or_default().push(fi);
+            }
+        }
+        let mut worst = 0.0f64;
+        for (&(a, b), fs) in &by_edge {
+            let y = (v[a as usize * 3 + 1] + v[b as usize * 3 + 1]) / 2.0;
+            if y > 0.07 && fs.len() == 2 {
+                let c = dot(
+                    face_normal(&v, m.faces[fs[0]]),
+                    face_normal(&v, m.faces[fs[1]]),
+                );
+                worst = worst.max(c.clamp(-1.0, 1.0).acos().to_degrees());
+            }
+        }
+        assert!(worst < 15.0, "cranium has a {worst:.1}° crease");
+    }
+
+    #[test]
+    fn brows_deform_without_folding() {
+        // Raised, furrowed and lowered brows at three units: no face of the upper face turns
+        // by more than 60° (signum in the furrow folded the skin at the midline: 180°).
+        let head = generate(0);
+        let m = &head.model;
+        let upper: std::collections::HashSet<usize> = head
+            .regions
+            .get(UPPER_FACE)
+            .unwrap()
+            .iter()
+            .copied()
+            .collect();
+        let rest: Vec<f64> = m.v_template.iter().map(|&x| x as f64).collect();
+        for comps in [
+            vec![(5, 3.0)],
+            vec![(6, 3.0)],
+            vec![(5, 3.0), (6, 3.0)],
+            vec![(5, -3.0), (6, -3.0)],
+        ] {
+            let v = deformed(m, &comps);
+            for f in &m.faces {
+                if f.iter().all(|&i| upper.contains(&(i as usize))) {
+                    let c = dot(face_normal(&rest, *f), face_normal(&v, *f));
+                    assert!(c > 0.5, "{comps:?} folds face {f:?} (cos {c:.2})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lips_meet_at_rest_and_lids_cover_the_eyeballs() {
+        let head = generate(0);
+        let m = &head.model;
+        let v = |i: usize| {
+            [
+                m.v_template[i * 3] as f64,
+                m.v_template[i * 3 + 1] as f64,
+                m.v_template[i * 3 + 2] as f64,
+            ]
+        };
+        // Closed mouth: every lower-lip vertex of the slit sits on an upper-lip vertex.
+        let lips = head.regions.get(LIPS).unwrap();
+        let on_slit: Vec<usize> = lips
+            .iter()
+            .copied()
+            .filter(|&i| (v(i)[1] - MOUTH_Y).abs() < 1e-6)
+            .collect();
+        // Each inner slit vertex of the upper lip has a lower-lip twin at the same place,
+        // across (almost) the mouth's whole width.
+        let twinned: Vec<usize> = on_slit
+            .iter()
+            .copied()
+            .filter(|&i| {
+                on_slit
+                    .iter()
+                    .any(|&j| j != i && (0..3).all(|c| (v(i)[c] - v(j)[c]).abs() < 1e-7))
+            })
+            .collect();
+        let reach = twinned.iter().map(|&i| v(i)[0].abs()).fold(0.0, f64::max);
+        assert!(
+            twinned.len() >= 20,
+            "{} twinned slit vertices",
+            twinned.len()
+        );
+        assert!(
+            reach > 0.8 * MOUTH_HALF_WIDTH,
+            "the lips meet out to {reach} m"
+        );
+        // Lids: above and below the opening the skin stands in front of the eyeball's sphere,
+        // so only an almond of the eyeball shows (2–6 mm tall, 20–26 mm wide).
+        for name in ["left_eyeball", "right_eyeball"] {
+            let eye = head.regions.get(name).unwrap();
+            let ys: Vec<f64> = eye.iter().map(|&i| v(i)[1]).collect();
+            let xs: Vec<f64> = eye.iter().map(|&i| v(i)[0]).collect();
+            let span = |a: &[f64]| {
+                a.iter().cloned().fold(f64::MIN, f64::max)
+                    - a.iter().cloned().fold(f64::MAX, f64::min)
+            };
+            assert!(
+                span(&ys) > 0.008 && span(&ys) < 0.0145,
+                "{name}: {} m tall",
+                span(&ys)
+            );
+            assert!(
+                span(&xs) > 0.018 && span(&xs) < 0.024,
+                "{name}: {} m wide",
+                span(&xs)
+            );
+            assert!(span(&xs) > 1.4 * span(&ys), "{name}: an almond, not a disc");
+        }
     }
 
     #[test]

@@ -119,6 +119,9 @@ pub struct MeshRenderer {
     /// Samples per pixel along each axis (2 = 4× supersampling).
     pub supersample: usize,
     pub background: [u8; 3],
+    /// Base colour per vertex when a frame gives none (skin, lips, eyes, mouth): see
+    /// [`MeshRenderer::set_paint`]; uniform skin without it.
+    paint: Option<Vec<[f32; 3]>>,
 }
 
 struct Shade<'a> {
@@ -175,7 +178,20 @@ impl MeshRenderer {
             n_verts,
             supersample: 2,
             background: [255, 255, 255],
+            paint: None,
         })
+    }
+
+    /// Sets the base colours (one per vertex) used by frames rendered without colours.
+    pub fn set_paint(&mut self, paint: Vec<[f32; 3]>) -> Result<(), RenderError> {
+        if paint.len() != self.n_verts {
+            return Err(RenderError::Input {
+                what: "paint".into(),
+                reason: format!("{} colours for {} vertices", paint.len(), self.n_verts),
+            });
+        }
+        self.paint = Some(paint);
+        Ok(())
     }
 
     pub fn n_verts(&self) -> usize {
@@ -226,6 +242,7 @@ impl MeshRenderer {
             .map(|p| Vec3::new(p[0], p[1], p[2]))
             .collect();
         let normals = self.normals(&pos);
+        let colors = colors.or(self.paint.as_deref());
         let view_dir = (big.eye() - Vec3::from(cam.target)).normalized();
         let light = (view_dir + Vec3::new(-0.35, 0.45, 0.0)).normalized();
         let half = (light + view_dir).normalized();

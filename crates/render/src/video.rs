@@ -171,19 +171,23 @@ impl VideoWriter {
 }
 
 /// Renders a mesh sequence to an MP4 (with audio when given), 384² frames at 25 fps, 16
-/// frames at a time: `source(range)` gives the vertices `(frames in range, V, 3)` on demand,
+/// frames at a time, in the mesh's `paint` when given: `source(range)` gives the vertices `(frames in range, V, 3)` on demand,
 /// so memory does not grow with the sequence's length.
 pub fn render_mesh_video<E: From<RenderError>>(
     source: &dyn Fn(std::ops::Range<usize>) -> Result<Vec<f32>, E>,
     frames: usize,
     faces: &[[u32; 3]],
     v_template: &[f32],
+    paint: Option<Vec<[f32; 3]>>,
     out: &Path,
     audio: Option<&Path>,
 ) -> Result<(), E> {
     use rayon::prelude::*;
     let v = v_template.len() / 3;
-    let renderer = crate::MeshRenderer::new(faces, v)?;
+    let mut renderer = crate::MeshRenderer::new(faces, v)?;
+    if let Some(p) = paint {
+        renderer.set_paint(p)?;
+    }
     let cam = crate::Camera {
         width: 384,
         height: 384,

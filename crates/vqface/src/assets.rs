@@ -73,6 +73,80 @@ pub fn load_flame(path: Option<&Path>) -> Result<FlameModel> {
     Ok(m)
 }
 
+/// Render colours for a head whose region files lie beside it (`<stem>_mouth_cavity.txt`,
+/// `_lower_teeth_line.txt`, `_left_eyeball.txt`, `_right_eyeball.txt`, `_lips.txt`, as the
+/// synthetic head ships them): skin, redder lips, a dark mouth with a teeth line, white
+/// eyeballs with an iris. `None` where the files are absent (a real FLAME model has none):
+/// frames are then uniform skin, which is only cosmetic.
+pub fn face_paint(model: &FlameModel, path: Option<&Path>) -> Option<Vec<[f32; 3]>> {
+    let stem = match path {
+        Some(p) => p.with_extension(""),
+        None => data_dir().join(synthetic::STEM),
+    };
+    let read = |name: &str| {
+        Regions::read_index_file(
+            &PathBuf::from(format!("{}_{name}.txt", stem.display())),
+            model.n_verts,
+        )
+        .ok()
+    };
+    let (cavity, teeth) = (read("mouth_cavity")?, read("lower_teeth_line")?);
+    let eyes = [read("left_eyeball")?, read("right_eyeball")?];
+    let lips = read("lips").unwrap_or_default();
+    let mut paint = vec![render::SKIN; model.n_verts];
+    let at = |v: usize, c: usize| model.v_template[v * 3 + c];
+    // The red of the lips fades out over an ellipse around the mouth's centre (the region
+    // itself is a box that includes skin).
+    if !lips.is_empty() {
+        let mean = |c: usize| lips.iter().map(|&v| at(v, c)).sum::<f32>() / lips.len() as f32;
+        let (cx, cy) = (mean(0), mean(1));
+        let half_w = lips
+            .iter()
+            .map(|&v| (at(v, 0) - cx).abs())
+            .fold(0.0f32, f32::max);
+        let half_h = lips
+            .iter()
+            .map(|&v| (at(v, 1) - cy).abs())
+            .fold(0.0f32, f32::max);
+        for &v in &lips {
+            let e = ((at(v, 0) - cx) / (0.95 * half_w)).powi(2)
+                + ((at(v, 1) - cy) / (0.8 * half_h)).powi(2);
+            let w = 1.0 - ((e - 0.55) / 0.45).clamp(0.0, 1.0);
+            let lip = [0.72, 0.42, 0.40];
+            paint[v] = std::array::from_fn(|c| render::SKIN[c] + (lip[c] - render::SKIN[c]) * w);
+        }
+    }
+    for &v in &cavity {
+        paint[v] = [0.20, 0.06, 0.06];
+    }
+    for &v in &teeth {
+        paint[v] = [0.50, 0.44, 0.40];
+    }
+    for eye in &eyes {
+        if eye.is_empty() {
+            continue;
+        }
+        let n = eye.len() as f32;
+        let cx = eye.iter().map(|&v| at(v, 0)).sum::<f32>() / n;
+        let cy = eye.iter().map(|&v| at(v, 1)).sum::<f32>() / n;
+        let r = eye
+            .iter()
+            .map(|&v| (at(v, 0) - cx).hypot(at(v, 1) - cy))
+            .fold(0.0f32, f32::max);
+        for &v in eye {
+            let d = (at(v, 0) - cx).hypot(at(v, 1) - cy) / r.max(1e-6);
+            paint[v] = if d < 0.22 {
+                [0.05, 0.04, 0.04]
+            } else if d < 0.5 {
+                [0.32, 0.22, 0.14]
+            } else {
+                [0.93, 0.92, 0.90]
+            };
+        }
+    }
+    Some(paint)
+}
+
 /// Lip and upper-face vertex regions: the given index files, or the synthetic head's.
 pub fn regions(
     lips: Option<&Path>,
@@ -123,4 +197,45 @@ pub fn rig_glb(
         },
         audio,
     )?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_head_is_painted_from_its_regions() {
+        let model = load_flame(None).unwrap();
+        let paint = face_paint(&model, None).expect("the shipped head has its region files");
+        let stem = data_dir().join(synthetic::STEM);
+        let read = |name: &str| {
+            Regions::read_index_file(
+                &PathBuf::from(format!("{}_{name}.txt", stem.display())),
+                model.n_verts,
+            )
+            .unwrap()
+        };
+        let dark = |c: [f32; 3]| c.iter().sum::<f32>() < 1.0;
+        let teeth = read("lower_teeth_line");
+        assert!(
+            read("mouth_cavity")
+                .iter()
+                .filter(|v| !teeth.contains(v))
+                .all(|&v| dark(paint[v]))
+        );
+        for eye in ["left_eyeball", "right_eyeball"] {
+            let e = read(eye);
+            assert!(e.iter().any(|&v| paint[v][0] > 0.9), "{eye}: white");
+            assert!(e.iter().any(|&v| dark(paint[v])), "{eye}: pupil");
+        }
+        // Lips: red at the slit's centre, skin at the region's box corners.
+        let lips = read("lips");
+        let red = |c: [f32; 3]| c[0] - c[2];
+        let most = lips.iter().map(|&v| red(paint[v])).fold(0.0f32, f32::max);
+        assert!(most > red(render::SKIN) + 0.05);
+        assert!(lips.iter().any(|&v| paint[v] == render::SKIN));
+        // A model without region files is not painted.
+        let dir = tempfile::tempdir().unwrap();
+        assert!(face_paint(&model, Some(&dir.path().join("model.npz"))).is_none());
+    }
 }

@@ -224,6 +224,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
             frames,
             &model.faces,
             &model.v_template,
+            crate::assets::face_paint(&model, a.flame.as_deref()),
             &path,
             Some(&a.audio),
         )?;

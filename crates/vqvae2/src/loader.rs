@@ -44,12 +44,24 @@ pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>, String> {
         .map_err(|e| e.to_string())
 }
 
-/// Loads weights saved by [`model_bytes`] (today's layout or the first one, through
-/// [`KEY_REMAP`]) into `model` built from the same config.
+/// Loads weights saved by [`model_bytes`] into `model` built from the same config: today's
+/// names as they are, else the first layout's through [`KEY_REMAP`] (tried only when the
+/// names as saved do not fit, so other models — a baseline's `transformer_decoder` — are
+/// never renamed).
 pub fn load_model_bytes<M: Module>(model: &mut M, bytes: Vec<u8>) -> Result<(), String> {
-    let mut store = BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes))).remap(remapper());
-    model
-        .load_from(&mut store)
-        .map(|_| ())
-        .map_err(|e| e.to_string())
+    let bytes = Bytes::from_bytes_vec(bytes);
+    let mut plain = BurnpackStore::from_bytes(Some(bytes.clone()));
+    let mut trial = model.clone();
+    match trial.load_from(&mut plain) {
+        Ok(_) => {
+            *model = trial;
+            Ok(())
+        }
+        Err(as_saved) => {
+            let mut store = BurnpackStore::from_bytes(Some(bytes)).remap(remapper());
+            model.load_from(&mut store).map(|_| ()).map_err(|remapped| {
+                format!("{as_saved} (with the first layout's names: {remapped})")
+            })
+        }
+    }
 }

@@ -49,7 +49,7 @@ pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
 pub struct TrainConfig {
     pub epochs: usize,
     pub batch_size: usize,
-    /// Noam `init` factor.
+    /// Noam `init` factor, or the constant rate.
     pub lr_init: f64,
     pub warmup: u64,
     /// Clip the gradient norm to this, if set.
@@ -64,6 +64,17 @@ pub struct TrainConfig {
     /// Before the first step, set each codebook by k-means on the encoder's outputs over the
     /// training set (top first, then bottom through the new top codes). Not in the reference.
     pub kmeans_init: bool,
+    /// How the learning rate moves: `noam` (SPEC §5, vqface) or `constant` at `lr_init`
+    /// (FaceFormer's Adam at 1e-4).
+    pub lr_schedule: LrSchedule,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LrSchedule {
+    #[default]
+    Noam,
+    Constant,
 }
 
 impl Default for TrainConfig {
@@ -78,6 +89,7 @@ impl Default for TrainConfig {
             log_every: 10,
             code_reset: false,
             kmeans_init: false,
+            lr_schedule: LrSchedule::Noam,
         }
     }
 }
@@ -308,13 +320,14 @@ pub fn fit<T: Task>(
     if state.step == 0 {
         task.prepare(&mut model)?;
     }
-    let lr_at = |step: u64| {
-        noam(
+    let lr_at = |step: u64| match train_config.lr_schedule {
+        LrSchedule::Noam => noam(
             step,
             info.d_model,
             train_config.lr_init,
             train_config.warmup,
-        )
+        ),
+        LrSchedule::Constant => train_config.lr_init,
     };
     // Step rows leave the model's own columns empty.
     let empty = ",".repeat(info.header.split(',').count().saturating_sub(9));

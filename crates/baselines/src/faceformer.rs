@@ -1,0 +1,357 @@
+//! FaceFormer (Fan et al., CVPR 2022) as BASELINES.md §1 describes it: speech features →
+//! `audio_feature_map`, a one-layer post-LN transformer decoder whose self-attention carries
+//! the periodic ALiBi bias and whose cross-attention sees only the aligned audio, the style
+//! embedding `obj_vector` of the subject one-hot, and an autoregressive loop over motion
+//! frames (`vertice_map` in, `vertice_map_r` out, the latter initialised to zero). Module
+//! names mirror the reference checkpoint's.
+//!
+//! Motion here is any per-frame vector (`motion_dim`): the 103 FLAME parameters of
+//! BASELINES.md §0.7 rule 2 (template 0), or flattened vertex offsets (rule 1).
+
+use burn::module::Module;
+use burn::nn::{
+    Dropout, DropoutConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig,
+};
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::periodic;
+
+/// The model's sizes (BASELINES.md §1.2; 3DMEAD benchmark: d = 64, period 25, 4 heads).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaceFormerConfig {
+    /// Width of a speech feature frame.
+    pub speech_dim: usize,
+    /// Audio features per face frame: 2 for 50 Hz features at 25 fps (the reference's
+    /// wav2vec 2.0), 1 for features at the frame rate (the run's Whisper / log-mel).
+    pub audio_ratio: usize,
+    /// Training subjects (the one-hot's length).
+    pub n_ids: usize,
+    /// Width of a motion frame (103 FLAME parameters, or 3·V vertex coordinates).
+    pub motion_dim: usize,
+    pub feature_dim: usize,
+    pub heads: usize,
+    pub period: usize,
+    pub dropout: f64,
+}
+
+impl FaceFormerConfig {
+    /// The 3DMEAD benchmark sizes for the given inputs.
+    pub fn new(speech_dim: usize, audio_ratio: usize, n_ids: usize, motion_dim: usize) -> Self {
+        Self {
+            speech_dim,
+            audio_ratio,
+            n_ids,
+            motion_dim,
+            feature_dim: 64,
+            heads: 4,
+            period: 25,
+            dropout: 0.1,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.feature_dim == 0 || self.heads == 0 || !self.feature_dim.is_multiple_of(self.heads)
+        {
+            return Err(format!(
+                "feature_dim {} must be a positive multiple of heads {}",
+                self.feature_dim, self.heads
+            ));
+        }
+        if self.speech_dim == 0 || self.motion_dim == 0 || self.audio_ratio == 0 || self.period == 0
+        {
+            return Err("speech_dim, motion_dim, audio_ratio and period must be positive".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("dropout {} is not in [0, 1)", self.dropout));
+        }
+        Ok(())
+    }
+
+    pub fn init(&self, device: &Device) -> FaceFormer {
+        let d = self.feature_dim;
+        FaceFormer {
+            audio_feature_map: LinearConfig::new(self.speech_dim, d).init(device),
+            vertice_map: LinearConfig::new(self.motion_dim, d).init(device),
+            // Zero weights and bias: the first predictions are the template (BASELINES §1.2).
+            vertice_map_r: LinearConfig::new(d, self.motion_dim)
+                .with_initializer(Initializer::Zeros)
+                .init(device),
+            obj_vector: LinearConfig::new(self.n_ids.max(1), d)
+                .with_bias(false)
+                .init(device),
+            transformer_decoder: DecoderLayer::new(d, self.heads, self.dropout, device),
+            ppe_dropout: DropoutConfig::new(self.dropout).init(),
+            heads: self.heads,
+            period: self.period,
+            audio_ratio: self.audio_ratio,
+        }
+    }
+}
+
+/// Multi-head attention as PyTorch's `nn.MultiheadAttention` computes it (biased input and
+/// output projections, logits scaled by the head width), with an additive float bias
+/// `(heads, Tq, Tk)` instead of a boolean mask so the periodic ALiBi terms fit.
+#[derive(Module, Debug)]
+pub struct Attention {
+    pub q: Linear,
+    pub k: Linear,
+    pub v: Linear,
+    pub out_proj: Linear,
+    pub dropout: Dropout,
+    pub heads: usize,
+}
+
+impl Attention {
+    fn new(d: usize, heads: usize, dropout: f64, device: &Device) -> Self {
+        Self {
+            q: LinearConfig::new(d, d).init(device),
+            k: LinearConfig::new(d, d).init(device),
+            v: LinearConfig::new(d, d).init(device),
+            out_proj: LinearConfig::new(d, d).init(device),
+            dropout: DropoutConfig::new(dropout).init(),
+            heads,
+        }
+    }
+
+    /// `(B, Tq, d)` queries over `(B, Tk, d)` keys/values with `bias (heads, Tq, Tk)` →
+    /// `(B, Tq, d)`.
+    pub fn forward(&self, query: Tensor<3>, memory: Tensor<3>, bias: Tensor<3>) -> Tensor<3> {
+        let [b, tq, d] = query.dims();
+        let tk = memory.dims()[1];
+        let (h, dh) = (self.heads, d / self.heads);
+        let split = |x: Tensor<3>, t: usize| x.reshape([b, t, h, dh]).swap_dims(1, 2);
+        let q = split(self.q.forward(query), tq);
+        let k = split(self.k.forward(memory.clone()), tk);
+        let v = split(self.v.forward(memory), tk);
+        let logits = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt() + bias.unsqueeze::<4>();
+        let w = self.dropout.forward(softmax(logits, 3));
+        let ctx = w.matmul(v).swap_dims(1, 2).reshape([b, tq, d]);
+        self.out_proj.forward(ctx)
+    }
+}
+
+/// One post-LN decoder layer as PyTorch's `nn.TransformerDecoderLayer` (ReLU feed-forward
+/// of width 2d, dropout on every residual branch).
+#[derive(Module, Debug)]
+pub struct DecoderLayer {
+    pub self_attn: Attention,
+    pub multihead_attn: Attention,
+    pub linear1: Linear,
+    pub linear2: Linear,
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
+    pub norm3: LayerNorm,
+    pub dropout: Dropout,
+}
+
+impl DecoderLayer {
+    fn new(d: usize, heads: usize, dropout: f64, device: &Device) -> Self {
+        Self {
+            self_attn: Attention::new(d, heads, dropout, device),
+            multihead_attn: Attention::new(d, heads, dropout, device),
+            linear1: LinearConfig::new(d, 2 * d).init(device),
+            linear2: LinearConfig::new(2 * d, d).init(device),
+            norm1: LayerNormConfig::new(d).init(device),
+            norm2: LayerNormConfig::new(d).init(device),
+            norm3: LayerNormConfig::new(d).init(device),
+            dropout: DropoutConfig::new(dropout).init(),
+        }
+    }
+
+    /// `x (B, T, d)` over `memory (B, S, d)` → `(B, T, d)`.
+    fn forward(
+        &self,
+        x: Tensor<3>,
+        memory: Tensor<3>,
+        self_bias: Tensor<3>,
+        memory_bias: Tensor<3>,
+    ) -> Tensor<3> {
+        let sa = self.self_attn.forward(x.clone(), x.clone(), self_bias);
+        let x = self.norm1.forward(x + self.dropout.forward(sa));
+        self.after_self_attention(x, memory, memory_bias)
+    }
+
+    /// The rest of the layer after `x = norm1(x + SA(x))`.
+    fn after_self_attention(
+        &self,
+        x: Tensor<3>,
+        memory: Tensor<3>,
+        memory_bias: Tensor<3>,
+    ) -> Tensor<3> {
+        let ca = self.multihead_attn.forward(x.clone(), memory, memory_bias);
+        let x = self.norm2.forward(x + self.dropout.forward(ca));
+        let ff = self
+            .linear2
+            .forward(self.dropout.forward(relu(self.linear1.forward(x.clone()))));
+        self.norm3.forward(x + self.dropout.forward(ff))
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct FaceFormer {
+    pub audio_feature_map: Linear,
+    pub vertice_map: Linear,
+    pub vertice_map_r: Linear,
+    pub obj_vector: Linear,
+    pub transformer_decoder: DecoderLayer,
+    pub ppe_dropout: Dropout,
+    pub heads: usize,
+    pub period: usize,
+    pub audio_ratio: usize,
+}
+
+fn tensor3(values: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+impl FaceFormer {
+    fn d(&self) -> usize {
+        self.obj_vector.weight.dims()[1]
+    }
+
+    /// Speech `(1, S, speech_dim)` → audio memory `(1, S, d)`.
+    pub fn audio(&self, speech: Tensor<3>) -> Tensor<3> {
+        self.audio_feature_map.forward(speech)
+    }
+
+    /// One-hot `(1, n_ids)` → style `(1, 1, d)`.
+    pub fn style(&self, identity: Tensor<2>) -> Tensor<3> {
+        self.obj_vector.forward(identity).unsqueeze_dim(1)
+    }
+
+    fn ppe(&self, tokens: Tensor<3>) -> Tensor<3> {
+        let [_, t, d] = tokens.dims();
+        let pe = tensor3(
+            periodic::ppe(t, d, self.period),
+            [1, t, d],
+            &tokens.device(),
+        );
+        self.ppe_dropout.forward(tokens + pe)
+    }
+
+    /// One decoder pass over all `tokens (1, T, d)` → motion `(1, T, motion_dim)`.
+    fn pass(&self, tokens: Tensor<3>, audio: Tensor<3>) -> Tensor<3> {
+        let [_, t, _] = tokens.dims();
+        let s = audio.dims()[1];
+        let device = tokens.device();
+        let self_bias = tensor3(
+            periodic::periodic_bias(self.heads, t, self.period),
+            [self.heads, t, t],
+            &device,
+        );
+        let mask = periodic::alignment_mask(t, s, self.audio_ratio);
+        let memory_bias = tensor3(mask, [1, t, s], &device).repeat_dim(0, self.heads);
+        let x = self
+            .transformer_decoder
+            .forward(self.ppe(tokens), audio, self_bias, memory_bias);
+        self.vertice_map_r.forward(x)
+    }
+
+    /// The reference's autoregressive loop, used for training (BASELINES §1.4: not teacher-
+    /// forced; the gradient flows through the whole chain): token 0 is the style alone; at
+    /// step i the decoder runs over the whole prefix and its last output, mapped back by
+    /// `vertice_map` plus the style, becomes token i+1. Returns the last pass's `frames`
+    /// outputs `(1, frames, motion_dim)`. O(frames²) decoder work, as in the reference.
+    pub fn forward_autoregressive(
+        &self,
+        speech: Tensor<3>,
+        identity: Tensor<2>,
+        frames: usize,
+    ) -> Tensor<3> {
+        let audio = self.audio(speech);
+        let style = self.style(identity);
+        let mut tokens = style.clone();
+        let mut out = None;
+        for i in 0..frames {
+            let o = self.pass(tokens.clone(), audio.clone());
+            if i + 1 < frames {
+                let last = o.clone().narrow(1, i, 1);
+                tokens = Tensor::cat(
+                    vec![tokens, self.vertice_map.forward(last) + style.clone()],
+                    1,
+                );
+            }
+            out = Some(o);
+        }
+        out.unwrap_or_else(|| {
+            Tensor::zeros([1, 0, self.vertice_map.weight.dims()[0]], &style.device())
+        })
+    }
+
+    /// Teacher forcing (the reference's validation): inputs are the ground truth shifted by
+    /// one frame, frame 0 the template's offset (zeros) — through `vertice_map`, so token 0
+    /// carries its bias, unlike the autoregressive token 0 (BASELINES §1.6, kept as is).
+    /// `target (1, T, motion_dim)` → `(1, T, motion_dim)`.
+    pub fn forward_teacher_forced(
+        &self,
+        speech: Tensor<3>,
+        identity: Tensor<2>,
+        target: Tensor<3>,
+    ) -> Tensor<3> {
+        let [_, t, m] = target.dims();
+        let audio = self.audio(speech);
+        let style = self.style(identity);
+        let shifted = Tensor::cat(
+            vec![
+                Tensor::zeros([1, 1, m], &target.device()),
+                target.narrow(1, 0, t.saturating_sub(1)),
+            ],
+            1,
+        );
+        let tokens = self.vertice_map.forward(shifted) + style;
+        self.pass(tokens, audio)
+    }
+
+    /// Inference with a key/value cache (BASELINES §1.6): token i's self-attention keys and
+    /// values do not change once computed (one causal layer; PPE depends only on the
+    /// position), so each step runs the layer for the newest token only — the autoregressive
+    /// loop's result in O(frames) work, for any length. Evaluation mode (call on `.valid()`
+    /// or a non-autodiff module: dropout is then off). `speech (1, S, speech_dim)` →
+    /// `(frames, motion_dim)` row-major on the host.
+    pub fn generate(&self, speech: Tensor<3>, identity: Tensor<2>, frames: usize) -> Vec<f32> {
+        let device = speech.device();
+        let d = self.d();
+        let (h, dh) = (self.heads, d / self.heads);
+        let audio = self.audio(speech);
+        let s = audio.dims()[1];
+        let style = self.style(identity);
+        let layer = &self.transformer_decoder;
+        let sa = &layer.self_attn;
+        let mut token = style.clone();
+        let mut keys: Vec<Tensor<4>> = Vec::with_capacity(frames);
+        let mut values: Vec<Tensor<4>> = Vec::with_capacity(frames);
+        let mut out = Vec::with_capacity(frames * self.vertice_map.weight.dims()[0]);
+        for i in 0..frames {
+            // Position i's input: its token plus the PPE of i.
+            let pe = periodic::ppe(i + 1, d, self.period).split_off(i * d);
+            let x = token + tensor3(pe, [1, 1, d], &device);
+            let heads = |t: Tensor<3>| t.reshape([1, 1, h, dh]).swap_dims(1, 2);
+            keys.push(heads(sa.k.forward(x.clone())));
+            values.push(heads(sa.v.forward(x.clone())));
+            let q = heads(sa.q.forward(x.clone()));
+            let k = Tensor::cat(keys.clone(), 2);
+            let v = Tensor::cat(values.clone(), 2);
+            let bias = Tensor::<2>::from_data(
+                TensorData::new(periodic::periodic_bias_row(h, i, self.period), [h, i + 1]),
+                &device,
+            );
+            let logits = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt()
+                + bias.unsqueeze_dim::<3>(1).unsqueeze::<4>();
+            let ctx = softmax(logits, 3)
+                .matmul(v)
+                .swap_dims(1, 2)
+                .reshape([1, 1, d]);
+            let x = layer.norm1.forward(x + sa.out_proj.forward(ctx));
+            let row = periodic::alignment_mask(i + 1, s, self.audio_ratio).split_off(i * s);
+            let memory_bias = tensor3(row, [1, 1, s], &device).repeat_dim(0, h);
+            let x = layer.after_self_attention(x, audio.clone(), memory_bias);
+            let motion = self.vertice_map_r.forward(x);
+            out.extend(vqvae2::host(motion.clone()));
+            token = self.vertice_map.forward(motion) + style.clone();
+        }
+        out
+    }
+}
