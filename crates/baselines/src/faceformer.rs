@@ -35,6 +35,12 @@ pub struct FaceFormerConfig {
     pub heads: usize,
     pub period: usize,
     pub dropout: f64,
+    /// Train with the incremental loop ([`FaceFormer::forward_incremental`], O(frames)) instead
+    /// of the reference's recomputation of the whole prefix at every step (O(frames²)). The
+    /// same function without dropout; with dropout, a token's input and keys keep the masks
+    /// drawn at its own step instead of fresh ones at every later step.
+    #[serde(default)]
+    pub incremental_training: bool,
 }
 
 impl FaceFormerConfig {
@@ -49,6 +55,7 @@ impl FaceFormerConfig {
             heads: 4,
             period: 25,
             dropout: 0.1,
+            incremental_training: false,
         }
     }
 
@@ -305,53 +312,104 @@ impl FaceFormer {
         self.pass(tokens, audio)
     }
 
-    /// Inference with a key/value cache (BASELINES §1.6): token i's self-attention keys and
-    /// values do not change once computed (one causal layer; PPE depends only on the
-    /// position), so each step runs the layer for the newest token only — the autoregressive
-    /// loop's result in O(frames) work, for any length. Evaluation mode (call on `.valid()`
-    /// or a non-autodiff module: dropout is then off). `speech (1, S, speech_dim)` →
-    /// `(frames, motion_dim)` row-major on the host.
-    pub fn generate(&self, speech: Tensor<3>, identity: Tensor<2>, frames: usize) -> Vec<f32> {
+    /// The autoregressive loop with a key/value cache (BASELINES §1.6): token i's self-
+    /// attention keys and values do not change once computed (one causal layer; PPE depends
+    /// only on the position), so each step runs the layer for the newest token only — the
+    /// reference loop's result (exactly, in evaluation mode) in O(frames) work, for any
+    /// length. The audio's cross-attention keys and values are computed once.
+    /// `speech (B, S, speech_dim)`, `identity (B, n_ids)` → `(B, frames, motion_dim)`.
+    pub fn forward_incremental(
+        &self,
+        speech: Tensor<3>,
+        identity: Tensor<2>,
+        frames: usize,
+    ) -> Tensor<3> {
         let device = speech.device();
+        let b = speech.dims()[0];
         let d = self.d();
         let (h, dh) = (self.heads, d / self.heads);
+        let scale = (dh as f64).sqrt();
         let audio = self.audio(speech);
         let s = audio.dims()[1];
         let style = self.style(identity);
         let layer = &self.transformer_decoder;
-        let sa = &layer.self_attn;
+        let (sa, ca) = (&layer.self_attn, &layer.multihead_attn);
+        let heads = |t: Tensor<3>, n: usize| t.reshape([b, n, h, dh]).swap_dims(1, 2);
+        let audio_k = heads(ca.k.forward(audio.clone()), s).swap_dims(2, 3);
+        let audio_v = heads(ca.v.forward(audio), s);
         let mut token = style.clone();
         let mut keys: Vec<Tensor<4>> = Vec::with_capacity(frames);
         let mut values: Vec<Tensor<4>> = Vec::with_capacity(frames);
-        let mut out = Vec::with_capacity(frames * self.vertice_map.weight.dims()[0]);
+        let mut out = Vec::with_capacity(frames);
         for i in 0..frames {
             // Position i's input: its token plus the PPE of i.
             let pe = periodic::ppe(i + 1, d, self.period).split_off(i * d);
-            let x = token + tensor3(pe, [1, 1, d], &device);
-            let heads = |t: Tensor<3>| t.reshape([1, 1, h, dh]).swap_dims(1, 2);
-            keys.push(heads(sa.k.forward(x.clone())));
-            values.push(heads(sa.v.forward(x.clone())));
-            let q = heads(sa.q.forward(x.clone()));
-            let k = Tensor::cat(keys.clone(), 2);
+            let x = self
+                .ppe_dropout
+                .forward(token + tensor3(pe, [1, 1, d], &device));
+            keys.push(heads(sa.k.forward(x.clone()), 1));
+            values.push(heads(sa.v.forward(x.clone()), 1));
+            let q = heads(sa.q.forward(x.clone()), 1);
+            let k = Tensor::cat(keys.clone(), 2).swap_dims(2, 3);
             let v = Tensor::cat(values.clone(), 2);
-            let bias = Tensor::<2>::from_data(
-                TensorData::new(periodic::periodic_bias_row(h, i, self.period), [h, i + 1]),
+            let bias = tensor3(
+                periodic::periodic_bias_row(h, i, self.period),
+                [h, 1, i + 1],
                 &device,
             );
-            let logits = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt()
-                + bias.unsqueeze_dim::<3>(1).unsqueeze::<4>();
-            let ctx = softmax(logits, 3)
-                .matmul(v)
-                .swap_dims(1, 2)
-                .reshape([1, 1, d]);
-            let x = layer.norm1.forward(x + sa.out_proj.forward(ctx));
+            let w = sa
+                .dropout
+                .forward(softmax(q.matmul(k) / scale + bias.unsqueeze::<4>(), 3));
+            let ctx = w.matmul(v).swap_dims(1, 2).reshape([b, 1, d]);
+            let x = layer
+                .norm1
+                .forward(x + layer.dropout.forward(sa.out_proj.forward(ctx)));
+            // Cross-attention of this frame over the audio, through its alignment row.
             let row = periodic::alignment_mask(i + 1, s, self.audio_ratio).split_off(i * s);
-            let memory_bias = tensor3(row, [1, 1, s], &device).repeat_dim(0, h);
-            let x = layer.after_self_attention(x, audio.clone(), memory_bias);
+            let q = heads(ca.q.forward(x.clone()), 1);
+            let mask = tensor3(row, [1, 1, s], &device).unsqueeze::<4>();
+            let w = ca
+                .dropout
+                .forward(softmax(q.matmul(audio_k.clone()) / scale + mask, 3));
+            let ctx = w.matmul(audio_v.clone()).swap_dims(1, 2).reshape([b, 1, d]);
+            let x = layer
+                .norm2
+                .forward(x + layer.dropout.forward(ca.out_proj.forward(ctx)));
+            let ff = layer.linear2.forward(
+                layer
+                    .dropout
+                    .forward(relu(layer.linear1.forward(x.clone()))),
+            );
+            let x = layer.norm3.forward(x + layer.dropout.forward(ff));
             let motion = self.vertice_map_r.forward(x);
-            out.extend(vqvae2::host(motion.clone()));
-            token = self.vertice_map.forward(motion) + style.clone();
+            token = self.vertice_map.forward(motion.clone()) + style.clone();
+            out.push(motion);
         }
-        out
+        if out.is_empty() {
+            return Tensor::zeros([b, 0, self.vertice_map.weight.dims()[0]], &device);
+        }
+        Tensor::cat(out, 1)
+    }
+
+    /// Training's forward: the reference loop, or the incremental one when the config asks.
+    pub fn forward_train(
+        &self,
+        speech: Tensor<3>,
+        identity: Tensor<2>,
+        frames: usize,
+        incremental: bool,
+    ) -> Tensor<3> {
+        if incremental {
+            self.forward_incremental(speech, identity, frames)
+        } else {
+            self.forward_autoregressive(speech, identity, frames)
+        }
+    }
+
+    /// Inference: the incremental loop in evaluation mode (call on `.valid()` or a
+    /// non-autodiff module: dropout is then off). `speech (1, S, speech_dim)` →
+    /// `(frames, motion_dim)` row-major on the host. Deterministic.
+    pub fn generate(&self, speech: Tensor<3>, identity: Tensor<2>, frames: usize) -> Vec<f32> {
+        vqvae2::host(self.forward_incremental(speech, identity, frames))
     }
 }

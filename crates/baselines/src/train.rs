@@ -49,6 +49,51 @@ impl Clips<'_> {
         (speech, id, motion, t)
     }
 
+    /// Clips padded at the end to the longest: speech `(B, S, speech_dim)`, identities
+    /// `(B, n_ids)`, motion `(B, T, motion_dim)`, the frame mask `(B, T, 1)` and `T`. End
+    /// padding is exact for the valid frames: the self-attention is causal and frame i's
+    /// cross-attention sees only its own audio, so no valid frame ever attends to padding.
+    fn batch(
+        &self,
+        clips: &[usize],
+        ratio: usize,
+        device: &Device,
+    ) -> (Tensor<3>, Tensor<2>, Tensor<3>, Tensor<3>, usize) {
+        let (sd, md) = (self.speech_dim.max(1), self.motion_dim);
+        let t = clips.iter().map(|&c| self.frames[c]).max().unwrap_or(0);
+        let s = clips
+            .iter()
+            .map(|&c| self.speech[c].len() / sd)
+            .max()
+            .unwrap_or(0)
+            .max(ratio * t);
+        let n = self.identity[clips[0]].len();
+        let b = clips.len();
+        let (mut sp, mut id, mut mo, mut mask) = (
+            vec![0.0; b * s * sd],
+            vec![0.0; b * n],
+            vec![0.0; b * t * md],
+            vec![0.0; b * t],
+        );
+        for (k, &c) in clips.iter().enumerate() {
+            let tc = self.frames[c];
+            let sc = self.speech[c].len() / sd;
+            sp[k * s * sd..k * s * sd + sc * sd].copy_from_slice(&self.speech[c][..sc * sd]);
+            id[k * n..(k + 1) * n].copy_from_slice(&self.identity[c]);
+            mo[k * t * md..k * t * md + tc * md].copy_from_slice(&self.motion[c][..tc * md]);
+            mask[k * t..k * t + tc].fill(1.0);
+        }
+        let t3 =
+            |v: Vec<f32>, shape: [usize; 3]| Tensor::from_data(TensorData::new(v, shape), device);
+        (
+            t3(sp, [b, s, sd]),
+            Tensor::from_data(TensorData::new(id, [b, n]), device),
+            t3(mo, [b, t, md]),
+            t3(mask, [b, t, 1]),
+            t,
+        )
+    }
+
     /// Checks the clips agree with the model's sizes, naming the first that does not.
     pub fn check(&self, c: &FaceFormerConfig) -> Result<(), TrainError> {
         let bad = |clip: usize, why: String| {
@@ -85,16 +130,19 @@ impl Clips<'_> {
     }
 }
 
-/// Mean squared error over all frames and dimensions, with its expression (first 100) and
-/// jaw (last 3) parts when the motion is the 103 FLAME parameters (zero otherwise).
-fn mse(pred: Tensor<3>, target: Tensor<3>) -> Losses {
+/// Mean squared error over the valid frames (`mask (B, T, 1)`) and all dimensions, with its
+/// expression (first 100) and jaw (last 3) parts when the motion is the 103 FLAME parameters
+/// (zero otherwise).
+fn mse(pred: Tensor<3>, target: Tensor<3>, mask: Tensor<3>) -> Losses {
     let [_, _, m] = target.dims();
-    let sq = (pred - target).powi_scalar(2);
-    let total = sq.clone().mean();
+    let frames = mask.clone().sum();
+    let sq = (pred - target).powi_scalar(2) * mask;
+    let mean = |x: Tensor<3>, dims: usize| x.sum() / (frames.clone() * dims as f64);
+    let total = mean(sq.clone(), m);
     let (expression, jaw) = if m == 103 {
         (
-            sq.clone().narrow(2, 0, 100).mean(),
-            sq.narrow(2, 100, 3).mean(),
+            mean(sq.clone().narrow(2, 0, 100), 100),
+            mean(sq.narrow(2, 100, 3), 3),
         )
     } else {
         (total.clone().zeros_like(), total.clone().zeros_like())
@@ -117,7 +165,8 @@ pub fn validate_faceformer(model: &FaceFormer, clips: &Clips, device: &Device) -
     for &c in clips.val {
         let (speech, id, motion, t) = clips.tensors(c, device);
         let pred = model.forward_teacher_forced(speech, id, motion.clone());
-        total += scalar(mse(pred, motion).total) * t as f64;
+        let mask = Tensor::ones([1, t, 1], device);
+        total += scalar(mse(pred, motion, mask).total) * t as f64;
         n += t;
     }
     Some(total / n.max(1) as f64)
@@ -163,8 +212,8 @@ impl Task for FaceFormerTask<'_> {
         }
     }
 
-    /// Autoregressive training on each clip of the batch (the reference trains one clip per
-    /// step); the batch's loss is the mean of its clips' losses.
+    /// Autoregressive training (BASELINES §1.4) on the batch's clips padded at the end (the
+    /// reference trains one clip per step: batch size 1 is exactly that).
     fn step(
         &mut self,
         model: &FaceFormer,
@@ -172,32 +221,11 @@ impl Task for FaceFormerTask<'_> {
         _rng: &mut ChaCha8Rng,
         device: &Device,
     ) -> Losses {
-        let mut acc: Option<Losses> = None;
-        for &i in items {
-            let c = self.clips.train[i];
-            let (speech, id, motion, t) = self.clips.tensors(c, device);
-            let pred = model.forward_autoregressive(speech, id, t);
-            let l = mse(pred, motion);
-            acc = Some(match acc {
-                None => l,
-                Some(a) => Losses {
-                    total: a.total + l.total,
-                    top: a.top + l.top,
-                    bottom: a.bottom + l.bottom,
-                    expression: a.expression + l.expression,
-                    jaw: a.jaw + l.jaw,
-                },
-            });
-        }
-        let n = items.len().max(1) as f64;
-        let a = acc.expect("the trainer never gives an empty batch");
-        Losses {
-            total: a.total / n,
-            top: a.top / n,
-            bottom: a.bottom / n,
-            expression: a.expression / n,
-            jaw: a.jaw / n,
-        }
+        let clips: Vec<usize> = items.iter().map(|&i| self.clips.train[i]).collect();
+        let (speech, id, motion, mask, t) =
+            self.clips.batch(&clips, self.config.audio_ratio, device);
+        let pred = model.forward_train(speech, id, t, self.config.incremental_training);
+        mse(pred, motion, mask)
     }
 
     fn end_epoch(&mut self, model: &mut FaceFormer, _epoch: usize) -> EpochReport {

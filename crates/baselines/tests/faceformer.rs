@@ -120,6 +120,49 @@ fn the_untrained_model_predicts_the_template_and_speech_and_identity_matter_once
     assert!(diff(&a, &other) > 1e-3, "the speech changes the output");
 }
 
+#[test]
+fn end_padding_leaves_the_valid_frames_unchanged_in_a_batch() {
+    // Causal self-attention and one audio key per frame: a short clip padded to a longer
+    // one's length gives the same valid frames as alone, in both loops.
+    let device = Device::flex();
+    let c = tiny(8, 1, 10);
+    let m = with_random_output(&c, &device).valid();
+    let (ta, tb) = (9, 15);
+    let (sa, sb) = (random(ta * 8, 21), random(tb * 8, 22));
+    let mut padded = sa.clone();
+    padded.resize(tb * 8, 0.0);
+    let batch_speech = t3([padded, sb.clone()].concat(), [2, tb, 8], &device);
+    let ids = Tensor::<2>::from_data(
+        TensorData::new(vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0], [2, 3]),
+        &device,
+    );
+    for incremental in [true, false] {
+        let both =
+            vqvae2::host(m.forward_train(batch_speech.clone(), ids.clone(), tb, incremental));
+        let alone = vqvae2::host(m.forward_train(
+            t3(sa.clone(), [1, ta, 8], &device),
+            one_hot(0, 3, &device),
+            ta,
+            incremental,
+        ));
+        let long = vqvae2::host(m.forward_train(
+            t3(sb.clone(), [1, tb, 8], &device),
+            one_hot(2, 3, &device),
+            tb,
+            incremental,
+        ));
+        let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| (p - q).abs() < 1e-5);
+        assert!(
+            close(&both[..ta * 10], &alone),
+            "incremental {incremental}: the padded clip"
+        );
+        assert!(
+            close(&both[tb * 10..], &long),
+            "incremental {incremental}: the other clip"
+        );
+    }
+}
+
 /// Every weight tensor of the model, flattened, by name.
 fn weights(m: &FaceFormer) -> Vec<(&'static str, Vec<f32>)> {
     let l = &m.transformer_decoder;
@@ -149,7 +192,11 @@ fn the_gradient_reaches_every_part_through_the_autoregressive_chain() {
     let c = tiny(8, 1, 10);
     // At initialisation only the output map learns (its zero weights block the rest), as in
     // the reference; with a non-zero output map every part gets a gradient.
-    for (random_out, expect_all) in [(false, false), (true, true)] {
+    for (random_out, expect_all, incremental) in [
+        (false, false, false),
+        (true, true, false),
+        (true, true, true),
+    ] {
         let m = if random_out {
             with_random_output(&c, &ad)
         } else {
@@ -158,7 +205,7 @@ fn the_gradient_reaches_every_part_through_the_autoregressive_chain() {
         let before = weights(&m.valid());
         let speech = t3(random(12 * 8, 6), [1, 12, 8], &ad);
         let target = t3(random(12 * 10, 7), [1, 12, 10], &ad);
-        let pred = m.forward_autoregressive(speech, one_hot(1, 3, &ad), 12);
+        let pred = m.forward_train(speech, one_hot(1, 3, &ad), 12, incremental);
         let loss = (pred - target).powi_scalar(2).mean();
         let grads = GradientsParams::from_grads(loss.backward(), &m);
         let mut optim = AdamConfig::new().init();

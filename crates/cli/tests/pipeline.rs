@@ -357,6 +357,85 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     // The animation lasts exactly as long as the audio (frames × 40 ms).
     let duration = g["accessors"][input]["max"][0].as_f64().unwrap();
     assert!((duration - frames as f64 / 25.0).abs() < 1e-4, "{duration}");
+
+    // Table 1 with the baselines: FaceFormer is trained beside the run (once) and measured
+    // on the same clips, deterministic (no MEE/CE/Diversity); every model row has its speed.
+    let eval_baselines = || {
+        cli(&[
+            "eval",
+            "--table1",
+            "--baselines",
+            "--baseline-preset",
+            "tiny",
+            "--run",
+            s(&run),
+            "--samples",
+            "2",
+            "--no-control",
+            "--quiet",
+        ])
+    };
+    eval_baselines();
+    let ff_dir = run.join("baselines/faceformer");
+    for f in [
+        "last.bpk",
+        "config.json",
+        "log.csv",
+        "timing.json",
+        "loss.png",
+    ] {
+        assert!(ff_dir.join(f).is_file(), "missing baselines/faceformer/{f}");
+    }
+    let trained_s = json(&ff_dir.join("timing.json"))["train_seconds"]
+        .as_f64()
+        .unwrap();
+    assert!(trained_s > 0.0);
+    let rows = json(&run.join("table1.json"));
+    let rows = rows.as_array().unwrap();
+    for model in [
+        "FaceFormer, 103-param port",
+        "FaceFormer, 103-param port, unseen voice",
+    ] {
+        let r = rows
+            .iter()
+            .find(|r| r["model"] == model)
+            .unwrap_or_else(|| panic!("no row {model}"));
+        assert!(r["lve"].as_f64().unwrap() > 0.0 && r["mve"].as_f64().unwrap() > 0.0);
+        for k in ["mee", "ce", "diversity"] {
+            assert!(r[k].is_null(), "{model}: {k} of a deterministic model");
+        }
+        assert!(
+            r["source"].as_str().unwrap().contains("1 sample each"),
+            "{r}"
+        );
+        assert!(
+            r["note"].as_str().unwrap().contains("parameter-space port"),
+            "{r}"
+        );
+    }
+    for model in ["vqface, full", "FaceFormer, 103-param port"] {
+        let sp = &rows.iter().find(|r| r["model"] == model).unwrap()["speed"];
+        let (rtf, with) = (
+            sp["rtf"].as_f64().unwrap(),
+            sp["rtf_with_speech"].as_f64().unwrap(),
+        );
+        assert!(rtf > 0.0 && with > rtf, "{model}: {sp}");
+    }
+    let ff_minutes = rows
+        .iter()
+        .find(|r| r["model"] == "FaceFormer, 103-param port")
+        .unwrap()["speed"]["train_minutes"]
+        .as_f64()
+        .unwrap();
+    assert!((ff_minutes - trained_s / 60.0).abs() < 1e-9);
+    // A second evaluation measures the trained baseline again without retraining it.
+    eval_baselines();
+    assert_eq!(
+        json(&ff_dir.join("timing.json"))["train_seconds"]
+            .as_f64()
+            .unwrap(),
+        trained_s
+    );
 }
 
 #[test]

@@ -41,6 +41,15 @@ pub struct EvalOptions {
     /// Skip the controllability measurement of --table1 (emotion and identity swaps).
     #[arg(long)]
     pub no_control: bool,
+    /// Also measure the baselines (today: FaceFormer) on the same clips by the same protocol,
+    /// training any that is missing beside the run (`RUN/baselines/NAME/`) on the run's
+    /// corpus, split and speech features.
+    #[arg(long)]
+    pub baselines: bool,
+    /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
+    /// `paper` (the reference's).
+    #[arg(long, default_value = "quick")]
+    pub baseline_preset: String,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -80,6 +89,18 @@ pub struct Row {
     pub fdd_sequence: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+    /// Generation and training speed on this machine (measured rows of the test part).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub speed: Option<Speed>,
+}
+
+/// What a model costs here: real-time factor of generating 10 s of speech (generation time
+/// over audio time), without and with the speech encoder, and its training time.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Speed {
+    pub rtf: f64,
+    pub rtf_with_speech: f64,
+    pub train_minutes: Option<f64>,
 }
 
 const PUBLISHED_SOURCE: &str = "published on 3DMEAD";
@@ -103,6 +124,7 @@ fn published(model: &str, v: [Option<f64>; 6], note: Option<&str>) -> Row {
         fdd_variant: fdd_variant.into(),
         fdd_sequence: None,
         note: note.map(str::to_string),
+        speed: None,
     }
 }
 
@@ -207,6 +229,7 @@ fn measured(model: &str, source: &str, r: &Report, note: Option<String>) -> Row 
         fdd_variant: "pooled".into(),
         fdd_sequence: Some(r.fdd_sequence),
         note,
+        speed: None,
     }
 }
 
@@ -377,6 +400,37 @@ pub struct ClipResult {
 }
 
 /// What a split's held-out part measures, in words for the table.
+/// The `source` cell of a measured row.
+fn part_source(
+    cfg: &RunConfig,
+    a: &EvalOptions,
+    part: &str,
+    clips: usize,
+    samples: usize,
+) -> String {
+    let corpus_label = if cfg.synthetic {
+        "SYNTHETIC corpus"
+    } else {
+        "corpus"
+    };
+    let corpus_name = cfg
+        .corpus
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    format!(
+        "measured here on {corpus_label} {corpus_name}, {} split, {part}: {} ({clips} clips, {samples} sample{} each; FLAME: {})",
+        cfg.split.name(),
+        part_label(cfg.split, part),
+        if samples == 1 { "" } else { "s" },
+        if a.flame.is_none() {
+            "synthetic head"
+        } else {
+            "given model"
+        }
+    )
+}
+
 fn part_label(split: SplitKind, part: &str) -> &'static str {
     match (split, part) {
         (SplitKind::Sentence, "unseen") => "unseen sentences, unseen voice",
@@ -456,16 +510,6 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
         std::fs::create_dir_all(&samples_dir)
             .with_context(|| format!("creating {}", samples_dir.display()))?;
     }
-    let corpus_label = if cfg.synthetic {
-        "SYNTHETIC corpus"
-    } else {
-        "corpus"
-    };
-    let corpus_name = cfg
-        .corpus
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
     let note = Some(format!(
         "run {}; text {}, speech {}, preset {}, window {}/{}",
         run.display(),
@@ -581,18 +625,7 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
             sync.push(sync_rec.summary(part, "stage-1 reconstruction"));
         }
         codes.extend(code_stats.summary(part, &stage2_used, cfg.stage2.tau));
-        let source = format!(
-            "measured here on {corpus_label} {corpus_name}, {} split, {part}: {} ({} clips, {s} sample{} each; FLAME: {})",
-            cfg.split.name(),
-            part_label(cfg.split, part),
-            clips.len(),
-            if s == 1 { "" } else { "s" },
-            if a.flame.is_none() {
-                "synthetic head"
-            } else {
-                "given model"
-            }
-        );
+        let source = part_source(&cfg, a, part, clips.len(), s);
         let suffix = if *part == "unseen" {
             ", unseen voice"
         } else {
@@ -617,6 +650,28 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                 &e_mean.finish()?,
                 Some("training mean parameters for every frame".into()),
             ));
+        }
+    }
+    if with_references {
+        let speeds = measure_speeds(run, a, &cfg, &data, &generator, &device)?;
+        if let Some(r) = rows.iter_mut().find(|r| r.model.starts_with("vqface")) {
+            r.speed = Some(speeds.vqface);
+        }
+        if a.baselines {
+            for name in crate::baselines::BUILT {
+                let (b_rows, b_sync) = measure_baseline(
+                    name, run, a, &cfg, &data, &parts, &decode, &new_eval, &device,
+                )?;
+                let first = rows.len();
+                rows.extend(b_rows);
+                sync.extend(b_sync);
+                let model = crate::baselines::FaceFormerModel::load(run, &data, &device)?;
+                let minutes = crate::baselines::read_timing(&crate::baselines::dir(run, name))
+                    .map(|s| s / 60.0);
+                rows[first].speed = Some(speed_of(&speeds, minutes, || {
+                    model.generate(&speeds.request())
+                })?);
+            }
         }
     }
     let control = if control && !a.no_control && !data.split.test.is_empty() {
@@ -646,6 +701,184 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
         codes,
         control,
     })
+}
+
+/// Parameters `(T, 103)` of clip `c` → its vertices.
+type Decode<'a> = dyn Fn(&[f32], usize) -> Result<Vec<f32>> + 'a;
+
+/// 10 s of speech for the speed column: the first test clip's audio repeated, its features
+/// through the run's encoder as `generate` computes them, timed.
+struct Speeds {
+    vqface: Speed,
+    features: Vec<f32>,
+    identity: Vec<f32>,
+    text: Vec<f32>,
+    frames: usize,
+    encoder_s: f64,
+}
+
+impl Speeds {
+    fn request(&self) -> vqvae2::Request<'_> {
+        vqvae2::Request {
+            speech: &self.features,
+            frames: self.frames,
+            identity: &self.identity,
+            text: vqvae2::TextInput::Clip(&self.text),
+        }
+    }
+}
+
+/// Median of three timed runs of `f`, in seconds.
+fn timed<T>(mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+    let mut t = Vec::new();
+    for _ in 0..3 {
+        let start = std::time::Instant::now();
+        f()?;
+        t.push(start.elapsed().as_secs_f64());
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[1])
+}
+
+const SPEED_SECONDS: f64 = 10.0;
+
+fn speed_of(
+    s: &Speeds,
+    train_minutes: Option<f64>,
+    generate: impl FnMut() -> Result<Vec<f32>>,
+) -> Result<Speed> {
+    let gen_s = timed(generate)?;
+    Ok(Speed {
+        rtf: gen_s / SPEED_SECONDS,
+        rtf_with_speech: (gen_s + s.encoder_s) / SPEED_SECONDS,
+        train_minutes,
+    })
+}
+
+fn measure_speeds(
+    run: &Path,
+    a: &EvalOptions,
+    cfg: &RunConfig,
+    data: &Prepared,
+    generator: &vqvae2::Generator,
+    device: &burn::tensor::Device,
+) -> Result<Speeds> {
+    let Some(&c) = data.split.test.first().or(data.split.train.first()) else {
+        bail!("no clip to time generation on");
+    };
+    let meta = &data.corpus.clips()[c];
+    let path = data.corpus.audio_path(meta);
+    let clip = speech::load_16k(&path).with_context(|| path.display().to_string())?;
+    let n = (SPEED_SECONDS * speech::SPEECH_RATE as f64) as usize;
+    let audio: Vec<f32> = clip.samples.iter().copied().cycle().take(n).collect();
+    let (_, encoder) =
+        crate::encoders::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), device)?;
+    let frames = crate::service::Service::frames_of(n);
+    let mut features = Vec::new();
+    let encoder_s = timed(|| {
+        features = encoder.encode(&audio)?.to_frames(frames).data;
+        Ok(())
+    })?;
+    let mut s = Speeds {
+        vqface: Speed {
+            rtf: 0.0,
+            rtf_with_speech: 0.0,
+            train_minutes: crate::baselines::read_timing(run).map(|s| s / 60.0),
+        },
+        features,
+        identity: pipeline::identity_vector(cfg, Some(&meta.subject)),
+        text: data.text_variants[c][0].clone(),
+        frames,
+        encoder_s,
+    };
+    let seed = pipeline::clip_seed(a.seed, &meta.name);
+    let v = speed_of(&s, s.vqface.train_minutes, || {
+        Ok(generator.generate(&s.request(), 1, seed, device)?.concat())
+    })?;
+    s.vqface = v;
+    Ok(s)
+}
+
+/// A baseline's rows (one per part) and lip sync: trained beside the run first if missing,
+/// then one deterministic generation per clip (so no MEE, CE or Diversity, as in the paper),
+/// decoded and measured exactly as the vqface rows are.
+#[allow(clippy::too_many_arguments)]
+fn measure_baseline(
+    name: &str,
+    run: &Path,
+    a: &EvalOptions,
+    cfg: &RunConfig,
+    data: &Prepared,
+    parts: &[(&str, Vec<usize>)],
+    decode: &Decode,
+    new_eval: &dyn Fn() -> std::result::Result<Evaluator, metrics::MetricsError>,
+    device: &burn::tensor::Device,
+) -> Result<(Vec<Row>, Vec<SyncSummary>)> {
+    if !crate::baselines::is_trained(run, name) {
+        eprintln!(
+            "training baseline {name} beside {} ({} preset)",
+            run.display(),
+            a.baseline_preset
+        );
+        let t = crate::baselines::train(run, name, &a.baseline_preset, data, cfg, device, a.quiet)?;
+        eprintln!(
+            "{name}: trained in {:.1} min ({})",
+            t.seconds / 60.0,
+            t.dir.display()
+        );
+    }
+    let model = crate::baselines::FaceFormerModel::load(run, data, device)?;
+    let dir = crate::baselines::dir(run, name);
+    let minutes = crate::baselines::read_timing(&dir).map(|s| s / 60.0);
+    let recipe: serde_json::Value = std::fs::read(dir.join("timing.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or_default();
+    let note = Some(format!(
+        "baseline trained here: BASELINES.md §1, parameter-space port (§0.7 rule 2: 103 FLAME parameters, template 0), on the run's speech features ({}, one audio key per frame), {} preset{}; deterministic: 1 generation per clip; published row above is on 3DMEAD vertices with wav2vec 2.0",
+        cfg.speech,
+        recipe["preset"].as_str().unwrap_or("?"),
+        minutes.map(|m| format!(", {m:.1} min")).unwrap_or_default(),
+    ));
+    let (mut rows, mut sync) = (Vec::new(), Vec::new());
+    for (part, clips) in parts {
+        let mut e = new_eval()?;
+        let mut acc = SyncAcc::default();
+        let bar =
+            vqvae2::progress::counter(clips.len(), &format!("FaceFormer on {part} clips"), a.quiet);
+        for &c in clips {
+            let meta = &data.corpus.clips()[c];
+            let ids = pipeline::identity_vector(cfg, Some(&meta.subject));
+            let request = vqvae2::Request {
+                speech: &data.speech[c],
+                frames: data.frames[c],
+                identity: &ids,
+                text: vqvae2::TextInput::Clip(&data.text_variants[c][0]),
+            };
+            let p = model
+                .generate(&request)
+                .with_context(|| meta.name.clone())?;
+            let gt = decode(&data.faces[c], c)?;
+            let v = decode(&p, c)?;
+            e.add_clip(&gt, &[&v]).with_context(|| meta.name.clone())?;
+            acc.add(&p, &data.faces[c]);
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        sync.push(acc.summary(part, "FaceFormer"));
+        let suffix = if *part == "unseen" {
+            ", unseen voice"
+        } else {
+            ""
+        };
+        rows.push(measured(
+            &format!("FaceFormer, 103-param port{suffix}"),
+            &part_source(cfg, a, part, clips.len(), 1),
+            &e.finish()?,
+            note.clone(),
+        ));
+    }
+    Ok((rows, sync))
 }
 
 /// Code usage and distance gaps over one part (see [`CodeSummary`]).
@@ -891,9 +1124,11 @@ fn markdown(title: &str, rows: &[Row]) -> String {
         "## {title}\n\nSI units: MVE and Diversity in m; LVE, MEE and CE in m²; FDD in m when \
          pooled (the paper's code), in m² when per sequence (CodeTalker/ProbTalk3D): each row \
          names its variant, and measured rows give the per-sequence value too. Measured rows on \
-         a SYNTHETIC corpus are not comparable with published 3DMEAD numbers.\n\n\
-         | model | MVE | LVE | FDD | FDD variant | FDD (sequence) | MEE | CE | Diversity | source |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n"
+         a SYNTHETIC corpus are not comparable with published 3DMEAD numbers. Speed (this \
+         machine): real-time factor of generating 10 s of speech without / with the speech \
+         encoder, and training minutes.\n\n\
+         | model | MVE | LVE | FDD | FDD variant | FDD (sequence) | MEE | CE | Diversity | speed: RTF / with speech / train min | source |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
         let note = r
@@ -902,7 +1137,7 @@ fn markdown(title: &str, rows: &[Row]) -> String {
             .map(|n| format!(" — {n}"))
             .unwrap_or_default();
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
             r.model,
             cell(r.mve),
             cell(r.lve),
@@ -912,11 +1147,27 @@ fn markdown(title: &str, rows: &[Row]) -> String {
             cell(r.mee),
             cell(r.ce),
             cell(r.diversity),
+            speed_cell(r.speed),
             r.source,
             note
         ));
     }
     s
+}
+
+/// `RTF / RTF with speech / training minutes`, `–` where not measured.
+fn speed_cell(s: Option<Speed>) -> String {
+    match s {
+        None => "–".into(),
+        Some(s) => format!(
+            "{:.4} / {:.4} / {}",
+            s.rtf,
+            s.rtf_with_speech,
+            s.train_minutes
+                .map(|m| format!("{m:.1}"))
+                .unwrap_or_else(|| "–".into())
+        ),
+    }
 }
 
 /// A table as fixed-width text.
@@ -929,13 +1180,13 @@ pub fn table_text(title: &str, rows: &[Row]) -> String {
     );
     let _ = writeln!(
         out,
-        "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11}  source",
-        "model", "MVE", "LVE", "FDD", "FDD var", "MEE", "CE", "Diversity"
+        "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11} {:>22}  source",
+        "model", "MVE", "LVE", "FDD", "FDD var", "MEE", "CE", "Diversity", "RTF/+speech/train min"
     );
     for r in rows {
         let _ = writeln!(
             out,
-            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11}  {}",
+            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11} {:>22}  {}",
             r.model,
             cell(r.mve),
             cell(r.lve),
@@ -944,6 +1195,7 @@ pub fn table_text(title: &str, rows: &[Row]) -> String {
             cell(r.mee),
             cell(r.ce),
             cell(r.diversity),
+            speed_cell(r.speed),
             r.source
         );
     }

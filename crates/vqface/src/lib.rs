@@ -8,6 +8,7 @@
 //! and "wrote …" lines go to stderr).
 
 pub mod assets;
+pub mod baselines;
 pub mod control;
 pub mod dataset;
 pub mod encoders;

@@ -18,6 +18,14 @@ use crate::run::{RunConfig, checkpoint, train_configs};
 /// and library options cannot drift apart).
 #[derive(clap::Args, Clone, Debug)]
 pub struct TrainRequest {
+    /// What to train: vqface, or a baseline of Table 1 beside a vqface run (faceformer; on the
+    /// run's corpus, split and speech features, into RUN/baselines/NAME/, with --preset
+    /// quick or paper). codetalker, facediffuser and probtalk3d are not built yet.
+    #[arg(long, default_value = "vqface")]
+    pub model: String,
+    /// For a baseline: the vqface run it is trained beside (default: the newest under --runs).
+    #[arg(long)]
+    pub beside: Option<PathBuf>,
     /// Prepared corpus (default: the synthetic talking corpus in data/).
     #[arg(long)]
     pub corpus: Option<PathBuf>,
@@ -88,6 +96,8 @@ impl TrainRequest {
             .map(Path::to_path_buf)
             .unwrap_or_else(|| PathBuf::from("runs"));
         Self {
+            model: "vqface".into(),
+            beside: None,
             corpus: None,
             preset: "quick".into(),
             stage: "both".into(),
@@ -177,6 +187,9 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
 
 /// Trains as the arguments say; returns the run directory.
 pub fn train(a: &TrainRequest) -> Result<PathBuf> {
+    if a.model != "vqface" {
+        return train_baseline(a);
+    }
     let started = Instant::now();
     if a.epochs == Some(0) || a.epochs2 == Some(0) {
         bail!("--epochs/--epochs2 0: train at least one epoch");
@@ -316,12 +329,47 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             png.display()
         );
     }
+    // Training time for Table 1's speed column (accumulated over resumed calls).
+    let seconds =
+        crate::baselines::read_timing(&dir).unwrap_or(0.0) + started.elapsed().as_secs_f64();
+    crate::assets::write_file(
+        &dir.join("timing.json"),
+        &serde_json::to_vec_pretty(
+            &serde_json::json!({"train_seconds": seconds, "preset": cfg.preset}),
+        )?,
+    )?;
     eprintln!(
         "trained in {:.1} min; evaluate with `cargo run --release -p cli -- eval --table1 --run {}`",
         started.elapsed().as_secs_f64() / 60.0,
         dir.display()
     );
     Ok(dir)
+}
+
+/// `train --model NAME`: a baseline beside a vqface run (resumed when already started).
+fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
+    let known = ["faceformer", "codetalker", "facediffuser", "probtalk3d"];
+    if !known.contains(&a.model.as_str()) {
+        bail!("--model {:?}: vqface, {}", a.model, known.join(", "));
+    }
+    let run = match &a.beside {
+        Some(r) => r.clone(),
+        None => crate::run::newest_run(&a.runs)?,
+    };
+    let cfg = RunConfig::read(&run.join("run.json"))
+        .with_context(|| format!("{}: not a vqface run directory (--beside)", run.display()))?;
+    let device = vqvae2::device_from_name(&cfg.backend).map_err(crate::Error::msg)?;
+    let data = Prepared::load(&cfg, &run, &device, true, a.quiet)?;
+    let t = crate::baselines::train(&run, &a.model, &a.preset, &data, &cfg, &device, a.quiet)?;
+    eprintln!(
+        "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --run {}`",
+        a.model,
+        t.seconds / 60.0,
+        run.display(),
+        t.dir.display(),
+        run.display()
+    );
+    Ok(t.dir)
 }
 
 /// Epochs a stage directory's `state.json` says were completed (0 if none).
