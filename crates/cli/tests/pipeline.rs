@@ -367,6 +367,8 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             "--baselines",
             "--baseline-preset",
             "tiny",
+            "--baseline-space",
+            "both",
             "--run",
             s(&run),
             "--samples",
@@ -376,66 +378,72 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         ])
     };
     eval_baselines();
-    let ff_dir = run.join("baselines/faceformer");
-    for f in [
-        "last.bpk",
-        "config.json",
-        "log.csv",
-        "timing.json",
-        "loss.png",
-    ] {
-        assert!(ff_dir.join(f).is_file(), "missing baselines/faceformer/{f}");
+    // Both representations, each in its own folder: the vertex-space model predicts every
+    // coordinate of the head, the port the 103 parameters.
+    let dir = |space: &str| run.join(format!("baselines/faceformer-{space}"));
+    for space in ["vertices", "params"] {
+        for f in [
+            "last.bpk",
+            "config.json",
+            "log.csv",
+            "timing.json",
+            "loss.png",
+        ] {
+            assert!(dir(space).join(f).is_file(), "missing {space}/{f}");
+        }
     }
-    let trained_s = json(&ff_dir.join("timing.json"))["train_seconds"]
-        .as_f64()
-        .unwrap();
-    assert!(trained_s > 0.0);
+    let dims =
+        |space: &str| json(&dir(space).join("config.json"))["faceformer"]["motion_dim"].as_u64();
+    assert_eq!(dims("vertices"), Some(4843 * 3));
+    assert_eq!(dims("params"), Some(103));
+    let trained_s = |space: &str| {
+        json(&dir(space).join("timing.json"))["train_seconds"]
+            .as_f64()
+            .unwrap()
+    };
+    let before = [trained_s("vertices"), trained_s("params")];
+    assert!(before.iter().all(|&t| t > 0.0));
     let rows = json(&run.join("table1.json"));
     let rows = rows.as_array().unwrap();
-    for model in [
-        "FaceFormer, 103-param port",
-        "FaceFormer, 103-param port, unseen voice",
+    for (label, says) in [
+        ("FaceFormer, vertex space", "vertex space"),
+        ("FaceFormer, 103-param port", "parameter-space port"),
     ] {
-        let r = rows
-            .iter()
-            .find(|r| r["model"] == model)
-            .unwrap_or_else(|| panic!("no row {model}"));
-        assert!(r["lve"].as_f64().unwrap() > 0.0 && r["mve"].as_f64().unwrap() > 0.0);
-        for k in ["mee", "ce", "diversity"] {
-            assert!(r[k].is_null(), "{model}: {k} of a deterministic model");
+        for model in [label.to_string(), format!("{label}, unseen voice")] {
+            let r = rows
+                .iter()
+                .find(|r| r["model"] == model.as_str())
+                .unwrap_or_else(|| panic!("no row {model}"));
+            assert!(r["lve"].as_f64().unwrap() > 0.0 && r["mve"].as_f64().unwrap() > 0.0);
+            for k in ["mee", "ce", "diversity"] {
+                assert!(r[k].is_null(), "{model}: {k} of a deterministic model");
+            }
+            assert!(
+                r["source"].as_str().unwrap().contains("1 sample each"),
+                "{r}"
+            );
+            assert!(r["note"].as_str().unwrap().contains(says), "{r}");
         }
-        assert!(
-            r["source"].as_str().unwrap().contains("1 sample each"),
-            "{r}"
-        );
-        assert!(
-            r["note"].as_str().unwrap().contains("parameter-space port"),
-            "{r}"
-        );
     }
-    for model in ["vqface, full", "FaceFormer, 103-param port"] {
+    for (model, space) in [
+        ("vqface, full", None),
+        ("FaceFormer, vertex space", Some("vertices")),
+        ("FaceFormer, 103-param port", Some("params")),
+    ] {
         let sp = &rows.iter().find(|r| r["model"] == model).unwrap()["speed"];
         let (rtf, with) = (
             sp["rtf"].as_f64().unwrap(),
             sp["rtf_with_speech"].as_f64().unwrap(),
         );
         assert!(rtf > 0.0 && with > rtf, "{model}: {sp}");
+        if let Some(space) = space {
+            let m = sp["train_minutes"].as_f64().unwrap();
+            assert!((m - trained_s(space) / 60.0).abs() < 1e-9, "{model}: {sp}");
+        }
     }
-    let ff_minutes = rows
-        .iter()
-        .find(|r| r["model"] == "FaceFormer, 103-param port")
-        .unwrap()["speed"]["train_minutes"]
-        .as_f64()
-        .unwrap();
-    assert!((ff_minutes - trained_s / 60.0).abs() < 1e-9);
-    // A second evaluation measures the trained baseline again without retraining it.
+    // A second evaluation measures the trained baselines again without retraining them.
     eval_baselines();
-    assert_eq!(
-        json(&ff_dir.join("timing.json"))["train_seconds"]
-            .as_f64()
-            .unwrap(),
-        trained_s
-    );
+    assert_eq!([trained_s("vertices"), trained_s("params")], before);
 }
 
 #[test]

@@ -1,10 +1,12 @@
 //! Table 1's baselines beside a vqface run: trained on the run's corpus, split and speech
-//! features (`RUN/baselines/NAME/`), loaded for `eval`, measured by the same protocol.
+//! features (`RUN/baselines/NAME-SPACE/`), loaded for `eval`, measured by the same protocol.
 //!
-//! Built: FaceFormer, in parameter space (BASELINES.md §0.7 rule 2: the 103 FLAME parameters,
-//! template 0) on the run's speech features at the frame rate (one audio key per frame in the
-//! alignment mask). The vertex-space variant of rule 1 and the reference's wav2vec 2.0 front
-//! end are not built yet; rows say what they are.
+//! Built: FaceFormer, in the reference's representation (BASELINES.md §0.7 rule 1: vertex
+//! offsets from the clip's neutral face, decoded through the FLAME model `eval` uses) or as
+//! the parameter-space port of rule 2 (the 103 FLAME parameters, template 0), on the run's
+//! speech features at the frame rate (one audio key per frame in the alignment mask). The
+//! reference's wav2vec 2.0 front end is the run's `--speech wav2vec2` when its weights are
+//! given; rows say which.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,6 +15,7 @@ use baselines::train::{Clips, load_faceformer, train_faceformer};
 use baselines::{FaceFormer, FaceFormerConfig};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+use flame::FlameLayer;
 use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
 
 use crate::bail;
@@ -20,17 +23,60 @@ use crate::dataset::Prepared;
 use crate::error::{Context, Result};
 use crate::run::{RunConfig, identity_vector};
 
+/// What a baseline predicts per frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Space {
+    /// Vertex offsets from the clip's neutral face, `3V` values (the reference's).
+    Vertices,
+    /// The 103 FLAME parameters (BASELINES.md §0.7 rule 2).
+    Params,
+}
+
+impl Space {
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "vertices" => Ok(Space::Vertices),
+            "params" => Ok(Space::Params),
+            other => bail!(
+                "representation {other:?}: vertices (the reference's) or params (the 103-parameter port)"
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Space::Vertices => "vertices",
+            Space::Params => "params",
+        }
+    }
+}
+
 /// The baselines that can be trained here.
 pub const BUILT: &[&str] = &["faceformer"];
 
-/// Where a baseline of `run` lives.
-pub fn dir(run: &Path, name: &str) -> PathBuf {
-    run.join("baselines").join(name)
+/// Where baseline `name` in `space` lives beside `run`.
+pub fn dir(run: &Path, name: &str, space: Space) -> PathBuf {
+    run.join("baselines")
+        .join(format!("{name}-{}", space.name()))
+}
+
+/// The row name of a baseline.
+pub fn label(name: &str, space: Space) -> String {
+    let model = if name == "faceformer" {
+        "FaceFormer"
+    } else {
+        name
+    };
+    match space {
+        Space::Vertices => format!("{model}, vertex space"),
+        Space::Params => format!("{model}, 103-param port"),
+    }
 }
 
 /// FaceFormer's recipe: `paper` is the reference's (Adam 1e-4 constant, one clip per step,
-/// 100 epochs, last epoch evaluated); `quick` fits the 2-core machine's 10-minute budget
-/// (25 epochs at 5e-4: a quarter of the epochs, so a larger constant rate).
+/// 100 epochs, the reference loop, last epoch evaluated); `quick` fits the 2-core machine's
+/// 10-minute budget: 8 clips per step (end-padded, exact), the incremental loop, 60 epochs
+/// at 1e-3 (fewer, larger steps, so a larger constant rate).
 pub fn faceformer_recipe(preset: &str) -> Result<TrainConfig> {
     let (epochs, batch, lr) = match preset {
         "paper" => (100, 1, 1e-4),
@@ -49,11 +95,40 @@ pub fn faceformer_recipe(preset: &str) -> Result<TrainConfig> {
 }
 
 /// FaceFormer's sizes for a run's data (3DMEAD benchmark sizes: d 64, 4 heads, period 25).
-pub fn faceformer_config(data: &Prepared, cfg: &RunConfig, preset: &str) -> FaceFormerConfig {
+pub fn faceformer_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: &str,
+    motion_dim: usize,
+) -> FaceFormerConfig {
     FaceFormerConfig {
         // `quick`: the incremental loop for training (see FaceFormerConfig).
         incremental_training: preset != "paper",
-        ..FaceFormerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, corpus::FRAME_DIM)
+        ..FaceFormerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, motion_dim)
+    }
+}
+
+/// Per-frame motion of clip `c` in `space`: its parameters, or its vertices minus its
+/// neutral face (FLAME with the clip's shape, zero expression and pose — §0.2's template).
+pub fn clip_motion(
+    data: &Prepared,
+    layer: &FlameLayer,
+    c: usize,
+    space: Space,
+) -> Result<Vec<f32>> {
+    match space {
+        Space::Params => Ok(data.faces[c].clone()),
+        Space::Vertices => {
+            let mut v = layer.decode_sequence_host(&data.faces[c], &data.shapes[c])?;
+            let neutral =
+                layer.decode_sequence_host(&vec![0.0; corpus::FRAME_DIM], &data.shapes[c])?;
+            for frame in v.chunks_exact_mut(neutral.len()) {
+                for (x, n) in frame.iter_mut().zip(&neutral) {
+                    *x -= n;
+                }
+            }
+            Ok(v)
+        }
     }
 }
 
@@ -63,15 +138,19 @@ pub struct Trained {
     pub seconds: f64,
 }
 
-/// Trains baseline `name` beside `run` on the run's prepared data, continuing a run already
-/// started there (exact resume). Writes
-/// `timing.json` (wall-clock training seconds of this call) and the loss curve.
+/// Trains baseline `name` in `space` beside `run` on the run's prepared data (vertex space:
+/// the clips decoded through `layer`, the FLAME model `eval` measures with), continuing a
+/// run already started there (exact resume). Writes `timing.json` (wall-clock training
+/// seconds, accumulated over calls) and the loss curve.
+#[allow(clippy::too_many_arguments)]
 pub fn train(
     run: &Path,
     name: &str,
+    space: Space,
     preset: &str,
     data: &Prepared,
     cfg: &RunConfig,
+    layer: &FlameLayer,
     device: &Device,
     quiet: bool,
 ) -> Result<Trained> {
@@ -81,8 +160,17 @@ pub fn train(
             BUILT.join(", ")
         );
     }
-    let out = dir(run, name);
-    let config = faceformer_config(data, cfg, preset);
+    let started = Instant::now();
+    let out = dir(run, name, space);
+    let mut motion = vec![Vec::new(); data.faces.len()];
+    for &c in data.split.train.iter().chain(&data.split.val) {
+        motion[c] = clip_motion(data, layer, c, space)?;
+    }
+    let motion_dim = match space {
+        Space::Params => corpus::FRAME_DIM,
+        Space::Vertices => layer.n_verts() * 3,
+    };
+    let config = faceformer_config(data, cfg, preset, motion_dim);
     let recipe = faceformer_recipe(preset)?;
     let identity: Vec<Vec<f32>> = data
         .corpus
@@ -93,14 +181,13 @@ pub fn train(
     let clips = Clips {
         speech: &data.speech,
         speech_dim: data.speech_dim,
-        motion: &data.faces,
-        motion_dim: corpus::FRAME_DIM,
+        motion: &motion,
+        motion_dim,
         frames: &data.frames,
         identity: &identity,
         train: &data.split.train,
         val: &data.split.val,
     };
-    let started = Instant::now();
     let opts = RunOptions {
         quiet,
         ..RunOptions::default()
@@ -114,9 +201,10 @@ pub fn train(
         &serde_json::to_vec_pretty(&serde_json::json!({
             "train_seconds": previous + seconds,
             "preset": preset,
+            "space": space.name(),
         }))?,
     )?;
-    crate::plot::loss_curve(&out, "FaceFormer loss")?;
+    crate::plot::loss_curve(&out, &format!("{} loss", label(name, space)))?;
     Ok(Trained { dir: out, seconds })
 }
 
@@ -127,16 +215,16 @@ pub fn read_timing(dir: &Path) -> Option<f64> {
     v.get("train_seconds")?.as_f64()
 }
 
-/// Whether baseline `name` of `run` has finished training.
-pub fn is_trained(run: &Path, name: &str) -> bool {
-    let state = dir(run, name).join("state.json");
+/// Whether baseline `name` in `space` beside `run` has finished training.
+pub fn is_trained(run: &Path, name: &str, space: Space) -> bool {
+    let state = dir(run, name, space).join("state.json");
     let Ok(bytes) = std::fs::read(&state) else {
         return false;
     };
     let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else {
         return false;
     };
-    let cfg: Option<serde_json::Value> = std::fs::read(dir(run, name).join("config.json"))
+    let cfg: Option<serde_json::Value> = std::fs::read(dir(run, name, space).join("config.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
     let epochs = cfg
@@ -150,12 +238,13 @@ pub fn is_trained(run: &Path, name: &str) -> bool {
 pub struct FaceFormerModel {
     pub model: FaceFormer,
     pub config: FaceFormerConfig,
+    pub space: Space,
     device: Device,
 }
 
 impl FaceFormerModel {
-    pub fn load(run: &Path, data: &Prepared, device: &Device) -> Result<Self> {
-        let d = dir(run, "faceformer");
+    pub fn load(run: &Path, space: Space, data: &Prepared, device: &Device) -> Result<Self> {
+        let d = dir(run, "faceformer", space);
         // The sizes as trained (config.json), whatever the preset was.
         let saved: serde_json::Value = serde_json::from_slice(
             &std::fs::read(d.join("config.json"))
@@ -183,12 +272,14 @@ impl FaceFormerModel {
         Ok(Self {
             model,
             config,
+            space,
             device: device.clone(),
         })
     }
 
-    /// The motion `(frames, 103)` for a request (its text is not an input: FaceFormer has
-    /// no emotion condition). Deterministic.
+    /// The motion `(frames, motion_dim)` for a request — parameters, or vertex offsets from
+    /// the neutral face (its text is not an input: FaceFormer has no emotion condition).
+    /// Deterministic.
     pub fn generate(&self, request: &vqvae2::Request) -> Result<Vec<f32>> {
         let dim = self.config.speech_dim;
         if request.speech.len() < request.frames * dim {

@@ -50,6 +50,10 @@ pub struct EvalOptions {
     /// `paper` (the reference's).
     #[arg(long, default_value = "quick")]
     pub baseline_preset: String,
+    /// What the baselines predict: `vertices` (the reference's representation, BASELINES.md
+    /// §0.7 rule 1), `params` (the 103-parameter port, rule 2) or `both`.
+    #[arg(long, default_value = "vertices")]
+    pub baseline_space: String,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -658,16 +662,25 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
             r.speed = Some(speeds.vqface);
         }
         if a.baselines {
-            for name in crate::baselines::BUILT {
+            use crate::baselines::Space;
+            let spaces = match a.baseline_space.as_str() {
+                "both" => vec![Space::Vertices, Space::Params],
+                s => vec![Space::parse(s)?],
+            };
+            for (name, space) in crate::baselines::BUILT
+                .iter()
+                .flat_map(|n| spaces.iter().map(move |s| (*n, *s)))
+            {
                 let (b_rows, b_sync) = measure_baseline(
-                    name, run, a, &cfg, &data, &parts, &decode, &new_eval, &device,
+                    name, space, run, a, &cfg, &data, &parts, &decode, &layer, &new_eval, &device,
                 )?;
                 let first = rows.len();
                 rows.extend(b_rows);
                 sync.extend(b_sync);
-                let model = crate::baselines::FaceFormerModel::load(run, &data, &device)?;
-                let minutes = crate::baselines::read_timing(&crate::baselines::dir(run, name))
-                    .map(|s| s / 60.0);
+                let model = crate::baselines::FaceFormerModel::load(run, space, &data, &device)?;
+                let minutes =
+                    crate::baselines::read_timing(&crate::baselines::dir(run, name, space))
+                        .map(|s| s / 60.0);
                 rows[first].speed = Some(speed_of(&speeds, minutes, || {
                     model.generate(&speeds.request())
                 })?);
@@ -805,37 +818,57 @@ fn measure_speeds(
 #[allow(clippy::too_many_arguments)]
 fn measure_baseline(
     name: &str,
+    space: crate::baselines::Space,
     run: &Path,
     a: &EvalOptions,
     cfg: &RunConfig,
     data: &Prepared,
     parts: &[(&str, Vec<usize>)],
     decode: &Decode,
+    layer: &FlameLayer,
     new_eval: &dyn Fn() -> std::result::Result<Evaluator, metrics::MetricsError>,
     device: &burn::tensor::Device,
 ) -> Result<(Vec<Row>, Vec<SyncSummary>)> {
-    if !crate::baselines::is_trained(run, name) {
+    use crate::baselines::Space;
+    let label = crate::baselines::label(name, space);
+    if !crate::baselines::is_trained(run, name, space) {
         eprintln!(
-            "training baseline {name} beside {} ({} preset)",
+            "training baseline {label} beside {} ({} preset)",
             run.display(),
             a.baseline_preset
         );
-        let t = crate::baselines::train(run, name, &a.baseline_preset, data, cfg, device, a.quiet)?;
+        let t = crate::baselines::train(
+            run,
+            name,
+            space,
+            &a.baseline_preset,
+            data,
+            cfg,
+            layer,
+            device,
+            a.quiet,
+        )?;
         eprintln!(
             "{name}: trained in {:.1} min ({})",
             t.seconds / 60.0,
             t.dir.display()
         );
     }
-    let model = crate::baselines::FaceFormerModel::load(run, data, device)?;
-    let dir = crate::baselines::dir(run, name);
+    let model = crate::baselines::FaceFormerModel::load(run, space, data, device)?;
+    let dir = crate::baselines::dir(run, name, space);
     let minutes = crate::baselines::read_timing(&dir).map(|s| s / 60.0);
     let recipe: serde_json::Value = std::fs::read(dir.join("timing.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or_default();
+    let representation = match space {
+        Space::Vertices => {
+            "vertex space (§0.7 rule 1: offsets from the clip's neutral face through this FLAME model)"
+        }
+        Space::Params => "parameter-space port (§0.7 rule 2: 103 FLAME parameters, template 0)",
+    };
     let note = Some(format!(
-        "baseline trained here: BASELINES.md §1, parameter-space port (§0.7 rule 2: 103 FLAME parameters, template 0), on the run's speech features ({}, one audio key per frame), {} preset{}; deterministic: 1 generation per clip; published row above is on 3DMEAD vertices with wav2vec 2.0",
+        "baseline trained here: BASELINES.md §1, {representation}, on the run's speech features ({}, one audio key per frame), {} preset{}; deterministic: 1 generation per clip; the published row is on 3DMEAD vertices with wav2vec 2.0",
         cfg.speech,
         recipe["preset"].as_str().unwrap_or("?"),
         minutes.map(|m| format!(", {m:.1} min")).unwrap_or_default(),
@@ -845,7 +878,7 @@ fn measure_baseline(
         let mut e = new_eval()?;
         let mut acc = SyncAcc::default();
         let bar =
-            vqvae2::progress::counter(clips.len(), &format!("FaceFormer on {part} clips"), a.quiet);
+            vqvae2::progress::counter(clips.len(), &format!("{label} on {part} clips"), a.quiet);
         for &c in clips {
             let meta = &data.corpus.clips()[c];
             let ids = pipeline::identity_vector(cfg, Some(&meta.subject));
@@ -859,20 +892,33 @@ fn measure_baseline(
                 .generate(&request)
                 .with_context(|| meta.name.clone())?;
             let gt = decode(&data.faces[c], c)?;
-            let v = decode(&p, c)?;
+            let v = match space {
+                Space::Params => {
+                    acc.add(&p, &data.faces[c]);
+                    decode(&p, c)?
+                }
+                Space::Vertices => {
+                    let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
+                    p.chunks_exact(neutral.len())
+                        .flat_map(|f| f.iter().zip(&neutral).map(|(m, n)| m + n))
+                        .collect()
+                }
+            };
             e.add_clip(&gt, &[&v]).with_context(|| meta.name.clone())?;
-            acc.add(&p, &data.faces[c]);
             bar.inc(1);
         }
         bar.finish_and_clear();
-        sync.push(acc.summary(part, "FaceFormer"));
+        if space == Space::Params {
+            // Lip sync reads the jaw parameter: a vertex-space model has none.
+            sync.push(acc.summary(part, &label));
+        }
         let suffix = if *part == "unseen" {
             ", unseen voice"
         } else {
             ""
         };
         rows.push(measured(
-            &format!("FaceFormer, 103-param port{suffix}"),
+            &format!("{label}{suffix}"),
             &part_source(cfg, a, part, clips.len(), 1),
             &e.finish()?,
             note.clone(),

@@ -26,6 +26,14 @@ pub struct TrainRequest {
     /// For a baseline: the vqface run it is trained beside (default: the newest under --runs).
     #[arg(long)]
     pub beside: Option<PathBuf>,
+    /// For a baseline: what it predicts, `vertices` (the reference's, BASELINES.md §0.7 rule
+    /// 1) or `params` (the 103-parameter port, rule 2).
+    #[arg(long, default_value = "vertices")]
+    pub space: String,
+    /// For a vertex-space baseline: the FLAME model its vertices come from (default: the
+    /// synthetic head in data/); `eval --flame` must name the same.
+    #[arg(long)]
+    pub flame: Option<PathBuf>,
     /// Prepared corpus (default: the synthetic talking corpus in data/).
     #[arg(long)]
     pub corpus: Option<PathBuf>,
@@ -98,6 +106,8 @@ impl TrainRequest {
         Self {
             model: "vqface".into(),
             beside: None,
+            space: "vertices".into(),
+            flame: None,
             corpus: None,
             preset: "quick".into(),
             stage: "both".into(),
@@ -360,13 +370,19 @@ fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
         .with_context(|| format!("{}: not a vqface run directory (--beside)", run.display()))?;
     let device = vqvae2::device_from_name(&cfg.backend).map_err(crate::Error::msg)?;
     let data = Prepared::load(&cfg, &run, &device, true, a.quiet)?;
-    let t = crate::baselines::train(&run, &a.model, &a.preset, &data, &cfg, &device, a.quiet)?;
+    let space = crate::baselines::Space::parse(&a.space)?;
+    let model = crate::assets::load_flame(a.flame.as_deref())?;
+    let layer = flame::FlameLayer::new(&model, &device);
+    let t = crate::baselines::train(
+        &run, &a.model, space, &a.preset, &data, &cfg, &layer, &device, a.quiet,
+    )?;
     eprintln!(
-        "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --run {}`",
-        a.model,
+        "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --baseline-space {} --run {}`",
+        crate::baselines::label(&a.model, space),
         t.seconds / 60.0,
         run.display(),
         t.dir.display(),
+        space.name(),
         run.display()
     );
     Ok(t.dir)
