@@ -239,8 +239,13 @@ impl FaceFormer {
         self.ppe_dropout.forward(tokens + pe)
     }
 
-    /// One decoder pass over all `tokens (1, T, d)` → motion `(1, T, motion_dim)`.
+    /// One decoder pass over all `tokens (B, T, d)` → motion `(B, T, motion_dim)`.
     fn pass(&self, tokens: Tensor<3>, audio: Tensor<3>) -> Tensor<3> {
+        self.vertice_map_r.forward(self.pass_hidden(tokens, audio))
+    }
+
+    /// The decoder's output `(B, T, d)` before `vertice_map_r`.
+    fn pass_hidden(&self, tokens: Tensor<3>, audio: Tensor<3>) -> Tensor<3> {
         let [_, t, _] = tokens.dims();
         let s = audio.dims()[1];
         let device = tokens.device();
@@ -251,10 +256,36 @@ impl FaceFormer {
         );
         let mask = periodic::alignment_mask(t, s, self.audio_ratio);
         let memory_bias = tensor3(mask, [1, t, s], &device).repeat_dim(0, self.heads);
-        let x = self
-            .transformer_decoder
-            .forward(self.ppe(tokens), audio, self_bias, memory_bias);
-        self.vertice_map_r.forward(x)
+        self.transformer_decoder
+            .forward(self.ppe(tokens), audio, self_bias, memory_bias)
+    }
+
+    /// `vertice_map ∘ vertice_map_r` as one affine map `d → d` (weight `(d, d)`, bias
+    /// `(1, 1, d)`): the loop feeds each output frame back through both, and composing them
+    /// first is the same function without the `motion_dim`-wide intermediate at every step
+    /// (~140× less work per step for a 14,529-coordinate head). The outputs themselves go
+    /// through `vertice_map_r` once, for all frames.
+    fn feedback_map(&self) -> (Tensor<2>, Tensor<3>) {
+        let (wr, wm) = (
+            self.vertice_map_r.weight.val(),
+            self.vertice_map.weight.val(),
+        );
+        let w = wr.matmul(wm.clone());
+        let br = self
+            .vertice_map_r
+            .bias
+            .as_ref()
+            .map(|b| b.val().unsqueeze::<2>().matmul(wm))
+            .unwrap_or_else(|| Tensor::zeros([1, w.dims()[1]], &w.device()));
+        let b = match &self.vertice_map.bias {
+            Some(bm) => br + bm.val().unsqueeze::<2>(),
+            None => br,
+        };
+        (w, b.unsqueeze::<3>())
+    }
+
+    fn feedback(map: &(Tensor<2>, Tensor<3>), x: Tensor<3>) -> Tensor<3> {
+        x.matmul(map.0.clone().unsqueeze::<3>()) + map.1.clone()
     }
 
     /// The reference's autoregressive loop, used for training (BASELINES §1.4: not teacher-
@@ -270,22 +301,24 @@ impl FaceFormer {
     ) -> Tensor<3> {
         let audio = self.audio(speech);
         let style = self.style(identity);
+        let map = self.feedback_map();
         let mut tokens = style.clone();
-        let mut out = None;
+        let mut hidden = None;
         for i in 0..frames {
-            let o = self.pass(tokens.clone(), audio.clone());
+            let h = self.pass_hidden(tokens.clone(), audio.clone());
             if i + 1 < frames {
-                let last = o.clone().narrow(1, i, 1);
-                tokens = Tensor::cat(
-                    vec![tokens, self.vertice_map.forward(last) + style.clone()],
-                    1,
-                );
+                let last = h.clone().narrow(1, i, 1);
+                tokens = Tensor::cat(vec![tokens, Self::feedback(&map, last) + style.clone()], 1);
             }
-            out = Some(o);
+            hidden = Some(h);
         }
-        out.unwrap_or_else(|| {
-            Tensor::zeros([1, 0, self.vertice_map.weight.dims()[0]], &style.device())
-        })
+        match hidden {
+            Some(h) => self.vertice_map_r.forward(h),
+            None => Tensor::zeros(
+                [style.dims()[0], 0, self.vertice_map.weight.dims()[0]],
+                &style.device(),
+            ),
+        }
     }
 
     /// Teacher forcing (the reference's validation): inputs are the ground truth shifted by
@@ -337,6 +370,7 @@ impl FaceFormer {
         let heads = |t: Tensor<3>, n: usize| t.reshape([b, n, h, dh]).swap_dims(1, 2);
         let audio_k = heads(ca.k.forward(audio.clone()), s).swap_dims(2, 3);
         let audio_v = heads(ca.v.forward(audio), s);
+        let map = self.feedback_map();
         let mut token = style.clone();
         let mut keys: Vec<Tensor<4>> = Vec::with_capacity(frames);
         let mut values: Vec<Tensor<4>> = Vec::with_capacity(frames);
@@ -381,14 +415,13 @@ impl FaceFormer {
                     .forward(relu(layer.linear1.forward(x.clone()))),
             );
             let x = layer.norm3.forward(x + layer.dropout.forward(ff));
-            let motion = self.vertice_map_r.forward(x);
-            token = self.vertice_map.forward(motion.clone()) + style.clone();
-            out.push(motion);
+            token = Self::feedback(&map, x.clone()) + style.clone();
+            out.push(x);
         }
         if out.is_empty() {
             return Tensor::zeros([b, 0, self.vertice_map.weight.dims()[0]], &device);
         }
-        Tensor::cat(out, 1)
+        self.vertice_map_r.forward(Tensor::cat(out, 1))
     }
 
     /// Training's forward: the reference loop, or the incremental one when the config asks.
@@ -411,5 +444,34 @@ impl FaceFormer {
     /// `(frames, motion_dim)` row-major on the host. Deterministic.
     pub fn generate(&self, speech: Tensor<3>, identity: Tensor<2>, frames: usize) -> Vec<f32> {
         vqvae2::host(self.forward_incremental(speech, identity, frames))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_composed_feedback_is_vertice_map_after_vertice_map_r() {
+        let device = Device::flex();
+        device.seed(3);
+        let c = FaceFormerConfig {
+            feature_dim: 16,
+            ..FaceFormerConfig::new(4, 1, 2, 300)
+        };
+        let mut m = c.init(&device);
+        m.vertice_map_r = LinearConfig::new(16, 300).init(&device);
+        let x = Tensor::<3>::random(
+            [2, 5, 16],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let two_steps = vqvae2::host(m.vertice_map.forward(m.vertice_map_r.forward(x.clone())));
+        let composed = vqvae2::host(FaceFormer::feedback(&m.feedback_map(), x));
+        let scale = two_steps.iter().map(|v| v.abs()).fold(0.0f32, f32::max);
+        assert!(scale > 0.1);
+        for (a, b) in two_steps.iter().zip(&composed) {
+            assert!((a - b).abs() < 1e-5 * scale.max(1.0), "{a} vs {b}");
+        }
     }
 }

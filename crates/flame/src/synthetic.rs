@@ -216,359 +216,19 @@ fn relief(x: f64, y: f64, front: f64, side: f64) -> f64 {
 
 /// Builds the synthetic head. Deterministic: the same seed gives the same bytes.
 pub fn generate(seed: u64) -> SyntheticHead {
-    let ys = row_heights();
-    let n_rows = ys.len();
-    let mouth_row = ys.iter().position(|&y| y == MOUTH_Y).unwrap();
-    let mut pos: Vec<[f64; 3]> = Vec::new();
-    let mut tags: Vec<Tag> = Vec::new();
-
-    // Top pole, then the grid rows.
-    pos.push([0.0, CROWN_Y, PROFILE[0].4 - 0.002]);
-    tags.push(Tag::default());
-    let mut grid = vec![vec![0usize; N_COLS]; n_rows];
-    for (i, &y) in ys.iter().enumerate() {
-        let (a, bf, bb, zc) = profile(y);
-        for (j, slot) in grid[i].iter_mut().enumerate() {
-            let phi = column_angle(j);
-            let (sn, cs) = (phi.sin(), phi.cos());
-            let depth = if cs > 0.0 { bf } else { bb };
-            let mut p = [a * sn, y, zc + depth * cs];
-            // Outward normal of the elliptical section (horizontal).
-            let (nx, nz) = (sn / a.max(1e-6), cs / depth.max(1e-6));
-            let nl = (nx * nx + nz * nz).sqrt();
-            let (nx, nz) = (nx / nl, nz / nl);
-            let front = smoothstep(0.2, 0.55, cs);
-            let side = (phi.rem_euclid(2.0 * PI) - PI).abs() - PI / 2.0; // 0 at the ears
-            let d = if a > 1e-6 {
-                relief(p[0], y, front, side)
-            } else {
-                0.0
-            };
-            p[0] += d * nx;
-            p[2] += d * nz;
-            *slot = pos.len();
-            pos.push(p);
-            tags.push(Tag {
-                front: cs > 0.35,
-                ..Tag::default()
-            });
-        }
-    }
-    let bottom = pos.len();
-    pos.push([0.0, *ys.last().unwrap(), NECK_Z]);
-    tags.push(Tag::default());
-
-    // Mouth slit: columns of the mouth row inside the lips get a lower-lip duplicate.
-    let slit: Vec<usize> = (0..N_COLS)
-        .filter(|&j| {
-            let p = pos[grid[mouth_row][j]];
-            p[2] > 0.0 && p[0].abs() < MOUTH_HALF_WIDTH
-        })
-        .collect();
-    let (j0, j1) = (slit[0], slit[slit.len() - 1]); // corners, shared
-    let mut lower_of = grid[mouth_row].clone();
-    for &j in &slit[1..slit.len() - 1] {
-        lower_of[j] = pos.len();
-        pos.push(pos[grid[mouth_row][j]]);
-        tags.push(Tag::default());
-    }
-
-    // Faces of the lathe.
-    let mut faces: Vec<[u32; 3]> = Vec::new();
-    let f = |a: usize, b: usize, c: usize| [a as u32, b as u32, c as u32];
-    for j in 0..N_COLS {
-        let jn = (j + 1) % N_COLS;
-        faces.push(f(0, grid[0][j], grid[0][jn]));
-        faces.push(f(bottom, grid[n_rows - 1][jn], grid[n_rows - 1][j]));
-    }
-    for i in 0..n_rows - 1 {
-        let top = if i == mouth_row { &lower_of } else { &grid[i] };
-        for j in 0..N_COLS {
-            let jn = (j + 1) % N_COLS;
-            let (a, b, c, d) = (top[j], top[jn], grid[i + 1][j], grid[i + 1][jn]);
-            faces.push(f(a, c, b));
-            faces.push(f(b, c, d));
-        }
-    }
-    // The loop (i == mouth_row) above used `lower_of` for the faces below the mouth row, so
-    // the upper lip keeps the originals: the slit is open between them.
-
-    // Mouth cavity: inner copies of the upper and lower lip edges, closed by a back wall.
-    let corner_in = |p: [f64; 3]| [p[0] * 0.8, p[1], p[2] - 0.012];
-    let ci0 = pos.len();
-    pos.push(corner_in(pos[grid[mouth_row][j0]]));
-    tags.push(Tag {
-        cavity: 1,
-        ..Tag::default()
-    });
-    let ci1 = pos.len();
-    pos.push(corner_in(pos[grid[mouth_row][j1]]));
-    tags.push(Tag {
-        cavity: 1,
-        ..Tag::default()
-    });
-    let mut upper_in = vec![ci0];
-    let mut lower_in = vec![ci0];
-    for &j in &slit[1..slit.len() - 1] {
-        let p = pos[grid[mouth_row][j]];
-        // The walls part less towards the corners: a rounded opening, not a box.
-        let open = 0.004 * (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
-        upper_in.push(pos.len());
-        pos.push([p[0] * 0.85, p[1] + open, p[2] - 0.010]);
-        tags.push(Tag {
-            cavity: 1,
-            ..Tag::default()
-        });
-        lower_in.push(pos.len());
-        pos.push([p[0] * 0.85, p[1] - open, p[2] - 0.010]);
-        tags.push(Tag {
-            cavity: 2,
-            ..Tag::default()
-        });
-    }
-    upper_in.push(ci1);
-    lower_in.push(ci1);
-    let upper_edge: Vec<usize> = slit.iter().map(|&j| grid[mouth_row][j]).collect();
-    let lower_edge: Vec<usize> = slit.iter().map(|&j| lower_of[j]).collect();
-    // Orientation: the outer faces use U_k→U_{k+1} above the slit and L_{k+1}→L_k below it, so
-    // the cavity walls take the reverse edges; corners are shared, and the degenerate
-    // triangles they produce are dropped.
-    for k in 0..slit.len() - 1 {
-        let (u0, u1, ui0, ui1) = (
-            upper_edge[k],
-            upper_edge[k + 1],
-            upper_in[k],
-            upper_in[k + 1],
-        );
-        faces.push(f(u1, u0, ui0));
-        faces.push(f(u1, ui0, ui1));
-        let (l0, l1, li0, li1) = (
-            lower_edge[k],
-            lower_edge[k + 1],
-            lower_in[k],
-            lower_in[k + 1],
-        );
-        faces.push(f(l0, l1, li0));
-        faces.push(f(li0, l1, li1));
-        faces.push(f(ui1, ui0, li0));
-        faces.push(f(ui1, li0, li1));
-    }
-    remove_degenerate(&mut faces);
-
-    let n_verts = pos.len();
-    // Tags: lips and eyes.
-    for &j in &slit {
-        tags[grid[mouth_row][j]].lip_side = 1;
-        tags[lower_of[j]].lip_side = -1;
-    }
-    for (i, row) in grid.iter().enumerate() {
-        for &v in row {
-            let p = pos[v];
-            if p[2] > 0.04
-                && p[0].abs() < MOUTH_HALF_WIDTH + 0.006
-                && (p[1] - MOUTH_Y).abs() < 0.016
-            {
-                if i < mouth_row {
-                    tags[v].lip_side = 1;
-                } else if i > mouth_row {
-                    tags[v].lip_side = -1;
-                }
-            }
-            for (e, sx) in [(1u8, 1.0), (2u8, -1.0)] {
-                if p[2] > 0.0 && eye_opening(p[0] - sx * EYE_X, p[1] - EYE_Y) < 1.0 {
-                    tags[v].eye = e;
-                }
-            }
-        }
-    }
-    // Eyeballs: caps of spheres of radius EYE_R centred behind the socket surface.
-    let mut eye_centres = [[0.0f64; 3]; 2];
-    for e in 0..2 {
-        let sx = if e == 0 { 1.0 } else { -1.0 };
-        let members: Vec<usize> = (0..n_verts)
-            .filter(|&v| tags[v].eye == e as u8 + 1)
-            .collect();
-        let zs = members.iter().map(|&v| pos[v][2]).fold(f64::MIN, f64::max);
-        let c = [sx * EYE_X, EYE_Y, zs - EYE_R * 0.55];
-        for &v in &members {
-            let (dx, dy) = (pos[v][0] - c[0], pos[v][1] - c[1]);
-            let dz = (EYE_R * EYE_R - dx * dx - dy * dy).max(0.0).sqrt();
-            pos[v][2] = c[2] + dz;
-        }
-        eye_centres[e] = c;
-        // Eyelids: the skin around the opening rises onto the eyeball's sphere (1.2 mm above
-        // it), so lids cover its top and bottom and only an almond of the eyeball shows.
-        for v in 0..n_verts {
-            let (dx, dy) = (pos[v][0] - c[0], pos[v][1] - c[1]);
-            let a = eye_opening(dx, dy);
-            let r2 = dx * dx + dy * dy;
-            if tags[v].eye == 0
-                && tags[v].cavity == 0
-                && pos[v][2] > 0.0
-                && a < 2.4
-                && r2 < EYE_R * EYE_R
-            {
-                let lid = c[2] + (EYE_R * EYE_R - r2).sqrt() + 0.0012;
-                let w = 1.0 - smoothstep(1.0, 2.4, a);
-                pos[v][2] += w * (lid - pos[v][2]).max(0.0);
-            }
-        }
-    }
-
-    // Skinning weights: global (neck base), neck (head), jaw, eyes.
-    let j_count = 5;
-    let mut weights = vec![0.0f64; n_verts * j_count];
-    for v in 0..n_verts {
-        let p = pos[v];
-        let t = tags[v];
-        let w_global = smoothstep(-0.125, -0.165, p[1]);
-        // The jaw line: the mouth at the centre, rising towards the joints under the ears.
-        let h = MOUTH_Y + (0.040 * smoothstep(0.026, 0.075, p[0].abs()));
-        let width = 0.0025 + 0.012 * smoothstep(0.02, 0.06, p[0].abs());
-        let mut w_jaw = smoothstep(0.0, 1.0, (h - p[1]) / width)
-            * smoothstep(-0.035, 0.0, p[2])
-            * (1.0 - smoothstep(-0.098, -0.118, p[1]));
-        if t.lip_side == 1 || t.cavity == 1 {
-            w_jaw = 0.0;
-        }
-        if t.cavity == 2 {
-            w_jaw = 1.0;
-        }
-        if t.lip_side == -1 {
-            // The lower lip follows the jaw less towards the corners (fully 12 mm below the
-            // slit): the mouth opens to an oval instead of a box.
-            let corner = (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
-            let below = smoothstep(0.0, 0.012, MOUTH_Y - p[1]);
-            w_jaw = (0.35 + 0.65 * corner) * (1.0 - below) + below;
-        }
-        w_jaw *= 1.0 - w_global;
-        let mut w = [w_global, 1.0 - w_global - w_jaw, w_jaw, 0.0, 0.0];
-        if t.eye > 0 {
-            w = [0.0; 5];
-            w[2 + t.eye as usize] = 1.0;
-        }
-        weights[v * j_count..(v + 1) * j_count].copy_from_slice(&w);
-    }
-
-    // Joint regressor: rings and groups of vertices whose weighted mean is the joint.
-    let mut jreg = vec![0.0f64; j_count * n_verts];
-    let ring_row = |y: f64| {
-        (0..n_rows)
-            .min_by(|&a, &b| (ys[a] - y).abs().total_cmp(&(ys[b] - y).abs()))
-            .unwrap()
-    };
-    for (jn, y) in [(0usize, -0.165), (1, -0.112)] {
-        let row = &grid[ring_row(y)];
-        for &v in row {
-            jreg[jn * n_verts + v] = 1.0 / row.len() as f64;
-        }
-    }
-    // Jaw: on the midline between the temporomandibular joints, from the vertices near them.
-    let tmj = [0.066, -0.004, -0.004];
-    let dist = |v: usize, sx: f64| {
-        let p = pos[v];
-        (p[0] - sx * tmj[0])
-            .hypot(p[1] - tmj[1])
-            .hypot(p[2] - tmj[2])
-    };
-    let mut near_tmj = Vec::new();
-    for sx in [1.0, -1.0] {
-        let mut side: Vec<usize> = (0..n_verts)
-            .filter(|&v| tags[v].eye == 0 && tags[v].cavity == 0 && pos[v][0] * sx > 0.0)
-            .collect();
-        side.sort_by(|&a, &b| dist(a, sx).total_cmp(&dist(b, sx)));
-        near_tmj.extend_from_slice(&side[..6]);
-    }
-    let jaw_centre = [0.0, tmj[1], tmj[2]];
-    regress_to(
-        &mut jreg[2 * n_verts..3 * n_verts],
-        &pos,
-        &near_tmj,
-        jaw_centre,
-    );
-    // Eyes: the centre of each eyeball from its cap's vertices.
-    for e in 0..2 {
-        let members: Vec<usize> = (0..n_verts)
-            .filter(|&v| tags[v].eye == e as u8 + 1)
-            .collect();
-        regress_to(
-            &mut jreg[(3 + e) * n_verts..(4 + e) * n_verts],
-            &pos,
-            &members,
-            eye_centres[e],
-        );
-    }
-
+    let mut b = Build::lathe();
+    b.cut_mouth();
+    b.tag_lips_and_eyes();
+    let eye_centres = b.shape_eyes();
+    let weights = b.skinning_weights();
+    let jreg = b.joint_regressor(&eye_centres);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let k = N_SHAPE + N_EXPR;
-    let mut shapedirs = vec![0.0f64; n_verts * 3 * k];
-    // Shape: smooth global fields, magnitude falling with the index.
-    for s in 0..N_SHAPE {
-        let amp = 0.008 * (s as f64 + 1.0).powf(-0.6);
-        let freq = 3.0 + 10.0 * (s as f64 / N_SHAPE as f64).sqrt();
-        let waves: Vec<([f64; 3], [f64; 3], f64)> = (0..3)
-            .map(|_| {
-                let dir = unit(&mut rng);
-                let disp = unit(&mut rng);
-                (dir, disp, rng.gen_range(0.0..2.0 * PI))
-            })
-            .collect();
-        for v in 0..n_verts {
-            let p = pos[v];
-            for (dir, disp, ph) in &waves {
-                let arg = freq * (dir[0] * p[0] + dir[1] * p[1] + dir[2] * p[2]) + ph;
-                let g = amp * arg.cos() / 3f64.sqrt();
-                for c in 0..3 {
-                    shapedirs[(v * 3 + c) * k + s] += g * disp[c];
-                }
-            }
-        }
-    }
-    // Expression: the named components, then smooth local bumps on the face.
-    for e in 0..N_EXPR {
-        let col = N_SHAPE + e;
-        let bumps: Vec<([f64; 2], [f64; 3], f64, f64)> = (0..2)
-            .map(|_| {
-                let centre = [rng.gen_range(-0.05..0.05), rng.gen_range(-0.075..0.06)];
-                (
-                    centre,
-                    unit(&mut rng),
-                    rng.gen_range(0.008..0.02),
-                    0.003 * ((e as f64) - 10.0).max(1.0).powf(-0.5),
-                )
-            })
-            .collect();
-        for v in 0..n_verts {
-            let d = expression_displacement(e, pos[v], tags[v], &bumps);
-            for c in 0..3 {
-                shapedirs[(v * 3 + c) * k + col] = d[c];
-            }
-        }
-    }
-
-    // Pose correctives: cheeks draw in and the under-chin folds as the jaw opens; the throat
-    // bulges as the neck bends forward.
-    let p_count = 9 * (j_count - 1);
-    let mut posedirs = vec![0.0f64; n_verts * 3 * p_count];
-    for v in 0..n_verts {
-        let p = pos[v];
-        let cheek = gauss(p[0].abs() - 0.055, 0.012)
-            * gauss(p[1] + 0.03, 0.015)
-            * smoothstep(0.0, 0.04, p[2])
-            * (1.0 - smoothstep(-0.02, -0.005, p[1]));
-        let under_chin = gauss(p[1] + 0.092, 0.01) * smoothstep(0.0, 0.04, p[2]);
-        // Jaw feature R[1][2] − 0 = −sin θ: index 9 + 1·3 + 2.
-        let jf = 9 + 5;
-        posedirs[(v * 3) * p_count + jf] += 0.006 * cheek * p[0].signum();
-        posedirs[(v * 3 + 2) * p_count + jf] += -0.004 * under_chin;
-        // Neck feature R[1][2] (pitch forward): index 0 + 5.
-        let throat = gauss(p[1] + 0.12, 0.015) * smoothstep(-0.01, 0.03, p[2]);
-        posedirs[(v * 3 + 2) * p_count + 5] += -0.01 * throat;
-    }
-
-    let faces_u32 = faces;
+    let shapedirs = b.blendshapes(&mut rng);
+    let posedirs = b.pose_correctives();
+    let regions = b.regions();
+    let n_verts = b.pos.len();
     let model = FlameModel {
-        v_template: pos.iter().flatten().map(|&x| x as f32).collect(),
+        v_template: b.pos.iter().flatten().map(|&x| x as f32).collect(),
         shapedirs: shapedirs.iter().map(|&x| x as f32).collect(),
         n_shape: N_SHAPE,
         n_expr: N_EXPR,
@@ -576,49 +236,495 @@ pub fn generate(seed: u64) -> SyntheticHead {
         j_regressor: jreg.iter().map(|&x| x as f32).collect(),
         weights: weights.iter().map(|&x| x as f32).collect(),
         parents: vec![None, Some(0), Some(1), Some(1), Some(1)],
-        faces: faces_u32,
+        faces: b.faces,
         n_verts,
-        n_joints: j_count,
+        n_joints: J_COUNT,
         source: format!("synthetic FLAME-layout head (seed {seed})"),
     };
-
-    let mut regions = Regions::default();
-    let lips: Vec<usize> = (0..n_verts)
-        .filter(|&v| {
-            let p = pos[v];
-            tags[v].cavity == 0
-                && tags[v].eye == 0
-                && p[2] > 0.04
-                && p[0].abs() < MOUTH_HALF_WIDTH + 0.005
-                && (p[1] - MOUTH_Y).abs() < 0.014
-        })
-        .collect();
-    let upper: Vec<usize> = (0..n_verts)
-        .filter(|&v| {
-            let p = pos[v];
-            tags[v].cavity == 0 && p[2] > 0.03 && p[1] > 0.0 && p[1] < 0.085 && p[0].abs() < 0.07
-        })
-        .collect();
-    regions.insert(LIPS, lips);
-    regions.insert(UPPER_FACE, upper);
-    for (name, e) in [("left_eyeball", 1u8), ("right_eyeball", 2u8)] {
-        regions.insert(name, (0..n_verts).filter(|&v| tags[v].eye == e).collect());
-    }
-    regions.insert(
-        "mouth_cavity",
-        (0..n_verts).filter(|&v| tags[v].cavity > 0).collect(),
-    );
-    regions.insert(
-        "lower_teeth_line",
-        (0..n_verts).filter(|&v| tags[v].cavity == 2).collect(),
-    );
-    regions.insert(
-        "face",
-        (0..n_verts)
-            .filter(|&v| tags[v].front && pos[v][1] > -0.095 && pos[v][1] < 0.075)
-            .collect(),
-    );
     SyntheticHead { model, regions }
+}
+
+/// Joints: global, neck, jaw, left eye, right eye (FLAME's tree).
+const J_COUNT: usize = 5;
+
+/// The head as it is built: vertices with what is known of each, faces, and the lathe's grid.
+struct Build {
+    pos: Vec<[f64; 3]>,
+    tags: Vec<Tag>,
+    faces: Vec<[u32; 3]>,
+    /// Row heights and, per row, the vertex of each column.
+    ys: Vec<f64>,
+    grid: Vec<Vec<usize>>,
+    mouth_row: usize,
+    /// Index of the bottom pole.
+    bottom: usize,
+    /// Columns of the mouth row inside the lips, and the lower-lip vertex of each column.
+    slit: Vec<usize>,
+    lower_of: Vec<usize>,
+}
+
+impl Build {
+    /// The lathe of cross-sections with its relief (nose, brows, sockets, lips, chin, cheeks,
+    /// ears) and the two poles; no faces yet.
+    fn lathe() -> Self {
+        let ys = row_heights();
+        let n_rows = ys.len();
+        let mouth_row = ys.iter().position(|&y| y == MOUTH_Y).unwrap();
+        let mut pos: Vec<[f64; 3]> = Vec::new();
+        let mut tags: Vec<Tag> = Vec::new();
+
+        // Top pole, then the grid rows.
+        pos.push([0.0, CROWN_Y, PROFILE[0].4 - 0.002]);
+        tags.push(Tag::default());
+        let mut grid = vec![vec![0usize; N_COLS]; n_rows];
+        for (i, &y) in ys.iter().enumerate() {
+            let (a, bf, bb, zc) = profile(y);
+            for (j, slot) in grid[i].iter_mut().enumerate() {
+                let phi = column_angle(j);
+                let (sn, cs) = (phi.sin(), phi.cos());
+                let depth = if cs > 0.0 { bf } else { bb };
+                let mut p = [a * sn, y, zc + depth * cs];
+                // Outward normal of the elliptical section (horizontal).
+                let (nx, nz) = (sn / a.max(1e-6), cs / depth.max(1e-6));
+                let nl = (nx * nx + nz * nz).sqrt();
+                let (nx, nz) = (nx / nl, nz / nl);
+                let front = smoothstep(0.2, 0.55, cs);
+                let side = (phi.rem_euclid(2.0 * PI) - PI).abs() - PI / 2.0; // 0 at the ears
+                let d = if a > 1e-6 {
+                    relief(p[0], y, front, side)
+                } else {
+                    0.0
+                };
+                p[0] += d * nx;
+                p[2] += d * nz;
+                *slot = pos.len();
+                pos.push(p);
+                tags.push(Tag {
+                    front: cs > 0.35,
+                    ..Tag::default()
+                });
+            }
+        }
+        let bottom = pos.len();
+        pos.push([0.0, *ys.last().unwrap(), NECK_Z]);
+        tags.push(Tag::default());
+        Build {
+            pos,
+            tags,
+            faces: Vec::new(),
+            ys,
+            grid,
+            mouth_row,
+            bottom,
+            slit: Vec::new(),
+            lower_of: Vec::new(),
+        }
+    }
+
+    /// The faces of the lathe with the mouth slit open between the lips, and the mouth
+    /// cavity behind it (its lower wall is the lower teeth line).
+    fn cut_mouth(&mut self) {
+        let Build {
+            pos,
+            tags,
+            faces,
+            grid,
+            ..
+        } = self;
+        let (mouth_row, bottom, n_rows) = (self.mouth_row, self.bottom, self.ys.len());
+        // Mouth slit: columns of the mouth row inside the lips get a lower-lip duplicate.
+        let slit: Vec<usize> = (0..N_COLS)
+            .filter(|&j| {
+                let p = pos[grid[mouth_row][j]];
+                p[2] > 0.0 && p[0].abs() < MOUTH_HALF_WIDTH
+            })
+            .collect();
+        let (j0, j1) = (slit[0], slit[slit.len() - 1]); // corners, shared
+        let mut lower_of = grid[mouth_row].clone();
+        for &j in &slit[1..slit.len() - 1] {
+            lower_of[j] = pos.len();
+            pos.push(pos[grid[mouth_row][j]]);
+            tags.push(Tag::default());
+        }
+
+        // Faces of the lathe.
+        let f = |a: usize, b: usize, c: usize| [a as u32, b as u32, c as u32];
+        for j in 0..N_COLS {
+            let jn = (j + 1) % N_COLS;
+            faces.push(f(0, grid[0][j], grid[0][jn]));
+            faces.push(f(bottom, grid[n_rows - 1][jn], grid[n_rows - 1][j]));
+        }
+        for i in 0..n_rows - 1 {
+            let top = if i == mouth_row { &lower_of } else { &grid[i] };
+            for j in 0..N_COLS {
+                let jn = (j + 1) % N_COLS;
+                let (a, b, c, d) = (top[j], top[jn], grid[i + 1][j], grid[i + 1][jn]);
+                faces.push(f(a, c, b));
+                faces.push(f(b, c, d));
+            }
+        }
+        // The loop (i == mouth_row) above used `lower_of` for the faces below the mouth row, so
+        // the upper lip keeps the originals: the slit is open between them.
+
+        // Mouth cavity: inner copies of the upper and lower lip edges, closed by a back wall.
+        let corner_in = |p: [f64; 3]| [p[0] * 0.8, p[1], p[2] - 0.012];
+        let ci0 = pos.len();
+        pos.push(corner_in(pos[grid[mouth_row][j0]]));
+        tags.push(Tag {
+            cavity: 1,
+            ..Tag::default()
+        });
+        let ci1 = pos.len();
+        pos.push(corner_in(pos[grid[mouth_row][j1]]));
+        tags.push(Tag {
+            cavity: 1,
+            ..Tag::default()
+        });
+        let mut upper_in = vec![ci0];
+        let mut lower_in = vec![ci0];
+        for &j in &slit[1..slit.len() - 1] {
+            let p = pos[grid[mouth_row][j]];
+            // The walls part less towards the corners: a rounded opening, not a box.
+            let open = 0.004 * (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
+            upper_in.push(pos.len());
+            pos.push([p[0] * 0.85, p[1] + open, p[2] - 0.010]);
+            tags.push(Tag {
+                cavity: 1,
+                ..Tag::default()
+            });
+            lower_in.push(pos.len());
+            pos.push([p[0] * 0.85, p[1] - open, p[2] - 0.010]);
+            tags.push(Tag {
+                cavity: 2,
+                ..Tag::default()
+            });
+        }
+        upper_in.push(ci1);
+        lower_in.push(ci1);
+        let upper_edge: Vec<usize> = slit.iter().map(|&j| grid[mouth_row][j]).collect();
+        let lower_edge: Vec<usize> = slit.iter().map(|&j| lower_of[j]).collect();
+        // Orientation: the outer faces use U_k→U_{k+1} above the slit and L_{k+1}→L_k below it, so
+        // the cavity walls take the reverse edges; corners are shared, and the degenerate
+        // triangles they produce are dropped.
+        for k in 0..slit.len() - 1 {
+            let (u0, u1, ui0, ui1) = (
+                upper_edge[k],
+                upper_edge[k + 1],
+                upper_in[k],
+                upper_in[k + 1],
+            );
+            faces.push(f(u1, u0, ui0));
+            faces.push(f(u1, ui0, ui1));
+            let (l0, l1, li0, li1) = (
+                lower_edge[k],
+                lower_edge[k + 1],
+                lower_in[k],
+                lower_in[k + 1],
+            );
+            faces.push(f(l0, l1, li0));
+            faces.push(f(li0, l1, li1));
+            faces.push(f(ui1, ui0, li0));
+            faces.push(f(ui1, li0, li1));
+        }
+        remove_degenerate(faces);
+        self.slit = slit;
+        self.lower_of = lower_of;
+    }
+
+    /// Lip sides (upper +1, lower −1) and eye membership of every vertex.
+    fn tag_lips_and_eyes(&mut self) {
+        let Build {
+            pos,
+            tags,
+            grid,
+            slit,
+            lower_of,
+            ..
+        } = self;
+        let mouth_row = self.mouth_row;
+        for &j in slit.iter() {
+            tags[grid[mouth_row][j]].lip_side = 1;
+            tags[lower_of[j]].lip_side = -1;
+        }
+        for (i, row) in grid.iter().enumerate() {
+            for &v in row {
+                let p = pos[v];
+                if p[2] > 0.04
+                    && p[0].abs() < MOUTH_HALF_WIDTH + 0.006
+                    && (p[1] - MOUTH_Y).abs() < 0.016
+                {
+                    if i < mouth_row {
+                        tags[v].lip_side = 1;
+                    } else if i > mouth_row {
+                        tags[v].lip_side = -1;
+                    }
+                }
+                for (e, sx) in [(1u8, 1.0), (2u8, -1.0)] {
+                    if p[2] > 0.0 && eye_opening(p[0] - sx * EYE_X, p[1] - EYE_Y) < 1.0 {
+                        tags[v].eye = e;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Eyeballs (caps of spheres behind the sockets) and the lids over them; the centres.
+    fn shape_eyes(&mut self) -> [[f64; 3]; 2] {
+        let Build { pos, tags, .. } = self;
+        let n_verts = pos.len();
+        // Eyeballs: caps of spheres of radius EYE_R centred behind the socket surface.
+        let mut eye_centres = [[0.0f64; 3]; 2];
+        for e in 0..2 {
+            let sx = if e == 0 { 1.0 } else { -1.0 };
+            let members: Vec<usize> = (0..n_verts)
+                .filter(|&v| tags[v].eye == e as u8 + 1)
+                .collect();
+            let zs = members.iter().map(|&v| pos[v][2]).fold(f64::MIN, f64::max);
+            let c = [sx * EYE_X, EYE_Y, zs - EYE_R * 0.55];
+            for &v in &members {
+                let (dx, dy) = (pos[v][0] - c[0], pos[v][1] - c[1]);
+                let dz = (EYE_R * EYE_R - dx * dx - dy * dy).max(0.0).sqrt();
+                pos[v][2] = c[2] + dz;
+            }
+            eye_centres[e] = c;
+            // Eyelids: the skin around the opening rises onto the eyeball's sphere (1.2 mm above
+            // it), so lids cover its top and bottom and only an almond of the eyeball shows.
+            for v in 0..n_verts {
+                let (dx, dy) = (pos[v][0] - c[0], pos[v][1] - c[1]);
+                let a = eye_opening(dx, dy);
+                let r2 = dx * dx + dy * dy;
+                if tags[v].eye == 0
+                    && tags[v].cavity == 0
+                    && pos[v][2] > 0.0
+                    && a < 2.4
+                    && r2 < EYE_R * EYE_R
+                {
+                    let lid = c[2] + (EYE_R * EYE_R - r2).sqrt() + 0.0012;
+                    let w = 1.0 - smoothstep(1.0, 2.4, a);
+                    pos[v][2] += w * (lid - pos[v][2]).max(0.0);
+                }
+            }
+        }
+        eye_centres
+    }
+
+    /// Skinning weights per vertex and joint.
+    fn skinning_weights(&self) -> Vec<f64> {
+        let (pos, tags, n_verts, j_count) = (&self.pos, &self.tags, self.pos.len(), J_COUNT);
+        // Skinning weights: global (neck base), neck (head), jaw, eyes.
+        let mut weights = vec![0.0f64; n_verts * j_count];
+        for v in 0..n_verts {
+            let p = pos[v];
+            let t = tags[v];
+            let w_global = smoothstep(-0.125, -0.165, p[1]);
+            // The jaw line: the mouth at the centre, rising towards the joints under the ears.
+            let h = MOUTH_Y + (0.040 * smoothstep(0.026, 0.075, p[0].abs()));
+            let width = 0.0025 + 0.012 * smoothstep(0.02, 0.06, p[0].abs());
+            let mut w_jaw = smoothstep(0.0, 1.0, (h - p[1]) / width)
+                * smoothstep(-0.035, 0.0, p[2])
+                * (1.0 - smoothstep(-0.098, -0.118, p[1]));
+            if t.lip_side == 1 || t.cavity == 1 {
+                w_jaw = 0.0;
+            }
+            if t.cavity == 2 {
+                w_jaw = 1.0;
+            }
+            if t.lip_side == -1 {
+                // The lower lip follows the jaw less towards the corners (fully 12 mm below the
+                // slit): the mouth opens to an oval instead of a box.
+                let corner = (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
+                let below = smoothstep(0.0, 0.012, MOUTH_Y - p[1]);
+                w_jaw = (0.35 + 0.65 * corner) * (1.0 - below) + below;
+            }
+            w_jaw *= 1.0 - w_global;
+            let mut w = [w_global, 1.0 - w_global - w_jaw, w_jaw, 0.0, 0.0];
+            if t.eye > 0 {
+                w = [0.0; 5];
+                w[2 + t.eye as usize] = 1.0;
+            }
+            weights[v * j_count..(v + 1) * j_count].copy_from_slice(&w);
+        }
+        weights
+    }
+
+    /// The joint regressor: rings and groups of vertices whose weighted mean is each joint.
+    fn joint_regressor(&self, eye_centres: &[[f64; 3]; 2]) -> Vec<f64> {
+        let (pos, tags, grid, ys) = (&self.pos, &self.tags, &self.grid, &self.ys);
+        let (n_verts, n_rows, j_count) = (pos.len(), ys.len(), J_COUNT);
+        // Joint regressor: rings and groups of vertices whose weighted mean is the joint.
+        let mut jreg = vec![0.0f64; j_count * n_verts];
+        let ring_row = |y: f64| {
+            (0..n_rows)
+                .min_by(|&a, &b| (ys[a] - y).abs().total_cmp(&(ys[b] - y).abs()))
+                .unwrap()
+        };
+        for (jn, y) in [(0usize, -0.165), (1, -0.112)] {
+            let row = &grid[ring_row(y)];
+            for &v in row {
+                jreg[jn * n_verts + v] = 1.0 / row.len() as f64;
+            }
+        }
+        // Jaw: on the midline between the temporomandibular joints, from the vertices near them.
+        let tmj = [0.066, -0.004, -0.004];
+        let dist = |v: usize, sx: f64| {
+            let p = pos[v];
+            (p[0] - sx * tmj[0])
+                .hypot(p[1] - tmj[1])
+                .hypot(p[2] - tmj[2])
+        };
+        let mut near_tmj = Vec::new();
+        for sx in [1.0, -1.0] {
+            let mut side: Vec<usize> = (0..n_verts)
+                .filter(|&v| tags[v].eye == 0 && tags[v].cavity == 0 && pos[v][0] * sx > 0.0)
+                .collect();
+            side.sort_by(|&a, &b| dist(a, sx).total_cmp(&dist(b, sx)));
+            near_tmj.extend_from_slice(&side[..6]);
+        }
+        let jaw_centre = [0.0, tmj[1], tmj[2]];
+        regress_to(
+            &mut jreg[2 * n_verts..3 * n_verts],
+            &pos,
+            &near_tmj,
+            jaw_centre,
+        );
+        // Eyes: the centre of each eyeball from its cap's vertices.
+        for e in 0..2 {
+            let members: Vec<usize> = (0..n_verts)
+                .filter(|&v| tags[v].eye == e as u8 + 1)
+                .collect();
+            regress_to(
+                &mut jreg[(3 + e) * n_verts..(4 + e) * n_verts],
+                &pos,
+                &members,
+                eye_centres[e],
+            );
+        }
+        jreg
+    }
+
+    /// Shape (smooth global fields) and expression (the named components, then local
+    /// bumps) blendshapes, `(V·3, 400)` row-major.
+    fn blendshapes(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        let (pos, tags, n_verts) = (&self.pos, &self.tags, self.pos.len());
+        let k = N_SHAPE + N_EXPR;
+        let mut shapedirs = vec![0.0f64; n_verts * 3 * k];
+        // Shape: smooth global fields, magnitude falling with the index.
+        for s in 0..N_SHAPE {
+            let amp = 0.008 * (s as f64 + 1.0).powf(-0.6);
+            let freq = 3.0 + 10.0 * (s as f64 / N_SHAPE as f64).sqrt();
+            let waves: Vec<([f64; 3], [f64; 3], f64)> = (0..3)
+                .map(|_| {
+                    let dir = unit(rng);
+                    let disp = unit(rng);
+                    (dir, disp, rng.gen_range(0.0..2.0 * PI))
+                })
+                .collect();
+            for v in 0..n_verts {
+                let p = pos[v];
+                for (dir, disp, ph) in &waves {
+                    let arg = freq * (dir[0] * p[0] + dir[1] * p[1] + dir[2] * p[2]) + ph;
+                    let g = amp * arg.cos() / 3f64.sqrt();
+                    for c in 0..3 {
+                        shapedirs[(v * 3 + c) * k + s] += g * disp[c];
+                    }
+                }
+            }
+        }
+        // Expression: the named components, then smooth local bumps on the face.
+        for e in 0..N_EXPR {
+            let col = N_SHAPE + e;
+            let bumps: Vec<([f64; 2], [f64; 3], f64, f64)> = (0..2)
+                .map(|_| {
+                    let centre = [rng.gen_range(-0.05..0.05), rng.gen_range(-0.075..0.06)];
+                    (
+                        centre,
+                        unit(rng),
+                        rng.gen_range(0.008..0.02),
+                        0.003 * ((e as f64) - 10.0).max(1.0).powf(-0.5),
+                    )
+                })
+                .collect();
+            for v in 0..n_verts {
+                let d = expression_displacement(e, pos[v], tags[v], &bumps);
+                for c in 0..3 {
+                    shapedirs[(v * 3 + c) * k + col] = d[c];
+                }
+            }
+        }
+        shapedirs
+    }
+
+    /// Pose correctives: cheeks draw in and the under-chin folds as the jaw opens; the
+    /// throat bulges as the neck bends forward.
+    fn pose_correctives(&self) -> Vec<f64> {
+        let (pos, n_verts, j_count) = (&self.pos, self.pos.len(), J_COUNT);
+        // Pose correctives: cheeks draw in and the under-chin folds as the jaw opens; the throat
+        // bulges as the neck bends forward.
+        let p_count = 9 * (j_count - 1);
+        let mut posedirs = vec![0.0f64; n_verts * 3 * p_count];
+        for v in 0..n_verts {
+            let p = pos[v];
+            let cheek = gauss(p[0].abs() - 0.055, 0.012)
+                * gauss(p[1] + 0.03, 0.015)
+                * smoothstep(0.0, 0.04, p[2])
+                * (1.0 - smoothstep(-0.02, -0.005, p[1]));
+            let under_chin = gauss(p[1] + 0.092, 0.01) * smoothstep(0.0, 0.04, p[2]);
+            // Jaw feature R[1][2] − 0 = −sin θ: index 9 + 1·3 + 2.
+            let jf = 9 + 5;
+            posedirs[(v * 3) * p_count + jf] += 0.006 * cheek * p[0].signum();
+            posedirs[(v * 3 + 2) * p_count + jf] += -0.004 * under_chin;
+            // Neck feature R[1][2] (pitch forward): index 0 + 5.
+            let throat = gauss(p[1] + 0.12, 0.015) * smoothstep(-0.01, 0.03, p[2]);
+            posedirs[(v * 3 + 2) * p_count + 5] += -0.01 * throat;
+        }
+        posedirs
+    }
+
+    /// The region lists that ship beside the head.
+    fn regions(&self) -> Regions {
+        let (pos, tags, n_verts) = (&self.pos, &self.tags, self.pos.len());
+        let mut regions = Regions::default();
+        let lips: Vec<usize> = (0..n_verts)
+            .filter(|&v| {
+                let p = pos[v];
+                tags[v].cavity == 0
+                    && tags[v].eye == 0
+                    && p[2] > 0.04
+                    && p[0].abs() < MOUTH_HALF_WIDTH + 0.005
+                    && (p[1] - MOUTH_Y).abs() < 0.014
+            })
+            .collect();
+        let upper: Vec<usize> = (0..n_verts)
+            .filter(|&v| {
+                let p = pos[v];
+                tags[v].cavity == 0
+                    && p[2] > 0.03
+                    && p[1] > 0.0
+                    && p[1] < 0.085
+                    && p[0].abs() < 0.07
+            })
+            .collect();
+        regions.insert(LIPS, lips);
+        regions.insert(UPPER_FACE, upper);
+        for (name, e) in [("left_eyeball", 1u8), ("right_eyeball", 2u8)] {
+            regions.insert(name, (0..n_verts).filter(|&v| tags[v].eye == e).collect());
+        }
+        regions.insert(
+            "mouth_cavity",
+            (0..n_verts).filter(|&v| tags[v].cavity > 0).collect(),
+        );
+        regions.insert(
+            "lower_teeth_line",
+            (0..n_verts).filter(|&v| tags[v].cavity == 2).collect(),
+        );
+        regions.insert(
+            "face",
+            (0..n_verts)
+                .filter(|&v| tags[v].front && pos[v][1] > -0.095 && pos[v][1] < 0.075)
+                .collect(),
+        );
+        regions
+    }
 }
 
 /// Distance in units of the eye opening's half-axes: below 1 is inside the almond (the visible

@@ -75,11 +75,13 @@ pub fn label(name: &str, space: Space) -> String {
 
 /// FaceFormer's recipe: `paper` is the reference's (Adam 1e-4 constant, one clip per step,
 /// 100 epochs, the reference loop, last epoch evaluated); `quick` fits the 2-core machine's
-/// 10-minute budget: 8 clips per step (end-padded, exact), the incremental loop, 60 epochs
-/// at 1e-3 (fewer, larger steps, so a larger constant rate).
-pub fn faceformer_recipe(preset: &str) -> Result<TrainConfig> {
+/// 10-minute budget: 8 clips per step (end-padded, exact), the incremental loop, 1e-3 (fewer,
+/// larger steps, so a larger constant rate), 60 epochs in parameter space and 30 in vertex
+/// space (a step there costs twice as much: the 14,529-wide output and loss).
+pub fn faceformer_recipe(preset: &str, space: Space) -> Result<TrainConfig> {
     let (epochs, batch, lr) = match preset {
         "paper" => (100, 1, 1e-4),
+        "quick" if space == Space::Vertices => (30, 8, 1e-3),
         "quick" => (60, 8, 1e-3),
         "tiny" => (2, 4, 1e-3),
         other => bail!("unknown preset {other:?} for a baseline: paper, quick or tiny"),
@@ -171,7 +173,7 @@ pub fn train(
         Space::Vertices => layer.n_verts() * 3,
     };
     let config = faceformer_config(data, cfg, preset, motion_dim);
-    let recipe = faceformer_recipe(preset)?;
+    let recipe = faceformer_recipe(preset, space)?;
     let identity: Vec<Vec<f32>> = data
         .corpus
         .clips()
