@@ -35,8 +35,9 @@ enum Command {
     Metrics(metrics_cmd::MetricsArgs),
     /// Render vertex sequences to MP4 (with audio), PNG frames, heatmaps or a .glb.
     Render(render_cmd::RenderArgs),
-    /// Train stage 1 then stage 2 (default: the synthetic corpus, quick preset).
-    Train(train_cmd::TrainArgs),
+    /// Train stage 1 then stage 2 (default: the synthetic corpus, quick preset), or a Table 1
+    /// baseline beside a run (`--model faceformer`).
+    Train(Box<train_cmd::TrainArgs>),
     /// Evaluate a run: Table 1 and/or Table 2 beside the published numbers, Figure-3 heatmaps.
     Eval(eval_cmd::EvalArgs),
     /// Speech + an emotion sentence → animated face (.npy, .glb, OBJ, MP4).
@@ -66,6 +67,6 @@ fn main() -> anyhow::Result<()> {
         Command::Speech(a) => speech_cmd::run(a),
         Command::Serve(a) => serve_cmd::run(a),
         Command::Retarget(a) => retarget_cmd::run(a),
-        Command::Train(a) => train_cmd::run(a),
+        Command::Train(a) => train_cmd::run(*a),
     }
 }

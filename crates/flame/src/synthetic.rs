@@ -583,7 +583,7 @@ impl Build {
         let jaw_centre = [0.0, tmj[1], tmj[2]];
         regress_to(
             &mut jreg[2 * n_verts..3 * n_verts],
-            &pos,
+            pos,
             &near_tmj,
             jaw_centre,
         );
@@ -594,7 +594,7 @@ impl Build {
                 .collect();
             regress_to(
                 &mut jreg[(3 + e) * n_verts..(4 + e) * n_verts],
-                &pos,
+                pos,
                 &members,
                 eye_centres[e],
             );
