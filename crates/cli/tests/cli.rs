@@ -416,6 +416,52 @@ fn sizes_and_counts_out_of_range_are_refused_before_any_work() {
 }
 
 #[test]
+fn baselines_not_built_or_misnamed_are_refused_before_any_data_is_loaded() {
+    let runs = tempfile::tempdir().unwrap();
+    for (model, want) in [
+        ("codetalker", "not built yet"),
+        ("facediffuser", "not built yet"),
+        ("talkshow", "vqface, faceformer"),
+    ] {
+        refused(
+            &[
+                "train",
+                "--model",
+                model,
+                "--runs",
+                s(runs.path()),
+                "--quiet",
+            ],
+            &[want],
+        );
+    }
+    // FaceFormer needs a vqface run to train beside.
+    refused(
+        &[
+            "train",
+            "--model",
+            "faceformer",
+            "--runs",
+            s(runs.path()),
+            "--quiet",
+        ],
+        &[s(runs.path())],
+    );
+    refused(
+        &[
+            "train",
+            "--model",
+            "faceformer",
+            "--space",
+            "mesh",
+            "--beside",
+            s(runs.path()),
+        ],
+        &["vertices", "params"],
+    );
+}
+
+#[test]
 fn training_runs_are_confined_locked_and_never_resumed_backwards() {
     let dir = tempfile::tempdir().unwrap();
     let runs = dir.path().join("runs");

@@ -373,6 +373,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             s(&run),
             "--samples",
             "2",
+            "--save-samples",
             "--no-control",
             "--quiet",
         ])
@@ -444,6 +445,84 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     // A second evaluation measures the trained baselines again without retraining them.
     eval_baselines();
     assert_eq!([trained_s("vertices"), trained_s("params")], before);
+
+    // `generate --baseline faceformer` writes what eval measured for the clip, bit for bit
+    // (the 103-parameter port; deterministic, so one sample, and the sentence is not used).
+    let c = per_clip.iter().find(|c| c["part"] == "test").unwrap();
+    let name = c["clip"].as_str().unwrap();
+    let audio = corpus.join("audio").join(format!("{name}.flac"));
+    let out = r.join("regen-faceformer");
+    let generate_ff = |text: &str, out: &Path| {
+        cli(&[
+            "generate",
+            "--run",
+            s(&run),
+            "--baseline",
+            "faceformer",
+            "--audio",
+            s(&audio),
+            "--text",
+            text,
+            "--subject",
+            c["subject"].as_str().unwrap(),
+            "--out",
+            s(out),
+        ])
+    };
+    generate_ff(c["text"].as_str().unwrap(), &out);
+    let generated = NpyArray::read(out.join("params.npy")).unwrap();
+    let measured = NpyArray::read(
+        run.join("eval_samples/faceformer-params")
+            .join(format!("{name}.npy")),
+    )
+    .unwrap();
+    assert_eq!(generated.shape, measured.shape);
+    assert_eq!(
+        generated.to_f32().unwrap(),
+        measured.to_f32().unwrap(),
+        "generate and eval differ"
+    );
+    assert!(out.join("face.glb").is_file());
+    let other = r.join("regen-faceformer-2");
+    generate_ff("A man feels furious.", &other);
+    assert_eq!(
+        NpyArray::read(other.join("params.npy"))
+            .unwrap()
+            .to_f32()
+            .unwrap(),
+        generated.to_f32().unwrap(),
+        "FaceFormer has no emotion input"
+    );
+    for (extra, want) in [
+        (
+            vec!["--baseline", "faceformer", "--samples", "2"],
+            "one sample",
+        ),
+        (
+            vec!["--baseline", "codetalker"],
+            "faceformer is the one built",
+        ),
+    ] {
+        let mut args = vec![
+            "generate",
+            "--run",
+            s(&run),
+            "--audio",
+            s(&audio),
+            "--text",
+            "A man.",
+            "--out",
+            s(&other),
+        ];
+        args.extend(extra);
+        let o = Command::new(env!("CARGO_BIN_EXE_cli"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains(want), "{want:?} not in {err}");
+    }
 }
 
 #[test]

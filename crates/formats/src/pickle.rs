@@ -235,6 +235,71 @@ impl Drop for Vm<'_> {
     }
 }
 
+/// Pickle opcodes by their names in CPython's `pickletools`.
+mod op {
+    pub const ADDITEMS: u8 = 0x90;
+    pub const APPEND: u8 = b'a';
+    pub const APPENDS: u8 = b'e';
+    pub const BINBYTES: u8 = b'B';
+    pub const BINBYTES8: u8 = 0x8e;
+    pub const BINFLOAT: u8 = b'G';
+    pub const BINGET: u8 = b'h';
+    pub const BININT: u8 = b'J';
+    pub const BININT1: u8 = b'K';
+    pub const BININT2: u8 = b'M';
+    pub const BINPUT: u8 = b'q';
+    pub const BINSTRING: u8 = b'T';
+    pub const BINUNICODE: u8 = b'X';
+    pub const BINUNICODE8: u8 = 0x8d;
+    pub const BUILD: u8 = b'b';
+    pub const BYTEARRAY8: u8 = 0x96;
+    pub const DICT: u8 = b'd';
+    pub const DUP: u8 = b'2';
+    pub const EMPTY_DICT: u8 = b'}';
+    pub const EMPTY_LIST: u8 = b']';
+    pub const EMPTY_SET: u8 = 0x8f;
+    pub const EMPTY_TUPLE: u8 = b')';
+    pub const FLOAT: u8 = b'F';
+    pub const FRAME: u8 = 0x95;
+    pub const FROZENSET: u8 = 0x91;
+    pub const GET: u8 = b'g';
+    pub const GLOBAL: u8 = b'c';
+    pub const INST: u8 = b'i';
+    pub const INT: u8 = b'I';
+    pub const LIST: u8 = b'l';
+    pub const LONG: u8 = b'L';
+    pub const LONG1: u8 = 0x8a;
+    pub const LONG4: u8 = 0x8b;
+    pub const LONG_BINGET: u8 = b'j';
+    pub const LONG_BINPUT: u8 = b'r';
+    pub const MARK: u8 = b'(';
+    pub const MEMOIZE: u8 = 0x94;
+    pub const NEWFALSE: u8 = 0x89;
+    pub const NEWOBJ: u8 = 0x81;
+    pub const NEWOBJ_EX: u8 = 0x92;
+    pub const NEWTRUE: u8 = 0x88;
+    pub const NONE: u8 = b'N';
+    pub const OBJ: u8 = b'o';
+    pub const POP: u8 = b'0';
+    pub const POP_MARK: u8 = b'1';
+    pub const PROTO: u8 = 0x80;
+    pub const PUT: u8 = b'p';
+    pub const REDUCE: u8 = b'R';
+    pub const SETITEM: u8 = b's';
+    pub const SETITEMS: u8 = b'u';
+    pub const SHORT_BINBYTES: u8 = b'C';
+    pub const SHORT_BINSTRING: u8 = b'U';
+    pub const SHORT_BINUNICODE: u8 = 0x8c;
+    pub const STACK_GLOBAL: u8 = 0x93;
+    pub const STOP: u8 = b'.';
+    pub const STRING: u8 = b'S';
+    pub const TUPLE: u8 = b't';
+    pub const TUPLE1: u8 = 0x85;
+    pub const TUPLE2: u8 = 0x86;
+    pub const TUPLE3: u8 = 0x87;
+    pub const UNICODE: u8 = b'V';
+}
+
 struct Vm<'a> {
     data: &'a [u8],
     pos: usize,
@@ -309,325 +374,379 @@ impl<'a> Vm<'a> {
     fn run(&mut self) -> Result<Value, String> {
         loop {
             let op = self.u8()?;
-            match op {
-                0x80 => {
-                    let _proto = self.u8()?;
-                }
-                0x95 => {
-                    self.u64()?; // FRAME length
-                }
-                b'.' => return self.pop(),
-                b'(' => self.stack.push(Value::Mark),
-                b'0' => {
-                    self.pop()?;
-                }
-                b'2' => {
-                    let v = self.top()?.clone();
-                    self.stack.push(v);
-                }
-                b'1' => {
-                    self.pop_mark()?;
-                }
-                b'N' => self.stack.push(Value::None),
-                0x88 => self.stack.push(Value::Bool(true)),
-                0x89 => self.stack.push(Value::Bool(false)),
-                b'I' => {
-                    let l = self.line()?;
-                    let v = match l.as_str() {
-                        "00" => Value::Bool(false),
-                        "01" => Value::Bool(true),
-                        s => Value::Int(s.parse().map_err(|_| format!("bad INT {s:?}"))?),
-                    };
-                    self.stack.push(v);
-                }
-                b'L' => {
-                    let l = self.line()?;
-                    let s = l.trim_end_matches('L');
-                    self.stack.push(Value::Int(
-                        s.parse().map_err(|_| format!("bad LONG {s:?}"))?,
-                    ));
-                }
-                b'F' => {
-                    let l = self.line()?;
-                    self.stack.push(Value::Float(
-                        l.parse().map_err(|_| format!("bad FLOAT {l:?}"))?,
-                    ));
-                }
-                b'J' => {
-                    let v = i32::from_le_bytes(self.take(4)?.try_into().unwrap());
-                    self.stack.push(Value::Int(v as i64));
-                }
-                b'K' => {
-                    let v = self.u8()?;
-                    self.stack.push(Value::Int(v as i64));
-                }
-                b'M' => {
-                    let v = self.u16()?;
-                    self.stack.push(Value::Int(v as i64));
-                }
-                0x8a | 0x8b => {
-                    let n = if op == 0x8a {
-                        self.u8()? as usize
-                    } else {
-                        self.u32()?
-                    };
-                    let b = self.take(n)?;
-                    if n > 8 {
-                        return Err(format!("integer of {n} bytes is too large"));
-                    }
-                    let mut buf = [if b.last().is_some_and(|&x| x & 0x80 != 0) {
-                        0xff
-                    } else {
-                        0
-                    }; 8];
-                    buf[..n].copy_from_slice(b);
-                    self.stack.push(Value::Int(i64::from_le_bytes(buf)));
-                }
-                b'G' => {
-                    let v = f64::from_be_bytes(self.take(8)?.try_into().unwrap());
-                    self.stack.push(Value::Float(v));
-                }
-                b'S' => {
-                    let l = self.line()?;
-                    let s = l.trim_matches(|c| c == '\'' || c == '"');
-                    self.stack.push(Value::Bytes(s.as_bytes().to_vec()));
-                }
-                b'U' => {
-                    let n = self.u8()? as usize;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Value::Bytes(b));
-                }
-                b'T' => {
-                    let n = self.u32()?;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Value::Bytes(b));
-                }
-                b'C' => {
-                    let n = self.u8()? as usize;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Value::Bytes(b));
-                }
-                b'B' => {
-                    let n = self.u32()?;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Value::Bytes(b));
-                }
-                0x8e => {
-                    let n = self.u64()?;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Value::Bytes(b));
-                }
-                0x96 => {
-                    let n = self.u64()?;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Value::Bytes(b));
-                }
-                b'V' => {
-                    let l = self.line()?;
-                    self.stack.push(Value::Str(l));
-                }
-                0x8c => {
-                    let n = self.u8()? as usize;
-                    let s = String::from_utf8_lossy(self.take(n)?).to_string();
-                    self.stack.push(Value::Str(s));
-                }
-                b'X' => {
-                    let n = self.u32()?;
-                    let s = String::from_utf8_lossy(self.take(n)?).to_string();
-                    self.stack.push(Value::Str(s));
-                }
-                0x8d => {
-                    let n = self.u64()?;
-                    let s = String::from_utf8_lossy(self.take(n)?).to_string();
-                    self.stack.push(Value::Str(s));
-                }
-                b')' => self.stack.push(Value::Tuple(Rc::new(Vec::new()))),
-                b't' => {
-                    let items = self.pop_mark()?;
-                    self.stack.push(Value::Tuple(Rc::new(items)));
-                }
-                0x85 => {
-                    let a = self.pop()?;
-                    self.stack.push(Value::Tuple(Rc::new(vec![a])));
-                }
-                0x86 => {
-                    let b = self.pop()?;
-                    let a = self.pop()?;
-                    self.stack.push(Value::Tuple(Rc::new(vec![a, b])));
-                }
-                0x87 => {
-                    let c = self.pop()?;
-                    let b = self.pop()?;
-                    let a = self.pop()?;
-                    self.stack.push(Value::Tuple(Rc::new(vec![a, b, c])));
-                }
-                b']' => self
-                    .stack
-                    .push(Value::List(Rc::new(RefCell::new(Vec::new())))),
-                b'l' => {
-                    let items = self.pop_mark()?;
-                    self.stack.push(Value::List(Rc::new(RefCell::new(items))));
-                }
-                b'}' => self
-                    .stack
-                    .push(Value::Dict(Rc::new(RefCell::new(Vec::new())))),
-                b'd' => {
-                    let items = self.pop_mark()?;
-                    self.stack
-                        .push(Value::Dict(Rc::new(RefCell::new(pairs(items)?))));
-                }
-                0x8f => self
-                    .stack
-                    .push(Value::List(Rc::new(RefCell::new(Vec::new())))), // EMPTY_SET
-                0x90 | 0x91 => {
-                    // ADDITEMS / FROZENSET: keep as a list
-                    let items = self.pop_mark()?;
-                    if op == 0x90 {
-                        if let Value::List(l) = self.top()? {
-                            l.borrow_mut().extend(items);
-                        }
-                    } else {
-                        self.stack.push(Value::List(Rc::new(RefCell::new(items))));
-                    }
-                }
-                b'a' => {
-                    let v = self.pop()?;
-                    match self.top()? {
-                        Value::List(l) => l.borrow_mut().push(v),
-                        other => return Err(format!("APPEND to a {}", other.describe())),
-                    }
-                }
-                b'e' => {
-                    let items = self.pop_mark()?;
-                    match self.top()? {
-                        Value::List(l) => l.borrow_mut().extend(items),
-                        other => return Err(format!("APPENDS to a {}", other.describe())),
-                    }
-                }
-                b's' => {
-                    let v = self.pop()?;
-                    let k = self.pop()?;
-                    match self.top()? {
-                        Value::Dict(d) => d.borrow_mut().push((k, v)),
-                        other => return Err(format!("SETITEM on a {}", other.describe())),
-                    }
-                }
-                b'u' => {
-                    let items = pairs(self.pop_mark()?)?;
-                    match self.top()? {
-                        Value::Dict(d) => d.borrow_mut().extend(items),
-                        other => return Err(format!("SETITEMS on a {}", other.describe())),
-                    }
-                }
-                b'c' => {
-                    let module = self.line()?;
-                    let name = self.line()?;
-                    self.stack.push(Value::Global { module, name });
-                }
-                0x93 => {
-                    let name = self
-                        .pop()?
-                        .as_str()
-                        .ok_or("STACK_GLOBAL name is not text")?;
-                    let module = self
-                        .pop()?
-                        .as_str()
-                        .ok_or("STACK_GLOBAL module is not text")?;
-                    self.stack.push(Value::Global { module, name });
-                }
-                b'R' => {
-                    let args = self.pop()?;
-                    let callable = self.pop()?;
-                    let args = match args {
-                        Value::Tuple(a) => Rc::unwrap_or_clone(a),
-                        other => return Err(format!("REDUCE with {} arguments", other.describe())),
-                    };
-                    self.stack.push(call(callable, args));
-                }
-                0x81 => {
-                    let args = self.pop()?;
-                    let cls = self.pop()?;
-                    let args = match args {
-                        Value::Tuple(a) => Rc::unwrap_or_clone(a),
-                        other => return Err(format!("NEWOBJ with {} arguments", other.describe())),
-                    };
-                    self.stack.push(new_object(cls, args));
-                }
-                0x92 => {
-                    let _kwargs = self.pop()?;
-                    let args = self.pop()?;
-                    let cls = self.pop()?;
-                    let args = match args {
-                        Value::Tuple(a) => Rc::unwrap_or_clone(a),
-                        other => {
-                            return Err(format!("NEWOBJ_EX with {} arguments", other.describe()));
-                        }
-                    };
-                    self.stack.push(new_object(cls, args));
-                }
-                b'o' => {
-                    let mut items = self.pop_mark()?;
-                    if items.is_empty() {
-                        return Err("OBJ without a class".into());
-                    }
-                    let cls = items.remove(0);
-                    self.stack.push(new_object(cls, items));
-                }
-                b'i' => {
-                    let module = self.line()?;
-                    let name = self.line()?;
-                    let items = self.pop_mark()?;
-                    self.stack
-                        .push(new_object(Value::Global { module, name }, items));
-                }
-                b'b' => {
-                    let state = self.pop()?;
-                    match self.top()? {
-                        Value::Object(o) => o.borrow_mut().state = Some(state),
-                        other => return Err(format!("BUILD on a {}", other.describe())),
-                    }
-                }
-                b'p' => {
-                    let n: u64 = self.line()?.parse().map_err(|_| "bad PUT index")?;
-                    let v = self.top()?.clone();
-                    self.memo.insert(n, v);
-                }
-                b'q' => {
-                    let n = self.u8()? as u64;
-                    let v = self.top()?.clone();
-                    self.memo.insert(n, v);
-                }
-                b'r' => {
-                    let n = self.u32()? as u64;
-                    let v = self.top()?.clone();
-                    self.memo.insert(n, v);
-                }
-                0x94 => {
-                    let n = self.memo.len() as u64;
-                    let v = self.top()?.clone();
-                    self.memo.insert(n, v);
-                }
-                b'g' | b'h' | b'j' => {
-                    let n = match op {
-                        b'g' => self.line()?.parse().map_err(|_| "bad GET index")?,
-                        b'h' => self.u8()? as u64,
-                        _ => self.u32()? as u64,
-                    };
-                    let v = self
-                        .memo
-                        .get(&n)
-                        .cloned()
-                        .ok_or(format!("memo {n} is not set"))?;
-                    self.stack.push(v);
-                }
-                op => {
-                    return Err(format!(
-                        "unsupported pickle opcode 0x{op:02x} at offset {}",
-                        self.pos - 1
-                    ));
-                }
+            if op == op::STOP {
+                return self.pop();
+            }
+            let known = self.frame(op)?
+                || self.number(op)?
+                || self.text(op)?
+                || self.container(op)?
+                || self.object(op)?
+                || self.memo(op)?;
+            if !known {
+                return Err(format!(
+                    "unsupported pickle opcode 0x{op:02x} at offset {}",
+                    self.pos - 1
+                ));
             }
         }
+    }
+
+    /// The stream's framing and the stack: protocol, frames, marks, pops, dups. `Ok(false)`: not one of them.
+    fn frame(&mut self, op: u8) -> Result<bool, String> {
+        match op {
+            op::PROTO => {
+                let _proto = self.u8()?;
+            }
+            op::FRAME => {
+                self.u64()?; // FRAME length
+            }
+            op::MARK => self.stack.push(Value::Mark),
+            op::POP => {
+                self.pop()?;
+            }
+            op::DUP => {
+                let v = self.top()?.clone();
+                self.stack.push(v);
+            }
+            op::POP_MARK => {
+                self.pop_mark()?;
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Constants and numbers: None, booleans, integers of every width, floats. `Ok(false)`: not one of them.
+    fn number(&mut self, op: u8) -> Result<bool, String> {
+        match op {
+            op::NONE => self.stack.push(Value::None),
+            op::NEWTRUE => self.stack.push(Value::Bool(true)),
+            op::NEWFALSE => self.stack.push(Value::Bool(false)),
+            op::INT => {
+                let l = self.line()?;
+                let v = match l.as_str() {
+                    "00" => Value::Bool(false),
+                    "01" => Value::Bool(true),
+                    s => Value::Int(s.parse().map_err(|_| format!("bad INT {s:?}"))?),
+                };
+                self.stack.push(v);
+            }
+            op::LONG => {
+                let l = self.line()?;
+                let s = l.trim_end_matches('L');
+                self.stack.push(Value::Int(
+                    s.parse().map_err(|_| format!("bad LONG {s:?}"))?,
+                ));
+            }
+            op::FLOAT => {
+                let l = self.line()?;
+                self.stack.push(Value::Float(
+                    l.parse().map_err(|_| format!("bad FLOAT {l:?}"))?,
+                ));
+            }
+            op::BININT => {
+                let v = i32::from_le_bytes(self.take(4)?.try_into().unwrap());
+                self.stack.push(Value::Int(v as i64));
+            }
+            op::BININT1 => {
+                let v = self.u8()?;
+                self.stack.push(Value::Int(v as i64));
+            }
+            op::BININT2 => {
+                let v = self.u16()?;
+                self.stack.push(Value::Int(v as i64));
+            }
+            op::LONG1 | op::LONG4 => {
+                let n = if op == 0x8a {
+                    self.u8()? as usize
+                } else {
+                    self.u32()?
+                };
+                let b = self.take(n)?;
+                if n > 8 {
+                    return Err(format!("integer of {n} bytes is too large"));
+                }
+                let mut buf = [if b.last().is_some_and(|&x| x & 0x80 != 0) {
+                    0xff
+                } else {
+                    0
+                }; 8];
+                buf[..n].copy_from_slice(b);
+                self.stack.push(Value::Int(i64::from_le_bytes(buf)));
+            }
+            op::BINFLOAT => {
+                let v = f64::from_be_bytes(self.take(8)?.try_into().unwrap());
+                self.stack.push(Value::Float(v));
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Strings and bytes of every width. `Ok(false)`: not one of them.
+    fn text(&mut self, op: u8) -> Result<bool, String> {
+        match op {
+            op::STRING => {
+                let l = self.line()?;
+                let s = l.trim_matches(|c| c == '\'' || c == '"');
+                self.stack.push(Value::Bytes(s.as_bytes().to_vec()));
+            }
+            op::SHORT_BINSTRING => {
+                let n = self.u8()? as usize;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Value::Bytes(b));
+            }
+            op::BINSTRING => {
+                let n = self.u32()?;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Value::Bytes(b));
+            }
+            op::SHORT_BINBYTES => {
+                let n = self.u8()? as usize;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Value::Bytes(b));
+            }
+            op::BINBYTES => {
+                let n = self.u32()?;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Value::Bytes(b));
+            }
+            op::BINBYTES8 => {
+                let n = self.u64()?;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Value::Bytes(b));
+            }
+            op::BYTEARRAY8 => {
+                let n = self.u64()?;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Value::Bytes(b));
+            }
+            op::UNICODE => {
+                let l = self.line()?;
+                self.stack.push(Value::Str(l));
+            }
+            op::SHORT_BINUNICODE => {
+                let n = self.u8()? as usize;
+                let s = String::from_utf8_lossy(self.take(n)?).to_string();
+                self.stack.push(Value::Str(s));
+            }
+            op::BINUNICODE => {
+                let n = self.u32()?;
+                let s = String::from_utf8_lossy(self.take(n)?).to_string();
+                self.stack.push(Value::Str(s));
+            }
+            op::BINUNICODE8 => {
+                let n = self.u64()?;
+                let s = String::from_utf8_lossy(self.take(n)?).to_string();
+                self.stack.push(Value::Str(s));
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Tuples, lists, dicts and sets, built and filled. `Ok(false)`: not one of them.
+    fn container(&mut self, op: u8) -> Result<bool, String> {
+        match op {
+            op::EMPTY_TUPLE => self.stack.push(Value::Tuple(Rc::new(Vec::new()))),
+            op::TUPLE => {
+                let items = self.pop_mark()?;
+                self.stack.push(Value::Tuple(Rc::new(items)));
+            }
+            op::TUPLE1 => {
+                let a = self.pop()?;
+                self.stack.push(Value::Tuple(Rc::new(vec![a])));
+            }
+            op::TUPLE2 => {
+                let b = self.pop()?;
+                let a = self.pop()?;
+                self.stack.push(Value::Tuple(Rc::new(vec![a, b])));
+            }
+            op::TUPLE3 => {
+                let c = self.pop()?;
+                let b = self.pop()?;
+                let a = self.pop()?;
+                self.stack.push(Value::Tuple(Rc::new(vec![a, b, c])));
+            }
+            op::EMPTY_LIST => self
+                .stack
+                .push(Value::List(Rc::new(RefCell::new(Vec::new())))),
+            op::LIST => {
+                let items = self.pop_mark()?;
+                self.stack.push(Value::List(Rc::new(RefCell::new(items))));
+            }
+            op::EMPTY_DICT => self
+                .stack
+                .push(Value::Dict(Rc::new(RefCell::new(Vec::new())))),
+            op::DICT => {
+                let items = self.pop_mark()?;
+                self.stack
+                    .push(Value::Dict(Rc::new(RefCell::new(pairs(items)?))));
+            }
+            op::EMPTY_SET => self
+                .stack
+                .push(Value::List(Rc::new(RefCell::new(Vec::new())))), // EMPTY_SET
+            op::ADDITEMS | op::FROZENSET => {
+                // ADDITEMS / FROZENSET: keep as a list
+                let items = self.pop_mark()?;
+                if op == 0x90 {
+                    if let Value::List(l) = self.top()? {
+                        l.borrow_mut().extend(items);
+                    }
+                } else {
+                    self.stack.push(Value::List(Rc::new(RefCell::new(items))));
+                }
+            }
+            op::APPEND => {
+                let v = self.pop()?;
+                match self.top()? {
+                    Value::List(l) => l.borrow_mut().push(v),
+                    other => return Err(format!("APPEND to a {}", other.describe())),
+                }
+            }
+            op::APPENDS => {
+                let items = self.pop_mark()?;
+                match self.top()? {
+                    Value::List(l) => l.borrow_mut().extend(items),
+                    other => return Err(format!("APPENDS to a {}", other.describe())),
+                }
+            }
+            op::SETITEM => {
+                let v = self.pop()?;
+                let k = self.pop()?;
+                match self.top()? {
+                    Value::Dict(d) => d.borrow_mut().push((k, v)),
+                    other => return Err(format!("SETITEM on a {}", other.describe())),
+                }
+            }
+            op::SETITEMS => {
+                let items = pairs(self.pop_mark()?)?;
+                match self.top()? {
+                    Value::Dict(d) => d.borrow_mut().extend(items),
+                    other => return Err(format!("SETITEMS on a {}", other.describe())),
+                }
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Classes and their instances (resolved to the allowed globals only). `Ok(false)`: not one of them.
+    fn object(&mut self, op: u8) -> Result<bool, String> {
+        match op {
+            op::GLOBAL => {
+                let module = self.line()?;
+                let name = self.line()?;
+                self.stack.push(Value::Global { module, name });
+            }
+            op::STACK_GLOBAL => {
+                let name = self
+                    .pop()?
+                    .as_str()
+                    .ok_or("STACK_GLOBAL name is not text")?;
+                let module = self
+                    .pop()?
+                    .as_str()
+                    .ok_or("STACK_GLOBAL module is not text")?;
+                self.stack.push(Value::Global { module, name });
+            }
+            op::REDUCE => {
+                let args = self.pop()?;
+                let callable = self.pop()?;
+                let args = match args {
+                    Value::Tuple(a) => Rc::unwrap_or_clone(a),
+                    other => return Err(format!("REDUCE with {} arguments", other.describe())),
+                };
+                self.stack.push(call(callable, args));
+            }
+            op::NEWOBJ => {
+                let args = self.pop()?;
+                let cls = self.pop()?;
+                let args = match args {
+                    Value::Tuple(a) => Rc::unwrap_or_clone(a),
+                    other => return Err(format!("NEWOBJ with {} arguments", other.describe())),
+                };
+                self.stack.push(new_object(cls, args));
+            }
+            op::NEWOBJ_EX => {
+                let _kwargs = self.pop()?;
+                let args = self.pop()?;
+                let cls = self.pop()?;
+                let args = match args {
+                    Value::Tuple(a) => Rc::unwrap_or_clone(a),
+                    other => {
+                        return Err(format!("NEWOBJ_EX with {} arguments", other.describe()));
+                    }
+                };
+                self.stack.push(new_object(cls, args));
+            }
+            op::OBJ => {
+                let mut items = self.pop_mark()?;
+                if items.is_empty() {
+                    return Err("OBJ without a class".into());
+                }
+                let cls = items.remove(0);
+                self.stack.push(new_object(cls, items));
+            }
+            op::INST => {
+                let module = self.line()?;
+                let name = self.line()?;
+                let items = self.pop_mark()?;
+                self.stack
+                    .push(new_object(Value::Global { module, name }, items));
+            }
+            op::BUILD => {
+                let state = self.pop()?;
+                match self.top()? {
+                    Value::Object(o) => o.borrow_mut().state = Some(state),
+                    other => return Err(format!("BUILD on a {}", other.describe())),
+                }
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// The memo: PUT and GET in their widths. `Ok(false)`: not one of them.
+    fn memo(&mut self, op: u8) -> Result<bool, String> {
+        match op {
+            op::PUT => {
+                let n: u64 = self.line()?.parse().map_err(|_| "bad PUT index")?;
+                let v = self.top()?.clone();
+                self.memo.insert(n, v);
+            }
+            op::BINPUT => {
+                let n = self.u8()? as u64;
+                let v = self.top()?.clone();
+                self.memo.insert(n, v);
+            }
+            op::LONG_BINPUT => {
+                let n = self.u32()? as u64;
+                let v = self.top()?.clone();
+                self.memo.insert(n, v);
+            }
+            op::MEMOIZE => {
+                let n = self.memo.len() as u64;
+                let v = self.top()?.clone();
+                self.memo.insert(n, v);
+            }
+            op::GET | op::BINGET | op::LONG_BINGET => {
+                let n = match op {
+                    op::GET => self.line()?.parse().map_err(|_| "bad GET index")?,
+                    op::BINGET => self.u8()? as u64,
+                    _ => self.u32()? as u64,
+                };
+                let v = self
+                    .memo
+                    .get(&n)
+                    .cloned()
+                    .ok_or(format!("memo {n} is not set"))?;
+                self.stack.push(v);
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
     }
 }
 

@@ -245,7 +245,9 @@ pub struct FaceFormerModel {
 }
 
 impl FaceFormerModel {
-    pub fn load(run: &Path, space: Space, data: &Prepared, device: &Device) -> Result<Self> {
+    /// Loads baseline FaceFormer in `space` of `run`, checking it takes `speech_dim`-wide
+    /// features (the run's).
+    pub fn load(run: &Path, space: Space, speech_dim: usize, device: &Device) -> Result<Self> {
         let d = dir(run, "faceformer", space);
         // The sizes as trained (config.json), whatever the preset was.
         let saved: serde_json::Value = serde_json::from_slice(
@@ -259,12 +261,12 @@ impl FaceFormerModel {
                     d.join("config.json").display()
                 )
             })?;
-        if config.speech_dim != data.speech_dim {
+        if config.speech_dim != speech_dim {
             bail!(
                 "{}: FaceFormer was trained on {}-d speech features, the run gives {}",
                 d.display(),
                 config.speech_dim,
-                data.speech_dim
+                speech_dim
             );
         }
         let path = d.join("last.bpk");

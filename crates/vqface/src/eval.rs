@@ -677,7 +677,8 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                 let first = rows.len();
                 rows.extend(b_rows);
                 sync.extend(b_sync);
-                let model = crate::baselines::FaceFormerModel::load(run, space, &data, &device)?;
+                let model =
+                    crate::baselines::FaceFormerModel::load(run, space, data.speech_dim, &device)?;
                 let minutes =
                     crate::baselines::read_timing(&crate::baselines::dir(run, name, space))
                         .map(|s| s / 60.0);
@@ -854,7 +855,7 @@ fn measure_baseline(
             t.dir.display()
         );
     }
-    let model = crate::baselines::FaceFormerModel::load(run, space, data, device)?;
+    let model = crate::baselines::FaceFormerModel::load(run, space, data.speech_dim, device)?;
     let dir = crate::baselines::dir(run, name, space);
     let minutes = crate::baselines::read_timing(&dir).map(|s| s / 60.0);
     let recipe: serde_json::Value = std::fs::read(dir.join("timing.json"))
@@ -891,6 +892,16 @@ fn measure_baseline(
             let p = model
                 .generate(&request)
                 .with_context(|| meta.name.clone())?;
+            if a.save_samples {
+                // What `generate --baseline` writes for this clip (params.npy, for the port).
+                let d = run
+                    .join("eval_samples")
+                    .join(format!("{name}-{}", space.name()));
+                std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
+                let t = data.frames[c];
+                NpyArray::from_f32(vec![t, p.len() / t.max(1)], p.clone())
+                    .write(d.join(format!("{}.npy", meta.name)))?;
+            }
             let gt = decode(&data.faces[c], c)?;
             let v = match space {
                 Space::Params => {

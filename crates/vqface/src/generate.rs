@@ -66,6 +66,12 @@ pub struct GenerateRequest {
     /// weights_livelink.csv, blendshapes.glb.
     #[arg(long)]
     pub targets: Option<PathBuf>,
+    /// Generate with a Table 1 baseline trained beside the run instead of vqface
+    /// (`faceformer`: its 103-parameter port, `RUN/baselines/faceformer-params/`, trained by
+    /// `train --model faceformer --space params` or `eval --baselines --baseline-space
+    /// params`). It has no emotion input (the sentence is not used) and is deterministic.
+    #[arg(long)]
+    pub baseline: Option<String>,
 }
 
 /// Frames decoded to vertices at a time (bounded memory for any length).
@@ -105,6 +111,29 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         None => newest_run(&a.runs)?,
     };
     let service = Service::load(&run, a.window, a.overlap)?;
+    // A baseline is loaded (and checked) before any audio is encoded.
+    let baseline = match a.baseline.as_deref() {
+        None => None,
+        Some("faceformer") => {
+            if a.samples != 1 {
+                bail!("--baseline faceformer is deterministic: one sample (--samples 1)");
+            }
+            let space = crate::baselines::Space::Params;
+            let m = crate::baselines::FaceFormerModel::load(
+                &run,
+                space,
+                service.generator.speech_dim(),
+                &service.device,
+            )?;
+            eprintln!(
+                "FaceFormer (103-parameter port): no emotion input, the sentence is not used"
+            );
+            Some(m)
+        }
+        Some(other) => bail!(
+            "--baseline {other}: faceformer is the one built (CodeTalker, FaceDiffuser, ProbTalk3D are not yet)"
+        ),
+    };
     let targets = match &a.targets {
         Some(t) => {
             let t = retarget::Targets::load(t)?;
@@ -125,9 +154,17 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     let condition = service.condition(&texts)?;
     let ids = service.identity(a.subject.as_deref(), false)?;
     let gen_started = Instant::now();
-    let params: Vec<f32> = service
-        .generate_features(&feats, frames, &ids, &condition, a.samples, a.seed)?
-        .concat();
+    let params: Vec<f32> = match &baseline {
+        None => service
+            .generate_features(&feats, frames, &ids, &condition, a.samples, a.seed)?
+            .concat(),
+        Some(m) => m.generate(&vqvae2::Request {
+            speech: &feats,
+            frames,
+            identity: &ids,
+            text: condition.input(),
+        })?,
+    };
     let gen_s = gen_started.elapsed().as_secs_f64();
     let device = service.device.clone();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

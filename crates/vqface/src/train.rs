@@ -362,6 +362,15 @@ fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
     if !known.contains(&a.model.as_str()) {
         bail!("--model {:?}: vqface, {}", a.model, known.join(", "));
     }
+    // Before any data is loaded: a baseline not built yet is refused at once.
+    if !crate::baselines::BUILT.contains(&a.model.as_str()) {
+        bail!(
+            "--model {}: not built yet (built: vqface, {}); BASELINES.md specifies it",
+            a.model,
+            crate::baselines::BUILT.join(", ")
+        );
+    }
+    let space = crate::baselines::Space::parse(&a.space)?;
     let run = match &a.beside {
         Some(r) => r.clone(),
         None => crate::run::newest_run(&a.runs)?,
@@ -369,9 +378,8 @@ fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
     let cfg = RunConfig::read(&run.join("run.json"))
         .with_context(|| format!("{}: not a vqface run directory (--beside)", run.display()))?;
     let device = vqvae2::device_from_name(&cfg.backend).map_err(crate::Error::msg)?;
-    let data = Prepared::load(&cfg, &run, &device, true, a.quiet)?;
-    let space = crate::baselines::Space::parse(&a.space)?;
     let model = crate::assets::load_flame(a.flame.as_deref())?;
+    let data = Prepared::load(&cfg, &run, &device, true, a.quiet)?;
     let layer = flame::FlameLayer::new(&model, &device);
     let t = crate::baselines::train(
         &run, &a.model, space, &a.preset, &data, &cfg, &layer, &device, a.quiet,
