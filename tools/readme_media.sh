@@ -9,7 +9,10 @@ cd "$(dirname "$0")/.."
 run=${1:-$(ls -dt runs/*/ | head -1)}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-cli() { cargo run --release --quiet -p cli -- "$@"; }
+# VQFACE_CLI=path/to/cli uses a built binary instead of `cargo run`.
+cli() {
+  if [ -n "${VQFACE_CLI:-}" ]; then "$VQFACE_CLI" "$@"; else cargo run --release --quiet -p cli -- "$@"; fi
+}
 a=data/synthetic_talking_corpus/audio
 ffmpeg -loglevel error -y -i $a/MS01_front_contempt_level2_055.flac -i $a/MS01_front_disgusted_level3_054.flac \
   -filter_complex "[0:a][1:a]concat=n=2:v=0:a=1" -ar 16000 -ac 1 "$tmp/demo.wav"
