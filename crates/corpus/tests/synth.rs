@@ -102,6 +102,26 @@ fn the_shipped_split_is_sentence_disjoint_with_an_unseen_voice() {
 
 #[test]
 fn regenerating_with_default_flags_reproduces_the_shipped_copy() {
+    // `corpus synth` runs in a process of its own, and eSpeak carries state from one session
+    // to the next within a process (another corpus spoken first changes clip lengths): so
+    // this check runs in a fresh process too, this test binary re-run for this test alone.
+    const CHILD: &str = "VQFACE_SYNTH_REGEN_CHILD";
+    if std::env::var_os(CHILD).is_none() {
+        let name = "regenerating_with_default_flags_reproduces_the_shipped_copy";
+        let o = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([name, "--exact", "--test-threads=1"])
+            .env(CHILD, "1")
+            .output()
+            .unwrap();
+        let log = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(o.status.success(), "{log}");
+        assert!(log.contains("1 passed"), "the child ran no test: {log}");
+        return;
+    }
     let _g = ESPEAK.lock().unwrap_or_else(|p| p.into_inner());
     let out = tempfile::tempdir().unwrap();
     let cfg = SynthConfig {
