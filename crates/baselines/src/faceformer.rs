@@ -377,7 +377,7 @@ impl FaceFormer {
         let mut out = Vec::with_capacity(frames);
         for i in 0..frames {
             // Position i's input: its token plus the PPE of i.
-            let pe = periodic::ppe(i + 1, d, self.period).split_off(i * d);
+            let pe = periodic::ppe_row(i, d, self.period);
             let x = self
                 .ppe_dropout
                 .forward(token + tensor3(pe, [1, 1, d], &device));
@@ -399,7 +399,7 @@ impl FaceFormer {
                 .norm1
                 .forward(x + layer.dropout.forward(sa.out_proj.forward(ctx)));
             // Cross-attention of this frame over the audio, through its alignment row.
-            let row = periodic::alignment_mask(i + 1, s, self.audio_ratio).split_off(i * s);
+            let row = periodic::alignment_row(i, s, self.audio_ratio);
             let q = heads(ca.q.forward(x.clone()), 1);
             let mask = tensor3(row, [1, 1, s], &device).unsqueeze::<4>();
             let w = ca

@@ -62,16 +62,18 @@ pub fn periodic_bias_row(heads: usize, i: usize, period: usize) -> Vec<f32> {
 /// Periodic positional encoding `(t, d)` row-major: the sinusoid of position `pos mod period`
 /// (sin on even, cos on odd dimensions, base 10000).
 pub fn ppe(t: usize, d: usize, period: usize) -> Vec<f32> {
-    let p = period.max(1);
-    let mut out = vec![0.0f32; t * d];
-    for pos in 0..t {
-        let x = (pos % p) as f64;
-        for k in (0..d).step_by(2) {
-            let freq = (-(k as f64) * (10000f64.ln()) / d as f64).exp();
-            out[pos * d + k] = (x * freq).sin() as f32;
-            if k + 1 < d {
-                out[pos * d + k + 1] = (x * freq).cos() as f32;
-            }
+    (0..t).flat_map(|pos| ppe_row(pos, d, period)).collect()
+}
+
+/// Row `pos` of [`ppe`] `(d,)`: what one step of the incremental loop needs.
+pub fn ppe_row(pos: usize, d: usize, period: usize) -> Vec<f32> {
+    let x = (pos % period.max(1)) as f64;
+    let mut out = vec![0.0f32; d];
+    for k in (0..d).step_by(2) {
+        let freq = (-(k as f64) * (10000f64.ln()) / d as f64).exp();
+        out[k] = (x * freq).sin() as f32;
+        if k + 1 < d {
+            out[k + 1] = (x * freq).cos() as f32;
         }
     }
     out
@@ -81,13 +83,14 @@ pub fn ppe(t: usize, d: usize, period: usize) -> Vec<f32> {
 /// `ratio·i .. ratio·i + ratio` (ratio 2 for 50 Hz features at 25 fps, the reference's rule;
 /// 1 for features already at the frame rate), 0 there and [`MASKED`] elsewhere.
 pub fn alignment_mask(t: usize, s: usize, ratio: usize) -> Vec<f32> {
+    (0..t).flat_map(|i| alignment_row(i, s, ratio)).collect()
+}
+
+/// Row `i` of [`alignment_mask`] `(s,)`.
+pub fn alignment_row(i: usize, s: usize, ratio: usize) -> Vec<f32> {
     let r = ratio.max(1);
-    let mut out = vec![MASKED; t * s];
-    for i in 0..t {
-        for j in (r * i)..(r * i + r).min(s) {
-            out[i * s + j] = 0.0;
-        }
-    }
+    let mut out = vec![MASKED; s];
+    out[(r * i).min(s)..(r * i + r).min(s)].fill(0.0);
     out
 }
 

@@ -671,14 +671,12 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                 .iter()
                 .flat_map(|n| spaces.iter().map(move |s| (*n, *s)))
             {
-                let (b_rows, b_sync) = measure_baseline(
+                let (b_rows, b_sync, model) = measure_baseline(
                     name, space, run, a, &cfg, &data, &parts, &decode, &layer, &new_eval, &device,
                 )?;
                 let first = rows.len();
                 rows.extend(b_rows);
                 sync.extend(b_sync);
-                let model =
-                    crate::baselines::FaceFormerModel::load(run, space, data.speech_dim, &device)?;
                 let minutes =
                     crate::baselines::read_timing(&crate::baselines::dir(run, name, space))
                         .map(|s| s / 60.0);
@@ -813,7 +811,7 @@ fn measure_speeds(
     Ok(s)
 }
 
-/// A baseline's rows (one per part) and lip sync: trained beside the run first if missing,
+/// A baseline's rows (one per part), lip sync and the loaded model (for the speed column): trained beside the run first if missing,
 /// then one deterministic generation per clip (so no MEE, CE or Diversity, as in the paper),
 /// decoded and measured exactly as the vqface rows are.
 #[allow(clippy::too_many_arguments)]
@@ -829,7 +827,11 @@ fn measure_baseline(
     layer: &FlameLayer,
     new_eval: &dyn Fn() -> std::result::Result<Evaluator, metrics::MetricsError>,
     device: &burn::tensor::Device,
-) -> Result<(Vec<Row>, Vec<SyncSummary>)> {
+) -> Result<(
+    Vec<Row>,
+    Vec<SyncSummary>,
+    crate::baselines::FaceFormerModel,
+)> {
     use crate::baselines::Space;
     let label = crate::baselines::label(name, space);
     if !crate::baselines::is_trained(run, name, space) {
@@ -935,7 +937,7 @@ fn measure_baseline(
             note.clone(),
         ));
     }
-    Ok((rows, sync))
+    Ok((rows, sync, model))
 }
 
 /// Code usage and distance gaps over one part (see [`CodeSummary`]).
