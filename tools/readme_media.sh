@@ -6,6 +6,8 @@
 # docs/media/emotion_over_time.gif (keyed text: calm at 0 s, furious at 2.2 s).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+python3 -c "import numpy" 2>/dev/null || { echo "tools/readme_media.sh needs NumPy to pick the still's frame: python3 -m pip install numpy" >&2; exit 1; }
+command -v ffmpeg >/dev/null || { echo "tools/readme_media.sh needs ffmpeg (tools/setup.sh installs it)" >&2; exit 1; }
 run=${1:-$(ls -dt runs/*/ | head -1)}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
