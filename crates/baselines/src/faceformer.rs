@@ -155,7 +155,7 @@ pub struct DecoderLayer {
 }
 
 impl DecoderLayer {
-    fn new(d: usize, heads: usize, dropout: f64, device: &Device) -> Self {
+    pub(crate) fn new(d: usize, heads: usize, dropout: f64, device: &Device) -> Self {
         Self {
             self_attn: Attention::new(d, heads, dropout, device),
             multihead_attn: Attention::new(d, heads, dropout, device),
@@ -169,7 +169,7 @@ impl DecoderLayer {
     }
 
     /// `x (B, T, d)` over `memory (B, S, d)` → `(B, T, d)`.
-    fn forward(
+    pub(crate) fn forward(
         &self,
         x: Tensor<3>,
         memory: Tensor<3>,
@@ -210,7 +210,7 @@ pub struct FaceFormer {
     pub audio_ratio: usize,
 }
 
-fn tensor3(values: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
+pub(crate) fn tensor3(values: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 

@@ -1,16 +1,34 @@
 //! The Table 1 baselines of `../shared/BASELINES.md`, written from its description (no
 //! reference code is copied), each a `Config` → `Module` in the house style, trained through
-//! [`vqvae2::trainer`] and generating from the same [`vqvae2::Request`] as vqface.
+//! [`vqvae2::trainer`].
 //!
-//! Built: FaceFormer (§1) — [`faceformer`]. The shared pieces of §0.5 (periodic ALiBi bias,
-//! PPE, the alignment mask) are in [`periodic`], written once for FaceFormer and, later,
-//! CodeTalker's stage 2. CodeTalker, FaceDiffuser and ProbTalk3D are not built yet.
+//! - FaceFormer (§1) — [`faceformer`];
+//! - CodeTalker (§2) — [`codetalker`] (stage 2) on the motion prior of [`prior`];
+//! - FaceDiffuser (§3) — [`facediffuser`] with the schedule and samplers of [`diffusion`];
+//! - ProbTalk3D (§4) — [`probtalk3d`] (stage 2) on the motion prior of [`prior`].
+//!
+//! Shared pieces written once: the periodic ALiBi bias, PPE and alignment mask of §0.5
+//! ([`periodic`]; FaceFormer, CodeTalker), the learning2listen block and convolutional front
+//! of §0.4 ([`l2l`]; CodeTalker, ProbTalk3D), the quantiser with both code-row layouts
+//! ([`vq`]) and the VQ motion prior both two-stage models train first ([`prior`]).
 
+pub mod codetalker;
+pub mod diffusion;
+pub mod facediffuser;
 pub mod faceformer;
+pub mod l2l;
+pub mod objectives;
 pub mod periodic;
+pub mod prior;
+pub mod probtalk3d;
 pub mod train;
+pub mod vq;
 
+pub use codetalker::{CodeTalker, CodeTalkerConfig};
+pub use facediffuser::{FaceDiffuser, FaceDiffuserConfig};
 pub use faceformer::{FaceFormer, FaceFormerConfig};
+pub use prior::{MotionPrior, PriorConfig};
+pub use probtalk3d::{ProbTalk3D, ProbTalk3DConfig};
 pub use train::{Clips, train_faceformer};
 
 #[derive(Debug, thiserror::Error)]

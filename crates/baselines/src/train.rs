@@ -281,3 +281,252 @@ pub fn load_faceformer(
     })?;
     Ok(model)
 }
+
+// ---------------------------------------------------------------------------------------
+// CodeTalker, FaceDiffuser, ProbTalk3D: one task shape, a different objective each.
+
+/// A training batch of equal-length crops: speech `(B, L·r, D)`, condition `(B, n)` (identity
+/// one-hot, or the 43-d style), motion `(B, L, M)`.
+pub struct Batch {
+    pub speech: Tensor<3>,
+    pub cond: Tensor<2>,
+    pub motion: Tensor<3>,
+    pub frames: usize,
+}
+
+impl Clips<'_> {
+    /// Checks every clip used has its motion, `ratio` speech features per frame and a
+    /// condition of `cond_dim` values, naming the first that does not.
+    pub fn check_sizes(&self, ratio: usize, cond_dim: Option<usize>) -> Result<(), TrainError> {
+        let bad = |clip: usize, why: String| {
+            Err(TrainError::Config(format!(
+                "baseline training clip {clip}: {why}"
+            )))
+        };
+        if self.train.is_empty() {
+            return Err(TrainError::Config("no training clips".into()));
+        }
+        for &i in self.train.iter().chain(self.val) {
+            let t = self.frames[i];
+            if t == 0 {
+                return bad(i, "no frames".into());
+            }
+            if self.motion[i].len() < t * self.motion_dim {
+                return bad(
+                    i,
+                    format!("{} motion values for {t} frames", self.motion[i].len()),
+                );
+            }
+            if self.speech[i].len() < t * ratio * self.speech_dim {
+                return bad(i, format!("speech shorter than {t} frames"));
+            }
+            if let Some(n) = cond_dim
+                && self.identity[i].len() != n
+            {
+                return bad(
+                    i,
+                    format!(
+                        "condition of {} values, the model takes {n}",
+                        self.identity[i].len()
+                    ),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Crops of one length `L` = the shortest clip's frames, capped at `cap`, each from a
+    /// random start (no padding: the §0.4 stacks and InstanceNorm have no masks). One clip
+    /// with no cap is the whole clip, as the references train.
+    pub fn crops(
+        &self,
+        clips: &[usize],
+        ratio: usize,
+        cap: Option<usize>,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Batch {
+        use rand::Rng;
+        let (sd, md) = (self.speech_dim.max(1), self.motion_dim);
+        let shortest = clips.iter().map(|&c| self.frames[c]).min().unwrap_or(0);
+        let l = cap.map_or(shortest, |c| shortest.min(c.max(1)));
+        let b = clips.len();
+        let n = self.identity[clips[0]].len();
+        let (mut sp, mut cond, mut mo) = (
+            Vec::with_capacity(b * l * ratio * sd),
+            Vec::with_capacity(b * n),
+            Vec::with_capacity(b * l * md),
+        );
+        for &c in clips {
+            let start = rng.gen_range(0..=self.frames[c] - l);
+            sp.extend_from_slice(&self.speech[c][start * ratio * sd..(start + l) * ratio * sd]);
+            cond.extend_from_slice(&self.identity[c]);
+            mo.extend_from_slice(&self.motion[c][start * md..(start + l) * md]);
+        }
+        Batch {
+            speech: Tensor::from_data(TensorData::new(sp, [b, l * ratio, sd]), device),
+            cond: Tensor::from_data(TensorData::new(cond, [b, n]), device),
+            motion: Tensor::from_data(TensorData::new(mo, [b, l, md]), device),
+            frames: l,
+        }
+    }
+
+    /// Clip `c` whole as a batch of one.
+    pub fn whole(&self, c: usize, ratio: usize, device: &Device) -> Batch {
+        let (speech, cond, motion, t) = self.tensors(c, device);
+        let s = t * ratio;
+        Batch {
+            speech: speech.narrow(1, 0, s.min(self.speech[c].len() / self.speech_dim.max(1))),
+            cond,
+            motion,
+            frames: t,
+        }
+    }
+}
+
+/// What a baseline trains against: its loss on a batch, with the model it trains.
+pub trait Objective {
+    type Model: Module;
+    /// Progress label and the config.json key.
+    const NAME: &'static str;
+    fn config(&self) -> serde_json::Value;
+    fn d_model(&self) -> usize;
+    /// Audio features per frame and the condition's width (`None`: not used).
+    fn sizes(&self) -> (usize, Option<usize>);
+    /// Crop cap for training batches.
+    fn crop(&self) -> Option<usize>;
+    /// The loss; `training` selects the frozen parts on the autodiff device (else the plain).
+    fn loss(
+        &self,
+        model: &Self::Model,
+        batch: &Batch,
+        rng: &mut ChaCha8Rng,
+        training: bool,
+    ) -> Losses;
+    /// The model in evaluation mode on the plain device.
+    fn valid(&self, model: &Self::Model) -> Self::Model;
+}
+
+struct ObjectiveTask<'a, O: Objective> {
+    objective: O,
+    train: &'a TrainConfig,
+    clips: &'a Clips<'a>,
+    device: &'a Device,
+}
+
+/// Frame-weighted mean loss over the validation clips, whole, in evaluation mode; the
+/// stochastic parts (FaceDiffuser's step and noise) drawn from a fixed seed.
+pub fn validate<O: Objective>(
+    objective: &O,
+    model: &O::Model,
+    clips: &Clips,
+    device: &Device,
+) -> Option<f64> {
+    use rand::SeedableRng;
+    if clips.val.is_empty() {
+        return None;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
+    let (mut total, mut n) = (0.0, 0usize);
+    for &c in clips.val {
+        let batch = clips.whole(c, objective.sizes().0, device);
+        let t = batch.frames;
+        total += scalar(objective.loss(model, &batch, &mut rng, false).total) * t as f64;
+        n += t;
+    }
+    Some(total / n.max(1) as f64)
+}
+
+impl<O: Objective> Task for ObjectiveTask<'_, O> {
+    type Model = O::Model;
+
+    fn info(&self) -> TaskInfo {
+        TaskInfo {
+            label: O::NAME,
+            header: CSV_HEADER,
+            d_model: self.objective.d_model(),
+            train_len: self.clips.train.len(),
+        }
+    }
+
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({O::NAME: self.objective.config(), "train": self.train})
+    }
+
+    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
+        if saved.get(O::NAME) == Some(&self.objective.config()) {
+            Ok(())
+        } else {
+            Err(TrainError::Resume {
+                path: run.config(),
+                reason: format!("it describes another {} configuration", O::NAME),
+            })
+        }
+    }
+
+    fn step(
+        &mut self,
+        model: &O::Model,
+        items: &[usize],
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Losses {
+        let clips: Vec<usize> = items.iter().map(|&i| self.clips.train[i]).collect();
+        let batch = self.clips.crops(
+            &clips,
+            self.objective.sizes().0,
+            self.objective.crop(),
+            rng,
+            device,
+        );
+        self.objective.loss(model, &batch, rng, true)
+    }
+
+    fn end_epoch(&mut self, model: &mut O::Model, _epoch: usize) -> EpochReport {
+        let valid = self.objective.valid(model);
+        let val = validate(&self.objective, &valid, self.clips, self.device);
+        EpochReport {
+            val,
+            columns: val.map(|v| format!("{v:.6e}")).unwrap_or_default(),
+            console: String::new(),
+        }
+    }
+}
+
+/// Trains (or resumes) `model` (freshly initialised on the autodiff device of `device`)
+/// against `objective` in `run`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_objective<O: Objective>(
+    run: &RunDir,
+    objective: O,
+    model: O::Model,
+    train_config: &TrainConfig,
+    clips: &Clips,
+    device: &Device,
+    resume: bool,
+    opts: &RunOptions,
+) -> Result<RunState, TrainError> {
+    let (ratio, cond) = objective.sizes();
+    clips.check_sizes(ratio, cond)?;
+    let ad = device.clone().autodiff();
+    let mut task = ObjectiveTask {
+        objective,
+        train: train_config,
+        clips,
+        device,
+    };
+    fit(run, &mut task, model, train_config, &ad, resume, opts)
+}
+
+/// Loads `model`'s weights (a module of the checkpoint's shape) from a `.bpk` checkpoint.
+pub fn load_module<M: Module>(path: &std::path::Path, mut model: M) -> Result<M, TrainError> {
+    let bytes = std::fs::read(path).map_err(|e| TrainError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    vqvae2::loader::load_model_bytes(&mut model, bytes).map_err(|reason| TrainError::Io {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    Ok(model)
+}

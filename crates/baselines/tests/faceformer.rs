@@ -12,6 +12,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
 
+mod common;
+use common::seeded;
+
 fn tiny(speech_dim: usize, ratio: usize, motion: usize) -> FaceFormerConfig {
     FaceFormerConfig {
         feature_dim: 16,
@@ -45,6 +48,7 @@ fn with_random_output(c: &FaceFormerConfig, device: &Device) -> FaceFormer {
 
 #[test]
 fn a_3_s_clip_walks_through_the_shapes_of_the_spec() {
+    let _guard = seeded();
     // BASELINES §0.6: 48,000 samples → 149 features at 50 Hz → 148 (even) → 74 frames.
     let device = Device::flex();
     let c = tiny(12, 2, 103);
@@ -58,6 +62,7 @@ fn a_3_s_clip_walks_through_the_shapes_of_the_spec() {
 
 #[test]
 fn the_kv_cache_gives_the_autoregressive_loop_and_any_length_works() {
+    let _guard = seeded();
     let device = Device::flex();
     for (ratio, frames) in [(1, 40), (2, 31)] {
         let c = tiny(8, ratio, 10);
@@ -95,6 +100,7 @@ fn the_kv_cache_gives_the_autoregressive_loop_and_any_length_works() {
 
 #[test]
 fn the_untrained_model_predicts_the_template_and_speech_and_identity_matter_once_trained() {
+    let _guard = seeded();
     let device = Device::flex();
     let c = tiny(8, 1, 10);
     let fresh = c.init(&device).valid();
@@ -122,6 +128,7 @@ fn the_untrained_model_predicts_the_template_and_speech_and_identity_matter_once
 
 #[test]
 fn end_padding_leaves_the_valid_frames_unchanged_in_a_batch() {
+    let _guard = seeded();
     // Causal self-attention and one audio key per frame: a short clip padded to a longer
     // one's length gives the same valid frames as alone, in both loops.
     let device = Device::flex();
@@ -187,6 +194,7 @@ fn weights(m: &FaceFormer) -> Vec<(&'static str, Vec<f32>)> {
 
 #[test]
 fn the_gradient_reaches_every_part_through_the_autoregressive_chain() {
+    let _guard = seeded();
     let device = Device::flex();
     let ad = device.clone().autodiff();
     let c = tiny(8, 1, 10);
@@ -261,6 +269,7 @@ fn toy() -> Toy {
 
 #[test]
 fn trains_through_the_shared_trainer_and_resumes_exactly() {
+    let _guard = seeded();
     let device = Device::flex();
     let toy = toy();
     let (train, val) = (vec![0, 1, 2, 3], vec![4, 5]);

@@ -1,0 +1,280 @@
+//! FaceDiffuser: the cosine schedule's check values (BASELINES.md §3.3), the samplers against
+//! an oracle denoiser, the Huber loss, the §0.6 shapes, the zero-initialised output and
+//! training with exact resume.
+
+use baselines::diffusion::{Sampler, Schedule};
+use baselines::facediffuser::{FaceDiffuserConfig, StylePlacement, gaussian};
+use baselines::objectives::{FaceDiffuserObjective, huber};
+use baselines::train::{Clips, fit_objective, load_module};
+use burn::module::Module;
+use burn::nn::LinearConfig;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
+
+mod common;
+use common::seeded;
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * b.abs()
+}
+
+#[test]
+fn the_cosine_schedule_gives_the_spec_check_values() {
+    let s = Schedule::cosine(1000);
+    assert!(close(s.betas[0], 4.128e-5, 1e-3), "β0 {}", s.betas[0]);
+    assert!(
+        close(s.alpha_bar[0], 0.999959, 1e-6),
+        "ᾱ0 {}",
+        s.alpha_bar[0]
+    );
+    assert!(
+        close(s.alpha_bar[99], 0.972093, 1e-6),
+        "ᾱ99 {}",
+        s.alpha_bar[99]
+    );
+    assert!(
+        close(s.alpha_bar[499], 0.4938, 1e-3),
+        "ᾱ499 {}",
+        s.alpha_bar[499]
+    );
+    assert_eq!(s.betas[999], 0.999);
+    assert!(close((1.0 - s.alpha_bar[99]).sqrt(), 0.1671, 1e-3));
+    let s500 = Schedule::cosine(500);
+    assert!(
+        close(s500.alpha_bar[99], 0.898706, 1e-6),
+        "{}",
+        s500.alpha_bar[99]
+    );
+    // The clipped log variance: entry 0 is entry 1's.
+    assert_eq!(s.posterior_log_variance[0], s.posterior_log_variance[1]);
+}
+
+#[test]
+fn both_samplers_reach_x0_with_an_oracle_denoiser() {
+    let s = Schedule::cosine(1000);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let x0: Vec<f32> = gaussian(&mut rng, 64, 0.1);
+    for sampler in [Sampler::Ddim { start: 99 }, Sampler::Ddpm] {
+        let (plan, scale) = sampler.plan(&s);
+        let mut x = gaussian(&mut rng, 64, scale);
+        for &t in &plan {
+            x = match sampler {
+                Sampler::Ddim { .. } => s.ddim_step(&x, &x0, t),
+                Sampler::Ddpm => s.ddpm_step(&x, &x0, t, &gaussian(&mut rng, 64, 1.0)),
+            };
+        }
+        let worst = x
+            .iter()
+            .zip(&x0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "{sampler:?}: {worst}");
+        assert_eq!(
+            plan.len(),
+            if sampler == Sampler::Ddpm { 1000 } else { 100 }
+        );
+    }
+    // DDIM from "skip 900" starts at √(1−ᾱ99)·z.
+    assert!(close(Sampler::Ddim { start: 99 }.plan(&s).1, 0.1671, 1e-3));
+    // A DDIM step with a wrong x̂0 does not return it: the x_t term carries through.
+    let xt = vec![1.0f32; 4];
+    let step = s.ddim_step(&xt, &[0.0; 4], 50);
+    assert!(step[0] > 0.1);
+}
+
+#[test]
+fn huber_is_quadratic_below_one_and_linear_above() {
+    let d = Device::flex();
+    let t = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [1, 1, 4]), &d);
+    let l = vqvae2::host(huber(t(vec![0.5, -2.0, 0.0, 3.0]), t(vec![0.0; 4])))[0];
+    let expected = (0.125 + 1.5 + 0.0 + 2.5) / 4.0;
+    assert!((l - expected).abs() < 1e-6, "{l}");
+}
+
+fn tiny(placement: StylePlacement) -> FaceDiffuserConfig {
+    FaceDiffuserConfig {
+        latent: 8,
+        gru_width: 8,
+        steps: 50,
+        style_placement: placement,
+        sampler: Sampler::Ddim { start: 9 },
+        ..FaceDiffuserConfig::new(6, 2, 5, 30)
+    }
+}
+
+#[test]
+fn a_3_s_clip_walks_through_the_shapes_and_samples_differ_by_seed_only() {
+    let _guard = seeded();
+    let device = Device::flex();
+    for placement in [StylePlacement::Tokens, StylePlacement::GruOutput] {
+        let c = tiny(placement);
+        c.validate().unwrap();
+        device.seed(2);
+        let mut m = c.init(&device);
+        let speech = Tensor::<3>::from_data(
+            TensorData::new(
+                gaussian(&mut ChaCha8Rng::seed_from_u64(3), 148 * 6, 1.0),
+                [1, 148, 6],
+            ),
+            &device,
+        );
+        let style = Tensor::<2>::from_data(
+            TensorData::new(vec![0.0, 1.0, 0.0, 0.0, 1.0], [1, 5]),
+            &device,
+        );
+        // Zero-initialised output: every x̂0 is the template (0), whatever the noise.
+        let audio = m.audio_tokens(speech.clone(), style.clone(), 74);
+        assert_eq!(audio.dims(), [1, 74, 8]);
+        let xt = Tensor::<3>::ones([1, 74, 30], &device);
+        let x0 = vqvae2::host(m.denoise(xt, &[7], audio, style.clone()));
+        assert!(x0.iter().all(|x| *x == 0.0));
+        m.out = LinearConfig::new(8, 30).init(&device);
+        // A random tiny net can map every small input to ReLU's flat side (the motion path
+        // then ignores x_t); a centred delta kernel and no bias keep the noise visible.
+        let mut delta = vec![0.0f32; 9];
+        delta[4] = 1.0;
+        m.motion_conv.weight = burn::module::Param::from_tensor(Tensor::<3>::from_data(
+            TensorData::new(delta, [1, 1, 9]),
+            &device,
+        ));
+        m.motion_map.bias = None;
+        let m = m.valid();
+        let a = m.generate(c.sampler, speech.clone(), style.clone(), 74, 3, 11);
+        let b = m.generate(c.sampler, speech.clone(), style.clone(), 74, 3, 11);
+        let other = m.generate(c.sampler, speech.clone(), style.clone(), 74, 3, 12);
+        assert_eq!(a.len(), 3);
+        assert_eq!(a[0].len(), 74 * 30);
+        assert!(a == b, "same seed, same samples");
+        assert!(a[0] != a[1], "samples of one call differ");
+        assert!(a[0] != other[0], "another seed gives another sample");
+    }
+    assert!(tiny(StylePlacement::GruOutput).validate().is_ok());
+    let bad = FaceDiffuserConfig {
+        gru_width: 4,
+        ..tiny(StylePlacement::GruOutput)
+    };
+    assert!(bad.validate().unwrap_err().contains("gru_width"));
+}
+
+#[test]
+fn facediffuser_trains_with_exact_resume_and_learns() {
+    let _guard = seeded();
+    let device = Device::flex();
+    let c = FaceDiffuserConfig {
+        audio_ratio: 1,
+        ..tiny(StylePlacement::Tokens)
+    };
+    let n = 6;
+    let t = 10;
+    let speech: Vec<Vec<f32>> = (0..n)
+        .map(|i| gaussian(&mut ChaCha8Rng::seed_from_u64(i as u64), t * 6, 1.0))
+        .collect();
+    let motion: Vec<Vec<f32>> = speech
+        .iter()
+        .map(|s| {
+            s.chunks(6)
+                .flat_map(|f| (0..30).map(move |k| 0.05 * f[k % 6]))
+                .collect()
+        })
+        .collect();
+    let cond: Vec<Vec<f32>> = (0..n)
+        .map(|i| {
+            let mut v = vec![0.0; 5];
+            v[i % 5] = 1.0;
+            v
+        })
+        .collect();
+    let frames = vec![t; n];
+    let (train, val) = ((0..4).collect::<Vec<_>>(), vec![4, 5]);
+    let clips = Clips {
+        speech: &speech,
+        speech_dim: 6,
+        motion: &motion,
+        motion_dim: 30,
+        frames: &frames,
+        identity: &cond,
+        train: &train,
+        val: &val,
+    };
+    let recipe = |epochs| TrainConfig {
+        epochs,
+        batch_size: 2,
+        lr_init: 3e-3,
+        lr_schedule: LrSchedule::Constant,
+        log_every: 1,
+        ..TrainConfig::default()
+    };
+    let quiet = RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    };
+    let obj = || FaceDiffuserObjective {
+        config: c.clone(),
+        schedule: Schedule::cosine(c.steps),
+        crop: Some(8),
+    };
+    let init = || {
+        let ad = device.clone().autodiff();
+        ad.seed(4);
+        c.init(&ad)
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let straight = RunDir::new(tmp.path().join("a"));
+    let s = fit_objective(
+        &straight,
+        obj(),
+        init(),
+        &recipe(4),
+        &clips,
+        &device,
+        false,
+        &quiet,
+    )
+    .unwrap();
+    let again = RunDir::new(tmp.path().join("c"));
+    fit_objective(
+        &again,
+        obj(),
+        init(),
+        &recipe(4),
+        &clips,
+        &device,
+        false,
+        &quiet,
+    )
+    .unwrap();
+    let resumed = RunDir::new(tmp.path().join("b"));
+    fit_objective(
+        &resumed,
+        obj(),
+        init(),
+        &recipe(2),
+        &clips,
+        &device,
+        false,
+        &quiet,
+    )
+    .unwrap();
+    fit_objective(
+        &resumed,
+        obj(),
+        init(),
+        &recipe(4),
+        &clips,
+        &device,
+        true,
+        &quiet,
+    )
+    .unwrap();
+    let load = |r: &RunDir| load_module(&r.root.join("last.bpk"), c.init(&device)).unwrap();
+    let w = |r: &RunDir| vqvae2::host(load(r).out.weight.val());
+    assert!(w(&straight) == w(&again), "two straight runs agree");
+    assert!(w(&straight) == w(&resumed), "resumed = straight");
+    assert!(
+        w(&straight).iter().any(|x| *x != 0.0),
+        "the zero output layer trained"
+    );
+    assert_eq!(s.epoch, 4);
+}
