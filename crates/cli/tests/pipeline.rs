@@ -358,8 +358,10 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let duration = g["accessors"][input]["max"][0].as_f64().unwrap();
     assert!((duration - frames as f64 / 25.0).abs() < 1e-4, "{duration}");
 
-    // Table 1 with the baselines: FaceFormer is trained beside the run (once) and measured
-    // on the same clips, deterministic (no MEE/CE/Diversity); every model row has its speed.
+    // Table 1 with the baselines: all four are trained beside the run (once) and measured on
+    // the same clips — FaceFormer and CodeTalker deterministic (one generation, no
+    // MEE/CE/Diversity), FaceDiffuser and ProbTalk3D sampled like vqface — and every model
+    // row has its speed.
     let eval_baselines = || {
         cli(&[
             "eval",
@@ -379,10 +381,41 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         ])
     };
     eval_baselines();
-    // Both representations, each in its own folder: the vertex-space model predicts every
-    // coordinate of the head, the port the 103 parameters.
-    let dir = |space: &str| run.join(format!("baselines/faceformer-{space}"));
-    for space in ["vertices", "params"] {
+    // Each representation in its own folder: vertex-space models predict every coordinate of
+    // the head, the ports the 103 parameters, ProbTalk3D its 53 scaled ones; the two-stage
+    // models keep their motion prior in stage1/.
+    let dirs = [
+        (
+            "faceformer",
+            "vertices",
+            "FaceFormer, vertex space",
+            4843 * 3,
+        ),
+        ("faceformer", "params", "FaceFormer, 103-param port", 103),
+        (
+            "codetalker",
+            "vertices",
+            "CodeTalker, vertex space",
+            4843 * 3,
+        ),
+        ("codetalker", "params", "CodeTalker, 103-param port", 103),
+        (
+            "facediffuser",
+            "vertices",
+            "FaceDiffuser, vertex space",
+            4843 * 3,
+        ),
+        (
+            "facediffuser",
+            "params",
+            "FaceDiffuser, 103-param port",
+            103,
+        ),
+        ("probtalk3d", "params53", "ProbTalk3D, 53 params", 53),
+        ("probtalk3d", "params", "ProbTalk3D, 103-param port", 103),
+    ];
+    let dir = |name: &str, space: &str| run.join(format!("baselines/{name}-{space}"));
+    for (name, space, _, width) in dirs {
         for f in [
             "last.bpk",
             "config.json",
@@ -390,26 +423,39 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             "timing.json",
             "loss.png",
         ] {
-            assert!(dir(space).join(f).is_file(), "missing {space}/{f}");
+            assert!(
+                dir(name, space).join(f).is_file(),
+                "missing {name}-{space}/{f}"
+            );
+        }
+        let c = json(&dir(name, space).join("config.json"));
+        let md = match name {
+            "faceformer" | "facediffuser" => c[name]["motion_dim"].as_u64(),
+            _ => c[name]["prior"]["motion_dim"].as_u64(),
+        };
+        assert_eq!(md, Some(width as u64), "{name}-{space}");
+        if ["codetalker", "probtalk3d"].contains(&name) {
+            assert!(dir(name, space).join("stage1/last.bpk").is_file());
         }
     }
-    let dims =
-        |space: &str| json(&dir(space).join("config.json"))["faceformer"]["motion_dim"].as_u64();
-    assert_eq!(dims("vertices"), Some(4843 * 3));
-    assert_eq!(dims("params"), Some(103));
-    let trained_s = |space: &str| {
-        json(&dir(space).join("timing.json"))["train_seconds"]
+    let trained_s = |name: &str, space: &str| {
+        json(&dir(name, space).join("timing.json"))["train_seconds"]
             .as_f64()
             .unwrap()
     };
-    let before = [trained_s("vertices"), trained_s("params")];
+    let all_trained =
+        || -> Vec<f64> { dirs.iter().map(|(n, sp, _, _)| trained_s(n, sp)).collect() };
+    let before = all_trained();
     assert!(before.iter().all(|&t| t > 0.0));
     let rows = json(&run.join("table1.json"));
     let rows = rows.as_array().unwrap();
-    for (label, says) in [
-        ("FaceFormer, vertex space", "vertex space"),
-        ("FaceFormer, 103-param port", "parameter-space port"),
-    ] {
+    for (name, space, label, _) in dirs {
+        let says = match space {
+            "vertices" => "vertex space",
+            "params" => "parameter-space port",
+            _ => "ψ[0:50] ‖ θ_jaw",
+        };
+        let sampled = ["facediffuser", "probtalk3d"].contains(&name);
         for model in [label.to_string(), format!("{label}, unseen voice")] {
             let r = rows
                 .iter()
@@ -417,34 +463,33 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
                 .unwrap_or_else(|| panic!("no row {model}"));
             assert!(r["lve"].as_f64().unwrap() > 0.0 && r["mve"].as_f64().unwrap() > 0.0);
             for k in ["mee", "ce", "diversity"] {
-                assert!(r[k].is_null(), "{model}: {k} of a deterministic model");
+                assert_eq!(r[k].is_null(), !sampled, "{model}: {k}");
             }
-            assert!(
-                r["source"].as_str().unwrap().contains("1 sample each"),
-                "{r}"
-            );
+            let each = if sampled {
+                "2 samples each"
+            } else {
+                "1 sample each"
+            };
+            assert!(r["source"].as_str().unwrap().contains(each), "{r}");
             assert!(r["note"].as_str().unwrap().contains(says), "{r}");
         }
-    }
-    for (model, space) in [
-        ("vqface, full", None),
-        ("FaceFormer, vertex space", Some("vertices")),
-        ("FaceFormer, 103-param port", Some("params")),
-    ] {
-        let sp = &rows.iter().find(|r| r["model"] == model).unwrap()["speed"];
+        let sp = &rows.iter().find(|r| r["model"] == label).unwrap()["speed"];
         let (rtf, with) = (
             sp["rtf"].as_f64().unwrap(),
             sp["rtf_with_speech"].as_f64().unwrap(),
         );
-        assert!(rtf > 0.0 && with > rtf, "{model}: {sp}");
-        if let Some(space) = space {
-            let m = sp["train_minutes"].as_f64().unwrap();
-            assert!((m - trained_s(space) / 60.0).abs() < 1e-9, "{model}: {sp}");
-        }
+        assert!(rtf > 0.0 && with > rtf, "{label}: {sp}");
+        let m = sp["train_minutes"].as_f64().unwrap();
+        assert!(
+            (m - trained_s(name, space) / 60.0).abs() < 1e-9,
+            "{label}: {sp}"
+        );
     }
+    let sp = &rows.iter().find(|r| r["model"] == "vqface, full").unwrap()["speed"];
+    assert!(sp["rtf"].as_f64().unwrap() > 0.0, "{sp}");
     // A second evaluation measures the trained baselines again without retraining them.
     eval_baselines();
-    assert_eq!([trained_s("vertices"), trained_s("params")], before);
+    assert_eq!(all_trained(), before);
 
     // `generate --baseline faceformer` writes what eval measured for the clip, bit for bit
     // (the 103-parameter port; deterministic, so one sample, and the sentence is not used).
@@ -493,15 +538,53 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         generated.to_f32().unwrap(),
         "FaceFormer has no emotion input"
     );
+    // A sampling baseline too: ProbTalk3D (its 53 parameters) with the clip's labels, seed
+    // and sample count writes exactly eval's samples.
+    let out_pt = r.join("regen-probtalk3d");
+    let label = format!(
+        "{}:{}",
+        c["emotion"].as_str().unwrap(),
+        c["level"].as_u64().unwrap()
+    );
+    cli(&[
+        "generate",
+        "--run",
+        s(&run),
+        "--baseline",
+        "probtalk3d",
+        "--emotion",
+        &label,
+        "--audio",
+        s(&audio),
+        "--text",
+        c["text"].as_str().unwrap(),
+        "--subject",
+        c["subject"].as_str().unwrap(),
+        "--seed",
+        &c["seed"].as_u64().unwrap().to_string(),
+        "--samples",
+        "2",
+        "--out",
+        s(&out_pt),
+    ]);
+    let generated = NpyArray::read(out_pt.join("params.npy")).unwrap();
+    let measured = NpyArray::read(
+        run.join("eval_samples/probtalk3d-params53")
+            .join(format!("{name}.npy")),
+    )
+    .unwrap();
+    assert_eq!(generated.shape, measured.shape);
+    assert!(
+        generated.to_f32().unwrap() == measured.to_f32().unwrap(),
+        "ProbTalk3D: generate and eval differ"
+    );
     for (extra, want) in [
         (
             vec!["--baseline", "faceformer", "--samples", "2"],
             "one sample",
         ),
-        (
-            vec!["--baseline", "codetalker"],
-            "faceformer is the one built",
-        ),
+        (vec!["--baseline", "nosuch"], "one of faceformer"),
+        (vec!["--baseline", "probtalk3d"], "name an emotion word"),
     ] {
         let mut args = vec![
             "generate",

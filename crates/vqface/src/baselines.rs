@@ -1,21 +1,36 @@
 //! Table 1's baselines beside a vqface run: trained on the run's corpus, split and speech
-//! features (`RUN/baselines/NAME-SPACE/`), loaded for `eval`, measured by the same protocol.
+//! features (`RUN/baselines/NAME-SPACE/`), loaded for `eval` and `generate`, measured by the
+//! same protocol.
 //!
-//! Built: FaceFormer, in the reference's representation (BASELINES.md §0.7 rule 1: vertex
-//! offsets from the clip's neutral face, decoded through the FLAME model `eval` uses) or as
-//! the parameter-space port of rule 2 (the 103 FLAME parameters, template 0), on the run's
-//! speech features at the frame rate (one audio key per frame in the alignment mask). The
-//! reference's wav2vec 2.0 front end is the run's `--speech wav2vec2` when its weights are
-//! given; rows say which.
+//! Built: FaceFormer, CodeTalker, FaceDiffuser and ProbTalk3D (BASELINES.md §1–4), each in
+//! its reference representation (§0.7 rule 1: vertex offsets from the clip's neutral face,
+//! decoded through the FLAME model `eval` uses; ProbTalk3D: 53 min–max-scaled parameters) or
+//! as the parameter-space port of rule 2 (the 103 FLAME parameters; ProbTalk3D scaled with
+//! [−3, 3] for every ψ), on the run's speech features at the frame rate (one audio key per
+//! frame). Emotion-conditioned baselines (FaceDiffuser's ProbTalk3D variant, ProbTalk3D) take
+//! the style `[identity | emotion 8 | intensity 3]` of the clip's labels (`generate`: of the
+//! emotion words in the sentence).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use baselines::train::{Clips, load_faceformer, train_faceformer};
+use baselines::codetalker::{CodeTalker, CodeTalkerConfig};
+use baselines::facediffuser::{FaceDiffuser, FaceDiffuserConfig};
+use baselines::l2l::StackConfig;
+use baselines::objectives::{
+    CodeTalkerObjective, FaceDiffuserObjective, Frozen, PriorLoss, PriorObjective,
+    ProbTalk3DObjective,
+};
+use baselines::prior::MotionPrior;
+use baselines::probtalk3d::{Params, ProbTalk3D, ProbTalk3DConfig};
+use baselines::train::{Clips, fit_objective, load_faceformer, load_module, train_faceformer};
 use baselines::{FaceFormer, FaceFormerConfig};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+use corpus::Emotion;
 use flame::FlameLayer;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
 
 use crate::bail;
@@ -26,10 +41,13 @@ use crate::run::{RunConfig, identity_vector};
 /// What a baseline predicts per frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Space {
-    /// Vertex offsets from the clip's neutral face, `3V` values (the reference's).
+    /// Vertex offsets from the clip's neutral face, `3V` values (the reference's for
+    /// FaceFormer, CodeTalker and FaceDiffuser).
     Vertices,
     /// The 103 FLAME parameters (BASELINES.md §0.7 rule 2).
     Params,
+    /// ProbTalk3D's 53 min–max-scaled parameters (ψ[0:50] ‖ θ_jaw; §4.1), its reference.
+    Params53,
 }
 
 impl Space {
@@ -37,8 +55,9 @@ impl Space {
         match s {
             "vertices" => Ok(Space::Vertices),
             "params" => Ok(Space::Params),
+            "params53" => Ok(Space::Params53),
             other => bail!(
-                "representation {other:?}: vertices (the reference's) or params (the 103-parameter port)"
+                "representation {other:?}: vertices (the reference's), params (the 103-parameter port) or params53 (ProbTalk3D's reference)"
             ),
         }
     }
@@ -47,12 +66,55 @@ impl Space {
         match self {
             Space::Vertices => "vertices",
             Space::Params => "params",
+            Space::Params53 => "params53",
         }
     }
 }
 
 /// The baselines that can be trained here.
-pub const BUILT: &[&str] = &["faceformer"];
+pub const BUILT: &[&str] = &["faceformer", "codetalker", "facediffuser", "probtalk3d"];
+
+/// The reference representation of baseline `name` (§0.7 rule 1).
+pub fn reference_space(name: &str) -> Space {
+    if name == "probtalk3d" {
+        Space::Params53
+    } else {
+        Space::Vertices
+    }
+}
+
+/// The spaces `choice` selects for `name`: `reference` (alias `vertices`), `params` or `both`.
+pub fn spaces(name: &str, choice: &str) -> Result<Vec<Space>> {
+    Ok(match choice {
+        "reference" | "vertices" => vec![reference_space(name)],
+        "params" => vec![Space::Params],
+        "both" => vec![reference_space(name), Space::Params],
+        other => bail!("--baseline-space {other:?}: reference (alias vertices), params or both"),
+    })
+}
+
+/// Refuses a representation the baseline does not have.
+pub fn check_space(name: &str, space: Space) -> Result<()> {
+    match (name, space) {
+        ("probtalk3d", Space::Vertices) => bail!(
+            "ProbTalk3D works on FLAME parameters: params53 (its reference) or params (the 103-parameter port)"
+        ),
+        (n, Space::Params53) if n != "probtalk3d" => {
+            bail!("params53 is ProbTalk3D's representation; {n}: vertices or params")
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Whether the baseline takes the emotion and intensity labels (the 43-d style of §4.1).
+pub fn takes_emotion(name: &str) -> bool {
+    matches!(name, "facediffuser" | "probtalk3d")
+}
+
+/// Whether the baseline samples (so it gets the run's number of samples and MEE/CE/Diversity).
+pub fn stochastic(name: &str) -> bool {
+    takes_emotion(name)
+}
 
 /// Where baseline `name` in `space` lives beside `run`.
 pub fn dir(run: &Path, name: &str, space: Space) -> PathBuf {
@@ -60,40 +122,224 @@ pub fn dir(run: &Path, name: &str, space: Space) -> PathBuf {
         .join(format!("{name}-{}", space.name()))
 }
 
-/// The row name of a baseline.
-pub fn label(name: &str, space: Space) -> String {
-    let model = if name == "faceformer" {
-        "FaceFormer"
-    } else {
-        name
-    };
-    match space {
-        Space::Vertices => format!("{model}, vertex space"),
-        Space::Params => format!("{model}, 103-param port"),
+fn display_name(name: &str) -> &str {
+    match name {
+        "faceformer" => "FaceFormer",
+        "codetalker" => "CodeTalker",
+        "facediffuser" => "FaceDiffuser",
+        "probtalk3d" => "ProbTalk3D",
+        other => other,
     }
 }
 
-/// FaceFormer's recipe: `paper` is the reference's (Adam 1e-4 constant, one clip per step,
-/// 100 epochs, the reference loop, last epoch evaluated); `quick` fits the 2-core machine's
-/// 10-minute budget: 8 clips per step (end-padded, exact), the incremental loop, 1e-3 (fewer,
-/// larger steps, so a larger constant rate), 60 epochs in parameter space and 30 in vertex
-/// space (a step there costs twice as much: the 14,529-wide output and loss).
-pub fn faceformer_recipe(preset: &str, space: Space) -> Result<TrainConfig> {
-    let (epochs, batch, lr) = match preset {
-        "paper" => (100, 1, 1e-4),
-        "quick" if space == Space::Vertices => (30, 8, 1e-3),
-        "quick" => (60, 8, 1e-3),
-        "tiny" => (2, 4, 1e-3),
-        other => bail!("unknown preset {other:?} for a baseline: paper, quick or tiny"),
+/// The row name of a baseline.
+pub fn label(name: &str, space: Space) -> String {
+    let model = display_name(name);
+    match space {
+        Space::Vertices => format!("{model}, vertex space"),
+        Space::Params => format!("{model}, 103-param port"),
+        Space::Params53 => format!("{model}, 53 params"),
+    }
+}
+
+/// The style vector of a clip: the identity one-hot, then for the emotion-conditioned
+/// baselines the emotion one-hot (§0.1's order, which `Emotion` shares) and the intensity
+/// one-hot of levels 1–3.
+pub fn condition(
+    name: &str,
+    cfg: &RunConfig,
+    subject: Option<&str>,
+    emotion: Option<(Emotion, u8)>,
+) -> Vec<f32> {
+    let mut v = identity_vector(cfg, subject);
+    if v.is_empty() {
+        v.push(0.0);
+    }
+    if takes_emotion(name) {
+        let (e, level) = emotion.unwrap_or((Emotion::Neutral, 1));
+        let mut em = [0.0f32; 8];
+        em[e.index()] = 1.0;
+        let mut lv = [0.0f32; 3];
+        lv[usize::from(level.clamp(1, 3)) - 1] = 1.0;
+        v.extend(em);
+        v.extend(lv);
+    }
+    v
+}
+
+/// The emotion and intensity a sentence names, from the corpus's emotion lexicon (the
+/// longest word or phrase of it found in the sentence), for `generate` with an
+/// emotion-conditioned baseline.
+pub fn emotion_of_sentence(sentence: &str) -> Option<(Emotion, u8)> {
+    let s = sentence.to_lowercase();
+    let mut best: Option<(usize, Emotion, u8)> = None;
+    for e in Emotion::ALL {
+        for level in 1..=3u8 {
+            for w in corpus::text::words(e, level) {
+                let found = s
+                    .match_indices(w)
+                    .any(|(i, _)| word_bounded(&s, i, w.len()));
+                if found && best.is_none_or(|(n, _, _)| w.len() > n) {
+                    best = Some((w.len(), e, level));
+                }
+            }
+        }
+    }
+    best.map(|(_, e, l)| (e, l))
+}
+
+/// `NAME` or `NAME:LEVEL` (an emotion of §0.1, level 1–3; default 1).
+pub fn parse_emotion(label: &str) -> Result<(Emotion, u8)> {
+    let (name, level) = match label.split_once(':') {
+        Some((n, l)) => (n, l.parse::<u8>().ok().filter(|l| (1..=3).contains(l))),
+        None => (label, Some(1)),
     };
-    Ok(TrainConfig {
+    let names: Vec<&str> = Emotion::ALL.iter().map(|e| e.name()).collect();
+    let Some(e) = Emotion::ALL.iter().find(|e| e.name() == name) else {
+        bail!(
+            "--emotion {label:?}: one of {} (optionally :LEVEL, 1–3)",
+            names.join(", ")
+        );
+    };
+    let Some(level) = level else {
+        bail!("--emotion {label:?}: the level after ':' is 1, 2 or 3");
+    };
+    Ok((*e, level))
+}
+
+fn word_bounded(s: &str, start: usize, len: usize) -> bool {
+    let before = s[..start].chars().next_back();
+    let after = s[start + len..].chars().next();
+    !before.is_some_and(char::is_alphanumeric) && !after.is_some_and(char::is_alphanumeric)
+}
+
+/// Per-frame motion of clip `c` as baseline `name` in `space` learns it: its parameters
+/// (ProbTalk3D: scaled), or its vertices minus its neutral face (FLAME with the clip's shape,
+/// zero expression and pose — §0.2's template).
+pub fn clip_motion(
+    data: &Prepared,
+    layer: &FlameLayer,
+    c: usize,
+    name: &str,
+    space: Space,
+) -> Result<Vec<f32>> {
+    match space {
+        Space::Params if name == "probtalk3d" => Ok(Params::All103.scale(&data.faces[c])),
+        Space::Params => Ok(data.faces[c].clone()),
+        Space::Params53 => Ok(Params::Reference53.scale(&data.faces[c])),
+        Space::Vertices => {
+            let mut v = layer.decode_sequence_host(&data.faces[c], &data.shapes[c])?;
+            let neutral =
+                layer.decode_sequence_host(&vec![0.0; corpus::FRAME_DIM], &data.shapes[c])?;
+            for frame in v.chunks_exact_mut(neutral.len()) {
+                for (x, n) in frame.iter_mut().zip(&neutral) {
+                    *x -= n;
+                }
+            }
+            Ok(v)
+        }
+    }
+}
+
+fn motion_dim(space: Space, layer: &FlameLayer) -> usize {
+    match space {
+        Space::Params => corpus::FRAME_DIM,
+        Space::Params53 => 53,
+        Space::Vertices => layer.n_verts() * 3,
+    }
+}
+
+/// How a baseline is trained: the sizes and the recipe of each stage.
+struct Recipe {
+    /// The motion prior's recipe (two-stage models).
+    stage1: Option<TrainConfig>,
+    stage2: TrainConfig,
+    /// Training crops' length cap (`None`: whole clips).
+    crop: Option<usize>,
+}
+
+fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
+    TrainConfig {
         epochs,
         batch_size: batch,
         lr_init: lr,
         lr_schedule: LrSchedule::Constant,
         log_every: 10,
         ..TrainConfig::default()
+    }
+}
+
+fn check_preset(preset: &str) -> Result<()> {
+    match preset {
+        "paper" | "quick" | "tiny" => Ok(()),
+        other => bail!("unknown preset {other:?} for a baseline: paper, quick or tiny"),
+    }
+}
+
+/// Each baseline's recipe. `paper` is the reference's (Adam, constant rates, one whole clip
+/// per step, BASELINES.md §1.4, §2.3/2.5, §3.5, §4.2/4.3; epochs as there, with ProbTalk3D's
+/// early stopping replaced by its epoch cap). `quick` fits the 2-core machine's 10-minute
+/// budget per baseline: 8 clips a step (FaceFormer end-padded; the others as equal-length
+/// crops of at most 64 frames, since their stacks have no masks), larger constant rates for
+/// the fewer, larger steps, and the epochs below (measured to fit).
+fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
+    check_preset(preset)?;
+    let vertices = space == Space::Vertices;
+    let r = match (name, preset) {
+        ("faceformer", "paper") => (None, constant(100, 1, 1e-4), None),
+        ("faceformer", "quick") => (
+            None,
+            constant(if vertices { 30 } else { 60 }, 8, 1e-3),
+            None,
+        ),
+        ("codetalker", "paper") => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
+        ("codetalker", "quick") => {
+            let e = if vertices { 12 } else { 30 };
+            (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
+        }
+        ("facediffuser", "paper") => (None, constant(50, 1, 1e-4), None),
+        ("facediffuser", "quick") => (
+            None,
+            constant(if vertices { 40 } else { 120 }, 8, 1e-3),
+            Some(64),
+        ),
+        ("probtalk3d", "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
+        ("probtalk3d", "quick") => (Some(constant(40, 8, 1e-3)), constant(40, 8, 3e-4), Some(64)),
+        (_, _) => (
+            // tiny: a smoke-test size for tests.
+            ["codetalker", "probtalk3d"]
+                .contains(&name)
+                .then(|| constant(2, 4, 1e-3)),
+            constant(2, 4, 1e-3),
+            Some(16),
+        ),
+    };
+    Ok(Recipe {
+        stage1: r.0,
+        stage2: r.1,
+        crop: r.2,
     })
+}
+
+/// The `quick` / `tiny` width of the §0.4 stacks, or `None` for the reference's.
+fn small_stack(preset: &str, base: &StackConfig) -> StackConfig {
+    match preset {
+        "quick" => StackConfig {
+            hidden: 128,
+            heads: 4,
+            ff: 192,
+            layers: 2,
+            ..base.clone()
+        },
+        "tiny" => StackConfig {
+            hidden: 32,
+            heads: 2,
+            ff: 48,
+            layers: 1,
+            ..base.clone()
+        },
+        _ => base.clone(),
+    }
 }
 
 /// FaceFormer's sizes for a run's data (3DMEAD benchmark sizes: d 64, 4 heads, period 25).
@@ -110,28 +356,65 @@ pub fn faceformer_config(
     }
 }
 
-/// Per-frame motion of clip `c` in `space`: its parameters, or its vertices minus its
-/// neutral face (FLAME with the clip's shape, zero expression and pose — §0.2's template).
-pub fn clip_motion(
+/// CodeTalker's sizes: the reference's for `paper`; `quick` keeps the 16 components per
+/// frame and the 256-code codebook at width 128 (components of 8), 2 + 2 prior blocks and a
+/// 2-layer stage-2 decoder of d 128.
+pub fn codetalker_config(
     data: &Prepared,
-    layer: &FlameLayer,
-    c: usize,
-    space: Space,
-) -> Result<Vec<f32>> {
-    match space {
-        Space::Params => Ok(data.faces[c].clone()),
-        Space::Vertices => {
-            let mut v = layer.decode_sequence_host(&data.faces[c], &data.shapes[c])?;
-            let neutral =
-                layer.decode_sequence_host(&vec![0.0; corpus::FRAME_DIM], &data.shapes[c])?;
-            for frame in v.chunks_exact_mut(neutral.len()) {
-                for (x, n) in frame.iter_mut().zip(&neutral) {
-                    *x -= n;
-                }
-            }
-            Ok(v)
-        }
+    cfg: &RunConfig,
+    preset: &str,
+    motion_dim: usize,
+) -> CodeTalkerConfig {
+    let mut c = CodeTalkerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, motion_dim);
+    if preset != "paper" {
+        c.prior.stack = small_stack(preset, &c.prior.stack);
+        c.prior.code_width = c.prior.stack.hidden / 16;
+        c.feature_dim = c.prior.stack.hidden;
+        c.layers = c.prior.stack.layers;
     }
+    c
+}
+
+/// ProbTalk3D's sizes: the reference's for `paper`; `quick` width 128 with codes of 64 (two
+/// rows per frame's worth of latent, as 256/128 in the reference), 2 + 2 prior blocks and 4
+/// predictor blocks.
+pub fn probtalk3d_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: &str,
+    params: Params,
+) -> ProbTalk3DConfig {
+    let style = cfg.stage1.n_ids.max(1) + 11;
+    let mut c = ProbTalk3DConfig::new(data.speech_dim, 1, style, params);
+    if preset != "paper" {
+        c.prior.stack = small_stack(preset, &c.prior.stack);
+        c.prior.code_width = c.prior.stack.hidden / 2;
+        c.predictor = StackConfig {
+            layers: 2 * c.prior.stack.layers,
+            ..c.prior.stack.clone()
+        };
+    }
+    c
+}
+
+/// FaceDiffuser's sizes (ProbTalk3D's 3DMEAD variant: style on the audio tokens, 1000 steps,
+/// DDIM from step 99): L = GRU 256 for `paper`, 128 for `quick`.
+pub fn facediffuser_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: &str,
+    motion_dim: usize,
+) -> FaceDiffuserConfig {
+    let style = cfg.stage1.n_ids.max(1) + 11;
+    let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style, motion_dim);
+    let width = match preset {
+        "paper" => 256,
+        "quick" => 128,
+        _ => 16,
+    };
+    c.latent = width;
+    c.gru_width = width;
+    c
 }
 
 /// What `train` did.
@@ -142,8 +425,9 @@ pub struct Trained {
 
 /// Trains baseline `name` in `space` beside `run` on the run's prepared data (vertex space:
 /// the clips decoded through `layer`, the FLAME model `eval` measures with), continuing a
-/// run already started there (exact resume). Writes `timing.json` (wall-clock training
-/// seconds, accumulated over calls) and the loss curve.
+/// run already started there (exact resume; a two-stage model's prior in `stage1/`).
+/// Writes `timing.json` (wall-clock training seconds, accumulated over calls) and the loss
+/// curve.
 #[allow(clippy::too_many_arguments)]
 pub fn train(
     run: &Path,
@@ -156,37 +440,31 @@ pub fn train(
     device: &Device,
     quiet: bool,
 ) -> Result<Trained> {
-    if name != "faceformer" {
-        bail!(
-            "baseline {name:?} is not built: {} (CodeTalker, FaceDiffuser and ProbTalk3D are specified in BASELINES.md and not yet written)",
-            BUILT.join(", ")
-        );
+    if !BUILT.contains(&name) {
+        bail!("baseline {name:?} is not built: {}", BUILT.join(", "));
     }
+    check_space(name, space)?;
+    let recipe = recipe(name, preset, space)?;
     let started = Instant::now();
     let out = dir(run, name, space);
     let mut motion = vec![Vec::new(); data.faces.len()];
     for &c in data.split.train.iter().chain(&data.split.val) {
-        motion[c] = clip_motion(data, layer, c, space)?;
+        motion[c] = clip_motion(data, layer, c, name, space)?;
     }
-    let motion_dim = match space {
-        Space::Params => corpus::FRAME_DIM,
-        Space::Vertices => layer.n_verts() * 3,
-    };
-    let config = faceformer_config(data, cfg, preset, motion_dim);
-    let recipe = faceformer_recipe(preset, space)?;
-    let identity: Vec<Vec<f32>> = data
+    let md = motion_dim(space, layer);
+    let cond: Vec<Vec<f32>> = data
         .corpus
         .clips()
         .iter()
-        .map(|m| identity_vector(cfg, Some(&m.subject)))
+        .map(|m| condition(name, cfg, Some(&m.subject), Some((m.emotion, m.intensity))))
         .collect();
     let clips = Clips {
         speech: &data.speech,
         speech_dim: data.speech_dim,
         motion: &motion,
-        motion_dim,
+        motion_dim: md,
         frames: &data.frames,
-        identity: &identity,
+        identity: &cond,
         train: &data.split.train,
         val: &data.split.val,
     };
@@ -194,8 +472,108 @@ pub fn train(
         quiet,
         ..RunOptions::default()
     };
-    let run_dir = RunDir::new(&out);
-    train_faceformer(&run_dir, &config, &recipe, &clips, device, true, &opts)?;
+    let root = RunDir::new(&out);
+    let prior_dir = RunDir::new(out.join("stage1"));
+    let ad = device.clone().autodiff();
+    let seeded = |seed: u64| {
+        ad.seed(seed);
+        &ad
+    };
+    let seed = recipe.stage2.seed;
+    match name {
+        "faceformer" => {
+            let config = faceformer_config(data, cfg, preset, md);
+            train_faceformer(&root, &config, &recipe.stage2, &clips, device, true, &opts)?;
+        }
+        "facediffuser" => {
+            let config = facediffuser_config(data, cfg, preset, md);
+            config.validate().map_err(crate::Error::msg)?;
+            let objective = FaceDiffuserObjective {
+                schedule: baselines::diffusion::Schedule::cosine(config.steps),
+                config: config.clone(),
+                crop: recipe.crop,
+            };
+            let model = config.init(seeded(seed));
+            fit_objective(
+                &root,
+                objective,
+                model,
+                &recipe.stage2,
+                &clips,
+                device,
+                true,
+                &opts,
+            )?;
+        }
+        "codetalker" | "probtalk3d" => {
+            let (prior_config, loss) = if name == "codetalker" {
+                let c = codetalker_config(data, cfg, preset, md);
+                (c.prior, PriorLoss::CodeTalker)
+            } else {
+                let c = probtalk3d_config(data, cfg, preset, params_of(space));
+                let e = c.params.expressions();
+                (c.prior, PriorLoss::ProbTalk3D { expressions: e })
+            };
+            prior_config.validate().map_err(crate::Error::msg)?;
+            let stage1 = recipe
+                .stage1
+                .clone()
+                .unwrap_or_else(|| recipe.stage2.clone());
+            if !stage_done(&prior_dir, stage1.epochs) {
+                let objective = PriorObjective {
+                    config: prior_config.clone(),
+                    loss,
+                    crop: recipe.crop,
+                };
+                let model = prior_config.init(seeded(stage1.seed));
+                fit_objective(
+                    &prior_dir, objective, model, &stage1, &clips, device, true, &opts,
+                )?;
+            }
+            let prior = load_module(&prior_dir.last_model(), prior_config.init(device))?;
+            let frozen = Frozen::new(&prior, device);
+            if name == "codetalker" {
+                let config = codetalker_config(data, cfg, preset, md);
+                config.validate().map_err(crate::Error::msg)?;
+                let model = config.init(seeded(seed));
+                let objective = CodeTalkerObjective {
+                    config,
+                    frozen,
+                    crop: recipe.crop,
+                };
+                fit_objective(
+                    &root,
+                    objective,
+                    model,
+                    &recipe.stage2,
+                    &clips,
+                    device,
+                    true,
+                    &opts,
+                )?;
+            } else {
+                let config = probtalk3d_config(data, cfg, preset, params_of(space));
+                config.validate().map_err(crate::Error::msg)?;
+                let model = config.init(seeded(seed));
+                let objective = ProbTalk3DObjective {
+                    config,
+                    frozen,
+                    crop: recipe.crop,
+                };
+                fit_objective(
+                    &root,
+                    objective,
+                    model,
+                    &recipe.stage2,
+                    &clips,
+                    device,
+                    true,
+                    &opts,
+                )?;
+            }
+        }
+        _ => unreachable!("checked against BUILT above"),
+    }
     let seconds = started.elapsed().as_secs_f64();
     let previous = read_timing(&out).unwrap_or(0.0);
     crate::assets::write_file(
@@ -207,7 +585,30 @@ pub fn train(
         }))?,
     )?;
     crate::plot::loss_curve(&out, &format!("{} loss", label(name, space)))?;
+    if prior_dir.root.exists() {
+        crate::plot::loss_curve(
+            &prior_dir.root,
+            &format!("{} motion prior loss", label(name, space)),
+        )?;
+    }
     Ok(Trained { dir: out, seconds })
+}
+
+fn params_of(space: Space) -> Params {
+    if space == Space::Params53 {
+        Params::Reference53
+    } else {
+        Params::All103
+    }
+}
+
+/// Whether the run in `dir` has trained `epochs` epochs.
+fn stage_done(dir: &RunDir, epochs: usize) -> bool {
+    std::fs::read(dir.state())
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v["epoch"].as_u64())
+        .is_some_and(|e| e >= epochs as u64)
 }
 
 /// Training seconds a run directory's `timing.json` records.
@@ -217,91 +618,196 @@ pub fn read_timing(dir: &Path) -> Option<f64> {
     v.get("train_seconds")?.as_f64()
 }
 
-/// Whether baseline `name` in `space` beside `run` has finished training.
+/// Whether baseline `name` in `space` beside `run` has finished training (its last stage).
 pub fn is_trained(run: &Path, name: &str, space: Space) -> bool {
-    let state = dir(run, name, space).join("state.json");
-    let Ok(bytes) = std::fs::read(&state) else {
-        return false;
-    };
-    let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else {
-        return false;
-    };
-    let cfg: Option<serde_json::Value> = std::fs::read(dir(run, name, space).join("config.json"))
+    let d = dir(run, name, space);
+    let cfg: Option<serde_json::Value> = std::fs::read(d.join("config.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
     let epochs = cfg
         .as_ref()
         .and_then(|c| c["train"]["epochs"].as_u64())
         .unwrap_or(u64::MAX);
-    v["epoch"].as_u64().is_some_and(|e| e >= epochs)
+    stage_done(&RunDir::new(&d), epochs as usize)
 }
 
-/// A trained FaceFormer of `run`, in evaluation mode; the reference evaluates the last epoch.
-pub struct FaceFormerModel {
-    pub model: FaceFormer,
-    pub config: FaceFormerConfig,
+/// A trained baseline's model, in evaluation mode (one is loaded per baseline: the variants'
+/// sizes do not matter).
+#[allow(clippy::large_enum_variant)]
+enum Model {
+    FaceFormer(FaceFormer),
+    CodeTalker(MotionPrior, CodeTalker),
+    FaceDiffuser(FaceDiffuser, FaceDiffuserConfig),
+    ProbTalk3D(MotionPrior, ProbTalk3D, ProbTalk3DConfig),
+}
+
+/// What a baseline's generations are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Output {
+    /// The 103 FLAME parameters per frame.
+    Params,
+    /// Vertex offsets from the neutral face, `3V` per frame.
+    Offsets,
+}
+
+/// A trained baseline of a run, loaded once; the reference evaluates the last epoch.
+pub struct Baseline {
+    pub name: String,
     pub space: Space,
+    model: Model,
+    speech_dim: usize,
+    cond_dim: usize,
     device: Device,
 }
 
-impl FaceFormerModel {
-    /// Loads baseline FaceFormer in `space` of `run`, checking it takes `speech_dim`-wide
-    /// features (the run's).
-    pub fn load(run: &Path, space: Space, speech_dim: usize, device: &Device) -> Result<Self> {
-        let d = dir(run, "faceformer", space);
-        // The sizes as trained (config.json), whatever the preset was.
-        let saved: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(d.join("config.json"))
-                .with_context(|| format!("{}: FaceFormer is not trained", d.display()))?,
-        )?;
-        let config: FaceFormerConfig = serde_json::from_value(saved["faceformer"].clone())
-            .with_context(|| {
-                format!(
-                    "{}: not a FaceFormer config",
-                    d.join("config.json").display()
+fn read_config<T: serde::de::DeserializeOwned>(dir: &Path, key: &str, what: &str) -> Result<T> {
+    let path = dir.join("config.json");
+    let saved: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&path)
+            .with_context(|| format!("{}: {what} is not trained", dir.display()))?,
+    )
+    .with_context(|| path.display().to_string())?;
+    serde_json::from_value(saved[key].clone())
+        .with_context(|| format!("{}: not a {what} config", path.display()))
+}
+
+impl Baseline {
+    /// Loads baseline `name` in `space` of `run`, checking it takes `speech_dim`-wide
+    /// features (the run's). The sizes come from its config.json, whatever the preset was.
+    pub fn load(
+        run: &Path,
+        name: &str,
+        space: Space,
+        speech_dim: usize,
+        device: &Device,
+    ) -> Result<Self> {
+        check_space(name, space)?;
+        let d = dir(run, name, space);
+        let what = display_name(name);
+        let last = d.join("last.bpk");
+        fn load<M: Module>(m: M, path: &Path, what: &str) -> Result<M> {
+            load_module(path, m).with_context(|| format!("loading {what} from {}", path.display()))
+        }
+        let (model, trained_speech, cond_dim) = match name {
+            "faceformer" => {
+                let c: FaceFormerConfig = read_config(&d, "faceformer", what)?;
+                let m = load_faceformer(&last, &c, device)
+                    .with_context(|| format!("loading {what} from {}", last.display()))?;
+                (Model::FaceFormer(m.valid()), c.speech_dim, c.n_ids.max(1))
+            }
+            "codetalker" => {
+                let c: CodeTalkerConfig = read_config(&d, "codetalker", what)?;
+                let prior = load(
+                    c.prior.init(device),
+                    &d.join("stage1").join("last.bpk"),
+                    what,
+                )?;
+                let m = load(c.init(device), &last, what)?;
+                (
+                    Model::CodeTalker(prior.valid(), m.valid()),
+                    c.speech_dim,
+                    c.n_ids.max(1),
                 )
-            })?;
-        if config.speech_dim != speech_dim {
+            }
+            "facediffuser" => {
+                let c: FaceDiffuserConfig = read_config(&d, "facediffuser", what)?;
+                let m = load(c.init(device), &last, what)?;
+                let (s, n) = (c.speech_dim, c.style_dim);
+                (Model::FaceDiffuser(m.valid(), c), s, n)
+            }
+            "probtalk3d" => {
+                let c: ProbTalk3DConfig = read_config(&d, "probtalk3d", what)?;
+                let prior = load(
+                    c.prior.init(device),
+                    &d.join("stage1").join("last.bpk"),
+                    what,
+                )?;
+                let m = load(c.init(device), &last, what)?;
+                let (s, n) = (c.speech_dim, c.style_dim);
+                (Model::ProbTalk3D(prior.valid(), m.valid(), c), s, n)
+            }
+            other => bail!("baseline {other:?} is not built: {}", BUILT.join(", ")),
+        };
+        if trained_speech != speech_dim {
             bail!(
-                "{}: FaceFormer was trained on {}-d speech features, the run gives {}",
-                d.display(),
-                config.speech_dim,
-                speech_dim
+                "{}: {what} was trained on {trained_speech}-d speech features, the run gives {speech_dim}",
+                d.display()
             );
         }
-        let path = d.join("last.bpk");
-        let model = load_faceformer(&path, &config, device)
-            .with_context(|| format!("loading FaceFormer from {}", path.display()))?
-            .valid();
         Ok(Self {
-            model,
-            config,
+            name: name.to_string(),
             space,
+            model,
+            speech_dim,
+            cond_dim,
             device: device.clone(),
         })
     }
 
-    /// The motion `(frames, motion_dim)` for a request — parameters, or vertex offsets from
-    /// the neutral face (its text is not an input: FaceFormer has no emotion condition).
-    /// Deterministic.
-    pub fn generate(&self, request: &vqvae2::Request) -> Result<Vec<f32>> {
-        let dim = self.config.speech_dim;
-        if request.speech.len() < request.frames * dim {
+    pub fn stochastic(&self) -> bool {
+        stochastic(&self.name)
+    }
+
+    pub fn output(&self) -> Output {
+        if self.space == Space::Vertices {
+            Output::Offsets
+        } else {
+            Output::Params
+        }
+    }
+
+    /// `samples` motions `(frames, ·)` for speech features `(S ≥ frames, speech_dim)` and the
+    /// clip's condition ([`condition`]): 103 parameters per frame, or vertex offsets from the
+    /// neutral face ([`Baseline::output`]). Deterministic models give one and ignore `seed`.
+    pub fn generate(
+        &self,
+        speech: &[f32],
+        frames: usize,
+        cond: &[f32],
+        samples: usize,
+        seed: u64,
+    ) -> Result<Vec<Vec<f32>>> {
+        let dim = self.speech_dim;
+        if frames == 0 || speech.len() < frames * dim {
             bail!(
-                "FaceFormer: {} speech values for {} frames of {dim}",
-                request.speech.len(),
-                request.frames
+                "{}: {} speech values for {frames} frames of {dim}",
+                display_name(&self.name),
+                speech.len()
             );
         }
-        let s = request.speech.len() / dim;
+        let s = speech.len() / dim;
         let speech = Tensor::<3>::from_data(
-            TensorData::new(request.speech[..s * dim].to_vec(), [1, s, dim]),
+            TensorData::new(speech[..s * dim].to_vec(), [1, s, dim]),
             &self.device,
         );
-        let n = self.config.n_ids.max(1);
-        let mut id = request.identity.to_vec();
-        id.resize(n, 0.0);
-        let id = Tensor::<2>::from_data(TensorData::new(id, [1, n]), &self.device);
-        Ok(self.model.generate(speech, id, request.frames))
+        let mut cond = cond.to_vec();
+        cond.resize(self.cond_dim, 0.0);
+        let cond = Tensor::<2>::from_data(TensorData::new(cond, [1, self.cond_dim]), &self.device);
+        let out = match &self.model {
+            Model::FaceFormer(m) => vec![m.generate(speech, cond, frames)],
+            Model::CodeTalker(prior, m) => {
+                vec![vqvae2::host(m.generate(prior, speech, cond, frames))]
+            }
+            Model::FaceDiffuser(m, c) => {
+                m.generate(c.sampler, speech, cond, frames, samples.max(1), seed)
+            }
+            Model::ProbTalk3D(prior, m, c) => {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                (0..samples.max(1))
+                    .map(|_| {
+                        let scaled = vqvae2::host(m.generate(
+                            prior,
+                            speech.clone(),
+                            cond.clone(),
+                            frames,
+                            c.tau,
+                            Some(&mut rng),
+                        ));
+                        c.params.unscale(&scaled)
+                    })
+                    .collect()
+            }
+        };
+        Ok(out)
     }
 }

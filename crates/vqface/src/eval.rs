@@ -41,18 +41,22 @@ pub struct EvalOptions {
     /// Skip the controllability measurement of --table1 (emotion and identity swaps).
     #[arg(long)]
     pub no_control: bool,
-    /// Also measure the baselines (today: FaceFormer) on the same clips by the same protocol,
-    /// training any that is missing beside the run (`RUN/baselines/NAME/`) on the run's
-    /// corpus, split and speech features.
+    /// Also measure the baselines (FaceFormer, CodeTalker, FaceDiffuser, ProbTalk3D) on the
+    /// same clips by the same protocol, training any that is missing beside the run
+    /// (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and speech features.
     #[arg(long)]
     pub baselines: bool,
+    /// Only these baselines (comma-separated; default: all four).
+    #[arg(long, value_delimiter = ',')]
+    pub baseline_models: Vec<String>,
     /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
     /// `paper` (the reference's).
     #[arg(long, default_value = "quick")]
     pub baseline_preset: String,
-    /// What the baselines predict: `vertices` (the reference's representation, BASELINES.md
-    /// §0.7 rule 1), `params` (the 103-parameter port, rule 2) or `both`.
-    #[arg(long, default_value = "vertices")]
+    /// What the baselines predict: `reference` (each one's representation, BASELINES.md §0.7
+    /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
+    /// 103-parameter port, rule 2) or `both`.
+    #[arg(long, default_value = "reference")]
     pub baseline_space: String,
     #[arg(long)]
     pub quiet: bool,
@@ -69,6 +73,17 @@ impl EvalOptions {
         }
         if self.max_clips == Some(0) {
             bail!("--max-clips 0: evaluate at least one clip");
+        }
+        for m in &self.baseline_models {
+            if !crate::baselines::BUILT.contains(&m.as_str()) {
+                bail!(
+                    "--baseline-models {m:?}: one of {}",
+                    crate::baselines::BUILT.join(", ")
+                );
+            }
+        }
+        for m in crate::baselines::BUILT {
+            crate::baselines::spaces(m, &self.baseline_space)?;
         }
         Ok(())
     }
@@ -662,27 +677,38 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
             r.speed = Some(speeds.vqface);
         }
         if a.baselines {
-            use crate::baselines::Space;
-            let spaces = match a.baseline_space.as_str() {
-                "both" => vec![Space::Vertices, Space::Params],
-                s => vec![Space::parse(s)?],
-            };
-            for (name, space) in crate::baselines::BUILT
+            let names: Vec<&str> = crate::baselines::BUILT
                 .iter()
-                .flat_map(|n| spaces.iter().map(move |s| (*n, *s)))
-            {
-                let (b_rows, b_sync, model) = measure_baseline(
-                    name, space, run, a, &cfg, &data, &parts, &decode, &layer, &new_eval, &device,
-                )?;
-                let first = rows.len();
-                rows.extend(b_rows);
-                sync.extend(b_sync);
-                let minutes =
-                    crate::baselines::read_timing(&crate::baselines::dir(run, name, space))
-                        .map(|s| s / 60.0);
-                rows[first].speed = Some(speed_of(&speeds, minutes, || {
-                    model.generate(&speeds.request())
-                })?);
+                .copied()
+                .filter(|n| {
+                    a.baseline_models.is_empty() || a.baseline_models.iter().any(|m| m == n)
+                })
+                .collect();
+            for name in names {
+                for space in crate::baselines::spaces(name, &a.baseline_space)? {
+                    let (b_rows, b_sync, model) = measure_baseline(
+                        name, space, run, a, &cfg, &data, &parts, &decode, &layer, &new_eval,
+                        &device,
+                    )?;
+                    let first = rows.len();
+                    rows.extend(b_rows);
+                    sync.extend(b_sync);
+                    let minutes =
+                        crate::baselines::read_timing(&crate::baselines::dir(run, name, space))
+                            .map(|s| s / 60.0);
+                    let cond = crate::baselines::condition(
+                        name,
+                        &cfg,
+                        Some(&speeds.subject),
+                        Some(speeds.emotion),
+                    );
+                    let n = if model.stochastic() { a.samples } else { 1 };
+                    rows[first].speed = Some(speed_of(&speeds, minutes, || {
+                        Ok(model
+                            .generate(&speeds.features, speeds.frames, &cond, n, a.seed)?
+                            .concat())
+                    })?);
+                }
             }
         }
     }
@@ -723,6 +749,8 @@ type Decode<'a> = dyn Fn(&[f32], usize) -> Result<Vec<f32>> + 'a;
 struct Speeds {
     vqface: Speed,
     features: Vec<f32>,
+    subject: String,
+    emotion: (corpus::Emotion, u8),
     identity: Vec<f32>,
     text: Vec<f32>,
     frames: usize,
@@ -798,6 +826,8 @@ fn measure_speeds(
             train_minutes: crate::baselines::read_timing(run).map(|s| s / 60.0),
         },
         features,
+        subject: meta.subject.clone(),
+        emotion: (meta.emotion, meta.intensity),
         identity: pipeline::identity_vector(cfg, Some(&meta.subject)),
         text: data.text_variants[c][0].clone(),
         frames,
@@ -811,9 +841,11 @@ fn measure_speeds(
     Ok(s)
 }
 
-/// A baseline's rows (one per part), lip sync and the loaded model (for the speed column): trained beside the run first if missing,
-/// then one deterministic generation per clip (so no MEE, CE or Diversity, as in the paper),
-/// decoded and measured exactly as the vqface rows are.
+/// A baseline's rows (one per part), lip sync and the loaded model (for the speed column):
+/// trained beside the run first if missing, then generated per clip — one generation for a
+/// deterministic model (so no MEE, CE or Diversity, as in the paper), the run's number of
+/// samples (seeded per clip as vqface's) for a sampling one — decoded and measured exactly as
+/// the vqface rows are.
 #[allow(clippy::too_many_arguments)]
 fn measure_baseline(
     name: &str,
@@ -827,12 +859,8 @@ fn measure_baseline(
     layer: &FlameLayer,
     new_eval: &dyn Fn() -> std::result::Result<Evaluator, metrics::MetricsError>,
     device: &burn::tensor::Device,
-) -> Result<(
-    Vec<Row>,
-    Vec<SyncSummary>,
-    crate::baselines::FaceFormerModel,
-)> {
-    use crate::baselines::Space;
+) -> Result<(Vec<Row>, Vec<SyncSummary>, crate::baselines::Baseline)> {
+    use crate::baselines::{Output, Space};
     let label = crate::baselines::label(name, space);
     if !crate::baselines::is_trained(run, name, space) {
         eprintln!(
@@ -857,21 +885,39 @@ fn measure_baseline(
             t.dir.display()
         );
     }
-    let model = crate::baselines::FaceFormerModel::load(run, space, data.speech_dim, device)?;
+    let model = crate::baselines::Baseline::load(run, name, space, data.speech_dim, device)?;
     let dir = crate::baselines::dir(run, name, space);
     let minutes = crate::baselines::read_timing(&dir).map(|s| s / 60.0);
     let recipe: serde_json::Value = std::fs::read(dir.join("timing.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or_default();
+    let section = match name {
+        "faceformer" => "§1",
+        "codetalker" => "§2",
+        "facediffuser" => "§3",
+        _ => "§4",
+    };
     let representation = match space {
         Space::Vertices => {
             "vertex space (§0.7 rule 1: offsets from the clip's neutral face through this FLAME model)"
         }
-        Space::Params => "parameter-space port (§0.7 rule 2: 103 FLAME parameters, template 0)",
+        Space::Params => "parameter-space port (§0.7 rule 2: 103 FLAME parameters)",
+        Space::Params53 => "its reference representation (§4.1: ψ[0:50] ‖ θ_jaw, min–max scaled)",
+    };
+    let samples = if model.stochastic() { a.samples } else { 1 };
+    let sampling = if model.stochastic() {
+        format!("{samples} samples per clip")
+    } else {
+        "deterministic: 1 generation per clip".to_string()
+    };
+    let conditions = if crate::baselines::takes_emotion(name) {
+        "style = identity, emotion and intensity labels"
+    } else {
+        "identity one-hot, no emotion input"
     };
     let note = Some(format!(
-        "baseline trained here: BASELINES.md §1, {representation}, on the run's speech features ({}, one audio key per frame), {} preset{}; deterministic: 1 generation per clip; the published row is on 3DMEAD vertices with wav2vec 2.0",
+        "baseline trained here: BASELINES.md {section}, {representation}, on the run's speech features ({}, one audio key per frame), {conditions}, {} preset{}; {sampling}; the published row is on 3DMEAD with the reference's speech encoder",
         cfg.speech,
         recipe["preset"].as_str().unwrap_or("?"),
         minutes.map(|m| format!(", {m:.1} min")).unwrap_or_default(),
@@ -884,44 +930,54 @@ fn measure_baseline(
             vqvae2::progress::counter(clips.len(), &format!("{label} on {part} clips"), a.quiet);
         for &c in clips {
             let meta = &data.corpus.clips()[c];
-            let ids = pipeline::identity_vector(cfg, Some(&meta.subject));
-            let request = vqvae2::Request {
-                speech: &data.speech[c],
-                frames: data.frames[c],
-                identity: &ids,
-                text: vqvae2::TextInput::Clip(&data.text_variants[c][0]),
-            };
-            let p = model
-                .generate(&request)
+            let cond = crate::baselines::condition(
+                name,
+                cfg,
+                Some(&meta.subject),
+                Some((meta.emotion, meta.intensity)),
+            );
+            let seed = pipeline::clip_seed(a.seed, &meta.name);
+            let t = data.frames[c];
+            let gens = model
+                .generate(&data.speech[c], t, &cond, samples, seed)
                 .with_context(|| meta.name.clone())?;
             if a.save_samples {
-                // What `generate --baseline` writes for this clip (params.npy, for the port).
+                // What `generate --baseline` writes for this clip (params.npy, for a port).
                 let d = run
                     .join("eval_samples")
                     .join(format!("{name}-{}", space.name()));
                 std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
-                let t = data.frames[c];
-                NpyArray::from_f32(vec![t, p.len() / t.max(1)], p.clone())
+                let width = gens[0].len() / t.max(1);
+                let shape = if gens.len() == 1 {
+                    vec![t, width]
+                } else {
+                    vec![gens.len(), t, width]
+                };
+                NpyArray::from_f32(shape, gens.concat())
                     .write(d.join(format!("{}.npy", meta.name)))?;
             }
             let gt = decode(&data.faces[c], c)?;
-            let v = match space {
-                Space::Params => {
-                    acc.add(&p, &data.faces[c]);
-                    decode(&p, c)?
-                }
-                Space::Vertices => {
-                    let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
-                    p.chunks_exact(neutral.len())
-                        .flat_map(|f| f.iter().zip(&neutral).map(|(m, n)| m + n))
-                        .collect()
-                }
-            };
-            e.add_clip(&gt, &[&v]).with_context(|| meta.name.clone())?;
+            let mut verts = Vec::with_capacity(gens.len());
+            for p in &gens {
+                verts.push(match model.output() {
+                    Output::Params => {
+                        acc.add(p, &data.faces[c]);
+                        decode(p, c)?
+                    }
+                    Output::Offsets => {
+                        let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
+                        p.chunks_exact(neutral.len())
+                            .flat_map(|f| f.iter().zip(&neutral).map(|(m, n)| m + n))
+                            .collect()
+                    }
+                });
+            }
+            let refs: Vec<&[f32]> = verts.iter().map(|v| v.as_slice()).collect();
+            e.add_clip(&gt, &refs).with_context(|| meta.name.clone())?;
             bar.inc(1);
         }
         bar.finish_and_clear();
-        if space == Space::Params {
+        if model.output() == Output::Params {
             // Lip sync reads the jaw parameter: a vertex-space model has none.
             sync.push(acc.summary(part, &label));
         }
@@ -932,7 +988,7 @@ fn measure_baseline(
         };
         rows.push(measured(
             &format!("{label}{suffix}"),
-            &part_source(cfg, a, part, clips.len(), 1),
+            &part_source(cfg, a, part, clips.len(), samples),
             &e.finish()?,
             note.clone(),
         ));

@@ -66,12 +66,19 @@ pub struct GenerateRequest {
     /// weights_livelink.csv, blendshapes.glb.
     #[arg(long)]
     pub targets: Option<PathBuf>,
-    /// Generate with a Table 1 baseline trained beside the run instead of vqface
-    /// (`faceformer`: its 103-parameter port, `RUN/baselines/faceformer-params/`, trained by
-    /// `train --model faceformer --space params` or `eval --baselines --baseline-space
-    /// params`). It has no emotion input (the sentence is not used) and is deterministic.
+    /// Generate with a Table 1 baseline trained beside the run instead of vqface, in FLAME
+    /// parameters: `probtalk3d` (its 53 scaled parameters, `RUN/baselines/probtalk3d-params53/`)
+    /// or the 103-parameter port of `faceformer`, `codetalker`, `facediffuser`
+    /// (`RUN/baselines/NAME-params/`), trained by `train --model NAME --space …` or `eval
+    /// --baselines`. FaceFormer and CodeTalker have no emotion input (the sentence is not
+    /// used) and are deterministic; FaceDiffuser and ProbTalk3D take the emotion and
+    /// intensity the sentence's emotion words name, and sample.
     #[arg(long)]
     pub baseline: Option<String>,
+    /// For an emotion-conditioned baseline: the emotion label `NAME` or `NAME:LEVEL` (level
+    /// 1–3) instead of the one the sentence's words name.
+    #[arg(long)]
+    pub emotion: Option<String>,
 }
 
 /// Frames decoded to vertices at a time (bounded memory for any length).
@@ -114,25 +121,58 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     // A baseline is loaded (and checked) before any audio is encoded.
     let baseline = match a.baseline.as_deref() {
         None => None,
-        Some("faceformer") => {
-            if a.samples != 1 {
-                bail!("--baseline faceformer is deterministic: one sample (--samples 1)");
+        Some(name) => {
+            if !crate::baselines::BUILT.contains(&name) {
+                bail!(
+                    "--baseline {name}: one of {}",
+                    crate::baselines::BUILT.join(", ")
+                );
             }
-            let space = crate::baselines::Space::Params;
-            let m = crate::baselines::FaceFormerModel::load(
+            if !crate::baselines::stochastic(name) && a.samples != 1 {
+                bail!("--baseline {name} is deterministic: one sample (--samples 1)");
+            }
+            // generate writes parameters: each baseline's parameter-space model.
+            let space = if name == "probtalk3d" {
+                crate::baselines::Space::Params53
+            } else {
+                crate::baselines::Space::Params
+            };
+            let m = crate::baselines::Baseline::load(
                 &run,
+                name,
                 space,
                 service.generator.speech_dim(),
                 &service.device,
             )?;
-            eprintln!(
-                "FaceFormer (103-parameter port): no emotion input, the sentence is not used"
-            );
-            Some(m)
+            let emotion = if let Some(label) = &a.emotion {
+                if !crate::baselines::takes_emotion(name) {
+                    bail!("--emotion: {name} has no emotion input");
+                }
+                Some(crate::baselines::parse_emotion(label)?)
+            } else if crate::baselines::takes_emotion(name) {
+                let first = texts.first().map(|t| t.text.as_str()).unwrap_or_default();
+                let e = crate::baselines::emotion_of_sentence(first).with_context(|| {
+                    format!(
+                        "--text {first:?}: {} takes an emotion label; name an emotion word (e.g. \"A woman feels furious.\")",
+                        crate::baselines::label(name, space)
+                    )
+                })?;
+                eprintln!(
+                    "{}: emotion {} at intensity {} (from the sentence's words)",
+                    crate::baselines::label(name, space),
+                    e.0.name(),
+                    e.1
+                );
+                Some(e)
+            } else {
+                eprintln!(
+                    "{}: no emotion input, the sentence is not used",
+                    crate::baselines::label(name, space)
+                );
+                None
+            };
+            Some((m, emotion))
         }
-        Some(other) => bail!(
-            "--baseline {other}: faceformer is the one built (CodeTalker, FaceDiffuser, ProbTalk3D are not yet)"
-        ),
     };
     let targets = match &a.targets {
         Some(t) => {
@@ -158,12 +198,12 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         None => service
             .generate_features(&feats, frames, &ids, &condition, a.samples, a.seed)?
             .concat(),
-        Some(m) => m.generate(&vqvae2::Request {
-            speech: &feats,
-            frames,
-            identity: &ids,
-            text: condition.input(),
-        })?,
+        Some((m, emotion)) => {
+            let cfg = &service.cfg;
+            let cond = crate::baselines::condition(&m.name, cfg, a.subject.as_deref(), *emotion);
+            m.generate(&feats, frames, &cond, a.samples, a.seed)?
+                .concat()
+        }
     };
     let gen_s = gen_started.elapsed().as_secs_f64();
     let device = service.device.clone();

@@ -18,17 +18,18 @@ use crate::run::{RunConfig, checkpoint, train_configs};
 /// and library options cannot drift apart).
 #[derive(clap::Args, Clone, Debug)]
 pub struct TrainRequest {
-    /// What to train: vqface, or a baseline of Table 1 beside a vqface run (faceformer; on the
-    /// run's corpus, split and speech features, into RUN/baselines/NAME/, with --preset
-    /// quick or paper). codetalker, facediffuser and probtalk3d are not built yet.
+    /// What to train: vqface, or a baseline of Table 1 beside a vqface run (faceformer,
+    /// codetalker, facediffuser, probtalk3d; on the run's corpus, split and speech features,
+    /// into RUN/baselines/NAME-SPACE/, with --preset quick or paper).
     #[arg(long, default_value = "vqface")]
     pub model: String,
     /// For a baseline: the vqface run it is trained beside (default: the newest under --runs).
     #[arg(long)]
     pub beside: Option<PathBuf>,
-    /// For a baseline: what it predicts, `vertices` (the reference's, BASELINES.md §0.7 rule
-    /// 1) or `params` (the 103-parameter port, rule 2).
-    #[arg(long, default_value = "vertices")]
+    /// For a baseline: what it predicts, `reference` (its own, BASELINES.md §0.7 rule 1:
+    /// vertices, or ProbTalk3D's 53 scaled parameters), `vertices`, `params` (the
+    /// 103-parameter port, rule 2) or `params53`.
+    #[arg(long, default_value = "reference")]
     pub space: String,
     /// For a vertex-space baseline: the FLAME model its vertices come from (default: the
     /// synthetic head in data/); `eval --flame` must name the same.
@@ -370,7 +371,11 @@ fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
             crate::baselines::BUILT.join(", ")
         );
     }
-    let space = crate::baselines::Space::parse(&a.space)?;
+    let space = match a.space.as_str() {
+        "reference" => crate::baselines::reference_space(&a.model),
+        s => crate::baselines::Space::parse(s)?,
+    };
+    crate::baselines::check_space(&a.model, space)?;
     let run = match &a.beside {
         Some(r) => r.clone(),
         None => crate::run::newest_run(&a.runs)?,
@@ -385,12 +390,17 @@ fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
         &run, &a.model, space, &a.preset, &data, &cfg, &layer, &device, a.quiet,
     )?;
     eprintln!(
-        "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --baseline-space {} --run {}`",
+        "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --baseline-models {} --baseline-space {} --run {}`",
         crate::baselines::label(&a.model, space),
         t.seconds / 60.0,
         run.display(),
         t.dir.display(),
-        space.name(),
+        a.model,
+        if space == crate::baselines::Space::Params {
+            "params"
+        } else {
+            "reference"
+        },
         run.display()
     );
     Ok(t.dir)
