@@ -460,7 +460,9 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
     let approx = vqvae2::host(windowed.generate(&prior, speech.clone(), id.clone(), 9));
     assert!(worst(&full, &approx) > 0.0);
 
-    // Stage 2 trains through the shared trainer against the frozen prior.
+    // Stage 2 trains through the shared trainer against the frozen prior: the gradient
+    // reaches the predictor (through the straight-through codes and the frozen decoder), not
+    // the prior.
     let d = data(5, 10, 4, 20, 3);
     let clips = d.clips(4, 20);
     let obj = CodeTalkerObjective {
@@ -468,6 +470,38 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
         frozen: Frozen::new(&prior, &device),
         crop: None,
     };
+    {
+        let ad = device.clone().autodiff();
+        let mut m = c.init(&ad);
+        m.feat_map = LinearConfig::new(16, 16).with_bias(false).init(&ad);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let batch = clips.crops(&[0, 1], 1, None, &mut rng, &ad);
+        let grads = obj.loss(&m, &batch, &mut rng, true).total.backward();
+        for (what, g) in [
+            ("feat_map", m.feat_map.weight.grad(&grads)),
+            ("audio_feature_map", m.audio_feature_map.weight.grad(&grads)),
+            ("vertice_mapping", m.vertice_mapping.weight.grad(&grads)),
+        ] {
+            let g = g.unwrap_or_else(|| panic!("{what} gets no gradient"));
+            assert!(vqvae2::host(g).iter().any(|x| *x != 0.0), "{what}");
+        }
+        assert!(
+            obj.frozen
+                .training
+                .decoder_out
+                .weight
+                .grad(&grads)
+                .is_none()
+        );
+        assert!(
+            obj.frozen
+                .training
+                .quantizer
+                .embedding
+                .grad(&grads)
+                .is_none()
+        );
+    }
     let tmp = tempfile::tempdir().unwrap();
     let run = RunDir::new(tmp.path().join("ct"));
     let ad = device.clone().autodiff();

@@ -416,25 +416,19 @@ fn sizes_and_counts_out_of_range_are_refused_before_any_work() {
 }
 
 #[test]
-fn baselines_not_built_or_misnamed_are_refused_before_any_data_is_loaded() {
+fn misnamed_baselines_and_representations_are_refused_before_any_data_is_loaded() {
     let runs = tempfile::tempdir().unwrap();
-    for (model, want) in [
-        ("codetalker", "not built yet"),
-        ("facediffuser", "not built yet"),
-        ("talkshow", "vqface, faceformer"),
-    ] {
-        refused(
-            &[
-                "train",
-                "--model",
-                model,
-                "--runs",
-                s(runs.path()),
-                "--quiet",
-            ],
-            &[want],
-        );
-    }
+    refused(
+        &[
+            "train",
+            "--model",
+            "talkshow",
+            "--runs",
+            s(runs.path()),
+            "--quiet",
+        ],
+        &["vqface, faceformer, codetalker"],
+    );
     // FaceFormer needs a vqface run to train beside.
     refused(
         &[
@@ -459,6 +453,24 @@ fn baselines_not_built_or_misnamed_are_refused_before_any_data_is_loaded() {
         ],
         &["vertices", "params"],
     );
+    // ProbTalk3D works on parameters; params53 is only its.
+    for (model, space, want) in [
+        ("probtalk3d", "vertices", "FLAME parameters"),
+        ("codetalker", "params53", "ProbTalk3D's representation"),
+    ] {
+        refused(
+            &[
+                "train",
+                "--model",
+                model,
+                "--space",
+                space,
+                "--beside",
+                s(runs.path()),
+            ],
+            &[want],
+        );
+    }
 }
 
 #[test]

@@ -89,12 +89,15 @@ pub(crate) struct GenerateQuery {
     seed: u64,
     format: Format,
     verts: bool,
+    baseline: Option<String>,
+    emotion: Option<String>,
 }
 
 pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, ApiError> {
     let mut texts = Vec::new();
     let (mut subject, mut samples, mut seed, mut format, mut verts) =
         (None, 1usize, 0u64, Format::Npy, false);
+    let (mut baseline, mut emotion) = (None, None);
     for (k, v) in pairs {
         match k.as_str() {
             "text" => texts.push(KeyedText::parse(v).map_err(ApiError::bad)?),
@@ -119,6 +122,19 @@ pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, A
                 }
             }
             "verts" => verts = matches!(v.as_str(), "1" | "true" | "yes"),
+            "baseline" => {
+                if !vqface::baselines::BUILT.contains(&v.as_str()) {
+                    return Err(ApiError::bad(format!(
+                        "baseline={v:?}: one of {}",
+                        vqface::baselines::BUILT.join(", ")
+                    )));
+                }
+                baseline = Some(v.clone())
+            }
+            "emotion" => {
+                vqface::baselines::parse_emotion(v).map_err(ApiError::bad)?;
+                emotion = Some(v.clone())
+            }
             _ => return Err(ApiError::bad(format!("unknown parameter {k:?}"))),
         }
     }
@@ -130,6 +146,11 @@ pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, A
     if verts && format != Format::Json {
         return Err(ApiError::bad("verts=1 needs format=json"));
     }
+    if emotion.is_some() && baseline.is_none() {
+        return Err(ApiError::bad(
+            "emotion= is for an emotion-conditioned baseline; vqface reads the sentence",
+        ));
+    }
     Ok(GenerateQuery {
         texts,
         subject,
@@ -137,6 +158,8 @@ pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, A
         seed,
         format,
         verts,
+        baseline,
+        emotion,
     })
 }
 
@@ -155,6 +178,8 @@ async fn generate(
         seed,
         format,
         verts,
+        baseline,
+        emotion,
     } = parse_query(&pairs)?;
     // Admission first: a full server refuses before reading a body.
     let _permit = s
@@ -191,6 +216,8 @@ async fn generate(
                 seed,
                 format,
                 verts,
+                baseline,
+                emotion,
                 deadline: started + s.timeout(),
                 max_audio_s,
             }),

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use flame::FlameModel;
 use tokio::sync::oneshot;
+use vqface::baselines::{self, Baseline};
 use vqface::live::{Frames, Session};
 use vqface::service::{KeyedText, Service};
 
@@ -24,6 +25,10 @@ pub struct GenerateJob {
     pub seed: u64,
     pub format: Format,
     pub verts: bool,
+    /// A Table 1 baseline trained beside the run instead of vqface, with an optional
+    /// emotion label for the emotion-conditioned ones (as `generate --baseline --emotion`).
+    pub baseline: Option<String>,
+    pub emotion: Option<String>,
     pub deadline: Instant,
     pub max_audio_s: f64,
 }
@@ -135,6 +140,8 @@ struct Worker {
     model: FlameModel,
     max_stream_samples: usize,
     blendshapes: Option<(retarget::Targets, retarget::Solver)>,
+    /// Baselines loaded on first use (a worker owns its thread: no locking).
+    baselines: std::cell::RefCell<std::collections::HashMap<String, std::rc::Rc<Baseline>>>,
 }
 
 impl Worker {
@@ -165,6 +172,7 @@ impl Worker {
             model,
             max_stream_samples: spec.max_stream_samples,
             blendshapes,
+            baselines: Default::default(),
         })
     }
 
@@ -271,6 +279,28 @@ impl Worker {
         }
     }
 
+    /// Baseline `name` of the run, loaded once per worker; a baseline not trained beside the
+    /// run (or deterministic with `samples` > 1) is the client's error.
+    fn baseline(&self, name: &str, samples: usize) -> Result<std::rc::Rc<Baseline>, ApiError> {
+        if !baselines::stochastic(name) && samples != 1 {
+            return Err(ApiError::bad(format!(
+                "baseline={name} is deterministic: samples=1"
+            )));
+        }
+        if let Some(m) = self.baselines.borrow().get(name) {
+            return Ok(m.clone());
+        }
+        let s = &self.service;
+        let m =
+            baselines::for_generation(&s.run, name, samples, s.generator.speech_dim(), &s.device)
+                .map_err(ApiError::bad)?;
+        let m = std::rc::Rc::new(m);
+        self.baselines
+            .borrow_mut()
+            .insert(name.to_string(), m.clone());
+        Ok(m)
+    }
+
     fn generate(&self, g: &GenerateJob) -> Result<Output, ApiError> {
         let s = &self.service;
         let audio = decode_upload(&g.audio)?;
@@ -292,9 +322,20 @@ impl Worker {
         let feats = s
             .features(&audio, frames, false)
             .map_err(ApiError::internal)?;
-        let samples = s
-            .generate_features(&feats, frames, &ids, &condition, g.samples, g.seed)
-            .map_err(ApiError::internal)?;
+        let samples = match &g.baseline {
+            None => s
+                .generate_features(&feats, frames, &ids, &condition, g.samples, g.seed)
+                .map_err(ApiError::internal)?,
+            Some(name) => {
+                let m = self.baseline(name, g.samples)?;
+                let sentence = g.texts.first().map(|t| t.text.as_str()).unwrap_or_default();
+                let emotion = baselines::generation_emotion(name, g.emotion.as_deref(), sentence)
+                    .map_err(ApiError::bad)?;
+                let cond = baselines::condition(name, ids.clone(), emotion);
+                m.generate(&feats, frames, &cond, g.samples, g.seed)
+                    .map_err(ApiError::internal)?
+            }
+        };
         let shape = vec![0.0; self.model.n_shape.min(300)];
         let body = match g.format {
             Format::Npy => {

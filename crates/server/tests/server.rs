@@ -583,3 +583,101 @@ fn a_stream_session_gives_the_same_frames_however_the_audio_is_cut() {
         assert_eq!(run(piece), whole, "pieces of {piece} samples");
     }
 }
+
+#[test]
+fn a_baseline_is_served_as_cli_generate_writes_it() {
+    let f = fixture();
+    // A tiny ProbTalk3D beside the run (its own 53 parameters, emotion-conditioned, sampled).
+    let t = TrainArgs::parse_from([
+        "train",
+        "--model",
+        "probtalk3d",
+        "--preset",
+        "tiny",
+        "--beside",
+        f.run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    vqface::train::train(&t.t).unwrap();
+    let addr = start(server::Config::for_run(f.run.clone()));
+    let subject = http(addr, "GET", "/v1/info", b"").json()["subjects"][0]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let audio = std::fs::read(clip_audio()).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let g = GenArgs::parse_from([
+        "generate",
+        "--audio",
+        clip_audio().to_str().unwrap(),
+        "--text",
+        "A man is in a rage.",
+        "--subject",
+        &subject,
+        "--baseline",
+        "probtalk3d",
+        "--samples",
+        "2",
+        "--seed",
+        "9",
+        "--run",
+        f.run.to_str().unwrap(),
+        "--out",
+        out.path().to_str().unwrap(),
+    ]);
+    vqface::generate::generate(&g.g).unwrap();
+    let cli = formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap();
+    let q = format!(
+        "text={}&subject={subject}&samples=2&seed=9&baseline=probtalk3d",
+        enc("A man is in a rage.")
+    );
+    let r = http(addr, "POST", &format!("/v1/generate?{q}"), &audio);
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let (shape, served) = npy_f32(&r.body);
+    assert_eq!(shape, cli.shape);
+    assert!(
+        served == cli.to_f32().unwrap(),
+        "bit-identical to cli generate"
+    );
+    // The label given explicitly ("rage" is angry at level 3) gives the same; another differs.
+    let same = http(
+        addr,
+        "POST",
+        &format!("/v1/generate?{q}&emotion=angry:3"),
+        &audio,
+    );
+    assert!(npy_f32(&same.body).1 == served);
+    let other = http(
+        addr,
+        "POST",
+        &format!("/v1/generate?{q}&emotion=happy:1"),
+        &audio,
+    );
+    assert_eq!(other.status, 200);
+    assert!(
+        npy_f32(&other.body).1 != served,
+        "the emotion label is an input"
+    );
+    for (query, want) in [
+        ("text=A%20man.&baseline=probtalk3d", "emotion word"),
+        ("text=A%20man.&baseline=nosuch", "one of faceformer"),
+        ("text=A%20man.&baseline=codetalker", "not trained"),
+        (
+            "text=A%20man.&baseline=faceformer&samples=2",
+            "deterministic",
+        ),
+        (
+            "text=A%20man.&emotion=happy",
+            "emotion-conditioned baseline",
+        ),
+        (
+            "text=A%20man.&baseline=probtalk3d&emotion=glad",
+            "one of neutral",
+        ),
+    ] {
+        let r = http(addr, "POST", &format!("/v1/generate?{query}"), &audio);
+        let msg = r.json()["error"].as_str().unwrap_or_default().to_string();
+        assert_eq!(r.status, 400, "{query}: {msg}");
+        assert!(msg.contains(want), "{query}: {want:?} not in {msg:?}");
+    }
+}

@@ -142,16 +142,11 @@ pub fn label(name: &str, space: Space) -> String {
     }
 }
 
-/// The style vector of a clip: the identity one-hot, then for the emotion-conditioned
+/// The style vector of a clip: the identity one-hot ([`identity_vector`]), then for the emotion-conditioned
 /// baselines the emotion one-hot (§0.1's order, which `Emotion` shares) and the intensity
 /// one-hot of levels 1–3.
-pub fn condition(
-    name: &str,
-    cfg: &RunConfig,
-    subject: Option<&str>,
-    emotion: Option<(Emotion, u8)>,
-) -> Vec<f32> {
-    let mut v = identity_vector(cfg, subject);
+pub fn condition(name: &str, identity: Vec<f32>, emotion: Option<(Emotion, u8)>) -> Vec<f32> {
+    let mut v = identity;
     if v.is_empty() {
         v.push(0.0);
     }
@@ -188,6 +183,51 @@ pub fn emotion_of_sentence(sentence: &str) -> Option<(Emotion, u8)> {
     best.map(|(_, e, l)| (e, l))
 }
 
+/// Loads baseline `name` of `run` for `generate` and the server, which write FLAME
+/// parameters: ProbTalk3D's own 53-parameter model, the others' 103-parameter port.
+/// Refuses `samples` > 1 for a deterministic model.
+pub fn for_generation(
+    run: &Path,
+    name: &str,
+    samples: usize,
+    speech_dim: usize,
+    device: &Device,
+) -> Result<Baseline> {
+    if !BUILT.contains(&name) {
+        bail!("baseline {name:?}: one of {}", BUILT.join(", "));
+    }
+    if !stochastic(name) && samples != 1 {
+        bail!("baseline {name} is deterministic: one sample");
+    }
+    let space = if name == "probtalk3d" {
+        Space::Params53
+    } else {
+        Space::Params
+    };
+    Baseline::load(run, name, space, speech_dim, device)
+}
+
+/// The emotion label an emotion-conditioned baseline generates with: `label` (`NAME` or
+/// `NAME:LEVEL`) when given, else the emotion words of `sentence`; `None` for a baseline
+/// without an emotion input (a label is then refused).
+pub fn generation_emotion(
+    name: &str,
+    label: Option<&str>,
+    sentence: &str,
+) -> Result<Option<(Emotion, u8)>> {
+    match (takes_emotion(name), label) {
+        (false, Some(_)) => bail!("emotion label: {name} has no emotion input"),
+        (false, None) => Ok(None),
+        (true, Some(l)) => parse_emotion(l).map(Some),
+        (true, None) => emotion_of_sentence(sentence).map(Some).with_context(|| {
+            format!(
+                "text {sentence:?}: {} takes an emotion label; name an emotion word (e.g. \"A woman feels furious.\") or give the label",
+                display_name(name)
+            )
+        }),
+    }
+}
+
 /// `NAME` or `NAME:LEVEL` (an emotion of §0.1, level 1–3; default 1).
 pub fn parse_emotion(label: &str) -> Result<(Emotion, u8)> {
     let (name, level) = match label.split_once(':') {
@@ -202,7 +242,7 @@ pub fn parse_emotion(label: &str) -> Result<(Emotion, u8)> {
         );
     };
     let Some(level) = level else {
-        bail!("--emotion {label:?}: the level after ':' is 1, 2 or 3");
+        bail!("emotion {label:?}: the level after ':' is 1, 2 or 3");
     };
     Ok((*e, level))
 }
@@ -294,7 +334,7 @@ fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
         ),
         ("codetalker", "paper") => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
         ("codetalker", "quick") => {
-            let e = if vertices { 12 } else { 30 };
+            let e = if vertices { 10 } else { 30 };
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
         }
         ("facediffuser", "paper") => (None, constant(50, 1, 1e-4), None),
@@ -304,7 +344,7 @@ fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
             Some(64),
         ),
         ("probtalk3d", "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
-        ("probtalk3d", "quick") => (Some(constant(40, 8, 1e-3)), constant(40, 8, 3e-4), Some(64)),
+        ("probtalk3d", "quick") => (Some(constant(30, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
         (_, _) => (
             // tiny: a smoke-test size for tests.
             ["codetalker", "probtalk3d"]
@@ -456,7 +496,10 @@ pub fn train(
         .corpus
         .clips()
         .iter()
-        .map(|m| condition(name, cfg, Some(&m.subject), Some((m.emotion, m.intensity))))
+        .map(|m| {
+            let id = identity_vector(cfg, Some(&m.subject));
+            condition(name, id, Some((m.emotion, m.intensity)))
+        })
         .collect();
     let clips = Clips {
         speech: &data.speech,
@@ -809,5 +852,72 @@ impl Baseline {
             }
         };
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sentences_name_their_emotion_and_labels_parse() {
+        assert_eq!(
+            emotion_of_sentence("A man is in a rage."),
+            Some((Emotion::Angry, 3))
+        );
+        assert_eq!(
+            emotion_of_sentence("A WOMAN FEELS FURIOUS."),
+            emotion_of_sentence("a woman feels furious.")
+        );
+        assert_eq!(emotion_of_sentence("A man."), None);
+        // Every lexicon word of every emotion is found, under its own emotion.
+        for e in Emotion::ALL {
+            for level in 1..=3 {
+                for w in corpus::text::words(e, level) {
+                    let got = emotion_of_sentence(&format!("A man shows {w}."));
+                    assert_eq!(got.map(|g| g.0), Some(e), "{w}");
+                }
+            }
+        }
+        assert_eq!(parse_emotion("sad:2").unwrap(), (Emotion::Sad, 2));
+        assert_eq!(parse_emotion("fear").unwrap(), (Emotion::Fear, 1));
+        assert!(
+            parse_emotion("sad:4")
+                .unwrap_err()
+                .to_string()
+                .contains("1, 2 or 3")
+        );
+        assert!(
+            parse_emotion("glad")
+                .unwrap_err()
+                .to_string()
+                .contains("one of neutral")
+        );
+    }
+
+    #[test]
+    fn the_style_is_identity_emotion_and_intensity() {
+        let n = 6;
+        let mut id = vec![0.0; n];
+        id[1] = 1.0;
+        let v = condition("probtalk3d", id.clone(), Some((Emotion::Sad, 2)));
+        assert_eq!(v.len(), n + 11);
+        assert_eq!(v[1], 1.0, "the identity comes first");
+        assert_eq!(v[n + Emotion::Sad.index()], 1.0);
+        assert_eq!(v[n + 8 + 1], 1.0, "level 2");
+        assert_eq!(v.iter().sum::<f32>(), 3.0);
+        assert_eq!(
+            condition("faceformer", id, Some((Emotion::Sad, 2))).len(),
+            n
+        );
+        assert_eq!(
+            spaces("probtalk3d", "reference").unwrap(),
+            vec![Space::Params53]
+        );
+        assert_eq!(
+            spaces("codetalker", "both").unwrap(),
+            vec![Space::Vertices, Space::Params]
+        );
+        assert!(check_space("probtalk3d", Space::Vertices).is_err());
     }
 }

@@ -698,8 +698,7 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                             .map(|s| s / 60.0);
                     let cond = crate::baselines::condition(
                         name,
-                        &cfg,
-                        Some(&speeds.subject),
+                        pipeline::identity_vector(&cfg, Some(&speeds.subject)),
                         Some(speeds.emotion),
                     );
                     let n = if model.stochastic() { a.samples } else { 1 };
@@ -932,8 +931,7 @@ fn measure_baseline(
             let meta = &data.corpus.clips()[c];
             let cond = crate::baselines::condition(
                 name,
-                cfg,
-                Some(&meta.subject),
+                pipeline::identity_vector(cfg, Some(&meta.subject)),
                 Some((meta.emotion, meta.intensity)),
             );
             let seed = pipeline::clip_seed(a.seed, &meta.name);

@@ -122,55 +122,22 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     let baseline = match a.baseline.as_deref() {
         None => None,
         Some(name) => {
-            if !crate::baselines::BUILT.contains(&name) {
-                bail!(
-                    "--baseline {name}: one of {}",
-                    crate::baselines::BUILT.join(", ")
-                );
-            }
-            if !crate::baselines::stochastic(name) && a.samples != 1 {
-                bail!("--baseline {name} is deterministic: one sample (--samples 1)");
-            }
-            // generate writes parameters: each baseline's parameter-space model.
-            let space = if name == "probtalk3d" {
-                crate::baselines::Space::Params53
-            } else {
-                crate::baselines::Space::Params
-            };
-            let m = crate::baselines::Baseline::load(
+            let m = crate::baselines::for_generation(
                 &run,
                 name,
-                space,
+                a.samples,
                 service.generator.speech_dim(),
                 &service.device,
             )?;
-            let emotion = if let Some(label) = &a.emotion {
-                if !crate::baselines::takes_emotion(name) {
-                    bail!("--emotion: {name} has no emotion input");
+            let first = texts.first().map(|t| t.text.as_str()).unwrap_or_default();
+            let emotion = crate::baselines::generation_emotion(name, a.emotion.as_deref(), first)?;
+            let label = crate::baselines::label(name, m.space);
+            match emotion {
+                Some((e, level)) => {
+                    eprintln!("{label}: emotion {} at intensity {level}", e.name())
                 }
-                Some(crate::baselines::parse_emotion(label)?)
-            } else if crate::baselines::takes_emotion(name) {
-                let first = texts.first().map(|t| t.text.as_str()).unwrap_or_default();
-                let e = crate::baselines::emotion_of_sentence(first).with_context(|| {
-                    format!(
-                        "--text {first:?}: {} takes an emotion label; name an emotion word (e.g. \"A woman feels furious.\")",
-                        crate::baselines::label(name, space)
-                    )
-                })?;
-                eprintln!(
-                    "{}: emotion {} at intensity {} (from the sentence's words)",
-                    crate::baselines::label(name, space),
-                    e.0.name(),
-                    e.1
-                );
-                Some(e)
-            } else {
-                eprintln!(
-                    "{}: no emotion input, the sentence is not used",
-                    crate::baselines::label(name, space)
-                );
-                None
-            };
+                None => eprintln!("{label}: no emotion input, the sentence is not used"),
+            }
             Some((m, emotion))
         }
     };
@@ -199,8 +166,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
             .generate_features(&feats, frames, &ids, &condition, a.samples, a.seed)?
             .concat(),
         Some((m, emotion)) => {
-            let cfg = &service.cfg;
-            let cond = crate::baselines::condition(&m.name, cfg, a.subject.as_deref(), *emotion);
+            let cond = crate::baselines::condition(&m.name, ids.clone(), *emotion);
             m.generate(&feats, frames, &cond, a.samples, a.seed)?
                 .concat()
         }

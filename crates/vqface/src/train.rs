@@ -359,17 +359,10 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
 
 /// `train --model NAME`: a baseline beside a vqface run (resumed when already started).
 fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
-    let known = ["faceformer", "codetalker", "facediffuser", "probtalk3d"];
+    // Before any data is loaded: an unknown model or representation is refused at once.
+    let known = crate::baselines::BUILT;
     if !known.contains(&a.model.as_str()) {
         bail!("--model {:?}: vqface, {}", a.model, known.join(", "));
-    }
-    // Before any data is loaded: a baseline not built yet is refused at once.
-    if !crate::baselines::BUILT.contains(&a.model.as_str()) {
-        bail!(
-            "--model {}: not built yet (built: vqface, {}); BASELINES.md specifies it",
-            a.model,
-            crate::baselines::BUILT.join(", ")
-        );
     }
     let space = match a.space.as_str() {
         "reference" => crate::baselines::reference_space(&a.model),
