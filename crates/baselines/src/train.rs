@@ -270,16 +270,7 @@ pub fn load_faceformer(
     config: &FaceFormerConfig,
     device: &Device,
 ) -> Result<FaceFormer, TrainError> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::Io {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    let mut model = config.init(device);
-    vqvae2::loader::load_model_bytes(&mut model, bytes).map_err(|reason| TrainError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })?;
-    Ok(model)
+    load_module(path, config.init(device))
 }
 
 // ---------------------------------------------------------------------------------------

@@ -289,6 +289,37 @@ fn motion_dim(space: Space, layer: &FlameLayer) -> usize {
     }
 }
 
+/// Where a vertex-space baseline's motion scale is kept.
+const SCALE_FILE: &str = "motion_scale.json";
+
+/// Whether baseline `name` learns vertex offsets divided by their training RMS (`quick`'s
+/// fix for the vertex-space two-term and diffusion models, see [`recipe`]): CodeTalker's
+/// stage-1 loss weighs an L1 on offsets of ~1 mm against a VQ term on unit-scale latents, and
+/// FaceDiffuser's unit noise would drown ~1 mm offsets at every step (ᾱ₀'s noise alone is
+/// 6 mm); scaled, both terms and the diffusion's signal-to-noise are what the references see on
+/// their own data scales. FaceFormer (one MSE under Adam, which is scale-invariant) and the
+/// parameter spaces keep their units.
+fn scales_motion(name: &str, space: Space) -> bool {
+    space == Space::Vertices && matches!(name, "codetalker" | "facediffuser")
+}
+
+fn read_scale(dir: &Path) -> Option<f32> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join(SCALE_FILE)).ok()?).ok()?;
+    Some(v["scale"].as_f64()? as f32).filter(|s| s.is_finite() && *s > 0.0)
+}
+
+/// Root mean square of every value (1 when there are none or all are zero).
+fn rms<'a>(clips: impl Iterator<Item = &'a Vec<f32>>) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for c in clips {
+        sum += c.iter().map(|x| (*x as f64).powi(2)).sum::<f64>();
+        n += c.len();
+    }
+    let r = (sum / n.max(1) as f64).sqrt() as f32;
+    if r > 0.0 { r } else { 1.0 }
+}
+
 /// How a baseline is trained: the sizes and the recipe of each stage.
 struct Recipe {
     /// The motion prior's recipe (two-stage models).
@@ -321,7 +352,8 @@ fn check_preset(preset: &str) -> Result<()> {
 /// early stopping replaced by its epoch cap). `quick` fits the 2-core machine's 10-minute
 /// budget per baseline: 8 clips a step (FaceFormer end-padded; the others as equal-length
 /// crops of at most 64 frames, since their stacks have no masks), larger constant rates for
-/// the fewer, larger steps, and the epochs below (measured to fit).
+/// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
+/// FaceDiffuser's vertex offsets learnt at unit RMS ([`scales_motion`]; in every preset).
 fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
     check_preset(preset)?;
     let vertices = space == Space::Vertices;
@@ -338,10 +370,11 @@ fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
         }
         ("facediffuser", "paper") => (None, constant(50, 1, 1e-4), None),
+        // The GRU runs frame by frame (autodiff per step): 32-frame crops.
         ("facediffuser", "quick") => (
             None,
-            constant(if vertices { 40 } else { 120 }, 8, 1e-3),
-            Some(64),
+            constant(if vertices { 36 } else { 90 }, 8, 1e-3),
+            Some(32),
         ),
         ("probtalk3d", "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
         ("probtalk3d", "quick") => (Some(constant(30, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
@@ -492,6 +525,25 @@ pub fn train(
         motion[c] = clip_motion(data, layer, c, name, space)?;
     }
     let md = motion_dim(space, layer);
+    if scales_motion(name, space) {
+        // Resumed runs keep the scale they started with.
+        let scale = match read_scale(&out) {
+            Some(s) => s,
+            None => {
+                let s = rms(data.split.train.iter().map(|&c| &motion[c]));
+                std::fs::create_dir_all(&out)
+                    .with_context(|| format!("creating {}", out.display()))?;
+                crate::assets::write_file(
+                    &out.join(SCALE_FILE),
+                    &serde_json::to_vec_pretty(&serde_json::json!({ "scale": s }))?,
+                )?;
+                s
+            }
+        };
+        for m in &mut motion {
+            m.iter_mut().for_each(|x| *x /= scale);
+        }
+    }
     let cond: Vec<Vec<f32>> = data
         .corpus
         .clips()
@@ -522,31 +574,29 @@ pub fn train(
         ad.seed(seed);
         &ad
     };
-    let seed = recipe.stage2.seed;
+    let fit = Fit {
+        clips: &clips,
+        device,
+        opts: &opts,
+    };
+    let (stage2, crop) = (&recipe.stage2, recipe.crop);
+    let check = |r: std::result::Result<(), String>| r.map_err(crate::Error::msg);
     match name {
         "faceformer" => {
             let config = faceformer_config(data, cfg, preset, md);
-            train_faceformer(&root, &config, &recipe.stage2, &clips, device, true, &opts)?;
+            train_faceformer(&root, &config, stage2, &clips, device, true, &opts)?;
         }
         "facediffuser" => {
             let config = facediffuser_config(data, cfg, preset, md);
-            config.validate().map_err(crate::Error::msg)?;
+            check(config.validate())?;
+            let model = config.init(seeded(stage2.seed));
+            let schedule = baselines::diffusion::Schedule::cosine(config.steps);
             let objective = FaceDiffuserObjective {
-                schedule: baselines::diffusion::Schedule::cosine(config.steps),
-                config: config.clone(),
-                crop: recipe.crop,
+                config,
+                schedule,
+                crop,
             };
-            let model = config.init(seeded(seed));
-            fit_objective(
-                &root,
-                objective,
-                model,
-                &recipe.stage2,
-                &clips,
-                device,
-                true,
-                &opts,
-            )?;
+            fit.run(&root, objective, model, stage2)?;
         }
         "codetalker" | "probtalk3d" => {
             let (prior_config, loss) = if name == "codetalker" {
@@ -557,62 +607,36 @@ pub fn train(
                 let e = c.params.expressions();
                 (c.prior, PriorLoss::ProbTalk3D { expressions: e })
             };
-            prior_config.validate().map_err(crate::Error::msg)?;
-            let stage1 = recipe
-                .stage1
-                .clone()
-                .unwrap_or_else(|| recipe.stage2.clone());
+            check(prior_config.validate())?;
+            let stage1 = recipe.stage1.as_ref().unwrap_or(stage2);
             if !stage_done(&prior_dir, stage1.epochs) {
-                let objective = PriorObjective {
-                    config: prior_config.clone(),
-                    loss,
-                    crop: recipe.crop,
-                };
                 let model = prior_config.init(seeded(stage1.seed));
-                fit_objective(
-                    &prior_dir, objective, model, &stage1, &clips, device, true, &opts,
-                )?;
+                let config = prior_config.clone();
+                let objective = PriorObjective { config, loss, crop };
+                fit.run(&prior_dir, objective, model, stage1)?;
             }
             let prior = load_module(&prior_dir.last_model(), prior_config.init(device))?;
             let frozen = Frozen::new(&prior, device);
             if name == "codetalker" {
                 let config = codetalker_config(data, cfg, preset, md);
-                config.validate().map_err(crate::Error::msg)?;
-                let model = config.init(seeded(seed));
+                check(config.validate())?;
+                let model = config.init(seeded(stage2.seed));
                 let objective = CodeTalkerObjective {
                     config,
                     frozen,
-                    crop: recipe.crop,
+                    crop,
                 };
-                fit_objective(
-                    &root,
-                    objective,
-                    model,
-                    &recipe.stage2,
-                    &clips,
-                    device,
-                    true,
-                    &opts,
-                )?;
+                fit.run(&root, objective, model, stage2)?;
             } else {
                 let config = probtalk3d_config(data, cfg, preset, params_of(space));
-                config.validate().map_err(crate::Error::msg)?;
-                let model = config.init(seeded(seed));
+                check(config.validate())?;
+                let model = config.init(seeded(stage2.seed));
                 let objective = ProbTalk3DObjective {
                     config,
                     frozen,
-                    crop: recipe.crop,
+                    crop,
                 };
-                fit_objective(
-                    &root,
-                    objective,
-                    model,
-                    &recipe.stage2,
-                    &clips,
-                    device,
-                    true,
-                    &opts,
-                )?;
+                fit.run(&root, objective, model, stage2)?;
             }
         }
         _ => unreachable!("checked against BUILT above"),
@@ -635,6 +659,36 @@ pub fn train(
         )?;
     }
     Ok(Trained { dir: out, seconds })
+}
+
+/// What every stage's training shares: the clips, the device and the run options.
+struct Fit<'a> {
+    clips: &'a Clips<'a>,
+    device: &'a Device,
+    opts: &'a RunOptions,
+}
+
+impl Fit<'_> {
+    /// Trains (or resumes) `model` against `objective` in `dir`.
+    fn run<O: baselines::train::Objective>(
+        &self,
+        dir: &RunDir,
+        objective: O,
+        model: O::Model,
+        recipe: &TrainConfig,
+    ) -> Result<()> {
+        fit_objective(
+            dir,
+            objective,
+            model,
+            recipe,
+            self.clips,
+            self.device,
+            true,
+            self.opts,
+        )?;
+        Ok(())
+    }
 }
 
 fn params_of(space: Space) -> Params {
@@ -700,6 +754,8 @@ pub struct Baseline {
     model: Model,
     speech_dim: usize,
     cond_dim: usize,
+    /// Outputs are multiplied by this (the training motion's scale; 1 when not scaled).
+    scale: f32,
     device: Device,
 }
 
@@ -777,12 +833,23 @@ impl Baseline {
                 d.display()
             );
         }
+        let scale = if scales_motion(name, space) {
+            read_scale(&d).with_context(|| {
+                format!(
+                    "{}: no valid {SCALE_FILE} (the motion scale it was trained with)",
+                    d.display()
+                )
+            })?
+        } else {
+            1.0
+        };
         Ok(Self {
             name: name.to_string(),
             space,
             model,
             speech_dim,
             cond_dim,
+            scale,
             device: device.clone(),
         })
     }
@@ -851,7 +918,13 @@ impl Baseline {
                     .collect()
             }
         };
-        Ok(out)
+        Ok(if self.scale == 1.0 {
+            out
+        } else {
+            out.into_iter()
+                .map(|m| m.into_iter().map(|x| x * self.scale).collect())
+                .collect()
+        })
     }
 }
 
