@@ -2,6 +2,7 @@
 //! process, and the two samplers — DDPM ancestral over all steps and DDIM (η = 0) from a
 //! skipped start — written for a denoiser that predicts the clean sample x₀.
 
+use burn::tensor::{Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 /// `ᾱ(u) = cos²((u + 0.008)/1.008 · π/2)`.
@@ -63,18 +64,21 @@ impl Schedule {
         self.betas.len()
     }
 
-    /// `x_t = √ᾱ_t·x₀ + √(1−ᾱ_t)·ε`, element-wise.
-    pub fn q_sample(&self, x0: &[f32], t: usize, noise: &[f32]) -> Vec<f32> {
-        let (a, b) = (self.alpha_bar[t].sqrt(), (1.0 - self.alpha_bar[t]).sqrt());
-        x0.iter()
-            .zip(noise)
-            .map(|(x, e)| (a * *x as f64 + b * *e as f64) as f32)
-            .collect()
+    /// `x_t = √ᾱ_t·x₀ + √(1−ᾱ_t)·ε` for clips `(B, T, V)`, one step per clip.
+    pub fn q_sample(&self, x0: Tensor<3>, steps: &[usize], noise: Tensor<3>) -> Tensor<3> {
+        let device = x0.device();
+        let per_clip = |f: &dyn Fn(usize) -> f64| {
+            let v: Vec<f32> = steps.iter().map(|&t| f(t) as f32).collect();
+            Tensor::<3>::from_data(TensorData::new(v, [steps.len(), 1, 1]), &device)
+        };
+        let a = per_clip(&|t| self.alpha_bar[t].sqrt());
+        let b = per_clip(&|t| (1.0 - self.alpha_bar[t]).sqrt());
+        x0 * a + noise * b
     }
 
-    /// DDPM ancestral step from x_t given x̂₀: the posterior mean
-    /// `c1·x̂₀ + c2·x_t` plus `[t>0]·exp(½ log β̃_t)·z`.
-    pub fn ddpm_step(&self, x_t: &[f32], x0: &[f32], t: usize, z: &[f32]) -> Vec<f32> {
+    /// DDPM ancestral step from x_t given x̂₀: the posterior mean `c1·x̂₀ + c2·x_t` plus
+    /// `[t>0]·exp(½ log β̃_t)·z` (coefficients in f64).
+    pub fn ddpm_step(&self, x_t: Tensor<3>, x0: Tensor<3>, t: usize, z: Tensor<3>) -> Tensor<3> {
         let (ab, abp, beta) = (self.alpha_bar[t], self.alpha_bar_prev[t], self.betas[t]);
         let c1 = beta * abp.sqrt() / (1.0 - ab);
         let c2 = (1.0 - abp) * (1.0 - beta).sqrt() / (1.0 - ab);
@@ -83,25 +87,17 @@ impl Schedule {
         } else {
             0.0
         };
-        x_t.iter()
-            .zip(x0)
-            .zip(z)
-            .map(|((x, p), n)| (c1 * *p as f64 + c2 * *x as f64 + sd * *n as f64) as f32)
-            .collect()
+        x0 * c1 + x_t * c2 + z * sd
     }
 
     /// DDIM (η = 0) step from x_t given x̂₀:
-    /// `ε̂ = (x_t/√ᾱ_t − x̂₀)/√(1/ᾱ_t − 1)`, `x_{t−1} = √ᾱ_{t−1}·x̂₀ + √(1−ᾱ_{t−1})·ε̂`.
-    pub fn ddim_step(&self, x_t: &[f32], x0: &[f32], t: usize) -> Vec<f32> {
+    /// `ε̂ = (x_t/√ᾱ_t − x̂₀)/√(1/ᾱ_t − 1)`, `x_{t−1} = √ᾱ_{t−1}·x̂₀ + √(1−ᾱ_{t−1})·ε̂`,
+    /// i.e. `c_x0·x̂₀ + c_xt·x_t` with the coefficients in f64.
+    pub fn ddim_step(&self, x_t: Tensor<3>, x0: Tensor<3>, t: usize) -> Tensor<3> {
         let (ab, abp) = (self.alpha_bar[t], self.alpha_bar_prev[t]);
-        let (ra, rm) = (1.0 / ab.sqrt(), (1.0 / ab - 1.0).sqrt());
-        x_t.iter()
-            .zip(x0)
-            .map(|(x, p)| {
-                let eps = (*x as f64 * ra - *p as f64) / rm;
-                (abp.sqrt() * *p as f64 + (1.0 - abp).sqrt() * eps) as f32
-            })
-            .collect()
+        let rm = (1.0 / ab - 1.0).sqrt();
+        let k = (1.0 - abp).sqrt() / rm;
+        x0 * (abp.sqrt() - k) + x_t * (k / ab.sqrt())
     }
 }
 

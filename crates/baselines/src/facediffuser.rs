@@ -230,21 +230,24 @@ impl FaceDiffuser {
             .repeat_dim(0, n);
         let style = style.repeat_dim(0, n);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let len = n * frames * v;
-        let mut normal = |scale: f64| -> Vec<f32> { gaussian(&mut rng, len, scale) };
+        let shape = [n, frames, v];
+        let mut normal = |scale: f64| {
+            let z = gaussian(&mut rng, n * frames * v, scale);
+            Tensor::<3>::from_data(TensorData::new(z, shape), &device)
+        };
         let (plan, start_scale) = sampler.plan(schedule);
         let mut x = normal(start_scale);
         for &t in &plan {
-            let xt = Tensor::<3>::from_data(TensorData::new(x.clone(), [n, frames, v]), &device);
-            let x0 = vqvae2::host(self.denoise(xt, &vec![t; n], audio.clone(), style.clone()));
+            let x0 = self.denoise(x.clone(), &vec![t; n], audio.clone(), style.clone());
             x = match sampler {
-                Sampler::Ddim { .. } => schedule.ddim_step(&x, &x0, t),
+                Sampler::Ddim { .. } => schedule.ddim_step(x, x0, t),
                 Sampler::Ddpm => {
                     let z = normal(1.0);
-                    schedule.ddpm_step(&x, &x0, t, &z)
+                    schedule.ddpm_step(x, x0, t, z)
                 }
             };
         }
+        let x = vqvae2::host(x);
         x.chunks(frames * v).map(|c| c.to_vec()).collect()
     }
 }

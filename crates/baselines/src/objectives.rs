@@ -6,7 +6,7 @@
 //! for the main model).
 
 use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -14,7 +14,7 @@ use vqvae2::Losses;
 
 use crate::codetalker::{CodeTalker, CodeTalkerConfig};
 use crate::diffusion::Schedule;
-use crate::facediffuser::{FaceDiffuser, FaceDiffuserConfig, gaussian};
+use crate::facediffuser::{FaceDiffuser, FaceDiffuserConfig};
 use crate::prior::{MotionPrior, PriorConfig};
 use crate::probtalk3d::{ProbTalk3D, ProbTalk3DConfig};
 use crate::train::{Batch, Objective};
@@ -239,26 +239,15 @@ impl Objective for FaceDiffuserObjective {
     }
     /// One step `t ~ U{0..N−1}` per clip, `x_t = √ᾱ_t·x₀ + √(1−ᾱ_t)·ε`, Huber(x̂₀, x₀) (§3.3–3.4).
     fn loss(&self, m: &FaceDiffuser, b: &Batch, rng: &mut ChaCha8Rng, _t: bool) -> Losses {
-        let [n, t, v] = b.motion.dims();
-        let device = b.motion.device();
-        let x0 = vqvae2::host(b.motion.clone());
+        let n = b.motion.dims()[0];
         let steps: Vec<usize> = (0..n)
             .map(|_| rng.gen_range(0..self.schedule.steps()))
             .collect();
-        let noise = gaussian(rng, x0.len(), 1.0);
-        let per = t * v;
-        let xt: Vec<f32> = steps
-            .iter()
-            .enumerate()
-            .flat_map(|(i, &s)| {
-                self.schedule.q_sample(
-                    &x0[i * per..(i + 1) * per],
-                    s,
-                    &noise[i * per..(i + 1) * per],
-                )
-            })
-            .collect();
-        let xt = Tensor::<3>::from_data(TensorData::new(xt, [n, t, v]), &device);
+        // ε on the training device: the trainer seeds it per step, so resumes replay it.
+        let noise = b
+            .motion
+            .random_like(burn::tensor::Distribution::Normal(0.0, 1.0));
+        let xt = self.schedule.q_sample(b.motion.clone(), &steps, noise);
         let audio = m.audio_tokens(b.speech.clone(), b.cond.clone(), b.frames);
         let pred = m.denoise(xt, &steps, audio, b.cond.clone());
         let total = huber(pred, b.motion.clone());

@@ -54,20 +54,25 @@ fn the_cosine_schedule_gives_the_spec_check_values() {
 #[test]
 fn both_samplers_reach_x0_with_an_oracle_denoiser() {
     let s = Schedule::cosine(1000);
+    let d = Device::flex();
+    let t = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [1, 8, 8]), &d);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let x0: Vec<f32> = gaussian(&mut rng, 64, 0.1);
+    let x0v: Vec<f32> = gaussian(&mut rng, 64, 0.1);
     for sampler in [Sampler::Ddim { start: 99 }, Sampler::Ddpm] {
         let (plan, scale) = sampler.plan(&s);
-        let mut x = gaussian(&mut rng, 64, scale);
-        for &t in &plan {
+        let mut x = t(gaussian(&mut rng, 64, scale));
+        for &step in &plan {
             x = match sampler {
-                Sampler::Ddim { .. } => s.ddim_step(&x, &x0, t),
-                Sampler::Ddpm => s.ddpm_step(&x, &x0, t, &gaussian(&mut rng, 64, 1.0)),
+                Sampler::Ddim { .. } => s.ddim_step(x, t(x0v.clone()), step),
+                Sampler::Ddpm => {
+                    s.ddpm_step(x, t(x0v.clone()), step, t(gaussian(&mut rng, 64, 1.0)))
+                }
             };
         }
+        let x = vqvae2::host(x);
         let worst = x
             .iter()
-            .zip(&x0)
+            .zip(&x0v)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0f32, f32::max);
         assert!(worst < 1e-5, "{sampler:?}: {worst}");
@@ -78,10 +83,25 @@ fn both_samplers_reach_x0_with_an_oracle_denoiser() {
     }
     // DDIM from "skip 900" starts at √(1−ᾱ99)·z.
     assert!(close(Sampler::Ddim { start: 99 }.plan(&s).1, 0.1671, 1e-3));
-    // A DDIM step with a wrong x̂0 does not return it: the x_t term carries through.
-    let xt = vec![1.0f32; 4];
-    let step = s.ddim_step(&xt, &[0.0; 4], 50);
-    assert!(step[0] > 0.1);
+    // A DDIM step with a wrong x̂0 does not return it: the x_t term carries through, by
+    // √(1−ᾱ_{t−1})/(√ᾱ_t·√(1/ᾱ_t − 1)).
+    let step = vqvae2::host(s.ddim_step(t(vec![1.0; 64]), t(vec![0.0; 64]), 50));
+    let (ab, abp) = (s.alpha_bar[50], s.alpha_bar_prev[50]);
+    let want = (1.0 - abp).sqrt() / (ab.sqrt() * (1.0 / ab - 1.0).sqrt());
+    assert!(close(step[0] as f64, want, 1e-5), "{} vs {want}", step[0]);
+    // The forward process: √ᾱ_t·x₀ + √(1−ᾱ_t)·ε, one step per clip.
+    let two = |v: f32| Tensor::<3>::from_data(TensorData::new(vec![v; 2], [2, 1, 1]), &d);
+    let q = vqvae2::host(s.q_sample(two(1.0), &[0, 999], two(2.0)));
+    assert!(close(
+        q[0] as f64,
+        s.alpha_bar[0].sqrt() + 2.0 * (1.0 - s.alpha_bar[0]).sqrt(),
+        1e-5
+    ));
+    assert!(close(
+        q[1] as f64,
+        s.alpha_bar[999].sqrt() + 2.0 * (1.0 - s.alpha_bar[999]).sqrt(),
+        1e-5
+    ));
 }
 
 #[test]

@@ -373,7 +373,7 @@ fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
         // The GRU runs frame by frame (autodiff per step): 32-frame crops.
         ("facediffuser", "quick") => (
             None,
-            constant(if vertices { 36 } else { 90 }, 8, 1e-3),
+            constant(if vertices { 16 } else { 60 }, 8, 1e-3),
             Some(32),
         ),
         ("probtalk3d", "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
