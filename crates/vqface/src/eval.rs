@@ -160,7 +160,7 @@ const PAPER_FULL: [Option<f64>; 6] = [
 /// SPEC.md §7, Table 1 (metres / m², the reference code's units).
 fn published_table1() -> Vec<Row> {
     let n = None;
-    let not_built = Some("not built in vqface: published number only");
+    let not_built = Some("published number; `eval --table1 --baselines` trains and measures this baseline here");
     vec![
         published("FaceFormer", [n, Some(6.168e-5), n, n, n, n], not_built),
         published(
@@ -701,10 +701,11 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                         pipeline::identity_vector(&cfg, Some(&speeds.subject)),
                         Some(speeds.emotion),
                     );
-                    let n = if model.stochastic() { a.samples } else { 1 };
+                    // One animation, as vqface's speed is timed (a sampling model's
+                    // samples are separate animations).
                     rows[first].speed = Some(speed_of(&speeds, minutes, || {
                         Ok(model
-                            .generate(&speeds.features, speeds.frames, &cond, n, a.seed)?
+                            .generate(&speeds.features, speeds.frames, &cond, 1, a.seed)?
                             .concat())
                     })?);
                 }
