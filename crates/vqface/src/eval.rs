@@ -160,7 +160,9 @@ const PAPER_FULL: [Option<f64>; 6] = [
 /// SPEC.md §7, Table 1 (metres / m², the reference code's units).
 fn published_table1() -> Vec<Row> {
     let n = None;
-    let not_built = Some("published number; `eval --table1 --baselines` trains and measures this baseline here");
+    let not_built = Some(
+        "published number; `eval --table1 --baselines` trains and measures this baseline here",
+    );
     vec![
         published("FaceFormer", [n, Some(6.168e-5), n, n, n, n], not_built),
         published(
