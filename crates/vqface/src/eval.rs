@@ -959,10 +959,13 @@ fn measure_baseline(
             }
             let gt = decode(&data.faces[c], c)?;
             let mut verts = Vec::with_capacity(gens.len());
-            for p in &gens {
+            for (i, p) in gens.iter().enumerate() {
                 verts.push(match model.output() {
                     Output::Params => {
-                        acc.add(p, &data.faces[c]);
+                        if i == 0 {
+                            // Lip sync of sample 0, as vqface's rows.
+                            acc.add(p, &data.faces[c]);
+                        }
                         decode(p, c)?
                     }
                     Output::Offsets => {
