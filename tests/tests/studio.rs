@@ -15,39 +15,18 @@ struct TrainArgs {
 }
 
 fn train(runs: &Path) -> PathBuf {
-    let a = TrainArgs::parse_from([
-        "train",
-        "--preset",
-        "tiny",
-        "--max-clips",
-        "30",
-        "--epochs",
-        "1",
-        "--speech",
-        "logmel",
-        "--text",
-        "hashed",
-        "--runs",
-        runs.to_str().unwrap(),
-        "--name",
-        "t",
-        "--quiet",
-    ]);
+    let a = TrainArgs::parse_from(
+        "train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t"
+            .split(' ')
+            .chain(["--quiet", "--runs", runs.to_str().unwrap()]),
+    );
     vqface::train::train(&a.t).unwrap()
 }
 
 fn start(run: PathBuf) -> SocketAddr {
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let rt = tokio::runtime::Runtime::new().unwrap();
-        rt.block_on(async move {
-            let (app, _) = server::build(server::Config::for_run(run)).unwrap();
-            let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-            tx.send(l.local_addr().unwrap()).unwrap();
-            axum::serve(server::nodelay(l), app).await.unwrap();
-        });
-    });
-    rx.recv().unwrap()
+    let mut config = server::Config::for_run(run);
+    config.addr = "127.0.0.1:0".parse().unwrap();
+    server::spawn(config).unwrap()
 }
 
 fn pre(dom: &str, id: &str) -> serde_json::Value {

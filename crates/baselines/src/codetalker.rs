@@ -9,11 +9,11 @@ use burn::nn::{Dropout, DropoutConfig, Initializer, Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::faceformer::{DecoderLayer, tensor3};
+use crate::faceformer::{DecoderLayer, check_decoder, tensor3};
 use crate::l2l::{Position, StackConfig};
-use crate::periodic;
 use crate::prior::{MotionPrior, PriorConfig};
 use crate::vq::Layout;
+use crate::{check, periodic};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -76,20 +76,9 @@ impl CodeTalkerConfig {
         if self.prior.motion_dim != self.motion_dim {
             return Err("the prior's motion_dim must be the model's".into());
         }
-        let d = self.feature_dim;
-        if d == 0 || self.heads == 0 || !d.is_multiple_of(self.heads) || self.layers == 0 {
-            return Err(format!(
-                "feature_dim {d} must be a positive multiple of heads {}, layers positive",
-                self.heads
-            ));
-        }
-        if self.speech_dim == 0 || self.audio_ratio == 0 || self.period == 0 {
-            return Err("speech_dim, audio_ratio and period must be positive".into());
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            return Err(format!("dropout {} is not in [0, 1)", self.dropout));
-        }
-        Ok(())
+        check::positive(&[("layers", self.layers)])?;
+        let (d, h, p) = (self.feature_dim, self.heads, self.dropout);
+        check_decoder(d, h, self.speech_dim, self.audio_ratio, self.period, p)
     }
 
     pub fn init(&self, device: &Device) -> CodeTalker {

@@ -17,6 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::check;
 use crate::diffusion::{Sampler, Schedule};
 use crate::probtalk3d::pair;
 
@@ -87,9 +88,7 @@ impl FaceDiffuserConfig {
                 self.gru_width, self.latent
             ));
         }
-        if !(0.0..1.0).contains(&self.gru_dropout) {
-            return Err(format!("gru_dropout {} is not in [0, 1)", self.gru_dropout));
-        }
+        check::dropout("gru_dropout", self.gru_dropout)?;
         if let Sampler::Ddim { start } = self.sampler
             && start >= self.steps
         {

@@ -16,7 +16,7 @@ use burn::tensor::activation::{relu, softmax};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::periodic;
+use crate::{check, periodic};
 
 /// The model's sizes (BASELINES.md §1.2; 3DMEAD benchmark: d = 64, period 25, 4 heads).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -60,21 +60,9 @@ impl FaceFormerConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        if self.feature_dim == 0 || self.heads == 0 || !self.feature_dim.is_multiple_of(self.heads)
-        {
-            return Err(format!(
-                "feature_dim {} must be a positive multiple of heads {}",
-                self.feature_dim, self.heads
-            ));
-        }
-        if self.speech_dim == 0 || self.motion_dim == 0 || self.audio_ratio == 0 || self.period == 0
-        {
-            return Err("speech_dim, motion_dim, audio_ratio and period must be positive".into());
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            return Err(format!("dropout {} is not in [0, 1)", self.dropout));
-        }
-        Ok(())
+        check::positive(&[("motion_dim", self.motion_dim)])?;
+        let (d, h, p) = (self.feature_dim, self.heads, self.dropout);
+        check_decoder(d, h, self.speech_dim, self.audio_ratio, self.period, p)
     }
 
     pub fn init(&self, device: &Device) -> FaceFormer {
@@ -195,6 +183,22 @@ impl DecoderLayer {
             .forward(self.dropout.forward(relu(self.linear1.forward(x.clone()))));
         self.norm3.forward(x + self.dropout.forward(ff))
     }
+}
+
+/// The checks of a FaceFormer-like decoder's sizes (FaceFormer's and CodeTalker's stage 2).
+pub(crate) fn check_decoder(
+    feature_dim: usize,
+    heads: usize,
+    speech_dim: usize,
+    audio_ratio: usize,
+    period: usize,
+    dropout: f64,
+) -> Result<(), String> {
+    check::heads("feature_dim", feature_dim, heads)?;
+    let sizes = [("speech_dim", speech_dim), ("audio_ratio", audio_ratio)];
+    check::positive(&sizes)?;
+    check::positive(&[("period", period)])?;
+    check::dropout("dropout", dropout)
 }
 
 #[derive(Module, Debug)]

@@ -3,6 +3,7 @@
 //! the convolutional front that precedes every stack ([`Front`]: replicate-padded Conv1d k 5 →
 //! LeakyReLU(0.2) → InstanceNorm over time → Linear → positional encoding) and the sinusoid.
 
+use crate::check;
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{
@@ -96,19 +97,9 @@ pub struct StackConfig {
 
 impl StackConfig {
     pub fn validate(&self) -> Result<(), String> {
-        if self.hidden == 0 || self.heads == 0 || !self.hidden.is_multiple_of(self.heads) {
-            return Err(format!(
-                "hidden {} must be a positive multiple of heads {}",
-                self.hidden, self.heads
-            ));
-        }
-        if self.ff == 0 {
-            return Err("ff must be positive".into());
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            return Err(format!("dropout {} is not in [0, 1)", self.dropout));
-        }
-        Ok(())
+        check::heads("hidden", self.hidden, self.heads)?;
+        check::positive(&[("ff", self.ff)])?;
+        check::dropout("dropout", self.dropout)
     }
 
     pub fn init_front(&self, device: &Device) -> Front {

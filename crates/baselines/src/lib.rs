@@ -38,3 +38,32 @@ pub enum BaselineError {
     #[error(transparent)]
     Train(#[from] vqvae2::trainer::TrainError),
 }
+
+/// The checks the configs' `validate` share, each naming the field it refuses.
+pub(crate) mod check {
+    /// `width` (named `what`) is a positive multiple of a positive `heads`.
+    pub fn heads(what: &str, width: usize, heads: usize) -> Result<(), String> {
+        if width == 0 || heads == 0 || !width.is_multiple_of(heads) {
+            return Err(format!(
+                "{what} {width} must be a positive multiple of heads {heads}"
+            ));
+        }
+        Ok(())
+    }
+
+    /// Every named size is positive.
+    pub fn positive(sizes: &[(&str, usize)]) -> Result<(), String> {
+        match sizes.iter().find(|(_, v)| *v == 0) {
+            Some((name, _)) => Err(format!("{name} must be positive")),
+            None => Ok(()),
+        }
+    }
+
+    /// A dropout probability in [0, 1).
+    pub fn dropout(what: &str, p: f64) -> Result<(), String> {
+        if !(0.0..1.0).contains(&p) {
+            return Err(format!("{what} {p} is not in [0, 1)"));
+        }
+        Ok(())
+    }
+}

@@ -11,6 +11,7 @@ use burn::tensor::Tensor;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::check;
 use crate::l2l::{Front, Position, Stack, StackConfig};
 use crate::prior::{MotionPrior, PriorConfig};
 use crate::vq::Layout;
@@ -88,7 +89,19 @@ pub struct ProbTalk3DConfig {
     pub tau: f64,
 }
 
+/// The reference's code width and sampling temperature (§4.3).
+pub const REFERENCE_CODE_WIDTH: usize = 128;
+pub const REFERENCE_TAU: f64 = 0.2;
+
 impl ProbTalk3DConfig {
+    /// The reference's temperature per code dimension at this config's code width:
+    /// `τ · width / 128`. The logit −d²/τ sums squared differences over a row's `width`
+    /// values, so rows half as wide at the same τ sample twice as softly per value; this keeps
+    /// the reference's sharpness for narrower codes (and is τ = 0.2 at the reference's width).
+    pub fn tau_per_dimension(&self) -> f64 {
+        REFERENCE_TAU * self.prior.code_width as f64 / REFERENCE_CODE_WIDTH as f64
+    }
+
     /// The reference's sizes (§4.2–4.3): width 256, 8 heads, FFN 384, prior 6 + 6 blocks,
     /// predictor 12 blocks, 256 codes of 128 in channel-major rows, τ 0.2.
     pub fn new(speech_dim: usize, audio_ratio: usize, style_dim: usize, params: Params) -> Self {
@@ -109,7 +122,7 @@ impl ProbTalk3DConfig {
                 motion_dim: params.dim(),
                 stack: stack.clone(),
                 codes: 256,
-                code_width: 128,
+                code_width: REFERENCE_CODE_WIDTH,
                 layout: Layout::ChannelMajor,
                 out_bias: false,
             },
@@ -117,7 +130,7 @@ impl ProbTalk3DConfig {
                 layers: 12,
                 ..stack
             },
-            tau: 0.2,
+            tau: REFERENCE_TAU,
         }
     }
 
@@ -134,9 +147,11 @@ impl ProbTalk3DConfig {
                 self.params.dim()
             ));
         }
-        if self.speech_dim == 0 || self.audio_ratio == 0 || self.style_dim == 0 {
-            return Err("speech_dim, audio_ratio and style_dim must be positive".into());
-        }
+        check::positive(&[
+            ("speech_dim", self.speech_dim),
+            ("audio_ratio", self.audio_ratio),
+            ("style_dim", self.style_dim),
+        ])?;
         if self.tau.is_nan() || self.tau <= 0.0 {
             return Err(format!("tau {} must be positive", self.tau));
         }
@@ -197,5 +212,18 @@ impl ProbTalk3D {
     ) -> Tensor<3> {
         let z = self.forward(speech, style, frames);
         prior.decode_latent(z, rng.map(|r| (tau, r)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temperature_per_dimension_is_the_references_at_its_width() {
+        let mut c = ProbTalk3DConfig::new(4, 1, 5, Params::Reference53);
+        assert_eq!(c.tau_per_dimension(), 0.2);
+        c.prior.code_width = 64;
+        assert!((c.tau_per_dimension() - 0.1).abs() < 1e-15);
     }
 }

@@ -4,7 +4,7 @@
 //! the references cut a latent `(B, T, D)` into code rows ([`Layout`]).
 
 use burn::module::{Module, Param};
-use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -76,13 +76,8 @@ pub struct Quantized {
 
 impl Quantizer {
     pub fn new(codes: usize, width: usize, layout: Layout, device: &Device) -> Self {
-        let k = 1.0 / codes as f64;
         Self {
-            embedding: Param::from_tensor(Tensor::random(
-                [codes, width],
-                Distribution::Uniform(-k, k),
-                device,
-            )),
+            embedding: vqvae2::quantizer::uniform_codebook(codes, width, device),
             layout,
         }
     }

@@ -5,16 +5,16 @@
 use baselines::diffusion::{Sampler, Schedule};
 use baselines::facediffuser::{FaceDiffuserConfig, StylePlacement, gaussian};
 use baselines::objectives::{FaceDiffuserObjective, huber};
-use baselines::train::{Clips, fit_objective, load_module};
+use baselines::train::{Clips, load_module};
 use burn::module::Module;
 use burn::nn::LinearConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
+use vqvae2::trainer::RunDir;
 
 mod common;
-use common::seeded;
+use common::{fit, recipe, seeded};
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs()
@@ -218,18 +218,6 @@ fn facediffuser_trains_with_exact_resume_and_learns() {
         train: &train,
         val: &val,
     };
-    let recipe = |epochs| TrainConfig {
-        epochs,
-        batch_size: 2,
-        lr_init: 3e-3,
-        lr_schedule: LrSchedule::Constant,
-        log_every: 1,
-        ..TrainConfig::default()
-    };
-    let quiet = RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    };
     let obj = || FaceDiffuserObjective {
         config: c.clone(),
         schedule: Schedule::cosine(c.steps),
@@ -242,52 +230,12 @@ fn facediffuser_trains_with_exact_resume_and_learns() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let straight = RunDir::new(tmp.path().join("a"));
-    let s = fit_objective(
-        &straight,
-        obj(),
-        init(),
-        &recipe(4),
-        &clips,
-        &device,
-        false,
-        &quiet,
-    )
-    .unwrap();
+    let s = fit(&straight, obj(), init(), &recipe(4, 3e-3), &clips, false).unwrap();
     let again = RunDir::new(tmp.path().join("c"));
-    fit_objective(
-        &again,
-        obj(),
-        init(),
-        &recipe(4),
-        &clips,
-        &device,
-        false,
-        &quiet,
-    )
-    .unwrap();
+    fit(&again, obj(), init(), &recipe(4, 3e-3), &clips, false).unwrap();
     let resumed = RunDir::new(tmp.path().join("b"));
-    fit_objective(
-        &resumed,
-        obj(),
-        init(),
-        &recipe(2),
-        &clips,
-        &device,
-        false,
-        &quiet,
-    )
-    .unwrap();
-    fit_objective(
-        &resumed,
-        obj(),
-        init(),
-        &recipe(4),
-        &clips,
-        &device,
-        true,
-        &quiet,
-    )
-    .unwrap();
+    fit(&resumed, obj(), init(), &recipe(2, 3e-3), &clips, false).unwrap();
+    fit(&resumed, obj(), init(), &recipe(4, 3e-3), &clips, true).unwrap();
     let load = |r: &RunDir| load_module(&r.root.join("last.bpk"), c.init(&device)).unwrap();
     let w = |r: &RunDir| vqvae2::host(load(r).out.weight.val());
     assert!(w(&straight) == w(&again), "two straight runs agree");

@@ -8,7 +8,7 @@ use baselines::objectives::{
     CodeTalkerObjective, Frozen, PriorLoss, PriorObjective, ProbTalk3DObjective,
 };
 use baselines::probtalk3d::Params;
-use baselines::train::{Clips, Objective, fit_objective, load_module};
+use baselines::train::{Clips, Objective, load_module};
 use baselines::vq::{Layout, from_rows, to_rows};
 use baselines::{CodeTalkerConfig, ProbTalk3DConfig};
 use burn::module::{Module, Param};
@@ -16,10 +16,10 @@ use burn::nn::LinearConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
+use vqvae2::trainer::RunDir;
 
 mod common;
-use common::seeded;
+use common::{fit, recipe, seeded};
 
 fn random(n: usize, seed: u64) -> Vec<f32> {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -287,22 +287,17 @@ impl Data {
     }
 }
 
-fn recipe(epochs: usize) -> TrainConfig {
-    TrainConfig {
-        epochs,
-        batch_size: 2,
-        lr_init: 1e-3,
-        lr_schedule: LrSchedule::Constant,
-        log_every: 1,
-        ..TrainConfig::default()
-    }
-}
-
-fn quiet() -> RunOptions {
-    RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    }
+/// No gradient reaches the frozen prior's decoder or codebook.
+fn assert_frozen(frozen: &baselines::objectives::Frozen, grads: &burn::tensor::Gradients) {
+    let prior = &frozen.training;
+    assert!(
+        prior.decoder_out.weight.grad(grads).is_none(),
+        "the prior's decoder is frozen"
+    );
+    assert!(
+        prior.quantizer.embedding.grad(grads).is_none(),
+        "the codebook is frozen"
+    );
 }
 
 fn tiny_probtalk3d() -> ProbTalk3DConfig {
@@ -335,38 +330,32 @@ fn probtalk3d_trains_both_stages_with_exact_resume_and_a_frozen_prior() {
         c.prior.init(&ad)
     };
     let straight = RunDir::new(tmp.path().join("straight"));
-    fit_objective(
+    fit(
         &straight,
         prior_obj(),
         init(1),
-        &recipe(2),
+        &recipe(2, 1e-3),
         &clips,
-        &device,
         false,
-        &quiet(),
     )
     .unwrap();
     let resumed = RunDir::new(tmp.path().join("resumed"));
-    fit_objective(
+    fit(
         &resumed,
         prior_obj(),
         init(1),
-        &recipe(1),
+        &recipe(1, 1e-3),
         &clips,
-        &device,
         false,
-        &quiet(),
     )
     .unwrap();
-    fit_objective(
+    fit(
         &resumed,
         prior_obj(),
         init(1),
-        &recipe(2),
+        &recipe(2, 1e-3),
         &clips,
-        &device,
         true,
-        &quiet(),
     )
     .unwrap();
     let load = |r: &RunDir| load_module(&r.root.join("last.bpk"), c.prior.init(&device)).unwrap();
@@ -395,35 +384,9 @@ fn probtalk3d_trains_both_stages_with_exact_resume_and_a_frozen_prior() {
         .grad(&grads)
         .expect("the predictor trains");
     assert!(vqvae2::host(g).iter().any(|x| *x != 0.0));
-    assert!(
-        obj.frozen
-            .training
-            .decoder_out
-            .weight
-            .grad(&grads)
-            .is_none(),
-        "the prior is frozen"
-    );
-    assert!(
-        obj.frozen
-            .training
-            .quantizer
-            .embedding
-            .grad(&grads)
-            .is_none()
-    );
+    assert_frozen(&obj.frozen, &grads);
     let run = RunDir::new(tmp.path().join("stage2"));
-    fit_objective(
-        &run,
-        obj,
-        c.init(&ad),
-        &recipe(1),
-        &clips,
-        &device,
-        false,
-        &quiet(),
-    )
-    .unwrap();
+    fit(&run, obj, c.init(&ad), &recipe(1, 1e-3), &clips, false).unwrap();
     assert!(run.root.join("last.bpk").exists());
 }
 
@@ -485,37 +448,12 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
             let g = g.unwrap_or_else(|| panic!("{what} gets no gradient"));
             assert!(vqvae2::host(g).iter().any(|x| *x != 0.0), "{what}");
         }
-        assert!(
-            obj.frozen
-                .training
-                .decoder_out
-                .weight
-                .grad(&grads)
-                .is_none()
-        );
-        assert!(
-            obj.frozen
-                .training
-                .quantizer
-                .embedding
-                .grad(&grads)
-                .is_none()
-        );
+        assert_frozen(&obj.frozen, &grads);
     }
     let tmp = tempfile::tempdir().unwrap();
     let run = RunDir::new(tmp.path().join("ct"));
     let ad = device.clone().autodiff();
-    let state = fit_objective(
-        &run,
-        obj,
-        c.init(&ad),
-        &recipe(2),
-        &clips,
-        &device,
-        false,
-        &quiet(),
-    )
-    .unwrap();
+    let state = fit(&run, obj, c.init(&ad), &recipe(2, 1e-3), &clips, false).unwrap();
     assert_eq!(state.epoch, 2);
 }
 
@@ -534,15 +472,13 @@ fn bad_clips_are_named_before_training() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let ad = device.clone().autodiff();
-    let err = fit_objective(
+    let err = fit(
         &RunDir::new(tmp.path()),
         obj,
         c.prior.init(&ad),
-        &recipe(1),
+        &recipe(1, 1e-3),
         &clips,
-        &device,
         false,
-        &quiet(),
     )
     .unwrap_err()
     .to_string();

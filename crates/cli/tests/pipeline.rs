@@ -33,6 +33,29 @@ fn json(p: &Path) -> serde_json::Value {
         .unwrap()
 }
 
+/// `cli generate` on a clip of `per_clip.json` (its audio, sentence, subject and seed) with
+/// `extra` arguments, into `out`; the parameters it wrote.
+fn regenerate(run: &Path, clip: &serde_json::Value, extra: &[&str], out: &Path) -> NpyArray {
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus");
+    let audio = corpus.join(format!("audio/{}.flac", clip["clip"].as_str().unwrap()));
+    let seed = clip["seed"].as_u64().unwrap().to_string();
+    let text = clip["text"].as_str().unwrap();
+    let subject = clip["subject"].as_str().unwrap();
+    let mut args = vec![
+        "generate",
+        "--run",
+        s(run),
+        "--audio",
+        s(&audio),
+        "--text",
+        text,
+    ];
+    args.extend(["--subject", subject, "--seed", &seed, "--out", s(out)]);
+    args.extend(extra);
+    cli(&args);
+    NpyArray::read(out.join("params.npy")).unwrap()
+}
+
 /// The JSON chunk of a binary glTF, after checking the container.
 fn glb_json(path: &Path) -> serde_json::Value {
     let b = std::fs::read(path).unwrap();
@@ -193,24 +216,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         };
         let name = c["clip"].as_str().unwrap();
         let out = r.join(format!("regen-{name}"));
-        cli(&[
-            "generate",
-            "--run",
-            s(&run),
-            "--audio",
-            s(&corpus.join("audio").join(format!("{name}.flac"))),
-            "--text",
-            c["text"].as_str().unwrap(),
-            "--subject",
-            c["subject"].as_str().unwrap(),
-            "--seed",
-            &c["seed"].as_u64().unwrap().to_string(),
-            "--samples",
-            "3",
-            "--out",
-            s(&out),
-        ]);
-        let generated = NpyArray::read(out.join("params.npy")).unwrap();
+        let generated = regenerate(&run, c, &["--samples", "3"], &out);
         let measured =
             NpyArray::read(run.join("eval_samples").join(format!("{name}.npy"))).unwrap();
         assert_eq!(generated.shape, measured.shape, "{name}");
@@ -546,28 +552,15 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         c["emotion"].as_str().unwrap(),
         c["level"].as_u64().unwrap()
     );
-    cli(&[
-        "generate",
-        "--run",
-        s(&run),
+    let extra = [
         "--baseline",
         "probtalk3d",
         "--emotion",
         &label,
-        "--audio",
-        s(&audio),
-        "--text",
-        c["text"].as_str().unwrap(),
-        "--subject",
-        c["subject"].as_str().unwrap(),
-        "--seed",
-        &c["seed"].as_u64().unwrap().to_string(),
         "--samples",
         "2",
-        "--out",
-        s(&out_pt),
-    ]);
-    let generated = NpyArray::read(out_pt.join("params.npy")).unwrap();
+    ];
+    let generated = regenerate(&run, c, &extra, &out_pt);
     let measured = NpyArray::read(
         run.join("eval_samples/probtalk3d-params53")
             .join(format!("{name}.npy")),

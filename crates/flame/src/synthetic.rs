@@ -407,20 +407,13 @@ impl Build {
         // the cavity walls take the reverse edges; corners are shared, and the degenerate
         // triangles they produce are dropped.
         for k in 0..slit.len() - 1 {
-            let (u0, u1, ui0, ui1) = (
-                upper_edge[k],
-                upper_edge[k + 1],
-                upper_in[k],
-                upper_in[k + 1],
-            );
+            // The quad between an edge's step k → k + 1 and the cavity's.
+            let quad =
+                |edge: &[usize], inner: &[usize]| (edge[k], edge[k + 1], inner[k], inner[k + 1]);
+            let (u0, u1, ui0, ui1) = quad(&upper_edge, &upper_in);
             faces.push(f(u1, u0, ui0));
             faces.push(f(u1, ui0, ui1));
-            let (l0, l1, li0, li1) = (
-                lower_edge[k],
-                lower_edge[k + 1],
-                lower_in[k],
-                lower_in[k + 1],
-            );
+            let (l0, l1, li0, li1) = quad(&lower_edge, &lower_in);
             faces.push(f(l0, l1, li0));
             faces.push(f(li0, l1, li1));
             faces.push(f(ui1, ui0, li0));

@@ -1,8 +1,9 @@
 //! Generic file formats the vqface crates share, with no model code: NumPy `.npy`/`.npz`
-//! ([`npy`]), a safe pickle reader for FLAME's `.pkl` ([`pickle`]), atomic writes and FNV-1a.
+//! ([`npy`]), a safe pickle reader for FLAME's `.pkl` ([`pickle`]), float safetensors ([`safetensors`]), atomic writes and FNV-1a.
 
 pub mod npy;
 pub mod pickle;
+pub mod safetensors;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -84,27 +84,19 @@ pub struct NpyArray {
 
 impl NpyArray {
     pub fn from_f32(shape: Vec<usize>, data: Vec<f32>) -> Self {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "shape/data mismatch"
-        );
-        Self {
-            shape,
-            data: NpyData::F32(data),
-        }
+        let n = data.len();
+        Self::shaped(shape, NpyData::F32(data), n)
     }
 
     pub fn from_i64(shape: Vec<usize>, data: Vec<i64>) -> Self {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "shape/data mismatch"
-        );
-        Self {
-            shape,
-            data: NpyData::I64(data),
-        }
+        let n = data.len();
+        Self::shaped(shape, NpyData::I64(data), n)
+    }
+
+    /// `data` (of `n` values) as an array of `shape`; the caller's sizes must agree.
+    fn shaped(shape: Vec<usize>, data: NpyData, n: usize) -> Self {
+        assert_eq!(shape.iter().product::<usize>(), n, "shape/data mismatch");
+        Self { shape, data }
     }
 
     /// Values as f32 (floats are rounded, integers converted). `None` for bool arrays.

@@ -237,67 +237,26 @@ impl Drop for Vm<'_> {
 
 /// Pickle opcodes by their names in CPython's `pickletools`.
 mod op {
-    pub const ADDITEMS: u8 = 0x90;
-    pub const APPEND: u8 = b'a';
-    pub const APPENDS: u8 = b'e';
-    pub const BINBYTES: u8 = b'B';
-    pub const BINBYTES8: u8 = 0x8e;
-    pub const BINFLOAT: u8 = b'G';
-    pub const BINGET: u8 = b'h';
-    pub const BININT: u8 = b'J';
-    pub const BININT1: u8 = b'K';
-    pub const BININT2: u8 = b'M';
-    pub const BINPUT: u8 = b'q';
-    pub const BINSTRING: u8 = b'T';
-    pub const BINUNICODE: u8 = b'X';
-    pub const BINUNICODE8: u8 = 0x8d;
-    pub const BUILD: u8 = b'b';
-    pub const BYTEARRAY8: u8 = 0x96;
-    pub const DICT: u8 = b'd';
-    pub const DUP: u8 = b'2';
-    pub const EMPTY_DICT: u8 = b'}';
-    pub const EMPTY_LIST: u8 = b']';
-    pub const EMPTY_SET: u8 = 0x8f;
-    pub const EMPTY_TUPLE: u8 = b')';
-    pub const FLOAT: u8 = b'F';
-    pub const FRAME: u8 = 0x95;
-    pub const FROZENSET: u8 = 0x91;
-    pub const GET: u8 = b'g';
-    pub const GLOBAL: u8 = b'c';
-    pub const INST: u8 = b'i';
-    pub const INT: u8 = b'I';
-    pub const LIST: u8 = b'l';
-    pub const LONG: u8 = b'L';
-    pub const LONG1: u8 = 0x8a;
-    pub const LONG4: u8 = 0x8b;
-    pub const LONG_BINGET: u8 = b'j';
-    pub const LONG_BINPUT: u8 = b'r';
-    pub const MARK: u8 = b'(';
-    pub const MEMOIZE: u8 = 0x94;
-    pub const NEWFALSE: u8 = 0x89;
-    pub const NEWOBJ: u8 = 0x81;
-    pub const NEWOBJ_EX: u8 = 0x92;
-    pub const NEWTRUE: u8 = 0x88;
-    pub const NONE: u8 = b'N';
-    pub const OBJ: u8 = b'o';
-    pub const POP: u8 = b'0';
-    pub const POP_MARK: u8 = b'1';
-    pub const PROTO: u8 = 0x80;
-    pub const PUT: u8 = b'p';
-    pub const REDUCE: u8 = b'R';
-    pub const SETITEM: u8 = b's';
-    pub const SETITEMS: u8 = b'u';
-    pub const SHORT_BINBYTES: u8 = b'C';
-    pub const SHORT_BINSTRING: u8 = b'U';
-    pub const SHORT_BINUNICODE: u8 = 0x8c;
-    pub const STACK_GLOBAL: u8 = 0x93;
-    pub const STOP: u8 = b'.';
-    pub const STRING: u8 = b'S';
-    pub const TUPLE: u8 = b't';
-    pub const TUPLE1: u8 = 0x85;
-    pub const TUPLE2: u8 = 0x86;
-    pub const TUPLE3: u8 = 0x87;
-    pub const UNICODE: u8 = b'V';
+    /// `name = byte, …` → one `pub const name: u8` each.
+    macro_rules! opcodes {
+        ($($name:ident = $byte:expr),* $(,)?) => { $(pub const $name: u8 = $byte;)* };
+    }
+    #[rustfmt::skip]
+    opcodes! {
+        ADDITEMS = 0x90, APPEND = b'a', APPENDS = b'e', BINBYTES = b'B', BINBYTES8 = 0x8e,
+        BINFLOAT = b'G', BINGET = b'h', BININT = b'J', BININT1 = b'K', BININT2 = b'M',
+        BINPUT = b'q', BINSTRING = b'T', BINUNICODE = b'X', BINUNICODE8 = 0x8d, BUILD = b'b',
+        BYTEARRAY8 = 0x96, DICT = b'd', DUP = b'2', EMPTY_DICT = b'}', EMPTY_LIST = b']',
+        EMPTY_SET = 0x8f, EMPTY_TUPLE = b')', FLOAT = b'F', FRAME = 0x95, FROZENSET = 0x91,
+        GET = b'g', GLOBAL = b'c', INST = b'i', INT = b'I', LIST = b'l', LONG = b'L',
+        LONG1 = 0x8a, LONG4 = 0x8b, LONG_BINGET = b'j', LONG_BINPUT = b'r', MARK = b'(',
+        MEMOIZE = 0x94, NEWFALSE = 0x89, NEWOBJ = 0x81, NEWOBJ_EX = 0x92, NEWTRUE = 0x88,
+        NONE = b'N', OBJ = b'o', POP = b'0', POP_MARK = b'1', PROTO = 0x80, PUT = b'p',
+        REDUCE = b'R', SETITEM = b's', SETITEMS = b'u', SHORT_BINBYTES = b'C',
+        SHORT_BINSTRING = b'U', SHORT_BINUNICODE = 0x8c, STACK_GLOBAL = 0x93, STOP = b'.',
+        STRING = b'S', TUPLE = b't', TUPLE1 = 0x85, TUPLE2 = 0x86, TUPLE3 = 0x87,
+        UNICODE = b'V',
+    }
 }
 
 struct Vm<'a> {

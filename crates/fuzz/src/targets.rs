@@ -72,6 +72,11 @@ fn err(e: impl std::fmt::Display) -> String {
     e.to_string()
 }
 
+/// A parser's verdict: what it returned is dropped, its error kept as text.
+fn done<T>(r: std::result::Result<T, impl std::fmt::Display>) -> Result<(), String> {
+    r.map(|_| ()).map_err(err)
+}
+
 /// A tiny WordPiece `tokenizer.json` in Hugging Face's layout.
 fn tokenizer_json() -> Vec<u8> {
     serde_json::json!({
@@ -98,7 +103,7 @@ pub fn all() -> Result<Vec<Target>> {
     let mut npy = Vec::new();
     flame::npy::NpyArray::from_f32(vec![2, 3], vec![0.5; 6]).write_to(&mut npy)?;
     t.push(file_target("npy", vec![npy], "a.npy", |p| {
-        flame::npy::NpyArray::read(p).map(|_| ()).map_err(err)
+        done(flame::npy::NpyArray::read(p))
     })?);
     t.push(file_target(
         "npz",
@@ -118,61 +123,44 @@ pub fn all() -> Result<Vec<Target>> {
         vec![read(&flame_fx.join("tiny_flame.pkl"))?],
         "model.pkl",
         |p| {
-            flame::loader::load_pkl(p, &flame::loader::LoadOptions { n_shape: Some(6) })
-                .map(|_| ())
-                .map_err(err)
+            done(flame::loader::load_pkl(
+                p,
+                &flame::loader::LoadOptions { n_shape: Some(6) },
+            ))
         },
     )?);
     t.push(file_target(
         "masks-pkl",
         vec![read(&flame_fx.join("tiny_masks.pkl"))?],
         "FLAME_masks.pkl",
-        |p| {
-            flame::Regions::from_masks_pkl(p, 40)
-                .map(|_| ())
-                .map_err(err)
-        },
+        |p| done(flame::Regions::from_masks_pkl(p, 40)),
     )?);
     t.push(file_target(
         "flame-npz",
         vec![read(&flame_fx.join("tiny_flame.npz"))?],
         "model.npz",
         |p| {
-            flame::loader::load_npz(p, &flame::loader::LoadOptions { n_shape: Some(6) })
-                .map(|_| ())
-                .map_err(err)
+            done(flame::loader::load_npz(
+                p,
+                &flame::loader::LoadOptions { n_shape: Some(6) },
+            ))
         },
     )?);
-    t.push(folder_target(
-        "safetensors",
-        &speech_fx.join("hubert_tiny"),
-        "model.safetensors",
-        |dir| {
-            speech::wav2vec2::load(dir, &Device::flex())
-                .map(|_| ())
-                .map_err(err)
-        },
-    )?);
-    t.push(folder_target(
-        "hf-config",
-        &speech_fx.join("hubert_tiny"),
-        "config.json",
-        |dir| {
-            speech::wav2vec2::load(dir, &Device::flex())
-                .map(|_| ())
-                .map_err(err)
-        },
-    )?);
-    t.push(folder_target(
-        "ctranslate2",
-        &speech_fx.join("whisper_tiny_ct2"),
-        "model.bin",
-        |dir| {
-            speech::whisper::load(dir, &Device::flex())
-                .map(|_| ())
-                .map_err(err)
-        },
-    )?);
+    for (name, file) in [
+        ("safetensors", "model.safetensors"),
+        ("hf-config", "config.json"),
+    ] {
+        let hubert = |dir: &Path| done(speech::wav2vec2::load(dir, &Device::flex()));
+        t.push(folder_target(
+            name,
+            &speech_fx.join("hubert_tiny"),
+            file,
+            hubert,
+        )?);
+    }
+    let whisper = |dir: &Path| done(speech::whisper::load(dir, &Device::flex()));
+    let ct2 = speech_fx.join("whisper_tiny_ct2");
+    t.push(folder_target("ctranslate2", &ct2, "model.bin", whisper)?);
     // HDF5 through the 3DMEAD preparer: the first clip's file is replaced.
     {
         let dir = scratch()?;
@@ -270,7 +258,7 @@ pub fn all() -> Result<Vec<Target>> {
             name,
             vec![read(&speech_fx.join(file))?],
             &format!("a.{ext}"),
-            |p| speech::load_16k(p).map(|_| ()).map_err(err),
+            |p| done(speech::load_16k(p)),
         )?);
     }
     // The corpus index and one clip's arrays.
@@ -286,7 +274,7 @@ pub fn all() -> Result<Vec<Target>> {
         let run: Parser = Arc::new(move |bytes: &[u8]| {
             let _keep = &dir;
             std::fs::write(&index_path, bytes).map_err(err)?;
-            corpus::Corpus::open(&root).map(|_| ()).map_err(err)
+            done(corpus::Corpus::open(&root))
         });
         t.push(Target {
             name: "corpus-index",
@@ -311,7 +299,7 @@ pub fn all() -> Result<Vec<Target>> {
             let _keep = &clip_dir;
             std::fs::write(&npz, bytes).map_err(err)?;
             let c = corpus::Corpus::open(&clip_root).map_err(err)?;
-            c.load_face(&meta).map(|_| ()).map_err(err)
+            done(c.load_face(&meta))
         });
         t.push(Target {
             name: "corpus-clip",

@@ -86,14 +86,7 @@ pub fn encode(
     let mut views = Vec::new();
     let mut accessors = Vec::new();
     let mut push_view = |bin: &mut Vec<u8>, bytes: &[u8], target: u32| -> usize {
-        let offset = bin.len();
-        bin.extend_from_slice(bytes);
-        pad4(bin, 0);
-        views.push(if target == 0 {
-            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len()})
-        } else {
-            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target})
-        });
+        views.push(append_view(bin, bytes, target));
         views.len() - 1
     };
     let (lo, hi) = minmax(base);
@@ -178,6 +171,19 @@ pub fn write(
 
 /// A skinned mesh with morph targets: what [`encode_rig`] animates. Plain arrays, so this
 /// crate needs nothing of FLAME (`flame::rig::Rig` fills it).
+/// Appends `bytes` to the binary chunk (4-byte aligned) and returns its buffer view
+/// (`target` 0: none, e.g. animation data).
+fn append_view(bin: &mut Vec<u8>, bytes: &[u8], target: u32) -> serde_json::Value {
+    let offset = bin.len();
+    bin.extend_from_slice(bytes);
+    pad4(bin, 0);
+    if target == 0 {
+        json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len()})
+    } else {
+        json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target})
+    }
+}
+
 pub struct SkinnedMesh<'a> {
     /// Base positions `V × 3`.
     pub base: &'a [f32],
@@ -274,14 +280,7 @@ pub fn encode_rig(
     let mut views = Vec::new();
     let mut accessors: Vec<serde_json::Value> = Vec::new();
     let mut push = |bin: &mut Vec<u8>, bytes: &[u8], target: u32, accessor: serde_json::Value| {
-        let offset = bin.len();
-        bin.extend_from_slice(bytes);
-        pad4(bin, 0);
-        views.push(if target == 0 {
-            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len()})
-        } else {
-            json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target})
-        });
+        views.push(append_view(bin, bytes, target));
         let mut a = accessor;
         a["bufferView"] = json!(views.len() - 1);
         accessors.push(a);

@@ -137,19 +137,11 @@ fn jaw_open_changes_only_the_mouth_region() {
 }
 
 fn wav(path: &std::path::Path, seconds: f64) {
-    let spec = hound::WavSpec {
-        channels: 1,
-        sample_rate: 16000,
-        bits_per_sample: 16,
-        sample_format: hound::SampleFormat::Int,
-    };
-    let mut w = hound::WavWriter::create(path, spec).unwrap();
-    for i in 0..(seconds * 16000.0) as usize {
-        let t = i as f64 / 16000.0;
-        w.write_sample(((t * 220.0 * std::f64::consts::TAU).sin() * 6000.0) as i16)
-            .unwrap();
-    }
-    w.finalize().unwrap();
+    let n = (seconds * 16000.0) as usize;
+    let tone: Vec<f32> = (0..n)
+        .map(|i| 0.183 * (i as f64 / 16000.0 * 220.0 * std::f64::consts::TAU).sin() as f32)
+        .collect();
+    audio::write_wav(path, &tone, 16000).unwrap();
 }
 
 fn ffprobe(path: &std::path::Path, stream: &str, entries: &str) -> String {

@@ -50,12 +50,7 @@ fn pct(v: &mut [f64], p: f64) -> f64 {
 }
 
 fn enc(s: &str) -> String {
-    s.bytes()
-        .map(|b| match b {
-            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' => (b as char).to_string(),
-            _ => format!("%{b:02X}"),
-        })
-        .collect()
+    form_urlencoded::byte_serialize(s.as_bytes()).collect()
 }
 
 async fn post(addr: SocketAddr, path: &str, body: &[u8]) -> std::io::Result<u16> {

@@ -12,7 +12,7 @@ use axum::routing::{any, get, post};
 use tokio::sync::oneshot;
 use vqface::service::KeyedText;
 
-use crate::worker::{Format, GenerateJob, Job, Output};
+use crate::worker::{Format, GenerateJob, GenerateQuery, Job, Output};
 use crate::{ApiError, State};
 
 pub fn router(state: Arc<State>) -> axum::Router {
@@ -79,18 +79,6 @@ async fn rig(AxState(s): AxState<Arc<State>>) -> Result<Response, ApiError> {
         .try_acquire_owned()
         .map_err(|_| ApiError::busy())?;
     Ok(body(submit(&s, Job::Rig).await?))
-}
-
-/// The query of `POST /v1/generate`, checked.
-pub(crate) struct GenerateQuery {
-    texts: Vec<KeyedText>,
-    subject: Option<String>,
-    samples: usize,
-    seed: u64,
-    format: Format,
-    verts: bool,
-    baseline: Option<String>,
-    emotion: Option<String>,
 }
 
 pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, ApiError> {
@@ -171,16 +159,7 @@ async fn generate(
 ) -> Result<Response, ApiError> {
     let started = Instant::now();
     let Query(pairs) = query.map_err(|e| ApiError::bad(format!("bad query: {e}")))?;
-    let GenerateQuery {
-        texts,
-        subject,
-        samples,
-        seed,
-        format,
-        verts,
-        baseline,
-        emotion,
-    } = parse_query(&pairs)?;
+    let query = parse_query(&pairs)?;
     // Admission first: a full server refuses before reading a body.
     let _permit = s
         .admitted
@@ -210,14 +189,7 @@ async fn generate(
         Job::Generate(
             Box::new(GenerateJob {
                 audio: audio.to_vec(),
-                texts,
-                subject,
-                samples,
-                seed,
-                format,
-                verts,
-                baseline,
-                emotion,
+                query,
                 deadline: started + s.timeout(),
                 max_audio_s,
             }),

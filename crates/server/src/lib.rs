@@ -233,6 +233,35 @@ pub fn nodelay(
     })
 }
 
+/// Serves on a thread of its own (with its own tokio runtime) until the process ends, for
+/// embedding the server in a program that is not async: binds `config.addr` (port 0 picks a
+/// free one) and returns the address it listens on once it accepts connections.
+pub fn spawn(config: Config) -> vqface::Result<SocketAddr> {
+    let addr = config.addr;
+    let (app, _) = build(config)?;
+    let listener = std::net::TcpListener::bind(addr)
+        .and_then(|l| l.set_nonblocking(true).map(|()| l))
+        .map_err(|e| vqface::Error::msg(format!("cannot listen on {addr}: {e}")))?;
+    let bound = listener
+        .local_addr()
+        .map_err(|e| vqface::Error::msg(format!("listening on {addr}: {e}")))?;
+    let rt = tokio::runtime::Runtime::new()
+        .map_err(|e| vqface::Error::msg(format!("tokio runtime: {e}")))?;
+    std::thread::spawn(move || {
+        rt.block_on(async move {
+            match tokio::net::TcpListener::from_std(listener) {
+                Ok(l) => {
+                    if let Err(e) = axum::serve(nodelay(l), app).await {
+                        eprintln!("vqface server on {bound}: {e}");
+                    }
+                }
+                Err(e) => eprintln!("vqface server on {bound}: {e}"),
+            }
+        })
+    });
+    Ok(bound)
+}
+
 /// Serves until the process ends.
 pub async fn serve(config: Config) -> vqface::Result<()> {
     let addr = config.addr;

@@ -19,6 +19,14 @@ use crate::ApiError;
 #[derive(Debug, Clone)]
 pub struct GenerateJob {
     pub audio: Vec<u8>,
+    pub query: GenerateQuery,
+    pub deadline: Instant,
+    pub max_audio_s: f64,
+}
+
+/// What `POST /v1/generate` asks for, checked (`api::parse_query`).
+#[derive(Debug, Clone)]
+pub struct GenerateQuery {
     pub texts: Vec<KeyedText>,
     pub subject: Option<String>,
     pub samples: usize,
@@ -29,8 +37,6 @@ pub struct GenerateJob {
     /// emotion label for the emotion-conditioned ones (as `generate --baseline --emotion`).
     pub baseline: Option<String>,
     pub emotion: Option<String>,
-    pub deadline: Instant,
-    pub max_audio_s: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -303,6 +309,7 @@ impl Worker {
 
     fn generate(&self, g: &GenerateJob) -> Result<Output, ApiError> {
         let s = &self.service;
+        let q = &g.query;
         let audio = decode_upload(&g.audio)?;
         let seconds = audio.len() as f64 / speech::SPEECH_RATE as f64;
         if seconds > g.max_audio_s {
@@ -316,32 +323,32 @@ impl Worker {
         }
         let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
         let ids = s
-            .identity(g.subject.as_deref(), true)
+            .identity(q.subject.as_deref(), true)
             .map_err(ApiError::bad)?;
-        let condition = s.condition(&g.texts).map_err(ApiError::bad)?;
+        let condition = s.condition(&q.texts).map_err(ApiError::bad)?;
         let feats = s
             .features(&audio, frames, false)
             .map_err(ApiError::internal)?;
-        let samples = match &g.baseline {
+        let samples = match &q.baseline {
             None => s
-                .generate_features(&feats, frames, &ids, &condition, g.samples, g.seed)
+                .generate_features(&feats, frames, &ids, &condition, q.samples, q.seed)
                 .map_err(ApiError::internal)?,
             Some(name) => {
-                let m = self.baseline(name, g.samples)?;
-                let sentence = g.texts.first().map(|t| t.text.as_str()).unwrap_or_default();
-                let emotion = baselines::generation_emotion(name, g.emotion.as_deref(), sentence)
+                let m = self.baseline(name, q.samples)?;
+                let sentence = q.texts.first().map(|t| t.text.as_str()).unwrap_or_default();
+                let emotion = baselines::generation_emotion(name, q.emotion.as_deref(), sentence)
                     .map_err(ApiError::bad)?;
                 let cond = baselines::condition(name, ids.clone(), emotion);
-                m.generate(&feats, frames, &cond, g.samples, g.seed)
+                m.generate(&feats, frames, &cond, q.samples, q.seed)
                     .map_err(ApiError::internal)?
             }
         };
         let shape = vec![0.0; self.model.n_shape.min(300)];
-        let body = match g.format {
+        let body = match q.format {
             Format::Npy => {
                 let mut out = Vec::new();
                 formats::npy::NpyArray::from_f32(
-                    vec![g.samples, frames, corpus::FRAME_DIM],
+                    vec![q.samples, frames, corpus::FRAME_DIM],
                     samples.concat(),
                 )
                 .write_to(&mut out)
@@ -351,7 +358,7 @@ impl Worker {
             Format::Glb => vqface::assets::rig_glb(&self.model, &shape, &samples[0], frames, None)
                 .map_err(ApiError::internal)?,
             Format::Json => {
-                let verts = if g.verts {
+                let verts = if q.verts {
                     let layer = flame::FlameLayer::new(&self.model, &s.device);
                     let v = layer
                         .decode_sequence_host(&samples[0], &shape)
@@ -372,8 +379,8 @@ impl Worker {
                 let mut j = serde_json::json!({
                     "fps": corpus::FPS,
                     "frames": frames,
-                    "samples": g.samples,
-                    "seed": g.seed,
+                    "samples": q.samples,
+                    "seed": q.seed,
                     "params": params,
                 });
                 if let Some(v) = verts {
@@ -387,7 +394,7 @@ impl Worker {
             }
         };
         Ok(Output {
-            content_type: match g.format {
+            content_type: match q.format {
                 Format::Npy => "application/octet-stream",
                 Format::Glb => "model/gltf-binary",
                 Format::Json => "application/json",

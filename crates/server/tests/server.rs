@@ -42,43 +42,20 @@ fn fixture() -> &'static Fixture {
     F.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let runs = dir.path().join("runs");
-        let a = TrainArgs::parse_from([
-            "train",
-            "--preset",
-            "tiny",
-            "--max-clips",
-            "30",
-            "--epochs",
-            "1",
-            "--speech",
-            "logmel",
-            "--text",
-            "hashed",
-            "--runs",
-            runs.to_str().unwrap(),
-            "--name",
-            "t",
-            "--quiet",
-        ]);
+        let a = TrainArgs::parse_from(
+            "train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t"
+                .split(' ')
+                .chain(["--quiet", "--runs", runs.to_str().unwrap()]),
+        );
         let run = vqface::train::train(&a.t).unwrap();
         Fixture { _dir: dir, run }
     })
 }
 
-/// Starts a server on a free port in its own runtime; returns its address.
+/// Starts a server on a free port; returns its address.
 fn start(mut config: server::Config) -> SocketAddr {
-    let (tx, rx) = std::sync::mpsc::channel();
     config.addr = "127.0.0.1:0".parse().unwrap();
-    std::thread::spawn(move || {
-        let rt = tokio::runtime::Runtime::new().unwrap();
-        rt.block_on(async move {
-            let (app, _) = server::build(config).unwrap();
-            let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-            tx.send(l.local_addr().unwrap()).unwrap();
-            axum::serve(server::nodelay(l), app).await.unwrap();
-        });
-    });
-    rx.recv().unwrap()
+    server::spawn(config).unwrap()
 }
 
 struct Reply {
@@ -120,12 +97,7 @@ fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> Reply {
 }
 
 fn enc(s: &str) -> String {
-    s.bytes()
-        .map(|b| match b {
-            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' => (b as char).to_string(),
-            _ => format!("%{b:02X}"),
-        })
-        .collect()
+    form_urlencoded::byte_serialize(s.as_bytes()).collect()
 }
 
 fn npy_f32(bytes: &[u8]) -> (Vec<usize>, Vec<f32>) {
@@ -219,102 +191,50 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
     assert_eq!(http(addr, "POST", &keyed, &audio).status, 200);
 
     // Every bad input: a JSON error naming the problem.
-    let bad = |path: &str, body: &[u8], status: u16, words: &str| {
+    let bad = |addr: SocketAddr, path: &str, body: &[u8], status: u16, words: &str| {
         let r = http(addr, "POST", path, body);
-        assert_eq!(
-            r.status,
-            status,
-            "{path}: {}",
-            String::from_utf8_lossy(&r.body)
-        );
-        let msg = r.json()["error"].as_str().unwrap().to_string();
+        let msg = r.json()["error"].as_str().unwrap_or_default().to_string();
+        assert_eq!(r.status, status, "{path}: {msg}");
         assert!(msg.contains(words), "{path}: {msg:?} lacks {words:?}");
     };
     let t = enc(text);
+    let g = |query: &str| format!("/v1/generate?text={t}{query}");
     bad(
-        &format!("/v1/generate?text={t}"),
+        addr,
+        &g(""),
         b"RIFF this is not audio",
         400,
         "uploaded audio",
     );
-    bad(&format!("/v1/generate?text={t}"), b"", 400, "body is empty");
-    bad(
-        &format!("/v1/generate?text={t}&subject=NOBODY"),
-        &audio,
-        400,
-        "unknown subject",
-    );
-    bad("/v1/generate?text=%20", &audio, 400, "empty");
-    bad("/v1/generate", &audio, 400, "no emotion sentence");
-    bad(
-        &format!("/v1/generate?text={t}&format=obj"),
-        &audio,
-        400,
-        "npy, glb or json",
-    );
-    bad(
-        &format!("/v1/generate?text={t}&samples=0"),
-        &audio,
-        400,
-        "samples=0",
-    );
-    bad(
-        &format!("/v1/generate?text={t}&samples=x"),
-        &audio,
-        400,
-        "not a whole number",
-    );
-    bad(
-        &format!("/v1/generate?text={t}&colour=red"),
-        &audio,
-        400,
-        "unknown parameter",
-    );
-    bad(
-        &format!("/v1/generate?text={t}&verts=1"),
-        &audio,
-        400,
-        "format=json",
-    );
-    bad(
-        &format!("/v1/generate?text={}&text={}", enc("a@2"), enc("b@1")),
-        &audio,
-        400,
-        "must increase",
-    );
+    bad(addr, &g(""), b"", 400, "body is empty");
+    for (path, words) in [
+        (g("&subject=NOBODY"), "unknown subject"),
+        ("/v1/generate?text=%20".into(), "empty"),
+        ("/v1/generate".into(), "no emotion sentence"),
+        (g("&format=obj"), "npy, glb or json"),
+        (g("&samples=0"), "samples=0"),
+        (g("&samples=x"), "not a whole number"),
+        (g("&colour=red"), "unknown parameter"),
+        (g("&verts=1"), "format=json"),
+        (
+            format!("/v1/generate?text={}&text={}", enc("a@2"), enc("b@1")),
+            "must increase",
+        ),
+    ] {
+        bad(addr, &path, &audio, 400, words);
+    }
     let r = http(addr, "GET", "/v1/nothing", b"");
     assert_eq!(r.status, 404);
-    assert!(
-        r.json()["error"]
-            .as_str()
-            .unwrap()
-            .contains("no such route")
-    );
+    assert!(r.json()["error"].to_string().contains("no such route"));
 
     // Limits: body size and audio length.
     let mut small = server::Config::for_run(f.run.clone());
     small.max_body = 1000;
     small.max_audio_s = 0.5;
-    let a2 = start(small);
-    let r = http(a2, "POST", &format!("/v1/generate?text={t}"), &audio);
-    assert_eq!(r.status, 413);
-    assert!(
-        r.json()["error"]
-            .as_str()
-            .unwrap()
-            .contains("exceeds 1000 bytes")
-    );
+    bad(start(small), &g(""), &audio, 413, "exceeds 1000 bytes");
     let mut short = server::Config::for_run(f.run.clone());
     short.max_audio_s = 0.5;
-    let a3 = start(short);
-    let r = http(a3, "POST", &format!("/v1/generate?text={t}"), &audio);
-    assert_eq!(r.status, 413);
-    assert!(
-        r.json()["error"]
-            .as_str()
-            .unwrap()
-            .contains("at most 0.5 s")
-    );
+    bad(start(short), &g(""), &audio, 413, "at most 0.5 s");
 }
 
 #[test]

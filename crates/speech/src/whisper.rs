@@ -296,33 +296,6 @@ fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
     Ok(out)
 }
 
-/// Serialises named f32 tensors as safetensors bytes.
-fn safetensors_bytes(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> Vec<u8> {
-    let mut header = serde_json::Map::new();
-    let mut offset = 0usize;
-    for (name, dims, data) in tensors {
-        let n = data.len() * 4;
-        header.insert(
-            name.clone(),
-            serde_json::json!({"dtype": "F32", "shape": dims, "data_offsets": [offset, offset + n]}),
-        );
-        offset += n;
-    }
-    let mut h = serde_json::to_vec(&serde_json::Value::Object(header)).expect("json");
-    while !h.len().is_multiple_of(8) {
-        h.push(b' ');
-    }
-    let mut out = Vec::with_capacity(8 + h.len() + offset);
-    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
-    out.extend_from_slice(&h);
-    for (_, _, data) in tensors {
-        for v in data {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    out
-}
-
 /// CTranslate2 encoder variables → Hugging Face names (fused q/k/v split), plus the config.
 fn ct2_to_hf(
     path: &Path,
@@ -452,7 +425,9 @@ fn ct2_to_hf(
         num_mel_bins: mels,
         max_source_positions: positions,
     };
-    Ok((config, safetensors_bytes(&t)))
+    let views = t.iter().map(|(n, d, v)| (n.as_str(), &d[..], &v[..]));
+    let bytes = formats::safetensors::write_f32(views).map_err(|e| werr(path, e))?;
+    Ok((config, bytes))
 }
 
 /// Loads a Hugging Face or CTranslate2 Whisper folder.

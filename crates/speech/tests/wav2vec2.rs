@@ -2,25 +2,15 @@
 //! independent NumPy implementation in `tools/wav2vec2_reference.py`, on tiny random
 //! checkpoints in Hugging Face layout.
 
-use std::path::Path;
+mod common;
 
 use burn::tensor::Device;
+use common::{fixtures, floats, max_error, reference};
 use speech::SpeechEncoder;
 
 fn check(name: &str) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name);
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("reference.json")).unwrap())
-            .unwrap();
-    let floats = |x: &serde_json::Value| -> Vec<f32> {
-        x.as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap() as f32)
-            .collect()
-    };
+    let dir = fixtures().join(name);
+    let v = reference(&dir);
     let audio = floats(&v["audio"]);
     let enc = speech::wav2vec2::load(&dir, &Device::flex()).unwrap();
     let f = enc.encode(&audio).unwrap();
@@ -28,24 +18,14 @@ fn check(name: &str) {
     assert_eq!(f.dim, v["dim"].as_u64().unwrap() as usize);
     assert_eq!(enc.frames(audio.len()), f.frames);
     let want = floats(&v["last_hidden_state"]);
-    let err = f
-        .data
-        .iter()
-        .zip(&want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let err = max_error(&f.data, &want);
     assert!(err < 1e-4, "{name}: last hidden state max error {err}");
     let layers = enc.all_layers(&audio).unwrap();
     let want_layers = v["hidden_states"].as_array().unwrap();
     assert_eq!(layers.len(), want_layers.len());
     for (i, (l, w)) in layers.iter().zip(want_layers).enumerate() {
         let w = floats(w);
-        let err = l
-            .data
-            .iter()
-            .zip(&w)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let err = max_error(&l.data, &w);
         assert!(err < 1e-4, "{name}: layer {i} max error {err}");
     }
 }
@@ -75,17 +55,13 @@ fn bad_folders_are_named_errors() {
         e.contains("config.json") && e.contains("not a HuBERT"),
         "{e}"
     );
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/hubert_tiny/config.json");
+    let src = fixtures().join("hubert_tiny/config.json");
     std::fs::copy(src, dir.path().join("config.json")).unwrap();
     let e = speech::wav2vec2::load(dir.path(), &Device::flex())
         .unwrap_err()
         .to_string();
     assert!(e.contains("no model.safetensors"), "{e}");
-    let enc = speech::wav2vec2::load(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/hubert_tiny"),
-        &Device::flex(),
-    )
-    .unwrap();
+    let enc = speech::wav2vec2::load(&fixtures().join("hubert_tiny"), &Device::flex()).unwrap();
     assert!(
         enc.encode(&[0.0; 5]).is_err(),
         "shorter than the receptive field"

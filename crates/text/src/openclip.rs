@@ -7,6 +7,8 @@ use std::path::Path;
 
 use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use burn::tensor::Device;
+/// A float tensor read from safetensors (F32, F16 or BF16), as f32.
+use formats::safetensors::Tensor as Raw;
 
 use crate::clip::ClipTextConfig;
 use crate::loader::{Clip, LoadError};
@@ -18,97 +20,19 @@ fn file(path: &Path, reason: impl std::fmt::Display) -> LoadError {
     }
 }
 
-/// A float tensor read from safetensors (F32, F16 or BF16), as f32.
-struct Raw {
-    shape: Vec<usize>,
-    data: Vec<f32>,
-}
-
 fn read_safetensors(path: &Path) -> Result<BTreeMap<String, Raw>, LoadError> {
     let bytes = std::fs::read(path).map_err(|e| file(path, e))?;
-    if bytes.len() < 8 {
-        return Err(file(path, "truncated safetensors file"));
-    }
-    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
-    let header: serde_json::Value = bytes
-        .get(8..8 + n)
-        .and_then(|h| serde_json::from_slice(h).ok())
-        .ok_or_else(|| file(path, "bad safetensors header"))?;
-    let data = &bytes[8 + n..];
-    let mut out = BTreeMap::new();
-    for (name, v) in header
-        .as_object()
-        .ok_or_else(|| file(path, "bad safetensors header"))?
-    {
-        if name == "__metadata__" {
-            continue;
-        }
-        let shape: Vec<usize> = v["shape"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|x| x.as_u64())
-                    .map(|x| x as usize)
-                    .collect()
-            })
-            .unwrap_or_default();
-        let off = v["data_offsets"]
-            .as_array()
-            .ok_or_else(|| file(path, format!("{name}: no data_offsets")))?;
-        let (a, b) = (
-            off[0].as_u64().unwrap_or(0) as usize,
-            off[1].as_u64().unwrap_or(0) as usize,
-        );
-        let raw = data
-            .get(a..b)
-            .ok_or_else(|| file(path, format!("{name}: data past the end of the file")))?;
-        let values = match v["dtype"].as_str() {
-            Some("F32") => raw
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
-                .collect(),
-            Some("F16") => raw
-                .chunks_exact(2)
-                .map(|c| half::f16::from_bits(u16::from_le_bytes([c[0], c[1]])).to_f32())
-                .collect(),
-            Some("BF16") => raw
-                .chunks_exact(2)
-                .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
-                .collect(),
-            _ => continue, // integer buffers (position ids and the like) are not weights here
-        };
-        out.insert(
-            name.clone(),
-            Raw {
-                shape,
-                data: values,
-            },
-        );
-    }
-    Ok(out)
+    formats::safetensors::read_floats(&bytes, path).map_err(|e| file(path, e))
 }
 
-fn write_safetensors(tensors: &BTreeMap<String, Raw>) -> Vec<u8> {
-    let mut header = serde_json::Map::new();
-    let mut offset = 0usize;
-    for (name, t) in tensors {
-        let len = t.data.len() * 4;
-        header.insert(name.clone(), serde_json::json!({"dtype": "F32", "shape": t.shape, "data_offsets": [offset, offset + len]}));
-        offset += len;
-    }
-    let mut h = serde_json::to_vec(&serde_json::Value::Object(header)).expect("json");
-    while !h.len().is_multiple_of(8) {
-        h.push(b' ');
-    }
-    let mut out = Vec::with_capacity(8 + h.len() + offset);
-    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
-    out.extend_from_slice(&h);
-    for t in tensors.values() {
-        for x in &t.data {
-            out.extend_from_slice(&x.to_le_bytes());
-        }
-    }
-    out
+fn write_safetensors(tensors: &BTreeMap<String, Raw>) -> Result<Vec<u8>, LoadError> {
+    let views = tensors
+        .iter()
+        .map(|(n, t)| (n.as_str(), &t.shape[..], &t.data[..]));
+    formats::safetensors::write_f32(views).map_err(|e| LoadError::File {
+        path: "open_clip_model.safetensors (converted)".into(),
+        reason: e.to_string(),
+    })
 }
 
 /// Loads an OpenCLIP folder's text tower. The tokenizer comes from `tokenizer.json`,
@@ -225,7 +149,7 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
         }
     }
     let mut model = config.init(device);
-    let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf)))
+    let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf)?))
         .with_from_adapter(PyTorchToBurnAdapter);
     let result = model.load_from(&mut store).map_err(|e| file(&wpath, e))?;
     if !result.missing.is_empty() || !result.errors.is_empty() {

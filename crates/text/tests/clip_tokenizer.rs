@@ -9,6 +9,19 @@ fn fixtures() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures"))
 }
 
+fn host(t: burn::tensor::Tensor<2>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+/// A JSON array of token ids.
+fn ids(v: &serde_json::Value) -> Vec<u32> {
+    let ids = v.as_array().expect("an array of token ids");
+    ids.iter().map(|x| x.as_u64().unwrap() as u32).collect()
+}
+
 #[test]
 fn token_ids_match_openai_clip() {
     let tok =
@@ -21,12 +34,7 @@ fn token_ids_match_openai_clip() {
     assert_eq!((tok.sot, tok.eot), (49406, 49407));
     for case in j["cases"].as_array().unwrap() {
         let text = case["text"].as_str().unwrap();
-        let want: Vec<u32> = case["ids"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_u64().unwrap() as u32)
-            .collect();
+        let want = ids(&case["ids"]);
         assert_eq!(tok.encode(text), want, "{text:?}");
         let framed = tok.tokenize(text).unwrap();
         assert_eq!(framed.len(), CONTEXT_LENGTH);
@@ -71,12 +79,7 @@ fn hugging_face_vocab_and_merges_load() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("tokens.json")).unwrap()).unwrap();
     for case in cases.as_array().unwrap() {
         let text = case["text"].as_str().unwrap();
-        let want: Vec<u32> = case["ids"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_u64().unwrap() as u32)
-            .collect();
+        let want = ids(&case["ids"]);
         assert_eq!(tok.encode(text), want, "{text:?}");
     }
 }
@@ -97,13 +100,7 @@ fn tiny_clip_text_tower_matches_numpy() {
         .collect();
     let b = rows.len();
     let t = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, 77]), &Device::flex());
-    let got = clip
-        .model
-        .forward(t)
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap();
+    let got = host(clip.model.forward(t));
     let want: Vec<f32> = j["embeddings"]
         .as_array()
         .unwrap()
@@ -168,19 +165,6 @@ fn openclip_layout_and_tokenizer_json_give_the_same_model() {
             &device,
         )
     };
-    let a = hf
-        .model
-        .forward(t())
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap();
-    let b = oc
-        .model
-        .forward(t())
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap();
+    let (a, b) = (host(hf.model.forward(t())), host(oc.model.forward(t())));
     assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6));
 }

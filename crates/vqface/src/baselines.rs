@@ -377,7 +377,7 @@ fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
             Some(32),
         ),
         ("probtalk3d", "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
-        ("probtalk3d", "quick") => (Some(constant(30, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
+        ("probtalk3d", "quick") => (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
         (_, _) => (
             // tiny: a smoke-test size for tests.
             ["codetalker", "probtalk3d"]
@@ -450,7 +450,8 @@ pub fn codetalker_config(
 
 /// ProbTalk3D's sizes: the reference's for `paper`; `quick` width 128 with codes of 64 (two
 /// rows per frame's worth of latent, as 256/128 in the reference), 2 + 2 prior blocks and 4
-/// predictor blocks.
+/// predictor blocks, sampled at the reference's temperature per code dimension (τ = 0.1 for
+/// codes of 64; [`ProbTalk3DConfig::tau_per_dimension`]).
 pub fn probtalk3d_config(
     data: &Prepared,
     cfg: &RunConfig,
@@ -466,6 +467,7 @@ pub fn probtalk3d_config(
             layers: 2 * c.prior.stack.layers,
             ..c.prior.stack.clone()
         };
+        c.tau = c.tau_per_dimension();
     }
     c
 }
@@ -617,26 +619,28 @@ pub fn train(
             }
             let prior = load_module(&prior_dir.last_model(), prior_config.init(device))?;
             let frozen = Frozen::new(&prior, device);
+            // Stage 2: the same steps for both, with objectives of different types.
+            macro_rules! stage2 {
+                ($config:expr, $objective:ident) => {{
+                    let config = $config;
+                    check(config.validate())?;
+                    let model = config.init(seeded(stage2.seed));
+                    let objective = $objective {
+                        config,
+                        frozen,
+                        crop,
+                    };
+                    fit.run(&root, objective, model, stage2)?;
+                }};
+            }
             if name == "codetalker" {
-                let config = codetalker_config(data, cfg, preset, md);
-                check(config.validate())?;
-                let model = config.init(seeded(stage2.seed));
-                let objective = CodeTalkerObjective {
-                    config,
-                    frozen,
-                    crop,
-                };
-                fit.run(&root, objective, model, stage2)?;
+                stage2!(
+                    codetalker_config(data, cfg, preset, md),
+                    CodeTalkerObjective
+                );
             } else {
                 let config = probtalk3d_config(data, cfg, preset, params_of(space));
-                check(config.validate())?;
-                let model = config.init(seeded(stage2.seed));
-                let objective = ProbTalk3DObjective {
-                    config,
-                    frozen,
-                    crop,
-                };
-                fit.run(&root, objective, model, stage2)?;
+                stage2!(config, ProbTalk3DObjective);
             }
         }
         _ => unreachable!("checked against BUILT above"),
@@ -787,6 +791,7 @@ impl Baseline {
         fn load<M: Module>(m: M, path: &Path, what: &str) -> Result<M> {
             load_module(path, m).with_context(|| format!("loading {what} from {}", path.display()))
         }
+        let prior_last = d.join("stage1").join("last.bpk");
         let (model, trained_speech, cond_dim) = match name {
             "faceformer" => {
                 let c: FaceFormerConfig = read_config(&d, "faceformer", what)?;
@@ -796,11 +801,7 @@ impl Baseline {
             }
             "codetalker" => {
                 let c: CodeTalkerConfig = read_config(&d, "codetalker", what)?;
-                let prior = load(
-                    c.prior.init(device),
-                    &d.join("stage1").join("last.bpk"),
-                    what,
-                )?;
+                let prior = load(c.prior.init(device), &prior_last, what)?;
                 let m = load(c.init(device), &last, what)?;
                 (
                     Model::CodeTalker(prior.valid(), m.valid()),
@@ -816,11 +817,7 @@ impl Baseline {
             }
             "probtalk3d" => {
                 let c: ProbTalk3DConfig = read_config(&d, "probtalk3d", what)?;
-                let prior = load(
-                    c.prior.init(device),
-                    &d.join("stage1").join("last.bpk"),
-                    what,
-                )?;
+                let prior = load(c.prior.init(device), &prior_last, what)?;
                 let m = load(c.init(device), &last, what)?;
                 let (s, n) = (c.speech_dim, c.style_dim);
                 (Model::ProbTalk3D(prior.valid(), m.valid(), c), s, n)

@@ -23,28 +23,32 @@ use crate::run::{self as pipeline, RunConfig};
 /// Ridge factor of both classifiers (λ = 0.1 · mean diagonal of the kernel).
 pub const RIDGE: f64 = 0.1;
 
+/// One emotion's (or subject's) row: its test clips, the classifier's accuracy on their
+/// ground truth and on their own-sentence generations, and the swaps *to* it that the
+/// classifier reads as it.
 #[derive(Debug, Clone, Serialize)]
-pub struct EmotionRow {
-    pub emotion: String,
+pub struct ClassRow {
+    /// The emotion's or the subject's name.
+    pub class: String,
     pub test_clips: usize,
-    /// Classifier accuracy on the ground truth of this emotion's test clips.
     pub ground_truth: f64,
-    /// On generations with the clip's own sentence.
     pub own_sentence: f64,
-    /// Share of swaps *to* this emotion that the classifier reads as this emotion.
     pub swap_success: f64,
     pub swaps: usize,
 }
 
-#[derive(Debug, Clone, Serialize)]
-pub struct SubjectRow {
-    pub subject: String,
-    pub test_clips: usize,
-    pub ground_truth: f64,
-    pub own_sentence: f64,
-    /// Share of identity swaps *to* this subject read as this subject.
-    pub swap_success: f64,
-    pub swaps: usize,
+impl ClassRow {
+    /// From counts `[test clips, ground truth hits, own-sentence hits, swaps, swap hits]`.
+    fn new(class: String, r: &[usize; 5]) -> Self {
+        Self {
+            class,
+            test_clips: r[0],
+            ground_truth: share(r[1], r[0]),
+            own_sentence: share(r[2], r[0]),
+            swap_success: share(r[4], r[3]),
+            swaps: r[3],
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -71,8 +75,8 @@ pub struct Controllability {
     pub lve_own: f64,
     pub lve_emotion_swap: f64,
     pub lve_subject_swap: f64,
-    pub per_emotion: Vec<EmotionRow>,
-    pub per_subject: Vec<SubjectRow>,
+    pub per_emotion: Vec<ClassRow>,
+    pub per_subject: Vec<ClassRow>,
 }
 
 /// Parameters `(T, 103)` of clip `c` → its vertices `(T, V, 3)` (with the clip's shape).
@@ -265,26 +269,12 @@ pub fn measure(inp: &Inputs) -> Result<Controllability> {
         per_emotion: Emotion::ALL
             .iter()
             .zip(&per_e)
-            .map(|(e, r)| EmotionRow {
-                emotion: e.name().into(),
-                test_clips: r[0],
-                ground_truth: share(r[1], r[0]),
-                own_sentence: share(r[2], r[0]),
-                swap_success: share(r[4], r[3]),
-                swaps: r[3],
-            })
+            .map(|(e, r)| ClassRow::new(e.name().into(), r))
             .collect(),
         per_subject: subjects
             .iter()
             .zip(&per_s)
-            .map(|(s, r)| SubjectRow {
-                subject: s.clone(),
-                test_clips: r[0],
-                ground_truth: share(r[1], r[0]),
-                own_sentence: share(r[2], r[0]),
-                swap_success: share(r[4], r[3]),
-                swaps: r[3],
-            })
+            .map(|(s, r)| ClassRow::new(s.clone(), r))
             .collect(),
     })
 }
@@ -328,28 +318,21 @@ pub fn markdown(c: &Controllability) -> String {
         c.lve_emotion_swap,
         c.lve_subject_swap,
     );
-    for r in &c.per_emotion {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} |\n",
-            r.emotion,
-            r.test_clips,
-            pct(r.ground_truth),
-            pct(r.own_sentence),
-            r.swaps,
-            pct(r.swap_success)
-        ));
-    }
+    let rows = |s: &mut String, rows: &[ClassRow]| {
+        for r in rows {
+            s.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {} |\n",
+                r.class,
+                r.test_clips,
+                pct(r.ground_truth),
+                pct(r.own_sentence),
+                r.swaps,
+                pct(r.swap_success)
+            ));
+        }
+    };
+    rows(&mut s, &c.per_emotion);
     s.push_str("\n| subject | test clips | ground truth | own sentence | swaps to it | swap success |\n|---|---|---|---|---|---|\n");
-    for r in &c.per_subject {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} |\n",
-            r.subject,
-            r.test_clips,
-            pct(r.ground_truth),
-            pct(r.own_sentence),
-            r.swaps,
-            pct(r.swap_success)
-        ));
-    }
+    rows(&mut s, &c.per_subject);
     s
 }

@@ -274,18 +274,12 @@ impl Fusion {
         }
     }
 
-    /// As [`Fusion::new`], with both biases set to 1 so that `S ⊙ T ⊙ x` starts near `x`.
+    /// This fusion with both biases set to 1, so that `S ⊙ T ⊙ x` starts near `x`.
     /// With the default initialisation `S ⊙ T` is about 0.02 in size, so the fused features
     /// enter the transformer some 50× below its unit-size sinusoidal positions and the
     /// content is drowned until the weights grow (see [`crate::Stage1Config::fusion_unit_init`]).
-    pub fn new_unit(
-        n_ids: usize,
-        text_dim: usize,
-        d: usize,
-        conditioned: bool,
-        device: &Device,
-    ) -> Self {
-        let mut f = Self::new(n_ids, text_dim, d, conditioned, device);
+    pub fn with_unit_biases(self) -> Self {
+        let mut f = self;
         // `ones_like` makes a fresh tensor: keep the parameter trainable as it was (a bias
         // that silently stopped training would also train again after a resume).
         let unit = |l: &mut Linear| {

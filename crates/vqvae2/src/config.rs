@@ -203,10 +203,11 @@ impl Stage1Config {
     /// with [`Self::fusion_unit_init`]; no condition in the variants without `s, t`).
     pub fn fusion(&self, device: &burn::tensor::Device) -> crate::blocks::Fusion {
         let cond = self.variant.uses_condition();
+        let f = crate::blocks::Fusion::new(self.n_ids, self.text_dim, self.d_model, cond, device);
         if self.fusion_unit_init {
-            crate::blocks::Fusion::new_unit(self.n_ids, self.text_dim, self.d_model, cond, device)
+            f.with_unit_biases()
         } else {
-            crate::blocks::Fusion::new(self.n_ids, self.text_dim, self.d_model, cond, device)
+            f
         }
     }
 

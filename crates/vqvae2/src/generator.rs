@@ -222,16 +222,6 @@ impl Generator {
         if let Some(i) = speech.iter().position(|x| !x.is_finite()) {
             return Err(input("speech", format!("non-finite feature at {i}")));
         }
-        if identity.len() != self.n_ids {
-            return Err(input(
-                "identity",
-                format!(
-                    "{} values, the model has {} ids",
-                    identity.len(),
-                    self.n_ids
-                ),
-            ));
-        }
         self.check_conditions(identity, &text)?;
         if samples == 0 {
             return Err(input("samples", "at least one sample is needed".into()));

@@ -56,15 +56,18 @@ pub struct CodeUsage {
     pub dead_share: f64,
 }
 
+/// A `codes × dim` codebook drawn from U(−1/K, 1/K), K = `codes` (the VQ-VAE references'
+/// `embedding.weight.data.uniform_(-1/K, 1/K)`; also the baselines').
+pub fn uniform_codebook(codes: usize, dim: usize, device: &Device) -> Param<Tensor<2>> {
+    let r = 1.0 / codes as f64;
+    let u = Distribution::Uniform(-r, r);
+    Param::from_tensor(Tensor::random([codes, dim], u, device))
+}
+
 impl Quantizer {
     pub fn new(codes: usize, dim: usize, device: &Device) -> Self {
-        let r = 1.0 / codes as f64;
         Self {
-            codebook: Param::from_tensor(Tensor::random(
-                [codes, dim],
-                Distribution::Uniform(-r, r),
-                device,
-            )),
+            codebook: uniform_codebook(codes, dim, device),
             ema_count: None,
             ema_sum: None,
             proj_in: None,

@@ -11,14 +11,10 @@ use vqvae2::{Stage1Config, Variant};
 
 /// burn's random numbers come from one process-wide generator (model initialisation, dropout):
 /// the tests here run one at a time so seeded runs stay reproducible.
-static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+mod common;
+use common::{host, stage1_batch};
 
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap()
-}
+static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Smooth deterministic face-like sequences.
 fn face(b: usize, t: usize, seed: f32) -> Vec<f32> {
@@ -35,19 +31,7 @@ fn face(b: usize, t: usize, seed: f32) -> Vec<f32> {
 }
 
 fn batch(c: &Stage1Config, b: usize, t: usize, lengths: Vec<usize>, device: &Device) -> Batch {
-    let mut ids = vec![0.0f32; b * c.n_ids];
-    for i in 0..b {
-        ids[i * c.n_ids + i % c.n_ids] = 1.0;
-    }
-    let text: Vec<f32> = (0..b * c.text_dim)
-        .map(|i| ((i * 7 % 11) as f32 / 11.0) - 0.3)
-        .collect();
-    Batch {
-        face: Tensor::from_data(TensorData::new(face(b, t, 0.0), [b, t, 103]), device),
-        lengths,
-        identity: Tensor::from_data(TensorData::new(ids, [b, c.n_ids]), device),
-        text: Tensor::from_data(TensorData::new(text, [b, c.text_dim]), device),
-    }
+    stage1_batch(c, face(b, t, 0.0), b, t, lengths, device)
 }
 
 #[test]
@@ -244,34 +228,13 @@ fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
         kmeans_init: true,
         ..quick_train()
     };
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
-    let a = tempfile::tempdir().unwrap();
-    let sa = train::train_stage1(
-        &RunDir::new(a.path()),
-        &c,
-        &tc,
-        &data,
-        &device,
-        false,
-        &quiet,
-    )
-    .unwrap();
-    let b = tempfile::tempdir().unwrap();
-    let run = RunDir::new(b.path());
-    let stop = RunOptions {
-        stop_after_steps: Some(5),
-        quiet: true,
-    };
-    train::train_stage1(&run, &c, &tc, &data, &device, false, &stop).unwrap();
-    let sb = train::train_stage1(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
-    assert_eq!(sb, sa, "same final state");
+    let r = Resumed::train(&c, &tc, &data, |_, _| ());
+    assert_eq!(r.resumed, r.whole, "same final state");
     // EMA statistics and face statistics travel in the checkpoint: identical outputs.
+    let run = RunDir::new(r.stopped_dir.path());
     assert_eq!(
         params(&run.last_model(), &c),
-        params(&RunDir::new(a.path()).last_model(), &c)
+        params(&RunDir::new(r.whole_dir.path()).last_model(), &c)
     );
     let m = train::load_stage1(&run.last_model(), &c, &device).unwrap();
     let norm = m.norm.as_ref().expect("face statistics");
@@ -304,6 +267,62 @@ fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
     );
 }
 
+/// One uninterrupted training (in `whole_dir`) and one stopped after 5 steps, looked at by
+/// `between`, then resumed (in `stopped_dir`).
+struct Resumed {
+    whole_dir: tempfile::TempDir,
+    stopped_dir: tempfile::TempDir,
+    whole: train::RunState,
+    resumed: train::RunState,
+}
+
+impl Resumed {
+    fn train(
+        c: &Stage1Config,
+        tc: &TrainConfig,
+        data: &Toy,
+        between: impl FnOnce(&RunDir, &train::RunState),
+    ) -> Self {
+        let device = Device::flex();
+        let quiet = RunOptions {
+            quiet: true,
+            ..Default::default()
+        };
+        let stop = RunOptions {
+            stop_after_steps: Some(5),
+            quiet: true,
+        };
+        let whole_dir = tempfile::tempdir().unwrap();
+        let whole = train_quietly(whole_dir.path(), c, tc, data);
+        let stopped_dir = tempfile::tempdir().unwrap();
+        let run = RunDir::new(stopped_dir.path());
+        let stopped = train::train_stage1(&run, c, tc, data, &device, false, &stop).unwrap();
+        between(&run, &stopped);
+        let resumed = train::train_stage1(&run, c, tc, data, &device, true, &quiet).unwrap();
+        Self {
+            whole_dir,
+            stopped_dir,
+            whole,
+            resumed,
+        }
+    }
+}
+
+/// A fresh stage-1 training in `dir`, without progress output.
+fn train_quietly(
+    dir: &std::path::Path,
+    c: &Stage1Config,
+    tc: &TrainConfig,
+    data: &Toy,
+) -> train::RunState {
+    let quiet = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let run = RunDir::new(dir);
+    train::train_stage1(&run, c, tc, data, &Device::flex(), false, &quiet).unwrap()
+}
+
 fn quick_train() -> TrainConfig {
     TrainConfig {
         epochs: 3,
@@ -318,7 +337,6 @@ fn quick_train() -> TrainConfig {
 #[test]
 fn tiny_model_overfits_one_batch() {
     let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let device = Device::flex();
     let c = Stage1Config {
         dropout: 0.0,
         ..Stage1Config::tiny()
@@ -333,19 +351,7 @@ fn tiny_model_overfits_one_batch() {
         log_every: 1,
         ..TrainConfig::default()
     };
-    train::train_stage1(
-        &RunDir::new(dir.path()),
-        &c,
-        &tc,
-        &data,
-        &device,
-        false,
-        &RunOptions {
-            quiet: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    train_quietly(dir.path(), &c, &tc, &data);
     let log = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
     let losses: Vec<f64> = log
         .lines()
@@ -369,19 +375,7 @@ fn every_variant_trains_a_step_and_decodes() {
             epochs: 1,
             ..quick_train()
         };
-        let s = train::train_stage1(
-            &RunDir::new(dir.path()),
-            &c,
-            &tc,
-            &data,
-            &device,
-            false,
-            &RunOptions {
-                quiet: true,
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let s = train_quietly(dir.path(), &c, &tc, &data);
         assert_eq!((s.epoch, s.step), (1, 1));
         let m = train::load_stage1(&dir.path().join("last.bpk"), &c, &device).unwrap();
         let out = m.forward(&data.val_batches(&device)[0]);
@@ -401,48 +395,25 @@ fn params(path: &std::path::Path, c: &Stage1Config) -> Vec<f32> {
 #[test]
 fn resume_after_interruption_matches_an_uninterrupted_run() {
     let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let device = Device::flex();
     let c = Stage1Config::tiny();
     let data = Toy::new(&c, 5); // 3 steps per epoch
     let tc = quick_train();
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
-    let a = tempfile::tempdir().unwrap();
-    let sa = train::train_stage1(
-        &RunDir::new(a.path()),
-        &c,
-        &tc,
-        &data,
-        &device,
-        false,
-        &quiet,
-    )
-    .unwrap();
-    assert_eq!((sa.epoch, sa.step), (3, 9));
-
-    // Killed in the middle of epoch 2 (after 5 steps): epoch 1's checkpoint survives.
-    let b = tempfile::tempdir().unwrap();
-    let run = RunDir::new(b.path());
-    let stop = RunOptions {
-        stop_after_steps: Some(5),
-        quiet: true,
-    };
-    let s = train::train_stage1(&run, &c, &tc, &data, &device, false, &stop).unwrap();
-    assert_eq!(s.step, 5);
-    let saved: train::RunState =
-        serde_json::from_slice(&std::fs::read(run.state()).unwrap()).unwrap();
-    assert_eq!(
-        (saved.epoch, saved.step),
-        (1, 3),
-        "only completed epochs are checkpointed"
-    );
-    let sb = train::train_stage1(&run, &c, &tc, &data, &device, true, &quiet).unwrap();
-    assert_eq!(sb, sa, "same final state");
+    let r = Resumed::train(&c, &tc, &data, |run, s| {
+        assert_eq!(s.step, 5);
+        let saved: train::RunState =
+            serde_json::from_slice(&std::fs::read(run.state()).unwrap()).unwrap();
+        assert_eq!(
+            (saved.epoch, saved.step),
+            (1, 3),
+            "only completed epochs are checkpointed"
+        );
+    });
+    assert_eq!((r.whole.epoch, r.whole.step), (3, 9));
+    assert_eq!(r.resumed, r.whole, "same final state");
+    let run = RunDir::new(r.stopped_dir.path());
     assert_eq!(
         params(&run.last_model(), &c),
-        params(&RunDir::new(a.path()).last_model(), &c)
+        params(&RunDir::new(r.whole_dir.path()).last_model(), &c)
     );
     // The log has no rows from the lost part of the epoch twice.
     let log = std::fs::read_to_string(run.log()).unwrap();
@@ -457,7 +428,11 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         d_ff: 64,
         ..c.clone()
     };
-    let e = train::train_stage1(&run, &other, &tc, &data, &device, true, &quiet)
+    let quiet = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let e = train::train_stage1(&run, &other, &tc, &data, &Device::flex(), true, &quiet)
         .unwrap_err()
         .to_string();
     assert!(e.contains("configuration differs"), "{e}");

@@ -7,16 +7,12 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use vqvae2::stage2::{Codes, Stage2Batch};
-use vqvae2::{Batch, GenerateError, Generator, Request, Stage1Config, Stage2Config};
+use vqvae2::{GenerateError, Generator, Request, Stage1Config, Stage2Config};
+
+mod common;
+use common::{host, stage1_batch};
 
 static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap()
-}
 
 fn batch(
     c: &Stage1Config,
@@ -32,21 +28,9 @@ fn batch(
     let speech: Vec<f32> = (0..b * t * speech_dim)
         .map(|i| ((i * 13 % 17) as f32 / 17.0) - 0.5)
         .collect();
-    let mut ids = vec![0.0f32; b * c.n_ids];
-    for i in 0..b {
-        ids[i * c.n_ids + i % c.n_ids] = 1.0;
-    }
-    let text: Vec<f32> = (0..b * c.text_dim)
-        .map(|i| ((i * 7 % 11) as f32 / 11.0) - 0.3)
-        .collect();
     Stage2Batch {
         speech: Tensor::from_data(TensorData::new(speech, [b, t, speech_dim]), device),
-        stage1: Batch {
-            face: Tensor::from_data(TensorData::new(face, [b, t, 103]), device),
-            lengths,
-            identity: Tensor::from_data(TensorData::new(ids, [b, c.n_ids]), device),
-            text: Tensor::from_data(TensorData::new(text, [b, c.text_dim]), device),
-        },
+        stage1: stage1_batch(c, face, b, t, lengths, device),
     }
 }
 

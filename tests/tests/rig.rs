@@ -1,10 +1,10 @@
-//! The rig `.glb` reproduces the FLAME layer: its file, evaluated with glTF's own semantics
+//! The rig `.glb` (`vqface::assets::rig_glb`, render's encoder on flame's rig) reproduces the
+//! FLAME layer: its file, evaluated with glTF's own semantics
 //! (morph targets, then linear blend skinning with node transforms and inverse bind
 //! matrices), gives the vertices `FlameLayer` decodes, frame by frame.
 
 use burn::tensor::Device;
 use flame::FlameLayer;
-use flame::rig::Rig;
 use serde_json::Value;
 
 fn chunk(glb: &[u8]) -> (Value, &[u8]) {
@@ -63,7 +63,7 @@ fn quat_matrix(q: &[f32]) -> [[f64; 3]; 3] {
 
 #[test]
 fn rig_glb_reproduces_the_flame_layer() {
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data");
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../data");
     let model = flame::loader::load(root.join("synthetic_flame_head.npz")).unwrap();
     let shape: Vec<f32> = (0..20).map(|i| 0.3 * ((i as f32) * 0.7).sin()).collect();
     let frames = 4;
@@ -76,25 +76,8 @@ fn rig_glb_reproduces_the_flame_layer() {
         params[f * 103 + 101] = 0.02 * f as f32;
         params[f * 103 + 102] = -0.01 * f as f32;
     }
-    let rig = Rig::new(&model, &shape).unwrap();
-    let (weights, jaw) = Rig::animation(&params);
-    let mesh = render::glb::SkinnedMesh {
-        base: &rig.base,
-        faces: &model.faces,
-        targets: &rig.targets,
-        target_names: &rig.target_names,
-        joints: &rig.joints,
-        parents: &rig.parents,
-        joint_names: &rig.joint_names,
-        weights: &rig.weights,
-    };
-    let anim = render::glb::RigAnimation {
-        fps: 25.0,
-        frames,
-        morph_weights: &weights,
-        rotations: vec![(flame::model::JAW_JOINT, &jaw)],
-    };
-    let glb = render::glb::encode_rig(&mesh, &anim, None).unwrap();
+    // The product's path: what `generate --glb` and the server write.
+    let glb = vqface::assets::rig_glb(&model, &shape, &params, frames, None).unwrap();
     let (json, bin) = chunk(&glb);
 
     // Evaluate the file as a glTF viewer would.

@@ -1,0 +1,34 @@
+//! What the speech tests share: the fixtures folder, the NumPy references' JSON, and the
+//! largest difference from a reference.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+pub fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+/// `reference.json` of a fixture folder (written by the `tools/*_reference.py` scripts).
+pub fn reference(dir: &Path) -> serde_json::Value {
+    let path = dir.join("reference.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    serde_json::from_str(&text).unwrap()
+}
+
+pub fn floats(x: &serde_json::Value) -> Vec<f32> {
+    x.as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect()
+}
+
+/// The largest absolute difference between `got` and `want` (same length asserted).
+pub fn max_error(got: &[f32], want: &[f32]) -> f32 {
+    assert_eq!(got.len(), want.len(), "lengths");
+    got.iter()
+        .zip(want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max)
+}
