@@ -260,13 +260,6 @@ pub fn run(a: RenderArgs) -> Result<()> {
                 eprintln!("wrote {}", out.display());
             }
             Some("mp4") => {
-                let first = draw(0)?;
-                let (w, h) = (
-                    first.width + first.width % 2,
-                    first.height + first.height % 2,
-                );
-                let mut writer =
-                    video::VideoWriter::create(out, w, h, a.fps, frames, a.audio.as_deref())?;
                 let bar = indicatif::ProgressBar::new(frames as u64);
                 bar.set_style(
                     indicatif::ProgressStyle::with_template(
@@ -274,18 +267,12 @@ pub fn run(a: RenderArgs) -> Result<()> {
                     )
                     .expect("template"),
                 );
-                for chunk in (0..frames).collect::<Vec<_>>().chunks(16) {
-                    let imgs: Vec<Result<Image>> = chunk.par_iter().map(|&f| draw(f)).collect();
-                    for img in imgs {
-                        let img = img?;
-                        let mut even = Image::new(w, h, [255, 255, 255]);
-                        even.paste(&img, 0, 0);
-                        writer.push(&even)?;
-                        bar.inc(1);
-                    }
-                }
+                let chunk = |r: std::ops::Range<usize>| -> Result<Vec<Image>> {
+                    r.into_par_iter().map(&draw).collect()
+                };
+                let audio = a.audio.as_deref();
+                video::write_video(out, a.fps, frames, audio, &chunk, &mut || bar.inc(1))?;
                 bar.finish_and_clear();
-                writer.finish()?;
                 eprintln!(
                     "wrote {} ({frames} frames at {} fps{})",
                     out.display(),

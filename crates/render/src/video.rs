@@ -194,18 +194,65 @@ pub fn render_mesh_video<E: From<RenderError>>(
         ..crate::Camera::default()
     }
     .centred_on(v_template);
-    let mut writer = VideoWriter::create(out, 384, 384, 25.0, frames, audio)?;
-    for start in (0..frames).step_by(16) {
-        let end = (start + 16).min(frames);
-        let verts = source(start..end)?;
-        let imgs: Vec<Result<Image, RenderError>> = (0..end - start)
+    let draw = |r: std::ops::Range<usize>| -> Result<Vec<Image>, E> {
+        let verts = source(r.clone())?;
+        let start = r.start;
+        let imgs: Result<Vec<Image>, RenderError> = r
             .into_par_iter()
-            .map(|f| renderer.render(&verts[f * v * 3..(f + 1) * v * 3], None, &cam))
+            .map(|f| {
+                let at = (f - start) * v * 3;
+                renderer.render(&verts[at..at + v * 3], None, &cam)
+            })
             .collect();
-        for img in imgs {
-            writer.push(&img?)?;
+        Ok(imgs?)
+    };
+    write_video(out, 25.0, frames, audio, &draw, &mut || ())?;
+    Ok(())
+}
+
+/// Frames drawn at a time (in parallel) by [`write_video`].
+pub const CHUNK: usize = 16;
+
+/// Writes `frames` images as an MP4 at `fps` (with `audio` when given): `draw(range)` gives
+/// the images of up to [`CHUNK`] frames at once (drawn in parallel if it likes), so memory
+/// does not grow with the sequence; the size is the first image's, odd sides padded to even on
+/// white (H.264 4:2:0 needs even sides). `done` is called after each frame is written
+/// (progress).
+pub fn write_video<E: From<RenderError>>(
+    out: &Path,
+    fps: f64,
+    frames: usize,
+    audio: Option<&Path>,
+    draw: &dyn Fn(std::ops::Range<usize>) -> Result<Vec<Image>, E>,
+    done: &mut dyn FnMut(),
+) -> Result<PathBuf, E> {
+    let mut writer: Option<VideoWriter> = None;
+    for start in (0..frames).step_by(CHUNK) {
+        for img in draw(start..(start + CHUNK).min(frames))? {
+            let w = match &mut writer {
+                Some(w) => w,
+                None => writer.insert(VideoWriter::create(
+                    out,
+                    img.width + img.width % 2,
+                    img.height + img.height % 2,
+                    fps,
+                    frames,
+                    audio,
+                )?),
+            };
+            if img.width == w.width && img.height == w.height {
+                w.push(&img)?;
+            } else {
+                let mut even = Image::new(w.width, w.height, [255, 255, 255]);
+                even.paste(&img, 0, 0);
+                w.push(&even)?;
+            }
+            done();
         }
     }
-    writer.finish()?;
-    Ok(())
+    let writer = writer.ok_or_else(|| RenderError::Input {
+        what: "video".into(),
+        reason: "no frames to write".into(),
+    })?;
+    Ok(writer.finish()?)
 }

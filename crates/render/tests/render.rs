@@ -199,6 +199,34 @@ fn mp4_has_every_frame_and_the_audio() {
 }
 
 #[test]
+fn write_video_pads_odd_frames_and_writes_every_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("odd.mp4");
+    // 37 frames: two full chunks of 16 and one of 5, each 17 × 9 (padded to 18 × 10).
+    let asked = std::cell::RefCell::new(Vec::new());
+    let draw = |r: std::ops::Range<usize>| -> Result<Vec<render::Image>, render::RenderError> {
+        asked.borrow_mut().push(r.clone());
+        Ok(r.map(|f| render::Image::new(17, 9, [f as u8 * 6, 0, 0]))
+            .collect())
+    };
+    let mut written = 0;
+    video::write_video(&out, 25.0, 37, None, &draw, &mut || written += 1).unwrap();
+    assert_eq!(written, 37);
+    assert_eq!(*asked.borrow(), vec![0..16, 16..32, 32..37]);
+    assert_eq!(ffprobe(&out, "v:0", "stream=nb_read_frames"), "37");
+    assert_eq!(ffprobe(&out, "v:0", "stream=width,height"), "18,10");
+    let none = video::write_video(
+        &dir.path().join("none.mp4"),
+        25.0,
+        0,
+        None,
+        &draw,
+        &mut || (),
+    );
+    assert!(none.unwrap_err().to_string().contains("no frames"));
+}
+
+#[test]
 fn glb_is_valid_gltf_with_one_morph_target_per_frame() {
     let m = head();
     let frames = 3;
