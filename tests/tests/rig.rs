@@ -17,25 +17,23 @@ fn chunk(glb: &[u8]) -> (Value, &[u8]) {
     (json, &glb[bin_at + 8..bin_at + 8 + bin_len])
 }
 
-fn floats(json: &Value, bin: &[u8], accessor: usize) -> Vec<f32> {
+/// The bytes of an accessor's buffer view.
+fn view<'b>(json: &Value, bin: &'b [u8], accessor: usize) -> &'b [u8] {
     let a = &json["accessors"][accessor];
     let view = &json["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
     let off = view["byteOffset"].as_u64().unwrap() as usize;
-    let len = view["byteLength"].as_u64().unwrap() as usize;
-    bin[off..off + len]
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+    &bin[off..off + view["byteLength"].as_u64().unwrap() as usize]
+}
+
+fn floats(json: &Value, bin: &[u8], accessor: usize) -> Vec<f32> {
+    let b = view(json, bin, accessor).chunks_exact(4);
+    b.map(|b| f32::from_le_bytes(b.try_into().unwrap()))
         .collect()
 }
 
 fn shorts(json: &Value, bin: &[u8], accessor: usize) -> Vec<u16> {
-    let a = &json["accessors"][accessor];
-    let view = &json["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
-    let off = view["byteOffset"].as_u64().unwrap() as usize;
-    let len = view["byteLength"].as_u64().unwrap() as usize;
-    bin[off..off + len]
-        .chunks_exact(2)
-        .map(|b| u16::from_le_bytes(b.try_into().unwrap()))
+    let b = view(json, bin, accessor).chunks_exact(2);
+    b.map(|b| u16::from_le_bytes(b.try_into().unwrap()))
         .collect()
 }
 
