@@ -195,9 +195,12 @@ pub(crate) fn check_decoder(
     dropout: f64,
 ) -> Result<(), String> {
     check::heads("feature_dim", feature_dim, heads)?;
-    let sizes = [("speech_dim", speech_dim), ("audio_ratio", audio_ratio)];
+    let sizes = [
+        ("speech_dim", speech_dim),
+        ("audio_ratio", audio_ratio),
+        ("period", period),
+    ];
     check::positive(&sizes)?;
-    check::positive(&[("period", period)])?;
     check::dropout("dropout", dropout)
 }
 

@@ -25,14 +25,12 @@ fn read_safetensors(path: &Path) -> Result<BTreeMap<String, Raw>, LoadError> {
     formats::safetensors::read_floats(&bytes, path).map_err(|e| file(path, e))
 }
 
-fn write_safetensors(tensors: &BTreeMap<String, Raw>) -> Result<Vec<u8>, LoadError> {
+/// The renamed tensors as safetensors bytes; errors name `source`, the file converted.
+fn write_safetensors(tensors: &BTreeMap<String, Raw>, source: &Path) -> Result<Vec<u8>, LoadError> {
     let views = tensors
         .iter()
         .map(|(n, t)| (n.as_str(), &t.shape[..], &t.data[..]));
-    formats::safetensors::write_f32(views).map_err(|e| LoadError::File {
-        path: "open_clip_model.safetensors (converted)".into(),
-        reason: e.to_string(),
-    })
+    formats::safetensors::write_f32(views).map_err(|e| file(source, e))
 }
 
 /// Loads an OpenCLIP folder's text tower. The tokenizer comes from `tokenizer.json`,
@@ -149,7 +147,7 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
         }
     }
     let mut model = config.init(device);
-    let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf)?))
+    let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf, &wpath)?))
         .with_from_adapter(PyTorchToBurnAdapter);
     let result = model.load_from(&mut store).map_err(|e| file(&wpath, e))?;
     if !result.missing.is_empty() || !result.errors.is_empty() {
