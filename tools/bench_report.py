@@ -18,6 +18,7 @@ KEYS = [
     ("stage2_generate_10s_s", "stage2_paper/generate_10s_one_window", "stage2_infer_B1_T250", "stage-2 generation of 10 s (features given)"),
     ("flame_256_frames_s", "flame/decode_sequence_host_256_frames", None, "FLAME decoding, 256 frames"),
     ("quick_train_step_s", "stage1_quick/train_step_b16_t256", None, "stage-1 training step, quick, B = 16, T = 256"),
+    ("quick_train_step_burn_attention_s", "stage1_quick_burn_attention/train_step_b16_t256", None, "  the same through burn's decomposed attention"),
 ]
 
 

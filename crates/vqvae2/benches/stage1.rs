@@ -1,6 +1,7 @@
 //! Stage 1 at the paper's size on flex (CPU): forward (B = 1, T = 256) and one training step
 //! (B = 16, T = 256: forward, backward, Adam), and the `quick` preset's training step (the
-//! main job's). `tools/bench.sh` puts them beside PyTorch's.
+//! main job's), also through burn's decomposed attention. `tools/bench.sh` puts them beside
+//! PyTorch's.
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -37,6 +38,17 @@ fn bench(cr: &mut Criterion) {
     let mut g = cr.benchmark_group("stage1_quick");
     g.sample_size(10);
     train_step(&mut g, &Stage1Config::quick(), &ad);
+    g.finish();
+
+    // The same step through burn's decomposed attention (`fused_attention: false`), for the
+    // fused kernel's gain in the same sitting.
+    let mut g = cr.benchmark_group("stage1_quick_burn_attention");
+    g.sample_size(10);
+    let c = Stage1Config {
+        fused_attention: false,
+        ..Stage1Config::quick()
+    };
+    train_step(&mut g, &c, &ad);
     g.finish();
 }
 

@@ -1,70 +1,442 @@
-//! Self-attention for inference on the host CPU, laid out for small head widths.
+//! Fused multi-head self-attention on the host CPU: forward and backward, key-padding mask and
+//! dropout inside the kernel, laid out for small head widths.
 //!
 //! The paper's decoder has 32 heads of width 8: as tensor ops, `Q Kᵀ` and `A V` become
-//! matmuls with an inner dimension of 8, which the flex backend runs at a few GFLOP/s. Here
-//! each (item, head) pair is one task: keys and values are stored dimension-major so both
-//! products are contiguous dot products over time, which vectorise; padded keys are skipped
-//! (weight exactly 0, as burn's `−1e4` fill gives in f32). Training keeps burn's differentiable
-//! attention; this path is only taken when no gradient can be needed.
+//! matmuls with an inner dimension of 8, which the flex backend runs at a few GFLOP/s, and in
+//! training burn stores the `(B, H, T, T)` scores, softmax and a Bernoulli dropout mask drawn
+//! element by element (a fifth of the `quick` training step went to drawing that mask). Here
+//! each (item, head) pair is one task, taken a query row at a time, so no `T × T` matrix
+//! exists: keys and values are stored dimension-major, so both products are contiguous dot
+//! products over time, which vectorise; padded keys are skipped (weight exactly 0, as burn's
+//! `−1e4` fill gives in f32). The forward keeps each row's log-sum-exp; the backward
+//! recomputes the probabilities from it (FlashAttention's recipe) and **regenerates** the
+//! dropout mask from a counter-based RNG (Philox 4×32-10 keyed by the call's seed, counter =
+//! (key block, query, item·head)), so no mask is ever stored.
+//!
+//! [`crate::fused`] plugs these kernels into burn's autodiff as one operation.
 
 use rayon::prelude::*;
 
-/// `q, k, v`: `(B, T, H·dk)` row-major with `dims = [B, T, H, dk]`; `lengths[b]` valid keys
-/// of item `b`. Returns the context `(B, T, H·dk)` (before the output projection).
-pub fn attention(q: &[f32], k: &[f32], v: &[f32], dims: [usize; 4], lengths: &[usize]) -> Vec<f32> {
-    let [b, t, heads, dk] = dims;
-    let d = heads * dk;
-    let scale = 1.0 / (dk as f32).sqrt();
-    let per_task: Vec<Vec<f32>> = (0..b * heads)
-        .into_par_iter()
-        .map(|task| {
-            let (bi, h) = (task / heads, task % heads);
-            let n = lengths.get(bi).copied().unwrap_or(t).clamp(1, t);
-            // Dimension-major keys and values of this head: kt[c][j], vt[c][j].
-            let mut kt = vec![0.0f32; dk * n];
-            let mut vt = vec![0.0f32; dk * n];
-            for j in 0..n {
-                let row = (bi * t + j) * d + h * dk;
-                for c in 0..dk {
-                    kt[c * n + j] = k[row + c];
-                    vt[c * n + j] = v[row + c];
-                }
-            }
-            let mut out = vec![0.0f32; t * dk];
-            let mut s = vec![0.0f32; n];
-            for i in 0..t {
-                let qrow = &q[(bi * t + i) * d + h * dk..][..dk];
-                s.fill(0.0);
-                for (c, &qc) in qrow.iter().enumerate() {
-                    let qc = qc * scale;
-                    for (sj, &kj) in s.iter_mut().zip(&kt[c * n..(c + 1) * n]) {
-                        *sj += qc * kj;
-                    }
-                }
-                let m = s.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-                for sj in s.iter_mut() {
-                    *sj = (*sj - m).exp();
-                }
-                let total: f32 = s.iter().sum();
-                let inv = 1.0 / total;
-                for c in 0..dk {
-                    let dot: f32 = s
-                        .iter()
-                        .zip(&vt[c * n..(c + 1) * n])
-                        .map(|(p, x)| p * x)
-                        .sum();
-                    out[i * dk + c] = dot * inv;
-                }
-            }
-            out
-        })
-        .collect();
-    let mut ctx = vec![0.0f32; b * t * d];
-    for (task, out) in per_task.iter().enumerate() {
-        let (bi, h) = (task / heads, task % heads);
-        for i in 0..t {
-            ctx[(bi * t + i) * d + h * dk..][..dk].copy_from_slice(&out[i * dk..(i + 1) * dk]);
+/// `[B, T, H, dk]`: the layout of `q`, `k`, `v` and the context, `(B, T, H·dk)` row-major.
+pub type Dims = [usize; 4];
+
+/// Attention dropout: each weight is kept with probability `1 − p` and scaled by `1/(1 − p)`;
+/// the mask is a pure function of `seed` and the position (see [`keep_scale`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dropout {
+    pub p: f32,
+    pub seed: u64,
+}
+
+impl Dropout {
+    /// No dropout (inference).
+    pub const NONE: Dropout = Dropout { p: 0.0, seed: 0 };
+}
+
+/// One Philox 4×32 block with 10 rounds (Salmon et al., SC'11; Random123's `philox4x32_10`).
+pub fn philox4x32_10(mut ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
+    const M0: u64 = 0xD251_1F53;
+    const M1: u64 = 0xCD9E_8D57;
+    const W0: u32 = 0x9E37_79B9;
+    const W1: u32 = 0xBB67_AE85;
+    let mut k = key;
+    for round in 0..10 {
+        if round > 0 {
+            k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
+        }
+        let p0 = M0 * ctr[0] as u64;
+        let p1 = M1 * ctr[2] as u64;
+        ctr = [
+            (p1 >> 32) as u32 ^ ctr[1] ^ k[0],
+            p1 as u32,
+            (p0 >> 32) as u32 ^ ctr[3] ^ k[1],
+            p0 as u32,
+        ];
+    }
+    ctr
+}
+
+/// Philox blocks computed `LANES` at a time in structure-of-arrays form, so the rounds'
+/// 32 × 32 → 64-bit products vectorise (one `vpmuludq` per lane group).
+const LANES: usize = 16;
+
+#[inline(always)]
+fn philox_lanes(ctr: &mut [[u32; LANES]; 4], key: [u32; 2]) {
+    const M0: u64 = 0xD251_1F53;
+    const M1: u64 = 0xCD9E_8D57;
+    let mut k = key;
+    for round in 0..10 {
+        if round > 0 {
+            k = [
+                k[0].wrapping_add(0x9E37_79B9),
+                k[1].wrapping_add(0xBB67_AE85),
+            ];
+        }
+        let [c0, c1, c2, c3] = ctr;
+        for l in 0..LANES {
+            let p0 = M0 * c0[l] as u64;
+            let p1 = M1 * c2[l] as u64;
+            let n0 = (p1 >> 32) as u32 ^ c1[l] ^ k[0];
+            let n2 = (p0 >> 32) as u32 ^ c3[l] ^ k[1];
+            c1[l] = p1 as u32;
+            c3[l] = p0 as u32;
+            c0[l] = n0;
+            c2[l] = n2;
         }
     }
-    ctx
+}
+
+/// The dropout factor of weights `(task, i, j)` for `j` in `0..n`, written to `out[..n]`:
+/// `0` (dropped) or `1/(1 − p)` (kept). Philox block `j / 4` (counter `[j / 4, i, task, 0]`,
+/// key = the seed's two halves) gives the uniforms of keys `j..j + 4`: the same values as
+/// [`philox4x32_10`] one block at a time (tested).
+#[inline(always)]
+pub fn keep_scale(drop: Dropout, task: usize, i: usize, out: &mut [f32]) {
+    let scale = 1.0 / (1.0 - drop.p);
+    let key = [drop.seed as u32, (drop.seed >> 32) as u32];
+    for (group, chunk) in out.chunks_mut(4 * LANES).enumerate() {
+        let mut ctr = [[0u32; LANES]; 4];
+        for l in 0..LANES {
+            ctr[0][l] = (group * LANES + l) as u32;
+        }
+        ctr[1] = [i as u32; LANES];
+        ctr[2] = [task as u32; LANES];
+        philox_lanes(&mut ctr, key);
+        for (jj, o) in chunk.iter_mut().enumerate() {
+            let x = ctr[jj % 4][jj / 4];
+            // 24 random bits → a uniform in [0, 1).
+            let u = (x >> 8) as f32 * (1.0 / 16_777_216.0);
+            *o = if u >= drop.p { scale } else { 0.0 };
+        }
+    }
+}
+
+/// `e^x` for `x ≤ 0` (softmax arguments), branch-free so that it vectorises: Cody–Waite
+/// range reduction and Cephes' degree-6 polynomial for `expf` (within 2 ulp of libm's over
+/// `[−87, 0]`, tested; below −87 it returns ~1e-38 rather than 0). libm's scalar `expf`
+/// was an eighth of a training step.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E).round_ties_even();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 0.5;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// One (item, head) task's keys and values, dimension-major (`kt[c·n + j]`: the scores and
+/// `dO·v` are then axpys over time) and time-major (`kr[j·dk + c]`: the context and `dQ` are
+/// axpys over the head width). Float reductions do not vectorise; axpys do.
+struct Head {
+    kt: Vec<f32>,
+    vt: Vec<f32>,
+    kr: Vec<f32>,
+    vr: Vec<f32>,
+    n: usize,
+}
+
+impl Head {
+    #[inline(always)]
+    fn gather(k: &[f32], v: &[f32], dims: Dims, task: usize, n: usize) -> Head {
+        let [_, t, heads, dk] = dims;
+        let (bi, h, d) = (task / heads, task % heads, heads * dk);
+        let mut kt = vec![0.0f32; dk * n];
+        let mut vt = vec![0.0f32; dk * n];
+        let mut kr = vec![0.0f32; dk * n];
+        let mut vr = vec![0.0f32; dk * n];
+        for j in 0..n {
+            let row = (bi * t + j) * d + h * dk;
+            kr[j * dk..(j + 1) * dk].copy_from_slice(&k[row..row + dk]);
+            vr[j * dk..(j + 1) * dk].copy_from_slice(&v[row..row + dk]);
+            for c in 0..dk {
+                kt[c * n + j] = k[row + c];
+                vt[c * n + j] = v[row + c];
+            }
+        }
+        Head { kt, vt, kr, vr, n }
+    }
+
+    /// `s[j] = scale · q · k_j` for the valid keys.
+    #[inline(always)]
+    fn scores(&self, q: &[f32], scale: f32, s: &mut [f32]) {
+        s.fill(0.0);
+        for (c, &qc) in q.iter().enumerate() {
+            let qc = qc * scale;
+            for (sj, &kj) in s.iter_mut().zip(&self.kt[c * self.n..(c + 1) * self.n]) {
+                *sj += qc * kj;
+            }
+        }
+    }
+}
+
+fn valid_keys(lengths: &[usize], bi: usize, t: usize) -> usize {
+    lengths.get(bi).copied().unwrap_or(t).clamp(1, t)
+}
+
+/// Writes per-task `(T, dk)` blocks into a `(B, T, H·dk)` buffer.
+fn scatter(blocks: &[Vec<f32>], dims: Dims) -> Vec<f32> {
+    let [b, t, heads, dk] = dims;
+    let d = heads * dk;
+    let mut x = vec![0.0f32; b * t * d];
+    for (task, block) in blocks.iter().enumerate() {
+        let (bi, h) = (task / heads, task % heads);
+        for i in 0..t {
+            x[(bi * t + i) * d + h * dk..][..dk].copy_from_slice(&block[i * dk..(i + 1) * dk]);
+        }
+    }
+    x
+}
+
+/// What a task reads: the forward's inputs, and for the backward pass its outputs and `dO`.
+struct Args<'a> {
+    q: &'a [f32],
+    k: &'a [f32],
+    v: &'a [f32],
+    out: &'a [f32],
+    lse: &'a [f32],
+    dout: &'a [f32],
+    dims: Dims,
+    lengths: &'a [usize],
+    drop: Dropout,
+}
+
+/// Runs a task body compiled for the best vector unit this CPU has (AVX-512, else AVX2, else
+/// the portable build's SSE2), chosen at run time: the default build stays portable and still
+/// uses AVX-512 where it exists. The bodies are `#[inline(always)]`, so each wrapper gets its
+/// own copy; they add and multiply in the same order, so every path gives the same bits.
+macro_rules! tuned {
+    ($body:ident, $args:expr, $task:expr) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            unsafe fn v4(a: &Args, task: usize) -> _ret_type!($body) {
+                $body(a, task)
+            }
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn v3(a: &Args, task: usize) -> _ret_type!($body) {
+                $body(a, task)
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked on the line above.
+                unsafe { v4($args, $task) }
+            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
+                unsafe { v3($args, $task) }
+            } else {
+                $body($args, $task)
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $body($args, $task)
+        }
+    }};
+}
+
+macro_rules! _ret_type {
+    (forward_task) => { (Vec<f32>, Vec<f32>) };
+    (backward_task) => { (Vec<f32>, Vec<f32>, Vec<f32>) };
+}
+
+/// Forward: `q, k, v` `(B, T, H·dk)`, `lengths[b]` valid keys of item `b`. Returns the context
+/// `(B, T, H·dk)` (before the output projection) and each row's log-sum-exp `(B, H, T)` of
+/// the scaled, masked scores (before dropout), which the backward pass needs.
+pub fn forward(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    dims: Dims,
+    lengths: &[usize],
+    drop: Dropout,
+) -> (Vec<f32>, Vec<f32>) {
+    let [b, _, heads, _] = dims;
+    let args = Args {
+        q,
+        k,
+        v,
+        out: &[],
+        lse: &[],
+        dout: &[],
+        dims,
+        lengths,
+        drop,
+    };
+    let per_task: Vec<(Vec<f32>, Vec<f32>)> = (0..b * heads)
+        .into_par_iter()
+        .map(|task| tuned!(forward_task, &args, task))
+        .collect();
+    let (outs, lses): (Vec<_>, Vec<_>) = per_task.into_iter().unzip();
+    (scatter(&outs, dims), lses.concat())
+}
+
+/// Context only (inference, no dropout): what the frozen decoder and generation call.
+pub fn attention(q: &[f32], k: &[f32], v: &[f32], dims: Dims, lengths: &[usize]) -> Vec<f32> {
+    forward(q, k, v, dims, lengths, Dropout::NONE).0
+}
+
+/// Gradients `(dq, dk, dv)`, each `(B, T, H·dk)`, of a loss whose gradient with respect to the
+/// context is `dout`, given the forward's inputs, context `out` and log-sum-exp `lse`.
+///
+/// Per query row `i` (p = softmax row, m = dropout factors, D_i = dO_i · out_i):
+/// `dV_j += p_ij m_ij dO_i`, `ds_ij = p_ij (m_ij dO_i·v_j − D_i)`, `dQ_i = scale Σ_j ds_ij k_j`,
+/// `dK_j += scale ds_ij q_i`.
+#[allow(clippy::too_many_arguments)]
+pub fn backward(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    out: &[f32],
+    lse: &[f32],
+    dout: &[f32],
+    dims: Dims,
+    lengths: &[usize],
+    drop: Dropout,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let [b, _, heads, _] = dims;
+    type Grads = (Vec<f32>, Vec<f32>, Vec<f32>);
+    let args = Args {
+        q,
+        k,
+        v,
+        out,
+        lse,
+        dout,
+        dims,
+        lengths,
+        drop,
+    };
+    let per_task: Vec<Grads> = (0..b * heads)
+        .into_par_iter()
+        .map(|task| tuned!(backward_task, &args, task))
+        .collect();
+    let mut dqs = Vec::with_capacity(per_task.len());
+    let mut dks = Vec::with_capacity(per_task.len());
+    let mut dvs = Vec::with_capacity(per_task.len());
+    for (a, b, c) in per_task {
+        dqs.push(a);
+        dks.push(b);
+        dvs.push(c);
+    }
+    (
+        scatter(&dqs, dims),
+        scatter(&dks, dims),
+        scatter(&dvs, dims),
+    )
+}
+
+/// One (item, head) task of [`forward`]: its `(T, dk)` context block and `(T,)` log-sum-exps.
+#[inline(always)]
+fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
+    let [_, t, heads, dk] = a.dims;
+    let (q, k, v, lengths, drop, dims) = (a.q, a.k, a.v, a.lengths, a.drop, a.dims);
+    let d = heads * dk;
+    let scale = 1.0 / (dk as f32).sqrt();
+    let (bi, h) = (task / heads, task % heads);
+    let n = valid_keys(lengths, bi, t);
+    let head = Head::gather(k, v, dims, task, n);
+    let mut out = vec![0.0f32; t * dk];
+    let mut lse = vec![0.0f32; t];
+    let mut s = vec![0.0f32; n];
+    let mut keep = vec![0.0f32; n];
+    for i in 0..t {
+        head.scores(&q[(bi * t + i) * d + h * dk..][..dk], scale, &mut s);
+        let m = s.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        for sj in s.iter_mut() {
+            *sj = exp(*sj - m);
+        }
+        let total: f32 = s.iter().sum();
+        lse[i] = m + total.ln();
+        if drop.p > 0.0 {
+            keep_scale(drop, task, i, &mut keep);
+            for (sj, &kj) in s.iter_mut().zip(&keep) {
+                *sj *= kj;
+            }
+        }
+        let inv = 1.0 / total;
+        let o = &mut out[i * dk..(i + 1) * dk];
+        for (&pj, vj) in s.iter().zip(head.vr.chunks_exact(dk)) {
+            for (x, &y) in o.iter_mut().zip(vj) {
+                *x += pj * y;
+            }
+        }
+        for x in o.iter_mut() {
+            *x *= inv;
+        }
+    }
+    (out, lse)
+}
+
+/// One (item, head) task of [`backward`]: its `(T, dk)` blocks of dQ, dK, dV.
+#[inline(always)]
+fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let (out, lse, dout) = (a.out, a.lse, a.dout);
+    let [_, t, heads, dk] = a.dims;
+    let (q, k, v, lengths, drop, dims) = (a.q, a.k, a.v, a.lengths, a.drop, a.dims);
+    let d = heads * dk;
+    let scale = 1.0 / (dk as f32).sqrt();
+    let (bi, h) = (task / heads, task % heads);
+    let n = valid_keys(lengths, bi, t);
+    let head = Head::gather(k, v, dims, task, n);
+    let mut dq = vec![0.0f32; t * dk];
+    let mut dkt = vec![0.0f32; dk * n];
+    let mut dvt = vec![0.0f32; dk * n];
+    let (mut p, mut keep, mut dp) = (vec![0.0f32; n], vec![1.0f32; n], vec![0.0f32; n]);
+    for i in 0..t {
+        let row = (bi * t + i) * d + h * dk;
+        let (qi, doi, oi) = (&q[row..][..dk], &dout[row..][..dk], &out[row..][..dk]);
+        head.scores(qi, scale, &mut p);
+        let l = lse[task * t + i];
+        for pj in p.iter_mut() {
+            *pj = exp(*pj - l);
+        }
+        if drop.p > 0.0 {
+            keep_scale(drop, task, i, &mut keep);
+        }
+        // dp_j = m_j · dO_i·v_j; dV_j += p_j m_j dO_i.
+        dp.fill(0.0);
+        for (c, &g) in doi.iter().enumerate() {
+            let vc = &head.vt[c * n..(c + 1) * n];
+            for (x, &vj) in dp.iter_mut().zip(vc) {
+                *x += g * vj;
+            }
+            for ((x, &pj), &mj) in dvt[c * n..(c + 1) * n].iter_mut().zip(&p).zip(&keep) {
+                *x += pj * mj * g;
+            }
+        }
+        let di: f32 = doi.iter().zip(oi).map(|(a, b)| a * b).sum();
+        // ds_j = p_j (m_j dp_j − D_i), scaled once here.
+        for ((x, &pj), &mj) in dp.iter_mut().zip(&p).zip(&keep) {
+            *x = scale * pj * (mj * *x - di);
+        }
+        let dqi = &mut dq[i * dk..(i + 1) * dk];
+        for (&sj, kj) in dp.iter().zip(head.kr.chunks_exact(dk)) {
+            for (x, &y) in dqi.iter_mut().zip(kj) {
+                *x += sj * y;
+            }
+        }
+        for c in 0..dk {
+            let qc = qi[c];
+            for (x, &s) in dkt[c * n..(c + 1) * n].iter_mut().zip(&dp) {
+                *x += s * qc;
+            }
+        }
+    }
+    // Back to time-major (T, dk) blocks; padded keys get no gradient.
+    let mut dkb = vec![0.0f32; t * dk];
+    let mut dvb = vec![0.0f32; t * dk];
+    for j in 0..n {
+        for c in 0..dk {
+            dkb[j * dk + c] = dkt[c * n + j];
+            dvb[j * dk + c] = dvt[c * n + j];
+        }
+    }
+    (dq, dkb, dvb)
 }

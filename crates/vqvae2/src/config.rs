@@ -102,6 +102,11 @@ pub struct Stage1Config {
     /// Low-dimensional, l2-normalised code lookup of this width (ViT-VQGAN's factorised
     /// codes); `None` looks codes up in `d_model` dimensions on raw distances (the reference).
     pub code_dim: Option<usize>,
+    /// Training attention through the fused host kernel on flex (`crate::fused`: forward and
+    /// backward, dropout inside, no `T × T` tensors); `false` keeps burn's decomposed layer, the
+    /// reference computation (same values, another dropout stream). Off flex burn's layer is
+    /// used either way.
+    pub fused_attention: bool,
 }
 
 /// Smallest per-dimension scale used by [`Stage1Config::normalize`] (parameter units:
@@ -135,6 +140,7 @@ impl Default for Stage1Config {
             normalize: false,
             fusion_unit_init: false,
             code_dim: None,
+            fused_attention: true,
         }
     }
 }

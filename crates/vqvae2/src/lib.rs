@@ -12,6 +12,7 @@ pub mod attention;
 pub mod blocks;
 pub mod config;
 pub mod encoder;
+pub mod fused;
 pub mod generator;
 pub mod loader;
 pub mod losses;

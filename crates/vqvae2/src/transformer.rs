@@ -15,6 +15,8 @@ use crate::config::Stage1Config;
 #[derive(Module, Debug)]
 pub struct Transformer {
     pub encoder: TransformerEncoder,
+    /// Train through [`crate::fused`] (`Stage1Config::fused_attention`).
+    pub fused: bool,
 }
 
 impl Transformer {
@@ -27,18 +29,51 @@ impl Transformer {
                 .with_norm_first(false)
                 .with_activation(ActivationConfig::Relu)
                 .init(device),
+            fused: c.fused_attention,
         }
     }
 
-    /// (B, T, d) → (B, T, d). Without autodiff (inference) the attention runs on the host
-    /// ([`crate::attention`]); the result is the same as burn's layer to float rounding.
+    /// (B, T, d) → (B, T, d). On flex the attention is the fused host kernel
+    /// ([`crate::fused`]: forward and backward, dropout inside); elsewhere burn's layer. The
+    /// result equals burn's layer to float rounding (and, with dropout, in distribution).
     pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
-        if x.is_autodiff() {
-            return self.forward_reference(x, mask);
-        }
         let [_, t, d] = x.dims();
         let x = x + sinusoids(t, d, &mask.valid.device()).unsqueeze::<3>();
-        self.forward_inference(x, &mask.lengths)
+        if !x.is_autodiff() {
+            return self.forward_inference(x, &mask.lengths);
+        }
+        match self
+            .fused
+            .then(|| self.forward_fused(x.clone(), &mask.lengths))
+        {
+            Some(Some(y)) => y,
+            _ => self
+                .encoder
+                .forward(TransformerEncoderInput::new(x).mask_pad(mask.pad.clone())),
+        }
+    }
+
+    /// Training: burn's post-LN layer step by step (`x = norm_1(x + drop(MHA(x)));
+    /// x = norm_2(x + drop(FFN(x)))`, the attention weights dropped inside MHA) with the fused
+    /// attention. `None` off flex.
+    fn forward_fused(&self, mut x: Tensor<3>, lengths: &[usize]) -> Option<Tensor<3>> {
+        for layer in &self.encoder.layers {
+            let mha = &layer.mha;
+            let p = if mha.dropout.training.is_enabled() {
+                mha.dropout.prob
+            } else {
+                0.0
+            };
+            let q = mha.query.forward(x.clone());
+            let k = mha.key.forward(x.clone());
+            let v = mha.value.forward(x.clone());
+            let ctx = crate::fused::self_attention(&q, &k, &v, mha.n_heads, lengths, p)?;
+            let r = layer.dropout.forward(mha.output.forward(ctx));
+            x = layer.norm_1.forward(x + r);
+            let r = layer.dropout.forward(layer.pwff.forward(x.clone()));
+            x = layer.norm_2.forward(x + r);
+        }
+        Some(x)
     }
 
     /// burn's differentiable path, always (for tests and training).

@@ -1,6 +1,6 @@
 //! Checkpoints written with the first module layout (flat `down_bottom`, `quantizer_top`, …,
 //! `output` fields) load into today's grouped models through the key-remapping table and give
-//! the same outputs, bit for bit. The fixtures were written by the first layout's code on the
+//! the same outputs (to float rounding; codes exactly). The fixtures were written by the first layout's code on the
 //! tiny configuration with every optional part on (face statistics, 4-d lookup, EMA), seed 7.
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -27,6 +27,20 @@ fn floats(v: &Value) -> Vec<f32> {
         .iter()
         .map(|x| x.as_f64().expect("number") as f32)
         .collect()
+}
+
+/// Equal to float rounding: the fixtures were written before the AVX-512 gemm kernels and the
+/// fused attention's vector `exp`, which round differently (a wrong key mapping moves outputs
+/// by orders of magnitude more).
+fn assert_close(got: Vec<f32>, want: Vec<f32>, what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let scale = want.iter().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);
+    let err = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(err <= 1e-5 * scale, "{what}: max error {err} of {scale}");
 }
 
 fn batch(device: &Device) -> Batch {
@@ -65,14 +79,19 @@ fn first_layout_checkpoints_load_and_give_the_same_outputs() {
 
     let batch = batch(&device);
     let out = s1.forward(&batch);
-    assert_eq!(host(out.recon), floats(&expected["stage1_recon"]));
+    assert_close(
+        host(out.recon),
+        floats(&expected["stage1_recon"]),
+        "stage-1 recon",
+    );
     assert_eq!(
         host(out.bottom_codes.float()),
         floats(&expected["stage1_bottom_codes"])
     );
-    assert_eq!(
-        host(out.loss.total)[0],
-        expected["stage1_total"].as_f64().unwrap() as f32
+    assert_close(
+        host(out.loss.total),
+        vec![expected["stage1_total"].as_f64().unwrap() as f32],
+        "stage-1 loss",
     );
     let speech: Vec<f32> = (0..2 * 40 * 12)
         .map(|i| ((i * 13 % 17) as f32 / 17.0) - 0.5)
@@ -86,7 +105,11 @@ fn first_layout_checkpoints_load_and_give_the_same_outputs() {
         &batch.text,
         Codes::ArgMin,
     );
-    assert_eq!(host(o2.face), floats(&expected["stage2_face"]));
+    assert_close(
+        host(o2.face),
+        floats(&expected["stage2_face"]),
+        "stage-2 face",
+    );
     let codes: Vec<usize> =
         serde_json::from_value(expected["stage2_bottom_codes"].clone()).unwrap();
     assert_eq!(o2.bottom_codes, codes);
@@ -106,8 +129,9 @@ fn a_seed_draws_the_same_initial_model_as_the_first_layout() {
     device.seed(7);
     let s1 = c1.init(&device);
     let _s2 = c2.init(&c1, &device);
-    assert_eq!(
+    assert_close(
         host(s1.forward(&batch(&device)).recon),
-        floats(&expected["stage1_recon"])
+        floats(&expected["stage1_recon"]),
+        "fresh model's recon",
     );
 }
