@@ -39,9 +39,9 @@ pub struct FlameLayer {
 /// without the work whose result is known to be zero.
 #[derive(Debug, Clone)]
 struct JawOnly {
-    /// `(100 + 9, 3·V)` coordinate-major: the first 100 expression blendshapes, then the
-    /// jaw's 9 pose-corrective rows.
-    dirs: Tensor<2>,
+    /// `(100 + 9, 3·V)` coordinate-major, on the host: the first 100 expression blendshapes,
+    /// then the jaw's 9 pose-corrective rows.
+    dirs: Vec<f32>,
     /// Per vertex: the sum of its skinning weights, and its jaw weight.
     weight_sum: Vec<f32>,
     jaw_weight: Vec<f32>,
@@ -117,7 +117,7 @@ impl FlameLayer {
             let mut dirs = shapedirs_cm[e0..e0 + EXPR_DIM * row].to_vec();
             dirs.extend_from_slice(&posedirs_cm[p0..p0 + 9 * row]);
             JawOnly {
-                dirs: tensor2(dirs, [EXPR_DIM + 9, row], device),
+                dirs,
                 weight_sum: (0..v)
                     .map(|vi| model.weights[vi * j..(vi + 1) * j].iter().sum())
                     .collect(),
@@ -443,7 +443,36 @@ impl FlameLayer {
             }
             rot[f] = r;
         }
-        let offsets = to_vec(tensor2(x, [t, EXPR_DIM + 9], &self.device).matmul(fast.dirs.clone()));
+        // (T, 109) · (109, 3V): one gemm call on both cores straight into a host buffer (no
+        // tensor round trip, no copy of the 15 MB result).
+        let row = 3 * v;
+        let mut offsets = vec![0.0f32; t * row];
+        // SAFETY: `offsets` is t × row row-major (column stride 1, row stride row), `x` is t ×
+        // 109 row-major and `fast.dirs` 109 × row row-major; each pointer covers its extent and
+        // nothing aliases `offsets`.
+        unsafe {
+            gemm::gemm(
+                t,
+                row,
+                EXPR_DIM + 9,
+                offsets.as_mut_ptr(),
+                1,
+                row as isize,
+                false,
+                x.as_ptr(),
+                1,
+                (EXPR_DIM + 9) as isize,
+                fast.dirs.as_ptr(),
+                1,
+                row as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::Rayon(0),
+            );
+        }
         // The jaw's rest position per frame (the joint regressor is linear in the betas).
         let mut jaw_base = fast.jaw_template;
         for (ki, &b) in shape.iter().enumerate() {
@@ -453,38 +482,92 @@ impl FlameLayer {
         }
         let mut out = vec![0.0f32; t * v * 3];
         // Frames in parallel (each is independent); the blend itself is a few flops a vertex.
+        let inputs = BlendInputs {
+            fast,
+            params,
+            rot: &rot,
+            offsets: &offsets,
+            base: &base,
+            jaw_base,
+            v,
+            ns,
+        };
         out.par_chunks_exact_mut(v * 3)
             .enumerate()
-            .for_each(|(f, dst)| {
-                let frame = &params[f * FRAME_DIM..(f + 1) * FRAME_DIM];
-                let mut j = jaw_base;
-                for (e, &b) in frame[..EXPR_DIM].iter().enumerate() {
-                    for c in 0..3 {
-                        j[c] += b * fast.jaw_dirs[(ns + e) * 3 + c];
-                    }
-                }
-                let r = &rot[f];
-                // Relative transform [R | j − R j]; skinned: s_v · p + w_v · ((R − I) p + t).
-                let tr = [
-                    j[0] - (r[0] * j[0] + r[1] * j[1] + r[2] * j[2]),
-                    j[1] - (r[3] * j[0] + r[4] * j[1] + r[5] * j[2]),
-                    j[2] - (r[6] * j[0] + r[7] * j[1] + r[8] * j[2]),
-                ];
-                let off = &offsets[f * 3 * v..(f + 1) * 3 * v];
-                for vi in 0..v {
-                    let p = [
-                        base[vi] + off[vi],
-                        base[v + vi] + off[v + vi],
-                        base[2 * v + vi] + off[2 * v + vi],
-                    ];
-                    let (s, w) = (fast.weight_sum[vi], fast.jaw_weight[vi]);
-                    for c in 0..3 {
-                        let rp = r[c * 3] * p[0] + r[c * 3 + 1] * p[1] + r[c * 3 + 2] * p[2];
-                        dst[vi * 3 + c] = s * p[c] + w * (rp - p[c] + tr[c]);
-                    }
-                }
-            });
+            .for_each(|(f, dst)| blend_frame(&inputs, f, dst));
         out
+    }
+}
+
+/// What one frame's jaw blend reads (see [`FlameLayer::decode_jaw_only`]).
+struct BlendInputs<'a> {
+    fast: &'a JawOnly,
+    params: &'a [f32],
+    rot: &'a [[f32; 9]],
+    offsets: &'a [f32],
+    base: &'a [f32],
+    jaw_base: [f32; 3],
+    v: usize,
+    ns: usize,
+}
+
+/// The jaw blend of frame `f` into `dst` (`(V, 3)`): compiled for AVX-512 / AVX2 where the
+/// CPU has them (chosen at run time, so the default build stays portable; same operations in
+/// the same order, so every path gives the same bits).
+fn blend_frame(a: &BlendInputs, f: usize, dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn v4(a: &BlendInputs, f: usize, dst: &mut [f32]) {
+            blend_frame_body(a, f, dst)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn v3(a: &BlendInputs, f: usize, dst: &mut [f32]) {
+            blend_frame_body(a, f, dst)
+        }
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked on the line above.
+            return unsafe { v4(a, f, dst) };
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
+            return unsafe { v3(a, f, dst) };
+        }
+    }
+    blend_frame_body(a, f, dst)
+}
+
+#[inline(always)]
+fn blend_frame_body(a: &BlendInputs, f: usize, dst: &mut [f32]) {
+    let (fast, params, rot, offsets, base, jaw_base, v, ns) = (
+        a.fast, a.params, a.rot, a.offsets, a.base, a.jaw_base, a.v, a.ns,
+    );
+    let frame = &params[f * FRAME_DIM..(f + 1) * FRAME_DIM];
+    let mut j = jaw_base;
+    for (e, &b) in frame[..EXPR_DIM].iter().enumerate() {
+        for c in 0..3 {
+            j[c] += b * fast.jaw_dirs[(ns + e) * 3 + c];
+        }
+    }
+    let r = &rot[f];
+    // Relative transform [R | j − R j]; skinned: s_v · p + w_v · ((R − I) p + t).
+    let tr = [
+        j[0] - (r[0] * j[0] + r[1] * j[1] + r[2] * j[2]),
+        j[1] - (r[3] * j[0] + r[4] * j[1] + r[5] * j[2]),
+        j[2] - (r[6] * j[0] + r[7] * j[1] + r[8] * j[2]),
+    ];
+    let off = &offsets[f * 3 * v..(f + 1) * 3 * v];
+    for vi in 0..v {
+        let p = [
+            base[vi] + off[vi],
+            base[v + vi] + off[v + vi],
+            base[2 * v + vi] + off[2 * v + vi],
+        ];
+        let (s, w) = (fast.weight_sum[vi], fast.jaw_weight[vi]);
+        for c in 0..3 {
+            let rp = r[c * 3] * p[0] + r[c * 3 + 1] * p[1] + r[c * 3 + 2] * p[2];
+            dst[vi * 3 + c] = s * p[c] + w * (rp - p[c] + tr[c]);
+        }
     }
 }
 

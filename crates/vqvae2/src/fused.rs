@@ -62,6 +62,28 @@ fn flex_host(t: &FlexTensor) -> Vec<f32> {
     }
 }
 
+/// Runs `f` on the values of a float tensor on flex (with or without autodiff) without
+/// copying them when they are contiguous f32 already; `None` off flex.
+pub fn with_host_values<const D: usize, R>(
+    t: &Tensor<D>,
+    f: impl FnOnce(&[f32]) -> R,
+) -> Option<R> {
+    let flex = if t.is_autodiff() {
+        t.clone()
+            .detach()
+            .try_into_primitive::<Ad>()
+            .ok()?
+            .into_primitive()
+    } else {
+        t.clone().try_into_primitive::<Flex>().ok()?
+    };
+    let flex = flex.to_contiguous();
+    match flex.as_slice::<f32>() {
+        Some(values) => Some(f(values)),
+        None => Some(f(&flex_host(&flex))),
+    }
+}
+
 fn flex_tensor(x: Vec<f32>, shape: [usize; 3]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(x, shape))
 }

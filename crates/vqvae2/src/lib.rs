@@ -49,6 +49,12 @@ pub fn device_from_name(name: &str) -> Result<burn::tensor::Device, String> {
     }
 }
 
+/// Whether `device` is flex (the CPU backend), with or without autodiff: where the host
+/// kernels of this crate run instead of tensor ops.
+pub fn on_flex(device: &burn::tensor::Device) -> bool {
+    device.clone().without_autodiff() == burn::tensor::Device::flex()
+}
+
 /// A tensor's values on the host as `f32` (every float tensor of the model converts).
 pub fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
     t.into_data()

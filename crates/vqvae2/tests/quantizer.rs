@@ -256,3 +256,62 @@ fn ema_statistics_travel_in_a_checkpoint() {
         values(q.ema_sum.as_ref().unwrap().val())
     );
 }
+
+/// The fused host search finds the nearest code by exact (f64) distances on random data,
+/// including a tail block shorter than its 256 rows, duplicate codes (first index wins) and
+/// the quantizer's own path on flex (`nearest`, the tensor arg-min of `squared_distances`).
+#[test]
+fn host_nearest_code_search_is_the_exact_arg_min() {
+    use burn::tensor::Distribution;
+    let (n, k, d) = (1000usize, 64usize, 24usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    use rand::Rng;
+    let z: Vec<f32> = (0..n * d).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    let mut c: Vec<f32> = (0..k * d).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    // Code 9 duplicates code 3: never chosen.
+    let dup: Vec<f32> = c[3 * d..4 * d].to_vec();
+    c[9 * d..10 * d].copy_from_slice(&dup);
+    let got = vqvae2::quantizer::nearest_host(&z, &c, d);
+    let mut checked = 0;
+    for (i, &g) in got.iter().enumerate() {
+        let dist: Vec<f64> = (0..k)
+            .map(|j| {
+                (0..d)
+                    .map(|p| (z[i * d + p] as f64 - c[j * d + p] as f64).powi(2))
+                    .sum()
+            })
+            .collect();
+        let best = (0..k).fold(0, |b, j| if dist[j] < dist[b] { j } else { b });
+        let mut sorted = dist.clone();
+        sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        assert_ne!(g, 9, "row {i}: a duplicate code's second copy");
+        // Rows whose two nearest codes are within float rounding may go either way.
+        if sorted[1] - sorted[0] > 1e-4 {
+            assert_eq!(g, best, "row {i}");
+            checked += 1;
+        }
+    }
+    assert!(
+        checked > 950,
+        "only {checked} rows had a clear nearest code"
+    );
+    // The quantizer's path on flex agrees with the tensor arg-min of its distances.
+    let device = Device::flex();
+    let q = codebook_from(c.clone(), k, d, &device);
+    let zt = Tensor::<2>::random([300, d], Distribution::Normal(0.0, 1.0), &device);
+    let fast = q
+        .nearest(zt.clone())
+        .into_data()
+        .convert::<i64>()
+        .try_to_vec::<i64>()
+        .unwrap();
+    let reference = q
+        .squared_distances(zt)
+        .argmin(1)
+        .into_data()
+        .convert::<i64>()
+        .try_to_vec::<i64>()
+        .unwrap();
+    let same = fast.iter().zip(&reference).filter(|(a, b)| a == b).count();
+    assert!(same >= 298, "{same} of 300 agree");
+}
