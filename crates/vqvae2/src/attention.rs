@@ -332,16 +332,51 @@ pub fn backward(
     )
 }
 
+/// Where every task body starts: its sizes, item, head, valid keys and gathered keys/values.
+struct TaskStart {
+    t: usize,
+    dk: usize,
+    d: usize,
+    scale: f32,
+    bi: usize,
+    h: usize,
+    n: usize,
+    head: Head,
+}
+
+impl TaskStart {
+    #[inline(always)]
+    fn new(a: &Args, task: usize) -> Self {
+        let [_, t, heads, dk] = a.dims;
+        let (bi, h) = (task / heads, task % heads);
+        let n = valid_keys(a.lengths, bi, t);
+        TaskStart {
+            t,
+            dk,
+            d: heads * dk,
+            scale: 1.0 / (dk as f32).sqrt(),
+            bi,
+            h,
+            n,
+            head: Head::gather(a.k, a.v, a.dims, task, n),
+        }
+    }
+}
+
 /// One (item, head) task of [`forward`]: its `(T, dk)` context block and `(T,)` log-sum-exps.
 #[inline(always)]
 fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
-    let [_, t, heads, dk] = a.dims;
-    let (q, k, v, lengths, drop, dims) = (a.q, a.k, a.v, a.lengths, a.drop, a.dims);
-    let d = heads * dk;
-    let scale = 1.0 / (dk as f32).sqrt();
-    let (bi, h) = (task / heads, task % heads);
-    let n = valid_keys(lengths, bi, t);
-    let head = Head::gather(k, v, dims, task, n);
+    let TaskStart {
+        t,
+        dk,
+        d,
+        scale,
+        bi,
+        h,
+        n,
+        head,
+    } = TaskStart::new(a, task);
+    let (q, drop) = (a.q, a.drop);
     let mut out = vec![0.0f32; t * dk];
     let mut lse = vec![0.0f32; t];
     let mut s = vec![0.0f32; n];
@@ -378,13 +413,17 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
 #[inline(always)]
 fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let (out, lse, dout) = (a.out, a.lse, a.dout);
-    let [_, t, heads, dk] = a.dims;
-    let (q, k, v, lengths, drop, dims) = (a.q, a.k, a.v, a.lengths, a.drop, a.dims);
-    let d = heads * dk;
-    let scale = 1.0 / (dk as f32).sqrt();
-    let (bi, h) = (task / heads, task % heads);
-    let n = valid_keys(lengths, bi, t);
-    let head = Head::gather(k, v, dims, task, n);
+    let TaskStart {
+        t,
+        dk,
+        d,
+        scale,
+        bi,
+        h,
+        n,
+        head,
+    } = TaskStart::new(a, task);
+    let (q, drop) = (a.q, a.drop);
     let mut dq = vec![0.0f32; t * dk];
     let mut dkt = vec![0.0f32; dk * n];
     let mut dvt = vec![0.0f32; dk * n];
