@@ -361,21 +361,20 @@ impl TaskStart {
             head: Head::gather(a.k, a.v, a.dims, task, n),
         }
     }
+
+    /// `(t, dk, d, scale, item, head index, valid keys, keys and values)`.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    fn into_parts(self) -> (usize, usize, usize, f32, usize, usize, usize, Head) {
+        let s = self;
+        (s.t, s.dk, s.d, s.scale, s.bi, s.h, s.n, s.head)
+    }
 }
 
 /// One (item, head) task of [`forward`]: its `(T, dk)` context block and `(T,)` log-sum-exps.
 #[inline(always)]
 fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
-    let TaskStart {
-        t,
-        dk,
-        d,
-        scale,
-        bi,
-        h,
-        n,
-        head,
-    } = TaskStart::new(a, task);
+    let (t, dk, d, scale, bi, h, n, head) = TaskStart::new(a, task).into_parts();
     let (q, drop) = (a.q, a.drop);
     let mut out = vec![0.0f32; t * dk];
     let mut lse = vec![0.0f32; t];
@@ -413,16 +412,7 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
 #[inline(always)]
 fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let (out, lse, dout) = (a.out, a.lse, a.dout);
-    let TaskStart {
-        t,
-        dk,
-        d,
-        scale,
-        bi,
-        h,
-        n,
-        head,
-    } = TaskStart::new(a, task);
+    let (t, dk, d, scale, bi, h, n, head) = TaskStart::new(a, task).into_parts();
     let (q, drop) = (a.q, a.drop);
     let mut dq = vec![0.0f32; t * dk];
     let mut dkt = vec![0.0f32; dk * n];
