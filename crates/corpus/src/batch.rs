@@ -43,6 +43,97 @@ pub fn random_crop(clip: usize, frames: usize, window: usize, rng: &mut impl Rng
     }
 }
 
+/// Training-time augmentation of a clip (off by default): a random change of speed, the clip
+/// resampled linearly (faces and any per-frame features alike, so speech stays aligned), and a
+/// random start, up to `shift` leading frames dropped, so that the model's T/8 and T/16 code
+/// grids do not always meet a clip's motion at the same phase.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Augment {
+    /// Largest relative change of speed: the speed factor is uniform in `[1 − s, 1 + s]`
+    /// (0: off; at most 0.5).
+    #[serde(default)]
+    pub stretch: f32,
+    /// Most leading frames dropped (0: off).
+    #[serde(default)]
+    pub shift: usize,
+}
+
+/// The shortest clip an augmentation leaves (one T/16 position).
+const MIN_AUGMENTED: usize = PAD_MULTIPLE;
+
+impl Augment {
+    pub fn is_off(&self) -> bool {
+        self.stretch == 0.0 && self.shift == 0
+    }
+
+    /// Checks the ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.0..=0.5).contains(&self.stretch) {
+            return Err(format!(
+                "augment stretch {}: must be in [0, 0.5]",
+                self.stretch
+            ));
+        }
+        Ok(())
+    }
+
+    /// Source positions (fractional frames) of an augmented copy of a clip of `frames`
+    /// frames, at most `window` long. Off, it draws nothing from `rng` and is a plain
+    /// [`random_crop`].
+    pub fn positions(&self, frames: usize, window: usize, rng: &mut impl Rng) -> Vec<f32> {
+        if self.is_off() || frames < 2 {
+            let s = random_crop(0, frames, window, rng);
+            return (s.start..s.start + s.len).map(|i| i as f32).collect();
+        }
+        let speed = if self.stretch > 0.0 {
+            1.0 + rng.gen_range(-self.stretch..=self.stretch)
+        } else {
+            1.0
+        };
+        // New length: the same motion `speed` times faster.
+        let len =
+            (((frames - 1) as f32 / speed).round() as usize + 1).max(MIN_AUGMENTED.min(frames));
+        let step = (frames - 1) as f32 / (len - 1) as f32;
+        let drop = if self.shift > 0 {
+            rng.gen_range(0..=self.shift)
+                .min(len.saturating_sub(MIN_AUGMENTED))
+        } else {
+            0
+        };
+        let kept = len - drop;
+        let start = drop
+            + if kept > window {
+                rng.gen_range(0..=kept - window)
+            } else {
+                0
+            };
+        let end = (start + window).min(len);
+        (start..end)
+            .map(|j| (j as f32 * step).min((frames - 1) as f32))
+            .collect()
+    }
+}
+
+/// Rows of `src` (`(frames, dim)` row-major) at fractional `positions`, linearly
+/// interpolated; integral positions return the rows exactly.
+pub fn resample(src: &[f32], dim: usize, positions: &[f32]) -> Vec<f32> {
+    let frames = src.len() / dim.max(1);
+    let mut out = Vec::with_capacity(positions.len() * dim);
+    for &p in positions {
+        let i = (p.floor() as usize).min(frames.saturating_sub(1));
+        let w = p - i as f32;
+        let a = &src[i * dim..(i + 1) * dim];
+        if w == 0.0 || i + 1 >= frames {
+            out.extend_from_slice(a);
+        } else {
+            let b = &src[(i + 1) * dim..(i + 2) * dim];
+            out.extend(a.iter().zip(b).map(|(x, y)| x + w * (y - x)));
+        }
+    }
+    out
+}
+
 /// Whole clips in order, `batch_size` at a time: every frame appears exactly once.
 pub fn eval_spans(frames: &[(usize, usize)], batch_size: usize) -> Vec<Vec<Span>> {
     frames
@@ -163,5 +254,72 @@ mod tests {
         assert_eq!(s.audio_range(), 1280..3200);
         assert_eq!(padded_len(16), 16);
         assert_eq!(padded_len(17), 32);
+    }
+
+    #[test]
+    fn augmentation_off_is_the_plain_crop_and_draws_the_same() {
+        let mut a = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut b = a.clone();
+        let off = Augment::default();
+        for frames in [40usize, 300] {
+            let p = off.positions(frames, 256, &mut a);
+            let s = random_crop(0, frames, 256, &mut b);
+            let want: Vec<f32> = (s.start..s.start + s.len).map(|i| i as f32).collect();
+            assert_eq!(p, want);
+        }
+        assert_eq!(a.gen_range(0..1_000_000u32), b.gen_range(0..1_000_000u32));
+    }
+
+    #[test]
+    fn augmented_positions_change_speed_and_start_within_their_bounds() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let aug = Augment {
+            stretch: 0.2,
+            shift: 7,
+        };
+        let (mut shortest, mut longest, mut dropped_most) = (usize::MAX, 0, 0.0f32);
+        for _ in 0..2000 {
+            let p = aug.positions(51, 256, &mut rng);
+            // Speed in [0.8, 1.2] (steps 0.79..1.19 after rounding the length): 50 source steps over 41.7..62.5 output steps, less the
+            // dropped start.
+            assert!(p.len() >= 51 * 10 / 12 - 8 && p.len() <= 64, "{}", p.len());
+            assert!(p.windows(2).all(|w| {
+                let d = w[1] - w[0];
+                (0.78..=1.22).contains(&d)
+            }));
+            assert!(p[0] >= 0.0 && *p.last().unwrap() <= 50.0);
+            // At most 7 output frames dropped, each at most 1.2 source frames.
+            assert!(p[0] <= 7.0 * 1.2 + 1e-4);
+            shortest = shortest.min(p.len());
+            longest = longest.max(p.len());
+            dropped_most = dropped_most.max(p[0]);
+        }
+        assert!(shortest < 40 && longest > 60 && dropped_most > 6.0);
+        // Long clips are cropped to the window.
+        assert!(aug.positions(1000, 256, &mut rng).len() == 256);
+        // Too short to shift: it keeps the minimum.
+        assert!(aug.positions(16, 256, &mut rng).len() >= 16);
+        assert!(
+            Augment {
+                stretch: 0.6,
+                shift: 0
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn resampling_interpolates_linearly_and_keeps_integral_rows() {
+        // Row t of a 2-wide clip is (t, 10 − 2t): linear, so interpolation is exact.
+        let src: Vec<f32> = (0..6)
+            .flat_map(|t| [t as f32, 10.0 - 2.0 * t as f32])
+            .collect();
+        let out = resample(&src, 2, &[0.0, 0.5, 2.25, 5.0]);
+        let want = [0.0, 10.0, 0.5, 9.0, 2.25, 5.5, 5.0, 0.0];
+        for (o, w) in out.iter().zip(want) {
+            assert!((o - w).abs() < 1e-6, "{out:?}");
+        }
+        assert_eq!(resample(&src, 2, &[3.0]), vec![3.0, 4.0]);
     }
 }

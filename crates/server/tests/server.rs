@@ -36,6 +36,39 @@ fn clip_audio() -> PathBuf {
     data().join("synthetic_talking_corpus/audio/MS01_front_angry_level1_026.flac")
 }
 
+/// `cli generate` of the fixture clip's audio, two samples: its `params.npy`.
+fn cli_generate(
+    f: &Fixture,
+    text: &str,
+    subject: &str,
+    seed: &str,
+    extra: &[&str],
+) -> formats::npy::NpyArray {
+    let out = tempfile::tempdir().unwrap();
+    let audio = clip_audio();
+    let mut argv = vec![
+        "generate",
+        "--audio",
+        audio.to_str().unwrap(),
+        "--text",
+        text,
+        "--subject",
+        subject,
+        "--samples",
+        "2",
+        "--seed",
+        seed,
+        "--run",
+        f.run.to_str().unwrap(),
+        "--out",
+        out.path().to_str().unwrap(),
+    ];
+    argv.extend_from_slice(extra);
+    let g = GenArgs::parse_from(argv);
+    vqface::generate::generate(&g.g).unwrap();
+    formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap()
+}
+
 /// One tiny run for every test of this file.
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
@@ -122,26 +155,7 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
     // The same numbers as `cli generate` for the same audio, sentence, subject and seed.
     let audio = std::fs::read(clip_audio()).unwrap();
     let text = "A woman feels furious.";
-    let out = tempfile::tempdir().unwrap();
-    let g = GenArgs::parse_from([
-        "generate",
-        "--audio",
-        clip_audio().to_str().unwrap(),
-        "--text",
-        text,
-        "--subject",
-        &subject,
-        "--samples",
-        "2",
-        "--seed",
-        "4",
-        "--run",
-        f.run.to_str().unwrap(),
-        "--out",
-        out.path().to_str().unwrap(),
-    ]);
-    vqface::generate::generate(&g.g).unwrap();
-    let cli = formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap();
+    let cli = cli_generate(f, text, &subject, "4", &[]);
     let q = format!("text={}&subject={subject}&samples=2&seed=4", enc(text));
     let r = http(
         addr,
@@ -525,28 +539,13 @@ fn a_baseline_is_served_as_cli_generate_writes_it() {
         .unwrap()
         .to_string();
     let audio = std::fs::read(clip_audio()).unwrap();
-    let out = tempfile::tempdir().unwrap();
-    let g = GenArgs::parse_from([
-        "generate",
-        "--audio",
-        clip_audio().to_str().unwrap(),
-        "--text",
+    let cli = cli_generate(
+        f,
         "A man is in a rage.",
-        "--subject",
         &subject,
-        "--baseline",
-        "probtalk3d",
-        "--samples",
-        "2",
-        "--seed",
         "9",
-        "--run",
-        f.run.to_str().unwrap(),
-        "--out",
-        out.path().to_str().unwrap(),
-    ]);
-    vqface::generate::generate(&g.g).unwrap();
-    let cli = formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap();
+        &["--baseline", "probtalk3d"],
+    );
     let q = format!(
         "text={}&subject={subject}&samples=2&seed=9&baseline=probtalk3d",
         enc("A man is in a rage.")

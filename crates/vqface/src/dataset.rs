@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use corpus::batch::{FaceBatch, Span, eval_spans, random_crop};
+use corpus::batch::{Augment, FaceBatch, Span, eval_spans, resample};
 use corpus::{Corpus, FRAME_DIM, Identity, Split, TextGenerator};
 use rand_chacha::ChaCha8Rng;
 use speech::FeatureCache;
@@ -33,6 +33,8 @@ pub struct Prepared {
     pub speech_dim: usize,
     pub text_dim: usize,
     pub window: usize,
+    /// Training augmentation of stage 1 and stage 2.
+    pub augment: [Augment; 2],
 }
 
 impl Prepared {
@@ -44,6 +46,10 @@ impl Prepared {
         with_speech: bool,
         quiet: bool,
     ) -> Result<Self> {
+        for (stage, a) in [(1, &cfg.augment1), (2, &cfg.augment2)] {
+            a.validate()
+                .map_err(|e| crate::Error::msg(format!("run configuration, stage {stage}: {e}")))?;
+        }
         let corpus = Corpus::open(&cfg.corpus)
             .with_context(|| format!("opening corpus {}", cfg.corpus.display()))?;
         let mut clips: Vec<usize> = (0..corpus.clips().len()).collect();
@@ -154,47 +160,51 @@ impl Prepared {
             speech_dim,
             text_dim,
             window: cfg.window,
+            augment: [cfg.augment1, cfg.augment2],
         })
     }
 
-    /// Identity one-hots and text embeddings; `variants[i]` picks item i's sentence.
+    /// Identity one-hots and text embeddings of `clips`; `variants[i]` picks item i's sentence.
     fn conditions(
         &self,
-        spans: &[Span],
+        clips: &[usize],
         variants: Option<&[usize]>,
         device: &Device,
     ) -> (Tensor<2>, Tensor<2>) {
         let n = self.identity.len().max(1);
-        let mut ids = Vec::with_capacity(spans.len() * n);
-        let mut tx = Vec::with_capacity(spans.len() * self.text_dim);
-        for (i, s) in spans.iter().enumerate() {
-            let mut oh = self.identity.one_hot(&self.corpus.clips()[s.clip].subject);
+        let mut ids = Vec::with_capacity(clips.len() * n);
+        let mut tx = Vec::with_capacity(clips.len() * self.text_dim);
+        for (i, &c) in clips.iter().enumerate() {
+            let mut oh = self.identity.one_hot(&self.corpus.clips()[c].subject);
             oh.resize(n, 0.0);
             ids.extend(oh);
             let v = variants.map_or(0, |v| v[i]);
-            tx.extend_from_slice(&self.text_variants[s.clip][v]);
+            tx.extend_from_slice(&self.text_variants[c][v]);
         }
         (
-            Tensor::from_data(TensorData::new(ids, [spans.len(), n]), device),
-            Tensor::from_data(TensorData::new(tx, [spans.len(), self.text_dim]), device),
+            Tensor::from_data(TensorData::new(ids, [clips.len(), n]), device),
+            Tensor::from_data(TensorData::new(tx, [clips.len(), self.text_dim]), device),
         )
     }
 
+    /// Whole spans with each clip's evaluation sentence.
     pub fn stage1_batch(&self, spans: &[Span], device: &Device) -> Batch {
-        self.stage1_batch_with(spans, None, device)
+        let fb = FaceBatch::assemble(spans, |c| &self.faces[c]);
+        let clips: Vec<usize> = spans.iter().map(|s| s.clip).collect();
+        self.face_batch(fb, &clips, None, device)
     }
 
-    fn stage1_batch_with(
+    fn face_batch(
         &self,
-        spans: &[Span],
+        fb: FaceBatch,
+        clips: &[usize],
         variants: Option<&[usize]>,
         device: &Device,
     ) -> Batch {
-        let fb = FaceBatch::assemble(spans, |c| &self.faces[c]);
-        let (identity, text) = self.conditions(spans, variants, device);
+        let (identity, text) = self.conditions(clips, variants, device);
         Batch {
             face: Tensor::from_data(
-                TensorData::new(fb.face, [spans.len(), fb.t_padded, FRAME_DIM]),
+                TensorData::new(fb.face, [clips.len(), fb.t_padded, FRAME_DIM]),
                 device,
             ),
             lengths: fb.lengths,
@@ -204,42 +214,84 @@ impl Prepared {
     }
 
     pub fn stage2_batch(&self, spans: &[Span], device: &Device) -> Stage2Batch {
-        self.stage2_batch_with(spans, None, device)
+        let b1 = self.stage1_batch(spans, device);
+        let speech: Vec<&[f32]> = spans
+            .iter()
+            .map(|s| &self.speech[s.clip][s.start * self.speech_dim..][..s.len * self.speech_dim])
+            .collect();
+        self.with_speech(b1, &speech, device)
     }
 
-    fn stage2_batch_with(
-        &self,
-        spans: &[Span],
-        variants: Option<&[usize]>,
-        device: &Device,
-    ) -> Stage2Batch {
-        let b1 = self.stage1_batch_with(spans, variants, device);
+    /// `b1` with its items' speech features `(len, speech_dim)` padded to its length.
+    fn with_speech(&self, b1: Batch, speech: &[&[f32]], device: &Device) -> Stage2Batch {
         let tp = b1.face.dims()[1];
         let d = self.speech_dim;
-        let mut sp = vec![0.0f32; spans.len() * tp * d];
-        for (b, s) in spans.iter().enumerate() {
-            let src = &self.speech[s.clip][s.start * d..(s.start + s.len) * d];
+        let mut sp = vec![0.0f32; speech.len() * tp * d];
+        for (b, src) in speech.iter().enumerate() {
             sp[b * tp * d..][..src.len()].copy_from_slice(src);
         }
         Stage2Batch {
-            speech: Tensor::from_data(TensorData::new(sp, [spans.len(), tp, d]), device),
+            speech: Tensor::from_data(TensorData::new(sp, [speech.len(), tp, d]), device),
             stage1: b1,
         }
     }
 
-    /// Training windows and, per item, which of its sentences it takes (all from `rng`, so a
-    /// resumed run draws the same).
-    fn train_spans(&self, items: &[usize], rng: &mut ChaCha8Rng) -> (Vec<Span>, Vec<usize>) {
+    /// Training items: per item its clip, the source frame positions of its (augmented)
+    /// window, and which of its sentences it takes; all from `rng`, so a resumed run draws
+    /// the same.
+    fn train_items(
+        &self,
+        items: &[usize],
+        augment: &Augment,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<(usize, Vec<f32>, usize)> {
         use rand::Rng;
         items
             .iter()
             .map(|&i| {
                 let c = self.split.train[i];
-                let span = random_crop(c, self.frames[c], self.window, rng);
+                let positions = augment.positions(self.frames[c], self.window, rng);
                 let n = self.text_variants[c].len();
-                (span, if n > 1 { rng.gen_range(0..n) } else { 0 })
+                (c, positions, if n > 1 { rng.gen_range(0..n) } else { 0 })
             })
-            .unzip()
+            .collect()
+    }
+
+    /// A stage-1 training batch and, for stage 2, the matching speech features.
+    fn train_batch_with(
+        &self,
+        items: &[usize],
+        augment: &Augment,
+        with_speech: bool,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> (Batch, Vec<Vec<f32>>) {
+        let drawn = self.train_items(items, augment, rng);
+        let faces: Vec<Vec<f32>> = drawn
+            .iter()
+            .map(|(c, p, _)| resample(&self.faces[*c], FRAME_DIM, p))
+            .collect();
+        let speech: Vec<Vec<f32>> = if with_speech {
+            drawn
+                .iter()
+                .map(|(c, p, _)| resample(&self.speech[*c], self.speech_dim, p))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let spans: Vec<Span> = drawn
+            .iter()
+            .enumerate()
+            .map(|(i, (_, p, _))| Span {
+                clip: i,
+                start: 0,
+                len: p.len(),
+            })
+            .collect();
+        let fb = FaceBatch::assemble(&spans, |i| &faces[i]);
+        let clips: Vec<usize> = drawn.iter().map(|d| d.0).collect();
+        let variants: Vec<usize> = drawn.iter().map(|d| d.2).collect();
+        (self.face_batch(fb, &clips, Some(&variants), device), speech)
     }
 
     pub fn eval_spans(&self, clips: &[usize], batch: usize) -> Vec<Vec<Span>> {
@@ -288,8 +340,8 @@ impl Stage1Data for Prepared {
         self.split.train.len()
     }
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch {
-        let (spans, variants) = self.train_spans(items, rng);
-        self.stage1_batch_with(&spans, Some(&variants), device)
+        self.train_batch_with(items, &self.augment[0], false, rng, device)
+            .0
     }
     fn val_batches(&self, device: &Device) -> Vec<Batch> {
         self.eval_spans(&self.split.val, 16)
@@ -307,8 +359,9 @@ impl Stage2Data for Prepared {
         self.split.train.len()
     }
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Stage2Batch {
-        let (spans, variants) = self.train_spans(items, rng);
-        self.stage2_batch_with(&spans, Some(&variants), device)
+        let (b1, speech) = self.train_batch_with(items, &self.augment[1], true, rng, device);
+        let refs: Vec<&[f32]> = speech.iter().map(Vec::as_slice).collect();
+        self.with_speech(b1, &refs, device)
     }
     fn val_batches(&self, device: &Device) -> Vec<Stage2Batch> {
         self.eval_spans(&self.split.val, 16)

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::tensor::Device;
+use corpus::batch::Augment;
 use corpus::{Identity, SplitKind};
 use serde::{Deserialize, Serialize};
 use vqvae2::train::TrainConfig;
@@ -48,6 +49,12 @@ pub struct RunConfig {
     pub stage2: Stage2Config,
     pub train1: TrainConfig,
     pub train2: TrainConfig,
+    /// Training augmentation of stage 1 (off in runs written before it existed).
+    #[serde(default)]
+    pub augment1: Augment,
+    /// Training augmentation of stage 2.
+    #[serde(default)]
+    pub augment2: Augment,
 }
 
 impl RunConfig {
@@ -103,6 +110,12 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         ..TrainConfig::default()
     };
     Ok((t1, t2))
+}
+
+/// Training augmentation per preset (stage 1, stage 2): off everywhere for now.
+pub fn augment_configs(preset: &str) -> (Augment, Augment) {
+    let _ = preset;
+    (Augment::default(), Augment::default())
 }
 
 /// The newest run under `runs/` (by its run.json's modification time).

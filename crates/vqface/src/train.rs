@@ -12,7 +12,7 @@ use crate::bail;
 use crate::dataset::Prepared;
 use crate::encoders::{default_minilm_dir, default_whisper_dir, speech_encoder, text_encoder};
 use crate::error::{Context, Error, Result};
-use crate::run::{RunConfig, checkpoint, train_configs};
+use crate::run::{RunConfig, augment_configs, checkpoint, train_configs};
 
 /// What to train: the `cli train` flags (the type doubles as their argument group, so flags
 /// and library options cannot drift apart).
@@ -152,6 +152,7 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
         .with_variant(variant);
     let stage2 = Stage2Config::preset(&a.preset).context("stage-2 preset")?;
     let (mut train1, mut train2) = train_configs(&a.preset)?;
+    let (augment1, augment2) = augment_configs(&a.preset);
     if let Some(e) = a.epochs {
         train1.epochs = e;
         train2.epochs = e;
@@ -193,6 +194,8 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
         stage2,
         train1,
         train2,
+        augment1,
+        augment2,
     })
 }
 

@@ -1,0 +1,130 @@
+//! Training augmentation on the shipped corpus: a stretched, shifted item is the clip's own
+//! frames interpolated at the drawn positions, and its speech is resampled at the same
+//! positions (so lips and audio stay aligned); off, a batch is the clip's frames exactly.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+use corpus::FRAME_DIM;
+use corpus::batch::{Augment, resample};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use vqface::dataset::Prepared;
+use vqface::run::{RunConfig, train_configs};
+use vqvae2::train::{Stage1Data, Stage2Data};
+use vqvae2::{Stage1Config, Stage2Config};
+
+fn config(augment: Augment) -> RunConfig {
+    let (train1, train2) = train_configs("tiny").unwrap();
+    RunConfig {
+        corpus: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus"),
+        synthetic: true,
+        preset: "tiny".into(),
+        split: corpus::SplitKind::Sentence,
+        split_seed: 42,
+        max_clips: Some(40),
+        speech: "logmel".into(),
+        speech_weights: None,
+        text: "hashed".into(),
+        text_weights: None,
+        text_seed: 0,
+        text_variants: 1,
+        backend: "flex".into(),
+        window: 256,
+        subjects: Vec::new(),
+        stage1: Stage1Config::preset("tiny").unwrap(),
+        stage2: Stage2Config::preset("tiny").unwrap(),
+        train1,
+        train2,
+        augment1: augment,
+        augment2: augment,
+    }
+}
+
+fn host(t: burn::tensor::Tensor<3>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
+}
+
+/// The prepared subset with "speech" features that are the face frames themselves, so that
+/// alignment can be read off exactly.
+fn prepared(augment: Augment, device: &Device) -> Prepared {
+    let dir = tempfile::tempdir().unwrap();
+    let mut data = Prepared::load(&config(augment), dir.path(), device, false, true).unwrap();
+    data.speech = data.faces.clone();
+    data.speech_dim = FRAME_DIM;
+    data
+}
+
+#[test]
+fn augmented_items_are_the_clip_resampled_with_speech_at_the_same_positions() {
+    let device = Device::flex();
+    let aug = Augment {
+        stretch: 0.2,
+        shift: 6,
+    };
+    let data = prepared(aug, &device);
+    let items: Vec<usize> = (0..data.split.train.len().min(8)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut replay = rng.clone();
+    let b = Stage2Data::train_batch(&data, &items, &mut rng, &device);
+    let [n, tp, _] = b.stage1.face.dims();
+    assert_eq!(n, items.len());
+    let face = host(b.stage1.face);
+    let speech = host(b.speech);
+    assert_eq!(face, speech, "speech must follow the faces' positions");
+    let mut changed = 0;
+    for (k, &i) in items.iter().enumerate() {
+        let c = data.split.train[i];
+        let p = aug.positions(data.frames[c], data.window, &mut replay);
+        assert_eq!(b.stage1.lengths[k], p.len());
+        let want = resample(&data.faces[c], FRAME_DIM, &p);
+        let got = &face[k * tp * FRAME_DIM..][..p.len() * FRAME_DIM];
+        assert_eq!(got, &want[..]);
+        // Padding stays zero.
+        assert!(
+            face[k * tp * FRAME_DIM..(k + 1) * tp * FRAME_DIM][p.len() * FRAME_DIM..]
+                .iter()
+                .all(|&v| v == 0.0)
+        );
+        changed += usize::from(p.len() != data.frames[c] || p[0] != 0.0);
+    }
+    assert!(changed >= items.len() / 2, "only {changed} items augmented");
+}
+
+#[test]
+fn without_augmentation_a_training_item_is_its_clip_exactly() {
+    let device = Device::flex();
+    let data = prepared(Augment::default(), &device);
+    let items: Vec<usize> = (0..data.split.train.len().min(6)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let b = Stage1Data::train_batch(&data, &items, &mut rng, &device);
+    let tp = b.face.dims()[1];
+    let face = host(b.face);
+    for (k, &i) in items.iter().enumerate() {
+        let c = data.split.train[i];
+        assert_eq!(b.lengths[k], data.frames[c]);
+        assert_eq!(
+            &face[k * tp * FRAME_DIM..][..data.frames[c] * FRAME_DIM],
+            &data.faces[c][..]
+        );
+    }
+}
+
+#[test]
+fn an_out_of_range_stretch_is_refused_naming_the_stage() {
+    let device = Device::flex();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(Augment::default());
+    cfg.augment2.stretch = 0.9;
+    let e = Prepared::load(&cfg, dir.path(), &device, false, true)
+        .err()
+        .expect("a stretch of 0.9 must be refused");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("stage 2") && msg.contains("stretch 0.9"),
+        "{msg}"
+    );
+}
