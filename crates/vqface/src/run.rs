@@ -112,10 +112,22 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     Ok((t1, t2))
 }
 
-/// Training augmentation per preset (stage 1, stage 2): off everywhere for now.
+/// Training augmentation per preset (stage 1, stage 2). `paper` is the reference (none).
+/// `quick` changes stage 1's speed by up to ±15 % and drops up to 7 leading frames: on the
+/// main job it took the stage-1 jaw correlation on unseen sentences from 0.78 to 0.82 and the
+/// model's emotion-swap success from 53 % to 69 % (README "Codebook learning"); stage 2 is
+/// not augmented (measured: no clear change).
 pub fn augment_configs(preset: &str) -> (Augment, Augment) {
-    let _ = preset;
-    (Augment::default(), Augment::default())
+    match preset {
+        "quick" => (
+            Augment {
+                stretch: 0.15,
+                shift: 7,
+            },
+            Augment::default(),
+        ),
+        _ => (Augment::default(), Augment::default()),
+    }
 }
 
 /// The newest run under `runs/` (by its run.json's modification time).

@@ -128,17 +128,19 @@ pub fn exp(x: f32) -> f32 {
         * r
         + 0.5;
     let e = p * r * r + r + 1.0;
-    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // 2^n from n's bits: adding 1.5·2^23 puts the integer n (|n| ≤ 127 here) in the low
+    // mantissa bits, so the exponent is built with integer adds and a shift, which vectorise
+    // (`n as i32` saturates and went lane by lane through scalar conversions).
+    let n_bits = (n + 12_582_912.0).to_bits().wrapping_sub(0x4B40_0000);
+    e * f32::from_bits(n_bits.wrapping_add(127) << 23)
 }
 
-/// One (item, head) task's keys and values, dimension-major (`kt[c·n + j]`: the scores and
-/// `dO·v` are then axpys over time) and time-major (`kr[j·dk + c]`: the context and `dQ` are
-/// axpys over the head width). Float reductions do not vectorise; axpys do.
+/// One (item, head) task's keys and values, dimension-major (`kt[c·n + j]`): the scores and
+/// `dO·v` are then axpys over the keys, and the context and `dQ` dots over the keys with
+/// [`LANES`] partial sums; the keys are the long axis (the head width is as small as 8).
 struct Head {
     kt: Vec<f32>,
     vt: Vec<f32>,
-    kr: Vec<f32>,
-    vr: Vec<f32>,
     n: usize,
 }
 
@@ -149,18 +151,14 @@ impl Head {
         let (bi, h, d) = (task / heads, task % heads, heads * dk);
         let mut kt = vec![0.0f32; dk * n];
         let mut vt = vec![0.0f32; dk * n];
-        let mut kr = vec![0.0f32; dk * n];
-        let mut vr = vec![0.0f32; dk * n];
         for j in 0..n {
             let row = (bi * t + j) * d + h * dk;
-            kr[j * dk..(j + 1) * dk].copy_from_slice(&k[row..row + dk]);
-            vr[j * dk..(j + 1) * dk].copy_from_slice(&v[row..row + dk]);
             for c in 0..dk {
                 kt[c * n + j] = k[row + c];
                 vt[c * n + j] = v[row + c];
             }
         }
-        Head { kt, vt, kr, vr, n }
+        Head { kt, vt, n }
     }
 
     /// `s[j] = scale · q · k_j` for the valid keys.
@@ -174,6 +172,39 @@ impl Head {
             }
         }
     }
+}
+
+// The reductions below use `LANES` (16: one AVX-512 register, two AVX2 ones) partial sums.
+// Fixed, so every dispatch path sums in the same order and gives the same bits.
+
+/// `Σ a_j b_j` with `LANES` independent partial sums (a serial sum is latency-bound: one add
+/// per 4 cycles), the partial sums then added in order.
+#[inline(always)]
+fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let (ah, at) = a.as_chunks::<LANES>();
+    let (bh, bt) = b[..a.len()].as_chunks::<LANES>();
+    for (x, y) in ah.iter().zip(bh) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    // The tail apart, so that `acc` is only ever indexed by constants and stays in registers.
+    let tail: f32 = at.iter().zip(bt).map(|(x, y)| x * y).sum();
+    tree_sum(acc) + tail
+}
+
+/// The lanes added pairwise (8 + 8, 4 + 4, …): log-depth, in a fixed order.
+#[inline(always)]
+fn tree_sum(mut acc: [f32; LANES]) -> f32 {
+    let mut w = LANES / 2;
+    while w > 0 {
+        for l in 0..w {
+            acc[l] += acc[l + w];
+        }
+        w /= 2;
+    }
+    acc[0]
 }
 
 fn valid_keys(lengths: &[usize], bi: usize, t: usize) -> usize {
@@ -372,37 +403,78 @@ impl TaskStart {
 }
 
 /// One (item, head) task of [`forward`]: its `(T, dk)` context block and `(T,)` log-sum-exps.
+///
+/// `LANES` query rows at a time, one per vector lane: the scores of the block are kept
+/// key-major (`st[j][l]`, 16 KB for 256 keys), so the row maxima, the exponentials, the row
+/// sums and `P V` are all lane-wise, with no horizontal reduction (per row, the same
+/// additions in the same order as one row at a time).
 #[inline(always)]
 fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
     let (t, dk, d, scale, bi, h, n, head) = TaskStart::new(a, task).into_parts();
     let (q, drop) = (a.q, a.drop);
     let mut out = vec![0.0f32; t * dk];
     let mut lse = vec![0.0f32; t];
-    let mut s = vec![0.0f32; n];
+    let mut st = vec![[0.0f32; LANES]; n];
+    let mut qb = vec![[0.0f32; LANES]; dk];
     let mut keep = vec![0.0f32; n];
-    for i in 0..t {
-        head.scores(&q[(bi * t + i) * d + h * dk..][..dk], scale, &mut s);
-        let m = s.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-        for sj in s.iter_mut() {
-            *sj = exp(*sj - m);
+    for i0 in (0..t).step_by(LANES) {
+        let rows = (t - i0).min(LANES);
+        for (l, i) in (i0..i0 + rows).enumerate() {
+            let qi = &q[(bi * t + i) * d + h * dk..][..dk];
+            for (c, &x) in qi.iter().enumerate() {
+                qb[c][l] = x * scale;
+            }
         }
-        let total: f32 = s.iter().sum();
-        lse[i] = m + total.ln();
+        for qc in qb.iter_mut() {
+            qc[rows..].fill(0.0);
+        }
+        // Scores s_lj = Σ_c (scale q_lc) k_jc, lane l = query row i0 + l.
+        for (j, sj) in st.iter_mut().enumerate() {
+            let mut acc = [0.0f32; LANES];
+            for (c, qc) in qb.iter().enumerate() {
+                let kc = head.kt[c * n + j];
+                for l in 0..LANES {
+                    acc[l] += qc[l] * kc;
+                }
+            }
+            *sj = acc;
+        }
+        let mut m = [f32::NEG_INFINITY; LANES];
+        for sj in &st {
+            for l in 0..LANES {
+                m[l] = m[l].max(sj[l]);
+            }
+        }
+        let mut total = [0.0f32; LANES];
+        for sj in st.iter_mut() {
+            for l in 0..LANES {
+                sj[l] = exp(sj[l] - m[l]);
+                total[l] += sj[l];
+            }
+        }
+        for l in 0..rows {
+            lse[i0 + l] = m[l] + total[l].ln();
+        }
         if drop.p > 0.0 {
-            keep_scale(drop, task, i, &mut keep);
-            for (sj, &kj) in s.iter_mut().zip(&keep) {
-                *sj *= kj;
+            for l in 0..rows {
+                keep_scale(drop, task, i0 + l, &mut keep);
+                for (sj, &kj) in st.iter_mut().zip(&keep) {
+                    sj[l] *= kj;
+                }
             }
         }
-        let inv = 1.0 / total;
-        let o = &mut out[i * dk..(i + 1) * dk];
-        for (&pj, vj) in s.iter().zip(head.vr.chunks_exact(dk)) {
-            for (x, &y) in o.iter_mut().zip(vj) {
-                *x += pj * y;
+        // out_lc = Σ_j p_lj v_jc / total_l.
+        for c in 0..dk {
+            let vc = &head.vt[c * n..(c + 1) * n];
+            let mut acc = [0.0f32; LANES];
+            for (sj, &v) in st.iter().zip(vc) {
+                for l in 0..LANES {
+                    acc[l] += sj[l] * v;
+                }
             }
-        }
-        for x in o.iter_mut() {
-            *x *= inv;
+            for l in 0..rows {
+                out[(i0 + l) * dk + c] = acc[l] * (1.0 / total[l]);
+            }
         }
     }
     (out, lse)
@@ -445,11 +517,8 @@ fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         for ((x, &pj), &mj) in dp.iter_mut().zip(&p).zip(&keep) {
             *x = scale * pj * (mj * *x - di);
         }
-        let dqi = &mut dq[i * dk..(i + 1) * dk];
-        for (&sj, kj) in dp.iter().zip(head.kr.chunks_exact(dk)) {
-            for (x, &y) in dqi.iter_mut().zip(kj) {
-                *x += sj * y;
-            }
+        for (c, x) in dq[i * dk..(i + 1) * dk].iter_mut().enumerate() {
+            *x = dot_lanes(&dp, &head.kt[c * n..(c + 1) * n]);
         }
         for c in 0..dk {
             let qc = qi[c];

@@ -231,6 +231,14 @@ impl From<&Text> for Text {
 }
 
 impl Text {
+    /// The same shape, all zeros: "no sentence" (text dropout and guidance).
+    pub fn zeros_like(&self) -> Self {
+        match self {
+            Text::Clip(t) => Text::Clip(t.zeros_like()),
+            Text::Frames(f) => Text::Frames(f.zeros_like()),
+        }
+    }
+
     /// The condition at a level of `t_level` time steps: `(B, 1, text_dim)` for a clip,
     /// `(B, t_level, text_dim)` (frame means) for frames.
     fn at(&self, t_level: usize) -> Tensor<3> {

@@ -94,17 +94,33 @@ impl Encoder {
         identity: &Tensor<2>,
         text: &Text,
     ) -> (Tensor<3>, Option<Tensor<3>>) {
+        let f_bottom = self.down(x, masks);
+        let z_top = self.top_level(f_bottom.clone(), masks, identity, text);
+        (f_bottom, z_top)
+    }
+
+    /// Down path: `x (B, c_in, T_p)` → `F_bottom (B, d, T/8)`.
+    pub fn down(&self, x: Tensor<3>, masks: &Masks) -> Tensor<3> {
         let mut x = x;
         for (i, block) in self.down.iter().enumerate() {
             x = block.forward(x, &masks.levels[i]);
         }
-        let f_bottom = x; // (B, d, T/8)
-        let z_top = self.top.as_ref().map(|top| {
-            let f_top = to_channels(top.down.forward(f_bottom.clone(), &masks.levels[3])); // (B, T/16, d)
+        x
+    }
+
+    /// Top level: `F_bottom (B, d, T/8)` → `z_top (B, T/16, d)` (`None` without `Q_top`).
+    pub fn top_level(
+        &self,
+        f_bottom: Tensor<3>,
+        masks: &Masks,
+        identity: &Tensor<2>,
+        text: &Text,
+    ) -> Option<Tensor<3>> {
+        self.top.as_ref().map(|top| {
+            let f_top = to_channels(top.down.forward(f_bottom, &masks.levels[3])); // (B, T/16, d)
             top.transformer
                 .forward(top.fusion.forward(f_top, identity, text), &masks.levels[4])
-        });
-        (f_bottom, z_top)
+        })
     }
 
     /// Bottom fusion: `F_bottom (B, d, T/8)` and the quantised `Q_top (B, T/16, d)` →

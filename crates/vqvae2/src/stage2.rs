@@ -32,6 +32,15 @@ pub struct Stage2Config {
     /// Loss weights of the latent alignment (`top`, `bottom`) and face (`expression`, `jaw`)
     /// terms (run files holding the older `[top, bottom, expression, jaw]` array still load).
     pub weights: LossWeights,
+    /// Share of training items whose sentence the stage-2 encoder does not see (a zero text
+    /// embedding; the frozen decoder still gets the sentence), so that the same model also
+    /// predicts latents from speech and identity alone (0: the reference, off).
+    pub text_dropout: f64,
+    /// Guidance on the sentence at generation (classifier-free guidance on the latents):
+    /// `z = z_∅ + g · (z_text − z_∅)`, with `z_∅` the latents without the sentence, at both
+    /// levels before the code search. 1 is the reference (one pass, no guidance); above 1 it
+    /// strengthens what the sentence changes. Needs a model trained with `text_dropout`.
+    pub guidance: f64,
 }
 
 impl Default for Stage2Config {
@@ -48,6 +57,8 @@ impl Default for Stage2Config {
                 expression: 6.0,
                 jaw: 8.0,
             },
+            text_dropout: 0.0,
+            guidance: 1.0,
         }
     }
 }
@@ -91,6 +102,25 @@ impl Stage2Config {
         if self.tau <= 0.0 {
             return Err("tau must be positive".into());
         }
+        if !(0.0..1.0).contains(&self.text_dropout) {
+            return Err(format!(
+                "text_dropout {} must be in [0, 1)",
+                self.text_dropout
+            ));
+        }
+        if !(self.guidance >= 0.0 && self.guidance.is_finite()) {
+            return Err(format!(
+                "guidance {} must be finite and >= 0",
+                self.guidance
+            ));
+        }
+        if self.guidance != 1.0 && self.text_dropout == 0.0 {
+            return Err(format!(
+                "guidance {} needs a model trained with text_dropout > 0 (its latents without \
+                 the sentence are otherwise untrained)",
+                self.guidance
+            ));
+        }
         Ok(())
     }
 
@@ -118,6 +148,7 @@ impl Stage2Config {
                 ),
             },
             weights: self.weights,
+            guidance: self.guidance,
         }
     }
 }
@@ -132,6 +163,9 @@ pub struct Stage2 {
     pub encoder: Encoder,
     #[module(skip)]
     pub weights: LossWeights,
+    /// [`Stage2Config::guidance`].
+    #[module(skip)]
+    pub guidance: f64,
 }
 
 /// One stage-2 batch: speech features aligned to face frames `(B, T, D_speech)` plus the
@@ -183,7 +217,7 @@ fn quantize<R: Rng>(
 
 impl Stage2 {
     /// Speech → codes → frozen decoder. `speech (B, T, D)`, lengths, identity, text →
-    /// `(B, T, 103)`.
+    /// `(B, T, 103)`; with [`Stage2Config::guidance`] ≠ 1, the guided latents.
     pub fn forward<R: Rng>(
         &self,
         frozen: &Stage1,
@@ -191,9 +225,29 @@ impl Stage2 {
         lengths: &[usize],
         identity: &Tensor<2>,
         text: impl Into<Text>,
+        codes: Codes<'_, R>,
+    ) -> Stage2Output {
+        let text = text.into();
+        let guidance = (self.guidance != 1.0).then_some(self.guidance);
+        self.forward_with(
+            frozen, speech, lengths, identity, &text, &text, guidance, codes,
+        )
+    }
+
+    /// [`Self::forward`] with the encoder's sentence apart from the decoder's (text dropout)
+    /// and the guidance given.
+    #[allow(clippy::too_many_arguments)]
+    fn forward_with<R: Rng>(
+        &self,
+        frozen: &Stage1,
+        speech: Tensor<3>,
+        lengths: &[usize],
+        identity: &Tensor<2>,
+        encoder_text: &Text,
+        decoder_text: &Text,
+        guidance: Option<f64>,
         mut codes: Codes<'_, R>,
     ) -> Stage2Output {
-        let text = &text.into();
         let [b, t, _] = speech.dims();
         let device = speech.device();
         let tp = Stage1::padded_len(t);
@@ -201,7 +255,19 @@ impl Stage2 {
         let masks = Masks::new(&lengths, tp, &device);
         let x = masks.levels[0]
             .fill_padding(to_channels(pad_time(self.speech_proj.forward(speech), tp))); // (B, d, T)
-        let (f_bottom, z_top) = self.encoder.top(x, &masks, identity, text);
+        let null = guidance.map(|g| (g, encoder_text.zeros_like()));
+        // z_∅ + g (z_text − z_∅), the text's part scaled by g.
+        let guide = |z: Tensor<3>, z_null: Tensor<3>, g: f64| z_null.clone() + (z - z_null) * g;
+        let f_bottom = self.encoder.down(x, &masks);
+        let mut z_top = self
+            .encoder
+            .top_level(f_bottom.clone(), &masks, identity, encoder_text);
+        if let (Some((g, null_text)), Some(z)) = (&null, &z_top) {
+            let z_null = self
+                .encoder
+                .top_level(f_bottom.clone(), &masks, identity, null_text);
+            z_top = z_null.map(|zn| guide(z.clone(), zn, *g));
+        }
         let (q_top, top_codes) = match (&z_top, &frozen.quantizers.top) {
             (Some(z), Some(quant)) => {
                 let (q, idx) = quantize(quant, z.clone(), &mut codes);
@@ -209,12 +275,22 @@ impl Stage2 {
             }
             _ => (None, None),
         };
-        let z_bottom = self
-            .encoder
-            .bottom(f_bottom, q_top.as_ref(), &masks, identity, text);
+        let mut z_bottom = self.encoder.bottom(
+            f_bottom.clone(),
+            q_top.as_ref(),
+            &masks,
+            identity,
+            encoder_text,
+        );
+        if let Some((g, null_text)) = &null {
+            let z_null = self
+                .encoder
+                .bottom(f_bottom, q_top.as_ref(), &masks, identity, null_text);
+            z_bottom = guide(z_bottom, z_null, *g);
+        }
         let (q_bottom, bottom_codes) =
             quantize(&frozen.quantizers.bottom, z_bottom.clone(), &mut codes);
-        let face_p = frozen.decode(q_top.as_ref(), &q_bottom, &masks, identity, text);
+        let face_p = frozen.decode(q_top.as_ref(), &q_bottom, &masks, identity, decoder_text);
         let fd = face_p.dims()[2];
         Stage2Output {
             face: face_p.slice([0..b, 0..t, 0..fd]),
@@ -233,13 +309,32 @@ impl Stage2 {
         targets: (Option<Tensor<3>>, Tensor<3>),
         batch: &Stage2Batch,
     ) -> (Losses, Stage2Output) {
+        self.loss_with(frozen, targets, batch, None)
+    }
+
+    /// [`Self::loss`] with text dropout: `keep (B, 1)` is 0 for the items whose sentence the
+    /// encoder does not see (the decoder sees every item's). No guidance in training.
+    pub fn loss_with(
+        &self,
+        frozen: &Stage1,
+        targets: (Option<Tensor<3>>, Tensor<3>),
+        batch: &Stage2Batch,
+        keep: Option<Tensor<2>>,
+    ) -> (Losses, Stage2Output) {
         let b1 = &batch.stage1;
-        let out = self.forward::<rand_chacha::ChaCha8Rng>(
+        let decoder_text = Text::Clip(b1.text.clone());
+        let encoder_text = match keep {
+            Some(k) => Text::Clip(b1.text.clone() * k),
+            None => decoder_text.clone(),
+        };
+        let out = self.forward_with::<rand_chacha::ChaCha8Rng>(
             frozen,
             batch.speech.clone(),
             &b1.lengths,
             &b1.identity,
-            &b1.text,
+            &encoder_text,
+            &decoder_text,
+            None,
             Codes::ArgMin,
         );
         let [bsz, t, _] = b1.face.dims();

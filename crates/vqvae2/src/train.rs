@@ -10,7 +10,7 @@ use std::fs;
 use std::path::Path;
 
 use burn::module::Module;
-use burn::tensor::{Device, Int, Tensor};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -563,7 +563,17 @@ impl Task for Stage2Task<'_> {
     ) -> Losses {
         let batch = self.data.train_batch(items, rng, device);
         let targets = self.frozen_ad.latents(&batch.stage1);
-        let (loss, out) = model.loss(&self.frozen_ad, targets, &batch);
+        // Text dropout draws from the step's stream only when it is on (runs without it
+        // draw exactly what they drew before).
+        let keep = (self.config.text_dropout > 0.0).then(|| {
+            use rand::Rng;
+            let k: Vec<f32> = items
+                .iter()
+                .map(|_| f32::from(u8::from(!rng.gen_bool(self.config.text_dropout))))
+                .collect();
+            Tensor::<2>::from_data(TensorData::new(k, [items.len(), 1]), device)
+        });
+        let (loss, out) = model.loss_with(&self.frozen_ad, targets, &batch, keep);
         self.top_codes.extend(out.top_codes.unwrap_or_default());
         self.bottom_codes.extend(out.bottom_codes);
         loss

@@ -403,3 +403,77 @@ fn keyed_text_interpolates_the_condition_over_time() {
         .unwrap_err();
     assert!(e.to_string().contains("must increase"), "{e}");
 }
+
+/// Guidance: `g = 1` is the plain pass; `g = 0` is the pass without the sentence (a zero
+/// embedding) at both levels; in between, the top latents are `z_∅ + g (z_text − z_∅)` of the
+/// two plain passes, computed apart here.
+#[test]
+fn guidance_interpolates_between_the_sentence_and_none() {
+    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let device = Device::flex();
+    device.seed(11);
+    let c1 = Stage1Config::tiny();
+    let mut c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
+    c2.text_dropout = 0.2;
+    let stage1 = c1.init(&device).valid();
+    let plain = c2.init(&c1, &device).valid();
+    let b = batch(&c1, 12, 2, 48, vec![48, 30], &device);
+    let text: Tensor<2> = Tensor::from_data(
+        TensorData::new(
+            (0..2 * c1.text_dim)
+                .map(|i| ((i * 7 % 11) as f32 - 5.0) * 0.3)
+                .collect::<Vec<f32>>(),
+            [2, c1.text_dim],
+        ),
+        &device,
+    );
+    let run = |m: &vqvae2::stage2::Stage2, text: &Tensor<2>| {
+        m.forward::<ChaCha8Rng>(
+            &stage1,
+            b.speech.clone(),
+            &[48, 30],
+            &b.stage1.identity,
+            text,
+            Codes::ArgMin,
+        )
+    };
+    let with_text = run(&plain, &text);
+    let without = run(&plain, &text.zeros_like());
+    let guided = |g: f64| {
+        let mut m = plain.clone();
+        m.guidance = g;
+        run(&m, &text)
+    };
+    let one = guided(1.0);
+    assert_eq!(host(one.face.clone()), host(with_text.face.clone()));
+    let zero = guided(0.0);
+    let close = |a: Tensor<3>, b: Tensor<3>| {
+        let (a, b) = (host(a), host(b));
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let err = a
+            .iter()
+            .zip(&b)
+            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(
+            err <= 1e-5 * scale.max(1.0),
+            "max error {err} (scale {scale})"
+        );
+    };
+    close(zero.z_top.clone().unwrap(), without.z_top.clone().unwrap());
+    close(zero.z_bottom.clone(), without.z_bottom.clone());
+    assert_eq!(zero.bottom_codes, without.bottom_codes);
+    // The decoder still takes the sentence: g = 0 is not the no-sentence face.
+    assert_ne!(host(zero.face), host(without.face));
+    let g = 2.5;
+    let two = guided(g);
+    let (zt, zn) = (with_text.z_top.unwrap(), without.z_top.unwrap());
+    close(two.z_top.unwrap(), zn.clone() + (zt - zn) * g);
+    assert_ne!(
+        two.bottom_codes, with_text.bottom_codes,
+        "guidance changed no code"
+    );
+    // Guidance without text dropout is refused.
+    c2.text_dropout = 0.0;
+    c2.guidance = 2.0;
+    assert!(c2.validate(&c1).unwrap_err().contains("text_dropout"));
+}
