@@ -94,6 +94,9 @@ fn philox_lanes(ctr: &mut [[u32; LANES]; 4], key: [u32; 2]) {
 pub fn keep_scale(drop: Dropout, task: usize, i: usize, out: &mut [f32]) {
     let scale = 1.0 / (1.0 - drop.p);
     let key = [drop.seed as u32, (drop.seed >> 32) as u32];
+    // `u = (x >> 8) / 2^24 >= p` in integers: 24-bit integers and the scaling by 2^24 are exact
+    // in f32, so this is `x >> 8 >= ⌈p · 2^24⌉`, without a float conversion per weight.
+    let threshold = (drop.p as f64 * 16_777_216.0).ceil() as u32;
     for (group, chunk) in out.chunks_mut(4 * LANES).enumerate() {
         let mut ctr = [[0u32; LANES]; 4];
         for l in 0..LANES {
@@ -102,11 +105,14 @@ pub fn keep_scale(drop: Dropout, task: usize, i: usize, out: &mut [f32]) {
         ctr[1] = [i as u32; LANES];
         ctr[2] = [task as u32; LANES];
         philox_lanes(&mut ctr, key);
-        for (jj, o) in chunk.iter_mut().enumerate() {
-            let x = ctr[jj % 4][jj / 4];
-            // 24 random bits → a uniform in [0, 1).
-            let u = (x >> 8) as f32 * (1.0 / 16_777_216.0);
-            *o = if u >= drop.p { scale } else { 0.0 };
+        for (l, block) in chunk.chunks_mut(4).enumerate() {
+            for (w, o) in block.iter_mut().enumerate() {
+                *o = if ctr[w][l] >> 8 >= threshold {
+                    scale
+                } else {
+                    0.0
+                };
+            }
         }
     }
 }
@@ -172,39 +178,6 @@ impl Head {
             }
         }
     }
-}
-
-// The reductions below use `LANES` (16: one AVX-512 register, two AVX2 ones) partial sums.
-// Fixed, so every dispatch path sums in the same order and gives the same bits.
-
-/// `Σ a_j b_j` with `LANES` independent partial sums (a serial sum is latency-bound: one add
-/// per 4 cycles), the partial sums then added in order.
-#[inline(always)]
-fn dot_lanes(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    let (ah, at) = a.as_chunks::<LANES>();
-    let (bh, bt) = b[..a.len()].as_chunks::<LANES>();
-    for (x, y) in ah.iter().zip(bh) {
-        for l in 0..LANES {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    // The tail apart, so that `acc` is only ever indexed by constants and stays in registers.
-    let tail: f32 = at.iter().zip(bt).map(|(x, y)| x * y).sum();
-    tree_sum(acc) + tail
-}
-
-/// The lanes added pairwise (8 + 8, 4 + 4, …): log-depth, in a fixed order.
-#[inline(always)]
-fn tree_sum(mut acc: [f32; LANES]) -> f32 {
-    let mut w = LANES / 2;
-    while w > 0 {
-        for l in 0..w {
-            acc[l] += acc[l + w];
-        }
-        w /= 2;
-    }
-    acc[0]
 }
 
 fn valid_keys(lengths: &[usize], bi: usize, t: usize) -> usize {
@@ -490,6 +463,7 @@ fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut dkt = vec![0.0f32; dk * n];
     let mut dvt = vec![0.0f32; dk * n];
     let (mut p, mut keep, mut dp) = (vec![0.0f32; n], vec![1.0f32; n], vec![0.0f32; n]);
+    let mut dst = vec![[0.0f32; LANES]; n];
     for i in 0..t {
         let row = (bi * t + i) * d + h * dk;
         let (qi, doi, oi) = (&q[row..][..dk], &dout[row..][..dk], &out[row..][..dk]);
@@ -517,8 +491,24 @@ fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         for ((x, &pj), &mj) in dp.iter_mut().zip(&p).zip(&keep) {
             *x = scale * pj * (mj * *x - di);
         }
-        for (c, x) in dq[i * dk..(i + 1) * dk].iter_mut().enumerate() {
-            *x = dot_lanes(&dp, &head.kt[c * n..(c + 1) * n]);
+        // dQ_i = Σ_j ds_j k_j, for `LANES` rows at once (lane = row), as the forward's `P V`.
+        let l = i % LANES;
+        for (d, &x) in dst.iter_mut().zip(&dp) {
+            d[l] = x;
+        }
+        if l == LANES - 1 || i + 1 == t {
+            let i0 = i - l;
+            for c in 0..dk {
+                let mut acc = [0.0f32; LANES];
+                for (dj, &kv) in dst.iter().zip(&head.kt[c * n..(c + 1) * n]) {
+                    for (a, &x) in acc.iter_mut().zip(dj) {
+                        *a += x * kv;
+                    }
+                }
+                for (r, a) in acc[..=l].iter().enumerate() {
+                    dq[(i0 + r) * dk + c] = *a;
+                }
+            }
         }
         for c in 0..dk {
             let qc = qi[c];
