@@ -443,36 +443,6 @@ impl FlameLayer {
             }
             rot[f] = r;
         }
-        // (T, 109) · (109, 3V): one gemm call on both cores straight into a host buffer (no
-        // tensor round trip, no copy of the 15 MB result).
-        let row = 3 * v;
-        let mut offsets = vec![0.0f32; t * row];
-        // SAFETY: `offsets` is t × row row-major (column stride 1, row stride row), `x` is t ×
-        // 109 row-major and `fast.dirs` 109 × row row-major; each pointer covers its extent and
-        // nothing aliases `offsets`.
-        unsafe {
-            gemm::gemm(
-                t,
-                row,
-                EXPR_DIM + 9,
-                offsets.as_mut_ptr(),
-                1,
-                row as isize,
-                false,
-                x.as_ptr(),
-                1,
-                (EXPR_DIM + 9) as isize,
-                fast.dirs.as_ptr(),
-                1,
-                row as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::Rayon(0),
-            );
-        }
         // The jaw's rest position per frame (the joint regressor is linear in the betas).
         let mut jaw_base = fast.jaw_template;
         for (ki, &b) in shape.iter().enumerate() {
@@ -481,32 +451,97 @@ impl FlameLayer {
             }
         }
         let mut out = vec![0.0f32; t * v * 3];
-        // Frames in parallel (each is independent); the blend itself is a few flops a vertex.
         let inputs = BlendInputs {
             fast,
             params,
             rot: &rot,
-            offsets: &offsets,
+            x: &x,
             base: &base,
             jaw_base,
+            t,
             v,
             ns,
         };
-        out.par_chunks_exact_mut(v * 3)
-            .enumerate()
-            .for_each(|(f, dst)| blend_frame(&inputs, f, dst));
+        // Blocks of vertices in parallel: each block's `(T, 109) · (109, 3·block)` product
+        // (three gemm calls, one per coordinate) lands in a buffer that stays in cache for the
+        // blend, instead of one 15 MB product written to memory and read back.
+        let blocks = v.div_ceil(VERTEX_BLOCK);
+        let shared = SharedOut(out.as_mut_ptr());
+        (0..blocks).into_par_iter().for_each(|b| {
+            blend_block(
+                &inputs,
+                b * VERTEX_BLOCK,
+                ((b + 1) * VERTEX_BLOCK).min(v),
+                &shared,
+            )
+        });
         out
     }
 }
 
-/// What one frame's jaw blend reads (see [`FlameLayer::decode_jaw_only`]).
+/// Vertices per task of [`FlameLayer::decode_jaw_only`]: `3 × T × 256` floats of product
+/// (768 KB at 256 frames) stay in the L2 cache.
+const VERTEX_BLOCK: usize = 256;
+
+/// The `(T, V, 3)` output, written by blocks of vertices from several threads.
+struct SharedOut(*mut f32);
+// SAFETY: every task writes only its own vertices' entries (`blend_block`'s `v0..v1` of each
+// frame), so no two threads write the same element, and nothing reads `out` until they end.
+unsafe impl Sync for SharedOut {}
+
+/// Vertices `v0..v1` of every frame: their blendshape offsets by gemm, then the jaw blend.
+fn blend_block(a: &BlendInputs, v0: usize, v1: usize, out: &SharedOut) {
+    let (t, v, nb) = (a.t, a.v, v1 - v0);
+    let k = EXPR_DIM + 9;
+    // offsets[c][f][i]: coordinate c of vertex v0 + i in frame f.
+    let mut offsets = vec![0.0f32; 3 * t * nb];
+    for c in 0..3 {
+        // SAFETY: the destination is t × nb row-major inside `offsets` (row stride nb), `x` is
+        // t × 109 row-major and the columns c·V + v0 .. c·V + v1 of `dirs` (109 × 3V row-major,
+        // row stride 3V) are in bounds; nothing aliases the destination.
+        unsafe {
+            gemm::gemm(
+                t,
+                nb,
+                k,
+                offsets[c * t * nb..].as_mut_ptr(),
+                1,
+                nb as isize,
+                false,
+                a.x.as_ptr(),
+                1,
+                k as isize,
+                a.fast.dirs[c * v + v0..].as_ptr(),
+                1,
+                (3 * v) as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+    }
+    for f in 0..t {
+        // SAFETY: frame f's vertices v0..v1 are `out[(f·V + v0)·3 .. (f·V + v1)·3]`, in bounds
+        // of the (T, V, 3) buffer and written by this task only (see `SharedOut`).
+        let dst = unsafe { std::slice::from_raw_parts_mut(out.0.add((f * v + v0) * 3), nb * 3) };
+        let off = |c: usize| &offsets[(c * t + f) * nb..(c * t + f + 1) * nb];
+        blend_frame(a, f, v0, [off(0), off(1), off(2)], dst);
+    }
+}
+
+/// What the jaw blend reads (see [`FlameLayer::decode_jaw_only`]).
 struct BlendInputs<'a> {
     fast: &'a JawOnly,
     params: &'a [f32],
     rot: &'a [[f32; 9]],
-    offsets: &'a [f32],
+    /// `(T, 109)`: each frame's expression and `R − I`, the gemm's left side.
+    x: &'a [f32],
     base: &'a [f32],
     jaw_base: [f32; 3],
+    t: usize,
     v: usize,
     ns: usize,
 }
@@ -514,34 +549,33 @@ struct BlendInputs<'a> {
 /// The jaw blend of frame `f` into `dst` (`(V, 3)`): compiled for AVX-512 / AVX2 where the
 /// CPU has them (chosen at run time, so the default build stays portable; same operations in
 /// the same order, so every path gives the same bits).
-fn blend_frame(a: &BlendInputs, f: usize, dst: &mut [f32]) {
+fn blend_frame(a: &BlendInputs, f: usize, v0: usize, off: [&[f32]; 3], dst: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn v4(a: &BlendInputs, f: usize, dst: &mut [f32]) {
-            blend_frame_body(a, f, dst)
+        unsafe fn v4(a: &BlendInputs, f: usize, v0: usize, off: [&[f32]; 3], dst: &mut [f32]) {
+            blend_frame_body(a, f, v0, off, dst)
         }
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn v3(a: &BlendInputs, f: usize, dst: &mut [f32]) {
-            blend_frame_body(a, f, dst)
+        unsafe fn v3(a: &BlendInputs, f: usize, v0: usize, off: [&[f32]; 3], dst: &mut [f32]) {
+            blend_frame_body(a, f, v0, off, dst)
         }
         if std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F, checked on the line above.
-            return unsafe { v4(a, f, dst) };
+            return unsafe { v4(a, f, v0, off, dst) };
         }
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
-            return unsafe { v3(a, f, dst) };
+            return unsafe { v3(a, f, v0, off, dst) };
         }
     }
-    blend_frame_body(a, f, dst)
+    blend_frame_body(a, f, v0, off, dst)
 }
 
 #[inline(always)]
-fn blend_frame_body(a: &BlendInputs, f: usize, dst: &mut [f32]) {
-    let (fast, params, rot, offsets, base, jaw_base, v, ns) = (
-        a.fast, a.params, a.rot, a.offsets, a.base, a.jaw_base, a.v, a.ns,
-    );
+fn blend_frame_body(a: &BlendInputs, f: usize, v0: usize, off: [&[f32]; 3], dst: &mut [f32]) {
+    let (fast, params, rot, base, jaw_base, v, ns) =
+        (a.fast, a.params, a.rot, a.base, a.jaw_base, a.v, a.ns);
     let frame = &params[f * FRAME_DIM..(f + 1) * FRAME_DIM];
     let mut j = jaw_base;
     for (e, &b) in frame[..EXPR_DIM].iter().enumerate() {
@@ -556,17 +590,17 @@ fn blend_frame_body(a: &BlendInputs, f: usize, dst: &mut [f32]) {
         j[1] - (r[3] * j[0] + r[4] * j[1] + r[5] * j[2]),
         j[2] - (r[6] * j[0] + r[7] * j[1] + r[8] * j[2]),
     ];
-    let off = &offsets[f * 3 * v..(f + 1) * 3 * v];
-    for vi in 0..v {
+    for (i, d) in dst.chunks_exact_mut(3).enumerate() {
+        let vi = v0 + i;
         let p = [
-            base[vi] + off[vi],
-            base[v + vi] + off[v + vi],
-            base[2 * v + vi] + off[2 * v + vi],
+            base[vi] + off[0][i],
+            base[v + vi] + off[1][i],
+            base[2 * v + vi] + off[2][i],
         ];
         let (s, w) = (fast.weight_sum[vi], fast.jaw_weight[vi]);
         for c in 0..3 {
             let rp = r[c * 3] * p[0] + r[c * 3 + 1] * p[1] + r[c * 3 + 2] * p[2];
-            dst[vi * 3 + c] = s * p[c] + w * (rp - p[c] + tr[c]);
+            d[c] = s * p[c] + w * (rp - p[c] + tr[c]);
         }
     }
 }

@@ -81,8 +81,11 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     let (e1, e2, batch, warmup) = match preset {
         "paper" => (800, 200, 64, 5000),
         // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
-        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1.
-        "quick" => (60, 20, 16, 200),
+        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1: 66
+        // epochs with augmentation fit (2026-12-17: ~8.2 s an epoch, augmented items are
+        // longer; 60 epochs gave a model MVE 0.62× the mean face's, 75 gave 0.60× but would
+        // take about 12.9 min with stage 2; a 90-epoch run's best validation epoch was 74).
+        "quick" => (66, 20, 16, 200),
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),
     };
@@ -115,8 +118,8 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
 /// Training augmentation per preset (stage 1, stage 2). `paper` is the reference (none).
 /// `quick` changes stage 1's speed by up to ±15 % and drops up to 7 leading frames: on the
 /// main job it took the stage-1 jaw correlation on unseen sentences from 0.78 to 0.82 and the
-/// model's emotion-swap success from 53 % to 69 % (README "Codebook learning"); stage 2 is
-/// not augmented (measured: no clear change).
+/// model's emotion-swap success from 53 % to 69 % at 60 epochs (README "Augmentation, epochs
+/// and guidance"); stage 2 is not augmented (measured: no clear change).
 pub fn augment_configs(preset: &str) -> (Augment, Augment) {
     match preset {
         "quick" => (

@@ -80,15 +80,31 @@ fn frozen_stage1_gets_no_gradient_and_no_update_while_stage2_learns() {
     assert_eq!(vqvae2::train::model_bytes(&frozen.valid()).unwrap(), before);
 }
 
+/// Tiny stage 1 and stage 2 (speech width 12) in evaluation mode, from `seed`.
+fn tiny_models(
+    seed: u64,
+    text_dropout: f64,
+) -> (
+    Device,
+    Stage1Config,
+    Stage2Config,
+    vqvae2::Stage1,
+    vqvae2::stage2::Stage2,
+) {
+    let device = Device::flex();
+    device.seed(seed);
+    let c1 = Stage1Config::tiny();
+    let mut c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
+    c2.text_dropout = text_dropout;
+    let stage1 = c1.init(&device).valid();
+    let model = c2.init(&c1, &device).valid();
+    (device, c1, c2, stage1, model)
+}
+
 #[test]
 fn sampled_codes_vary_with_the_seed_and_long_audio_has_no_seams() {
     let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
-    let device = Device::flex();
-    device.seed(3);
-    let c1 = Stage1Config::tiny();
-    let c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
-    let stage1 = c1.init(&device).valid();
-    let model = c2.init(&c1, &device).valid();
+    let (device, c1, c2, stage1, model) = tiny_models(3, 0.0);
     let b = batch(&c1, 12, 1, 64, vec![64], &device);
     let run = |seed: u64| {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -410,13 +426,7 @@ fn keyed_text_interpolates_the_condition_over_time() {
 #[test]
 fn guidance_interpolates_between_the_sentence_and_none() {
     let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
-    let device = Device::flex();
-    device.seed(11);
-    let c1 = Stage1Config::tiny();
-    let mut c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
-    c2.text_dropout = 0.2;
-    let stage1 = c1.init(&device).valid();
-    let plain = c2.init(&c1, &device).valid();
+    let (device, c1, mut c2, stage1, plain) = tiny_models(11, 0.2);
     let b = batch(&c1, 12, 2, 48, vec![48, 30], &device);
     let text: Tensor<2> = Tensor::from_data(
         TensorData::new(
