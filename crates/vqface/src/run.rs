@@ -82,9 +82,10 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         "paper" => (800, 200, 64, 5000),
         // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
         // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1: 66
-        // epochs with augmentation fit (2026-12-17: ~8.2 s an epoch, augmented items are
-        // longer; 60 epochs gave a model MVE 0.62× the mean face's, 75 gave 0.60× but would
-        // take about 12.9 min with stage 2; a 90-epoch run's best validation epoch was 74).
+        // epochs with augmentation: 9.7 min with stage 2 on the 2-core machine (2026-12-17:
+        // ~6.9 s an epoch, augmented items are longer; 60 epochs gave a model MVE 0.62× the
+        // mean face's, 75 0.60× and about 10.7 min; a 90-epoch run's best validation epoch
+        // was 74).
         "quick" => (66, 20, 16, 200),
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),

@@ -38,7 +38,7 @@ pub struct TrainRequest {
     /// Prepared corpus (default: the synthetic talking corpus in data/).
     #[arg(long)]
     pub corpus: Option<PathBuf>,
-    /// Model size and recipe: quick (default, ~11 min on 2 cores), tiny, paper.
+    /// Model size and recipe: quick (default, ~10 min on 2 cores), tiny, paper.
     #[arg(long, default_value = "quick")]
     pub preset: String,
     /// 1, 2 or both.
