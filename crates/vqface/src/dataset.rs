@@ -46,10 +46,8 @@ impl Prepared {
         with_speech: bool,
         quiet: bool,
     ) -> Result<Self> {
-        for (stage, a) in [(1, &cfg.augment1), (2, &cfg.augment2)] {
-            a.validate()
-                .map_err(|e| crate::Error::msg(format!("run configuration, stage {stage}: {e}")))?;
-        }
+        cfg.validate()
+            .map_err(|e| crate::Error::msg(format!("run configuration: {e}")))?;
         let corpus = Corpus::open(&cfg.corpus)
             .with_context(|| format!("opening corpus {}", cfg.corpus.display()))?;
         let mut clips: Vec<usize> = (0..corpus.clips().len()).collect();

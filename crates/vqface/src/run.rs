@@ -62,13 +62,27 @@ impl RunConfig {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         let is_toml = path.extension().and_then(|e| e.to_str()) == Some("toml");
-        if is_toml {
+        let cfg: Self = if is_toml {
             toml::from_str(&text)
-                .with_context(|| format!("{}: not a run configuration", path.display()))
+                .with_context(|| format!("{}: not a run configuration", path.display()))?
         } else {
             serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a run configuration", path.display()))
+                .with_context(|| format!("{}: not a run configuration", path.display()))?
+        };
+        cfg.validate()
+            .map_err(|e| crate::Error::msg(format!("{}: {e}", path.display())))?;
+        Ok(cfg)
+    }
+
+    /// The ranges serde cannot check: each stage's augmentation, and stage 2's sampling
+    /// settings against stage 1 (guidance without text dropout, for one).
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        for (stage, a) in [(1, &self.augment1), (2, &self.augment2)] {
+            a.validate().map_err(|e| format!("stage {stage}: {e}"))?;
         }
+        self.stage2
+            .validate(&self.stage1)
+            .map_err(|e| format!("stage 2: {e}"))
     }
 }
 

@@ -128,3 +128,32 @@ fn an_out_of_range_stretch_is_refused_naming_the_stage() {
         "{msg}"
     );
 }
+
+#[test]
+fn a_run_file_with_out_of_range_settings_is_refused_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.json");
+    let mut cfg = config(Augment::default());
+    cfg.augment1.stretch = 0.7;
+    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
+    let msg = RunConfig::read(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("run.json") && msg.contains("stage 1") && msg.contains("stretch 0.7"),
+        "{msg}"
+    );
+    let mut cfg = config(Augment::default());
+    cfg.stage2.guidance = 2.0;
+    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
+    let msg = RunConfig::read(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("run.json") && msg.contains("text_dropout"),
+        "{msg}"
+    );
+    // In range, it reads back as written.
+    let cfg = config(Augment {
+        stretch: 0.15,
+        shift: 7,
+    });
+    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
+    assert_eq!(RunConfig::read(&path).unwrap(), cfg);
+}
