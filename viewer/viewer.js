@@ -11,6 +11,14 @@
 import * as THREE from 'three';
 import { GLTFLoader } from './vendor/three/examples/jsm/loaders/GLTFLoader.js';
 
+// The play bar is built here so that every page hosting the viewer gets the same one.
+document.getElementById('bar').innerHTML = `
+  <button id="play" disabled>Play</button>
+  <input id="scrub" type="range" min="0" max="0" value="0" disabled>
+  <span id="time">–</span>
+  <label>mesh <input id="pick-glb" type="file" accept=".glb"></label>
+  <label>audio <input id="pick-audio" type="file" accept="audio/*"></label>`;
+
 const canvas = document.getElementById('stage');
 const playBtn = document.getElementById('play');
 const scrub = document.getElementById('scrub');

@@ -9,7 +9,7 @@ use burn::nn::{Dropout, DropoutConfig, Initializer, Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::faceformer::{DecoderLayer, check_decoder, tensor3};
+use crate::faceformer::{DecoderLayer, check_decoder, decoder_biases, tensor3};
 use crate::l2l::{Position, StackConfig};
 use crate::prior::{MotionPrior, PriorConfig};
 use crate::vq::Layout;
@@ -43,10 +43,6 @@ impl CodeTalkerConfig {
     /// stage 2 d 1024, 4 heads, 6 layers, period 25.
     pub fn new(speech_dim: usize, audio_ratio: usize, n_ids: usize, motion_dim: usize) -> Self {
         Self {
-            speech_dim,
-            audio_ratio,
-            n_ids,
-            motion_dim,
             prior: PriorConfig {
                 motion_dim,
                 stack: StackConfig {
@@ -68,6 +64,10 @@ impl CodeTalkerConfig {
             period: 25,
             dropout: 0.1,
             feedback_window: None,
+            speech_dim,
+            audio_ratio,
+            n_ids,
+            motion_dim,
         }
     }
 
@@ -77,8 +77,8 @@ impl CodeTalkerConfig {
             return Err("the prior's motion_dim must be the model's".into());
         }
         check::positive(&[("layers", self.layers)])?;
-        let (d, h, p) = (self.feature_dim, self.heads, self.dropout);
-        check_decoder(d, h, self.speech_dim, self.audio_ratio, self.period, p)
+        let (d, h, s) = (self.feature_dim, self.heads, self.speech_dim);
+        check_decoder(d, h, s, self.audio_ratio, self.period, self.dropout)
     }
 
     pub fn init(&self, device: &Device) -> CodeTalker {
@@ -98,11 +98,11 @@ impl CodeTalkerConfig {
                 .with_bias(false)
                 .with_initializer(Initializer::Zeros)
                 .init(device),
+            feedback_window: self.feedback_window.unwrap_or(0),
             ppe_dropout: DropoutConfig::new(self.dropout).init(),
             heads: self.heads,
             period: self.period,
             audio_ratio: self.audio_ratio,
-            feedback_window: self.feedback_window.unwrap_or(0),
         }
     }
 }
@@ -115,12 +115,12 @@ pub struct CodeTalker {
     pub vertice_mapping: Linear,
     pub transformer_decoder: Vec<DecoderLayer>,
     pub feat_map: Linear,
+    /// 0: the whole prefix.
+    pub feedback_window: usize,
     pub ppe_dropout: Dropout,
     pub heads: usize,
     pub period: usize,
     pub audio_ratio: usize,
-    /// 0: the whole prefix.
-    pub feedback_window: usize,
 }
 
 /// What a teacher-forced pass gives: the predicted features ẑ and the decoded motion.
@@ -137,13 +137,8 @@ impl CodeTalker {
         let s = audio.dims()[1];
         let device = tokens.device();
         let pe = tensor3(periodic::ppe(t, d, self.period), [1, t, d], &device);
-        let self_bias = tensor3(
-            periodic::periodic_bias(self.heads, t, self.period),
-            [self.heads, t, t],
-            &device,
-        );
-        let mask = periodic::alignment_mask(t, s, self.audio_ratio);
-        let memory_bias = tensor3(mask, [1, t, s], &device).repeat_dim(0, self.heads);
+        let (self_bias, memory_bias) =
+            decoder_biases(self.heads, self.period, self.audio_ratio, t, s, &device);
         let mut x = self.ppe_dropout.forward(tokens + pe);
         for layer in &self.transformer_decoder {
             x = layer.forward(x, audio.clone(), self_bias.clone(), memory_bias.clone());

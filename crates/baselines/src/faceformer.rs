@@ -217,6 +217,24 @@ pub struct FaceFormer {
     pub audio_ratio: usize,
 }
 
+/// The periodic self-attention bias `(heads, T, T)` and the audio alignment mask
+/// `(heads, T, S)` of a decoder over `t` tokens and `s` audio frames.
+pub(crate) fn decoder_biases(
+    heads: usize,
+    period: usize,
+    audio_ratio: usize,
+    t: usize,
+    s: usize,
+    device: &Device,
+) -> (Tensor<3>, Tensor<3>) {
+    let self_bias = periodic::periodic_bias(heads, t, period);
+    let mask = periodic::alignment_mask(t, s, audio_ratio);
+    (
+        tensor3(self_bias, [heads, t, t], device),
+        tensor3(mask, [1, t, s], device).repeat_dim(0, heads),
+    )
+}
+
 pub(crate) fn tensor3(values: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }
@@ -253,16 +271,15 @@ impl FaceFormer {
 
     /// The decoder's output `(B, T, d)` before `vertice_map_r`.
     fn pass_hidden(&self, tokens: Tensor<3>, audio: Tensor<3>) -> Tensor<3> {
-        let [_, t, _] = tokens.dims();
-        let s = audio.dims()[1];
-        let device = tokens.device();
-        let self_bias = tensor3(
-            periodic::periodic_bias(self.heads, t, self.period),
-            [self.heads, t, t],
-            &device,
+        let (t, s) = (tokens.dims()[1], audio.dims()[1]);
+        let (self_bias, memory_bias) = decoder_biases(
+            self.heads,
+            self.period,
+            self.audio_ratio,
+            t,
+            s,
+            &tokens.device(),
         );
-        let mask = periodic::alignment_mask(t, s, self.audio_ratio);
-        let memory_bias = tensor3(mask, [1, t, s], &device).repeat_dim(0, self.heads);
         self.transformer_decoder
             .forward(self.ppe(tokens), audio, self_bias, memory_bias)
     }

@@ -17,7 +17,7 @@ use crate::diffusion::Schedule;
 use crate::facediffuser::{FaceDiffuser, FaceDiffuserConfig};
 use crate::prior::{MotionPrior, PriorConfig};
 use crate::probtalk3d::{ProbTalk3D, ProbTalk3DConfig};
-use crate::train::{Batch, Objective};
+use crate::train::{Batch, Objective, ObjectiveInfo, json};
 
 fn l1(a: Tensor<3>, b: Tensor<3>) -> Tensor<1> {
     (a - b).abs().mean()
@@ -62,6 +62,7 @@ pub enum PriorLoss {
     ProbTalk3D { expressions: usize },
 }
 
+/// Stage 1 of CodeTalker and ProbTalk3D: the motion prior (VQ autoencoder) alone.
 pub struct PriorObjective {
     pub config: PriorConfig,
     pub loss: PriorLoss,
@@ -72,18 +73,6 @@ impl Objective for PriorObjective {
     type Model = MotionPrior;
     const NAME: &'static str = "prior";
 
-    fn config(&self) -> serde_json::Value {
-        serde_json::json!({"model": self.config, "loss": self.loss})
-    }
-    fn d_model(&self) -> usize {
-        self.config.stack.hidden
-    }
-    fn sizes(&self) -> (usize, Option<usize>) {
-        (1, None)
-    }
-    fn crop(&self) -> Option<usize> {
-        self.crop
-    }
     fn loss(&self, m: &MotionPrior, b: &Batch, _rng: &mut ChaCha8Rng, _t: bool) -> Losses {
         let out = m.forward(b.motion.clone());
         let vq = out.quantized.loss;
@@ -101,8 +90,14 @@ impl Objective for PriorObjective {
             }
         }
     }
-    fn valid(&self, m: &MotionPrior) -> MotionPrior {
-        m.valid()
+    fn info(&self) -> ObjectiveInfo {
+        let c = &self.config;
+        let sizes = (c.stack.hidden, 1, None);
+        ObjectiveInfo::new(
+            serde_json::json!({"model": c, "loss": self.loss}),
+            sizes,
+            self.crop,
+        )
     }
 }
 
@@ -130,28 +125,23 @@ impl Frozen {
     }
 }
 
-pub struct ProbTalk3DObjective {
-    pub config: ProbTalk3DConfig,
+/// A stage-2 objective of `config`'s model against a frozen motion prior.
+pub struct OnPrior<C> {
+    pub config: C,
     pub frozen: Frozen,
     pub crop: Option<usize>,
 }
+
+/// ProbTalk3D's stage 2: the speech predictor against the frozen prior's quantised latents.
+pub type ProbTalk3DObjective = OnPrior<ProbTalk3DConfig>;
+
+/// CodeTalker's stage 2: the teacher-forced decoder against the frozen prior's codes.
+pub type CodeTalkerObjective = OnPrior<CodeTalkerConfig>;
 
 impl Objective for ProbTalk3DObjective {
     type Model = ProbTalk3D;
     const NAME: &'static str = "probtalk3d";
 
-    fn config(&self) -> serde_json::Value {
-        serde_json::to_value(&self.config).unwrap_or_default()
-    }
-    fn d_model(&self) -> usize {
-        self.config.predictor.hidden
-    }
-    fn sizes(&self) -> (usize, Option<usize>) {
-        (self.config.audio_ratio, Some(self.config.style_dim))
-    }
-    fn crop(&self) -> Option<usize> {
-        self.crop
-    }
     /// `L1(q(ẑ), q(z_gt)) + 0.15·L1(ψ̂) + 0.1·L1(θ̂_jaw)` (§4.3); `q(ẑ)` carries the
     /// straight-through gradient to ẑ.
     fn loss(&self, m: &ProbTalk3D, b: &Batch, _rng: &mut ChaCha8Rng, training: bool) -> Losses {
@@ -172,33 +162,17 @@ impl Objective for ProbTalk3DObjective {
         let total = latent.clone() + e.clone() * 0.15 + j.clone() * 0.1;
         losses(total, latent, e, j)
     }
-    fn valid(&self, m: &ProbTalk3D) -> ProbTalk3D {
-        m.valid()
+    fn info(&self) -> ObjectiveInfo {
+        let c = &self.config;
+        let sizes = (c.predictor.hidden, c.audio_ratio, Some(c.style_dim));
+        ObjectiveInfo::new(json(c), sizes, self.crop)
     }
-}
-
-pub struct CodeTalkerObjective {
-    pub config: CodeTalkerConfig,
-    pub frozen: Frozen,
-    pub crop: Option<usize>,
 }
 
 impl Objective for CodeTalkerObjective {
     type Model = CodeTalker;
     const NAME: &'static str = "codetalker";
 
-    fn config(&self) -> serde_json::Value {
-        serde_json::to_value(&self.config).unwrap_or_default()
-    }
-    fn d_model(&self) -> usize {
-        self.config.feature_dim
-    }
-    fn sizes(&self) -> (usize, Option<usize>) {
-        (self.config.audio_ratio, Some(self.config.n_ids.max(1)))
-    }
-    fn crop(&self) -> Option<usize> {
-        self.crop
-    }
     /// `MSE(motion) + MSE(ẑ, sg(q_gt))`, teacher-forced (§2.5).
     fn loss(&self, m: &CodeTalker, b: &Batch, _rng: &mut ChaCha8Rng, training: bool) -> Losses {
         let prior = self.frozen.get(training);
@@ -210,11 +184,14 @@ impl Objective for CodeTalkerObjective {
         let total = motion.clone() + feature.clone();
         losses(total, feature, motion.clone(), motion.zeros_like())
     }
-    fn valid(&self, m: &CodeTalker) -> CodeTalker {
-        m.valid()
+    fn info(&self) -> ObjectiveInfo {
+        let c = &self.config;
+        let sizes = (c.feature_dim, c.audio_ratio, Some(c.n_ids.max(1)));
+        ObjectiveInfo::new(json(c), sizes, self.crop)
     }
 }
 
+/// FaceDiffuser: denoising of motion with a Huber loss at one random step per clip.
 pub struct FaceDiffuserObjective {
     pub config: FaceDiffuserConfig,
     pub schedule: Schedule,
@@ -225,18 +202,6 @@ impl Objective for FaceDiffuserObjective {
     type Model = FaceDiffuser;
     const NAME: &'static str = "facediffuser";
 
-    fn config(&self) -> serde_json::Value {
-        serde_json::to_value(&self.config).unwrap_or_default()
-    }
-    fn d_model(&self) -> usize {
-        self.config.latent
-    }
-    fn sizes(&self) -> (usize, Option<usize>) {
-        (self.config.audio_ratio, Some(self.config.style_dim))
-    }
-    fn crop(&self) -> Option<usize> {
-        self.crop
-    }
     /// One step `t ~ U{0..N−1}` per clip, `x_t = √ᾱ_t·x₀ + √(1−ᾱ_t)·ε`, Huber(x̂₀, x₀) (§3.3–3.4).
     fn loss(&self, m: &FaceDiffuser, b: &Batch, rng: &mut ChaCha8Rng, _t: bool) -> Losses {
         let n = b.motion.dims()[0];
@@ -258,7 +223,9 @@ impl Objective for FaceDiffuserObjective {
             total.zeros_like(),
         )
     }
-    fn valid(&self, m: &FaceDiffuser) -> FaceDiffuser {
-        m.valid()
+    fn info(&self) -> ObjectiveInfo {
+        let c = &self.config;
+        let sizes = (c.latent, c.audio_ratio, Some(c.style_dim));
+        ObjectiveInfo::new(json(c), sizes, self.crop)
     }
 }

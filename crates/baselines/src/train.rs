@@ -185,12 +185,12 @@ impl Task for FaceFormerTask<'_> {
     type Model = FaceFormer;
 
     fn info(&self) -> TaskInfo {
-        TaskInfo {
-            label: "faceformer epoch",
-            header: CSV_HEADER,
-            d_model: self.config.feature_dim,
-            train_len: self.clips.train.len(),
-        }
+        TaskInfo::new(
+            "faceformer epoch",
+            CSV_HEADER,
+            self.config.feature_dim,
+            self.clips.train.len(),
+        )
     }
 
     fn config(&self) -> serde_json::Value {
@@ -230,11 +230,7 @@ impl Task for FaceFormerTask<'_> {
 
     fn end_epoch(&mut self, model: &mut FaceFormer, _epoch: usize) -> EpochReport {
         let val = validate_faceformer(&model.valid(), self.clips, self.device);
-        EpochReport {
-            val,
-            columns: val.map(|v| format!("{v:.6e}")).unwrap_or_default(),
-            console: String::new(),
-        }
+        EpochReport::validation(val)
     }
 }
 
@@ -246,8 +242,8 @@ pub fn train_faceformer(
     train_config: &TrainConfig,
     clips: &Clips,
     device: &Device,
-    resume: bool,
     opts: &RunOptions,
+    resume: bool,
 ) -> Result<RunState, TrainError> {
     config.validate().map_err(TrainError::Config)?;
     clips.check(config)?;
@@ -256,8 +252,8 @@ pub fn train_faceformer(
     ad.seed(train_config.seed);
     let model = config.init(&ad);
     let mut task = FaceFormerTask {
-        config,
         train: train_config,
+        config,
         clips,
         device,
     };
@@ -376,16 +372,49 @@ impl Clips<'_> {
 }
 
 /// What a baseline trains against: its loss on a batch, with the model it trains.
+/// What the trainer needs to know of an objective's model.
+pub struct ObjectiveInfo {
+    /// Saved as the run's config.json entry under [`Objective::NAME`].
+    pub config: serde_json::Value,
+    /// Model width for the Noam schedule.
+    pub d_model: usize,
+    /// Audio features per frame.
+    pub audio_ratio: usize,
+    /// The condition's width (`None`: not used).
+    pub cond_dim: Option<usize>,
+    /// Crop cap for training batches.
+    pub crop: Option<usize>,
+}
+
+impl ObjectiveInfo {
+    /// `sizes`: `(d_model, audio_ratio, cond_dim)`.
+    pub fn new(
+        config: serde_json::Value,
+        sizes: (usize, usize, Option<usize>),
+        crop: Option<usize>,
+    ) -> Self {
+        let (d_model, audio_ratio, cond_dim) = sizes;
+        Self {
+            config,
+            d_model,
+            audio_ratio,
+            cond_dim,
+            crop,
+        }
+    }
+}
+
+/// A configuration as JSON (a plain serde struct always serialises).
+pub fn json(config: &impl serde::Serialize) -> serde_json::Value {
+    serde_json::to_value(config).unwrap_or_default()
+}
+
 pub trait Objective {
     type Model: Module;
     /// Progress label and the config.json key.
     const NAME: &'static str;
-    fn config(&self) -> serde_json::Value;
-    fn d_model(&self) -> usize;
-    /// Audio features per frame and the condition's width (`None`: not used).
-    fn sizes(&self) -> (usize, Option<usize>);
-    /// Crop cap for training batches.
-    fn crop(&self) -> Option<usize>;
+    /// The model's sizes and configuration.
+    fn info(&self) -> ObjectiveInfo;
     /// The loss; `training` selects the frozen parts on the autodiff device (else the plain).
     fn loss(
         &self,
@@ -394,8 +423,6 @@ pub trait Objective {
         rng: &mut ChaCha8Rng,
         training: bool,
     ) -> Losses;
-    /// The model in evaluation mode on the plain device.
-    fn valid(&self, model: &Self::Model) -> Self::Model;
 }
 
 struct ObjectiveTask<'a, O: Objective> {
@@ -420,7 +447,7 @@ pub fn validate<O: Objective>(
     let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
     let (mut total, mut n) = (0.0, 0usize);
     for &c in clips.val {
-        let batch = clips.whole(c, objective.sizes().0, device);
+        let batch = clips.whole(c, objective.info().audio_ratio, device);
         let t = batch.frames;
         total += scalar(objective.loss(model, &batch, &mut rng, false).total) * t as f64;
         n += t;
@@ -432,20 +459,20 @@ impl<O: Objective> Task for ObjectiveTask<'_, O> {
     type Model = O::Model;
 
     fn info(&self) -> TaskInfo {
-        TaskInfo {
-            label: O::NAME,
-            header: CSV_HEADER,
-            d_model: self.objective.d_model(),
-            train_len: self.clips.train.len(),
-        }
+        TaskInfo::new(
+            O::NAME,
+            CSV_HEADER,
+            self.objective.info().d_model,
+            self.clips.train.len(),
+        )
     }
 
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({O::NAME: self.objective.config(), "train": self.train})
+        serde_json::json!({O::NAME: self.objective.info().config, "train": self.train})
     }
 
     fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
-        if saved.get(O::NAME) == Some(&self.objective.config()) {
+        if saved.get(O::NAME) == Some(&self.objective.info().config) {
             Ok(())
         } else {
             Err(TrainError::Resume {
@@ -465,8 +492,8 @@ impl<O: Objective> Task for ObjectiveTask<'_, O> {
         let clips: Vec<usize> = items.iter().map(|&i| self.clips.train[i]).collect();
         let batch = self.clips.crops(
             &clips,
-            self.objective.sizes().0,
-            self.objective.crop(),
+            self.objective.info().audio_ratio,
+            self.objective.info().crop,
             rng,
             device,
         );
@@ -474,13 +501,9 @@ impl<O: Objective> Task for ObjectiveTask<'_, O> {
     }
 
     fn end_epoch(&mut self, model: &mut O::Model, _epoch: usize) -> EpochReport {
-        let valid = self.objective.valid(model);
+        let valid = model.valid();
         let val = validate(&self.objective, &valid, self.clips, self.device);
-        EpochReport {
-            val,
-            columns: val.map(|v| format!("{v:.6e}")).unwrap_or_default(),
-            console: String::new(),
-        }
+        EpochReport::validation(val)
     }
 }
 
@@ -497,7 +520,11 @@ pub fn fit_objective<O: Objective>(
     resume: bool,
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
-    let (ratio, cond) = objective.sizes();
+    let ObjectiveInfo {
+        audio_ratio: ratio,
+        cond_dim: cond,
+        ..
+    } = objective.info();
     clips.check_sizes(ratio, cond)?;
     let ad = device.clone().autodiff();
     let mut task = ObjectiveTask {

@@ -298,7 +298,7 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
     };
     let dir = tempfile::tempdir().unwrap();
     let whole = RunDir::new(dir.path().join("whole"));
-    let state = train_faceformer(&whole, &c, &tc, &clips, &device, false, &quiet).unwrap();
+    let state = train_faceformer(&whole, &c, &tc, &clips, &device, &quiet, false).unwrap();
     assert_eq!(state.epoch, 6);
     let first_val = validate_faceformer(&c.init(&device), &clips, &device).unwrap();
     let trained = load_faceformer(&whole.last_model(), &c, &device).unwrap();
@@ -311,8 +311,8 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
         stop_after_steps: Some(9),
         quiet: true,
     };
-    train_faceformer(&split, &c, &tc, &clips, &device, false, &stop).unwrap();
-    train_faceformer(&split, &c, &tc, &clips, &device, true, &quiet).unwrap();
+    train_faceformer(&split, &c, &tc, &clips, &device, &stop, false).unwrap();
+    train_faceformer(&split, &c, &tc, &clips, &device, &quiet, true).unwrap();
     let resumed = load_faceformer(&split.last_model(), &c, &device).unwrap();
     for ((name, a), (_, b)) in weights(&trained).iter().zip(weights(&resumed)) {
         assert_eq!(a, &b, "{name} differs after resume");
@@ -322,6 +322,6 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
         feature_dim: 8,
         ..tiny(6, 1, 5)
     };
-    let e = train_faceformer(&whole, &other, &tc, &clips, &device, true, &quiet).unwrap_err();
+    let e = train_faceformer(&whole, &other, &tc, &clips, &device, &quiet, true).unwrap_err();
     assert!(e.to_string().contains("another FaceFormer"), "{e}");
 }

@@ -3,17 +3,18 @@
 use std::path::Path;
 use std::process::Command;
 
+use common::s;
 use flame::npy::NpyArray;
 
-fn cli(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_cli"))
-        .args(args)
-        .output()
-        .expect("run cli")
+mod common;
+
+/// [`cli`] with its arguments written as one command line (see [`common::line_args`]).
+fn cli_line(line: &str, paths: &[&Path]) -> std::process::Output {
+    cli(&common::line_args(line, paths))
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+fn cli(args: &[&str]) -> std::process::Output {
+    common::run(args)
 }
 
 #[test]
@@ -25,15 +26,10 @@ fn flame_decodes_the_shipped_demo_and_writes_objs() {
     NpyArray::from_f32(vec![3, 103], p).write(&params).unwrap();
     let out = dir.path().join("v.npy");
     let objs = dir.path().join("obj");
-    let o = cli(&[
-        "flame",
-        "--params",
-        s(&params),
-        "--out",
-        s(&out),
-        "--obj-dir",
-        s(&objs),
-    ]);
+    let o = cli_line(
+        "flame --params {} --out {} --obj-dir {}",
+        &[&params, &out, &objs],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("SYNTHETIC"));
     let v = NpyArray::read(&out).unwrap();
@@ -68,21 +64,21 @@ fn flame_rejects_bad_parameters_with_the_file_name() {
         .write(&params)
         .unwrap();
     let out = dir.path().join("v.npy");
-    let o = cli(&["flame", "--params", s(&params), "--out", s(&out)]);
+    let o = cli_line("flame --params {} --out {}", &[&params, &out]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && err.contains("wrong.npy") && err.contains("103"),
         "{err}"
     );
     let missing = dir.path().join("missing.npy");
-    let o = cli(&["flame", "--params", s(&missing), "--out", s(&out)]);
+    let o = cli_line("flame --params {} --out {}", &[&missing, &out]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("missing.npy"));
     let mut nan = vec![0.0f32; 103];
     nan[7] = f32::NAN;
     NpyArray::from_f32(vec![1, 103], nan)
         .write(&params)
         .unwrap();
-    let o = cli(&["flame", "--params", s(&params), "--out", s(&out)]);
+    let o = cli_line("flame --params {} --out {}", &[&params, &out]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("non-finite"), "{err}");
     assert!(!out.exists(), "no output on failure");
@@ -107,21 +103,10 @@ fn metrics_prints_json_and_checks_shapes() {
     let upper = dir.path().join("upper.txt");
     std::fs::write(&upper, "2\n3\n").unwrap();
     let args = |pred: &Path, lip: &Path| {
-        cli(&[
-            "metrics",
-            "--gt",
-            s(&gt),
-            "--pred",
-            s(pred),
-            "--template",
-            s(&template),
-            "--lip",
-            s(lip),
-            "--upper",
-            s(&upper),
-            "--seed",
-            "3",
-        ])
+        cli_line(
+            "metrics --gt {} --pred {} --template {} --lip {} --upper {} --seed 3",
+            &[&gt, pred, &template, lip, &upper],
+        )
     };
     let o = args(&pred, &lip);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -170,23 +155,16 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     NpyArray::from_f32(vec![4, 103], p).write(&params).unwrap();
     let verts = dir.path().join("v.npy");
     assert!(
-        cli(&["flame", "--params", s(&params), "--out", s(&verts)])
+        cli_line("flame --params {} --out {}", &[&params, &verts])
             .status
             .success()
     );
     let frames = dir.path().join("frames");
     let glb = dir.path().join("v.glb");
-    let o = cli(&[
-        "render",
-        "--verts",
-        s(&verts),
-        "--frames-dir",
-        s(&frames),
-        "--size",
-        "64",
-        "--glb",
-        s(&glb),
-    ]);
+    let o = cli_line(
+        "render --verts {} --frames-dir {} --size 64 --glb {}",
+        &[&verts, &frames, &glb],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 4);
     assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
@@ -210,15 +188,7 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
     assert_eq!(width, 128, "two 64-pixel panels");
     let mp4 = dir.path().join("v.mp4");
-    let o = cli(&[
-        "render",
-        "--verts",
-        s(&verts),
-        "--size",
-        "64",
-        "--out",
-        s(&mp4),
-    ]);
+    let o = cli_line("render --verts {} --size 64 --out {}", &[&verts, &mp4]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::metadata(&mp4).unwrap().len() > 0);
 
@@ -226,16 +196,13 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     NpyArray::from_f32(vec![1, 5, 3], vec![0.0; 15])
         .write(&short)
         .unwrap();
-    let o = cli(&["render", "--verts", s(&short), "--out", s(&mp4)]);
+    let o = cli_line("render --verts {} --out {}", &[&short, &mp4]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("short.npy"), "{err}");
-    let o = cli(&[
-        "render",
-        "--verts",
-        s(&verts),
-        "--out",
-        s(&dir.path().join("x.gif")),
-    ]);
+    let o = cli_line(
+        "render --verts {} --out {}",
+        &[&verts, &dir.path().join("x.gif")],
+    );
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(".mp4 or .png"));
 }
 
@@ -262,14 +229,10 @@ fn text_writes_embeddings_for_every_encoder() {
         );
         assert_eq!(NpyArray::read(&out).unwrap().shape, vec![2, dim], "{enc}");
     }
-    let o = cli(&[
-        "text",
-        "--encoder",
-        "clip",
-        "--out",
-        s(&dir.path().join("x.npy")),
-        "hi",
-    ]);
+    let o = cli_line(
+        "text --encoder clip --out {} hi",
+        &[&dir.path().join("x.npy")],
+    );
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--weights"));
 }
 
@@ -550,7 +513,7 @@ fn corpus_faults_are_reported_by_stats_and_refused_by_train() {
     // A clip's face arrays gone.
     let gone = name(3);
     std::fs::remove_file(c.join("clips").join(format!("{gone}.npz"))).unwrap();
-    let o = cli(&["corpus", "stats", s(&c)]);
+    let o = cli_line("corpus stats {}", &[&c]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(1), "{out}");
     assert!(
@@ -632,15 +595,10 @@ fn a_video_with_unreadable_audio_names_the_audio() {
     let bad = dir.path().join("speech.wav");
     std::fs::write(&bad, b"this is not audio at all").unwrap();
     let out = dir.path().join("x.mp4");
-    let o = cli(&[
-        "render",
-        "--verts",
-        s(&vpath),
-        "--audio",
-        s(&bad),
-        "--out",
-        s(&out),
-    ]);
+    let o = cli_line(
+        "render --verts {} --audio {} --out {}",
+        &[&vpath, &bad, &out],
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("speech.wav"), "{err}");

@@ -4,17 +4,18 @@
 use std::path::Path;
 use std::process::Command;
 
+use common::s;
 use flame::npy::NpyArray;
 
+mod common;
+
+/// [`cli`] with its arguments written as one command line (see [`common::line_args`]).
+fn cli_line(line: &str, paths: &[&Path]) -> std::process::Output {
+    cli(&common::line_args(line, paths))
+}
+
 fn cli(args: &[&str]) -> std::process::Output {
-    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
-        .args(args)
-        .env(
-            "VQFACE_CACHE_DIR",
-            std::env::temp_dir().join("vqface-test-features"),
-        )
-        .output()
-        .expect("run cli");
+    let o = common::run(args);
     assert!(
         o.status.success(),
         "cli {args:?} failed:\n{}\n{}",
@@ -22,10 +23,6 @@ fn cli(args: &[&str]) -> std::process::Output {
         String::from_utf8_lossy(&o.stderr)
     );
     o
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 fn json(p: &Path) -> serde_json::Value {
@@ -74,22 +71,10 @@ fn glb_json(path: &Path) -> serde_json::Value {
 fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let runs = tempfile::tempdir().unwrap();
     let r = runs.path();
-    cli(&[
-        "train",
-        "--preset",
-        "tiny",
-        "--max-clips",
-        "40",
-        "--epochs",
-        "1",
-        "--text-variants",
-        "3",
-        "--runs",
-        s(r),
-        "--name",
-        "t",
-        "--quiet",
-    ]);
+    cli_line(
+        "train --preset tiny --max-clips 40 --epochs 1 --text-variants 3 --runs {} --name t --quiet",
+        &[r],
+    );
     let run = r.join("t");
     let cfg = json(&run.join("run.json"));
     assert_eq!(cfg["synthetic"], true);
@@ -116,22 +101,16 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     assert_eq!(json(&run.join("stage1/state.json"))["epoch"], 1);
 
     // --resume continues the same run for one more epoch of each stage.
-    cli(&["train", "--resume", s(&run), "--epochs", "2", "--quiet"]);
+    cli_line("train --resume {} --epochs 2 --quiet", &[&run]);
     assert_eq!(json(&run.join("stage1/state.json"))["epoch"], 2);
     assert_eq!(json(&run.join("stage2/state.json"))["epoch"], 2);
     let log = std::fs::read_to_string(run.join("stage2/log.csv")).unwrap();
     assert_eq!(log.lines().filter(|l| l.starts_with("epoch,")).count(), 2);
 
-    let o = cli(&[
-        "eval",
-        "--table1",
-        "--run",
-        s(&run),
-        "--samples",
-        "3",
-        "--save-samples",
-        "--quiet",
-    ]);
+    let o = cli_line(
+        "eval --table1 --run {} --samples 3 --save-samples --quiet",
+        &[&run],
+    );
     let table = String::from_utf8_lossy(&o.stdout);
     for col in ["MVE", "LVE", "FDD", "MEE", "CE", "Diversity"] {
         assert!(table.contains(col), "{table}");
@@ -240,17 +219,10 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     }
 
     // Table 2 trains the three missing variants beside the run (same recipe) and measures all four.
-    cli(&[
-        "eval",
-        "--table2",
-        "--run",
-        s(&run),
-        "--samples",
-        "2",
-        "--max-clips",
-        "2",
-        "--quiet",
-    ]);
+    cli_line(
+        "eval --table2 --run {} --samples 2 --max-clips 2 --quiet",
+        &[&run],
+    );
     let rows = json(&run.join("table2.json"));
     let rows = rows.as_array().unwrap();
     for m in [
@@ -369,22 +341,10 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     // MEE/CE/Diversity), FaceDiffuser and ProbTalk3D sampled like vqface — and every model
     // row has its speed.
     let eval_baselines = || {
-        cli(&[
-            "eval",
-            "--table1",
-            "--baselines",
-            "--baseline-preset",
-            "tiny",
-            "--baseline-space",
-            "both",
-            "--run",
-            s(&run),
-            "--samples",
-            "2",
-            "--save-samples",
-            "--no-control",
-            "--quiet",
-        ])
+        cli_line(
+            "eval --table1 --baselines --baseline-preset tiny --baseline-space both --run {} --samples 2 --save-samples --no-control --quiet",
+            &[&run],
+        )
     };
     eval_baselines();
     // Each representation in its own folder: vertex-space models predict every coordinate of

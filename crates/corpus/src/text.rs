@@ -4,170 +4,57 @@
 //! Patterns: "A man feels annoyed." · "A woman shows rage." (shows / displays / expresses) ·
 //! "A man is in agony." · "An angry man.". The word lists are this project's own.
 
+use std::sync::OnceLock;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::clip::{Emotion, Gender};
 
 /// Words for one emotion × intensity.
+#[derive(Default)]
 struct Words {
     /// "A man feels X." and "An X man."
-    adjectives: &'static [&'static str],
+    adjectives: Vec<&'static str>,
     /// "A man shows X."
-    nouns: &'static [&'static str],
+    nouns: Vec<&'static str>,
     /// "A man is in X."
-    states: &'static [&'static str],
+    states: Vec<&'static str>,
 }
 
-const fn w(
-    adjectives: &'static [&'static str],
-    nouns: &'static [&'static str],
-    states: &'static [&'static str],
-) -> Words {
-    Words {
-        adjectives,
-        nouns,
-        states,
-    }
-}
+/// The word lists as data (`emotion level | adjectives | nouns | states`), compiled in.
+const LEXICON_TEXT: &str = include_str!("lexicon.txt");
 
-/// `[emotion][level - 1]`; neutral only has level 1.
-const LEXICON: [[Words; 3]; 8] = [
-    [
-        w(
-            &[
-                "calm",
-                "impassive",
-                "expressionless",
-                "composed",
-                "indifferent",
-            ],
-            &["composure", "no emotion", "a blank expression"],
-            &["a calm state", "a neutral mood"],
-        ),
-        w(&[], &[], &[]),
-        w(&[], &[], &[]),
-    ],
-    [
-        w(
-            &["content", "pleased", "cheerful"],
-            &["contentment", "mild pleasure", "a faint smile"],
-            &["good spirits", "a pleasant mood"],
-        ),
-        w(
-            &["happy", "glad", "joyful"],
-            &["happiness", "joy", "delight"],
-            &["a good mood", "high spirits"],
-        ),
-        w(
-            &["elated", "overjoyed", "ecstatic", "euphoric"],
-            &["elation", "euphoria", "great joy"],
-            &["ecstasy", "raptures"],
-        ),
-    ],
-    [
-        w(
-            &["wistful", "downcast", "glum"],
-            &["mild sadness", "melancholy", "gloom"],
-            &["low spirits", "a gloomy mood"],
-        ),
-        w(
-            &["sad", "unhappy", "sorrowful"],
-            &["sadness", "sorrow", "grief"],
-            &["sorrow", "mourning"],
-        ),
-        w(
-            &["heartbroken", "devastated", "grief-stricken", "despairing"],
-            &["despair", "anguish", "deep grief"],
-            &["agony", "despair", "anguish"],
-        ),
-    ],
-    [
-        w(
-            &["curious", "puzzled", "intrigued"],
-            &["mild surprise", "curiosity", "interest"],
-            &["wonder", "a curious mood"],
-        ),
-        w(
-            &["surprised", "startled", "astonished"],
-            &["surprise", "astonishment", "disbelief"],
-            &["disbelief", "surprise"],
-        ),
-        w(
-            &["astounded", "stunned", "flabbergasted", "dumbfounded"],
-            &["amazement", "utter shock", "stupefaction"],
-            &["shock", "awe"],
-        ),
-    ],
-    [
-        w(
-            &["uneasy", "nervous", "apprehensive"],
-            &["unease", "nervousness", "apprehension"],
-            &["a state of unease", "a nervous mood"],
-        ),
-        w(
-            &["afraid", "scared", "frightened", "anxious"],
-            &["fear", "anxiety", "fright"],
-            &["fear", "distress"],
-        ),
-        w(
-            &["terrified", "petrified", "horrified", "panicked"],
-            &["terror", "panic", "horror"],
-            &["terror", "a panic"],
-        ),
-    ],
-    [
-        w(
-            &["displeased", "averse", "unimpressed"],
-            &["distaste", "mild aversion", "dislike"],
-            &["a state of distaste"],
-        ),
-        w(
-            &["disgusted", "repulsed", "grossed out"],
-            &["disgust", "aversion", "revulsion"],
-            &["disgust", "a state of disgust"],
-        ),
-        w(
-            &["revolted", "nauseated", "sickened", "appalled"],
-            &["revulsion", "loathing", "abhorrence"],
-            &["a state of revulsion", "utter disgust"],
-        ),
-    ],
-    [
-        w(
-            &["annoyed", "irritated", "bothered", "peeved"],
-            &["annoyance", "irritation", "mild anger"],
-            &["a bad mood", "a huff"],
-        ),
-        w(
-            &["angry", "mad", "cross", "indignant"],
-            &["anger", "indignation", "hostility"],
-            &["a temper", "a bad temper"],
-        ),
-        w(
-            &["furious", "enraged", "livid", "irate"],
-            &["rage", "fury", "wrath"],
-            &["a rage", "a fury", "a fit of rage"],
-        ),
-    ],
-    [
-        w(
-            &["dismissive", "skeptical", "unmoved"],
-            &["mild disdain", "skepticism", "doubt"],
-            &["doubt", "a dismissive mood"],
-        ),
-        w(
-            &["contemptuous", "disdainful", "scornful"],
-            &["contempt", "disdain", "scorn"],
-            &["a scornful mood", "a contemptuous mood"],
-        ),
-        w(
-            &["condescending", "derisive", "supercilious", "sneering"],
-            &["utter contempt", "derision", "deep scorn"],
-            &["a state of utter contempt"],
-        ),
-    ],
-];
+/// `[emotion][level - 1]`, parsed once from [`LEXICON_TEXT`]; neutral only has level 1.
+/// The file is part of the crate, so a malformed line is a build defect that the unit tests
+/// catch, not user input.
+fn lexicon() -> &'static [[Words; 3]; 8] {
+    static LEXICON: OnceLock<[[Words; 3]; 8]> = OnceLock::new();
+    LEXICON.get_or_init(|| {
+        let mut table: [[Words; 3]; 8] = Default::default();
+        let lines = LEXICON_TEXT.lines().map(str::trim);
+        for line in lines.filter(|l| !l.is_empty() && !l.starts_with('#')) {
+            let mut fields = line.split('|').map(str::trim);
+            let head = fields.next().unwrap_or_default();
+            let (name, level) = head
+                .split_once(' ')
+                .expect("lexicon.txt: `emotion level |`");
+            let emotion = Emotion::from_name(name).expect("lexicon.txt: a known emotion");
+            let level: usize = level.parse().expect("lexicon.txt: a level 1-3");
+            let mut list = || -> Vec<&'static str> {
+                let field = fields.next().unwrap_or_default().split(',');
+                field.map(str::trim).filter(|w| !w.is_empty()).collect()
+            };
+            let words = Words {
+                adjectives: list(),
+                nouns: list(),
+                states: list(),
+            };
+            table[emotion.index()][level - 1] = words;
+        }
+        table
+    })
+}
 
 const SHOW_VERBS: [&str; 3] = ["shows", "displays", "expresses"];
 
@@ -184,8 +71,8 @@ pub fn words(emotion: Emotion, level: u8) -> Vec<&'static str> {
     let mut all: Vec<&'static str> = w
         .adjectives
         .iter()
-        .chain(w.nouns)
-        .chain(w.states)
+        .chain(&w.nouns)
+        .chain(&w.states)
         .copied()
         .collect();
     all.sort_unstable();
@@ -199,7 +86,7 @@ fn entry(emotion: Emotion, level: u8) -> &'static Words {
     } else {
         level.clamp(1, 3)
     };
-    &LEXICON[emotion.index()][level as usize - 1]
+    &lexicon()[emotion.index()][level as usize - 1]
 }
 
 /// Draws one sentence with `rng`.
@@ -209,14 +96,14 @@ pub fn sentence(gender: Gender, emotion: Emotion, level: u8, rng: &mut impl Rng)
     let pick =
         |rng: &mut dyn rand::RngCore, list: &[&'static str]| list[rng.gen_range(0..list.len())];
     match rng.gen_range(0..4) {
-        0 => format!("A {noun} feels {}.", pick(rng, w.adjectives)),
+        0 => format!("A {noun} feels {}.", pick(rng, &w.adjectives)),
         1 => {
             let verb = SHOW_VERBS[rng.gen_range(0..SHOW_VERBS.len())];
-            format!("A {noun} {verb} {}.", pick(rng, w.nouns))
+            format!("A {noun} {verb} {}.", pick(rng, &w.nouns))
         }
-        2 => format!("A {noun} is in {}.", pick(rng, w.states)),
+        2 => format!("A {noun} is in {}.", pick(rng, &w.states)),
         _ => {
-            let adj = pick(rng, w.adjectives);
+            let adj = pick(rng, &w.adjectives);
             format!("{} {adj} {noun}.", article(adj))
         }
     }

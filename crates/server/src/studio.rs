@@ -26,6 +26,7 @@ const ASSETS: &[(&str, &str, &[u8])] = &[
     asset!("studio.js", "text/javascript"),
     asset!("index.html", "text/html; charset=utf-8"),
     asset!("viewer.js", "text/javascript"),
+    asset!("viewer.css", "text/css"),
     asset!("vendor/three/build/three.module.js", "text/javascript"),
     asset!("vendor/three/build/three.core.js", "text/javascript"),
     asset!(

@@ -586,7 +586,7 @@ pub fn train(
     match name {
         "faceformer" => {
             let config = faceformer_config(data, cfg, preset, md);
-            train_faceformer(&root, &config, stage2, &clips, device, true, &opts)?;
+            train_faceformer(&root, &config, stage2, &clips, device, &opts, true)?;
         }
         "facediffuser" => {
             let config = facediffuser_config(data, cfg, preset, md);

@@ -95,12 +95,12 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     let (e1, e2, batch, warmup) = match preset {
         "paper" => (800, 200, 64, 5000),
         // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
-        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1: 66
-        // epochs with augmentation: 9.7 min with stage 2 on the 2-core machine (2026-12-17:
-        // ~6.9 s an epoch, augmented items are longer; 60 epochs gave a model MVE 0.62× the
-        // mean face's, 75 0.60× and about 10.7 min; a 90-epoch run's best validation epoch
-        // was 74).
-        "quick" => (66, 20, 16, 200),
+        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1: 75
+        // epochs with augmentation (2026-12-17: ~6.9 s an epoch on the 2-core Xeon,
+        // augmented items are longer; 60 epochs gave a model MVE 0.62× the mean face's, 66
+        // 0.58× in 9.7 min, 75 0.60× with 80 % emotion swaps; a 90-epoch run's best
+        // validation epoch was 74).
+        "quick" => (75, 20, 16, 200),
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),
     };

@@ -108,6 +108,12 @@ fn bench(cr: &mut Criterion) {
             g.bench_with_input(BenchmarkId::new(format!("matmul_k{k}"), n), &n, |b, _| {
                 b.iter(|| host(q.nearest(z.clone()).float()))
             });
+            if n == 16384 {
+                // The gemm form alone (what CPUs with AVX-512, or without AVX2, run).
+                g.bench_with_input(BenchmarkId::new(format!("gemm_k{k}"), n), &n, |b, _| {
+                    b.iter(|| vqvae2::nearest::nearest_gemm(&zh, &ch, D))
+                });
+            }
             g.bench_with_input(BenchmarkId::new(format!("loop_k{k}"), n), &n, |b, _| {
                 b.iter(|| loop_nearest(&zh, &ch, k))
             });

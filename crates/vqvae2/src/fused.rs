@@ -100,32 +100,24 @@ fn draw_seed(device: &burn::tensor::Device) -> u64 {
     part(u[0]) | (part(u[1]) << 32)
 }
 
-/// Multi-head self-attention context `(B, T, H·dk)` of the projected `q, k, v` (each
-/// `(B, T, H·dk)`), keys `≥ lengths[b]` masked, attention weights dropped with probability
-/// `dropout` (only on an autodiff device, as burn's `Dropout`) under a seed drawn from burn's
-/// RNG. `None` when the tensors are not on flex (the caller then uses burn's decomposed
-/// attention).
-pub fn self_attention(
-    q: &Tensor<3>,
-    k: &Tensor<3>,
-    v: &Tensor<3>,
-    heads: usize,
-    lengths: &[usize],
-    dropout: f64,
-) -> Option<Tensor<3>> {
-    let drop = if dropout > 0.0 && q.is_autodiff() {
+/// The attention dropout of a training pass: probability `p` under a seed drawn from burn's
+/// RNG when `q` is on an autodiff device (as burn's `Dropout`), none otherwise.
+pub fn training_dropout(p: f64, q: &Tensor<3>) -> Dropout {
+    if p > 0.0 && q.is_autodiff() {
         Dropout {
-            p: dropout as f32,
+            p: p as f32,
             seed: draw_seed(&q.device()),
         }
     } else {
         Dropout::NONE
-    };
-    self_attention_with(q, k, v, heads, lengths, drop)
+    }
 }
 
-/// [`self_attention`] with the dropout (probability and seed) given.
-pub fn self_attention_with(
+/// Multi-head self-attention context `(B, T, H·dk)` of the projected `q, k, v` (each
+/// `(B, T, H·dk)`), keys `≥ lengths[b]` masked, attention weights dropped as `drop` says
+/// (see [`training_dropout`]). `None` when the tensors are not on flex (the caller then uses
+/// burn's decomposed attention).
+pub fn self_attention(
     q: &Tensor<3>,
     k: &Tensor<3>,
     v: &Tensor<3>,

@@ -16,6 +16,7 @@ pub mod fused;
 pub mod generator;
 pub mod loader;
 pub mod losses;
+pub mod nearest;
 pub mod progress;
 pub mod quantizer;
 pub mod stage1;

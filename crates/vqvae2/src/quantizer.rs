@@ -5,7 +5,6 @@ use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use rand::Rng;
-use rayon::prelude::*;
 
 /// A codebook of `K` codes of width `D`.
 #[derive(Module, Debug)]
@@ -478,120 +477,7 @@ impl Quantizer {
     }
 }
 
-/// Nearest code of each `d`-wide row of `z` among the rows of `codebook`, on the host: the
-/// arg-min over `j` of `‖c_j‖² − 2 z·c_j` (`‖z‖²` is the same for every code of a row, so it
-/// is left out), first index on ties. Blocks of rows run in parallel, each block's products
-/// one gemm call (AVX-512 kernels where the CPU has them) with its arg-min read while the
-/// block is still in cache: no `(N, K)` distance matrix is written, read and reduced in three
-/// passes, which is what the tensor form spends most of its time on.
-pub fn nearest_host(z: &[f32], codebook: &[f32], d: usize) -> Vec<usize> {
-    // 256 rows a block: the codebook is packed once per block by gemm, so fewer, larger
-    // blocks; each rayon task reuses one products buffer (no page faults per block).
-    const BLOCK: usize = 256;
-    let (n, k) = (z.len() / d.max(1), codebook.len() / d.max(1));
-    if n == 0 || k == 0 {
-        return vec![0; n];
-    }
-    let cc: Vec<f32> = codebook
-        .chunks_exact(d)
-        .map(|c| c.iter().map(|x| x * x).sum())
-        .collect();
-    let mut out = vec![0usize; n];
-    out.par_chunks_mut(BLOCK).enumerate().for_each_init(
-        || vec![0.0f32; BLOCK * k],
-        |dst, (bi, codes)| {
-            let rows = codes.len();
-            let zb = &z[bi * BLOCK * d..][..rows * d];
-            // SAFETY: `dst` holds at least rows × k (row-major: column stride 1, row stride
-            // k), `zb` is rows × d (row-major), and the right side is the codebook read as
-            // d × k (element (p, j) at j·d + p); every pointer covers its extent and nothing
-            // aliases `dst`.
-            unsafe {
-                gemm::gemm(
-                    rows,
-                    k,
-                    d,
-                    dst.as_mut_ptr(),
-                    1,
-                    k as isize,
-                    false,
-                    zb.as_ptr(),
-                    1,
-                    d as isize,
-                    codebook.as_ptr(),
-                    d as isize,
-                    1,
-                    0.0,
-                    -2.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
-            for (code, row) in codes.iter_mut().zip(dst.chunks_exact(k)) {
-                *code = argmin_plus(row, &cc);
-            }
-        },
-    );
-    out
-}
-
-/// `arg min_j (row[j] + add[j])`, first index on ties (NaN never wins), compiled for AVX-512 / AVX2 where
-/// the CPU has them (chosen at run time; the answer is the same on every path).
-fn argmin_plus(row: &[f32], add: &[f32]) -> usize {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn v4(row: &[f32], add: &[f32]) -> usize {
-            argmin_plus_body(row, add)
-        }
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn v3(row: &[f32], add: &[f32]) -> usize {
-            argmin_plus_body(row, add)
-        }
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked on the line above.
-            return unsafe { v4(row, add) };
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
-            return unsafe { v3(row, add) };
-        }
-    }
-    argmin_plus_body(row, add)
-}
-
-#[inline(always)]
-fn argmin_plus_body(row: &[f32], add: &[f32]) -> usize {
-    // Sixteen running minima side by side (compare and select per lane), then the lanes.
-    const L: usize = 16;
-    let k = row.len().min(add.len());
-    let mut best = [f32::INFINITY; L];
-    let mut idx = [0u32; L];
-    let full = k / L * L;
-    for base in (0..full).step_by(L) {
-        for l in 0..L {
-            let v = row[base + l] + add[base + l];
-            let better = v < best[l];
-            best[l] = if better { v } else { best[l] };
-            idx[l] = if better { (base + l) as u32 } else { idx[l] };
-        }
-    }
-    let (mut bv, mut bi) = (f32::INFINITY, 0usize);
-    for l in 0..L {
-        if best[l] < bv || (best[l] == bv && (idx[l] as usize) < bi) {
-            (bv, bi) = (best[l], idx[l] as usize);
-        }
-    }
-    for j in full..k {
-        let v = row[j] + add[j];
-        if v < bv {
-            (bv, bi) = (v, j);
-        }
-    }
-    bi
-}
+pub use crate::nearest::nearest_host;
 
 pub fn usage(indices: &[usize], codes: usize) -> CodeUsage {
     let mut hist = vec![0usize; codes];

@@ -177,16 +177,8 @@ impl Stage1 {
         to_channels(face) // (B, 103, T_p)
     }
 
-    /// Decoder: `(B, T/16, d)`, `(B, T/8, d)` → `(B, T_padded, 103)` in raw face units.
-    pub fn decode(
-        &self,
-        q_top: Option<&Tensor<3>>,
-        q_bottom: &Tensor<3>,
-        masks: &Masks,
-        identity: &Tensor<2>,
-        text: &Text,
-    ) -> Tensor<3> {
-        let y = self.decoder.forward(q_top, q_bottom, masks, identity, text);
+    /// The decoder's output `(B, T_p, 103)` in the model's face space → raw face units.
+    pub fn denormalize(&self, y: Tensor<3>) -> Tensor<3> {
         match &self.norm {
             Some(n) => n.inverse(y),
             None => y,
@@ -270,13 +262,9 @@ impl Stage1 {
             &masks.levels[3].valid_time_major(),
             self.beta,
         );
-        let recon_p = self.decode(
-            q_top.as_ref(),
-            &qb.q,
-            &masks,
-            &batch.identity,
-            &Text::Clip(batch.text.clone()),
-        );
+        let text = Text::Clip(batch.text.clone());
+        let y = (self.decoder).forward(q_top.as_ref(), &qb.q, &masks, &batch.identity, &text);
+        let recon_p = self.denormalize(y);
 
         let valid = masks.levels[0].valid_time_major();
         let (expression, jaw) = face_losses(recon_p.clone(), face, &valid);

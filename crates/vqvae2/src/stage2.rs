@@ -290,7 +290,8 @@ impl Stage2 {
         }
         let (q_bottom, bottom_codes) =
             quantize(&frozen.quantizers.bottom, z_bottom.clone(), &mut codes);
-        let face_p = frozen.decode(q_top.as_ref(), &q_bottom, &masks, identity, decoder_text);
+        let y = (frozen.decoder).forward(q_top.as_ref(), &q_bottom, &masks, identity, decoder_text);
+        let face_p = frozen.denormalize(y);
         let fd = face_p.dims()[2];
         Stage2Output {
             face: face_p.slice([0..b, 0..t, 0..fd]),

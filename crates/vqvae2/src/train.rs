@@ -255,12 +255,12 @@ impl Task for Stage1Task<'_> {
     type Model = Stage1;
 
     fn info(&self) -> TaskInfo {
-        TaskInfo {
-            label: "epoch",
-            header: CSV_HEADER,
-            d_model: self.config.d_model,
-            train_len: self.data.train_len(),
-        }
+        TaskInfo::new(
+            "epoch",
+            CSV_HEADER,
+            self.config.d_model,
+            self.data.train_len(),
+        )
     }
 
     fn config(&self) -> serde_json::Value {
@@ -538,12 +538,12 @@ impl Task for Stage2Task<'_> {
     type Model = Stage2;
 
     fn info(&self) -> TaskInfo {
-        TaskInfo {
-            label: "stage 2 epoch",
-            header: CSV_HEADER_STAGE2,
-            d_model: self.stage1_config.d_model,
-            train_len: self.data.train_len(),
-        }
+        TaskInfo::new(
+            "stage 2 epoch",
+            CSV_HEADER_STAGE2,
+            self.stage1_config.d_model,
+            self.data.train_len(),
+        )
     }
 
     fn config(&self) -> serde_json::Value {

@@ -249,6 +249,18 @@ pub struct EpochReport {
     pub console: String,
 }
 
+impl EpochReport {
+    /// A report of the validation loss alone (its one CSV column, nothing on the console).
+    pub fn validation(val: Option<f64>) -> Self {
+        let columns = val.map(|v| format!("{v:.6e}")).unwrap_or_default();
+        Self {
+            val,
+            columns,
+            console: String::new(),
+        }
+    }
+}
+
 /// How the trainer names and schedules a task.
 #[derive(Debug, Clone, Copy)]
 pub struct TaskInfo {
@@ -261,6 +273,22 @@ pub struct TaskInfo {
     pub d_model: usize,
     /// Training items per epoch.
     pub train_len: usize,
+}
+
+impl TaskInfo {
+    pub fn new(
+        label: &'static str,
+        header: &'static str,
+        d_model: usize,
+        train_len: usize,
+    ) -> Self {
+        Self {
+            label,
+            header,
+            d_model,
+            train_len,
+        }
+    }
 }
 
 /// What a model brings to the [`fit`] loop.

@@ -67,7 +67,8 @@ impl Transformer {
             let q = mha.query.forward(x.clone());
             let k = mha.key.forward(x.clone());
             let v = mha.value.forward(x.clone());
-            let ctx = crate::fused::self_attention(&q, &k, &v, mha.n_heads, lengths, p)?;
+            let drop = crate::fused::training_dropout(p, &q);
+            let ctx = crate::fused::self_attention(&q, &k, &v, mha.n_heads, lengths, drop)?;
             let r = layer.dropout.forward(mha.output.forward(ctx));
             x = layer.norm_1.forward(x + r);
             let r = layer.dropout.forward(layer.pwff.forward(x.clone()));

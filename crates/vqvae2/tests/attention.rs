@@ -173,7 +173,7 @@ fn fused_attention_matches_burn_values_and_gradients() {
                 seed: 0x1234_5678_9abc,
             };
             let fused =
-                vqvae2::fused::self_attention_with(&q, &k, &v, heads, &mask.lengths, drop).unwrap();
+                vqvae2::fused::self_attention(&q, &k, &v, heads, &mask.lengths, drop).unwrap();
             let m = (p > 0.0).then(|| mask_tensor(drop, b, heads, t, &device));
             let reference = reference_attention(q.clone(), k.clone(), v.clone(), heads, &mask, m);
             let err = max_err(&host(fused.clone()), &host(reference.clone()));

@@ -18,6 +18,15 @@ fn flat(v: &serde_json::Value) -> Vec<f32> {
     }
 }
 
+/// A fixture's array as a parameter of `shape`.
+fn param<const D: usize>(
+    v: &serde_json::Value,
+    shape: [usize; D],
+    device: &Device,
+) -> Param<Tensor<D>> {
+    Param::from_tensor(Tensor::from_data(TensorData::new(flat(v), shape), device))
+}
+
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
@@ -57,22 +66,10 @@ fn down_block_matches_unpadded_reference_whatever_the_padding() {
         d["L"].as_u64().unwrap() as usize,
     );
     let mut block = DownBlock::new(5, 4, &device);
-    block.conv.weight = Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&d["w"]), [4, 5, 3]),
-        &device,
-    ));
-    block.conv.bias = Some(Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&d["b"]), [4]),
-        &device,
-    )));
-    block.norm.gamma = Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&d["gamma"]), [4]),
-        &device,
-    ));
-    block.norm.beta = Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&d["beta"]), [4]),
-        &device,
-    ));
+    block.conv.weight = param(&d["w"], [4, 5, 3], &device);
+    block.conv.bias = Some(param(&d["b"], [4], &device));
+    block.norm.gamma = param(&d["gamma"], [4], &device);
+    block.norm.beta = param(&d["beta"], [4], &device);
     let mask = Mask::new(&[l], t, &device);
     let want = flat(&d["out"]); // (4, ceil(L/2))
     let lo = l.div_ceil(2);
@@ -93,22 +90,10 @@ fn up_block_matches_unpadded_reference() {
     let l = u["L"].as_u64().unwrap() as usize;
     let t = 8;
     let mut block = UpBlock::new(4, 3, &device);
-    block.conv.weight = Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&u["w"]), [4, 3, 3]),
-        &device,
-    ));
-    block.conv.bias = Some(Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&u["b"]), [3]),
-        &device,
-    )));
-    block.norm.gamma = Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&u["gamma"]), [3]),
-        &device,
-    ));
-    block.norm.beta = Param::from_tensor(Tensor::from_data(
-        TensorData::new(flat(&u["beta"]), [3]),
-        &device,
-    ));
+    block.conv.weight = param(&u["w"], [4, 3, 3], &device);
+    block.conv.bias = Some(param(&u["b"], [3], &device));
+    block.norm.gamma = param(&u["gamma"], [3], &device);
+    block.norm.beta = param(&u["beta"], [3], &device);
     let (m_in, m_out) = (
         Mask::new(&[l], t, &device),
         Mask::new(&[2 * l], 2 * t, &device),

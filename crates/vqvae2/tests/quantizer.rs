@@ -262,8 +262,23 @@ fn ema_statistics_travel_in_a_checkpoint() {
 /// the quantizer's own path on flex (`nearest`, the tensor arg-min of `squared_distances`).
 #[test]
 fn host_nearest_code_search_is_the_exact_arg_min() {
+    // 64 codes fill whole panels of 16; 37 and 12 leave a padded panel; the row counts end in
+    // short tiles (4, 5 and 2 rows).
+    for (n, k, d) in [(1000usize, 64usize, 24usize), (515, 37, 16), (200, 12, 7)] {
+        host_search_case(n, k, d);
+    }
+    // Ties everywhere: the first code wins; NaN never wins over a number.
+    let d = 4;
+    let c = vec![0.5f32; 20 * d];
+    assert_eq!(vqvae2::quantizer::nearest_host(&[0.1; 4], &c, d), vec![0]);
+    let mut c: Vec<f32> = (0..20 * d).map(|i| (i / d) as f32).collect();
+    c[..d].fill(f32::NAN);
+    assert_eq!(vqvae2::quantizer::nearest_host(&[0.0; 4], &c, d), vec![1]);
+    assert_eq!(vqvae2::nearest::nearest_gemm(&[0.0; 4], &c, d), vec![1]);
+}
+
+fn host_search_case(n: usize, k: usize, d: usize) {
     use burn::tensor::Distribution;
-    let (n, k, d) = (1000usize, 64usize, 24usize);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     use rand::Rng;
     let z: Vec<f32> = (0..n * d).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
@@ -272,6 +287,9 @@ fn host_nearest_code_search_is_the_exact_arg_min() {
     let dup: Vec<f32> = c[3 * d..4 * d].to_vec();
     c[9 * d..10 * d].copy_from_slice(&dup);
     let got = vqvae2::quantizer::nearest_host(&z, &c, d);
+    // The gemm form (the path of CPUs without AVX2, or with AVX-512) agrees row for row
+    // wherever the nearest code is clear.
+    let by_gemm = vqvae2::nearest::nearest_gemm(&z, &c, d);
     let mut checked = 0;
     for (i, &g) in got.iter().enumerate() {
         let dist: Vec<f64> = (0..k)
@@ -288,12 +306,13 @@ fn host_nearest_code_search_is_the_exact_arg_min() {
         // Rows whose two nearest codes are within float rounding may go either way.
         if sorted[1] - sorted[0] > 1e-4 {
             assert_eq!(g, best, "row {i}");
+            assert_eq!(by_gemm[i], best, "row {i}, gemm form");
             checked += 1;
         }
     }
     assert!(
-        checked > 950,
-        "only {checked} rows had a clear nearest code"
+        checked * 100 > n * 85,
+        "only {checked} of {n} rows had a clear nearest code"
     );
     // The quantizer's path on flex agrees with the tensor arg-min of its distances.
     let device = Device::flex();
