@@ -107,6 +107,23 @@ fn autoplay_status(base: &str) -> serde_json::Value {
     s
 }
 
+/// Serves the viewer beside `media` (which holds `glb`), writes a `frames`-long clip.wav
+/// there and autoplays (see [`autoplay_status`]): the status, once loaded without error,
+/// and the page's address.
+fn play(media: &Path, glb: &str, frames: usize) -> (serde_json::Value, String) {
+    wav(&media.join("clip.wav"), frames as f64 / 25.0);
+    let viewer = Path::new(env!("CARGO_MANIFEST_DIR")).join("../viewer");
+    let port = serve(viewer, media.to_path_buf());
+    let base = format!(
+        "http://127.0.0.1:{port}/viewer/index.html?glb=../media/{glb}&audio=../media/clip.wav"
+    );
+    let s = autoplay_status(&base);
+    eprintln!("viewer status ({glb}): {s}");
+    assert_eq!(s["loaded"], true, "{s}");
+    assert!(s["error"].is_null(), "{s}");
+    (s, base)
+}
+
 #[test]
 fn viewer_loads_plays_and_shows_a_face() {
     let media = tempfile::tempdir().unwrap();
@@ -127,19 +144,8 @@ fn viewer_loads_plays_and_shows_a_face() {
         Some("clip.wav"),
     )
     .unwrap();
-    wav(&media.path().join("clip.wav"), frames as f64 / 25.0);
-    let viewer = Path::new(env!("CARGO_MANIFEST_DIR")).join("../viewer");
-    let port = serve(viewer, media.path().to_path_buf());
-    let base = format!(
-        "http://127.0.0.1:{port}/viewer/index.html?glb=../media/clip.glb&audio=../media/clip.wav"
-    );
-
-    // Loads and plays: the status line reports the frames advancing. A cold browser start can
-    // use up the virtual-time budget before playback starts, so allow two more tries.
-    let s = autoplay_status(&base);
-    eprintln!("viewer status: {s}");
-    assert_eq!(s["loaded"], true, "{s}");
-    assert!(s["error"].is_null(), "{s}");
+    // Loads and plays: the status line reports the frames advancing.
+    let (s, base) = play(media.path(), "clip.glb", frames);
     assert_eq!(s["frames"], frames);
     assert!(s["frame"].as_u64().unwrap() > 0, "playback advanced: {s}");
 
@@ -198,16 +204,7 @@ fn viewer_plays_a_rig() {
     }
     let glb = vqface::assets::rig_glb(&m, &[], &p, frames, Some("clip.wav")).unwrap();
     std::fs::write(media.path().join("rig.glb"), glb).unwrap();
-    wav(&media.path().join("clip.wav"), frames as f64 / 25.0);
-    let viewer = Path::new(env!("CARGO_MANIFEST_DIR")).join("../viewer");
-    let port = serve(viewer, media.path().to_path_buf());
-    let base = format!(
-        "http://127.0.0.1:{port}/viewer/index.html?glb=../media/rig.glb&audio=../media/clip.wav"
-    );
-    let s = autoplay_status(&base);
-    eprintln!("viewer status (rig): {s}");
-    assert_eq!(s["loaded"], true, "{s}");
-    assert!(s["error"].is_null(), "{s}");
+    let (s, _) = play(media.path(), "rig.glb", frames);
     assert_eq!(s["rig"], true, "{s}");
     assert_eq!(s["frames"], frames);
     assert!(s["frame"].as_u64().unwrap() > 0, "playback advanced: {s}");

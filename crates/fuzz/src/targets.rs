@@ -118,16 +118,12 @@ pub fn all() -> Result<Vec<Target>> {
         },
     )?);
     // The fixture model has 6 shape components (as its test loads it).
+    const SIX: flame::loader::LoadOptions = flame::loader::LoadOptions { n_shape: Some(6) };
     t.push(file_target(
         "flame-pkl",
         vec![read(&flame_fx.join("tiny_flame.pkl"))?],
         "model.pkl",
-        |p| {
-            done(flame::loader::load_pkl(
-                p,
-                &flame::loader::LoadOptions { n_shape: Some(6) },
-            ))
-        },
+        |p| done(flame::loader::load_pkl(p, &SIX)),
     )?);
     t.push(file_target(
         "masks-pkl",
@@ -139,12 +135,7 @@ pub fn all() -> Result<Vec<Target>> {
         "flame-npz",
         vec![read(&flame_fx.join("tiny_flame.npz"))?],
         "model.npz",
-        |p| {
-            done(flame::loader::load_npz(
-                p,
-                &flame::loader::LoadOptions { n_shape: Some(6) },
-            ))
-        },
+        |p| done(flame::loader::load_npz(p, &SIX)),
     )?);
     for (name, file) in [
         ("safetensors", "model.safetensors"),

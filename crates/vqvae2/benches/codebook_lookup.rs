@@ -109,10 +109,11 @@ fn bench(cr: &mut Criterion) {
                 b.iter(|| host(q.nearest(z.clone()).float()))
             });
             if n == 16384 {
-                // The gemm form alone (what CPUs with AVX-512, or without AVX2, run).
-                g.bench_with_input(BenchmarkId::new(format!("gemm_k{k}"), n), &n, |b, _| {
-                    b.iter(|| vqvae2::nearest::nearest_gemm(&zh, &ch, D))
-                });
+                // Each host search this CPU runs, alone (matmul_ uses the first).
+                for (name, search) in vqvae2::nearest::searches() {
+                    let id = BenchmarkId::new(format!("{name}_k{k}"), n);
+                    g.bench_with_input(id, &n, |b, _| b.iter(|| search(&zh, &ch, D)));
+                }
             }
             g.bench_with_input(BenchmarkId::new(format!("loop_k{k}"), n), &n, |b, _| {
                 b.iter(|| loop_nearest(&zh, &ch, k))

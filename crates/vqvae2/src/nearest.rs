@@ -2,32 +2,45 @@
 //! `‖c_j‖² − 2 z·c_j` (`‖z‖²` is the same for every code of a row, so it is left out), first
 //! index on ties, NaN never winning.
 //!
-//! On x86-64 with AVX2 and FMA (and no AVX-512, where gemm's AVX-512 kernels are faster) a
-//! register-blocked kernel written here does the search: six rows against sixteen codes at a
-//! time in twelve accumulators, the codebook packed once into panels of sixteen codes so
-//! every step is two aligned loads, six broadcasts and twelve FMAs, and the arg-min taken
-//! from the accumulators, so no products are ever stored. It is written by hand (not gemm)
-//! because gemm's AVX2 path writes the `(rows, K)` products and reads them back, and measured
-//! slower (`benches/codebook_lookup.rs`). Elsewhere, blocks of 256 rows are one gemm call
-//! each with the arg-min read while the block is still in cache.
+//! On x86-64 register-blocked kernels written here do the search: with AVX-512, twelve rows
+//! against thirty-two codes at a time in twenty-four accumulators; with AVX2 and FMA, six rows
+//! against sixteen codes in twelve. The codebook is packed once into panels so every step is
+//! two aligned loads, the broadcasts and the FMAs, and the arg-min is taken from the
+//! accumulators, so no products are ever stored. They are written by hand (not gemm) because
+//! gemm writes the `(rows, K)` products and reads them back, and measured slower
+//! (`benches/codebook_lookup.rs`). Elsewhere, blocks of 256 rows are one gemm call each with the
+//! arg-min read while the block is still in cache.
 
 use rayon::prelude::*;
 
-/// Nearest code of each `d`-wide row of `z` among the rows of `codebook` (see the module
-/// documentation). Rows run in parallel.
-pub fn nearest_host(z: &[f32], codebook: &[f32], d: usize) -> Vec<usize> {
+/// A nearest-code search over `(z, codebook, d)`: the arg-min code of each row.
+pub type Search = fn(&[f32], &[f32], usize) -> Vec<usize>;
+
+/// The searches this CPU can run, by name, the one [`nearest_host`] uses first; all give the
+/// same answer (the kernels sum in the same order; gemm may differ in the last bit, so rows
+/// whose two nearest codes are that close may go either way). Tests and benchmarks run each.
+pub fn searches() -> Vec<(&'static str, Search)> {
+    let mut all: Vec<(&'static str, Search)> = Vec::new();
     #[cfg(target_arch = "x86_64")]
-    if !std::is_x86_feature_detected!("avx512f")
-        && std::is_x86_feature_detected!("avx2")
-        && std::is_x86_feature_detected!("fma")
     {
-        return search(z, codebook, d, avx2::nearest);
+        if std::is_x86_feature_detected!("avx512f") {
+            all.push(("avx512", |z, c, d| search(z, c, d, avx512::nearest)));
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            all.push(("avx2", |z, c, d| search(z, c, d, avx2::nearest)));
+        }
     }
-    nearest_gemm(z, codebook, d)
+    all.push(("gemm", nearest_gemm));
+    all
 }
 
-/// The same search by gemm calls on every CPU (what [`nearest_host`] uses where the AVX2
-/// kernel does not run); public so tests and benchmarks can compare the two.
+/// Nearest code of each `d`-wide row of `z` among the rows of `codebook` (see the module
+/// documentation), by the first of [`searches`]. Rows run in parallel.
+pub fn nearest_host(z: &[f32], codebook: &[f32], d: usize) -> Vec<usize> {
+    (searches()[0].1)(z, codebook, d)
+}
+
+/// The same search by gemm calls on every CPU (the last of [`searches`]).
 pub fn nearest_gemm(z: &[f32], codebook: &[f32], d: usize) -> Vec<usize> {
     search(z, codebook, d, gemm_blocks)
 }
@@ -169,45 +182,43 @@ fn lanes_argmin(
     bi
 }
 
+/// What the register-blocked kernels share: the packed codebook and the parallel loop.
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use std::arch::x86_64::*;
-
+mod simd {
     use rayon::prelude::*;
 
-    /// Codes a panel (two 8-lane vectors).
-    const NR: usize = 16;
-    /// Rows a tile: 6 × 2 accumulators + 2 panel vectors + 1 broadcast = 15 of 16 registers.
-    const MR: usize = 6;
-    /// Rows a parallel task.
+    /// Rows a parallel task (a multiple of both kernels' tile heights).
     const BLOCK: usize = 192;
 
-    /// The codebook in panels of [`NR`] codes, `p`-major within a panel (`(panel, p, lane)`),
-    /// padded with zero codes whose `‖c‖²` is +∞ so they never win; 32-byte aligned.
-    struct Packed {
-        data: Vec<__m256>,
-        cc: Vec<f32>,
-        panels: usize,
+    /// The codebook in panels of two vectors of codes (`2 · lanes(V)` codes), `p`-major
+    /// within a panel (`(panel, p, lane)`), padded with zero codes whose `‖c‖²` is +∞ so they
+    /// never win; aligned as `V` is.
+    pub(super) struct Packed<V> {
+        pub data: Vec<V>,
+        pub cc: Vec<f32>,
+        pub panels: usize,
     }
 
-    fn pack(codebook: &[f32], cc: &[f32], d: usize) -> Packed {
+    /// Packs `codebook` (`k` rows of `d`) for vectors `V` of `f32` lanes (`__m256`, `__m512`).
+    pub(super) fn pack<V: Copy>(codebook: &[f32], cc: &[f32], d: usize) -> Packed<V> {
+        let nr = 2 * std::mem::size_of::<V>() / 4;
         let k = cc.len();
-        let panels = k.div_ceil(NR);
-        // SAFETY: an all-zero bit pattern is a valid __m256.
-        let mut data = vec![unsafe { std::mem::zeroed::<__m256>() }; panels * d * 2];
-        // SAFETY: `data` holds panels · d · 2 vectors of 8 floats, contiguous, and every
-        // write below stays within (panel < panels, p < d, lane < 16).
+        let panels = k.div_ceil(nr);
+        // SAFETY: `V` is a vector of f32 lanes, for which all-zero bits are a valid value.
+        let mut data = vec![unsafe { std::mem::zeroed::<V>() }; panels * d * 2];
+        // SAFETY: `data` holds panels · d · 2 vectors of nr / 2 floats, contiguous, and every
+        // write below stays within (panel < panels, p < d, lane < nr).
         let flat = unsafe {
-            std::slice::from_raw_parts_mut(data.as_mut_ptr() as *mut f32, panels * d * NR)
+            std::slice::from_raw_parts_mut(data.as_mut_ptr() as *mut f32, panels * d * nr)
         };
         for j in 0..k {
-            let (panel, lane) = (j / NR, j % NR);
+            let (panel, lane) = (j / nr, j % nr);
             for p in 0..d {
-                flat[(panel * d + p) * NR + lane] = codebook[j * d + p];
+                flat[(panel * d + p) * nr + lane] = codebook[j * d + p];
             }
         }
         let mut padded = cc.to_vec();
-        padded.resize(panels * NR, f32::INFINITY);
+        padded.resize(panels * nr, f32::INFINITY);
         Packed {
             data,
             cc: padded,
@@ -215,81 +226,83 @@ mod avx2 {
         }
     }
 
-    pub(super) fn nearest(z: &[f32], codebook: &[f32], cc: &[f32], d: usize) -> Vec<usize> {
-        let n = z.len() / d;
-        let packed = pack(codebook, cc, d);
-        let k = cc.len();
-        let mut out = vec![0usize; n];
+    /// Runs `tile` (`mr` rows of `z` to their arg-mins) over every row, blocks in parallel;
+    /// a block's last, short tile is run on a zero-padded copy and its extra rows dropped.
+    pub(super) fn rows(
+        z: &[f32],
+        d: usize,
+        mr: usize,
+        tile: impl Fn(&[f32], &mut [usize]) + Sync,
+    ) -> Vec<usize> {
+        let mut out = vec![0usize; z.len() / d];
         out.par_chunks_mut(BLOCK)
             .enumerate()
             .for_each(|(bi, codes)| {
                 let zb = &z[bi * BLOCK * d..][..codes.len() * d];
-                // SAFETY: this module is only entered when the CPU has AVX2 and FMA
-                // (checked by the caller).
-                unsafe { block(zb, &packed, d, k, codes) };
+                let full = codes.len() / mr * mr;
+                for (zt, ot) in zb.chunks_exact(mr * d).zip(codes.chunks_exact_mut(mr)) {
+                    tile(zt, ot);
+                }
+                if full < codes.len() {
+                    let left = codes.len() - full;
+                    let mut zt = vec![0.0f32; mr * d];
+                    zt[..left * d].copy_from_slice(&zb[full * d..]);
+                    let mut ot = vec![0usize; mr];
+                    tile(&zt, &mut ot);
+                    codes[full..].copy_from_slice(&ot[..left]);
+                }
             });
         out
     }
+}
 
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn block(z: &[f32], packed: &Packed, d: usize, k: usize, out: &mut [usize]) {
-        let rows = out.len();
-        let mut r = 0;
-        while r + MR <= rows {
-            // SAFETY: the caller's CPU has AVX2 and FMA; rows r..r+MR exist in `z`.
-            unsafe { tile::<MR>(&z[r * d..(r + MR) * d], packed, d, k, &mut out[r..r + MR]) };
-            r += MR;
-        }
-        let left = rows - r;
-        let (zt, ot) = (&z[r * d..], &mut out[r..]);
-        // SAFETY: as above, with the `left` remaining rows.
-        unsafe {
-            match left {
-                1 => tile::<1>(zt, packed, d, k, ot),
-                2 => tile::<2>(zt, packed, d, k, ot),
-                3 => tile::<3>(zt, packed, d, k, ot),
-                4 => tile::<4>(zt, packed, d, k, ot),
-                5 => tile::<5>(zt, packed, d, k, ot),
-                _ => {}
-            }
-        }
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::simd::{Packed, pack, rows};
+
+    /// Codes a panel (two 8-lane vectors).
+    const NR: usize = 16;
+    /// Rows a tile: 6 × 2 accumulators + 2 panel vectors + 1 broadcast = 15 of 16 registers.
+    const MR: usize = 6;
+
+    pub(super) fn nearest(z: &[f32], codebook: &[f32], cc: &[f32], d: usize) -> Vec<usize> {
+        let packed = pack::<__m256>(codebook, cc, d);
+        // SAFETY: this module is only entered when the CPU has AVX2 and FMA (checked by the
+        // caller); `rows` hands `tile` MR rows of z and MR outputs.
+        rows(z, d, MR, |zt, ot| unsafe {
+            tile(zt, &packed, d, cc.len(), ot)
+        })
     }
 
-    /// `R` rows of `z` (`R · d` values) against every panel; their arg-mins into `out`.
+    /// [`MR`] rows of `z` (`MR · d` values) against every panel; their arg-mins into `out`.
     #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    unsafe fn tile<const R: usize>(
-        z: &[f32],
-        packed: &Packed,
-        d: usize,
-        k: usize,
-        out: &mut [usize],
-    ) {
-        assert!(z.len() >= R * d && out.len() >= R);
-        let mut best = [[f32::INFINITY; NR]; R];
-        let mut idx = [[0u32; NR]; R];
+    unsafe fn tile(z: &[f32], packed: &Packed<__m256>, d: usize, k: usize, out: &mut [usize]) {
+        assert!(z.len() >= MR * d && out.len() >= MR);
+        let mut best = [[f32::INFINITY; NR]; MR];
+        let mut idx = [[0u32; NR]; MR];
         let zp = z.as_ptr();
         let lane_ids = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         for panel in 0..packed.panels {
-            let mut acc = [[_mm256_setzero_ps(); 2]; R];
+            let mut acc = [[_mm256_setzero_ps(); 2]; MR];
             let base = packed.data[panel * d * 2..(panel + 1) * d * 2].as_ptr();
             for p in 0..d {
-                // SAFETY: `base` covers d · 2 vectors of this panel; `zp` covers R · d floats.
+                // SAFETY: `base` covers d · 2 vectors of this panel; `zp` covers MR · d floats.
                 unsafe {
                     let b0 = *base.add(2 * p);
                     let b1 = *base.add(2 * p + 1);
-                    for i in 0..R {
+                    for (i, acc) in acc.iter_mut().enumerate() {
                         let a = _mm256_broadcast_ss(&*zp.add(i * d + p));
-                        acc[i][0] = _mm256_fmadd_ps(a, b0, acc[i][0]);
-                        acc[i][1] = _mm256_fmadd_ps(a, b1, acc[i][1]);
+                        acc[0] = _mm256_fmadd_ps(a, b0, acc[0]);
+                        acc[1] = _mm256_fmadd_ps(a, b1, acc[1]);
                     }
                 }
             }
             // Distances cc − 2·z·c, and a per-lane running minimum (strict: the earlier
             // panel keeps a tie, so the first index wins in the end).
             let cc = &packed.cc[panel * NR..(panel + 1) * NR];
-            let first = _mm256_set1_epi32((panel * NR) as i32);
-            for i in 0..R {
+            for i in 0..MR {
                 for h in 0..2 {
                     // SAFETY: `cc` has 16 floats; `best[i]` and `idx[i]` have 16 lanes.
                     unsafe {
@@ -300,10 +313,8 @@ mod avx2 {
                         let old = _mm256_loadu_ps(bp);
                         let better = _mm256_cmp_ps::<_CMP_LT_OQ>(v, old);
                         _mm256_storeu_ps(bp, _mm256_blendv_ps(old, v, better));
-                        let j = _mm256_add_epi32(
-                            _mm256_add_epi32(first, _mm256_set1_epi32((8 * h) as i32)),
-                            lane_ids,
-                        );
+                        let first = _mm256_set1_epi32((panel * NR + 8 * h) as i32);
+                        let j = _mm256_add_epi32(first, lane_ids);
                         let oi = _mm256_loadu_si256(ip);
                         let ni = _mm256_castps_si256(_mm256_blendv_ps(
                             _mm256_castsi256_ps(oi),
@@ -315,9 +326,84 @@ mod avx2 {
                 }
             }
         }
-        for i in 0..R {
-            let code = super::lanes_argmin(&best[i], &idx[i], (f32::INFINITY, 0), |_| 0.0, 0..0);
-            out[i] = code.min(k.saturating_sub(1));
+        super::finish(&best, &idx, k, out);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::simd::{Packed, pack, rows};
+
+    /// Codes a panel (two 16-lane vectors).
+    const NR: usize = 32;
+    /// Rows a tile: 12 × 2 accumulators + 2 panel vectors + 1 broadcast = 27 of 32 registers.
+    const MR: usize = 12;
+
+    pub(super) fn nearest(z: &[f32], codebook: &[f32], cc: &[f32], d: usize) -> Vec<usize> {
+        let packed = pack::<__m512>(codebook, cc, d);
+        // SAFETY: this module is only entered when the CPU has AVX-512F (checked by the
+        // caller); `rows` hands `tile` MR rows of z and MR outputs.
+        rows(z, d, MR, |zt, ot| unsafe {
+            tile(zt, &packed, d, cc.len(), ot)
+        })
+    }
+
+    /// [`MR`] rows of `z` (`MR · d` values) against every panel; their arg-mins into `out`.
+    /// The same sums in the same order as the AVX2 kernel, with masks for the blends.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tile(z: &[f32], packed: &Packed<__m512>, d: usize, k: usize, out: &mut [usize]) {
+        assert!(z.len() >= MR * d && out.len() >= MR);
+        let mut best = [[f32::INFINITY; NR]; MR];
+        let mut idx = [[0u32; NR]; MR];
+        let zp = z.as_ptr();
+        let lane_ids = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        for panel in 0..packed.panels {
+            let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+            let base = packed.data[panel * d * 2..(panel + 1) * d * 2].as_ptr();
+            for p in 0..d {
+                // SAFETY: `base` covers d · 2 vectors of this panel; `zp` covers MR · d floats.
+                unsafe {
+                    let b0 = *base.add(2 * p);
+                    let b1 = *base.add(2 * p + 1);
+                    for (i, acc) in acc.iter_mut().enumerate() {
+                        let a = _mm512_set1_ps(*zp.add(i * d + p));
+                        acc[0] = _mm512_fmadd_ps(a, b0, acc[0]);
+                        acc[1] = _mm512_fmadd_ps(a, b1, acc[1]);
+                    }
+                }
+            }
+            let cc = &packed.cc[panel * NR..(panel + 1) * NR];
+            for i in 0..MR {
+                for h in 0..2 {
+                    // SAFETY: `cc` has 32 floats; `best[i]` and `idx[i]` have 32 lanes.
+                    unsafe {
+                        let c = _mm512_loadu_ps(cc.as_ptr().add(16 * h));
+                        let v = _mm512_fmadd_ps(acc[i][h], _mm512_set1_ps(-2.0), c);
+                        let bp = best[i].as_mut_ptr().add(16 * h);
+                        let ip = idx[i].as_mut_ptr().add(16 * h) as *mut i32;
+                        let old = _mm512_loadu_ps(bp);
+                        let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(v, old);
+                        _mm512_storeu_ps(bp, _mm512_mask_blend_ps(better, old, v));
+                        let first = _mm512_set1_epi32((panel * NR + 16 * h) as i32);
+                        let j = _mm512_add_epi32(first, lane_ids);
+                        let oi = _mm512_loadu_epi32(ip);
+                        _mm512_storeu_epi32(ip, _mm512_mask_blend_epi32(better, oi, j));
+                    }
+                }
+            }
         }
+        super::finish(&best, &idx, k, out);
+    }
+}
+
+/// Each row's arg-min from its per-lane minima and their code indices (clamped to a real code
+/// when every distance was NaN).
+#[cfg(target_arch = "x86_64")]
+fn finish<const L: usize>(best: &[[f32; L]], idx: &[[u32; L]], k: usize, out: &mut [usize]) {
+    for ((b, i), o) in best.iter().zip(idx).zip(out) {
+        let code = lanes_argmin(b, i, (f32::INFINITY, 0), |_| 0.0, 0..0);
+        *o = code.min(k.saturating_sub(1));
     }
 }

@@ -262,9 +262,14 @@ fn ema_statistics_travel_in_a_checkpoint() {
 /// the quantizer's own path on flex (`nearest`, the tensor arg-min of `squared_distances`).
 #[test]
 fn host_nearest_code_search_is_the_exact_arg_min() {
-    // 64 codes fill whole panels of 16; 37 and 12 leave a padded panel; the row counts end in
-    // short tiles (4, 5 and 2 rows).
-    for (n, k, d) in [(1000usize, 64usize, 24usize), (515, 37, 16), (200, 12, 7)] {
+    // 64 codes fill whole panels of 16 and 32; 37 and 12 leave a padded panel; the row counts
+    // end in short tiles (of 6- and 12-row kernels) and 40 rows are a single short block.
+    for (n, k, d) in [
+        (1000usize, 64usize, 24usize),
+        (515, 37, 16),
+        (200, 12, 7),
+        (40, 70, 5),
+    ] {
         host_search_case(n, k, d);
     }
     // Ties everywhere: the first code wins; NaN never wins over a number.
@@ -273,8 +278,11 @@ fn host_nearest_code_search_is_the_exact_arg_min() {
     assert_eq!(vqvae2::quantizer::nearest_host(&[0.1; 4], &c, d), vec![0]);
     let mut c: Vec<f32> = (0..20 * d).map(|i| (i / d) as f32).collect();
     c[..d].fill(f32::NAN);
+    for (name, search) in vqvae2::nearest::searches() {
+        assert_eq!(search(&[0.1; 4], &[0.5f32; 80], d), vec![0], "{name}: ties");
+        assert_eq!(search(&[0.0; 4], &c, d), vec![1], "{name}: NaN");
+    }
     assert_eq!(vqvae2::quantizer::nearest_host(&[0.0; 4], &c, d), vec![1]);
-    assert_eq!(vqvae2::nearest::nearest_gemm(&[0.0; 4], &c, d), vec![1]);
 }
 
 fn host_search_case(n: usize, k: usize, d: usize) {
@@ -287,9 +295,12 @@ fn host_search_case(n: usize, k: usize, d: usize) {
     let dup: Vec<f32> = c[3 * d..4 * d].to_vec();
     c[9 * d..10 * d].copy_from_slice(&dup);
     let got = vqvae2::quantizer::nearest_host(&z, &c, d);
-    // The gemm form (the path of CPUs without AVX2, or with AVX-512) agrees row for row
-    // wherever the nearest code is clear.
-    let by_gemm = vqvae2::nearest::nearest_gemm(&z, &c, d);
+    // Every search this CPU runs (the hand-written kernels and the gemm form of CPUs without
+    // them) agrees row for row wherever the nearest code is clear.
+    let others: Vec<_> = vqvae2::nearest::searches()
+        .into_iter()
+        .map(|(name, search)| (name, search(&z, &c, d)))
+        .collect();
     let mut checked = 0;
     for (i, &g) in got.iter().enumerate() {
         let dist: Vec<f64> = (0..k)
@@ -306,7 +317,9 @@ fn host_search_case(n: usize, k: usize, d: usize) {
         // Rows whose two nearest codes are within float rounding may go either way.
         if sorted[1] - sorted[0] > 1e-4 {
             assert_eq!(g, best, "row {i}");
-            assert_eq!(by_gemm[i], best, "row {i}, gemm form");
+            for (name, other) in &others {
+                assert_eq!(other[i], best, "row {i}, {name}");
+            }
             checked += 1;
         }
     }
