@@ -114,23 +114,32 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
         "playing: {last}"
     );
 
-    // Live: Chromium's fake microphone plays the WAV; the page streams it for 3 s.
-    let profile = tempfile::tempdir().unwrap();
-    let fake = format!("--use-file-for-fake-audio-capture={}", wav.display());
-    let out = e2e::run_chromium(
-        profile.path(),
-        &[
-            "--dump-dom",
-            "--virtual-time-budget=10000",
-            "--use-fake-ui-for-media-stream",
-            "--use-fake-device-for-media-stream",
-            &fake,
-        ],
-        &format!("http://{addr}/?live=1&seconds=3"),
-    );
-    let dom = String::from_utf8_lossy(&out.stdout).to_string();
-    let studio = pre(&dom, "studio-status");
-    eprintln!("studio live: {studio}");
+    // Live: Chromium's fake microphone plays the WAV; the page streams it for 3 s. How much
+    // of the 3 s Chromium's fake capture delivers depends on the machine's load (0.26 s seen
+    // once while another process ran), so a live run that sent under 0.4 s is tried again,
+    // up to three times.
+    let mut studio = serde_json::Value::Null;
+    for _ in 0..3 {
+        let profile = tempfile::tempdir().unwrap();
+        let fake = format!("--use-file-for-fake-audio-capture={}", wav.display());
+        let out = e2e::run_chromium(
+            profile.path(),
+            &[
+                "--dump-dom",
+                "--virtual-time-budget=10000",
+                "--use-fake-ui-for-media-stream",
+                "--use-fake-device-for-media-stream",
+                &fake,
+            ],
+            &format!("http://{addr}/?live=1&seconds=3"),
+        );
+        let dom = String::from_utf8_lossy(&out.stdout).to_string();
+        studio = pre(&dom, "studio-status");
+        eprintln!("studio live: {studio}");
+        if studio["live"]["sent_s"].as_f64().unwrap_or(0.0) > 0.4 {
+            break;
+        }
+    }
     let live = &studio["live"];
     assert!(live["error"].is_null(), "{studio}");
     assert_eq!(live["done"], true, "{studio}");
@@ -139,8 +148,7 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
     // Every 40 ms of streamed speech came back as a frame: 25 fps of the audio sent. (Under
     // the virtual-time budget arrival times are not wall-clock times; the wall-clock latency
     // of streamed frames is measured by `crates/server/examples/loadtest.rs stream`.)
-    // How much of the 3 s Chromium's fake capture delivers depends on the machine's load
-    // (0.96 s seen under a parallel build): at least 10 frames' worth must stream.
+    // At least 10 frames' worth must stream (0.96 s seen under a parallel build).
     assert!(sent > 0.4, "{studio}");
     assert!(
         (received / sent - 25.0).abs() < 1.5,

@@ -401,11 +401,28 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
         for qc in qb.iter_mut() {
             qc[rows..].fill(0.0);
         }
-        // Scores s_lj = Σ_c (scale q_lc) k_jc, lane l = query row i0 + l.
-        for (j, sj) in st.iter_mut().enumerate() {
+        // Scores s_lj = Σ_c (scale q_lc) k_jc, lane l = query row i0 + l; four keys at a
+        // time, so four independent chains of adds hide the add latency (each score's sum
+        // still runs over c in order).
+        let mut quads = st.chunks_exact_mut(4);
+        for (j4, s4) in (&mut quads).enumerate() {
+            let j = 4 * j4;
+            let mut acc = [[0.0f32; LANES]; 4];
+            for (c, qc) in qb.iter().enumerate() {
+                let kc = &head.kt[c * n + j..c * n + j + 4];
+                for (a, &k) in acc.iter_mut().zip(kc) {
+                    for l in 0..LANES {
+                        a[l] += qc[l] * k;
+                    }
+                }
+            }
+            s4.copy_from_slice(&acc);
+        }
+        let done = n / 4 * 4;
+        for (j, sj) in quads.into_remainder().iter_mut().enumerate() {
             let mut acc = [0.0f32; LANES];
             for (c, qc) in qb.iter().enumerate() {
-                let kc = head.kt[c * n + j];
+                let kc = head.kt[c * n + done + j];
                 for l in 0..LANES {
                     acc[l] += qc[l] * kc;
                 }
@@ -436,18 +453,35 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
                 }
             }
         }
-        // out_lc = Σ_j p_lj v_jc / total_l.
-        for c in 0..dk {
-            let vc = &head.vt[c * n..(c + 1) * n];
-            let mut acc = [0.0f32; LANES];
-            for (sj, &v) in st.iter().zip(vc) {
-                for l in 0..LANES {
-                    acc[l] += sj[l] * v;
+        // out_lc = Σ_j p_lj v_jc / total_l: eight dimensions at a time over the keys (eight
+        // independent chains of adds; each sum still runs over j in order), the rest one by one.
+        let mut c = 0;
+        while c < dk {
+            let w = if dk - c >= 8 { 8 } else { 1 };
+            let mut acc = [[0.0f32; LANES]; 8];
+            if w == 8 {
+                let vc: [&[f32]; 8] = std::array::from_fn(|u| &head.vt[(c + u) * n..][..n]);
+                for (j, sj) in st.iter().enumerate() {
+                    for (a, vu) in acc.iter_mut().zip(&vc) {
+                        let v = vu[j];
+                        for l in 0..LANES {
+                            a[l] += sj[l] * v;
+                        }
+                    }
+                }
+            } else {
+                for (sj, &v) in st.iter().zip(&head.vt[c * n..(c + 1) * n]) {
+                    for l in 0..LANES {
+                        acc[0][l] += sj[l] * v;
+                    }
                 }
             }
-            for l in 0..rows {
-                out[(i0 + l) * dk + c] = acc[l] * (1.0 / total[l]);
+            for (u, a) in acc[..w].iter().enumerate() {
+                for l in 0..rows {
+                    out[(i0 + l) * dk + c + u] = a[l] * (1.0 / total[l]);
+                }
             }
+            c += w;
         }
     }
     (out, lse)

@@ -194,7 +194,30 @@ impl UpBlock {
 }
 
 /// Sinusoidal positions `(T, d)`: `pe[t, 2i] = sin(t / 10000^(2i/d))`, `pe[t, 2i+1] = cos(…)`.
+/// Tables are computed once per `(T, d)` and kept (every transformer call of every forward
+/// asks for one; computing it was about 1.5 % of a B = 1 generation, all of it serial).
 pub fn sinusoids(t: usize, d: usize, device: &Device) -> Tensor<2> {
+    type Tables = std::collections::HashMap<(usize, usize), std::sync::Arc<Vec<f32>>>;
+    static TABLES: std::sync::OnceLock<std::sync::Mutex<Tables>> = std::sync::OnceLock::new();
+    let table = {
+        let mut tables = TABLES
+            .get_or_init(Default::default)
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        // At most a few dozen lengths are ever asked for; a bound keeps a long-running server
+        // from keeping every length it has seen.
+        if tables.len() > 256 {
+            tables.clear();
+        }
+        tables
+            .entry((t, d))
+            .or_insert_with(|| std::sync::Arc::new(sinusoid_table(t, d)))
+            .clone()
+    };
+    Tensor::from_data(TensorData::new(table.to_vec(), [t, d]), device)
+}
+
+fn sinusoid_table(t: usize, d: usize) -> Vec<f32> {
     let mut pe = vec![0.0f32; t * d];
     for p in 0..t {
         for i in 0..d / 2 {
@@ -203,7 +226,7 @@ pub fn sinusoids(t: usize, d: usize, device: &Device) -> Tensor<2> {
             pe[p * d + 2 * i + 1] = angle.cos() as f32;
         }
     }
-    Tensor::from_data(TensorData::new(pe, [t, d]), device)
+    pe
 }
 
 /// The text condition: one embedding per clip, broadcast over time (the paper), or one per

@@ -256,146 +256,177 @@ mod simd {
     }
 }
 
+/// The register-blocked search (see the module documentation) over the vector primitives of
+/// the module it expands in: `V` (a vector of [`LANES`] floats), [`MR`] rows a tile,
+/// `zero`, `splat`, `fma` and `keep_min` (all `#[target_feature]` functions of that ISA).
+/// One template, so the AVX2 and AVX-512 kernels sum in the same order and cannot drift.
+#[cfg(target_arch = "x86_64")]
+macro_rules! register_blocked_search {
+    ($feature:literal) => {
+        use super::simd::{Packed, pack, rows};
+
+        /// Codes a panel (two vectors).
+        const NR: usize = 2 * LANES;
+
+        pub(super) fn nearest(z: &[f32], codebook: &[f32], cc: &[f32], d: usize) -> Vec<usize> {
+            let packed = pack::<V>(codebook, cc, d);
+            // SAFETY: this module is only entered when the CPU has its features (checked by
+            // the caller, `searches`); `rows` hands `tile` MR rows of z and MR outputs.
+            rows(z, d, MR, |zt, ot| unsafe {
+                tile(zt, &packed, d, cc.len(), ot)
+            })
+        }
+
+        /// [`MR`] rows of `z` (`MR · d` values) against every panel; their arg-mins into `out`.
+        #[target_feature(enable = $feature)]
+        unsafe fn tile(z: &[f32], packed: &Packed<V>, d: usize, k: usize, out: &mut [usize]) {
+            assert!(z.len() >= MR * d && out.len() >= MR);
+            let mut best = [[f32::INFINITY; NR]; MR];
+            let mut idx = [[0u32; NR]; MR];
+            let zp = z.as_ptr();
+            for panel in 0..packed.panels {
+                let mut acc = [[zero(); 2]; MR];
+                let base = packed.data[panel * d * 2..(panel + 1) * d * 2].as_ptr();
+                for p in 0..d {
+                    // SAFETY: `base` covers d · 2 vectors of this panel; `zp` covers MR · d
+                    // floats.
+                    let (b0, b1) = unsafe { (*base.add(2 * p), *base.add(2 * p + 1)) };
+                    for (i, acc) in acc.iter_mut().enumerate() {
+                        // SAFETY: as above.
+                        let a = splat(unsafe { *zp.add(i * d + p) });
+                        acc[0] = fma(a, b0, acc[0]);
+                        acc[1] = fma(a, b1, acc[1]);
+                    }
+                }
+                // Distances cc − 2·z·c, and a per-lane running minimum (strict: the earlier
+                // panel keeps a tie, so the first index wins in the end).
+                let cc = &packed.cc[panel * NR..(panel + 1) * NR];
+                for i in 0..MR {
+                    for h in 0..2 {
+                        let at = LANES * h;
+                        // SAFETY: `cc`, `best[i]` and `idx[i]` have NR lanes, `at + LANES`
+                        // of them exist.
+                        unsafe {
+                            keep_min(
+                                acc[i][h],
+                                cc.as_ptr().add(at),
+                                best[i].as_mut_ptr().add(at),
+                                idx[i].as_mut_ptr().add(at),
+                                (panel * NR + at) as i32,
+                            )
+                        };
+                    }
+                }
+            }
+            super::finish(&best, &idx, k, out);
+        }
+    };
+}
+
+/// Six rows against sixteen codes: 6 × 2 accumulators + 2 panel vectors + 1 broadcast = 15
+/// of 16 registers.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::simd::{Packed, pack, rows};
-
-    /// Codes a panel (two 8-lane vectors).
-    const NR: usize = 16;
-    /// Rows a tile: 6 × 2 accumulators + 2 panel vectors + 1 broadcast = 15 of 16 registers.
+    type V = __m256;
+    const LANES: usize = 8;
     const MR: usize = 6;
 
-    pub(super) fn nearest(z: &[f32], codebook: &[f32], cc: &[f32], d: usize) -> Vec<usize> {
-        let packed = pack::<__m256>(codebook, cc, d);
-        // SAFETY: this module is only entered when the CPU has AVX2 and FMA (checked by the
-        // caller); `rows` hands `tile` MR rows of z and MR outputs.
-        rows(z, d, MR, |zt, ot| unsafe {
-            tile(zt, &packed, d, cc.len(), ot)
-        })
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn zero() -> V {
+        _mm256_setzero_ps()
     }
 
-    /// [`MR`] rows of `z` (`MR · d` values) against every panel; their arg-mins into `out`.
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn tile(z: &[f32], packed: &Packed<__m256>, d: usize, k: usize, out: &mut [usize]) {
-        assert!(z.len() >= MR * d && out.len() >= MR);
-        let mut best = [[f32::INFINITY; NR]; MR];
-        let mut idx = [[0u32; NR]; MR];
-        let zp = z.as_ptr();
-        let lane_ids = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-        for panel in 0..packed.panels {
-            let mut acc = [[_mm256_setzero_ps(); 2]; MR];
-            let base = packed.data[panel * d * 2..(panel + 1) * d * 2].as_ptr();
-            for p in 0..d {
-                // SAFETY: `base` covers d · 2 vectors of this panel; `zp` covers MR · d floats.
-                unsafe {
-                    let b0 = *base.add(2 * p);
-                    let b1 = *base.add(2 * p + 1);
-                    for (i, acc) in acc.iter_mut().enumerate() {
-                        let a = _mm256_broadcast_ss(&*zp.add(i * d + p));
-                        acc[0] = _mm256_fmadd_ps(a, b0, acc[0]);
-                        acc[1] = _mm256_fmadd_ps(a, b1, acc[1]);
-                    }
-                }
-            }
-            // Distances cc − 2·z·c, and a per-lane running minimum (strict: the earlier
-            // panel keeps a tie, so the first index wins in the end).
-            let cc = &packed.cc[panel * NR..(panel + 1) * NR];
-            for i in 0..MR {
-                for h in 0..2 {
-                    // SAFETY: `cc` has 16 floats; `best[i]` and `idx[i]` have 16 lanes.
-                    unsafe {
-                        let c = _mm256_loadu_ps(cc.as_ptr().add(8 * h));
-                        let v = _mm256_fmadd_ps(acc[i][h], _mm256_set1_ps(-2.0), c);
-                        let bp = best[i].as_mut_ptr().add(8 * h);
-                        let ip = idx[i].as_mut_ptr().add(8 * h) as *mut __m256i;
-                        let old = _mm256_loadu_ps(bp);
-                        let better = _mm256_cmp_ps::<_CMP_LT_OQ>(v, old);
-                        _mm256_storeu_ps(bp, _mm256_blendv_ps(old, v, better));
-                        let first = _mm256_set1_epi32((panel * NR + 8 * h) as i32);
-                        let j = _mm256_add_epi32(first, lane_ids);
-                        let oi = _mm256_loadu_si256(ip);
-                        let ni = _mm256_castps_si256(_mm256_blendv_ps(
-                            _mm256_castsi256_ps(oi),
-                            _mm256_castsi256_ps(j),
-                            better,
-                        ));
-                        _mm256_storeu_si256(ip, ni);
-                    }
-                }
-            }
-        }
-        super::finish(&best, &idx, k, out);
+    #[inline]
+    fn splat(x: f32) -> V {
+        _mm256_set1_ps(x)
     }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn fma(a: V, b: V, c: V) -> V {
+        _mm256_fmadd_ps(a, b, c)
+    }
+
+    /// Lanes `best[l]` / `idx[l]` take `cc[l] − 2·acc[l]` and `first + l` where that is
+    /// smaller (NaN never is).
+    ///
+    /// # Safety
+    /// `cc`, `best` and `idx` point at [`LANES`] values each.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn keep_min(acc: V, cc: *const f32, best: *mut f32, idx: *mut u32, first: i32) {
+        // SAFETY: the caller's pointers cover LANES values.
+        unsafe {
+            let v = _mm256_fmadd_ps(acc, _mm256_set1_ps(-2.0), _mm256_loadu_ps(cc));
+            let old = _mm256_loadu_ps(best);
+            let better = _mm256_cmp_ps::<_CMP_LT_OQ>(v, old);
+            _mm256_storeu_ps(best, _mm256_blendv_ps(old, v, better));
+            let j = _mm256_add_epi32(
+                _mm256_set1_epi32(first),
+                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+            );
+            let oi = _mm256_castsi256_ps(_mm256_loadu_si256(idx as *const __m256i));
+            let ni = _mm256_blendv_ps(oi, _mm256_castsi256_ps(j), better);
+            _mm256_storeu_si256(idx as *mut __m256i, _mm256_castps_si256(ni));
+        }
+    }
+
+    register_blocked_search!("avx2,fma");
 }
 
+/// Twelve rows against thirty-two codes: 12 × 2 accumulators + 2 panel vectors + 1 broadcast
+/// = 27 of 32 registers.
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use std::arch::x86_64::*;
 
-    use super::simd::{Packed, pack, rows};
-
-    /// Codes a panel (two 16-lane vectors).
-    const NR: usize = 32;
-    /// Rows a tile: 12 × 2 accumulators + 2 panel vectors + 1 broadcast = 27 of 32 registers.
+    type V = __m512;
+    const LANES: usize = 16;
     const MR: usize = 12;
 
-    pub(super) fn nearest(z: &[f32], codebook: &[f32], cc: &[f32], d: usize) -> Vec<usize> {
-        let packed = pack::<__m512>(codebook, cc, d);
-        // SAFETY: this module is only entered when the CPU has AVX-512F (checked by the
-        // caller); `rows` hands `tile` MR rows of z and MR outputs.
-        rows(z, d, MR, |zt, ot| unsafe {
-            tile(zt, &packed, d, cc.len(), ot)
-        })
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn zero() -> V {
+        _mm512_setzero_ps()
     }
 
-    /// [`MR`] rows of `z` (`MR · d` values) against every panel; their arg-mins into `out`.
-    /// The same sums in the same order as the AVX2 kernel, with masks for the blends.
     #[target_feature(enable = "avx512f")]
-    unsafe fn tile(z: &[f32], packed: &Packed<__m512>, d: usize, k: usize, out: &mut [usize]) {
-        assert!(z.len() >= MR * d && out.len() >= MR);
-        let mut best = [[f32::INFINITY; NR]; MR];
-        let mut idx = [[0u32; NR]; MR];
-        let zp = z.as_ptr();
-        let lane_ids = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-        for panel in 0..packed.panels {
-            let mut acc = [[_mm512_setzero_ps(); 2]; MR];
-            let base = packed.data[panel * d * 2..(panel + 1) * d * 2].as_ptr();
-            for p in 0..d {
-                // SAFETY: `base` covers d · 2 vectors of this panel; `zp` covers MR · d floats.
-                unsafe {
-                    let b0 = *base.add(2 * p);
-                    let b1 = *base.add(2 * p + 1);
-                    for (i, acc) in acc.iter_mut().enumerate() {
-                        let a = _mm512_set1_ps(*zp.add(i * d + p));
-                        acc[0] = _mm512_fmadd_ps(a, b0, acc[0]);
-                        acc[1] = _mm512_fmadd_ps(a, b1, acc[1]);
-                    }
-                }
-            }
-            let cc = &packed.cc[panel * NR..(panel + 1) * NR];
-            for i in 0..MR {
-                for h in 0..2 {
-                    // SAFETY: `cc` has 32 floats; `best[i]` and `idx[i]` have 32 lanes.
-                    unsafe {
-                        let c = _mm512_loadu_ps(cc.as_ptr().add(16 * h));
-                        let v = _mm512_fmadd_ps(acc[i][h], _mm512_set1_ps(-2.0), c);
-                        let bp = best[i].as_mut_ptr().add(16 * h);
-                        let ip = idx[i].as_mut_ptr().add(16 * h) as *mut i32;
-                        let old = _mm512_loadu_ps(bp);
-                        let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(v, old);
-                        _mm512_storeu_ps(bp, _mm512_mask_blend_ps(better, old, v));
-                        let first = _mm512_set1_epi32((panel * NR + 16 * h) as i32);
-                        let j = _mm512_add_epi32(first, lane_ids);
-                        let oi = _mm512_loadu_epi32(ip);
-                        _mm512_storeu_epi32(ip, _mm512_mask_blend_epi32(better, oi, j));
-                    }
-                }
-            }
-        }
-        super::finish(&best, &idx, k, out);
+    #[inline]
+    fn splat(x: f32) -> V {
+        _mm512_set1_ps(x)
     }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn fma(a: V, b: V, c: V) -> V {
+        _mm512_fmadd_ps(a, b, c)
+    }
+
+    /// As the AVX2 `keep_min`, with a compare mask for the blends.
+    ///
+    /// # Safety
+    /// `cc`, `best` and `idx` point at [`LANES`] values each.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn keep_min(acc: V, cc: *const f32, best: *mut f32, idx: *mut u32, first: i32) {
+        // SAFETY: the caller's pointers cover LANES values.
+        unsafe {
+            let v = _mm512_fmadd_ps(acc, _mm512_set1_ps(-2.0), _mm512_loadu_ps(cc));
+            let old = _mm512_loadu_ps(best);
+            let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(v, old);
+            _mm512_storeu_ps(best, _mm512_mask_blend_ps(better, old, v));
+            let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+            let j = _mm512_add_epi32(_mm512_set1_epi32(first), lanes);
+            let oi = _mm512_loadu_epi32(idx as *const i32);
+            _mm512_storeu_epi32(idx as *mut i32, _mm512_mask_blend_epi32(better, oi, j));
+        }
+    }
+
+    register_blocked_search!("avx512f");
 }
 
 /// Each row's arg-min from its per-lane minima and their code indices (clamped to a real code
