@@ -32,9 +32,13 @@ def median_s(path):
 def torch_figures(path):
     d = json.load(open(path))
     out = {}
+    timings = d.get("timings", {})
     for key, _, tkey, _ in KEYS:
-        if tkey and tkey in d.get("timings", {}):
-            out[key] = d["timings"][tkey]["median_s"]
+        # PyTorch's best form: inference is timed with and without its fused transformer
+        # fast path, and either can be the faster one on a given machine.
+        forms = [timings[k]["median_s"] for k in (tkey, "%s_no_fastpath" % tkey) if tkey and k in timings]
+        if forms:
+            out[key] = min(forms)
     best = [c["gflops"] for c in d.get("codebook_lookup", []) if c["N"] == 16384 and c["K"] == 256]
     if best:
         out["codebook_lookup_gflops"] = max(best)
@@ -52,6 +56,7 @@ print()
 print("vqface (criterion medians, this run) beside PyTorch 2 threads (%s, %s, %s)" % (
     "measured in this sitting" if measured_together else "STORED reference, NOT measured together", cpu, created))
 print("%-48s %12s %12s %9s" % ("path", "vqface", "PyTorch", "ratio"))
+print("(PyTorch inference: the faster of its runs with and without the transformer fast path)")
 ratio = {}
 for key, _, _, what in KEYS + [("codebook_lookup_gflops", None, None, "codebook lookup N=16384 K=256 D=256 (GFLOP/s)")]:
     o, t = ours.get(key), torch.get(key)
