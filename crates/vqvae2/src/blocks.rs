@@ -346,3 +346,37 @@ impl Fusion {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The formula, written out, for every `(t, d)` asked for in turn: the table kept for one
+    /// shape is never handed out for another, and a second call gives the same table.
+    #[test]
+    fn sinusoid_tables_follow_the_formula_per_shape() {
+        let device = Device::flex();
+        for (t, d) in [(5usize, 4usize), (3, 6), (5, 4), (7, 2)] {
+            let got = sinusoids(t, d, &device)
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            assert_eq!(got.len(), t * d);
+            for p in 0..t {
+                for i in 0..d {
+                    let w = 1.0 / 10000f64.powf((i / 2 * 2) as f64 / d as f64);
+                    let want = if i % 2 == 0 {
+                        (p as f64 * w).sin()
+                    } else {
+                        (p as f64 * w).cos()
+                    };
+                    assert!(
+                        (got[p * d + i] as f64 - want).abs() < 1e-6,
+                        "({t}, {d}) at [{p}, {i}]: {} against {want}",
+                        got[p * d + i]
+                    );
+                }
+            }
+        }
+    }
+}

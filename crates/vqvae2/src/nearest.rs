@@ -35,9 +35,11 @@ pub fn searches() -> Vec<(&'static str, Search)> {
 }
 
 /// Nearest code of each `d`-wide row of `z` among the rows of `codebook` (see the module
-/// documentation), by the first of [`searches`]. Rows run in parallel.
+/// documentation), by the first of [`searches`] (chosen once per process: this runs on every
+/// quantizer call). Rows run in parallel.
 pub fn nearest_host(z: &[f32], codebook: &[f32], d: usize) -> Vec<usize> {
-    (searches()[0].1)(z, codebook, d)
+    static BEST: std::sync::OnceLock<Search> = std::sync::OnceLock::new();
+    (BEST.get_or_init(|| searches()[0].1))(z, codebook, d)
 }
 
 /// The same search by gemm calls on every CPU (the last of [`searches`]).
