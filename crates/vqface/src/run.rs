@@ -95,12 +95,13 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     let (e1, e2, batch, warmup) = match preset {
         "paper" => (800, 200, 64, 5000),
         // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
-        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1: 75
-        // epochs with augmentation (2026-12-17: ~6.9 s an epoch on the 2-core Xeon,
-        // augmented items are longer; 60 epochs gave a model MVE 0.62× the mean face's, 66
-        // 0.58× in 9.7 min, 75 0.60× with 80 % emotion swaps; a 90-epoch run's best
-        // validation epoch was 74).
-        "quick" => (75, 20, 16, 200),
+        // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1, with
+        // augmentation and a cool-down over the last 30 % of each stage's steps. Main jobs on
+        // the 2-core Zen 4 (2026-12-19; stage-1 reconstruction MVE / LVE against the mean
+        // face's, emotion swaps): 75 + 20 epochs without cool-down 0.54× / 0.30×, 80 %;
+        // 115 + 30 without 0.52× / 0.28×; 115 + 30 with 0.50× / 0.26×, 80 % in 7.1 min;
+        // 150 + 25 with 0.50× / 0.25×, 82 % (9.4 min, beside a compile).
+        "quick" => (135, 25, 16, 200),
         "tiny" => (1, 1, 4, 10),
         other => bail!("unknown preset {other:?}: paper, quick or tiny"),
     };
@@ -117,6 +118,7 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         code_reset: preset == "tiny",
         kmeans_init: preset == "quick",
         lr_init: if preset == "quick" { 0.3 } else { 1.0 },
+        cooldown: if preset == "quick" { 0.3 } else { 0.0 },
         ..TrainConfig::default()
     };
     let t2 = TrainConfig {
@@ -125,6 +127,7 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         lr_init: if preset == "paper" { 0.1 } else { 0.5 },
         warmup: if preset == "paper" { 10_000 } else { warmup },
         log_every: 1,
+        cooldown: if preset == "quick" { 0.3 } else { 0.0 },
         ..TrainConfig::default()
     };
     Ok((t1, t2))

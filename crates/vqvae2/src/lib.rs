@@ -14,6 +14,7 @@ pub mod config;
 pub mod encoder;
 pub mod fused;
 pub mod generator;
+pub mod inference;
 pub mod loader;
 pub mod losses;
 pub mod nearest;

@@ -67,6 +67,12 @@ pub struct TrainConfig {
     /// How the learning rate moves: `noam` (SPEC §5, vqface) or `constant` at `lr_init`
     /// (FaceFormer's Adam at 1e-4).
     pub lr_schedule: LrSchedule,
+    /// The share of the run's last steps over which the rate falls linearly towards zero
+    /// (a cool-down after the schedule; 0 turns it off, the reference recipe). It is a share
+    /// of `epochs × steps per epoch`, so resuming with other `epochs` moves it. Not in the
+    /// reference: under Noam alone the rate at the end of a short run is still ~40 % of its
+    /// peak and validation loss wanders by ±5 % from epoch to epoch.
+    pub cooldown: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -90,6 +96,7 @@ impl Default for TrainConfig {
             code_reset: false,
             kmeans_init: false,
             lr_schedule: LrSchedule::Noam,
+            cooldown: 0.0,
         }
     }
 }
@@ -98,6 +105,22 @@ impl Default for TrainConfig {
 pub fn noam(step: u64, d_model: usize, init: f64, warmup: u64) -> f64 {
     let s = step.max(1) as f64;
     init * (d_model as f64).powf(-0.5) * s.powf(-0.5).min(s * (warmup as f64).powf(-1.5))
+}
+
+/// The cool-down factor of `step` (from 1) in a run of `total` steps whose last `share` cool
+/// down: 1 before the cool-down, then falling linearly, `1/(n+1)` at the last step for a
+/// cool-down of `n` steps (never 0, so no step is wasted).
+pub fn cooldown_factor(step: u64, total: u64, share: f64) -> f64 {
+    let n = (total as f64 * share).round() as u64;
+    if share <= 0.0 || n == 0 {
+        return 1.0;
+    }
+    let start = total.saturating_sub(n);
+    if step <= start {
+        return 1.0;
+    }
+    let left = total.saturating_sub(step) + 1;
+    (left as f64 / (n + 1) as f64).clamp(0.0, 1.0)
 }
 
 /// What a run directory's `state.json` records after each completed epoch.
@@ -348,14 +371,18 @@ pub fn fit<T: Task>(
     if state.step == 0 {
         task.prepare(&mut model)?;
     }
-    let lr_at = |step: u64| match train_config.lr_schedule {
-        LrSchedule::Noam => noam(
-            step,
-            info.d_model,
-            train_config.lr_init,
-            train_config.warmup,
-        ),
-        LrSchedule::Constant => train_config.lr_init,
+    let total_steps = (steps_per_epoch * train_config.epochs) as u64;
+    let lr_at = |step: u64| {
+        let base = match train_config.lr_schedule {
+            LrSchedule::Noam => noam(
+                step,
+                info.d_model,
+                train_config.lr_init,
+                train_config.warmup,
+            ),
+            LrSchedule::Constant => train_config.lr_init,
+        };
+        base * cooldown_factor(step, total_steps, train_config.cooldown)
     };
     // Step rows leave the model's own columns empty.
     let empty = ",".repeat(info.header.split(',').count().saturating_sub(9));
@@ -484,6 +511,12 @@ pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), Trai
     }
     if train_len == 0 {
         return Err(TrainError::Config("no training clips".into()));
+    }
+    if !(0.0..1.0).contains(&c.cooldown) {
+        return Err(TrainError::Config(format!(
+            "cooldown must be a share in [0, 1), not {}",
+            c.cooldown
+        )));
     }
     Ok(())
 }

@@ -86,8 +86,17 @@ impl Transformer {
     }
 
     /// Post-LN encoder layers as burn computes them without dropout:
-    /// `x = norm_1(x + MHA(x)); x = norm_2(x + FFN(x))`, with host attention.
-    fn forward_inference(&self, mut x: Tensor<3>, lengths: &[usize]) -> Tensor<3> {
+    /// `x = norm_1(x + MHA(x)); x = norm_2(x + FFN(x))`: on flex the whole stack on the host
+    /// ([`crate::inference`]), elsewhere burn's layers around the host attention.
+    fn forward_inference(&self, x: Tensor<3>, lengths: &[usize]) -> Tensor<3> {
+        if let Some(y) = crate::inference::post_ln_stack(&self.encoder, x.clone(), lengths) {
+            return y;
+        }
+        self.forward_layers(x, lengths)
+    }
+
+    /// [`Self::forward_inference`] through burn's layers and the host attention (off flex).
+    fn forward_layers(&self, mut x: Tensor<3>, lengths: &[usize]) -> Tensor<3> {
         let [b, t, d] = x.dims();
         let device = x.device();
         for layer in &self.encoder.layers {

@@ -51,6 +51,52 @@ fn host_attention_matches_burn_with_padding() {
     }
 }
 
+/// The host stack of inference (`vqvae2::inference`: gemms from the bias, residual fused
+/// into the layer norm) against burn's layers, with learnt-looking layer norms (burn starts
+/// them at γ = 1, β = 0, which would leave γ and β untested), on a short level (one thread)
+/// and a long one (every matmul on both cores), with padding.
+#[test]
+fn host_stack_matches_burn_layers_with_trained_norms() {
+    use burn::module::Param;
+    let device = Device::flex();
+    for (d, heads, t, lengths) in [
+        (64usize, 4usize, 16usize, vec![16usize]),
+        (256, 32, 96, vec![96, 61]),
+    ] {
+        let c = Stage1Config {
+            d_model: d,
+            d_ff: 4 * d,
+            ..Stage1Config::tiny()
+        };
+        let mut stack = Transformer::new(&c, 3, heads, &device).valid();
+        for layer in stack.encoder.layers.iter_mut() {
+            for norm in [&mut layer.norm_1, &mut layer.norm_2] {
+                norm.gamma = Param::from_tensor(Tensor::random(
+                    [d],
+                    Distribution::Uniform(0.5, 1.5),
+                    &device,
+                ));
+                norm.beta = Some(Param::from_tensor(Tensor::random(
+                    [d],
+                    Distribution::Normal(0.0, 0.3),
+                    &device,
+                )));
+            }
+        }
+        let b = lengths.len();
+        let x = Tensor::<3>::random([b, t, d], Distribution::Normal(0.0, 1.0), &device);
+        let mask = Mask::new(&lengths, t, &device);
+        let fast = host(stack.forward(x.clone(), &mask));
+        let reference = host(stack.forward_reference(x, &mask));
+        let err = fast
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(err < 1e-4, "d {d}, t {t}: max error {err}");
+    }
+}
+
 // ---- The fused training attention (forward and backward, dropout inside) ----
 
 use burn::tensor::TensorData;

@@ -447,3 +447,58 @@ fn noam_schedule_values() {
     assert!(train::noam(100, 256, 1.0, 5000) < peak && train::noam(20000, 256, 1.0, 5000) < peak);
     assert!((train::noam(1, 256, 1.0, 5000) - 1.0 / 16.0 * 5000f64.powf(-1.5)).abs() < 1e-15);
 }
+
+#[test]
+fn cooldown_takes_the_rate_linearly_towards_zero_over_the_last_steps() {
+    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    // 10 steps, the last 4 cool down: factors 1 (×6), then 4/5, 3/5, 2/5, 1/5.
+    let expect = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.8, 0.6, 0.4, 0.2];
+    for (i, e) in expect.iter().enumerate() {
+        let f = train::cooldown_factor(i as u64 + 1, 10, 0.4);
+        assert!((f - e).abs() < 1e-12, "step {}: {f} vs {e}", i + 1);
+    }
+    assert_eq!(train::cooldown_factor(3, 10, 0.0), 1.0);
+
+    // Through the trainer: the logged rates are Noam's times those factors.
+    let c = Stage1Config::tiny();
+    let data = Toy::new(&c, 4); // 2 steps per epoch
+    let dir = tempfile::tempdir().unwrap();
+    let tc = TrainConfig {
+        epochs: 5,
+        cooldown: 0.4,
+        ..quick_train()
+    };
+    train_quietly(dir.path(), &c, &tc, &data);
+    let log = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
+    let lrs: Vec<f64> = log
+        .lines()
+        .filter(|l| l.starts_with("step,"))
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(lrs.len(), 10);
+    for (i, (lr, e)) in lrs.iter().zip(expect).enumerate() {
+        let want = train::noam(i as u64 + 1, c.d_model, tc.lr_init, tc.warmup) * e;
+        assert!(
+            (lr - want).abs() <= 1e-6 * want,
+            "step {}: {lr} vs {want}",
+            i + 1
+        );
+    }
+
+    // Out of range is refused before any step.
+    for bad in [1.0, -0.1, f64::NAN] {
+        let tc = TrainConfig {
+            cooldown: bad,
+            ..quick_train()
+        };
+        let run = RunDir::new(dir.path().join(format!("bad{bad}")));
+        let quiet = RunOptions {
+            quiet: true,
+            ..Default::default()
+        };
+        let e = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), false, &quiet)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cooldown"), "{e}");
+    }
+}
