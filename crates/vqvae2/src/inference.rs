@@ -11,6 +11,7 @@
 
 use burn::backend::Flex;
 use burn::backend::flex::FlexTensor;
+use burn::module::Param;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderLayer};
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Tensor, TensorData};
@@ -39,6 +40,14 @@ fn flex<const D: usize>(t: Tensor<D>) -> Option<FlexTensor> {
     Some(p)
 }
 
+/// An optional parameter (a bias) on the host: `Some(None)` when absent, `None` off flex.
+fn flex_param(p: Option<&Param<Tensor<1>>>) -> Option<Option<FlexTensor>> {
+    match p {
+        Some(p) => flex(p.val()).map(Some),
+        None => Some(None),
+    }
+}
+
 fn values(p: &FlexTensor) -> &[f32] {
     p.as_slice::<f32>().unwrap_or(&[])
 }
@@ -54,13 +63,9 @@ struct HostLinear {
 impl HostLinear {
     fn of(l: &Linear) -> Option<Self> {
         let [d_in, d_out] = l.weight.val().dims();
-        let bias = match &l.bias {
-            Some(b) => Some(flex(b.val())?),
-            None => None,
-        };
         Some(Self {
             weight: flex(l.weight.val())?,
-            bias,
+            bias: flex_param(l.bias.as_ref())?,
             d_in,
             d_out,
         })
@@ -195,13 +200,9 @@ struct HostNorm {
 
 impl HostNorm {
     fn of(n: &LayerNorm) -> Option<Self> {
-        let beta = match &n.beta {
-            Some(b) => Some(flex(b.val())?),
-            None => None,
-        };
         Some(Self {
             gamma: flex(n.gamma.val())?,
-            beta,
+            beta: flex_param(n.beta.as_ref())?,
         })
     }
 

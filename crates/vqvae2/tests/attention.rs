@@ -87,12 +87,7 @@ fn host_stack_matches_burn_layers_with_trained_norms() {
         let x = Tensor::<3>::random([b, t, d], Distribution::Normal(0.0, 1.0), &device);
         let mask = Mask::new(&lengths, t, &device);
         let fast = host(stack.forward(x.clone(), &mask));
-        let reference = host(stack.forward_reference(x, &mask));
-        let err = fast
-            .iter()
-            .zip(&reference)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let err = max_err(&fast, &host(stack.forward_reference(x, &mask)));
         assert!(err < 1e-4, "d {d}, t {t}: max error {err}");
     }
 }

@@ -323,6 +323,23 @@ fn train_quietly(
     train::train_stage1(&run, c, tc, data, &Device::flex(), false, &quiet).unwrap()
 }
 
+/// The error of a quiet stage-1 training that must fail.
+fn train_error(
+    run: &RunDir,
+    c: &Stage1Config,
+    tc: &TrainConfig,
+    data: &Toy,
+    resume: bool,
+) -> String {
+    let quiet = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    train::train_stage1(run, c, tc, data, &Device::flex(), resume, &quiet)
+        .unwrap_err()
+        .to_string()
+}
+
 fn quick_train() -> TrainConfig {
     TrainConfig {
         epochs: 3,
@@ -428,13 +445,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         d_ff: 64,
         ..c.clone()
     };
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
-    let e = train::train_stage1(&run, &other, &tc, &data, &Device::flex(), true, &quiet)
-        .unwrap_err()
-        .to_string();
+    let e = train_error(&run, &other, &tc, &data, true);
     assert!(e.contains("configuration differs"), "{e}");
 }
 
@@ -492,13 +503,7 @@ fn cooldown_takes_the_rate_linearly_towards_zero_over_the_last_steps() {
             ..quick_train()
         };
         let run = RunDir::new(dir.path().join(format!("bad{bad}")));
-        let quiet = RunOptions {
-            quiet: true,
-            ..Default::default()
-        };
-        let e = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), false, &quiet)
-            .unwrap_err()
-            .to_string();
+        let e = train_error(&run, &c, &tc, &data, false);
         assert!(e.contains("cooldown"), "{e}");
     }
 }
