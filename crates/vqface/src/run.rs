@@ -80,6 +80,14 @@ impl RunConfig {
         for (stage, a) in [(1, &self.augment1), (2, &self.augment2)] {
             a.validate().map_err(|e| format!("stage {stage}: {e}"))?;
         }
+        for (stage, t) in [(1, &self.train1), (2, &self.train2)] {
+            if !(0.0..1.0).contains(&t.cooldown) {
+                return Err(format!(
+                    "train{stage}.cooldown must be a share in [0, 1), not {}",
+                    t.cooldown
+                ));
+            }
+        }
         self.stage2
             .validate(&self.stage1)
             .map_err(|e| format!("stage 2: {e}"))

@@ -149,6 +149,14 @@ fn a_run_file_with_out_of_range_settings_is_refused_naming_the_file() {
         msg.contains("run.json") && msg.contains("text_dropout"),
         "{msg}"
     );
+    let mut cfg = config(Augment::default());
+    cfg.train2.cooldown = 1.5;
+    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
+    let msg = RunConfig::read(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("run.json") && msg.contains("train2.cooldown") && msg.contains("1.5"),
+        "{msg}"
+    );
     // In range, it reads back as written.
     let cfg = config(Augment {
         stretch: 0.15,

@@ -340,6 +340,16 @@ fn train_error(
         .to_string()
 }
 
+/// Column `col` of the step rows of a run's log.csv (3: learning rate, 4: total loss).
+fn step_column(run: &std::path::Path, col: usize) -> Vec<f64> {
+    std::fs::read_to_string(run.join("log.csv"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with("step,"))
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect()
+}
+
 fn quick_train() -> TrainConfig {
     TrainConfig {
         epochs: 3,
@@ -369,12 +379,7 @@ fn tiny_model_overfits_one_batch() {
         ..TrainConfig::default()
     };
     train_quietly(dir.path(), &c, &tc, &data);
-    let log = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
-    let losses: Vec<f64> = log
-        .lines()
-        .filter(|l| l.starts_with("step,"))
-        .map(|l| l.split(',').nth(4).unwrap().parse().unwrap())
-        .collect();
+    let losses = step_column(dir.path(), 4);
     let first = losses[0];
     let last = losses[losses.len() - 5..].iter().sum::<f64>() / 5.0;
     assert!(last < first / 10.0, "loss fell from {first} only to {last}");
@@ -480,12 +485,7 @@ fn cooldown_takes_the_rate_linearly_towards_zero_over_the_last_steps() {
         ..quick_train()
     };
     train_quietly(dir.path(), &c, &tc, &data);
-    let log = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
-    let lrs: Vec<f64> = log
-        .lines()
-        .filter(|l| l.starts_with("step,"))
-        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
-        .collect();
+    let lrs = step_column(dir.path(), 3);
     assert_eq!(lrs.len(), 10);
     for (i, (lr, e)) in lrs.iter().zip(expect).enumerate() {
         let want = train::noam(i as u64 + 1, c.d_model, tc.lr_init, tc.warmup) * e;
