@@ -1,7 +1,21 @@
 #!/usr/bin/env bash
 # The test command: formatting, lints (warnings are errors) and the whole suite in release mode.
+#
+#   tools/test.sh          what CI runs
+#   tools/test.sh --full   … and then checks that the GPU build (`vqvae2/wgpu`) still compiles,
+#                          which CI's default run leaves out (it builds burn's wgpu backend,
+#                          several minutes on 2 cores, and no CI machine has a GPU to run it)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+FULL=0
+case "${1:-}" in
+  "") ;;
+  --full) FULL=1 ;;
+  *) echo "test.sh: unknown argument $1 (expected --full or nothing)" >&2; exit 2 ;;
+esac
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release
+if [ "$FULL" = 1 ]; then
+  cargo check --workspace --all-targets --release --features vqvae2/wgpu
+fi

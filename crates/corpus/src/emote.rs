@@ -13,7 +13,6 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::CorpusError;
@@ -243,15 +242,7 @@ pub fn prepare(
         });
     }
     std::fs::create_dir_all(out).map_err(|e| CorpusError::io(out, e))?;
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(found.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("preparing {bar:40} {pos}/{len} clips {eta}")
-            .expect("template"),
-    );
+    let bar = crate::clip_bar("preparing", found.len(), quiet);
     let prepared = AtomicUsize::new(0);
     let already = AtomicUsize::new(0);
     let mut failures: Vec<Skipped> = found

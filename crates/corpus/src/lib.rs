@@ -12,6 +12,22 @@ pub mod text;
 
 use std::path::{Path, PathBuf};
 
+/// A progress bar over `len` clips labelled `what` (hidden when `quiet`).
+pub(crate) fn clip_bar(what: &str, len: usize, quiet: bool) -> indicatif::ProgressBar {
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(len as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{what} {{bar:40}} {{pos}}/{{len}} clips {{eta}}"
+        ))
+        .expect("template"),
+    );
+    bar
+}
+
 pub use clip::{
     Clip, ClipMeta, Emotion, FPS, FRAME_DIM, Gender, SAMPLE_RATE, SAMPLES_PER_FRAME, SHAPE_DIM,
 };

@@ -19,19 +19,6 @@ fn f32_bytes(p: &[f32]) -> Vec<u8> {
     p.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Per-axis minimum and maximum of `(N, 3)` positions (glTF wants them on POSITION).
-fn minmax(p: &[f32]) -> ([f32; 3], [f32; 3]) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for c in p.chunks_exact(3) {
-        for k in 0..3 {
-            lo[k] = lo[k].min(c[k]);
-            hi[k] = hi[k].max(c[k]);
-        }
-    }
-    (lo, hi)
-}
-
 /// The GLB container: header, JSON chunk (space-padded), BIN chunk.
 fn container(gltf: &serde_json::Value, bin: &[u8]) -> Result<Vec<u8>, RenderError> {
     let bad = |reason: String| RenderError::Input {
@@ -89,7 +76,7 @@ pub fn encode(
         views.push(append_view(bin, bytes, target));
         views.len() - 1
     };
-    let (lo, hi) = minmax(base);
+    let (lo, hi) = crate::bounds(base);
     let pv = push_view(&mut bin, &f32_bytes(base), 34962);
     accessors.push(json!({"bufferView": pv, "componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}));
     let idx: Vec<u8> = faces
@@ -106,7 +93,7 @@ pub fn encode(
             .zip(base)
             .map(|(a, b)| a - b)
             .collect();
-        let (lo, hi) = minmax(&delta);
+        let (lo, hi) = crate::bounds(&delta);
         let dv = push_view(&mut bin, &f32_bytes(&delta), 34962);
         accessors.push(json!({"bufferView": dv, "componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}));
         targets.push(json!({"POSITION": accessors.len() - 1}));
@@ -286,7 +273,7 @@ pub fn encode_rig(
         accessors.push(a);
         accessors.len() - 1
     };
-    let (lo, hi) = minmax(mesh.base);
+    let (lo, hi) = crate::bounds(mesh.base);
     let pos = push(
         &mut bin,
         &f32_bytes(mesh.base),
@@ -339,7 +326,7 @@ pub fn encode_rig(
     }
     let mut targets = Vec::new();
     for t in mesh.targets {
-        let (lo, hi) = minmax(t);
+        let (lo, hi) = crate::bounds(t);
         let a = push(
             &mut bin,
             &f32_bytes(t),

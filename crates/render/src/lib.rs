@@ -89,14 +89,7 @@ impl Camera {
 
     /// Centres the camera on the bounding box of `verts` (x, y, z triples).
     pub fn centred_on(mut self, verts: &[f32]) -> Self {
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for p in verts.chunks_exact(3) {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
+        let (lo, hi) = bounds(verts);
         if lo[0].is_finite() {
             self.target = [
                 (lo[0] + hi[0]) / 2.0,
@@ -106,6 +99,20 @@ impl Camera {
         }
         self
     }
+}
+
+/// Per-axis minimum and maximum of `(N, 3)` positions (`±∞` for none): the camera's target
+/// and glTF's POSITION bounds.
+pub(crate) fn bounds(p: &[f32]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for c in p.chunks_exact(3) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
+        }
+    }
+    (lo, hi)
 }
 
 /// Default skin tone.

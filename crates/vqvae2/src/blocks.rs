@@ -150,8 +150,17 @@ impl DownBlock {
         }
     }
 
-    /// (B, C_in, T) at `mask` → (B, C_out, T/2)
+    /// (B, C_in, T) at `mask` → (B, C_out, T/2). At inference on flex, one host pass
+    /// ([`crate::inference::down_block`]); elsewhere burn's operations.
     pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
+        if let Some(y) = crate::inference::down_block(self, x.clone(), mask) {
+            return y;
+        }
+        self.forward_reference(x, mask)
+    }
+
+    /// burn's operations, always (training, and the reference of the host pass).
+    pub fn forward_reference(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
         let x = self.conv.forward(replicate_pad(mask.fill_padding(x)));
         let x = leaky_relu(self.norm.forward(x, mask));
         self.pool.forward(mask.fill_padding(x))
@@ -187,7 +196,16 @@ impl UpBlock {
 
     /// (B, C_in, T) at `mask_in` → (B, C_out, 2T) at `mask_out`. Padding is zeroed first, so
     /// valid frames see the sequence end exactly as an unpadded transposed convolution does.
+    /// At inference on flex, one host pass ([`crate::inference::up_block`]).
     pub fn forward(&self, x: Tensor<3>, mask_in: &Mask, mask_out: &Mask) -> Tensor<3> {
+        if let Some(y) = crate::inference::up_block(self, x.clone(), mask_in, mask_out) {
+            return y;
+        }
+        self.forward_reference(x, mask_in, mask_out)
+    }
+
+    /// burn's operations, always (training, and the reference of the host pass).
+    pub fn forward_reference(&self, x: Tensor<3>, mask_in: &Mask, mask_out: &Mask) -> Tensor<3> {
         let x = self.conv.forward(x * mask_in.valid.clone());
         leaky_relu(self.norm.forward(x, mask_out))
     }

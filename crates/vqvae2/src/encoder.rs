@@ -184,7 +184,13 @@ impl Decoder {
         let h = self
             .transformer
             .forward(self.fusion.forward(x, identity, text), &masks.levels[0]);
-        let h = masks.levels[0].fill_padding(to_channels(h));
-        to_channels(self.output.forward(replicate_pad(h)))
+        let h = to_channels(h);
+        let y = match crate::inference::output_conv(&self.output, h.clone(), &masks.levels[0]) {
+            Some(y) => y,
+            None => self
+                .output
+                .forward(replicate_pad(masks.levels[0].fill_padding(h))),
+        };
+        to_channels(y)
     }
 }

@@ -329,3 +329,307 @@ pub fn post_ln_stack(
     let out = FlexTensor::from_data(TensorData::new(h, [b, t, d]));
     Some(Tensor::from_primitive::<Flex>(out))
 }
+
+// ------------------------------------------------------------------ conv blocks on the host
+//
+// The down and up blocks and the decoder's output convolution at inference, channel-major
+// `(B, C, T)` as burn's blocks are. burn runs each block as about a dozen operations on small
+// tensors (fill the padding, pad, convolve, three reductions of the instance norm, the
+// activation, fill again, pool), each with a fresh output; at B = 1 that per-operation cost
+// was most of the 22 ms the forward spent outside its transformers. Here each block is one
+// gemm (two for the transposed convolution's odd frames) and two passes over its output. The
+// values equal burn's blocks to float rounding (tested against `forward_reference`).
+
+/// `dst (m, n) = [dst +] a (m, k) · b (k, n)`, every matrix row-major and contiguous.
+fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], [m, k, n]: [usize; 3], accumulate: bool) {
+    assert!(dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n);
+    let parallelism = if m * k * n >= PARALLEL_MACS && rayon::current_num_threads() > 1 {
+        gemm::Parallelism::Rayon(0)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the three slices hold the row-major matrices (checked above); `dst` does not
+    // alias `a` or `b` (a `&mut` and two `&` borrows).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            1,
+            k as isize,
+            b.as_ptr(),
+            1,
+            n as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+}
+
+/// A `MaskedInstanceNorm` followed by LeakyReLU(0.2), in place on one item's `(C, T)`:
+/// statistics over the first `len` frames, applied to all `T`.
+fn instance_norm_leaky(x: &mut [f32], t: usize, len: usize, gamma: &[f32], beta: &[f32], eps: f32) {
+    x.par_chunks_mut(t)
+        .zip(gamma.par_iter().zip(beta))
+        .for_each(|(row, (&g, &b))| {
+            let valid = &row[..len];
+            let mean = valid.iter().sum::<f32>() / len as f32;
+            let var = valid.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
+            let scale = g / (var + eps).sqrt();
+            for v in row.iter_mut() {
+                let y = (*v - mean) * scale + b;
+                // Not `max`/`min`, which would turn a NaN into a number.
+                *v = if y < 0.0 { y * 0.2 } else { y };
+            }
+        });
+}
+
+/// A `Conv1d(k = 3)` on host values, with burn's other settings checked.
+struct HostConv3 {
+    /// `(C_out, C_in · 3)`, burn's layout read as a matrix.
+    weight: FlexTensor,
+    bias: Option<FlexTensor>,
+    c_in: usize,
+    c_out: usize,
+}
+
+impl HostConv3 {
+    fn of(c: &burn::nn::conv::Conv1d) -> Option<Self> {
+        let [c_out, c_in, k] = c.weight.val().dims();
+        let valid = matches!(c.padding, burn::nn::PaddingConfig1d::Valid);
+        if k != 3 || c.stride != 1 || c.dilation != 1 || c.groups != 1 || !valid {
+            return None;
+        }
+        Some(Self {
+            weight: flex(c.weight.val())?,
+            bias: flex_param(c.bias.as_ref())?,
+            c_in,
+            c_out,
+        })
+    }
+
+    /// `conv(replicate_pad(fill_padding(x)))` for one item `x (C_in, T)` with `len` valid
+    /// frames: frame `j` of the padded input is `x[clamp(j − 1, 0, len − 1)]`. → `(C_out, T)`.
+    fn forward(&self, x: &[f32], t: usize, len: usize, cols: &mut Vec<f32>, out: &mut [f32]) {
+        cols.clear();
+        cols.resize(self.c_in * 3 * t, 0.0);
+        cols.par_chunks_mut(3 * t)
+            .zip(x.par_chunks(t))
+            .for_each(|(c, xi)| {
+                for (k, row) in c.chunks_exact_mut(t).enumerate() {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        *v = xi[(j + k).saturating_sub(1).min(len - 1)];
+                    }
+                }
+            });
+        let accumulate = self.bias.is_some();
+        if let Some(b) = &self.bias {
+            for (row, &bi) in out.chunks_exact_mut(t).zip(values(b)) {
+                row.fill(bi);
+            }
+        }
+        let w = values(&self.weight);
+        matmul(out, w, cols, [self.c_out, self.c_in * 3, t], accumulate);
+    }
+}
+
+/// The values of `x (B, C, T)` and its dims, or `None` off flex.
+fn host_bct(x: Tensor<3>) -> Option<(Vec<f32>, [usize; 3])> {
+    let dims = x.dims();
+    Some((values(&flex(x)?).to_vec(), dims))
+}
+
+fn to_tensor(v: Vec<f32>, dims: [usize; 3]) -> Tensor<3> {
+    Tensor::from_primitive::<Flex>(FlexTensor::from_data(TensorData::new(v, dims)))
+}
+
+/// Each item's valid length as the mask's tensors define it (at least 1, at most `t`).
+fn lengths_at(mask: &crate::blocks::Mask, b: usize) -> Option<Vec<usize>> {
+    (mask.lengths.len() == b).then(|| mask.lengths.iter().map(|&l| l.clamp(1, mask.t)).collect())
+}
+
+/// `DownBlock` at inference: `(B, C_in, T)` → `(B, C_out, T/2)`; `None` off flex, under
+/// autodiff, or for settings other than the block's own (burn's ops then run).
+pub fn down_block(
+    block: &crate::blocks::DownBlock,
+    x: Tensor<3>,
+    mask: &crate::blocks::Mask,
+) -> Option<Tensor<3>> {
+    let pool = &block.pool;
+    let pool_ok =
+        pool.kernel_size == 2 && pool.stride == 2 && pool.dilation == 1 && !pool.ceil_mode;
+    if !pool_ok || !matches!(pool.padding, burn::nn::PaddingConfig1d::Valid) {
+        return None;
+    }
+    let conv = HostConv3::of(&block.conv)?;
+    let (gamma, beta) = (flex(block.norm.gamma.val())?, flex(block.norm.beta.val())?);
+    let (x, [b, c_in, t]) = host_bct(x)?;
+    if c_in != conv.c_in || t != mask.t || t % 2 != 0 {
+        return None;
+    }
+    let lengths = lengths_at(mask, b)?;
+    let c_out = conv.c_out;
+    let mut out = vec![0.0f32; b * c_out * (t / 2)];
+    let (mut cols, mut y) = (Vec::new(), vec![0.0f32; c_out * t]);
+    for (i, &len) in lengths.iter().enumerate() {
+        conv.forward(
+            &x[i * c_in * t..(i + 1) * c_in * t],
+            t,
+            len,
+            &mut cols,
+            &mut y,
+        );
+        instance_norm_leaky(
+            &mut y,
+            t,
+            len,
+            values(&gamma),
+            values(&beta),
+            block.norm.eps as f32,
+        );
+        // `fill_padding` (frames from `len` on take frame `len − 1`), then MaxPool1d(2).
+        let o = &mut out[i * c_out * (t / 2)..(i + 1) * c_out * (t / 2)];
+        o.par_chunks_mut(t / 2)
+            .zip(y.par_chunks(t))
+            .for_each(|(orow, yrow)| {
+                let at = |j: usize| yrow[j.min(len - 1)];
+                for (p, v) in orow.iter_mut().enumerate() {
+                    *v = at(2 * p).max(at(2 * p + 1));
+                }
+            });
+    }
+    Some(to_tensor(out, [b, c_out, t / 2]))
+}
+
+/// `UpBlock` at inference: `(B, C_in, T)` at `mask_in` → `(B, C_out, 2T)` at `mask_out`;
+/// `None` as for [`down_block`]. ConvTranspose1d(k = 3, stride 2, padding 1, output padding 1)
+/// puts input frame `i` at output `2i − 1 + k`: even output `2m` is `W₁ᵀ x_m`, odd `2m + 1`
+/// is `W₂ᵀ x_m + W₀ᵀ x_{m+1}` (plus the bias), with `W_k[c_in, c_out]` = weight `[.., .., k]`.
+pub fn up_block(
+    block: &crate::blocks::UpBlock,
+    x: Tensor<3>,
+    mask_in: &crate::blocks::Mask,
+    mask_out: &crate::blocks::Mask,
+) -> Option<Tensor<3>> {
+    let c = &block.conv;
+    let [c_in, c_out, k] = c.weight.val().dims();
+    let settings = k == 3 && c.stride == 2 && c.padding == 1 && c.padding_out == 1;
+    if !settings || c.dilation != 1 || c.groups != 1 {
+        return None;
+    }
+    let weight = flex(c.weight.val())?;
+    let bias = flex_param(c.bias.as_ref())?;
+    let (gamma, beta) = (flex(block.norm.gamma.val())?, flex(block.norm.beta.val())?);
+    let (x, [b, ci, t]) = host_bct(x)?;
+    if ci != c_in || t != mask_in.t || mask_out.t != 2 * t {
+        return None;
+    }
+    let (len_in, len_out) = (lengths_at(mask_in, b)?, lengths_at(mask_out, b)?);
+    // `W_kᵀ (C_out, C_in)` for k = 0, 1, 2, and `[W₂ᵀ | W₀ᵀ] (C_out, 2 C_in)` for the odd frames.
+    let w = values(&weight);
+    let wt = |k: usize| -> Vec<f32> {
+        let mut m = vec![0.0f32; c_out * c_in];
+        for (co, row) in m.chunks_exact_mut(c_in).enumerate() {
+            for (cin, v) in row.iter_mut().enumerate() {
+                *v = w[(cin * c_out + co) * 3 + k];
+            }
+        }
+        m
+    };
+    let w_even = wt(1);
+    let mut w_odd = vec![0.0f32; c_out * 2 * c_in];
+    for (row, (r2, r0)) in w_odd
+        .chunks_exact_mut(2 * c_in)
+        .zip(wt(2).chunks_exact(c_in).zip(wt(0).chunks_exact(c_in)))
+    {
+        row[..c_in].copy_from_slice(r2);
+        row[c_in..].copy_from_slice(r0);
+    }
+    let (t2, mut out) = (2 * t, vec![0.0f32; b * c_out * 2 * t]);
+    let (mut xs, mut even, mut odd) = (
+        vec![0.0f32; 2 * c_in * t],
+        vec![0.0f32; c_out * t],
+        vec![0.0f32; c_out * t],
+    );
+    for i in 0..b {
+        let xi = &x[i * c_in * t..(i + 1) * c_in * t];
+        let l = len_in[i];
+        // Rows 0..C_in: x with its padding zeroed; rows C_in..2 C_in: the same shifted by one.
+        let (now, next) = xs.split_at_mut(c_in * t);
+        for ((a, s), row) in now
+            .chunks_exact_mut(t)
+            .zip(next.chunks_exact_mut(t))
+            .zip(xi.chunks_exact(t))
+        {
+            a[..l].copy_from_slice(&row[..l]);
+            a[l..].fill(0.0);
+            s.fill(0.0);
+            s[..l - 1].copy_from_slice(&row[1..l]);
+        }
+        let accumulate = bias.is_some();
+        if let Some(bv) = &bias {
+            for ((e, o), &bi) in even
+                .chunks_exact_mut(t)
+                .zip(odd.chunks_exact_mut(t))
+                .zip(values(bv))
+            {
+                e.fill(bi);
+                o.fill(bi);
+            }
+        }
+        matmul(&mut even, &w_even, now, [c_out, c_in, t], accumulate);
+        matmul(&mut odd, &w_odd, &xs, [c_out, 2 * c_in, t], accumulate);
+        let o = &mut out[i * c_out * t2..(i + 1) * c_out * t2];
+        for ((row, e), od) in o
+            .chunks_exact_mut(t2)
+            .zip(even.chunks_exact(t))
+            .zip(odd.chunks_exact(t))
+        {
+            for (m, pair) in row.chunks_exact_mut(2).enumerate() {
+                pair[0] = e[m];
+                pair[1] = od[m];
+            }
+        }
+        instance_norm_leaky(
+            o,
+            t2,
+            len_out[i],
+            values(&gamma),
+            values(&beta),
+            block.norm.eps as f32,
+        );
+    }
+    Some(to_tensor(out, [b, c_out, t2]))
+}
+
+/// The decoder's output `Conv1d(replicate_pad(fill_padding(h)))` at inference:
+/// `(B, C_in, T)` → `(B, C_out, T)`; `None` as for [`down_block`].
+pub fn output_conv(
+    conv: &burn::nn::conv::Conv1d,
+    h: Tensor<3>,
+    mask: &crate::blocks::Mask,
+) -> Option<Tensor<3>> {
+    let conv = HostConv3::of(conv)?;
+    let (x, [b, c_in, t]) = host_bct(h)?;
+    if c_in != conv.c_in || t != mask.t {
+        return None;
+    }
+    let lengths = lengths_at(mask, b)?;
+    let c_out = conv.c_out;
+    let mut out = vec![0.0f32; b * c_out * t];
+    let mut cols = Vec::new();
+    for (i, &len) in lengths.iter().enumerate() {
+        let o = &mut out[i * c_out * t..(i + 1) * c_out * t];
+        conv.forward(&x[i * c_in * t..(i + 1) * c_in * t], t, len, &mut cols, o);
+    }
+    Some(to_tensor(out, [b, c_out, t]))
+}

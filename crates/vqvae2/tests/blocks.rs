@@ -73,8 +73,14 @@ fn down_block_matches_unpadded_reference_whatever_the_padding() {
     let mask = Mask::new(&[l], t, &device);
     let want = flat(&d["out"]); // (4, ceil(L/2))
     let lo = l.div_ceil(2);
-    for fill in [0.0, 7.5, -3.0] {
-        let y = host(block.forward(padded(&flat(&d["x"]), 5, l, t, fill, &device), &mask));
+    // The host pass (`forward` on flex) and burn's operations, each against NumPy.
+    for (fill, reference) in [(0.0, false), (7.5, false), (-3.0, false), (7.5, true)] {
+        let x = padded(&flat(&d["x"]), 5, l, t, fill, &device);
+        let y = host(if reference {
+            block.forward_reference(x, &mask)
+        } else {
+            block.forward(x, &mask)
+        });
         let got: Vec<f32> = (0..4)
             .flat_map(|c| y[c * t / 2..c * t / 2 + lo].to_vec())
             .collect();
@@ -99,17 +105,87 @@ fn up_block_matches_unpadded_reference() {
         Mask::new(&[2 * l], 2 * t, &device),
     );
     let want = flat(&u["out"]); // (3, 2L)
-    for fill in [0.0, 4.0] {
-        let y = host(block.forward(
-            padded(&flat(&u["x"]), 4, l, t, fill, &device),
-            &m_in,
-            &m_out,
-        ));
+    for (fill, reference) in [(0.0, false), (4.0, false), (4.0, true)] {
+        let x = padded(&flat(&u["x"]), 4, l, t, fill, &device);
+        let y = host(if reference {
+            block.forward_reference(x, &m_in, &m_out)
+        } else {
+            block.forward(x, &m_in, &m_out)
+        });
         let got: Vec<f32> = (0..3)
             .flat_map(|c| y[c * 2 * t..c * 2 * t + 2 * l].to_vec())
             .collect();
         assert_close(&got, &want, 1e-4, "up block");
     }
+}
+
+/// Values in [-1, 1) from a fixed linear congruential sequence.
+fn noise(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+fn tensor3(v: Vec<f32>, dims: [usize; 3], device: &Device) -> Tensor<3> {
+    Tensor::from_data(TensorData::new(v, dims), device)
+}
+
+/// The host passes of the down block, the up block and the decoder's output convolution on
+/// a padded batch of three lengths, at the model's width (so the gemms run on both cores),
+/// with learnt-looking norms: equal to burn's operations on every frame, padding included.
+#[test]
+fn host_conv_blocks_match_burn_on_a_padded_batch() {
+    let device = Device::flex();
+    let (b, c, t) = (3, 96, 32);
+    let lengths = [32, 19, 1];
+    let mut down = DownBlock::new(c, c, &device);
+    let mut up = UpBlock::new(c, c, &device);
+    for (i, norm) in [&mut down.norm, &mut up.norm].into_iter().enumerate() {
+        let g: Vec<f32> = noise(c, 10 + i as u64)
+            .iter()
+            .map(|v| 1.0 + 0.5 * v)
+            .collect();
+        norm.gamma = Param::from_tensor(Tensor::from_data(TensorData::new(g, [c]), &device));
+        norm.beta = Param::from_tensor(Tensor::from_data(
+            TensorData::new(noise(c, 20 + i as u64), [c]),
+            &device,
+        ));
+    }
+    let x = tensor3(noise(b * c * t, 1), [b, c, t], &device);
+    let mask = Mask::new(&lengths, t, &device);
+    let half = mask.halve(&device);
+    let worst = |a: Tensor<3>, r: Tensor<3>| {
+        assert_eq!(a.dims(), r.dims());
+        let (a, r) = (host(a), host(r));
+        a.iter()
+            .zip(&r)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let e = worst(
+        down.forward(x.clone(), &mask),
+        down.forward_reference(x.clone(), &mask),
+    );
+    assert!(e < 1e-4, "down block: host against burn {e}");
+    let xh = tensor3(noise(b * c * t / 2, 2), [b, c, t / 2], &device);
+    let e = worst(
+        up.forward(xh.clone(), &half, &mask),
+        up.forward_reference(xh, &half, &mask),
+    );
+    assert!(e < 1e-4, "up block: host against burn {e}");
+    let conv = burn::nn::conv::Conv1dConfig::new(c, 7, 3).init(&device);
+    let host_out = vqvae2::inference::output_conv(&conv, x.clone(), &mask).expect("on flex");
+    let burn_out = conv.forward(vqvae2::blocks::replicate_pad(mask.fill_padding(x)));
+    let e = worst(host_out, burn_out);
+    assert!(e < 1e-4, "output conv: host against burn {e}");
 }
 
 #[test]

@@ -10,8 +10,6 @@ pub mod face;
 
 use std::path::Path;
 
-use indicatif::{ProgressBar, ProgressStyle};
-
 use crate::CorpusError;
 use crate::clip::{Clip, ClipMeta, Emotion, Gender, SAMPLE_RATE, SAMPLES_PER_FRAME};
 use crate::store::{self, Index, SentenceSplit};
@@ -313,15 +311,7 @@ pub fn generate(out: &Path, config: &SynthConfig) -> Result<Index, CorpusError> 
     let espeak = Espeak::new().map_err(|e| CorpusError::Synth(e.to_string()))?;
     let (_, split) = config.sentence_pool()?;
     let plan = plan(config)?;
-    let bar = if config.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(plan.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("synthesising {bar:40} {pos}/{len} clips {eta}")
-            .expect("template"),
-    );
+    let bar = crate::clip_bar("synthesising", plan.len(), config.quiet);
     std::fs::create_dir_all(out).map_err(|e| CorpusError::io(out, e))?;
     for (si, meta) in plan {
         if !store::is_prepared(out, &meta.name) {
