@@ -128,12 +128,12 @@ pub fn exp(x: f32) -> f32 {
     const LN2_LO: f32 = -2.121_944_4e-4;
     let x = x.clamp(-87.0, 88.0);
     let n = (x * LOG2E).round_ties_even();
-    let r = x - n * LN2_HI - n * LN2_LO;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let e = p * r * r + r + 1.0;
+    let r = (-n).mul_add(LN2_LO, (-n).mul_add(LN2_HI, x));
+    // Horner's rule in fused multiply-adds (half the instructions of separate ones).
+    let p = [8.333_452e-3, 4.166_579_6e-2, 1.666_666_5e-1, 0.5]
+        .iter()
+        .fold(1.987_569_1e-4 * r + 1.398_199_9e-3, |p, &c| p.mul_add(r, c));
+    let e = (p * r).mul_add(r, r) + 1.0;
     // 2^n from n's bits: adding 1.5·2^23 puts the integer n (|n| ≤ 127 here) in the low
     // mantissa bits, so the exponent is built with integer adds and a shift, which vectorise
     // (`n as i32` saturates and went lane by lane through scalar conversions).
@@ -174,7 +174,7 @@ impl Head {
         for (c, &qc) in q.iter().enumerate() {
             let qc = qc * scale;
             for (sj, &kj) in s.iter_mut().zip(&self.kt[c * self.n..(c + 1) * self.n]) {
-                *sj += qc * kj;
+                *sj = qc.mul_add(kj, *sj);
             }
         }
     }
@@ -214,7 +214,10 @@ struct Args<'a> {
 /// Runs a task body compiled for the best vector unit this CPU has (AVX-512, else AVX2, else
 /// the portable build's SSE2), chosen at run time: the default build stays portable and still
 /// uses AVX-512 where it exists. The bodies are `#[inline(always)]`, so each wrapper gets its
-/// own copy; they add and multiply in the same order, so every path gives the same bits.
+/// own copy; they add and multiply in the same order, so every path gives the same bits. The
+/// products are fused multiply-adds (`mul_add`: one rounding, and half the instructions of a
+/// multiply and an add, which Rust never contracts by itself); the portable build computes
+/// the same fused result through libm, slowly, on the rare x86-64 CPU without FMA.
 macro_rules! tuned {
     ($body:ident, $args:expr, $task:expr) => {{
         #[cfg(target_arch = "x86_64")]
@@ -412,7 +415,7 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
                 let kc = &head.kt[c * n + j..c * n + j + 4];
                 for (a, &k) in acc.iter_mut().zip(kc) {
                     for l in 0..LANES {
-                        a[l] += qc[l] * k;
+                        a[l] = qc[l].mul_add(k, a[l]);
                     }
                 }
             }
@@ -424,7 +427,7 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
             for (c, qc) in qb.iter().enumerate() {
                 let kc = head.kt[c * n + done + j];
                 for l in 0..LANES {
-                    acc[l] += qc[l] * kc;
+                    acc[l] = qc[l].mul_add(kc, acc[l]);
                 }
             }
             *sj = acc;
@@ -461,18 +464,20 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
             let mut acc = [[0.0f32; LANES]; 8];
             if w == 8 {
                 let vc: [&[f32]; 8] = std::array::from_fn(|u| &head.vt[(c + u) * n..][..n]);
+                // Every slice `n` long, so the indexing below needs no checks in the loop.
+                let st = &st[..n];
                 for (j, sj) in st.iter().enumerate() {
                     for (a, vu) in acc.iter_mut().zip(&vc) {
                         let v = vu[j];
                         for l in 0..LANES {
-                            a[l] += sj[l] * v;
+                            a[l] = sj[l].mul_add(v, a[l]);
                         }
                     }
                 }
             } else {
                 for (sj, &v) in st.iter().zip(&head.vt[c * n..(c + 1) * n]) {
                     for l in 0..LANES {
-                        acc[0][l] += sj[l] * v;
+                        acc[0][l] = sj[l].mul_add(v, acc[0][l]);
                     }
                 }
             }
@@ -514,7 +519,7 @@ fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         for (c, &g) in doi.iter().enumerate() {
             let vc = &head.vt[c * n..(c + 1) * n];
             for (x, &vj) in dp.iter_mut().zip(vc) {
-                *x += g * vj;
+                *x = g.mul_add(vj, *x);
             }
             for ((x, &pj), &mj) in dvt[c * n..(c + 1) * n].iter_mut().zip(&p).zip(&keep) {
                 *x += pj * mj * g;
@@ -536,7 +541,7 @@ fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
                 let mut acc = [0.0f32; LANES];
                 for (dj, &kv) in dst.iter().zip(&head.kt[c * n..(c + 1) * n]) {
                     for (a, &x) in acc.iter_mut().zip(dj) {
-                        *a += x * kv;
+                        *a = x.mul_add(kv, *a);
                     }
                 }
                 for (r, a) in acc[..=l].iter().enumerate() {
@@ -547,7 +552,7 @@ fn backward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         for c in 0..dk {
             let qc = qi[c];
             for (x, &s) in dkt[c * n..(c + 1) * n].iter_mut().zip(&dp) {
-                *x += s * qc;
+                *x = s.mul_add(qc, *x);
             }
         }
     }

@@ -74,7 +74,9 @@ impl HostLinear {
     /// `out (rows, d_out) = x (rows, d_in) · W + b`.
     fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>) {
         let (k, n) = (self.d_in, self.d_out);
-        out.clear();
+        // Every value is written below (the bias, or gemm without reading `out`): only a
+        // buffer that grows needs filling (zeroing it on every call was 2 % of a forward).
+        out.truncate(rows * n);
         out.resize(rows * n, 0.0);
         let read_dst = match &self.bias {
             Some(b) => {
@@ -84,49 +86,34 @@ impl HostLinear {
             }
             None => false,
         };
-        let w = values(&self.weight);
-        let dst = SendPtr(out.as_mut_ptr());
-        let macs = rows * n * k;
-        let threads = rayon::current_num_threads();
-        if macs < PARALLEL_MACS || threads == 1 {
-            gemm_columns(
-                dst,
-                x,
-                w,
-                [rows, k, n],
-                0..n,
-                read_dst,
-                gemm::Parallelism::None,
-            );
-        } else if n >= 512 * threads {
-            // Wide outputs (the feed-forward's first matmul): one column range per thread
-            // beat gemm's own split by 1.4× at 256 × 256 × 1024 on 2 cores.
-            let per = (n / threads).div_ceil(16) * 16;
-            (0..threads).into_par_iter().for_each(|i| {
-                let cols = (i * per).min(n)..((i + 1) * per).min(n);
-                // Each task writes only its own columns of `out`.
-                gemm_columns(
-                    dst,
-                    x,
-                    w,
-                    [rows, k, n],
-                    cols,
-                    read_dst,
-                    gemm::Parallelism::None,
-                );
-            });
-        } else {
-            gemm_columns(
-                dst,
-                x,
-                w,
-                [rows, k, n],
-                0..n,
-                read_dst,
-                gemm::Parallelism::Rayon(0),
-            );
-        }
+        gemm_into(
+            out,
+            Lhs::rows(x, k),
+            values(&self.weight),
+            [rows, k, n],
+            read_dst,
+        );
     }
+}
+
+/// `dst (m, n) = [dst +] a (m, k) · b (k, n)`, row-major and contiguous. From
+/// [`PARALLEL_MACS`] multiply-adds on, one column range a thread, each a single-threaded gemm:
+/// at 256 × 256 × 1024 on the 2-core Zen 4 that took 0.79 ms against 1.09 ms with gemm's own
+/// split (and 1.42 ms on one thread), and at B = 1 every matmul of the decoder is that size.
+fn gemm_into(dst: &mut [f32], a: Lhs, b: &[f32], [m, k, n]: [usize; 3], accumulate: bool) {
+    assert!(dst.len() >= m * n, "gemm_into: destination too short");
+    let ptr = SendPtr(dst.as_mut_ptr());
+    let threads = rayon::current_num_threads();
+    if m * k * n < PARALLEL_MACS || threads == 1 || n < 32 * threads {
+        gemm_columns(ptr, a, b, [m, k, n], 0..n, accumulate);
+        return;
+    }
+    let per = n.div_ceil(threads).div_ceil(16) * 16;
+    (0..threads).into_par_iter().for_each(|i| {
+        let cols = (i * per).min(n)..((i + 1) * per).min(n);
+        // Each task writes only its own columns of `dst`.
+        gemm_columns(ptr, a, b, [m, k, n], cols, accumulate);
+    });
 }
 
 /// A raw pointer that tasks writing disjoint parts of one buffer share.
@@ -142,25 +129,48 @@ impl SendPtr {
     }
 }
 
-/// `out[:, cols] = (read_dst ? out[:, cols] : 0) + x · w[:, cols]`, with `x (rows, k)`,
-/// `w (k, n)` and `out (rows, n)` row-major; `out` is the start of a live `rows × n` buffer
-/// that no one else reads or writes in these columns meanwhile (tasks split the columns).
+/// A left-hand matrix `(m, k)`: element `(r, c)` at `data[offset + r·rs + c·cs]`.
+#[derive(Clone, Copy)]
+struct Lhs<'a> {
+    data: &'a [f32],
+    offset: usize,
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a> Lhs<'a> {
+    /// Row-major and contiguous, `k` wide.
+    fn rows(data: &'a [f32], k: usize) -> Self {
+        Self {
+            data,
+            offset: 0,
+            rs: k,
+            cs: 1,
+        }
+    }
+}
+
+/// `out[:, cols] = (read_dst ? out[:, cols] : 0) + a · w[:, cols]`, with `a (rows, k)` as
+/// [`Lhs`] says, `w (k, n)` and `out (rows, n)` row-major; `out` is the start of a live
+/// `rows × n` buffer that no one else reads or writes in these columns meanwhile (tasks split
+/// the columns).
 fn gemm_columns(
     out: SendPtr,
-    x: &[f32],
+    a: Lhs,
     w: &[f32],
     [rows, k, n]: [usize; 3],
     cols: std::ops::Range<usize>,
     read_dst: bool,
-    parallelism: gemm::Parallelism,
 ) {
-    if cols.is_empty() {
+    if cols.is_empty() || rows == 0 || k == 0 {
         return;
     }
-    assert!(cols.end <= n && x.len() >= rows * k && w.len() >= k * n);
+    let last = a.offset + (rows - 1) * a.rs + (k - 1) * a.cs;
+    assert!(cols.end <= n && last < a.data.len() && w.len() >= k * n);
     // SAFETY: dst is the rows × cols block of the rows × n buffer `out` (row stride n), lhs
-    // rows × k (row stride k), rhs the k × cols block of `w` (row stride n), each within its
-    // slice (checked above and by the caller); `out` is not aliased by `x` or `w`.
+    // the strided rows × k matrix whose last element is within its slice, rhs the k × cols
+    // block of `w` (row stride n), each within its slice (checked above and by the caller);
+    // `out` is not aliased by `a` or `w`.
     unsafe {
         gemm::gemm(
             rows,
@@ -170,9 +180,9 @@ fn gemm_columns(
             1,
             n as isize,
             read_dst,
-            x.as_ptr(),
-            1,
-            k as isize,
+            a.data.as_ptr().add(a.offset),
+            a.cs as isize,
+            a.rs as isize,
             w.as_ptr().add(cols.start),
             1,
             n as isize,
@@ -181,15 +191,43 @@ fn gemm_columns(
             false,
             false,
             false,
-            parallelism,
+            gemm::Parallelism::None,
         );
     }
 }
 
+/// Row-wise passes over fewer values than this run on the calling thread: handing a pass
+/// of 256 × 256 values to the pool cost more than the pass (perf of the B = 1 forward: 14 %
+/// of its samples in waking, yielding and joining rayon's threads).
+const PARALLEL_VALUES: usize = 1 << 17;
+
 /// `f` on each row of `x` (rows of `width`), [`ROWS_PER_TASK`] rows a task.
 fn for_rows(x: &mut [f32], width: usize, f: impl Fn(&mut [f32]) + Sync) {
+    if x.len() < PARALLEL_VALUES {
+        x.chunks_exact_mut(width).for_each(f);
+        return;
+    }
     x.par_chunks_mut(ROWS_PER_TASK * width)
         .for_each(|chunk| chunk.chunks_exact_mut(width).for_each(&f));
+}
+
+/// `f` on each pair of `rows`-row chunks of `x` and `y`, on the pool from
+/// [`PARALLEL_VALUES`] values of `x` on.
+fn for_chunk_pairs(
+    x: &mut [f32],
+    y: &[f32],
+    (x_chunk, y_chunk): (usize, usize),
+    f: impl Fn(&mut [f32], &[f32]) + Sync,
+) {
+    if x.len() < PARALLEL_VALUES {
+        x.chunks_mut(x_chunk)
+            .zip(y.chunks(y_chunk))
+            .for_each(|(a, b)| f(a, b));
+    } else {
+        x.par_chunks_mut(x_chunk)
+            .zip(y.par_chunks(y_chunk))
+            .for_each(|(a, b)| f(a, b));
+    }
 }
 
 /// A layer norm's scale and shift on the host.
@@ -209,33 +247,31 @@ impl HostNorm {
     /// `x = LayerNorm(x + r)` row by row (mean, then the biased variance about it).
     fn add_norm(&self, x: &mut [f32], r: &[f32], width: usize) {
         let (g, b) = (values(&self.gamma), self.beta.as_ref().map(values));
-        x.par_chunks_mut(ROWS_PER_TASK * width)
-            .zip(r.par_chunks(ROWS_PER_TASK * width))
-            .for_each(|(xc, rc)| {
-                for (row, res) in xc.chunks_exact_mut(width).zip(rc.chunks_exact(width)) {
-                    let mut sum = 0.0f32;
-                    for (v, &a) in row.iter_mut().zip(res) {
-                        *v += a;
-                        sum += *v;
-                    }
-                    let mean = sum / width as f32;
-                    let var =
-                        row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
-                    let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
-                    match b {
-                        Some(b) => {
-                            for ((v, &gi), &bi) in row.iter_mut().zip(g).zip(b) {
-                                *v = (*v - mean) * inv * gi + bi;
-                            }
+        let chunk = ROWS_PER_TASK * width;
+        for_chunk_pairs(x, r, (chunk, chunk), |xc, rc| {
+            for (row, res) in xc.chunks_exact_mut(width).zip(rc.chunks_exact(width)) {
+                let mut sum = 0.0f32;
+                for (v, &a) in row.iter_mut().zip(res) {
+                    *v += a;
+                    sum += *v;
+                }
+                let mean = sum / width as f32;
+                let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+                let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+                match b {
+                    Some(b) => {
+                        for ((v, &gi), &bi) in row.iter_mut().zip(g).zip(b) {
+                            *v = (*v - mean) * inv * gi + bi;
                         }
-                        None => {
-                            for (v, &gi) in row.iter_mut().zip(g) {
-                                *v = (*v - mean) * inv * gi;
-                            }
+                    }
+                    None => {
+                        for (v, &gi) in row.iter_mut().zip(g) {
+                            *v = (*v - mean) * inv * gi;
                         }
                     }
                 }
-            });
+            }
+        });
     }
 }
 
@@ -337,60 +373,26 @@ pub fn post_ln_stack(
 // tensors (fill the padding, pad, convolve, three reductions of the instance norm, the
 // activation, fill again, pool), each with a fresh output; at B = 1 that per-operation cost
 // was most of the 22 ms the forward spent outside its transformers. Here each block is one
-// gemm (two for the transposed convolution's odd frames) and two passes over its output. The
+// gemm (three for the transposed convolution: one tap for the even frames, two for the odd)
+// and two passes over its output. The
 // values equal burn's blocks to float rounding (tested against `forward_reference`).
-
-/// `dst (m, n) = [dst +] a (m, k) · b (k, n)`, every matrix row-major and contiguous.
-fn matmul(dst: &mut [f32], a: &[f32], b: &[f32], [m, k, n]: [usize; 3], accumulate: bool) {
-    assert!(dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n);
-    let parallelism = if m * k * n >= PARALLEL_MACS && rayon::current_num_threads() > 1 {
-        gemm::Parallelism::Rayon(0)
-    } else {
-        gemm::Parallelism::None
-    };
-    // SAFETY: the three slices hold the row-major matrices (checked above); `dst` does not
-    // alias `a` or `b` (a `&mut` and two `&` borrows).
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.as_ptr(),
-            1,
-            k as isize,
-            b.as_ptr(),
-            1,
-            n as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            parallelism,
-        );
-    }
-}
 
 /// A `MaskedInstanceNorm` followed by LeakyReLU(0.2), in place on one item's `(C, T)`:
 /// statistics over the first `len` frames, applied to all `T`.
 fn instance_norm_leaky(x: &mut [f32], t: usize, len: usize, gamma: &[f32], beta: &[f32], eps: f32) {
-    x.par_chunks_mut(t)
-        .zip(gamma.par_iter().zip(beta))
-        .for_each(|(row, (&g, &b))| {
-            let valid = &row[..len];
-            let mean = valid.iter().sum::<f32>() / len as f32;
-            let var = valid.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
-            let scale = g / (var + eps).sqrt();
-            for v in row.iter_mut() {
-                let y = (*v - mean) * scale + b;
-                // Not `max`/`min`, which would turn a NaN into a number.
-                *v = if y < 0.0 { y * 0.2 } else { y };
-            }
-        });
+    let norm_row = |row: &mut [f32], g: f32, b: f32| {
+        let valid = &row[..len];
+        let mean = valid.iter().sum::<f32>() / len as f32;
+        let var = valid.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
+        let scale = g / (var + eps).sqrt();
+        for v in row.iter_mut() {
+            let y = (*v - mean) * scale + b;
+            // Not `max`/`min`, which would turn a NaN into a number.
+            *v = if y < 0.0 { y * 0.2 } else { y };
+        }
+    };
+    let gb: Vec<f32> = gamma.iter().zip(beta).flat_map(|(&g, &b)| [g, b]).collect();
+    for_chunk_pairs(x, &gb, (t, 2), |row, gb| norm_row(row, gb[0], gb[1]));
 }
 
 /// A `Conv1d(k = 3)` on host values, with burn's other settings checked.
@@ -420,17 +422,16 @@ impl HostConv3 {
     /// `conv(replicate_pad(fill_padding(x)))` for one item `x (C_in, T)` with `len` valid
     /// frames: frame `j` of the padded input is `x[clamp(j − 1, 0, len − 1)]`. → `(C_out, T)`.
     fn forward(&self, x: &[f32], t: usize, len: usize, cols: &mut Vec<f32>, out: &mut [f32]) {
-        cols.clear();
+        // Every value is written below.
+        cols.truncate(self.c_in * 3 * t);
         cols.resize(self.c_in * 3 * t, 0.0);
-        cols.par_chunks_mut(3 * t)
-            .zip(x.par_chunks(t))
-            .for_each(|(c, xi)| {
-                for (k, row) in c.chunks_exact_mut(t).enumerate() {
-                    for (j, v) in row.iter_mut().enumerate() {
-                        *v = xi[(j + k).saturating_sub(1).min(len - 1)];
-                    }
+        for_chunk_pairs(cols, x, (3 * t, t), |c, xi| {
+            for (k, row) in c.chunks_exact_mut(t).enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v = xi[(j + k).saturating_sub(1).min(len - 1)];
                 }
-            });
+            }
+        });
         let accumulate = self.bias.is_some();
         if let Some(b) = &self.bias {
             for (row, &bi) in out.chunks_exact_mut(t).zip(values(b)) {
@@ -438,7 +439,13 @@ impl HostConv3 {
             }
         }
         let w = values(&self.weight);
-        matmul(out, w, cols, [self.c_out, self.c_in * 3, t], accumulate);
+        gemm_into(
+            out,
+            Lhs::rows(w, self.c_in * 3),
+            cols,
+            [self.c_out, self.c_in * 3, t],
+            accumulate,
+        );
     }
 }
 
@@ -498,14 +505,12 @@ pub fn down_block(
         );
         // `fill_padding` (frames from `len` on take frame `len − 1`), then MaxPool1d(2).
         let o = &mut out[i * c_out * (t / 2)..(i + 1) * c_out * (t / 2)];
-        o.par_chunks_mut(t / 2)
-            .zip(y.par_chunks(t))
-            .for_each(|(orow, yrow)| {
-                let at = |j: usize| yrow[j.min(len - 1)];
-                for (p, v) in orow.iter_mut().enumerate() {
-                    *v = at(2 * p).max(at(2 * p + 1));
-                }
-            });
+        for_chunk_pairs(o, &y, (t / 2, t), |orow, yrow| {
+            let at = |j: usize| yrow[j.min(len - 1)];
+            for (p, v) in orow.iter_mut().enumerate() {
+                *v = at(2 * p).max(at(2 * p + 1));
+            }
+        });
     }
     Some(to_tensor(out, [b, c_out, t / 2]))
 }
@@ -534,26 +539,15 @@ pub fn up_block(
         return None;
     }
     let (len_in, len_out) = (lengths_at(mask_in, b)?, lengths_at(mask_out, b)?);
-    // `W_kᵀ (C_out, C_in)` for k = 0, 1, 2, and `[W₂ᵀ | W₀ᵀ] (C_out, 2 C_in)` for the odd frames.
+    // `W_kᵀ (C_out, C_in)` read in place from burn's `[C_in, C_out, 3]` weight (strided, no
+    // copy: transposing the three taps of every block on every call was 3 % of a forward).
     let w = values(&weight);
-    let wt = |k: usize| -> Vec<f32> {
-        let mut m = vec![0.0f32; c_out * c_in];
-        for (co, row) in m.chunks_exact_mut(c_in).enumerate() {
-            for (cin, v) in row.iter_mut().enumerate() {
-                *v = w[(cin * c_out + co) * 3 + k];
-            }
-        }
-        m
+    let tap = |k: usize| Lhs {
+        data: w,
+        offset: k,
+        rs: 3,
+        cs: 3 * c_out,
     };
-    let w_even = wt(1);
-    let mut w_odd = vec![0.0f32; c_out * 2 * c_in];
-    for (row, (r2, r0)) in w_odd
-        .chunks_exact_mut(2 * c_in)
-        .zip(wt(2).chunks_exact(c_in).zip(wt(0).chunks_exact(c_in)))
-    {
-        row[..c_in].copy_from_slice(r2);
-        row[c_in..].copy_from_slice(r0);
-    }
     let (t2, mut out) = (2 * t, vec![0.0f32; b * c_out * 2 * t]);
     let (mut xs, mut even, mut odd) = (
         vec![0.0f32; 2 * c_in * t],
@@ -586,8 +580,10 @@ pub fn up_block(
                 o.fill(bi);
             }
         }
-        matmul(&mut even, &w_even, now, [c_out, c_in, t], accumulate);
-        matmul(&mut odd, &w_odd, &xs, [c_out, 2 * c_in, t], accumulate);
+        let (now, next) = xs.split_at(c_in * t);
+        gemm_into(&mut even, tap(1), now, [c_out, c_in, t], accumulate);
+        gemm_into(&mut odd, tap(2), now, [c_out, c_in, t], accumulate);
+        gemm_into(&mut odd, tap(0), next, [c_out, c_in, t], true);
         let o = &mut out[i * c_out * t2..(i + 1) * c_out * t2];
         for ((row, e), od) in o
             .chunks_exact_mut(t2)
