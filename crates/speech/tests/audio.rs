@@ -159,22 +159,30 @@ fn a_file_cut_short_is_an_error_not_a_shorter_clip() {
     }
 }
 
+/// `tone.m4a` with `edit` applied at the offset of its `atom`, written as `name` in a fresh
+/// folder; `load_16k`'s error message.
+fn load_edited_m4a(atom: &[u8; 4], name: &str, edit: impl FnOnce(&mut [u8])) -> String {
+    let mut bytes = std::fs::read(fx("tone.m4a")).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == atom)
+        .expect("tone.m4a has the atom");
+    edit(&mut bytes[at..]);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    std::fs::write(&path, bytes).unwrap();
+    audio::load_16k(&path).unwrap_err().to_string()
+}
+
 /// An M4A whose `esds` atom lacks its ES descriptor (a fuzzer finding: symphonia unwraps a
 /// `None` there) is an error naming the file, not a panic.
 #[test]
 fn a_malformed_m4a_is_an_error_not_a_panic() {
-    let mut bytes = std::fs::read(fx("tone.m4a")).unwrap();
-    let at = bytes
-        .windows(4)
-        .position(|w| w == b"esds")
-        .expect("tone.m4a has an esds atom");
-    // After "esds": version and flags (4 bytes), then the ES descriptor's tag (0x03).
-    assert_eq!(bytes[at + 8], 0x03);
-    bytes[at + 8] = 0x7f;
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("broken.m4a");
-    std::fs::write(&path, bytes).unwrap();
-    let e = audio::load_16k(&path).unwrap_err().to_string();
+    let e = load_edited_m4a(b"esds", "broken.m4a", |atom| {
+        // After "esds": version and flags (4 bytes), then the ES descriptor's tag (0x03).
+        assert_eq!(atom[8], 0x03);
+        atom[8] = 0x7f;
+    });
     assert!(
         e.contains("broken.m4a") && e.contains("the decoder failed"),
         "{e}"
@@ -185,17 +193,10 @@ fn a_malformed_m4a_is_an_error_not_a_panic() {
 /// symphonia allocated 68 GB for it and the process aborted) is refused by name.
 #[test]
 fn an_m4a_with_an_impossible_table_count_is_refused_before_decoding() {
-    let mut bytes = std::fs::read(fx("tone.m4a")).unwrap();
-    let at = bytes
-        .windows(4)
-        .position(|w| w == b"stsc")
-        .expect("tone.m4a has an stsc atom");
-    // After "stsc": version and flags (4 bytes), then the entry count.
-    bytes[at + 8..at + 12].copy_from_slice(&0x4000_0000u32.to_be_bytes());
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("huge.m4a");
-    std::fs::write(&path, bytes).unwrap();
-    let e = audio::load_16k(&path).unwrap_err().to_string();
+    let e = load_edited_m4a(b"stsc", "huge.m4a", |atom| {
+        // After "stsc": version and flags (4 bytes), then the entry count.
+        atom[8..12].copy_from_slice(&0x4000_0000u32.to_be_bytes());
+    });
     assert!(
         e.contains("huge.m4a") && e.contains("stsc atom claims 1073741824 entries"),
         "{e}"

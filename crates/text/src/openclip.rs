@@ -66,22 +66,21 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
         shape: r.shape.clone(),
         data: r.data.clone(),
     };
-    hf.insert(
-        "text_model.embeddings.token_embedding.weight".into(),
-        copy(take("token_embedding.weight")?),
-    );
-    hf.insert(
-        "text_model.embeddings.position_embedding.weight".into(),
-        copy(take("positional_embedding")?),
-    );
-    hf.insert(
-        "text_model.final_layer_norm.weight".into(),
-        copy(take("ln_final.weight")?),
-    );
-    hf.insert(
-        "text_model.final_layer_norm.bias".into(),
-        copy(take("ln_final.bias")?),
-    );
+    // The tensors that only change their names: (Hugging Face's, open_clip's).
+    for (to, from) in [
+        (
+            "text_model.embeddings.token_embedding.weight",
+            "token_embedding.weight",
+        ),
+        (
+            "text_model.embeddings.position_embedding.weight",
+            "positional_embedding",
+        ),
+        ("text_model.final_layer_norm.weight", "ln_final.weight"),
+        ("text_model.final_layer_norm.bias", "ln_final.bias"),
+    ] {
+        hf.insert(to.into(), copy(take(from)?));
+    }
     let proj = take("text_projection")?; // (width, embed_dim): x @ proj
     let (r, c) = (proj.shape[0], proj.shape.get(1).copied().unwrap_or(1));
     let mut tr = vec![0.0f32; r * c];

@@ -21,6 +21,14 @@ fn model_dir() -> PathBuf {
     dir
 }
 
+/// A fixture's array of numbers.
+fn numbers(v: &serde_json::Value) -> impl Iterator<Item = f64> + '_ {
+    v.as_array()
+        .expect("an array")
+        .iter()
+        .map(|x| x.as_f64().expect("a number"))
+}
+
 #[test]
 fn minilm_tokens_and_embeddings_match_the_references() {
     let device = Device::flex();
@@ -38,12 +46,7 @@ fn minilm_tokens_and_embeddings_match_the_references() {
     let cases = j["cases"].as_array().unwrap();
     let sentences: Vec<&str> = cases.iter().map(|c| c["text"].as_str().unwrap()).collect();
     for c in cases {
-        let want: Vec<u32> = c["ids"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_u64().unwrap() as u32)
-            .collect();
+        let want: Vec<u32> = numbers(&c["ids"]).map(|x| x as u32).collect();
         assert_eq!(
             m.tokenizer.encode(c["text"].as_str().unwrap(), 256),
             want,
@@ -59,12 +62,7 @@ fn minilm_tokens_and_embeddings_match_the_references() {
         .try_into_vec::<f32>()
         .unwrap();
     for (i, c) in cases.iter().enumerate() {
-        let want: Vec<f32> = c["embedding"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap() as f32)
-            .collect();
+        let want: Vec<f32> = numbers(&c["embedding"]).map(|x| x as f32).collect();
         let row = &got[i * 384..(i + 1) * 384];
         let worst = row
             .iter()

@@ -448,6 +448,12 @@ pub fn codetalker_config(
     c
 }
 
+/// The width of [`condition`]'s vector for the emotion-conditioned baselines: the run's
+/// subjects one-hot (at least one value), then 8 emotions and 3 levels one-hot.
+fn style_width(cfg: &RunConfig) -> usize {
+    cfg.stage1.n_ids.max(1) + 11
+}
+
 /// ProbTalk3D's sizes: the reference's for `paper`; `quick` width 128 with codes of 64 (two
 /// rows per frame's worth of latent, as 256/128 in the reference), 2 + 2 prior blocks and 4
 /// predictor blocks, sampled at the reference's temperature per code dimension (τ = 0.1 for
@@ -458,8 +464,7 @@ pub fn probtalk3d_config(
     preset: &str,
     params: Params,
 ) -> ProbTalk3DConfig {
-    let style = cfg.stage1.n_ids.max(1) + 11;
-    let mut c = ProbTalk3DConfig::new(data.speech_dim, 1, style, params);
+    let mut c = ProbTalk3DConfig::new(data.speech_dim, 1, style_width(cfg), params);
     if preset != "paper" {
         c.prior.stack = small_stack(preset, &c.prior.stack);
         c.prior.code_width = c.prior.stack.hidden / 2;
@@ -480,8 +485,7 @@ pub fn facediffuser_config(
     preset: &str,
     motion_dim: usize,
 ) -> FaceDiffuserConfig {
-    let style = cfg.stage1.n_ids.max(1) + 11;
-    let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style, motion_dim);
+    let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style_width(cfg), motion_dim);
     let width = match preset {
         "paper" => 256,
         "quick" => 128,
