@@ -133,26 +133,24 @@ fn an_out_of_range_stretch_is_refused_naming_the_stage() {
 fn a_run_file_with_out_of_range_settings_is_refused_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.json");
-    let mut cfg = config(Augment::default());
-    cfg.augment1.stretch = 0.7;
-    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
-    let msg = RunConfig::read(&path).unwrap_err().to_string();
+    // The default configuration with `edit` applied, written as run.json: the read's error.
+    let refusal = |edit: &dyn Fn(&mut RunConfig)| {
+        let mut cfg = config(Augment::default());
+        edit(&mut cfg);
+        std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
+        RunConfig::read(&path).unwrap_err().to_string()
+    };
+    let msg = refusal(&|c| c.augment1.stretch = 0.7);
     assert!(
         msg.contains("run.json") && msg.contains("stage 1") && msg.contains("stretch 0.7"),
         "{msg}"
     );
-    let mut cfg = config(Augment::default());
-    cfg.stage2.guidance = 2.0;
-    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
-    let msg = RunConfig::read(&path).unwrap_err().to_string();
+    let msg = refusal(&|c| c.stage2.guidance = 2.0);
     assert!(
         msg.contains("run.json") && msg.contains("text_dropout"),
         "{msg}"
     );
-    let mut cfg = config(Augment::default());
-    cfg.train2.cooldown = 1.5;
-    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
-    let msg = RunConfig::read(&path).unwrap_err().to_string();
+    let msg = refusal(&|c| c.train2.cooldown = 1.5);
     assert!(
         msg.contains("run.json") && msg.contains("train2.cooldown") && msg.contains("1.5"),
         "{msg}"

@@ -16,10 +16,6 @@ use burn::tensor::{Device, Distribution, Tensor};
 use vqvae2::stage1::Batch;
 use vqvae2::{Generator, Request, Stage1Config, Stage2Config};
 
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    vqvae2::host(t)
-}
-
 fn main() {
     let device = Device::flex();
     device.seed(0);
@@ -36,14 +32,14 @@ fn main() {
     };
     // Stage 2, 10 s in one window, as `benches/stage2.rs`.
     let frames = 250;
-    let speech = host(Tensor::<2>::random(
+    let speech = vqvae2::host(Tensor::<2>::random(
         [frames, c2.speech_dim],
         Distribution::Normal(0.0, 1.0),
         &device,
     ));
     let mut ids = vec![0.0f32; c1.n_ids];
     ids[0] = 1.0;
-    let text = host(Tensor::<2>::random(
+    let text = vqvae2::host(Tensor::<2>::random(
         [1, c1.text_dim],
         Distribution::Normal(0.0, 0.3),
         &device,

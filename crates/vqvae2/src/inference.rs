@@ -377,22 +377,42 @@ pub fn post_ln_stack(
 // and two passes over its output. The
 // values equal burn's blocks to float rounding (tested against `forward_reference`).
 
-/// A `MaskedInstanceNorm` followed by LeakyReLU(0.2), in place on one item's `(C, T)`:
-/// statistics over the first `len` frames, applied to all `T`.
-fn instance_norm_leaky(x: &mut [f32], t: usize, len: usize, gamma: &[f32], beta: &[f32], eps: f32) {
-    let norm_row = |row: &mut [f32], g: f32, b: f32| {
-        let valid = &row[..len];
-        let mean = valid.iter().sum::<f32>() / len as f32;
-        let var = valid.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
-        let scale = g / (var + eps).sqrt();
-        for v in row.iter_mut() {
-            let y = (*v - mean) * scale + b;
-            // Not `max`/`min`, which would turn a NaN into a number.
-            *v = if y < 0.0 { y * 0.2 } else { y };
-        }
-    };
-    let gb: Vec<f32> = gamma.iter().zip(beta).flat_map(|(&g, &b)| [g, b]).collect();
-    for_chunk_pairs(x, &gb, (t, 2), |row, gb| norm_row(row, gb[0], gb[1]));
+/// A `MaskedInstanceNorm`'s parameters on the host, each channel's `γ, β` side by side (one
+/// chunk a channel for the row passes), read once per block.
+struct HostInstanceNorm {
+    gamma_beta: Vec<f32>,
+    eps: f32,
+}
+
+impl HostInstanceNorm {
+    fn of(n: &crate::blocks::MaskedInstanceNorm) -> Option<Self> {
+        let (g, b) = (flex(n.gamma.val())?, flex(n.beta.val())?);
+        Some(Self {
+            gamma_beta: values(&g)
+                .iter()
+                .zip(values(&b))
+                .flat_map(|(&g, &b)| [g, b])
+                .collect(),
+            eps: n.eps as f32,
+        })
+    }
+
+    /// The norm followed by LeakyReLU(0.2), in place on one item's `(C, T)`: statistics over
+    /// the first `len` frames, applied to all `T`.
+    fn forward_leaky(&self, x: &mut [f32], t: usize, len: usize) {
+        let eps = self.eps;
+        for_chunk_pairs(x, &self.gamma_beta, (t, 2), |row, gb| {
+            let valid = &row[..len];
+            let mean = valid.iter().sum::<f32>() / len as f32;
+            let var = valid.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
+            let scale = gb[0] / (var + eps).sqrt();
+            for v in row.iter_mut() {
+                let y = (*v - mean) * scale + gb[1];
+                // Not `max`/`min`, which would turn a NaN into a number.
+                *v = if y < 0.0 { y * 0.2 } else { y };
+            }
+        });
+    }
 }
 
 /// A `Conv1d(k = 3)` on host values, with burn's other settings checked.
@@ -478,7 +498,7 @@ pub fn down_block(
         return None;
     }
     let conv = HostConv3::of(&block.conv)?;
-    let (gamma, beta) = (flex(block.norm.gamma.val())?, flex(block.norm.beta.val())?);
+    let norm = HostInstanceNorm::of(&block.norm)?;
     let (x, [b, c_in, t]) = host_bct(x)?;
     if c_in != conv.c_in || t != mask.t || t % 2 != 0 {
         return None;
@@ -495,14 +515,7 @@ pub fn down_block(
             &mut cols,
             &mut y,
         );
-        instance_norm_leaky(
-            &mut y,
-            t,
-            len,
-            values(&gamma),
-            values(&beta),
-            block.norm.eps as f32,
-        );
+        norm.forward_leaky(&mut y, t, len);
         // `fill_padding` (frames from `len` on take frame `len − 1`), then MaxPool1d(2).
         let o = &mut out[i * c_out * (t / 2)..(i + 1) * c_out * (t / 2)];
         for_chunk_pairs(o, &y, (t / 2, t), |orow, yrow| {
@@ -533,7 +546,7 @@ pub fn up_block(
     }
     let weight = flex(c.weight.val())?;
     let bias = flex_param(c.bias.as_ref())?;
-    let (gamma, beta) = (flex(block.norm.gamma.val())?, flex(block.norm.beta.val())?);
+    let norm = HostInstanceNorm::of(&block.norm)?;
     let (x, [b, ci, t]) = host_bct(x)?;
     if ci != c_in || t != mask_in.t || mask_out.t != 2 * t {
         return None;
@@ -595,14 +608,7 @@ pub fn up_block(
                 pair[1] = od[m];
             }
         }
-        instance_norm_leaky(
-            o,
-            t2,
-            len_out[i],
-            values(&gamma),
-            values(&beta),
-            block.norm.eps as f32,
-        );
+        norm.forward_leaky(o, t2, len_out[i]);
     }
     Some(to_tensor(out, [b, c_out, t2]))
 }
