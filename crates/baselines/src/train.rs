@@ -409,7 +409,7 @@ pub fn json(config: &impl serde::Serialize) -> serde_json::Value {
     serde_json::to_value(config).unwrap_or_default()
 }
 
-pub trait Objective {
+pub trait Objective: Send {
     type Model: Module;
     /// Progress label and the config.json key.
     const NAME: &'static str;

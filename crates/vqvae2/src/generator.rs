@@ -137,12 +137,14 @@ impl Generator {
         device: &Device,
     ) -> Result<Vec<Vec<f32>>, GenerateError> {
         self.check(request, samples)?;
-        let mut out = Vec::with_capacity(samples);
-        for first in (0..samples).step_by(MAX_BATCH) {
-            let n = MAX_BATCH.min(samples - first);
-            out.extend(self.generate_batch(request, first..first + n, seed, device)?);
-        }
-        Ok(out)
+        crate::in_pool(|| {
+            let mut out = Vec::with_capacity(samples);
+            for first in (0..samples).step_by(MAX_BATCH) {
+                let n = MAX_BATCH.min(samples - first);
+                out.extend(self.generate_batch(request, first..first + n, seed, device)?);
+            }
+            Ok(out)
+        })
     }
 
     /// Plain distances from stage 2's latents to every code, per level, over the valid
@@ -492,6 +494,17 @@ impl Stream {
     /// far; `offset <= next_needed()`), and whether the clip ends with them → the frames that
     /// became final since the last call, per sample `(new_frames × 103)`.
     pub fn push(
+        &mut self,
+        generator: &Generator,
+        speech: &[f32],
+        offset: usize,
+        end: bool,
+        device: &Device,
+    ) -> Result<Vec<Vec<f32>>, GenerateError> {
+        crate::in_pool(|| self.push_here(generator, speech, offset, end, device))
+    }
+
+    fn push_here(
         &mut self,
         generator: &Generator,
         speech: &[f32],

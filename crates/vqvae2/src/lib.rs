@@ -57,6 +57,25 @@ pub fn on_flex(device: &burn::tensor::Device) -> bool {
     device.clone().without_autodiff() == burn::tensor::Device::flex()
 }
 
+/// Runs `f` on a thread of rayon's pool, or inline when already on one.
+///
+/// The host kernels and flex split their work with rayon. Called from a thread outside the
+/// pool, every parallel region injects its job, wakes the pool's threads and puts the caller
+/// to sleep until they are done: two futex round trips per region, each a wake-up of a halted
+/// vCPU on a virtual machine. From inside the pool the caller works on one half itself while
+/// the other thread, usually still spinning from the last region, takes the other. Measured on
+/// the B = 1 stage-1 forward of the paper's size (`strace -c -f`): 321 futex calls per
+/// forward outside the pool, 25 inside. The inference entry points ([`Stage1::forward`],
+/// [`Generator::generate`], [`Stream::push`]) go through this; a caller already on the pool
+/// pays nothing.
+pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_some() {
+        f()
+    } else {
+        rayon::scope(|_| f())
+    }
+}
+
 /// A tensor's values on the host as `f32` (every float tensor of the model converts).
 pub fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
     t.into_data()
@@ -74,4 +93,20 @@ pub fn host_codes<const D: usize>(t: burn::tensor::Tensor<D, burn::tensor::Int>)
         .into_iter()
         .map(|v| v as usize)
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn in_pool_runs_on_a_pool_thread_and_returns_the_value() {
+        // From outside the pool it moves there; from inside it stays on the same thread.
+        assert_eq!(rayon::current_thread_index(), None);
+        let (index, nested) = super::in_pool(|| {
+            let here = rayon::current_thread_index();
+            (here, super::in_pool(rayon::current_thread_index))
+        });
+        assert!(index.is_some());
+        assert_eq!(nested, index);
+        assert_eq!(super::in_pool(|| 6 * 7), 42);
+    }
 }

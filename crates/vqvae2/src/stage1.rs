@@ -245,8 +245,12 @@ impl Stage1 {
         (e.z_top, e.z_bottom)
     }
 
-    /// Full pass with arg-min codes and the stage-1 loss.
+    /// Full pass with arg-min codes and the stage-1 loss (on rayon's pool: [`crate::in_pool`]).
     pub fn forward(&self, batch: &Batch) -> Stage1Output {
+        crate::in_pool(|| self.forward_here(batch))
+    }
+
+    fn forward_here(&self, batch: &Batch) -> Stage1Output {
         let [b, t, _] = batch.face.dims();
         let device = batch.face.device();
         let Encoded {

@@ -28,7 +28,7 @@ pub use crate::trainer::{
 };
 
 /// Where the training data comes from. Implemented by the CLI over a corpus.
-pub trait Stage1Data {
+pub trait Stage1Data: Sync {
     fn train_len(&self) -> usize;
     /// A batch of the given training items; random crops are drawn from `rng`.
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Batch;
@@ -42,7 +42,7 @@ pub trait Stage1Data {
 }
 
 /// Where stage-2 batches come from.
-pub trait Stage2Data {
+pub trait Stage2Data: Sync {
     fn train_len(&self) -> usize;
     fn train_batch(&self, items: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Stage2Batch;
     fn val_batches(&self, device: &Device) -> Vec<Stage2Batch>;

@@ -344,7 +344,22 @@ pub trait Task {
 /// Trains (or resumes, when `resume` and the run has a state) `model` — freshly initialised on
 /// `ad`, the autodiff device — in `run`. The task's [`Task::config`] is written to config.json
 /// on a fresh run; on resume [`Task::check_config`] compares it before any weights are read.
-pub fn fit<T: Task>(
+///
+/// The loop runs on rayon's pool ([`crate::in_pool`]), so that flex's and the host kernels'
+/// parallel regions do not each wake the pool and put the calling thread to sleep.
+pub fn fit<T: Task + Send>(
+    run: &RunDir,
+    task: &mut T,
+    model: T::Model,
+    train_config: &TrainConfig,
+    ad: &Device,
+    resume: bool,
+    opts: &RunOptions,
+) -> Result<RunState, TrainError> {
+    crate::in_pool(|| fit_here(run, task, model, train_config, ad, resume, opts))
+}
+
+fn fit_here<T: Task>(
     run: &RunDir,
     task: &mut T,
     mut model: T::Model,
