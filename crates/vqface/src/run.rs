@@ -132,7 +132,15 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
     let t2 = TrainConfig {
         epochs: e2,
         batch_size: if preset == "paper" { 16 } else { batch },
-        lr_init: if preset == "paper" { 0.1 } else { 0.5 },
+        // `quick`'s stage 2 at 1.0 rather than 0.5 (2026-12-20, three stage-2 seeds each on
+        // one stage 1: jaw correlation on unseen sentences 0.773 / 0.765 / 0.759 against
+        // 0.714 / 0.726 / 0.777, model MVE 4.00e-4 against 4.07e-4 on average; 0.25, 1.5 and
+        // 2.0 measured lower, README "Stage 2's learning rate").
+        lr_init: match preset {
+            "paper" => 0.1,
+            "quick" => 1.0,
+            _ => 0.5,
+        },
         warmup: if preset == "paper" { 10_000 } else { warmup },
         log_every: 1,
         cooldown: if preset == "quick" { 0.3 } else { 0.0 },
