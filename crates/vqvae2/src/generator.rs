@@ -501,17 +501,6 @@ impl Stream {
         end: bool,
         device: &Device,
     ) -> Result<Vec<Vec<f32>>, GenerateError> {
-        crate::in_pool(|| self.push_here(generator, speech, offset, end, device))
-    }
-
-    fn push_here(
-        &mut self,
-        generator: &Generator,
-        speech: &[f32],
-        offset: usize,
-        end: bool,
-        device: &Device,
-    ) -> Result<Vec<Vec<f32>>, GenerateError> {
         let dim = generator.speech_dim;
         let n = self.rngs.len();
         let mut out = vec![Vec::new(); n];
@@ -560,15 +549,12 @@ impl Stream {
             let last = stop >= available && end;
             let len = stop - start;
             let chunk = &speech[(start - offset) * dim..(stop - offset) * dim];
-            let face = generator.window_faces(
-                chunk,
-                len,
-                &self.identity,
-                &self.text,
-                start,
-                &mut self.rngs,
-                device,
-            );
+            // On rayon's pool, as `generate` ([`crate::in_pool`]).
+            let rngs = &mut self.rngs;
+            let (identity, text) = (&self.identity, &self.text);
+            let face = crate::in_pool(|| {
+                generator.window_faces(chunk, len, identity, text, start, rngs, device)
+            });
             // Accumulate into frames base.. (start >= base always: hop >= overlap).
             let need = stop - self.base;
             self.weight.resize(need, 0.0);
