@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use vqvae2::trainer::RunDir;
 
 mod common;
-use common::{fit, recipe, seeded};
+use common::{fit, max_abs_diff, recipe, seeded};
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs()
@@ -70,11 +70,7 @@ fn both_samplers_reach_x0_with_an_oracle_denoiser() {
             };
         }
         let x = vqvae2::host(x);
-        let worst = x
-            .iter()
-            .zip(&x0v)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let worst = max_abs_diff(&x, &x0v);
         assert!(worst < 1e-5, "{sampler:?}: {worst}");
         assert_eq!(
             plan.len(),

@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
 
 mod common;
-use common::seeded;
+use common::{max_abs_diff, seeded};
 
 fn tiny(speech_dim: usize, ratio: usize, motion: usize) -> FaceFormerConfig {
     FaceFormerConfig {
@@ -74,11 +74,7 @@ fn the_kv_cache_gives_the_autoregressive_loop_and_any_length_works() {
         );
         let cached = m.generate(speech.clone(), one_hot(2, 3, &device), frames);
         let full = vqvae2::host(m.forward_autoregressive(speech, one_hot(2, 3, &device), frames));
-        let worst = cached
-            .iter()
-            .zip(&full)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let worst = max_abs_diff(&cached, &full);
         let scale = full.iter().map(|x| x.abs()).fold(0.0f32, f32::max);
         assert!(scale > 0.1, "outputs are not trivial ({scale})");
         assert!(

@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use vqvae2::trainer::RunDir;
 
 mod common;
-use common::{fit, recipe, seeded};
+use common::{fit, max_abs_diff, recipe, seeded};
 
 fn random(n: usize, seed: u64) -> Vec<f32> {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -28,14 +28,6 @@ fn random(n: usize, seed: u64) -> Vec<f32> {
 
 fn t3(v: Vec<f32>, s: [usize; 3], d: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(v, s), d)
-}
-
-fn worst(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn tiny_stack(position: Position) -> StackConfig {
@@ -102,15 +94,15 @@ fn the_block_and_front_match_the_numpy_reference() {
     let f = front.valid().forward(x);
     let got_front = vqvae2::host(f.clone());
     assert!(
-        worst(&got_front, &v("front")) < 1e-4,
+        max_abs_diff(&got_front, &v("front")) < 1e-4,
         "front {}",
-        worst(&got_front, &v("front"))
+        max_abs_diff(&got_front, &v("front"))
     );
     let got = vqvae2::host(stack.valid().forward(f));
     assert!(
-        worst(&got, &v("block")) < 1e-4,
+        max_abs_diff(&got, &v("block")) < 1e-4,
         "block {}",
-        worst(&got, &v("block"))
+        max_abs_diff(&got, &v("block"))
     );
     // The head-width scale (the usual one) would be a different function: the check bites.
     let usual = v("block");
@@ -421,7 +413,7 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
     // A 2-frame window is a different (approximate) function.
     windowed.feedback_window = 2;
     let approx = vqvae2::host(windowed.generate(&prior, speech.clone(), id.clone(), 9));
-    assert!(worst(&full, &approx) > 0.0);
+    assert!(max_abs_diff(&full, &approx) > 0.0);
 
     // Stage 2 trains through the shared trainer against the frozen prior: the gradient
     // reaches the predictor (through the straight-through codes and the frozen decoder), not

@@ -192,10 +192,10 @@ fn stats(dir: &std::path::Path) -> Result<()> {
             println!("  unreadable face: {e}");
         }
     }
+    let good = |bad: usize| format!("{}/{} clips", clips.len() - bad, clips.len());
     println!(
-        "faces: {}/{} clips open with the frames and shape the index records",
-        clips.len() - bad_faces,
-        clips.len()
+        "faces: {} open with the frames and shape the index records",
+        good(bad_faces)
     );
     let mut bad = 0usize;
     for m in clips {
@@ -219,9 +219,8 @@ fn stats(dir: &std::path::Path) -> Result<()> {
         }
     }
     println!(
-        "alignment: {}/{} clips have exactly frames × 640 samples at 16 kHz",
-        clips.len() - bad,
-        clips.len()
+        "alignment: {} have exactly frames × 640 samples at 16 kHz",
+        good(bad)
     );
     if bad_faces + bad > 0 {
         bail!(

@@ -13,6 +13,17 @@ fn cli_line(line: &str, paths: &[&Path]) -> std::process::Output {
     cli(&common::line_args(line, paths))
 }
 
+/// [`cli_line`] that must succeed (its stderr is the failure message).
+fn cli_ok(line: &str, paths: &[&Path]) -> std::process::Output {
+    let o = cli_line(line, paths);
+    assert!(
+        o.status.success(),
+        "{line}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
 fn cli(args: &[&str]) -> std::process::Output {
     common::run(args)
 }
@@ -26,11 +37,10 @@ fn flame_decodes_the_shipped_demo_and_writes_objs() {
     NpyArray::from_f32(vec![3, 103], p).write(&params).unwrap();
     let out = dir.path().join("v.npy");
     let objs = dir.path().join("obj");
-    let o = cli_line(
+    let o = cli_ok(
         "flame --params {} --out {} --obj-dir {}",
         &[&params, &out, &objs],
     );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("SYNTHETIC"));
     let v = NpyArray::read(&out).unwrap();
     let model = flame::load(
@@ -161,11 +171,10 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     );
     let frames = dir.path().join("frames");
     let glb = dir.path().join("v.glb");
-    let o = cli_line(
+    cli_ok(
         "render --verts {} --frames-dir {} --size 64 --glb {}",
         &[&verts, &frames, &glb],
     );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 4);
     assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
     let sbs = dir.path().join("sbs.png");
@@ -188,8 +197,7 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
     assert_eq!(width, 128, "two 64-pixel panels");
     let mp4 = dir.path().join("v.mp4");
-    let o = cli_line("render --verts {} --size 64 --out {}", &[&verts, &mp4]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    cli_ok("render --verts {} --size 64 --out {}", &[&verts, &mp4]);
     assert!(std::fs::metadata(&mp4).unwrap().len() > 0);
 
     let short = dir.path().join("short.npy");

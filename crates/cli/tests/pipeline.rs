@@ -67,6 +67,15 @@ fn glb_json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&b[20..20 + len]).unwrap()
 }
 
+/// The samples `eval --save-samples` wrote for clip `name` under `RUN/eval_samples/MODEL/`.
+fn eval_sample(run: &Path, model: &str, name: &str) -> NpyArray {
+    let path = run
+        .join("eval_samples")
+        .join(model)
+        .join(format!("{name}.npy"));
+    NpyArray::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 #[test]
 fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let runs = tempfile::tempdir().unwrap();
@@ -482,11 +491,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     };
     generate_ff(c["text"].as_str().unwrap(), &out);
     let generated = NpyArray::read(out.join("params.npy")).unwrap();
-    let measured = NpyArray::read(
-        run.join("eval_samples/faceformer-params")
-            .join(format!("{name}.npy")),
-    )
-    .unwrap();
+    let measured = eval_sample(&run, "faceformer-params", name);
     assert_eq!(generated.shape, measured.shape);
     assert_eq!(
         generated.to_f32().unwrap(),
@@ -521,11 +526,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         "2",
     ];
     let generated = regenerate(&run, c, &extra, &out_pt);
-    let measured = NpyArray::read(
-        run.join("eval_samples/probtalk3d-params53")
-            .join(format!("{name}.npy")),
-    )
-    .unwrap();
+    let measured = eval_sample(&run, "probtalk3d-params53", name);
     assert_eq!(generated.shape, measured.shape);
     assert!(
         generated.to_f32().unwrap() == measured.to_f32().unwrap(),

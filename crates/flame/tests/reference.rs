@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor, TensorData};
 use flame::npy::NpzReader;
 use flame::{FlameLayer, FlameModel, LoadOptions, to_vec};
+use testkit::max_abs_diff;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -17,14 +18,6 @@ fn t2(a: &flame::npy::NpyArray, device: &Device) -> Tensor<2> {
         TensorData::new(a.to_f32().unwrap(), [a.shape[0], a.shape[1]]),
         device,
     )
-}
-
-fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn check_against_reference(model: &FlameModel) {

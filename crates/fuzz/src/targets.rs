@@ -119,24 +119,22 @@ pub fn all() -> Result<Vec<Target>> {
     )?);
     // The fixture model has 6 shape components (as its test loads it).
     const SIX: flame::loader::LoadOptions = flame::loader::LoadOptions { n_shape: Some(6) };
-    t.push(file_target(
-        "flame-pkl",
-        vec![read(&flame_fx.join("tiny_flame.pkl"))?],
-        "model.pkl",
-        |p| done(flame::loader::load_pkl(p, &SIX)),
-    )?);
-    t.push(file_target(
-        "masks-pkl",
-        vec![read(&flame_fx.join("tiny_masks.pkl"))?],
-        "FLAME_masks.pkl",
-        |p| done(flame::Regions::from_masks_pkl(p, 40)),
-    )?);
-    t.push(file_target(
-        "flame-npz",
-        vec![read(&flame_fx.join("tiny_flame.npz"))?],
-        "model.npz",
-        |p| done(flame::loader::load_npz(p, &SIX)),
-    )?);
+    type Parse = fn(&Path) -> Result<(), String>;
+    let flame_files: [(&'static str, &str, &str, Parse); 3] = [
+        ("flame-pkl", "tiny_flame.pkl", "model.pkl", |p| {
+            done(flame::loader::load_pkl(p, &SIX))
+        }),
+        ("masks-pkl", "tiny_masks.pkl", "FLAME_masks.pkl", |p| {
+            done(flame::Regions::from_masks_pkl(p, 40))
+        }),
+        ("flame-npz", "tiny_flame.npz", "model.npz", |p| {
+            done(flame::loader::load_npz(p, &SIX))
+        }),
+    ];
+    for (name, fixture, file, parse) in flame_files {
+        let seeds = vec![read(&flame_fx.join(fixture))?];
+        t.push(file_target(name, seeds, file, parse)?);
+    }
     for (name, file) in [
         ("safetensors", "model.safetensors"),
         ("hf-config", "config.json"),

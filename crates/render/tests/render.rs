@@ -11,6 +11,16 @@ fn is_bg(p: [u8; 3]) -> bool {
     p == [255, 255, 255]
 }
 
+/// A square camera of `size` pixels centred on `template`, otherwise the default.
+fn square_camera(size: usize, template: &[f32]) -> Camera {
+    Camera {
+        width: size,
+        height: size,
+        ..Camera::default()
+    }
+    .centred_on(template)
+}
+
 #[test]
 fn silhouette_matches_the_projected_vertices() {
     let m = head();
@@ -70,12 +80,7 @@ fn jaw_open_changes_only_the_mouth_region() {
     let v = layer.decode_sequence_host(&p, &[]).unwrap();
     let n = m.n_verts * 3;
     let r = MeshRenderer::new(&m.faces, m.n_verts).unwrap();
-    let cam = Camera {
-        width: 240,
-        height: 240,
-        ..Camera::default()
-    }
-    .centred_on(&m.v_template);
+    let cam = square_camera(240, &m.v_template);
     let closed = r.render(&v[..n], None, &cam).unwrap();
     let open = r.render(&v[n..], None, &cam).unwrap();
     if let Ok(dir) = std::env::var("VQFACE_RENDER_DEBUG") {
@@ -175,12 +180,7 @@ fn mp4_has_every_frame_and_the_audio() {
     let out = dir.path().join("v.mp4");
     let m = head();
     let r = MeshRenderer::new(&m.faces, m.n_verts).unwrap();
-    let cam = Camera {
-        width: 96,
-        height: 96,
-        ..Camera::default()
-    }
-    .centred_on(&m.v_template);
+    let cam = square_camera(96, &m.v_template);
     let frame = r.render(&m.v_template, None, &cam).unwrap();
     let mut w = video::VideoWriter::create(&out, 96, 96, 25.0, 30, Some(&audio)).unwrap();
     for _ in 0..30 {

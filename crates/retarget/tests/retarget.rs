@@ -49,11 +49,7 @@ fn known(n: usize) -> Vec<Vec<f32>> {
 }
 
 fn max_err(a: &[Vec<f32>], b: &[Vec<f32>]) -> f32 {
-    a.iter()
-        .flatten()
-        .zip(b.iter().flatten())
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
+    testkit::max_abs_diff(&a.concat(), &b.concat())
 }
 
 #[test]

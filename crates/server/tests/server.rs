@@ -105,6 +105,11 @@ impl Reply {
 }
 
 /// A minimal HTTP/1.1 client (one request per connection).
+/// `POST /v1/generate?QUERY` with `audio` as the body.
+fn generate(addr: SocketAddr, query: &str, audio: &[u8]) -> Reply {
+    http(addr, "POST", &format!("/v1/generate?{query}"), audio)
+}
+
 fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> Reply {
     let mut s = TcpStream::connect(addr).unwrap();
     write!(
@@ -157,12 +162,7 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
     let text = "A woman feels furious.";
     let cli = cli_generate(f, text, &subject, "4", &[]);
     let q = format!("text={}&subject={subject}&samples=2&seed=4", enc(text));
-    let r = http(
-        addr,
-        "POST",
-        &format!("/v1/generate?{q}&format=npy"),
-        &audio,
-    );
+    let r = generate(addr, &format!("{q}&format=npy"), &audio);
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     let (shape, served) = npy_f32(&r.body);
     assert_eq!(shape, cli.shape, "(samples, T, 103)");
@@ -174,12 +174,7 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
     let frames = shape[1];
 
     // JSON with vertices, and the .glb rig.
-    let j = http(
-        addr,
-        "POST",
-        &format!("/v1/generate?{q}&format=json&verts=1"),
-        &audio,
-    );
+    let j = generate(addr, &format!("{q}&format=json&verts=1"), &audio);
     assert_eq!(j.status, 200);
     let j = j.json();
     assert_eq!(
@@ -187,12 +182,7 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
         served[served.len() - 1]
     );
     assert_eq!(j["verts"].as_array().unwrap().len(), frames);
-    let glb = http(
-        addr,
-        "POST",
-        &format!("/v1/generate?{q}&format=glb"),
-        &audio,
-    );
+    let glb = generate(addr, &format!("{q}&format=glb"), &audio);
     assert_eq!(&glb.body[..4], b"glTF");
     assert!(glb.headers.contains("model/gltf-binary"));
 
@@ -559,19 +549,9 @@ fn a_baseline_is_served_as_cli_generate_writes_it() {
         "bit-identical to cli generate"
     );
     // The label given explicitly ("rage" is angry at level 3) gives the same; another differs.
-    let same = http(
-        addr,
-        "POST",
-        &format!("/v1/generate?{q}&emotion=angry:3"),
-        &audio,
-    );
+    let same = generate(addr, &format!("{q}&emotion=angry:3"), &audio);
     assert!(npy_f32(&same.body).1 == served);
-    let other = http(
-        addr,
-        "POST",
-        &format!("/v1/generate?{q}&emotion=happy:1"),
-        &audio,
-    );
+    let other = generate(addr, &format!("{q}&emotion=happy:1"), &audio);
     assert_eq!(other.status, 200);
     assert!(
         npy_f32(&other.body).1 != served,

@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{fixtures, floats, max_error};
+use common::{fixtures, floats, max_abs_diff};
 
 #[test]
 fn logmel_matches_numpy_reference() {
@@ -14,6 +14,6 @@ fn logmel_matches_numpy_reference() {
     let (got, frames) = speech::logmel::log_mel(&audio);
     assert_eq!(frames, v["frames"].as_u64().unwrap() as usize);
     assert_eq!(got.len(), want.len());
-    let max_err = max_error(&got, &want);
+    let max_err = max_abs_diff(&got, &want);
     assert!(max_err < 1e-4, "max abs error {max_err}");
 }

@@ -5,7 +5,7 @@
 mod common;
 
 use burn::tensor::Device;
-use common::{fixtures, floats, max_error, reference};
+use common::{fixtures, floats, max_abs_diff, reference};
 use speech::SpeechEncoder;
 
 fn check(name: &str) {
@@ -18,14 +18,14 @@ fn check(name: &str) {
     assert_eq!(f.dim, v["dim"].as_u64().unwrap() as usize);
     assert_eq!(enc.frames(audio.len()), f.frames);
     let want = floats(&v["last_hidden_state"]);
-    let err = max_error(&f.data, &want);
+    let err = max_abs_diff(&f.data, &want);
     assert!(err < 1e-4, "{name}: last hidden state max error {err}");
     let layers = enc.all_layers(&audio).unwrap();
     let want_layers = v["hidden_states"].as_array().unwrap();
     assert_eq!(layers.len(), want_layers.len());
     for (i, (l, w)) in layers.iter().zip(want_layers).enumerate() {
         let w = floats(w);
-        let err = max_error(&l.data, &w);
+        let err = max_abs_diff(&l.data, &w);
         assert!(err < 1e-4, "{name}: layer {i} max error {err}");
     }
 }

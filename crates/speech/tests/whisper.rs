@@ -8,23 +8,12 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
-use common::{fixtures, floats, max_error, reference};
+use common::{fixtures, floats, max_abs_diff, reference};
 use speech::SpeechEncoder;
 
 /// The real Whisper tiny.en folder (`tools/setup.sh` fetches it; `VQFACE_WHISPER_DIR`).
 fn real_whisper_dir() -> PathBuf {
-    let dir = std::env::var_os("VQFACE_WHISPER_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
-                .join(".cache/vqface/whisper-tiny.en")
-        });
-    assert!(
-        dir.join("model.bin").is_file(),
-        "{}: Whisper tiny.en is missing; `bash tools/setup.sh` fetches it",
-        dir.display()
-    );
-    dir
+    testkit::weights_dir("VQFACE_WHISPER_DIR", "whisper-tiny.en", "model.bin")
 }
 
 /// The utterance of `whisper_reference.py`'s `utterance()` without noise.
@@ -53,7 +42,7 @@ fn tiny_ctranslate2_encoder_matches_numpy() {
     let f = w.encode(&floats(&v["audio"])).unwrap();
     assert_eq!((f.frames, f.dim), (25, 16));
     let want = floats(&v["features"]);
-    let err = max_error(&f.data, &want);
+    let err = max_abs_diff(&f.data, &want);
     assert!(err < 1e-4, "max error {err}");
 }
 
@@ -65,7 +54,7 @@ fn hugging_face_layout_gives_the_same_features() {
     let v = reference(&fixtures().join("whisper_tiny_ct2"));
     let a = floats(&v["audio"]);
     let (x, y) = (ct2.encode(&a).unwrap(), hf.encode(&a).unwrap());
-    let err = max_error(&x.data, &y.data);
+    let err = max_abs_diff(&x.data, &y.data);
     assert!(err < 1e-5, "{err}");
 }
 

@@ -91,6 +91,11 @@ pub struct BertOutput {
     pub LayerNorm: LayerNorm,
 }
 
+/// A layer norm of width `d` with the checkpoint's epsilon (BERT and CLIP alike).
+pub(crate) fn layer_norm(d: usize, eps: f64, device: &Device) -> LayerNorm {
+    LayerNormConfig::new(d).with_epsilon(eps).init(device)
+}
+
 impl BertConfig {
     pub fn validate(&self) -> Result<(), String> {
         if self.hidden_act != "gelu" {
@@ -106,11 +111,7 @@ impl BertConfig {
 
     pub fn init(&self, device: &Device) -> BertModel {
         let d = self.hidden_size;
-        let ln = || {
-            LayerNormConfig::new(d)
-                .with_epsilon(self.layer_norm_eps)
-                .init(device)
-        };
+        let ln = || layer_norm(d, self.layer_norm_eps, device);
         BertModel {
             embeddings: BertEmbeddings {
                 word_embeddings: EmbeddingConfig::new(self.vocab_size, d).init(device),

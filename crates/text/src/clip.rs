@@ -4,7 +4,7 @@
 //! `CLIPModel` checkpoint so weights load without renaming.
 
 use burn::module::Module;
-use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
 use burn::tensor::activation::{sigmoid, softmax};
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 use serde::Deserialize;
@@ -63,11 +63,7 @@ impl ClipTextConfig {
 
     pub fn init(&self, device: &Device) -> ClipTextModel {
         let d = self.hidden_size;
-        let ln = || {
-            LayerNormConfig::new(d)
-                .with_epsilon(self.layer_norm_eps)
-                .init(device)
-        };
+        let ln = || crate::bert::layer_norm(d, self.layer_norm_eps, device);
         ClipTextModel {
             text_model: ClipTextTransformer {
                 embeddings: ClipEmbeddings {

@@ -30,6 +30,13 @@ fn file(path: &Path, reason: impl std::fmt::Display) -> LoadError {
     }
 }
 
+/// `dir/config.json`: its path (for errors) and its text.
+fn config_json(dir: &Path) -> Result<(PathBuf, String), LoadError> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| file(&path, e))?;
+    Ok((path, text))
+}
+
 /// A loaded CLIP text encoder and its tokenizer.
 pub struct Clip {
     pub config: ClipTextConfig,
@@ -40,8 +47,7 @@ pub struct Clip {
 /// Loads a Hugging Face CLIP folder (`openai/clip-vit-base-patch32` layout): `config.json`,
 /// `model.safetensors` or `pytorch_model.bin`, and `vocab.json` + `merges.txt`.
 pub fn load_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
-    let cfg_path = dir.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| file(&cfg_path, e))?;
+    let (cfg_path, text) = config_json(dir)?;
     let config = ClipTextConfig::from_json(&text).map_err(|e| file(&cfg_path, e))?;
     let mut model = config.init(device);
     // The text tower only: vision weights in a full CLIPModel checkpoint are left unused,
@@ -136,8 +142,7 @@ pub struct MiniLm {
 /// Loads a Hugging Face / sentence-transformers BERT folder: `config.json`,
 /// `model.safetensors` or `pytorch_model.bin`, `tokenizer.json` (or `vocab.txt`).
 pub fn load_minilm(dir: &Path, device: &Device) -> Result<MiniLm, LoadError> {
-    let cfg_path = dir.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| file(&cfg_path, e))?;
+    let (cfg_path, text) = config_json(dir)?;
     let config: BertConfig = serde_json::from_str(&text)
         .map_err(|e| file(&cfg_path, format!("not a BERT config: {e}")))?;
     config.validate().map_err(|e| file(&cfg_path, e))?;

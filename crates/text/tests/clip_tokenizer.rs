@@ -112,11 +112,7 @@ fn tiny_clip_text_tower_matches_numpy() {
                 .map(|x| x.as_f64().unwrap() as f32)
         })
         .collect();
-    let worst = got
-        .iter()
-        .zip(&want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let worst = testkit::max_abs_diff(&got, &want);
     assert!(
         worst < 1e-4,
         "CLIP text embeddings differ from NumPy by {worst}"

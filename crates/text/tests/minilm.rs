@@ -7,18 +7,7 @@ use std::path::PathBuf;
 use burn::tensor::Device;
 
 fn model_dir() -> PathBuf {
-    let dir = std::env::var_os("VQFACE_MINILM_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(std::env::var_os("HOME").unwrap_or_else(|| "/root".into()))
-                .join(".cache/vqface/all-MiniLM-L6-v2")
-        });
-    assert!(
-        dir.join("model.safetensors").is_file(),
-        "{}: the MiniLM weights are missing; run tools/setup.sh (or set VQFACE_MINILM_DIR)",
-        dir.display()
-    );
-    dir
+    testkit::weights_dir("VQFACE_MINILM_DIR", "all-MiniLM-L6-v2", "model.safetensors")
 }
 
 /// A fixture's array of numbers.
@@ -64,11 +53,7 @@ fn minilm_tokens_and_embeddings_match_the_references() {
     for (i, c) in cases.iter().enumerate() {
         let want: Vec<f32> = numbers(&c["embedding"]).map(|x| x as f32).collect();
         let row = &got[i * 384..(i + 1) * 384];
-        let worst = row
-            .iter()
-            .zip(&want)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let worst = testkit::max_abs_diff(row, &want);
         assert!(worst < 1e-4, "{}: embedding differs by {worst}", c["text"]);
         let norm: f32 = row.iter().map(|x| x * x).sum::<f32>().sqrt();
         assert!((norm - 1.0).abs() < 1e-5);

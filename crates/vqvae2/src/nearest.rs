@@ -259,13 +259,32 @@ mod simd {
 }
 
 /// The register-blocked search (see the module documentation) over the vector primitives of
-/// the module it expands in: `V` (a vector of [`LANES`] floats), [`MR`] rows a tile,
-/// `zero`, `splat`, `fma` and `keep_min` (all `#[target_feature]` functions of that ISA).
-/// One template, so the AVX2 and AVX-512 kernels sum in the same order and cannot drift.
+/// the module it expands in: `V` (a vector of [`LANES`] floats), [`MR`] rows a tile and
+/// `keep_min`, with `zero`, `splat` and `fma` made here from the ISA's intrinsics (all
+/// `#[target_feature]` functions). One template, so the AVX2 and AVX-512 kernels sum in the
+/// same order and cannot drift.
 #[cfg(target_arch = "x86_64")]
 macro_rules! register_blocked_search {
-    ($feature:literal) => {
+    ($feature:literal, $setzero:ident, $set1:ident, $fmadd:ident) => {
         use super::simd::{Packed, pack, rows};
+
+        #[target_feature(enable = $feature)]
+        #[inline]
+        fn zero() -> V {
+            $setzero()
+        }
+
+        #[target_feature(enable = $feature)]
+        #[inline]
+        fn splat(x: f32) -> V {
+            $set1(x)
+        }
+
+        #[target_feature(enable = $feature)]
+        #[inline]
+        fn fma(a: V, b: V, c: V) -> V {
+            $fmadd(a, b, c)
+        }
 
         /// Codes a panel (two vectors).
         const NR: usize = 2 * LANES;
@@ -335,24 +354,6 @@ mod avx2 {
     const LANES: usize = 8;
     const MR: usize = 6;
 
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    fn zero() -> V {
-        _mm256_setzero_ps()
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    fn splat(x: f32) -> V {
-        _mm256_set1_ps(x)
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    fn fma(a: V, b: V, c: V) -> V {
-        _mm256_fmadd_ps(a, b, c)
-    }
-
     /// Lanes `best[l]` / `idx[l]` take `cc[l] − 2·acc[l]` and `first + l` where that is
     /// smaller (NaN never is).
     ///
@@ -377,7 +378,12 @@ mod avx2 {
         }
     }
 
-    register_blocked_search!("avx2,fma");
+    register_blocked_search!(
+        "avx2,fma",
+        _mm256_setzero_ps,
+        _mm256_set1_ps,
+        _mm256_fmadd_ps
+    );
 }
 
 /// Twelve rows against thirty-two codes: 12 × 2 accumulators + 2 panel vectors + 1 broadcast
@@ -389,24 +395,6 @@ mod avx512 {
     type V = __m512;
     const LANES: usize = 16;
     const MR: usize = 12;
-
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    fn zero() -> V {
-        _mm512_setzero_ps()
-    }
-
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    fn splat(x: f32) -> V {
-        _mm512_set1_ps(x)
-    }
-
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    fn fma(a: V, b: V, c: V) -> V {
-        _mm512_fmadd_ps(a, b, c)
-    }
 
     /// As the AVX2 `keep_min`, with a compare mask for the blends.
     ///
@@ -428,7 +416,12 @@ mod avx512 {
         }
     }
 
-    register_blocked_search!("avx512f");
+    register_blocked_search!(
+        "avx512f",
+        _mm512_setzero_ps,
+        _mm512_set1_ps,
+        _mm512_fmadd_ps
+    );
 }
 
 /// Each row's arg-min from its per-lane minima and their code indices (clamped to a real code

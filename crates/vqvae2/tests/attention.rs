@@ -7,12 +7,8 @@ use vqvae2::Stage1Config;
 use vqvae2::Transformer;
 use vqvae2::blocks::Mask;
 
-fn host(t: Tensor<3>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap()
-}
+mod common;
+use common::{host, max_abs_diff};
 
 #[test]
 fn host_attention_matches_burn_with_padding() {
@@ -28,11 +24,7 @@ fn host_attention_matches_burn_with_padding() {
         let mask = Mask::new(&[48, 23], 48, &device);
         let fast = host(stack.forward(x.clone(), &mask));
         let reference = host(stack.forward_reference(x, &mask));
-        let err = fast
-            .iter()
-            .zip(&reference)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let err = max_abs_diff(&fast, &reference);
         assert!(err < 1e-4, "d {d}, heads {heads}: max error {err}");
         // Padding keys are ignored: changing padded inputs does not move valid outputs.
         let y = Tensor::<3>::random([2, 48, d], Distribution::Normal(0.0, 1.0), &device);
@@ -42,11 +34,7 @@ fn host_attention_matches_burn_with_padding() {
             .slice_assign([1..2, 30..48, 0..d], Tensor::zeros([1, 18, d], &device));
         let b = host(stack.forward(y2, &mask));
         let row = 48 * d;
-        let err = a[row..row + 23 * d]
-            .iter()
-            .zip(&b[row..row + 23 * d])
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0f32, f32::max);
+        let err = max_abs_diff(&a[row..row + 23 * d], &b[row..row + 23 * d]);
         assert!(err < 1e-5, "padding leaked: {err}");
     }
 }
@@ -87,7 +75,7 @@ fn host_stack_matches_burn_layers_with_trained_norms() {
         let x = Tensor::<3>::random([b, t, d], Distribution::Normal(0.0, 1.0), &device);
         let mask = Mask::new(&lengths, t, &device);
         let fast = host(stack.forward(x.clone(), &mask));
-        let err = max_err(&fast, &host(stack.forward_reference(x, &mask)));
+        let err = max_abs_diff(&fast, &host(stack.forward_reference(x, &mask)));
         assert!(err < 1e-4, "d {d}, t {t}: max error {err}");
     }
 }
@@ -186,13 +174,6 @@ fn mask_tensor(drop: Dropout, b: usize, heads: usize, t: usize, device: &Device)
     Tensor::from_data(TensorData::new(m, [b, heads, t, t]), device)
 }
 
-fn max_err(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
-
 /// Values and gradients of q, k, v equal burn's decomposed attention, with padding, for the
 /// paper's 32 × 8 heads and the `quick` 8 × 16, with dropout off and on (same mask).
 #[test]
@@ -217,7 +198,7 @@ fn fused_attention_matches_burn_values_and_gradients() {
                 vqvae2::fused::self_attention(&q, &k, &v, heads, &mask.lengths, drop).unwrap();
             let m = (p > 0.0).then(|| mask_tensor(drop, b, heads, t, &device));
             let reference = reference_attention(q.clone(), k.clone(), v.clone(), heads, &mask, m);
-            let err = max_err(&host(fused.clone()), &host(reference.clone()));
+            let err = max_abs_diff(&host(fused.clone()), &host(reference.clone()));
             assert!(err < 1e-4, "d {d} h {heads} p {p}: value error {err}");
             let gf = (fused * w.clone()).sum().backward();
             let gr = (reference * w).sum().backward();
@@ -226,7 +207,7 @@ fn fused_attention_matches_burn_values_and_gradients() {
                 let r = x.grad(&gr).unwrap();
                 let (a, r) = (host(a), host(r));
                 let scale = r.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-                let err = max_err(&a, &r);
+                let err = max_abs_diff(&a, &r);
                 assert!(
                     err < 1e-4 * scale.max(1.0),
                     "d {d} h {heads} p {p}: d{name} error {err}"
@@ -320,7 +301,7 @@ fn transformer_training_path_equals_burn_layer_without_dropout() {
     let mask = Mask::new(&[32, 20], 32, &device);
     let fused = stack.forward(x.clone(), &mask);
     let reference = stack.forward_reference(x, &mask);
-    let err = max_err(&host(fused.clone()), &host(reference.clone()));
+    let err = max_abs_diff(&host(fused.clone()), &host(reference.clone()));
     assert!(err < 1e-4, "value error {err}");
     // A weighted sum (a sum of squares of LayerNorm outputs would be constant: zero gradient).
     let w = Tensor::<3>::random([2, 32, 64], Distribution::Normal(0.0, 1.0), &device);
@@ -332,7 +313,7 @@ fn transformer_training_path_equals_burn_layer_without_dropout() {
         host(wq.grad(&gr).unwrap().unsqueeze::<3>()),
     );
     let scale = r.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-    let err = max_err(&a, &r);
+    let err = max_abs_diff(&a, &r);
     assert!(
         err < 1e-3 * scale,
         "query weight gradient differs: {err} of {scale}"

@@ -6,6 +6,9 @@ use burn::tensor::{Device, Tensor, TensorData};
 use vqvae2::blocks::{DownBlock, Mask, UpBlock};
 use vqvae2::quantizer::codebook_from;
 
+mod common;
+use common::{host, host_codes, max_abs_diff};
+
 fn fixture() -> serde_json::Value {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/blocks.json");
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
@@ -27,13 +30,6 @@ fn param<const D: usize>(
     Param::from_tensor(Tensor::from_data(TensorData::new(flat(v), shape), device))
 }
 
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap()
-}
-
 /// (C, L) values padded to (1, C, T) with `fill` in the padding.
 fn padded(x: &[f32], c: usize, l: usize, t: usize, fill: f32, device: &Device) -> Tensor<3> {
     let mut v = vec![fill; c * t];
@@ -45,11 +41,7 @@ fn padded(x: &[f32], c: usize, l: usize, t: usize, fill: f32, device: &Device) -
 
 fn assert_close(got: &[f32], want: &[f32], tol: f32, what: &str) {
     assert_eq!(got.len(), want.len(), "{what}: length");
-    let worst = got
-        .iter()
-        .zip(want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f32::max);
+    let worst = max_abs_diff(got, want);
     assert!(
         worst < tol,
         "{what}: max deviation {worst} from the NumPy reference"
@@ -165,10 +157,7 @@ fn host_conv_blocks_match_burn_on_a_padded_batch() {
     let worst = |a: Tensor<3>, r: Tensor<3>| {
         assert_eq!(a.dims(), r.dims());
         let (a, r) = (host(a), host(r));
-        a.iter()
-            .zip(&r)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0f32, f32::max)
+        max_abs_diff(&a, &r)
     };
     let e = worst(
         down.forward(x.clone(), &mask),
@@ -201,17 +190,12 @@ fn quantizer_codes_distances_and_loss_match() {
         1e-4,
         "distances",
     );
-    let idx: Vec<i64> = quant
-        .nearest(z.clone())
-        .into_data()
-        .convert::<i64>()
-        .try_into_vec::<i64>()
-        .unwrap();
-    let want: Vec<i64> = q["indices"]
+    let idx = host_codes(quant.nearest(z.clone()));
+    let want: Vec<usize> = q["indices"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|x| x.as_i64().unwrap())
+        .map(|x| x.as_u64().unwrap() as usize)
         .collect();
     assert_eq!(idx, want);
     let valid = Tensor::<3>::from_data(TensorData::new(flat(&q["valid"]), [1, 7, 1]), &device);

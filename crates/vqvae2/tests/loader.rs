@@ -6,9 +6,10 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use serde_json::Value;
 use vqvae2::stage2::Codes;
-use vqvae2::{Batch, Stage1Config, Stage2Config, host};
+use vqvae2::{Batch, Stage1Config, Stage2Config};
 
-static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+mod common;
+use common::{host, max_abs_diff, seeded};
 
 fn fixture(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -35,11 +36,7 @@ fn floats(v: &Value) -> Vec<f32> {
 fn assert_close(got: Vec<f32>, want: Vec<f32>, what: &str) {
     assert_eq!(got.len(), want.len(), "{what}: length");
     let scale = want.iter().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);
-    let err = got
-        .iter()
-        .zip(&want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let err = max_abs_diff(&got, &want);
     assert!(err <= 1e-5 * scale, "{what}: max error {err} of {scale}");
 }
 
@@ -62,7 +59,7 @@ fn batch(device: &Device) -> Batch {
 
 #[test]
 fn first_layout_checkpoints_load_and_give_the_same_outputs() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let device = Device::flex();
     let expected = outputs();
     let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();
@@ -119,7 +116,7 @@ fn first_layout_checkpoints_load_and_give_the_same_outputs() {
 fn a_seed_draws_the_same_initial_model_as_the_first_layout() {
     // Grouping the modules must not change the order in which parameters are drawn: the
     // fresh model from the fixture writer's seed reproduces the first layout's outputs.
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let device = Device::flex();
     let expected = outputs();
     let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();

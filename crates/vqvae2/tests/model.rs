@@ -9,12 +9,8 @@ use vqvae2::stage1::Batch;
 use vqvae2::train::{self, RunDir, RunOptions, Stage1Data, TrainConfig};
 use vqvae2::{Stage1Config, Variant};
 
-/// burn's random numbers come from one process-wide generator (model initialisation, dropout):
-/// the tests here run one at a time so seeded runs stay reproducible.
 mod common;
-use common::{host, stage1_batch};
-
-static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+use common::{host, seeded, stage1_batch};
 
 /// Smooth deterministic face-like sequences.
 fn face(b: usize, t: usize, seed: f32) -> Vec<f32> {
@@ -36,7 +32,7 @@ fn batch(c: &Stage1Config, b: usize, t: usize, lengths: Vec<usize>, device: &Dev
 
 #[test]
 fn shapes_for_any_length_and_every_variant() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let device = Device::flex();
     for variant in Variant::ALL {
         let c = Stage1Config::tiny().with_variant(variant);
@@ -63,7 +59,7 @@ fn shapes_for_any_length_and_every_variant() {
 
 #[test]
 fn valid_frames_do_not_depend_on_padding() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let device = Device::flex();
     let c = Stage1Config::tiny();
     let m = c.init(&device);
@@ -112,7 +108,7 @@ fn valid_frames_do_not_depend_on_padding() {
 
 #[test]
 fn straight_through_gradients_reach_the_encoder_and_not_the_codebook() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let device = Device::flex().autodiff();
     let c = Stage1Config::tiny();
     let m = c.init(&device);
@@ -145,7 +141,7 @@ fn straight_through_gradients_reach_the_encoder_and_not_the_codebook() {
 
 #[test]
 fn save_load_gives_identical_outputs() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let device = Device::flex();
     let c = Stage1Config::tiny();
     let m = c.init(&device);
@@ -220,7 +216,7 @@ fn tiny_codebook_learning() -> Stage1Config {
 
 #[test]
 fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let device = Device::flex();
     let c = tiny_codebook_learning();
     let data = Toy::new(&c, 5);
@@ -363,7 +359,7 @@ fn quick_train() -> TrainConfig {
 
 #[test]
 fn tiny_model_overfits_one_batch() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let c = Stage1Config {
         dropout: 0.0,
         ..Stage1Config::tiny()
@@ -387,7 +383,7 @@ fn tiny_model_overfits_one_batch() {
 
 #[test]
 fn every_variant_trains_a_step_and_decodes() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let device = Device::flex();
     for v in Variant::ALL {
         let c = Stage1Config::tiny().with_variant(v);
@@ -416,7 +412,7 @@ fn params(path: &std::path::Path, c: &Stage1Config) -> Vec<f32> {
 
 #[test]
 fn resume_after_interruption_matches_an_uninterrupted_run() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     let c = Stage1Config::tiny();
     let data = Toy::new(&c, 5); // 3 steps per epoch
     let tc = quick_train();
@@ -456,7 +452,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
 
 #[test]
 fn noam_schedule_values() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     // Peak at the warmup step: init · d^-0.5 · warmup^-0.5.
     let peak = train::noam(5000, 256, 1.0, 5000);
     assert!((peak - 1.0 / 16.0 / 5000f64.sqrt()).abs() < 1e-12);
@@ -466,7 +462,7 @@ fn noam_schedule_values() {
 
 #[test]
 fn cooldown_takes_the_rate_linearly_towards_zero_over_the_last_steps() {
-    let _rng = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = seeded();
     // 10 steps, the last 4 cool down: factors 1 (×6), then 4/5, 3/5, 2/5, 1/5.
     let expect = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.8, 0.6, 0.4, 0.2];
     for (i, e) in expect.iter().enumerate() {

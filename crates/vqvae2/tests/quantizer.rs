@@ -5,6 +5,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use vqvae2::quantizer::{codebook_from, usage};
 
+mod common;
+use common::{host, host_codes};
+
 #[test]
 fn sampling_is_seeded_and_follows_the_softmax_of_plain_distances() {
     let device = Device::flex();
@@ -32,17 +35,8 @@ fn sampling_is_seeded_and_follows_the_softmax_of_plain_distances() {
     }
     // A tiny temperature gives the nearest code.
     let z = Tensor::<2>::from_data(TensorData::new(vec![0.9f32, 2.6, -1.0], [3, 1]), &device);
-    let nearest: Vec<i64> = q
-        .nearest(z.clone())
-        .into_data()
-        .convert::<i64>()
-        .try_into_vec::<i64>()
-        .unwrap();
-    let sampled = q.sample(z, 1e-4, &mut rng);
-    assert_eq!(
-        sampled.iter().map(|&i| i as i64).collect::<Vec<_>>(),
-        nearest
-    );
+    let nearest = host_codes(q.nearest(z.clone()));
+    assert_eq!(q.sample(z, 1e-4, &mut rng), nearest);
     assert_eq!(nearest, vec![1, 2, 0]);
 }
 
@@ -79,13 +73,7 @@ fn dead_codes_move_onto_latents_and_keep_their_parameter_id() {
     let moved = q.reset_dead(&[1, 0, 2, 0], &candidates, &mut rng);
     assert_eq!(moved, 2);
     assert_eq!(q.codebook.id, id, "optimiser state stays attached");
-    let v: Vec<f32> = q
-        .codebook
-        .val()
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap();
+    let v = host(q.codebook.val());
     assert_eq!(&v[0..2], &[0.0, 1.0], "used codes stay");
     assert_eq!(&v[4..6], &[4.0, 5.0]);
     for code in [1usize, 3] {
@@ -101,13 +89,6 @@ fn dead_codes_move_onto_latents_and_keep_their_parameter_id() {
         0,
         "no candidates, nothing moves"
     );
-}
-
-fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap()
 }
 
 /// An EMA quantizer with given codes (one dimension each) and counts.
@@ -142,12 +123,12 @@ fn ema_update_follows_the_vq_vae_2_formula() {
     let step = q.ema_update(&[2.0, 4.0, 12.0], &[0, 0, 1], 0.5, 0.0, &mut rng);
     assert_eq!(step.restarted, 0);
     assert_eq!(q.codebook.id, id, "the parameter keeps its id");
-    let c = values(q.codebook.val());
+    let c = host(q.codebook.val());
     assert!(
         (c[0] - 2.0).abs() < 1e-4 && (c[1] - 11.0).abs() < 1e-4,
         "{c:?}"
     );
-    let n = values(q.ema_count.as_ref().unwrap().val());
+    let n = host(q.ema_count.as_ref().unwrap().val());
     assert!(
         (n[0] - 1.5).abs() < 1e-6 && (n[1] - 1.0).abs() < 1e-6,
         "{n:?}"
@@ -169,7 +150,7 @@ fn ema_restarts_a_code_that_falls_below_its_share() {
             .restarted;
     }
     assert!(restarted >= 1);
-    let c = values(q.codebook.val());
+    let c = host(q.codebook.val());
     assert!(
         rows.contains(&c[1]) || (c[1] - 2.5).abs() < 1.6,
         "code 1 = {}",
@@ -191,7 +172,7 @@ fn kmeans_finds_separated_clusters() {
     let mut q = vqvae2::quantizer::Quantizer::new(3, 2, &device);
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let err = q.kmeans_init(&rows, 20.0, 10, &mut rng);
-    let mut c: Vec<(f32, f32)> = values(q.codebook.val())
+    let mut c: Vec<(f32, f32)> = host(q.codebook.val())
         .chunks(2)
         .map(|r| (r[0], r[1]))
         .collect();
@@ -218,7 +199,7 @@ fn normalised_lookup_has_distances_on_a_fixed_scale() {
         burn::tensor::Distribution::Normal(0.0, 100.0),
         &device,
     );
-    let d = values(q.squared_distances(z.clone()));
+    let d = host(q.squared_distances(z.clone()));
     assert!(
         d.iter().all(|&x| (-1e-4..=4.0 + 1e-4).contains(&x)),
         "{d:?}"
@@ -230,8 +211,8 @@ fn normalised_lookup_has_distances_on_a_fixed_scale() {
     assert_eq!(out.q.dims(), [1, 32, 6]);
     assert_eq!(out.z_code.dims(), [1, 32, 3]);
     let idx = out.indices.clone().reshape([32]);
-    let expected = values(q.lookup(idx));
-    let got = values(out.q);
+    let expected = host(q.lookup(idx));
+    let got = host(out.q);
     for (a, b) in got.iter().zip(&expected) {
         assert!((a - b).abs() < 1e-4);
     }
@@ -246,14 +227,14 @@ fn ema_statistics_travel_in_a_checkpoint() {
     let bytes = vqvae2::train::model_bytes(&q).unwrap();
     let mut fresh = vqvae2::quantizer::Quantizer::new_ema(2, 1, &device);
     vqvae2::train::load_model_bytes(&mut fresh, bytes).unwrap();
-    assert_eq!(values(fresh.codebook.val()), values(q.codebook.val()));
+    assert_eq!(host(fresh.codebook.val()), host(q.codebook.val()));
     assert_eq!(
-        values(fresh.ema_count.as_ref().unwrap().val()),
-        values(q.ema_count.as_ref().unwrap().val())
+        host(fresh.ema_count.as_ref().unwrap().val()),
+        host(q.ema_count.as_ref().unwrap().val())
     );
     assert_eq!(
-        values(fresh.ema_sum.as_ref().unwrap().val()),
-        values(q.ema_sum.as_ref().unwrap().val())
+        host(fresh.ema_sum.as_ref().unwrap().val()),
+        host(q.ema_sum.as_ref().unwrap().val())
     );
 }
 

@@ -10,9 +10,7 @@ use vqvae2::stage2::{Codes, Stage2Batch};
 use vqvae2::{GenerateError, Generator, Request, Stage1Config, Stage2Config};
 
 mod common;
-use common::{host, stage1_batch};
-
-static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+use common::{host, max_abs_diff, seeded, stage1_batch};
 
 fn batch(
     c: &Stage1Config,
@@ -36,7 +34,7 @@ fn batch(
 
 #[test]
 fn frozen_stage1_gets_no_gradient_and_no_update_while_stage2_learns() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let device = Device::flex();
     let ad = device.clone().autodiff();
     ad.seed(1);
@@ -103,7 +101,7 @@ fn tiny_models(
 
 #[test]
 fn sampled_codes_vary_with_the_seed_and_long_audio_has_no_seams() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let (device, c1, c2, stage1, model) = tiny_models(3, 0.0);
     let b = batch(&c1, 12, 1, 64, vec![64], &device);
     let run = |seed: u64| {
@@ -166,7 +164,7 @@ fn request(c1: &Stage1Config, frames: usize, dim: usize) -> (Vec<f32>, Vec<f32>,
 
 #[test]
 fn every_sample_of_a_batch_equals_the_same_sample_run_alone() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let device = Device::flex();
     device.seed(4);
     let c1 = Stage1Config::tiny();
@@ -292,7 +290,7 @@ fn tiny_generator(seed: u64, window: usize, overlap: usize) -> Generator {
 
 #[test]
 fn streamed_frames_equal_offline_generation_bit_for_bit() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let device = Device::flex();
     let c1 = Stage1Config::tiny();
     for (frames, window, overlap) in [(150usize, 32usize, 8usize), (64, 32, 16), (20, 32, 8)] {
@@ -345,7 +343,7 @@ fn streamed_frames_equal_offline_generation_bit_for_bit() {
 
 #[test]
 fn keyed_text_interpolates_the_condition_over_time() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let device = Device::flex();
     let c1 = Stage1Config::tiny();
     let g = tiny_generator(12, 256, 32);
@@ -375,11 +373,7 @@ fn keyed_text_interpolates_the_condition_over_time() {
     let clip_b = run(vqvae2::TextInput::Clip(&b));
     // Keys that all carry one sentence are that sentence.
     let same = run(vqvae2::TextInput::Keys(&[key(0.0, &a), key(50.0, &a)]));
-    let max = same
-        .iter()
-        .zip(&clip_a)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let max = max_abs_diff(&same, &clip_a);
     assert!(max < 1e-4, "equal keys differ from the clip by {max}");
     // A → B across frame 48: the first frames follow A, the last follow B.
     let keyed = run(vqvae2::TextInput::Keys(&[key(40.0, &a), key(56.0, &b)]));
@@ -425,7 +419,7 @@ fn keyed_text_interpolates_the_condition_over_time() {
 /// two plain passes, computed apart here.
 #[test]
 fn guidance_interpolates_between_the_sentence_and_none() {
-    let _g = RNG.lock().unwrap_or_else(|p| p.into_inner());
+    let _g = seeded();
     let (device, c1, mut c2, stage1, plain) = tiny_models(11, 0.2);
     let b = batch(&c1, 12, 2, 48, vec![48, 30], &device);
     let text: Tensor<2> = Tensor::from_data(

@@ -24,11 +24,4 @@ pub fn floats(x: &serde_json::Value) -> Vec<f32> {
         .collect()
 }
 
-/// The largest absolute difference between `got` and `want` (same length asserted).
-pub fn max_error(got: &[f32], want: &[f32]) -> f32 {
-    assert_eq!(got.len(), want.len(), "lengths");
-    got.iter()
-        .zip(want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max)
-}
+pub use testkit::max_abs_diff;

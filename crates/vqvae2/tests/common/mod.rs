@@ -1,16 +1,12 @@
 //! What the stage-1 and stage-2 tests share.
 
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports)]
 
 use burn::tensor::{Device, Tensor, TensorData};
 use vqvae2::{Batch, Stage1Config};
 
-pub fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap()
-}
+pub use testkit::{max_abs_diff, seeded};
+pub use vqvae2::{host, host_codes};
 
 /// A stage-1 batch of `face` (`b × t × 103`) with `lengths`, clip `i` of subject `i mod n_ids`
 /// and a fixed text vector pattern.
