@@ -48,6 +48,7 @@ fn losses(total: Tensor<1>, vq: Tensor<1>, expression: Tensor<1>, jaw: Tensor<1>
         total,
         expression,
         jaw,
+        lip: None,
     }
 }
 

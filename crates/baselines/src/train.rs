@@ -153,6 +153,7 @@ fn mse(pred: Tensor<3>, target: Tensor<3>, mask: Tensor<3>) -> Losses {
         total,
         expression,
         jaw,
+        lip: None,
     }
 }
 

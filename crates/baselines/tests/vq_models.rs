@@ -321,35 +321,22 @@ fn probtalk3d_trains_both_stages_with_exact_resume_and_a_frozen_prior() {
         ad.seed(seed);
         c.prior.init(&ad)
     };
+    let train_to = |run: &RunDir, epochs: usize, resume: bool| {
+        fit(
+            run,
+            prior_obj(),
+            init(1),
+            &recipe(epochs, 1e-3),
+            &clips,
+            resume,
+        )
+        .unwrap();
+    };
     let straight = RunDir::new(tmp.path().join("straight"));
-    fit(
-        &straight,
-        prior_obj(),
-        init(1),
-        &recipe(2, 1e-3),
-        &clips,
-        false,
-    )
-    .unwrap();
+    train_to(&straight, 2, false);
     let resumed = RunDir::new(tmp.path().join("resumed"));
-    fit(
-        &resumed,
-        prior_obj(),
-        init(1),
-        &recipe(1, 1e-3),
-        &clips,
-        false,
-    )
-    .unwrap();
-    fit(
-        &resumed,
-        prior_obj(),
-        init(1),
-        &recipe(2, 1e-3),
-        &clips,
-        true,
-    )
-    .unwrap();
+    train_to(&resumed, 1, false);
+    train_to(&resumed, 2, true);
     let load = |r: &RunDir| load_module(&r.root.join("last.bpk"), c.prior.init(&device)).unwrap();
     let (a, b) = (load(&straight), load(&resumed));
     let w = |m: &baselines::MotionPrior| vqvae2::host(m.decoder_out.weight.val());

@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod layer;
+pub mod lip_metric;
 pub mod loader;
 pub mod mesh;
 pub mod model;

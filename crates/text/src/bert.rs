@@ -91,6 +91,13 @@ pub struct BertOutput {
     pub LayerNorm: LayerNorm,
 }
 
+/// Positions `0..t` for each of `b` rows, `(B, T)` (BERT and CLIP alike).
+pub(crate) fn position_ids(b: usize, t: usize, device: &Device) -> Tensor<2, Int> {
+    Tensor::<1, Int>::arange(0..t as i64, device)
+        .reshape([1, t])
+        .repeat_dim(0, b)
+}
+
 /// A layer norm of width `d` with the checkpoint's epsilon (BERT and CLIP alike).
 pub(crate) fn layer_norm(d: usize, eps: f64, device: &Device) -> LayerNorm {
     LayerNormConfig::new(d).with_epsilon(eps).init(device)
@@ -161,9 +168,7 @@ impl BertModel {
         let [b, t] = ids.dims();
         let device = ids.device();
         let e = &self.embeddings;
-        let pos = Tensor::<1, Int>::arange(0..t as i64, &device)
-            .reshape([1, t])
-            .repeat_dim(0, b);
+        let pos = position_ids(b, t, &device);
         let types = Tensor::<2, Int>::zeros([b, t], &device);
         let mut x = e.LayerNorm.forward(
             e.word_embeddings.forward(ids)

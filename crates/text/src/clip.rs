@@ -187,9 +187,7 @@ impl ClipTextModel {
         let [b, t] = ids.dims();
         let device = ids.device();
         let tm = &self.text_model;
-        let pos = Tensor::<1, Int>::arange(0..t as i64, &device)
-            .reshape([1, t])
-            .repeat_dim(0, b);
+        let pos = crate::bert::position_ids(b, t, &device);
         let mut x = tm.embeddings.token_embedding.forward(ids.clone())
             + tm.embeddings.position_embedding.forward(pos);
         let mut m = vec![false; t * t];

@@ -35,6 +35,9 @@ pub struct Prepared {
     pub window: usize,
     /// Training augmentation of stage 1 and stage 2.
     pub augment: [Augment; 2],
+    /// The lip-vertex metric of the corpus's FLAME model, for stage 1's lip term (set by the
+    /// caller that knows the model: `None` after [`Prepared::load`]).
+    pub lip_metric: Option<Vec<f32>>,
 }
 
 impl Prepared {
@@ -159,6 +162,7 @@ impl Prepared {
             text_dim,
             window: cfg.window,
             augment: [cfg.augment1, cfg.augment2],
+            lip_metric: None,
         })
     }
 
@@ -349,6 +353,9 @@ impl Stage1Data for Prepared {
     }
     fn face_stats(&self) -> Option<(Vec<f32>, Vec<f32>)> {
         Some(self.face_mean_std())
+    }
+    fn lip_metric(&self) -> Option<Vec<f32>> {
+        self.lip_metric.clone()
     }
 }
 

@@ -55,6 +55,13 @@ pub struct RunConfig {
     /// Training augmentation of stage 2.
     #[serde(default)]
     pub augment2: Augment,
+    /// The FLAME model and lip vertex list stage 1's lip-vertex term was computed from
+    /// (`train --flame --lips`; `None`: the synthetic head's), so that runs made from this
+    /// file (`--config`, Table 2's variants) use the same.
+    #[serde(default)]
+    pub flame: Option<PathBuf>,
+    #[serde(default)]
+    pub lips: Option<PathBuf>,
 }
 
 impl RunConfig {

@@ -31,10 +31,15 @@ pub struct TrainRequest {
     /// 103-parameter port, rule 2) or `params53`.
     #[arg(long, default_value = "reference")]
     pub space: String,
-    /// For a vertex-space baseline: the FLAME model its vertices come from (default: the
-    /// synthetic head in data/); `eval --flame` must name the same.
+    /// The corpus's FLAME model (default: the synthetic head in data/): where a vertex-space
+    /// baseline's vertices come from (`eval --flame` must name the same) and, with `--lips`,
+    /// what the lip-vertex term of stage 1 (`w_lip`, on in `quick`) is computed from.
     #[arg(long)]
     pub flame: Option<PathBuf>,
+    /// The lip vertex list of `--flame` (one index a line, as `eval --lips`) for the
+    /// lip-vertex term (default: the synthetic head's, which only fits the synthetic head).
+    #[arg(long)]
+    pub lips: Option<PathBuf>,
     /// Prepared corpus (default: the synthetic talking corpus in data/).
     #[arg(long)]
     pub corpus: Option<PathBuf>,
@@ -109,6 +114,7 @@ impl TrainRequest {
             beside: None,
             space: "vertices".into(),
             flame: None,
+            lips: None,
             corpus: None,
             preset: "quick".into(),
             stage: "both".into(),
@@ -196,6 +202,8 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
         train2,
         augment1,
         augment2,
+        flame: a.flame.clone(),
+        lips: a.lips.clone(),
     })
 }
 
@@ -271,7 +279,10 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     // One training process per run directory, for as long as it trains.
     let _lock = vqvae2::train::RunLock::acquire(&dir)?;
-    let data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
+    let mut data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
+    if stages[0] && cfg.stage1.w_lip > 0.0 {
+        data.lip_metric = Some(lip_metric(cfg.flame.as_deref(), cfg.lips.as_deref())?);
+    }
     cfg.synthetic = data.corpus.index.synthetic;
     cfg.subjects = data.identity.subjects.clone();
     cfg.stage1.n_ids = data.identity.len().max(1);
@@ -432,4 +443,46 @@ fn check_run_name(name: &str) -> Result<()> {
 fn write_run_json(dir: &Path, cfg: &RunConfig) -> Result<()> {
     let json = serde_json::to_vec_pretty(cfg)?;
     crate::assets::write_file(&dir.join("run.json"), &json)
+}
+
+/// The lip-vertex metric of stage 1's lip term (`flame::lip_metric::vertex_metric`): of
+/// `--flame` and its `--lips`, or of the synthetic head and its lip list.
+fn lip_metric(flame: Option<&Path>, lips: Option<&Path>) -> Result<Vec<f32>> {
+    if flame.is_some() && lips.is_none() {
+        bail!(
+            "--flame needs --lips: the lip-vertex term of stage 1 (w_lip > 0) is measured on \
+             that model's lip vertices (or set w_lip to 0 in a --config run file)"
+        );
+    }
+    let model = crate::assets::load_flame(flame)?;
+    let path = lips.map(Path::to_path_buf).unwrap_or_else(|| {
+        crate::assets::data_dir().join(format!("{}_lips.txt", flame::synthetic::STEM))
+    });
+    let verts = flame::Regions::read_index_file(&path, model.n_verts)?;
+    eprintln!(
+        "lip-vertex term: {} lip vertices of {} ({})",
+        verts.len(),
+        model.source,
+        path.display()
+    );
+    Ok(flame::lip_metric::vertex_metric(&model, &verts)?)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_lip_metric_is_the_synthetic_head_s_by_default_and_flame_needs_lips() {
+        let m = super::lip_metric(None, None).unwrap();
+        let head = crate::assets::load_flame(None).unwrap();
+        let lips = flame::Regions::read_index_file(
+            &crate::assets::data_dir().join(format!("{}_lips.txt", flame::synthetic::STEM)),
+            head.n_verts,
+        )
+        .unwrap();
+        assert_eq!(m, flame::lip_metric::vertex_metric(&head, &lips).unwrap());
+        let e = super::lip_metric(Some(&crate::assets::default_model_path()), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--flame needs --lips"), "{e}");
+    }
 }

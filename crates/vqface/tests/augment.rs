@@ -38,6 +38,8 @@ fn config(augment: Augment) -> RunConfig {
         train2,
         augment1: augment,
         augment2: augment,
+        flame: None,
+        lips: None,
     }
 }
 

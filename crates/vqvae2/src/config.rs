@@ -82,6 +82,11 @@ pub struct Stage1Config {
     pub w_bottom: f64,
     pub w_exp: f64,
     pub w_jaw: f64,
+    /// Weight of the lip-vertex term [`crate::losses::lip_loss`] (per mm²), computed with the
+    /// metric the training data supplies (`Stage1Data::lip_metric`, from the FLAME model and
+    /// its lip vertices) and saved with the weights; 0 leaves it out (the reference). Stage 2
+    /// reuses the frozen stage 1's metric with its own weight.
+    pub w_lip: f64,
     pub variant: Variant,
     /// How the codebooks learn: `None` by gradient of `‖sg(z) − q‖²` (the reference);
     /// `Some(γ)` by exponential moving averages with decay γ (VQ-VAE-2), with dead-code
@@ -134,6 +139,7 @@ impl Default for Stage1Config {
             w_bottom: 1.0,
             w_exp: 6.0,
             w_jaw: 8.0,
+            w_lip: 0.0,
             variant: Variant::Full,
             ema_decay: None,
             restart_share: 0.03,
@@ -155,7 +161,8 @@ impl Stage1Config {
     /// the codebook learning that makes a few hundred steps enough (README "Codebook
     /// learning"; none of it is in the reference): EMA codebooks with dead-code restart, a
     /// 16-dimensional l2-normalised lookup, standardised face frames, fusions that start at
-    /// the identity, and a weaker commitment (β = 0.02).
+    /// the identity, a weaker commitment (β = 0.02), and the lip-vertex term at 0.003 per mm²
+    /// (README "The lip-vertex term").
     pub fn quick() -> Self {
         Self {
             d_model: 128,
@@ -170,6 +177,7 @@ impl Stage1Config {
             normalize: true,
             fusion_unit_init: true,
             code_dim: Some(16),
+            w_lip: 0.003,
             ..Self::default()
         }
     }
@@ -224,6 +232,7 @@ impl Stage1Config {
             bottom: self.w_bottom,
             expression: self.w_exp,
             jaw: self.w_jaw,
+            lip: self.w_lip,
         }
     }
 
@@ -261,6 +270,9 @@ impl Stage1Config {
                 "restart_share {} must lie in [0, 1)",
                 self.restart_share
             ));
+        }
+        if !(self.w_lip >= 0.0 && self.w_lip.is_finite()) {
+            return Err(format!("w_lip {} must be a finite weight ≥ 0", self.w_lip));
         }
         Ok(())
     }

@@ -87,6 +87,13 @@ struct Encoded {
     z_bottom: Tensor<3>,
 }
 
+/// The lip-vertex metric `M (103, 103)` of [`crate::losses::lip_loss`]: set from the training
+/// data before training (`Stage1Data::lip_metric`), saved with the weights, never trained.
+#[derive(Module, Debug)]
+pub struct LipMetric {
+    pub metric: Param<Tensor<2>>,
+}
+
 /// The two codebooks: `Q_top` (absent without the top level) and `Q_bottom`.
 #[derive(Module, Debug)]
 pub struct Quantizers {
@@ -99,6 +106,8 @@ pub struct Quantizers {
 pub struct Stage1 {
     /// Face standardisation (absent in the reference configuration).
     pub norm: Option<FaceNorm>,
+    /// The lip-vertex metric, present when `w_lip > 0` (absent in the reference).
+    pub lip: Option<LipMetric>,
     /// Face `(B, T, 103)` → `z_top (B, T/16, d)`, `z_bottom (B, T/8, d)`.
     pub encoder: Encoder,
     pub quantizers: Quantizers,
@@ -123,6 +132,9 @@ impl Stage1Config {
         // Q_top, bottom level, Q_bottom, decoder), so a seed gives the same model as before
         // the modules were grouped.
         let norm = c.normalize.then(|| FaceNorm::new(c.face_dim, device));
+        let lip = (c.w_lip > 0.0).then(|| LipMetric {
+            metric: Param::from_tensor(Tensor::zeros([c.face_dim, c.face_dim], device)),
+        });
         let down = down_path(c.face_dim, d, device);
         let top_level = top.then(|| TopLevel::new(d, fusion, || transformer(c.top_layers), device));
         let q_top = top.then(|| quantizer(c.top_codes));
@@ -142,6 +154,7 @@ impl Stage1Config {
         };
         Stage1 {
             norm,
+            lip,
             encoder: Encoder {
                 down,
                 top: top_level,
@@ -202,6 +215,33 @@ impl Stage1 {
             .collect();
         norm.mean = put(&norm.mean, mean.to_vec());
         norm.scale = put(&norm.scale, scale);
+    }
+
+    /// Sets the lip-vertex metric (`(103, 103)` row-major, `flame::lip_metric::vertex_metric`).
+    /// No-op without the lip term (`w_lip = 0`).
+    pub fn set_lip_metric(&mut self, metric: &[f32]) {
+        let Some(lip) = self.lip.as_mut() else {
+            return;
+        };
+        let [a, b] = lip.metric.val().dims();
+        lip.metric = crate::quantizer::put(&lip.metric, metric.to_vec(), [a, b]);
+    }
+
+    /// `L_lip` of a prediction against the truth ([`crate::losses::lip_loss`]), when this model
+    /// has the lip metric.
+    pub fn lip_loss(
+        &self,
+        pred: Tensor<3>,
+        target: Tensor<3>,
+        valid: &Tensor<3>,
+    ) -> Option<Tensor<1>> {
+        let lip = self.lip.as_ref()?;
+        Some(crate::losses::lip_loss(
+            lip.metric.val().detach(),
+            pred,
+            target,
+            valid,
+        ))
     }
 
     /// The encoder and both quantisers with arg-min codes: padded face, masks, `z_top`,
@@ -271,6 +311,7 @@ impl Stage1 {
         let recon_p = self.denormalize(y);
 
         let valid = masks.levels[0].valid_time_major();
+        let lip = self.lip_loss(recon_p.clone(), face.clone(), &valid);
         let (expression, jaw) = face_losses(recon_p.clone(), face, &valid);
         let top_loss = qt
             .as_ref()
@@ -285,7 +326,7 @@ impl Stage1 {
             top_codes: qt.map(|q| q.indices),
             bottom_codes: qb.indices,
             z_bottom_code: qb.z_code,
-            loss: Losses::weighted(top_loss, qb.loss, expression, jaw, &self.weights),
+            loss: Losses::weighted(top_loss, qb.loss, expression, jaw, lip, &self.weights),
         }
     }
 }

@@ -56,6 +56,7 @@ impl Default for Stage2Config {
                 bottom: 0.1,
                 expression: 6.0,
                 jaw: 8.0,
+                lip: 0.0,
             },
             text_dropout: 0.0,
             guidance: 1.0,
@@ -73,10 +74,15 @@ impl Stage2Config {
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "paper" => Some(Self::default()),
+            // The lip-vertex term at stage 1's weight (its metric comes with the frozen stage 1).
             "quick" => Some(Self {
                 top_layers: 2,
                 bottom_layers: 2,
                 n_heads: 4,
+                weights: LossWeights {
+                    lip: 0.003,
+                    ..Self::default().weights
+                },
                 ..Self::default()
             }),
             "tiny" => Some(Self {
@@ -112,6 +118,18 @@ impl Stage2Config {
             return Err(format!(
                 "guidance {} must be finite and >= 0",
                 self.guidance
+            ));
+        }
+        if !(self.weights.lip >= 0.0 && self.weights.lip.is_finite()) {
+            return Err(format!(
+                "weights.lip {} must be finite and >= 0",
+                self.weights.lip
+            ));
+        }
+        if self.weights.lip > 0.0 && s1.w_lip == 0.0 {
+            return Err(format!(
+                "weights.lip {} needs the lip metric of a stage 1 trained with w_lip > 0",
+                self.weights.lip
             ));
         }
         if self.guidance != 1.0 && self.text_dropout == 0.0 {
@@ -357,9 +375,14 @@ impl Stage2 {
         let valid = masks.levels[0]
             .valid_time_major()
             .slice([0..bsz, 0..t, 0..1]);
+        // The lip term with the frozen stage 1's metric (`weights.lip` > 0 needs one: checked
+        // when training starts).
+        let lip = (self.weights.lip > 0.0)
+            .then(|| frozen.lip_loss(out.face.clone(), b1.face.clone(), &valid))
+            .flatten();
         let (expression, jaw) = face_losses(out.face.clone(), b1.face.clone(), &valid);
         (
-            Losses::weighted(top, bottom, expression, jaw, &self.weights),
+            Losses::weighted(top, bottom, expression, jaw, lip, &self.weights),
             out,
         )
     }

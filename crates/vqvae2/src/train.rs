@@ -39,6 +39,12 @@ pub trait Stage1Data: Sync {
     fn face_stats(&self) -> Option<(Vec<f32>, Vec<f32>)> {
         None
     }
+    /// The lip-vertex metric `(face_dim, face_dim)` row-major of the data's FLAME model (for
+    /// [`Stage1Config::w_lip`]; `flame::lip_metric::vertex_metric`); `None` if the data has
+    /// no FLAME model.
+    fn lip_metric(&self) -> Option<Vec<f32>> {
+        None
+    }
 }
 
 /// Where stage-2 batches come from.
@@ -286,6 +292,22 @@ impl Task for Stage1Task<'_> {
                 )));
             }
             model.set_face_stats(&mean, &std);
+        }
+        if c.w_lip > 0.0 {
+            let m = self.data.lip_metric().ok_or_else(|| {
+                TrainError::Config(
+                    "w_lip > 0 needs the lip-vertex metric of the data's FLAME model".into(),
+                )
+            })?;
+            if m.len() != c.face_dim * c.face_dim || m.iter().any(|x| !x.is_finite()) {
+                return Err(TrainError::Config(format!(
+                    "the lip-vertex metric has {} values (finite: {}), the model needs {}",
+                    m.len(),
+                    m.iter().all(|x| x.is_finite()),
+                    c.face_dim * c.face_dim
+                )));
+            }
+            model.set_lip_metric(&m);
         }
         if self.train.kmeans_init {
             let (top, bottom) = kmeans_codebooks(
