@@ -116,8 +116,10 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
 
     // Live: Chromium's fake microphone plays the WAV; the page streams it for 3 s. How much
     // of the 3 s Chromium's fake capture delivers depends on the machine's load (0.26 s seen
-    // once while another process ran), so a live run that sent under 0.4 s is tried again,
-    // up to three times.
+    // once while another process ran), and so does whether the stream ends inside Chromium's
+    // 10 s virtual-time budget (a CI run on a busy host had its first frame back at 9.2 s and
+    // was cut off): a live run that sent under 0.4 s or did not finish is tried again, up to
+    // three times. The assertions below still need one run that finished.
     let mut studio = serde_json::Value::Null;
     for _ in 0..3 {
         let profile = tempfile::tempdir().unwrap();
@@ -136,7 +138,8 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
         let dom = String::from_utf8_lossy(&out.stdout).to_string();
         studio = pre(&dom, "studio-status");
         eprintln!("studio live: {studio}");
-        if studio["live"]["sent_s"].as_f64().unwrap_or(0.0) > 0.4 {
+        if studio["live"]["sent_s"].as_f64().unwrap_or(0.0) > 0.4 && studio["live"]["done"] == true
+        {
             break;
         }
     }
