@@ -10,6 +10,13 @@
 
 use crate::model::{EXPR_DIM, FRAME_DIM, FlameError, FlameModel, JAW_DIM, JAW_JOINT};
 
+/// `∂R/∂θ_k` at `θ = 0` for the three axis-angle components: `G_k x = e_k × x`.
+const GENERATORS: [[[f32; 3]; 3]; JAW_DIM] = [
+    [[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
+    [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]],
+    [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+];
+
 /// `∂v/∂p` for the vertices `verts` at the template: `FRAME_DIM × (3 · verts.len())`,
 /// row `k` the motion of `(x, y, z)` of each vertex per unit of parameter `k`, in metres.
 ///
@@ -40,19 +47,6 @@ pub fn frame_jacobian(model: &FlameModel, verts: &[usize]) -> Result<Vec<f32>, F
     let k_all = model.n_shape + model.n_expr;
     let p_all = model.n_pose_basis();
     let jaw = model.template_joints()[JAW_JOINT];
-    // Rows of the generators: G_k x = e_k × x.
-    let generator = |k: usize, x: [f32; 3]| -> [f32; 3] {
-        let e = match k {
-            0 => [1.0, 0.0, 0.0],
-            1 => [0.0, 1.0, 0.0],
-            _ => [0.0, 0.0, 1.0],
-        };
-        [
-            e[1] * x[2] - e[2] * x[1],
-            e[2] * x[0] - e[0] * x[2],
-            e[0] * x[1] - e[1] * x[0],
-        ]
-    };
     // The jaw's block of the pose feature: joints 1.. in order, 9 entries each (row-major R − I).
     let pose_offset = 9 * (JAW_JOINT - 1);
     let mut out = vec![0.0f32; FRAME_DIM * 3 * n];
@@ -65,17 +59,12 @@ pub fn frame_jacobian(model: &FlameModel, verts: &[usize]) -> Result<Vec<f32>, F
         }
         let rel = [0, 1, 2].map(|c| model.v_template[v * 3 + c] - jaw[c]);
         let w = model.weights[v * model.n_joints + JAW_JOINT];
-        for k in 0..JAW_DIM {
-            let rot = generator(k, rel);
-            // G_k as a row-major 3 × 3 matrix: column m is G_k e_m.
-            let g: Vec<f32> = (0..3)
-                .flat_map(|r| (0..3).map(move |m| (r, m)))
-                .map(|(r, m)| generator(k, [0, 1, 2].map(|q| f32::from(u8::from(q == m))))[r])
-                .collect();
+        for (k, g) in GENERATORS.iter().enumerate() {
             for c in 0..3 {
+                let rot: f32 = (0..3).map(|m| g[c][m] * rel[m]).sum();
                 let pd = &model.posedirs[(v * 3 + c) * p_all + pose_offset..][..9];
-                let corrective: f32 = pd.iter().zip(&g).map(|(a, b)| a * b).sum();
-                out[(EXPR_DIM + k) * 3 * n + 3 * i + c] = w * rot[c] + corrective;
+                let corrective: f32 = (0..9).map(|e| pd[e] * g[e / 3][e % 3]).sum();
+                out[(EXPR_DIM + k) * 3 * n + 3 * i + c] = w * rot + corrective;
             }
         }
     }

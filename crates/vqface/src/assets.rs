@@ -147,19 +147,23 @@ pub fn face_paint(model: &FlameModel, path: Option<&Path>) -> Option<Vec<[f32; 3
     Some(paint)
 }
 
+/// The synthetic head's index file of region `name` (`lips`, `upper_face`, …) in data/.
+pub fn synthetic_region(name: &str) -> PathBuf {
+    data_dir().join(format!("{}_{name}.txt", synthetic::STEM))
+}
+
 /// Lip and upper-face vertex regions: the given index files, or the synthetic head's.
 pub fn regions(
     lips: Option<&Path>,
     upper: Option<&Path>,
     n_verts: usize,
 ) -> Result<(Vec<usize>, Vec<usize>)> {
-    let stem = data_dir().join(synthetic::STEM);
     let lips = lips
         .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from(format!("{}_lips.txt", stem.display())));
+        .unwrap_or_else(|| synthetic_region("lips"));
     let upper = upper
         .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from(format!("{}_upper_face.txt", stem.display())));
+        .unwrap_or_else(|| synthetic_region("upper_face"));
     Ok((
         Regions::read_index_file(&lips, n_verts)?,
         Regions::read_index_file(&upper, n_verts)?,

@@ -455,9 +455,9 @@ fn lip_metric(flame: Option<&Path>, lips: Option<&Path>) -> Result<Vec<f32>> {
         );
     }
     let model = crate::assets::load_flame(flame)?;
-    let path = lips.map(Path::to_path_buf).unwrap_or_else(|| {
-        crate::assets::data_dir().join(format!("{}_lips.txt", flame::synthetic::STEM))
-    });
+    let path = lips
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| crate::assets::synthetic_region("lips"));
     let verts = flame::Regions::read_index_file(&path, model.n_verts)?;
     eprintln!(
         "lip-vertex term: {} lip vertices of {} ({})",
@@ -474,11 +474,9 @@ mod tests {
     fn the_lip_metric_is_the_synthetic_head_s_by_default_and_flame_needs_lips() {
         let m = super::lip_metric(None, None).unwrap();
         let head = crate::assets::load_flame(None).unwrap();
-        let lips = flame::Regions::read_index_file(
-            &crate::assets::data_dir().join(format!("{}_lips.txt", flame::synthetic::STEM)),
-            head.n_verts,
-        )
-        .unwrap();
+        let lips =
+            flame::Regions::read_index_file(&crate::assets::synthetic_region("lips"), head.n_verts)
+                .unwrap();
         assert_eq!(m, flame::lip_metric::vertex_metric(&head, &lips).unwrap());
         let e = super::lip_metric(Some(&crate::assets::default_model_path()), None)
             .unwrap_err()
