@@ -186,35 +186,17 @@ impl Task for FaceFormerTask<'_> {
     type Model = FaceFormer;
 
     fn info(&self) -> TaskInfo {
+        let model = ("faceformer", self.config, self.train);
+        let len = self.clips.train.len();
         TaskInfo::new(
             "faceformer epoch",
             CSV_HEADER,
             self.config.feature_dim,
-            self.clips.train.len(),
+            len,
+            model,
         )
     }
 
-    fn config(&self) -> serde_json::Value {
-        serde_json::json!({"faceformer": self.config, "train": self.train})
-    }
-
-    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
-        let same = saved
-            .get("faceformer")
-            .and_then(|v| serde_json::from_value::<FaceFormerConfig>(v.clone()).ok())
-            .is_some_and(|c| &c == self.config);
-        if same {
-            Ok(())
-        } else {
-            Err(TrainError::Resume {
-                path: run.config(),
-                reason: "it describes another FaceFormer configuration".into(),
-            })
-        }
-    }
-
-    /// Autoregressive training (BASELINES §1.4) on the batch's clips padded at the end (the
-    /// reference trains one clip per step: batch size 1 is exactly that).
     fn step(
         &mut self,
         model: &FaceFormer,
@@ -460,27 +442,15 @@ impl<O: Objective> Task for ObjectiveTask<'_, O> {
     type Model = O::Model;
 
     fn info(&self) -> TaskInfo {
+        let info = self.objective.info();
+        let model = (O::NAME, &info.config, self.train);
         TaskInfo::new(
             O::NAME,
             CSV_HEADER,
-            self.objective.info().d_model,
+            info.d_model,
             self.clips.train.len(),
+            model,
         )
-    }
-
-    fn config(&self) -> serde_json::Value {
-        serde_json::json!({O::NAME: self.objective.info().config, "train": self.train})
-    }
-
-    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
-        if saved.get(O::NAME) == Some(&self.objective.info().config) {
-            Ok(())
-        } else {
-            Err(TrainError::Resume {
-                path: run.config(),
-                reason: format!("it describes another {} configuration", O::NAME),
-            })
-        }
     }
 
     fn step(

@@ -21,7 +21,7 @@ use crate::losses::Losses;
 use crate::quantizer::{CodeUsage, usage};
 use crate::stage1::{Batch, Stage1};
 use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
-use crate::trainer::{EpochReport, Task, TaskInfo, fit, io, same_config};
+use crate::trainer::{EpochReport, Task, TaskInfo, fit, io};
 pub use crate::trainer::{
     RunDir, RunLock, RunOptions, RunState, TrainConfig, TrainError, cooldown_factor, noam, scalar,
     write_atomic,
@@ -57,29 +57,22 @@ pub trait Stage2Data: Sync {
 const CSV_HEADER: &str = "kind,epoch,step,lr,total,top,bottom,expression,jaw,top_perplexity,top_dead,bottom_perplexity,bottom_dead,val_total,val_expression,val_jaw,val_top_perplexity,val_top_dead,val_bottom_perplexity,val_bottom_dead,restarted";
 
 /// Host codes of the valid frames of `(B, T/level)` codes.
-fn valid_codes(codes: Tensor<2, Int>, lengths: &[usize], t_level: usize) -> Vec<usize> {
+fn valid_codes(codes: Tensor<2, Int>, lengths: &[usize], level: usize) -> Vec<usize> {
     let [_, t] = codes.dims();
-    let v: Vec<i64> = codes
-        .into_data()
-        .convert::<i64>()
-        .try_into_vec::<i64>()
-        .unwrap_or_default();
-    let mut out = Vec::new();
-    for (b, &l) in lengths.iter().enumerate() {
-        let n = l.div_ceil(t_level).min(t);
-        out.extend(v[b * t..b * t + n].iter().map(|&x| x as usize));
-    }
-    out
+    let v = codes.into_data().convert::<i64>().try_into_vec::<i64>();
+    let valid = valid_frames(v.unwrap_or_default(), lengths, level, t, 1);
+    valid.into_iter().map(|x| x as usize).collect()
 }
 
 /// Host rows `(N, d)` of the valid frames of latents `(B, T/level, d)`.
 fn valid_rows(z: Tensor<3>, lengths: &[usize], level: usize) -> Vec<f32> {
     let [_, t, d] = z.dims();
-    let v = z
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default();
+    let v = z.into_data().convert::<f32>().try_into_vec::<f32>();
+    valid_frames(v.unwrap_or_default(), lengths, level, t, d)
+}
+
+/// The rows of `(B, t, d)` values `v` that lie in each item's first `⌈length / level⌉` frames.
+fn valid_frames<E: Copy>(v: Vec<E>, lengths: &[usize], level: usize, t: usize, d: usize) -> Vec<E> {
     let mut out = Vec::new();
     for (b, &l) in lengths.iter().enumerate() {
         let n = l.div_ceil(level).min(t);
@@ -152,29 +145,20 @@ pub fn validate_stage1(
     data: &dyn Stage1Data,
     device: &Device,
 ) -> Option<Validation> {
-    let batches = data.val_batches(device);
-    if batches.is_empty() {
-        return None;
-    }
-    let (mut total, mut expression, mut jaw, mut weight) = (0.0, 0.0, 0.0, 0.0);
     let (mut top_codes, mut bottom_codes) = (Vec::new(), Vec::new());
-    for b in &batches {
-        let n: usize = b.lengths.iter().sum();
+    let [total, expression, jaw] = frame_mean(&data.val_batches(device), |b| {
         let out = model.forward(b);
-        total += scalar(out.loss.total) * n as f64;
-        expression += scalar(out.loss.expression) * n as f64;
-        jaw += scalar(out.loss.jaw) * n as f64;
-        weight += n as f64;
         if let Some(c) = out.top_codes {
             top_codes.extend(valid_codes(c, &b.lengths, 16));
         }
         bottom_codes.extend(valid_codes(out.bottom_codes, &b.lengths, 8));
-    }
-    let w = weight.max(1.0);
+        let l = out.loss;
+        (&b.lengths, [l.total, l.expression, l.jaw].map(scalar))
+    })?;
     Some(Validation {
-        total: total / w,
-        expression: expression / w,
-        jaw: jaw / w,
+        total,
+        expression,
+        jaw,
         top: model
             .quantizers
             .top
@@ -262,20 +246,14 @@ impl Task for Stage1Task<'_> {
     type Model = Stage1;
 
     fn info(&self) -> TaskInfo {
+        let model = ("model", self.config, self.train);
         TaskInfo::new(
             "epoch",
             CSV_HEADER,
             self.config.d_model,
             self.data.train_len(),
+            model,
         )
-    }
-
-    fn config(&self) -> serde_json::Value {
-        serde_json::json!({"model": self.config, "train": self.train})
-    }
-
-    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
-        same_config(run, saved, "model", self.config, "model")
     }
 
     fn prepare(&mut self, model: &mut Stage1) -> Result<(), TrainError> {
@@ -527,18 +505,33 @@ pub fn validate_stage2(
     data: &dyn Stage2Data,
     device: &Device,
 ) -> Option<f64> {
-    let batches = data.val_batches(device);
+    let [total] = frame_mean(&data.val_batches(device), |b| {
+        let targets = frozen.latents(&b.stage1);
+        let loss = model.loss(frozen, targets, b).0.total;
+        (&b.stage1.lengths, [scalar(loss)])
+    })?;
+    Some(total)
+}
+
+/// Means over the valid frames of all `batches` of the values `f` gives per batch (with the
+/// batch's lengths): each batch weighs as many frames as it has. `None` without batches.
+fn frame_mean<B, const N: usize>(
+    batches: &[B],
+    mut f: impl FnMut(&B) -> (&[usize], [f64; N]),
+) -> Option<[f64; N]> {
     if batches.is_empty() {
         return None;
     }
-    let (mut total, mut weight) = (0.0, 0.0);
-    for b in &batches {
-        let n: usize = b.stage1.lengths.iter().sum();
-        let targets = frozen.latents(&b.stage1);
-        total += scalar(model.loss(frozen, targets, b).0.total) * n as f64;
-        weight += n as f64;
+    let (mut sums, mut frames) = ([0.0; N], 0.0);
+    for b in batches {
+        let (lengths, values) = f(b);
+        let n = lengths.iter().sum::<usize>() as f64;
+        for (s, v) in sums.iter_mut().zip(values) {
+            *s += v * n;
+        }
+        frames += n;
     }
-    Some(total / weight.max(1.0))
+    Some(sums.map(|s| s / frames.max(1.0)))
 }
 
 const CSV_HEADER_STAGE2: &str =
@@ -561,20 +554,16 @@ impl Task for Stage2Task<'_> {
     type Model = Stage2;
 
     fn info(&self) -> TaskInfo {
+        let d_model = self.stage1_config.d_model;
+        let model = ("stage2", self.config, self.train);
         TaskInfo::new(
             "stage 2 epoch",
             CSV_HEADER_STAGE2,
-            self.stage1_config.d_model,
+            d_model,
             self.data.train_len(),
+            model,
         )
-    }
-
-    fn config(&self) -> serde_json::Value {
-        serde_json::json!({"stage1": self.stage1_config, "stage2": self.config, "train": self.train})
-    }
-
-    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
-        same_config(run, saved, "stage2", self.config, "stage-2")
+        .also("stage1", self.stage1_config)
     }
 
     fn step(

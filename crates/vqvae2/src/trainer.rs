@@ -19,6 +19,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::loader::{load_model_bytes, model_bytes};
@@ -284,8 +285,8 @@ impl EpochReport {
     }
 }
 
-/// How the trainer names and schedules a task.
-#[derive(Debug, Clone, Copy)]
+/// How the trainer names, schedules and records a task.
+#[derive(Debug, Clone)]
 pub struct TaskInfo {
     /// The progress label (`"epoch"`, `"stage 2 epoch"`).
     pub label: &'static str,
@@ -296,21 +297,79 @@ pub struct TaskInfo {
     pub d_model: usize,
     /// Training items per epoch.
     pub train_len: usize,
+    /// What config.json records for this run: the model's configuration under `key`, the
+    /// recipe under `"train"`, and whatever [`TaskInfo::also`] adds.
+    pub config: serde_json::Value,
+    /// The config.json entry that must describe the same model on resume.
+    pub key: &'static str,
+    /// Whether a saved entry under `key` is the current one, compared as the typed
+    /// configuration (so that fields a saved file lacks read as their defaults).
+    same: fn(&serde_json::Value, &serde_json::Value) -> bool,
+    /// The configuration's name in a refusal (its type's, e.g. `Stage1Config`).
+    what: String,
 }
 
 impl TaskInfo {
-    pub fn new(
+    /// A task training the model `config` describes, recorded under `key`, with `train`.
+    pub fn new<C: Serialize + DeserializeOwned + PartialEq>(
         label: &'static str,
         header: &'static str,
         d_model: usize,
         train_len: usize,
+        (key, config, train): (&'static str, &C, &TrainConfig),
     ) -> Self {
         Self {
             label,
             header,
             d_model,
             train_len,
+            config: serde_json::json!({key: config, "train": train}),
+            key,
+            same: same_typed::<C>,
+            what: config_name::<C>(key),
         }
+    }
+
+    /// Records `value` under `key` in config.json too (not checked on resume).
+    pub fn also(mut self, key: &str, value: impl Serialize) -> Self {
+        self.config[key] = serde_json::json!(value);
+        self
+    }
+
+    /// On resume: refuses a run whose config.json (`saved`) describes another model.
+    fn check(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError> {
+        let key = self.key;
+        match saved.get(key) {
+            Some(s) if (self.same)(s, &self.config[key]) => Ok(()),
+            Some(_) => Err(resume_err(
+                run,
+                format!(
+                    "config.json {key}: it describes another {}, the configuration differs",
+                    self.what
+                ),
+            )),
+            None => Err(resume_err(run, format!("config.json has no {key} entry"))),
+        }
+    }
+}
+
+/// `C`'s type name without its path (`Stage1Config`), or `"{key} configuration"` for a
+/// configuration kept as plain JSON.
+fn config_name<C>(key: &str) -> String {
+    match std::any::type_name::<C>().rsplit("::").next() {
+        Some("Value") | None => format!("{key} configuration"),
+        Some(short) => short.to_string(),
+    }
+}
+
+/// Whether two JSON values deserialise to the same `C`.
+fn same_typed<C: DeserializeOwned + PartialEq>(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+) -> bool {
+    match (C::deserialize(a), C::deserialize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
     }
 }
 
@@ -319,10 +378,6 @@ pub trait Task {
     /// The trained module (on the autodiff device).
     type Model: Module;
     fn info(&self) -> TaskInfo;
-    /// What config.json records for this run (the model's and the recipe's configuration).
-    fn config(&self) -> serde_json::Value;
-    /// On resume: refuses a run whose config.json (`saved`) describes another model.
-    fn check_config(&self, run: &RunDir, saved: &serde_json::Value) -> Result<(), TrainError>;
     /// Once before the first step of a fresh run (data-dependent initialisation).
     fn prepare(&mut self, _model: &mut Self::Model) -> Result<(), TrainError> {
         Ok(())
@@ -342,8 +397,9 @@ pub trait Task {
 }
 
 /// Trains (or resumes, when `resume` and the run has a state) `model` — freshly initialised on
-/// `ad`, the autodiff device — in `run`. The task's [`Task::config`] is written to config.json
-/// on a fresh run; on resume [`Task::check_config`] compares it before any weights are read.
+/// `ad`, the autodiff device — in `run`. The task's [`TaskInfo::config`] is written to
+/// config.json on a fresh run; on resume its model entry is compared before any weights are
+/// read.
 ///
 /// The loop runs on rayon's pool ([`crate::in_pool`]), so that flex's and the host kernels'
 /// parallel regions do not each wake the pool and put the calling thread to sleep.
@@ -374,11 +430,9 @@ fn fit_here<T: Task>(
     let mut optim = adam(train_config);
     let mut state = RunState::default();
     if resume && run.state().exists() {
-        (state, optim) = resume_from(run, &mut model, optim, |saved| {
-            task.check_config(run, saved)
-        })?;
+        (state, optim) = resume_from(run, &mut model, optim, |saved| info.check(run, saved))?;
     } else {
-        start_run(run, &task.config(), info.header)?;
+        start_run(run, &info.config, info.header)?;
     }
     let n = info.train_len;
     let steps_per_epoch = n.div_ceil(train_config.batch_size);
@@ -532,25 +586,6 @@ pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), Trai
             "cooldown must be a share in [0, 1), not {}",
             c.cooldown
         )));
-    }
-    Ok(())
-}
-
-/// Resume check: `saved[key]` (the run's config.json) must equal the current configuration.
-pub(crate) fn same_config<T: serde::de::DeserializeOwned + PartialEq>(
-    run: &RunDir,
-    saved: &serde_json::Value,
-    key: &str,
-    current: &T,
-    what: &str,
-) -> Result<(), TrainError> {
-    let saved: T = serde_json::from_value(saved[key].clone())
-        .map_err(|e| resume_err(run, format!("config.json {key}: {e}")))?;
-    if &saved != current {
-        return Err(resume_err(
-            run,
-            format!("the {what} configuration differs from the run's config.json"),
-        ));
     }
     Ok(())
 }

@@ -448,6 +448,27 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
     };
     let e = train_error(&run, &other, &tc, &data, true);
     assert!(e.contains("configuration differs"), "{e}");
+    assert!(e.contains("another Stage1Config"), "{e}");
+    // A config.json written before a field existed (here `w_lip`, default 0) still
+    // describes the same model: the entries are compared as configurations, not as JSON.
+    let mut saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.config()).unwrap()).unwrap();
+    saved["model"]
+        .as_object_mut()
+        .unwrap()
+        .remove("w_lip")
+        .unwrap();
+    std::fs::write(run.config(), saved.to_string()).unwrap();
+    let quiet = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let again = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), true, &quiet);
+    assert_eq!(
+        again.unwrap(),
+        r.whole,
+        "the finished run resumes as it was"
+    );
 }
 
 #[test]
