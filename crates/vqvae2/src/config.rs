@@ -161,7 +161,7 @@ impl Stage1Config {
     /// the codebook learning that makes a few hundred steps enough (README "Codebook
     /// learning"; none of it is in the reference): EMA codebooks with dead-code restart, a
     /// 16-dimensional l2-normalised lookup, standardised face frames, fusions that start at
-    /// the identity, a weaker commitment (β = 0.02), and the lip-vertex term at 0.003 per mm²
+    /// the identity, a weaker commitment (β = 0.02), and the lip-vertex term at 0.005 per mm²
     /// (README "The lip-vertex term").
     pub fn quick() -> Self {
         Self {
@@ -177,7 +177,7 @@ impl Stage1Config {
             normalize: true,
             fusion_unit_init: true,
             code_dim: Some(16),
-            w_lip: 0.003,
+            w_lip: 0.005,
             ..Self::default()
         }
     }

@@ -74,15 +74,13 @@ impl Stage2Config {
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "paper" => Some(Self::default()),
-            // The lip-vertex term at stage 1's weight (its metric comes with the frozen stage 1).
+            // Without the lip-vertex term: stage 2 learns stage 1's latents and decodes through
+            // its frozen decoder, and the term changed nothing there beyond what runs of one
+            // recipe move (README "The lip-vertex term").
             "quick" => Some(Self {
                 top_layers: 2,
                 bottom_layers: 2,
                 n_heads: 4,
-                weights: LossWeights {
-                    lip: 0.003,
-                    ..Self::default().weights
-                },
                 ..Self::default()
             }),
             "tiny" => Some(Self {

@@ -191,8 +191,9 @@ fn stage2_lip_weight_needs_a_stage1_with_the_metric() {
         ..plain
     };
     s2.validate(&with).unwrap();
-    // `quick` trains both stages with it.
+    // `quick` trains stage 1 with it (stage 2 without).
     assert!(Stage1Config::quick().w_lip > 0.0);
+    assert_eq!(Stage2Config::preset("quick").unwrap().weights.lip, 0.0);
     Stage2Config::preset("quick")
         .unwrap()
         .validate(&Stage1Config::quick())
