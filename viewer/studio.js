@@ -160,7 +160,10 @@ async function startLive(seconds) {
   const live = { frames_received: 0, first_frame_s: null, last_frame_s: null, sent_s: 0, done: false, error: null, fps: null };
   studio.live = live;
   const queue = [];
-  let t0 = 0, playStart = null, stopCapture = null;
+  // `stopped`: set when the stream is ended; audio the capture still delivers after that is
+  // neither sent nor counted (the server takes no audio after `end`, so counting it made
+  // `sent_s` run ahead of the frames by a capture chunk, 64 ms, in the e2e test).
+  let t0 = 0, playStart = null, stopCapture = null, stopped = false;
   ws.onopen = () => {
     ws.send(JSON.stringify({ text: texts().length > 1 ? texts() : texts()[0], subject: $('subject').value, sample_rate: 16000, rig: true }));
   };
@@ -170,9 +173,10 @@ async function startLive(seconds) {
     if (msg.start) {
       t0 = performance.now();
       stopCapture = await capture((c) => {
+        if (stopped || ws.readyState !== 1) return;
         const pcm = new Int16Array(c.length);
         for (let i = 0; i < c.length; i++) pcm[i] = Math.max(-1, Math.min(1, c[i])) * 32767;
-        if (ws.readyState === 1) ws.send(pcm.buffer);
+        ws.send(pcm.buffer);
         live.sent_s += c.length / 16000;
       });
       say('Live: speak…');
@@ -190,6 +194,7 @@ async function startLive(seconds) {
     }
     if (msg.done) {
       live.done = true;
+      live.server_frames = msg.frames;
       const span = live.last_frame_s - live.first_frame_s;
       live.fps = live.frames_received / Math.max(live.last_frame_s, 1e-3);
       live.span_s = span;
@@ -208,6 +213,7 @@ async function startLive(seconds) {
   }
   requestAnimationFrame(animate);
   liveStop = () => {
+    stopped = true;
     if (stopCapture) stopCapture();
     if (ws.readyState === 1) ws.send(JSON.stringify({ end: true }));
     liveStop = null;

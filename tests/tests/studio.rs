@@ -148,13 +148,18 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
     assert_eq!(live["done"], true, "{studio}");
     let sent = live["sent_s"].as_f64().unwrap();
     let received = live["frames_received"].as_f64().unwrap();
-    // Every 40 ms of streamed speech came back as a frame: 25 fps of the audio sent. (Under
-    // the virtual-time budget arrival times are not wall-clock times; the wall-clock latency
-    // of streamed frames is measured by `crates/server/examples/loadtest.rs stream`.)
-    // At least 10 frames' worth must stream (0.96 s seen under a parallel build).
+    // Every 40 ms of streamed speech came back as a frame: exactly the frames of the audio
+    // sent, and all of them arrived. (Under the virtual-time budget arrival times are not
+    // wall-clock times; the wall-clock latency of streamed frames is measured by
+    // `crates/server/examples/loadtest.rs stream`.) At least 10 frames' worth must stream
+    // (0.96 s seen under a parallel build). The page counts only audio it sent before `end`:
+    // counting a capture chunk that came after it once left 11 frames for "0.512 s".
     assert!(sent > 0.4, "{studio}");
-    assert!(
-        (received / sent - 25.0).abs() < 1.5,
+    let samples = (sent * 16_000.0).round() as usize;
+    let expected = vqface::service::Service::frames_of(samples);
+    assert_eq!(
+        received as usize, expected,
         "{received} frames for {sent} s: {studio}"
     );
+    assert_eq!(live["server_frames"].as_f64(), Some(received), "{studio}");
 }

@@ -21,6 +21,10 @@ pub struct EvalArgs {
     /// For --table2: run directories of the variants (each run.json names its variant).
     #[arg(long, num_args = 1..)]
     variant_runs: Vec<PathBuf>,
+    /// For --table2: also retrain every variant's stage 2 from these seeds (comma-separated)
+    /// on its own stage 1 and report each seed's rows, their means and the order on both.
+    #[arg(long, value_delimiter = ',')]
+    stage2_seeds: Vec<u64>,
     #[command(flatten)]
     options: EvalOptions,
 }
@@ -43,9 +47,12 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
     }
     if a.table2 {
-        let t = eval::table2(&run, &a.variant_runs, &a.options)?;
+        let t = eval::table2(&run, &a.variant_runs, &a.stage2_seeds, &a.options)?;
         print!("{}", eval::table_text("Table 2 (ablations)", &t.rows));
         println!("\n{}", t.order);
+        if let Some(s) = &t.seeds_order {
+            println!("\n{s}");
+        }
     }
     Ok(())
 }

@@ -254,6 +254,68 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     );
     assert!(r.join("t-no-st-qtop/stage2/last.bpk").is_file());
 
+    // With one more stage-2 seed: every variant's stage 2 retrained from seed 7 on a copy of
+    // its own stage 1, each seed's row, and the means the order is checked on.
+    cli_line(
+        "eval --table2 --run {} --samples 2 --max-clips 2 --stage2-seeds 7 --quiet",
+        &[&run],
+    );
+    let own_seed = json(&run.join("run.json"))["train2"]["seed"]
+        .as_u64()
+        .unwrap();
+    assert_ne!(own_seed, 7);
+    let rows = json(&run.join("table2.json"));
+    let rows = rows.as_array().unwrap();
+    let mve = |m: &str| {
+        rows.iter()
+            .find(|r| r["model"] == m)
+            .unwrap_or_else(|| panic!("no row {m}"))["mve"]
+            .as_f64()
+            .unwrap()
+    };
+    for (variant, dir) in [
+        ("full", "t"),
+        ("without s,t", "t-no-st"),
+        ("without Q_top", "t-no-qtop"),
+        ("without s,t,Q_top", "t-no-st-qtop"),
+    ] {
+        let own = mve(&format!("vqface, {variant}"));
+        let other = mve(&format!("vqface, {variant}, stage-2 seed 7"));
+        let mean = mve(&format!("vqface, {variant}, mean of 2 stage-2 seeds"));
+        assert!(other != own, "{variant}: seed 7 trained another stage 2");
+        assert!(
+            (mean - (own + other) / 2.0).abs() <= 1e-12 * mean,
+            "{variant}"
+        );
+        let seeded = r.join(format!("{dir}-s2seed7"));
+        assert_eq!(json(&seeded.join("run.json"))["train2"]["seed"], 7);
+        assert_eq!(
+            std::fs::read(seeded.join("stage1/best.bpk")).unwrap(),
+            std::fs::read(r.join(dir).join("stage1/best.bpk")).unwrap(),
+            "{variant}: stage 2 retrained on the variant's own stage 1"
+        );
+    }
+    let md = std::fs::read_to_string(run.join("table2.md")).unwrap();
+    assert!(
+        md.contains(&format!("## Over 2 stage-2 seeds [{own_seed}, 7]")),
+        "{md}"
+    );
+    // Seed by seed, the full model's MVE against the other three variants'.
+    let variants = ["full", "without s,t", "without Q_top", "without s,t,Q_top"];
+    let lowest = |suffix: &str| {
+        let full = mve(&format!("vqface, full{suffix}"));
+        variants[1..]
+            .iter()
+            .all(|v| mve(&format!("vqface, {v}{suffix}")) > full)
+    };
+    let wins = usize::from(lowest("")) + usize::from(lowest(", stage-2 seed 7"));
+    assert!(
+        md.contains(&format!(
+            "- full model lowest on MVE under {wins} of 2 seeds"
+        )),
+        "{md}"
+    );
+
     // generate: 3.3 s of a corpus clip's audio, written as WAV at 44.1 kHz stereo to
     // exercise decoding and resampling.
     let out = r.join("gen");

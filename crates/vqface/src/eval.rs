@@ -1436,11 +1436,25 @@ pub struct Table2 {
     pub rows: Vec<Row>,
     /// Whether the published order holds, in words.
     pub order: String,
+    /// With more stage-2 seeds: the order on the seeds' means, and how often it held.
+    pub seeds_order: Option<String>,
 }
 
 /// Table 2: the four variants of `run`'s configuration (given in `variant_runs`, or trained
 /// beside `run` as `RUN-VARIANT`), measured alike; writes `table2.md/json` into `run`.
-pub fn table2(run: &Path, variant_runs: &[PathBuf], a: &EvalOptions) -> Result<Table2> {
+///
+/// With `stage2_seeds`, each variant's stage 2 is also retrained from each of those seeds on
+/// the variant's own stage 1 (into `VARIANT_RUN-s2seedN`, kept for the next call) and measured
+/// alike: on this corpus the variants' differences in MVE are of the size one stage-2 seed
+/// moves them, so a one-seed table can order them either way (README "Table 2 on the
+/// default"). The table then also has each seed's row and the means, and the order is checked
+/// on the means and seed by seed.
+pub fn table2(
+    run: &Path,
+    variant_runs: &[PathBuf],
+    stage2_seeds: &[u64],
+    a: &EvalOptions,
+) -> Result<Table2> {
     a.check()?;
     let base = RunConfig::read(&run.join("run.json"))?;
     let mut runs: Vec<(Variant, PathBuf)> = Vec::new();
@@ -1491,6 +1505,13 @@ pub fn table2(run: &Path, variant_runs: &[PathBuf], a: &EvalOptions) -> Result<T
         measured.extend(m.rows.iter().cloned());
         rows.extend(m.rows);
     }
+    let seeds_order = if stage2_seeds.is_empty() {
+        None
+    } else {
+        let (seed_rows, text) = over_seeds(&runs, &measured, base.train2.seed, stage2_seeds, a)?;
+        rows.extend(seed_rows);
+        Some(text)
+    };
     let title = "Table 2 (ablations)";
     write_outputs(run, "table2", title, &rows)?;
     let order = table2_order(&measured);
@@ -1499,6 +1520,158 @@ pub fn table2(run: &Path, variant_runs: &[PathBuf], a: &EvalOptions) -> Result<T
     text.push_str(&format!(
         "\n## Does the published order hold here?\n\n{order}\n"
     ));
+    if let Some(s) = &seeds_order {
+        text.push_str(&format!("\n{s}\n"));
+    }
     crate::assets::write_file(&md, text.as_bytes())?;
-    Ok(Table2 { rows, order })
+    Ok(Table2 {
+        rows,
+        order,
+        seeds_order,
+    })
+}
+
+/// Table 2's variants over more stage-2 seeds (see [`table2`]): each seed's test row
+/// (`vqface, VARIANT, stage-2 seed N`) and the means over all seeds including the runs' own
+/// (`vqface, VARIANT, mean of K stage-2 seeds`), and the order checks in words.
+fn over_seeds(
+    runs: &[(Variant, PathBuf)],
+    measured: &[Row],
+    own_seed: u64,
+    seeds: &[u64],
+    a: &EvalOptions,
+) -> Result<(Vec<Row>, String)> {
+    let mut all_seeds = vec![own_seed];
+    for s in seeds {
+        if !all_seeds.contains(s) {
+            all_seeds.push(*s);
+        }
+    }
+    let find = |rows: &[Row], name: &str| rows.iter().find(|r| r.model == name).cloned();
+    let mut out = Vec::new();
+    // Per variant, its test row under every seed, the runs' own seed first.
+    let mut per_variant: Vec<(Variant, Vec<Row>)> = Vec::new();
+    for (v, dir) in runs {
+        let name = format!("vqface, {}", variant_label(*v));
+        let own = find(measured, &name)
+            .with_context(|| format!("{}: no test row {name}", dir.display()))?;
+        let mut rows = vec![own];
+        for &seed in &all_seeds[1..] {
+            let seed_dir = stage2_seed_run(dir, seed, a.quiet)?;
+            let m = measure(&seed_dir, a, false, false)?;
+            let mut row = find(&m.rows, &name)
+                .with_context(|| format!("{}: no test row {name}", seed_dir.display()))?;
+            row.model = format!("{name}, stage-2 seed {seed}");
+            out.push(row.clone());
+            rows.push(row);
+        }
+        per_variant.push((*v, rows));
+    }
+    let k = all_seeds.len();
+    let mut means = Vec::new();
+    for (v, rows) in &per_variant {
+        let mean = |get: fn(&Row) -> Option<f64>| -> Option<f64> {
+            let vals: Option<Vec<f64>> = rows.iter().map(get).collect();
+            vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let row = Row {
+            model: format!("vqface, {}, mean of {k} stage-2 seeds", variant_label(*v)),
+            source: format!("{}; mean over stage-2 seeds {all_seeds:?}", rows[0].source),
+            mve: mean(|r| r.mve),
+            lve: mean(|r| r.lve),
+            fdd: mean(|r| r.fdd),
+            mee: mean(|r| r.mee),
+            ce: mean(|r| r.ce),
+            diversity: mean(|r| r.diversity),
+            fdd_variant: rows[0].fdd_variant.clone(),
+            fdd_sequence: mean(|r| r.fdd_sequence),
+            note: None,
+            speed: None,
+        };
+        means.push((*v, row));
+    }
+    out.extend(means.iter().map(|(_, r)| r.clone()));
+    // The order check on the means, under the plain variant names it looks for.
+    let mut named: Vec<Row> = means
+        .iter()
+        .map(|(v, r)| Row {
+            model: format!("vqface, {}", variant_label(*v)),
+            ..r.clone()
+        })
+        .collect();
+    named.extend(find(measured, "mean face"));
+    let mut text = format!(
+        "## Over {k} stage-2 seeds {all_seeds:?} (each variant's own stage 1)\n\nOn the means:\n{}\n",
+        table2_order(&named)
+    );
+    // Seed by seed: where the full model is lowest.
+    for (metric, get) in [
+        ("MVE", (|r: &Row| r.mve) as fn(&Row) -> Option<f64>),
+        ("MEE", |r: &Row| r.mee),
+        ("CE", |r: &Row| r.ce),
+    ] {
+        let wins = (0..k)
+            .filter(|&j| {
+                let vals: Vec<(Variant, f64)> = per_variant
+                    .iter()
+                    .filter_map(|(v, rows)| get(&rows[j]).map(|x| (*v, x)))
+                    .collect();
+                vals.iter()
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .is_some_and(|(v, _)| *v == Variant::Full)
+            })
+            .count();
+        text.push_str(&format!(
+            "- full model lowest on {metric} under {wins} of {k} seeds\n"
+        ));
+    }
+    Ok((out, text))
+}
+
+/// The run `dir` with its stage 2 retrained from `seed` on its stage 1: a sibling
+/// `DIR-s2seedN` holding a copy of the stage-1 checkpoint, the text cache and `run.json` with
+/// `train2.seed` set; trained when its stage 2 is not there yet.
+fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<PathBuf> {
+    let name = dir
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let out = dir.with_file_name(format!("{name}-s2seed{seed}"));
+    if vqvae2::train::RunDir::new(out.join("stage2"))
+        .last_model()
+        .exists()
+    {
+        return Ok(out);
+    }
+    let stage1 = dir.join("stage1");
+    let copy = out.join("stage1");
+    std::fs::create_dir_all(&copy).with_context(|| format!("creating {}", copy.display()))?;
+    for e in std::fs::read_dir(&stage1).with_context(|| format!("reading {}", stage1.display()))? {
+        let e = e.with_context(|| format!("reading {}", stage1.display()))?;
+        if e.file_type().is_ok_and(|t| t.is_file()) {
+            std::fs::copy(e.path(), copy.join(e.file_name()))
+                .with_context(|| format!("copying {}", e.path().display()))?;
+        }
+    }
+    let cache = dir.join("text_cache.json");
+    if cache.is_file() {
+        std::fs::copy(&cache, out.join("text_cache.json"))
+            .with_context(|| format!("copying {}", cache.display()))?;
+    }
+    let mut cfg = RunConfig::read(&dir.join("run.json"))?;
+    cfg.train2.seed = seed;
+    crate::assets::write_file(&out.join("run.json"), &serde_json::to_vec_pretty(&cfg)?)?;
+    if !quiet {
+        eprintln!(
+            "table 2: stage 2 of {} from seed {seed} into {}",
+            dir.display(),
+            out.display()
+        );
+    }
+    let mut request = crate::train::TrainRequest::from_config(&out.join("run.json"), &out, quiet);
+    request.config = None;
+    request.resume = Some(out.clone());
+    request.stage = "2".into();
+    crate::train::train(&request)?;
+    Ok(out)
 }
