@@ -1106,6 +1106,22 @@ impl CodeStats {
     }
 }
 
+/// One metric column of a [`Row`].
+type Column = fn(&Row) -> Option<f64>;
+
+/// The metrics on which the paper's Table 2 has the full model best.
+const ORDER_METRICS: [(&str, Column); 3] =
+    [("MVE", |r| r.mve), ("MEE", |r| r.mee), ("CE", |r| r.ce)];
+
+/// `DIR-SUFFIX` beside `dir` (a variant's or a seed's run next to the run it comes from).
+fn sibling(dir: &Path, suffix: &str) -> PathBuf {
+    let name = dir
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    dir.with_file_name(format!("{name}-{suffix}"))
+}
+
 /// The paper's Table 2 order, checked on measured rows of the test part: the full model best
 /// on MVE, MEE and CE; removing `s, t` hurts more than removing `Q_top`; and (ours) the
 /// variant without `s, t` beats the mean face, i.e. the codes carry the speech.
@@ -1117,11 +1133,7 @@ fn table2_order(rows: &[Row]) -> String {
         .collect();
     let mut lines = Vec::new();
     let yes = |b: bool| if b { "yes" } else { "**no**" };
-    for (metric, get) in [
-        ("MVE", (|r: &Row| r.mve) as fn(&Row) -> Option<f64>),
-        ("MEE", |r: &Row| r.mee),
-        ("CE", |r: &Row| r.ce),
-    ] {
+    for (metric, get) in ORDER_METRICS {
         let best = variants
             .iter()
             .filter_map(|r| get(r).map(|v| (v, r.model.as_str())))
@@ -1469,13 +1481,7 @@ pub fn table2(
         if runs.iter().any(|(rv, _)| *rv == v) {
             continue;
         }
-        let dir = run.with_file_name(format!(
-            "{}-{}",
-            run.file_name()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            v.name()
-        ));
+        let dir = sibling(run, v.name());
         if !vqvae2::train::RunDir::new(dir.join("stage2"))
             .last_model()
             .exists()
@@ -1570,7 +1576,7 @@ fn over_seeds(
     let k = all_seeds.len();
     let mut means = Vec::new();
     for (v, rows) in &per_variant {
-        let mean = |get: fn(&Row) -> Option<f64>| -> Option<f64> {
+        let mean = |get: Column| -> Option<f64> {
             let vals: Option<Vec<f64>> = rows.iter().map(get).collect();
             vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
         };
@@ -1605,11 +1611,7 @@ fn over_seeds(
         table2_order(&named)
     );
     // Seed by seed: where the full model is lowest.
-    for (metric, get) in [
-        ("MVE", (|r: &Row| r.mve) as fn(&Row) -> Option<f64>),
-        ("MEE", |r: &Row| r.mee),
-        ("CE", |r: &Row| r.ce),
-    ] {
+    for (metric, get) in ORDER_METRICS {
         let wins = (0..k)
             .filter(|&j| {
                 let vals: Vec<(Variant, f64)> = per_variant
@@ -1632,11 +1634,7 @@ fn over_seeds(
 /// `DIR-s2seedN` holding a copy of the stage-1 checkpoint, the text cache and `run.json` with
 /// `train2.seed` set; trained when its stage 2 is not there yet.
 fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<PathBuf> {
-    let name = dir
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let out = dir.with_file_name(format!("{name}-s2seed{seed}"));
+    let out = sibling(dir, &format!("s2seed{seed}"));
     if vqvae2::train::RunDir::new(out.join("stage2"))
         .last_model()
         .exists()
