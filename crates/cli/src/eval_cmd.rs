@@ -33,6 +33,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if !a.table1 && !a.table2 {
         bail!("say what to evaluate: --table1 and/or --table2");
     }
+    if !a.table2 && !a.stage2_seeds.is_empty() {
+        bail!("--stage2-seeds retrains Table 2's variants: add --table2");
+    }
     a.options.check()?;
     let run = match &a.run {
         Some(r) => r.clone(),

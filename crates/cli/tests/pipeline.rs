@@ -653,4 +653,22 @@ fn generate_and_eval_fail_clearly_without_a_run() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("run.json"));
+    // Extra stage-2 seeds belong to Table 2: refused before any run is looked for.
+    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
+        .args([
+            "eval",
+            "--table1",
+            "--stage2-seeds",
+            "7",
+            "--runs",
+            s(runs.path()),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--stage2-seeds") && err.contains("--table2"),
+        "{err}"
+    );
 }
