@@ -63,12 +63,16 @@ pub enum PriorLoss {
     ProbTalk3D { expressions: usize },
 }
 
-/// Stage 1 of CodeTalker and ProbTalk3D: the motion prior (VQ autoencoder) alone.
-pub struct PriorObjective {
-    pub config: PriorConfig,
-    pub loss: PriorLoss,
+/// A baseline's training objective: its model's configuration, what its loss needs beside
+/// it (the stage-1 loss, the noise schedule, the frozen motion prior), and the training crop.
+pub struct Fit<C, W> {
+    pub config: C,
+    pub with: W,
     pub crop: Option<usize>,
 }
+
+/// Stage 1 of CodeTalker and ProbTalk3D: the motion prior (VQ autoencoder) alone.
+pub type PriorObjective = Fit<PriorConfig, PriorLoss>;
 
 impl Objective for PriorObjective {
     type Model = MotionPrior;
@@ -77,7 +81,7 @@ impl Objective for PriorObjective {
     fn loss(&self, m: &MotionPrior, b: &Batch, _rng: &mut ChaCha8Rng, _t: bool) -> Losses {
         let out = m.forward(b.motion.clone());
         let vq = out.quantized.loss;
-        match self.loss {
+        match self.with {
             PriorLoss::CodeTalker => {
                 let rec = l1(out.motion, b.motion.clone());
                 losses(rec.clone() + vq.clone(), vq, rec.clone(), rec.zeros_like())
@@ -95,7 +99,7 @@ impl Objective for PriorObjective {
         let c = &self.config;
         let sizes = (c.stack.hidden, 1, None);
         ObjectiveInfo::new(
-            serde_json::json!({"model": c, "loss": self.loss}),
+            serde_json::json!({"model": c, "loss": self.with}),
             sizes,
             self.crop,
         )
@@ -126,18 +130,11 @@ impl Frozen {
     }
 }
 
-/// A stage-2 objective of `config`'s model against a frozen motion prior.
-pub struct OnPrior<C> {
-    pub config: C,
-    pub frozen: Frozen,
-    pub crop: Option<usize>,
-}
-
 /// ProbTalk3D's stage 2: the speech predictor against the frozen prior's quantised latents.
-pub type ProbTalk3DObjective = OnPrior<ProbTalk3DConfig>;
+pub type ProbTalk3DObjective = Fit<ProbTalk3DConfig, Frozen>;
 
 /// CodeTalker's stage 2: the teacher-forced decoder against the frozen prior's codes.
-pub type CodeTalkerObjective = OnPrior<CodeTalkerConfig>;
+pub type CodeTalkerObjective = Fit<CodeTalkerConfig, Frozen>;
 
 impl Objective for ProbTalk3DObjective {
     type Model = ProbTalk3D;
@@ -146,7 +143,7 @@ impl Objective for ProbTalk3DObjective {
     /// `L1(q(ẑ), q(z_gt)) + 0.15·L1(ψ̂) + 0.1·L1(θ̂_jaw)` (§4.3); `q(ẑ)` carries the
     /// straight-through gradient to ẑ.
     fn loss(&self, m: &ProbTalk3D, b: &Batch, _rng: &mut ChaCha8Rng, training: bool) -> Losses {
-        let prior = self.frozen.get(training);
+        let prior = self.with.get(training);
         let z = m.forward(b.speech.clone(), b.cond.clone(), b.frames);
         let q = prior.quantizer.quantize(z);
         let target = prior
@@ -176,7 +173,7 @@ impl Objective for CodeTalkerObjective {
 
     /// `MSE(motion) + MSE(ẑ, sg(q_gt))`, teacher-forced (§2.5).
     fn loss(&self, m: &CodeTalker, b: &Batch, _rng: &mut ChaCha8Rng, training: bool) -> Losses {
-        let prior = self.frozen.get(training);
+        let prior = self.with.get(training);
         let out =
             m.forward_teacher_forced(prior, b.speech.clone(), b.cond.clone(), b.motion.clone());
         let target = prior.forward(b.motion.clone()).quantized.q.detach();
@@ -193,11 +190,7 @@ impl Objective for CodeTalkerObjective {
 }
 
 /// FaceDiffuser: denoising of motion with a Huber loss at one random step per clip.
-pub struct FaceDiffuserObjective {
-    pub config: FaceDiffuserConfig,
-    pub schedule: Schedule,
-    pub crop: Option<usize>,
-}
+pub type FaceDiffuserObjective = Fit<FaceDiffuserConfig, Schedule>;
 
 impl Objective for FaceDiffuserObjective {
     type Model = FaceDiffuser;
@@ -207,13 +200,13 @@ impl Objective for FaceDiffuserObjective {
     fn loss(&self, m: &FaceDiffuser, b: &Batch, rng: &mut ChaCha8Rng, _t: bool) -> Losses {
         let n = b.motion.dims()[0];
         let steps: Vec<usize> = (0..n)
-            .map(|_| rng.gen_range(0..self.schedule.steps()))
+            .map(|_| rng.gen_range(0..self.with.steps()))
             .collect();
         // ε on the training device: the trainer seeds it per step, so resumes replay it.
         let noise = b
             .motion
             .random_like(burn::tensor::Distribution::Normal(0.0, 1.0));
-        let xt = self.schedule.q_sample(b.motion.clone(), &steps, noise);
+        let xt = self.with.q_sample(b.motion.clone(), &steps, noise);
         let audio = m.audio_tokens(b.speech.clone(), b.cond.clone(), b.frames);
         let pred = m.denoise(xt, &steps, audio, b.cond.clone());
         let total = huber(pred, b.motion.clone());

@@ -216,7 +216,7 @@ fn facediffuser_trains_with_exact_resume_and_learns() {
     };
     let obj = || FaceDiffuserObjective {
         config: c.clone(),
-        schedule: Schedule::cosine(c.steps),
+        with: Schedule::cosine(c.steps),
         crop: Some(8),
     };
     let init = || {

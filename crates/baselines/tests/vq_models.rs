@@ -311,7 +311,7 @@ fn probtalk3d_trains_both_stages_with_exact_resume_and_a_frozen_prior() {
     let clips = d.clips(4, 53);
     let prior_obj = || PriorObjective {
         config: c.prior.clone(),
-        loss: PriorLoss::ProbTalk3D { expressions: 50 },
+        with: PriorLoss::ProbTalk3D { expressions: 50 },
         crop: Some(8),
     };
     let tmp = tempfile::tempdir().unwrap();
@@ -348,7 +348,7 @@ fn probtalk3d_trains_both_stages_with_exact_resume_and_a_frozen_prior() {
     let frozen = Frozen::new(&a, &device);
     let obj = ProbTalk3DObjective {
         config: c.clone(),
-        frozen,
+        with: frozen,
         crop: Some(8),
     };
     let ad = device.clone().autodiff();
@@ -363,7 +363,7 @@ fn probtalk3d_trains_both_stages_with_exact_resume_and_a_frozen_prior() {
         .grad(&grads)
         .expect("the predictor trains");
     assert!(vqvae2::host(g).iter().any(|x| *x != 0.0));
-    assert_frozen(&obj.frozen, &grads);
+    assert_frozen(&obj.with, &grads);
     let run = RunDir::new(tmp.path().join("stage2"));
     fit(&run, obj, c.init(&ad), &recipe(1, 1e-3), &clips, false).unwrap();
     assert!(run.root.join("last.bpk").exists());
@@ -409,7 +409,7 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
     let clips = d.clips(4, 20);
     let obj = CodeTalkerObjective {
         config: c.clone(),
-        frozen: Frozen::new(&prior, &device),
+        with: Frozen::new(&prior, &device),
         crop: None,
     };
     {
@@ -427,7 +427,7 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
             let g = g.unwrap_or_else(|| panic!("{what} gets no gradient"));
             assert!(vqvae2::host(g).iter().any(|x| *x != 0.0), "{what}");
         }
-        assert_frozen(&obj.frozen, &grads);
+        assert_frozen(&obj.with, &grads);
     }
     let tmp = tempfile::tempdir().unwrap();
     let run = RunDir::new(tmp.path().join("ct"));
@@ -446,7 +446,7 @@ fn bad_clips_are_named_before_training() {
     let clips = d.clips(4, 53);
     let obj = PriorObjective {
         config: c.prior.clone(),
-        loss: PriorLoss::ProbTalk3D { expressions: 50 },
+        with: PriorLoss::ProbTalk3D { expressions: 50 },
         crop: None,
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -166,7 +166,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         ("mee", by_frames("mee")),
         ("ce", by_clip("ce")),
         ("diversity", by_clip("diversity")),
-        ("fdd_sequence", by_clip("fdd")),
+        ("fdd_sequence", by_clip("fdd_sequence")),
     ] {
         let row = f(ours, k);
         assert!(

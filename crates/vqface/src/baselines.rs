@@ -599,7 +599,7 @@ pub fn train(
             let schedule = baselines::diffusion::Schedule::cosine(config.steps);
             let objective = FaceDiffuserObjective {
                 config,
-                schedule,
+                with: schedule,
                 crop,
             };
             fit.run(&root, objective, model, stage2)?;
@@ -618,7 +618,11 @@ pub fn train(
             if !stage_done(&prior_dir, stage1.epochs) {
                 let model = prior_config.init(seeded(stage1.seed));
                 let config = prior_config.clone();
-                let objective = PriorObjective { config, loss, crop };
+                let objective = PriorObjective {
+                    config,
+                    with: loss,
+                    crop,
+                };
                 fit.run(&prior_dir, objective, model, stage1)?;
             }
             let prior = load_module(&prior_dir.last_model(), prior_config.init(device))?;
@@ -631,7 +635,7 @@ pub fn train(
                     let model = config.init(seeded(stage2.seed));
                     let objective = $objective {
                         config,
-                        frozen,
+                        with: frozen,
                         crop,
                     };
                     fit.run(&root, objective, model, stage2)?;

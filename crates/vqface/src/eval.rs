@@ -404,16 +404,11 @@ pub struct ClipResult {
     /// The emotion sentence the model was given.
     pub text: String,
     pub seed: u64,
-    pub samples: usize,
-    pub frames: usize,
-    pub mve: f64,
-    pub lve: f64,
-    /// Per-sequence FDD (CodeTalker / ProbTalk3D variant, m²): the pooled variant exists only
-    /// over a whole test set.
-    pub fdd: f64,
-    pub mee: Option<f64>,
-    pub ce: Option<f64>,
-    pub diversity: Option<f64>,
+    /// The clip's metrics: `frames`, `samples`, `mve`, `lve`, `fdd_sequence` (the
+    /// per-sequence variant, m²: the pooled one exists only over a whole test set), `mee`,
+    /// `ce`, `diversity`, as the [`metrics::Evaluator`] that pools them computed them.
+    #[serde(flatten)]
+    pub metrics: metrics::ClipMetrics,
     /// Lip sync of sample 0: correlation of the jaw opening with the ground truth's over
     /// time, and the ratio of their standard deviations.
     pub jaw_correlation: Option<f64>,
@@ -597,14 +592,7 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
                 sentence: meta.transcript.clone().unwrap_or_default(),
                 text: data.sentences[c].clone(),
                 seed,
-                samples: s,
-                frames: t,
-                mve: m.mve,
-                lve: m.lve,
-                fdd: m.fdd_sequence,
-                mee: m.mee,
-                ce: m.ce,
-                diversity: m.diversity,
+                metrics: m,
                 jaw_correlation: jaw.correlation,
                 jaw_amplitude: jaw.amplitude,
             });
@@ -1168,25 +1156,30 @@ fn table2_order(rows: &[Row]) -> String {
     }
 }
 
+/// A text table's title line and column header line.
+fn push_head(out: &mut String, title: &str, header: std::fmt::Arguments) {
+    use std::fmt::Write;
+    let _ = writeln!(out, "{title}\n{header}");
+}
+
 /// The lip-sync and codebook summary as a text table.
 pub fn sync_text(m: &Measured) -> String {
     use std::fmt::Write;
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "\nLip sync (jaw opening vs ground truth, per clip, averaged) and jaw yaw/roll motion"
-    );
-    let _ = writeln!(
-        out,
-        "{:<8} {:<24} {:>6} {:>11} {:>9} {:>10} {:>13} {:>10}",
-        "part",
-        "source",
-        "clips",
-        "correlation",
-        "r ≥ 0.8",
-        "amplitude",
-        "yaw/roll std",
-        "GT yaw/roll"
+    push_head(
+        &mut out,
+        "\nLip sync (jaw opening vs ground truth, per clip, averaged) and jaw yaw/roll motion",
+        format_args!(
+            "{:<8} {:<24} {:>6} {:>11} {:>9} {:>10} {:>13} {:>10}",
+            "part",
+            "source",
+            "clips",
+            "correlation",
+            "r ≥ 0.8",
+            "amplitude",
+            "yaw/roll std",
+            "GT yaw/roll"
+        ),
     );
     for s in &m.sync {
         let _ = writeln!(
@@ -1202,22 +1195,21 @@ pub fn sync_text(m: &Measured) -> String {
             s.ground_truth_side_std
         );
     }
-    let _ = writeln!(
-        out,
-        "\nCodebooks (stage 1 on the ground truth; stage 2's nearest codes and τ sampling)"
-    );
-    let _ = writeln!(
-        out,
-        "{:<8} {:<7} {:>6} {:>12} {:>12} {:>12} {:>11} {:>6} {:>14}",
-        "part",
-        "level",
-        "codes",
-        "s1 perplex.",
-        "s1 used",
-        "s2 used",
-        "median gap",
-        "τ",
-        "P(nearest)"
+    push_head(
+        &mut out,
+        "\nCodebooks (stage 1 on the ground truth; stage 2's nearest codes and τ sampling)",
+        format_args!(
+            "{:<8} {:<7} {:>6} {:>12} {:>12} {:>12} {:>11} {:>6} {:>14}",
+            "part",
+            "level",
+            "codes",
+            "s1 perplex.",
+            "s1 used",
+            "s2 used",
+            "median gap",
+            "τ",
+            "P(nearest)"
+        ),
     );
     for c in &m.codes {
         let _ = writeln!(
@@ -1305,14 +1297,21 @@ fn speed_cell(s: Option<Speed>) -> String {
 pub fn table_text(title: &str, rows: &[Row]) -> String {
     use std::fmt::Write;
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{title}  (SI: m, m²; FDD: pooled in m or sequence in m², as each row says)"
-    );
-    let _ = writeln!(
-        out,
-        "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11} {:>22}  source",
-        "model", "MVE", "LVE", "FDD", "FDD var", "MEE", "CE", "Diversity", "RTF/+speech/train min"
+    push_head(
+        &mut out,
+        &format!("{title}  (SI: m, m²; FDD: pooled in m or sequence in m², as each row says)"),
+        format_args!(
+            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11} {:>22}  source",
+            "model",
+            "MVE",
+            "LVE",
+            "FDD",
+            "FDD var",
+            "MEE",
+            "CE",
+            "Diversity",
+            "RTF/+speech/train min"
+        ),
     );
     for r in rows {
         let _ = writeln!(
