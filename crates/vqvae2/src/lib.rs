@@ -57,7 +57,8 @@ pub fn on_flex(device: &burn::tensor::Device) -> bool {
     device.clone().without_autodiff() == burn::tensor::Device::flex()
 }
 
-/// Runs `f` on a thread of rayon's pool, or inline when already on one.
+/// Runs `f` on a thread of rayon's pool, or inline when already on one, with the pool's other
+/// threads kept awake meanwhile.
 ///
 /// The host kernels and flex split their work with rayon. Called from a thread outside the
 /// pool, every parallel region injects its job, wakes the pool's threads and puts the caller
@@ -68,11 +69,87 @@ pub fn on_flex(device: &burn::tensor::Device) -> bool {
 /// forward outside the pool, 25 inside. The inference entry points ([`Stage1::forward`],
 /// [`Generator::generate`], [`Stream::push`]) go through this; a caller already on the pool
 /// pays nothing.
+///
+/// Between regions an idle pool thread still goes to sleep, and its vCPU halts. On a shared
+/// host the hypervisor then gives that core to someone else, and the next region waits for
+/// it back: interleaved runs on a loaded host saw 20–34 % of vqface's CPU time stolen
+/// against 1–16 % of PyTorch's, whose OpenMP threads spin. So while `f` runs, every other pool
+/// thread runs a [`keeper`] that takes the pool's jobs as soon as they appear and sleeps only
+/// after [`KEEPER_IDLE`] without one. In runs interleaved with runs without it (README,
+/// Benchmarks, "fifth session"), the stolen share fell from 6–17 % to 0.1–4 % and the B = 1
+/// forward and generation took 0.64–0.93× of the time (median 0.81×). `VQFACE_SPIN=0` turns
+/// the keepers off.
 pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if rayon::current_thread_index().is_some() {
+        return f();
+    }
+    rayon::scope(|_| {
+        // Detached: the call returns as soon as `f` has, even when a keeper is in the middle
+        // of a job of another call (a server's concurrent request).
+        let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        if spin_enabled() {
+            let caller = rayon::current_thread_index();
+            for _ in 1..rayon::current_num_threads() {
+                let done = done.clone();
+                rayon::spawn(move || keeper(&done, caller));
+            }
+        }
+        // Set however `f` ends (a panic too), so that the keepers stop.
+        let _done = SetOnDrop(done);
         f()
-    } else {
-        rayon::scope(|_| f())
+    })
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Drop for SetOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Release);
+    }
+}
+
+/// How long a [`keeper`] goes without finding a job before it lets its thread sleep: longer
+/// than the serial stretches between the parallel regions of one inference call (with 0.5 ms
+/// the stolen share did not fall; with 5 ms it did), short enough that a long serial stretch
+/// (a training run's logging, checkpoints) gives the core back.
+pub const KEEPER_IDLE: std::time::Duration = std::time::Duration::from_millis(5);
+
+/// Keepers running now (for the tests: every one ends with its call).
+static LIVE_KEEPERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// `VQFACE_SPIN` unset, or anything but `0`.
+fn spin_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("VQFACE_SPIN").map_or(true, |v| v.trim() != "0"))
+}
+
+/// Runs the pool's pending jobs until `done`, or until it has found none for [`KEEPER_IDLE`].
+/// On the caller's own thread (which can pick this job up itself while it waits in a join) it
+/// returns at once: there it would hold up the very call it waits for.
+fn keeper(done: &std::sync::atomic::AtomicBool, caller: Option<usize>) {
+    if rayon::current_thread_index() == caller {
+        return;
+    }
+    LIVE_KEEPERS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    struct Leave;
+    impl Drop for Leave {
+        fn drop(&mut self) {
+            LIVE_KEEPERS.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+        }
+    }
+    let _leave = Leave;
+    let mut idle_since = std::time::Instant::now();
+    while !done.load(std::sync::atomic::Ordering::Acquire) {
+        match rayon::yield_now() {
+            Some(rayon::Yield::Executed) => idle_since = std::time::Instant::now(),
+            _ => {
+                if idle_since.elapsed() > KEEPER_IDLE {
+                    return;
+                }
+                std::hint::spin_loop();
+            }
+        }
     }
 }
 
@@ -108,5 +185,46 @@ mod tests {
         assert!(index.is_some());
         assert_eq!(nested, index);
         assert_eq!(super::in_pool(|| 6 * 7), 42);
+    }
+
+    /// While a call runs, the pool's other threads run keepers; each ends with its call (also
+    /// one that panicked, whose panic reaches the caller), and the pool works afterwards.
+    #[test]
+    fn keepers_run_during_a_call_and_end_with_it() {
+        use rayon::prelude::*;
+        use std::sync::atomic::Ordering;
+        let live = || super::LIVE_KEEPERS.load(Ordering::SeqCst);
+        let wait_for_none = || {
+            let start = std::time::Instant::now();
+            while live() != 0 {
+                assert!(
+                    start.elapsed() < std::time::Duration::from_secs(5),
+                    "{} keepers still running after their call returned",
+                    live()
+                );
+                std::thread::yield_now();
+            }
+        };
+        let seen = super::in_pool(|| {
+            // Parallel work until a keeper has shown up (at most a second).
+            let start = std::time::Instant::now();
+            let mut seen = 0;
+            while seen == 0 && start.elapsed() < std::time::Duration::from_secs(1) {
+                let s: u64 = (0..100_000u64).into_par_iter().sum();
+                assert_eq!(s, 4_999_950_000);
+                seen = live();
+            }
+            seen
+        });
+        if rayon::current_num_threads() > 1 && super::spin_enabled() {
+            assert!(seen >= 1, "no keeper ran during the call");
+        }
+        wait_for_none();
+        let r = std::panic::catch_unwind(|| super::in_pool(|| -> u64 { panic!("boom") }));
+        assert!(r.is_err(), "the panic reaches the caller");
+        wait_for_none();
+        let s: u64 = super::in_pool(|| (0..10_000u64).into_par_iter().sum());
+        assert_eq!(s, 49_995_000);
+        wait_for_none();
     }
 }
