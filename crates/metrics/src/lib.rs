@@ -419,7 +419,7 @@ impl Evaluator {
         gt: &[f32],
         samples: &[&[f32]],
     ) -> Result<ClipMetrics, MetricsError> {
-        let c = self.clip(self.clips.len() as u64, gt, samples)?;
+        let mut c = self.clip(self.clips.len() as u64, gt, samples)?;
         if let Some(first) = self.clips.first()
             && (first.samples >= 2) != (c.samples >= 2)
         {
@@ -436,9 +436,10 @@ impl Evaluator {
                 acc[k] += x[k];
             }
         }
-        let mut kept = c.clone();
-        kept.moments = Vec::new();
-        self.clips.push(kept);
+        // The moments are pooled above and nowhere else: neither the kept copy nor the
+        // caller's (`eval` keeps one per clip in `per_clip.json`) holds them.
+        c.moments = Vec::new();
+        self.clips.push(c.clone());
         Ok(c)
     }
 

@@ -205,17 +205,24 @@ mod tests {
                 std::thread::yield_now();
             }
         };
-        let seen = super::in_pool(|| {
-            // Parallel work until a keeper has shown up (at most a second).
-            let start = std::time::Instant::now();
-            let mut seen = 0;
-            while seen == 0 && start.elapsed() < std::time::Duration::from_secs(1) {
-                let s: u64 = (0..100_000u64).into_par_iter().sum();
-                assert_eq!(s, 4_999_950_000);
-                seen = live();
+        // Calls with parallel work until one has seen a keeper (the caller's own thread may
+        // take a call's keeper job itself, which then ends at once).
+        let mut seen = 0;
+        for _ in 0..50 {
+            seen = super::in_pool(|| {
+                let start = std::time::Instant::now();
+                let mut seen = 0;
+                while seen == 0 && start.elapsed() < std::time::Duration::from_millis(100) {
+                    let s: u64 = (0..100_000u64).into_par_iter().sum();
+                    assert_eq!(s, 4_999_950_000);
+                    seen = live();
+                }
+                seen
+            });
+            if seen > 0 {
+                break;
             }
-            seen
-        });
+        }
         if rayon::current_num_threads() > 1 && super::spin_enabled() {
             assert!(seen >= 1, "no keeper ran during the call");
         }
