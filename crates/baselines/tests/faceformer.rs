@@ -288,10 +288,7 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
         log_every: 1,
         ..TrainConfig::default()
     };
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
+    let quiet = RunOptions::quiet();
     let dir = tempfile::tempdir().unwrap();
     let whole = RunDir::new(dir.path().join("whole"));
     let state = train_faceformer(&whole, &c, &tc, &clips, &device, &quiet, false).unwrap();

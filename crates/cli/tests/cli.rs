@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use common::s;
+use common::{refused, s};
 use flame::npy::NpyArray;
 
 mod common;
@@ -242,18 +242,6 @@ fn text_writes_embeddings_for_every_encoder() {
         &[&dir.path().join("x.npy")],
     );
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--weights"));
-}
-
-/// A command that must fail with a clear message (exit status 1 from anyhow, never a panic's
-/// 101 or an abort's signal) whose text contains every one of `want`.
-fn refused(args: &[&str], want: &[&str]) {
-    let o = cli(args);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-    for w in want {
-        assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
-    }
 }
 
 #[test]

@@ -2,7 +2,6 @@
 //! `train` (both stages), `--resume`, `eval --table1`, `generate`.
 
 use std::path::Path;
-use std::process::Command;
 
 use common::s;
 use flame::npy::NpyArray;
@@ -614,61 +613,29 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             s(&other),
         ];
         args.extend(extra);
-        let o = Command::new(env!("CARGO_BIN_EXE_cli"))
-            .args(&args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(1), "{err}");
-        assert!(err.contains(want), "{want:?} not in {err}");
+        common::refused(&args, &[want]);
     }
 }
 
 #[test]
 fn generate_and_eval_fail_clearly_without_a_run() {
     let runs = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
-        .args(["eval", "--table1", "--runs", s(runs.path())])
-        .output()
-        .unwrap();
+    let o = common::run(&["eval", "--table1", "--runs", s(runs.path())]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("no run directory") || err.contains("no runs"),
         "{err}"
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
-        .args([
-            "generate",
-            "--run",
-            s(runs.path()),
-            "--audio",
-            "/nonexistent.wav",
-            "--text",
-            "A man.",
-            "--out",
-            s(runs.path()),
-        ])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("run.json"));
+    let line = "generate --run {} --audio /nonexistent.wav --text A --out {}";
+    common::refused(
+        &common::line_args(line, &[runs.path(), runs.path()]),
+        &["run.json"],
+    );
     // Extra stage-2 seeds belong to Table 2: refused before any run is looked for.
-    let o = Command::new(env!("CARGO_BIN_EXE_cli"))
-        .args([
-            "eval",
-            "--table1",
-            "--stage2-seeds",
-            "7",
-            "--runs",
-            s(runs.path()),
-        ])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        err.contains("--stage2-seeds") && err.contains("--table2"),
-        "{err}"
+    let line = "eval --table1 --stage2-seeds 7 --runs {}";
+    common::refused(
+        &common::line_args(line, &[runs.path()]),
+        &["--stage2-seeds", "--table2"],
     );
 }

@@ -1156,77 +1156,92 @@ fn table2_order(rows: &[Row]) -> String {
     }
 }
 
-/// A text table's title line and column header line.
-fn push_head(out: &mut String, title: &str, header: std::fmt::Arguments) {
-    use std::fmt::Write;
-    let _ = writeln!(out, "{title}\n{header}");
+/// A fixed-width text table: a title line, a header and rows of cells joined by one space,
+/// each cell right-aligned to its column's width, or left-aligned where the width is negative.
+struct TextTable {
+    out: String,
+    widths: Vec<isize>,
+}
+
+impl TextTable {
+    fn new(title: &str, columns: &[(&str, isize)]) -> Self {
+        let mut t = Self {
+            out: format!("{title}\n"),
+            widths: columns.iter().map(|c| c.1).collect(),
+        };
+        t.row(columns.iter().map(|c| c.0.to_string()));
+        t
+    }
+
+    fn row(&mut self, cells: impl IntoIterator<Item = String>) {
+        let line: Vec<String> = cells
+            .into_iter()
+            .zip(&self.widths)
+            .map(|(c, &w)| match w.unsigned_abs() {
+                n if w < 0 => format!("{c:<n$}"),
+                n => format!("{c:>n$}"),
+            })
+            .collect();
+        self.out.push_str(&line.join(" "));
+        self.out.push('\n');
+    }
 }
 
 /// The lip-sync and codebook summary as a text table.
 pub fn sync_text(m: &Measured) -> String {
-    use std::fmt::Write;
-    let mut out = String::new();
-    push_head(
-        &mut out,
+    let mut sync = TextTable::new(
         "\nLip sync (jaw opening vs ground truth, per clip, averaged) and jaw yaw/roll motion",
-        format_args!(
-            "{:<8} {:<24} {:>6} {:>11} {:>9} {:>10} {:>13} {:>10}",
-            "part",
-            "source",
-            "clips",
-            "correlation",
-            "r ≥ 0.8",
-            "amplitude",
-            "yaw/roll std",
-            "GT yaw/roll"
-        ),
+        &[
+            ("part", -8),
+            ("source", -24),
+            ("clips", 6),
+            ("correlation", 11),
+            ("r ≥ 0.8", 9),
+            ("amplitude", 10),
+            ("yaw/roll std", 13),
+            ("GT yaw/roll", 10),
+        ],
     );
     for s in &m.sync {
-        let _ = writeln!(
-            out,
-            "{:<8} {:<24} {:>6} {:>11.3} {:>8.0}% {:>10.3} {:>13.2e} {:>10.2e}",
-            s.part,
-            s.source,
-            s.clips,
-            s.jaw_correlation,
-            100.0 * s.correlated_share,
-            s.jaw_amplitude,
-            s.jaw_side_std,
-            s.ground_truth_side_std
-        );
+        sync.row([
+            s.part.clone(),
+            s.source.clone(),
+            s.clips.to_string(),
+            format!("{:.3}", s.jaw_correlation),
+            format!("{:.0}%", 100.0 * s.correlated_share),
+            format!("{:.3}", s.jaw_amplitude),
+            format!("{:.2e}", s.jaw_side_std),
+            format!("{:.2e}", s.ground_truth_side_std),
+        ]);
     }
-    push_head(
-        &mut out,
+    let mut codes = TextTable::new(
         "\nCodebooks (stage 1 on the ground truth; stage 2's nearest codes and τ sampling)",
-        format_args!(
-            "{:<8} {:<7} {:>6} {:>12} {:>12} {:>12} {:>11} {:>6} {:>14}",
-            "part",
-            "level",
-            "codes",
-            "s1 perplex.",
-            "s1 used",
-            "s2 used",
-            "median gap",
-            "τ",
-            "P(nearest)"
-        ),
+        &[
+            ("part", -8),
+            ("level", -7),
+            ("codes", 6),
+            ("s1 perplex.", 12),
+            ("s1 used", 12),
+            ("s2 used", 12),
+            ("median gap", 11),
+            ("τ", 6),
+            ("P(nearest)", 14),
+        ],
     );
     for c in &m.codes {
-        let _ = writeln!(
-            out,
-            "{:<8} {:<7} {:>6} {:>12.1} {:>12} {:>12} {:>11.4} {:>6} {:>14.3}",
-            c.part,
-            c.level,
-            c.codes,
-            c.stage1_perplexity,
-            c.stage1_used,
-            c.stage2_used,
-            c.median_gap,
-            c.tau,
-            c.nearest_probability
-        );
+        codes.row([
+            c.part.clone(),
+            c.level.clone(),
+            c.codes.to_string(),
+            format!("{:.1}", c.stage1_perplexity),
+            c.stage1_used.to_string(),
+            c.stage2_used.to_string(),
+            format!("{:.4}", c.median_gap),
+            c.tau.to_string(),
+            format!("{:.3}", c.nearest_probability),
+        ]);
     }
-    out
+    sync.out + &codes.out
 }
 
 fn variant_label(v: Variant) -> &'static str {
@@ -1295,41 +1310,39 @@ fn speed_cell(s: Option<Speed>) -> String {
 
 /// A table as fixed-width text.
 pub fn table_text(title: &str, rows: &[Row]) -> String {
-    use std::fmt::Write;
-    let mut out = String::new();
-    push_head(
-        &mut out,
+    let mut t = TextTable::new(
         &format!("{title}  (SI: m, m²; FDD: pooled in m or sequence in m², as each row says)"),
-        format_args!(
-            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11} {:>22}  source",
-            "model",
-            "MVE",
-            "LVE",
-            "FDD",
-            "FDD var",
-            "MEE",
-            "CE",
-            "Diversity",
-            "RTF/+speech/train min"
-        ),
+        &[
+            ("model", -34),
+            ("MVE", 11),
+            ("LVE", 11),
+            ("FDD", 11),
+            ("FDD var", 8),
+            ("MEE", 11),
+            ("CE", 11),
+            ("Diversity", 11),
+            ("RTF/+speech/train min", 22),
+            // Two spaces before the source, as a left-aligned cell after an empty one.
+            ("", 0),
+            ("source", 0),
+        ],
     );
     for r in rows {
-        let _ = writeln!(
-            out,
-            "{:<34} {:>11} {:>11} {:>11} {:>8} {:>11} {:>11} {:>11} {:>22}  {}",
-            r.model,
+        t.row([
+            r.model.clone(),
             cell(r.mve),
             cell(r.lve),
             cell(r.fdd),
-            r.fdd_variant,
+            r.fdd_variant.clone(),
             cell(r.mee),
             cell(r.ce),
             cell(r.diversity),
             speed_cell(r.speed),
-            r.source
-        );
+            String::new(),
+            r.source.clone(),
+        ]);
     }
-    out
+    t.out
 }
 
 fn write_outputs(dir: &Path, stem: &str, title: &str, rows: &[Row]) -> Result<()> {
@@ -1671,4 +1684,25 @@ fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<PathBuf> {
     request.stage = "2".into();
     crate::train::train(&request)?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod text_table_tests {
+    use super::TextTable;
+
+    #[test]
+    fn cells_align_to_their_column_and_a_long_one_pushes_the_row_on() {
+        let mut t = TextTable::new("T", &[("name", -6), ("value", 7), ("", 0), ("note", 0)]);
+        t.row(["ab".to_string(), "1.5".into(), String::new(), "x".into()]);
+        t.row([
+            "abcdefgh".to_string(),
+            "22".into(),
+            String::new(),
+            "y".into(),
+        ]);
+        assert_eq!(
+            t.out,
+            "T\nname     value  note\nab         1.5  x\nabcdefgh      22  y\n"
+        );
+    }
 }

@@ -265,15 +265,61 @@ impl Stage1Config {
         if self.code_dim == Some(0) {
             return Err("code_dim must be at least 1".into());
         }
-        if !(0.0..1.0).contains(&self.restart_share) {
-            return Err(format!(
-                "restart_share {} must lie in [0, 1)",
-                self.restart_share
-            ));
-        }
-        if !(self.w_lip >= 0.0 && self.w_lip.is_finite()) {
-            return Err(format!("w_lip {} must be a finite weight ≥ 0", self.w_lip));
-        }
+        share("restart_share", self.restart_share)?;
+        weight("w_lip", self.w_lip)
+    }
+}
+
+/// A share in [0, 1), named in the error.
+pub(crate) fn share(name: &str, v: f64) -> Result<(), String> {
+    if (0.0..1.0).contains(&v) {
         Ok(())
+    } else {
+        Err(format!("{name} {v} must lie in [0, 1)"))
+    }
+}
+
+/// A finite weight ≥ 0, named in the error.
+pub(crate) fn weight(name: &str, v: f64) -> Result<(), String> {
+    if v >= 0.0 && v.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("{name} {v} must be a finite weight ≥ 0"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Stage1Config, share, weight};
+    use crate::Stage2Config;
+
+    #[test]
+    fn shares_and_weights_out_of_range_are_refused_by_name() {
+        assert!(share("s", 0.0).is_ok() && share("s", 0.99).is_ok());
+        for v in [1.0, -0.1, f64::NAN] {
+            assert!(
+                share("restart_share", v)
+                    .unwrap_err()
+                    .starts_with("restart_share")
+            );
+        }
+        assert!(weight("w", 0.0).is_ok() && weight("w", 3.0).is_ok());
+        for v in [-1e-9, f64::INFINITY, f64::NAN] {
+            assert!(weight("guidance", v).unwrap_err().starts_with("guidance"));
+        }
+        let s1 = Stage1Config {
+            w_lip: f64::NAN,
+            ..Stage1Config::tiny()
+        };
+        assert!(s1.validate().unwrap_err().contains("w_lip"));
+        let s2 = Stage2Config {
+            guidance: -1.0,
+            ..Stage2Config::default()
+        };
+        assert!(
+            s2.validate(&Stage1Config::tiny())
+                .unwrap_err()
+                .contains("guidance")
+        );
     }
 }

@@ -106,24 +106,9 @@ impl Stage2Config {
         if self.tau <= 0.0 {
             return Err("tau must be positive".into());
         }
-        if !(0.0..1.0).contains(&self.text_dropout) {
-            return Err(format!(
-                "text_dropout {} must be in [0, 1)",
-                self.text_dropout
-            ));
-        }
-        if !(self.guidance >= 0.0 && self.guidance.is_finite()) {
-            return Err(format!(
-                "guidance {} must be finite and >= 0",
-                self.guidance
-            ));
-        }
-        if !(self.weights.lip >= 0.0 && self.weights.lip.is_finite()) {
-            return Err(format!(
-                "weights.lip {} must be finite and >= 0",
-                self.weights.lip
-            ));
-        }
+        crate::config::share("text_dropout", self.text_dropout)?;
+        crate::config::weight("guidance", self.guidance)?;
+        crate::config::weight("weights.lip", self.weights.lip)?;
         if self.weights.lip > 0.0 && s1.w_lip == 0.0 {
             return Err(format!(
                 "weights.lip {} needs the lip metric of a stage 1 trained with w_lip > 0",

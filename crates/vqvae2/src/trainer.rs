@@ -145,6 +145,16 @@ pub struct RunOptions {
     pub quiet: bool,
 }
 
+impl RunOptions {
+    /// No progress bars or log lines (tests, and callers with their own reporting).
+    pub fn quiet() -> Self {
+        Self {
+            quiet: true,
+            ..Self::default()
+        }
+    }
+}
+
 /// File layout of a run directory.
 pub struct RunDir {
     pub root: PathBuf,

@@ -154,10 +154,7 @@ fn training_with_the_lip_term_needs_the_data_s_metric() {
         batch_size: 2,
         ..TrainConfig::default()
     };
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
+    let quiet = RunOptions::quiet();
     let dir = tempfile::tempdir().unwrap();
     let fit = |metric: Option<Vec<f32>>, name: &str| {
         let data = Data {

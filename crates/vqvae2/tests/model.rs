@@ -280,10 +280,7 @@ impl Resumed {
         between: impl FnOnce(&RunDir, &train::RunState),
     ) -> Self {
         let device = Device::flex();
-        let quiet = RunOptions {
-            quiet: true,
-            ..Default::default()
-        };
+        let quiet = RunOptions::quiet();
         let stop = RunOptions {
             stop_after_steps: Some(5),
             quiet: true,
@@ -311,10 +308,7 @@ fn train_quietly(
     tc: &TrainConfig,
     data: &Toy,
 ) -> train::RunState {
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
+    let quiet = RunOptions::quiet();
     let run = RunDir::new(dir);
     train::train_stage1(&run, c, tc, data, &Device::flex(), false, &quiet).unwrap()
 }
@@ -327,10 +321,7 @@ fn train_error(
     data: &Toy,
     resume: bool,
 ) -> String {
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
+    let quiet = RunOptions::quiet();
     train::train_stage1(run, c, tc, data, &Device::flex(), resume, &quiet)
         .unwrap_err()
         .to_string()
@@ -459,10 +450,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         .remove("w_lip")
         .unwrap();
     std::fs::write(run.config(), saved.to_string()).unwrap();
-    let quiet = RunOptions {
-        quiet: true,
-        ..Default::default()
-    };
+    let quiet = RunOptions::quiet();
     let again = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), true, &quiet);
     assert_eq!(
         again.unwrap(),

@@ -21,13 +21,6 @@ pub fn recipe(epochs: usize, lr: f64) -> TrainConfig {
     }
 }
 
-pub fn quiet() -> RunOptions {
-    RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    }
-}
-
 /// `fit_objective` on the flex device, quietly, with `recipe`.
 pub fn fit<O: Objective>(
     run: &RunDir,
@@ -46,6 +39,6 @@ pub fn fit<O: Objective>(
         clips,
         &device,
         resume,
-        &quiet(),
+        &RunOptions::quiet(),
     )
 }

@@ -33,3 +33,15 @@ pub fn line_args<'a>(line: &'a str, paths: &[&'a Path]) -> Vec<&'a str> {
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
+
+/// A command that must fail with a clear message (exit status 1 from anyhow, never a panic's
+/// 101 or an abort's signal) whose text contains every one of `want`.
+pub fn refused(args: &[&str], want: &[&str]) {
+    let o = run(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+    }
+}
