@@ -9,6 +9,9 @@
 #   tools/bench.sh --only flame,...   only these groups: stage1, stage2, codebook, flame
 #
 # Criterion is the source of vqface's figures (its reports stay in $CARGO_TARGET_DIR/criterion).
+# The benches compared with PyTorch keep only clean calls by the reference script's own rule
+# (crates/vqvae2/benches/common/mod.rs), so both sides are measured alike on a shared host;
+# VQFACE_BENCH_NO_WAIT=1 keeps every call.
 # `--workspace` keeps the feature set of `cargo test --workspace`, so burn is not rebuilt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,6 +36,8 @@ for g in ${ONLY//,/ }; do
     *) echo "bench.sh: unknown group $g (stage1, stage2, codebook, flame)" >&2; exit 2 ;;
   esac
 done
+# Each gated bench writes its clean-call counts anew (benches/common/mod.rs).
+find "$CARGO_TARGET_DIR/criterion" -name quiet_gate.json -delete 2>/dev/null || true
 cargo bench --workspace "${benches[@]}" -- --noplot
 TORCH_JSON=""
 if [ -n "$TORCH" ]; then

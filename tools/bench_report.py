@@ -45,7 +45,15 @@ def torch_figures(path):
     return out, d.get("created_utc", "?"), d.get("env", {}).get("cpu", "?")
 
 
+def gate(path):
+    """The clean-call counts of a bench (benches/common/mod.rs), if it ran under the rule."""
+    f = os.path.join(CRIT, path, "quiet_gate.json")
+    return json.load(open(f)) if os.path.exists(f) else None
+
+
 ours = {key: median_s(path) for key, path, _, _ in KEYS}
+gates = {key: gate(path) for key, path, _, _ in KEYS}
+gates["codebook_lookup_gflops"] = gate("codebook_lookup/matmul_k256/16384")
 look = median_s("codebook_lookup/matmul_k256/16384")
 ours["codebook_lookup_gflops"] = LOOKUP_FLOPS / look / 1e9 if look else None
 measured_together = bool(TORCH)
@@ -55,7 +63,7 @@ torch, created, cpu = torch_figures(ref_path) if os.path.exists(ref_path) else (
 print()
 print("vqface (criterion medians, this run) beside PyTorch 2 threads (%s, %s, %s)" % (
     "measured in this sitting" if measured_together else "STORED reference, NOT measured together", cpu, created))
-print("%-48s %12s %12s %9s" % ("path", "vqface", "PyTorch", "ratio"))
+print("%-48s %12s %12s %9s  %s" % ("path", "vqface", "PyTorch", "ratio", "vqface calls kept / discarded"))
 print("(PyTorch inference: the faster of its runs with and without the transformer fast path)")
 ratio = {}
 for key, _, _, what in KEYS + [("codebook_lookup_gflops", None, None, "codebook lookup N=16384 K=256 D=256 (GFLOP/s)")]:
@@ -66,7 +74,11 @@ for key, _, _, what in KEYS + [("codebook_lookup_gflops", None, None, "codebook 
         r = o / t
         ratio[key] = r
     fmt = (lambda x: "%.4g" % x if x is not None else "-")
-    print("%-48s %12s %12s %9s" % (what, fmt(o), fmt(t), ("%.2f×" % r) if r else "-"))
+    g = gates.get(key)
+    kept = ("%d / %d%s" % (g["kept"], g["discarded"], ", %d unclean counted" % g["counted_unclean"] if g["counted_unclean"] else "")) if g else "not gated"
+    print("%-48s %12s %12s %9s  %s" % (what, fmt(o), fmt(t), ("%.2f×" % r) if r else "-", kept))
+print("(both sides keep only the calls during which other processes and the hypervisor used at most")
+print(" max(2 jiffies, 0.15 x the call's time) of CPU: the reference script's rule; VQFACE_BENCH_NO_WAIT=1 keeps all)")
 if not measured_together:
     print("(ratios against a stored reference move with the machine; run with --torch PYTHON for same-sitting ratios)")
 if OUT:
@@ -75,6 +87,7 @@ if OUT:
         "machine": platform.processor() or platform.machine(),
         "units": "seconds (medians) except codebook_lookup_gflops",
         **{k: v for k, v in ours.items()},
+        "quiet_gate": {k: v for k, v in gates.items() if v},
     }
     if measured_together:
         doc["torch"] = torch

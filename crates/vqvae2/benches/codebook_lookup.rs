@@ -12,6 +12,8 @@ use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use vqvae2::Quantizer;
 
+mod common;
+
 const D: usize = 256;
 
 fn host<const R: usize>(t: Tensor<R>) -> Vec<f32> {
@@ -106,7 +108,8 @@ fn bench(cr: &mut Criterion) {
             let zh = host(z.clone());
             g.throughput(Throughput::Elements(n as u64));
             g.bench_with_input(BenchmarkId::new(format!("matmul_k{k}"), n), &n, |b, _| {
-                b.iter(|| host(q.nearest(z.clone()).float()))
+                let id = format!("codebook_lookup/matmul_k{k}/{n}");
+                common::iter(b, &id, || host(q.nearest(z.clone()).float()))
             });
             if n == 16384 {
                 // Each host search this CPU runs, alone (matmul_ uses the first).

@@ -10,6 +10,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use vqvae2::Stage1Config;
 use vqvae2::stage1::Batch;
 
+mod common;
+
 fn batch(c: &Stage1Config, b: usize, t: usize, device: &Device) -> Batch {
     Batch {
         face: Tensor::random([b, t, 103], Distribution::Normal(0.0, 0.5), device),
@@ -27,17 +29,19 @@ fn bench(cr: &mut Criterion) {
     let m = c.init(&device);
     let b1 = batch(&c, 1, 256, &device);
     g.bench_function("forward_b1_t256", |b| {
-        b.iter(|| m.forward(&b1).recon.into_data())
+        common::iter(b, "stage1_paper/forward_b1_t256", || {
+            m.forward(&b1).recon.into_data()
+        })
     });
     let ad = device.clone().autodiff();
     g.measurement_time(std::time::Duration::from_secs(60));
-    train_step(&mut g, &c, &ad);
+    train_step(&mut g, "stage1_paper", &c, &ad);
     g.finish();
 
     // The main job's step: the `quick` preset, its batch (16) and crop (256 frames).
     let mut g = cr.benchmark_group("stage1_quick");
     g.sample_size(10);
-    train_step(&mut g, &Stage1Config::quick(), &ad);
+    train_step(&mut g, "stage1_quick", &Stage1Config::quick(), &ad);
     g.finish();
 
     // The same step through burn's decomposed attention (`fused_attention: false`), for the
@@ -48,13 +52,14 @@ fn bench(cr: &mut Criterion) {
         fused_attention: false,
         ..Stage1Config::quick()
     };
-    train_step(&mut g, &c, &ad);
+    train_step(&mut g, "stage1_quick_burn_attention", &c, &ad);
     g.finish();
 }
 
 /// One training step (forward, backward, Adam) at B = 16, T = 256.
 fn train_step(
     g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    group: &str,
     c: &Stage1Config,
     ad: &Device,
 ) {
@@ -62,7 +67,7 @@ fn train_step(
     let mut optim = AdamConfig::new().init();
     let b16 = batch(c, 16, 256, ad);
     g.bench_function("train_step_b16_t256", |b| {
-        b.iter(|| {
+        common::iter(b, &format!("{group}/train_step_b16_t256"), || {
             let out = model.forward(&b16);
             let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
             model = optim.step(1e-4, model.clone(), grads);

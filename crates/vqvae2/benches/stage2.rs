@@ -7,6 +7,8 @@ use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use vqvae2::{Generator, Request, Stage1Config, Stage2Config};
 
+mod common;
+
 fn host(t: Tensor<2>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
@@ -43,7 +45,7 @@ fn bench(cr: &mut Criterion) {
             .with_window(window, overlap)
             .unwrap();
         g.bench_function(name, |b| {
-            b.iter(|| {
+            common::iter(b, &format!("stage2_paper/{name}"), || {
                 generator
                     .generate(
                         &Request {
