@@ -8,6 +8,11 @@
 #                                     ratios; the JSON then has `torch` and `ratio` objects
 #   tools/bench.sh --only flame,...   only these groups: stage1, stage2, codebook, flame
 #
+# With --torch, the two B = 1 inference rows are then also measured interleaved
+# (tools/bench_interleaved.py: vqface and PyTorch taking turns batch by batch, ~1.5 min), since
+# on a shared host both sides' B = 1 times move by a third between the minutes criterion and
+# the reference script run in; with --json OUT that run goes to OUT's stem + -interleaved.json.
+#
 # Criterion is the source of vqface's figures (its reports stay in $CARGO_TARGET_DIR/criterion).
 # The benches compared with PyTorch keep only clean calls by the reference script's own rule
 # (crates/vqvae2/benches/common/mod.rs), so both sides are measured alike on a shared host;
@@ -22,7 +27,7 @@ while [ $# -gt 0 ]; do
     --json) JSON="$2"; shift 2 ;;
     --torch) TORCH="$2"; shift 2 ;;
     --only) ONLY="$2"; shift 2 ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
     *) echo "bench.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -45,3 +50,10 @@ if [ -n "$TORCH" ]; then
   "$TORCH" ../shared/bench/torch_reference.py --out "$TORCH_JSON"
 fi
 python3 tools/bench_report.py "$CARGO_TARGET_DIR/criterion" "${TORCH_JSON:-}" "${JSON:-}"
+if [ -n "$TORCH" ] && [[ ",$ONLY," == *,stage1,* || ",$ONLY," == *,stage2,* ]]; then
+  echo
+  echo "The same two inference paths interleaved with PyTorch (tools/bench_interleaved.py):"
+  cargo build --release --workspace --example infer_timing
+  "$TORCH" tools/bench_interleaved.py --rounds 12 --calls 10 \
+    ${JSON:+--json "${JSON%.json}-interleaved.json"}
+fi
