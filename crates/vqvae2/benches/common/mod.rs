@@ -6,12 +6,13 @@
 //! max(2 jiffies, 0.15 × the call's duration) of CPU while it ran. After a discarded call the
 //! bench waits until other processes use under 0.15 cores over 5 s (at most 30 min), re-warms
 //! with one call and goes on, with at most 6 × the calls criterion asked for; past that the
-//! discarded calls are counted in, and the bench is marked contaminated. Each bench's kept and
-//! discarded calls go to `criterion/GROUP/BENCH/quiet_gate.json` for `tools/bench_report.py`.
+//! discarded calls are counted in (`counted_unclean`, which the report prints). Each bench's
+//! kept and discarded calls go to `criterion/GROUP/BENCH/quiet_gate.json` for
+//! `tools/bench_report.py`.
 //! `VQFACE_BENCH_NO_WAIT=1` keeps every call (the reference's `--no-wait`).
 //!
 //! Written here rather than taken from a crate: it must read `/proc` exactly as the reference
-//! script does, and it is forty lines.
+//! script does, which no benchmarking crate offers.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
