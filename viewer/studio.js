@@ -3,7 +3,7 @@
 // microphone through /v1/stream and watch the face as it speaks.
 //
 // URL parameters for unattended runs (the headless tests): ?audio=URL&text=…&generate=1
-// fetches audio and generates; ?live=1&seconds=S starts live mode for S seconds.
+// fetches audio and generates; ?live=1&seconds=S streams S seconds of microphone audio live.
 // The page's progress is in #studio-status as JSON (window.vqfaceStudio).
 
 const $ = (id) => document.getElementById(id);
@@ -157,7 +157,7 @@ async function startLive(seconds) {
   const proto = location.protocol === 'https:' ? 'wss' : 'ws';
   const ws = new WebSocket(`${proto}://${location.host}/v1/stream`);
   ws.binaryType = 'arraybuffer';
-  const live = { frames_received: 0, first_frame_s: null, last_frame_s: null, sent_s: 0, done: false, error: null, fps: null };
+  const live = { phase: 'connecting', frames_received: 0, first_frame_s: null, last_frame_s: null, sent_s: 0, done: false, error: null, fps: null };
   studio.live = live;
   const queue = [];
   // `stopped`: set when the stream is ended; audio the capture still delivers after that is
@@ -172,15 +172,21 @@ async function startLive(seconds) {
     if (msg.error) { live.error = msg.error; say('Live: ' + msg.error, true); return; }
     if (msg.start) {
       t0 = performance.now();
+      live.phase = 'opening the microphone';
+      report();
       stopCapture = await capture((c) => {
+        live.phase = 'streaming';
         if (stopped || ws.readyState !== 1) return;
         const pcm = new Int16Array(c.length);
         for (let i = 0; i < c.length; i++) pcm[i] = Math.max(-1, Math.min(1, c[i])) * 32767;
         ws.send(pcm.buffer);
         live.sent_s += c.length / 16000;
+        // An unattended run ends on the audio clock, after `seconds` of audio sent: a page
+        // timer runs on Chromium's virtual time under --virtual-time-budget, which races
+        // ahead of the real-time capture (it had ended e2e runs after 0–0.5 s of audio).
+        if (seconds && live.sent_s >= seconds && liveStop) liveStop();
       });
       say('Live: speak…');
-      if (seconds) setTimeout(() => liveStop && liveStop(), seconds * 1000);
       return;
     }
     if (msg.frame !== undefined) {
@@ -232,6 +238,15 @@ $('live').addEventListener('click', () => (liveStop ? liveStop() : startLive(0))
     audioBlob = await (await fetch(p.get('audio'))).blob();
   }
   if (p.get('generate') === '1') await generate();
-  if (p.get('live') === '1') await startLive(Number(p.get('seconds') || 4));
+  if (p.get('live') === '1') {
+    await startLive(Number(p.get('seconds') || 4));
+    // Under --virtual-time-budget (the e2e test) Chromium's virtual time races ahead while
+    // the page only waits, and the fake microphone opens and plays in real time: it had the
+    // DOM dumped while the microphone was still opening. Virtual time stands still while a
+    // request is in flight, so one is kept in flight until the stream is done.
+    while (studio.live && !studio.live.done && !studio.live.error) {
+      await fetch('/v1/health', { cache: 'no-store' }).catch(() => {});
+    }
+  }
   report();
 })().catch((e) => say(String(e), true));

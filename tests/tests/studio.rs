@@ -114,12 +114,12 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
         "playing: {last}"
     );
 
-    // Live: Chromium's fake microphone plays the WAV; the page streams it for 3 s. How much
-    // of the 3 s Chromium's fake capture delivers depends on the machine's load (0.26 s seen
-    // once while another process ran), and so does whether the stream ends inside Chromium's
-    // 10 s virtual-time budget (a CI run on a busy host had its first frame back at 9.2 s and
-    // was cut off): a live run that sent under 0.4 s or did not finish is tried again, up to
-    // three times. The assertions below still need one run that finished.
+    // Live: Chromium's fake microphone plays the WAV; the page streams 3 s of it, counted on
+    // the audio clock (a page timer ran on virtual time and had stopped runs after 0–0.5 s),
+    // and keeps a request in flight meanwhile so that the virtual-time budget waits for the
+    // real-time microphone (without it the DOM was dumped while the microphone was still
+    // opening in about half the runs). A run that did not finish is tried again, up to three
+    // times; the assertions below need one that finished.
     let mut studio = serde_json::Value::Null;
     for _ in 0..3 {
         let profile = tempfile::tempdir().unwrap();
@@ -128,7 +128,7 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
             profile.path(),
             &[
                 "--dump-dom",
-                "--virtual-time-budget=10000",
+                "--virtual-time-budget=60000",
                 "--use-fake-ui-for-media-stream",
                 "--use-fake-device-for-media-stream",
                 &fake,
@@ -138,8 +138,7 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
         let dom = String::from_utf8_lossy(&out.stdout).to_string();
         studio = pre(&dom, "studio-status");
         eprintln!("studio live: {studio}");
-        if studio["live"]["sent_s"].as_f64().unwrap_or(0.0) > 0.4 && studio["live"]["done"] == true
-        {
+        if studio["live"]["done"] == true {
             break;
         }
     }
@@ -151,10 +150,9 @@ fn the_studio_generates_from_an_upload_and_streams_the_microphone() {
     // Every 40 ms of streamed speech came back as a frame: exactly the frames of the audio
     // sent, and all of them arrived. (Under the virtual-time budget arrival times are not
     // wall-clock times; the wall-clock latency of streamed frames is measured by
-    // `crates/server/examples/loadtest.rs stream`.) At least 10 frames' worth must stream
-    // (0.96 s seen under a parallel build). The page counts only audio it sent before `end`:
+    // `crates/server/examples/loadtest.rs stream`.) The page counts only audio it sent before `end`:
     // counting a capture chunk that came after it once left 11 frames for "0.512 s".
-    assert!(sent > 0.4, "{studio}");
+    assert!(sent >= 3.0, "the page streams 3 s of audio: {studio}");
     let samples = (sent * 16_000.0).round() as usize;
     let expected = vqface::service::Service::frames_of(samples);
     assert_eq!(
