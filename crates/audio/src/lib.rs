@@ -80,15 +80,14 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         // symphonia 0.5 can panic on malformed containers (found by `crates/fuzz`: an MP4
         // `esds` atom without its ES descriptor unwraps a `None`); a bad file must be an error
         // naming it, not a crash.
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| load_symphonia(path, rate)))
-            .map_err(|p| {
-                let what = p
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| p.downcast_ref::<String>().cloned())
-                    .unwrap_or_else(|| "unknown".into());
-                fmt_err(format!("malformed file: the decoder failed ({what})"))
-            })??
+        catch_quietly(|| load_symphonia(path, rate)).map_err(|p| {
+            let what = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown".into());
+            fmt_err(format!("malformed file: the decoder failed ({what})"))
+        })??
     };
     if audio.samples.is_empty() {
         return Err(AudioError::Empty {
@@ -448,6 +447,32 @@ pub fn stretch(samples: &[f32], target: usize) -> Result<Vec<f32>, AudioError> {
     out.drain(..delay.min(out.len()));
     out.resize(target, 0.0);
     Ok(out)
+}
+
+thread_local! {
+    /// Set while [`catch_quietly`] runs on this thread.
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` and catches a panic in it, without the panic hook printing "thread … panicked"
+/// and a backtrace for it: the caller turns the panic into an error that names the file, and
+/// a user (or a server's log) should see that error alone, not what reads as a crash. The
+/// hook is wrapped once per process and stays quiet only on this thread while `f` runs, so
+/// a panic anywhere else is printed as before.
+fn catch_quietly<R>(f: impl FnOnce() -> R) -> std::thread::Result<R> {
+    static WRAP: std::sync::Once = std::sync::Once::new();
+    WRAP.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(std::cell::Cell::get) {
+                previous(info)
+            }
+        }));
+    });
+    let was = QUIET.with(|q| q.replace(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(was));
+    result
 }
 
 /// For MP4/M4A files (an `ftyp` box first): every sample-table atom's entry count must fit in

@@ -600,3 +600,34 @@ fn a_video_with_unreadable_audio_names_the_audio() {
     assert!(err.contains("speech.wav"), "{err}");
     assert!(!out.exists());
 }
+
+/// An MP4 whose `esds` atom lacks its ES descriptor makes symphonia 0.5 unwrap a `None`
+/// (found by `crates/fuzz`). `audio::load` catches that panic and names the file; the
+/// default panic hook still printed "thread … panicked at …esds.rs" and a backtrace first,
+/// which reads as a crash. The message must be the error alone.
+#[test]
+fn a_decoder_panic_is_reported_as_an_error_without_a_panic_message() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../speech/tests/fixtures/tone.m4a");
+    let mut bytes = std::fs::read(fixture).unwrap();
+    let at = bytes.windows(4).position(|w| w == b"esds").unwrap();
+    // version and flags (4 bytes), then the ES descriptor's tag 0x03: made an unknown tag,
+    // which symphonia skips, leaving no descriptor.
+    assert_eq!(bytes[at + 8], 0x03);
+    bytes[at + 8] = 0x7f;
+    let d = tempfile::tempdir().unwrap();
+    let bad = d.path().join("no_descriptor.m4a");
+    std::fs::write(&bad, &bytes).unwrap();
+    let out = d.path().join("f.npy");
+    refused(
+        &[
+            "speech",
+            "--encoder",
+            "logmel",
+            "--audio",
+            s(&bad),
+            "--out",
+            s(&out),
+        ],
+        &["no_descriptor.m4a", "malformed file"],
+    );
+}

@@ -268,7 +268,12 @@ struct Vm<'a> {
 
 impl<'a> Vm<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
-        if self.pos + n > self.data.len() {
+        // `checked_add`: a length prefix read from the file can be near `usize::MAX`.
+        if self
+            .pos
+            .checked_add(n)
+            .is_none_or(|end| end > self.data.len())
+        {
             return Err(format!(
                 "truncated pickle: needed {n} more bytes at offset {}, file has {}",
                 self.pos,
@@ -290,6 +295,18 @@ impl<'a> Vm<'a> {
 
     fn u32(&mut self) -> Result<usize, String> {
         Ok(u32::from_le_bytes(self.take(4)?.try_into().unwrap()) as usize)
+    }
+
+    /// The length prefix of a string or bytes opcode: one byte for the SHORT_ forms, eight
+    /// for the ...8 forms, else four.
+    fn length(&mut self, op: u8) -> Result<usize, String> {
+        match op {
+            op::SHORT_BINSTRING | op::SHORT_BINBYTES | op::SHORT_BINUNICODE => {
+                Ok(self.u8()? as usize)
+            }
+            op::BINBYTES8 | op::BYTEARRAY8 | op::BINUNICODE8 => self.u64(),
+            _ => self.u32(),
+        }
     }
 
     fn u64(&mut self) -> Result<usize, String> {
@@ -322,6 +339,15 @@ impl<'a> Vm<'a> {
         let items = self.stack.split_off(m + 1);
         self.stack.pop();
         Ok(items)
+    }
+
+    /// A call's arguments tuple and, below it, what is called (REDUCE, NEWOBJ, NEWOBJ_EX).
+    fn pop_call(&mut self, what: &str) -> Result<(Value, Vec<Value>), String> {
+        let args = match self.pop()? {
+            Value::Tuple(a) => Rc::unwrap_or_clone(a),
+            other => return Err(format!("{what} with {} arguments", other.describe())),
+        };
+        Ok((self.pop()?, args))
     }
 
     fn top(&mut self) -> Result<&mut Value, String> {
@@ -417,7 +443,7 @@ impl<'a> Vm<'a> {
                 self.stack.push(Value::Int(v as i64));
             }
             op::LONG1 | op::LONG4 => {
-                let n = if op == 0x8a {
+                let n = if op == op::LONG1 {
                     self.u8()? as usize
                 } else {
                     self.u32()?
@@ -451,33 +477,13 @@ impl<'a> Vm<'a> {
                 let s = l.trim_matches(|c| c == '\'' || c == '"');
                 self.stack.push(Value::Bytes(s.as_bytes().to_vec()));
             }
-            op::SHORT_BINSTRING => {
-                let n = self.u8()? as usize;
-                let b = self.take(n)?.to_vec();
-                self.stack.push(Value::Bytes(b));
-            }
-            op::BINSTRING => {
-                let n = self.u32()?;
-                let b = self.take(n)?.to_vec();
-                self.stack.push(Value::Bytes(b));
-            }
-            op::SHORT_BINBYTES => {
-                let n = self.u8()? as usize;
-                let b = self.take(n)?.to_vec();
-                self.stack.push(Value::Bytes(b));
-            }
-            op::BINBYTES => {
-                let n = self.u32()?;
-                let b = self.take(n)?.to_vec();
-                self.stack.push(Value::Bytes(b));
-            }
-            op::BINBYTES8 => {
-                let n = self.u64()?;
-                let b = self.take(n)?.to_vec();
-                self.stack.push(Value::Bytes(b));
-            }
-            op::BYTEARRAY8 => {
-                let n = self.u64()?;
+            op::SHORT_BINSTRING
+            | op::BINSTRING
+            | op::SHORT_BINBYTES
+            | op::BINBYTES
+            | op::BINBYTES8
+            | op::BYTEARRAY8 => {
+                let n = self.length(op)?;
                 let b = self.take(n)?.to_vec();
                 self.stack.push(Value::Bytes(b));
             }
@@ -485,18 +491,8 @@ impl<'a> Vm<'a> {
                 let l = self.line()?;
                 self.stack.push(Value::Str(l));
             }
-            op::SHORT_BINUNICODE => {
-                let n = self.u8()? as usize;
-                let s = String::from_utf8_lossy(self.take(n)?).to_string();
-                self.stack.push(Value::Str(s));
-            }
-            op::BINUNICODE => {
-                let n = self.u32()?;
-                let s = String::from_utf8_lossy(self.take(n)?).to_string();
-                self.stack.push(Value::Str(s));
-            }
-            op::BINUNICODE8 => {
-                let n = self.u64()?;
+            op::SHORT_BINUNICODE | op::BINUNICODE | op::BINUNICODE8 => {
+                let n = self.length(op)?;
                 let s = String::from_utf8_lossy(self.take(n)?).to_string();
                 self.stack.push(Value::Str(s));
             }
@@ -513,20 +509,15 @@ impl<'a> Vm<'a> {
                 let items = self.pop_mark()?;
                 self.stack.push(Value::Tuple(Rc::new(items)));
             }
-            op::TUPLE1 => {
-                let a = self.pop()?;
-                self.stack.push(Value::Tuple(Rc::new(vec![a])));
-            }
-            op::TUPLE2 => {
-                let b = self.pop()?;
-                let a = self.pop()?;
-                self.stack.push(Value::Tuple(Rc::new(vec![a, b])));
-            }
-            op::TUPLE3 => {
-                let c = self.pop()?;
-                let b = self.pop()?;
-                let a = self.pop()?;
-                self.stack.push(Value::Tuple(Rc::new(vec![a, b, c])));
+            op::TUPLE1 | op::TUPLE2 | op::TUPLE3 => {
+                let n = usize::from(op - op::TUPLE1) + 1;
+                let at = self
+                    .stack
+                    .len()
+                    .checked_sub(n)
+                    .ok_or("pickle stack underflow")?;
+                let items = self.stack.split_off(at);
+                self.stack.push(Value::Tuple(Rc::new(items)));
             }
             op::EMPTY_LIST => self
                 .stack
@@ -549,7 +540,7 @@ impl<'a> Vm<'a> {
             op::ADDITEMS | op::FROZENSET => {
                 // ADDITEMS / FROZENSET: keep as a list
                 let items = self.pop_mark()?;
-                if op == 0x90 {
+                if op == op::ADDITEMS {
                     if let Value::List(l) = self.top()? {
                         l.borrow_mut().extend(items);
                     }
@@ -611,33 +602,16 @@ impl<'a> Vm<'a> {
                 self.stack.push(Value::Global { module, name });
             }
             op::REDUCE => {
-                let args = self.pop()?;
-                let callable = self.pop()?;
-                let args = match args {
-                    Value::Tuple(a) => Rc::unwrap_or_clone(a),
-                    other => return Err(format!("REDUCE with {} arguments", other.describe())),
-                };
+                let (callable, args) = self.pop_call("REDUCE")?;
                 self.stack.push(call(callable, args));
             }
             op::NEWOBJ => {
-                let args = self.pop()?;
-                let cls = self.pop()?;
-                let args = match args {
-                    Value::Tuple(a) => Rc::unwrap_or_clone(a),
-                    other => return Err(format!("NEWOBJ with {} arguments", other.describe())),
-                };
+                let (cls, args) = self.pop_call("NEWOBJ")?;
                 self.stack.push(new_object(cls, args));
             }
             op::NEWOBJ_EX => {
                 let _kwargs = self.pop()?;
-                let args = self.pop()?;
-                let cls = self.pop()?;
-                let args = match args {
-                    Value::Tuple(a) => Rc::unwrap_or_clone(a),
-                    other => {
-                        return Err(format!("NEWOBJ_EX with {} arguments", other.describe()));
-                    }
-                };
+                let (cls, args) = self.pop_call("NEWOBJ_EX")?;
                 self.stack.push(new_object(cls, args));
             }
             op::OBJ => {
@@ -670,23 +644,13 @@ impl<'a> Vm<'a> {
     /// The memo: PUT and GET in their widths. `Ok(false)`: not one of them.
     fn memo(&mut self, op: u8) -> Result<bool, String> {
         match op {
-            op::PUT => {
-                let n: u64 = self.line()?.parse().map_err(|_| "bad PUT index")?;
-                let v = self.top()?.clone();
-                self.memo.insert(n, v);
-            }
-            op::BINPUT => {
-                let n = self.u8()? as u64;
-                let v = self.top()?.clone();
-                self.memo.insert(n, v);
-            }
-            op::LONG_BINPUT => {
-                let n = self.u32()? as u64;
-                let v = self.top()?.clone();
-                self.memo.insert(n, v);
-            }
-            op::MEMOIZE => {
-                let n = self.memo.len() as u64;
+            op::PUT | op::BINPUT | op::LONG_BINPUT | op::MEMOIZE => {
+                let n = match op {
+                    op::PUT => self.line()?.parse().map_err(|_| "bad PUT index")?,
+                    op::BINPUT => self.u8()? as u64,
+                    op::LONG_BINPUT => self.u32()? as u64,
+                    _ => self.memo.len() as u64,
+                };
                 let v = self.top()?.clone();
                 self.memo.insert(n, v);
             }
@@ -729,8 +693,8 @@ fn new_object(callable: Value, args: Vec<Value>) -> Value {
     })))
 }
 
-/// Python 3 pickles (protocol < 3) write bytes as `_codecs.encode(text, 'latin1')`: undo that here
-/// so array buffers look the same as Python 2's byte strings.
+/// Python 3 pickles (protocol < 3) write bytes as `_codecs.encode(text, 'latin1')` (and empty
+/// bytes as `bytes()`): undo that here so array buffers look the same as Python 2's byte strings.
 fn call(callable: Value, args: Vec<Value>) -> Value {
     if let Value::Global { module, name } = &callable
         && module == "_codecs"
@@ -742,6 +706,14 @@ fn call(callable: Value, args: Vec<Value>) -> Value {
             return Value::Bytes(s.chars().map(|c| c as u32 as u8).collect());
         }
         return Value::Bytes(s.as_bytes().to_vec());
+    }
+    // `bytes()`: how Python 3 pickles an empty array's buffer at protocol < 3.
+    if let Value::Global { module, name } = &callable
+        && matches!(module.as_str(), "__builtin__" | "builtins")
+        && name == "bytes"
+        && args.is_empty()
+    {
+        return Value::Bytes(Vec::new());
     }
     new_object(callable, args)
 }
@@ -795,9 +767,9 @@ fn ndarray(v: &Value) -> Result<NpyArray, String> {
     let shape = match &st[0] {
         Value::Tuple(t) => t
             .iter()
-            .map(|d| d.as_int().map(|d| d as usize))
+            .map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()))
             .collect::<Option<Vec<_>>>()
-            .ok_or("ndarray shape is not integers")?,
+            .ok_or("ndarray shape is not non-negative integers")?,
         _ => return Err("ndarray shape is not a tuple".into()),
     };
     let (kind, size, order) = dtype(&st[1])?;
@@ -810,11 +782,13 @@ fn ndarray(v: &Value) -> Result<NpyArray, String> {
         Value::Str(s) => s.chars().map(|c| c as u32 as u8).collect(),
         other => return Err(format!("ndarray data is a {}", other.describe())),
     };
-    let count: usize = shape.iter().product();
-    if raw.len() != count * size {
+    let bytes = shape
+        .iter()
+        .try_fold(size, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| format!("ndarray shape {shape:?} is too large"))?;
+    if raw.len() != bytes {
         return Err(format!(
-            "ndarray of shape {shape:?} needs {} bytes, has {}",
-            count * size,
+            "ndarray of shape {shape:?} needs {bytes} bytes, has {}",
             raw.len()
         ));
     }
@@ -980,5 +954,88 @@ mod tests {
         ok.extend(std::iter::repeat_n(b'a', 899));
         ok.push(b'.');
         assert!(matches!(unpickle(&ok), Ok(Value::List(_))));
+    }
+
+    /// A length prefix near `u64::MAX` once wrapped `pos + n` in release builds, passed the
+    /// bounds check and panicked slicing.
+    #[test]
+    fn huge_length_prefixes_are_refused() {
+        for op in [0x8eu8, 0x96, 0x8d] {
+            // BINBYTES8, BYTEARRAY8, BINUNICODE8 with a length of 2^64 - 1.
+            let mut bytes = vec![0x80, 0x04, op];
+            bytes.extend(u64::MAX.to_le_bytes());
+            bytes.extend(b"abc.");
+            let e = unpickle(&bytes).unwrap_err();
+            assert!(e.contains("truncated"), "{e}");
+        }
+    }
+
+    /// Every string and bytes width, small tuples and the memo's four PUT forms, against
+    /// what Python's `pickle` wrote (bytes below).
+    #[test]
+    fn decodes_each_width_of_text_tuples_and_memo() {
+        // pickle.dumps((b'ab', 'cd', (1,), (1, 2), (1, 2, 3)), protocol=4), which uses
+        // SHORT_BINBYTES, SHORT_BINUNICODE, TUPLE1-3 and MEMOIZE.
+        let p4 = b"\x80\x04\x95\x1d\x00\x00\x00\x00\x00\x00\x00(C\x02ab\x94\x8c\x02cd\x94K\x01\x85\x94K\x01K\x02\x86\x94K\x01K\x02K\x03\x87\x94t\x94.";
+        let v = unpickle(p4).unwrap();
+        let Value::Tuple(items) = v else {
+            panic!("not a tuple")
+        };
+        assert!(matches!(&items[0], Value::Bytes(b) if b == b"ab"));
+        assert_eq!(items[1].as_str().as_deref(), Some("cd"));
+        for (n, item) in items[2..].iter().enumerate() {
+            let Value::Tuple(t) = item else {
+                panic!("item {n} is not a tuple")
+            };
+            let ints: Vec<i64> = t.iter().filter_map(Value::as_int).collect();
+            assert_eq!(ints, (1..=n as i64 + 1).collect::<Vec<_>>());
+        }
+        // Protocol 0 (PUT, GET, STRING, UNICODE): pickle.dumps(['x', 'x'], protocol=0) with
+        // the list's items memoised.
+        let p0 = b"(lp0\nVx\np1\nag1\na.";
+        match unpickle(p0).unwrap() {
+            Value::List(l) => {
+                let l = l.borrow();
+                assert_eq!(l.len(), 2);
+                assert_eq!(l[1].as_str().as_deref(), Some("x"));
+            }
+            other => panic!("not a list: {}", other.describe()),
+        }
+        // BINSTRING, BINUNICODE, BINPUT / LONG_BINPUT and BINGET / LONG_BINGET by hand:
+        // [b'hi', 'yo', memo 0, memo 1].
+        let mut b =
+            b"\x80\x02]q\x00(T\x02\x00\x00\x00hiq\x01X\x02\x00\x00\x00yor\x02\x00\x00\x00".to_vec();
+        b.extend(b"h\x01j\x02\x00\x00\x00e.");
+        match unpickle(&b).unwrap() {
+            Value::List(l) => {
+                let l = l.borrow();
+                assert_eq!(l.len(), 4);
+                assert!(matches!(&l[0], Value::Bytes(x) if x == b"hi"));
+                assert_eq!(l[1].as_str().as_deref(), Some("yo"));
+                assert!(matches!(&l[2], Value::Bytes(x) if x == b"hi"));
+                assert_eq!(l[3].as_str().as_deref(), Some("yo"));
+            }
+            other => panic!("not a list: {}", other.describe()),
+        }
+        // REDUCE with a non-tuple argument is an error that names the opcode.
+        let e = unpickle(b"\x80\x02c__builtin__\nset\nK\x01R.").unwrap_err();
+        assert!(e.contains("REDUCE with"), "{e}");
+    }
+
+    /// An ndarray's shape from a file: one of 2^32 x 2^32 with no bytes wrapped its element
+    /// count to 0 in release builds and came back as a (2^32, 2^32) array with no values; a
+    /// negative dimension times 0 did the same. Bytes: `pickle.dumps(np.zeros((0, 0), 'f4'),
+    /// protocol=2)` with the shape's two ints replaced.
+    #[test]
+    fn ndarray_shapes_that_overflow_or_are_negative_are_refused() {
+        let good = b"\x80\x02\x63\x6e\x75\x6d\x70\x79\x2e\x5f\x63\x6f\x72\x65\x2e\x6d\x75\x6c\x74\x69\x61\x72\x72\x61\x79\x0a\x5f\x72\x65\x63\x6f\x6e\x73\x74\x72\x75\x63\x74\x0a\x71\x00\x63\x6e\x75\x6d\x70\x79\x0a\x6e\x64\x61\x72\x72\x61\x79\x0a\x71\x01\x4b\x00\x85\x71\x02\x63\x5f\x63\x6f\x64\x65\x63\x73\x0a\x65\x6e\x63\x6f\x64\x65\x0a\x71\x03\x58\x01\x00\x00\x00\x62\x71\x04\x58\x06\x00\x00\x00\x6c\x61\x74\x69\x6e\x31\x71\x05\x86\x71\x06\x52\x71\x07\x87\x71\x08\x52\x71\x09\x28\x4b\x01\x4b\x00\x4b\x00\x86\x71\x0a\x63\x6e\x75\x6d\x70\x79\x0a\x64\x74\x79\x70\x65\x0a\x71\x0b\x58\x02\x00\x00\x00\x66\x34\x71\x0c\x89\x88\x87\x71\x0d\x52\x71\x0e\x28\x4b\x03\x58\x01\x00\x00\x00\x3c\x71\x0f\x4e\x4e\x4e\x4a\xff\xff\xff\xff\x4a\xff\xff\xff\xff\x4b\x00\x74\x71\x10\x62\x89\x63\x5f\x5f\x62\x75\x69\x6c\x74\x69\x6e\x5f\x5f\x0a\x62\x79\x74\x65\x73\x0a\x71\x11\x29\x52\x71\x12\x74\x71\x13\x62\x2e";
+        let a = to_array(&unpickle(good).unwrap()).unwrap();
+        assert_eq!(a.shape, vec![0, 0]);
+        let big = b"\x80\x02\x63\x6e\x75\x6d\x70\x79\x2e\x5f\x63\x6f\x72\x65\x2e\x6d\x75\x6c\x74\x69\x61\x72\x72\x61\x79\x0a\x5f\x72\x65\x63\x6f\x6e\x73\x74\x72\x75\x63\x74\x0a\x71\x00\x63\x6e\x75\x6d\x70\x79\x0a\x6e\x64\x61\x72\x72\x61\x79\x0a\x71\x01\x4b\x00\x85\x71\x02\x63\x5f\x63\x6f\x64\x65\x63\x73\x0a\x65\x6e\x63\x6f\x64\x65\x0a\x71\x03\x58\x01\x00\x00\x00\x62\x71\x04\x58\x06\x00\x00\x00\x6c\x61\x74\x69\x6e\x31\x71\x05\x86\x71\x06\x52\x71\x07\x87\x71\x08\x52\x71\x09\x28\x4b\x01\x8a\x05\x00\x00\x00\x00\x01\x8a\x05\x00\x00\x00\x00\x01\x86\x71\x0a\x63\x6e\x75\x6d\x70\x79\x0a\x64\x74\x79\x70\x65\x0a\x71\x0b\x58\x02\x00\x00\x00\x66\x34\x71\x0c\x89\x88\x87\x71\x0d\x52\x71\x0e\x28\x4b\x03\x58\x01\x00\x00\x00\x3c\x71\x0f\x4e\x4e\x4e\x4a\xff\xff\xff\xff\x4a\xff\xff\xff\xff\x4b\x00\x74\x71\x10\x62\x89\x63\x5f\x5f\x62\x75\x69\x6c\x74\x69\x6e\x5f\x5f\x0a\x62\x79\x74\x65\x73\x0a\x71\x11\x29\x52\x71\x12\x74\x71\x13\x62\x2e";
+        let e = to_array(&unpickle(big).unwrap()).unwrap_err();
+        assert!(e.contains("shape"), "{e}");
+        let negative = b"\x80\x02\x63\x6e\x75\x6d\x70\x79\x2e\x5f\x63\x6f\x72\x65\x2e\x6d\x75\x6c\x74\x69\x61\x72\x72\x61\x79\x0a\x5f\x72\x65\x63\x6f\x6e\x73\x74\x72\x75\x63\x74\x0a\x71\x00\x63\x6e\x75\x6d\x70\x79\x0a\x6e\x64\x61\x72\x72\x61\x79\x0a\x71\x01\x4b\x00\x85\x71\x02\x63\x5f\x63\x6f\x64\x65\x63\x73\x0a\x65\x6e\x63\x6f\x64\x65\x0a\x71\x03\x58\x01\x00\x00\x00\x62\x71\x04\x58\x06\x00\x00\x00\x6c\x61\x74\x69\x6e\x31\x71\x05\x86\x71\x06\x52\x71\x07\x87\x71\x08\x52\x71\x09\x28\x4b\x01\x4a\xff\xff\xff\xff\x4b\x00\x86\x71\x0a\x63\x6e\x75\x6d\x70\x79\x0a\x64\x74\x79\x70\x65\x0a\x71\x0b\x58\x02\x00\x00\x00\x66\x34\x71\x0c\x89\x88\x87\x71\x0d\x52\x71\x0e\x28\x4b\x03\x58\x01\x00\x00\x00\x3c\x71\x0f\x4e\x4e\x4e\x4a\xff\xff\xff\xff\x4a\xff\xff\xff\xff\x4b\x00\x74\x71\x10\x62\x89\x63\x5f\x5f\x62\x75\x69\x6c\x74\x69\x6e\x5f\x5f\x0a\x62\x79\x74\x65\x73\x0a\x71\x11\x29\x52\x71\x12\x74\x71\x13\x62\x2e";
+        let e = to_array(&unpickle(negative).unwrap()).unwrap_err();
+        assert!(e.contains("shape"), "{e}");
     }
 }

@@ -62,7 +62,7 @@ pub fn mutate(seed: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
             continue;
         }
         let len = v.len();
-        match rng.gen_range(0..8) {
+        match rng.gen_range(0..9) {
             0 => {
                 let i = rng.gen_range(0..len);
                 v[i] ^= 1 << rng.gen_range(0..8);
@@ -76,6 +76,14 @@ pub fn mutate(seed: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
                 let x: u32 =
                     [0, u32::MAX, i32::MAX as u32, 0x8000_0000, 0x0100_0000][rng.gen_range(0..5)];
                 v[i..i + 4].copy_from_slice(&x.to_le_bytes());
+            }
+            8 if len >= 8 => {
+                // 64-bit lengths and counts (pickle's ...8 opcodes, safetensors' header and
+                // offsets, HDF5 addresses) set to extremes.
+                let i = rng.gen_range(0..=len - 8);
+                let x: u64 =
+                    [u64::MAX, i64::MAX as u64, 1 << 32, 1 << 40, 1 << 62][rng.gen_range(0..5)];
+                v[i..i + 8].copy_from_slice(&x.to_le_bytes());
             }
             3 => {
                 let cut = rng.gen_range(0..len);

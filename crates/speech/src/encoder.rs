@@ -185,7 +185,9 @@ fn read(path: &Path) -> Option<Features> {
     let (frames, dim) = (u(8) as usize, u(16) as usize);
     let fps = f64::from_le_bytes(bytes[24..32].try_into().expect("8 bytes"));
     let body = &bytes[32..];
-    if body.len() != frames * dim * 4 {
+    // Checked: a damaged header's counts can multiply past `usize::MAX` and wrap to the
+    // body's length.
+    if frames.checked_mul(dim).and_then(|n| n.checked_mul(4)) != Some(body.len()) {
         return None;
     }
     let data = body
@@ -262,5 +264,27 @@ mod tests {
             2
         );
         std::fs::remove_dir_all(dir).ok();
+    }
+
+    /// A cache file whose frame count times its width wraps to its body's length (2^62
+    /// frames of 4 values, no body) read as 2^62 frames with no values.
+    #[test]
+    fn a_cache_header_whose_counts_overflow_is_not_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("entry.bin");
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend((1u64 << 62).to_le_bytes());
+        bytes.extend(4u64.to_le_bytes());
+        bytes.extend(25f64.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(read(&path).is_none());
+        // The same header with its real body length reads.
+        let mut good = MAGIC.to_vec();
+        good.extend(2u64.to_le_bytes());
+        good.extend(4u64.to_le_bytes());
+        good.extend(25f64.to_le_bytes());
+        good.extend([0u8; 32]);
+        std::fs::write(&path, &good).unwrap();
+        assert_eq!(read(&path).map(|f| (f.frames, f.dim)), Some((2, 4)));
     }
 }

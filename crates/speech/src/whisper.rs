@@ -291,6 +291,15 @@ fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
             }
             d => return Err(bad(&format!("{name}: unknown dtype {d}"))),
         };
+        // What the rest reads is sliced by `dims`: they must describe the values exactly.
+        let want = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        if want != Some(data.len()) {
+            return Err(bad(&format!(
+                "{name}: dims {dims:?} need {} values, the file holds {}",
+                want.map_or("too many".to_string(), |w| w.to_string()),
+                data.len()
+            )));
+        }
         out.insert(name, Ct2Tensor { dims, data });
     }
     Ok(out)
@@ -305,8 +314,20 @@ fn ct2_to_hf(
         vars.get(n)
             .ok_or_else(|| werr(path, format!("missing variable {n}")))
     };
-    let conv1 = get("encoder/conv1/weight")?;
-    let (d, mels) = (conv1.dims[0], conv1.dims[1]);
+    // Dimension `i` of variable `n`, or an error naming it when its rank is too low.
+    let dim = |n: &str, i: usize| -> Result<usize, EncoderError> {
+        let v = get(n)?;
+        v.dims.get(i).copied().ok_or_else(|| {
+            werr(
+                path,
+                format!("{n} has rank {}, needs at least {}", v.dims.len(), i + 1),
+            )
+        })
+    };
+    let (d, mels) = (
+        dim("encoder/conv1/weight", 0)?,
+        dim("encoder/conv1/weight", 1)?,
+    );
     let heads = get("encoder/num_heads")?
         .data
         .first()
@@ -315,8 +336,8 @@ fn ct2_to_hf(
     let layers = (0..)
         .take_while(|i| vars.contains_key(&format!("encoder/layer_{i}/ffn/linear_0/weight")))
         .count();
-    let ffn = get("encoder/layer_0/ffn/linear_0/weight")?.dims[0];
-    let positions = get("encoder/position_encodings/encodings")?.dims[0];
+    let ffn = dim("encoder/layer_0/ffn/linear_0/weight", 0)?;
+    let positions = dim("encoder/position_encodings/encodings", 0)?;
     let mut t: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
     let put = |t: &mut Vec<(String, Vec<usize>, Vec<f32>)>,
                name: &str,
@@ -396,10 +417,16 @@ fn ct2_to_hf(
         )?;
         let qkv = get(&format!("{p}/self_attention/linear_0/weight"))?;
         let qkv_b = get(&format!("{p}/self_attention/linear_0/bias"))?;
-        if qkv.dims != [3 * d, d] {
+        if qkv.dims != [3 * d, d] || qkv_b.dims != [3 * d] {
             return Err(werr(
                 path,
-                format!("{p}: fused q/k/v is {:?}, want [{}, {d}]", qkv.dims, 3 * d),
+                format!(
+                    "{p}: fused q/k/v is {:?} with bias {:?}, want [{}, {d}] and [{}]",
+                    qkv.dims,
+                    qkv_b.dims,
+                    3 * d,
+                    3 * d
+                ),
             ));
         }
         for (k, name) in ["q_proj", "k_proj", "v_proj"].iter().enumerate() {

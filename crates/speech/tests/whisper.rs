@@ -211,3 +211,103 @@ fn a_wav2vec2_configuration_bigger_than_its_weights_is_refused() {
     };
     assert!(e.contains("parameters, more than"), "{e}");
 }
+
+/// One variable of a CTranslate2 `model.bin`, as the file stores it (the name with its NUL).
+struct Ct2Var {
+    name: Vec<u8>,
+    dims: Vec<u32>,
+    dtype: u8,
+    raw: Vec<u8>,
+}
+
+/// The fixture's `model.bin` split into its header, variables and the rest (the aliases), so
+/// that a test can change one variable and write the file again.
+fn ct2_vars(bytes: &[u8]) -> (Vec<u8>, Vec<Ct2Var>, Vec<u8>) {
+    let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
+    let u16_at = |o: usize| u16::from_le_bytes(bytes[o..o + 2].try_into().unwrap()) as usize;
+    // version, spec (u16-prefixed), revision, count
+    let spec = u16_at(4);
+    let mut o = 4 + 2 + spec + 4;
+    let n = u32_at(o);
+    o += 4;
+    let header = bytes[..o].to_vec();
+    let mut vars = Vec::new();
+    for _ in 0..n {
+        let len = u16_at(o);
+        let name = bytes[o + 2..o + 2 + len].to_vec();
+        o += 2 + len;
+        let rank = bytes[o] as usize;
+        o += 1;
+        let dims = (0..rank).map(|i| u32_at(o + 4 * i)).collect();
+        o += 4 * rank;
+        let dtype = bytes[o];
+        let nbytes = u32_at(o + 1) as usize;
+        o += 5;
+        vars.push(Ct2Var {
+            name,
+            dims,
+            dtype,
+            raw: bytes[o..o + nbytes].to_vec(),
+        });
+        o += nbytes;
+    }
+    (header, vars, bytes[o..].to_vec())
+}
+
+fn ct2_bytes(header: &[u8], vars: &[Ct2Var], rest: &[u8]) -> Vec<u8> {
+    let mut b = header.to_vec();
+    for v in vars {
+        b.extend((v.name.len() as u16).to_le_bytes());
+        b.extend(&v.name);
+        b.push(v.dims.len() as u8);
+        for d in &v.dims {
+            b.extend(d.to_le_bytes());
+        }
+        b.push(v.dtype);
+        b.extend((v.raw.len() as u32).to_le_bytes());
+        b.extend(&v.raw);
+    }
+    b.extend(rest);
+    b
+}
+
+/// A variable whose values do not fill its dims, and one of too low a rank, are refused by
+/// name: both once panicked slicing (the fused q/k/v split) or indexing (`conv1`'s dims).
+#[test]
+fn ctranslate2_variables_that_do_not_match_their_dims_are_refused() {
+    let src = fixtures().join("whisper_tiny_ct2").join("model.bin");
+    let bytes = std::fs::read(&src).unwrap();
+    let (header, vars, rest) = ct2_vars(&bytes);
+    // The split-and-join round trip is exact, and the untouched file loads.
+    assert_eq!(ct2_bytes(&header, &vars, &rest), bytes);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model.bin");
+    let load = |vars: &[Ct2Var]| {
+        std::fs::write(&path, ct2_bytes(&header, vars, &rest)).unwrap();
+        match speech::whisper::load(dir.path(), &Device::flex()) {
+            Ok(_) => Ok(()),
+            Err(e) => Err(e.to_string()),
+        }
+    };
+    assert_eq!(load(&vars), Ok(()));
+    let qkv = b"encoder/layer_0/self_attention/linear_0/weight".as_slice();
+    let mut short = ct2_vars(&bytes).1;
+    let v = short.iter_mut().find(|v| v.name.starts_with(qkv)).unwrap();
+    v.raw.truncate(v.raw.len() / 2);
+    let e = load(&short).unwrap_err();
+    assert!(
+        e.contains("model.bin") && e.contains("linear_0/weight") && e.contains("values"),
+        "{e}"
+    );
+    let mut flat = ct2_vars(&bytes).1;
+    let v = flat
+        .iter_mut()
+        .find(|v| v.name.starts_with(b"encoder/conv1/weight"))
+        .unwrap();
+    v.dims = vec![v.dims.iter().product()];
+    let e = load(&flat).unwrap_err();
+    assert!(
+        e.contains("encoder/conv1/weight") && e.contains("rank"),
+        "{e}"
+    );
+}
