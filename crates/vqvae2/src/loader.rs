@@ -3,7 +3,7 @@
 //! decoder }`, `Stage2 { speech_proj, encoder }`) load into today's models.
 
 use burn::module::Module;
-use burn::store::{BurnpackStore, KeyRemapper, ModuleSnapshot};
+use burn::store::{ApplyError, ApplyResult, BurnpackStore, KeyRemapper, ModuleSnapshot};
 use burn::tensor::Bytes;
 
 /// Flat names of the first layout → today's module paths (regular expressions on the full
@@ -47,21 +47,92 @@ pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>, String> {
 /// Loads weights saved by [`model_bytes`] into `model` built from the same config: today's
 /// names as they are, else the first layout's through [`KEY_REMAP`] (tried only when the
 /// names as saved do not fit, so other models — a baseline's `transformer_decoder` — are
-/// never renamed).
+/// never renamed). Weights that do not fit are refused in a few lines: how many tensors have
+/// other shapes or are missing, with the first ones named (burn's own message lists every
+/// mismatch; weights of another model size made that 30,000 characters).
 pub fn load_model_bytes<M: Module>(model: &mut M, bytes: Vec<u8>) -> Result<(), String> {
     let bytes = Bytes::from_bytes_vec(bytes);
-    let mut plain = BurnpackStore::from_bytes(Some(bytes.clone()));
-    let mut trial = model.clone();
-    match trial.load_from(&mut plain) {
-        Ok(_) => {
-            *model = trial;
-            Ok(())
-        }
-        Err(as_saved) => {
-            let mut store = BurnpackStore::from_bytes(Some(bytes)).remap(remapper());
-            model.load_from(&mut store).map(|_| ()).map_err(|remapped| {
-                format!("{as_saved} (with the first layout's names: {remapped})")
-            })
-        }
+    let as_saved = apply(model, BurnpackStore::from_bytes(Some(bytes.clone())))?;
+    if fits(&as_saved.1) {
+        *model = as_saved.0;
+        return Ok(());
     }
+    let remapped = apply(
+        model,
+        BurnpackStore::from_bytes(Some(bytes)).remap(remapper()),
+    )?;
+    if fits(&remapped.1) {
+        *model = remapped.0;
+        return Ok(());
+    }
+    // Describe the reading that matched more of the model.
+    let best = if remapped.1.applied.len() > as_saved.1.applied.len() {
+        &remapped.1
+    } else {
+        &as_saved.1
+    };
+    Err(describe(best))
+}
+
+/// `model` with the store's tensors applied (burn's checks off, so that [`describe`] sees
+/// them all), and what was applied; `Err` when the bytes are not a burnpack file.
+fn apply<M: Module>(model: &M, store: BurnpackStore) -> Result<(M, ApplyResult), String> {
+    let mut store = store.validate(false).allow_partial(true);
+    let mut trial = model.clone();
+    let result = trial.load_from(&mut store).map_err(|e| e.to_string())?;
+    Ok((trial, result))
+}
+
+/// Every tensor of the model found, with its shape (tensors the file has beyond the model's
+/// are allowed, as burn allows them).
+fn fits(r: &ApplyResult) -> bool {
+    r.errors.is_empty() && r.missing.is_empty()
+}
+
+/// How many tensors did not fit and the first [`NAMED`] of each kind.
+fn describe(r: &ApplyResult) -> String {
+    const NAMED: usize = 3;
+    let total = r.applied.len() + r.errors.len() + r.missing.len();
+    let mut parts = Vec::new();
+    if !r.errors.is_empty() {
+        let named: Vec<String> = r
+            .errors
+            .iter()
+            .take(NAMED)
+            .map(|e| match e {
+                ApplyError::ShapeMismatch {
+                    path,
+                    expected,
+                    found,
+                } => format!(
+                    "{path}: the file has {:?}, the model {:?}",
+                    found.as_slice(),
+                    expected.as_slice()
+                ),
+                other => other.to_string(),
+            })
+            .collect();
+        parts.push(format!(
+            "{} of {total} tensors have other shapes than the model or do not load ({}{}); \
+             were these weights trained with another configuration?",
+            r.errors.len(),
+            named.join("; "),
+            if r.errors.len() > NAMED { "; …" } else { "" }
+        ));
+    }
+    if !r.missing.is_empty() {
+        let named: Vec<&str> = r
+            .missing
+            .iter()
+            .take(NAMED)
+            .map(|(path, _)| path.as_str())
+            .collect();
+        parts.push(format!(
+            "{} of {total} tensors of the model are not in the file ({}{})",
+            r.missing.len(),
+            named.join(", "),
+            if r.missing.len() > NAMED { ", …" } else { "" }
+        ));
+    }
+    parts.join("; ")
 }

@@ -132,3 +132,41 @@ fn a_seed_draws_the_same_initial_model_as_the_first_layout() {
         "fresh model's recon",
     );
 }
+
+/// Weights of another size (a run whose configuration was edited, or the wrong run's file)
+/// are refused in a few lines that say how many tensors do not fit and show the first with
+/// both shapes; the error once listed all ~200 mismatches, twice (as saved and remapped).
+#[test]
+fn weights_of_another_size_are_refused_with_a_short_error() {
+    let device = Device::flex();
+    let small = Stage1Config::tiny();
+    let mut big = small.clone();
+    big.d_model *= 2;
+    big.d_ff *= 2;
+    let bytes = vqvae2::loader::model_bytes(&small.init(&device)).unwrap();
+    let mut model = big.init(&device);
+    let e = vqvae2::loader::load_model_bytes(&mut model, bytes.clone()).unwrap_err();
+    assert!(e.len() < 600, "{} characters: {e}", e.len());
+    let d = small.d_model;
+    assert!(
+        e.contains("tensors have other shapes than the model"),
+        "{e}"
+    );
+    assert!(
+        e.contains(&format!(
+            "the file has [{d}, 103, 3], the model [{}, 103, 3]",
+            2 * d
+        )),
+        "{e}"
+    );
+    // One size off: the one tensor is named.
+    let mut codes = small.clone();
+    codes.top_codes += 4;
+    let mut model = codes.init(&device);
+    let e = vqvae2::loader::load_model_bytes(&mut model, bytes.clone()).unwrap_err();
+    assert!(e.starts_with("1 of "), "{e}");
+    assert!(e.contains("quantizers.top.codebook"), "{e}");
+    // And the right size still loads.
+    let mut same = small.init(&device);
+    vqvae2::loader::load_model_bytes(&mut same, bytes).unwrap();
+}
