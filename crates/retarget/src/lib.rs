@@ -222,6 +222,22 @@ impl Targets {
                 }
                 None => Vec::new(),
             };
+            // As `read_obj` checks its files: a NaN would come out as NaN weights, and a face
+            // past the vertices would only fail at export, without this file's name.
+            let n = neutral.len() / 3;
+            if let Some(i) = faces.iter().flatten().find(|&&i| i as usize >= n) {
+                return Err(bad(&format!(
+                    "a face index {i} is past the mesh's {n} vertices"
+                )));
+            }
+            if neutral.iter().any(|x| !x.is_finite()) {
+                return Err(bad("a vertex position is not finite"));
+            }
+            if let Some(i) = deltas.iter().position(|d| d.iter().any(|x| !x.is_finite())) {
+                return Err(bad(&format!(
+                    "morph target {i} has a delta that is not finite"
+                )));
+            }
             let names = mesh
                 .extras()
                 .as_ref()

@@ -216,3 +216,52 @@ fn bad_targets_are_refused_with_the_file_named() {
         .to_string();
     assert!(e.contains("share a topology"), "{e}");
 }
+
+/// A `.glb` rig whose morph target holds a NaN, or whose faces index past its vertices, is
+/// refused by name when loaded: OBJ targets were checked for both, glTF ones were not (the
+/// NaN came out as NaN weights, the face only failed at export, without the file's name).
+#[test]
+fn a_glb_rig_with_a_nan_delta_or_a_face_past_its_vertices_is_refused_by_name() {
+    let m = head();
+    let dir = tempfile::tempdir().unwrap();
+    write_targets(dir.path(), &m, &["a", "b"]);
+    let targets = Targets::load(dir.path()).unwrap();
+    let frames = decode(&m, &[vec![0.5, 0.5]]);
+    let solved = Solver::new(&targets, 0.0)
+        .solve_sequence(&targets, &frames, 25.0)
+        .unwrap();
+    let glb = solved.glb(&targets).unwrap();
+    // The byte offsets of the first index and of the first target's first delta in the
+    // binary chunk (which starts after the 12-byte header, the JSON chunk and 8 bytes).
+    let g = gltf::Gltf::from_slice(&glb).unwrap();
+    let json_len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let bin = 12 + 8 + json_len + 8;
+    let prim = g.meshes().next().unwrap().primitives().next().unwrap();
+    let at = |a: gltf::Accessor| bin + a.view().unwrap().offset() + a.offset();
+    let index_at = at(prim.indices().unwrap());
+    let delta_at = at(prim.morph_targets().next().unwrap().positions().unwrap());
+    assert_eq!(
+        prim.indices().unwrap().data_type(),
+        gltf::accessor::DataType::U32
+    );
+    let mut nan = glb.clone();
+    nan[delta_at..delta_at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    let mut past = glb.clone();
+    past[index_at..index_at + 4].copy_from_slice(&(m.n_verts as u32).to_le_bytes());
+    for (name, bytes, want) in [
+        ("nan.glb", nan, "not finite"),
+        ("past.glb", past, "past the mesh's"),
+    ] {
+        let p = dir.path().join(name);
+        std::fs::write(&p, bytes).unwrap();
+        let e = match Targets::load(&p) {
+            Ok(_) => panic!("{name} loaded"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains(name) && e.contains(want), "{e}");
+    }
+    // The untouched file loads.
+    let ok = dir.path().join("ok.glb");
+    std::fs::write(&ok, &glb).unwrap();
+    assert_eq!(Targets::load(&ok).unwrap().deltas.len(), 2);
+}
