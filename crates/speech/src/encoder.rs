@@ -57,24 +57,13 @@ pub enum EncoderError {
 
 /// Turns a store's load report into an error naming the weights file when tensors are missing.
 pub fn check_loaded(path: &Path, result: &burn::store::ApplyResult) -> Result<(), EncoderError> {
-    if result.missing.is_empty() && result.errors.is_empty() {
-        return Ok(());
+    match formats::weights::misfit(result.applied.len(), &result.errors, &result.missing) {
+        None => Ok(()),
+        Some(reason) => Err(EncoderError::Weights {
+            path: path.to_path_buf(),
+            reason,
+        }),
     }
-    let missing: Vec<String> = result
-        .missing
-        .iter()
-        .take(3)
-        .map(|(p, _)| p.clone())
-        .collect();
-    Err(EncoderError::Weights {
-        path: path.to_path_buf(),
-        reason: format!(
-            "missing {} tensors (e.g. {}); errors: {:?}",
-            result.missing.len(),
-            missing.join(", "),
-            result.errors
-        ),
-    })
 }
 
 /// A frozen speech feature extractor over 16 kHz mono audio in [−1, 1].

@@ -462,7 +462,8 @@ pub fn load(dir: &Path, device: &Device) -> Result<Wav2Vec2, EncoderError> {
         let mut store = SafetensorsStore::from_file(&st)
             .with_from_adapter(PyTorchToBurnAdapter)
             .remap(remap)
-            .allow_partial(true);
+            .allow_partial(true)
+            .validate(false);
         (
             st.clone(),
             model.load_from(&mut store).map_err(|e| werr(&st, e))?,
@@ -470,7 +471,8 @@ pub fn load(dir: &Path, device: &Device) -> Result<Wav2Vec2, EncoderError> {
     } else if pt.is_file() {
         let mut store = PytorchStore::from_file(&pt)
             .remap(remap)
-            .allow_partial(true);
+            .allow_partial(true)
+            .validate(false);
         (
             pt.clone(),
             model.load_from(&mut store).map_err(|e| werr(&pt, e))?,

@@ -471,7 +471,8 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
         let mut model = config.init(device);
         let mut store = SafetensorsStore::from_bytes(Some(bytes))
             .with_from_adapter(PyTorchToBurnAdapter)
-            .allow_partial(true);
+            .allow_partial(true)
+            .validate(false);
         let r = model.load_from(&mut store).map_err(|e| werr(&ct2, e))?;
         (config, model, ct2, r)
     } else {
@@ -489,13 +490,15 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
             let mut store = SafetensorsStore::from_file(&st)
                 .with_from_adapter(PyTorchToBurnAdapter)
                 .remap(remap)
-                .allow_partial(true);
+                .allow_partial(true)
+                .validate(false);
             let r = model.load_from(&mut store).map_err(|e| werr(&st, e))?;
             (config, model, st, r)
         } else if pt.is_file() {
             let mut store = PytorchStore::from_file(&pt)
                 .remap(remap)
-                .allow_partial(true);
+                .allow_partial(true)
+                .validate(false);
             let r = model.load_from(&mut store).map_err(|e| werr(&pt, e))?;
             (config, model, pt, r)
         } else {

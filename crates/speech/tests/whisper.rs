@@ -311,3 +311,33 @@ fn ctranslate2_variables_that_do_not_match_their_dims_are_refused() {
         "{e}"
     );
 }
+
+/// A configuration smaller than its weights (here the feed-forward width halved) is refused
+/// in a line that counts the tensors that do not fit and names the first three: burn's own
+/// message listed every mismatch.
+#[test]
+fn weights_that_do_not_fit_their_configuration_are_refused_in_short() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fixtures().join("hubert_tiny");
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "preprocessor_config.json",
+    ] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("config.json")).unwrap()).unwrap();
+    cfg["intermediate_size"] = serde_json::json!(16);
+    std::fs::write(dir.path().join("config.json"), cfg.to_string()).unwrap();
+    let e = match speech::wav2vec2::load(dir.path(), &burn::tensor::Device::flex()) {
+        Ok(_) => panic!("loaded weights of another width"),
+        Err(e) => e.to_string(),
+    };
+    // Two layers, each with three feed-forward tensors of the other width.
+    assert!(
+        e.contains("model.safetensors") && e.contains("6 of "),
+        "{e}"
+    );
+    assert_eq!(e.matches("feed_forward").count(), 3, "{e}");
+}

@@ -75,33 +75,26 @@ fn load_weights<M: ModuleSnapshot>(
         let mut store = SafetensorsStore::from_file(&st)
             .with_from_adapter(PyTorchToBurnAdapter)
             .remap(remap)
-            .allow_partial(true);
+            .allow_partial(true)
+            .validate(false);
         let r = model.load_from(&mut store).map_err(|e| file(&st, e))?;
         (st, r)
     } else if pt.is_file() {
         let mut store = PytorchStore::from_file(&pt)
             .remap(remap)
-            .allow_partial(true);
+            .allow_partial(true)
+            .validate(false);
         let r = model.load_from(&mut store).map_err(|e| file(&pt, e))?;
         (pt, r)
     } else {
         return Err(file(dir, "no model.safetensors or pytorch_model.bin"));
     };
-    if !result.missing.is_empty() || !result.errors.is_empty() {
-        let missing: Vec<String> = result.missing.iter().map(|(p, _)| p.clone()).collect();
+    if let Some(reason) =
+        formats::weights::misfit(result.applied.len(), &result.errors, &result.missing)
+    {
         return Err(LoadError::Weights {
             path: weights,
-            reason: format!(
-                "missing {} (e.g. {}); errors: {:?}",
-                missing.len(),
-                missing
-                    .iter()
-                    .take(3)
-                    .cloned()
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                result.errors
-            ),
+            reason,
         });
     }
     Ok(())

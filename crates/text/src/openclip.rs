@@ -147,16 +147,15 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
     }
     let mut model = config.init(device);
     let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf, &wpath)?))
-        .with_from_adapter(PyTorchToBurnAdapter);
+        .with_from_adapter(PyTorchToBurnAdapter)
+        .validate(false);
     let result = model.load_from(&mut store).map_err(|e| file(&wpath, e))?;
-    if !result.missing.is_empty() || !result.errors.is_empty() {
+    if let Some(reason) =
+        formats::weights::misfit(result.applied.len(), &result.errors, &result.missing)
+    {
         return Err(LoadError::Weights {
             path: wpath,
-            reason: format!(
-                "missing {:?}; errors {:?}",
-                result.missing.iter().map(|m| &m.0).collect::<Vec<_>>(),
-                result.errors
-            ),
+            reason,
         });
     }
     Ok(Clip {

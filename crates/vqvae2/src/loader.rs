@@ -3,7 +3,7 @@
 //! decoder }`, `Stage2 { speech_proj, encoder }`) load into today's models.
 
 use burn::module::Module;
-use burn::store::{ApplyError, ApplyResult, BurnpackStore, KeyRemapper, ModuleSnapshot};
+use burn::store::{ApplyResult, BurnpackStore, KeyRemapper, ModuleSnapshot};
 use burn::tensor::Bytes;
 
 /// Flat names of the first layout → today's module paths (regular expressions on the full
@@ -89,50 +89,7 @@ fn fits(r: &ApplyResult) -> bool {
     r.errors.is_empty() && r.missing.is_empty()
 }
 
-/// How many tensors did not fit and the first [`NAMED`] of each kind.
+/// What did not fit, in [`formats::weights::misfit`]'s words.
 fn describe(r: &ApplyResult) -> String {
-    const NAMED: usize = 3;
-    let total = r.applied.len() + r.errors.len() + r.missing.len();
-    let mut parts = Vec::new();
-    if !r.errors.is_empty() {
-        let named: Vec<String> = r
-            .errors
-            .iter()
-            .take(NAMED)
-            .map(|e| match e {
-                ApplyError::ShapeMismatch {
-                    path,
-                    expected,
-                    found,
-                } => format!(
-                    "{path}: the file has {:?}, the model {:?}",
-                    found.as_slice(),
-                    expected.as_slice()
-                ),
-                other => other.to_string(),
-            })
-            .collect();
-        parts.push(format!(
-            "{} of {total} tensors have other shapes than the model or do not load ({}{}); \
-             were these weights trained with another configuration?",
-            r.errors.len(),
-            named.join("; "),
-            if r.errors.len() > NAMED { "; …" } else { "" }
-        ));
-    }
-    if !r.missing.is_empty() {
-        let named: Vec<&str> = r
-            .missing
-            .iter()
-            .take(NAMED)
-            .map(|(path, _)| path.as_str())
-            .collect();
-        parts.push(format!(
-            "{} of {total} tensors of the model are not in the file ({}{})",
-            r.missing.len(),
-            named.join(", "),
-            if r.missing.len() > NAMED { ", …" } else { "" }
-        ));
-    }
-    parts.join("; ")
+    formats::weights::misfit(r.applied.len(), &r.errors, &r.missing).unwrap_or_default()
 }

@@ -148,13 +148,11 @@ fn weights_of_another_size_are_refused_with_a_short_error() {
     let e = vqvae2::loader::load_model_bytes(&mut model, bytes.clone()).unwrap_err();
     assert!(e.len() < 600, "{} characters: {e}", e.len());
     let d = small.d_model;
-    assert!(
-        e.contains("tensors have other shapes than the model"),
-        "{e}"
-    );
+    assert!(e.contains("tensors do not fit the model"), "{e}");
     assert!(
         e.contains(&format!(
-            "the file has [{d}, 103, 3], the model [{}, 103, 3]",
+            "'encoder.down.0.conv.weight': expected Shape {{ dims: [{}, 103, 3] }}, found \
+             Shape {{ dims: [{d}, 103, 3] }}",
             2 * d
         )),
         "{e}"

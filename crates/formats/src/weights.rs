@@ -1,0 +1,60 @@
+//! What a loader says when a weights file does not fit the model built from its
+//! configuration: one line for every loader (checkpoints, Hugging Face and CTranslate2
+//! folders), however many tensors are off. burn's own validation lists every mismatch, which
+//! for weights of another model size ran to tens of thousands of characters.
+
+use std::fmt::Display;
+
+/// How many of each kind are named before "…".
+pub const NAMED: usize = 3;
+
+/// `None` when nothing is off; else how many of the model's tensors (`applied` that loaded,
+/// plus the rest) do not fit (`mismatched`: each described, as burn's `ApplyError` displays
+/// itself) and how many are not in the file (`missing`: `(path, what)` pairs as burn's
+/// `ApplyResult::missing` holds them), the first [`NAMED`] of each named.
+pub fn misfit(
+    applied: usize,
+    mismatched: &[impl Display],
+    missing: &[(String, String)],
+) -> Option<String> {
+    let total = applied + mismatched.len() + missing.len();
+    let list = |items: Vec<String>| {
+        let more = if items.len() > NAMED { "; …" } else { "" };
+        let named: Vec<String> = items.into_iter().take(NAMED).collect();
+        format!("{}{more}", named.join("; "))
+    };
+    let mut parts = Vec::new();
+    if !mismatched.is_empty() {
+        parts.push(format!(
+            "{} of {total} tensors do not fit the model ({}); were these weights made for \
+             another configuration?",
+            mismatched.len(),
+            list(mismatched.iter().map(ToString::to_string).collect())
+        ));
+    }
+    if !missing.is_empty() {
+        parts.push(format!(
+            "{} of {total} tensors of the model are not in the file ({})",
+            missing.len(),
+            list(missing.iter().map(|(path, _)| path.clone()).collect())
+        ));
+    }
+    (!parts.is_empty()).then(|| parts.join("; "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_the_first_three_of_each_kind_and_counts_the_rest() {
+        assert_eq!(misfit(5, &[] as &[String], &[]), None);
+        let off: Vec<String> = (0..5).map(|i| format!("t{i}: off")).collect();
+        assert_eq!(
+            misfit(3, &off, &[("m0".into(), "Tensor".into())]).unwrap(),
+            "5 of 9 tensors do not fit the model (t0: off; t1: off; t2: off; …); were these \
+             weights made for another configuration?; 1 of 9 tensors of the model are not in \
+             the file (m0)"
+        );
+    }
+}
