@@ -189,9 +189,9 @@ fn a_configuration_bigger_than_its_weights_is_refused_before_allocating() {
     );
 }
 
-/// The same for HuBERT / wav2vec 2.0 folders.
-#[test]
-fn a_wav2vec2_configuration_bigger_than_its_weights_is_refused() {
+/// The error `speech::wav2vec2::load` gives for the tiny HuBERT fixture with `key` of its
+/// `config.json` set to `value` (a copy in a temporary folder).
+fn hubert_error_with(key: &str, value: serde_json::Value) -> String {
     let dir = tempfile::tempdir().unwrap();
     let src = fixtures().join("hubert_tiny");
     for f in [
@@ -203,12 +203,18 @@ fn a_wav2vec2_configuration_bigger_than_its_weights_is_refused() {
     }
     let mut cfg: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("config.json")).unwrap()).unwrap();
-    cfg["num_hidden_layers"] = serde_json::json!(100_000);
+    cfg[key] = value;
     std::fs::write(dir.path().join("config.json"), cfg.to_string()).unwrap();
-    let e = match speech::wav2vec2::load(dir.path(), &burn::tensor::Device::flex()) {
-        Ok(_) => panic!("loaded an impossible configuration"),
+    match speech::wav2vec2::load(dir.path(), &burn::tensor::Device::flex()) {
+        Ok(_) => panic!("loaded with {key} changed"),
         Err(e) => e.to_string(),
-    };
+    }
+}
+
+/// The same for HuBERT / wav2vec 2.0 folders.
+#[test]
+fn a_wav2vec2_configuration_bigger_than_its_weights_is_refused() {
+    let e = hubert_error_with("num_hidden_layers", serde_json::json!(100_000));
     assert!(e.contains("parameters, more than"), "{e}");
 }
 
@@ -317,23 +323,7 @@ fn ctranslate2_variables_that_do_not_match_their_dims_are_refused() {
 /// message listed every mismatch.
 #[test]
 fn weights_that_do_not_fit_their_configuration_are_refused_in_short() {
-    let dir = tempfile::tempdir().unwrap();
-    let src = fixtures().join("hubert_tiny");
-    for f in [
-        "config.json",
-        "model.safetensors",
-        "preprocessor_config.json",
-    ] {
-        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
-    }
-    let mut cfg: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("config.json")).unwrap()).unwrap();
-    cfg["intermediate_size"] = serde_json::json!(16);
-    std::fs::write(dir.path().join("config.json"), cfg.to_string()).unwrap();
-    let e = match speech::wav2vec2::load(dir.path(), &burn::tensor::Device::flex()) {
-        Ok(_) => panic!("loaded weights of another width"),
-        Err(e) => e.to_string(),
-    };
+    let e = hubert_error_with("intermediate_size", serde_json::json!(16));
     // Two layers, each with three feed-forward tensors of the other width.
     assert!(
         e.contains("model.safetensors") && e.contains("6 of "),
