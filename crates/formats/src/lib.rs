@@ -1,6 +1,7 @@
 //! Generic file formats the vqface crates share, with no model code: NumPy `.npy`/`.npz`
-//! ([`npy`]), a safe pickle reader for FLAME's `.pkl` ([`pickle`]), float safetensors ([`safetensors`]), the message for weights that do not fit their model
-//! ([`weights`]), atomic writes and FNV-1a.
+//! ([`npy`]), a safe pickle reader for FLAME's `.pkl` ([`pickle`]), float safetensors
+//! ([`safetensors`]), Hugging Face weight folders and the message for weights that do not
+//! fit their model ([`weights`]), atomic writes and FNV-1a.
 
 pub mod npy;
 pub mod pickle;

@@ -42,6 +42,51 @@ pub fn misfit(
     (!parts.is_empty()).then(|| parts.join("; "))
 }
 
+/// Loads `model.safetensors` (else `pytorch_model.bin`) of the Hugging Face folder `dir` into
+/// `model`, PyTorch layouts adapted to burn's and names through `remap`. Tensors the file has
+/// beyond the model's are ignored; any of the model's that does not fit or is missing is an
+/// error in [`misfit`]'s words. `Ok`: the weights file read; `Err`: the file (or `dir`) and
+/// what is wrong.
+pub fn load_hf_weights<M: burn::store::ModuleSnapshot>(
+    model: &mut M,
+    dir: &std::path::Path,
+    remap: burn::store::KeyRemapper,
+) -> Result<std::path::PathBuf, (std::path::PathBuf, String)> {
+    use burn::store::{PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
+    let st = dir.join("model.safetensors");
+    let pt = dir.join("pytorch_model.bin");
+    let (path, result) = if st.is_file() {
+        let mut store = SafetensorsStore::from_file(&st)
+            .with_from_adapter(PyTorchToBurnAdapter)
+            .remap(remap)
+            .allow_partial(true)
+            .validate(false);
+        (
+            st.clone(),
+            model.load_from(&mut store).map_err(|e| e.to_string()),
+        )
+    } else if pt.is_file() {
+        let mut store = PytorchStore::from_file(&pt)
+            .remap(remap)
+            .allow_partial(true)
+            .validate(false);
+        (
+            pt.clone(),
+            model.load_from(&mut store).map_err(|e| e.to_string()),
+        )
+    } else {
+        return Err((
+            dir.to_path_buf(),
+            "no model.safetensors or pytorch_model.bin".into(),
+        ));
+    };
+    let result = result.map_err(|e| (path.clone(), e))?;
+    match misfit(result.applied.len(), &result.errors, &result.missing) {
+        None => Ok(path),
+        Some(reason) => Err((path, reason)),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,9 +11,7 @@ use std::path::Path;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::store::{
-    KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
-};
+use burn::store::KeyRemapper;
 use burn::tensor::activation::{gelu, softmax};
 use burn::tensor::module::conv1d;
 use burn::tensor::ops::ConvOptions;
@@ -456,31 +454,8 @@ pub fn load(dir: &Path, device: &Device) -> Result<Wav2Vec2, EncoderError> {
         .and_then(|r| r.add_pattern(r"parametrizations\.weight\.original0", "weight_g"))
         .and_then(|r| r.add_pattern(r"parametrizations\.weight\.original1", "weight_v"))
         .expect("valid patterns");
-    let st = dir.join("model.safetensors");
-    let pt = dir.join("pytorch_model.bin");
-    let (path, result) = if st.is_file() {
-        let mut store = SafetensorsStore::from_file(&st)
-            .with_from_adapter(PyTorchToBurnAdapter)
-            .remap(remap)
-            .allow_partial(true)
-            .validate(false);
-        (
-            st.clone(),
-            model.load_from(&mut store).map_err(|e| werr(&st, e))?,
-        )
-    } else if pt.is_file() {
-        let mut store = PytorchStore::from_file(&pt)
-            .remap(remap)
-            .allow_partial(true)
-            .validate(false);
-        (
-            pt.clone(),
-            model.load_from(&mut store).map_err(|e| werr(&pt, e))?,
-        )
-    } else {
-        return Err(werr(dir, "no model.safetensors or pytorch_model.bin"));
-    };
-    crate::encoder::check_loaded(&path, &result)?;
+    let path = formats::weights::load_hf_weights(&mut model, dir, remap)
+        .map_err(|(path, reason)| werr(&path, reason))?;
     let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let family = if config.model_type.is_empty() {
         "wav2vec2"

@@ -14,9 +14,7 @@ use std::path::Path;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig, PaddingConfig1d};
-use burn::store::{
-    KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
-};
+use burn::store::{KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
@@ -463,7 +461,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
     let remap = KeyRemapper::new()
         .add_pattern(r"^(model\.)?encoder\.", "")
         .expect("valid pattern");
-    let (config, mut model, path, result) = if ct2.is_file() {
+    let (config, mut model, path) = if ct2.is_file() {
         let vars = read_ct2(&ct2)?;
         let (config, bytes) = ct2_to_hf(&ct2, &vars)?;
         config.validate().map_err(|e| werr(&ct2, e))?;
@@ -474,7 +472,8 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
             .allow_partial(true)
             .validate(false);
         let r = model.load_from(&mut store).map_err(|e| werr(&ct2, e))?;
-        (config, model, ct2, r)
+        crate::encoder::check_loaded(&ct2, &r)?;
+        (config, model, ct2)
     } else {
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| werr(&cfg_path, e))?;
@@ -483,30 +482,18 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
         config.validate().map_err(|e| werr(&cfg_path, e))?;
         let st = dir.join("model.safetensors");
         let pt = dir.join("pytorch_model.bin");
-        let weights = if st.is_file() { &st } else { &pt };
-        crate::encoder::check_size(&cfg_path, config.parameters(), weights)?;
-        let mut model = config.init(device);
-        if st.is_file() {
-            let mut store = SafetensorsStore::from_file(&st)
-                .with_from_adapter(PyTorchToBurnAdapter)
-                .remap(remap)
-                .allow_partial(true)
-                .validate(false);
-            let r = model.load_from(&mut store).map_err(|e| werr(&st, e))?;
-            (config, model, st, r)
-        } else if pt.is_file() {
-            let mut store = PytorchStore::from_file(&pt)
-                .remap(remap)
-                .allow_partial(true)
-                .validate(false);
-            let r = model.load_from(&mut store).map_err(|e| werr(&pt, e))?;
-            (config, model, pt, r)
-        } else {
+        if !st.is_file() && !pt.is_file() {
             return Err(werr(
                 dir,
                 "no model.bin (CTranslate2), model.safetensors or pytorch_model.bin",
             ));
         }
+        let weights = if st.is_file() { &st } else { &pt };
+        crate::encoder::check_size(&cfg_path, config.parameters(), weights)?;
+        let mut model = config.init(device);
+        let path = formats::weights::load_hf_weights(&mut model, dir, remap)
+            .map_err(|(path, reason)| werr(&path, reason))?;
+        (config, model, path)
     };
     if config.num_mel_bins != logmel::N_MELS {
         return Err(werr(
@@ -518,7 +505,6 @@ pub fn load(dir: &Path, device: &Device) -> Result<Whisper, EncoderError> {
             ),
         ));
     }
-    crate::encoder::check_loaded(&path, &result)?;
     model = model.valid();
     let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let identity = format!(

@@ -2,9 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::store::{
-    KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
-};
+use burn::store::{KeyRemapper, ModuleSnapshot};
 use burn::tensor::Device;
 use burn::tensor::{Bool, Int, Tensor, TensorData};
 
@@ -19,7 +17,8 @@ pub enum LoadError {
     File { path: PathBuf, reason: String },
     #[error(transparent)]
     Tokenizer(#[from] TokenizerError),
-    #[error("{path}: weights do not fit the model: {reason}")]
+    /// The weights file (or folder) and what does not fit ([`formats::weights`]'s words).
+    #[error("{path}: {reason}")]
     Weights { path: PathBuf, reason: String },
 }
 
@@ -68,35 +67,8 @@ fn load_weights<M: ModuleSnapshot>(
     dir: &Path,
     remap: Option<KeyRemapper>,
 ) -> Result<(), LoadError> {
-    let st = dir.join("model.safetensors");
-    let pt = dir.join("pytorch_model.bin");
-    let remap = remap.unwrap_or_default();
-    let (weights, result) = if st.is_file() {
-        let mut store = SafetensorsStore::from_file(&st)
-            .with_from_adapter(PyTorchToBurnAdapter)
-            .remap(remap)
-            .allow_partial(true)
-            .validate(false);
-        let r = model.load_from(&mut store).map_err(|e| file(&st, e))?;
-        (st, r)
-    } else if pt.is_file() {
-        let mut store = PytorchStore::from_file(&pt)
-            .remap(remap)
-            .allow_partial(true)
-            .validate(false);
-        let r = model.load_from(&mut store).map_err(|e| file(&pt, e))?;
-        (pt, r)
-    } else {
-        return Err(file(dir, "no model.safetensors or pytorch_model.bin"));
-    };
-    if let Some(reason) =
-        formats::weights::misfit(result.applied.len(), &result.errors, &result.missing)
-    {
-        return Err(LoadError::Weights {
-            path: weights,
-            reason,
-        });
-    }
+    formats::weights::load_hf_weights(model, dir, remap.unwrap_or_default())
+        .map_err(|(path, reason)| LoadError::Weights { path, reason })?;
     Ok(())
 }
 
