@@ -510,11 +510,15 @@ fn walk_mp4(b: &[u8], depth: usize) -> Result<(), String> {
         } else if size == 0 {
             size = (b.len() - at) as u64;
         }
-        if size < header as u64 || at as u64 + size > b.len() as u64 {
+        if size < header as u64 {
             // Let the decoder describe box-level damage; only table counts are checked here.
             return Ok(());
         }
-        let body = &b[at + header..at + size as usize];
+        // A box that runs past the end of the file is checked as far as it goes: symphonia
+        // reads such a box to the end of the file too (the fuzzer found a `moov` 23 bytes too
+        // long around an `stsc` count that made it ask for 32 GB).
+        let end = (at as u64).saturating_add(size).min(b.len() as u64) as usize;
+        let body = &b[at + header..end];
         if depth < 8 && CONTAINERS.iter().any(|c| **c == kind) {
             walk_mp4(body, depth + 1)?;
         } else {
@@ -544,7 +548,7 @@ fn walk_mp4(b: &[u8], depth: usize) -> Result<(), String> {
                 }
             }
         }
-        at += size as usize;
+        at = end;
     }
     Ok(())
 }

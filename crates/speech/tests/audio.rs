@@ -202,3 +202,24 @@ fn an_m4a_with_an_impossible_table_count_is_refused_before_decoding() {
         "{e}"
     );
 }
+
+/// The same table count inside a `moov` box whose size runs past the end of the file (the
+/// fuzzer's 64-bit mutation found it: the check stopped at the box that did not fit and let
+/// symphonia, which reads such a box to the end of the file, ask for 32 GB and abort).
+#[test]
+fn a_table_count_in_a_box_cut_short_is_refused_too() {
+    let mut bytes = std::fs::read(fx("tone.m4a")).unwrap();
+    let moov = bytes.windows(4).position(|w| w == b"moov").unwrap();
+    let size = u32::from_be_bytes(bytes[moov - 4..moov].try_into().unwrap());
+    bytes[moov - 4..moov].copy_from_slice(&(size + 64).to_be_bytes());
+    let stsc = bytes.windows(4).position(|w| w == b"stsc").unwrap();
+    bytes[stsc + 8..stsc + 12].copy_from_slice(&0x4000_0000u32.to_be_bytes());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut_short.m4a");
+    std::fs::write(&path, bytes).unwrap();
+    let e = audio::load_16k(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("cut_short.m4a") && e.contains("stsc atom claims 1073741824 entries"),
+        "{e}"
+    );
+}
