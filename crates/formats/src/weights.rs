@@ -18,9 +18,10 @@ pub fn misfit(
     missing: &[(String, String)],
 ) -> Option<String> {
     let total = applied + mismatched.len() + missing.len();
-    let list = |items: Vec<String>| {
-        let more = if items.len() > NAMED { "; …" } else { "" };
-        let named: Vec<String> = items.into_iter().take(NAMED).collect();
+    // The first NAMED of `items` (of `count`), then "…" if there are more.
+    let list = |count: usize, items: &mut dyn Iterator<Item = String>| {
+        let named: Vec<String> = items.take(NAMED).collect();
+        let more = if count > NAMED { "; …" } else { "" };
         format!("{}{more}", named.join("; "))
     };
     let mut parts = Vec::new();
@@ -29,14 +30,20 @@ pub fn misfit(
             "{} of {total} tensors do not fit the model ({}); were these weights made for \
              another configuration?",
             mismatched.len(),
-            list(mismatched.iter().map(ToString::to_string).collect())
+            list(
+                mismatched.len(),
+                &mut mismatched.iter().map(ToString::to_string)
+            )
         ));
     }
     if !missing.is_empty() {
         parts.push(format!(
             "{} of {total} tensors of the model are not in the file ({})",
             missing.len(),
-            list(missing.iter().map(|(path, _)| path.clone()).collect())
+            list(
+                missing.len(),
+                &mut missing.iter().map(|(path, _)| path.clone())
+            )
         ));
     }
     (!parts.is_empty()).then(|| parts.join("; "))

@@ -55,7 +55,8 @@ pub enum EncoderError {
     Input(String),
 }
 
-/// Turns a store's load report into an error naming the weights file when tensors are missing.
+/// Turns a store's load report into an error naming the weights file when tensors are missing
+/// or do not fit ([`formats::weights::misfit`]).
 pub fn check_loaded(path: &Path, result: &burn::store::ApplyResult) -> Result<(), EncoderError> {
     match formats::weights::misfit(result.applied.len(), &result.errors, &result.missing) {
         None => Ok(()),

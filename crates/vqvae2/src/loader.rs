@@ -52,29 +52,26 @@ pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>, String> {
 /// mismatch; weights of another model size made that 30,000 characters).
 pub fn load_model_bytes<M: Module>(model: &mut M, bytes: Vec<u8>) -> Result<(), String> {
     let bytes = Bytes::from_bytes_vec(bytes);
-    let as_saved = apply(model, BurnpackStore::from_bytes(Some(bytes.clone())))?;
-    if fits(&as_saved.1) {
-        *model = as_saved.0;
+    let (trial, as_saved) = apply(model, BurnpackStore::from_bytes(Some(bytes.clone())))?;
+    let Some(as_saved_misfit) = misfit(&as_saved) else {
+        *model = trial;
         return Ok(());
-    }
-    let remapped = apply(
-        model,
-        BurnpackStore::from_bytes(Some(bytes)).remap(remapper()),
-    )?;
-    if fits(&remapped.1) {
-        *model = remapped.0;
-        return Ok(());
-    }
-    // Describe the reading that matched more of the model.
-    let best = if remapped.1.applied.len() > as_saved.1.applied.len() {
-        &remapped.1
-    } else {
-        &as_saved.1
     };
-    Err(describe(best))
+    let store = BurnpackStore::from_bytes(Some(bytes)).remap(remapper());
+    let (trial, remapped) = apply(model, store)?;
+    let Some(remapped_misfit) = misfit(&remapped) else {
+        *model = trial;
+        return Ok(());
+    };
+    // Describe the reading that matched more of the model.
+    Err(if remapped.applied.len() > as_saved.applied.len() {
+        remapped_misfit
+    } else {
+        as_saved_misfit
+    })
 }
 
-/// `model` with the store's tensors applied (burn's checks off, so that [`describe`] sees
+/// `model` with the store's tensors applied (burn's checks off, so that [`misfit`] sees
 /// them all), and what was applied; `Err` when the bytes are not a burnpack file.
 fn apply<M: Module>(model: &M, store: BurnpackStore) -> Result<(M, ApplyResult), String> {
     let mut store = store.validate(false).allow_partial(true);
@@ -83,13 +80,9 @@ fn apply<M: Module>(model: &M, store: BurnpackStore) -> Result<(M, ApplyResult),
     Ok((trial, result))
 }
 
-/// Every tensor of the model found, with its shape (tensors the file has beyond the model's
-/// are allowed, as burn allows them).
-fn fits(r: &ApplyResult) -> bool {
-    r.errors.is_empty() && r.missing.is_empty()
-}
-
-/// What did not fit, in [`formats::weights::misfit`]'s words.
-fn describe(r: &ApplyResult) -> String {
-    formats::weights::misfit(r.applied.len(), &r.errors, &r.missing).unwrap_or_default()
+/// What did not fit, in [`formats::weights::misfit`]'s words; `None` when every tensor of the
+/// model was found with its shape (tensors the file has beyond the model's are allowed, as
+/// burn allows them).
+fn misfit(r: &ApplyResult) -> Option<String> {
+    formats::weights::misfit(r.applied.len(), &r.errors, &r.missing)
 }
