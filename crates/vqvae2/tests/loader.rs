@@ -138,6 +138,9 @@ fn a_seed_draws_the_same_initial_model_as_the_first_layout() {
 /// both shapes; the error once listed all ~200 mismatches, twice (as saved and remapped).
 #[test]
 fn weights_of_another_size_are_refused_with_a_short_error() {
+    // It draws from the device RNG, so it must not run between another test's seed and
+    // that test's draws.
+    let _g = seeded();
     let device = Device::flex();
     let small = Stage1Config::tiny();
     let mut big = small.clone();

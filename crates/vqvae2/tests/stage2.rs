@@ -229,6 +229,9 @@ fn tiny2() -> Stage2Config {
 
 #[test]
 fn the_generator_refuses_bad_requests_with_a_reason() {
+    // It draws from the device RNG, so it must not run between another test's seed and
+    // that test's draws.
+    let _g = seeded();
     let device = Device::flex();
     let c1 = Stage1Config::tiny();
     let c2 = tiny2();
