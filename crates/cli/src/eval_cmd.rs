@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use vqface::eval::{self, EvalOptions};
+use vqface::run::RunChoice;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -13,11 +14,8 @@ pub struct EvalArgs {
     /// Print and write Table 2 (the four ablation variants; trains missing ones).
     #[arg(long)]
     table2: bool,
-    /// The run to evaluate (default: the newest under --runs).
-    #[arg(long)]
-    run: Option<PathBuf>,
-    #[arg(long, default_value = "runs")]
-    runs: PathBuf,
+    #[command(flatten)]
+    run: RunChoice,
     /// For --table2: run directories of the variants (each run.json names its variant).
     #[arg(long, num_args = 1..)]
     variant_runs: Vec<PathBuf>,
@@ -37,10 +35,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         bail!("--stage2-seeds retrains Table 2's variants: add --table2");
     }
     a.options.check()?;
-    let run = match &a.run {
-        Some(r) => r.clone(),
-        None => vqface::run::newest_run(&a.runs)?,
-    };
+    let run = a.run.resolve()?;
     if a.table1 {
         let t = eval::table1(&run, &a.options)?;
         print!("{}", eval::table_text("Table 1", &t.rows));

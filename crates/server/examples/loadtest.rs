@@ -210,8 +210,14 @@ async fn stream_mode(a: &Args) {
 
 fn compute_mode(a: &Args) {
     let run = a.run.clone().expect("--run");
-    let service =
-        vqface::service::Service::load(&run, a.stream_window, a.stream_overlap).expect("run");
+    let service = vqface::service::Service::load(
+        &run,
+        vqface::service::Windowing {
+            window: a.stream_window,
+            overlap: a.stream_overlap,
+        },
+    )
+    .expect("run");
     let samples = speech::load_16k(&a.audio).expect("audio").samples;
     let cond = service
         .condition(&[vqface::service::KeyedText::parse(&a.text).expect("text")])

@@ -30,11 +30,8 @@ pub use worker::{Format, ModelSpec};
 /// How the server runs (the `cli serve` flags).
 #[derive(clap::Args, Debug, Clone)]
 pub struct Config {
-    /// The run (default: the newest under --runs).
-    #[arg(long)]
-    pub run: Option<PathBuf>,
-    #[arg(long, default_value = "runs")]
-    pub runs: PathBuf,
+    #[command(flatten)]
+    pub run: vqface::run::RunChoice,
     /// Address to listen on; localhost unless told otherwise.
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
@@ -57,10 +54,8 @@ pub struct Config {
     #[arg(long, default_value_t = 60.0)]
     pub timeout_s: f64,
     /// Offline windowing (as `cli generate`).
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
-    pub window: usize,
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
-    pub overlap: usize,
+    #[command(flatten)]
+    pub windowing: vqface::service::Windowing,
     /// Streaming windowing: the look-ahead is between overlap + 3 and window + 2 frames.
     #[arg(long, default_value_t = 32)]
     pub stream_window: usize,
@@ -82,7 +77,7 @@ impl Config {
             c: Config,
         }
         let mut c = P::parse_from(["serve"]).c;
-        c.run = Some(run);
+        c.run = vqface::run::RunChoice::of(run);
         c
     }
 }
@@ -158,10 +153,7 @@ impl State {
 
 /// Loads the run (every worker) and builds the application.
 pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
-    let run = match &config.run {
-        Some(r) => r.clone(),
-        None => vqface::run::newest_run(&config.runs)?,
-    };
+    let run = config.run.resolve()?;
     if !(config.max_audio_s > 0.0 && config.max_audio_s.is_finite()) {
         return Err(vqface::Error::msg(
             "--max-audio-s must be a positive number",
@@ -170,8 +162,7 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
     let spec = ModelSpec {
         run: run.clone(),
         flame: config.flame.clone(),
-        window: config.window,
-        overlap: config.overlap,
+        windowing: config.windowing,
         stream_window: config.stream_window,
         stream_overlap: config.stream_overlap,
         max_stream_samples: (config.max_audio_s * speech::SPEECH_RATE as f64) as usize,
@@ -189,8 +180,8 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
         "fps": corpus::FPS,
         "frame_dim": corpus::FRAME_DIM,
         "sample_rate": speech::SPEECH_RATE,
-        "window": config.window,
-        "overlap": config.overlap,
+        "window": config.windowing.window,
+        "overlap": config.windowing.overlap,
         "stream": {
             "window": config.stream_window,
             "overlap": config.stream_overlap,

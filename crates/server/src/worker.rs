@@ -99,8 +99,7 @@ impl Queue {
 pub struct ModelSpec {
     pub run: PathBuf,
     pub flame: Option<PathBuf>,
-    pub window: usize,
-    pub overlap: usize,
+    pub windowing: vqface::service::Windowing,
     pub stream_window: usize,
     pub stream_overlap: usize,
     pub max_stream_samples: usize,
@@ -170,7 +169,7 @@ impl Worker {
             None => None,
         };
         // The run and its encoders load once; the streaming windowing shares them.
-        let service = Service::load(&spec.run, spec.window, spec.overlap)?;
+        let service = Service::load(&spec.run, spec.windowing)?;
         let stream_service = service.windowed(spec.stream_window, spec.stream_overlap)?;
         Ok(Self {
             service,

@@ -23,6 +23,12 @@ struct GenArgs {
     g: vqface::generate::GenerateRequest,
 }
 
+/// The server's default streaming windowing (`--stream-window 32 --stream-overlap 8`).
+const STREAM_WINDOWING: vqface::service::Windowing = vqface::service::Windowing {
+    window: 32,
+    overlap: 8,
+};
+
 struct Fixture {
     _dir: tempfile::TempDir,
     run: PathBuf,
@@ -412,7 +418,7 @@ fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
 
     // Offline with the streaming windowing: the same frames up to the features (computed on
     // the audio around each window instead of the whole clip).
-    let service = vqface::service::Service::load(&f.run, 32, 8).unwrap();
+    let service = vqface::service::Service::load(&f.run, STREAM_WINDOWING).unwrap();
     let cond = service
         .condition(&[vqface::service::KeyedText::parse("A woman feels furious.").unwrap()])
         .unwrap();
@@ -482,7 +488,7 @@ fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
 #[test]
 fn a_stream_session_gives_the_same_frames_however_the_audio_is_cut() {
     let f = fixture();
-    let service = vqface::service::Service::load(&f.run, 32, 8).unwrap();
+    let service = vqface::service::Service::load(&f.run, STREAM_WINDOWING).unwrap();
     let cond = service
         .condition(&[vqface::service::KeyedText::parse("A woman feels sad.").unwrap()])
         .unwrap();

@@ -32,8 +32,12 @@ pub struct EvalOptions {
     /// FLAME model (default: the synthetic head in data/) and its region files.
     #[arg(long)]
     pub flame: Option<PathBuf>,
+    /// The lip vertex list of --flame, one index a line, for LVE (default: the synthetic
+    /// head's).
     #[arg(long)]
     pub lips: Option<PathBuf>,
+    /// The upper-face vertex list of --flame, one index a line, for FDD (default: the
+    /// synthetic head's).
     #[arg(long)]
     pub upper: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]

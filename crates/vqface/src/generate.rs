@@ -10,8 +10,8 @@ use flame::npy::NpyArray;
 
 use crate::bail;
 use crate::error::{Context, Result};
-use crate::run::newest_run;
-use crate::service::{KeyedText, Service};
+use crate::run::RunChoice;
+use crate::service::{KeyedText, Service, Windowing};
 
 /// What to generate: the `cli generate` flags (the type doubles as their argument group).
 #[derive(clap::Args, Clone, Debug)]
@@ -34,11 +34,8 @@ pub struct GenerateRequest {
     pub seed: u64,
     #[arg(long)]
     pub out: PathBuf,
-    /// The run (default: the newest under --runs).
-    #[arg(long)]
-    pub run: Option<PathBuf>,
-    #[arg(long, default_value = "runs")]
-    pub runs: PathBuf,
+    #[command(flatten)]
+    pub run: RunChoice,
     /// FLAME model (default: the synthetic head in data/).
     #[arg(long)]
     pub flame: Option<PathBuf>,
@@ -55,12 +52,8 @@ pub struct GenerateRequest {
     /// Also render OUT/face.mp4 with the audio (needs ffmpeg).
     #[arg(long)]
     pub video: bool,
-    /// Window and overlap in frames for long audio (window: a multiple of 16, at least 32;
-    /// overlap: at most half the window).
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
-    pub window: usize,
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
-    pub overlap: usize,
+    #[command(flatten)]
+    pub windowing: Windowing,
     /// Also solve blendshape weights of this rig for the first sample (a folder of OBJ targets
     /// or a .glb with morph targets, in the FLAME model's topology): OUT/weights.json,
     /// weights_livelink.csv, blendshapes.glb.
@@ -113,11 +106,8 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         .map(|t| KeyedText::parse(t))
         .collect::<Result<Vec<_>>>()?;
     crate::service::check_texts(&texts)?;
-    let run = match &a.run {
-        Some(r) => r.clone(),
-        None => newest_run(&a.runs)?,
-    };
-    let service = Service::load(&run, a.window, a.overlap)?;
+    let run = a.run.resolve()?;
+    let service = Service::load(&run, a.windowing)?;
     // A baseline is loaded (and checked) before any audio is encoded.
     let baseline = match a.baseline.as_deref() {
         None => None,

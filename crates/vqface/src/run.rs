@@ -174,6 +174,35 @@ pub fn augment_configs(preset: &str) -> (Augment, Augment) {
     }
 }
 
+/// Which run a command uses: `--run DIR`, else the newest under `--runs` (the flags of
+/// `generate`, `eval` and `serve`; the type doubles as their argument group).
+#[derive(clap::Args, Clone, Debug, PartialEq)]
+pub struct RunChoice {
+    /// The run (default: the newest under --runs).
+    #[arg(long)]
+    pub run: Option<PathBuf>,
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+}
+
+impl RunChoice {
+    /// This run directory.
+    pub fn of(run: PathBuf) -> Self {
+        Self {
+            run: Some(run),
+            runs: PathBuf::from("runs"),
+        }
+    }
+
+    /// The run directory: `--run`, else [`newest_run`] under `--runs`.
+    pub fn resolve(&self) -> Result<PathBuf> {
+        match &self.run {
+            Some(r) => Ok(r.clone()),
+            None => newest_run(&self.runs),
+        }
+    }
+}
+
 /// The newest run under `runs/` (by its run.json's modification time).
 pub fn newest_run(root: &Path) -> Result<PathBuf> {
     let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
@@ -240,4 +269,57 @@ pub fn identity_vector(cfg: &RunConfig, subject: Option<&str>) -> Vec<f32> {
 /// samples.
 pub fn clip_seed(eval_seed: u64, clip_name: &str) -> u64 {
     eval_seed ^ corpus::text::fnv1a(clip_name.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, SystemTime};
+
+    fn run_dir(root: &Path, name: &str, age_s: u64) -> PathBuf {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = std::fs::File::create(dir.join("run.json")).unwrap();
+        f.set_modified(SystemTime::now() - Duration::from_secs(age_s))
+            .unwrap();
+        dir
+    }
+
+    /// `--run` wins; otherwise the run whose run.json is newest, not the newest folder name
+    /// nor a folder without a run.json.
+    #[test]
+    fn a_run_choice_takes_run_else_the_newest_run_json() {
+        let root = tempfile::tempdir().unwrap();
+        let old = run_dir(root.path(), "a-old", 3600);
+        let new = run_dir(root.path(), "m-new", 60);
+        std::fs::create_dir_all(root.path().join("z-no-run-json")).unwrap();
+        let newest = RunChoice {
+            run: None,
+            runs: root.path().to_path_buf(),
+        };
+        assert_eq!(newest.resolve().unwrap(), new);
+        let given = RunChoice {
+            run: Some(old.clone()),
+            ..newest
+        };
+        assert_eq!(given.resolve().unwrap(), old);
+    }
+
+    #[test]
+    fn no_run_under_runs_is_an_error_naming_the_folder() {
+        let root = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(root.path().join("not-a-run")).unwrap();
+        let e = RunChoice {
+            run: None,
+            runs: root.path().to_path_buf(),
+        }
+        .resolve()
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains(&root.path().display().to_string()), "{e}");
+        assert!(e.contains("no run directory with a run.json"), "{e}");
+        let missing = root.path().join("absent");
+        let e = newest_run(&missing).unwrap_err().to_string();
+        assert!(e.contains("no runs yet"), "{e}");
+    }
 }

@@ -105,6 +105,18 @@ impl Condition {
     }
 }
 
+/// How offline generation cuts long audio: the `--window` and `--overlap` flags of
+/// `generate` and `serve` (the type doubles as their argument group).
+#[derive(clap::Args, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Windowing {
+    /// Window and overlap in frames for long audio (window: a multiple of 16, at least 32;
+    /// overlap: at most half the window).
+    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
+    pub window: usize,
+    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
+    pub overlap: usize,
+}
+
 /// A run ready to generate. Cloning shares the model and the encoders.
 #[derive(Clone)]
 pub struct Service {
@@ -120,7 +132,8 @@ pub struct Service {
 
 impl Service {
     /// Loads the run's generator (with the given windowing) and encoders.
-    pub fn load(run: &Path, window: usize, overlap: usize) -> Result<Self> {
+    pub fn load(run: &Path, windowing: Windowing) -> Result<Self> {
+        let Windowing { window, overlap } = windowing;
         let cfg = RunConfig::read(&run.join("run.json"))?;
         let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
         let generator = load_generator(run, &cfg, &device)?
