@@ -7,6 +7,9 @@
 #                                     the same sitting (it waits for a quiet machine) and print
 #                                     ratios; the JSON then has `torch` and `ratio` objects
 #   tools/bench.sh --only flame,...   only these groups: stage1, stage2, codebook, flame
+#   tools/bench.sh --native           a build for this CPU only (RUSTFLAGS="-C target-cpu=native"),
+#                                     in its own target folder ($CARGO_TARGET_DIR-native; the
+#                                     first run compiles burn again, ~15 min on 2 cores)
 #
 # With --torch, the two B = 1 inference rows are then also measured interleaved
 # (tools/bench_interleaved.py: vqface and PyTorch taking turns batch by batch, ~1.5 min), since
@@ -21,16 +24,23 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${VQFACE_TARGET_DIR:-${HOME:-/root}/.cache/vqface/target}}"
-JSON="" TORCH="" ONLY="stage1,stage2,codebook,flame"
+JSON="" TORCH="" ONLY="stage1,stage2,codebook,flame" NATIVE=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --json) JSON="$2"; shift 2 ;;
     --torch) TORCH="$2"; shift 2 ;;
     --only) ONLY="$2"; shift 2 ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    --native) NATIVE=1; shift ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     *) echo "bench.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
+if [ -n "$NATIVE" ]; then
+  # The default build stays portable (AVX-512 and AVX2 kernels chosen at run time); this one
+  # lets LLVM use every instruction of this CPU everywhere, and may not run on another.
+  export RUSTFLAGS="${RUSTFLAGS:+$RUSTFLAGS }-C target-cpu=native"
+  export CARGO_TARGET_DIR="$CARGO_TARGET_DIR-native"
+fi
 benches=()
 for g in ${ONLY//,/ }; do
   case "$g" in
@@ -43,13 +53,14 @@ for g in ${ONLY//,/ }; do
 done
 # Each gated bench writes its clean-call counts anew (benches/common/mod.rs).
 find "$CARGO_TARGET_DIR/criterion" -name quiet_gate.json -delete 2>/dev/null || true
+SINCE=$(date +%s)
 cargo bench --workspace "${benches[@]}" -- --noplot
 TORCH_JSON=""
 if [ -n "$TORCH" ]; then
   TORCH_JSON="$CARGO_TARGET_DIR/torch_reference_$(date -u +%Y%m%dT%H%M%S).json"
   "$TORCH" ../shared/bench/torch_reference.py --out "$TORCH_JSON"
 fi
-python3 tools/bench_report.py "$CARGO_TARGET_DIR/criterion" "${TORCH_JSON:-}" "${JSON:-}"
+python3 tools/bench_report.py "$CARGO_TARGET_DIR/criterion" "${TORCH_JSON:-}" "${JSON:-}" "$SINCE"
 if [ -n "$TORCH" ] && [[ ",$ONLY," == *,stage1,* || ",$ONLY," == *,stage2,* ]]; then
   echo
   echo "The same two inference paths interleaved with PyTorch (tools/bench_interleaved.py):"

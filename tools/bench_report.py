@@ -1,6 +1,10 @@
 """Reads criterion's medians and a PyTorch reference JSON; prints the table tools/bench.sh
 shows and optionally writes the figures as JSON. Usage: bench_report.py CRITERION_DIR
-[TORCH_JSON|""] [OUT_JSON|""]."""
+[TORCH_JSON|""] [OUT_JSON|""] [SINCE].
+
+SINCE (Unix seconds, what tools/bench.sh passes): estimates written before it belong to an
+earlier sitting (criterion keeps every bench's last run in the same folder, and `--only` runs
+some of them) and are left out, so no figure of another sitting is shown as this run's."""
 import datetime
 import json
 import os
@@ -8,6 +12,7 @@ import platform
 import sys
 
 CRIT, TORCH, OUT = sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else "", sys.argv[3] if len(sys.argv) > 3 else ""
+SINCE = float(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[4] else None
 STORED = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "bench", "torch_reference_2core_xeon_avx512.json")
 LOOKUP_FLOPS = 2 * 16384 * 256 * 256  # the distance matmul of N = 16384, K = 256, D = 256
 
@@ -24,7 +29,7 @@ KEYS = [
 
 def median_s(path):
     f = os.path.join(CRIT, path, "new", "estimates.json")
-    if not os.path.exists(f):
+    if not os.path.exists(f) or (SINCE is not None and os.path.getmtime(f) < SINCE):
         return None
     return json.load(open(f))["median"]["point_estimate"] / 1e9
 

@@ -16,6 +16,7 @@ esac
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release
+python3 tools/test_bench_report.py
 if [ "$FULL" = 1 ]; then
   cargo check --workspace --all-targets --release --features vqvae2/wgpu
 fi
