@@ -181,16 +181,19 @@ pub struct RunChoice {
     /// The run (default: the newest under --runs).
     #[arg(long)]
     pub run: Option<PathBuf>,
-    #[arg(long, default_value = "runs")]
+    #[arg(long, default_value = DEFAULT_RUNS)]
     pub runs: PathBuf,
 }
+
+/// Where runs are kept unless `--runs` says otherwise.
+pub const DEFAULT_RUNS: &str = "runs";
 
 impl RunChoice {
     /// This run directory.
     pub fn of(run: PathBuf) -> Self {
         Self {
             run: Some(run),
-            runs: PathBuf::from("runs"),
+            runs: PathBuf::from(DEFAULT_RUNS),
         }
     }
 
