@@ -31,8 +31,30 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if !a.table1 && !a.table2 {
         bail!("say what to evaluate: --table1 and/or --table2");
     }
-    if !a.table2 && !a.stage2_seeds.is_empty() {
-        bail!("--stage2-seeds retrains Table 2's variants: add --table2");
+    // Each table's options without it would be taken and not used.
+    let unread = |flags: &[(&str, bool)], table: &str| {
+        let set: Vec<&str> = flags.iter().filter(|f| f.1).map(|f| f.0).collect();
+        if set.is_empty() {
+            return Ok(());
+        }
+        bail!(
+            "{}: not read without --{table} (its options)",
+            set.join(", ")
+        )
+    };
+    if !a.table1 {
+        let o = &a.options;
+        unread(
+            &[("--baselines", o.baselines), ("--no-control", o.no_control)],
+            "table1",
+        )?;
+    }
+    if !a.table2 {
+        let t2 = [
+            ("--variant-runs", !a.variant_runs.is_empty()),
+            ("--stage2-seeds", !a.stage2_seeds.is_empty()),
+        ];
+        unread(&t2, "table2")?;
     }
     a.options.check()?;
     let run = a.run.resolve()?;

@@ -104,6 +104,28 @@ pub fn run(a: RenderArgs) -> Result<()> {
     if !(a.fps.is_finite() && (1.0..=MAX_FPS).contains(&a.fps)) {
         bail!("--fps {}: 1 to {MAX_FPS} frames per second", a.fps);
     }
+    if let Some(m) = a.heatmap_max_mm {
+        if a.heatmap_gt.is_none() {
+            bail!("--heatmap-max-mm: not read without --heatmap-gt (it is the heatmap's scale)");
+        }
+        if !(m.is_finite() && m > 0.0) {
+            bail!("--heatmap-max-mm {m}: a positive number of millimetres");
+        }
+    }
+    let mp4 = a
+        .out
+        .as_ref()
+        .is_some_and(|o| o.extension().is_some_and(|e| e == "mp4"));
+    if a.audio.is_some() && !mp4 && a.glb.is_none() {
+        bail!("--audio: not read without an .mp4 --out (muxed into it) or --glb (named in it)");
+    }
+    let panels = 1 + a.compare.len();
+    if let Some(l) = &a.labels {
+        let n = l.split(',').count();
+        if n != panels {
+            bail!("--labels {l:?}: {n} labels for {panels} panels (--verts and each --compare)");
+        }
+    }
     let model = load_model(a.model.as_deref())?;
     let v = model.n_verts;
     let main = read_sequence(&a.verts, v)?;

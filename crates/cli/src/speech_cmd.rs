@@ -36,6 +36,7 @@ pub fn run(a: SpeechArgs) -> Result<()> {
     {
         bail!("--fps {fps}: 1 to {MAX_FPS} frames per second");
     }
+    vqface::encoders::check_speech_weights("--weights", &a.encoder, a.weights.as_deref())?;
     let device = burn::tensor::Device::flex();
     let audio = speech::load_16k(&a.audio)?;
     let started = Instant::now();

@@ -24,9 +24,10 @@ pub struct TextArgs {
     /// Output embeddings (N, D) float32.
     #[arg(long)]
     out: PathBuf,
-    /// Width of the `learned` encoder (untrained here: seeded random word vectors).
-    #[arg(long, default_value_t = 64)]
-    dim: usize,
+    /// Width of the `learned` encoder (untrained here: seeded random word vectors; default
+    /// 64). The pretrained ones have their own.
+    #[arg(long)]
+    dim: Option<usize>,
     /// Sentences to encode.
     #[arg(required = true)]
     sentences: Vec<String>,
@@ -35,9 +36,19 @@ pub struct TextArgs {
 /// Widest embedding the `learned` text encoder makes.
 pub const MAX_DIM: usize = 8192;
 
+/// Width of the `learned` encoder without `--dim`.
+const DEFAULT_DIM: usize = 64;
+
 pub fn run(a: TextArgs) -> Result<()> {
-    if !(1..=MAX_DIM).contains(&a.dim) {
-        anyhow::bail!("--dim {}: 1 to {MAX_DIM}", a.dim);
+    let dim = match (a.encoder, a.dim) {
+        (EncoderKind::Learned, d) => d.unwrap_or(DEFAULT_DIM),
+        (_, Some(d)) => {
+            bail!("--dim {d}: the width of --encoder learned; a pretrained encoder has its own")
+        }
+        (_, None) => DEFAULT_DIM,
+    };
+    if !(1..=MAX_DIM).contains(&dim) {
+        bail!("--dim {dim}: 1 to {MAX_DIM}");
     }
     let device = Device::flex();
     let s: Vec<&str> = a.sentences.iter().map(String::as_str).collect();
@@ -69,7 +80,7 @@ pub fn run(a: TextArgs) -> Result<()> {
             eprintln!("note: the learned encoder is untrained here (seeded random word vectors)");
             device.seed(0);
             let vocab = LearnedVocab::build(s.iter().copied());
-            LearnedText::new(&vocab, a.dim, &device).forward(&vocab, &s, &device)
+            LearnedText::new(&vocab, dim, &device).forward(&vocab, &s, &device)
         }
     };
     let [n, d] = emb.dims();

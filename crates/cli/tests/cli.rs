@@ -8,6 +8,12 @@ use flame::npy::NpyArray;
 
 mod common;
 
+/// The synthetic head shipped in data/.
+fn synthetic_head() -> flame::FlameModel {
+    flame::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"))
+        .unwrap()
+}
+
 /// [`cli`] with its arguments written as one command line (see [`common::line_args`]).
 fn cli_line(line: &str, paths: &[&Path]) -> std::process::Output {
     cli(&common::line_args(line, paths))
@@ -43,10 +49,7 @@ fn flame_decodes_the_shipped_demo_and_writes_objs() {
     );
     assert!(String::from_utf8_lossy(&o.stderr).contains("SYNTHETIC"));
     let v = NpyArray::read(&out).unwrap();
-    let model = flame::load(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
-    )
-    .unwrap();
+    let model = synthetic_head();
     assert_eq!(v.shape, vec![3, model.n_verts, 3]);
     let v = v.to_f32().unwrap();
     let n = model.n_verts * 3;
@@ -214,6 +217,56 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(".mp4 or .png"));
 }
 
+/// `render` options that would draw a wrong picture, or that nothing would read, are refused
+/// by name: a heatmap scale of NaN, zero or infinity drew a picture, labels that do not
+/// match the panels were dropped or left panels unlabelled, and a scale without a heatmap or
+/// audio without an MP4 or .glb were taken and not used.
+#[test]
+fn render_refuses_options_it_would_misdraw_or_not_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = synthetic_head();
+    let seq = d.join("seq.npy");
+    NpyArray::from_f32(vec![2, model.n_verts, 3], model.v_template.repeat(2))
+        .write(&seq)
+        .unwrap();
+    let (v, png) = (s(&seq), d.join("f.png"));
+    let png = s(&png);
+    for (extra, want) in [
+        (
+            vec!["--heatmap-gt", v, "--heatmap-max-mm=nan"],
+            "--heatmap-max-mm",
+        ),
+        (
+            vec!["--heatmap-gt", v, "--heatmap-max-mm", "0"],
+            "--heatmap-max-mm",
+        ),
+        (
+            vec!["--heatmap-gt", v, "--heatmap-max-mm=-5"],
+            "--heatmap-max-mm",
+        ),
+        (
+            vec!["--heatmap-gt", v, "--heatmap-max-mm", "inf"],
+            "--heatmap-max-mm",
+        ),
+        (vec!["--heatmap-max-mm", "5"], "--heatmap-gt"),
+        (
+            vec!["--compare", v, "--compare", v, "--labels", "a,b"],
+            "2 labels for 3 panels",
+        ),
+        (
+            vec!["--compare", v, "--labels", "a,b,c"],
+            "3 labels for 2 panels",
+        ),
+        (vec!["--audio", v], "--audio"),
+    ] {
+        let mut args = vec!["render", "--verts", v, "--out", png];
+        args.extend(&extra);
+        refused(&args, &[want]);
+    }
+    assert!(!d.join("f.png").exists());
+}
+
 #[test]
 fn text_writes_embeddings_for_every_encoder() {
     let dir = tempfile::tempdir().unwrap();
@@ -242,6 +295,16 @@ fn text_writes_embeddings_for_every_encoder() {
         &[&dir.path().join("x.npy")],
     );
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--weights"));
+    // A pretrained encoder has its own width: `--dim` was taken and the 384-wide MiniLM
+    // embeddings written.
+    refused(
+        &common::line_args(
+            "text --encoder minilm --dim 32 --out {} hi",
+            &[&dir.path().join("m.npy")],
+        ),
+        &["--dim", "learned"],
+    );
+    assert!(!dir.path().join("m.npy").exists());
 }
 
 #[test]
@@ -249,10 +312,7 @@ fn sizes_and_counts_out_of_range_are_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     // Zero-frame sequences for `metrics` (once a chunk size of 0).
-    let model = flame::load(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
-    )
-    .unwrap();
+    let model = synthetic_head();
     let v = model.n_verts;
     let empty = d.join("empty.npy");
     NpyArray::from_f32(vec![0, v, 3], vec![])
@@ -432,6 +492,65 @@ fn misnamed_baselines_and_representations_are_refused_before_any_data_is_loaded(
     }
 }
 
+/// A flag that the chosen way of training does not read is refused, naming it, before
+/// anything is trained or written: each was taken and silently ignored (a baseline trains
+/// its preset's recipe on the run's data; a resumed run and a `--config` run keep their
+/// recorded configuration; `--beside` and `--space` are a baseline's).
+#[test]
+fn flags_a_training_mode_does_not_read_are_refused_not_ignored() {
+    let runs = tempfile::tempdir().unwrap();
+    let r = s(runs.path());
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny_run.json");
+    let c = s(&cfg);
+    for (line, want) in [
+        (vec!["--model", "faceformer", "--epochs", "3"], "--epochs"),
+        (vec!["--model", "codetalker", "--stage", "1"], "--stage"),
+        (
+            vec!["--model", "probtalk3d", "--speech", "logmel"],
+            "--speech",
+        ),
+        (vec!["--model", "facediffuser", "--corpus", r], "--corpus"),
+        (vec!["--beside", r], "--beside"),
+        (vec!["--space", "params"], "--space"),
+        (vec!["--resume", r, "--preset", "paper"], "--preset"),
+        (vec!["--resume", r, "--variant", "no-st"], "--variant"),
+        (vec!["--resume", r, "--config", c], "--config"),
+        (vec!["--config", c, "--text", "hashed"], "--text"),
+        (vec!["--config", c, "--window", "64"], "--window"),
+    ] {
+        let mut args = vec!["train", "--runs", r, "--quiet"];
+        args.extend(&line);
+        refused(&args, &[want, "not read"]);
+    }
+    // Weights that an encoder choice would not load: logmel and hashed have none, and
+    // `auto` given a folder without the model fell back to them.
+    let empty = tempfile::tempdir().unwrap();
+    let e = s(empty.path());
+    for (line, want) in [
+        (
+            vec!["--speech", "logmel", "--speech-weights", e],
+            "not read",
+        ),
+        (vec!["--text", "hashed", "--text-weights", e], "not read"),
+        (vec!["--speech-weights", e], "no Whisper model"),
+        (vec!["--text-weights", e], "no MiniLM model"),
+    ] {
+        let mut args = vec!["train", "--runs", r, "--quiet"];
+        args.extend(&line);
+        refused(&args, &[want, e]);
+    }
+    let wav = empty.path().join("a.wav");
+    speech::audio::write_wav(&wav, &vec![0.1; 16_000], 16_000).unwrap();
+    let out = empty.path().join("f.npy");
+    let line = "speech --encoder logmel --weights {} --audio {} --out {}";
+    refused(
+        &common::line_args(line, &[empty.path(), &wav, &out]),
+        &["--weights", "not read"],
+    );
+    assert!(!out.exists());
+    assert_eq!(std::fs::read_dir(runs.path()).unwrap().count(), 0);
+}
+
 #[test]
 fn training_runs_are_confined_locked_and_never_resumed_backwards() {
     let dir = tempfile::tempdir().unwrap();
@@ -572,10 +691,7 @@ fn corpus_faults_are_reported_by_stats_and_refused_by_train() {
 #[test]
 fn a_video_with_unreadable_audio_names_the_audio() {
     let dir = tempfile::tempdir().unwrap();
-    let m = flame::load(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz"),
-    )
-    .unwrap();
+    let m = synthetic_head();
     let frames = 200;
     let verts: Vec<f32> = m
         .v_template

@@ -632,6 +632,39 @@ fn generate_and_eval_fail_clearly_without_a_run() {
         &common::line_args(line, &[runs.path(), runs.path()]),
         &["run.json"],
     );
+    // An emotion label is a baseline's input; vqface reads the sentence. It was taken and
+    // not used (as the server refuses `emotion=` without `baseline=`).
+    let line = "generate --run {} --audio /nonexistent.wav --text A --emotion angry --out {}";
+    common::refused(
+        &common::line_args(line, &[runs.path(), runs.path()]),
+        &["--emotion", "--baseline"],
+    );
+    // Options the chosen tables do not read are refused before any run is looked for (each
+    // was taken and ignored).
+    for (line, want) in [
+        (
+            "eval --table1 --baseline-models faceformer --runs {}",
+            "--baseline-models",
+        ),
+        (
+            "eval --table1 --baseline-space params --runs {}",
+            "--baseline-space",
+        ),
+        (
+            "eval --table1 --baseline-preset paper --runs {}",
+            "--baseline-preset",
+        ),
+        ("eval --table2 --baselines --runs {}", "--baselines"),
+        ("eval --table2 --no-control --runs {}", "--no-control"),
+        (
+            "eval --table1 --variant-runs {} --runs {}",
+            "--variant-runs",
+        ),
+    ] {
+        let n = line.matches("{}").count();
+        let paths = vec![runs.path(); n];
+        common::refused(&common::line_args(line, &paths), &[want, "not read"]);
+    }
     // Extra stage-2 seeds belong to Table 2: refused before any run is looked for.
     let line = "eval --table1 --stage2-seeds 7 --runs {}";
     common::refused(

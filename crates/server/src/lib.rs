@@ -67,7 +67,46 @@ pub struct Config {
     pub targets: Option<PathBuf>,
 }
 
+/// Most model threads `serve` starts: each holds its own copy of the run.
+pub const MAX_WORKERS: usize = 64;
+/// Smallest `--max-body`: a WAV header's 44 bytes (no audio file is smaller).
+pub const MIN_BODY: usize = 44;
+/// Longest `--timeout-s`: a day.
+pub const MAX_TIMEOUT_S: f64 = 86_400.0;
+
 impl Config {
+    /// Refuses limits under which nothing could be served (or starting would exhaust
+    /// memory), naming the flag.
+    pub fn check(&self) -> vqface::Result<()> {
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        let fail = |m: String| Err(vqface::Error::msg(m));
+        if !positive(self.max_audio_s) {
+            return fail(format!(
+                "--max-audio-s {}: a positive number of seconds",
+                self.max_audio_s
+            ));
+        }
+        if !(positive(self.timeout_s) && self.timeout_s <= MAX_TIMEOUT_S) {
+            return fail(format!(
+                "--timeout-s {}: more than 0 and at most {MAX_TIMEOUT_S} seconds",
+                self.timeout_s
+            ));
+        }
+        if !(1..=MAX_WORKERS).contains(&self.workers) {
+            return fail(format!(
+                "--workers {}: 1 to {MAX_WORKERS} (each holds a copy of the run)",
+                self.workers
+            ));
+        }
+        if self.max_body < MIN_BODY {
+            return fail(format!(
+                "--max-body {}: at least {MIN_BODY} bytes",
+                self.max_body
+            ));
+        }
+        Ok(())
+    }
+
     /// The defaults for `run`, as `cli serve --run RUN` gives them.
     pub fn for_run(run: PathBuf) -> Self {
         use clap::Parser;
@@ -147,18 +186,14 @@ pub struct State {
 
 impl State {
     fn timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.config.timeout_s.max(0.001))
+        Duration::from_secs_f64(self.config.timeout_s)
     }
 }
 
 /// Loads the run (every worker) and builds the application.
 pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
+    config.check()?;
     let run = config.run.resolve()?;
-    if !(config.max_audio_s > 0.0 && config.max_audio_s.is_finite()) {
-        return Err(vqface::Error::msg(
-            "--max-audio-s must be a positive number",
-        ));
-    }
     let spec = ModelSpec {
         run: run.clone(),
         flame: config.flame.clone(),
@@ -193,7 +228,7 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
             "max_body_bytes": config.max_body,
             "max_audio_s": config.max_audio_s,
             "timeout_s": config.timeout_s,
-            "workers": config.workers.max(1),
+            "workers": config.workers,
             "queue": config.queue,
             "max_samples": vqface::generate::MAX_SAMPLES,
             "max_text_chars": vqface::service::MAX_TEXT_CHARS,
@@ -203,9 +238,7 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
     });
     let state = Arc::new(State {
         queue,
-        admitted: Arc::new(tokio::sync::Semaphore::new(
-            config.queue + config.workers.max(1),
-        )),
+        admitted: Arc::new(tokio::sync::Semaphore::new(config.queue + config.workers)),
         config,
         info,
     });

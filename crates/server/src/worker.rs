@@ -109,10 +109,13 @@ pub struct ModelSpec {
 /// Starts `workers` threads; returns the queue once every worker has loaded the run (or the
 /// first load error).
 pub fn start(spec: &ModelSpec, workers: usize, queue: usize) -> vqface::Result<Queue> {
+    if workers == 0 {
+        return Err(vqface::Error::msg("no worker to start: at least one"));
+    }
     let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(queue);
     let rx = Arc::new(Mutex::new(rx));
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    for i in 0..workers.max(1) {
+    for i in 0..workers {
         let (spec, rx, ready) = (spec.clone(), rx.clone(), ready_tx.clone());
         std::thread::Builder::new()
             .name(format!("vqface-worker-{i}"))
@@ -128,7 +131,7 @@ pub fn start(spec: &ModelSpec, workers: usize, queue: usize) -> vqface::Result<Q
             .map_err(|e| vqface::Error::msg(format!("starting a worker thread: {e}")))?;
     }
     drop(ready_tx);
-    for _ in 0..workers.max(1) {
+    for _ in 0..workers {
         match ready_rx.recv() {
             Ok(Ok(())) => {}
             Ok(Err(e)) => return Err(e),

@@ -247,6 +247,33 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
     bad(start(short), &g(""), &audio, 413, "at most 0.5 s");
 }
 
+/// Limits that would make every request fail, or exhaust memory at start, are refused by
+/// name before any run is loaded: `--timeout-s nan` became a 1 ms timeout (every request
+/// 504), `--workers 0` was silently one worker, `--workers 100000` began loading 100,000
+/// copies of the run, and `--max-body 0` answered 413 to every request.
+#[test]
+fn limits_that_could_serve_nothing_are_refused_at_start() {
+    type Set = fn(&mut server::Config);
+    let cases: [(&str, Set); 7] = [
+        ("--timeout-s", |c| c.timeout_s = f64::NAN),
+        ("--timeout-s", |c| c.timeout_s = 0.0),
+        ("--timeout-s", |c| c.timeout_s = f64::INFINITY),
+        ("--workers", |c| c.workers = 0),
+        ("--workers", |c| c.workers = 100_000),
+        ("--max-body", |c| c.max_body = 0),
+        ("--max-audio-s", |c| c.max_audio_s = f64::NAN),
+    ];
+    for (flag, set) in cases {
+        let mut c = server::Config::for_run(PathBuf::from("/nonexistent-run"));
+        set(&mut c);
+        let e = server::build(c).err().expect("refused").to_string();
+        assert!(
+            e.contains(flag) && !e.contains("nonexistent-run"),
+            "{flag}: {e}"
+        );
+    }
+}
+
 #[test]
 fn a_full_queue_answers_503_with_retry_after_and_the_server_stays_up() {
     let f = fixture();

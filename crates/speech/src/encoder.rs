@@ -239,8 +239,9 @@ mod tests {
         let f = LogMelEncoder.encode(&audio).unwrap();
         assert_eq!((f.frames, f.dim), (25, 320));
         assert!((f.fps - 25.0).abs() < 1e-9);
-        let dir = std::env::temp_dir().join(format!("vqface-cache-test-{}", std::process::id()));
-        let cache = FeatureCache::new(&dir);
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
+        let cache = FeatureCache::new(dir);
         let a = cache.get(&LogMelEncoder, &audio, 25).unwrap();
         let files = std::fs::read_dir(dir.join("logmel-80x4")).unwrap().count();
         assert_eq!(files, 1);
@@ -253,7 +254,6 @@ mod tests {
             std::fs::read_dir(dir.join("logmel-80x4")).unwrap().count(),
             2
         );
-        std::fs::remove_dir_all(dir).ok();
     }
 
     /// A cache file whose frame count times its width wraps to its body's length (2^62

@@ -57,8 +57,8 @@ fn long_text_is_an_error_or_truncated() {
 
 #[test]
 fn bad_vocabulary_files_are_reported() {
-    let dir = std::env::temp_dir().join(format!("vqface-tok-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let p = dir.join("bpe.txt");
     std::fs::write(&p, "#version\na b\n").unwrap();
     let e = ClipTokenizer::from_openai_bpe(&p).unwrap_err().to_string();
@@ -121,9 +121,9 @@ fn tiny_clip_text_tower_matches_numpy() {
 
 #[test]
 fn clip_folder_errors_name_the_file() {
-    let dir = std::env::temp_dir().join(format!("vqface-clip-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let e = text::load_clip(&dir, &burn::tensor::Device::flex())
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let e = text::load_clip(dir, &burn::tensor::Device::flex())
         .err()
         .unwrap()
         .to_string();
@@ -133,7 +133,7 @@ fn clip_folder_errors_name_the_file() {
         dir.join("config.json"),
     )
     .unwrap();
-    let e = text::load_clip(&dir, &burn::tensor::Device::flex())
+    let e = text::load_clip(dir, &burn::tensor::Device::flex())
         .err()
         .unwrap()
         .to_string();

@@ -204,6 +204,17 @@ pub fn for_generation(
     } else {
         Space::Params
     };
+    let d = dir(run, name, space);
+    if !d.join("config.json").is_file() {
+        bail!(
+            "{}: {} is not trained beside this run; `cli train --model {name} --space {} \
+             --beside {}` trains it (as does `cli eval --table1 --baselines`)",
+            d.display(),
+            display_name(name),
+            space.name(),
+            run.display()
+        );
+    }
     Baseline::load(run, name, space, speech_dim, device)
 }
 

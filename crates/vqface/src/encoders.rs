@@ -74,6 +74,44 @@ pub fn text_encoder(
     }
 }
 
+/// Refuses weights (given by `flag`) that speech encoder `name` would not load: `logmel` has
+/// none, and `auto` given a folder without a Whisper model would fall back to it. (Runs are
+/// checked where their flags enter, so a run written before this check still loads.)
+pub fn check_speech_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
+    let Some(w) = weights else { return Ok(()) };
+    let model = w.join("model.bin").is_file() || w.join("config.json").is_file();
+    match name {
+        "logmel" => bail!(
+            "{flag} {}: not read by logmel (it has no weights)",
+            w.display()
+        ),
+        "auto" if !model => bail!(
+            "{flag} {}: no Whisper model there (model.bin or config.json); auto would fall \
+             back to logmel, which has no weights",
+            w.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// As [`check_speech_weights`] for text encoder `name`: `hashed` has no weights, and `auto`
+/// falls back to it without a MiniLM model in the folder.
+pub fn check_text_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
+    let Some(w) = weights else { return Ok(()) };
+    match name {
+        "hashed" => bail!(
+            "{flag} {}: not read by hashed (it has no weights)",
+            w.display()
+        ),
+        "auto" if !w.join("config.json").is_file() => bail!(
+            "{flag} {}: no MiniLM model there (config.json); auto would fall back to hashed, \
+             which has no weights",
+            w.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// `$VAR` when set, else `$HOME/.cache/vqface/NAME` (where `tools/setup.sh` puts things).
 pub fn cache_path(var: &str, name: &str) -> PathBuf {
     std::env::var_os(var).map(PathBuf::from).unwrap_or_else(|| {

@@ -89,6 +89,26 @@ impl EvalOptions {
         for m in crate::baselines::BUILT {
             crate::baselines::spaces(m, &self.baseline_space)?;
         }
+        if !self.baselines {
+            let d: Self = crate::run::flag_defaults();
+            let unread: Vec<&str> = [
+                (
+                    "--baseline-models",
+                    self.baseline_models != d.baseline_models,
+                ),
+                (
+                    "--baseline-preset",
+                    self.baseline_preset != d.baseline_preset,
+                ),
+                ("--baseline-space", self.baseline_space != d.baseline_space),
+            ]
+            .into_iter()
+            .filter_map(|(f, set)| set.then_some(f))
+            .collect();
+            if !unread.is_empty() {
+                bail!("{}: not read without --baselines", unread.join(", "));
+            }
+        }
         Ok(())
     }
 }
@@ -1682,10 +1702,13 @@ fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<PathBuf> {
             out.display()
         );
     }
-    let mut request = crate::train::TrainRequest::from_config(&out.join("run.json"), &out, quiet);
-    request.config = None;
-    request.resume = Some(out.clone());
-    request.stage = "2".into();
+    // Resumed: stage 1 is there, and stage 2 trains on the run.json just written.
+    let request = crate::train::TrainRequest {
+        resume: Some(out.clone()),
+        stage: "2".into(),
+        quiet,
+        ..crate::run::flag_defaults()
+    };
     crate::train::train(&request)?;
     Ok(out)
 }

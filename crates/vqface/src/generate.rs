@@ -100,6 +100,12 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
             a.samples
         );
     }
+    if a.emotion.is_some() && a.baseline.is_none() {
+        bail!(
+            "--emotion is the label of an emotion-conditioned --baseline (facediffuser, \
+             probtalk3d); vqface reads the emotion from the sentence (--text)"
+        );
+    }
     let texts = a
         .text
         .iter()

@@ -174,6 +174,13 @@ pub fn augment_configs(preset: &str) -> (Augment, Augment) {
     }
 }
 
+/// A flag group as an empty command line gives it: every flag at its clap default (so that
+/// "was this flag set" is asked of one source of defaults, the `#[arg]` attributes).
+pub fn flag_defaults<T: clap::Args + clap::FromArgMatches>() -> T {
+    let m = T::augment_args(clap::Command::new("defaults")).get_matches_from(["defaults"]);
+    T::from_arg_matches(&m).expect("an empty command line parses to the defaults")
+}
+
 /// Which run a command uses: `--run DIR`, else the newest under `--runs` (the flags of
 /// `generate`, `eval` and `serve`; the type doubles as their argument group).
 #[derive(clap::Args, Clone, Debug, PartialEq)]

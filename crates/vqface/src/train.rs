@@ -12,7 +12,7 @@ use crate::bail;
 use crate::dataset::Prepared;
 use crate::encoders::{default_minilm_dir, default_whisper_dir, speech_encoder, text_encoder};
 use crate::error::{Context, Error, Result};
-use crate::run::{RunConfig, augment_configs, checkpoint, train_configs};
+use crate::run::{RunConfig, augment_configs, checkpoint, flag_defaults, train_configs};
 
 /// What to train: the `cli train` flags (the type doubles as their argument group, so flags
 /// and library options cannot drift apart).
@@ -110,39 +110,119 @@ impl TrainRequest {
             .map(Path::to_path_buf)
             .unwrap_or_else(|| PathBuf::from("runs"));
         Self {
-            model: "vqface".into(),
-            beside: None,
-            space: "vertices".into(),
-            flame: None,
-            lips: None,
-            corpus: None,
-            preset: "quick".into(),
-            stage: "both".into(),
-            variant: "full".into(),
-            speech: "auto".into(),
-            speech_weights: None,
-            text: "auto".into(),
-            text_weights: None,
-            backend: "flex".into(),
-            epochs: None,
-            epochs2: None,
-            resume: None,
             config: Some(config.to_path_buf()),
             name: dir.file_name().map(|n| n.to_string_lossy().into_owned()),
             runs,
-            split: "auto".into(),
-            max_clips: None,
-            text_variants: 1,
-            window: corpus::batch::DEFAULT_WINDOW,
             quiet,
+            ..flag_defaults()
+        }
+    }
+
+    /// Refuses the flags that this way of training would not read (set to other than their
+    /// defaults), naming them: each was once taken and silently ignored.
+    fn check_read(&self) -> Result<()> {
+        let d: Self = flag_defaults();
+        let recorded = [
+            ("--corpus", self.corpus != d.corpus),
+            ("--preset", self.preset != d.preset),
+            ("--variant", self.variant != d.variant),
+            ("--speech", self.speech != d.speech),
+            ("--speech-weights", self.speech_weights != d.speech_weights),
+            ("--text", self.text != d.text),
+            ("--text-weights", self.text_weights != d.text_weights),
+            ("--backend", self.backend != d.backend),
+            ("--split", self.split != d.split),
+            ("--max-clips", self.max_clips != d.max_clips),
+            ("--text-variants", self.text_variants != d.text_variants),
+            ("--window", self.window != d.window),
+            ("--lips", self.lips != d.lips),
+        ];
+        let (unread, why): (Vec<(&str, bool)>, &str) = if self.model != "vqface" {
+            let mut v = recorded.to_vec();
+            v.retain(|(f, _)| *f != "--preset");
+            v.extend([
+                ("--epochs", self.epochs != d.epochs),
+                ("--epochs2", self.epochs2 != d.epochs2),
+                ("--stage", self.stage != d.stage),
+                ("--resume", self.resume != d.resume),
+                ("--config", self.config != d.config),
+                ("--name", self.name != d.name),
+            ]);
+            (
+                v,
+                "when training a baseline: it trains its --preset's recipe on the data and \
+                 speech features of the run it is trained beside (--beside)",
+            )
+        } else {
+            let baseline = [
+                ("--beside", self.beside != d.beside),
+                ("--space", self.space != d.space),
+            ];
+            if baseline.iter().any(|f| f.1) {
+                (
+                    baseline.to_vec(),
+                    "when training vqface: they are a baseline's (--model)",
+                )
+            } else if self.resume.is_some() {
+                let mut v = recorded.to_vec();
+                v.extend([
+                    ("--config", self.config != d.config),
+                    ("--name", self.name != d.name),
+                    ("--flame", self.flame != d.flame),
+                ]);
+                (
+                    v,
+                    "with --resume: a resumed run keeps the configuration of its run.json \
+                     (--epochs, --epochs2 and --stage apply)",
+                )
+            } else if self.config.is_some() {
+                let mut v = recorded.to_vec();
+                v.push(("--flame", self.flame != d.flame));
+                (
+                    v,
+                    "with --config: the file holds them (--epochs, --epochs2, --stage, --name \
+                     and --runs apply)",
+                )
+            } else {
+                (Vec::new(), "")
+            }
+        };
+        let unread: Vec<&str> = unread.into_iter().filter(|f| f.1).map(|f| f.0).collect();
+        if !unread.is_empty() {
+            bail!("{}: not read {why}", unread.join(", "));
+        }
+        Ok(())
+    }
+
+    /// `--epochs` and `--epochs2` over `cfg`'s epochs.
+    fn apply_epochs(&self, cfg: &mut RunConfig) {
+        if let Some(e) = self.epochs {
+            cfg.train1.epochs = e;
+            cfg.train2.epochs = e;
+        }
+        if let Some(e) = self.epochs2 {
+            cfg.train2.epochs = e;
         }
     }
 }
 
 fn resolve(a: &TrainRequest) -> Result<RunConfig> {
-    if let Some(p) = &a.config {
-        return RunConfig::read(p);
-    }
+    let mut cfg = match &a.config {
+        Some(p) => RunConfig::read(p)?,
+        None => from_flags(a)?,
+    };
+    a.apply_epochs(&mut cfg);
+    Ok(cfg)
+}
+
+/// The run configuration the flags describe.
+fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
+    crate::encoders::check_speech_weights(
+        "--speech-weights",
+        &a.speech,
+        a.speech_weights.as_deref(),
+    )?;
+    crate::encoders::check_text_weights("--text-weights", &a.text, a.text_weights.as_deref())?;
     let corpus = a
         .corpus
         .clone()
@@ -157,15 +237,8 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
         .with_context(|| format!("--preset {:?}: quick, tiny or paper", a.preset))?
         .with_variant(variant);
     let stage2 = Stage2Config::preset(&a.preset).context("stage-2 preset")?;
-    let (mut train1, mut train2) = train_configs(&a.preset)?;
+    let (train1, train2) = train_configs(&a.preset)?;
     let (augment1, augment2) = augment_configs(&a.preset);
-    if let Some(e) = a.epochs {
-        train1.epochs = e;
-        train2.epochs = e;
-    }
-    if let Some(e) = a.epochs2 {
-        train2.epochs = e;
-    }
     let split: SplitKind = if a.split == "auto" {
         let c = corpus::Corpus::open(&corpus)
             .with_context(|| format!("opening corpus {}", corpus.display()))?;
@@ -209,6 +282,7 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
 
 /// Trains as the arguments say; returns the run directory.
 pub fn train(a: &TrainRequest) -> Result<PathBuf> {
+    a.check_read()?;
     if a.model != "vqface" {
         return train_baseline(a);
     }
@@ -221,13 +295,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             let mut cfg = RunConfig::read(&dir.join("run.json"))
                 .with_context(|| format!("{}: not a run directory", dir.display()))?;
             // More epochs may be asked of a resumed run; nothing else changes.
-            if let Some(e) = a.epochs {
-                cfg.train1.epochs = e;
-                cfg.train2.epochs = e;
-            }
-            if let Some(e) = a.epochs2 {
-                cfg.train2.epochs = e;
-            }
+            a.apply_epochs(&mut cfg);
             // Fewer epochs than a stage already trained would silently do nothing.
             for (stage, want) in [("stage1", cfg.train1.epochs), ("stage2", cfg.train2.epochs)] {
                 let done = trained_epochs(&dir.join(stage));
@@ -470,6 +538,22 @@ fn lip_metric(flame: Option<&Path>, lips: Option<&Path>) -> Result<Vec<f32>> {
 
 #[cfg(test)]
 mod tests {
+    /// `--epochs` with `--config` trains that many epochs; it was read for flags and
+    /// `--resume` only, and the file's epochs were trained.
+    #[test]
+    fn epochs_apply_to_a_run_configuration_file_too() {
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../cli/tests/fixtures/tiny_run.json");
+        let saved = crate::run::RunConfig::read(&file).unwrap();
+        let mut a = super::TrainRequest::from_config(&file, std::path::Path::new("runs/x"), true);
+        a.epochs = Some(saved.train1.epochs + 3);
+        a.epochs2 = Some(2);
+        let cfg = super::resolve(&a).unwrap();
+        assert_eq!(cfg.train1.epochs, saved.train1.epochs + 3);
+        assert_eq!(cfg.train2.epochs, 2);
+        assert_eq!(cfg.stage1, saved.stage1);
+    }
+
     #[test]
     fn the_lip_metric_is_the_synthetic_head_s_by_default_and_flame_needs_lips() {
         let m = super::lip_metric(None, None).unwrap();

@@ -22,6 +22,13 @@ fn outputs() -> Value {
         .expect("json")
 }
 
+/// The fixture writer's stage-1 and stage-2 configurations.
+fn configs(expected: &Value) -> (Stage1Config, Stage2Config) {
+    let c1 = serde_json::from_value(expected["stage1_config"].clone()).expect("stage-1 config");
+    let c2 = serde_json::from_value(expected["stage2_config"].clone()).expect("stage-2 config");
+    (c1, c2)
+}
+
 fn floats(v: &Value) -> Vec<f32> {
     v.as_array()
         .expect("array")
@@ -62,10 +69,9 @@ fn first_layout_checkpoints_load_and_give_the_same_outputs() {
     let _g = seeded();
     let device = Device::flex();
     let expected = outputs();
-    let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();
     // The stage-2 config of the first layout holds its loss weights as an array.
     assert!(expected["stage2_config"]["weights"].is_array());
-    let c2: Stage2Config = serde_json::from_value(expected["stage2_config"].clone()).unwrap();
+    let (c1, c2) = configs(&expected);
     assert_eq!(c2.weights.expression, 6.0);
     let mut s1 = c1.init(&device);
     let bytes = std::fs::read(fixture("v1_tiny_stage1.bpk")).unwrap();
@@ -119,8 +125,7 @@ fn a_seed_draws_the_same_initial_model_as_the_first_layout() {
     let _g = seeded();
     let device = Device::flex();
     let expected = outputs();
-    let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();
-    let c2: Stage2Config = serde_json::from_value(expected["stage2_config"].clone()).unwrap();
+    let (c1, c2) = configs(&expected);
     // As the writer did: both models built, then stage 1 run (burn draws some parameters
     // when first used).
     device.seed(7);
