@@ -54,8 +54,19 @@ enum Command {
     Text(text_cmd::TextArgs),
 }
 
-fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
+/// Runs the command; an error is printed on one line, each cause once.
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse().command) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {}", vqface::error::report(e.as_ref()));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {
         Command::Flame(a) => flame_cmd::run(a),
         Command::SyntheticHead(a) => flame_cmd::synthetic(a),
         Command::Metrics(a) => metrics_cmd::run(a),

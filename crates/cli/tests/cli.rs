@@ -267,6 +267,32 @@ fn render_refuses_options_it_would_misdraw_or_not_use() {
     assert!(!d.join("f.png").exists());
 }
 
+/// An error is printed as one line, each cause once: a missing file's "No such file or
+/// directory" was printed twice (in the message, then again under "Caused by"), and a
+/// context's cause was on lines of its own.
+#[test]
+fn an_error_is_one_line_with_each_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.npy");
+    for line in [
+        "flame --params {} --out {}",
+        "metrics --gt {} --pred {} --template {} --lip {} --upper {}",
+    ] {
+        let n = line.matches("{}").count();
+        let o = cli_line(line, &vec![missing.as_path(); n]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+        assert!(!err.contains("Caused by"), "{err}");
+        // The error is the last line, whole (a note such as "model: …" may come before it).
+        let last = err.trim_end().lines().last().unwrap_or_default();
+        assert!(
+            last.starts_with("Error: ") && last.contains("missing.npy: No such file"),
+            "{err}"
+        );
+    }
+}
+
 #[test]
 fn text_writes_embeddings_for_every_encoder() {
     let dir = tempfile::tempdir().unwrap();

@@ -137,11 +137,12 @@ impl ApiError {
             retry_after: None,
         }
     }
+    /// A client's error; `e` with its causes (`{:#}`: a library error says why).
     pub fn bad(e: impl std::fmt::Display) -> Self {
-        Self::new(StatusCode::BAD_REQUEST, e.to_string())
+        Self::new(StatusCode::BAD_REQUEST, format!("{e:#}"))
     }
     pub fn internal(e: impl std::fmt::Display) -> Self {
-        Self::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string())
+        Self::new(StatusCode::INTERNAL_SERVER_ERROR, format!("{e:#}"))
     }
     pub fn timeout() -> Self {
         Self::new(

@@ -8,20 +8,40 @@ use std::fmt::Display;
 
 type Source = Box<dyn std::error::Error + Send + Sync + 'static>;
 
-#[derive(Debug, thiserror::Error)]
+/// Shown as its own message (`{}`: the causes are its `source` chain, as `anyhow` prints
+/// them), or with every cause on the same line (`{:#}`, as `anyhow`'s alternate form: what a
+/// server answers or a log line holds).
+#[derive(Debug)]
 pub enum Error {
     /// What failed (naming the file or the input), with its cause.
-    #[error("{context}")]
-    Context {
-        context: String,
-        #[source]
-        source: Source,
-    },
+    Context { context: String, source: Source },
     /// A refused input or state, fully described by its message.
-    #[error("{0}")]
     Message(String),
-    #[error(transparent)]
+    /// A library error, shown as itself.
     Other(Source),
+}
+
+impl Display for Error {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if f.alternate() {
+            return f.write_str(&report(self));
+        }
+        match self {
+            Error::Context { context, .. } => f.write_str(context),
+            Error::Message(m) => f.write_str(m),
+            Error::Other(e) => Display::fmt(e, f),
+        }
+    }
+}
+
+impl std::error::Error for Error {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Error::Context { source, .. } => Some(source.as_ref()),
+            Error::Message(_) => None,
+            Error::Other(e) => e.source(),
+        }
+    }
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
@@ -62,6 +82,21 @@ from_errors!(
     vqvae2::train::TrainError,
 );
 
+/// `e` and its causes on one line, `message: cause: …`, leaving out a cause whose text the
+/// line already holds (many library errors name their cause in their own message too).
+pub fn report(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut line = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !line.contains(&text) {
+            line = format!("{line}: {text}");
+        }
+        cause = c.source();
+    }
+    line
+}
+
 /// `.context(…)` / `.with_context(|| …)` on results and options, as with `anyhow`.
 pub trait Context<T> {
     fn context(self, c: impl Display) -> Result<T>;
@@ -100,4 +135,34 @@ macro_rules! bail {
     ($($arg:tt)*) => {
         return Err($crate::Error::msg(format!($($arg)*)))
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Context, report};
+
+    /// A context over an error that names its own cause: the cause once, after the context.
+    #[test]
+    fn a_report_gives_each_cause_once() {
+        let missing =
+            std::fs::read("/nonexistent/x.npy").map_err(|source| flame::npy::NpyError::Io {
+                path: "/nonexistent/x.npy".into(),
+                source,
+            });
+        let e = missing.context("loading the template").unwrap_err();
+        let line = report(&e);
+        assert!(
+            line.starts_with("loading the template: /nonexistent/x.npy: "),
+            "{line}"
+        );
+        assert_eq!(
+            line.matches("No such file or directory").count(),
+            1,
+            "{line}"
+        );
+        // The chain is kept for callers that walk it.
+        assert!(std::error::Error::source(&e).is_some());
+        assert_eq!(format!("{e:#}"), line);
+        assert_eq!(e.to_string(), "loading the template");
+    }
 }
