@@ -34,6 +34,44 @@ fn cli(args: &[&str]) -> std::process::Output {
     common::run(args)
 }
 
+/// A binary copied away from its checkout finds the shipped assets through
+/// `VQFACE_DATA_DIR`; without them it says where it looked and how to point it elsewhere
+/// (it only knew the checkout it was built in, and said to regenerate the head).
+#[test]
+fn the_shipped_assets_can_live_elsewhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.npy");
+    NpyArray::from_f32(vec![1, 103], vec![0.0; 103])
+        .write(&params)
+        .unwrap();
+    let out = dir.path().join("v.npy");
+    let data = dir.path().join("data");
+    let flame = |data: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_cli"))
+            .args(common::line_args(
+                "flame --params {} --out {}",
+                &[&params, &out],
+            ))
+            .env("VQFACE_DATA_DIR", data)
+            .output()
+            .unwrap()
+    };
+    let o = flame(&data);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&*data.to_string_lossy()) && err.contains("VQFACE_DATA_DIR"),
+        "{err}"
+    );
+    std::fs::create_dir_all(&data).unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz");
+    std::fs::copy(shipped, data.join("synthetic_flame_head.npz")).unwrap();
+    let o = flame(&data);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(&*data.to_string_lossy()));
+    assert_eq!(NpyArray::read(&out).unwrap().shape[0], 1);
+}
+
 #[test]
 fn flame_decodes_the_shipped_demo_and_writes_objs() {
     let dir = tempfile::tempdir().unwrap();

@@ -9,9 +9,19 @@ use flame::{FlameModel, Regions, synthetic};
 use crate::bail;
 use crate::error::{Context, Result};
 
-/// Where the shipped synthetic assets live.
+/// Where the shipped synthetic assets live: `$VQFACE_DATA_DIR` when set (a binary copied
+/// away from its checkout, e.g. into a container), else the `data/` of the checkout the
+/// binary was built from.
 pub fn data_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data")
+    if let Some(d) = std::env::var_os("VQFACE_DATA_DIR") {
+        return PathBuf::from(d);
+    }
+    let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = crate_dir
+        .parent()
+        .and_then(Path::parent)
+        .unwrap_or(crate_dir);
+    root.join("data")
 }
 
 /// A `(n,)` shape vector from `.npy`: at most the model's `n_shape` finite numbers.
@@ -59,8 +69,11 @@ pub fn load_flame(path: Option<&Path>) -> Result<FlameModel> {
         .unwrap_or_else(default_model_path);
     if path.is_none() && !p.exists() {
         bail!(
-            "{}: the synthetic head is missing; regenerate it with `cargo run --release -p cli -- synthetic-head --out data`",
-            p.display()
+            "{}: the synthetic head is missing; point VQFACE_DATA_DIR at a copy of the \
+             repository's data/, or regenerate it there with `cargo run --release -p cli -- \
+             synthetic-head --out {}`",
+            p.display(),
+            data_dir().display()
         );
     }
     let m = flame::load(&p)?;
