@@ -615,6 +615,26 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         args.extend(extra);
         common::refused(&args, &[want]);
     }
+    // Sentences keyed over time: a key after the audio's end would never apply, and a
+    // baseline takes one sentence (both were taken and not used).
+    for (extra, want) in [
+        (vec![], "after the audio's end"),
+        (vec!["--baseline", "probtalk3d"], "one sentence"),
+    ] {
+        let mut args = vec!["generate", "--run", s(&run), "--audio", s(&audio)];
+        args.extend([
+            "--text",
+            "A man feels calm.@0",
+            "--text",
+            "A man feels sad.@0.5",
+        ]);
+        if extra.is_empty() {
+            args.extend(["--text", "A man feels happy.@600"]);
+        }
+        args.extend(["--out", s(&other)]);
+        args.extend(extra);
+        common::refused(&args, &[want]);
+    }
 }
 
 #[test]

@@ -324,6 +324,7 @@ impl Worker {
             ));
         }
         let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
+        vqface::service::check_key_times(&q.texts, frames).map_err(ApiError::bad)?;
         let ids = s
             .identity(q.subject.as_deref(), true)
             .map_err(ApiError::bad)?;
@@ -337,8 +338,7 @@ impl Worker {
                 .map_err(ApiError::internal)?,
             Some(name) => {
                 let m = self.baseline(name, q.samples)?;
-                let sentence = q.texts.first().map(|t| t.text.as_str()).unwrap_or_default();
-                let emotion = baselines::generation_emotion(name, q.emotion.as_deref(), sentence)
+                let emotion = baselines::generation_emotion(name, q.emotion.as_deref(), &q.texts)
                     .map_err(ApiError::bad)?;
                 let cond = baselines::condition(name, ids.clone(), emotion);
                 m.generate(&feats, frames, &cond, q.samples, q.seed)

@@ -230,6 +230,11 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
             format!("/v1/generate?text={}&text={}", enc("a@2"), enc("b@1")),
             "must increase",
         ),
+        // A key after the audio's end would never apply (it was taken and not used).
+        (
+            format!("/v1/generate?text={}&text={}", enc("a@0"), enc("b@99")),
+            "after the audio's end",
+        ),
     ] {
         bad(addr, &path, &audio, 400, words);
     }
@@ -605,6 +610,11 @@ fn a_baseline_is_served_as_cli_generate_writes_it() {
         (
             "text=A%20man.&baseline=probtalk3d&emotion=glad",
             "one of neutral",
+        ),
+        // A baseline takes one sentence: the keys after the first were not used.
+        (
+            "text=A%20man%20feels%20calm.%400&text=A%20man%20feels%20sad.%401&baseline=probtalk3d",
+            "one sentence",
         ),
     ] {
         let r = http(addr, "POST", &format!("/v1/generate?{query}"), &audio);

@@ -224,8 +224,16 @@ pub fn for_generation(
 pub fn generation_emotion(
     name: &str,
     label: Option<&str>,
-    sentence: &str,
+    texts: &[crate::service::KeyedText],
 ) -> Result<Option<(Emotion, u8)>> {
+    if texts.len() > 1 {
+        bail!(
+            "{} takes one sentence (or an emotion label); sentences keyed over time are \
+             vqface's",
+            display_name(name)
+        );
+    }
+    let sentence = texts.first().map(|t| t.text.as_str()).unwrap_or_default();
     match (takes_emotion(name), label) {
         (false, Some(_)) => bail!("emotion label: {name} has no emotion input"),
         (false, None) => Ok(None),

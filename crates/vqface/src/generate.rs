@@ -125,8 +125,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
                 service.generator.speech_dim(),
                 &service.device,
             )?;
-            let first = texts.first().map(|t| t.text.as_str()).unwrap_or_default();
-            let emotion = crate::baselines::generation_emotion(name, a.emotion.as_deref(), first)?;
+            let emotion = crate::baselines::generation_emotion(name, a.emotion.as_deref(), &texts)?;
             let label = crate::baselines::label(name, m.space);
             match emotion {
                 Some((e, level)) => {
@@ -152,6 +151,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     };
     let audio = speech::load_16k(&a.audio)?;
     let frames = Service::check_audio(&audio.samples, &a.audio.display().to_string())?;
+    crate::service::check_key_times(&texts, frames)?;
     // The same features `train` and `eval` use: through the feature cache.
     let feats = service.features(&audio.samples, frames, true)?;
     let condition = service.condition(&texts)?;

@@ -89,6 +89,22 @@ pub fn check_texts(texts: &[KeyedText]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses sentences keyed at or after the end of `frames` face frames of audio: such a key
+/// would never apply. (One sentence applies throughout, whatever its time.)
+pub fn check_key_times(texts: &[KeyedText], frames: usize) -> Result<()> {
+    let end_s = frames as f64 / corpus::FPS as f64;
+    if texts.len() > 1
+        && let Some(t) = texts.iter().find(|t| t.at_s.is_some_and(|s| s >= end_s))
+    {
+        bail!(
+            "text key {:?}@{} comes after the audio's end ({end_s:.2} s): it would never apply",
+            t.text,
+            t.at_s.unwrap_or(0.0)
+        );
+    }
+    Ok(())
+}
+
 /// The text condition of a request, owned.
 #[derive(Debug, Clone)]
 pub enum Condition {
