@@ -586,6 +586,12 @@ fn flags_a_training_mode_does_not_read_are_refused_not_ignored() {
         args.extend(&line);
         refused(&args, &[want, "not read"]);
     }
+    // An unknown model is named before its flags are.
+    let line = "train --runs {} --model talkshow --epochs 3";
+    refused(
+        &common::line_args(line, &[runs.path()]),
+        &["--model \"talkshow\": vqface, faceformer"],
+    );
     // Weights that an encoder choice would not load: logmel and hashed have none, and
     // `auto` given a folder without the model fell back to them.
     let empty = tempfile::tempdir().unwrap();

@@ -121,6 +121,9 @@ impl TrainRequest {
     /// Refuses the flags that this way of training would not read (set to other than their
     /// defaults), naming them: each was once taken and silently ignored.
     fn check_read(&self) -> Result<()> {
+        if self.model != "vqface" && !crate::baselines::BUILT.contains(&self.model.as_str()) {
+            return Ok(()); // an unknown --model is refused by name first
+        }
         let d: Self = flag_defaults();
         let recorded = [
             ("--corpus", self.corpus != d.corpus),
