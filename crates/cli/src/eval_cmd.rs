@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use vqface::eval::{self, EvalOptions};
-use vqface::run::RunChoice;
+use vqface::run::{RunChoice, refuse_unread};
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -32,29 +32,17 @@ pub fn run(a: EvalArgs) -> Result<()> {
         bail!("say what to evaluate: --table1 and/or --table2");
     }
     // Each table's options without it would be taken and not used.
-    let unread = |flags: &[(&str, bool)], table: &str| {
-        let set: Vec<&str> = flags.iter().filter(|f| f.1).map(|f| f.0).collect();
-        if set.is_empty() {
-            return Ok(());
-        }
-        bail!(
-            "{}: not read without --{table} (its options)",
-            set.join(", ")
-        )
-    };
+    let o = &a.options;
     if !a.table1 {
-        let o = &a.options;
-        unread(
-            &[("--baselines", o.baselines), ("--no-control", o.no_control)],
-            "table1",
-        )?;
+        let t1 = [("--baselines", o.baselines), ("--no-control", o.no_control)];
+        refuse_unread(&t1, "without --table1 (its options)")?;
     }
     if !a.table2 {
         let t2 = [
             ("--variant-runs", !a.variant_runs.is_empty()),
             ("--stage2-seeds", !a.stage2_seeds.is_empty()),
         ];
-        unread(&t2, "table2")?;
+        refuse_unread(&t2, "without --table2 (its options)")?;
     }
     a.options.check()?;
     let run = a.run.resolve()?;

@@ -40,12 +40,9 @@ fn cli(args: &[&str]) -> std::process::Output {
 #[test]
 fn the_shipped_assets_can_live_elsewhere() {
     let dir = tempfile::tempdir().unwrap();
-    let params = dir.path().join("p.npy");
-    NpyArray::from_f32(vec![1, 103], vec![0.0; 103])
-        .write(&params)
-        .unwrap();
-    let out = dir.path().join("v.npy");
-    let data = dir.path().join("data");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data");
+    let params = shipped.join("synthetic_flame_head_demo_params.npy");
+    let (out, data) = (dir.path().join("v.npy"), dir.path().join("data"));
     let flame = |data: &Path| {
         Command::new(env!("CARGO_BIN_EXE_cli"))
             .args(common::line_args(
@@ -64,12 +61,12 @@ fn the_shipped_assets_can_live_elsewhere() {
         "{err}"
     );
     std::fs::create_dir_all(&data).unwrap();
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_flame_head.npz");
-    std::fs::copy(shipped, data.join("synthetic_flame_head.npz")).unwrap();
+    let head = "synthetic_flame_head.npz";
+    std::fs::copy(shipped.join(head), data.join(head)).unwrap();
     let o = flame(&data);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&*data.to_string_lossy()));
-    assert_eq!(NpyArray::read(&out).unwrap().shape[0], 1);
+    assert_eq!(NpyArray::read(&out).unwrap().shape[0], 100);
 }
 
 #[test]

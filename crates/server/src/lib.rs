@@ -187,7 +187,9 @@ pub struct State {
 
 impl State {
     fn timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.config.timeout_s)
+        // `Config::check` keeps it in (0, a day]; a `State` built around it gets a day.
+        Duration::try_from_secs_f64(self.config.timeout_s)
+            .unwrap_or(Duration::from_secs_f64(MAX_TIMEOUT_S))
     }
 }
 

@@ -91,7 +91,7 @@ impl EvalOptions {
         }
         if !self.baselines {
             let d: Self = crate::run::flag_defaults();
-            let unread: Vec<&str> = [
+            let unread = [
                 (
                     "--baseline-models",
                     self.baseline_models != d.baseline_models,
@@ -101,13 +101,8 @@ impl EvalOptions {
                     self.baseline_preset != d.baseline_preset,
                 ),
                 ("--baseline-space", self.baseline_space != d.baseline_space),
-            ]
-            .into_iter()
-            .filter_map(|(f, set)| set.then_some(f))
-            .collect();
-            if !unread.is_empty() {
-                bail!("{}: not read without --baselines", unread.join(", "));
-            }
+            ];
+            crate::run::refuse_unread(&unread, "without --baselines")?;
         }
         Ok(())
     }

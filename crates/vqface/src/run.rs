@@ -181,6 +181,16 @@ pub fn flag_defaults<T: clap::Args + clap::FromArgMatches>() -> T {
     T::from_arg_matches(&m).expect("an empty command line parses to the defaults")
 }
 
+/// Refuses the flags of `flags` that are set (`true`), naming them: `--a, --b: not read
+/// {why}`. A flag the command would not read is an error, not ignored.
+pub fn refuse_unread(flags: &[(&str, bool)], why: &str) -> Result<()> {
+    let set: Vec<&str> = flags.iter().filter(|f| f.1).map(|f| f.0).collect();
+    if set.is_empty() {
+        return Ok(());
+    }
+    bail!("{}: not read {why}", set.join(", "))
+}
+
 /// Which run a command uses: `--run DIR`, else the newest under `--runs` (the flags of
 /// `generate`, `eval` and `serve`; the type doubles as their argument group).
 #[derive(clap::Args, Clone, Debug, PartialEq)]

@@ -190,11 +190,7 @@ impl TrainRequest {
                 (Vec::new(), "")
             }
         };
-        let unread: Vec<&str> = unread.into_iter().filter(|f| f.1).map(|f| f.0).collect();
-        if !unread.is_empty() {
-            bail!("{}: not read {why}", unread.join(", "));
-        }
-        Ok(())
+        crate::run::refuse_unread(&unread, why)
     }
 
     /// `--epochs` and `--epochs2` over `cfg`'s epochs.
