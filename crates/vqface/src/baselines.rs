@@ -204,17 +204,6 @@ pub fn for_generation(
     } else {
         Space::Params
     };
-    let d = dir(run, name, space);
-    if !d.join("config.json").is_file() {
-        bail!(
-            "{}: {} is not trained beside this run; `cli train --model {name} --space {} \
-             --beside {}` trains it (as does `cli eval --table1 --baselines`)",
-            d.display(),
-            display_name(name),
-            space.name(),
-            run.display()
-        );
-    }
     Baseline::load(run, name, space, speech_dim, device)
 }
 
@@ -814,6 +803,15 @@ impl Baseline {
         check_space(name, space)?;
         let d = dir(run, name, space);
         let what = display_name(name);
+        if !d.join("config.json").is_file() {
+            bail!(
+                "{}: {what} is not trained beside this run; `cli train --model {name} --space \
+                 {} --beside {}` trains it (as does `cli eval --table1 --baselines`)",
+                d.display(),
+                space.name(),
+                run.display()
+            );
+        }
         let last = d.join("last.bpk");
         fn load<M: Module>(m: M, path: &Path, what: &str) -> Result<M> {
             load_module(path, m).with_context(|| format!("loading {what} from {}", path.display()))

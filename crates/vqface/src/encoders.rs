@@ -54,9 +54,7 @@ pub fn text_encoder(
         .map(Path::to_path_buf)
         .unwrap_or_else(default_minilm_dir);
     match name {
-        "auto" if minilm_dir.join("config.json").exists() => {
-            text_encoder("minilm", Some(&minilm_dir), device)
-        }
+        "auto" if minilm_in(&minilm_dir) => text_encoder("minilm", Some(&minilm_dir), device),
         "auto" | "hashed" => Ok(("hashed".into(), Box::new(HashedText { dim: 64 }))),
         "minilm" => {
             let m = text::load_minilm(&minilm_dir, device)
@@ -74,18 +72,28 @@ pub fn text_encoder(
     }
 }
 
+/// Whether `dir` holds a Whisper model (CTranslate2 `model.bin` or a Hugging Face folder):
+/// what `auto` looks for.
+fn whisper_in(dir: &Path) -> bool {
+    dir.join("model.bin").is_file() || dir.join("config.json").is_file()
+}
+
+/// Whether `dir` holds a MiniLM model (a Hugging Face folder): what `auto` looks for.
+fn minilm_in(dir: &Path) -> bool {
+    dir.join("config.json").is_file()
+}
+
 /// Refuses weights (given by `flag`) that speech encoder `name` would not load: `logmel` has
 /// none, and `auto` given a folder without a Whisper model would fall back to it. (Runs are
 /// checked where their flags enter, so a run written before this check still loads.)
 pub fn check_speech_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
     let Some(w) = weights else { return Ok(()) };
-    let model = w.join("model.bin").is_file() || w.join("config.json").is_file();
     match name {
         "logmel" => bail!(
             "{flag} {}: not read by logmel (it has no weights)",
             w.display()
         ),
-        "auto" if !model => bail!(
+        "auto" if !whisper_in(w) => bail!(
             "{flag} {}: no Whisper model there (model.bin or config.json); auto would fall \
              back to logmel, which has no weights",
             w.display()
@@ -103,7 +111,7 @@ pub fn check_text_weights(flag: &str, name: &str, weights: Option<&Path>) -> Res
             "{flag} {}: not read by hashed (it has no weights)",
             w.display()
         ),
-        "auto" if !w.join("config.json").is_file() => bail!(
+        "auto" if !minilm_in(w) => bail!(
             "{flag} {}: no MiniLM model there (config.json); auto would fall back to hashed, \
              which has no weights",
             w.display()
@@ -148,10 +156,7 @@ pub fn speech_encoder(
         .map(Path::to_path_buf)
         .unwrap_or_else(default_whisper_dir);
     match name {
-        "auto"
-            if whisper_dir.join("model.bin").is_file()
-                || whisper_dir.join("config.json").is_file() =>
-        {
+        "auto" if whisper_in(&whisper_dir) => {
             speech_encoder("whisper-trim", Some(&whisper_dir), device)
         }
         "auto" | "logmel" => Ok(("logmel".into(), Box::new(LogMelEncoder))),
