@@ -87,37 +87,44 @@ fn minilm_in(dir: &Path) -> bool {
 /// none, and `auto` given a folder without a Whisper model would fall back to it. (Runs are
 /// checked where their flags enter, so a run written before this check still loads.)
 pub fn check_speech_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
-    let Some(w) = weights else { return Ok(()) };
-    match name {
-        "logmel" => bail!(
-            "{flag} {}: not read by logmel (it has no weights)",
-            w.display()
-        ),
-        "auto" if !whisper_in(w) => bail!(
-            "{flag} {}: no Whisper model there (model.bin or config.json); auto would fall \
-             back to logmel, which has no weights",
-            w.display()
-        ),
-        _ => Ok(()),
-    }
+    let model = (
+        whisper_in as fn(&Path) -> bool,
+        "Whisper model (model.bin or config.json)",
+    );
+    check_weights(flag, name, weights, "logmel", model)
 }
 
 /// As [`check_speech_weights`] for text encoder `name`: `hashed` has no weights, and `auto`
 /// falls back to it without a MiniLM model in the folder.
 pub fn check_text_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
+    let model = (minilm_in as fn(&Path) -> bool, "MiniLM model (config.json)");
+    check_weights(flag, name, weights, "hashed", model)
+}
+
+/// The check of both: `plain` is the encoder without weights that `auto` falls back to when
+/// `model.0` finds no model (described by `model.1`) in the folder.
+fn check_weights(
+    flag: &str,
+    name: &str,
+    weights: Option<&Path>,
+    plain: &str,
+    model: (fn(&Path) -> bool, &str),
+) -> Result<()> {
     let Some(w) = weights else { return Ok(()) };
-    match name {
-        "hashed" => bail!(
-            "{flag} {}: not read by hashed (it has no weights)",
+    if name == plain {
+        bail!(
+            "{flag} {}: not read by {plain} (it has no weights)",
             w.display()
-        ),
-        "auto" if !minilm_in(w) => bail!(
-            "{flag} {}: no MiniLM model there (config.json); auto would fall back to hashed, \
-             which has no weights",
-            w.display()
-        ),
-        _ => Ok(()),
+        );
     }
+    if name == "auto" && !(model.0)(w) {
+        bail!(
+            "{flag} {}: no {} there; auto would fall back to {plain}, which has no weights",
+            w.display(),
+            model.1
+        );
+    }
+    Ok(())
 }
 
 /// `$VAR` when set, else `$HOME/.cache/vqface/NAME` (where `tools/setup.sh` puts things).
