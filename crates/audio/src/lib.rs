@@ -33,6 +33,8 @@ pub enum AudioError {
     Empty { path: PathBuf },
     #[error("{path}: invalid sample rate {rate}")]
     Rate { path: PathBuf, rate: u32 },
+    #[error("sample at {at_s:.3} s is {value}: audio must hold finite samples")]
+    NonFinite { at_s: f64, value: f32 },
     #[error("resampling {from} Hz → {to} Hz failed: {reason}")]
     Resample { from: u32, to: u32, reason: String },
 }
@@ -67,6 +69,11 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
             "is a folder; give one audio file (WAV, FLAC, MP3, M4A/AAC or Ogg Vorbis)".into(),
         ));
     }
+    // A named pipe or `<(…)` can be read once only, and the decoders below open their file
+    // more than once: such a stream is read to its end into a temporary file first.
+    if let Some(spool) = spool_stream(path)? {
+        return load(spool.path(), rate).map_err(|e| rename_path(e, spool.path(), path));
+    }
     let is_wav = path
         .extension()
         .and_then(|e| e.to_str())
@@ -95,6 +102,69 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         });
     }
     Ok(audio)
+}
+
+/// Reads `path` into a temporary file named by its content's container when it is not a
+/// regular file (a pipe, a process substitution, a character device); `None` for a file.
+fn spool_stream(path: &Path) -> Result<Option<tempfile::NamedTempFile>, AudioError> {
+    let io = |error| AudioError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if meta.is_file() {
+        return Ok(None);
+    }
+    let bytes = std::fs::read(path).map_err(io)?;
+    let mut spool = tempfile::Builder::new()
+        .suffix(&format!(".{}", sniff_extension(&bytes)))
+        .tempfile()
+        .map_err(io)?;
+    std::io::Write::write_all(&mut spool, &bytes).map_err(io)?;
+    Ok(Some(spool))
+}
+
+/// The error of decoding `spooled` as the error of `original`.
+fn rename_path(e: AudioError, spooled: &Path, original: &Path) -> AudioError {
+    let swap = |p: PathBuf| {
+        if p == spooled {
+            original.to_path_buf()
+        } else {
+            p
+        }
+    };
+    match e {
+        AudioError::Io { path, error } => AudioError::Io {
+            path: swap(path),
+            error,
+        },
+        AudioError::Format { path, reason } => AudioError::Format {
+            path: swap(path),
+            reason,
+        },
+        AudioError::Empty { path } => AudioError::Empty { path: swap(path) },
+        AudioError::Rate { path, rate } => AudioError::Rate {
+            path: swap(path),
+            rate,
+        },
+        other => other,
+    }
+}
+
+/// The container an audio file's first bytes name (the decoders pick the codec by content;
+/// the extension only routes WAV to its own reader).
+pub fn sniff_extension(b: &[u8]) -> &'static str {
+    if b.starts_with(b"RIFF") || b.starts_with(b"RIFX") {
+        "wav"
+    } else if b.starts_with(b"fLaC") {
+        "flac"
+    } else if b.starts_with(b"OggS") {
+        "ogg"
+    } else if b.len() > 8 && &b[4..8] == b"ftyp" {
+        "m4a"
+    } else {
+        "mp3"
+    }
 }
 
 /// Decodes `path` to mono at 16 kHz.
@@ -282,6 +352,14 @@ impl Stream {
 
     fn push_interleaved(&mut self, data: &[f32]) -> Result<(), AudioError> {
         let c = self.channels;
+        // Float formats can hold NaN and ±Inf, which would pass through every encoder to a
+        // face of NaN (or an arbitrary one): refused by position.
+        if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+            return Err(AudioError::NonFinite {
+                at_s: (self.received + i / c) as f64 / self.from as f64,
+                value: data[i],
+            });
+        }
         let room = self
             .limit
             .map_or(usize::MAX, |l| l.saturating_sub(self.received));

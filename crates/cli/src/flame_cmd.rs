@@ -35,6 +35,12 @@ pub fn run(a: FlameArgs) -> Result<()> {
     if let Some(i) = p.iter().position(|x| !x.is_finite()) {
         bail!("{}: non-finite value at element {i}", a.params.display());
     }
+    if params.shape[0] == 0 {
+        bail!(
+            "{}: (0, {FRAME_DIM}): no frames; an empty sequence has nothing to decode",
+            a.params.display()
+        );
+    }
     let shape = match &a.shape {
         Some(s) => read_shape(s, model.n_shape)?,
         None => Vec::new(),
@@ -45,7 +51,11 @@ pub fn run(a: FlameArgs) -> Result<()> {
     let chunk = 256;
     let mut verts = Vec::with_capacity(t * model.n_verts * 3);
     for c in p.chunks(chunk * FRAME_DIM) {
-        verts.extend(layer.decode_sequence_host(c, &shape)?);
+        verts.extend(
+            layer
+                .decode_sequence_host(c, &shape)
+                .with_context(|| a.params.display().to_string())?,
+        );
     }
     ensure_parent(&a.out)?;
     flame::mesh::write_vertex_sequence(&a.out, &verts, t, model.n_verts)?;

@@ -93,6 +93,9 @@ fn frame(s: &Sequence, f: usize) -> &[f32] {
 pub const MIN_SIZE: usize = 16;
 pub const MAX_SIZE: usize = 4096;
 pub const MAX_FPS: f64 = 240.0;
+/// Camera distances `render` accepts, in metres (the head is about 0.2 m across).
+pub const MIN_DISTANCE: f32 = 0.05;
+pub const MAX_DISTANCE: f32 = 100.0;
 
 pub fn run(a: RenderArgs) -> Result<()> {
     if a.out.is_none() && a.frames_dir.is_none() && a.glb.is_none() {
@@ -103,6 +106,16 @@ pub fn run(a: RenderArgs) -> Result<()> {
     }
     if !(a.fps.is_finite() && (1.0..=MAX_FPS).contains(&a.fps)) {
         bail!("--fps {}: 1 to {MAX_FPS} frames per second", a.fps);
+    }
+    // NaN, 0 or a huge yaw drew a blank picture without a word.
+    if !(a.distance.is_finite() && (MIN_DISTANCE..=MAX_DISTANCE).contains(&a.distance)) {
+        bail!(
+            "--distance {}: {MIN_DISTANCE} to {MAX_DISTANCE} metres",
+            a.distance
+        );
+    }
+    if !(a.yaw.is_finite() && a.yaw.abs() <= 360.0) {
+        bail!("--yaw {}: -360 to 360 degrees", a.yaw);
     }
     if let Some(m) = a.heatmap_max_mm {
         if a.heatmap_gt.is_none() {

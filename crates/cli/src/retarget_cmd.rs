@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use flame::npy::NpyArray;
 
 #[derive(clap::Args)]
@@ -23,7 +23,24 @@ pub struct RetargetArgs {
     out: PathBuf,
 }
 
+/// Highest `--fps` (Live Link Face records at 60).
+const MAX_FPS: f64 = 1000.0;
+
 pub fn run(a: RetargetArgs) -> Result<()> {
+    // Checked before anything is read or written (NaN and −5 were silently 0; 0 fps left an
+    // empty output folder).
+    if !(a.smooth.is_finite() && a.smooth >= 0.0) {
+        bail!(
+            "--smooth {}: a finite number ≥ 0 (0: no smoothing)",
+            a.smooth
+        );
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= MAX_FPS) {
+        bail!(
+            "--fps {}: more than 0 and at most {MAX_FPS} frames per second",
+            a.fps
+        );
+    }
     let targets = retarget::Targets::load(&a.targets)?;
     let arr = NpyArray::read(&a.verts)?;
     arr.expect_shape(&a.verts, &[None, Some(targets.n_verts()), Some(3)])?;

@@ -37,6 +37,12 @@ pub fn run(a: SpeechArgs) -> Result<()> {
         bail!("--fps {fps}: 1 to {MAX_FPS} frames per second");
     }
     vqface::encoders::check_speech_weights("--weights", &a.encoder, a.weights.as_deref())?;
+    if matches!(a.encoder.as_str(), "hubert" | "wav2vec2") && a.weights.is_none() {
+        bail!(
+            "--encoder {} needs --weights DIR (a Hugging Face model folder)",
+            a.encoder
+        );
+    }
     let device = burn::tensor::Device::flex();
     let audio = speech::load_16k(&a.audio)?;
     let started = Instant::now();

@@ -50,6 +50,9 @@ pub fn run(a: TextArgs) -> Result<()> {
     if !(1..=MAX_DIM).contains(&dim) {
         bail!("--dim {dim}: 1 to {MAX_DIM}");
     }
+    if let Some(i) = a.sentences.iter().position(|t| t.trim().is_empty()) {
+        bail!("sentence {}: empty; give the text to encode", i + 1);
+    }
     let device = Device::flex();
     let s: Vec<&str> = a.sentences.iter().map(String::as_str).collect();
     let emb = match a.encoder {

@@ -130,6 +130,99 @@ fn flame_rejects_bad_parameters_with_the_file_name() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("non-finite"), "{err}");
     assert!(!out.exists(), "no output on failure");
+    // Values whose blend overflows f32 gave all-NaN vertices and exit 0; no frames gave an
+    // empty output.
+    let mut huge = vec![0.0f32; 2 * 103];
+    huge[103 + 4] = 1e30;
+    NpyArray::from_f32(vec![2, 103], huge)
+        .write(&params)
+        .unwrap();
+    refused(
+        &["flame", "--params", s(&params), "--out", s(&out)],
+        &[
+            "wrong.npy",
+            "1000000000000000000000000000000",
+            "row 1, column 4",
+        ],
+    );
+    NpyArray::from_f32(vec![0, 103], vec![])
+        .write(&params)
+        .unwrap();
+    refused(
+        &["flame", "--params", s(&params), "--out", s(&out)],
+        &["wrong.npy", "no frames"],
+    );
+    assert!(!out.exists(), "no output on failure");
+}
+
+/// `speech --encoder hubert` without weights named `--speech-weights` (train's flag) where
+/// its own is `--weights`; `text ""` encoded an empty sentence.
+#[test]
+fn misnamed_flags_and_empty_sentences_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.npy");
+    let audio = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../data/synthetic_talking_corpus/audio/MS01_front_angry_level1_026.flac");
+    let o = cli(&[
+        "speech",
+        "--encoder",
+        "hubert",
+        "--audio",
+        s(&audio),
+        "--out",
+        s(&out),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--weights DIR") && !err.contains("--speech-weights"),
+        "{err}"
+    );
+    for text in ["", "   "] {
+        refused(
+            &[
+                "text",
+                "--encoder",
+                "learned",
+                "--out",
+                s(&out),
+                "A man.",
+                text,
+            ],
+            &["sentence 2", "empty"],
+        );
+    }
+    assert!(!out.exists());
+}
+
+/// `retarget`'s numbers are checked before anything is read or written: a NaN or negative
+/// smoothness was silently 0, and `--fps 0` left an empty output folder naming another flag.
+#[test]
+fn retarget_refuses_bad_numbers_before_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let none = dir.path().join("none.npy");
+    for (flag, value) in [
+        ("--smooth", "nan"),
+        ("--smooth", "-5"),
+        ("--fps", "0"),
+        ("--fps", "nan"),
+    ] {
+        refused(
+            &[
+                "retarget",
+                "--verts",
+                s(&none),
+                "--targets",
+                s(&none),
+                "--out",
+                s(&out),
+                &format!("{flag}={value}"),
+            ],
+            &[flag],
+        );
+        assert!(!out.exists(), "{flag} {value}");
+    }
 }
 
 #[test]
@@ -294,6 +387,10 @@ fn render_refuses_options_it_would_misdraw_or_not_use() {
             "3 labels for 2 panels",
         ),
         (vec!["--audio", v], "--audio"),
+        (vec!["--distance=nan"], "--distance"),
+        (vec!["--distance", "0"], "--distance"),
+        (vec!["--yaw=nan"], "--yaw"),
+        (vec!["--yaw", "1e300"], "--yaw"),
     ] {
         let mut args = vec!["render", "--verts", v, "--out", png];
         args.extend(&extra);
@@ -666,16 +763,121 @@ fn training_runs_are_confined_locked_and_never_resumed_backwards() {
     );
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), &dst).unwrap();
+/// A finished run is never trained over without `--overwrite` (it was retrained from scratch
+/// and replaced), a symbolic link under --runs is not written through, and a run that fails
+/// before training (`--max-clips 0`, a configuration whose corpus is missing) leaves no folder.
+#[test]
+fn runs_are_never_overwritten_written_through_links_or_left_half_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny_run.json");
+    let done = runs.join("trav");
+    std::fs::create_dir_all(&done).unwrap();
+    std::fs::copy(&cfg, done.join("run.json")).unwrap();
+    let before = std::fs::read(done.join("run.json")).unwrap();
+    let tiny = [
+        "--preset", "tiny", "--speech", "logmel", "--text", "hashed", "--quiet",
+    ];
+    let train = |name: &str, extra: &[&str]| {
+        let mut a = vec!["train", "--runs", s(&runs), "--name", name];
+        a.extend_from_slice(&tiny);
+        a.extend_from_slice(extra);
+        a.iter().map(|x| x.to_string()).collect::<Vec<_>>()
+    };
+    let args = train("trav", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    refused(&args, &["trav", "already a run", "--resume", "--overwrite"]);
+    assert_eq!(std::fs::read(done.join("run.json")).unwrap(), before);
+    // A link to a folder elsewhere is refused, and nothing is written there.
+    let elsewhere = dir.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    std::os::unix::fs::symlink(&elsewhere, runs.join("link")).unwrap();
+    let args = train("link", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    refused(&args, &["link", "symbolic link"]);
+    assert_eq!(std::fs::read_dir(&elsewhere).unwrap().count(), 0);
+    // Failing before training leaves no run folder behind.
+    let args = train("empty", &["--max-clips", "0"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = cli(&args);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(!runs.join("empty").exists());
+    let o = cli(&[
+        "train",
+        "--config",
+        s(&cfg),
+        "--runs",
+        s(&runs),
+        "--name",
+        "badcfg",
+        "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("does-not-exist"), "{err}");
+    assert!(!runs.join("badcfg").exists());
+}
+
+/// A kill between an epoch's weights and its state.json (the checkpoint's commit point) is
+/// resumed exactly: the weights of the uncommitted epoch were written in place before, so
+/// the resumed run trained that epoch twice and every checkpoint differed from an
+/// uninterrupted run's (one kill-and-resume run in nine). Both sides of the commit are tried.
+#[test]
+fn a_kill_inside_a_checkpoint_is_resumed_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    let train = |name: &str, failpoint: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_cli"));
+        c.args([
+            "train",
+            "--preset",
+            "tiny",
+            "--max-clips",
+            "20",
+            "--epochs",
+            "3",
+        ])
+        .args([
+            "--speech", "logmel", "--text", "hashed", "--quiet", "--name", name,
+        ])
+        .arg("--runs")
+        .arg(&runs)
+        .env("VQFACE_CACHE_DIR", dir.path().join("cache"));
+        if let Some(f) = failpoint {
+            c.env("VQFACE_FAILPOINT", f);
         }
+        c.output().unwrap()
+    };
+    let whole = train("whole", None);
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
+    let want = common::run_digest(&runs.join("whole"));
+    for (name, point) in [
+        ("before", "checkpoint-before-commit@2"),
+        ("after", "checkpoint-after-commit@2"),
+    ] {
+        let killed = train(name, Some(point));
+        assert_eq!(killed.status.code(), Some(86), "{point}");
+        let run = runs.join(name);
+        let o = cli(&["train", "--resume", s(&run), "--quiet"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let diff = common::first_difference(&want, &common::run_digest(&run));
+        assert_eq!(diff, None, "{point}: differs from the uninterrupted run");
+        let left: Vec<_> = std::fs::read_dir(run.join("stage1"))
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains(".e"))
+            .collect();
+        assert!(left.is_empty(), "{point}: pending files left: {left:?}");
     }
 }
 
@@ -686,7 +888,7 @@ fn corpus_faults_are_reported_by_stats_and_refused_by_train() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus");
     let dir = tempfile::tempdir().unwrap();
     let c = dir.path().join("c");
-    copy_dir(&data, &c);
+    testkit::copy_dir(&data, &c);
     let index: serde_json::Value =
         serde_json::from_slice(&std::fs::read(c.join("index.json")).unwrap()).unwrap();
     let clips = index["clips"].as_array().unwrap();
@@ -750,6 +952,11 @@ fn corpus_faults_are_reported_by_stats_and_refused_by_train() {
     assert!(
         err.contains(&format!("{}.flac", name(0))) && err.contains("samples per frame"),
         "{err}"
+    );
+    // The refused run left no folder behind.
+    assert!(
+        !runs.exists() || std::fs::read_dir(&runs).unwrap().count() == 0,
+        "a failed run left a folder"
     );
 }
 

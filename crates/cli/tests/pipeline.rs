@@ -635,6 +635,66 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         args.extend(extra);
         common::refused(&args, &[want]);
     }
+    stale_outputs_are_removed(&run, &audio, &r.join("stale"));
+    nan_weights_are_refused(&run, &audio, &r.join("nan-run"));
+}
+
+/// A generation into the folder of an earlier one leaves only its own outputs: the earlier
+/// `verts.npy` and OBJ sequence were left beside the new `params.npy`.
+fn stale_outputs_are_removed(run: &Path, audio: &Path, out: &Path) {
+    let base = ["generate", "--run", s(run), "--audio", s(audio), "--text"];
+    let mut first = base.to_vec();
+    first.extend(["A man feels calm.", "--out", s(out), "--verts", "--obj"]);
+    cli(&first);
+    std::fs::write(out.join("mine.txt"), "the user's own file").unwrap();
+    assert!(out.join("verts.npy").is_file() && out.join("obj/00000.obj").is_file());
+    let mut second = base.to_vec();
+    second.extend(["A man feels sad.", "--out", s(out)]);
+    let o = cli(&second);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("outputs of an earlier generation"), "{err}");
+    assert!(
+        !out.join("verts.npy").exists(),
+        "a stale verts.npy was left"
+    );
+    assert!(!out.join("obj").exists(), "stale OBJ files were left");
+    assert!(out.join("params.npy").is_file() && out.join("face.glb").is_file());
+    assert!(
+        out.join("mine.txt").is_file(),
+        "a file generate never writes was removed"
+    );
+}
+
+/// A run whose stage-2 checkpoint holds NaN weights: `generate` exited 0 with all-NaN
+/// parameters (and a `.glb`); now it fails naming the run, and writes nothing.
+fn nan_weights_are_refused(run: &Path, audio: &Path, copy: &Path) {
+    testkit::copy_dir(run, copy);
+    let mut corrupted = 0;
+    for name in ["best.bpk", "last.bpk"] {
+        let p = copy.join("stage2").join(name);
+        if let Ok(mut b) = std::fs::read(&p) {
+            // 0xFF bytes are NaN at any alignment; the header at the start is kept.
+            let half = b.len() / 2;
+            b[half..].fill(0xFF);
+            std::fs::write(&p, b).unwrap();
+            corrupted += 1;
+        }
+    }
+    assert!(corrupted > 0);
+    let out = copy.join("gen");
+    let args = [
+        "generate",
+        "--run",
+        s(copy),
+        "--audio",
+        s(audio),
+        "--text",
+        "A man feels calm.",
+        "--out",
+        s(&out),
+    ];
+    common::refused(&args, &["non-finite", s(copy)]);
+    assert!(!out.join("params.npy").exists() && !out.join("face.glb").exists());
 }
 
 #[test]

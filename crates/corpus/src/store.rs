@@ -77,6 +77,16 @@ impl Corpus {
                 reason: format!("format is {:?}, this build reads {FORMAT:?}", index.format),
             });
         }
+        if let Some(c) = index.clips.iter().find(|c| !is_plain_name(&c.name)) {
+            return Err(CorpusError::Format {
+                path,
+                reason: format!(
+                    "clip name {:?}: a clip's files must lie inside the corpus, so its name is \
+                     one file name (no '/', '\\', leading '.', or control characters)",
+                    c.name
+                ),
+            });
+        }
         Ok(Self { root, index })
     }
 
@@ -101,6 +111,16 @@ impl Corpus {
     pub fn audio_path(&self, meta: &ClipMeta) -> PathBuf {
         audio_path(&self.root, &meta.name)
     }
+}
+
+/// A name that stays one file name when joined to a folder: `NAME.npz` cannot leave `clips/`.
+fn is_plain_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 255
+        && !name.starts_with('.')
+        && !name
+            .chars()
+            .any(|c| matches!(c, '/' | '\\') || c.is_control())
 }
 
 pub fn npz_path(root: &Path, name: &str) -> PathBuf {

@@ -368,6 +368,8 @@ impl FlameLayer {
                 reason: format!("{} values is not a multiple of {FRAME_DIM}", params.len()),
             });
         }
+        check_magnitudes("face parameters", params, FRAME_DIM)?;
+        check_magnitudes("shape", shape, shape.len().max(1))?;
         if let Some(fast) = &self.jaw_only {
             self.check_sequence(FRAME_DIM, shape.len())?;
             if let Some(i) = shape.iter().position(|x| !x.is_finite()) {
@@ -662,4 +664,30 @@ pub fn rodrigues(rot_vecs: Tensor<2>) -> Tensor<3> {
     let eye: Tensor<2> = Tensor::eye(3, &device);
     let eye = eye.unsqueeze::<3>();
     eye + k.clone() * sin + k.clone().matmul(k) * (-cos + 1.0)
+}
+
+/// Largest |coefficient| the host decoders take. FLAME's coefficients lie within a few units
+/// (expression and shape in standard deviations, the jaw in radians); far beyond this the
+/// blend sums overflow f32 and the vertices come out NaN or infinite (1e30 did, silently).
+pub const MAX_COEFFICIENT: f32 = 1.0e4;
+
+/// Refuses non-finite values and values beyond ±[`MAX_COEFFICIENT`], naming the row and
+/// column of `values` seen as rows of `width`.
+fn check_magnitudes(what: &str, values: &[f32], width: usize) -> Result<(), FlameError> {
+    match values
+        .iter()
+        .position(|x| !(x.is_finite() && x.abs() <= MAX_COEFFICIENT))
+    {
+        None => Ok(()),
+        Some(i) => Err(FlameError::Input {
+            what: what.into(),
+            reason: format!(
+                "{} at row {}, column {}: FLAME coefficients must be finite and within \
+                 ±{MAX_COEFFICIENT:e}",
+                values[i],
+                i / width,
+                i % width
+            ),
+        }),
+    }
 }

@@ -300,11 +300,14 @@ pub fn encode_rig(
         for vi in 0..v {
             for slot in 0..4 {
                 let jj = set * 4 + slot;
-                let (index, w) = if jj < j {
-                    (jj as u16, mesh.weights[vi * j + jj])
+                let w = if jj < j {
+                    mesh.weights[vi * j + jj]
                 } else {
-                    (0, 0.0)
+                    0.0
                 };
+                // A zero weight points at joint 0: glTF's validator warns of a joint used with
+                // weight zero (ACCESSOR_JOINTS_USED_ZERO_WEIGHT) otherwise.
+                let index = if w != 0.0 { jj as u16 } else { 0 };
                 joints_b.extend_from_slice(&index.to_le_bytes());
                 weights_f.push(w);
             }

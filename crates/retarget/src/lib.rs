@@ -9,6 +9,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod livelink;
+
 /// ARKit's 52 blendshapes in Live Link Face's column order.
 pub const ARKIT_52: [&str; 52] = [
     "EyeBlinkLeft",
@@ -437,6 +439,47 @@ impl Solver {
     }
 }
 
+/// Where each of `columns` is among `names` (in any case and spelling of separators).
+pub fn columns_of(names: &[String], columns: &[impl AsRef<str>]) -> Vec<Option<usize>> {
+    columns
+        .iter()
+        .map(|c| names.iter().position(|n| key(n) == key(c.as_ref())))
+        .collect()
+}
+
+/// Frames of a `frames`-long sequence at `from` fps resampled to `to` fps (its length in
+/// seconds kept).
+pub fn resampled_len(frames: usize, from: f64, to: f64) -> usize {
+    ((frames as f64 * to / from).round() as usize).max(1)
+}
+
+/// Frame `k` at `to` fps of `weights` at `from` fps: linear in time between the two frames
+/// around `k / to` seconds, the last frame held past the end.
+pub fn interpolate(weights: &[Vec<f32>], from: f64, to: f64, k: usize) -> Vec<f32> {
+    let last = weights.len().saturating_sub(1);
+    let p = k as f64 * from / to;
+    let i = (p.floor() as usize).min(last);
+    let a = if i < last { (p - i as f64) as f32 } else { 0.0 };
+    let (w0, w1) = (&weights[i], &weights[(i + 1).min(last)]);
+    w0.iter().zip(w1).map(|(x, y)| x + a * (y - x)).collect()
+}
+
+/// One frame's 61 Live Link values from the targets' weights `w` (`index`:
+/// [`Solved::arkit_columns`]), rounded as the CSV writes them (6 decimals) so both carry the
+/// same numbers; the rotations at rest.
+pub fn live_link_row(index: &[Option<usize>], w: &[f32]) -> [f32; livelink::VALUES] {
+    let mut v = [0.0f32; livelink::VALUES];
+    for (slot, i) in v.iter_mut().zip(index) {
+        *slot = i.map_or(0.0, |i| csv_number(w[i]));
+    }
+    v
+}
+
+/// `x` as the Live Link CSV writes it (6 decimals), read back.
+fn csv_number(x: f32) -> f32 {
+    format!("{x:.6}").parse().unwrap_or(x)
+}
+
 /// Lower-cased names without separators, for matching ARKit names written in any case.
 fn key(s: &str) -> String {
     s.chars()
@@ -453,6 +496,52 @@ impl Solved {
             .any(|n| ARKIT_52.iter().any(|a| key(a) == key(n)))
     }
 
+    /// Where each of `columns` is among the targets (by name, in any case and spelling of
+    /// separators), `None` for a column the targets lack.
+    fn columns_of(&self, columns: &[impl AsRef<str>]) -> Vec<Option<usize>> {
+        columns_of(&self.names, columns)
+    }
+
+    /// Each frame's 61 Live Link Face values: the 52 ARKit weights in ARKit order (0 where
+    /// the targets lack one), then the head and eye rotations at rest (0). The same numbers
+    /// as the rows of [`Self::live_link_csv`]; refused for targets without ARKit names.
+    pub fn live_link_values(&self) -> Result<Vec<[f32; livelink::VALUES]>, RetargetError> {
+        if !self.has_arkit_names() {
+            return Err(RetargetError::Input(format!(
+                "Live Link streams ARKit weights: none of the targets ({}) has an ARKit name \
+                 such as JawOpen",
+                self.names.join(", ")
+            )));
+        }
+        let index = self.columns_of(&ARKIT_52);
+        Ok(self
+            .weights
+            .iter()
+            .map(|w| live_link_row(&index, w))
+            .collect())
+    }
+
+    /// Where each ARKit name is among the targets, for [`live_link_row`].
+    pub fn arkit_columns(&self) -> Vec<Option<usize>> {
+        columns_of(&self.names, &ARKIT_52)
+    }
+
+    /// The same weights at another frame rate, linearly interpolated in time (frame `k` at
+    /// `k / fps` seconds; times past the last frame hold it): `round(frames · fps / self.fps)`
+    /// frames, so the length in seconds is kept.
+    pub fn resampled(&self, fps: f64) -> Solved {
+        let n = resampled_len(self.frames, self.fps, fps);
+        let weights = (0..n)
+            .map(|k| interpolate(&self.weights, self.fps, fps, k))
+            .collect();
+        Solved {
+            fps,
+            frames: n,
+            weights,
+            ..self.clone()
+        }
+    }
+
     /// Unreal Live Link Face's CSV: `Timecode,BlendShapeCount,` then the 52 ARKit columns
     /// and 9 head/eye rotations when the targets carry ARKit names (others are dropped,
     /// missing ones 0), else the targets' own names.
@@ -463,10 +552,7 @@ impl Solved {
         } else {
             self.names.clone()
         };
-        let index: Vec<Option<usize>> = columns
-            .iter()
-            .map(|c| self.names.iter().position(|n| key(n) == key(c)))
-            .collect();
+        let index = self.columns_of(&columns);
         let mut out = String::from("Timecode,BlendShapeCount");
         for c in &columns {
             out.push(',');
@@ -493,6 +579,7 @@ impl Solved {
             for i in &index {
                 out.push_str(&format!(",{:.6}", i.map_or(0.0, |i| w[i])));
             }
+            // (`csv_number` reads these back.)
             if arkit {
                 out.push_str(&",0".repeat(LIVE_LINK_ROTATIONS.len()));
             }

@@ -53,6 +53,29 @@ pub struct Config {
     /// Seconds a request may wait and run before 504.
     #[arg(long, default_value_t = 60.0)]
     pub timeout_s: f64,
+    /// Seconds a client may take to send a request's headers, and again its body, before
+    /// the connection is closed (headers) or answered 408 (body): a client that sends a few
+    /// bytes and stops holds nothing for long.
+    #[arg(long, default_value_t = 10.0)]
+    pub body_timeout_s: f64,
+    /// Seconds a WebSocket stream may stay silent (no message while the server waits for
+    /// one) before it is closed with an error.
+    #[arg(long, default_value_t = 10.0)]
+    pub idle_timeout_s: f64,
+    /// Request bodies read at once (each up to --max-body); more get 503 once their body
+    /// has been read and discarded.
+    #[arg(long, default_value_t = 64)]
+    pub max_uploads: usize,
+    /// WebSocket streams open at once; more are closed at once with code 1013 and a reason.
+    #[arg(long, default_value_t = 16)]
+    pub max_streams: usize,
+    /// Largest answer in MiB: `format=json&verts=1` grows with the audio (110 s answered
+    /// 836 MB); larger answers are refused with 413 before they are made.
+    #[arg(long, default_value_t = 128)]
+    pub max_response_mib: usize,
+    /// TCP connections open at once; more are closed on arrival.
+    #[arg(long, default_value_t = 512)]
+    pub max_connections: usize,
     /// Offline windowing (as `cli generate`).
     #[command(flatten)]
     pub windowing: vqface::service::Windowing,
@@ -65,12 +88,26 @@ pub struct Config {
     /// answers and streamed frames then carry its weights.
     #[arg(long)]
     pub targets: Option<PathBuf>,
+    /// Also drive Unreal's Live Link from every WebSocket stream (and so the studio's live
+    /// mode): the ARKit weights of --targets, UDP to HOST:PORT in the Live Link Face app's
+    /// format (docs/livelink.md), each frame as soon as it is final.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub livelink: Option<String>,
+    #[arg(long, default_value = vqface::generate::LIVELINK_NAME)]
+    pub livelink_subject: String,
+    #[arg(long, default_value = vqface::generate::LIVELINK_NAME)]
+    pub livelink_device_id: String,
+    /// Live Link frame rate: 30 or 60.
+    #[arg(long, default_value_t = vqface::generate::LIVELINK_FPS)]
+    pub livelink_fps: u32,
 }
 
 /// Most model threads `serve` starts: each holds its own copy of the run.
 pub const MAX_WORKERS: usize = 64;
 /// Smallest `--max-body`: a WAV header's 44 bytes (no audio file is smaller).
 pub const MIN_BODY: usize = 44;
+/// Most uploads, streams or connections the limits may allow.
+pub const MAX_SLOTS: usize = 100_000;
 /// Longest `--timeout-s`: a day.
 pub const MAX_TIMEOUT_S: f64 = 86_400.0;
 
@@ -104,7 +141,47 @@ impl Config {
                 self.max_body
             ));
         }
-        Ok(())
+        for (flag, v) in [
+            ("--body-timeout-s", self.body_timeout_s),
+            ("--idle-timeout-s", self.idle_timeout_s),
+        ] {
+            if !(positive(v) && v <= MAX_TIMEOUT_S) {
+                return fail(format!(
+                    "{flag} {v}: more than 0 and at most {MAX_TIMEOUT_S} seconds"
+                ));
+            }
+        }
+        for (flag, v, max) in [
+            ("--max-uploads", self.max_uploads, MAX_SLOTS),
+            ("--max-streams", self.max_streams, MAX_SLOTS),
+            ("--max-connections", self.max_connections, MAX_SLOTS),
+            ("--max-response-mib", self.max_response_mib, 1 << 20),
+        ] {
+            if !(1..=max).contains(&v) {
+                return fail(format!("{flag} {v}: 1 to {max}"));
+            }
+        }
+        self.livelink_target().map(|_| ())
+    }
+
+    /// The Live Link target of `--livelink`, checked: it needs `--targets`.
+    pub fn livelink_target(&self) -> vqface::Result<Option<retarget::livelink::Target>> {
+        let Some(addr) = &self.livelink else {
+            return Ok(None);
+        };
+        if self.targets.is_none() {
+            return Err(vqface::Error::msg(
+                "--livelink streams blendshape weights: give --targets (a rig with ARKit-named \
+                 targets)",
+            ));
+        }
+        let t = retarget::livelink::Target::new(
+            addr,
+            &self.livelink_subject,
+            &self.livelink_device_id,
+            self.livelink_fps,
+        )?;
+        Ok(Some(t))
     }
 
     /// The defaults for `run`, as `cli serve --run RUN` gives them.
@@ -181,15 +258,35 @@ pub struct State {
     pub queue: worker::Queue,
     pub config: Config,
     pub info: serde_json::Value,
-    /// Requests admitted (reading a body, queued or running): bounds memory.
+    /// Requests admitted (queued or running): bounds the work waiting for the model.
     pub admitted: Arc<tokio::sync::Semaphore>,
+    /// Request bodies being read (`--max-uploads`): bounds the memory of uploads.
+    pub uploads: Arc<tokio::sync::Semaphore>,
+    /// Open WebSocket streams (`--max-streams`).
+    pub streams: Arc<tokio::sync::Semaphore>,
+    /// Where streams' ARKit weights go (`--livelink`), with the targets' names.
+    pub livelink: Option<(retarget::livelink::Target, Vec<String>)>,
+}
+
+/// Seconds → a `Duration`; `Config::check` keeps them in (0, a day], and a `State` built
+/// around it gets a day.
+fn seconds(s: f64) -> Duration {
+    Duration::try_from_secs_f64(s).unwrap_or(Duration::from_secs_f64(MAX_TIMEOUT_S))
 }
 
 impl State {
     fn timeout(&self) -> Duration {
-        // `Config::check` keeps it in (0, a day]; a `State` built around it gets a day.
-        Duration::try_from_secs_f64(self.config.timeout_s)
-            .unwrap_or(Duration::from_secs_f64(MAX_TIMEOUT_S))
+        seconds(self.config.timeout_s)
+    }
+    fn body_timeout(&self) -> Duration {
+        seconds(self.config.body_timeout_s)
+    }
+    fn idle_timeout(&self) -> Duration {
+        seconds(self.config.idle_timeout_s)
+    }
+    /// The largest answer in bytes (`--max-response-mib`).
+    fn max_response(&self) -> usize {
+        self.config.max_response_mib.saturating_mul(1 << 20)
     }
 }
 
@@ -233,31 +330,98 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
             "timeout_s": config.timeout_s,
             "workers": config.workers,
             "queue": config.queue,
+            "body_timeout_s": config.body_timeout_s,
+            "idle_timeout_s": config.idle_timeout_s,
+            "max_uploads": config.max_uploads,
+            "max_streams": config.max_streams,
+            "max_response_bytes": config.max_response_mib.saturating_mul(1 << 20),
+            "max_connections": config.max_connections,
+            "max_message_bytes": config.max_body,
             "max_samples": vqface::generate::MAX_SAMPLES,
             "max_text_chars": vqface::service::MAX_TEXT_CHARS,
         },
         "synthetic": cfg.synthetic,
         "blendshapes": config.targets.as_ref().map(|t| t.display().to_string()),
+        "livelink": config.livelink.as_ref().map(|a| serde_json::json!({
+            "addr": a, "subject": config.livelink_subject, "fps": config.livelink_fps,
+        })),
     });
+    let livelink = match (config.livelink_target()?, &config.targets) {
+        (Some(t), Some(p)) => {
+            let names = retarget::Targets::load(p)?.names;
+            if retarget::columns_of(&names, &retarget::ARKIT_52)
+                .iter()
+                .all(Option::is_none)
+            {
+                return Err(vqface::Error::msg(format!(
+                    "--livelink: none of the targets of {} has an ARKit name (JawOpen, …)",
+                    p.display()
+                )));
+            }
+            Some((t, names))
+        }
+        _ => None,
+    };
     let state = Arc::new(State {
+        livelink,
         queue,
         admitted: Arc::new(tokio::sync::Semaphore::new(config.queue + config.workers)),
+        uploads: Arc::new(tokio::sync::Semaphore::new(config.max_uploads)),
+        streams: Arc::new(tokio::sync::Semaphore::new(config.max_streams)),
         config,
         info,
     });
     Ok((api::router(state.clone()), state))
 }
 
-/// Frames are small messages sent as soon as they are final: without TCP_NODELAY, Nagle's
-/// algorithm holds each one back until the previous is acknowledged, and the client's delayed
-/// ACK adds about 40 ms (measured: stream latency p50 40.1 ms → see the README).
-pub fn nodelay(
-    listener: tokio::net::TcpListener,
-) -> impl axum::serve::Listener<Io = tokio::net::TcpStream, Addr = SocketAddr> {
-    use axum::serve::ListenerExt;
-    listener.tap_io(|s| {
-        let _ = s.set_nodelay(true);
-    })
+/// How connections are accepted: the limits of [`Config`] that act below the routes.
+#[derive(Debug, Clone, Copy)]
+struct Connections {
+    max: usize,
+    header_timeout: Duration,
+}
+
+impl Connections {
+    fn of(c: &Config) -> Self {
+        Self {
+            max: c.max_connections,
+            header_timeout: seconds(c.body_timeout_s),
+        }
+    }
+}
+
+/// Accepts connections until the listener fails for good, each served by hyper's HTTP/1
+/// with upgrades (the WebSocket stream). Written out instead of `axum::serve` for the two
+/// limits it lacks: a header-read timeout (so a client trickling its headers is cut off) and a
+/// cap on open connections. Frames are small messages sent as soon as they are final:
+/// without TCP_NODELAY, Nagle's algorithm holds each one back until the previous is
+/// acknowledged, and the client's delayed ACK adds about 40 ms.
+async fn accept_loop(listener: tokio::net::TcpListener, app: axum::Router, limits: Connections) {
+    let open = Arc::new(tokio::sync::Semaphore::new(limits.max));
+    loop {
+        let stream = match listener.accept().await {
+            Ok((s, _)) => s,
+            // Out of file descriptors and the like: wait, then accept again.
+            Err(_) => {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let Ok(permit) = open.clone().try_acquire_owned() else {
+            continue; // dropped: closed on arrival
+        };
+        let _ = stream.set_nodelay(true);
+        let service = hyper_util::service::TowerToHyperService::new(app.clone());
+        tokio::spawn(async move {
+            let conn = hyper::server::conn::http1::Builder::new()
+                .timer(hyper_util::rt::TokioTimer::new())
+                .header_read_timeout(limits.header_timeout)
+                .serve_connection(hyper_util::rt::TokioIo::new(stream), service)
+                .with_upgrades();
+            let _ = conn.await;
+            drop(permit);
+        });
+    }
 }
 
 /// Serves on a thread of its own (with its own tokio runtime) until the process ends, for
@@ -265,6 +429,7 @@ pub fn nodelay(
 /// free one) and returns the address it listens on once it accepts connections.
 pub fn spawn(config: Config) -> vqface::Result<SocketAddr> {
     let addr = config.addr;
+    let limits = Connections::of(&config);
     let (app, _) = build(config)?;
     let listener = std::net::TcpListener::bind(addr)
         .and_then(|l| l.set_nonblocking(true).map(|()| l))
@@ -277,11 +442,7 @@ pub fn spawn(config: Config) -> vqface::Result<SocketAddr> {
     std::thread::spawn(move || {
         rt.block_on(async move {
             match tokio::net::TcpListener::from_std(listener) {
-                Ok(l) => {
-                    if let Err(e) = axum::serve(nodelay(l), app).await {
-                        eprintln!("vqface server on {bound}: {e}");
-                    }
-                }
+                Ok(l) => accept_loop(l, app, limits).await,
                 Err(e) => eprintln!("vqface server on {bound}: {e}"),
             }
         })
@@ -292,12 +453,12 @@ pub fn spawn(config: Config) -> vqface::Result<SocketAddr> {
 /// Serves until the process ends.
 pub async fn serve(config: Config) -> vqface::Result<()> {
     let addr = config.addr;
+    let limits = Connections::of(&config);
     let (app, _) = build(config)?;
     let listener = tokio::net::TcpListener::bind(addr)
         .await
         .map_err(|e| vqface::Error::msg(format!("cannot listen on {addr}: {e}")))?;
     eprintln!("vqface serving on http://{addr}/ (studio) and http://{addr}/v1/");
-    axum::serve(nodelay(listener), app)
-        .await
-        .map_err(|e| vqface::Error::msg(format!("server: {e}")))
+    accept_loop(listener, app, limits).await;
+    Ok(())
 }

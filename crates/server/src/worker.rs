@@ -22,6 +22,8 @@ pub struct GenerateJob {
     pub query: GenerateQuery,
     pub deadline: Instant,
     pub max_audio_s: f64,
+    /// The largest answer in bytes (`--max-response-mib`).
+    pub max_response: usize,
 }
 
 /// What `POST /v1/generate` asks for, checked (`api::parse_query`).
@@ -265,6 +267,8 @@ impl Worker {
                     let frames = session
                         .push(&self.stream_service, &samples, end)
                         .map_err(ApiError::bad)?;
+                    vqface::service::check_finite(&frames.params, &self.stream_service.run)
+                        .map_err(ApiError::internal)?;
                     let b = self.blendshapes(&frames.params, &self.stream_service.device)?;
                     Ok((frames, b))
                 });
@@ -325,6 +329,7 @@ impl Worker {
         }
         let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
         vqface::service::check_key_times(&q.texts, frames).map_err(ApiError::bad)?;
+        self.check_answer_size(q, frames, g.max_response)?;
         let ids = s
             .identity(q.subject.as_deref(), true)
             .map_err(ApiError::bad)?;
@@ -345,6 +350,9 @@ impl Worker {
                     .map_err(ApiError::internal)?
             }
         };
+        for p in &samples {
+            vqface::service::check_finite(p, &s.run).map_err(ApiError::internal)?;
+        }
         let shape = vec![0.0; self.model.n_shape.min(300)];
         let body = match q.format {
             Format::Npy => {
@@ -359,41 +367,7 @@ impl Worker {
             }
             Format::Glb => vqface::assets::rig_glb(&self.model, &shape, &samples[0], frames, None)
                 .map_err(ApiError::internal)?,
-            Format::Json => {
-                let verts = if q.verts {
-                    let layer = flame::FlameLayer::new(&self.model, &s.device);
-                    let v = layer
-                        .decode_sequence_host(&samples[0], &shape)
-                        .map_err(ApiError::internal)?;
-                    let per = v.len() / frames;
-                    Some(v.chunks_exact(per).map(<[f32]>::to_vec).collect::<Vec<_>>())
-                } else {
-                    None
-                };
-                let params: Vec<Vec<Vec<f32>>> = samples
-                    .iter()
-                    .map(|p| {
-                        p.chunks_exact(corpus::FRAME_DIM)
-                            .map(<[f32]>::to_vec)
-                            .collect()
-                    })
-                    .collect();
-                let mut j = serde_json::json!({
-                    "fps": corpus::FPS,
-                    "frames": frames,
-                    "samples": q.samples,
-                    "seed": q.seed,
-                    "params": params,
-                });
-                if let Some(v) = verts {
-                    j["verts"] = serde_json::json!(v);
-                }
-                if let Some(w) = self.blendshapes(&samples[0], &s.device)? {
-                    let names = self.blendshapes.as_ref().map(|(t, _)| t.names.clone());
-                    j["blendshapes"] = serde_json::json!({"names": names, "weights": w});
-                }
-                serde_json::to_vec(&j).map_err(ApiError::internal)?
-            }
+            Format::Json => self.json_answer(q, &samples, frames, &shape)?,
         };
         Ok(Output {
             content_type: match q.format {
@@ -407,25 +381,110 @@ impl Worker {
     }
 }
 
+/// Bytes one number takes at most in a JSON answer (`-1.2345678e-12,`).
+const JSON_NUMBER_BYTES: usize = 16;
+
+/// Rows of `width` numbers, serialised as nested arrays straight from the slice (a
+/// `serde_json::Value` of them took about 32 bytes a number, 2.5 GB for one answer).
+struct Rows<'a>(&'a [f32], usize);
+
+impl serde::Serialize for Rows<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.0.chunks_exact(self.1.max(1)))
+    }
+}
+
+#[derive(serde::Serialize)]
+struct JsonAnswer<'a> {
+    fps: u32,
+    frames: usize,
+    samples: usize,
+    seed: u64,
+    params: Vec<Rows<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    verts: Option<Rows<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    blendshapes: Option<serde_json::Value>,
+}
+
+impl Worker {
+    /// Refuses, before any work, an answer larger than `max` bytes: its numbers at their
+    /// widest (the vertices of `verts=1` grow with the audio: 110 s answered 836 MB).
+    fn check_answer_size(
+        &self,
+        q: &GenerateQuery,
+        frames: usize,
+        max: usize,
+    ) -> Result<(), ApiError> {
+        let params = q.samples * frames * corpus::FRAME_DIM;
+        let (numbers, per) = match q.format {
+            Format::Npy => (params, 4),
+            Format::Glb => (frames * (corpus::FRAME_DIM + 8), 4),
+            Format::Json if q.verts => {
+                (params + frames * self.model.n_verts * 3, JSON_NUMBER_BYTES)
+            }
+            Format::Json => (params, JSON_NUMBER_BYTES),
+        };
+        let bytes = numbers.saturating_mul(per);
+        if bytes > max {
+            return Err(ApiError::new(
+                axum::http::StatusCode::PAYLOAD_TOO_LARGE,
+                format!(
+                    "the answer would take up to {:.0} MiB ({frames} frames{}), over the \
+                     server's {:.0} MiB (--max-response-mib): send shorter audio{}",
+                    bytes as f64 / (1 << 20) as f64,
+                    if q.verts { " of vertices" } else { "" },
+                    max as f64 / (1 << 20) as f64,
+                    if q.verts {
+                        ", or leave out verts=1 (the parameters decode to them)"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The `format=json` answer, written straight from the numbers.
+    fn json_answer(
+        &self,
+        q: &GenerateQuery,
+        samples: &[Vec<f32>],
+        frames: usize,
+        shape: &[f32],
+    ) -> Result<Vec<u8>, ApiError> {
+        let s = &self.service;
+        let verts = if q.verts {
+            let layer = flame::FlameLayer::new(&self.model, &s.device);
+            Some(
+                layer
+                    .decode_sequence_host(&samples[0], shape)
+                    .map_err(ApiError::internal)?,
+            )
+        } else {
+            None
+        };
+        let blendshapes = self.blendshapes(&samples[0], &s.device)?.map(|w| {
+            let names = self.blendshapes.as_ref().map(|(t, _)| t.names.clone());
+            serde_json::json!({"names": names, "weights": w})
+        });
+        let answer = JsonAnswer {
+            fps: corpus::FPS,
+            frames,
+            samples: q.samples,
+            seed: q.seed,
+            params: samples.iter().map(|p| Rows(p, corpus::FRAME_DIM)).collect(),
+            verts: verts.as_deref().map(|v| Rows(v, v.len() / frames.max(1))),
+            blendshapes,
+        };
+        serde_json::to_vec(&answer).map_err(ApiError::internal)
+    }
+}
+
 fn caught<T>(f: impl FnOnce() -> Result<T, ApiError>) -> Result<T, ApiError> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
         .unwrap_or_else(|_| Err(ApiError::internal("the generator failed on this input")))
-}
-
-/// The container an upload's first bytes name (the decoder picks the codec by content; the
-/// extension only routes WAV to its own reader).
-fn sniff_extension(b: &[u8]) -> &'static str {
-    if b.starts_with(b"RIFF") || b.starts_with(b"RIFX") {
-        "wav"
-    } else if b.starts_with(b"fLaC") {
-        "flac"
-    } else if b.starts_with(b"OggS") {
-        "ogg"
-    } else if b.len() > 8 && &b[4..8] == b"ftyp" {
-        "m4a"
-    } else {
-        "mp3"
-    }
 }
 
 /// An uploaded audio file → 16 kHz mono, through the same decoder as `cli generate`.
@@ -438,7 +497,7 @@ pub fn decode_upload(bytes: &[u8]) -> Result<Vec<f32>, ApiError> {
     let dir = tempfile::tempdir().map_err(ApiError::internal)?;
     let path = dir
         .path()
-        .join(format!("upload.{}", sniff_extension(bytes)));
+        .join(format!("upload.{}", audio::sniff_extension(bytes)));
     std::fs::write(&path, bytes).map_err(ApiError::internal)?;
     let audio = speech::load_16k(&path).map_err(|e| {
         ApiError::bad(

@@ -15,7 +15,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::State as AxState;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::http::StatusCode;
 use axum::response::Response;
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -56,9 +57,63 @@ struct End {
     end: bool,
 }
 
-pub async fn stream(ws: WebSocketUpgrade, AxState(s): AxState<Arc<State>>) -> Response {
+pub async fn stream(
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+    AxState(s): AxState<Arc<State>>,
+) -> Response {
+    use axum::response::IntoResponse;
+    let ws = match ws {
+        Ok(ws) => ws,
+        // A plain request to the stream route gets the JSON error shape too.
+        Err(e) => {
+            let msg = format!("GET /v1/stream is a WebSocket: {e}");
+            return ApiError::new(e.status(), msg).into_response();
+        }
+    };
     ws.max_message_size(s.config.max_body)
+        .max_frame_size(s.config.max_body)
         .on_upgrade(move |socket| async move { run(socket, s).await })
+}
+
+/// The close code of an error answer (RFC 6455 §7.4.1): 1013 try again later for a full
+/// server, 1009 for a message too big, 1011 for the server's own failure, 1008 otherwise.
+fn close_code(status: StatusCode) -> u16 {
+    match status {
+        StatusCode::SERVICE_UNAVAILABLE | StatusCode::GATEWAY_TIMEOUT => 1013,
+        StatusCode::PAYLOAD_TOO_LARGE => 1009,
+        StatusCode::INTERNAL_SERVER_ERROR => 1011,
+        _ => 1008,
+    }
+}
+
+/// What the next message from the client is, within the idle timeout.
+async fn next(socket: &mut WebSocket, s: &State) -> Result<Option<Message>, ApiError> {
+    match tokio::time::timeout(s.idle_timeout(), socket.recv()).await {
+        Err(_) => Err(ApiError::new(
+            StatusCode::REQUEST_TIMEOUT,
+            format!(
+                "no message for {} s (--idle-timeout-s): the stream is closed",
+                s.config.idle_timeout_s
+            ),
+        )),
+        Ok(None) => Ok(None),
+        Ok(Some(Ok(m))) => Ok(Some(m)),
+        Ok(Some(Err(e))) => {
+            let text = e.to_string();
+            if text.contains("Space limit exceeded") || text.to_lowercase().contains("capacity") {
+                Err(ApiError::new(
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    format!(
+                        "a message over {} bytes (--max-body): send the audio in smaller \
+                         messages",
+                        s.config.max_body
+                    ),
+                ))
+            } else {
+                Ok(None) // the connection broke: nobody to answer
+            }
+        }
+    }
 }
 
 async fn send_json(socket: &mut WebSocket, v: serde_json::Value) -> bool {
@@ -68,27 +123,54 @@ async fn send_json(socket: &mut WebSocket, v: serde_json::Value) -> bool {
         .is_ok()
 }
 
+/// Sends the error as JSON and a close frame with its code and reason, then waits briefly
+/// for the client's close so that it reads both (an abrupt drop reached it as a reset).
 async fn fail(socket: &mut WebSocket, e: ApiError) {
     let _ = send_json(
         socket,
         serde_json::json!({"error": e.message, "status": e.status.as_u16()}),
     )
     .await;
-    let _ = socket.send(Message::Close(None)).await;
+    // A close reason is at most 123 bytes.
+    let mut reason = e.message.clone();
+    while reason.len() > 120 {
+        reason.pop();
+    }
+    let frame = CloseFrame {
+        code: close_code(e.status),
+        reason: reason.into(),
+    };
+    let _ = socket.send(Message::Close(Some(frame))).await;
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        while let Some(Ok(m)) = socket.recv().await {
+            if matches!(m, Message::Close(_)) {
+                break;
+            }
+        }
+    })
+    .await;
 }
 
 async fn run(mut socket: WebSocket, s: Arc<State>) {
-    let Ok(_permit) = s.admitted.clone().try_acquire_owned() else {
-        return fail(&mut socket, ApiError::busy()).await;
+    // Streams have slots of their own: idle streams never hold the offline requests' slots.
+    let Ok(_permit) = s.streams.clone().try_acquire_owned() else {
+        let busy = ApiError {
+            message: format!(
+                "{} streams are open (--max-streams): retry shortly",
+                s.config.max_streams
+            ),
+            ..ApiError::busy()
+        };
+        return fail(&mut socket, busy).await;
     };
-    let start = match tokio::time::timeout(s.timeout(), socket.recv()).await {
-        Ok(Some(Ok(Message::Text(t)))) => serde_json::from_str::<Start>(&t)
+    let start = match next(&mut socket, &s).await {
+        Ok(Some(Message::Text(t))) => serde_json::from_str::<Start>(&t)
             .map_err(|e| ApiError::bad(format!("start message: {e}"))),
-        Ok(Some(Ok(_))) => Err(ApiError::bad(
+        Ok(Some(_)) => Err(ApiError::bad(
             "the first message must be the JSON start message {\"text\": …}",
         )),
-        Ok(_) => return,
-        Err(_) => Err(ApiError::bad("no start message in time")),
+        Ok(None) => return,
+        Err(e) => Err(e),
     };
     let start = match start {
         Ok(st) => st,
@@ -119,6 +201,7 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         Ok(t) => t,
         Err(e) => return fail(&mut socket, e).await,
     };
+    let keys = texts.clone();
     let job = StreamStart {
         texts,
         subject: start.subject,
@@ -133,10 +216,20 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         return;
     }
     let rig = start.rig;
+    let mut live = match &s.livelink {
+        Some((target, names)) => {
+            match retarget::livelink::Live::new(target, names, corpus::FPS as f64) {
+                Ok(l) => Some(l),
+                Err(e) => return fail(&mut socket, ApiError::internal(e)).await,
+            }
+        }
+        None => None,
+    };
     let mut pending: Vec<f32> = Vec::new();
     let mut ended = false;
     let mut inflight: Option<oneshot::Receiver<Pushed>> = None;
     let mut retry = false;
+    let mut received = 0usize;
     loop {
         if inflight.is_none()
             && let Some(sess) = session.take()
@@ -178,10 +271,17 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
                         if !send_frames(&mut socket, &frames, rig, blend.as_deref()).await {
                             return;
                         }
+                        // Unreal's Live Link gets each frame as soon as it is final too.
+                        if let (Some(l), Some(b)) = (live.as_mut(), blend.as_deref())
+                            && let Err(e) = l.push(b, sess.is_finished())
+                        {
+                            return fail(&mut socket, ApiError::internal(e)).await;
+                        }
                         if sess.is_finished() {
                             let n = sess.emitted();
                             let _ = send_json(&mut socket, serde_json::json!({"done": true, "frames": n})).await;
-                            let _ = socket.send(Message::Close(None)).await;
+                            let done = CloseFrame { code: 1000, reason: "done".into() };
+                            let _ = socket.send(Message::Close(Some(done))).await;
                             return;
                         }
                         session = Some(sess);
@@ -190,26 +290,38 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
                     Err(_) => return fail(&mut socket, ApiError::internal("the worker dropped the stream")).await,
                 }
             }
-            m = socket.recv(), if !ended => {
+            m = next(&mut socket, &s), if !ended => {
+                let m = match m {
+                    Ok(m) => m,
+                    Err(e) => return fail(&mut socket, e).await,
+                };
                 match m {
-                    Some(Ok(Message::Binary(b))) => {
+                    Some(Message::Binary(b)) => {
                         if b.len() % 2 != 0 {
                             return fail(&mut socket, ApiError::bad(format!(
                                 "a binary message of {} bytes: PCM16 needs an even number", b.len()))).await;
                         }
                         pending.extend(b.chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]]) as f32 / 32768.0));
+                        received += b.len() / 2;
                         if pending.len() > (s.config.max_audio_s * speech::SPEECH_RATE as f64) as usize {
                             return fail(&mut socket, ApiError::bad(format!(
                                 "the stream exceeds {} s of audio (--max-audio-s)", s.config.max_audio_s))).await;
                         }
                     }
-                    Some(Ok(Message::Text(t))) => match serde_json::from_str::<End>(&t) {
-                        Ok(End { end: true }) => ended = true,
+                    Some(Message::Text(t)) => match serde_json::from_str::<End>(&t) {
+                        Ok(End { end: true }) => {
+                            // As over HTTP: a key after the audio's end would never apply.
+                            let frames = vqface::service::Service::frames_of(received);
+                            if let Err(e) = vqface::service::check_key_times(&keys, frames) {
+                                return fail(&mut socket, ApiError::bad(e)).await;
+                            }
+                            ended = true
+                        }
                         _ => return fail(&mut socket, ApiError::bad(
                             "after the start message: binary PCM16 audio, or {\"end\": true}")).await,
                     },
-                    Some(Ok(Message::Ping(_) | Message::Pong(_))) => {}
-                    Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
+                    Some(Message::Ping(_) | Message::Pong(_)) => {}
+                    Some(Message::Close(_)) | None => return,
                 }
             }
             _ = tokio::time::sleep(Duration::from_millis(5)), if retry => {}

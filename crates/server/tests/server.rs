@@ -2,20 +2,15 @@
 //! the same numbers as `cli generate`, every format, a JSON error for every bad input, a full
 //! queue answered with 503, and streaming that matches offline generation.
 
-use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use clap::Parser;
+use common::{Fixture, Reply, TrainArgs, clip_audio, data, enc, fixture, generate, http, start};
 use futures_util::{SinkExt, StreamExt};
 use tokio_tungstenite::tungstenite::Message;
 
-#[derive(Parser)]
-struct TrainArgs {
-    #[command(flatten)]
-    t: vqface::train::TrainRequest,
-}
+mod common;
 
 #[derive(Parser)]
 struct GenArgs {
@@ -28,19 +23,6 @@ const STREAM_WINDOWING: vqface::service::Windowing = vqface::service::Windowing 
     window: 32,
     overlap: 8,
 };
-
-struct Fixture {
-    _dir: tempfile::TempDir,
-    run: PathBuf,
-}
-
-fn data() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data")
-}
-
-fn clip_audio() -> PathBuf {
-    data().join("synthetic_talking_corpus/audio/MS01_front_angry_level1_026.flac")
-}
 
 /// `cli generate` of the fixture clip's audio, two samples: its `params.npy`.
 fn cli_generate(
@@ -73,75 +55,6 @@ fn cli_generate(
     let g = GenArgs::parse_from(argv);
     vqface::generate::generate(&g.g).unwrap();
     formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap()
-}
-
-/// One tiny run for every test of this file.
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let runs = dir.path().join("runs");
-        let a = TrainArgs::parse_from(
-            "train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t"
-                .split(' ')
-                .chain(["--quiet", "--runs", runs.to_str().unwrap()]),
-        );
-        let run = vqface::train::train(&a.t).unwrap();
-        Fixture { _dir: dir, run }
-    })
-}
-
-/// Starts a server on a free port; returns its address.
-fn start(mut config: server::Config) -> SocketAddr {
-    config.addr = "127.0.0.1:0".parse().unwrap();
-    server::spawn(config).unwrap()
-}
-
-struct Reply {
-    status: u16,
-    headers: String,
-    body: Vec<u8>,
-}
-
-impl Reply {
-    fn json(&self) -> serde_json::Value {
-        serde_json::from_slice(&self.body)
-            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
-    }
-}
-
-/// A minimal HTTP/1.1 client (one request per connection).
-/// `POST /v1/generate?QUERY` with `audio` as the body.
-fn generate(addr: SocketAddr, query: &str, audio: &[u8]) -> Reply {
-    http(addr, "POST", &format!("/v1/generate?{query}"), audio)
-}
-
-fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> Reply {
-    let mut s = TcpStream::connect(addr).unwrap();
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-        body.len()
-    )
-    .unwrap();
-    let _ = s.write_all(body);
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw).unwrap();
-    let split = raw
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .expect("a header block");
-    let headers = String::from_utf8_lossy(&raw[..split]).to_string();
-    let status = headers[9..12].parse().unwrap();
-    Reply {
-        status,
-        headers,
-        body: raw[split + 4..].to_vec(),
-    }
-}
-
-fn enc(s: &str) -> String {
-    form_urlencoded::byte_serialize(s.as_bytes()).collect()
 }
 
 fn npy_f32(bytes: &[u8]) -> (Vec<usize>, Vec<f32>) {
@@ -621,5 +534,132 @@ fn a_baseline_is_served_as_cli_generate_writes_it() {
         let msg = r.json()["error"].as_str().unwrap_or_default().to_string();
         assert_eq!(r.status, 400, "{query}: {msg}");
         assert!(msg.contains(want), "{query}: {want:?} not in {msg:?}");
+    }
+}
+
+/// A Live Link Face packet decoded by hand from docs/livelink.md: (frame, fps, values).
+fn live_link_packet(b: &[u8]) -> (u32, u32, Vec<f32>) {
+    assert_eq!(b[0], 6, "version");
+    let mut i = 1;
+    for _ in 0..2 {
+        let n = i32::from_be_bytes(b[i..i + 4].try_into().unwrap()) as usize;
+        i += 4 + n;
+    }
+    let be = |i: usize| u32::from_be_bytes(b[i..i + 4].try_into().unwrap());
+    let (frame, fps) = (be(i), be(i + 8));
+    assert_eq!(be(i + 12), 1, "rate denominator");
+    assert_eq!(b[i + 16], 61);
+    let values = b[i + 17..]
+        .chunks_exact(4)
+        .map(|c| f32::from_be_bytes(c.try_into().unwrap()))
+        .collect();
+    (frame, fps, values)
+}
+
+/// Every packet until none arrives for a second.
+fn live_link_received(socket: &std::net::UdpSocket) -> Vec<(u32, u32, Vec<f32>)> {
+    socket
+        .set_read_timeout(Some(std::time::Duration::from_secs(1)))
+        .unwrap();
+    let mut buf = [0u8; 2048];
+    let mut out = Vec::new();
+    while let Ok(n) = socket.recv(&mut buf) {
+        out.push(live_link_packet(&buf[..n]));
+    }
+    out
+}
+
+/// `generate --livelink` sends the frames of its own `weights_livelink.csv` (60 fps), in order
+/// and at consecutive frame numbers; `serve --livelink` sends a stream's weights as the same
+/// resampling of them offline would.
+#[test]
+fn live_link_carries_the_csv_of_generate_and_the_weights_of_a_stream() {
+    let f = fixture();
+    let tdir = tempfile::tempdir().unwrap();
+    targets(tdir.path());
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let to = udp.local_addr().unwrap().to_string();
+    let out = tempfile::tempdir().unwrap();
+    let audio = clip_audio();
+    let g = GenArgs::parse_from([
+        "generate",
+        "--audio",
+        audio.to_str().unwrap(),
+        "--text",
+        "A man feels happy.",
+        "--run",
+        f.run.to_str().unwrap(),
+        "--out",
+        out.path().to_str().unwrap(),
+        "--targets",
+        tdir.path().to_str().unwrap(),
+        "--livelink",
+        &to,
+    ]);
+    vqface::generate::generate(&g.g).unwrap();
+    let got = live_link_received(&udp);
+    let csv = std::fs::read_to_string(out.path().join("weights_livelink.csv")).unwrap();
+    let rows: Vec<Vec<f32>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').skip(2).map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(got.len(), rows.len(), "one packet per CSV row");
+    for (k, (frame, fps, values)) in got.iter().enumerate() {
+        assert_eq!((*frame, *fps), (got[0].0 + k as u32, 60));
+        assert_eq!(values, &rows[k], "frame {k}");
+    }
+    // Unread Live Link flags are refused; so is a rig without ARKit names.
+    let e = vqface::generate::generate(
+        &GenArgs::parse_from([
+            "generate",
+            "--audio",
+            "a.wav",
+            "--text",
+            "t",
+            "--out",
+            "o",
+            "--run",
+            f.run.to_str().unwrap(),
+            "--livelink-fps",
+            "30",
+        ])
+        .g,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--livelink-fps") && e.contains("without --livelink"),
+        "{e}"
+    );
+
+    // The server: a stream's blendshapes, resampled to 60 fps offline, are what it sent.
+    let mut c = server::Config::for_run(f.run.clone());
+    c.targets = Some(tdir.path().to_path_buf());
+    c.livelink = Some(to.clone());
+    let addr = start(c);
+    let samples = speech::load_16k(&clip_audio()).unwrap().samples;
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let st = serde_json::json!({"text": "A woman feels furious.", "sample_rate": 16000});
+    let (_, msgs) = rt.block_on(stream_clip(addr, st, &samples, &[3000]));
+    let weights: Vec<Vec<f32>> = msgs
+        .iter()
+        .filter_map(|m| m["blendshapes"].as_array())
+        .map(|b| b.iter().map(|x| x.as_f64().unwrap() as f32).collect())
+        .collect();
+    let solved = retarget::Solved {
+        names: vec!["JawOpen".into(), "MouthSmileLeft".into()],
+        fps: 25.0,
+        frames: weights.len(),
+        weights,
+        rms_error: 0.0,
+        max_frame_error: 0.0,
+    };
+    let want = solved.resampled(60.0).live_link_values().unwrap();
+    let got = live_link_received(&udp);
+    assert_eq!(got.len(), want.len());
+    for (k, (frame, _, values)) in got.iter().enumerate() {
+        assert_eq!(*frame, got[0].0 + k as u32);
+        assert_eq!(values[..], want[k][..], "frame {k}");
     }
 }

@@ -223,3 +223,66 @@ fn a_table_count_in_a_box_cut_short_is_refused_too() {
         "{e}"
     );
 }
+
+/// A float WAV whose samples are `samples`, written by hand (hound writes only finite data
+/// in its tests' spirit, but a file may hold anything).
+fn float_wav(path: &Path, samples: &[f32]) {
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: 16_000,
+        bits_per_sample: 32,
+        sample_format: hound::SampleFormat::Float,
+    };
+    let mut w = hound::WavWriter::create(path, spec).unwrap();
+    for &s in samples {
+        w.write_sample(s).unwrap();
+    }
+    w.finalize().unwrap();
+}
+
+/// NaN or ±Inf samples in a float file are refused with the file's name and where, not
+/// passed on (NaN and Inf animated alike before).
+#[test]
+fn non_finite_samples_are_refused_by_name_and_time() {
+    let dir = tempfile::tempdir().unwrap();
+    for (bad, word) in [
+        (f32::NAN, "NaN"),
+        (f32::INFINITY, "inf"),
+        (f32::NEG_INFINITY, "-inf"),
+    ] {
+        let mut x = vec![0.1f32; 16_000];
+        x[8_000] = bad;
+        let p = dir.path().join(format!("bad_{word}.wav"));
+        float_wav(&p, &x);
+        let e = audio::load_16k(&p).unwrap_err().to_string();
+        assert!(e.contains(&p.display().to_string()), "{e}");
+        assert!(e.contains("0.500 s") && e.contains(word), "{e}");
+        // The same data at another rate goes through the resampler's path: refused too.
+        let e48 = audio::load(&p, 48_000).unwrap_err().to_string();
+        assert!(e48.contains("finite"), "{e48}");
+    }
+}
+
+/// A named pipe is read once, to its end (it hung before: the decoder opened it twice), and
+/// decodes to the same samples as the file.
+#[test]
+fn a_named_pipe_decodes_like_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("speech.fifo");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    for name in ["tone_s16.wav", "tone.flac", "tone.m4a"] {
+        let src = fx(name);
+        let writer = {
+            let (src, fifo) = (src.clone(), fifo.clone());
+            std::thread::spawn(move || std::fs::write(&fifo, std::fs::read(&src).unwrap()))
+        };
+        let piped = audio::load_16k(&fifo).unwrap_or_else(|e| panic!("{name}: {e}"));
+        writer.join().unwrap().unwrap();
+        let file = audio::load_16k(&src).unwrap();
+        assert_eq!(piped, file, "{name}");
+    }
+}

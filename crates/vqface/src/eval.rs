@@ -1525,6 +1525,7 @@ pub fn table2(
             let mut cfg = base.clone();
             cfg.stage1 = cfg.stage1.with_variant(v);
             std::fs::create_dir_all(&dir)?;
+            crate::run::mark_derived(&dir, run, &format!("Table 2 variant {}", v.name()))?;
             let cfg_path = dir.join("requested.json");
             crate::assets::write_file(&cfg_path, &serde_json::to_vec_pretty(&cfg)?)?;
             crate::train::train(&crate::train::TrainRequest::from_config(
@@ -1687,6 +1688,7 @@ fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<PathBuf> {
         std::fs::copy(&cache, out.join("text_cache.json"))
             .with_context(|| format!("copying {}", cache.display()))?;
     }
+    crate::run::mark_derived(&out, dir, &format!("Table 2 stage-2 seed {seed}"))?;
     let mut cfg = RunConfig::read(&dir.join("run.json"))?;
     cfg.train2.seed = seed;
     crate::assets::write_file(&out.join("run.json"), &serde_json::to_vec_pretty(&cfg)?)?;

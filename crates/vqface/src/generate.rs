@@ -59,6 +59,19 @@ pub struct GenerateRequest {
     /// weights_livelink.csv, blendshapes.glb.
     #[arg(long)]
     pub targets: Option<PathBuf>,
+    /// Also stream the solved ARKit weights (of --targets with ARKit names) to Unreal's Live
+    /// Link as the Live Link Face app does, UDP to HOST:PORT (Unreal listens on 11111), at the
+    /// audio's clock; the blendshape outputs are then written at --livelink-fps too.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub livelink: Option<String>,
+    /// The Live Link subject name Unreal shows.
+    #[arg(long, default_value = LIVELINK_NAME)]
+    pub livelink_subject: String,
+    #[arg(long, default_value = LIVELINK_NAME)]
+    pub livelink_device_id: String,
+    /// Live Link frame rate: 30 or 60 (the app's rates).
+    #[arg(long, default_value_t = LIVELINK_FPS)]
+    pub livelink_fps: u32,
     /// Generate with a Table 1 baseline trained beside the run instead of vqface, in FLAME
     /// parameters: `probtalk3d` (its 53 scaled parameters, `RUN/baselines/probtalk3d-params53/`)
     /// or the 103-parameter port of `faceformer`, `codetalker`, `facediffuser`
@@ -73,6 +86,11 @@ pub struct GenerateRequest {
     #[arg(long)]
     pub emotion: Option<String>,
 }
+
+/// The default Live Link subject name and device id.
+pub const LIVELINK_NAME: &str = "vqface";
+/// The default Live Link frame rate.
+pub const LIVELINK_FPS: u32 = 60;
 
 /// Frames decoded to vertices at a time (bounded memory for any length).
 const DECODE_CHUNK: usize = 256;
@@ -89,6 +107,85 @@ pub struct Generated {
     pub generation_s: f64,
     pub total_s: f64,
     pub written: Vec<PathBuf>,
+}
+
+/// The Live Link target of `--livelink`, checked before any work: it streams the weights of
+/// `--targets`.
+fn livelink_target(a: &GenerateRequest) -> Result<Option<retarget::livelink::Target>> {
+    let Some(addr) = &a.livelink else {
+        crate::run::refuse_unread(
+            &[
+                ("--livelink-subject", a.livelink_subject != LIVELINK_NAME),
+                (
+                    "--livelink-device-id",
+                    a.livelink_device_id != LIVELINK_NAME,
+                ),
+                ("--livelink-fps", a.livelink_fps != LIVELINK_FPS),
+            ],
+            "without --livelink",
+        )?;
+        return Ok(None);
+    };
+    if a.targets.is_none() {
+        bail!(
+            "--livelink streams blendshape weights: give --targets (a rig with ARKit-named \
+             targets, e.g. JawOpen)"
+        );
+    }
+    Ok(Some(retarget::livelink::Target::new(
+        addr,
+        &a.livelink_subject,
+        &a.livelink_device_id,
+        a.livelink_fps,
+    )?))
+}
+
+/// The files a generation writes into its folder (besides `obj/NNNNN.obj`).
+pub const OUTPUT_FILES: [&str; 7] = [
+    "params.npy",
+    "verts.npy",
+    "face.glb",
+    "face.mp4",
+    "weights.json",
+    "weights_livelink.csv",
+    "blendshapes.glb",
+];
+
+/// Removes what an earlier generation wrote into `out` (the names of [`OUTPUT_FILES`] and
+/// `obj/NNNNN.obj`), so the folder holds this generation's outputs only: a stale `verts.npy`
+/// or OBJ sequence beside new parameters would be taken for this one's. Other files stay.
+fn clear_earlier_outputs(out: &std::path::Path) -> Result<()> {
+    let mut removed = 0;
+    for name in OUTPUT_FILES {
+        let p = out.join(name);
+        if p.is_file() {
+            std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+            removed += 1;
+        }
+    }
+    let obj = out.join("obj");
+    if obj.is_dir() {
+        for e in std::fs::read_dir(&obj).with_context(|| format!("reading {}", obj.display()))? {
+            let p = e
+                .with_context(|| format!("reading {}", obj.display()))?
+                .path();
+            let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+            let numbered = stem.len() == 5 && stem.bytes().all(|b| b.is_ascii_digit());
+            if numbered && p.extension().is_some_and(|e| e == "obj") {
+                std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+                removed += 1;
+            }
+        }
+        // Only an emptied folder goes; one holding the user's own files stays.
+        let _ = std::fs::remove_dir(&obj);
+    }
+    if removed > 0 {
+        eprintln!(
+            "{}: removed {removed} outputs of an earlier generation",
+            out.display()
+        );
+    }
+    Ok(())
 }
 
 /// Generates as the request says and writes its outputs under `a.out`.
@@ -112,6 +209,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         .map(|t| KeyedText::parse(t))
         .collect::<Result<Vec<_>>>()?;
     crate::service::check_texts(&texts)?;
+    let livelink = livelink_target(a)?;
     let run = a.run.resolve()?;
     let service = Service::load(&run, a.windowing)?;
     // A baseline is loaded (and checked) before any audio is encoded.
@@ -168,8 +266,10 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         }
     };
     let gen_s = gen_started.elapsed().as_secs_f64();
+    crate::service::check_finite(&params, &run)?;
     let device = service.device.clone();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    clear_earlier_outputs(&a.out)?;
     let layer = FlameLayer::new(&model, &device);
     let per = frames * corpus::FRAME_DIM;
     let v = model.n_verts;
@@ -248,13 +348,28 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         for start in (0..frames).step_by(DECODE_CHUNK) {
             verts.extend(decode(first, start..(start + DECODE_CHUNK).min(frames))?);
         }
-        let solved = solver.solve_sequence(t, &verts, corpus::FPS as f64)?;
+        let mut solved = solver.solve_sequence(t, &verts, corpus::FPS as f64)?;
+        if let Some(target) = &livelink {
+            solved = solved.resampled(target.fps as f64);
+            solved.live_link_values()?; // ARKit names, checked before anything is written
+        }
         eprintln!(
             "blendshapes: {} weights per frame, fit RMS error {:.3e} m",
             solved.names.len(),
             solved.rms_error
         );
         written.extend(retarget::write_outputs(&solved, t, &a.out)?);
+        if let Some(target) = &livelink {
+            eprintln!(
+                "Live Link: {} frames at {} fps to {} as {:?} ({:.1} s)",
+                solved.frames,
+                target.fps,
+                target.addr,
+                target.subject,
+                solved.frames as f64 / target.fps as f64
+            );
+            retarget::livelink::stream(&solved, target)?;
+        }
     }
     if a.video {
         let path = a.out.join("face.mp4");

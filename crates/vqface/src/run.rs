@@ -95,6 +95,11 @@ impl RunConfig {
                 ));
             }
         }
+        // A hand-edited run.json (n_heads 7, or 0) would otherwise reach burn's shape checks
+        // and panic in `generate`, `eval` and every request of `serve`.
+        self.stage1
+            .validate()
+            .map_err(|e| format!("stage 1: {e}"))?;
         self.stage2
             .validate(&self.stage1)
             .map_err(|e| format!("stage 2: {e}"))
@@ -214,16 +219,70 @@ impl RunChoice {
         }
     }
 
-    /// The run directory: `--run`, else [`newest_run`] under `--runs`.
+    /// The run directory: `--run`, else [`newest_run`] under `--runs`; says which on
+    /// standard error, so that a default choice is never silent.
     pub fn resolve(&self) -> Result<PathBuf> {
         match &self.run {
-            Some(r) => Ok(r.clone()),
-            None => newest_run(&self.runs),
+            Some(r) => {
+                eprintln!("run: {}", r.display());
+                Ok(r.clone())
+            }
+            None => {
+                let r = newest_run(&self.runs)?;
+                eprintln!(
+                    "run: {} (the newest under {}; --run chooses another)",
+                    r.display(),
+                    self.runs.display()
+                );
+                Ok(r)
+            }
         }
     }
 }
 
-/// The newest run under `runs/` (by its run.json's modification time).
+/// The marker file of a run made from another one (Table 2's variants and stage-2 seeds):
+/// such runs are never taken as the default run.
+pub const DERIVED_MARKER: &str = "derived.json";
+
+/// Marks `dir` as made from `of` for `why` (see [`DERIVED_MARKER`]).
+pub fn mark_derived(dir: &Path, of: &Path, why: &str) -> Result<()> {
+    let body = serde_json::json!({"of": of.display().to_string(), "why": why});
+    crate::assets::write_file(
+        &dir.join(DERIVED_MARKER),
+        &serde_json::to_vec_pretty(&body)?,
+    )
+}
+
+/// Whether `dir` under `root` was made from another run: marked so, or (runs written before
+/// the marker) named `OTHER-VARIANT`, `OTHER-s2seedN` or `OTHER-VARIANT-s2seedN` beside a run
+/// `OTHER` under `root`.
+fn is_derived(root: &Path, dir: &Path) -> bool {
+    dir.join(DERIVED_MARKER).is_file()
+        || dir
+            .file_name()
+            .is_some_and(|n| named_after_a_run(root, &n.to_string_lossy()))
+}
+
+/// Whether `name` is a run's name under `root` with Table 2's suffixes added.
+fn named_after_a_run(root: &Path, name: &str) -> bool {
+    let seed = name
+        .rsplit_once("-s2seed")
+        .filter(|(_, n)| n.parse::<u64>().is_ok())
+        .map(|(stem, _)| stem.to_string());
+    let variants = vqvae2::Variant::ALL
+        .iter()
+        .filter(|v| **v != vqvae2::Variant::Full)
+        .filter_map(|v| {
+            name.strip_suffix(&format!("-{}", v.name()))
+                .map(str::to_string)
+        });
+    seed.into_iter()
+        .chain(variants)
+        .any(|stem| root.join(&stem).join("run.json").is_file() || named_after_a_run(root, &stem))
+}
+
+/// The newest run under `runs/` (by its run.json's modification time), leaving out runs made
+/// from another one (Table 2's variants and seeds: see [`is_derived`]).
 pub fn newest_run(root: &Path) -> Result<PathBuf> {
     let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
     let entries = std::fs::read_dir(root).with_context(|| {
@@ -236,6 +295,7 @@ pub fn newest_run(root: &Path) -> Result<PathBuf> {
         let p = e.path().join("run.json");
         if let Ok(t) = p.metadata().and_then(|m| m.modified())
             && best.as_ref().is_none_or(|(bt, _)| t > *bt)
+            && !is_derived(root, &e.path())
         {
             best = Some((t, e.path()));
         }
@@ -323,6 +383,66 @@ mod tests {
             ..newest
         };
         assert_eq!(given.resolve().unwrap(), old);
+    }
+
+    /// Table 2's variant and seed runs are newer than the main run once `eval --table2` has
+    /// run, but are never taken for it: marked, or (older ones) named after a run beside them.
+    #[test]
+    fn the_newest_run_is_never_a_table2_variant_or_seed_run() {
+        let root = tempfile::tempdir().unwrap();
+        let main = run_dir(root.path(), "main", 3600);
+        run_dir(root.path(), "main-no-qtop", 60);
+        run_dir(root.path(), "main-no-st-qtop-s2seed11", 50);
+        let marked = run_dir(root.path(), "renamed-variant", 40);
+        mark_derived(&marked, &main, "Table 2 variant no-st").unwrap();
+        assert_eq!(newest_run(root.path()).unwrap(), main);
+        // A run that only looks like a variant (no run of its stem beside it) is a run.
+        let lone = run_dir(root.path(), "other-no-st", 30);
+        assert_eq!(newest_run(root.path()).unwrap(), lone);
+    }
+
+    /// A run.json whose stage 1 cannot be built (heads that do not divide the width, or
+    /// none) is refused when read, naming the file, instead of panicking in burn later.
+    #[test]
+    fn a_run_json_with_impossible_heads_is_refused_on_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        let (t1, t2) = train_configs("tiny").unwrap();
+        let good = RunConfig {
+            corpus: PathBuf::from("c"),
+            synthetic: true,
+            preset: "tiny".into(),
+            split: SplitKind::Sentence,
+            split_seed: 42,
+            max_clips: None,
+            speech: "logmel".into(),
+            speech_weights: None,
+            text: "hashed".into(),
+            text_weights: None,
+            text_seed: 0,
+            text_variants: 1,
+            backend: "flex".into(),
+            window: 64,
+            subjects: vec![],
+            stage1: Stage1Config::preset("tiny").unwrap(),
+            stage2: Stage2Config::preset("tiny").unwrap(),
+            train1: t1,
+            train2: t2,
+            augment1: Augment::default(),
+            augment2: Augment::default(),
+            flame: None,
+            lips: None,
+        };
+        let path = dir.path().join("run.json");
+        std::fs::write(&path, serde_json::to_vec(&good).unwrap()).unwrap();
+        assert!(RunConfig::read(&path).is_ok());
+        for heads in [7, 0] {
+            let mut bad = good.clone();
+            bad.stage1.n_heads = heads;
+            std::fs::write(&path, serde_json::to_vec(&bad).unwrap()).unwrap();
+            let e = RunConfig::read(&path).unwrap_err().to_string();
+            assert!(e.contains(&path.display().to_string()), "{e}");
+            assert!(e.contains(&format!("n_heads {heads}")), "{e}");
+        }
     }
 
     #[test]

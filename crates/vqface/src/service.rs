@@ -61,6 +61,13 @@ pub fn check_texts(texts: &[KeyedText]) -> Result<()> {
         if t.text.is_empty() {
             bail!("the emotion sentence is empty: give one such as \"A woman feels furious.\"");
         }
+        if let Some(c) = t.text.chars().find(|c| c.is_control()) {
+            bail!(
+                "the emotion sentence {:?} holds the control character U+{:04X}: give plain text",
+                t.text,
+                c as u32
+            );
+        }
         if t.text.chars().count() > MAX_TEXT_CHARS {
             bail!(
                 "an emotion sentence of {} characters: at most {MAX_TEXT_CHARS}",
@@ -100,6 +107,22 @@ pub fn check_key_times(texts: &[KeyedText], frames: usize) -> Result<()> {
             "text key {:?}@{} comes after the audio's end ({end_s:.2} s): it would never apply",
             t.text,
             t.at_s.unwrap_or(0.0)
+        );
+    }
+    Ok(())
+}
+
+/// Refuses generated face parameters that are not all finite (a checkpoint holding NaN
+/// weights gave all-NaN outputs and exit 0), naming the run: nothing non-finite is written.
+pub fn check_finite(params: &[f32], run: &Path) -> Result<()> {
+    let bad = params.iter().filter(|x| !x.is_finite()).count();
+    if bad > 0 {
+        bail!(
+            "the model of {} produced {bad} non-finite values (NaN or infinite) among {} face \
+             parameters: its checkpoints may be corrupt (retrain it, or check with `eval`); \
+             nothing was written",
+            run.display(),
+            params.len()
         );
     }
     Ok(())

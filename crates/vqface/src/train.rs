@@ -83,6 +83,10 @@ pub struct TrainRequest {
     pub name: Option<String>,
     #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
+    /// Replace a run of the same --name under --runs (without it, an existing run is never
+    /// trained over: --resume continues it).
+    #[arg(long)]
+    pub overwrite: bool,
     /// auto (sentence where the corpus records sentence ranges, else reference), sentence
     /// (sentence-disjoint, unseen-voice test), reference (80/10/10 clips, seed 42, the paper's
     /// protocol on 3DMEAD) or benchmark (ProbTalk3D's MEAD sentence numbers).
@@ -150,6 +154,7 @@ impl TrainRequest {
                 ("--resume", self.resume != d.resume),
                 ("--config", self.config != d.config),
                 ("--name", self.name != d.name),
+                ("--overwrite", self.overwrite),
             ]);
             (
                 v,
@@ -172,6 +177,7 @@ impl TrainRequest {
                     ("--config", self.config != d.config),
                     ("--name", self.name != d.name),
                     ("--flame", self.flame != d.flame),
+                    ("--overwrite", self.overwrite),
                 ]);
                 (
                     v,
@@ -333,7 +339,9 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             }
             cfg.speech = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
             check_run_name(&name)?;
-            (a.runs.join(name), cfg, false)
+            let dir = a.runs.join(name);
+            check_new_run_dir(&dir, a.overwrite)?;
+            (dir, cfg, false)
         }
     };
     let stages = match a.stage.as_str() {
@@ -343,9 +351,10 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
         s => bail!("--stage {s:?}: 1, 2 or both"),
     };
     let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // A folder this call makes is removed again if training fails before it is a run.
+    let made = NewFolder::create(&dir)?;
     // One training process per run directory, for as long as it trains.
-    let _lock = vqvae2::train::RunLock::acquire(&dir)?;
+    let lock = vqvae2::train::RunLock::acquire(&dir)?;
     let mut data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
     if stages[0] && cfg.stage1.w_lip > 0.0 {
         data.lip_metric = Some(lip_metric(cfg.flame.as_deref(), cfg.lips.as_deref())?);
@@ -356,6 +365,8 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     cfg.stage1.text_dim = data.text_dim;
     cfg.stage2.speech_dim = data.speech_dim;
     write_run_json(&dir, &cfg)?;
+    made.keep();
+    let _lock = lock;
     let label = if cfg.synthetic {
         "SYNTHETIC corpus"
     } else {
@@ -487,6 +498,60 @@ fn trained_epochs(stage_dir: &Path) -> usize {
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
         .and_then(|v| v["epoch"].as_u64())
         .unwrap_or(0) as usize
+}
+
+/// Refuses to train a new run into `dir` when it is a run already (unless `overwrite`, which
+/// removes it first) or a symbolic link (which would write the run somewhere else).
+fn check_new_run_dir(dir: &Path, overwrite: bool) -> Result<()> {
+    let meta = std::fs::symlink_metadata(dir);
+    if meta.as_ref().is_ok_and(|m| m.file_type().is_symlink()) {
+        bail!(
+            "{}: a symbolic link; a new run is written only into a folder of its own under              --runs (choose another --name)",
+            dir.display()
+        );
+    }
+    if meta.as_ref().is_ok_and(|m| !m.is_dir()) {
+        bail!(
+            "{}: a file, not a run folder (choose another --name)",
+            dir.display()
+        );
+    }
+    if !dir.join("run.json").exists() {
+        return Ok(());
+    }
+    if !overwrite {
+        bail!(
+            "{}: already a run; continue it with `train --resume {}`, choose another --name,              or replace it with --overwrite",
+            dir.display(),
+            dir.display()
+        );
+    }
+    eprintln!("--overwrite: removing the run {}", dir.display());
+    std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))
+}
+
+/// A folder made for a new run, removed again on drop unless [`NewFolder::keep`] was called
+/// (so a run that fails before training, on `--max-clips 0` or a bad corpus, leaves nothing).
+struct NewFolder(Option<PathBuf>);
+
+impl NewFolder {
+    fn create(dir: &Path) -> Result<Self> {
+        let existed = dir.exists();
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(Self((!existed).then(|| dir.to_path_buf())))
+    }
+
+    fn keep(mut self) {
+        self.0 = None;
+    }
+}
+
+impl Drop for NewFolder {
+    fn drop(&mut self) {
+        if let Some(d) = self.0.take() {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
 }
 
 /// A run name is one folder under `--runs`: letters, digits, `-`, `_` and `.`, not starting

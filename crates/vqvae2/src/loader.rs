@@ -34,6 +34,25 @@ fn remapper() -> KeyRemapper {
     })
 }
 
+/// A digest of a checkpoint file's weights: every tensor's name and bytes, in name order.
+/// The file's own bytes also hold the parameter ids burn draws per process, so two runs that
+/// trained the same weights write different files; their digests are equal.
+pub fn weights_digest(path: &std::path::Path) -> Result<u64, String> {
+    let r = burn::store::burn_pack::Reader::from_file(path)
+        .map_err(|e| format!("{}: {e:?}", path.display()))?;
+    let mut names = r.tensor_names();
+    names.sort_unstable();
+    let mut h = formats::Fnv1a::default();
+    for n in names {
+        h.update(n.as_bytes());
+        let data = r
+            .tensor_data(n)
+            .map_err(|e| format!("{}: {n}: {e:?}", path.display()))?;
+        h.update(&data);
+    }
+    Ok(h.finish())
+}
+
 /// Serialises a model's weights (burnpack, parameter ids kept so optimiser state matches).
 pub fn model_bytes<M: Module>(model: &M) -> Result<Vec<u8>, String> {
     let mut store = BurnpackStore::from_bytes(None);

@@ -442,6 +442,8 @@ fn fit_here<T: Task>(
     if resume && run.state().exists() {
         (state, optim) = resume_from(run, &mut model, optim, |saved| info.check(run, saved))?;
     } else {
+        // Files a killed first epoch left pending belong to no committed epoch.
+        settle_pending(run, 0)?;
         start_run(run, &info.config, info.header)?;
     }
     let n = info.train_len;
@@ -660,6 +662,8 @@ pub(crate) fn resume_from<M: Module>(
     let state: RunState =
         serde_json::from_slice(&fs::read(run.state()).map_err(|e| io(&run.state(), e))?)
             .map_err(|e| bad(format!("state.json: {e}")))?;
+    // An interruption between an epoch's files and its state.json leaves them pending.
+    settle_pending(run, state.epoch)?;
     let bytes = fs::read(run.last_model()).map_err(|e| io(&run.last_model(), e))?;
     load_model_bytes(model, bytes).map_err(|e| bad(format!("last.bpk: {e}")))?;
     let ob = fs::read(run.last_optim()).map_err(|e| io(&run.last_optim(), e))?;
@@ -670,8 +674,60 @@ pub(crate) fn resume_from<M: Module>(
     Ok((state, optim))
 }
 
-/// The end-of-epoch checkpoint: weights (and `best` when validation improved) and optimiser
-/// first, then state.json, the commit point.
+/// Where epoch `epoch`'s version of a checkpoint file waits for its commit: `NAME.eEPOCH`.
+fn pending_path(path: &Path, epoch: usize) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".e{epoch}"));
+    path.with_file_name(name)
+}
+
+/// Finishes or undoes an interrupted checkpoint: each file's pending version of the
+/// committed epoch (state.json's) is moved into place, any other pending version (an epoch
+/// whose state.json was never written, or a half-written temporary) is removed.
+pub(crate) fn settle_pending(run: &RunDir, committed: usize) -> Result<(), TrainError> {
+    let Ok(entries) = fs::read_dir(&run.root) else {
+        return Ok(()); // nothing written yet
+    };
+    let mut names: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+    names.sort();
+    for target in [run.last_model(), run.last_optim(), run.best_model()] {
+        let stem = format!(
+            "{}.e",
+            target.file_name().unwrap_or_default().to_string_lossy()
+        );
+        for p in &names {
+            let name = p.file_name().unwrap_or_default().to_string_lossy();
+            let Some(rest) = name.strip_prefix(&stem) else {
+                continue;
+            };
+            if rest.parse::<usize>().ok() == Some(committed) {
+                fs::rename(p, &target).map_err(|e| io(p, e))?;
+            } else {
+                fs::remove_file(p).map_err(|e| io(p, e))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A test's stand-in for a kill at a chosen point of the checkpoint of epoch `epoch`:
+/// `VQFACE_FAILPOINT=NAME@EPOCH` (or `NAME`, any epoch) ends the process there with exit
+/// code 86, without unwinding, as SIGKILL would.
+fn failpoint(name: &str, epoch: usize) {
+    let Ok(v) = std::env::var("VQFACE_FAILPOINT") else {
+        return;
+    };
+    let (at, when) = v.split_once('@').unwrap_or((v.as_str(), ""));
+    if at == name && (when.is_empty() || when.parse() == Ok(epoch)) {
+        std::process::exit(86);
+    }
+}
+
+/// The end-of-epoch checkpoint as one commit: the weights (and `best` when validation
+/// improved) and the optimiser are written as pending files first, then state.json, the
+/// commit point, then they are moved into place. A kill anywhere leaves either the last
+/// epoch's files or this one's, never this epoch's weights under the last one's state (which
+/// a resume then trained an epoch further: one kill-and-resume run in nine differed).
 pub(crate) fn save_epoch<M: Module>(
     run: &RunDir,
     model: &M,
@@ -679,25 +735,31 @@ pub(crate) fn save_epoch<M: Module>(
     state: &mut RunState,
     val: Option<f64>,
 ) -> Result<(), TrainError> {
+    let epoch = state.epoch;
     let mb = model_bytes(model).map_err(|e| io(&run.last_model(), e))?;
+    let mut next = state.clone();
     if let Some(v) = val
         && state.best_val.is_none_or(|b| v < b)
     {
-        write_atomic(&run.best_model(), &mb)?;
-        state.best_val = Some(v);
-        state.best_epoch = Some(state.epoch);
+        write_atomic(&pending_path(&run.best_model(), epoch), &mb)?;
+        next.best_val = Some(v);
+        next.best_epoch = Some(epoch);
     }
-    write_atomic(&run.last_model(), &mb)?;
+    write_atomic(&pending_path(&run.last_model(), epoch), &mb)?;
     let ob = optim
         .into_bytes()
         .map_err(|e| io(&run.last_optim(), format!("{e:?}")))?;
-    write_atomic(&run.last_optim(), &ob)?;
+    write_atomic(&pending_path(&run.last_optim(), epoch), &ob)?;
+    failpoint("checkpoint-before-commit", epoch);
     write_atomic(
         &run.state(),
-        serde_json::to_string_pretty(&state)
+        serde_json::to_string_pretty(&next)
             .expect("json")
             .as_bytes(),
-    )
+    )?;
+    *state = next;
+    failpoint("checkpoint-after-commit", epoch);
+    settle_pending(run, epoch)
 }
 
 /// Drops CSV rows written after `step` (the part of an epoch an interruption lost).

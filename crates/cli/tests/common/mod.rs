@@ -1,4 +1,5 @@
 //! What the CLI's integration tests share: running the binary, command lines with paths.
+#![allow(dead_code)] // each test binary uses a part
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -44,4 +45,37 @@ pub fn refused(args: &[&str], want: &[&str]) {
     for w in want {
         assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
     }
+}
+
+/// What a finished run holds that a resume must reproduce exactly: each checkpoint's weights
+/// digest (not the file's bytes, which hold per-process parameter ids), each stage's
+/// state.json and loss log.
+pub fn run_digest(run: &Path) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for stage in ["stage1", "stage2"] {
+        for name in ["last.bpk", "best.bpk"] {
+            let p = run.join(stage).join(name);
+            if p.exists() {
+                let d = vqvae2::loader::weights_digest(&p).unwrap();
+                out.push((format!("{stage}/{name}"), format!("{d:016x}")));
+            }
+        }
+        for name in ["state.json", "log.csv"] {
+            let p = run.join(stage).join(name);
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            out.push((format!("{stage}/{name}"), text));
+        }
+    }
+    out
+}
+
+/// The first entry of [`run_digest`] in which `b` differs from `a`.
+pub fn first_difference(a: &[(String, String)], b: &[(String, String)]) -> Option<String> {
+    if a.len() != b.len() {
+        return Some(format!("{} entries against {}", a.len(), b.len()));
+    }
+    a.iter()
+        .zip(b)
+        .find(|(x, y)| x != y)
+        .map(|(x, _)| x.0.clone())
 }
