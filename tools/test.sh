@@ -17,6 +17,8 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release
 python3 tools/test_bench_report.py
+# The Python package: its wheel from this build, installed in a fresh venv, its pytest suite.
+bash tools/python_test.sh
 if [ "$FULL" = 1 ]; then
   cargo check --workspace --all-targets --release --features vqvae2/wgpu
 fi

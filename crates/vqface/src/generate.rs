@@ -109,6 +109,48 @@ pub struct Generated {
     pub written: Vec<PathBuf>,
 }
 
+/// The audio file's speech features as `train` and `eval` compute them (through the feature
+/// cache) and its face frame count, after checking the sentences' key times against it.
+fn encode_audio(
+    service: &Service,
+    audio: &std::path::Path,
+    texts: &[KeyedText],
+) -> Result<(usize, Vec<f32>)> {
+    let samples = speech::load_16k(audio)?.samples;
+    let frames = Service::check_audio(&samples, &audio.display().to_string())?;
+    crate::service::check_key_times(texts, frames)?;
+    Ok((frames, service.features(&samples, frames, true)?))
+}
+
+/// What `generate` writes to `params.npy` for vqface, `(samples × frames × 103)` values with
+/// the frame count, without writing anything: the Python package's `Model.generate`.
+pub fn params(
+    run: &std::path::Path,
+    audio: &std::path::Path,
+    text: &[String],
+    subject: Option<&str>,
+    samples: usize,
+    seed: u64,
+) -> Result<(usize, Vec<f32>)> {
+    if !(1..=MAX_SAMPLES).contains(&samples) {
+        bail!("samples={samples}: 1 to {MAX_SAMPLES}");
+    }
+    let texts = text
+        .iter()
+        .map(|t| KeyedText::parse(t))
+        .collect::<Result<Vec<_>>>()?;
+    crate::service::check_texts(&texts)?;
+    let service = Service::load(run, Windowing::default())?;
+    let (frames, feats) = encode_audio(&service, audio, &texts)?;
+    let condition = service.condition(&texts)?;
+    let ids = service.identity(subject, false)?;
+    let params = service
+        .generate_features(&feats, frames, &ids, &condition, samples, seed)?
+        .concat();
+    crate::service::check_finite(&params, run)?;
+    Ok((frames, params))
+}
+
 /// The Live Link target of `--livelink`, checked before any work: it streams the weights of
 /// `--targets`.
 fn livelink_target(a: &GenerateRequest) -> Result<Option<retarget::livelink::Target>> {
@@ -247,11 +289,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         Some(p) => crate::assets::read_shape(p, model.n_shape)?,
         None => vec![0.0; model.n_shape.min(300)],
     };
-    let audio = speech::load_16k(&a.audio)?;
-    let frames = Service::check_audio(&audio.samples, &a.audio.display().to_string())?;
-    crate::service::check_key_times(&texts, frames)?;
-    // The same features `train` and `eval` use: through the feature cache.
-    let feats = service.features(&audio.samples, frames, true)?;
+    let (frames, feats) = encode_audio(&service, &a.audio, &texts)?;
     let condition = service.condition(&texts)?;
     let ids = service.identity(a.subject.as_deref(), false)?;
     let gen_started = Instant::now();

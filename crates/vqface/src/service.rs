@@ -156,6 +156,16 @@ pub struct Windowing {
     pub overlap: usize,
 }
 
+impl Default for Windowing {
+    /// The flags' defaults.
+    fn default() -> Self {
+        Self {
+            window: vqvae2::generator::DEFAULT_WINDOW,
+            overlap: vqvae2::generator::DEFAULT_OVERLAP,
+        }
+    }
+}
+
 /// A run ready to generate. Cloning shares the model and the encoders.
 #[derive(Clone)]
 pub struct Service {

@@ -1,0 +1,334 @@
+//! `vqface` for Python (PyO3): the published metrics on NumPy arrays, the FLAME vertex layer
+//! and a trained run's generator. Shapes and units are in the docstrings and in
+//! `python/vqface/_vqface.pyi`; every error is a Python exception with the Rust message, and
+//! the GIL is released while the model or the metrics run.
+
+use std::path::PathBuf;
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
+use pyo3::prelude::*;
+
+/// A library error as the Python exception a user expects: a missing file is
+/// `FileNotFoundError`, anything else the caller gave is `ValueError`.
+fn py_err(e: impl std::fmt::Display) -> PyErr {
+    let msg = format!("{e:#}");
+    if msg.contains("No such file or directory") || msg.contains("cannot open") {
+        PyFileNotFoundError::new_err(msg)
+    } else {
+        PyValueError::new_err(msg)
+    }
+}
+
+/// A float32 array of `rank` dimensions (the last ones given where `Some`), C-contiguous: its
+/// shape and values.
+fn array(
+    a: &PyReadonlyArrayDyn<f32>,
+    what: &str,
+    dims: &[Option<usize>],
+) -> PyResult<(Vec<usize>, Vec<f32>)> {
+    let shape = a.shape().to_vec();
+    let fits = shape.len() == dims.len()
+        && shape
+            .iter()
+            .zip(dims)
+            .all(|(s, d)| d.is_none_or(|d| *s == d));
+    if !fits {
+        let want: Vec<String> = dims
+            .iter()
+            .map(|d| d.map_or("N".into(), |d| d.to_string()))
+            .collect();
+        return Err(PyValueError::new_err(format!(
+            "{what}: shape {shape:?}, expected ({})",
+            want.join(", ")
+        )));
+    }
+    let values = a
+        .as_slice()
+        .map(<[f32]>::to_vec)
+        .unwrap_or_else(|_| a.as_array().iter().copied().collect());
+    if let Some(i) = values.iter().position(|x| !x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{what}: non-finite value at flat index {i}"
+        )));
+    }
+    Ok((shape, values))
+}
+
+/// One clip's metrics from the crate's [`metrics::Evaluator`]: the same code `eval` runs.
+fn clip_metrics(
+    gt: Vec<f32>,
+    samples: Vec<Vec<f32>>,
+    template: Vec<f32>,
+    lips: Vec<usize>,
+    upper: Vec<usize>,
+    seed: u64,
+) -> Result<(metrics::ClipMetrics, metrics::Report), metrics::MetricsError> {
+    let mut ev = metrics::Evaluator::new(template, lips, upper, seed)?;
+    let refs: Vec<&[f32]> = samples.iter().map(Vec::as_slice).collect();
+    let clip = ev.add_clip(&gt, &refs)?;
+    Ok((clip, ev.finish()?))
+}
+
+/// The inputs of one metric call, checked: `(T, V, 3)` ground truth, `(S, T, V, 3)` or
+/// `(T, V, 3)` predictions, the vertex sets.
+struct Inputs {
+    gt: Vec<f32>,
+    samples: Vec<Vec<f32>>,
+    template: Vec<f32>,
+    lips: Vec<usize>,
+    upper: Vec<usize>,
+}
+
+fn inputs(
+    gt: &PyReadonlyArrayDyn<f32>,
+    pred: &PyReadonlyArrayDyn<f32>,
+    many: bool,
+    template: Option<&PyReadonlyArrayDyn<f32>>,
+    lips: Option<Vec<usize>>,
+    upper: Option<Vec<usize>>,
+) -> PyResult<Inputs> {
+    let (gs, g) = array(gt, "gt", &[None, None, Some(3)])?;
+    let (t, v) = (gs[0], gs[1]);
+    let dims: Vec<Option<usize>> = if many {
+        vec![None, Some(t), Some(v), Some(3)]
+    } else {
+        vec![Some(t), Some(v), Some(3)]
+    };
+    let (ps, p) = array(pred, if many { "samples" } else { "pred" }, &dims)?;
+    let s = if many { ps[0] } else { 1 };
+    if s == 0 || t == 0 {
+        return Err(PyValueError::new_err("no frames or no samples"));
+    }
+    let per = t * v * 3;
+    let template = match template {
+        Some(a) => array(a, "template", &[Some(v), Some(3)])?.1,
+        None => g[..v * 3].to_vec(),
+    };
+    Ok(Inputs {
+        gt: g,
+        samples: p.chunks_exact(per).map(<[f32]>::to_vec).collect(),
+        template,
+        lips: lips.unwrap_or_else(|| vec![0]),
+        upper: upper.unwrap_or_else(|| vec![0]),
+    })
+}
+
+fn run(py: Python<'_>, i: Inputs, seed: u64) -> PyResult<(metrics::ClipMetrics, metrics::Report)> {
+    py.detach(|| clip_metrics(i.gt, i.samples, i.template, i.lips, i.upper, seed))
+        .map_err(py_err)
+}
+
+/// Mean vertex error (m): mean over frames and vertices of ‖gt − pred‖₂. `gt`, `pred`:
+/// float32 `(T, V, 3)` in metres.
+#[pyfunction]
+fn mve(
+    py: Python<'_>,
+    gt: PyReadonlyArrayDyn<f32>,
+    pred: PyReadonlyArrayDyn<f32>,
+) -> PyResult<f64> {
+    Ok(run(py, inputs(&gt, &pred, false, None, None, None)?, 0)?
+        .0
+        .mve)
+}
+
+/// Lip vertex error (m²): mean over frames of the max over `lips` of ‖gt − pred‖₂².
+#[pyfunction]
+fn lve(
+    py: Python<'_>,
+    gt: PyReadonlyArrayDyn<f32>,
+    pred: PyReadonlyArrayDyn<f32>,
+    lips: Vec<usize>,
+) -> PyResult<f64> {
+    Ok(
+        run(py, inputs(&gt, &pred, false, None, Some(lips), None)?, 0)?
+            .0
+            .lve,
+    )
+}
+
+/// Upper-face dynamics deviation. `variant="sequence"` (CodeTalker/ProbTalk3D, m²): mean over
+/// `upper` of std over time of ‖x − template‖², ground truth minus prediction; `"pooled"`
+/// (the paper's code, m): mean over `upper` vertices and coordinates of |std_gt − std_pred|
+/// of (x − template) over frames. `template`: `(V, 3)`.
+#[pyfunction]
+#[pyo3(signature = (gt, pred, template, upper, variant="pooled"))]
+fn fdd(
+    py: Python<'_>,
+    gt: PyReadonlyArrayDyn<f32>,
+    pred: PyReadonlyArrayDyn<f32>,
+    template: PyReadonlyArrayDyn<f32>,
+    upper: Vec<usize>,
+    variant: &str,
+) -> PyResult<f64> {
+    let i = inputs(&gt, &pred, false, Some(&template), None, Some(upper))?;
+    let (clip, report) = run(py, i, 0)?;
+    match variant {
+        "pooled" => Ok(report.fdd_pooled),
+        "sequence" => Ok(clip.fdd_sequence),
+        v => Err(PyValueError::new_err(format!(
+            "variant={v:?}: \"pooled\" or \"sequence\""
+        ))),
+    }
+}
+
+/// Mean estimation error (m²): the LVE of the mean of `samples` `(S, T, V, 3)`.
+#[pyfunction]
+fn mee(
+    py: Python<'_>,
+    gt: PyReadonlyArrayDyn<f32>,
+    samples: PyReadonlyArrayDyn<f32>,
+    lips: Vec<usize>,
+) -> PyResult<Option<f64>> {
+    Ok(
+        run(py, inputs(&gt, &samples, true, None, Some(lips), None)?, 0)?
+            .0
+            .mee,
+    )
+}
+
+/// Closest expectation (m²): the smallest LVE among `samples` `(S, T, V, 3)`.
+#[pyfunction]
+fn ce(
+    py: Python<'_>,
+    gt: PyReadonlyArrayDyn<f32>,
+    samples: PyReadonlyArrayDyn<f32>,
+    lips: Vec<usize>,
+) -> PyResult<Option<f64>> {
+    Ok(
+        run(py, inputs(&gt, &samples, true, None, Some(lips), None)?, 0)?
+            .0
+            .ce,
+    )
+}
+
+/// Diversity (m): mean ‖a − b‖₂ over frames and vertices between the first and second half
+/// of `samples` `(S ≥ 2, T, V, 3)` in a random order drawn from `seed` (eval's clip 0 stream).
+#[pyfunction]
+#[pyo3(signature = (samples, seed=0))]
+fn diversity(py: Python<'_>, samples: PyReadonlyArrayDyn<f32>, seed: u64) -> PyResult<Option<f64>> {
+    let (ss, s) = array(&samples, "samples", &[None, None, None, Some(3)])?;
+    let per = ss[1] * ss[2] * 3;
+    let gt = s[..per].to_vec();
+    let template = gt[..ss[2] * 3].to_vec();
+    let samples = s.chunks_exact(per.max(1)).map(<[f32]>::to_vec).collect();
+    let i = Inputs {
+        gt,
+        samples,
+        template,
+        lips: vec![0],
+        upper: vec![0],
+    };
+    Ok(run(py, i, seed)?.0.diversity)
+}
+
+/// The FLAME vertex layer: the official FLAME 2020 `generic_model.pkl` / `.npz`, or the
+/// synthetic head shipped with vqface (`path=None`).
+#[pyclass]
+struct Flame {
+    model: flame::FlameModel,
+}
+
+#[pymethods]
+impl Flame {
+    #[new]
+    #[pyo3(signature = (path=None))]
+    fn new(path: Option<PathBuf>) -> PyResult<Self> {
+        let model = vqface::assets::load_flame(path.as_deref()).map_err(py_err)?;
+        Ok(Self { model })
+    }
+
+    /// Vertices `(T, V, 3)` float32 in metres of `params` `(T, 103)` float32 (100 expression
+    /// coefficients, then the jaw's axis-angle in radians) and `shape` `(n ≤ 300,)`.
+    #[pyo3(signature = (params, shape=None))]
+    fn vertices<'py>(
+        &self,
+        py: Python<'py>,
+        params: PyReadonlyArrayDyn<f32>,
+        shape: Option<PyReadonlyArrayDyn<f32>>,
+    ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+        let (ps, p) = array(&params, "params", &[None, Some(flame::FRAME_DIM)])?;
+        let s = match &shape {
+            Some(a) => array(a, "shape", &[None])?.1,
+            None => Vec::new(),
+        };
+        let model = &self.model;
+        let v = py
+            .detach(|| {
+                flame::FlameLayer::new(model, &burn::tensor::Device::flex())
+                    .decode_sequence_host(&p, &s)
+            })
+            .map_err(py_err)?;
+        PyArray1::from_vec(py, v).reshape(vec![ps[0], model.n_verts, 3])
+    }
+
+    /// Triangles `(F, 3)` of vertex indices.
+    #[getter]
+    fn faces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArrayDyn<u32>>> {
+        let f: Vec<u32> = self.model.faces.iter().flatten().copied().collect();
+        PyArray1::from_vec(py, f).reshape(vec![self.model.faces.len(), 3])
+    }
+
+    /// Number of vertices.
+    #[getter]
+    fn n_verts(&self) -> usize {
+        self.model.n_verts
+    }
+}
+
+/// A trained run (`runs/NAME`, as `cli train` writes it).
+#[pyclass]
+struct Model {
+    run: PathBuf,
+}
+
+#[pymethods]
+impl Model {
+    /// Opens the run folder `run_dir` (its `run.json` and checkpoints are checked now).
+    #[staticmethod]
+    fn load(run_dir: PathBuf) -> PyResult<Self> {
+        vqface::run::RunConfig::read(&run_dir.join("run.json")).map_err(py_err)?;
+        Ok(Self { run: run_dir })
+    }
+
+    /// Face parameters `(samples, T, 103)` float32 at 25 fps for the speech in `audio` (a file
+    /// path) and the emotion sentence `text` (or keys `["A man feels calm.@0", …]`), exactly
+    /// what `cli generate --audio AUDIO --text TEXT --subject SUBJECT --samples S --seed SEED`
+    /// writes to `params.npy`.
+    #[pyo3(signature = (audio, text, subject=None, samples=1, seed=0))]
+    fn generate<'py>(
+        &self,
+        py: Python<'py>,
+        audio: PathBuf,
+        text: Vec<String>,
+        subject: Option<String>,
+        samples: usize,
+        seed: u64,
+    ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+        let run = self.run.clone();
+        let (frames, params) = py
+            .detach(|| {
+                vqface::generate::params(&run, &audio, &text, subject.as_deref(), samples, seed)
+            })
+            .map_err(py_err)?;
+        PyArray1::from_vec(py, params).reshape(vec![samples, frames, flame::FRAME_DIM])
+    }
+}
+
+/// The compiled part of the `vqface` package.
+#[pymodule]
+fn _vqface(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    for f in [
+        wrap_pyfunction!(mve, m)?,
+        wrap_pyfunction!(lve, m)?,
+        wrap_pyfunction!(fdd, m)?,
+        wrap_pyfunction!(mee, m)?,
+        wrap_pyfunction!(ce, m)?,
+        wrap_pyfunction!(diversity, m)?,
+    ] {
+        m.add_function(f)?;
+    }
+    m.add_class::<Flame>()?;
+    m.add_class::<Model>()?;
+    Ok(())
+}
