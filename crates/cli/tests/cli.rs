@@ -832,22 +832,7 @@ fn a_kill_inside_a_checkpoint_is_resumed_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let runs = dir.path().join("runs");
     let train = |name: &str, failpoint: Option<&str>| {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_cli"));
-        c.args([
-            "train",
-            "--preset",
-            "tiny",
-            "--max-clips",
-            "20",
-            "--epochs",
-            "3",
-        ])
-        .args([
-            "--speech", "logmel", "--text", "hashed", "--quiet", "--name", name,
-        ])
-        .arg("--runs")
-        .arg(&runs)
-        .env("VQFACE_CACHE_DIR", dir.path().join("cache"));
+        let mut c = common::tiny_training(&dir.path().join("cache"), &runs, name, 3);
         if let Some(f) = failpoint {
             c.env("VQFACE_FAILPOINT", f);
         }

@@ -14,24 +14,8 @@ use rand::{Rng, SeedableRng};
 mod common;
 
 fn train(cache: &Path, runs: &Path, name: &str) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cli"));
-    c.args([
-        "train",
-        "--preset",
-        "tiny",
-        "--max-clips",
-        "24",
-        "--epochs",
-        "4",
-    ])
-    .args([
-        "--speech", "logmel", "--text", "hashed", "--quiet", "--name", name,
-    ])
-    .arg("--runs")
-    .arg(runs)
-    .env("VQFACE_CACHE_DIR", cache)
-    .stdout(Stdio::null())
-    .stderr(Stdio::null());
+    let mut c = common::tiny_training(cache, runs, name, 4);
+    c.stdout(Stdio::null()).stderr(Stdio::null());
     c
 }
 

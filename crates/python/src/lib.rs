@@ -172,6 +172,18 @@ fn fdd(
     }
 }
 
+/// A metric of `samples` `(S, T, V, 3)` against `gt` on the lips: MEE or CE.
+fn of_samples(
+    py: Python<'_>,
+    gt: PyReadonlyArrayDyn<f32>,
+    samples: PyReadonlyArrayDyn<f32>,
+    lips: Vec<usize>,
+    pick: fn(&metrics::ClipMetrics) -> Option<f64>,
+) -> PyResult<Option<f64>> {
+    let i = inputs(&gt, &samples, true, None, Some(lips), None)?;
+    Ok(pick(&run(py, i, 0)?.0))
+}
+
 /// Mean estimation error (m²): the LVE of the mean of `samples` `(S, T, V, 3)`.
 #[pyfunction]
 fn mee(
@@ -180,11 +192,7 @@ fn mee(
     samples: PyReadonlyArrayDyn<f32>,
     lips: Vec<usize>,
 ) -> PyResult<Option<f64>> {
-    Ok(
-        run(py, inputs(&gt, &samples, true, None, Some(lips), None)?, 0)?
-            .0
-            .mee,
-    )
+    of_samples(py, gt, samples, lips, |c| c.mee)
 }
 
 /// Closest expectation (m²): the smallest LVE among `samples` `(S, T, V, 3)`.
@@ -195,11 +203,7 @@ fn ce(
     samples: PyReadonlyArrayDyn<f32>,
     lips: Vec<usize>,
 ) -> PyResult<Option<f64>> {
-    Ok(
-        run(py, inputs(&gt, &samples, true, None, Some(lips), None)?, 0)?
-            .0
-            .ce,
-    )
+    of_samples(py, gt, samples, lips, |c| c.ce)
 }
 
 /// Diversity (m): mean ‖a − b‖₂ over frames and vertices between the first and second half

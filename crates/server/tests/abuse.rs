@@ -219,10 +219,7 @@ fn oversized_messages_and_late_keys_end_a_stream_with_a_reason() {
         w.send(Message::Text(start.to_string().into()))
             .await
             .unwrap();
-        let pcm: Vec<u8> = samples
-            .iter()
-            .flat_map(|&x| audio::to_i16(x).to_le_bytes())
-            .collect();
+        let pcm = common::pcm16(&samples);
         w.send(Message::Binary(pcm.into())).await.unwrap();
         w.send(Message::Text(r#"{"end": true}"#.into()))
             .await

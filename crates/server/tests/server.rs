@@ -240,10 +240,7 @@ async fn stream_clip(
     ws.send(Message::Text(start.to_string().into()))
         .await
         .unwrap();
-    let pcm: Vec<u8> = samples
-        .iter()
-        .flat_map(|&x| audio::to_i16(x).to_le_bytes())
-        .collect();
+    let pcm = common::pcm16(samples);
     let mut at = 0;
     let mut k = 0;
     while at < pcm.len() {

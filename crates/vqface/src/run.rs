@@ -406,39 +406,19 @@ mod tests {
     #[test]
     fn a_run_json_with_impossible_heads_is_refused_on_reading() {
         let dir = tempfile::tempdir().unwrap();
-        let (t1, t2) = train_configs("tiny").unwrap();
-        let good = RunConfig {
-            corpus: PathBuf::from("c"),
-            synthetic: true,
-            preset: "tiny".into(),
-            split: SplitKind::Sentence,
-            split_seed: 42,
-            max_clips: None,
-            speech: "logmel".into(),
-            speech_weights: None,
-            text: "hashed".into(),
-            text_weights: None,
-            text_seed: 0,
-            text_variants: 1,
-            backend: "flex".into(),
-            window: 64,
-            subjects: vec![],
-            stage1: Stage1Config::preset("tiny").unwrap(),
-            stage2: Stage2Config::preset("tiny").unwrap(),
-            train1: t1,
-            train2: t2,
-            augment1: Augment::default(),
-            augment2: Augment::default(),
-            flame: None,
-            lips: None,
-        };
+        // The minimal run.json of the CLI's fixtures: every model size at its default.
+        let good = serde_json::json!({
+            "corpus": "c", "preset": "tiny", "split": "sentence", "split_seed": 42,
+            "speech": "logmel", "text": "hashed", "text_seed": 0, "backend": "flex",
+            "window": 64, "stage1": {}, "stage2": {}, "train1": {}, "train2": {}
+        });
         let path = dir.path().join("run.json");
-        std::fs::write(&path, serde_json::to_vec(&good).unwrap()).unwrap();
+        std::fs::write(&path, good.to_string()).unwrap();
         assert!(RunConfig::read(&path).is_ok());
         for heads in [7, 0] {
             let mut bad = good.clone();
-            bad.stage1.n_heads = heads;
-            std::fs::write(&path, serde_json::to_vec(&bad).unwrap()).unwrap();
+            bad["stage1"]["n_heads"] = serde_json::json!(heads);
+            std::fs::write(&path, bad.to_string()).unwrap();
             let e = RunConfig::read(&path).unwrap_err().to_string();
             assert!(e.contains(&path.display().to_string()), "{e}");
             assert!(e.contains(&format!("n_heads {heads}")), "{e}");

@@ -79,3 +79,24 @@ pub fn first_difference(a: &[(String, String)], b: &[(String, String)]) -> Optio
         .find(|(x, y)| x != y)
         .map(|(x, _)| x.0.clone())
 }
+
+/// `cli train` of a tiny run (`--preset tiny`, 24 clips, log-mel speech, hashed text) named
+/// `name` under `runs`, for `epochs` epochs of each stage, its features cached in `cache`.
+pub fn tiny_training(cache: &Path, runs: &Path, name: &str, epochs: usize) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cli"));
+    c.args([
+        "train",
+        "--preset",
+        "tiny",
+        "--max-clips",
+        "24",
+        "--speech",
+        "logmel",
+    ])
+    .args(["--text", "hashed", "--quiet", "--name", name, "--epochs"])
+    .arg(epochs.to_string())
+    .arg("--runs")
+    .arg(runs)
+    .env("VQFACE_CACHE_DIR", cache);
+    c
+}

@@ -96,3 +96,11 @@ pub fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> Reply {
 pub fn enc(s: &str) -> String {
     form_urlencoded::byte_serialize(s.as_bytes()).collect()
 }
+
+/// 16 kHz samples as the stream's binary messages carry them: little-endian PCM16.
+pub fn pcm16(samples: &[f32]) -> Vec<u8> {
+    samples
+        .iter()
+        .flat_map(|&x| audio::to_i16(x).to_le_bytes())
+        .collect()
+}
