@@ -8,7 +8,7 @@ command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
 command -v python3 >/dev/null 2>&1 || need_apt+=(python3)
 python3 -m pip --version >/dev/null 2>&1 || need_apt+=(python3-pip)
 # The Python package's build and tests (tools/python_test.sh) run in virtual environments.
-python3 -m venv --help >/dev/null 2>&1 || need_apt+=(python3-venv)
+python3 -c "import ensurepip" >/dev/null 2>&1 || need_apt+=(python3-venv)
 # MP4 output (render) and its tests.
 command -v ffmpeg >/dev/null 2>&1 || need_apt+=(ffmpeg)
 # eSpeak NG speaks the synthetic corpus (corpus synth and its regeneration test load libespeak-ng).

@@ -97,7 +97,9 @@ pub const MAX_FPS: f64 = 240.0;
 pub const MIN_DISTANCE: f32 = 0.05;
 pub const MAX_DISTANCE: f32 = 100.0;
 
-pub fn run(a: RenderArgs) -> Result<()> {
+/// The flags checked before anything is read: sizes, rates and the camera in range, and no
+/// flag given that this render would not use.
+fn check(a: &RenderArgs) -> Result<()> {
     if a.out.is_none() && a.frames_dir.is_none() && a.glb.is_none() {
         bail!("nothing to write: give --out (.mp4 or .png), --frames-dir or --glb");
     }
@@ -139,6 +141,11 @@ pub fn run(a: RenderArgs) -> Result<()> {
             bail!("--labels {l:?}: {n} labels for {panels} panels (--verts and each --compare)");
         }
     }
+    Ok(())
+}
+
+pub fn run(a: RenderArgs) -> Result<()> {
+    check(&a)?;
     let model = load_model(a.model.as_deref())?;
     let v = model.n_verts;
     let main = read_sequence(&a.verts, v)?;

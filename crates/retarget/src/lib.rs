@@ -440,11 +440,25 @@ impl Solver {
 }
 
 /// Where each of `columns` is among `names` (in any case and spelling of separators).
-pub fn columns_of(names: &[String], columns: &[impl AsRef<str>]) -> Vec<Option<usize>> {
+fn columns_of(names: &[String], columns: &[impl AsRef<str>]) -> Vec<Option<usize>> {
     columns
         .iter()
         .map(|c| names.iter().position(|n| key(n) == key(c.as_ref())))
         .collect()
+}
+
+/// Where each ARKit name is among the targets `names`, for [`live_link_row`]; refused when
+/// none is (Live Link carries ARKit weights only).
+pub fn arkit_columns(names: &[String]) -> Result<Vec<Option<usize>>, RetargetError> {
+    let index = columns_of(names, &ARKIT_52);
+    if index.iter().all(Option::is_none) {
+        return Err(RetargetError::Input(format!(
+            "Live Link streams ARKit weights: none of the targets ({}) has an ARKit name such \
+             as JawOpen",
+            names.join(", ")
+        )));
+    }
+    Ok(index)
 }
 
 /// Frames of a `frames`-long sequence at `from` fps resampled to `to` fps (its length in
@@ -465,7 +479,7 @@ pub fn interpolate(weights: &[Vec<f32>], from: f64, to: f64, k: usize) -> Vec<f3
 }
 
 /// One frame's 61 Live Link values from the targets' weights `w` (`index`:
-/// [`Solved::arkit_columns`]), rounded as the CSV writes them (6 decimals) so both carry the
+/// [`arkit_columns`]), rounded as the CSV writes them (6 decimals) so both carry the
 /// same numbers; the rotations at rest.
 pub fn live_link_row(index: &[Option<usize>], w: &[f32]) -> [f32; livelink::VALUES] {
     let mut v = [0.0f32; livelink::VALUES];
@@ -506,24 +520,12 @@ impl Solved {
     /// the targets lack one), then the head and eye rotations at rest (0). The same numbers
     /// as the rows of [`Self::live_link_csv`]; refused for targets without ARKit names.
     pub fn live_link_values(&self) -> Result<Vec<[f32; livelink::VALUES]>, RetargetError> {
-        if !self.has_arkit_names() {
-            return Err(RetargetError::Input(format!(
-                "Live Link streams ARKit weights: none of the targets ({}) has an ARKit name \
-                 such as JawOpen",
-                self.names.join(", ")
-            )));
-        }
-        let index = self.columns_of(&ARKIT_52);
+        let index = arkit_columns(&self.names)?;
         Ok(self
             .weights
             .iter()
             .map(|w| live_link_row(&index, w))
             .collect())
-    }
-
-    /// Where each ARKit name is among the targets, for [`live_link_row`].
-    pub fn arkit_columns(&self) -> Vec<Option<usize>> {
-        columns_of(&self.names, &ARKIT_52)
     }
 
     /// The same weights at another frame rate, linearly interpolated in time (frame `k` at

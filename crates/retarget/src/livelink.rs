@@ -8,7 +8,7 @@
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::{Duration, Instant};
 
-use crate::{ARKIT_52, LIVE_LINK_ROTATIONS, RetargetError, Solved, columns_of, interpolate};
+use crate::{ARKIT_52, LIVE_LINK_ROTATIONS, RetargetError, Solved, interpolate};
 
 /// The packet version Live Link Face writes and Unreal reads.
 pub const VERSION: u8 = 6;
@@ -183,13 +183,7 @@ pub struct Live {
 impl Live {
     /// For targets named `names` (some of them ARKit names) whose weights come at `from` fps.
     pub fn new(target: &Target, names: &[String], from: f64) -> Result<Self, RetargetError> {
-        let index = columns_of(names, &ARKIT_52);
-        if index.iter().all(Option::is_none) {
-            return Err(RetargetError::Input(format!(
-                "Live Link streams ARKit weights: none of the targets ({}) has an ARKit name",
-                names.join(", ")
-            )));
-        }
+        let index = crate::arkit_columns(names)?;
         Ok(Self {
             socket: target.socket()?,
             target: target.clone(),

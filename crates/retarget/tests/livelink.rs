@@ -158,7 +158,7 @@ fn a_minute_at_60_fps_arrives_whole_in_order_on_the_audio_clock() {
          p99 {p99:.3} ms, p99.9 {p999:.3} ms, max {max:.3} ms (frame {worst}); {late} frames over 2 ms"
     );
     // The clock itself (the sender's sleep-then-spin) holds 2 ms; a frame or a few a
-    // minute wait longer for the scheduler of a busy 2-core machine (measured up to 3 ms).
+    // minute wait longer for the scheduler of a busy 2-core machine (measured up to 10 ms).
     assert!(
         p99 <= 2.0 && max <= 20.0,
         "jitter p99 {p99:.3} ms, max {max:.3} ms"

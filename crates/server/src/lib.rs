@@ -290,6 +290,22 @@ impl State {
     }
 }
 
+/// The Live Link target of `--livelink` with the names of `--targets`, which must hold ARKit
+/// names (checked at start, not at the first stream).
+fn livelink_of(
+    config: &Config,
+) -> vqface::Result<Option<(retarget::livelink::Target, Vec<String>)>> {
+    Ok(match (config.livelink_target()?, &config.targets) {
+        (Some(t), Some(p)) => {
+            let names = retarget::Targets::load(p)?.names;
+            retarget::arkit_columns(&names)
+                .map_err(|e| vqface::Error::msg(format!("--livelink: {}: {e}", p.display())))?;
+            Some((t, names))
+        }
+        _ => None,
+    })
+}
+
 /// Loads the run (every worker) and builds the application.
 pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
     config.check()?;
@@ -346,22 +362,7 @@ pub fn build(config: Config) -> vqface::Result<(axum::Router, Arc<State>)> {
             "addr": a, "subject": config.livelink_subject, "fps": config.livelink_fps,
         })),
     });
-    let livelink = match (config.livelink_target()?, &config.targets) {
-        (Some(t), Some(p)) => {
-            let names = retarget::Targets::load(p)?.names;
-            if retarget::columns_of(&names, &retarget::ARKIT_52)
-                .iter()
-                .all(Option::is_none)
-            {
-                return Err(vqface::Error::msg(format!(
-                    "--livelink: none of the targets of {} has an ARKit name (JawOpen, …)",
-                    p.display()
-                )));
-            }
-            Some((t, names))
-        }
-        _ => None,
-    };
+    let livelink = livelink_of(&config)?;
     let state = Arc::new(State {
         livelink,
         queue,

@@ -20,7 +20,7 @@ use axum::http::StatusCode;
 use axum::response::Response;
 use serde::Deserialize;
 use tokio::sync::oneshot;
-use vqface::live::Frames;
+use vqface::live::{Frames, Session};
 use vqface::service::KeyedText;
 
 use crate::worker::{Job, Pushed, StreamStart};
@@ -151,6 +151,130 @@ async fn fail(socket: &mut WebSocket, e: ApiError) {
     .await;
 }
 
+/// The stream's start message, checked: its sentences and the rest of it; `Ok(None)` when
+/// the client left first.
+async fn read_start(
+    socket: &mut WebSocket,
+    s: &State,
+) -> Result<Option<(Vec<KeyedText>, Start)>, ApiError> {
+    let start = match next(socket, s).await? {
+        Some(Message::Text(t)) => serde_json::from_str::<Start>(&t)
+            .map_err(|e| ApiError::bad(format!("start message: {e}")))?,
+        Some(_) => {
+            return Err(ApiError::bad(
+                "the first message must be the JSON start message {\"text\": …}",
+            ));
+        }
+        None => return Ok(None),
+    };
+    if start.sample_rate != speech::SPEECH_RATE {
+        return Err(ApiError::bad(format!(
+            "sample_rate {}: send 16000 Hz PCM16 mono (resample on the client)",
+            start.sample_rate
+        )));
+    }
+    let texts = match &start.text {
+        Texts::One(t) => vec![t.clone()],
+        Texts::Keys(k) => k.clone(),
+    };
+    let texts = texts
+        .iter()
+        .map(|t| KeyedText::parse(t).map_err(ApiError::bad))
+        .collect::<Result<Vec<_>, _>>()?;
+    vqface::service::check_texts(&texts).map_err(ApiError::bad)?;
+    Ok(Some((texts, start)))
+}
+
+/// The audio a stream has sent and not yet handed to the model.
+struct Upload {
+    pending: Vec<f32>,
+    /// Samples received in all.
+    received: usize,
+    ended: bool,
+    keys: Vec<KeyedText>,
+}
+
+impl Upload {
+    /// Takes a client message after the start message; `Ok(false)` when the client left.
+    fn take(&mut self, m: Option<Message>, s: &State) -> Result<bool, ApiError> {
+        match m {
+            Some(Message::Binary(b)) => {
+                if b.len() % 2 != 0 {
+                    return Err(ApiError::bad(format!(
+                        "a binary message of {} bytes: PCM16 needs an even number",
+                        b.len()
+                    )));
+                }
+                let pcm = b.chunks_exact(2);
+                self.pending
+                    .extend(pcm.map(|c| i16::from_le_bytes([c[0], c[1]]) as f32 / 32768.0));
+                self.received += b.len() / 2;
+                if self.received > (s.config.max_audio_s * speech::SPEECH_RATE as f64) as usize {
+                    return Err(ApiError::bad(format!(
+                        "the stream exceeds {} s of audio (--max-audio-s)",
+                        s.config.max_audio_s
+                    )));
+                }
+            }
+            Some(Message::Text(t)) => match serde_json::from_str::<End>(&t) {
+                Ok(End { end: true }) => {
+                    // As over HTTP: a key after the audio's end would never apply.
+                    let frames = vqface::service::Service::frames_of(self.received);
+                    vqface::service::check_key_times(&self.keys, frames).map_err(ApiError::bad)?;
+                    self.ended = true
+                }
+                _ => {
+                    return Err(ApiError::bad(
+                        "after the start message: binary PCM16 audio, or {\"end\": true}",
+                    ));
+                }
+            },
+            Some(Message::Ping(_) | Message::Pong(_)) => {}
+            Some(Message::Close(_)) | None => return Ok(false),
+        }
+        Ok(true)
+    }
+}
+
+/// Hands the pending audio to the model when nothing is in flight; the session comes back
+/// with the answer. A full queue keeps the audio and returns `true`: try again shortly.
+fn push(
+    s: &State,
+    session: &mut Option<Box<Session>>,
+    up: &mut Upload,
+    inflight: &mut Option<oneshot::Receiver<Pushed>>,
+) -> bool {
+    if inflight.is_some() || session.is_none() || (up.pending.is_empty() && !up.ended) {
+        return false;
+    }
+    let Some(sess) = session.take() else {
+        return false;
+    };
+    let (tx, rx) = oneshot::channel();
+    let job = Job::StreamPush {
+        session: sess,
+        samples: std::mem::take(&mut up.pending),
+        end: up.ended,
+        reply: tx,
+    };
+    match s.queue.try_send(job) {
+        Ok(()) => {
+            *inflight = Some(rx);
+            false
+        }
+        Err(Job::StreamPush {
+            session: back,
+            samples,
+            ..
+        }) => {
+            *session = Some(back);
+            up.pending = samples;
+            true
+        }
+        Err(_) => false,
+    }
+}
+
 async fn run(mut socket: WebSocket, s: Arc<State>) {
     // Streams have slots of their own: idle streams never hold the offline requests' slots.
     let Ok(_permit) = s.streams.clone().try_acquire_owned() else {
@@ -163,45 +287,17 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         };
         return fail(&mut socket, busy).await;
     };
-    let start = match next(&mut socket, &s).await {
-        Ok(Some(Message::Text(t))) => serde_json::from_str::<Start>(&t)
-            .map_err(|e| ApiError::bad(format!("start message: {e}"))),
-        Ok(Some(_)) => Err(ApiError::bad(
-            "the first message must be the JSON start message {\"text\": …}",
-        )),
+    let (texts, start) = match read_start(&mut socket, &s).await {
+        Ok(Some(st)) => st,
         Ok(None) => return,
-        Err(e) => Err(e),
-    };
-    let start = match start {
-        Ok(st) => st,
         Err(e) => return fail(&mut socket, e).await,
     };
-    if start.sample_rate != speech::SPEECH_RATE {
-        return fail(
-            &mut socket,
-            ApiError::bad(format!(
-                "sample_rate {}: send 16000 Hz PCM16 mono (resample on the client)",
-                start.sample_rate
-            )),
-        )
-        .await;
-    }
-    let texts = match start.text {
-        Texts::One(t) => vec![t],
-        Texts::Keys(k) => k,
+    let mut up = Upload {
+        pending: Vec::new(),
+        received: 0,
+        ended: false,
+        keys: texts.clone(),
     };
-    let texts: Result<Vec<KeyedText>, ApiError> = texts
-        .iter()
-        .map(|t| KeyedText::parse(t).map_err(ApiError::bad))
-        .collect();
-    let texts = match texts.and_then(|t| {
-        vqface::service::check_texts(&t).map_err(ApiError::bad)?;
-        Ok(t)
-    }) {
-        Ok(t) => t,
-        Err(e) => return fail(&mut socket, e).await,
-    };
-    let keys = texts.clone();
     let job = StreamStart {
         texts,
         subject: start.subject,
@@ -211,11 +307,9 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         Ok(sess) => Some(sess),
         Err(e) => return fail(&mut socket, e).await,
     };
-    let stream = &s.info["stream"];
-    if !send_json(&mut socket, serde_json::json!({"start": stream})).await {
+    if !send_json(&mut socket, serde_json::json!({"start": &s.info["stream"]})).await {
         return;
     }
-    let rig = start.rig;
     let mut live = match &s.livelink {
         Some((target, names)) => {
             match retarget::livelink::Live::new(target, names, corpus::FPS as f64) {
@@ -225,103 +319,40 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         }
         None => None,
     };
-    let mut pending: Vec<f32> = Vec::new();
-    let mut ended = false;
     let mut inflight: Option<oneshot::Receiver<Pushed>> = None;
-    let mut retry = false;
-    let mut received = 0usize;
     loop {
-        if inflight.is_none()
-            && let Some(sess) = session.take()
-        {
-            if pending.is_empty() && !ended {
-                session = Some(sess);
-            } else {
-                let (tx, rx) = oneshot::channel();
-                let job = Job::StreamPush {
-                    session: sess,
-                    samples: std::mem::take(&mut pending),
-                    end: ended,
-                    reply: tx,
-                };
-                match s.queue.try_send(job) {
-                    Ok(()) => {
-                        inflight = Some(rx);
-                        retry = false;
-                    }
-                    Err(Job::StreamPush {
-                        session: back,
-                        samples,
-                        ..
-                    }) => {
-                        // The queue is full: keep the audio and try again shortly.
-                        session = Some(back);
-                        pending = samples;
-                        retry = true;
-                    }
-                    Err(_) => return,
-                }
-            }
-        }
+        let retry = push(&s, &mut session, &mut up, &mut inflight);
         tokio::select! {
             r = async { inflight.as_mut().expect("in flight").await }, if inflight.is_some() => {
                 inflight = None;
-                match r {
-                    Ok((sess, Ok((frames, blend)))) => {
-                        if !send_frames(&mut socket, &frames, rig, blend.as_deref()).await {
-                            return;
-                        }
-                        // Unreal's Live Link gets each frame as soon as it is final too.
-                        if let (Some(l), Some(b)) = (live.as_mut(), blend.as_deref())
-                            && let Err(e) = l.push(b, sess.is_finished())
-                        {
-                            return fail(&mut socket, ApiError::internal(e)).await;
-                        }
-                        if sess.is_finished() {
-                            let n = sess.emitted();
-                            let _ = send_json(&mut socket, serde_json::json!({"done": true, "frames": n})).await;
-                            let done = CloseFrame { code: 1000, reason: "done".into() };
-                            let _ = socket.send(Message::Close(Some(done))).await;
-                            return;
-                        }
-                        session = Some(sess);
-                    }
+                let (sess, frames, blend) = match r {
+                    Ok((sess, Ok((frames, blend)))) => (sess, frames, blend),
                     Ok((_, Err(e))) => return fail(&mut socket, e).await,
                     Err(_) => return fail(&mut socket, ApiError::internal("the worker dropped the stream")).await,
-                }
-            }
-            m = next(&mut socket, &s), if !ended => {
-                let m = match m {
-                    Ok(m) => m,
-                    Err(e) => return fail(&mut socket, e).await,
                 };
-                match m {
-                    Some(Message::Binary(b)) => {
-                        if b.len() % 2 != 0 {
-                            return fail(&mut socket, ApiError::bad(format!(
-                                "a binary message of {} bytes: PCM16 needs an even number", b.len()))).await;
-                        }
-                        pending.extend(b.chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]]) as f32 / 32768.0));
-                        received += b.len() / 2;
-                        if pending.len() > (s.config.max_audio_s * speech::SPEECH_RATE as f64) as usize {
-                            return fail(&mut socket, ApiError::bad(format!(
-                                "the stream exceeds {} s of audio (--max-audio-s)", s.config.max_audio_s))).await;
-                        }
-                    }
-                    Some(Message::Text(t)) => match serde_json::from_str::<End>(&t) {
-                        Ok(End { end: true }) => {
-                            // As over HTTP: a key after the audio's end would never apply.
-                            let frames = vqface::service::Service::frames_of(received);
-                            if let Err(e) = vqface::service::check_key_times(&keys, frames) {
-                                return fail(&mut socket, ApiError::bad(e)).await;
-                            }
-                            ended = true
-                        }
-                        _ => return fail(&mut socket, ApiError::bad(
-                            "after the start message: binary PCM16 audio, or {\"end\": true}")).await,
-                    },
-                    Some(Message::Ping(_) | Message::Pong(_)) => {}
-                    Some(Message::Close(_)) | None => return,
+                if !send_frames(&mut socket, &frames, start.rig, blend.as_deref()).await {
+                    return;
+                }
+                // Unreal's Live Link gets each frame as soon as it is final too.
+                if let (Some(l), Some(b)) = (live.as_mut(), blend.as_deref())
+                    && let Err(e) = l.push(b, sess.is_finished())
+                {
+                    return fail(&mut socket, ApiError::internal(e)).await;
+                }
+                if sess.is_finished() {
+                    let n = sess.emitted();
+                    let _ = send_json(&mut socket, serde_json::json!({"done": true, "frames": n})).await;
+                    let done = CloseFrame { code: 1000, reason: "done".into() };
+                    let _ = socket.send(Message::Close(Some(done))).await;
+                    return;
+                }
+                session = Some(sess);
+            }
+            m = next(&mut socket, &s), if !up.ended => {
+                match m.and_then(|m| up.take(m, &s)) {
+                    Ok(true) => {}
+                    Ok(false) => return,
+                    Err(e) => return fail(&mut socket, e).await,
                 }
             }
             _ = tokio::time::sleep(Duration::from_millis(5)), if retry => {}

@@ -151,6 +151,69 @@ pub fn params(
     Ok((frames, params))
 }
 
+/// A baseline ready to generate, with the emotion and intensity it is given (if it takes one).
+type LoadedBaseline = (crate::baselines::Baseline, Option<(corpus::Emotion, u8)>);
+
+/// The `--baseline` trained beside `run` with the emotion it will be given, loaded (and
+/// checked) before any audio is encoded; `None` for vqface.
+fn load_baseline(
+    a: &GenerateRequest,
+    run: &std::path::Path,
+    service: &Service,
+    texts: &[KeyedText],
+) -> Result<Option<LoadedBaseline>> {
+    let Some(name) = a.baseline.as_deref() else {
+        return Ok(None);
+    };
+    let m = crate::baselines::for_generation(
+        run,
+        name,
+        a.samples,
+        service.generator.speech_dim(),
+        &service.device,
+    )?;
+    let emotion = crate::baselines::generation_emotion(name, a.emotion.as_deref(), texts)?;
+    let label = crate::baselines::label(name, m.space);
+    match emotion {
+        Some((e, level)) => eprintln!("{label}: emotion {} at intensity {level}", e.name()),
+        None => eprintln!("{label}: no emotion input, the sentence is not used"),
+    }
+    Ok(Some((m, emotion)))
+}
+
+/// `t`'s blendshape weights of the first sample's vertices, written under `out` (at the
+/// Live Link rate when streaming) and streamed to Live Link; the paths written.
+fn blendshapes(
+    t: &retarget::Targets,
+    verts: &[f32],
+    out: &std::path::Path,
+    livelink: Option<&retarget::livelink::Target>,
+) -> Result<Vec<PathBuf>> {
+    let mut solved = retarget::Solver::new(t, 0.0).solve_sequence(t, verts, corpus::FPS as f64)?;
+    if let Some(target) = livelink {
+        solved = solved.resampled(target.fps as f64);
+        retarget::arkit_columns(&solved.names)?; // checked before anything is written
+    }
+    eprintln!(
+        "blendshapes: {} weights per frame, fit RMS error {:.3e} m",
+        solved.names.len(),
+        solved.rms_error
+    );
+    let written = retarget::write_outputs(&solved, t, out)?;
+    if let Some(target) = livelink {
+        eprintln!(
+            "Live Link: {} frames at {} fps to {} as {:?} ({:.1} s)",
+            solved.frames,
+            target.fps,
+            target.addr,
+            target.subject,
+            solved.frames as f64 / target.fps as f64
+        );
+        retarget::livelink::stream(&solved, target)?;
+    }
+    Ok(written)
+}
+
 /// The Live Link target of `--livelink`, checked before any work: it streams the weights of
 /// `--targets`.
 fn livelink_target(a: &GenerateRequest) -> Result<Option<retarget::livelink::Target>> {
@@ -255,27 +318,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     let run = a.run.resolve()?;
     let service = Service::load(&run, a.windowing)?;
     // A baseline is loaded (and checked) before any audio is encoded.
-    let baseline = match a.baseline.as_deref() {
-        None => None,
-        Some(name) => {
-            let m = crate::baselines::for_generation(
-                &run,
-                name,
-                a.samples,
-                service.generator.speech_dim(),
-                &service.device,
-            )?;
-            let emotion = crate::baselines::generation_emotion(name, a.emotion.as_deref(), &texts)?;
-            let label = crate::baselines::label(name, m.space);
-            match emotion {
-                Some((e, level)) => {
-                    eprintln!("{label}: emotion {} at intensity {level}", e.name())
-                }
-                None => eprintln!("{label}: no emotion input, the sentence is not used"),
-            }
-            Some((m, emotion))
-        }
-    };
+    let baseline = load_baseline(a, &run, &service, &texts)?;
     let targets = match &a.targets {
         Some(t) => {
             let t = retarget::Targets::load(t)?;
@@ -381,33 +424,11 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
                 t.n_verts()
             );
         }
-        let solver = retarget::Solver::new(t, 0.0);
         let mut verts = Vec::with_capacity(frames * v * 3);
         for start in (0..frames).step_by(DECODE_CHUNK) {
             verts.extend(decode(first, start..(start + DECODE_CHUNK).min(frames))?);
         }
-        let mut solved = solver.solve_sequence(t, &verts, corpus::FPS as f64)?;
-        if let Some(target) = &livelink {
-            solved = solved.resampled(target.fps as f64);
-            solved.live_link_values()?; // ARKit names, checked before anything is written
-        }
-        eprintln!(
-            "blendshapes: {} weights per frame, fit RMS error {:.3e} m",
-            solved.names.len(),
-            solved.rms_error
-        );
-        written.extend(retarget::write_outputs(&solved, t, &a.out)?);
-        if let Some(target) = &livelink {
-            eprintln!(
-                "Live Link: {} frames at {} fps to {} as {:?} ({:.1} s)",
-                solved.frames,
-                target.fps,
-                target.addr,
-                target.subject,
-                solved.frames as f64 / target.fps as f64
-            );
-            retarget::livelink::stream(&solved, target)?;
-        }
+        written.extend(blendshapes(t, &verts, &a.out, livelink.as_ref())?);
     }
     if a.video {
         let path = a.out.join("face.mp4");

@@ -315,32 +315,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             (dir.clone(), cfg, true)
         }
         None => {
-            let mut cfg = resolve(a)?;
-            let stem = cfg
-                .corpus
-                .file_name()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            let name = a.name.clone().unwrap_or_else(|| {
-                let secs = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                format!("{stem}-{}-{}-{secs}", cfg.preset, cfg.stage1.variant.name())
-            });
-            // Resolve "auto" encoders now, so the run records what it used.
-            let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
-            cfg.text = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?.0;
-            if cfg.text == "minilm" && cfg.text_weights.is_none() {
-                cfg.text_weights = Some(default_minilm_dir());
-            }
-            if cfg.speech == "auto" && default_whisper_dir().join("model.bin").is_file() {
-                cfg.speech_weights = Some(default_whisper_dir());
-            }
-            cfg.speech = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
-            check_run_name(&name)?;
-            let dir = a.runs.join(name);
-            check_new_run_dir(&dir, a.overwrite)?;
+            let (dir, cfg) = new_run(a)?;
             (dir, cfg, false)
         }
     };
@@ -498,6 +473,38 @@ fn trained_epochs(stage_dir: &Path) -> usize {
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
         .and_then(|v| v["epoch"].as_u64())
         .unwrap_or(0) as usize
+}
+
+/// A new run's folder and configuration: the flags (or `--config`) with "auto" encoders
+/// resolved, so the run records what it used, in a folder that is not a run already.
+fn new_run(a: &TrainRequest) -> Result<(PathBuf, RunConfig)> {
+    let mut cfg = resolve(a)?;
+    let stem = cfg
+        .corpus
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = a.name.clone().unwrap_or_else(|| {
+        let secs = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        format!("{stem}-{}-{}-{secs}", cfg.preset, cfg.stage1.variant.name())
+    });
+    // Resolve "auto" encoders now, so the run records what it used.
+    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+    cfg.text = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?.0;
+    if cfg.text == "minilm" && cfg.text_weights.is_none() {
+        cfg.text_weights = Some(default_minilm_dir());
+    }
+    if cfg.speech == "auto" && default_whisper_dir().join("model.bin").is_file() {
+        cfg.speech_weights = Some(default_whisper_dir());
+    }
+    cfg.speech = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
+    check_run_name(&name)?;
+    let dir = a.runs.join(name);
+    check_new_run_dir(&dir, a.overwrite)?;
+    Ok((dir, cfg))
 }
 
 /// Refuses to train a new run into `dir` when it is a run already (unless `overwrite`, which
