@@ -17,6 +17,7 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release
 python3 tools/test_bench_report.py
+python3 tools/check_docs.py
 # The Python package: its wheel from this build, installed in a fresh venv, its pytest suite.
 bash tools/python_test.sh
 if [ "$FULL" = 1 ]; then

@@ -595,7 +595,7 @@ fn sizes_and_counts_out_of_range_are_refused_before_any_work() {
 #[test]
 fn misnamed_baselines_and_representations_are_refused_before_any_data_is_loaded() {
     let runs = tempfile::tempdir().unwrap();
-    refused(
+    common::refused_usage(
         &[
             "train",
             "--model",
@@ -682,9 +682,9 @@ fn flags_a_training_mode_does_not_read_are_refused_not_ignored() {
     }
     // An unknown model is named before its flags are.
     let line = "train --runs {} --model talkshow --epochs 3";
-    refused(
+    common::refused_usage(
         &common::line_args(line, &[runs.path()]),
-        &["--model \"talkshow\": vqface, faceformer"],
+        &["--model", "\"talkshow\": one of vqface, faceformer"],
     );
     // Weights that an encoder choice would not load: logmel and hashed have none, and
     // `auto` given a folder without the model fell back to them.

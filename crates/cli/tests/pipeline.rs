@@ -593,14 +593,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         generated.to_f32().unwrap() == measured.to_f32().unwrap(),
         "ProbTalk3D: generate and eval differ"
     );
-    for (extra, want) in [
-        (
-            vec!["--baseline", "faceformer", "--samples", "2"],
-            "one sample",
-        ),
-        (vec!["--baseline", "nosuch"], "one of faceformer"),
-        (vec!["--baseline", "probtalk3d"], "name an emotion word"),
-    ] {
+    let with = |extra: Vec<&'static str>| {
         let mut args = vec![
             "generate",
             "--run",
@@ -613,8 +606,25 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             s(&other),
         ];
         args.extend(extra);
-        common::refused(&args, &[want]);
+        args
+    };
+    for (extra, want) in [
+        (
+            vec!["--baseline", "faceformer", "--samples", "2"],
+            "one sample",
+        ),
+        (vec!["--baseline", "probtalk3d"], "name an emotion word"),
+    ] {
+        common::refused(&with(extra), &[want]);
     }
+    // A baseline that does not exist is a usage error of the command line.
+    common::refused_usage(
+        &with(vec!["--baseline", "nosuch"]),
+        &[
+            "--baseline",
+            "one of faceformer, codetalker, facediffuser, probtalk3d",
+        ],
+    );
     // Sentences keyed over time: a key after the audio's end would never apply, and a
     // baseline takes one sentence (both were taken and not used).
     for (extra, want) in [

@@ -8,6 +8,9 @@ use std::path::PathBuf;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
+use std::sync::Arc;
+use vqface::baselines::{Baseline, BaselineKind};
+use vqface::service::{Request, Source};
 
 /// A library error as the Python exception a user expects: a missing file is
 /// `FileNotFoundError`, anything else the caller gave is `ValueError`.
@@ -226,6 +229,31 @@ fn diversity(py: Python<'_>, samples: PyReadonlyArrayDyn<f32>, seed: u64) -> PyR
     Ok(run(py, i, seed)?.0.diversity)
 }
 
+/// Vertices `(…, T, V, 3)` of parameters `(…, T, 103)` on `model` with `shape`.
+fn vertices_of<'py>(
+    py: Python<'py>,
+    model: &flame::FlameModel,
+    params: PyReadonlyArrayDyn<f32>,
+    shape: Option<PyReadonlyArrayDyn<f32>>,
+) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+    let mut dims = vec![None; params.ndim().max(2)];
+    dims[params.ndim().max(2) - 1] = Some(flame::FRAME_DIM);
+    let (ps, p) = array(&params, "params", &dims)?;
+    let s = match &shape {
+        Some(a) => array(a, "shape", &[None])?.1,
+        None => Vec::new(),
+    };
+    let v = py
+        .detach(|| {
+            flame::FlameLayer::new(model, &burn::tensor::Device::flex())
+                .decode_sequence_host(&p, &s)
+        })
+        .map_err(py_err)?;
+    let mut out: Vec<usize> = ps[..ps.len() - 1].to_vec();
+    out.extend([model.n_verts, 3]);
+    PyArray1::from_vec(py, v).reshape(out)
+}
+
 /// The FLAME vertex layer: the official FLAME 2020 `generic_model.pkl` / `.npz`, or the
 /// synthetic head shipped with vqface (`path=None`).
 #[pyclass]
@@ -242,8 +270,8 @@ impl Flame {
         Ok(Self { model })
     }
 
-    /// Vertices `(T, V, 3)` float32 in metres of `params` `(T, 103)` float32 (100 expression
-    /// coefficients, then the jaw's axis-angle in radians) and `shape` `(n ≤ 300,)`.
+    /// Vertices `(…, T, V, 3)` float32 in metres of `params` `(…, T, 103)` float32 (100
+    /// expression coefficients, then the jaw's axis-angle in radians) and `shape` `(n ≤ 300,)`.
     #[pyo3(signature = (params, shape=None))]
     fn vertices<'py>(
         &self,
@@ -251,19 +279,7 @@ impl Flame {
         params: PyReadonlyArrayDyn<f32>,
         shape: Option<PyReadonlyArrayDyn<f32>>,
     ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
-        let (ps, p) = array(&params, "params", &[None, Some(flame::FRAME_DIM)])?;
-        let s = match &shape {
-            Some(a) => array(a, "shape", &[None])?.1,
-            None => Vec::new(),
-        };
-        let model = &self.model;
-        let v = py
-            .detach(|| {
-                flame::FlameLayer::new(model, &burn::tensor::Device::flex())
-                    .decode_sequence_host(&p, &s)
-            })
-            .map_err(py_err)?;
-        PyArray1::from_vec(py, v).reshape(vec![ps[0], model.n_verts, 3])
+        vertices_of(py, &self.model, params, shape)
     }
 
     /// Triangles `(F, 3)` of vertex indices.
@@ -280,42 +296,194 @@ impl Flame {
     }
 }
 
-/// A trained run (`runs/NAME`, as `cli train` writes it).
+/// The speech of `audio`: a file path (any format `cli generate` reads), or a float32 NumPy
+/// array of samples `(N,)` or `(N, channels)` at `sample_rate` Hz, resampled to 16 kHz as a
+/// file would be.
+enum AudioArg<'py> {
+    Samples(PyReadonlyArrayDyn<'py, f32>),
+    Path(PathBuf),
+}
+
+impl<'py> AudioArg<'py> {
+    /// Refuses anything else by name: another dtype, another type.
+    fn of(audio: &Bound<'py, PyAny>) -> PyResult<Self> {
+        if let Ok(a) = audio.extract::<PyReadonlyArrayDyn<'py, f32>>() {
+            return Ok(AudioArg::Samples(a));
+        }
+        if let Ok(a) = audio.cast::<numpy::PyUntypedArray>() {
+            return Err(PyValueError::new_err(format!(
+                "audio: float32 samples, not {} (use audio.astype(numpy.float32))",
+                a.dtype()
+            )));
+        }
+        audio.extract::<PathBuf>().map(AudioArg::Path).map_err(|_| {
+            PyValueError::new_err(format!(
+                "audio: a file path or a float32 NumPy array, not {}",
+                audio.get_type()
+            ))
+        })
+    }
+}
+
+/// 16 kHz mono samples of `audio` and its name in errors.
+fn speech_of(audio: AudioArg<'_>, sample_rate: Option<u32>) -> PyResult<(Vec<f32>, String)> {
+    match (audio, sample_rate) {
+        (AudioArg::Path(p), None) => {
+            let a = speech::load_16k(&p).map_err(py_err)?;
+            Ok((a.samples, p.display().to_string()))
+        }
+        (AudioArg::Path(p), Some(_)) => Err(PyValueError::new_err(format!(
+            "{}: sample_rate is for an array of samples (a file names its own rate)",
+            p.display()
+        ))),
+        (AudioArg::Samples(_), None) => Err(PyValueError::new_err(
+            "audio: an array of samples needs sample_rate= (Hz)",
+        )),
+        (AudioArg::Samples(a), Some(rate)) => {
+            let (shape, v) = match a.ndim() {
+                1 => array(&a, "audio", &[None])?,
+                _ => array(&a, "audio", &[None, None])?,
+            };
+            let channels = shape.get(1).copied().unwrap_or(1);
+            if channels == 0 || rate == 0 {
+                return Err(PyValueError::new_err(format!(
+                    "audio: {channels} channels at {rate} Hz"
+                )));
+            }
+            let mono: Vec<f32> = v
+                .chunks_exact(channels)
+                .map(|f| f.iter().sum::<f32>() / channels as f32)
+                .collect();
+            let s = speech::resample(&mono, rate, speech::SPEECH_RATE).map_err(py_err)?;
+            Ok((s, "audio".into()))
+        }
+    }
+}
+
+/// A trained run (`runs/NAME`, as `cli train` writes it), loaded once: its generator, its
+/// encoders and the FLAME head, and the baselines beside it as they are asked for.
 #[pyclass]
 struct Model {
-    run: PathBuf,
+    service: vqface::service::Service,
+    head: flame::FlameModel,
+    baselines: std::sync::Mutex<std::collections::HashMap<BaselineKind, Arc<Baseline>>>,
+}
+
+impl Model {
+    /// Baseline `name` beside the run, loaded on first use.
+    fn baseline(&self, py: Python<'_>, name: &str, samples: usize) -> PyResult<Arc<Baseline>> {
+        let kind: BaselineKind = name.parse().map_err(py_err)?;
+        kind.check_samples(samples).map_err(py_err)?;
+        let mut cache = self
+            .baselines
+            .lock()
+            .map_err(|_| PyValueError::new_err("the baseline cache was poisoned"))?;
+        if let Some(m) = cache.get(&kind) {
+            return Ok(m.clone());
+        }
+        let m = Arc::new(
+            py.detach(|| self.service.baseline(kind, samples))
+                .map_err(py_err)?,
+        );
+        cache.insert(kind, m.clone());
+        Ok(m)
+    }
 }
 
 #[pymethods]
 impl Model {
-    /// Opens the run folder `run_dir` (its `run.json` and checkpoints are checked now).
+    /// Opens the run folder `run_dir` and loads its generator and encoders; `flame`: the FLAME
+    /// model of `.vertices` (default: the synthetic head shipped with vqface).
     #[staticmethod]
-    fn load(run_dir: PathBuf) -> PyResult<Self> {
-        vqface::run::RunConfig::read(&run_dir.join("run.json")).map_err(py_err)?;
-        Ok(Self { run: run_dir })
+    #[pyo3(signature = (run_dir, flame=None))]
+    fn load(py: Python<'_>, run_dir: PathBuf, flame: Option<PathBuf>) -> PyResult<Self> {
+        let (service, head) = py
+            .detach(|| -> vqface::Result<_> {
+                let w = vqface::service::Windowing::default();
+                let service = vqface::service::Service::load(&run_dir, w)?;
+                Ok((service, vqface::assets::load_flame(flame.as_deref())?))
+            })
+            .map_err(py_err)?;
+        Ok(Self {
+            service,
+            head,
+            baselines: Default::default(),
+        })
     }
 
-    /// Face parameters `(samples, T, 103)` float32 at 25 fps for the speech in `audio` (a file
-    /// path) and the emotion sentence `text` (or keys `["A man feels calm.@0", …]`), exactly
-    /// what `cli generate --audio AUDIO --text TEXT --subject SUBJECT --samples S --seed SEED`
-    /// writes to `params.npy`.
-    #[pyo3(signature = (audio, text, subject=None, samples=1, seed=0))]
+    /// Face parameters `(samples, T, 103)` float32 at 25 fps for the speech `audio` (a file
+    /// path, or float32 samples `(N,)`/`(N, channels)` at `sample_rate` Hz) and the emotion
+    /// sentence `text` (or keys `["A man feels calm.@0", …]`): exactly what `cli generate
+    /// --audio AUDIO --text TEXT --subject SUBJECT --samples S --seed SEED [--baseline NAME
+    /// --emotion LABEL]` writes to `params.npy`. `baseline`: a Table 1 baseline trained beside
+    /// the run (`faceformer`, `codetalker`, `facediffuser`, `probtalk3d`); `emotion`: an
+    /// emotion-conditioned baseline's label `NAME` or `NAME:LEVEL`.
+    #[pyo3(signature = (audio, text, sample_rate=None, subject=None, samples=1, seed=0,
+                        baseline=None, emotion=None))]
+    #[allow(clippy::too_many_arguments)] // Python keyword arguments, each with its default
     fn generate<'py>(
         &self,
         py: Python<'py>,
-        audio: PathBuf,
+        audio: &Bound<'py, PyAny>,
         text: Vec<String>,
+        sample_rate: Option<u32>,
         subject: Option<String>,
         samples: usize,
         seed: u64,
+        baseline: Option<String>,
+        emotion: Option<String>,
     ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
-        let run = self.run.clone();
-        let (frames, params) = py
-            .detach(|| {
-                vqface::generate::params(&run, &audio, &text, subject.as_deref(), samples, seed)
+        if emotion.is_some() && baseline.is_none() {
+            return Err(PyValueError::new_err(
+                "emotion= is the label of an emotion-conditioned baseline (facediffuser, \
+                 probtalk3d); vqface reads the emotion from the sentence (text=)",
+            ));
+        }
+        let texts = vqface::service::KeyedText::parse_all(&text).map_err(py_err)?;
+        let (speech, name) = speech_of(AudioArg::of(audio)?, sample_rate)?;
+        let model = match &baseline {
+            Some(b) => Some(self.baseline(py, b, samples)?),
+            None => None,
+        };
+        let g = py
+            .detach(|| -> vqface::Result<_> {
+                let source = match &model {
+                    Some(m) => Source::baseline(m, emotion.as_deref(), &texts, samples)?,
+                    None => Source::Vqface,
+                };
+                let checked = self.service.check(Request {
+                    audio: &speech,
+                    audio_name: &name,
+                    texts: &texts,
+                    subject: subject.as_deref(),
+                    samples,
+                    seed,
+                    cached: true,
+                    strict_subject: false,
+                })?;
+                self.service.generate(&checked, &source)
             })
             .map_err(py_err)?;
-        PyArray1::from_vec(py, params).reshape(vec![samples, frames, flame::FRAME_DIM])
+        let n = g.samples.len();
+        PyArray1::from_vec(py, g.samples.concat()).reshape(vec![n, g.frames, flame::FRAME_DIM])
+    }
+
+    /// Vertices `(…, T, V, 3)` float32 in metres of parameters `(…, T, 103)` (what
+    /// `generate` returns) on the model's FLAME head with `shape` `(n ≤ 300,)`.
+    #[pyo3(signature = (params, shape=None))]
+    fn vertices<'py>(
+        &self,
+        py: Python<'py>,
+        params: PyReadonlyArrayDyn<f32>,
+        shape: Option<PyReadonlyArrayDyn<f32>>,
+    ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+        vertices_of(py, &self.head, params, shape)
+    }
+
+    /// The run folder.
+    #[getter]
+    fn run_dir(&self) -> PathBuf {
+        self.service.run.clone()
     }
 }
 

@@ -133,6 +133,24 @@ def run(tmp_path_factory):
     return runs / "t"
 
 
+@pytest.fixture(scope="module")
+def model(run):
+    return vqface.Model.load(run)
+
+
+def write_wav(path, samples, rate):
+    """16-bit PCM WAV of float samples (N, channels), as the Python standard library writes it."""
+    import wave
+
+    pcm = np.clip(np.round(samples * 32768), -32768, 32767).astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(samples.shape[1])
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        w.writeframes(pcm.tobytes())
+    return pcm.astype(np.float32) / 32768
+
+
 def test_generate_equals_cli_generate_bit_for_bit(tmp_path, run):
     text = ["A man feels calm.@0", "A man feels furious.@1"]
     out = tmp_path / "gen"
@@ -145,6 +163,49 @@ def test_generate_equals_cli_generate_bit_for_bit(tmp_path, run):
     py = vqface.Model.load(run).generate(AUDIO, text, subject="MS01", samples=2, seed=9)
     assert py.dtype == np.float32 and py.shape == cli.shape
     assert np.array_equal(py, cli)
+
+
+def test_an_array_of_samples_generates_what_its_wav_file_does(tmp_path, model):
+    rng = np.random.default_rng(3)
+    t = np.arange(int(2.3 * 22050)) / 22050
+    tone = 0.3 * np.sin(2 * np.pi * 180 * t) * (1 + np.sin(2 * np.pi * 3 * t))
+    stereo = np.stack([tone, 0.5 * tone + 0.05 * rng.normal(size=t.size)], axis=1)
+    samples = write_wav(tmp_path / "s.wav", stereo, 22050)
+    text = ["A woman feels sad."]
+    from_file = model.generate(tmp_path / "s.wav", text, samples=2, seed=4)
+    from_array = model.generate(samples, text, sample_rate=22050, samples=2, seed=4)
+    assert from_file.shape == (2, 57, 103)  # 2.3 s at 25 fps, the last partial frame dropped
+    assert np.array_equal(from_array, from_file)
+    mono = model.generate(samples[:, 0].copy(), text, sample_rate=22050, samples=2, seed=4)
+    assert mono.shape == from_file.shape and not np.array_equal(mono, from_file)
+    assert np.array_equal(model.vertices(from_file)[1], vqface.Flame().vertices(from_file[1]))
+
+
+def test_a_baseline_by_name_generates_what_cli_generate_writes(tmp_path, run, model):
+    subprocess.run(
+        [CLI, "train", "--model", "probtalk3d", "--preset", "tiny", "--beside", run, "--quiet"],
+        check=True, capture_output=True,
+    )
+    out = tmp_path / "gen"
+    subprocess.run(
+        [CLI, "generate", "--run", run, "--audio", AUDIO, "--text", "A man is in a rage.",
+         "--samples", "2", "--seed", "9", "--baseline", "probtalk3d", "--out", out],
+        check=True, capture_output=True,
+    )
+    cli = np.load(out / "params.npy")
+    py = model.generate(AUDIO, ["A man is in a rage."], samples=2, seed=9, baseline="probtalk3d")
+    assert np.array_equal(py, cli)
+    same = model.generate(AUDIO, ["A man."], samples=2, seed=9, baseline="probtalk3d",
+                          emotion="angry:3")
+    assert np.array_equal(same, cli)
+    with pytest.raises(ValueError, match="not trained"):
+        model.generate(AUDIO, ["A man."], baseline="codetalker")
+    with pytest.raises(ValueError, match="one of faceformer"):
+        model.generate(AUDIO, ["A man."], baseline="nosuch")
+    with pytest.raises(ValueError, match="deterministic"):
+        model.generate(AUDIO, ["A man."], baseline="faceformer", samples=2)
+    with pytest.raises(ValueError, match="emotion-conditioned baseline"):
+        model.generate(AUDIO, ["A man."], emotion="happy")
 
 
 def test_flame_vertices_match_cli_flame(tmp_path, head):
@@ -179,6 +240,20 @@ def test_bad_inputs_raise_with_the_rust_message(tmp_path, head, run):
     with pytest.raises(FileNotFoundError, match="run.json"):
         vqface.Model.load(tmp_path)
     model = vqface.Model.load(run)
+    with pytest.raises(ValueError, match="sample_rate="):
+        model.generate(np.zeros(16000, np.float32), ["A man."])
+    with pytest.raises(ValueError, match="sample_rate is for an array"):
+        model.generate(AUDIO, ["A man."], sample_rate=16000)
+    noisy = np.zeros(16000, np.float32)
+    noisy[8000] = np.inf
+    with pytest.raises(ValueError, match="non-finite"):
+        model.generate(noisy, ["A man."], sample_rate=16000)
+    with pytest.raises(ValueError, match="shorter than one face frame"):
+        model.generate(np.zeros(100, np.float32), ["A man."], sample_rate=16000)
+    with pytest.raises(ValueError, match="float32 samples, not float64"):
+        model.generate(np.zeros(16000, np.float64), ["A man."], sample_rate=16000)
+    with pytest.raises(ValueError, match="a file path or a float32 NumPy array"):
+        model.generate(3.5, ["A man."])
     with pytest.raises(FileNotFoundError, match="missing.wav"):
         model.generate(tmp_path / "missing.wav", ["A man."])
     with pytest.raises(ValueError, match="after the audio's end"):
@@ -191,5 +266,5 @@ def test_the_readme_example_runs(run):
     readme = (ROOT / "crates/python/README.md").read_text()
     code = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
     code = re.sub(r'Model\.load\("[^"]*"\)', f"Model.load({str(run)!r})", code)
-    code = code.replace('"speech.wav"', repr(str(AUDIO)))
+    code = code.replace('"speech.wav"', repr(str(AUDIO))).replace('"WS01"', '"MS01"')
     exec(compile(code, "README.md", "exec"), {})

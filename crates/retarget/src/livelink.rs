@@ -128,18 +128,46 @@ pub fn frame_of_day(fps: u32) -> u32 {
         + since.subsec_nanos() as u64 * fps as u64 / 1_000_000_000) as u32
 }
 
+/// What a [`stream`] sent: the first frame's number, and how late each packet left against
+/// the audio's clock (the sender's share of the frame-time jitter a receiver sees).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sent {
+    pub first: u32,
+    pub frames: usize,
+    /// Milliseconds each packet left after its due time, sorted.
+    late_ms: Vec<f64>,
+}
+
+impl Sent {
+    /// The `q` quantile (0–1) of the lateness in milliseconds (0 when nothing was sent).
+    pub fn late_ms(&self, q: f64) -> f64 {
+        let n = self.late_ms.len();
+        if n == 0 {
+            return 0.0;
+        }
+        self.late_ms[((n as f64 * q) as usize).min(n - 1)]
+    }
+
+    /// The most any packet was late, in milliseconds.
+    pub fn max_late_ms(&self) -> f64 {
+        self.late_ms.last().copied().unwrap_or(0.0)
+    }
+}
+
 /// Sends `solved` (already at the target's rate: [`Solved::resampled`]) as one packet per
 /// frame at the audio's clock: frame `i` leaves `i / fps` seconds after the first, each
-/// stamped with the first frame's number plus `i`. Returns the frame number of the first.
-pub fn stream(solved: &Solved, target: &Target) -> Result<u32, RetargetError> {
+/// stamped with the first frame's number plus `i`.
+pub fn stream(solved: &Solved, target: &Target) -> Result<Sent, RetargetError> {
     let socket = target.socket()?;
     // Every packet's values before the clock starts: frame 0 must not wait for them.
     let frames = solved.live_link_values()?;
     let first = frame_of_day(target.fps);
     let start = Instant::now();
     let period = Duration::from_secs(1) / target.fps;
+    let mut late_ms = Vec::with_capacity(frames.len());
     for (i, values) in frames.iter().enumerate() {
-        wait_until(start + period * i as u32);
+        let due = start + period * i as u32;
+        wait_until(due);
         let p = Packet {
             device_id: &target.device_id,
             subject: &target.subject,
@@ -149,8 +177,14 @@ pub fn stream(solved: &Solved, target: &Target) -> Result<u32, RetargetError> {
             values,
         };
         target.send(&socket, &p)?;
+        late_ms.push(due.elapsed().as_secs_f64() * 1e3);
     }
-    Ok(first)
+    late_ms.sort_by(f64::total_cmp);
+    Ok(Sent {
+        first,
+        frames: frames.len(),
+        late_ms,
+    })
 }
 
 /// Sleeps to `deadline`, the last millisecond spun: the OS's sleep overshoots by up to a

@@ -128,7 +128,8 @@ fn a_minute_at_60_fps_arrives_whole_in_order_on_the_audio_clock() {
     );
     let sender = std::thread::spawn(move || livelink::stream(&s, &target).unwrap());
     let got = receive(&socket, 3600);
-    let first = sender.join().unwrap();
+    let sent = sender.join().unwrap();
+    let first = sent.first;
     let t0 = got[0].at;
     let mut jitter: Vec<f64> = Vec::new();
     for (k, r) in got.iter().enumerate() {
@@ -155,7 +156,18 @@ fn a_minute_at_60_fps_arrives_whole_in_order_on_the_audio_clock() {
     let (p99, p999, max) = (at(0.99), at(0.999), jitter[jitter.len() - 1]);
     eprintln!(
         "Live Link 60 s at 60 fps on loopback: 3600 of 3600 frames in order; arrival jitter \
-         p99 {p99:.3} ms, p99.9 {p999:.3} ms, max {max:.3} ms (frame {worst}); {late} frames over 2 ms"
+         p99 {p99:.3} ms, p99.9 {p999:.3} ms, max {max:.3} ms (frame {worst}); {late} frames over 2 ms; \
+         sent late by p99 {:.3} ms, p99.9 {:.3} ms, max {:.3} ms",
+        sent.late_ms(0.99),
+        sent.late_ms(0.999),
+        sent.max_late_ms()
+    );
+    assert_eq!(sent.frames, 3600);
+    // The sender's lateness is part of what the listener sees (its clock starts at the first
+    // packet's arrival, so a late first packet shifts every later one).
+    assert!(
+        sent.late_ms(0.5) <= at(0.5) + 1.0,
+        "the sender's median lateness"
     );
     // The clock itself (the sender's sleep-then-spin) holds 2 ms; a frame or a few a
     // minute wait longer for the scheduler of a busy 2-core machine (measured up to 10 ms).

@@ -169,13 +169,12 @@ pub(crate) fn parse_query(pairs: &[(String, String)]) -> Result<GenerateQuery, A
             }
             "verts" => verts = matches!(v.as_str(), "1" | "true" | "yes"),
             "baseline" => {
-                if !vqface::baselines::BUILT.contains(&v.as_str()) {
-                    return Err(ApiError::bad(format!(
+                baseline = Some(v.parse::<vqface::baselines::BaselineKind>().map_err(|_| {
+                    ApiError::bad(format!(
                         "baseline={v:?}: one of {}",
-                        vqface::baselines::BUILT.join(", ")
-                    )));
-                }
-                baseline = Some(v.clone())
+                        vqface::baselines::BaselineKind::names()
+                    ))
+                })?)
             }
             "emotion" => {
                 vqface::baselines::parse_emotion(v).map_err(ApiError::bad)?;

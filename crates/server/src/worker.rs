@@ -9,9 +9,9 @@ use std::time::Instant;
 
 use flame::FlameModel;
 use tokio::sync::oneshot;
-use vqface::baselines::{self, Baseline};
+use vqface::baselines::{Baseline, BaselineKind};
 use vqface::live::{Frames, Session};
-use vqface::service::{KeyedText, Service};
+use vqface::service::{KeyedText, Request, Service, Source};
 
 use crate::ApiError;
 
@@ -37,7 +37,7 @@ pub struct GenerateQuery {
     pub verts: bool,
     /// A Table 1 baseline trained beside the run instead of vqface, with an optional
     /// emotion label for the emotion-conditioned ones (as `generate --baseline --emotion`).
-    pub baseline: Option<String>,
+    pub baseline: Option<BaselineKind>,
     pub emotion: Option<String>,
 }
 
@@ -151,7 +151,7 @@ struct Worker {
     max_stream_samples: usize,
     blendshapes: Option<(retarget::Targets, retarget::Solver)>,
     /// Baselines loaded on first use (a worker owns its thread: no locking).
-    baselines: std::cell::RefCell<std::collections::HashMap<String, std::rc::Rc<Baseline>>>,
+    baselines: std::cell::RefCell<std::collections::HashMap<BaselineKind, std::rc::Rc<Baseline>>>,
 }
 
 impl Worker {
@@ -159,15 +159,7 @@ impl Worker {
         let model = vqface::assets::load_flame(spec.flame.as_deref())?;
         let blendshapes = match &spec.targets {
             Some(p) => {
-                let t = retarget::Targets::load(p)?;
-                if t.n_verts() != model.n_verts {
-                    return Err(vqface::Error::msg(format!(
-                        "{}: the targets have {} vertices, the FLAME model {}",
-                        p.display(),
-                        t.n_verts(),
-                        model.n_verts
-                    )));
-                }
+                let t = vqface::assets::load_targets(p, &model)?;
                 let solver = retarget::Solver::new(&t, 0.0);
                 Some((t, solver))
             }
@@ -198,7 +190,7 @@ impl Worker {
         if params.is_empty() {
             return Ok(Some(Vec::new()));
         }
-        let shape = vec![0.0; self.model.n_shape.min(300)];
+        let shape = vqface::assets::zero_shape(&self.model);
         let verts = flame::FlameLayer::new(&self.model, device)
             .decode_sequence_host(params, &shape)
             .map_err(ApiError::internal)?;
@@ -276,7 +268,7 @@ impl Worker {
             }
             Job::Rig(reply) => {
                 let r = caught(|| {
-                    let shape = vec![0.0; self.model.n_shape.min(300)];
+                    let shape = vqface::assets::zero_shape(&self.model);
                     let zeros = vec![0.0; corpus::FRAME_DIM];
                     let body = vqface::assets::rig_glb(&self.model, &shape, &zeros, 1, None)
                         .map_err(ApiError::internal)?;
@@ -291,25 +283,23 @@ impl Worker {
         }
     }
 
-    /// Baseline `name` of the run, loaded once per worker; a baseline not trained beside the
-    /// run (or deterministic with `samples` > 1) is the client's error.
-    fn baseline(&self, name: &str, samples: usize) -> Result<std::rc::Rc<Baseline>, ApiError> {
-        if !baselines::stochastic(name) && samples != 1 {
-            return Err(ApiError::bad(format!(
-                "baseline={name} is deterministic: samples=1"
-            )));
-        }
-        if let Some(m) = self.baselines.borrow().get(name) {
+    /// Baseline `kind` of the run, loaded once per worker; a baseline not trained beside the
+    /// run is the client's error.
+    fn baseline(
+        &self,
+        kind: BaselineKind,
+        samples: usize,
+    ) -> Result<std::rc::Rc<Baseline>, ApiError> {
+        kind.check_samples(samples).map_err(ApiError::bad)?;
+        if let Some(m) = self.baselines.borrow().get(&kind) {
             return Ok(m.clone());
         }
-        let s = &self.service;
-        let m =
-            baselines::for_generation(&s.run, name, samples, s.generator.speech_dim(), &s.device)
-                .map_err(ApiError::bad)?;
-        let m = std::rc::Rc::new(m);
-        self.baselines
-            .borrow_mut()
-            .insert(name.to_string(), m.clone());
+        let m = std::rc::Rc::new(
+            self.service
+                .baseline(kind, samples)
+                .map_err(ApiError::bad)?,
+        );
+        self.baselines.borrow_mut().insert(kind, m.clone());
         Ok(m)
     }
 
@@ -328,32 +318,32 @@ impl Worker {
             ));
         }
         let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
-        vqface::service::check_key_times(&q.texts, frames).map_err(ApiError::bad)?;
         self.check_answer_size(q, frames, g.max_response)?;
-        let ids = s
-            .identity(q.subject.as_deref(), true)
-            .map_err(ApiError::bad)?;
-        let condition = s.condition(&q.texts).map_err(ApiError::bad)?;
-        let feats = s
-            .features(&audio, frames, false)
-            .map_err(ApiError::internal)?;
-        let samples = match &q.baseline {
-            None => s
-                .generate_features(&feats, frames, &ids, &condition, q.samples, q.seed)
-                .map_err(ApiError::internal)?,
-            Some(name) => {
-                let m = self.baseline(name, q.samples)?;
-                let emotion = baselines::generation_emotion(name, q.emotion.as_deref(), &q.texts)
-                    .map_err(ApiError::bad)?;
-                let cond = baselines::condition(name, ids.clone(), emotion);
-                m.generate(&feats, frames, &cond, q.samples, q.seed)
-                    .map_err(ApiError::internal)?
-            }
+        let baseline = (q.baseline)
+            .map(|kind| self.baseline(kind, q.samples))
+            .transpose()?;
+        let source = match &baseline {
+            Some(m) => Source::baseline(m, q.emotion.as_deref(), &q.texts, q.samples)
+                .map_err(ApiError::bad)?,
+            None => Source::Vqface,
         };
-        for p in &samples {
-            vqface::service::check_finite(p, &s.run).map_err(ApiError::internal)?;
-        }
-        let shape = vec![0.0; self.model.n_shape.min(300)];
+        let checked = s
+            .check(Request {
+                audio: &audio,
+                audio_name: "the audio",
+                texts: &q.texts,
+                subject: q.subject.as_deref(),
+                samples: q.samples,
+                seed: q.seed,
+                cached: false,
+                strict_subject: true,
+            })
+            .map_err(ApiError::bad)?;
+        let samples = s
+            .generate(&checked, &source)
+            .map_err(ApiError::internal)?
+            .samples;
+        let shape = vqface::assets::zero_shape(&self.model);
         let body = match q.format {
             Format::Npy => {
                 let mut out = Vec::new();

@@ -20,8 +20,9 @@ pub enum TextError {
     Cache { path: String, reason: String },
 }
 
-/// A frozen sentence encoder.
-pub trait TextEncoder {
+/// A frozen sentence encoder (shared across threads, as the speech encoders are: the server's
+/// workers and the Python package's released GIL).
+pub trait TextEncoder: Send + Sync {
     /// Identifies the encoder and its weights (cache entries are only valid for it).
     fn id(&self) -> String;
     /// Output width.

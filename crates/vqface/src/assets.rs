@@ -44,6 +44,35 @@ pub fn read_shape(path: &Path, n_shape: usize) -> Result<Vec<f32>> {
     Ok(v)
 }
 
+/// The FLAME shape of a generation: `path`'s coefficients (checked against `model`), or the
+/// zero shape of the model's first (at most 300) components.
+pub fn shape_or_default(path: Option<&Path>, model: &FlameModel) -> Result<Vec<f32>> {
+    match path {
+        Some(p) => read_shape(p, model.n_shape),
+        None => Ok(zero_shape(model)),
+    }
+}
+
+/// The zero shape: the model's first (at most 300, FLAME 2020's) shape components.
+pub fn zero_shape(model: &FlameModel) -> Vec<f32> {
+    vec![0.0; model.n_shape.min(300)]
+}
+
+/// Blendshape targets at `path` for `model`'s topology: refused when their vertex count is
+/// not the model's.
+pub fn load_targets(path: &Path, model: &FlameModel) -> Result<retarget::Targets> {
+    let t = retarget::Targets::load(path)?;
+    if t.n_verts() != model.n_verts {
+        bail!(
+            "{}: the targets have {} vertices, the FLAME model {}",
+            path.display(),
+            t.n_verts(),
+            model.n_verts
+        );
+    }
+    Ok(t)
+}
+
 pub fn default_model_path() -> PathBuf {
     data_dir().join(format!("{}.npz", synthetic::STEM))
 }

@@ -71,70 +71,150 @@ impl Space {
     }
 }
 
-/// The baselines that can be trained here.
-pub const BUILT: &[&str] = &["faceformer", "codetalker", "facediffuser", "probtalk3d"];
+/// Table 1's baselines, each built here from BASELINES.md.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BaselineKind {
+    FaceFormer,
+    CodeTalker,
+    FaceDiffuser,
+    ProbTalk3D,
+}
 
-/// The reference representation of baseline `name` (§0.7 rule 1).
-pub fn reference_space(name: &str) -> Space {
-    if name == "probtalk3d" {
-        Space::Params53
-    } else {
-        Space::Vertices
+impl BaselineKind {
+    pub const ALL: [BaselineKind; 4] = [
+        BaselineKind::FaceFormer,
+        BaselineKind::CodeTalker,
+        BaselineKind::FaceDiffuser,
+        BaselineKind::ProbTalk3D,
+    ];
+
+    /// The name on the command line, in the server's queries and in folder names.
+    pub fn name(self) -> &'static str {
+        match self {
+            BaselineKind::FaceFormer => "faceformer",
+            BaselineKind::CodeTalker => "codetalker",
+            BaselineKind::FaceDiffuser => "facediffuser",
+            BaselineKind::ProbTalk3D => "probtalk3d",
+        }
+    }
+
+    /// The name its paper gives it.
+    pub fn display_name(self) -> &'static str {
+        match self {
+            BaselineKind::FaceFormer => "FaceFormer",
+            BaselineKind::CodeTalker => "CodeTalker",
+            BaselineKind::FaceDiffuser => "FaceDiffuser",
+            BaselineKind::ProbTalk3D => "ProbTalk3D",
+        }
+    }
+
+    /// Its section of BASELINES.md.
+    pub fn section(self) -> &'static str {
+        match self {
+            BaselineKind::FaceFormer => "§1",
+            BaselineKind::CodeTalker => "§2",
+            BaselineKind::FaceDiffuser => "§3",
+            BaselineKind::ProbTalk3D => "§4",
+        }
+    }
+
+    /// Its reference representation (§0.7 rule 1).
+    pub fn reference_space(self) -> Space {
+        match self {
+            BaselineKind::ProbTalk3D => Space::Params53,
+            _ => Space::Vertices,
+        }
+    }
+
+    /// The representation `generate` and the server use: ProbTalk3D's own 53 parameters, the
+    /// others' 103-parameter port (both write FLAME parameters).
+    pub fn generation_space(self) -> Space {
+        match self {
+            BaselineKind::ProbTalk3D => Space::Params53,
+            _ => Space::Params,
+        }
+    }
+
+    /// Whether it takes the emotion and intensity labels (the 43-d style of §4.1).
+    pub fn takes_emotion(self) -> bool {
+        matches!(self, BaselineKind::FaceDiffuser | BaselineKind::ProbTalk3D)
+    }
+
+    /// Whether it samples (so it gets the run's number of samples and MEE/CE/Diversity).
+    pub fn stochastic(self) -> bool {
+        self.takes_emotion()
+    }
+
+    /// Whether it has a motion prior trained first (`stage1/` beside its model).
+    pub fn has_prior(self) -> bool {
+        matches!(self, BaselineKind::CodeTalker | BaselineKind::ProbTalk3D)
+    }
+
+    /// Refuses more than one sample of a deterministic model (they would all be equal).
+    pub fn check_samples(self, samples: usize) -> Result<()> {
+        if !self.stochastic() && samples != 1 {
+            bail!("baseline {self} is deterministic: one sample (samples=1)");
+        }
+        Ok(())
+    }
+
+    /// Every name, for messages.
+    pub fn names() -> String {
+        Self::ALL.map(Self::name).join(", ")
     }
 }
 
-/// The spaces `choice` selects for `name`: `reference` (alias `vertices`), `params` or `both`.
-pub fn spaces(name: &str, choice: &str) -> Result<Vec<Space>> {
+impl std::fmt::Display for BaselineKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for BaselineKind {
+    type Err = crate::Error;
+
+    /// A baseline's name (`faceformer`, `codetalker`, `facediffuser`, `probtalk3d`).
+    fn from_str(s: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .with_context(|| format!("baseline {s:?}: one of {}", Self::names()))
+    }
+}
+
+/// The spaces `choice` selects for `kind`: `reference` (alias `vertices`), `params` or `both`.
+pub fn spaces(kind: BaselineKind, choice: &str) -> Result<Vec<Space>> {
     Ok(match choice {
-        "reference" | "vertices" => vec![reference_space(name)],
+        "reference" | "vertices" => vec![kind.reference_space()],
         "params" => vec![Space::Params],
-        "both" => vec![reference_space(name), Space::Params],
+        "both" => vec![kind.reference_space(), Space::Params],
         other => bail!("--baseline-space {other:?}: reference (alias vertices), params or both"),
     })
 }
 
 /// Refuses a representation the baseline does not have.
-pub fn check_space(name: &str, space: Space) -> Result<()> {
-    match (name, space) {
-        ("probtalk3d", Space::Vertices) => bail!(
+pub fn check_space(kind: BaselineKind, space: Space) -> Result<()> {
+    match (kind, space) {
+        (BaselineKind::ProbTalk3D, Space::Vertices) => bail!(
             "ProbTalk3D works on FLAME parameters: params53 (its reference) or params (the 103-parameter port)"
         ),
-        (n, Space::Params53) if n != "probtalk3d" => {
-            bail!("params53 is ProbTalk3D's representation; {n}: vertices or params")
+        (BaselineKind::ProbTalk3D, _) | (_, Space::Vertices | Space::Params) => Ok(()),
+        (k, Space::Params53) => {
+            bail!("params53 is ProbTalk3D's representation; {k}: vertices or params")
         }
-        _ => Ok(()),
     }
 }
 
-/// Whether the baseline takes the emotion and intensity labels (the 43-d style of §4.1).
-pub fn takes_emotion(name: &str) -> bool {
-    matches!(name, "facediffuser" | "probtalk3d")
-}
-
-/// Whether the baseline samples (so it gets the run's number of samples and MEE/CE/Diversity).
-pub fn stochastic(name: &str) -> bool {
-    takes_emotion(name)
-}
-
-/// Where baseline `name` in `space` lives beside `run`.
-pub fn dir(run: &Path, name: &str, space: Space) -> PathBuf {
+/// Where baseline `kind` in `space` lives beside `run`.
+pub fn dir(run: &Path, kind: BaselineKind, space: Space) -> PathBuf {
     run.join("baselines")
-        .join(format!("{name}-{}", space.name()))
-}
-
-fn display_name(name: &str) -> &str {
-    match name {
-        "faceformer" => "FaceFormer",
-        "codetalker" => "CodeTalker",
-        "facediffuser" => "FaceDiffuser",
-        "probtalk3d" => "ProbTalk3D",
-        other => other,
-    }
+        .join(format!("{kind}-{}", space.name()))
 }
 
 /// The row name of a baseline.
-pub fn label(name: &str, space: Space) -> String {
-    let model = display_name(name);
+pub fn label(kind: BaselineKind, space: Space) -> String {
+    let model = kind.display_name();
     match space {
         Space::Vertices => format!("{model}, vertex space"),
         Space::Params => format!("{model}, 103-param port"),
@@ -145,12 +225,16 @@ pub fn label(name: &str, space: Space) -> String {
 /// The style vector of a clip: the identity one-hot ([`identity_vector`]), then for the emotion-conditioned
 /// baselines the emotion one-hot (§0.1's order, which `Emotion` shares) and the intensity
 /// one-hot of levels 1–3.
-pub fn condition(name: &str, identity: Vec<f32>, emotion: Option<(Emotion, u8)>) -> Vec<f32> {
+pub fn condition(
+    kind: BaselineKind,
+    identity: Vec<f32>,
+    emotion: Option<(Emotion, u8)>,
+) -> Vec<f32> {
     let mut v = identity;
     if v.is_empty() {
         v.push(0.0);
     }
-    if takes_emotion(name) {
+    if kind.takes_emotion() {
         let (e, level) = emotion.unwrap_or((Emotion::Neutral, 1));
         let mut em = [0.0f32; 8];
         em[e.index()] = 1.0;
@@ -183,35 +267,22 @@ pub fn emotion_of_sentence(sentence: &str) -> Option<(Emotion, u8)> {
     best.map(|(_, e, l)| (e, l))
 }
 
-/// Loads baseline `name` of `run` for `generate` and the server, which write FLAME
-/// parameters: ProbTalk3D's own 53-parameter model, the others' 103-parameter port.
-/// Refuses `samples` > 1 for a deterministic model.
+/// Loads baseline `kind` of `run` for `generate` and the server, which write FLAME
+/// parameters ([`BaselineKind::generation_space`]).
 pub fn for_generation(
     run: &Path,
-    name: &str,
-    samples: usize,
+    kind: BaselineKind,
     speech_dim: usize,
     device: &Device,
 ) -> Result<Baseline> {
-    if !BUILT.contains(&name) {
-        bail!("baseline {name:?}: one of {}", BUILT.join(", "));
-    }
-    if !stochastic(name) && samples != 1 {
-        bail!("baseline {name} is deterministic: one sample");
-    }
-    let space = if name == "probtalk3d" {
-        Space::Params53
-    } else {
-        Space::Params
-    };
-    Baseline::load(run, name, space, speech_dim, device)
+    Baseline::load(run, kind, kind.generation_space(), speech_dim, device)
 }
 
 /// The emotion label an emotion-conditioned baseline generates with: `label` (`NAME` or
 /// `NAME:LEVEL`) when given, else the emotion words of `sentence`; `None` for a baseline
 /// without an emotion input (a label is then refused).
 pub fn generation_emotion(
-    name: &str,
+    kind: BaselineKind,
     label: Option<&str>,
     texts: &[crate::service::KeyedText],
 ) -> Result<Option<(Emotion, u8)>> {
@@ -219,18 +290,18 @@ pub fn generation_emotion(
         bail!(
             "{} takes one sentence (or an emotion label); sentences keyed over time are \
              vqface's",
-            display_name(name)
+            kind.display_name()
         );
     }
     let sentence = texts.first().map(|t| t.text.as_str()).unwrap_or_default();
-    match (takes_emotion(name), label) {
-        (false, Some(_)) => bail!("emotion label: {name} has no emotion input"),
+    match (kind.takes_emotion(), label) {
+        (false, Some(_)) => bail!("emotion label: {kind} has no emotion input"),
         (false, None) => Ok(None),
         (true, Some(l)) => parse_emotion(l).map(Some),
         (true, None) => emotion_of_sentence(sentence).map(Some).with_context(|| {
             format!(
                 "text {sentence:?}: {} takes an emotion label; name an emotion word (e.g. \"A woman feels furious.\") or give the label",
-                display_name(name)
+                kind.display_name()
             )
         }),
     }
@@ -268,11 +339,13 @@ pub fn clip_motion(
     data: &Prepared,
     layer: &FlameLayer,
     c: usize,
-    name: &str,
+    kind: BaselineKind,
     space: Space,
 ) -> Result<Vec<f32>> {
     match space {
-        Space::Params if name == "probtalk3d" => Ok(Params::All103.scale(&data.faces[c])),
+        Space::Params if kind == BaselineKind::ProbTalk3D => {
+            Ok(Params::All103.scale(&data.faces[c]))
+        }
         Space::Params => Ok(data.faces[c].clone()),
         Space::Params53 => Ok(Params::Reference53.scale(&data.faces[c])),
         Space::Vertices => {
@@ -307,8 +380,9 @@ const SCALE_FILE: &str = "motion_scale.json";
 /// 6 mm); scaled, both terms and the diffusion's signal-to-noise are what the references see on
 /// their own data scales. FaceFormer (one MSE under Adam, which is scale-invariant) and the
 /// parameter spaces keep their units.
-fn scales_motion(name: &str, space: Space) -> bool {
-    space == Space::Vertices && matches!(name, "codetalker" | "facediffuser")
+fn scales_motion(kind: BaselineKind, space: Space) -> bool {
+    space == Space::Vertices
+        && matches!(kind, BaselineKind::CodeTalker | BaselineKind::FaceDiffuser)
 }
 
 fn read_scale(dir: &Path) -> Option<f32> {
@@ -362,35 +436,34 @@ fn check_preset(preset: &str) -> Result<()> {
 /// crops of at most 64 frames, since their stacks have no masks), larger constant rates for
 /// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
 /// FaceDiffuser's vertex offsets learnt at unit RMS ([`scales_motion`]; in every preset).
-fn recipe(name: &str, preset: &str, space: Space) -> Result<Recipe> {
+fn recipe(kind: BaselineKind, preset: &str, space: Space) -> Result<Recipe> {
+    use BaselineKind::{CodeTalker, FaceDiffuser, FaceFormer, ProbTalk3D};
     check_preset(preset)?;
     let vertices = space == Space::Vertices;
-    let r = match (name, preset) {
-        ("faceformer", "paper") => (None, constant(100, 1, 1e-4), None),
-        ("faceformer", "quick") => (
+    let r = match (kind, preset) {
+        (FaceFormer, "paper") => (None, constant(100, 1, 1e-4), None),
+        (FaceFormer, "quick") => (
             None,
             constant(if vertices { 30 } else { 60 }, 8, 1e-3),
             None,
         ),
-        ("codetalker", "paper") => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
-        ("codetalker", "quick") => {
+        (CodeTalker, "paper") => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
+        (CodeTalker, "quick") => {
             let e = if vertices { 10 } else { 30 };
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
         }
-        ("facediffuser", "paper") => (None, constant(50, 1, 1e-4), None),
+        (FaceDiffuser, "paper") => (None, constant(50, 1, 1e-4), None),
         // The GRU runs frame by frame (autodiff per step): 32-frame crops.
-        ("facediffuser", "quick") => (
+        (FaceDiffuser, "quick") => (
             None,
             constant(if vertices { 16 } else { 60 }, 8, 1e-3),
             Some(32),
         ),
-        ("probtalk3d", "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
-        ("probtalk3d", "quick") => (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
+        (ProbTalk3D, "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
+        (ProbTalk3D, "quick") => (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
         (_, _) => (
             // tiny: a smoke-test size for tests.
-            ["codetalker", "probtalk3d"]
-                .contains(&name)
-                .then(|| constant(2, 4, 1e-3)),
+            kind.has_prior().then(|| constant(2, 4, 1e-3)),
             constant(2, 4, 1e-3),
             Some(16),
         ),
@@ -510,42 +583,101 @@ pub struct Trained {
     pub seconds: f64,
 }
 
-/// Trains baseline `name` in `space` beside `run` on the run's prepared data (vertex space:
-/// the clips decoded through `layer`, the FLAME model `eval` measures with), continuing a
-/// run already started there (exact resume; a two-stage model's prior in `stage1/`).
-/// Writes `timing.json` (wall-clock training seconds, accumulated over calls) and the loss
-/// curve.
-#[allow(clippy::too_many_arguments)]
+/// What a baseline trains on: the vqface run it is trained beside, with that run's prepared
+/// data (corpus, split, speech features), configuration, FLAME layer (vertex space: the
+/// clips decoded through the model `eval` measures with) and device.
+pub struct Beside<'a> {
+    pub run: &'a Path,
+    pub data: &'a Prepared,
+    pub cfg: &'a RunConfig,
+    pub layer: &'a FlameLayer,
+    pub device: &'a Device,
+}
+
+/// Trains baseline `kind` in `space` beside a run, continuing a run already started there
+/// (exact resume; a two-stage model's prior in `stage1/`). Writes `timing.json` (wall-clock
+/// training seconds, accumulated over calls) and the loss curve.
 pub fn train(
-    run: &Path,
-    name: &str,
+    kind: BaselineKind,
     space: Space,
     preset: &str,
-    data: &Prepared,
-    cfg: &RunConfig,
-    layer: &FlameLayer,
-    device: &Device,
+    at: &Beside<'_>,
     quiet: bool,
 ) -> Result<Trained> {
-    if !BUILT.contains(&name) {
-        bail!("baseline {name:?} is not built: {}", BUILT.join(", "));
-    }
-    check_space(name, space)?;
-    let recipe = recipe(name, preset, space)?;
+    check_space(kind, space)?;
+    let recipe = recipe(kind, preset, space)?;
     let started = Instant::now();
-    let out = dir(run, name, space);
+    let out = dir(at.run, kind, space);
+    let motion = training_motion(kind, space, at, &out)?;
+    let cond: Vec<Vec<f32>> = (at.data.corpus.clips().iter())
+        .map(|m| {
+            let id = identity_vector(at.cfg, Some(&m.subject));
+            condition(kind, id, Some((m.emotion, m.intensity)))
+        })
+        .collect();
+    let clips = Clips {
+        speech: &at.data.speech,
+        speech_dim: at.data.speech_dim,
+        motion: &motion,
+        motion_dim: motion_dim(space, at.layer),
+        frames: &at.data.frames,
+        identity: &cond,
+        train: &at.data.split.train,
+        val: &at.data.split.val,
+    };
+    let opts = RunOptions {
+        quiet,
+        ..RunOptions::default()
+    };
+    let fit = Fit {
+        clips: &clips,
+        device: at.device,
+        opts: &opts,
+        root: RunDir::new(&out),
+        prior: RunDir::new(out.join("stage1")),
+        recipe: &recipe,
+        autodiff: at.device.clone().autodiff(),
+    };
+    fit.kind(kind, space, preset, at)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let previous = read_timing(&out).unwrap_or(0.0);
+    crate::assets::write_file(
+        &out.join("timing.json"),
+        &serde_json::to_vec_pretty(&serde_json::json!({
+            "train_seconds": previous + seconds,
+            "preset": preset,
+            "space": space.name(),
+        }))?,
+    )?;
+    crate::plot::loss_curve(&out, &format!("{} loss", label(kind, space)))?;
+    if fit.prior.root.exists() {
+        crate::plot::loss_curve(
+            &fit.prior.root,
+            &format!("{} motion prior loss", label(kind, space)),
+        )?;
+    }
+    Ok(Trained { dir: out, seconds })
+}
+
+/// Every training and validation clip's motion as `kind` in `space` learns it, scaled to unit
+/// RMS where [`scales_motion`] (the scale kept in `out`, so a resumed run keeps its own).
+fn training_motion(
+    kind: BaselineKind,
+    space: Space,
+    at: &Beside<'_>,
+    out: &Path,
+) -> Result<Vec<Vec<f32>>> {
+    let data = at.data;
     let mut motion = vec![Vec::new(); data.faces.len()];
     for &c in data.split.train.iter().chain(&data.split.val) {
-        motion[c] = clip_motion(data, layer, c, name, space)?;
+        motion[c] = clip_motion(data, at.layer, c, kind, space)?;
     }
-    let md = motion_dim(space, layer);
-    if scales_motion(name, space) {
-        // Resumed runs keep the scale they started with.
-        let scale = match read_scale(&out) {
+    if scales_motion(kind, space) {
+        let scale = match read_scale(out) {
             Some(s) => s,
             None => {
                 let s = rms(data.split.train.iter().map(|&c| &motion[c]));
-                std::fs::create_dir_all(&out)
+                std::fs::create_dir_all(out)
                     .with_context(|| format!("creating {}", out.display()))?;
                 crate::assets::write_file(
                     &out.join(SCALE_FILE),
@@ -558,127 +690,7 @@ pub fn train(
             m.iter_mut().for_each(|x| *x /= scale);
         }
     }
-    let cond: Vec<Vec<f32>> = data
-        .corpus
-        .clips()
-        .iter()
-        .map(|m| {
-            let id = identity_vector(cfg, Some(&m.subject));
-            condition(name, id, Some((m.emotion, m.intensity)))
-        })
-        .collect();
-    let clips = Clips {
-        speech: &data.speech,
-        speech_dim: data.speech_dim,
-        motion: &motion,
-        motion_dim: md,
-        frames: &data.frames,
-        identity: &cond,
-        train: &data.split.train,
-        val: &data.split.val,
-    };
-    let opts = RunOptions {
-        quiet,
-        ..RunOptions::default()
-    };
-    let root = RunDir::new(&out);
-    let prior_dir = RunDir::new(out.join("stage1"));
-    let ad = device.clone().autodiff();
-    let seeded = |seed: u64| {
-        ad.seed(seed);
-        &ad
-    };
-    let fit = Fit {
-        clips: &clips,
-        device,
-        opts: &opts,
-    };
-    let (stage2, crop) = (&recipe.stage2, recipe.crop);
-    let check = |r: std::result::Result<(), String>| r.map_err(crate::Error::msg);
-    match name {
-        "faceformer" => {
-            let config = faceformer_config(data, cfg, preset, md);
-            train_faceformer(&root, &config, stage2, &clips, device, &opts, true)?;
-        }
-        "facediffuser" => {
-            let config = facediffuser_config(data, cfg, preset, md);
-            check(config.validate())?;
-            let model = config.init(seeded(stage2.seed));
-            let schedule = baselines::diffusion::Schedule::cosine(config.steps);
-            let objective = FaceDiffuserObjective {
-                config,
-                with: schedule,
-                crop,
-            };
-            fit.run(&root, objective, model, stage2)?;
-        }
-        "codetalker" | "probtalk3d" => {
-            let (prior_config, loss) = if name == "codetalker" {
-                let c = codetalker_config(data, cfg, preset, md);
-                (c.prior, PriorLoss::CodeTalker)
-            } else {
-                let c = probtalk3d_config(data, cfg, preset, params_of(space));
-                let e = c.params.expressions();
-                (c.prior, PriorLoss::ProbTalk3D { expressions: e })
-            };
-            check(prior_config.validate())?;
-            let stage1 = recipe.stage1.as_ref().unwrap_or(stage2);
-            if !stage_done(&prior_dir, stage1.epochs) {
-                let model = prior_config.init(seeded(stage1.seed));
-                let config = prior_config.clone();
-                let objective = PriorObjective {
-                    config,
-                    with: loss,
-                    crop,
-                };
-                fit.run(&prior_dir, objective, model, stage1)?;
-            }
-            let prior = load_module(&prior_dir.last_model(), prior_config.init(device))?;
-            let frozen = Frozen::new(&prior, device);
-            // Stage 2: the same steps for both, with objectives of different types.
-            macro_rules! stage2 {
-                ($config:expr, $objective:ident) => {{
-                    let config = $config;
-                    check(config.validate())?;
-                    let model = config.init(seeded(stage2.seed));
-                    let objective = $objective {
-                        config,
-                        with: frozen,
-                        crop,
-                    };
-                    fit.run(&root, objective, model, stage2)?;
-                }};
-            }
-            if name == "codetalker" {
-                stage2!(
-                    codetalker_config(data, cfg, preset, md),
-                    CodeTalkerObjective
-                );
-            } else {
-                let config = probtalk3d_config(data, cfg, preset, params_of(space));
-                stage2!(config, ProbTalk3DObjective);
-            }
-        }
-        _ => unreachable!("checked against BUILT above"),
-    }
-    let seconds = started.elapsed().as_secs_f64();
-    let previous = read_timing(&out).unwrap_or(0.0);
-    crate::assets::write_file(
-        &out.join("timing.json"),
-        &serde_json::to_vec_pretty(&serde_json::json!({
-            "train_seconds": previous + seconds,
-            "preset": preset,
-            "space": space.name(),
-        }))?,
-    )?;
-    crate::plot::loss_curve(&out, &format!("{} loss", label(name, space)))?;
-    if prior_dir.root.exists() {
-        crate::plot::loss_curve(
-            &prior_dir.root,
-            &format!("{} motion prior loss", label(name, space)),
-        )?;
-    }
-    Ok(Trained { dir: out, seconds })
+    Ok(motion)
 }
 
 /// What every stage's training shares: the clips, the device and the run options.
@@ -686,9 +698,98 @@ struct Fit<'a> {
     clips: &'a Clips<'a>,
     device: &'a Device,
     opts: &'a RunOptions,
+    /// The model's folder, and its motion prior's (`stage1/`).
+    root: RunDir,
+    prior: RunDir,
+    recipe: &'a Recipe,
+    /// The device's autodiff twin, made once (models to train are initialised on it).
+    autodiff: Device,
 }
 
 impl Fit<'_> {
+    /// Trains (or resumes) `kind`'s stages.
+    fn kind(&self, kind: BaselineKind, space: Space, preset: &str, at: &Beside<'_>) -> Result<()> {
+        let (data, cfg, md) = (at.data, at.cfg, self.clips.motion_dim);
+        let stage2 = &self.recipe.stage2;
+        match kind {
+            BaselineKind::FaceFormer => {
+                let config = faceformer_config(data, cfg, preset, md);
+                train_faceformer(
+                    &self.root,
+                    &config,
+                    stage2,
+                    self.clips,
+                    self.device,
+                    self.opts,
+                    true,
+                )?;
+            }
+            BaselineKind::FaceDiffuser => {
+                let config = facediffuser_config(data, cfg, preset, md);
+                check(config.validate())?;
+                let model = config.init(self.seeded(stage2.seed));
+                let schedule = baselines::diffusion::Schedule::cosine(config.steps);
+                let objective = FaceDiffuserObjective {
+                    config,
+                    with: schedule,
+                    crop: self.recipe.crop,
+                };
+                self.run(&self.root, objective, model, stage2)?;
+            }
+            BaselineKind::CodeTalker => {
+                let c = codetalker_config(data, cfg, preset, md);
+                let frozen = self.prior(&c.prior, PriorLoss::CodeTalker)?;
+                check(c.validate())?;
+                let model = c.init(self.seeded(stage2.seed));
+                let objective = CodeTalkerObjective {
+                    config: c,
+                    with: frozen,
+                    crop: self.recipe.crop,
+                };
+                self.run(&self.root, objective, model, stage2)?;
+            }
+            BaselineKind::ProbTalk3D => {
+                let c = probtalk3d_config(data, cfg, preset, params_of(space));
+                let loss = PriorLoss::ProbTalk3D {
+                    expressions: c.params.expressions(),
+                };
+                let frozen = self.prior(&c.prior, loss)?;
+                check(c.validate())?;
+                let model = c.init(self.seeded(stage2.seed));
+                let objective = ProbTalk3DObjective {
+                    config: c,
+                    with: frozen,
+                    crop: self.recipe.crop,
+                };
+                self.run(&self.root, objective, model, stage2)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Trains the motion prior of a two-stage baseline (unless done) and freezes it.
+    fn prior(&self, config: &baselines::prior::PriorConfig, loss: PriorLoss) -> Result<Frozen> {
+        check(config.validate())?;
+        let stage1 = self.recipe.stage1.as_ref().unwrap_or(&self.recipe.stage2);
+        if !stage_done(&self.prior, stage1.epochs) {
+            let model = config.init(self.seeded(stage1.seed));
+            let objective = PriorObjective {
+                config: config.clone(),
+                with: loss,
+                crop: self.recipe.crop,
+            };
+            self.run(&self.prior, objective, model, stage1)?;
+        }
+        let prior = load_module(&self.prior.last_model(), config.init(self.device))?;
+        Ok(Frozen::new(&prior, self.device))
+    }
+
+    /// The autodiff device, seeded.
+    fn seeded(&self, seed: u64) -> &Device {
+        self.autodiff.seed(seed);
+        &self.autodiff
+    }
+
     /// Trains (or resumes) `model` against `objective` in `dir`.
     fn run<O: baselines::train::Objective>(
         &self,
@@ -709,6 +810,11 @@ impl Fit<'_> {
         )?;
         Ok(())
     }
+}
+
+/// A configuration's `validate()` as the crate's error.
+fn check(r: std::result::Result<(), String>) -> Result<()> {
+    r.map_err(crate::Error::msg)
 }
 
 fn params_of(space: Space) -> Params {
@@ -735,9 +841,9 @@ pub fn read_timing(dir: &Path) -> Option<f64> {
     v.get("train_seconds")?.as_f64()
 }
 
-/// Whether baseline `name` in `space` beside `run` has finished training (its last stage).
-pub fn is_trained(run: &Path, name: &str, space: Space) -> bool {
-    let d = dir(run, name, space);
+/// Whether baseline `kind` in `space` beside `run` has finished training (its last stage).
+pub fn is_trained(run: &Path, kind: BaselineKind, space: Space) -> bool {
+    let d = dir(run, kind, space);
     let cfg: Option<serde_json::Value> = std::fs::read(d.join("config.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
@@ -769,7 +875,7 @@ pub enum Output {
 
 /// A trained baseline of a run, loaded once; the reference evaluates the last epoch.
 pub struct Baseline {
-    pub name: String,
+    pub kind: BaselineKind,
     pub space: Space,
     model: Model,
     speech_dim: usize,
@@ -790,72 +896,75 @@ fn read_config<T: serde::de::DeserializeOwned>(dir: &Path, key: &str, what: &str
         .with_context(|| format!("{}: not a {what} config", path.display()))
 }
 
+/// The model of baseline `kind` in folder `d` (its config.json and last checkpoint; a
+/// prior's in `stage1/`), with the speech width and condition width it was trained with.
+fn load_model(kind: BaselineKind, d: &Path, device: &Device) -> Result<(Model, usize, usize)> {
+    let what = kind.display_name();
+    let last = d.join("last.bpk");
+    fn load<M: Module>(m: M, path: &Path, what: &str) -> Result<M> {
+        load_module(path, m).with_context(|| format!("loading {what} from {}", path.display()))
+    }
+    let prior_last = d.join("stage1").join("last.bpk");
+    Ok(match kind {
+        BaselineKind::FaceFormer => {
+            let c: FaceFormerConfig = read_config(d, kind.name(), what)?;
+            let m = load_faceformer(&last, &c, device)
+                .with_context(|| format!("loading {what} from {}", last.display()))?;
+            (Model::FaceFormer(m.valid()), c.speech_dim, c.n_ids.max(1))
+        }
+        BaselineKind::CodeTalker => {
+            let c: CodeTalkerConfig = read_config(d, kind.name(), what)?;
+            let prior = load(c.prior.init(device), &prior_last, what)?;
+            let m = load(c.init(device), &last, what)?;
+            let model = Model::CodeTalker(prior.valid(), m.valid());
+            (model, c.speech_dim, c.n_ids.max(1))
+        }
+        BaselineKind::FaceDiffuser => {
+            let c: FaceDiffuserConfig = read_config(d, kind.name(), what)?;
+            let m = load(c.init(device), &last, what)?;
+            let (s, n) = (c.speech_dim, c.style_dim);
+            (Model::FaceDiffuser(m.valid(), c), s, n)
+        }
+        BaselineKind::ProbTalk3D => {
+            let c: ProbTalk3DConfig = read_config(d, kind.name(), what)?;
+            let prior = load(c.prior.init(device), &prior_last, what)?;
+            let m = load(c.init(device), &last, what)?;
+            let (s, n) = (c.speech_dim, c.style_dim);
+            (Model::ProbTalk3D(prior.valid(), m.valid(), c), s, n)
+        }
+    })
+}
+
 impl Baseline {
-    /// Loads baseline `name` in `space` of `run`, checking it takes `speech_dim`-wide
+    /// Loads baseline `kind` in `space` of `run`, checking it takes `speech_dim`-wide
     /// features (the run's). The sizes come from its config.json, whatever the preset was.
     pub fn load(
         run: &Path,
-        name: &str,
+        kind: BaselineKind,
         space: Space,
         speech_dim: usize,
         device: &Device,
     ) -> Result<Self> {
-        check_space(name, space)?;
-        let d = dir(run, name, space);
-        let what = display_name(name);
+        check_space(kind, space)?;
+        let d = dir(run, kind, space);
+        let what = kind.display_name();
         if !d.join("config.json").is_file() {
             bail!(
-                "{}: {what} is not trained beside this run; `cli train --model {name} --space \
+                "{}: {what} is not trained beside this run; `cli train --model {kind} --space \
                  {} --beside {}` trains it (as does `cli eval --table1 --baselines`)",
                 d.display(),
                 space.name(),
                 run.display()
             );
         }
-        let last = d.join("last.bpk");
-        fn load<M: Module>(m: M, path: &Path, what: &str) -> Result<M> {
-            load_module(path, m).with_context(|| format!("loading {what} from {}", path.display()))
-        }
-        let prior_last = d.join("stage1").join("last.bpk");
-        let (model, trained_speech, cond_dim) = match name {
-            "faceformer" => {
-                let c: FaceFormerConfig = read_config(&d, "faceformer", what)?;
-                let m = load_faceformer(&last, &c, device)
-                    .with_context(|| format!("loading {what} from {}", last.display()))?;
-                (Model::FaceFormer(m.valid()), c.speech_dim, c.n_ids.max(1))
-            }
-            "codetalker" => {
-                let c: CodeTalkerConfig = read_config(&d, "codetalker", what)?;
-                let prior = load(c.prior.init(device), &prior_last, what)?;
-                let m = load(c.init(device), &last, what)?;
-                (
-                    Model::CodeTalker(prior.valid(), m.valid()),
-                    c.speech_dim,
-                    c.n_ids.max(1),
-                )
-            }
-            "facediffuser" => {
-                let c: FaceDiffuserConfig = read_config(&d, "facediffuser", what)?;
-                let m = load(c.init(device), &last, what)?;
-                let (s, n) = (c.speech_dim, c.style_dim);
-                (Model::FaceDiffuser(m.valid(), c), s, n)
-            }
-            "probtalk3d" => {
-                let c: ProbTalk3DConfig = read_config(&d, "probtalk3d", what)?;
-                let prior = load(c.prior.init(device), &prior_last, what)?;
-                let m = load(c.init(device), &last, what)?;
-                let (s, n) = (c.speech_dim, c.style_dim);
-                (Model::ProbTalk3D(prior.valid(), m.valid(), c), s, n)
-            }
-            other => bail!("baseline {other:?} is not built: {}", BUILT.join(", ")),
-        };
+        let (model, trained_speech, cond_dim) = load_model(kind, &d, device)?;
         if trained_speech != speech_dim {
             bail!(
                 "{}: {what} was trained on {trained_speech}-d speech features, the run gives {speech_dim}",
                 d.display()
             );
         }
-        let scale = if scales_motion(name, space) {
+        let scale = if scales_motion(kind, space) {
             read_scale(&d).with_context(|| {
                 format!(
                     "{}: no valid {SCALE_FILE} (the motion scale it was trained with)",
@@ -866,7 +975,7 @@ impl Baseline {
             1.0
         };
         Ok(Self {
-            name: name.to_string(),
+            kind,
             space,
             model,
             speech_dim,
@@ -877,7 +986,7 @@ impl Baseline {
     }
 
     pub fn stochastic(&self) -> bool {
-        stochastic(&self.name)
+        self.kind.stochastic()
     }
 
     pub fn output(&self) -> Output {
@@ -903,7 +1012,7 @@ impl Baseline {
         if frames == 0 || speech.len() < frames * dim {
             bail!(
                 "{}: {} speech values for {frames} frames of {dim}",
-                display_name(&self.name),
+                self.kind.display_name(),
                 speech.len()
             );
         }
@@ -995,24 +1104,48 @@ mod tests {
         let n = 6;
         let mut id = vec![0.0; n];
         id[1] = 1.0;
-        let v = condition("probtalk3d", id.clone(), Some((Emotion::Sad, 2)));
+        let v = condition(
+            BaselineKind::ProbTalk3D,
+            id.clone(),
+            Some((Emotion::Sad, 2)),
+        );
         assert_eq!(v.len(), n + 11);
         assert_eq!(v[1], 1.0, "the identity comes first");
         assert_eq!(v[n + Emotion::Sad.index()], 1.0);
         assert_eq!(v[n + 8 + 1], 1.0, "level 2");
         assert_eq!(v.iter().sum::<f32>(), 3.0);
         assert_eq!(
-            condition("faceformer", id, Some((Emotion::Sad, 2))).len(),
+            condition(BaselineKind::FaceFormer, id, Some((Emotion::Sad, 2))).len(),
             n
         );
         assert_eq!(
-            spaces("probtalk3d", "reference").unwrap(),
+            spaces(BaselineKind::ProbTalk3D, "reference").unwrap(),
             vec![Space::Params53]
         );
         assert_eq!(
-            spaces("codetalker", "both").unwrap(),
+            spaces(BaselineKind::CodeTalker, "both").unwrap(),
             vec![Space::Vertices, Space::Params]
         );
-        assert!(check_space("probtalk3d", Space::Vertices).is_err());
+        assert!(check_space(BaselineKind::ProbTalk3D, Space::Vertices).is_err());
+    }
+
+    #[test]
+    fn a_baseline_is_named_one_way_everywhere() {
+        for k in BaselineKind::ALL {
+            assert_eq!(k.name().parse::<BaselineKind>().unwrap(), k);
+            let json = serde_json::to_string(&k).unwrap();
+            assert_eq!(json, format!("\"{}\"", k.name()));
+            assert_eq!(k.display_name().to_lowercase(), k.name());
+            check_space(k, k.reference_space()).unwrap();
+            check_space(k, k.generation_space()).unwrap();
+        }
+        let e = "talkshow".parse::<BaselineKind>().unwrap_err().to_string();
+        assert!(
+            e.contains("one of faceformer, codetalker, facediffuser, probtalk3d"),
+            "{e}"
+        );
+        assert!("FaceFormer".parse::<BaselineKind>().is_err());
+        let sections: Vec<&str> = BaselineKind::ALL.map(BaselineKind::section).to_vec();
+        assert_eq!(sections, ["§1", "§2", "§3", "§4"]);
     }
 }

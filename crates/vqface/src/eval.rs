@@ -52,7 +52,7 @@ pub struct EvalOptions {
     pub baselines: bool,
     /// Only these baselines (comma-separated; default: all four).
     #[arg(long, value_delimiter = ',')]
-    pub baseline_models: Vec<String>,
+    pub baseline_models: Vec<crate::baselines::BaselineKind>,
     /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
     /// `paper` (the reference's).
     #[arg(long, default_value = "quick")]
@@ -78,15 +78,7 @@ impl EvalOptions {
         if self.max_clips == Some(0) {
             bail!("--max-clips 0: evaluate at least one clip");
         }
-        for m in &self.baseline_models {
-            if !crate::baselines::BUILT.contains(&m.as_str()) {
-                bail!(
-                    "--baseline-models {m:?}: one of {}",
-                    crate::baselines::BUILT.join(", ")
-                );
-            }
-        }
-        for m in crate::baselines::BUILT {
+        for m in crate::baselines::BaselineKind::ALL {
             crate::baselines::spaces(m, &self.baseline_space)?;
         }
         if !self.baselines {
@@ -686,14 +678,10 @@ fn measure(run: &Path, a: &EvalOptions, with_references: bool, control: bool) ->
             r.speed = Some(speeds.vqface);
         }
         if a.baselines {
-            let names: Vec<&str> = crate::baselines::BUILT
-                .iter()
-                .copied()
-                .filter(|n| {
-                    a.baseline_models.is_empty() || a.baseline_models.iter().any(|m| m == n)
-                })
-                .collect();
-            for name in names {
+            let kinds = crate::baselines::BaselineKind::ALL
+                .into_iter()
+                .filter(|k| a.baseline_models.is_empty() || a.baseline_models.contains(k));
+            for name in kinds {
                 for space in crate::baselines::spaces(name, &a.baseline_space)? {
                     let (b_rows, b_sync, model) = measure_baseline(
                         name, space, run, a, &cfg, &data, &parts, &decode, &layer, &new_eval,
@@ -857,7 +845,7 @@ fn measure_speeds(
 /// the vqface rows are.
 #[allow(clippy::too_many_arguments)]
 fn measure_baseline(
-    name: &str,
+    name: crate::baselines::BaselineKind,
     space: crate::baselines::Space,
     run: &Path,
     a: &EvalOptions,
@@ -877,17 +865,14 @@ fn measure_baseline(
             run.display(),
             a.baseline_preset
         );
-        let t = crate::baselines::train(
+        let beside = crate::baselines::Beside {
             run,
-            name,
-            space,
-            &a.baseline_preset,
             data,
             cfg,
             layer,
             device,
-            a.quiet,
-        )?;
+        };
+        let t = crate::baselines::train(name, space, &a.baseline_preset, &beside, a.quiet)?;
         eprintln!(
             "{name}: trained in {:.1} min ({})",
             t.seconds / 60.0,
@@ -901,12 +886,7 @@ fn measure_baseline(
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or_default();
-    let section = match name {
-        "faceformer" => "§1",
-        "codetalker" => "§2",
-        "facediffuser" => "§3",
-        _ => "§4",
-    };
+    let section = name.section();
     let representation = match space {
         Space::Vertices => {
             "vertex space (§0.7 rule 1: offsets from the clip's neutral face through this FLAME model)"
@@ -920,7 +900,7 @@ fn measure_baseline(
     } else {
         "deterministic: 1 generation per clip".to_string()
     };
-    let conditions = if crate::baselines::takes_emotion(name) {
+    let conditions = if name.takes_emotion() {
         "style = identity, emotion and intensity labels"
     } else {
         "identity one-hot, no emotion input"

@@ -11,7 +11,7 @@ use flame::npy::NpyArray;
 use crate::bail;
 use crate::error::{Context, Result};
 use crate::run::RunChoice;
-use crate::service::{KeyedText, Service, Windowing};
+use crate::service::{KeyedText, Request, Service, Source, Windowing};
 
 /// What to generate: the `cli generate` flags (the type doubles as their argument group).
 #[derive(clap::Args, Clone, Debug)]
@@ -79,8 +79,8 @@ pub struct GenerateRequest {
     /// --baselines`. FaceFormer and CodeTalker have no emotion input (the sentence is not
     /// used) and are deterministic; FaceDiffuser and ProbTalk3D take the emotion and
     /// intensity the sentence's emotion words name, and sample.
-    #[arg(long)]
-    pub baseline: Option<String>,
+    #[arg(long, value_name = "faceformer|codetalker|facediffuser|probtalk3d")]
+    pub baseline: Option<crate::baselines::BaselineKind>,
     /// For an emotion-conditioned baseline: the emotion label `NAME` or `NAME:LEVEL` (level
     /// 1–3) instead of the one the sentence's words name.
     #[arg(long)]
@@ -107,78 +107,6 @@ pub struct Generated {
     pub generation_s: f64,
     pub total_s: f64,
     pub written: Vec<PathBuf>,
-}
-
-/// The audio file's speech features as `train` and `eval` compute them (through the feature
-/// cache) and its face frame count, after checking the sentences' key times against it.
-fn encode_audio(
-    service: &Service,
-    audio: &std::path::Path,
-    texts: &[KeyedText],
-) -> Result<(usize, Vec<f32>)> {
-    let samples = speech::load_16k(audio)?.samples;
-    let frames = Service::check_audio(&samples, &audio.display().to_string())?;
-    crate::service::check_key_times(texts, frames)?;
-    Ok((frames, service.features(&samples, frames, true)?))
-}
-
-/// What `generate` writes to `params.npy` for vqface, `(samples × frames × 103)` values with
-/// the frame count, without writing anything: the Python package's `Model.generate`.
-pub fn params(
-    run: &std::path::Path,
-    audio: &std::path::Path,
-    text: &[String],
-    subject: Option<&str>,
-    samples: usize,
-    seed: u64,
-) -> Result<(usize, Vec<f32>)> {
-    if !(1..=MAX_SAMPLES).contains(&samples) {
-        bail!("samples={samples}: 1 to {MAX_SAMPLES}");
-    }
-    let texts = text
-        .iter()
-        .map(|t| KeyedText::parse(t))
-        .collect::<Result<Vec<_>>>()?;
-    crate::service::check_texts(&texts)?;
-    let service = Service::load(run, Windowing::default())?;
-    let (frames, feats) = encode_audio(&service, audio, &texts)?;
-    let condition = service.condition(&texts)?;
-    let ids = service.identity(subject, false)?;
-    let params = service
-        .generate_features(&feats, frames, &ids, &condition, samples, seed)?
-        .concat();
-    crate::service::check_finite(&params, run)?;
-    Ok((frames, params))
-}
-
-/// A baseline ready to generate, with the emotion and intensity it is given (if it takes one).
-type LoadedBaseline = (crate::baselines::Baseline, Option<(corpus::Emotion, u8)>);
-
-/// The `--baseline` trained beside `run` with the emotion it will be given, loaded (and
-/// checked) before any audio is encoded; `None` for vqface.
-fn load_baseline(
-    a: &GenerateRequest,
-    run: &std::path::Path,
-    service: &Service,
-    texts: &[KeyedText],
-) -> Result<Option<LoadedBaseline>> {
-    let Some(name) = a.baseline.as_deref() else {
-        return Ok(None);
-    };
-    let m = crate::baselines::for_generation(
-        run,
-        name,
-        a.samples,
-        service.generator.speech_dim(),
-        &service.device,
-    )?;
-    let emotion = crate::baselines::generation_emotion(name, a.emotion.as_deref(), texts)?;
-    let label = crate::baselines::label(name, m.space);
-    match emotion {
-        Some((e, level)) => eprintln!("{label}: emotion {} at intensity {level}", e.name()),
-        None => eprintln!("{label}: no emotion input, the sentence is not used"),
-    }
-    Ok(Some((m, emotion)))
 }
 
 /// `t`'s blendshape weights of the first sample's vertices, written under `out` (at the
@@ -209,7 +137,14 @@ fn blendshapes(
             target.subject,
             solved.frames as f64 / target.fps as f64
         );
-        retarget::livelink::stream(&solved, target)?;
+        let sent = retarget::livelink::stream(&solved, target)?;
+        eprintln!(
+            "Live Link: {} frames sent, each after its time on the audio's clock by p99 {:.2} ms, \
+             max {:.2} ms",
+            sent.frames,
+            sent.late_ms(0.99),
+            sent.max_late_ms()
+        );
     }
     Ok(written)
 }
@@ -293,9 +228,8 @@ fn clear_earlier_outputs(out: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-/// Generates as the request says and writes its outputs under `a.out`.
-pub fn generate(a: &GenerateRequest) -> Result<Generated> {
-    let started = Instant::now();
+/// Refuses flags that do not go together, before anything is loaded.
+fn check_flags(a: &GenerateRequest) -> Result<()> {
     if !(1..=MAX_SAMPLES).contains(&a.samples) {
         bail!(
             "--samples {}: 1 to {MAX_SAMPLES} (each sample's vertices are kept in memory)",
@@ -308,148 +242,180 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
              probtalk3d); vqface reads the emotion from the sentence (--text)"
         );
     }
-    let texts = a
-        .text
-        .iter()
-        .map(|t| KeyedText::parse(t))
-        .collect::<Result<Vec<_>>>()?;
-    crate::service::check_texts(&texts)?;
+    Ok(())
+}
+
+/// Generates as the request says and writes its outputs under `a.out`.
+pub fn generate(a: &GenerateRequest) -> Result<Generated> {
+    let started = Instant::now();
+    check_flags(a)?;
+    let texts = KeyedText::parse_all(&a.text)?;
     let livelink = livelink_target(a)?;
     let run = a.run.resolve()?;
     let service = Service::load(&run, a.windowing)?;
     // A baseline is loaded (and checked) before any audio is encoded.
-    let baseline = load_baseline(a, &run, &service, &texts)?;
-    let targets = match &a.targets {
-        Some(t) => {
-            let t = retarget::Targets::load(t)?;
-            Some(t)
-        }
-        None => None,
+    let baseline = (a.baseline)
+        .map(|kind| service.baseline(kind, a.samples))
+        .transpose()?;
+    let source = match &baseline {
+        Some(m) => Source::baseline(m, a.emotion.as_deref(), &texts, a.samples)?,
+        None => Source::Vqface,
     };
-    // The FLAME model and shape are checked before any audio is encoded.
+    if baseline.is_some() {
+        eprintln!("{}", source.describe());
+    }
+    // The FLAME model, shape and targets are checked before any audio is encoded.
     let model = crate::assets::load_flame(a.flame.as_deref())?;
-    let shape = match &a.shape {
-        Some(p) => crate::assets::read_shape(p, model.n_shape)?,
-        None => vec![0.0; model.n_shape.min(300)],
+    let out = Outputs {
+        a,
+        shape: crate::assets::shape_or_default(a.shape.as_deref(), &model)?,
+        targets: (a.targets.as_deref())
+            .map(|p| crate::assets::load_targets(p, &model))
+            .transpose()?,
+        layer: FlameLayer::new(&model, &service.device),
+        model,
+        livelink,
     };
-    let (frames, feats) = encode_audio(&service, &a.audio, &texts)?;
-    let condition = service.condition(&texts)?;
-    let ids = service.identity(a.subject.as_deref(), false)?;
-    let gen_started = Instant::now();
-    let params: Vec<f32> = match &baseline {
-        None => service
-            .generate_features(&feats, frames, &ids, &condition, a.samples, a.seed)?
-            .concat(),
-        Some((m, emotion)) => {
-            let cond = crate::baselines::condition(&m.name, ids.clone(), *emotion);
-            m.generate(&feats, frames, &cond, a.samples, a.seed)?
-                .concat()
-        }
-    };
-    let gen_s = gen_started.elapsed().as_secs_f64();
-    crate::service::check_finite(&params, &run)?;
-    let device = service.device.clone();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    clear_earlier_outputs(&a.out)?;
-    let layer = FlameLayer::new(&model, &device);
-    let per = frames * corpus::FRAME_DIM;
-    let v = model.n_verts;
-    let pshape = if a.samples == 1 {
-        vec![frames, corpus::FRAME_DIM]
-    } else {
-        vec![a.samples, frames, corpus::FRAME_DIM]
-    };
-    let params_path = a.out.join("params.npy");
-    let mut written = vec![params_path.clone()];
-    // Vertices are decoded DECODE_CHUNK frames at a time and streamed to their outputs, so
-    // memory does not grow with the audio's length.
-    let decode = |sample: &[f32], range: std::ops::Range<usize>| -> Result<Vec<f32>> {
-        let p = &sample[range.start * corpus::FRAME_DIM..range.end * corpus::FRAME_DIM];
-        Ok(layer.decode_sequence_host(p, &shape)?)
-    };
-    if a.verts {
-        let vshape = if a.samples == 1 {
-            vec![frames, v, 3]
-        } else {
-            vec![a.samples, frames, v, 3]
-        };
-        let path = a.out.join("verts.npy");
-        let mut w = flame::npy::NpyStreamWriter::create(&path, vshape)?;
-        for sample in params.chunks_exact(per) {
-            for start in (0..frames).step_by(DECODE_CHUNK) {
-                w.push(&decode(sample, start..(start + DECODE_CHUNK).min(frames))?)?;
-            }
-        }
-        w.finish()?;
-        written.push(path);
-    }
-    let first = &params[..per];
-    // The .glb is a rig: the expression components and the jaw's pose correctives as morph
-    // targets, the joints skinned, the animation as weights and a jaw rotation per frame.
-    let glb_path = a.out.join("face.glb");
-    let glb = crate::assets::rig_glb(
-        &model,
-        &shape,
-        first,
-        frames,
-        a.audio.file_name().and_then(|n| n.to_str()),
-    )?;
-    render::glb::write_bytes(&glb_path, &glb)?;
-    drop(glb);
-    written.push(glb_path);
-    if a.obj {
-        let dir = a.out.join("obj");
-        std::fs::create_dir_all(&dir)?;
-        for start in (0..frames).step_by(DECODE_CHUNK) {
-            let end = (start + DECODE_CHUNK).min(frames);
-            let chunk = decode(first, start..end)?;
-            for (i, f) in chunk.chunks_exact(v * 3).enumerate() {
-                flame::mesh::write_obj(
-                    &dir.join(format!("{:05}.obj", start + i)),
-                    f,
-                    &model.faces,
-                )?;
-            }
-        }
-        written.push(dir);
-    }
-    if let Some(t) = &targets {
-        if t.n_verts() != v {
-            bail!(
-                "{}: the targets have {} vertices, the FLAME model {v}",
-                a.targets
-                    .as_ref()
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default(),
-                t.n_verts()
-            );
-        }
-        let mut verts = Vec::with_capacity(frames * v * 3);
-        for start in (0..frames).step_by(DECODE_CHUNK) {
-            verts.extend(decode(first, start..(start + DECODE_CHUNK).min(frames))?);
-        }
-        written.extend(blendshapes(t, &verts, &a.out, livelink.as_ref())?);
-    }
-    if a.video {
-        let path = a.out.join("face.mp4");
-        render::video::render_mesh_video(
-            &|range| decode(first, range),
-            frames,
-            &model.faces,
-            &model.v_template,
-            crate::assets::face_paint(&model, a.flame.as_deref()),
-            &path,
-            Some(&a.audio),
-        )?;
-        eprintln!("wrote {}", path.display());
-        written.push(path);
-    }
-    NpyArray::from_f32(pshape, params).write(&params_path)?;
-    Ok(Generated {
-        frames,
+    let audio = speech::load_16k(&a.audio)?.samples;
+    let name = a.audio.display().to_string();
+    let checked = service.check(Request {
+        audio: &audio,
+        audio_name: &name,
+        texts: &texts,
+        subject: a.subject.as_deref(),
         samples: a.samples,
-        generation_s: gen_s,
+        seed: a.seed,
+        cached: true,
+        strict_subject: false,
+    })?;
+    let g = service.generate(&checked, &source)?;
+    drop(audio);
+    let written = out.write(g.samples.concat(), g.frames)?;
+    Ok(Generated {
+        frames: g.frames,
+        samples: a.samples,
+        generation_s: g.generation_s,
         total_s: started.elapsed().as_secs_f64(),
         written,
     })
+}
+
+/// What a generation's outputs are made with, loaded and checked before the audio is
+/// encoded.
+struct Outputs<'a> {
+    a: &'a GenerateRequest,
+    model: flame::FlameModel,
+    shape: Vec<f32>,
+    targets: Option<retarget::Targets>,
+    livelink: Option<retarget::livelink::Target>,
+    layer: FlameLayer,
+}
+
+impl Outputs<'_> {
+    /// Vertices of frames `range` of one sample's parameters.
+    fn decode(&self, sample: &[f32], range: std::ops::Range<usize>) -> Result<Vec<f32>> {
+        let p = &sample[range.start * corpus::FRAME_DIM..range.end * corpus::FRAME_DIM];
+        Ok(self.layer.decode_sequence_host(p, &self.shape)?)
+    }
+
+    /// The first `frames` vertices of `sample`, decoded [`DECODE_CHUNK`] frames at a time.
+    fn chunks(&self, sample: &[f32], frames: usize) -> impl Iterator<Item = Result<Vec<f32>>> {
+        (0..frames)
+            .step_by(DECODE_CHUNK)
+            .map(move |start| self.decode(sample, start..(start + DECODE_CHUNK).min(frames)))
+    }
+
+    /// Writes every output the request asks for under `OUT` (`params.npy` last: its presence
+    /// marks a complete generation); the paths written.
+    fn write(&self, params: Vec<f32>, frames: usize) -> Result<Vec<PathBuf>> {
+        let a = self.a;
+        std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+        clear_earlier_outputs(&a.out)?;
+        let per = frames * corpus::FRAME_DIM;
+        let params_path = a.out.join("params.npy");
+        let mut written = vec![params_path.clone()];
+        if a.verts {
+            written.push(self.verts(&params, frames)?);
+        }
+        let first = &params[..per];
+        written.push(self.rig(first, frames)?);
+        if a.obj {
+            written.push(self.obj(first, frames)?);
+        }
+        if let Some(t) = &self.targets {
+            let mut verts = Vec::with_capacity(frames * self.model.n_verts * 3);
+            for chunk in self.chunks(first, frames) {
+                verts.extend(chunk?);
+            }
+            written.extend(blendshapes(t, &verts, &a.out, self.livelink.as_ref())?);
+        }
+        if a.video {
+            written.push(self.video(first, frames)?);
+        }
+        let pshape = match a.samples {
+            1 => vec![frames, corpus::FRAME_DIM],
+            s => vec![s, frames, corpus::FRAME_DIM],
+        };
+        NpyArray::from_f32(pshape, params).write(&params_path)?;
+        Ok(written)
+    }
+
+    /// `OUT/verts.npy`, streamed in chunks: memory does not grow with the audio's length.
+    fn verts(&self, params: &[f32], frames: usize) -> Result<PathBuf> {
+        let v = self.model.n_verts;
+        let vshape = match self.a.samples {
+            1 => vec![frames, v, 3],
+            s => vec![s, frames, v, 3],
+        };
+        let path = self.a.out.join("verts.npy");
+        let mut w = flame::npy::NpyStreamWriter::create(&path, vshape)?;
+        for sample in params.chunks_exact(frames * corpus::FRAME_DIM) {
+            for chunk in self.chunks(sample, frames) {
+                w.push(&chunk?)?;
+            }
+        }
+        w.finish()?;
+        Ok(path)
+    }
+
+    /// `OUT/face.glb`: a rig, the expression components and the jaw's pose correctives as
+    /// morph targets, the joints skinned, the animation as weights and a jaw rotation per
+    /// frame.
+    fn rig(&self, first: &[f32], frames: usize) -> Result<PathBuf> {
+        let path = self.a.out.join("face.glb");
+        let name = self.a.audio.file_name().and_then(|n| n.to_str());
+        let glb = crate::assets::rig_glb(&self.model, &self.shape, first, frames, name)?;
+        render::glb::write_bytes(&path, &glb)?;
+        Ok(path)
+    }
+
+    /// `OUT/obj/NNNNN.obj`, one per frame of the first sample.
+    fn obj(&self, first: &[f32], frames: usize) -> Result<PathBuf> {
+        let dir = self.a.out.join("obj");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let v = self.model.n_verts;
+        for (k, chunk) in self.chunks(first, frames).enumerate() {
+            for (i, f) in chunk?.chunks_exact(v * 3).enumerate() {
+                let path = dir.join(format!("{:05}.obj", k * DECODE_CHUNK + i));
+                flame::mesh::write_obj(&path, f, &self.model.faces)?;
+            }
+        }
+        Ok(dir)
+    }
+
+    /// `OUT/face.mp4` with the audio (ffmpeg).
+    fn video(&self, first: &[f32], frames: usize) -> Result<PathBuf> {
+        let path = self.a.out.join("face.mp4");
+        render::video::render_mesh_video(
+            &|range| self.decode(first, range),
+            frames,
+            &self.model.faces,
+            &self.model.v_template,
+            crate::assets::face_paint(&self.model, self.a.flame.as_deref()),
+            &path,
+            Some(&self.a.audio),
+        )?;
+        eprintln!("wrote {}", path.display());
+        Ok(path)
+    }
 }

@@ -10,7 +10,10 @@ use speech::SpeechEncoder;
 use text::TextEncoder;
 use vqvae2::{Generator, TextInput, TextKey};
 
+use corpus::Emotion;
+
 use crate::bail;
+use crate::baselines::{Baseline, BaselineKind};
 use crate::encoders::{feature_cache_dir, speech_encoder, text_encoder};
 use crate::error::{Error, Result};
 use crate::run::{RunConfig, identity_vector, load_generator};
@@ -29,6 +32,16 @@ pub struct KeyedText {
 }
 
 impl KeyedText {
+    /// Every `--text` of a request, parsed and checked together ([`check_texts`]).
+    pub fn parse_all(texts: &[String]) -> Result<Vec<Self>> {
+        let texts = texts
+            .iter()
+            .map(|t| Self::parse(t))
+            .collect::<Result<Vec<_>>>()?;
+        check_texts(&texts)?;
+        Ok(texts)
+    }
+
     /// `TEXT` or `TEXT@SECONDS` (the last `@` followed by a number starts the time).
     pub fn parse(s: &str) -> Result<Self> {
         if let Some((text, t)) = s.rsplit_once('@')
@@ -311,5 +324,146 @@ impl Service {
             bail!("{name}: shorter than one face frame (40 ms)");
         }
         Ok(frames)
+    }
+}
+
+/// The model that makes the face: vqface's generator, or a Table 1 baseline trained beside
+/// the run with the emotion it is given (if it takes one).
+pub enum Source<'a> {
+    Vqface,
+    Baseline {
+        model: &'a Baseline,
+        emotion: Option<(Emotion, u8)>,
+    },
+}
+
+impl<'a> Source<'a> {
+    /// `model` with the emotion `label` names (`NAME` or `NAME:LEVEL`), else the emotion words
+    /// of the request's sentence, for `samples` samples; refused for a sentence keyed over
+    /// time, and for more than one sample of a deterministic model.
+    pub fn baseline(
+        model: &'a Baseline,
+        label: Option<&str>,
+        texts: &[KeyedText],
+        samples: usize,
+    ) -> Result<Self> {
+        model.kind.check_samples(samples)?;
+        let emotion = crate::baselines::generation_emotion(model.kind, label, texts)?;
+        Ok(Source::Baseline { model, emotion })
+    }
+
+    /// What `generate` prints about the model's conditioning.
+    pub fn describe(&self) -> String {
+        match self {
+            Source::Vqface => "vqface".into(),
+            Source::Baseline { model, emotion } => {
+                let label = crate::baselines::label(model.kind, model.space);
+                match emotion {
+                    Some((e, level)) => {
+                        format!("{label}: emotion {} at intensity {level}", e.name())
+                    }
+                    None => format!("{label}: no emotion input, the sentence is not used"),
+                }
+            }
+        }
+    }
+}
+
+/// One generation's inputs: 16 kHz mono speech and what conditions the face.
+#[derive(Debug, Clone, Copy)]
+pub struct Request<'a> {
+    pub audio: &'a [f32],
+    /// The audio's name in error messages (its file, or "the audio").
+    pub audio_name: &'a str,
+    pub texts: &'a [KeyedText],
+    /// A training subject id (its identity one-hot).
+    pub subject: Option<&'a str>,
+    /// Sample `k` is drawn with seed `seed + k`.
+    pub samples: usize,
+    pub seed: u64,
+    /// Speech features through the feature cache of `train`/`eval` (`cli generate`, Python)
+    /// or computed afresh (the server: uploads are not worth caching).
+    pub cached: bool,
+    /// An unknown subject is refused (the server) or warned about and given the zero
+    /// identity (`cli generate`).
+    pub strict_subject: bool,
+}
+
+/// A request checked against the run, before the expensive work: what a caller refuses as
+/// the user's mistake (bad key times, an unknown subject, a sentence the encoder refuses).
+pub struct Checked<'a> {
+    request: Request<'a>,
+    pub frames: usize,
+    identity: Vec<f32>,
+    condition: Condition,
+}
+
+/// What one generation gave: `samples` sequences of `(frames, 103)` FLAME parameters.
+#[derive(Debug, Clone)]
+pub struct Generation {
+    pub frames: usize,
+    pub samples: Vec<Vec<f32>>,
+    /// Seconds spent in the generator (speech and text encoders excluded).
+    pub generation_s: f64,
+}
+
+impl Service {
+    /// Checks `r` against the run: frames, key times, subject, sentences.
+    pub fn check<'a>(&self, r: Request<'a>) -> Result<Checked<'a>> {
+        if !(1..=crate::generate::MAX_SAMPLES).contains(&r.samples) {
+            bail!(
+                "samples={}: 1 to {}",
+                r.samples,
+                crate::generate::MAX_SAMPLES
+            );
+        }
+        let frames = Self::check_audio(r.audio, r.audio_name)?;
+        check_key_times(r.texts, frames)?;
+        let identity = self.identity(r.subject, r.strict_subject)?;
+        let condition = self.condition(r.texts)?;
+        Ok(Checked {
+            request: r,
+            frames,
+            identity,
+            condition,
+        })
+    }
+
+    /// Generates a checked request with `source`: the one path of `cli generate`, the server
+    /// and the Python package. Non-finite outputs are refused, naming the run.
+    pub fn generate(&self, c: &Checked<'_>, source: &Source<'_>) -> Result<Generation> {
+        let r = &c.request;
+        let feats = self.features(r.audio, c.frames, r.cached)?;
+        let started = std::time::Instant::now();
+        let samples = match source {
+            Source::Vqface => self.generate_features(
+                &feats,
+                c.frames,
+                &c.identity,
+                &c.condition,
+                r.samples,
+                r.seed,
+            )?,
+            Source::Baseline { model, emotion } => {
+                let cond = crate::baselines::condition(model.kind, c.identity.clone(), *emotion);
+                model.generate(&feats, c.frames, &cond, r.samples, r.seed)?
+            }
+        };
+        let generation_s = started.elapsed().as_secs_f64();
+        for p in &samples {
+            check_finite(p, &self.run)?;
+        }
+        Ok(Generation {
+            frames: c.frames,
+            samples,
+            generation_s,
+        })
+    }
+
+    /// Baseline `kind` trained beside the run, loaded for generation (FLAME parameters);
+    /// `samples` is checked first (a deterministic model gives one).
+    pub fn baseline(&self, kind: BaselineKind, samples: usize) -> Result<Baseline> {
+        kind.check_samples(samples)?;
+        crate::baselines::for_generation(&self.run, kind, self.generator.speech_dim(), &self.device)
     }
 }

@@ -9,6 +9,7 @@ use vqvae2::train::{RunDir, RunOptions};
 use vqvae2::{Stage1Config, Stage2Config, Variant};
 
 use crate::bail;
+use crate::baselines::BaselineKind;
 use crate::dataset::Prepared;
 use crate::encoders::{default_minilm_dir, default_whisper_dir, speech_encoder, text_encoder};
 use crate::error::{Context, Error, Result};
@@ -22,7 +23,7 @@ pub struct TrainRequest {
     /// codetalker, facediffuser, probtalk3d; on the run's corpus, split and speech features,
     /// into RUN/baselines/NAME-SPACE/, with --preset quick or paper).
     #[arg(long, default_value = "vqface")]
-    pub model: String,
+    pub model: ModelChoice,
     /// For a baseline: the vqface run it is trained beside (default: the newest under --runs).
     #[arg(long)]
     pub beside: Option<PathBuf>,
@@ -125,9 +126,6 @@ impl TrainRequest {
     /// Refuses the flags that this way of training would not read (set to other than their
     /// defaults), naming them: each was once taken and silently ignored.
     fn check_read(&self) -> Result<()> {
-        if self.model != "vqface" && !crate::baselines::BUILT.contains(&self.model.as_str()) {
-            return Ok(()); // an unknown --model is refused by name first
-        }
         let d: Self = flag_defaults();
         let recorded = [
             ("--corpus", self.corpus != d.corpus),
@@ -144,7 +142,7 @@ impl TrainRequest {
             ("--window", self.window != d.window),
             ("--lips", self.lips != d.lips),
         ];
-        let (unread, why): (Vec<(&str, bool)>, &str) = if self.model != "vqface" {
+        let (unread, why): (Vec<(&str, bool)>, &str) = if self.model != ModelChoice::Vqface {
             let mut v = recorded.to_vec();
             v.retain(|(f, _)| *f != "--preset");
             v.extend([
@@ -285,11 +283,34 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
     })
 }
 
+/// What `train --model` trains: vqface, or a Table 1 baseline beside a vqface run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelChoice {
+    Vqface,
+    Baseline(BaselineKind),
+}
+
+impl std::str::FromStr for ModelChoice {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        if s == "vqface" {
+            return Ok(ModelChoice::Vqface);
+        }
+        s.parse().map(ModelChoice::Baseline).map_err(|_| {
+            crate::Error::msg(format!(
+                "model {s:?}: one of vqface, {}",
+                BaselineKind::names()
+            ))
+        })
+    }
+}
+
 /// Trains as the arguments say; returns the run directory.
 pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     a.check_read()?;
-    if a.model != "vqface" {
-        return train_baseline(a);
+    if let ModelChoice::Baseline(kind) = a.model {
+        return train_baseline(a, kind);
     }
     let started = Instant::now();
     if a.epochs == Some(0) || a.epochs2 == Some(0) {
@@ -425,17 +446,13 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
 }
 
 /// `train --model NAME`: a baseline beside a vqface run (resumed when already started).
-fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
-    // Before any data is loaded: an unknown model or representation is refused at once.
-    let known = crate::baselines::BUILT;
-    if !known.contains(&a.model.as_str()) {
-        bail!("--model {:?}: vqface, {}", a.model, known.join(", "));
-    }
+fn train_baseline(a: &TrainRequest, kind: BaselineKind) -> Result<PathBuf> {
+    // Before any data is loaded: a representation the model lacks is refused at once.
     let space = match a.space.as_str() {
-        "reference" => crate::baselines::reference_space(&a.model),
+        "reference" => kind.reference_space(),
         s => crate::baselines::Space::parse(s)?,
     };
-    crate::baselines::check_space(&a.model, space)?;
+    crate::baselines::check_space(kind, space)?;
     let run = match &a.beside {
         Some(r) => r.clone(),
         None => crate::run::newest_run(&a.runs)?,
@@ -446,16 +463,21 @@ fn train_baseline(a: &TrainRequest) -> Result<PathBuf> {
     let model = crate::assets::load_flame(a.flame.as_deref())?;
     let data = Prepared::load(&cfg, &run, &device, true, a.quiet)?;
     let layer = flame::FlameLayer::new(&model, &device);
-    let t = crate::baselines::train(
-        &run, &a.model, space, &a.preset, &data, &cfg, &layer, &device, a.quiet,
-    )?;
+    let beside = crate::baselines::Beside {
+        run: &run,
+        data: &data,
+        cfg: &cfg,
+        layer: &layer,
+        device: &device,
+    };
+    let t = crate::baselines::train(kind, space, &a.preset, &beside, a.quiet)?;
     eprintln!(
         "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --baseline-models {} --baseline-space {} --run {}`",
-        crate::baselines::label(&a.model, space),
+        crate::baselines::label(kind, space),
         t.seconds / 60.0,
         run.display(),
         t.dir.display(),
-        a.model,
+        kind,
         if space == crate::baselines::Space::Params {
             "params"
         } else {

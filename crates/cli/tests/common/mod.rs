@@ -47,6 +47,18 @@ pub fn refused(args: &[&str], want: &[&str]) {
     }
 }
 
+/// A command line that names a choice that does not exist (`--model talkshow`): refused by
+/// the argument parser as a usage error (exit status 2) whose text contains every one of
+/// `want`, before anything runs.
+pub fn refused_usage(args: &[&str], want: &[&str]) {
+    let o = run(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+    }
+}
+
 /// What a finished run holds that a resume must reproduce exactly: each checkpoint's weights
 /// digest (not the file's bytes, which hold per-process parameter ids), each stage's
 /// state.json and loss log.

@@ -17,7 +17,7 @@ class Flame:
     """The FLAME vertex layer: FLAME 2020 ``generic_model.pkl``/``.npz``, or vqface's synthetic head."""
     def __init__(self, path: Optional[Union[str, PathLike[str]]] = None) -> None: ...
     def vertices(self, params: F32, shape: Optional[F32] = None) -> F32:
-        """(T, 103) float32 parameters (100 expression, 3 jaw axis-angle in rad) -> (T, V, 3) m."""
+        """(..., T, 103) float32 parameters (100 expression, 3 jaw axis-angle in rad) -> (..., T, V, 3) m."""
     @property
     def faces(self) -> npt.NDArray[np.uint32]:
         """(F, 3) vertex indices."""
@@ -25,15 +25,31 @@ class Flame:
     def n_verts(self) -> int: ...
 
 class Model:
-    """A trained run folder (``runs/NAME``)."""
+    """A trained run folder (``runs/NAME``), loaded once: generator, encoders, FLAME head."""
     @staticmethod
-    def load(run_dir: Union[str, PathLike[str]]) -> "Model": ...
+    def load(
+        run_dir: Union[str, PathLike[str]],
+        flame: Optional[Union[str, PathLike[str]]] = None,
+    ) -> "Model": ...
     def generate(
         self,
-        audio: Union[str, PathLike[str]],
+        audio: Union[str, PathLike[str], F32],
         text: Sequence[str],
+        sample_rate: Optional[int] = None,
         subject: Optional[str] = None,
         samples: int = 1,
         seed: int = 0,
+        baseline: Optional[str] = None,
+        emotion: Optional[str] = None,
     ) -> F32:
-        """(samples, T, 103) float32 at 25 fps: what ``cli generate`` writes to params.npy."""
+        """(samples, T, 103) float32 at 25 fps: what ``cli generate`` writes to params.npy.
+
+        ``audio``: a file path, or float32 samples (N,) / (N, channels) at ``sample_rate`` Hz.
+        ``text``: one sentence, or several keyed over time (``"A man feels calm.@0"``).
+        ``baseline``: ``faceformer``, ``codetalker``, ``facediffuser`` or ``probtalk3d``
+        trained beside the run; ``emotion``: such a baseline's label ``NAME[:LEVEL]``.
+        """
+    def vertices(self, params: F32, shape: Optional[F32] = None) -> F32:
+        """(..., T, 103) parameters -> (..., T, V, 3) float32 m on the model's FLAME head."""
+    @property
+    def run_dir(self) -> PathLike[str]: ...
