@@ -255,8 +255,8 @@ fn vertices_of<'py>(
 }
 
 /// The FLAME vertex layer: the official FLAME 2020 `generic_model.pkl` / `.npz`, or the
-/// synthetic head shipped with vqface (`path=None`).
-#[pyclass]
+/// synthetic head shipped with vqface (`path=None`). A [`Model`] is one too: its head.
+#[pyclass(subclass)]
 struct Flame {
     model: flame::FlameModel,
 }
@@ -361,11 +361,11 @@ fn speech_of(audio: AudioArg<'_>, sample_rate: Option<u32>) -> PyResult<(Vec<f32
 }
 
 /// A trained run (`runs/NAME`, as `cli train` writes it), loaded once: its generator, its
-/// encoders and the FLAME head, and the baselines beside it as they are asked for.
-#[pyclass]
+/// encoders and the FLAME head (a `Flame` it extends: `.vertices`, `.faces`), and the
+/// baselines beside it as they are asked for.
+#[pyclass(extends = Flame)]
 struct Model {
     service: vqface::service::Service,
-    head: flame::FlameModel,
     baselines: std::sync::Mutex<std::collections::HashMap<BaselineKind, Arc<Baseline>>>,
 }
 
@@ -396,7 +396,7 @@ impl Model {
     /// model of `.vertices` (default: the synthetic head shipped with vqface).
     #[staticmethod]
     #[pyo3(signature = (run_dir, flame=None))]
-    fn load(py: Python<'_>, run_dir: PathBuf, flame: Option<PathBuf>) -> PyResult<Self> {
+    fn load(py: Python<'_>, run_dir: PathBuf, flame: Option<PathBuf>) -> PyResult<Py<Self>> {
         let (service, head) = py
             .detach(|| -> vqface::Result<_> {
                 let w = vqface::service::Windowing::default();
@@ -404,11 +404,14 @@ impl Model {
                 Ok((service, vqface::assets::load_flame(flame.as_deref())?))
             })
             .map_err(py_err)?;
-        Ok(Self {
+        let model = Self {
             service,
-            head,
             baselines: Default::default(),
-        })
+        };
+        Py::new(
+            py,
+            PyClassInitializer::from(Flame { model: head }).add_subclass(model),
+        )
     }
 
     /// Face parameters `(samples, T, 103)` float32 at 25 fps for the speech `audio` (a file
@@ -466,18 +469,6 @@ impl Model {
             .map_err(py_err)?;
         let n = g.samples.len();
         PyArray1::from_vec(py, g.samples.concat()).reshape(vec![n, g.frames, flame::FRAME_DIM])
-    }
-
-    /// Vertices `(…, T, V, 3)` float32 in metres of parameters `(…, T, 103)` (what
-    /// `generate` returns) on the model's FLAME head with `shape` `(n ≤ 300,)`.
-    #[pyo3(signature = (params, shape=None))]
-    fn vertices<'py>(
-        &self,
-        py: Python<'py>,
-        params: PyReadonlyArrayDyn<f32>,
-        shape: Option<PyReadonlyArrayDyn<f32>>,
-    ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
-        vertices_of(py, &self.head, params, shape)
     }
 
     /// The run folder.

@@ -179,6 +179,7 @@ def test_an_array_of_samples_generates_what_its_wav_file_does(tmp_path, model):
     mono = model.generate(samples[:, 0].copy(), text, sample_rate=22050, samples=2, seed=4)
     assert mono.shape == from_file.shape and not np.array_equal(mono, from_file)
     assert np.array_equal(model.vertices(from_file)[1], vqface.Flame().vertices(from_file[1]))
+    assert isinstance(model, vqface.Flame) and np.array_equal(model.faces, vqface.Flame().faces)
 
 
 def test_a_baseline_by_name_generates_what_cli_generate_writes(tmp_path, run, model):

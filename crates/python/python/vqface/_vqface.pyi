@@ -24,8 +24,9 @@ class Flame:
     @property
     def n_verts(self) -> int: ...
 
-class Model:
-    """A trained run folder (``runs/NAME``), loaded once: generator, encoders, FLAME head."""
+class Model(Flame):
+    """A trained run folder (``runs/NAME``), loaded once: generator, encoders, and the FLAME
+    head it extends (``.vertices``, ``.faces``, ``.n_verts``)."""
     @staticmethod
     def load(
         run_dir: Union[str, PathLike[str]],
@@ -49,7 +50,5 @@ class Model:
         ``baseline``: ``faceformer``, ``codetalker``, ``facediffuser`` or ``probtalk3d``
         trained beside the run; ``emotion``: such a baseline's label ``NAME[:LEVEL]``.
         """
-    def vertices(self, params: F32, shape: Optional[F32] = None) -> F32:
-        """(..., T, 103) parameters -> (..., T, V, 3) float32 m on the model's FLAME head."""
     @property
     def run_dir(self) -> PathLike[str]: ...
