@@ -39,7 +39,8 @@ use crate::error::{Context, Result};
 use crate::run::{RunConfig, identity_vector};
 
 /// What a baseline predicts per frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Space {
     /// Vertex offsets from the clip's neutral face, `3V` values (the reference's for
     /// FaceFormer, CodeTalker and FaceDiffuser).
