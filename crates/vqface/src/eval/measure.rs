@@ -170,58 +170,12 @@ pub(super) fn measure(
     with_references: bool,
     control: bool,
 ) -> Result<Measured> {
-    let cfg = RunConfig::read(&run.join("run.json"))?;
-    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
-    // The checkpoints first: a bad one is reported before minutes of feature extraction.
-    let generator = pipeline::load_generator(run, &cfg, &device)
-        .with_context(|| format!("loading the model of run {}", run.display()))?;
-    let data = Prepared::load(&cfg, run, &device, true, a.quiet)?;
-    let model = crate::assets::load_flame(a.flame.as_deref())?;
-    let v = model.n_verts;
-    let (lips, upper) = crate::assets::regions(a.lips.as_deref(), a.upper.as_deref(), v)?;
-    let layer = FlameLayer::new(&model, &device);
-    let mut parts = vec![
-        (Part::Test, data.split.test.clone()),
-        (Part::Unseen, data.split.unseen.clone()),
-    ];
-    for (_, clips) in &mut parts {
-        if let Some(n) = a.max_clips {
-            clips.truncate(n);
-        }
-    }
-    parts.retain(|(_, clips)| !clips.is_empty());
-    if parts.is_empty() {
-        bail!(
-            "{}: the {} split has no test clips",
-            cfg.corpus.display(),
-            cfg.split.name()
-        );
-    }
-    let decode = |params: &[f32], c: usize| -> Result<Vec<f32>> {
-        Ok(layer.decode_sequence_host(params, &data.shapes[c])?)
-    };
-    // Template (SPEC.md §6, used by both FDDs): the mean vertex position over the training
-    // set's ground truth, so no test statistic leaks into it.
-    let mut template = vec![0.0f64; v * 3];
-    let mut n_frames = 0usize;
-    for &c in &data.split.train {
-        let gt = decode(&data.faces[c], c)?;
-        for frame in gt.chunks_exact(v * 3) {
-            for (t, x) in template.iter_mut().zip(frame) {
-                *t += *x as f64;
-            }
-            n_frames += 1;
-        }
-    }
-    let template: Vec<f32> = template
-        .iter()
-        .map(|t| (t / n_frames.max(1) as f64) as f32)
-        .collect();
-    let new_eval = || Evaluator::new(template.clone(), lips.clone(), upper.clone(), a.seed);
+    let cx = EvalContext::load(run, a)?;
+    let v = cx.n_verts;
     let mut motions = vec![
         ("ground truth".to_string(), Motion::new(v)),
         (
-            format!("vqface {}", cfg.stage1.variant.name()),
+            format!("vqface {}", cx.cfg.stage1.variant.name()),
             Motion::new(v),
         ),
     ];
@@ -229,214 +183,279 @@ pub(super) fn measure(
         motions.push(("stage-1 reconstruction".into(), Motion::new(v)));
         motions.push(("mean face".into(), Motion::new(v)));
     }
-    let mean_face = data.mean_face();
-    let s = a.samples;
-    let samples_dir = run.join("eval_samples");
     if a.save_samples {
-        std::fs::create_dir_all(&samples_dir)
-            .with_context(|| format!("creating {}", samples_dir.display()))?;
+        let dir = run.join("eval_samples");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let note = Some(format!(
-        "run {}; text {}, speech {}, preset {}, window {}/{}",
-        run.display(),
-        cfg.text,
-        cfg.speech,
-        cfg.preset,
-        generator.window().0,
-        generator.window().1
-    ));
-    let mut rows = Vec::new();
-    let mut per_clip = Vec::new();
-    let mut sync = Vec::new();
-    let mut codes = Vec::new();
-    for (pi, (part, clips)) in parts.iter().enumerate() {
-        let (mut e_model, mut e_rec, mut e_mean) = (new_eval()?, new_eval()?, new_eval()?);
-        let (mut sync_model, mut sync_rec) = (SyncAcc::default(), SyncAcc::default());
-        let mut code_stats = CodeStats::new(&generator);
-        let mut stage2_used = [Vec::new(), Vec::new()];
+    let mut out = Collected::default();
+    for (pi, (part, clips)) in cx.parts.iter().enumerate() {
+        // Figure 3 shows the first part.
+        let figure = if pi == 0 { Some(&mut motions) } else { None };
+        let mut p = PartRun::new(&cx, *part, with_references, figure)?;
         let bar =
             vqvae2::progress::counter(clips.len(), &format!("evaluating {part} clips"), a.quiet);
         for &c in clips {
-            let meta = &data.corpus.clips()[c];
-            let t = data.frames[c];
-            let gt = decode(&data.faces[c], c)?;
-            // Motion (Figure 3, first part only) is measured from the clip's own neutral face
-            // (its shape, zero expression and jaw): the figure shows what moves, not how
-            // subjects' shapes differ.
-            let neutral = if pi == 0 {
-                decode(&vec![0.0; FRAME_DIM], c)?
-            } else {
-                Vec::new()
-            };
-            let seed = pipeline::clip_seed(a.seed, &meta.name);
-            let ids = pipeline::identity_vector(&cfg, Some(&meta.subject));
-            let request = vqvae2::Request {
-                speech: &data.speech[c],
-                frames: t,
-                identity: &ids,
-                text: vqvae2::TextInput::Clip(&data.text_variants[c][0]),
-            };
-            let samples = generator
-                .generate(&request, s, seed, &device)
-                .with_context(|| meta.name.clone())?;
-            if a.save_samples {
-                let path = samples_dir.join(format!("{}.npy", meta.name));
-                NpyArray::from_f32(vec![s, t, FRAME_DIM], samples.concat()).write(&path)?;
-            }
-            let mut sample_verts = Vec::with_capacity(s);
-            for p in &samples {
-                sample_verts.push(decode(p, c)?);
-            }
-            let refs: Vec<&[f32]> = sample_verts.iter().map(Vec::as_slice).collect();
-            let m = e_model
-                .add_clip(&gt, &refs)
-                .with_context(|| meta.name.clone())?;
-            let jaw = sync_model.add(&samples[0], &data.faces[c]);
-            code_stats.add(&generator, &request, &device, &mut stage2_used);
-            per_clip.push(ClipResult {
-                clip: meta.name.clone(),
-                part: *part,
-                subject: meta.subject.clone(),
-                emotion: meta.emotion.to_string(),
-                level: meta.intensity,
-                sentence: meta.transcript.clone().unwrap_or_default(),
-                text: data.sentences[c].clone(),
-                seed,
-                metrics: m,
-                jaw_correlation: jaw.correlation,
-                jaw_amplitude: jaw.amplitude,
-            });
-            if pi == 0 {
-                motions[0].1.add(&gt, &neutral);
-                motions[1].1.add(&sample_verts[0], &neutral);
-            }
-            if with_references {
-                let span = [Span {
-                    clip: c,
-                    start: 0,
-                    len: t,
-                }];
-                let b1 = data.stage1_batch(&span, &device);
-                let out1 = generator.stage1.forward(&b1);
-                code_stats.add_stage1(&out1, t);
-                let rec = vqvae2::host(out1.recon);
-                sync_rec.add(&rec[..t * FRAME_DIM], &data.faces[c]);
-                let rec_v = decode(&rec[..t * FRAME_DIM], c)?;
-                e_rec.add_clip(&gt, &[&rec_v])?;
-                let mf: Vec<f32> = mean_face
-                    .iter()
-                    .copied()
-                    .cycle()
-                    .take(t * FRAME_DIM)
-                    .collect();
-                let mf_v = decode(&mf, c)?;
-                e_mean.add_clip(&gt, &[&mf_v])?;
-                if pi == 0 {
-                    motions[2].1.add(&rec_v, &neutral);
-                    motions[3].1.add(&mf_v, &neutral);
-                }
-            }
+            out.per_clip.push(p.clip(c)?);
             bar.inc(1);
         }
         bar.finish_and_clear();
-        sync.push(sync_model.summary(*part, "vqface sample 0"));
-        if with_references {
-            sync.push(sync_rec.summary(*part, "stage-1 reconstruction"));
-        }
-        codes.extend(code_stats.summary(*part, &stage2_used, cfg.stage2.tau));
-        let source = part_source(&cfg, a, *part, clips.len(), s);
-        let key = |source| RowKey {
-            source,
-            part: *part,
-            seeds: Seeds::Own,
-        };
-        rows.push(measured(
-            key(RowSource::Vqface(cfg.stage1.variant)),
-            &source,
-            &e_model.finish()?,
-            note.clone(),
-        ));
-        if with_references {
-            rows.push(measured(
-                key(RowSource::Stage1),
-                &source,
-                &e_rec.finish()?,
-                Some("upper bound of the frozen decoder (sees the ground truth)".into()),
-            ));
-            rows.push(measured(
-                key(RowSource::MeanFace),
-                &source,
-                &e_mean.finish()?,
-                Some("training mean parameters for every frame".into()),
-            ));
-        }
+        p.finish(clips.len(), &mut out)?;
     }
     if with_references {
-        let speeds = measure_speeds(run, a, &cfg, &data, &generator, &device)?;
-        let own = RowKey::test(RowSource::Vqface(cfg.stage1.variant));
-        if let Some(r) = rows.iter_mut().find(|r| r.key == Some(own)) {
-            r.speed = Some(speeds.vqface);
-        }
-        if a.baselines {
-            let kinds = crate::baselines::BaselineKind::ALL
-                .into_iter()
-                .filter(|k| a.baseline_models.is_empty() || a.baseline_models.contains(k));
-            for name in kinds {
-                for space in crate::baselines::spaces(name, &a.baseline_space)? {
-                    let (b_rows, b_sync, model) = measure_baseline(
-                        name, space, run, a, &cfg, &data, &parts, &decode, &layer, &new_eval,
-                        &device,
-                    )?;
-                    let first = rows.len();
-                    rows.extend(b_rows);
-                    sync.extend(b_sync);
-                    let minutes =
-                        crate::baselines::read_timing(&crate::baselines::dir(run, name, space))
-                            .map(|s| s / 60.0);
-                    let cond = crate::baselines::condition(
-                        name,
-                        pipeline::identity_vector(&cfg, Some(&speeds.subject)),
-                        Some(speeds.emotion),
-                    );
-                    // One animation, as vqface's speed is timed (a sampling model's
-                    // samples are separate animations).
-                    rows[first].speed = Some(speed_of(&speeds, minutes, || {
-                        Ok(model
-                            .generate(&speeds.features, speeds.frames, &cond, 1, a.seed)?
-                            .concat())
-                    })?);
-                }
-            }
-        }
+        speeds_and_baselines(&cx, &mut out)?;
     }
-    let control = if control && !a.no_control && !data.split.test.is_empty() {
-        let c = crate::control::measure(&crate::control::Inputs {
-            cfg: &cfg,
+    let control = if control && !a.no_control && !cx.data.split.test.is_empty() {
+        let decode = |p: &[f32], c: usize| cx.decode(p, c);
+        Some(crate::control::measure(&crate::control::Inputs {
+            cfg: &cx.cfg,
             run,
-            generator: &generator,
-            data: &data,
+            generator: &cx.generator,
+            data: &cx.data,
             decode: &decode,
-            template: &template,
-            lips: &lips,
-            upper: &upper,
+            template: &cx.template,
+            lips: &cx.lips,
+            upper: &cx.upper,
             seed: a.seed,
-            device: &device,
+            device: &cx.device,
             quiet: a.quiet,
-        })?;
-        Some(c)
+        })?)
     } else {
         None
     };
     Ok(Measured {
-        rows,
+        rows: out.rows,
         motions,
-        template,
-        per_clip,
-        sync,
-        codes,
+        template: cx.template,
+        per_clip: out.per_clip,
+        sync: out.sync,
+        codes: out.codes,
         control,
     })
 }
 
-/// Parameters `(T, 103)` of clip `c` → its vertices.
-pub(super) type Decode<'a> = dyn Fn(&[f32], usize) -> Result<Vec<f32>> + 'a;
+/// What the parts' measurements collect.
+#[derive(Default)]
+pub(super) struct Collected {
+    pub(super) rows: Vec<Row>,
+    pub(super) per_clip: Vec<ClipResult>,
+    pub(super) sync: Vec<SyncSummary>,
+    pub(super) codes: Vec<CodeSummary>,
+}
+
+/// The speed column of vqface's test row, and every baseline asked for: measured beside the
+/// run's rows, with its own speed.
+fn speeds_and_baselines(cx: &EvalContext<'_>, out: &mut Collected) -> Result<()> {
+    let a = cx.a;
+    let speeds = measure_speeds(cx)?;
+    let own = RowKey::test(RowSource::Vqface(cx.cfg.stage1.variant));
+    if let Some(r) = out.rows.iter_mut().find(|r| r.key == Some(own)) {
+        r.speed = Some(speeds.vqface);
+    }
+    if !a.baselines {
+        return Ok(());
+    }
+    let kinds = BaselineKind::ALL
+        .into_iter()
+        .filter(|k| a.baseline_models.is_empty() || a.baseline_models.contains(k));
+    for kind in kinds {
+        for space in crate::baselines::spaces(kind, &a.baseline_space)? {
+            let (rows, sync, model) = measure_baseline(kind, space, cx)?;
+            let first = out.rows.len();
+            out.rows.extend(rows);
+            out.sync.extend(sync);
+            let minutes =
+                crate::baselines::read_timing(&crate::baselines::dir(cx.run, kind, space))
+                    .map(|s| s / 60.0);
+            let cond = crate::baselines::condition(
+                kind,
+                pipeline::identity_vector(&cx.cfg, Some(&speeds.subject)),
+                Some(speeds.emotion),
+            );
+            // One animation, as vqface's speed is timed (a sampling model's samples are
+            // separate animations).
+            out.rows[first].speed = Some(speed_of(&speeds, minutes, || {
+                Ok(model
+                    .generate(&speeds.features, speeds.frames, &cond, 1, a.seed)?
+                    .concat())
+            })?);
+        }
+    }
+    Ok(())
+}
+
+/// One part's measurement: the model's samples, and with the references its stage-1
+/// reconstruction and the mean face, accumulated clip by clip.
+struct PartRun<'c, 'a> {
+    cx: &'c EvalContext<'a>,
+    part: Part,
+    with_references: bool,
+    /// Figure 3's motion accumulators, for the part it shows.
+    figure: Option<&'c mut Vec<(String, Motion)>>,
+    model: Evaluator,
+    rec: Evaluator,
+    mean: Evaluator,
+    sync_model: SyncAcc,
+    sync_rec: SyncAcc,
+    codes: CodeStats,
+    stage2_used: [Vec<usize>; 2],
+    mean_face: Vec<f32>,
+}
+
+impl<'c, 'a> PartRun<'c, 'a> {
+    fn new(
+        cx: &'c EvalContext<'a>,
+        part: Part,
+        with_references: bool,
+        figure: Option<&'c mut Vec<(String, Motion)>>,
+    ) -> Result<Self> {
+        Ok(Self {
+            part,
+            with_references,
+            figure,
+            model: cx.evaluator()?,
+            rec: cx.evaluator()?,
+            mean: cx.evaluator()?,
+            sync_model: SyncAcc::default(),
+            sync_rec: SyncAcc::default(),
+            codes: CodeStats::new(&cx.generator),
+            stage2_used: [Vec::new(), Vec::new()],
+            mean_face: cx.data.mean_face(),
+            cx,
+        })
+    }
+
+    /// Clip `c`: the model's samples (seeded per clip, as `generate`), measured against its
+    /// ground truth, and the references on the same clip.
+    fn clip(&mut self, c: usize) -> Result<ClipResult> {
+        let (cx, a) = (self.cx, self.cx.a);
+        let (data, s) = (&cx.data, a.samples);
+        let meta = &data.corpus.clips()[c];
+        let t = data.frames[c];
+        let gt = cx.decode(&data.faces[c], c)?;
+        let seed = pipeline::clip_seed(a.seed, &meta.name);
+        let ids = pipeline::identity_vector(&cx.cfg, Some(&meta.subject));
+        let request = vqvae2::Request {
+            speech: &data.speech[c],
+            frames: t,
+            identity: &ids,
+            text: vqvae2::TextInput::Clip(&data.text_variants[c][0]),
+        };
+        let samples = (cx.generator)
+            .generate(&request, s, seed, &cx.device)
+            .with_context(|| meta.name.clone())?;
+        if a.save_samples {
+            let path = cx
+                .run
+                .join("eval_samples")
+                .join(format!("{}.npy", meta.name));
+            NpyArray::from_f32(vec![s, t, FRAME_DIM], samples.concat()).write(&path)?;
+        }
+        let verts = (samples.iter())
+            .map(|p| cx.decode(p, c))
+            .collect::<Result<Vec<_>>>()?;
+        let refs: Vec<&[f32]> = verts.iter().map(Vec::as_slice).collect();
+        let m = (self.model.add_clip(&gt, &refs)).with_context(|| meta.name.clone())?;
+        let jaw = self.sync_model.add(&samples[0], &data.faces[c]);
+        (self.codes).add(&cx.generator, &request, &cx.device, &mut self.stage2_used);
+        // Motion (Figure 3) is measured from the clip's own neutral face (its shape, zero
+        // expression and jaw): the figure shows what moves, not how subjects' shapes differ.
+        let neutral = match self.figure {
+            Some(_) => cx.decode(&vec![0.0; FRAME_DIM], c)?,
+            None => Vec::new(),
+        };
+        if let Some(m) = self.figure.as_deref_mut() {
+            m[0].1.add(&gt, &neutral);
+            m[1].1.add(&verts[0], &neutral);
+        }
+        if self.with_references {
+            self.references(c, &gt, &neutral)?;
+        }
+        Ok(ClipResult {
+            clip: meta.name.clone(),
+            part: self.part,
+            subject: meta.subject.clone(),
+            emotion: meta.emotion.to_string(),
+            level: meta.intensity,
+            sentence: meta.transcript.clone().unwrap_or_default(),
+            text: data.sentences[c].clone(),
+            seed,
+            metrics: m,
+            jaw_correlation: jaw.correlation,
+            jaw_amplitude: jaw.amplitude,
+        })
+    }
+
+    /// The stage-1 reconstruction and the mean face of clip `c`, measured alike.
+    fn references(&mut self, c: usize, gt: &[f32], neutral: &[f32]) -> Result<()> {
+        let (cx, data) = (self.cx, &self.cx.data);
+        let t = data.frames[c];
+        let span = [Span {
+            clip: c,
+            start: 0,
+            len: t,
+        }];
+        let b1 = data.stage1_batch(&span, &cx.device);
+        let out1 = cx.generator.stage1.forward(&b1);
+        self.codes.add_stage1(&out1, t);
+        let rec = vqvae2::host(out1.recon);
+        self.sync_rec.add(&rec[..t * FRAME_DIM], &data.faces[c]);
+        let rec_v = cx.decode(&rec[..t * FRAME_DIM], c)?;
+        self.rec.add_clip(gt, &[&rec_v])?;
+        let mf: Vec<f32> = (self.mean_face.iter().copied().cycle())
+            .take(t * FRAME_DIM)
+            .collect();
+        let mf_v = cx.decode(&mf, c)?;
+        self.mean.add_clip(gt, &[&mf_v])?;
+        if let Some(m) = self.figure.as_deref_mut() {
+            m[2].1.add(&rec_v, neutral);
+            m[3].1.add(&mf_v, neutral);
+        }
+        Ok(())
+    }
+
+    /// The part's rows, lip sync and code use.
+    fn finish(self, clips: usize, out: &mut Collected) -> Result<()> {
+        let (cx, part) = (self.cx, self.part);
+        out.sync
+            .push(self.sync_model.summary(part, "vqface sample 0"));
+        if self.with_references {
+            out.sync
+                .push(self.sync_rec.summary(part, "stage-1 reconstruction"));
+        }
+        (out.codes).extend(
+            self.codes
+                .summary(part, &self.stage2_used, cx.cfg.stage2.tau),
+        );
+        let source = cx.source(part, clips, cx.a.samples);
+        let key = |source| RowKey {
+            source,
+            part,
+            seeds: Seeds::Own,
+        };
+        let (window, overlap) = cx.generator.window();
+        let note = format!(
+            "run {}; text {}, speech {}, preset {}, window {window}/{overlap}",
+            cx.run.display(),
+            cx.cfg.text,
+            cx.cfg.speech,
+            cx.cfg.preset,
+        );
+        let vqface = key(RowSource::Vqface(cx.cfg.stage1.variant));
+        (out.rows).push(measured(vqface, &source, &self.model.finish()?, Some(note)));
+        if self.with_references {
+            out.rows.push(measured(
+                key(RowSource::Stage1),
+                &source,
+                &self.rec.finish()?,
+                Some("upper bound of the frozen decoder (sees the ground truth)".into()),
+            ));
+            out.rows.push(measured(
+                key(RowSource::MeanFace),
+                &source,
+                &self.mean.finish()?,
+                Some("training mean parameters for every frame".into()),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -20,6 +20,7 @@ use crate::run::{self as pipeline, RunConfig};
 
 mod baseline;
 mod codes;
+mod context;
 mod figure;
 mod measure;
 mod published;
@@ -30,6 +31,7 @@ mod tables;
 
 use baseline::*;
 use codes::*;
+use context::*;
 use figure::*;
 use measure::*;
 use published::*;

@@ -54,14 +54,9 @@ pub(super) fn speed_of(
     })
 }
 
-pub(super) fn measure_speeds(
-    run: &Path,
-    a: &EvalOptions,
-    cfg: &RunConfig,
-    data: &Prepared,
-    generator: &vqvae2::Generator,
-    device: &burn::tensor::Device,
-) -> Result<Speeds> {
+pub(super) fn measure_speeds(cx: &EvalContext<'_>) -> Result<Speeds> {
+    let (run, a, cfg, data) = (cx.run, cx.a, &cx.cfg, &cx.data);
+    let (generator, device) = (&cx.generator, &cx.device);
     let Some(&c) = data.split.test.first().or(data.split.train.first()) else {
         bail!("no clip to time generation on");
     };
