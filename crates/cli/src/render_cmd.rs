@@ -1,9 +1,8 @@
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
-use flame::npy::NpyArray;
-use rayon::prelude::*;
-use render::{Camera, Image, MeshRenderer, colormap, glb, video};
+use anyhow::{Result, bail};
+use render::panels::{HeatmapFrame, Panels, Sequence};
+use render::{Camera, MeshRenderer, glb};
 
 use vqface::assets::{ensure_parent, load_flame as load_model};
 
@@ -26,7 +25,7 @@ pub struct RenderArgs {
     heatmap_gt: Option<PathBuf>,
     /// With --heatmap-gt and a .png output: a frame index or `mean` (the sequence's mean error).
     #[arg(long, default_value = "mean")]
-    heatmap_frame: String,
+    heatmap_frame: HeatmapFrame,
     /// Top of the heatmap scale in millimetres (default: the largest error).
     #[arg(long)]
     heatmap_max_mm: Option<f32>,
@@ -53,40 +52,6 @@ pub struct RenderArgs {
     yaw: f32,
     #[arg(long, default_value_t = 25.0)]
     fps: f64,
-}
-
-pub struct Sequence {
-    pub verts: Vec<f32>,
-    pub frames: usize,
-}
-
-pub fn read_sequence(path: &Path, n_verts: usize) -> Result<Sequence> {
-    let a = NpyArray::read(path)?;
-    a.expect_shape(path, &[None, Some(n_verts), Some(3)])
-        .with_context(|| {
-            format!(
-                "{}: vertices must be (T, {n_verts}, 3) for this model",
-                path.display()
-            )
-        })?;
-    let verts = a
-        .to_f32()
-        .with_context(|| format!("{}: expected numbers", path.display()))?;
-    if let Some(i) = verts.iter().position(|x| !x.is_finite()) {
-        bail!("{}: non-finite value at element {i}", path.display());
-    }
-    if a.shape[0] == 0 {
-        bail!("{}: no frames", path.display());
-    }
-    Ok(Sequence {
-        frames: a.shape[0],
-        verts,
-    })
-}
-
-fn frame(s: &Sequence, f: usize) -> &[f32] {
-    let per = s.verts.len() / s.frames;
-    &s.verts[f * per..(f + 1) * per]
 }
 
 /// Frame sizes and rates `render` accepts (a 4096² frame is 48 MiB before supersampling).
@@ -148,36 +113,14 @@ pub fn run(a: RenderArgs) -> Result<()> {
     check(&a)?;
     let model = load_model(a.model.as_deref())?;
     let v = model.n_verts;
-    let main = read_sequence(&a.verts, v)?;
+    let mut seqs = vec![Sequence::read(&a.verts, v)?];
     for p in a.out.iter().chain(&a.glb) {
         ensure_parent(p)?;
     }
-    let mut seqs = vec![main];
     for c in &a.compare {
-        seqs.push(read_sequence(c, v)?);
+        seqs.push(Sequence::read(c, v)?);
     }
-    let frames = seqs[0].frames;
-    for (s, p) in seqs.iter().zip(std::iter::once(&a.verts).chain(&a.compare)) {
-        if s.frames != frames {
-            bail!(
-                "{}: {} frames, {} has {frames}",
-                p.display(),
-                s.frames,
-                a.verts.display()
-            );
-        }
-    }
-    let names: Vec<String> = match &a.labels {
-        Some(l) => l.split(',').map(|s| s.trim().to_string()).collect(),
-        None => std::iter::once(&a.verts)
-            .chain(&a.compare)
-            .map(|p| {
-                p.file_stem()
-                    .map(|s| s.to_string_lossy().to_string())
-                    .unwrap_or_default()
-            })
-            .collect(),
-    };
+    let labels = (a.labels.as_ref()).map(|l| l.split(',').map(|s| s.trim().to_string()).collect());
     let mut renderer = MeshRenderer::new(&model.faces, v)?;
     if let Some(paint) = vqface::assets::face_paint(&model, a.model.as_deref()) {
         renderer.set_paint(paint)?;
@@ -191,16 +134,14 @@ pub fn run(a: RenderArgs) -> Result<()> {
         ..Camera::default()
     }
     .centred_on(&model.v_template);
-
     if let Some(glb_path) = &a.glb {
-        let audio = a
-            .audio
-            .as_ref()
+        let audio = (a.audio.as_ref())
             .and_then(|p| p.file_name())
             .map(|n| n.to_string_lossy().to_string());
+        let (verts, frames) = (&seqs[0].verts, seqs[0].frames);
         glb::write(
             glb_path,
-            &seqs[0].verts,
+            verts,
             frames,
             &model.faces,
             a.fps,
@@ -208,136 +149,51 @@ pub fn run(a: RenderArgs) -> Result<()> {
         )?;
         eprintln!("wrote {} ({frames} frames)", glb_path.display());
     }
-
-    // Heatmap: errors of --verts against ground truth.
-    let heat = match &a.heatmap_gt {
-        Some(p) => {
-            let gt = read_sequence(p, v)?;
-            if gt.frames != frames {
-                bail!(
-                    "{}: {} frames, {} has {frames}",
-                    p.display(),
-                    gt.frames,
-                    a.verts.display()
-                );
-            }
-            let errs: Vec<Vec<f32>> = (0..frames)
-                .map(|f| colormap::vertex_errors(frame(&seqs[0], f), frame(&gt, f)))
-                .collect();
-            Some(errs)
-        }
-        None => None,
-    };
-    let heat_max = heat.as_ref().map(|e| {
-        a.heatmap_max_mm
-            .map(|m| m / 1000.0)
-            .unwrap_or_else(|| e.iter().flatten().copied().fold(0.0f32, f32::max).max(1e-6))
-    });
-
-    let draw = |f: usize| -> Result<Image> {
-        let mut panels = Vec::new();
-        for (i, s) in seqs.iter().enumerate() {
-            let colors = if i == 0 {
-                heat.as_ref()
-                    .map(|e| colormap::colors(&e[f], heat_max.unwrap_or(1.0)))
-            } else {
-                None
-            };
-            panels.push(renderer.render(frame(s, f), colors.as_deref(), &cam)?);
-        }
-        let img = if panels.len() == 1 && a.labels.is_none() {
-            panels.remove(0)
-        } else {
-            let labels: Vec<&str> = names.iter().map(String::as_str).collect();
-            Image::side_by_side(&panels, &labels)
-        };
-        Ok(match heat_max {
-            Some(m) => colormap::with_colorbar(&img, m),
-            None => img,
-        })
-    };
-
+    let mut panels = Panels::new(&renderer, cam, seqs, labels)?;
+    if let Some(p) = &a.heatmap_gt {
+        let gt = Sequence::read(p, v)?;
+        panels = panels.with_heatmap(&gt, a.heatmap_max_mm.map(|m| m / 1000.0))?;
+    }
     if let Some(out) = &a.out {
-        match out.extension().and_then(|e| e.to_str()) {
-            Some("png") => {
-                let img = match (&heat, a.heatmap_frame.as_str()) {
-                    (Some(errs), "mean") => {
-                        let mean: Vec<f32> = (0..v)
-                            .map(|i| errs.iter().map(|e| e[i]).sum::<f32>() / frames as f32)
-                            .collect();
-                        let m = a
-                            .heatmap_max_mm
-                            .map(|m| m / 1000.0)
-                            .unwrap_or_else(|| mean.iter().copied().fold(1e-6, f32::max));
-                        let mean_frame: Vec<f32> = (0..v * 3)
-                            .map(|k| {
-                                (0..frames).map(|f| frame(&seqs[0], f)[k]).sum::<f32>()
-                                    / frames as f32
-                            })
-                            .collect();
-                        colormap::with_colorbar(
-                            &renderer.render(
-                                &mean_frame,
-                                Some(&colormap::colors(&mean, m)),
-                                &cam,
-                            )?,
-                            m,
-                        )
-                    }
-                    (_, s) => {
-                        let f: usize = if s == "mean" {
-                            0
-                        } else {
-                            s.parse().with_context(|| {
-                                format!("--heatmap-frame {s:?}: a frame index or `mean`")
-                            })?
-                        };
-                        if f >= frames {
-                            bail!("--heatmap-frame {f}: the sequence has {frames} frames");
-                        }
-                        draw(f)?
-                    }
-                };
-                img.save_png(out)?;
-                eprintln!("wrote {}", out.display());
-            }
-            Some("mp4") => {
-                let bar = indicatif::ProgressBar::new(frames as u64);
-                bar.set_style(
-                    indicatif::ProgressStyle::with_template(
-                        "rendering [{bar:30}] {pos}/{len} frames {per_sec}",
-                    )
-                    .expect("template"),
-                );
-                let chunk = |r: std::ops::Range<usize>| -> Result<Vec<Image>> {
-                    r.into_par_iter().map(&draw).collect()
-                };
-                let audio = a.audio.as_deref();
-                video::write_video(out, a.fps, frames, audio, &chunk, &mut || bar.inc(1))?;
-                bar.finish_and_clear();
-                eprintln!(
-                    "wrote {} ({frames} frames at {} fps{})",
-                    out.display(),
-                    a.fps,
-                    if a.audio.is_some() {
-                        ", with audio"
-                    } else {
-                        ""
-                    }
-                );
-            }
-            _ => bail!("{}: --out must end in .mp4 or .png", out.display()),
-        }
+        write_out(&a, &panels, out)?;
     }
     if let Some(dir) = &a.frames_dir {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        (0..frames)
-            .into_par_iter()
-            .try_for_each(|f| -> Result<()> {
-                draw(f)?.save_png(&dir.join(format!("frame_{f:05}.png")))?;
-                Ok(())
-            })?;
-        eprintln!("wrote {frames} PNG frames to {}", dir.display());
+        panels.write_frames(dir)?;
+        eprintln!("wrote {} PNG frames to {}", panels.frames(), dir.display());
+    }
+    Ok(())
+}
+
+/// `--out`: one still (.png) or the video (.mp4, with a progress bar).
+fn write_out(a: &RenderArgs, panels: &Panels<'_>, out: &Path) -> Result<()> {
+    let frames = panels.frames();
+    match out.extension().and_then(|e| e.to_str()) {
+        Some("png") => {
+            panels.still(a.heatmap_frame)?.save_png(out)?;
+            eprintln!("wrote {}", out.display());
+        }
+        Some("mp4") => {
+            let bar = indicatif::ProgressBar::new(frames as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "rendering [{bar:30}] {pos}/{len} frames {per_sec}",
+                )
+                .expect("template"),
+            );
+            panels.write_mp4(out, a.fps, a.audio.as_deref(), &mut || bar.inc(1))?;
+            bar.finish_and_clear();
+            let with = if a.audio.is_some() {
+                ", with audio"
+            } else {
+                ""
+            };
+            eprintln!(
+                "wrote {} ({frames} frames at {} fps{with})",
+                out.display(),
+                a.fps
+            );
+        }
+        _ => bail!("{}: --out must end in .mp4 or .png", out.display()),
     }
     Ok(())
 }

@@ -10,6 +10,7 @@
 pub mod colormap;
 pub mod glb;
 pub mod image;
+pub mod panels;
 pub mod video;
 
 use euc::Pipeline;
@@ -30,6 +31,9 @@ pub enum RenderError {
     },
     #[error("{0}")]
     Tool(String),
+    /// An input array that cannot be read (the error names the file).
+    #[error(transparent)]
+    Npy(#[from] formats::npy::NpyError),
 }
 
 /// A fixed camera looking at `target` from `distance` metres in front (+z), turned by `yaw`
