@@ -31,6 +31,7 @@ use corpus::Emotion;
 use flame::FlameLayer;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use vqvae2::Preset;
 use vqvae2::trainer::{LrSchedule, RunDir, RunOptions, TrainConfig};
 
 use crate::bail;
@@ -423,13 +424,6 @@ fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
     }
 }
 
-fn check_preset(preset: &str) -> Result<()> {
-    match preset {
-        "paper" | "quick" | "tiny" => Ok(()),
-        other => bail!("unknown preset {other:?} for a baseline: paper, quick or tiny"),
-    }
-}
-
 /// Each baseline's recipe. `paper` is the reference's (Adam, constant rates, one whole clip
 /// per step, BASELINES.md §1.4, §2.3/2.5, §3.5, §4.2/4.3; epochs as there, with ProbTalk3D's
 /// early stopping replaced by its epoch cap). `quick` fits the 2-core machine's 10-minute
@@ -437,63 +431,64 @@ fn check_preset(preset: &str) -> Result<()> {
 /// crops of at most 64 frames, since their stacks have no masks), larger constant rates for
 /// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
 /// FaceDiffuser's vertex offsets learnt at unit RMS ([`scales_motion`]; in every preset).
-fn recipe(kind: BaselineKind, preset: &str, space: Space) -> Result<Recipe> {
+fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe {
     use BaselineKind::{CodeTalker, FaceDiffuser, FaceFormer, ProbTalk3D};
-    check_preset(preset)?;
     let vertices = space == Space::Vertices;
     let r = match (kind, preset) {
-        (FaceFormer, "paper") => (None, constant(100, 1, 1e-4), None),
-        (FaceFormer, "quick") => (
+        (FaceFormer, Preset::Paper) => (None, constant(100, 1, 1e-4), None),
+        (FaceFormer, Preset::Quick) => (
             None,
             constant(if vertices { 30 } else { 60 }, 8, 1e-3),
             None,
         ),
-        (CodeTalker, "paper") => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
-        (CodeTalker, "quick") => {
+        (CodeTalker, Preset::Paper) => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
+        (CodeTalker, Preset::Quick) => {
             let e = if vertices { 10 } else { 30 };
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
         }
-        (FaceDiffuser, "paper") => (None, constant(50, 1, 1e-4), None),
+        (FaceDiffuser, Preset::Paper) => (None, constant(50, 1, 1e-4), None),
         // The GRU runs frame by frame (autodiff per step): 32-frame crops.
-        (FaceDiffuser, "quick") => (
+        (FaceDiffuser, Preset::Quick) => (
             None,
             constant(if vertices { 16 } else { 60 }, 8, 1e-3),
             Some(32),
         ),
-        (ProbTalk3D, "paper") => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
-        (ProbTalk3D, "quick") => (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64)),
-        (_, _) => (
-            // tiny: a smoke-test size for tests.
+        (ProbTalk3D, Preset::Paper) => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
+        (ProbTalk3D, Preset::Quick) => {
+            (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64))
+        }
+        (_, Preset::Tiny) => (
+            // A smoke-test size for tests.
             kind.has_prior().then(|| constant(2, 4, 1e-3)),
             constant(2, 4, 1e-3),
             Some(16),
         ),
     };
-    Ok(Recipe {
+    Recipe {
         stage1: r.0,
         stage2: r.1,
         crop: r.2,
-    })
+    }
 }
 
 /// The `quick` / `tiny` width of the §0.4 stacks, or `None` for the reference's.
-fn small_stack(preset: &str, base: &StackConfig) -> StackConfig {
+fn small_stack(preset: Preset, base: &StackConfig) -> StackConfig {
     match preset {
-        "quick" => StackConfig {
+        Preset::Quick => StackConfig {
             hidden: 128,
             heads: 4,
             ff: 192,
             layers: 2,
             ..base.clone()
         },
-        "tiny" => StackConfig {
+        Preset::Tiny => StackConfig {
             hidden: 32,
             heads: 2,
             ff: 48,
             layers: 1,
             ..base.clone()
         },
-        _ => base.clone(),
+        Preset::Paper => base.clone(),
     }
 }
 
@@ -501,12 +496,12 @@ fn small_stack(preset: &str, base: &StackConfig) -> StackConfig {
 pub fn faceformer_config(
     data: &Prepared,
     cfg: &RunConfig,
-    preset: &str,
+    preset: Preset,
     motion_dim: usize,
 ) -> FaceFormerConfig {
     FaceFormerConfig {
         // `quick`: the incremental loop for training (see FaceFormerConfig).
-        incremental_training: preset != "paper",
+        incremental_training: preset != Preset::Paper,
         ..FaceFormerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, motion_dim)
     }
 }
@@ -517,11 +512,11 @@ pub fn faceformer_config(
 pub fn codetalker_config(
     data: &Prepared,
     cfg: &RunConfig,
-    preset: &str,
+    preset: Preset,
     motion_dim: usize,
 ) -> CodeTalkerConfig {
     let mut c = CodeTalkerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, motion_dim);
-    if preset != "paper" {
+    if preset != Preset::Paper {
         c.prior.stack = small_stack(preset, &c.prior.stack);
         c.prior.code_width = c.prior.stack.hidden / 16;
         c.feature_dim = c.prior.stack.hidden;
@@ -543,11 +538,11 @@ fn style_width(cfg: &RunConfig) -> usize {
 pub fn probtalk3d_config(
     data: &Prepared,
     cfg: &RunConfig,
-    preset: &str,
+    preset: Preset,
     params: Params,
 ) -> ProbTalk3DConfig {
     let mut c = ProbTalk3DConfig::new(data.speech_dim, 1, style_width(cfg), params);
-    if preset != "paper" {
+    if preset != Preset::Paper {
         c.prior.stack = small_stack(preset, &c.prior.stack);
         c.prior.code_width = c.prior.stack.hidden / 2;
         c.predictor = StackConfig {
@@ -564,14 +559,14 @@ pub fn probtalk3d_config(
 pub fn facediffuser_config(
     data: &Prepared,
     cfg: &RunConfig,
-    preset: &str,
+    preset: Preset,
     motion_dim: usize,
 ) -> FaceDiffuserConfig {
     let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style_width(cfg), motion_dim);
     let width = match preset {
-        "paper" => 256,
-        "quick" => 128,
-        _ => 16,
+        Preset::Paper => 256,
+        Preset::Quick => 128,
+        Preset::Tiny => 16,
     };
     c.latent = width;
     c.gru_width = width;
@@ -601,12 +596,12 @@ pub struct Beside<'a> {
 pub fn train(
     kind: BaselineKind,
     space: Space,
-    preset: &str,
+    preset: Preset,
     at: &Beside<'_>,
     quiet: bool,
 ) -> Result<Trained> {
     check_space(kind, space)?;
-    let recipe = recipe(kind, preset, space)?;
+    let recipe = recipe(kind, preset, space);
     let started = Instant::now();
     let out = dir(at.run, kind, space);
     let motion = training_motion(kind, space, at, &out)?;
@@ -709,7 +704,13 @@ struct Fit<'a> {
 
 impl Fit<'_> {
     /// Trains (or resumes) `kind`'s stages.
-    fn kind(&self, kind: BaselineKind, space: Space, preset: &str, at: &Beside<'_>) -> Result<()> {
+    fn kind(
+        &self,
+        kind: BaselineKind,
+        space: Space,
+        preset: Preset,
+        at: &Beside<'_>,
+    ) -> Result<()> {
         let (data, cfg, md) = (at.data, at.cfg, self.clips.motion_dim);
         let stage2 = &self.recipe.stage2;
         match kind {

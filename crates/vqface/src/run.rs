@@ -9,7 +9,7 @@ use corpus::batch::Augment;
 use corpus::{Identity, SplitKind};
 use serde::{Deserialize, Serialize};
 use vqvae2::train::TrainConfig;
-use vqvae2::{Generator, Stage1Config, Stage2Config};
+use vqvae2::{Generator, Preset, Stage1Config, Stage2Config};
 
 use crate::bail;
 use crate::error::{Context, Result};
@@ -22,7 +22,7 @@ pub struct RunConfig {
     /// Copied from the corpus index: numbers measured on a synthetic corpus are labelled so.
     #[serde(default)]
     pub synthetic: bool,
-    pub preset: String,
+    pub preset: Preset,
     pub split: SplitKind,
     pub split_seed: u64,
     /// Use only the first N clips (sorted by name); for tests and smoke runs.
@@ -111,9 +111,9 @@ fn one() -> usize {
 }
 
 /// Training recipes per preset: (stage-1 epochs, stage-2 epochs, batch, warmup).
-pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
+pub fn train_configs(preset: Preset) -> (TrainConfig, TrainConfig) {
     let (e1, e2, batch, warmup) = match preset {
-        "paper" => (800, 200, 64, 5000),
+        Preset::Paper => (800, 200, 64, 5000),
         // Stage 2's validation loss is flat after ~20 epochs (main job, 2026-12-16: 2.6126e-2
         // at 20, 2.6043e-2 at 40), so the main job spends its 12 minutes on stage 1, with
         // augmentation and a cool-down over the last 30 % of each stage's steps. Main jobs on
@@ -121,9 +121,8 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         // face's, emotion swaps): 75 + 20 epochs without cool-down 0.54× / 0.30×, 80 %;
         // 115 + 30 without 0.52× / 0.28×; 115 + 30 with 0.50× / 0.26×, 80 % in 7.1 min;
         // 150 + 25 with 0.50× / 0.25×, 82 % (9.4 min, beside a compile).
-        "quick" => (135, 25, 16, 200),
-        "tiny" => (1, 1, 4, 10),
-        other => bail!("unknown preset {other:?}: paper, quick or tiny"),
+        Preset::Quick => (135, 25, 16, 200),
+        Preset::Tiny => (1, 1, 4, 10),
     };
     // `paper` is the reference recipe exactly. `quick` starts its codebooks by k-means on
     // the encoder's outputs (its EMA codebooks restart dead codes every step) and uses a
@@ -135,30 +134,34 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
         batch_size: batch,
         warmup,
         log_every: 1,
-        code_reset: preset == "tiny",
-        kmeans_init: preset == "quick",
-        lr_init: if preset == "quick" { 0.3 } else { 1.0 },
-        cooldown: if preset == "quick" { 0.3 } else { 0.0 },
+        code_reset: preset == Preset::Tiny,
+        kmeans_init: preset == Preset::Quick,
+        lr_init: if preset == Preset::Quick { 0.3 } else { 1.0 },
+        cooldown: if preset == Preset::Quick { 0.3 } else { 0.0 },
         ..TrainConfig::default()
     };
     let t2 = TrainConfig {
         epochs: e2,
-        batch_size: if preset == "paper" { 16 } else { batch },
+        batch_size: if preset == Preset::Paper { 16 } else { batch },
         // `quick`'s stage 2 at 1.0 rather than 0.5 (2026-12-20, three stage-2 seeds each on
         // one stage 1: jaw correlation on unseen sentences 0.773 / 0.765 / 0.759 against
         // 0.714 / 0.726 / 0.777, model MVE 4.00e-4 against 4.07e-4 on average; 0.25, 1.5 and
         // 2.0 measured lower, README "Stage 2's learning rate").
         lr_init: match preset {
-            "paper" => 0.1,
-            "quick" => 1.0,
-            _ => 0.5,
+            Preset::Paper => 0.1,
+            Preset::Quick => 1.0,
+            Preset::Tiny => 0.5,
         },
-        warmup: if preset == "paper" { 10_000 } else { warmup },
+        warmup: if preset == Preset::Paper {
+            10_000
+        } else {
+            warmup
+        },
         log_every: 1,
-        cooldown: if preset == "quick" { 0.3 } else { 0.0 },
+        cooldown: if preset == Preset::Quick { 0.3 } else { 0.0 },
         ..TrainConfig::default()
     };
-    Ok((t1, t2))
+    (t1, t2)
 }
 
 /// Training augmentation per preset (stage 1, stage 2). `paper` is the reference (none).
@@ -166,16 +169,16 @@ pub fn train_configs(preset: &str) -> Result<(TrainConfig, TrainConfig)> {
 /// main job it took the stage-1 jaw correlation on unseen sentences from 0.78 to 0.82 and the
 /// model's emotion-swap success from 53 % to 69 % at 60 epochs (README "Augmentation, epochs
 /// and guidance"); stage 2 is not augmented (measured: no clear change).
-pub fn augment_configs(preset: &str) -> (Augment, Augment) {
+pub fn augment_configs(preset: Preset) -> (Augment, Augment) {
     match preset {
-        "quick" => (
+        Preset::Quick => (
             Augment {
                 stretch: 0.15,
                 shift: 7,
             },
             Augment::default(),
         ),
-        _ => (Augment::default(), Augment::default()),
+        Preset::Paper | Preset::Tiny => (Augment::default(), Augment::default()),
     }
 }
 
@@ -355,6 +358,31 @@ pub fn clip_seed(eval_seed: u64, clip_name: &str) -> u64 {
 mod tests {
     use super::*;
     use std::time::{Duration, SystemTime};
+
+    /// Run files written when the preset was a string keep loading as the typed preset, and
+    /// it is written back under the same name; an unknown one is refused by name.
+    #[test]
+    fn a_run_file_of_before_the_typed_preset_loads() {
+        let fixture =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../cli/tests/fixtures/tiny_run.json");
+        let text = std::fs::read_to_string(&fixture).unwrap();
+        let cfg: RunConfig = serde_json::from_str(&text).unwrap();
+        assert_eq!(cfg.preset, Preset::Tiny);
+        let again = serde_json::to_value(&cfg).unwrap();
+        assert_eq!(again["preset"], "tiny");
+        let bad = text.replace("\"preset\": \"tiny\"", "\"preset\": \"huge\"");
+        let e = serde_json::from_str::<RunConfig>(&bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("huge") && e.contains("quick"), "{e}");
+        assert_eq!("paper".parse(), Ok(Preset::Paper));
+        assert!(
+            "Quick"
+                .parse::<Preset>()
+                .unwrap_err()
+                .contains("paper, quick or tiny")
+        );
+    }
 
     fn run_dir(root: &Path, name: &str, age_s: u64) -> PathBuf {
         let dir = root.join(name);

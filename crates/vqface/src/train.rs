@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use corpus::SplitKind;
 use vqvae2::train::{RunDir, RunOptions};
-use vqvae2::{Stage1Config, Stage2Config, Variant};
+use vqvae2::{Preset, Stage1Config, Stage2Config, Variant};
 
 use crate::bail;
 use crate::baselines::BaselineKind;
@@ -46,7 +46,7 @@ pub struct TrainRequest {
     pub corpus: Option<PathBuf>,
     /// Model size and recipe: quick (default, ~10 min on 2 cores), tiny, paper.
     #[arg(long, default_value = "quick")]
-    pub preset: String,
+    pub preset: Preset,
     /// 1, 2 or both.
     #[arg(long, default_value = "both")]
     pub stage: String,
@@ -236,12 +236,10 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
             a.variant
         )
     })?;
-    let stage1 = Stage1Config::preset(&a.preset)
-        .with_context(|| format!("--preset {:?}: quick, tiny or paper", a.preset))?
-        .with_variant(variant);
-    let stage2 = Stage2Config::preset(&a.preset).context("stage-2 preset")?;
-    let (train1, train2) = train_configs(&a.preset)?;
-    let (augment1, augment2) = augment_configs(&a.preset);
+    let stage1 = Stage1Config::preset(a.preset).with_variant(variant);
+    let stage2 = Stage2Config::preset(a.preset);
+    let (train1, train2) = train_configs(a.preset);
+    let (augment1, augment2) = augment_configs(a.preset);
     let split: SplitKind = if a.split == "auto" {
         let c = corpus::Corpus::open(&corpus)
             .with_context(|| format!("opening corpus {}", corpus.display()))?;
@@ -259,7 +257,7 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
     Ok(RunConfig {
         corpus,
         synthetic: false,
-        preset: a.preset.clone(),
+        preset: a.preset,
         split,
         split_seed: corpus::split::REFERENCE_SEED,
         max_clips: a.max_clips,
@@ -470,7 +468,7 @@ fn train_baseline(a: &TrainRequest, kind: BaselineKind) -> Result<PathBuf> {
         layer: &layer,
         device: &device,
     };
-    let t = crate::baselines::train(kind, space, &a.preset, &beside, a.quiet)?;
+    let t = crate::baselines::train(kind, space, a.preset, &beside, a.quiet)?;
     eprintln!(
         "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --baseline-models {} --baseline-space {} --run {}`",
         crate::baselines::label(kind, space),

@@ -15,11 +15,11 @@ use vqvae2::train::{Stage1Data, Stage2Data};
 use vqvae2::{Stage1Config, Stage2Config};
 
 fn config(augment: Augment) -> RunConfig {
-    let (train1, train2) = train_configs("tiny").unwrap();
+    let (train1, train2) = train_configs(vqvae2::Preset::Tiny);
     RunConfig {
         corpus: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus"),
         synthetic: true,
-        preset: "tiny".into(),
+        preset: vqvae2::Preset::Tiny,
         split: corpus::SplitKind::Sentence,
         split_seed: 42,
         max_clips: Some(40),
@@ -32,8 +32,8 @@ fn config(augment: Augment) -> RunConfig {
         backend: "flex".into(),
         window: 256,
         subjects: Vec::new(),
-        stage1: Stage1Config::preset("tiny").unwrap(),
-        stage2: Stage2Config::preset("tiny").unwrap(),
+        stage1: Stage1Config::preset(vqvae2::Preset::Tiny),
+        stage2: Stage2Config::preset(vqvae2::Preset::Tiny),
         train1,
         train2,
         augment1: augment,

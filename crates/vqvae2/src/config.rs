@@ -199,12 +199,11 @@ impl Stage1Config {
         }
     }
 
-    pub fn preset(name: &str) -> Option<Self> {
-        match name {
-            "paper" => Some(Self::paper()),
-            "quick" => Some(Self::quick()),
-            "tiny" => Some(Self::tiny()),
-            _ => None,
+    pub fn preset(preset: Preset) -> Self {
+        match preset {
+            Preset::Paper => Self::paper(),
+            Preset::Quick => Self::quick(),
+            Preset::Tiny => Self::tiny(),
         }
     }
 
@@ -285,6 +284,48 @@ pub(crate) fn weight(name: &str, v: f64) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!("{name} {v} must be a finite weight ≥ 0"))
+    }
+}
+
+/// A size and recipe of the model: the paper's, the 2-core machine's, or a smoke test's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The reference's sizes and recipe exactly.
+    Paper,
+    /// Fits the main job's 12 minutes on a 2-core machine.
+    Quick,
+    /// A smoke-test size for tests.
+    Tiny,
+}
+
+impl Preset {
+    pub const ALL: [Preset; 3] = [Preset::Paper, Preset::Quick, Preset::Tiny];
+
+    /// The name on the command line and in `run.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Quick => "quick",
+            Preset::Tiny => "tiny",
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("preset {s:?}: paper, quick or tiny"))
     }
 }
 

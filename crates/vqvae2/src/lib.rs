@@ -27,7 +27,7 @@ pub mod trainer;
 pub mod transformer;
 
 pub use blocks::Text;
-pub use config::{Stage1Config, Variant};
+pub use config::{Preset, Stage1Config, Variant};
 pub use encoder::{Decoder, Encoder};
 pub use generator::{GenerateError, Generator, Request, Stream, TextInput, TextKey};
 pub use losses::{LossWeights, Losses};

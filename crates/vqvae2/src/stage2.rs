@@ -71,25 +71,25 @@ impl Stage2Config {
     }
 
     /// Fewer layers for the `tiny`/`quick` presets.
-    pub fn preset(name: &str) -> Option<Self> {
-        match name {
-            "paper" => Some(Self::default()),
+    pub fn preset(preset: crate::config::Preset) -> Self {
+        use crate::config::Preset;
+        match preset {
+            Preset::Paper => Self::default(),
             // Without the lip-vertex term: stage 2 learns stage 1's latents and decodes through
             // its frozen decoder, and the term changed nothing there beyond what runs of one
             // recipe move (README "The lip-vertex term").
-            "quick" => Some(Self {
+            Preset::Quick => Self {
                 top_layers: 2,
                 bottom_layers: 2,
                 n_heads: 4,
                 ..Self::default()
-            }),
-            "tiny" => Some(Self {
+            },
+            Preset::Tiny => Self {
                 top_layers: 1,
                 bottom_layers: 1,
                 n_heads: 2,
                 ..Self::default()
-            }),
-            _ => None,
+            },
         }
     }
 

@@ -178,7 +178,7 @@ fn stage2_lip_weight_needs_a_stage1_with_the_metric() {
             lip: 0.01,
             ..Stage2Config::default().weights
         },
-        ..Stage2Config::preset("tiny").unwrap()
+        ..Stage2Config::preset(vqvae2::Preset::Tiny)
     };
     let plain = Stage1Config::tiny();
     let e = s2.validate(&plain).unwrap_err();
@@ -190,9 +190,8 @@ fn stage2_lip_weight_needs_a_stage1_with_the_metric() {
     s2.validate(&with).unwrap();
     // `quick` trains stage 1 with it (stage 2 without).
     assert!(Stage1Config::quick().w_lip > 0.0);
-    assert_eq!(Stage2Config::preset("quick").unwrap().weights.lip, 0.0);
-    Stage2Config::preset("quick")
-        .unwrap()
+    assert_eq!(Stage2Config::preset(vqvae2::Preset::Quick).weights.lip, 0.0);
+    Stage2Config::preset(vqvae2::Preset::Quick)
         .validate(&Stage1Config::quick())
         .unwrap();
 }

@@ -39,7 +39,7 @@ fn frozen_stage1_gets_no_gradient_and_no_update_while_stage2_learns() {
     let ad = device.clone().autodiff();
     ad.seed(1);
     let c1 = Stage1Config::tiny();
-    let c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
+    let c2 = Stage2Config::preset(vqvae2::Preset::Tiny).with_speech_dim(12);
     let stage1 = c1.init(&device);
     let before = vqvae2::train::model_bytes(&stage1).unwrap();
     let frozen = stage1.clone().fork(&ad).freeze();
@@ -92,7 +92,7 @@ fn tiny_models(
     let device = Device::flex();
     device.seed(seed);
     let c1 = Stage1Config::tiny();
-    let mut c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
+    let mut c2 = Stage2Config::preset(vqvae2::Preset::Tiny).with_speech_dim(12);
     c2.text_dropout = text_dropout;
     let stage1 = c1.init(&device).valid();
     let model = c2.init(&c1, &device).valid();
@@ -168,7 +168,7 @@ fn every_sample_of_a_batch_equals_the_same_sample_run_alone() {
     let device = Device::flex();
     device.seed(4);
     let c1 = Stage1Config::tiny();
-    let c2 = Stage2Config::preset("tiny").unwrap().with_speech_dim(12);
+    let c2 = Stage2Config::preset(vqvae2::Preset::Tiny).with_speech_dim(12);
     let generator = Generator::new(
         c1.init(&device).valid(),
         c2.init(&c1, &device).valid(),
@@ -224,7 +224,7 @@ fn generator_with(g: &Generator, window: usize) -> Generator {
 }
 
 fn tiny2() -> Stage2Config {
-    Stage2Config::preset("tiny").unwrap().with_speech_dim(12)
+    Stage2Config::preset(vqvae2::Preset::Tiny).with_speech_dim(12)
 }
 
 #[test]

@@ -69,7 +69,7 @@ fn train_if_missing(kind: BaselineKind, space: Space, cx: &EvalContext<'_>) -> R
         layer: &cx.layer,
         device: &cx.device,
     };
-    let t = crate::baselines::train(kind, space, &a.baseline_preset, &beside, a.quiet)?;
+    let t = crate::baselines::train(kind, space, a.baseline_preset, &beside, a.quiet)?;
     eprintln!(
         "{kind}: trained in {:.1} min ({})",
         t.seconds / 60.0,

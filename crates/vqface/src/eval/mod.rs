@@ -83,7 +83,7 @@ pub struct EvalOptions {
     /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
     /// `paper` (the reference's).
     #[arg(long, default_value = "quick")]
-    pub baseline_preset: String,
+    pub baseline_preset: vqvae2::Preset,
     /// What the baselines predict: `reference` (each one's representation, BASELINES.md §0.7
     /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
     /// 103-parameter port, rule 2) or `both`.
