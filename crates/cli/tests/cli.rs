@@ -618,7 +618,7 @@ fn misnamed_baselines_and_representations_are_refused_before_any_data_is_loaded(
         ],
         &[s(runs.path())],
     );
-    refused(
+    common::refused_usage(
         &[
             "train",
             "--model",
@@ -628,7 +628,30 @@ fn misnamed_baselines_and_representations_are_refused_before_any_data_is_loaded(
             "--beside",
             s(runs.path()),
         ],
-        &["vertices", "params"],
+        &["--space", "vertices", "params"],
+    );
+    // So are a stage, a variant and a representation set that do not exist.
+    for (flag, value, want) in [
+        ("--stage", "3", "1, 2 or both"),
+        ("--variant", "no-text", "full, no-st, no-qtop or no-st-qtop"),
+    ] {
+        common::refused_usage(
+            &["train", "--runs", s(runs.path()), flag, value],
+            &[flag, want],
+        );
+    }
+    common::refused_usage(
+        &[
+            "eval",
+            "--table1",
+            "--baselines",
+            "--baseline-space",
+            "mesh",
+        ],
+        &[
+            "--baseline-space",
+            "reference (alias vertices), params or both",
+        ],
     );
     // ProbTalk3D works on parameters; params53 is only its.
     for (model, space, want) in [

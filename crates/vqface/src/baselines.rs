@@ -185,14 +185,72 @@ impl std::str::FromStr for BaselineKind {
     }
 }
 
-/// The spaces `choice` selects for `kind`: `reference` (alias `vertices`), `params` or `both`.
-pub fn spaces(kind: BaselineKind, choice: &str) -> Result<Vec<Space>> {
-    Ok(match choice {
-        "reference" | "vertices" => vec![kind.reference_space()],
-        "params" => vec![Space::Params],
-        "both" => vec![kind.reference_space(), Space::Params],
-        other => bail!("--baseline-space {other:?}: reference (alias vertices), params or both"),
-    })
+impl std::str::FromStr for Space {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Space::parse(s)
+    }
+}
+
+/// Which representations of each baseline `eval --baselines` measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpaceChoice {
+    /// Each one's own (alias `vertices`).
+    Reference,
+    /// The 103-parameter port.
+    Params,
+    Both,
+}
+
+impl std::str::FromStr for SpaceChoice {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Ok(match s {
+            "reference" | "vertices" => SpaceChoice::Reference,
+            "params" => SpaceChoice::Params,
+            "both" => SpaceChoice::Both,
+            other => bail!("{other:?}: reference (alias vertices), params or both"),
+        })
+    }
+}
+
+/// What `train --model NAME --space` trains: the baseline's reference representation, or
+/// one named.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrainSpace {
+    Reference,
+    Named(Space),
+}
+
+impl TrainSpace {
+    pub fn of(self, kind: BaselineKind) -> Space {
+        match self {
+            TrainSpace::Reference => kind.reference_space(),
+            TrainSpace::Named(s) => s,
+        }
+    }
+}
+
+impl std::str::FromStr for TrainSpace {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "reference" => Ok(TrainSpace::Reference),
+            s => Space::parse(s).map(TrainSpace::Named),
+        }
+    }
+}
+
+/// The spaces `choice` selects for `kind`.
+pub fn spaces(kind: BaselineKind, choice: SpaceChoice) -> Vec<Space> {
+    match choice {
+        SpaceChoice::Reference => vec![kind.reference_space()],
+        SpaceChoice::Params => vec![Space::Params],
+        SpaceChoice::Both => vec![kind.reference_space(), Space::Params],
+    }
 }
 
 /// Refuses a representation the baseline does not have.
@@ -1121,11 +1179,11 @@ mod tests {
             n
         );
         assert_eq!(
-            spaces(BaselineKind::ProbTalk3D, "reference").unwrap(),
+            spaces(BaselineKind::ProbTalk3D, "reference".parse().unwrap()),
             vec![Space::Params53]
         );
         assert_eq!(
-            spaces(BaselineKind::CodeTalker, "both").unwrap(),
+            spaces(BaselineKind::CodeTalker, "both".parse().unwrap()),
             vec![Space::Vertices, Space::Params]
         );
         assert!(check_space(BaselineKind::ProbTalk3D, Space::Vertices).is_err());

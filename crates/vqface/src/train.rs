@@ -31,7 +31,7 @@ pub struct TrainRequest {
     /// vertices, or ProbTalk3D's 53 scaled parameters), `vertices`, `params` (the
     /// 103-parameter port, rule 2) or `params53`.
     #[arg(long, default_value = "reference")]
-    pub space: String,
+    pub space: crate::baselines::TrainSpace,
     /// The corpus's FLAME model (default: the synthetic head in data/): where a vertex-space
     /// baseline's vertices come from (`eval --flame` must name the same) and, with `--lips`,
     /// what the lip-vertex term of stage 1 (`w_lip`, on in `quick`) is computed from.
@@ -49,10 +49,10 @@ pub struct TrainRequest {
     pub preset: Preset,
     /// 1, 2 or both.
     #[arg(long, default_value = "both")]
-    pub stage: String,
+    pub stage: Stage,
     /// full, no-st, no-qtop, no-st-qtop (Table 2).
     #[arg(long, default_value = "full")]
-    pub variant: String,
+    pub variant: Variant,
     /// Speech encoder: auto (whisper-trim when Whisper tiny is found, else logmel), logmel,
     /// whisper (its own 30 s window), whisper-trim, hubert, wav2vec2.
     #[arg(long, default_value = "auto")]
@@ -230,13 +230,7 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
         .corpus
         .clone()
         .unwrap_or_else(|| crate::assets::data_dir().join("synthetic_talking_corpus"));
-    let variant = Variant::parse(&a.variant).with_context(|| {
-        format!(
-            "--variant {:?}: full, no-st, no-qtop or no-st-qtop",
-            a.variant
-        )
-    })?;
-    let stage1 = Stage1Config::preset(a.preset).with_variant(variant);
+    let stage1 = Stage1Config::preset(a.preset).with_variant(a.variant);
     let stage2 = Stage2Config::preset(a.preset);
     let (train1, train2) = train_configs(a.preset);
     let (augment1, augment2) = augment_configs(a.preset);
@@ -279,6 +273,38 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
         flame: a.flame.clone(),
         lips: a.lips.clone(),
     })
+}
+
+/// Which stages `train` trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    One,
+    Two,
+    Both,
+}
+
+impl Stage {
+    /// Whether stage 1 and stage 2 train.
+    pub fn trains(self) -> [bool; 2] {
+        match self {
+            Stage::One => [true, false],
+            Stage::Two => [false, true],
+            Stage::Both => [true, true],
+        }
+    }
+}
+
+impl std::str::FromStr for Stage {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Ok(match s {
+            "1" => Stage::One,
+            "2" => Stage::Two,
+            "both" => Stage::Both,
+            other => bail!("{other:?}: 1, 2 or both"),
+        })
+    }
 }
 
 /// What `train --model` trains: vqface, or a Table 1 baseline beside a vqface run.
@@ -338,12 +364,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             (dir, cfg, false)
         }
     };
-    let stages = match a.stage.as_str() {
-        "1" => [true, false],
-        "2" => [false, true],
-        "both" => [true, true],
-        s => bail!("--stage {s:?}: 1, 2 or both"),
-    };
+    let stages = a.stage.trains();
     let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
     // A folder this call makes is removed again if training fails before it is a run.
     let made = NewFolder::create(&dir)?;
@@ -446,10 +467,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
 /// `train --model NAME`: a baseline beside a vqface run (resumed when already started).
 fn train_baseline(a: &TrainRequest, kind: BaselineKind) -> Result<PathBuf> {
     // Before any data is loaded: a representation the model lacks is refused at once.
-    let space = match a.space.as_str() {
-        "reference" => kind.reference_space(),
-        s => crate::baselines::Space::parse(s)?,
-    };
+    let space = a.space.of(kind);
     crate::baselines::check_space(kind, space)?;
     let run = match &a.beside {
         Some(r) => r.clone(),

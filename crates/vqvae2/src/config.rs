@@ -47,6 +47,14 @@ impl Variant {
     }
 }
 
+impl std::str::FromStr for Variant {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::parse(s).ok_or_else(|| format!("variant {s:?}: full, no-st, no-qtop or no-st-qtop"))
+    }
+}
+
 /// Width of one face frame, `[expression 100 | jaw 3]` (kept here so the crate does not depend
 /// on `flame`).
 pub mod flame_dims {

@@ -258,7 +258,7 @@ fn speeds_and_baselines(cx: &EvalContext<'_>, out: &mut Collected) -> Result<()>
         .into_iter()
         .filter(|k| a.baseline_models.is_empty() || a.baseline_models.contains(k));
     for kind in kinds {
-        for space in crate::baselines::spaces(kind, &a.baseline_space)? {
+        for space in crate::baselines::spaces(kind, a.baseline_space) {
             let (rows, sync, model) = measure_baseline(kind, space, cx)?;
             let first = out.rows.len();
             out.rows.extend(rows);

@@ -88,7 +88,7 @@ pub struct EvalOptions {
     /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
     /// 103-parameter port, rule 2) or `both`.
     #[arg(long, default_value = "reference")]
-    pub baseline_space: String,
+    pub baseline_space: crate::baselines::SpaceChoice,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -104,9 +104,6 @@ impl EvalOptions {
         }
         if self.max_clips == Some(0) {
             bail!("--max-clips 0: evaluate at least one clip");
-        }
-        for m in crate::baselines::BaselineKind::ALL {
-            crate::baselines::spaces(m, &self.baseline_space)?;
         }
         if !self.baselines {
             let d: Self = crate::run::flag_defaults();

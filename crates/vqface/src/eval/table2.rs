@@ -306,7 +306,7 @@ pub(super) fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<Path
     // Resumed: stage 1 is there, and stage 2 trains on the run.json just written.
     let request = crate::train::TrainRequest {
         resume: Some(out.clone()),
-        stage: "2".into(),
+        stage: crate::train::Stage::Two,
         quiet,
         ..crate::run::flag_defaults()
     };
