@@ -442,7 +442,19 @@ impl Stream {
 
 /// Resamples a mono signal held in memory.
 pub fn resample(samples: &[f32], from: u32, to: u32) -> Result<Vec<f32>, AudioError> {
-    let mut s = Stream::new(from, to, 1)?;
+    resample_interleaved(samples, 1, from, to)
+}
+
+/// Interleaved samples of `channels` channels held in memory → mono at `to` Hz, exactly as
+/// [`load`] makes a file of them (channels averaged, the same resampler); non-finite samples
+/// are refused by time.
+pub fn resample_interleaved(
+    samples: &[f32],
+    channels: usize,
+    from: u32,
+    to: u32,
+) -> Result<Vec<f32>, AudioError> {
+    let mut s = Stream::new(from, to, channels)?;
     s.push_interleaved(samples)?;
     Ok(s.finish()?.samples)
 }

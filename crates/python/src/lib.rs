@@ -350,11 +350,8 @@ fn speech_of(audio: AudioArg<'_>, sample_rate: Option<u32>) -> PyResult<(Vec<f32
                     "audio: {channels} channels at {rate} Hz"
                 )));
             }
-            let mono: Vec<f32> = v
-                .chunks_exact(channels)
-                .map(|f| f.iter().sum::<f32>() / channels as f32)
-                .collect();
-            let s = speech::resample(&mono, rate, speech::SPEECH_RATE).map_err(py_err)?;
+            let s = speech::audio::resample_interleaved(&v, channels, rate, speech::SPEECH_RATE)
+                .map_err(py_err)?;
             Ok((s, "audio".into()))
         }
     }

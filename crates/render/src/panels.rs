@@ -86,18 +86,11 @@ impl std::str::FromStr for HeatmapFrame {
 /// The first panel's per-vertex errors, per frame, and the top of the colour scale (m).
 struct Heat {
     errors: Vec<Vec<f32>>,
-    /// The scale asked for; else the largest error.
+    /// The scale asked for, if one was.
     fixed_max: Option<f32>,
-}
-
-impl Heat {
-    fn max(&self) -> f32 {
-        self.fixed_max.unwrap_or_else(|| {
-            (self.errors.iter().flatten().copied())
-                .fold(0.0f32, f32::max)
-                .max(1e-6)
-        })
-    }
+    /// The scale every frame is drawn on: the one asked for, else the largest error (found
+    /// once, not per frame).
+    max: f32,
 }
 
 /// Sequences of equal length rendered side by side with one camera.
@@ -144,12 +137,18 @@ impl<'r> Panels<'r> {
     pub fn with_heatmap(mut self, gt: &Sequence, max_m: Option<f32>) -> Result<Self, RenderError> {
         check_length(&self.seqs[0], std::slice::from_ref(gt))?;
         let first = &self.seqs[0];
-        let errors = (0..first.frames)
+        let errors: Vec<Vec<f32>> = (0..first.frames)
             .map(|f| colormap::vertex_errors(first.frame(f), gt.frame(f)))
             .collect();
+        let max = max_m.unwrap_or_else(|| {
+            (errors.iter().flatten().copied())
+                .fold(0.0f32, f32::max)
+                .max(1e-6)
+        });
         self.heat = Some(Heat {
             errors,
             fixed_max: max_m,
+            max,
         });
         Ok(self)
     }
@@ -160,7 +159,7 @@ impl<'r> Panels<'r> {
 
     /// Frame `f` of every panel, labelled, with the heatmap's colour bar.
     pub fn draw(&self, f: usize) -> Result<Image, RenderError> {
-        let max = self.heat.as_ref().map(Heat::max);
+        let max = self.heat.as_ref().map(|h| h.max);
         let mut panels = Vec::with_capacity(self.seqs.len());
         for (i, s) in self.seqs.iter().enumerate() {
             let colors = match (&self.heat, max) {

@@ -18,6 +18,8 @@ pub(super) struct EvalContext<'a> {
     pub(super) template: Vec<f32>,
     /// The held-out parts with clips, each cut to `--max-clips`.
     pub(super) parts: Vec<(Part, Vec<usize>)>,
+    /// The training mean parameters (the mean-face reference row), computed once.
+    pub(super) mean_face: Vec<f32>,
 }
 
 impl<'a> EvalContext<'a> {
@@ -33,6 +35,7 @@ impl<'a> EvalContext<'a> {
         let n_verts = model.n_verts;
         let (lips, upper) = crate::assets::regions(a.lips.as_deref(), a.upper.as_deref(), n_verts)?;
         let parts = held_out_parts(&cfg, &data, a.max_clips)?;
+        let data_mean_face = data.mean_face();
         let mut cx = Self {
             run,
             a,
@@ -46,6 +49,7 @@ impl<'a> EvalContext<'a> {
             upper,
             template: Vec::new(),
             parts,
+            mean_face: data_mean_face,
         };
         cx.template = cx.training_template()?;
         Ok(cx)

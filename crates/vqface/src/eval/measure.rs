@@ -298,7 +298,6 @@ struct PartRun<'c, 'a> {
     sync_rec: SyncAcc,
     codes: CodeStats,
     stage2_used: [Vec<usize>; 2],
-    mean_face: Vec<f32>,
 }
 
 impl<'c, 'a> PartRun<'c, 'a> {
@@ -319,7 +318,6 @@ impl<'c, 'a> PartRun<'c, 'a> {
             sync_rec: SyncAcc::default(),
             codes: CodeStats::new(&cx.generator),
             stage2_used: [Vec::new(), Vec::new()],
-            mean_face: cx.data.mean_face(),
             cx,
         })
     }
@@ -401,7 +399,7 @@ impl<'c, 'a> PartRun<'c, 'a> {
         self.sync_rec.add(&rec[..t * FRAME_DIM], &data.faces[c]);
         let rec_v = cx.decode(&rec[..t * FRAME_DIM], c)?;
         self.rec.add_clip(gt, &[&rec_v])?;
-        let mf: Vec<f32> = (self.mean_face.iter().copied().cycle())
+        let mf: Vec<f32> = (cx.mean_face.iter().copied().cycle())
             .take(t * FRAME_DIM)
             .collect();
         let mf_v = cx.decode(&mf, c)?;

@@ -1,0 +1,530 @@
+//! Training a baseline beside a run: the motion it learns, each preset's recipe and
+//! sizes, and the stages of each kind.
+
+use super::*;
+
+/// Per-frame motion of clip `c` as baseline `name` in `space` learns it: its parameters
+/// (ProbTalk3D: scaled), or its vertices minus its neutral face (FLAME with the clip's shape,
+/// zero expression and pose — §0.2's template).
+pub fn clip_motion(
+    data: &Prepared,
+    layer: &FlameLayer,
+    c: usize,
+    kind: BaselineKind,
+    space: Space,
+) -> Result<Vec<f32>> {
+    match space {
+        Space::Params if kind == BaselineKind::ProbTalk3D => {
+            Ok(Params::All103.scale(&data.faces[c]))
+        }
+        Space::Params => Ok(data.faces[c].clone()),
+        Space::Params53 => Ok(Params::Reference53.scale(&data.faces[c])),
+        Space::Vertices => {
+            let mut v = layer.decode_sequence_host(&data.faces[c], &data.shapes[c])?;
+            let neutral =
+                layer.decode_sequence_host(&vec![0.0; corpus::FRAME_DIM], &data.shapes[c])?;
+            for frame in v.chunks_exact_mut(neutral.len()) {
+                for (x, n) in frame.iter_mut().zip(&neutral) {
+                    *x -= n;
+                }
+            }
+            Ok(v)
+        }
+    }
+}
+
+pub(super) fn motion_dim(space: Space, layer: &FlameLayer) -> usize {
+    match space {
+        Space::Params => corpus::FRAME_DIM,
+        Space::Params53 => 53,
+        Space::Vertices => layer.n_verts() * 3,
+    }
+}
+
+/// Where a vertex-space baseline's motion scale is kept.
+pub(super) const SCALE_FILE: &str = "motion_scale.json";
+
+/// Whether baseline `name` learns vertex offsets divided by their training RMS (`quick`'s
+/// fix for the vertex-space two-term and diffusion models, see [`recipe`]): CodeTalker's
+/// stage-1 loss weighs an L1 on offsets of ~1 mm against a VQ term on unit-scale latents, and
+/// FaceDiffuser's unit noise would drown ~1 mm offsets at every step (ᾱ₀'s noise alone is
+/// 6 mm); scaled, both terms and the diffusion's signal-to-noise are what the references see on
+/// their own data scales. FaceFormer (one MSE under Adam, which is scale-invariant) and the
+/// parameter spaces keep their units.
+pub(super) fn scales_motion(kind: BaselineKind, space: Space) -> bool {
+    space == Space::Vertices
+        && matches!(kind, BaselineKind::CodeTalker | BaselineKind::FaceDiffuser)
+}
+
+pub(super) fn read_scale(dir: &Path) -> Option<f32> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join(SCALE_FILE)).ok()?).ok()?;
+    Some(v["scale"].as_f64()? as f32).filter(|s| s.is_finite() && *s > 0.0)
+}
+
+/// Root mean square of every value (1 when there are none or all are zero).
+pub(super) fn rms<'a>(clips: impl Iterator<Item = &'a Vec<f32>>) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for c in clips {
+        sum += c.iter().map(|x| (*x as f64).powi(2)).sum::<f64>();
+        n += c.len();
+    }
+    let r = (sum / n.max(1) as f64).sqrt() as f32;
+    if r > 0.0 { r } else { 1.0 }
+}
+
+/// How a baseline is trained: the sizes and the recipe of each stage.
+pub(super) struct Recipe {
+    /// The motion prior's recipe (two-stage models).
+    pub(super) stage1: Option<TrainConfig>,
+    pub(super) stage2: TrainConfig,
+    /// Training crops' length cap (`None`: whole clips).
+    pub(super) crop: Option<usize>,
+}
+
+pub(super) fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
+    TrainConfig {
+        epochs,
+        batch_size: batch,
+        lr_init: lr,
+        lr_schedule: LrSchedule::Constant,
+        log_every: 10,
+        ..TrainConfig::default()
+    }
+}
+
+/// Each baseline's recipe. `paper` is the reference's (Adam, constant rates, one whole clip
+/// per step, BASELINES.md §1.4, §2.3/2.5, §3.5, §4.2/4.3; epochs as there, with ProbTalk3D's
+/// early stopping replaced by its epoch cap). `quick` fits the 2-core machine's 10-minute
+/// budget per baseline: 8 clips a step (FaceFormer end-padded; the others as equal-length
+/// crops of at most 64 frames, since their stacks have no masks), larger constant rates for
+/// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
+/// FaceDiffuser's vertex offsets learnt at unit RMS ([`scales_motion`]; in every preset).
+pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe {
+    use BaselineKind::{CodeTalker, FaceDiffuser, FaceFormer, ProbTalk3D};
+    let vertices = space == Space::Vertices;
+    let r = match (kind, preset) {
+        (FaceFormer, Preset::Paper) => (None, constant(100, 1, 1e-4), None),
+        (FaceFormer, Preset::Quick) => (
+            None,
+            constant(if vertices { 30 } else { 60 }, 8, 1e-3),
+            None,
+        ),
+        (CodeTalker, Preset::Paper) => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
+        (CodeTalker, Preset::Quick) => {
+            let e = if vertices { 10 } else { 30 };
+            (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
+        }
+        (FaceDiffuser, Preset::Paper) => (None, constant(50, 1, 1e-4), None),
+        // The GRU runs frame by frame (autodiff per step): 32-frame crops.
+        (FaceDiffuser, Preset::Quick) => (
+            None,
+            constant(if vertices { 16 } else { 60 }, 8, 1e-3),
+            Some(32),
+        ),
+        (ProbTalk3D, Preset::Paper) => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
+        (ProbTalk3D, Preset::Quick) => {
+            (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64))
+        }
+        (_, Preset::Tiny) => (
+            // A smoke-test size for tests.
+            kind.has_prior().then(|| constant(2, 4, 1e-3)),
+            constant(2, 4, 1e-3),
+            Some(16),
+        ),
+    };
+    Recipe {
+        stage1: r.0,
+        stage2: r.1,
+        crop: r.2,
+    }
+}
+
+/// The `quick` / `tiny` width of the §0.4 stacks, or `None` for the reference's.
+pub(super) fn small_stack(preset: Preset, base: &StackConfig) -> StackConfig {
+    match preset {
+        Preset::Quick => StackConfig {
+            hidden: 128,
+            heads: 4,
+            ff: 192,
+            layers: 2,
+            ..base.clone()
+        },
+        Preset::Tiny => StackConfig {
+            hidden: 32,
+            heads: 2,
+            ff: 48,
+            layers: 1,
+            ..base.clone()
+        },
+        Preset::Paper => base.clone(),
+    }
+}
+
+/// FaceFormer's sizes for a run's data (3DMEAD benchmark sizes: d 64, 4 heads, period 25).
+pub fn faceformer_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: Preset,
+    motion_dim: usize,
+) -> FaceFormerConfig {
+    FaceFormerConfig {
+        // `quick`: the incremental loop for training (see FaceFormerConfig).
+        incremental_training: preset != Preset::Paper,
+        ..FaceFormerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, motion_dim)
+    }
+}
+
+/// CodeTalker's sizes: the reference's for `paper`; `quick` keeps the 16 components per
+/// frame and the 256-code codebook at width 128 (components of 8), 2 + 2 prior blocks and a
+/// 2-layer stage-2 decoder of d 128.
+pub fn codetalker_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: Preset,
+    motion_dim: usize,
+) -> CodeTalkerConfig {
+    let mut c = CodeTalkerConfig::new(data.speech_dim, 1, cfg.stage1.n_ids, motion_dim);
+    if preset != Preset::Paper {
+        c.prior.stack = small_stack(preset, &c.prior.stack);
+        c.prior.code_width = c.prior.stack.hidden / 16;
+        c.feature_dim = c.prior.stack.hidden;
+        c.layers = c.prior.stack.layers;
+    }
+    c
+}
+
+/// The width of [`condition`]'s vector for the emotion-conditioned baselines: the run's
+/// subjects one-hot (at least one value), then 8 emotions and 3 levels one-hot.
+pub(super) fn style_width(cfg: &RunConfig) -> usize {
+    cfg.stage1.n_ids.max(1) + 11
+}
+
+/// ProbTalk3D's sizes: the reference's for `paper`; `quick` width 128 with codes of 64 (two
+/// rows per frame's worth of latent, as 256/128 in the reference), 2 + 2 prior blocks and 4
+/// predictor blocks, sampled at the reference's temperature per code dimension (τ = 0.1 for
+/// codes of 64; [`ProbTalk3DConfig::tau_per_dimension`]).
+pub fn probtalk3d_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: Preset,
+    params: Params,
+) -> ProbTalk3DConfig {
+    let mut c = ProbTalk3DConfig::new(data.speech_dim, 1, style_width(cfg), params);
+    if preset != Preset::Paper {
+        c.prior.stack = small_stack(preset, &c.prior.stack);
+        c.prior.code_width = c.prior.stack.hidden / 2;
+        c.predictor = StackConfig {
+            layers: 2 * c.prior.stack.layers,
+            ..c.prior.stack.clone()
+        };
+        c.tau = c.tau_per_dimension();
+    }
+    c
+}
+
+/// FaceDiffuser's sizes (ProbTalk3D's 3DMEAD variant: style on the audio tokens, 1000 steps,
+/// DDIM from step 99): L = GRU 256 for `paper`, 128 for `quick`.
+pub fn facediffuser_config(
+    data: &Prepared,
+    cfg: &RunConfig,
+    preset: Preset,
+    motion_dim: usize,
+) -> FaceDiffuserConfig {
+    let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style_width(cfg), motion_dim);
+    let width = match preset {
+        Preset::Paper => 256,
+        Preset::Quick => 128,
+        Preset::Tiny => 16,
+    };
+    c.latent = width;
+    c.gru_width = width;
+    c
+}
+
+/// What `train` did.
+pub struct Trained {
+    pub dir: PathBuf,
+    pub seconds: f64,
+}
+
+/// What a baseline trains on: the vqface run it is trained beside, with that run's prepared
+/// data (corpus, split, speech features), configuration, FLAME layer (vertex space: the
+/// clips decoded through the model `eval` measures with) and device.
+pub struct Beside<'a> {
+    pub run: &'a Path,
+    pub data: &'a Prepared,
+    pub cfg: &'a RunConfig,
+    pub layer: &'a FlameLayer,
+    pub device: &'a Device,
+}
+
+/// Trains baseline `kind` in `space` beside a run, continuing a run already started there
+/// (exact resume; a two-stage model's prior in `stage1/`). Writes `timing.json` (wall-clock
+/// training seconds, accumulated over calls) and the loss curve.
+pub fn train(
+    kind: BaselineKind,
+    space: Space,
+    preset: Preset,
+    at: &Beside<'_>,
+    quiet: bool,
+) -> Result<Trained> {
+    check_space(kind, space)?;
+    let recipe = recipe(kind, preset, space);
+    let started = Instant::now();
+    let out = dir(at.run, kind, space);
+    let motion = training_motion(kind, space, at, &out)?;
+    let cond: Vec<Vec<f32>> = (at.data.corpus.clips().iter())
+        .map(|m| {
+            let id = identity_vector(at.cfg, Some(&m.subject));
+            condition(kind, id, Some((m.emotion, m.intensity)))
+        })
+        .collect();
+    let clips = Clips {
+        speech: &at.data.speech,
+        speech_dim: at.data.speech_dim,
+        motion: &motion,
+        motion_dim: motion_dim(space, at.layer),
+        frames: &at.data.frames,
+        identity: &cond,
+        train: &at.data.split.train,
+        val: &at.data.split.val,
+    };
+    let opts = RunOptions {
+        quiet,
+        ..RunOptions::default()
+    };
+    let fit = Fit {
+        clips: &clips,
+        device: at.device,
+        opts: &opts,
+        root: RunDir::new(&out),
+        prior: RunDir::new(out.join("stage1")),
+        recipe: &recipe,
+        autodiff: at.device.clone().autodiff(),
+    };
+    fit.kind(kind, space, preset, at)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let previous = read_timing(&out).unwrap_or(0.0);
+    crate::assets::write_file(
+        &out.join("timing.json"),
+        &serde_json::to_vec_pretty(&serde_json::json!({
+            "train_seconds": previous + seconds,
+            "preset": preset,
+            "space": space.name(),
+        }))?,
+    )?;
+    crate::plot::loss_curve(&out, &format!("{} loss", label(kind, space)))?;
+    if fit.prior.root.exists() {
+        crate::plot::loss_curve(
+            &fit.prior.root,
+            &format!("{} motion prior loss", label(kind, space)),
+        )?;
+    }
+    Ok(Trained { dir: out, seconds })
+}
+
+/// Every training and validation clip's motion as `kind` in `space` learns it, scaled to unit
+/// RMS where [`scales_motion`] (the scale kept in `out`, so a resumed run keeps its own).
+pub(super) fn training_motion(
+    kind: BaselineKind,
+    space: Space,
+    at: &Beside<'_>,
+    out: &Path,
+) -> Result<Vec<Vec<f32>>> {
+    let data = at.data;
+    let mut motion = vec![Vec::new(); data.faces.len()];
+    for &c in data.split.train.iter().chain(&data.split.val) {
+        motion[c] = clip_motion(data, at.layer, c, kind, space)?;
+    }
+    if scales_motion(kind, space) {
+        let scale = match read_scale(out) {
+            Some(s) => s,
+            None => {
+                let s = rms(data.split.train.iter().map(|&c| &motion[c]));
+                std::fs::create_dir_all(out)
+                    .with_context(|| format!("creating {}", out.display()))?;
+                crate::assets::write_file(
+                    &out.join(SCALE_FILE),
+                    &serde_json::to_vec_pretty(&serde_json::json!({ "scale": s }))?,
+                )?;
+                s
+            }
+        };
+        for m in &mut motion {
+            m.iter_mut().for_each(|x| *x /= scale);
+        }
+    }
+    Ok(motion)
+}
+
+/// What every stage's training shares: the clips, the device and the run options.
+pub(super) struct Fit<'a> {
+    pub(super) clips: &'a Clips<'a>,
+    pub(super) device: &'a Device,
+    pub(super) opts: &'a RunOptions,
+    /// The model's folder, and its motion prior's (`stage1/`).
+    pub(super) root: RunDir,
+    pub(super) prior: RunDir,
+    pub(super) recipe: &'a Recipe,
+    /// The device's autodiff twin, made once (models to train are initialised on it).
+    pub(super) autodiff: Device,
+}
+
+impl Fit<'_> {
+    /// Trains (or resumes) `kind`'s stages.
+    pub(super) fn kind(
+        &self,
+        kind: BaselineKind,
+        space: Space,
+        preset: Preset,
+        at: &Beside<'_>,
+    ) -> Result<()> {
+        let (data, cfg, md) = (at.data, at.cfg, self.clips.motion_dim);
+        let stage2 = &self.recipe.stage2;
+        match kind {
+            BaselineKind::FaceFormer => {
+                let config = faceformer_config(data, cfg, preset, md);
+                train_faceformer(
+                    &self.root,
+                    &config,
+                    stage2,
+                    self.clips,
+                    self.device,
+                    self.opts,
+                    true,
+                )?;
+            }
+            BaselineKind::FaceDiffuser => {
+                let config = facediffuser_config(data, cfg, preset, md);
+                check(config.validate())?;
+                let model = config.init(self.seeded(stage2.seed));
+                let schedule = baselines::diffusion::Schedule::cosine(config.steps);
+                let objective = FaceDiffuserObjective {
+                    config,
+                    with: schedule,
+                    crop: self.recipe.crop,
+                };
+                self.run(&self.root, objective, model, stage2)?;
+            }
+            BaselineKind::CodeTalker => {
+                let c = codetalker_config(data, cfg, preset, md);
+                let frozen = self.prior(&c.prior, PriorLoss::CodeTalker)?;
+                check(c.validate())?;
+                let model = c.init(self.seeded(stage2.seed));
+                let objective = CodeTalkerObjective {
+                    config: c,
+                    with: frozen,
+                    crop: self.recipe.crop,
+                };
+                self.run(&self.root, objective, model, stage2)?;
+            }
+            BaselineKind::ProbTalk3D => {
+                let c = probtalk3d_config(data, cfg, preset, params_of(space));
+                let loss = PriorLoss::ProbTalk3D {
+                    expressions: c.params.expressions(),
+                };
+                let frozen = self.prior(&c.prior, loss)?;
+                check(c.validate())?;
+                let model = c.init(self.seeded(stage2.seed));
+                let objective = ProbTalk3DObjective {
+                    config: c,
+                    with: frozen,
+                    crop: self.recipe.crop,
+                };
+                self.run(&self.root, objective, model, stage2)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Trains the motion prior of a two-stage baseline (unless done) and freezes it.
+    pub(super) fn prior(
+        &self,
+        config: &baselines::prior::PriorConfig,
+        loss: PriorLoss,
+    ) -> Result<Frozen> {
+        check(config.validate())?;
+        let stage1 = self.recipe.stage1.as_ref().unwrap_or(&self.recipe.stage2);
+        if !stage_done(&self.prior, stage1.epochs) {
+            let model = config.init(self.seeded(stage1.seed));
+            let objective = PriorObjective {
+                config: config.clone(),
+                with: loss,
+                crop: self.recipe.crop,
+            };
+            self.run(&self.prior, objective, model, stage1)?;
+        }
+        let prior = load_module(&self.prior.last_model(), config.init(self.device))?;
+        Ok(Frozen::new(&prior, self.device))
+    }
+
+    /// The autodiff device, seeded.
+    pub(super) fn seeded(&self, seed: u64) -> &Device {
+        self.autodiff.seed(seed);
+        &self.autodiff
+    }
+
+    /// Trains (or resumes) `model` against `objective` in `dir`.
+    pub(super) fn run<O: baselines::train::Objective>(
+        &self,
+        dir: &RunDir,
+        objective: O,
+        model: O::Model,
+        recipe: &TrainConfig,
+    ) -> Result<()> {
+        fit_objective(
+            dir,
+            objective,
+            model,
+            recipe,
+            self.clips,
+            self.device,
+            true,
+            self.opts,
+        )?;
+        Ok(())
+    }
+}
+
+/// A configuration's `validate()` as the crate's error.
+pub(super) fn check(r: std::result::Result<(), String>) -> Result<()> {
+    r.map_err(crate::Error::msg)
+}
+
+pub(super) fn params_of(space: Space) -> Params {
+    if space == Space::Params53 {
+        Params::Reference53
+    } else {
+        Params::All103
+    }
+}
+
+/// Whether the run in `dir` has trained `epochs` epochs.
+pub(super) fn stage_done(dir: &RunDir, epochs: usize) -> bool {
+    std::fs::read(dir.state())
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v["epoch"].as_u64())
+        .is_some_and(|e| e >= epochs as u64)
+}
+
+/// Training seconds a run directory's `timing.json` records.
+pub fn read_timing(dir: &Path) -> Option<f64> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("timing.json")).ok()?).ok()?;
+    v.get("train_seconds")?.as_f64()
+}
+
+/// Whether baseline `kind` in `space` beside `run` has finished training (its last stage).
+pub fn is_trained(run: &Path, kind: BaselineKind, space: Space) -> bool {
+    let d = dir(run, kind, space);
+    let cfg: Option<serde_json::Value> = std::fs::read(d.join("config.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    let epochs = cfg
+        .as_ref()
+        .and_then(|c| c["train"]["epochs"].as_u64())
+        .unwrap_or(u64::MAX);
+    stage_done(&RunDir::new(&d), epochs as usize)
+}
