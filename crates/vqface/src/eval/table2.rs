@@ -182,61 +182,18 @@ pub(super) fn over_seeds(
             all_seeds.push(*s);
         }
     }
-    let mut out = Vec::new();
     // Per variant, its test row under every seed, the runs' own seed first.
+    let mut out = Vec::new();
     let mut per_variant: Vec<(Variant, Vec<Row>)> = Vec::new();
     for (v, dir) in runs {
-        let key = RowKey::test(RowSource::Vqface(*v));
-        let name = key.label();
-        let own = find(measured, key)
-            .cloned()
-            .with_context(|| format!("{}: no test row {name}", dir.display()))?;
-        let mut rows = vec![own];
-        for &seed in &all_seeds[1..] {
-            let seed_dir = stage2_seed_run(dir, seed, a.quiet)?;
-            let m = measure(&seed_dir, a, false, false)?;
-            let mut row = find(&m.rows, key)
-                .cloned()
-                .with_context(|| format!("{}: no test row {name}", seed_dir.display()))?;
-            let seeded = RowKey {
-                seeds: Seeds::Stage2(seed),
-                ..key
-            };
-            row.model = seeded.label();
-            row.key = Some(seeded);
-            out.push(row.clone());
-            rows.push(row);
-        }
+        let rows = seed_rows(*v, dir, measured, &all_seeds, a)?;
+        out.extend(rows[1..].iter().cloned());
         per_variant.push((*v, rows));
     }
     let k = all_seeds.len();
-    let mut means = Vec::new();
-    for (v, rows) in &per_variant {
-        let mean = |get: Column| -> Option<f64> {
-            let vals: Option<Vec<f64>> = rows.iter().map(get).collect();
-            vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
-        };
-        let key = RowKey {
-            seeds: Seeds::MeanOf(k),
-            ..RowKey::test(RowSource::Vqface(*v))
-        };
-        let row = Row {
-            model: key.label(),
-            key: Some(key),
-            source: format!("{}; mean over stage-2 seeds {all_seeds:?}", rows[0].source),
-            mve: mean(|r| r.mve),
-            lve: mean(|r| r.lve),
-            fdd: mean(|r| r.fdd),
-            mee: mean(|r| r.mee),
-            ce: mean(|r| r.ce),
-            diversity: mean(|r| r.diversity),
-            fdd_variant: rows[0].fdd_variant.clone(),
-            fdd_sequence: mean(|r| r.fdd_sequence),
-            note: None,
-            speed: None,
-        };
-        means.push((*v, row));
-    }
+    let means: Vec<(Variant, Row)> = (per_variant.iter())
+        .map(|(v, rows)| (*v, mean_row(*v, rows, &all_seeds)))
+        .collect();
     out.extend(means.iter().map(|(_, r)| r.clone()));
     // The order check on the means, beside the measured mean face.
     let on_means = order_of(|source| match source {
@@ -264,6 +221,65 @@ pub(super) fn over_seeds(
         ));
     }
     Ok((out, text))
+}
+
+/// Variant `v`'s test row under each of `seeds`: the run's own (from `measured`), then stage
+/// 2 retrained from each further seed on the variant's stage 1 and measured alike.
+fn seed_rows(
+    v: Variant,
+    dir: &Path,
+    measured: &[Row],
+    seeds: &[u64],
+    a: &EvalOptions,
+) -> Result<Vec<Row>> {
+    let key = RowKey::test(RowSource::Vqface(v));
+    let name = key.label();
+    let own = find(measured, key)
+        .cloned()
+        .with_context(|| format!("{}: no test row {name}", dir.display()))?;
+    let mut rows = vec![own];
+    for &seed in &seeds[1..] {
+        let seed_dir = stage2_seed_run(dir, seed, a.quiet)?;
+        let m = measure(&seed_dir, a, false, false)?;
+        let mut row = find(&m.rows, key)
+            .cloned()
+            .with_context(|| format!("{}: no test row {name}", seed_dir.display()))?;
+        let seeded = RowKey {
+            seeds: Seeds::Stage2(seed),
+            ..key
+        };
+        row.model = seeded.label();
+        row.key = Some(seeded);
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// The mean of variant `v`'s rows over `seeds` (a metric missing under one seed is missing).
+fn mean_row(v: Variant, rows: &[Row], seeds: &[u64]) -> Row {
+    let mean = |get: Column| -> Option<f64> {
+        let vals: Option<Vec<f64>> = rows.iter().map(get).collect();
+        vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let key = RowKey {
+        seeds: Seeds::MeanOf(seeds.len()),
+        ..RowKey::test(RowSource::Vqface(v))
+    };
+    Row {
+        model: key.label(),
+        key: Some(key),
+        source: format!("{}; mean over stage-2 seeds {seeds:?}", rows[0].source),
+        mve: mean(|r| r.mve),
+        lve: mean(|r| r.lve),
+        fdd: mean(|r| r.fdd),
+        mee: mean(|r| r.mee),
+        ce: mean(|r| r.ce),
+        diversity: mean(|r| r.diversity),
+        fdd_variant: rows[0].fdd_variant.clone(),
+        fdd_sequence: mean(|r| r.fdd_sequence),
+        note: None,
+        speed: None,
+    }
 }
 
 /// The run `dir` with its stage 2 retrained from `seed` on its stage 1: a sibling
