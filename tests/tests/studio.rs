@@ -6,21 +6,21 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use clap::Parser;
-
-#[derive(Parser)]
-struct TrainArgs {
-    #[command(flatten)]
-    t: vqface::train::TrainRequest,
-}
-
+/// `train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t`.
 fn train(runs: &Path) -> PathBuf {
-    let a = TrainArgs::parse_from(
-        "train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t"
-            .split(' ')
-            .chain(["--quiet", "--runs", runs.to_str().unwrap()]),
-    );
-    vqface::train::train(&a.t).unwrap()
+    use vqface::encoders::{SpeechKind, TextKind};
+    let a = vqface::train::TrainRequest {
+        preset: vqvae2::Preset::Tiny,
+        max_clips: Some(30),
+        epochs: Some(1),
+        speech: SpeechKind::Logmel,
+        text: TextKind::Hashed,
+        name: Some("t".into()),
+        quiet: true,
+        runs: runs.to_path_buf(),
+        ..Default::default()
+    };
+    vqface::train::train(&a).unwrap()
 }
 
 fn start(run: PathBuf) -> SocketAddr {

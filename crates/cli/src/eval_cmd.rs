@@ -3,8 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
+use vqface::baselines::{BaselineKind, SpaceChoice};
 use vqface::eval::{self, EvalOptions};
-use vqface::run::{RunChoice, refuse_unread};
+use vqface::run::refuse_unread;
+
+use crate::args::RunArgs;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -15,7 +18,7 @@ pub struct EvalArgs {
     #[arg(long)]
     table2: bool,
     #[command(flatten)]
-    run: RunChoice,
+    run: RunArgs,
     /// For --table2: run directories of the variants (each run.json names its variant).
     #[arg(long, num_args = 1..)]
     variant_runs: Vec<PathBuf>,
@@ -24,7 +27,76 @@ pub struct EvalArgs {
     #[arg(long, value_delimiter = ',')]
     stage2_seeds: Vec<u64>,
     #[command(flatten)]
-    options: EvalOptions,
+    options: EvalOptionArgs,
+}
+
+/// The options of `cli eval`; their defaults are `EvalOptions::default()` (a test checks).
+#[derive(clap::Args, Clone, Debug)]
+pub struct EvalOptionArgs {
+    /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2; at most 100).
+    #[arg(long, default_value_t = 10)]
+    samples: usize,
+    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy` (S, T, 103).
+    #[arg(long)]
+    save_samples: bool,
+    /// Evaluate only the first N test clips.
+    #[arg(long)]
+    max_clips: Option<usize>,
+    /// FLAME model (default: the synthetic head in data/) and its region files.
+    #[arg(long)]
+    flame: Option<PathBuf>,
+    /// The lip vertex list of --flame, one index a line, for LVE (default: the synthetic
+    /// head's).
+    #[arg(long)]
+    lips: Option<PathBuf>,
+    /// The upper-face vertex list of --flame, one index a line, for FDD (default: the
+    /// synthetic head's).
+    #[arg(long)]
+    upper: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Skip the controllability measurement of --table1 (emotion and identity swaps).
+    #[arg(long)]
+    no_control: bool,
+    /// Also measure the baselines (FaceFormer, CodeTalker, FaceDiffuser, ProbTalk3D) on the
+    /// same clips by the same protocol, training any that is missing beside the run
+    /// (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and speech features.
+    #[arg(long)]
+    baselines: bool,
+    /// Only these baselines (comma-separated; default: all four).
+    #[arg(long, value_delimiter = ',')]
+    baseline_models: Vec<BaselineKind>,
+    /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
+    /// `paper` (the reference's).
+    #[arg(long, default_value = "quick")]
+    baseline_preset: vqvae2::Preset,
+    /// What the baselines predict: `reference` (each one's representation, BASELINES.md §0.7
+    /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
+    /// 103-parameter port, rule 2) or `both`.
+    #[arg(long, default_value = "reference")]
+    baseline_space: SpaceChoice,
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl From<EvalOptionArgs> for EvalOptions {
+    fn from(a: EvalOptionArgs) -> Self {
+        Self {
+            samples: a.samples,
+            save_samples: a.save_samples,
+            max_clips: a.max_clips,
+            flame: a.flame,
+            lips: a.lips,
+            upper: a.upper,
+            seed: a.seed,
+            no_control: a.no_control,
+            baselines: a.baselines,
+            baseline_models: a.baseline_models,
+            baseline_preset: a.baseline_preset,
+            baseline_space: a.baseline_space,
+            quiet: a.quiet,
+        }
+    }
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
@@ -44,10 +116,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
         ];
         refuse_unread(&t2, "without --table2 (its options)")?;
     }
-    a.options.check()?;
-    let run = a.run.resolve()?;
+    let options = EvalOptions::from(a.options);
+    options.check()?;
+    let run = vqface::run::RunChoice::from(a.run).resolve()?;
     if a.table1 {
-        let t = eval::table1(&run, &a.options)?;
+        let t = eval::table1(&run, &options)?;
         print!("{}", eval::table_text("Table 1", &t.rows));
         print!("\n{}", eval::sync_text(&t.measured));
         if let Some(md) = &t.control_markdown {
@@ -55,7 +128,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
     }
     if a.table2 {
-        let t = eval::table2(&run, &a.variant_runs, &a.stage2_seeds, &a.options)?;
+        let t = eval::table2(&run, &a.variant_runs, &a.stage2_seeds, &options)?;
         print!("{}", eval::table_text("Table 2 (ablations)", &t.rows));
         println!("\n{}", t.order);
         if let Some(s) = &t.seeds_order {
@@ -63,4 +136,26 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct P {
+        #[command(flatten)]
+        a: EvalOptionArgs,
+    }
+
+    /// The flags' defaults and the library's are one set of values.
+    #[test]
+    fn no_options_are_the_default_options() {
+        assert_eq!(
+            EvalOptions::from(P::parse_from(["eval"]).a),
+            EvalOptions::default()
+        );
+    }
 }

@@ -1,5 +1,6 @@
 //! `cli`: the vqface command line. Wires the research crates together.
 
+mod args;
 mod corpus_cmd;
 mod eval_cmd;
 mod flame_cmd;

@@ -5,13 +5,14 @@ use std::time::Instant;
 
 use anyhow::{Result, bail};
 use flame::npy::NpyArray;
+use vqface::encoders::SpeechKind;
 
 #[derive(clap::Args)]
 pub struct SpeechArgs {
     /// logmel, whisper (its own 30 s window), whisper-trim (audio + 1 s of padding), hubert or
     /// wav2vec2.
     #[arg(long)]
-    encoder: String,
+    encoder: SpeechKind,
     /// Model folder (Hugging Face, or CTranslate2 for Whisper; default Whisper tiny.en from setup).
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -36,8 +37,8 @@ pub fn run(a: SpeechArgs) -> Result<()> {
     {
         bail!("--fps {fps}: 1 to {MAX_FPS} frames per second");
     }
-    vqface::encoders::check_speech_weights("--weights", &a.encoder, a.weights.as_deref())?;
-    if matches!(a.encoder.as_str(), "hubert" | "wav2vec2") && a.weights.is_none() {
+    vqface::encoders::check_speech_weights("--weights", a.encoder, a.weights.as_deref())?;
+    if a.encoder.is_wav2vec2_family() && a.weights.is_none() {
         bail!(
             "--encoder {} needs --weights DIR (a Hugging Face model folder)",
             a.encoder
@@ -47,7 +48,7 @@ pub fn run(a: SpeechArgs) -> Result<()> {
     let audio = speech::load_16k(&a.audio)?;
     let started = Instant::now();
     if a.all_layers {
-        if !matches!(a.encoder.as_str(), "hubert" | "wav2vec2") {
+        if !a.encoder.is_wav2vec2_family() {
             bail!("--all-layers is for hubert and wav2vec2");
         }
         let Some(dir) = &a.weights else {
@@ -66,7 +67,7 @@ pub fn run(a: SpeechArgs) -> Result<()> {
         println!("wrote {} ({n} × {t} × {d})", a.out.display());
         return Ok(());
     }
-    let (name, enc) = vqface::encoders::speech_encoder(&a.encoder, a.weights.as_deref(), &device)?;
+    let (name, enc) = vqface::encoders::speech_encoder(a.encoder, a.weights.as_deref(), &device)?;
     let mut f = enc.encode(&audio.samples)?;
     if let Some(fps) = a.fps {
         f = f.to_frames(speech::align::face_frames(

@@ -27,78 +27,57 @@ use axum::response::{IntoResponse, Response};
 
 pub use worker::{Format, ModelSpec};
 
-/// How the server runs (the `cli serve` flags).
-#[derive(clap::Args, Debug, Clone)]
+/// How the server runs (`cli serve`'s flags are converted into one); [`Config::for_run`]
+/// gives the defaults.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Config {
-    #[command(flatten)]
     pub run: vqface::run::RunChoice,
     /// Address to listen on; localhost unless told otherwise.
-    #[arg(long, default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
     /// FLAME model for .glb / vertices (default: the synthetic head in data/).
-    #[arg(long)]
     pub flame: Option<PathBuf>,
     /// Model threads, each with its own copy of the run (each already uses every core).
-    #[arg(long, default_value_t = 1)]
     pub workers: usize,
     /// Jobs waiting beyond the running ones before requests get 503.
-    #[arg(long, default_value_t = 8)]
     pub queue: usize,
     /// Largest request body in bytes.
-    #[arg(long, default_value_t = 20 * 1024 * 1024)]
     pub max_body: usize,
     /// Longest audio, offline or streamed, in seconds.
-    #[arg(long, default_value_t = 120.0)]
     pub max_audio_s: f64,
     /// Seconds a request may wait and run before 504.
-    #[arg(long, default_value_t = 60.0)]
     pub timeout_s: f64,
     /// Seconds a client may take to send a request's headers, and again its body, before
     /// the connection is closed (headers) or answered 408 (body): a client that sends a few
     /// bytes and stops holds nothing for long.
-    #[arg(long, default_value_t = 10.0)]
     pub body_timeout_s: f64,
     /// Seconds a WebSocket stream may stay silent (no message while the server waits for
     /// one) before it is closed with an error.
-    #[arg(long, default_value_t = 10.0)]
     pub idle_timeout_s: f64,
     /// Request bodies read at once (each up to --max-body); more get 503 once their body
     /// has been read and discarded.
-    #[arg(long, default_value_t = 64)]
     pub max_uploads: usize,
     /// WebSocket streams open at once; more are closed at once with code 1013 and a reason.
-    #[arg(long, default_value_t = 16)]
     pub max_streams: usize,
     /// Largest answer in MiB: `format=json&verts=1` grows with the audio (110 s answered
     /// 836 MB); larger answers are refused with 413 before they are made.
-    #[arg(long, default_value_t = 128)]
     pub max_response_mib: usize,
     /// TCP connections open at once; more are closed on arrival.
-    #[arg(long, default_value_t = 512)]
     pub max_connections: usize,
     /// Offline windowing (as `cli generate`).
-    #[command(flatten)]
     pub windowing: vqface::service::Windowing,
     /// Streaming windowing: the look-ahead is between overlap + 3 and window + 2 frames.
-    #[arg(long, default_value_t = 32)]
     pub stream_window: usize,
-    #[arg(long, default_value_t = 8)]
     pub stream_overlap: usize,
     /// A rig's blendshape targets (OBJ folder or .glb, the FLAME model's topology): JSON
     /// answers and streamed frames then carry its weights.
-    #[arg(long)]
     pub targets: Option<PathBuf>,
     /// Also drive Unreal's Live Link from every WebSocket stream (and so the studio's live
     /// mode): the ARKit weights of --targets, UDP to HOST:PORT in the Live Link Face app's
     /// format (docs/livelink.md), each frame as soon as it is final.
-    #[arg(long, value_name = "HOST:PORT")]
     pub livelink: Option<String>,
-    #[arg(long, default_value = vqface::generate::LIVELINK_NAME)]
     pub livelink_subject: String,
-    #[arg(long, default_value = vqface::generate::LIVELINK_NAME)]
     pub livelink_device_id: String,
     /// Live Link frame rate: 30 or 60.
-    #[arg(long, default_value_t = vqface::generate::LIVELINK_FPS)]
     pub livelink_fps: u32,
 }
 
@@ -186,15 +165,30 @@ impl Config {
 
     /// The defaults for `run`, as `cli serve --run RUN` gives them.
     pub fn for_run(run: PathBuf) -> Self {
-        use clap::Parser;
-        #[derive(clap::Parser)]
-        struct P {
-            #[command(flatten)]
-            c: Config,
+        Self {
+            run: vqface::run::RunChoice::of(run),
+            addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            flame: None,
+            workers: 1,
+            queue: 8,
+            max_body: 20 * 1024 * 1024,
+            max_audio_s: 120.0,
+            timeout_s: 60.0,
+            body_timeout_s: 10.0,
+            idle_timeout_s: 10.0,
+            max_uploads: 64,
+            max_streams: 16,
+            max_response_mib: 128,
+            max_connections: 512,
+            windowing: vqface::service::Windowing::default(),
+            stream_window: 32,
+            stream_overlap: 8,
+            targets: None,
+            livelink: None,
+            livelink_subject: vqface::generate::LIVELINK_NAME.into(),
+            livelink_device_id: vqface::generate::LIVELINK_NAME.into(),
+            livelink_fps: vqface::generate::LIVELINK_FPS,
         }
-        let mut c = P::parse_from(["serve"]).c;
-        c.run = vqface::run::RunChoice::of(run);
-        c
     }
 }
 

@@ -5,18 +5,11 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use clap::Parser;
-use common::{Fixture, Reply, TrainArgs, clip_audio, data, enc, fixture, generate, http, start};
+use common::{Fixture, Reply, clip_audio, data, enc, fixture, generate, http, start};
 use futures_util::{SinkExt, StreamExt};
 use tokio_tungstenite::tungstenite::Message;
 
 mod common;
-
-#[derive(Parser)]
-struct GenArgs {
-    #[command(flatten)]
-    g: vqface::generate::GenerateRequest,
-}
 
 /// The server's default streaming windowing (`--stream-window 32 --stream-overlap 8`).
 const STREAM_WINDOWING: vqface::service::Windowing = vqface::service::Windowing {
@@ -24,37 +17,31 @@ const STREAM_WINDOWING: vqface::service::Windowing = vqface::service::Windowing 
     overlap: 8,
 };
 
-/// `cli generate` of the fixture clip's audio, two samples: its `params.npy`.
+/// `cli generate` of the fixture clip's audio, two samples (with `--baseline` if given): its
+/// `params.npy`.
 fn cli_generate(
     f: &Fixture,
     text: &str,
     subject: &str,
-    seed: &str,
-    extra: &[&str],
+    seed: u64,
+    baseline: Option<vqface::baselines::BaselineKind>,
 ) -> formats::npy::NpyArray {
     let out = tempfile::tempdir().unwrap();
-    let audio = clip_audio();
-    let mut argv = vec![
-        "generate",
-        "--audio",
-        audio.to_str().unwrap(),
-        "--text",
-        text,
-        "--subject",
-        subject,
-        "--samples",
-        "2",
-        "--seed",
+    let g = vqface::generate::GenerateRequest {
+        subject: Some(subject.into()),
+        samples: 2,
         seed,
-        "--run",
-        f.run.to_str().unwrap(),
-        "--out",
-        out.path().to_str().unwrap(),
-    ];
-    argv.extend_from_slice(extra);
-    let g = GenArgs::parse_from(argv);
-    vqface::generate::generate(&g.g).unwrap();
+        run: vqface::run::RunChoice::of(f.run.clone()),
+        baseline,
+        ..request(text, out.path())
+    };
+    vqface::generate::generate(&g).unwrap();
     formats::npy::NpyArray::read(out.path().join("params.npy")).unwrap()
+}
+
+/// `generate --audio CLIP --text TEXT --out OUT` with the defaults for the rest.
+fn request(text: &str, out: &Path) -> vqface::generate::GenerateRequest {
+    vqface::generate::GenerateRequest::new(clip_audio(), vec![text.into()], out.to_path_buf())
 }
 
 fn npy_f32(bytes: &[u8]) -> (Vec<usize>, Vec<f32>) {
@@ -79,7 +66,7 @@ fn generate_matches_the_cli_and_every_bad_input_gets_a_json_error() {
     // The same numbers as `cli generate` for the same audio, sentence, subject and seed.
     let audio = std::fs::read(clip_audio()).unwrap();
     let text = "A woman feels furious.";
-    let cli = cli_generate(f, text, &subject, "4", &[]);
+    let cli = cli_generate(f, text, &subject, 4, None);
     let q = format!("text={}&subject={subject}&samples=2&seed=4", enc(text));
     let r = generate(addr, &format!("{q}&format=npy"), &audio);
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
@@ -460,17 +447,14 @@ fn a_stream_session_gives_the_same_frames_however_the_audio_is_cut() {
 fn a_baseline_is_served_as_cli_generate_writes_it() {
     let f = fixture();
     // A tiny ProbTalk3D beside the run (its own 53 parameters, emotion-conditioned, sampled).
-    let t = TrainArgs::parse_from([
-        "train",
-        "--model",
-        "probtalk3d",
-        "--preset",
-        "tiny",
-        "--beside",
-        f.run.to_str().unwrap(),
-        "--quiet",
-    ]);
-    vqface::train::train(&t.t).unwrap();
+    let t = vqface::train::TrainRequest {
+        model: vqface::train::ModelChoice::Baseline(vqface::baselines::BaselineKind::ProbTalk3D),
+        preset: vqvae2::Preset::Tiny,
+        beside: Some(f.run.clone()),
+        quiet: true,
+        ..Default::default()
+    };
+    vqface::train::train(&t).unwrap();
     let addr = start(server::Config::for_run(f.run.clone()));
     let subject = http(addr, "GET", "/v1/info", b"").json()["subjects"][0]
         .as_str()
@@ -481,8 +465,8 @@ fn a_baseline_is_served_as_cli_generate_writes_it() {
         f,
         "A man is in a rage.",
         &subject,
-        "9",
-        &["--baseline", "probtalk3d"],
+        9,
+        Some(vqface::baselines::BaselineKind::ProbTalk3D),
     );
     let q = format!(
         "text={}&subject={subject}&samples=2&seed=9&baseline=probtalk3d",
@@ -577,23 +561,13 @@ fn live_link_carries_the_csv_of_generate_and_the_weights_of_a_stream() {
     let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = udp.local_addr().unwrap().to_string();
     let out = tempfile::tempdir().unwrap();
-    let audio = clip_audio();
-    let g = GenArgs::parse_from([
-        "generate",
-        "--audio",
-        audio.to_str().unwrap(),
-        "--text",
-        "A man feels happy.",
-        "--run",
-        f.run.to_str().unwrap(),
-        "--out",
-        out.path().to_str().unwrap(),
-        "--targets",
-        tdir.path().to_str().unwrap(),
-        "--livelink",
-        &to,
-    ]);
-    vqface::generate::generate(&g.g).unwrap();
+    let g = vqface::generate::GenerateRequest {
+        run: vqface::run::RunChoice::of(f.run.clone()),
+        targets: Some(tdir.path().to_path_buf()),
+        livelink: Some(to.clone()),
+        ..request("A man feels happy.", out.path())
+    };
+    vqface::generate::generate(&g).unwrap();
     let got = live_link_received(&udp);
     let csv = std::fs::read_to_string(out.path().join("weights_livelink.csv")).unwrap();
     let rows: Vec<Vec<f32>> = csv
@@ -607,22 +581,11 @@ fn live_link_carries_the_csv_of_generate_and_the_weights_of_a_stream() {
         assert_eq!(values, &rows[k], "frame {k}");
     }
     // Unread Live Link flags are refused; so is a rig without ARKit names.
-    let e = vqface::generate::generate(
-        &GenArgs::parse_from([
-            "generate",
-            "--audio",
-            "a.wav",
-            "--text",
-            "t",
-            "--out",
-            "o",
-            "--run",
-            f.run.to_str().unwrap(),
-            "--livelink-fps",
-            "30",
-        ])
-        .g,
-    )
+    let e = vqface::generate::generate(&vqface::generate::GenerateRequest {
+        run: vqface::run::RunChoice::of(f.run.clone()),
+        livelink_fps: 30,
+        ..vqface::generate::GenerateRequest::new("a.wav".into(), vec!["t".into()], "o".into())
+    })
     .unwrap_err()
     .to_string();
     assert!(

@@ -146,7 +146,7 @@ pub fn measure(inp: &Inputs) -> Result<Controllability> {
         .context("fitting the subject classifier")?;
 
     let (_, enc) =
-        crate::encoders::text_encoder(&cfg.text, cfg.text_weights.as_deref(), inp.device)?;
+        crate::encoders::text_encoder(cfg.text, cfg.text_weights.as_deref(), inp.device)?;
     let cache_path = inp.run.join("text_cache.json");
     let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
     let text_gen = TextGenerator::new(cfg.text_seed, false);

@@ -99,7 +99,7 @@ impl Prepared {
                     .collect::<Vec<_>>()
             })
             .collect();
-        let (_, enc) = text_encoder(&cfg.text, cfg.text_weights.as_deref(), device)?;
+        let (_, enc) = text_encoder(cfg.text, cfg.text_weights.as_deref(), device)?;
         let cache_path = run_dir.join("text_cache.json");
         let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
         let refs: Vec<&str> = all_sentences.iter().map(String::as_str).collect();
@@ -110,7 +110,7 @@ impl Prepared {
         std::fs::create_dir_all(run_dir).ok();
         cache.save(&cache_path)?;
         let text_dim = enc.dim();
-        let (_, speech_enc) = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), device)?;
+        let (_, speech_enc) = speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), device)?;
         let speech_dim = speech_enc.dim();
         let mut speech = Vec::new();
         if with_speech {

@@ -6,8 +6,82 @@ use burn::tensor::{Device, Tensor, TensorData};
 use speech::{LogMelEncoder, SpeechEncoder};
 use text::TextEncoder;
 
+use serde::{Deserialize, Serialize};
+
 use crate::bail;
 use crate::error::{Context, Result};
+
+/// A speech encoder a run names. `Auto` is resolved when a run is made (`WhisperTrim` when
+/// Whisper tiny is found, else `Logmel`), so a run records what it used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SpeechKind {
+    Auto,
+    Logmel,
+    /// Whisper's own 30 s window.
+    Whisper,
+    /// Whisper on the audio plus 1 s of its padding.
+    WhisperTrim,
+    Hubert,
+    Wav2vec2,
+}
+
+/// A text encoder a run names. `Auto` is resolved when a run is made (`Minilm` when found,
+/// else `Hashed`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TextKind {
+    Auto,
+    Minilm,
+    Clip,
+    Hashed,
+}
+
+/// Name, `FromStr` and `Display` of a kind enum, from one table of its variants.
+macro_rules! named_kind {
+    ($ty:ident, $what:literal, $($v:ident => $n:literal),+ $(,)?) => {
+        impl $ty {
+            pub const ALL: &'static [$ty] = &[$($ty::$v),+];
+
+            /// The name on the command line and in `run.json`.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($ty::$v => $n),+
+                }
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+
+            fn from_str(s: &str) -> std::result::Result<Self, String> {
+                Self::ALL.iter().copied().find(|k| k.name() == s).ok_or_else(|| {
+                    let names: Vec<&str> = Self::ALL.iter().map(|k| k.name()).collect();
+                    format!(concat!("unknown ", $what, " {:?}: {}"), s, names.join(", "))
+                })
+            }
+        }
+    };
+}
+
+named_kind!(SpeechKind, "speech encoder",
+    Auto => "auto", Logmel => "logmel", Whisper => "whisper", WhisperTrim => "whisper-trim",
+    Hubert => "hubert", Wav2vec2 => "wav2vec2");
+named_kind!(TextKind, "text encoder",
+    Auto => "auto", Minilm => "minilm", Clip => "clip", Hashed => "hashed");
+
+impl SpeechKind {
+    /// Whether the encoder loads a Hugging Face wav2vec 2.0-family folder.
+    pub fn is_wav2vec2_family(self) -> bool {
+        matches!(self, SpeechKind::Hubert | SpeechKind::Wav2vec2)
+    }
+}
 
 /// A deterministic frozen sentence encoder for machines without MiniLM or CLIP weights:
 /// every word a seeded random unit vector, a sentence the normalised mean of its words.
@@ -44,31 +118,35 @@ impl TextEncoder for HashedText {
     }
 }
 
-/// The text encoder a run names (`auto` picks MiniLM when its files are there).
+/// The text encoder a run names (`Auto` picks MiniLM when its files are there), with the
+/// kind it resolved to.
 pub fn text_encoder(
-    name: &str,
+    kind: TextKind,
     weights: Option<&Path>,
     device: &Device,
-) -> Result<(String, Box<dyn TextEncoder>)> {
+) -> Result<(TextKind, Box<dyn TextEncoder>)> {
     let minilm_dir = weights
         .map(Path::to_path_buf)
         .unwrap_or_else(default_minilm_dir);
-    match name {
-        "auto" if minilm_in(&minilm_dir) => text_encoder("minilm", Some(&minilm_dir), device),
-        "auto" | "hashed" => Ok(("hashed".into(), Box::new(HashedText { dim: 64 }))),
-        "minilm" => {
+    match kind {
+        TextKind::Auto if minilm_in(&minilm_dir) => {
+            text_encoder(TextKind::Minilm, Some(&minilm_dir), device)
+        }
+        TextKind::Auto | TextKind::Hashed => {
+            Ok((TextKind::Hashed, Box::new(HashedText { dim: 64 })))
+        }
+        TextKind::Minilm => {
             let m = text::load_minilm(&minilm_dir, device)
                 .with_context(|| format!("loading MiniLM from {}", minilm_dir.display()))?;
-            Ok(("minilm".into(), Box::new(m)))
+            Ok((TextKind::Minilm, Box::new(m)))
         }
-        "clip" => {
+        TextKind::Clip => {
             let dir = weights
                 .context("--text clip needs --text-weights DIR (a Hugging Face CLIP folder)")?;
             let m = text::load_clip(dir, device)
                 .with_context(|| format!("loading CLIP from {}", dir.display()))?;
-            Ok(("clip".into(), Box::new(m)))
+            Ok((TextKind::Clip, Box::new(m)))
         }
-        other => bail!("unknown text encoder {other:?}: auto, minilm, clip or hashed"),
     }
 }
 
@@ -83,45 +161,59 @@ fn minilm_in(dir: &Path) -> bool {
     dir.join("config.json").is_file()
 }
 
-/// Refuses weights (given by `flag`) that speech encoder `name` would not load: `logmel` has
+/// Refuses weights (given by `flag`) that speech encoder `kind` would not load: `logmel` has
 /// none, and `auto` given a folder without a Whisper model would fall back to it. (Runs are
 /// checked where their flags enter, so a run written before this check still loads.)
-pub fn check_speech_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
-    let model = (
-        whisper_in as fn(&Path) -> bool,
-        "Whisper model (model.bin or config.json)",
-    );
-    check_weights(flag, name, weights, "logmel", model)
+pub fn check_speech_weights(flag: &str, kind: SpeechKind, weights: Option<&Path>) -> Result<()> {
+    let plain = Plain {
+        is_plain: kind == SpeechKind::Logmel,
+        is_auto: kind == SpeechKind::Auto,
+        name: "logmel",
+        found: whisper_in,
+        model: "Whisper model (model.bin or config.json)",
+    };
+    check_weights(flag, weights, plain)
 }
 
-/// As [`check_speech_weights`] for text encoder `name`: `hashed` has no weights, and `auto`
+/// As [`check_speech_weights`] for text encoder `kind`: `hashed` has no weights, and `auto`
 /// falls back to it without a MiniLM model in the folder.
-pub fn check_text_weights(flag: &str, name: &str, weights: Option<&Path>) -> Result<()> {
-    let model = (minilm_in as fn(&Path) -> bool, "MiniLM model (config.json)");
-    check_weights(flag, name, weights, "hashed", model)
+pub fn check_text_weights(flag: &str, kind: TextKind, weights: Option<&Path>) -> Result<()> {
+    let plain = Plain {
+        is_plain: kind == TextKind::Hashed,
+        is_auto: kind == TextKind::Auto,
+        name: "hashed",
+        found: minilm_in,
+        model: "MiniLM model (config.json)",
+    };
+    check_weights(flag, weights, plain)
 }
 
-/// The check of both: `plain` is the encoder without weights that `auto` falls back to when
-/// `model.0` finds no model (described by `model.1`) in the folder.
-fn check_weights(
-    flag: &str,
-    name: &str,
-    weights: Option<&Path>,
-    plain: &str,
-    model: (fn(&Path) -> bool, &str),
-) -> Result<()> {
+/// The encoder without weights (`name`) that `auto` falls back to when `found` sees no
+/// `model` in the folder; whether the kind asked for is it, or `auto`.
+struct Plain {
+    is_plain: bool,
+    is_auto: bool,
+    name: &'static str,
+    found: fn(&Path) -> bool,
+    model: &'static str,
+}
+
+/// The check of both.
+fn check_weights(flag: &str, weights: Option<&Path>, plain: Plain) -> Result<()> {
     let Some(w) = weights else { return Ok(()) };
-    if name == plain {
+    if plain.is_plain {
         bail!(
-            "{flag} {}: not read by {plain} (it has no weights)",
-            w.display()
+            "{flag} {}: not read by {} (it has no weights)",
+            w.display(),
+            plain.name
         );
     }
-    if name == "auto" && !(model.0)(w) {
+    if plain.is_auto && !(plain.found)(w) {
         bail!(
-            "{flag} {}: no {} there; auto would fall back to {plain}, which has no weights",
+            "{flag} {}: no {} there; auto would fall back to {}, which has no weights",
             w.display(),
-            model.1
+            plain.model,
+            plain.name
         );
     }
     Ok(())
@@ -151,48 +243,70 @@ pub fn feature_cache_dir() -> PathBuf {
     cache_path("VQFACE_CACHE_DIR", "features")
 }
 
-/// The speech encoder a run names: `auto` is Whisper tiny with the trimmed window
-/// (`whisper-trim`) when its files are found (see `tools/setup.sh`), else `logmel`; `hubert`,
-/// `wav2vec2`, `whisper` (Whisper's own 30 s window) and `whisper-trim` load `weights`.
+/// The speech encoder a run names, with the kind it resolved to: `Auto` is Whisper tiny with
+/// the trimmed window (`WhisperTrim`) when its files are found (see `tools/setup.sh`), else
+/// `Logmel`; `Hubert`, `Wav2vec2`, `Whisper` (Whisper's own 30 s window) and `WhisperTrim`
+/// load `weights`.
 pub fn speech_encoder(
-    name: &str,
+    kind: SpeechKind,
     weights: Option<&Path>,
     device: &Device,
-) -> Result<(String, Box<dyn SpeechEncoder>)> {
+) -> Result<(SpeechKind, Box<dyn SpeechEncoder>)> {
     let whisper_dir = weights
         .map(Path::to_path_buf)
         .unwrap_or_else(default_whisper_dir);
-    match name {
-        "auto" if whisper_in(&whisper_dir) => {
-            speech_encoder("whisper-trim", Some(&whisper_dir), device)
+    match kind {
+        SpeechKind::Auto if whisper_in(&whisper_dir) => {
+            speech_encoder(SpeechKind::WhisperTrim, Some(&whisper_dir), device)
         }
-        "auto" | "logmel" => Ok(("logmel".into(), Box::new(LogMelEncoder))),
-        "whisper" | "whisper-trim" => {
+        SpeechKind::Auto | SpeechKind::Logmel => Ok((SpeechKind::Logmel, Box::new(LogMelEncoder))),
+        SpeechKind::Whisper | SpeechKind::WhisperTrim => {
             let w = speech::whisper::load(&whisper_dir, device)
                 .with_context(|| format!("loading Whisper from {}", whisper_dir.display()))?;
             // `whisper-trim` encodes the audio plus 1 s of Whisper's padding instead of the
             // whole 30 s window (see `speech::whisper::Window`): ~15× cheaper for 2 s clips.
-            let w = if name == "whisper-trim" {
+            let w = if kind == SpeechKind::WhisperTrim {
                 w.with_window(speech::whisper::Window::Trimmed {
                     context: speech::whisper::TRIM_CONTEXT,
                 })
             } else {
                 w
             };
-            Ok((name.into(), Box::new(w)))
+            Ok((kind, Box::new(w)))
         }
-        "hubert" | "wav2vec2" => {
+        SpeechKind::Hubert | SpeechKind::Wav2vec2 => {
             let dir = weights.with_context(|| {
-                format!("--speech {name} needs --speech-weights DIR (a Hugging Face model folder)")
+                format!("--speech {kind} needs --speech-weights DIR (a Hugging Face model folder)")
             })?;
             let m = speech::wav2vec2::load(dir, device)
-                .with_context(|| format!("loading {name} from {}", dir.display()))?;
-            Ok((name.into(), Box::new(m)))
+                .with_context(|| format!("loading {kind} from {}", dir.display()))?;
+            Ok((kind, Box::new(m)))
         }
-        other => {
-            bail!(
-                "unknown speech encoder {other:?}: auto, logmel, whisper, whisper-trim, hubert or wav2vec2"
-            )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{SpeechKind, TextKind};
+
+    /// The command-line name, `Display` and the `run.json` spelling are one name per kind, so
+    /// runs written when the kinds were strings keep loading.
+    #[test]
+    fn kinds_read_and_write_their_run_json_names() {
+        for &k in SpeechKind::ALL {
+            assert_eq!(k.name().parse::<SpeechKind>(), Ok(k));
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name());
         }
+        for &k in TextKind::ALL {
+            assert_eq!(k.name().parse::<TextKind>(), Ok(k));
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name());
+        }
+        let old: SpeechKind = serde_json::from_str("\"whisper-trim\"").unwrap();
+        assert_eq!(old, SpeechKind::WhisperTrim);
+        let e = "mfcc".parse::<SpeechKind>().unwrap_err();
+        assert!(
+            e.contains("unknown speech encoder \"mfcc\"") && e.contains("wav2vec2"),
+            "{e}"
+        );
     }
 }

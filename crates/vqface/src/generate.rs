@@ -13,64 +13,47 @@ use crate::error::{Context, Result};
 use crate::run::RunChoice;
 use crate::service::{KeyedText, Request, Service, Source, Windowing};
 
-/// What to generate: the `cli generate` flags (the type doubles as their argument group).
-#[derive(clap::Args, Clone, Debug)]
+/// What to generate (`cli generate`'s flags are converted into one); [`GenerateRequest::new`]
+/// gives the flags' defaults for the rest.
+#[derive(Clone, Debug, PartialEq)]
 pub struct GenerateRequest {
     /// Speech: WAV, FLAC, MP3, M4A/AAC, Ogg Vorbis; any rate and channel count.
-    #[arg(long)]
     pub audio: PathBuf,
     /// The emotion sentence, e.g. "A woman feels furious.". Repeat it with times in seconds
     /// for emotion that changes over time: `--text "A man feels calm.@0" --text "A man feels
     /// furious.@2.5"` (the conditioning is interpolated between keys, frame by frame).
-    #[arg(long, required = true)]
     pub text: Vec<String>,
     /// A training subject id (its identity one-hot); unknown ids use the zero vector.
-    #[arg(long)]
     pub subject: Option<String>,
     /// Sampled generations: sample k is drawn with seed SEED + k.
-    #[arg(long, default_value_t = 1)]
     pub samples: usize,
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long)]
     pub out: PathBuf,
-    #[command(flatten)]
     pub run: RunChoice,
     /// FLAME model (default: the synthetic head in data/).
-    #[arg(long)]
     pub flame: Option<PathBuf>,
     /// Shape (300,) .npy for the vertices (default zeros).
-    #[arg(long)]
     pub shape: Option<PathBuf>,
     /// Also write the vertices, OUT/verts.npy ((T, V, 3), or (S, T, V, 3)), decoded and
     /// written in chunks (an hour of speech is ~5 GB of vertices: off by default).
-    #[arg(long)]
     pub verts: bool,
     /// Also write one OBJ per frame (first sample) under OUT/obj/.
-    #[arg(long)]
     pub obj: bool,
     /// Also render OUT/face.mp4 with the audio (needs ffmpeg).
-    #[arg(long)]
     pub video: bool,
-    #[command(flatten)]
     pub windowing: Windowing,
     /// Also solve blendshape weights of this rig for the first sample (a folder of OBJ targets
     /// or a .glb with morph targets, in the FLAME model's topology): OUT/weights.json,
     /// weights_livelink.csv, blendshapes.glb.
-    #[arg(long)]
     pub targets: Option<PathBuf>,
     /// Also stream the solved ARKit weights (of --targets with ARKit names) to Unreal's Live
     /// Link as the Live Link Face app does, UDP to HOST:PORT (Unreal listens on 11111), at the
     /// audio's clock; the blendshape outputs are then written at --livelink-fps too.
-    #[arg(long, value_name = "HOST:PORT")]
     pub livelink: Option<String>,
     /// The Live Link subject name Unreal shows.
-    #[arg(long, default_value = LIVELINK_NAME)]
     pub livelink_subject: String,
-    #[arg(long, default_value = LIVELINK_NAME)]
     pub livelink_device_id: String,
     /// Live Link frame rate: 30 or 60 (the app's rates).
-    #[arg(long, default_value_t = LIVELINK_FPS)]
     pub livelink_fps: u32,
     /// Generate with a Table 1 baseline trained beside the run instead of vqface, in FLAME
     /// parameters: `probtalk3d` (its 53 scaled parameters, `RUN/baselines/probtalk3d-params53/`)
@@ -79,12 +62,39 @@ pub struct GenerateRequest {
     /// --baselines`. FaceFormer and CodeTalker have no emotion input (the sentence is not
     /// used) and are deterministic; FaceDiffuser and ProbTalk3D take the emotion and
     /// intensity the sentence's emotion words name, and sample.
-    #[arg(long, value_name = "faceformer|codetalker|facediffuser|probtalk3d")]
     pub baseline: Option<crate::baselines::BaselineKind>,
     /// For an emotion-conditioned baseline: the emotion label `NAME` or `NAME:LEVEL` (level
     /// 1–3) instead of the one the sentence's words name.
-    #[arg(long)]
     pub emotion: Option<String>,
+}
+
+impl GenerateRequest {
+    /// `audio` with the sentence keys `text` into `out`, one sample of seed 0 from the newest
+    /// run under `runs/`, parameters only.
+    pub fn new(audio: PathBuf, text: Vec<String>, out: PathBuf) -> Self {
+        Self {
+            audio,
+            text,
+            subject: None,
+            samples: 1,
+            seed: 0,
+            out,
+            run: RunChoice::default(),
+            flame: None,
+            shape: None,
+            verts: false,
+            obj: false,
+            video: false,
+            windowing: Windowing::default(),
+            targets: None,
+            livelink: None,
+            livelink_subject: LIVELINK_NAME.into(),
+            livelink_device_id: LIVELINK_NAME.into(),
+            livelink_fps: LIVELINK_FPS,
+            baseline: None,
+            emotion: None,
+        }
+    }
 }
 
 /// The default Live Link subject name and device id.

@@ -28,10 +28,10 @@ pub struct RunConfig {
     /// Use only the first N clips (sorted by name); for tests and smoke runs.
     #[serde(default)]
     pub max_clips: Option<usize>,
-    pub speech: String,
+    pub speech: crate::encoders::SpeechKind,
     #[serde(default)]
     pub speech_weights: Option<PathBuf>,
-    pub text: String,
+    pub text: crate::encoders::TextKind,
     #[serde(default)]
     pub text_weights: Option<PathBuf>,
     pub text_seed: u64,
@@ -39,7 +39,7 @@ pub struct RunConfig {
     /// takes one of them at random, as the reference draws a fresh sentence per epoch).
     #[serde(default = "one")]
     pub text_variants: usize,
-    pub backend: String,
+    pub backend: vqvae2::Backend,
     /// Training crop length in frames.
     pub window: usize,
     /// Training subjects (identity one-hot order).
@@ -182,13 +182,6 @@ pub fn augment_configs(preset: Preset) -> (Augment, Augment) {
     }
 }
 
-/// A flag group as an empty command line gives it: every flag at its clap default (so that
-/// "was this flag set" is asked of one source of defaults, the `#[arg]` attributes).
-pub fn flag_defaults<T: clap::Args + clap::FromArgMatches>() -> T {
-    let m = T::augment_args(clap::Command::new("defaults")).get_matches_from(["defaults"]);
-    T::from_arg_matches(&m).expect("an empty command line parses to the defaults")
-}
-
 /// Refuses the flags of `flags` that are set (`true`), naming them: `--a, --b: not read
 /// {why}`. A flag the command would not read is an error, not ignored.
 pub fn refuse_unread(flags: &[(&str, bool)], why: &str) -> Result<()> {
@@ -199,19 +192,27 @@ pub fn refuse_unread(flags: &[(&str, bool)], why: &str) -> Result<()> {
     bail!("{}: not read {why}", set.join(", "))
 }
 
-/// Which run a command uses: `--run DIR`, else the newest under `--runs` (the flags of
-/// `generate`, `eval` and `serve`; the type doubles as their argument group).
-#[derive(clap::Args, Clone, Debug, PartialEq)]
+/// Which run a command uses: `run`, else the newest under `runs` (`--run` and `--runs` of
+/// `generate`, `eval` and `serve`).
+#[derive(Clone, Debug, PartialEq)]
 pub struct RunChoice {
     /// The run (default: the newest under --runs).
-    #[arg(long)]
     pub run: Option<PathBuf>,
-    #[arg(long, default_value = DEFAULT_RUNS)]
     pub runs: PathBuf,
 }
 
 /// Where runs are kept unless `--runs` says otherwise.
 pub const DEFAULT_RUNS: &str = "runs";
+
+impl Default for RunChoice {
+    /// The newest run under `runs/`.
+    fn default() -> Self {
+        Self {
+            run: None,
+            runs: PathBuf::from(DEFAULT_RUNS),
+        }
+    }
+}
 
 impl RunChoice {
     /// This run directory.

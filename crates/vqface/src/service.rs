@@ -157,20 +157,18 @@ impl Condition {
     }
 }
 
-/// How offline generation cuts long audio: the `--window` and `--overlap` flags of
-/// `generate` and `serve` (the type doubles as their argument group).
-#[derive(clap::Args, Clone, Copy, Debug, PartialEq, Eq)]
+/// How offline generation cuts long audio (`--window` and `--overlap` of `generate` and
+/// `serve`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Windowing {
     /// Window and overlap in frames for long audio (window: a multiple of 16, at least 32;
     /// overlap: at most half the window).
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_WINDOW)]
     pub window: usize,
-    #[arg(long, default_value_t = vqvae2::generator::DEFAULT_OVERLAP)]
     pub overlap: usize,
 }
 
 impl Default for Windowing {
-    /// The flags' defaults.
+    /// vqvae2's default window and overlap.
     fn default() -> Self {
         Self {
             window: vqvae2::generator::DEFAULT_WINDOW,
@@ -186,9 +184,9 @@ pub struct Service {
     pub cfg: RunConfig,
     pub device: Device,
     pub generator: Generator,
-    pub speech_name: String,
+    pub speech_name: crate::encoders::SpeechKind,
     speech: Arc<dyn SpeechEncoder>,
-    pub text_name: String,
+    pub text_name: crate::encoders::TextKind,
     text: Arc<dyn TextEncoder>,
 }
 
@@ -197,13 +195,13 @@ impl Service {
     pub fn load(run: &Path, windowing: Windowing) -> Result<Self> {
         let Windowing { window, overlap } = windowing;
         let cfg = RunConfig::read(&run.join("run.json"))?;
-        let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+        let device = cfg.backend.device().map_err(Error::msg)?;
         let generator = load_generator(run, &cfg, &device)?
             .with_window(window, overlap)
             .map_err(|e| Error::msg(format!("--window/--overlap: {e}")))?;
         let (speech_name, speech) =
-            speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?;
-        let (text_name, text) = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?;
+            speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), &device)?;
+        let (text_name, text) = text_encoder(cfg.text, cfg.text_weights.as_deref(), &device)?;
         Ok(Self {
             run: run.to_path_buf(),
             cfg,

@@ -11,100 +11,108 @@ use vqvae2::{Preset, Stage1Config, Stage2Config, Variant};
 use crate::bail;
 use crate::baselines::BaselineKind;
 use crate::dataset::Prepared;
-use crate::encoders::{default_minilm_dir, default_whisper_dir, speech_encoder, text_encoder};
+use crate::encoders::{
+    SpeechKind, TextKind, default_minilm_dir, default_whisper_dir, speech_encoder, text_encoder,
+};
 use crate::error::{Context, Error, Result};
-use crate::run::{RunConfig, augment_configs, checkpoint, flag_defaults, train_configs};
+use crate::run::{RunConfig, augment_configs, checkpoint, train_configs};
 
-/// What to train: the `cli train` flags (the type doubles as their argument group, so flags
-/// and library options cannot drift apart).
-#[derive(clap::Args, Clone, Debug)]
+/// What to train (`cli train`'s flags are converted into one). `Default` is the main job:
+/// vqface, `quick`, both stages, on the synthetic corpus.
+#[derive(Clone, Debug, PartialEq)]
 pub struct TrainRequest {
     /// What to train: vqface, or a baseline of Table 1 beside a vqface run (faceformer,
     /// codetalker, facediffuser, probtalk3d; on the run's corpus, split and speech features,
     /// into RUN/baselines/NAME-SPACE/, with --preset quick or paper).
-    #[arg(long, default_value = "vqface")]
     pub model: ModelChoice,
     /// For a baseline: the vqface run it is trained beside (default: the newest under --runs).
-    #[arg(long)]
     pub beside: Option<PathBuf>,
     /// For a baseline: what it predicts, `reference` (its own, BASELINES.md §0.7 rule 1:
     /// vertices, or ProbTalk3D's 53 scaled parameters), `vertices`, `params` (the
     /// 103-parameter port, rule 2) or `params53`.
-    #[arg(long, default_value = "reference")]
     pub space: crate::baselines::TrainSpace,
     /// The corpus's FLAME model (default: the synthetic head in data/): where a vertex-space
     /// baseline's vertices come from (`eval --flame` must name the same) and, with `--lips`,
     /// what the lip-vertex term of stage 1 (`w_lip`, on in `quick`) is computed from.
-    #[arg(long)]
     pub flame: Option<PathBuf>,
     /// The lip vertex list of `--flame` (one index a line, as `eval --lips`) for the
     /// lip-vertex term (default: the synthetic head's, which only fits the synthetic head).
-    #[arg(long)]
     pub lips: Option<PathBuf>,
     /// Prepared corpus (default: the synthetic talking corpus in data/).
-    #[arg(long)]
     pub corpus: Option<PathBuf>,
     /// Model size and recipe: quick (default, ~10 min on 2 cores), tiny, paper.
-    #[arg(long, default_value = "quick")]
     pub preset: Preset,
     /// 1, 2 or both.
-    #[arg(long, default_value = "both")]
     pub stage: Stage,
     /// full, no-st, no-qtop, no-st-qtop (Table 2).
-    #[arg(long, default_value = "full")]
     pub variant: Variant,
     /// Speech encoder: auto (whisper-trim when Whisper tiny is found, else logmel), logmel,
     /// whisper (its own 30 s window), whisper-trim, hubert, wav2vec2.
-    #[arg(long, default_value = "auto")]
-    pub speech: String,
-    #[arg(long)]
+    pub speech: SpeechKind,
     pub speech_weights: Option<PathBuf>,
     /// Text encoder: auto (MiniLM when found, else hashed), minilm, clip, hashed.
-    #[arg(long, default_value = "auto")]
-    pub text: String,
-    #[arg(long)]
+    pub text: TextKind,
     pub text_weights: Option<PathBuf>,
     /// flex (CPU) or wgpu (needs the vqvae2/wgpu feature).
-    #[arg(long, default_value = "flex")]
-    pub backend: String,
+    pub backend: vqvae2::Backend,
     /// Epochs of each stage (overrides the preset).
-    #[arg(long)]
     pub epochs: Option<usize>,
     /// Epochs of stage 2 only (overrides --epochs for stage 2).
-    #[arg(long)]
     pub epochs2: Option<usize>,
     /// Continue this run directory.
-    #[arg(long)]
     pub resume: Option<PathBuf>,
     /// A run configuration (JSON or TOML, the format of run.json) instead of the flags.
-    #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run directory name under --runs (default: derived from corpus, preset and variant).
-    #[arg(long)]
     pub name: Option<String>,
-    #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
     /// Replace a run of the same --name under --runs (without it, an existing run is never
     /// trained over: --resume continues it).
-    #[arg(long)]
     pub overwrite: bool,
-    /// auto (sentence where the corpus records sentence ranges, else reference), sentence
-    /// (sentence-disjoint, unseen-voice test), reference (80/10/10 clips, seed 42, the paper's
-    /// protocol on 3DMEAD) or benchmark (ProbTalk3D's MEAD sentence numbers).
-    #[arg(long, default_value = "auto")]
-    pub split: String,
+    /// The split; `None` (auto): sentence where the corpus records sentence ranges, else
+    /// reference.
+    pub split: Option<SplitKind>,
     /// Use a subset of N clips (smoke tests).
-    #[arg(long)]
     pub max_clips: Option<usize>,
     /// Sentences drawn per clip for training (1 = one fixed sentence per clip; more = a fresh
     /// one per training item, as the reference draws per epoch).
-    #[arg(long, default_value_t = 1)]
     pub text_variants: usize,
     /// Training crop length in frames (with the matching audio span).
-    #[arg(long, default_value_t = corpus::batch::DEFAULT_WINDOW)]
     pub window: usize,
-    #[arg(long)]
     pub quiet: bool,
+}
+
+impl Default for TrainRequest {
+    fn default() -> Self {
+        Self {
+            model: ModelChoice::Vqface,
+            beside: None,
+            space: crate::baselines::TrainSpace::Reference,
+            flame: None,
+            lips: None,
+            corpus: None,
+            preset: Preset::Quick,
+            stage: Stage::Both,
+            variant: Variant::Full,
+            speech: SpeechKind::Auto,
+            speech_weights: None,
+            text: TextKind::Auto,
+            text_weights: None,
+            backend: vqvae2::Backend::Flex,
+            epochs: None,
+            epochs2: None,
+            resume: None,
+            config: None,
+            name: None,
+            runs: PathBuf::from(crate::run::DEFAULT_RUNS),
+            overwrite: false,
+            split: None,
+            max_clips: None,
+            text_variants: 1,
+            window: corpus::batch::DEFAULT_WINDOW,
+            quiet: false,
+        }
+    }
 }
 
 impl TrainRequest {
@@ -119,14 +127,14 @@ impl TrainRequest {
             name: dir.file_name().map(|n| n.to_string_lossy().into_owned()),
             runs,
             quiet,
-            ..flag_defaults()
+            ..Self::default()
         }
     }
 
     /// Refuses the flags that this way of training would not read (set to other than their
     /// defaults), naming them: each was once taken and silently ignored.
     fn check_read(&self) -> Result<()> {
-        let d: Self = flag_defaults();
+        let d = Self::default();
         let recorded = [
             ("--corpus", self.corpus != d.corpus),
             ("--preset", self.preset != d.preset),
@@ -222,10 +230,10 @@ fn resolve(a: &TrainRequest) -> Result<RunConfig> {
 fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
     crate::encoders::check_speech_weights(
         "--speech-weights",
-        &a.speech,
+        a.speech,
         a.speech_weights.as_deref(),
     )?;
-    crate::encoders::check_text_weights("--text-weights", &a.text, a.text_weights.as_deref())?;
+    crate::encoders::check_text_weights("--text-weights", a.text, a.text_weights.as_deref())?;
     let corpus = a
         .corpus
         .clone()
@@ -234,16 +242,17 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
     let stage2 = Stage2Config::preset(a.preset);
     let (train1, train2) = train_configs(a.preset);
     let (augment1, augment2) = augment_configs(a.preset);
-    let split: SplitKind = if a.split == "auto" {
-        let c = corpus::Corpus::open(&corpus)
-            .with_context(|| format!("opening corpus {}", corpus.display()))?;
-        if c.index.sentence_split.is_some() {
-            SplitKind::Sentence
-        } else {
-            SplitKind::Reference
+    let split = match a.split {
+        Some(kind) => kind,
+        None => {
+            let c = corpus::Corpus::open(&corpus)
+                .with_context(|| format!("opening corpus {}", corpus.display()))?;
+            if c.index.sentence_split.is_some() {
+                SplitKind::Sentence
+            } else {
+                SplitKind::Reference
+            }
         }
-    } else {
-        a.split.parse().map_err(Error::msg)?
     };
     if a.window < 16 {
         bail!("--window {}: at least 16 frames", a.window);
@@ -255,13 +264,13 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
         split,
         split_seed: corpus::split::REFERENCE_SEED,
         max_clips: a.max_clips,
-        speech: a.speech.clone(),
+        speech: a.speech,
         speech_weights: a.speech_weights.clone(),
-        text: a.text.clone(),
+        text: a.text,
         text_weights: a.text_weights.clone(),
         text_seed: 0,
         text_variants: a.text_variants.max(1),
-        backend: a.backend.clone(),
+        backend: a.backend,
         window: a.window,
         subjects: Vec::new(),
         stage1,
@@ -365,7 +374,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
         }
     };
     let stages = a.stage.trains();
-    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+    let device = cfg.backend.device().map_err(Error::msg)?;
     // A folder this call makes is removed again if training fails before it is a run.
     let made = NewFolder::create(&dir)?;
     // One training process per run directory, for as long as it trains.
@@ -475,7 +484,7 @@ fn train_baseline(a: &TrainRequest, kind: BaselineKind) -> Result<PathBuf> {
     };
     let cfg = RunConfig::read(&run.join("run.json"))
         .with_context(|| format!("{}: not a vqface run directory (--beside)", run.display()))?;
-    let device = vqvae2::device_from_name(&cfg.backend).map_err(crate::Error::msg)?;
+    let device = cfg.backend.device().map_err(crate::Error::msg)?;
     let model = crate::assets::load_flame(a.flame.as_deref())?;
     let data = Prepared::load(&cfg, &run, &device, true, a.quiet)?;
     let layer = flame::FlameLayer::new(&model, &device);
@@ -530,15 +539,15 @@ fn new_run(a: &TrainRequest) -> Result<(PathBuf, RunConfig)> {
         format!("{stem}-{}-{}-{secs}", cfg.preset, cfg.stage1.variant.name())
     });
     // Resolve "auto" encoders now, so the run records what it used.
-    let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
-    cfg.text = text_encoder(&cfg.text, cfg.text_weights.as_deref(), &device)?.0;
-    if cfg.text == "minilm" && cfg.text_weights.is_none() {
+    let device = cfg.backend.device().map_err(Error::msg)?;
+    cfg.text = text_encoder(cfg.text, cfg.text_weights.as_deref(), &device)?.0;
+    if cfg.text == TextKind::Minilm && cfg.text_weights.is_none() {
         cfg.text_weights = Some(default_minilm_dir());
     }
-    if cfg.speech == "auto" && default_whisper_dir().join("model.bin").is_file() {
+    if cfg.speech == SpeechKind::Auto && default_whisper_dir().join("model.bin").is_file() {
         cfg.speech_weights = Some(default_whisper_dir());
     }
-    cfg.speech = speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
+    cfg.speech = speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), &device)?.0;
     check_run_name(&name)?;
     let dir = a.runs.join(name);
     check_new_run_dir(&dir, a.overwrite)?;

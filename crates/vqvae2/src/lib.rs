@@ -36,18 +36,58 @@ pub use stage1::{Batch, Stage1, Stage1Output};
 pub use stage2::{Stage2, Stage2Batch, Stage2Config};
 pub use transformer::Transformer;
 
-/// The compute device named on a command line: `flex` (CPU, always built) or `wgpu` (GPU, with
-/// the crate's `wgpu` feature).
-pub fn device_from_name(name: &str) -> Result<burn::tensor::Device, String> {
-    match name {
-        "flex" | "cpu" => Ok(burn::tensor::Device::flex()),
-        #[cfg(feature = "wgpu")]
-        "wgpu" => Ok(burn::tensor::Device::wgpu(Default::default())),
-        #[cfg(not(feature = "wgpu"))]
-        "wgpu" => {
-            Err("this build has no wgpu backend: rebuild with `--features vqvae2/wgpu`".into())
+/// The compute backend a run names: `flex` (the CPU, always built) or `wgpu` (a GPU, with
+/// the crate's `wgpu` feature). `cpu` is read as `flex`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    #[serde(alias = "cpu")]
+    Flex,
+    Wgpu,
+}
+
+impl Backend {
+    pub const ALL: [Backend; 2] = [Backend::Flex, Backend::Wgpu];
+
+    /// The name on the command line and in `run.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Flex => "flex",
+            Backend::Wgpu => "wgpu",
         }
-        other => Err(format!("unknown backend {other:?}: expected flex or wgpu")),
+    }
+
+    /// The device, or why this build has none for the backend.
+    pub fn device(self) -> Result<burn::tensor::Device, String> {
+        match self {
+            Backend::Flex => Ok(burn::tensor::Device::flex()),
+            #[cfg(feature = "wgpu")]
+            Backend::Wgpu => Ok(burn::tensor::Device::wgpu(Default::default())),
+            #[cfg(not(feature = "wgpu"))]
+            Backend::Wgpu => {
+                Err("this build has no wgpu backend: rebuild with `--features vqvae2/wgpu`".into())
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cpu" => Ok(Backend::Flex),
+            _ => Self::ALL
+                .into_iter()
+                .find(|b| b.name() == s)
+                .ok_or_else(|| format!("unknown backend {s:?}: expected flex or wgpu")),
+        }
     }
 }
 

@@ -51,15 +51,14 @@ fn usage_statistics() {
 
 #[test]
 fn backends_are_chosen_by_name() {
-    assert!(vqvae2::device_from_name("flex").is_ok());
-    let e = vqvae2::device_from_name("tpu").unwrap_err();
+    use vqvae2::Backend;
+    assert_eq!("flex".parse::<Backend>(), Ok(Backend::Flex));
+    assert_eq!("cpu".parse::<Backend>(), Ok(Backend::Flex));
+    assert!(Backend::Flex.device().is_ok());
+    let e = "tpu".parse::<Backend>().unwrap_err();
     assert!(e.contains("flex or wgpu"), "{e}");
     #[cfg(not(feature = "wgpu"))]
-    assert!(
-        vqvae2::device_from_name("wgpu")
-            .unwrap_err()
-            .contains("features")
-    );
+    assert!(Backend::Wgpu.device().unwrap_err().contains("features"));
 }
 
 #[test]

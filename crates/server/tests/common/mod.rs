@@ -7,14 +7,6 @@ use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use clap::Parser;
-
-#[derive(Parser)]
-pub struct TrainArgs {
-    #[command(flatten)]
-    pub t: vqface::train::TrainRequest,
-}
-
 pub struct Fixture {
     _dir: tempfile::TempDir,
     pub run: PathBuf,
@@ -34,14 +26,26 @@ pub fn fixture() -> &'static Fixture {
     F.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let runs = dir.path().join("runs");
-        let a = TrainArgs::parse_from(
-            "train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t"
-                .split(' ')
-                .chain(["--quiet", "--runs", runs.to_str().unwrap()]),
-        );
-        let run = vqface::train::train(&a.t).unwrap();
+        let run = vqface::train::train(&tiny_run(&runs)).unwrap();
         Fixture { _dir: dir, run }
     })
+}
+
+/// `train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t
+/// --quiet --runs RUNS`.
+pub fn tiny_run(runs: &Path) -> vqface::train::TrainRequest {
+    use vqface::encoders::{SpeechKind, TextKind};
+    vqface::train::TrainRequest {
+        preset: vqvae2::Preset::Tiny,
+        max_clips: Some(30),
+        epochs: Some(1),
+        speech: SpeechKind::Logmel,
+        text: TextKind::Hashed,
+        name: Some("t".into()),
+        quiet: true,
+        runs: runs.to_path_buf(),
+        ..Default::default()
+    }
 }
 
 /// Starts a server on a free port; returns its address.

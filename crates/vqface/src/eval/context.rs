@@ -27,7 +27,7 @@ impl<'a> EvalContext<'a> {
     /// minutes of feature extraction), then the data, the FLAME model and the regions.
     pub(super) fn load(run: &'a Path, a: &'a EvalOptions) -> Result<Self> {
         let cfg = RunConfig::read(&run.join("run.json"))?;
-        let device = vqvae2::device_from_name(&cfg.backend).map_err(Error::msg)?;
+        let device = cfg.backend.device().map_err(Error::msg)?;
         let generator = pipeline::load_generator(run, &cfg, &device)
             .with_context(|| format!("loading the model of run {}", run.display()))?;
         let data = Prepared::load(&cfg, run, &device, true, a.quiet)?;

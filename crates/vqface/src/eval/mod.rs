@@ -44,53 +44,61 @@ pub use rows::{Part, Row, RowKey, RowSource, Seeds, Speed, find};
 pub use table2::{Table2, table2};
 pub use tables::{sync_text, table_text};
 
-/// How a run is measured: the `cli eval` options (the type doubles as their argument group).
-#[derive(clap::Args, Clone, Debug)]
+/// How a run is measured (`cli eval`'s options are converted into one). `Default` is what
+/// `eval --table1` measures without options.
+#[derive(Clone, Debug, PartialEq)]
 pub struct EvalOptions {
     /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2; at most 100).
-    #[arg(long, default_value_t = 10)]
     pub samples: usize,
     /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy` (S, T, 103).
-    #[arg(long)]
     pub save_samples: bool,
     /// Evaluate only the first N test clips.
-    #[arg(long)]
     pub max_clips: Option<usize>,
     /// FLAME model (default: the synthetic head in data/) and its region files.
-    #[arg(long)]
     pub flame: Option<PathBuf>,
     /// The lip vertex list of --flame, one index a line, for LVE (default: the synthetic
     /// head's).
-    #[arg(long)]
     pub lips: Option<PathBuf>,
     /// The upper-face vertex list of --flame, one index a line, for FDD (default: the
     /// synthetic head's).
-    #[arg(long)]
     pub upper: Option<PathBuf>,
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Skip the controllability measurement of --table1 (emotion and identity swaps).
-    #[arg(long)]
     pub no_control: bool,
     /// Also measure the baselines (FaceFormer, CodeTalker, FaceDiffuser, ProbTalk3D) on the
     /// same clips by the same protocol, training any that is missing beside the run
     /// (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and speech features.
-    #[arg(long)]
     pub baselines: bool,
     /// Only these baselines (comma-separated; default: all four).
-    #[arg(long, value_delimiter = ',')]
     pub baseline_models: Vec<crate::baselines::BaselineKind>,
     /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
     /// `paper` (the reference's).
-    #[arg(long, default_value = "quick")]
     pub baseline_preset: vqvae2::Preset,
     /// What the baselines predict: `reference` (each one's representation, BASELINES.md §0.7
     /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
     /// 103-parameter port, rule 2) or `both`.
-    #[arg(long, default_value = "reference")]
     pub baseline_space: crate::baselines::SpaceChoice,
-    #[arg(long)]
     pub quiet: bool,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self {
+            samples: 10,
+            save_samples: false,
+            max_clips: None,
+            flame: None,
+            lips: None,
+            upper: None,
+            seed: 0,
+            no_control: false,
+            baselines: false,
+            baseline_models: Vec::new(),
+            baseline_preset: vqvae2::Preset::Quick,
+            baseline_space: crate::baselines::SpaceChoice::Reference,
+            quiet: false,
+        }
+    }
 }
 
 impl EvalOptions {
@@ -106,7 +114,7 @@ impl EvalOptions {
             bail!("--max-clips 0: evaluate at least one clip");
         }
         if !self.baselines {
-            let d: Self = crate::run::flag_defaults();
+            let d = Self::default();
             let unread = [
                 (
                     "--baseline-models",

@@ -66,7 +66,7 @@ pub(super) fn measure_speeds(cx: &EvalContext<'_>) -> Result<Speeds> {
     let n = (SPEED_SECONDS * speech::SPEECH_RATE as f64) as usize;
     let audio: Vec<f32> = clip.samples.iter().copied().cycle().take(n).collect();
     let (_, encoder) =
-        crate::encoders::speech_encoder(&cfg.speech, cfg.speech_weights.as_deref(), device)?;
+        crate::encoders::speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), device)?;
     let frames = crate::service::Service::frames_of(n);
     let mut features = Vec::new();
     let encoder_s = timed(|| {

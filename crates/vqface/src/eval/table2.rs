@@ -324,7 +324,7 @@ pub(super) fn stage2_seed_run(dir: &Path, seed: u64, quiet: bool) -> Result<Path
         resume: Some(out.clone()),
         stage: crate::train::Stage::Two,
         quiet,
-        ..crate::run::flag_defaults()
+        ..Default::default()
     };
     crate::train::train(&request)?;
     Ok(out)
