@@ -223,7 +223,7 @@ pub fn all() -> Result<Vec<Target>> {
             let v: serde_json::Value = serde_json::from_slice(bytes).map_err(err)?;
             if let Ok(c) = serde_json::from_value::<vqvae2::Stage1Config>(v["model"].clone()) {
                 // A configuration that parses is validated before anything is built.
-                c.validate()?;
+                c.validate().map_err(err)?;
             }
             let _ = serde_json::from_value::<vqvae2::train::TrainConfig>(v["train"].clone());
             let _ = serde_json::from_value::<vqvae2::Stage2Config>(v["stage2"].clone());

@@ -64,21 +64,43 @@ impl Mask {
     }
 }
 
-/// Masks at the five resolutions the model uses.
+/// Masks at the five resolutions the model uses: T, T/2, T/4, T/8 (`z_bottom`'s) and T/16
+/// (`z_top`'s), the padded length a multiple of 16.
 #[derive(Debug, Clone)]
 pub struct Masks {
-    /// T, T/2, T/4, T/8, T/16 (padded length a multiple of 16).
-    pub levels: Vec<Mask>,
+    levels: [Mask; 5],
 }
 
 impl Masks {
     pub fn new(lengths: &[usize], t_padded: usize, device: &Device) -> Self {
-        let mut levels = vec![Mask::new(lengths, t_padded, device)];
-        for _ in 0..4 {
-            let next = levels.last().expect("level").halve(device);
-            levels.push(next);
+        let t = Mask::new(lengths, t_padded, device);
+        let t2 = t.halve(device);
+        let t4 = t2.halve(device);
+        let t8 = t4.halve(device);
+        let t16 = t8.halve(device);
+        Self {
+            levels: [t, t2, t4, t8, t16],
         }
-        Self { levels }
+    }
+
+    /// The mask at T / 2^`halvings` (0 to 4).
+    pub fn level(&self, halvings: usize) -> &Mask {
+        &self.levels[halvings]
+    }
+
+    /// The face frames' mask (T).
+    pub fn frames(&self) -> &Mask {
+        &self.levels[0]
+    }
+
+    /// The bottom level's mask (T/8, `z_bottom`).
+    pub fn bottom(&self) -> &Mask {
+        &self.levels[3]
+    }
+
+    /// The top level's mask (T/16, `z_top`).
+    pub fn top(&self) -> &Mask {
+        &self.levels[4]
     }
 }
 

@@ -244,54 +244,85 @@ impl Stage1Config {
     }
 
     /// Checks the sizes fit together.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.d_model == 0 || self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
-            return Err(format!(
-                "d_model {} must be a positive multiple of n_heads {}",
-                self.d_model, self.n_heads
-            ));
+            return Err(ConfigError::Heads {
+                d_model: self.d_model,
+                n_heads: self.n_heads,
+            });
         }
         if !self.d_model.is_multiple_of(2) {
-            return Err("d_model must be even (sinusoidal positions)".into());
+            return Err(ConfigError::OddWidth);
         }
         if self.face_dim <= flame_dims::EXPR {
-            return Err(format!(
-                "face_dim {} must exceed the {} expression components",
-                self.face_dim,
-                flame_dims::EXPR
-            ));
+            return Err(ConfigError::FaceDim(self.face_dim));
         }
         if self.top_codes == 0 || self.bottom_codes == 0 {
-            return Err("codebooks need at least one code".into());
+            return Err(ConfigError::NoCodes);
         }
         if let Some(g) = self.ema_decay
             && !(g > 0.0 && g < 1.0)
         {
-            return Err(format!("ema_decay {g} must lie in (0, 1)"));
+            return Err(ConfigError::EmaDecay(g));
         }
         if self.code_dim == Some(0) {
-            return Err("code_dim must be at least 1".into());
+            return Err(ConfigError::CodeDim);
         }
         share("restart_share", self.restart_share)?;
         weight("w_lip", self.w_lip)
     }
 }
 
+/// Why a stage's configuration cannot build a model (a hand-edited `run.json`, say); each
+/// names the setting.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error("d_model {d_model} must be a positive multiple of n_heads {n_heads}")]
+    Heads { d_model: usize, n_heads: usize },
+    #[error("n_heads {n_heads} must divide d_model {d_model}")]
+    Stage2Heads { d_model: usize, n_heads: usize },
+    #[error("d_model must be even (sinusoidal positions)")]
+    OddWidth,
+    #[error("face_dim {0} must exceed the {EXPR} expression components", EXPR = flame_dims::EXPR)]
+    FaceDim(usize),
+    #[error("codebooks need at least one code")]
+    NoCodes,
+    #[error("ema_decay {0} must lie in (0, 1)")]
+    EmaDecay(f64),
+    #[error("code_dim must be at least 1")]
+    CodeDim,
+    #[error("speech_dim must be positive")]
+    SpeechDim,
+    #[error("tau must be positive")]
+    Tau,
+    #[error("{name} {value} must lie in [0, 1)")]
+    Share { name: &'static str, value: f64 },
+    #[error("{name} {value} must be a finite weight ≥ 0")]
+    Weight { name: &'static str, value: f64 },
+    #[error("weights.lip {0} needs the lip metric of a stage 1 trained with w_lip > 0")]
+    LipWithoutMetric(f64),
+    #[error(
+        "guidance {0} needs a model trained with text_dropout > 0 (its latents without the \
+         sentence are otherwise untrained)"
+    )]
+    GuidanceWithoutDropout(f64),
+}
+
 /// A share in [0, 1), named in the error.
-pub(crate) fn share(name: &str, v: f64) -> Result<(), String> {
-    if (0.0..1.0).contains(&v) {
+pub(crate) fn share(name: &'static str, value: f64) -> Result<(), ConfigError> {
+    if (0.0..1.0).contains(&value) {
         Ok(())
     } else {
-        Err(format!("{name} {v} must lie in [0, 1)"))
+        Err(ConfigError::Share { name, value })
     }
 }
 
 /// A finite weight ≥ 0, named in the error.
-pub(crate) fn weight(name: &str, v: f64) -> Result<(), String> {
-    if v >= 0.0 && v.is_finite() {
+pub(crate) fn weight(name: &'static str, value: f64) -> Result<(), ConfigError> {
+    if value >= 0.0 && value.is_finite() {
         Ok(())
     } else {
-        Err(format!("{name} {v} must be a finite weight ≥ 0"))
+        Err(ConfigError::Weight { name, value })
     }
 }
 
@@ -339,36 +370,50 @@ impl std::str::FromStr for Preset {
 
 #[cfg(test)]
 mod tests {
-    use super::{Stage1Config, share, weight};
+    use super::{ConfigError, Stage1Config, share, weight};
     use crate::Stage2Config;
 
     #[test]
     fn shares_and_weights_out_of_range_are_refused_by_name() {
         assert!(share("s", 0.0).is_ok() && share("s", 0.99).is_ok());
         for v in [1.0, -0.1, f64::NAN] {
-            assert!(
-                share("restart_share", v)
-                    .unwrap_err()
-                    .starts_with("restart_share")
-            );
+            let e = share("restart_share", v).unwrap_err();
+            assert!(matches!(
+                e,
+                ConfigError::Share {
+                    name: "restart_share",
+                    ..
+                }
+            ));
+            assert!(e.to_string().starts_with("restart_share"), "{e}");
         }
         assert!(weight("w", 0.0).is_ok() && weight("w", 3.0).is_ok());
         for v in [-1e-9, f64::INFINITY, f64::NAN] {
-            assert!(weight("guidance", v).unwrap_err().starts_with("guidance"));
+            let e = weight("guidance", v).unwrap_err();
+            assert!(e.to_string().starts_with("guidance"), "{e}");
         }
         let s1 = Stage1Config {
             w_lip: f64::NAN,
             ..Stage1Config::tiny()
         };
-        assert!(s1.validate().unwrap_err().contains("w_lip"));
+        assert!(matches!(
+            s1.validate(),
+            Err(ConfigError::Weight { name: "w_lip", .. })
+        ));
         let s2 = Stage2Config {
             guidance: -1.0,
             ..Stage2Config::default()
         };
+        let e = s2.validate(&Stage1Config::tiny()).unwrap_err();
+        assert_eq!(e.to_string(), "guidance -1 must be a finite weight ≥ 0");
+        let s2 = Stage2Config {
+            n_heads: 3,
+            ..Stage2Config::default()
+        };
+        let e = s2.validate(&Stage1Config::tiny()).unwrap_err();
         assert!(
-            s2.validate(&Stage1Config::tiny())
-                .unwrap_err()
-                .contains("guidance")
+            matches!(e, ConfigError::Stage2Heads { n_heads: 3, .. }),
+            "{e}"
         );
     }
 }

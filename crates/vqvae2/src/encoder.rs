@@ -103,7 +103,7 @@ impl Encoder {
     pub fn down(&self, x: Tensor<3>, masks: &Masks) -> Tensor<3> {
         let mut x = x;
         for (i, block) in self.down.iter().enumerate() {
-            x = block.forward(x, &masks.levels[i]);
+            x = block.forward(x, masks.level(i));
         }
         x
     }
@@ -117,9 +117,9 @@ impl Encoder {
         text: &Text,
     ) -> Option<Tensor<3>> {
         self.top.as_ref().map(|top| {
-            let f_top = to_channels(top.down.forward(f_bottom, &masks.levels[3])); // (B, T/16, d)
+            let f_top = to_channels(top.down.forward(f_bottom, masks.bottom())); // (B, T/16, d)
             top.transformer
-                .forward(top.fusion.forward(f_top, identity, text), &masks.levels[4])
+                .forward(top.fusion.forward(f_top, identity, text), masks.top())
         })
     }
 
@@ -136,12 +136,12 @@ impl Encoder {
         let level = &self.bottom;
         let mut x = to_channels(f_bottom); // (B, T/8, d)
         if let (Some(q), Some(up), Some(lin)) = (q_top, &level.up_top, &level.linear_top) {
-            let u = up.forward(to_channels(q.clone()), &masks.levels[4], &masks.levels[3]);
+            let u = up.forward(to_channels(q.clone()), masks.top(), masks.bottom());
             x = lin.forward(to_channels(u)) + x;
         }
         level
             .transformer
-            .forward(level.fusion.forward(x, identity, text), &masks.levels[3])
+            .forward(level.fusion.forward(x, identity, text), masks.bottom())
     }
 }
 
@@ -171,25 +171,25 @@ impl Decoder {
     ) -> Tensor<3> {
         let mut b = to_channels(q_bottom.clone());
         for (i, up) in self.up_bottom.iter().enumerate() {
-            b = up.forward(b, &masks.levels[3 - i], &masks.levels[2 - i]);
+            b = up.forward(b, masks.level(3 - i), masks.level(2 - i));
         }
         let mut x = to_channels(b); // (B, T, d)
         if let (Some(q), Some(lin)) = (q_top, &self.linear_top) {
             let mut t = to_channels(q.clone());
             for (i, up) in self.up_top.iter().enumerate() {
-                t = up.forward(t, &masks.levels[4 - i], &masks.levels[3 - i]);
+                t = up.forward(t, masks.level(4 - i), masks.level(3 - i));
             }
             x = lin.forward(to_channels(t)) + x;
         }
         let h = self
             .transformer
-            .forward(self.fusion.forward(x, identity, text), &masks.levels[0]);
+            .forward(self.fusion.forward(x, identity, text), masks.frames());
         let h = to_channels(h);
-        let y = match crate::inference::output_conv(&self.output, h.clone(), &masks.levels[0]) {
+        let y = match crate::inference::output_conv(&self.output, h.clone(), masks.frames()) {
             Some(y) => y,
             None => self
                 .output
-                .forward(replicate_pad(masks.levels[0].fill_padding(h))),
+                .forward(replicate_pad(masks.frames().fill_padding(h))),
         };
         to_channels(y)
     }

@@ -27,14 +27,14 @@ pub mod trainer;
 pub mod transformer;
 
 pub use blocks::Text;
-pub use config::{Preset, Stage1Config, Variant};
+pub use config::{ConfigError, Preset, Stage1Config, Variant};
 pub use encoder::{Decoder, Encoder};
 pub use generator::{GenerateError, Generator, Request, Stream, TextInput, TextKey};
 pub use losses::{LossWeights, Losses};
 pub use quantizer::{CodeUsage, Quantizer};
 pub use stage1::{Batch, Stage1, Stage1Output};
 pub use stage2::{Stage2, Stage2Batch, Stage2Config};
-pub use transformer::Transformer;
+pub use transformer::{Transformer, TransformerConfig};
 
 /// The compute backend a run names: `flex` (the CPU, always built) or `wgpu` (a GPU, with
 /// the crate's `wgpu` feature). `cpu` is read as `flex`.

@@ -6,8 +6,9 @@ use burn::module::Module;
 use burn::store::{ApplyResult, BurnpackStore, KeyRemapper, ModuleSnapshot};
 use burn::tensor::Bytes;
 
-/// Flat names of the first layout → today's module paths (regular expressions on the full
-/// key). Stage 1 and stage 2 shared the encoder names, so one table serves both.
+/// Names of earlier layouts → today's module paths (regular expressions on the full key,
+/// applied in order): the first layout's flat fields, and the quantizer's flat optional
+/// parts. Stage 1 and stage 2 shared the encoder names, so one table serves both.
 pub const KEY_REMAP: &[(&str, &str)] = &[
     (r"^down_bottom\.", "encoder.down."),
     (r"^down_top\.", "encoder.top.down."),
@@ -25,6 +26,12 @@ pub const KEY_REMAP: &[(&str, &str)] = &[
     (r"^fusion_decoder\.", "decoder.fusion."),
     (r"^transformer_decoder\.", "decoder.transformer."),
     (r"^output\.", "decoder.output."),
+    // The quantizer's optional parts as flat pairs (both layouts before `Ema` and
+    // `Projection` were modules of their own).
+    (r"\.ema_count$", ".ema.count"),
+    (r"\.ema_sum$", ".ema.sum"),
+    (r"\.proj_in\.", ".projection.to_code."),
+    (r"\.proj_out\.", ".projection.from_code."),
 ];
 
 fn remapper() -> KeyRemapper {

@@ -11,18 +11,31 @@ use rand::Rng;
 pub struct Quantizer {
     /// `(K, D)`, initialised uniform(−1/K, 1/K).
     pub codebook: Param<Tensor<2>>,
-    /// Exponential-moving-average statistics when the codebook learns by EMA (VQ-VAE-2)
-    /// instead of by gradient (the reference): frames per code `(K,)` and the sum of the
-    /// latents assigned to each code `(K, D)`. Saved with the weights so a resumed run
-    /// continues exactly; never touched by the optimiser (no gradient reaches them).
-    pub ema_count: Option<Param<Tensor<1>>>,
-    pub ema_sum: Option<Param<Tensor<2>>>,
-    /// Low-dimensional, l2-normalised lookup (Yu et al. 2022, ViT-VQGAN): latents are
-    /// projected `d → c` and normalised, compared with normalised codes (so distances lie in
-    /// [0, 2] whatever the latents' scale), and the chosen code is projected back `c → d`.
-    /// Absent in the reference (lookup in `d` dimensions on raw distances).
-    pub proj_in: Option<Linear>,
-    pub proj_out: Option<Linear>,
+    /// The statistics of a codebook that learns by EMA (VQ-VAE-2) instead of by gradient
+    /// (the reference).
+    pub ema: Option<Ema>,
+    /// The low-dimensional, l2-normalised lookup; absent in the reference (lookup in `d`
+    /// dimensions on raw distances).
+    pub projection: Option<Projection>,
+}
+
+/// Exponential-moving-average statistics: frames per code `(K,)` and the sum of the latents
+/// assigned to each code `(K, D)`. Saved with the weights so a resumed run continues exactly;
+/// never touched by the optimiser (no gradient reaches them).
+#[derive(Module, Debug)]
+pub struct Ema {
+    pub count: Param<Tensor<1>>,
+    pub sum: Param<Tensor<2>>,
+}
+
+/// Low-dimensional, l2-normalised lookup (Yu et al. 2022, ViT-VQGAN): latents are projected
+/// `d → c` (`to_code`) and normalised, compared with normalised codes (so distances lie in
+/// [0, 2] whatever the latents' scale), and the chosen code is projected back `c → d`
+/// (`from_code`).
+#[derive(Module, Debug)]
+pub struct Projection {
+    pub to_code: Linear,
+    pub from_code: Linear,
 }
 
 /// What one EMA step did.
@@ -68,10 +81,8 @@ impl Quantizer {
     pub fn new(codes: usize, dim: usize, device: &Device) -> Self {
         Self {
             codebook: uniform_codebook(codes, dim, device),
-            ema_count: None,
-            ema_sum: None,
-            proj_in: None,
-            proj_out: None,
+            ema: None,
+            projection: None,
         }
     }
 
@@ -91,21 +102,23 @@ impl Quantizer {
             Self::new(codes, width, device)
         };
         if let Some(c) = code_dim {
-            q.proj_in = Some(LinearConfig::new(d, c).init(device));
-            q.proj_out = Some(LinearConfig::new(c, d).init(device));
+            // Drawn in this order (to_code, then from_code) since the first layout.
+            let to_code = LinearConfig::new(d, c).init(device);
+            let from_code = LinearConfig::new(c, d).init(device);
+            q.projection = Some(Projection { to_code, from_code });
         }
         q
     }
 
     /// Whether lookups are low-dimensional and l2-normalised.
     pub fn is_normalised(&self) -> bool {
-        self.proj_in.is_some()
+        self.projection.is_some()
     }
 
     /// `d`-wide latents `(…, d)` → what the codebook compares, `(…, c)`.
     pub fn project<const D: usize>(&self, z: Tensor<D>) -> Tensor<D> {
-        match &self.proj_in {
-            Some(p) => l2_normalise(p.forward(z)),
+        match &self.projection {
+            Some(p) => l2_normalise(p.to_code.forward(z)),
             None => z,
         }
     }
@@ -122,8 +135,8 @@ impl Quantizer {
 
     /// A code-space vector `(…, c)` → the `d`-wide quantized latent.
     fn unproject<const D: usize>(&self, q: Tensor<D>) -> Tensor<D> {
-        match &self.proj_out {
-            Some(p) => p.forward(q),
+        match &self.projection {
+            Some(p) => p.from_code.forward(q),
             None => q,
         }
     }
@@ -131,14 +144,16 @@ impl Quantizer {
     /// A codebook that learns by EMA: statistics start as one frame per code at its value.
     pub fn new_ema(codes: usize, dim: usize, device: &Device) -> Self {
         let mut q = Self::new(codes, dim, device);
-        q.ema_count = Some(Param::from_tensor(Tensor::ones([codes], device)));
-        q.ema_sum = Some(Param::from_tensor(q.codebook.val().detach()));
+        q.ema = Some(Ema {
+            count: Param::from_tensor(Tensor::ones([codes], device)),
+            sum: Param::from_tensor(q.codebook.val().detach()),
+        });
         q
     }
 
     /// Whether the codebook learns by EMA rather than by gradient.
     pub fn is_ema(&self) -> bool {
-        self.ema_count.is_some()
+        self.ema.is_some()
     }
 
     pub fn codes(&self) -> usize {
@@ -237,8 +252,8 @@ impl Quantizer {
     /// about `√d` times smaller than the reference's (its latents are LayerNorm outputs of
     /// norm ≈ √d), so that τ = 0.2 keeps the meaning it has in the reference.
     pub fn distance_scale(&self) -> f64 {
-        match &self.proj_in {
-            Some(p) => (p.weight.val().dims()[0] as f64).sqrt(),
+        match &self.projection {
+            Some(p) => (p.to_code.weight.val().dims()[0] as f64).sqrt(),
             None => 1.0,
         }
     }
@@ -315,10 +330,9 @@ impl Quantizer {
         }
         let mut values = Self::host(self.codebook.val());
         let mut stats = self
-            .ema_count
+            .ema
             .as_ref()
-            .zip(self.ema_sum.as_ref())
-            .map(|(c, s)| (Self::host(c.val()), Self::host(s.val())));
+            .map(|e| (Self::host(e.count.val()), Self::host(e.sum.val())));
         let mean = stats
             .as_ref()
             .map(|(c, _)| c.iter().sum::<f32>() / k as f32)
@@ -358,10 +372,11 @@ impl Quantizer {
         let k = self.codes();
         let [_, d] = self.codebook.val().dims();
         self.codebook = put(&self.codebook, values, [k, d]);
-        if let (Some((count, sum)), Some(c), Some(s)) = (stats, &self.ema_count, &self.ema_sum) {
-            let (c, s) = (put(c, count, [k]), put(s, sum, [k, d]));
-            self.ema_count = Some(c);
-            self.ema_sum = Some(s);
+        if let (Some((count, sum)), Some(e)) = (stats, &self.ema) {
+            self.ema = Some(Ema {
+                count: put(&e.count, count, [k]),
+                sum: put(&e.sum, sum, [k, d]),
+            });
         }
     }
 
@@ -378,7 +393,11 @@ impl Quantizer {
         restart_share: f64,
         rng: &mut impl Rng,
     ) -> EmaStep {
-        let (Some(count_p), Some(sum_p)) = (&self.ema_count, &self.ema_sum) else {
+        let Some(Ema {
+            count: count_p,
+            sum: sum_p,
+        }) = &self.ema
+        else {
             return EmaStep::default();
         };
         let k = self.codes();
@@ -589,10 +608,8 @@ pub fn codebook_from(values: Vec<f32>, codes: usize, dim: usize, device: &Device
             TensorData::new(values, [codes, dim]),
             device,
         )),
-        ema_count: None,
-        ema_sum: None,
-        proj_in: None,
-        proj_out: None,
+        ema: None,
+        projection: None,
     }
 }
 

@@ -11,7 +11,7 @@ use crate::config::Stage1Config;
 use crate::encoder::{BottomLevel, Decoder, Encoder, TopLevel, down_path};
 use crate::losses::{LossWeights, Losses, face_losses};
 use crate::quantizer::Quantizer;
-use crate::transformer::Transformer;
+use crate::transformer::TransformerConfig;
 
 /// The inputs of one batch. Face frames `(B, T, 103)`, `lengths` valid frames per item
 /// (the rest is padding), identity `(B, n_ids)`, text embedding `(B, text_dim)`.
@@ -127,7 +127,7 @@ impl Stage1Config {
         let fusion = || c.fusion(device);
         let quantizer =
             |k: usize| Quantizer::build(k, d, c.code_dim, c.ema_decay.is_some(), device);
-        let transformer = |layers: usize| Transformer::new(c, layers, c.n_heads, device);
+        let transformer = |layers: usize| TransformerConfig::of(c, layers, c.n_heads).init(device);
         // Built in the order the parameters have always been drawn in (down path, top level,
         // Q_top, bottom level, Q_bottom, decoder), so a seed gives the same model as before
         // the modules were grouped.
@@ -258,7 +258,7 @@ impl Stage1 {
         let (f_bottom, z_top) = self.encoder.top(x, &masks, &batch.identity, &text);
         let qt = match (&z_top, &self.quantizers.top) {
             (Some(z), Some(q)) => {
-                Some(q.forward(z.clone(), &masks.levels[4].valid_time_major(), self.beta))
+                Some(q.forward(z.clone(), &masks.top().valid_time_major(), self.beta))
             }
             _ => None,
         };
@@ -303,14 +303,14 @@ impl Stage1 {
         let q_top = qt.as_ref().map(|q| q.q.clone());
         let qb = self.quantizers.bottom.forward(
             z_bottom.clone(),
-            &masks.levels[3].valid_time_major(),
+            &masks.bottom().valid_time_major(),
             self.beta,
         );
         let text = Text::Clip(batch.text.clone());
         let y = (self.decoder).forward(q_top.as_ref(), &qb.q, &masks, &batch.identity, &text);
         let recon_p = self.denormalize(y);
 
-        let valid = masks.levels[0].valid_time_major();
+        let valid = masks.frames().valid_time_major();
         let lip = self.lip_loss(recon_p.clone(), face.clone(), &valid);
         let (expression, jaw) = face_losses(recon_p.clone(), face, &valid);
         let top_loss = qt

@@ -11,12 +11,12 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::blocks::{Masks, Text, pad_time, to_channels};
-use crate::config::Stage1Config;
+use crate::config::{ConfigError, Stage1Config};
 use crate::encoder::{BottomLevel, Encoder, TopLevel, down_path};
 use crate::losses::{LossWeights, Losses, face_losses, masked_mse};
 use crate::quantizer::Quantizer;
 use crate::stage1::{Batch, Stage1};
-use crate::transformer::Transformer;
+use crate::transformer::TransformerConfig;
 
 /// Stage-2 settings; width, condition sizes and variant come from the stage-1 model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,34 +93,27 @@ impl Stage2Config {
         }
     }
 
-    pub fn validate(&self, s1: &Stage1Config) -> Result<(), String> {
+    pub fn validate(&self, s1: &Stage1Config) -> Result<(), ConfigError> {
         if self.speech_dim == 0 {
-            return Err("speech_dim must be positive".into());
+            return Err(ConfigError::SpeechDim);
         }
         if self.n_heads == 0 || !s1.d_model.is_multiple_of(self.n_heads) {
-            return Err(format!(
-                "n_heads {} must divide d_model {}",
-                self.n_heads, s1.d_model
-            ));
+            return Err(ConfigError::Stage2Heads {
+                d_model: s1.d_model,
+                n_heads: self.n_heads,
+            });
         }
         if self.tau <= 0.0 {
-            return Err("tau must be positive".into());
+            return Err(ConfigError::Tau);
         }
         crate::config::share("text_dropout", self.text_dropout)?;
         crate::config::weight("guidance", self.guidance)?;
         crate::config::weight("weights.lip", self.weights.lip)?;
         if self.weights.lip > 0.0 && s1.w_lip == 0.0 {
-            return Err(format!(
-                "weights.lip {} needs the lip metric of a stage 1 trained with w_lip > 0",
-                self.weights.lip
-            ));
+            return Err(ConfigError::LipWithoutMetric(self.weights.lip));
         }
         if self.guidance != 1.0 && self.text_dropout == 0.0 {
-            return Err(format!(
-                "guidance {} needs a model trained with text_dropout > 0 (its latents without \
-                 the sentence are otherwise untrained)",
-                self.guidance
-            ));
+            return Err(ConfigError::GuidanceWithoutDropout(self.guidance));
         }
         Ok(())
     }
@@ -129,12 +122,8 @@ impl Stage2Config {
         let d = s1.d_model;
         let top = s1.variant.uses_top();
         let fusion = || s1.fusion(device);
-        let stack_cfg = Stage1Config {
-            n_heads: self.n_heads,
-            ..s1.clone()
-        };
         let transformer =
-            |layers: usize| Transformer::new(&stack_cfg, layers, self.n_heads, device);
+            |layers: usize| TransformerConfig::of(s1, layers, self.n_heads).init(device);
         Stage2 {
             speech_proj: LinearConfig::new(self.speech_dim, d).init(device),
             encoder: Encoder {
@@ -254,7 +243,8 @@ impl Stage2 {
         let tp = Stage1::padded_len(t);
         let lengths: Vec<usize> = lengths.iter().map(|&l| l.min(t)).collect();
         let masks = Masks::new(&lengths, tp, &device);
-        let x = masks.levels[0]
+        let x = masks
+            .frames()
             .fill_padding(to_channels(pad_time(self.speech_proj.forward(speech), tp))); // (B, d, T)
         let null = guidance.map(|g| (g, encoder_text.zeros_like()));
         // z_∅ + g (z_text − z_∅), the text's part scaled by g.
@@ -346,16 +336,17 @@ impl Stage2 {
         let zero = Tensor::<1>::zeros([1], &device);
         let top = match (&out.z_top, targets.0) {
             (Some(z2), Some(z1)) => {
-                masked_mse(z2.clone(), z1.detach(), &masks.levels[4].valid_time_major())
+                masked_mse(z2.clone(), z1.detach(), &masks.top().valid_time_major())
             }
             _ => zero,
         };
         let bottom = masked_mse(
             out.z_bottom.clone(),
             targets.1.detach(),
-            &masks.levels[3].valid_time_major(),
+            &masks.bottom().valid_time_major(),
         );
-        let valid = masks.levels[0]
+        let valid = masks
+            .frames()
             .valid_time_major()
             .slice([0..bsz, 0..t, 0..1]);
         // The lip term with the frozen stage 1's metric (`weights.lip` > 0 needs one: checked

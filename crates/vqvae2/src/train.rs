@@ -458,7 +458,7 @@ pub fn train_stage1(
     resume: bool,
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
-    model_config.validate().map_err(TrainError::Config)?;
+    model_config.validate()?;
     let ad = device.clone().autodiff();
     // Seeded initialisation: the same config and seed give the same starting weights.
     ad.seed(train_config.seed);
@@ -628,7 +628,7 @@ pub fn train_stage2(
     resume: bool,
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
-    config.validate(stage1_config).map_err(TrainError::Config)?;
+    config.validate(stage1_config)?;
     let ad = device.clone().autodiff();
     let mut task = Stage2Task {
         stage1_config,

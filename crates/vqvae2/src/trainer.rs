@@ -33,6 +33,8 @@ pub enum TrainError {
     Resume { path: PathBuf, reason: String },
     #[error("configuration: {0}")]
     Config(String),
+    #[error("configuration: {0}")]
+    Model(#[from] crate::config::ConfigError),
     #[error("training diverged at step {step}: loss is {loss}")]
     Diverged { step: u64, loss: f32 },
 }
@@ -265,6 +267,16 @@ impl StepLoss {
         }
     }
 
+    fn divided(&self, n: f64) -> Self {
+        Self {
+            total: self.total / n,
+            top: self.top / n,
+            bottom: self.bottom / n,
+            expression: self.expression / n,
+            jaw: self.jaw / n,
+        }
+    }
+
     fn add(&mut self, o: &StepLoss) {
         self.total += o.total;
         self.top += o.top;
@@ -446,99 +458,45 @@ fn fit_here<T: Task>(
         settle_pending(run, 0)?;
         start_run(run, &info.config, info.header)?;
     }
-    let n = info.train_len;
-    let steps_per_epoch = n.div_ceil(train_config.batch_size);
-    let mut log = open_log(run)?;
+    let steps_per_epoch = info.train_len.div_ceil(train_config.batch_size);
+    let mut log = TrainLog::open(run, info.header, train_config.log_every)?;
     if state.step == 0 {
         task.prepare(&mut model)?;
     }
-    let total_steps = (steps_per_epoch * train_config.epochs) as u64;
-    let lr_at = |step: u64| {
-        let base = match train_config.lr_schedule {
-            LrSchedule::Noam => noam(
-                step,
-                info.d_model,
-                train_config.lr_init,
-                train_config.warmup,
-            ),
-            LrSchedule::Constant => train_config.lr_init,
-        };
-        base * cooldown_factor(step, total_steps, train_config.cooldown)
+    let schedule = Schedule {
+        config: train_config,
+        d_model: info.d_model,
+        total_steps: (steps_per_epoch * train_config.epochs) as u64,
     };
-    // Step rows leave the model's own columns empty.
-    let empty = ",".repeat(info.header.split(',').count().saturating_sub(9));
+    let mut fit = Fit {
+        task,
+        optim,
+        schedule,
+        ad,
+        opts,
+        steps_per_epoch,
+        train_len: info.train_len,
+        label: info.label,
+    };
     while state.epoch < train_config.epochs {
         let epoch = state.epoch;
-        let order = epoch_order(train_config.seed, epoch, n);
-        let bar = epoch_bar(
-            info.label,
-            epoch,
-            train_config.epochs,
-            steps_per_epoch,
-            opts.quiet,
-        );
-        let started = Instant::now();
-        let mut sum = StepLoss::default();
-        for chunk in order.chunks(train_config.batch_size) {
-            if opts.stop_after_steps.is_some_and(|s| state.step >= s) {
-                bar.abandon();
-                return Ok(state);
-            }
-            let step = state.step + 1;
-            let mut rng = step_rng(train_config.seed, step, ad);
-            let loss = task.step(&model, chunk, &mut rng, ad);
-            let lr = lr_at(step);
-            let l = StepLoss::of(&loss);
-            if !l.total.is_finite() {
-                return Err(TrainError::Diverged {
-                    step,
-                    loss: l.total as f32,
-                });
-            }
-            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            model = optim.step(lr, model, grads);
-            state.step = step;
-            task.after_update(&mut model, step, &mut rng);
-            sum.add(&l);
-            if step.is_multiple_of(train_config.log_every.max(1)) {
-                writeln!(
-                    log,
-                    "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}{empty}",
-                    l.total, l.top, l.bottom, l.expression, l.jaw
-                )
-                .map_err(|e| io(&run.log(), e))?;
-            }
-            let rate = bar.position() as f64 / started.elapsed().as_secs_f64().max(1e-9);
-            bar.set_message(format!("loss {:.4e} · {rate:.2} steps/s", l.total));
-            bar.inc(1);
-        }
-        bar.finish_and_clear();
-        let report = task.end_epoch(&mut model, epoch);
+        let sum;
+        (model, sum) = fit.epoch(model, &mut state, &mut log)?;
+        let Some(sum) = sum else { return Ok(state) };
+        let report = fit.task.end_epoch(&mut model, epoch);
         state.epoch = epoch + 1;
         state.last_val = report.val;
-        let steps = steps_per_epoch as f64;
-        writeln!(
-            log,
-            "epoch,{epoch},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{}",
-            state.step,
-            lr_at(state.step),
-            sum.total / steps,
-            sum.top / steps,
-            sum.bottom / steps,
-            sum.expression / steps,
-            sum.jaw / steps,
-            report.columns
-        )
-        .map_err(|e| io(&run.log(), e))?;
-        log.flush().map_err(|e| io(&run.log(), e))?;
-        save_epoch(run, &model, &optim, &mut state, report.val)?;
+        let mean = sum.divided(steps_per_epoch as f64);
+        let lr = fit.schedule.lr(state.step);
+        log.epoch(epoch, state.step, lr, &mean, &report.columns)?;
+        save_epoch(run, &model, &fit.optim, &mut state, report.val)?;
         if !opts.quiet {
             eprintln!(
                 "{} {}/{}: train loss {:.4e}, val loss {}{}",
                 info.label,
                 state.epoch,
                 train_config.epochs,
-                sum.total / steps,
+                mean.total,
                 report
                     .val
                     .map(|v| format!("{v:.4e}"))
@@ -548,6 +506,139 @@ fn fit_here<T: Task>(
         }
     }
     Ok(state)
+}
+
+/// The learning rate of a step: the recipe's schedule (Noam or constant) times its cool-down.
+struct Schedule<'a> {
+    config: &'a TrainConfig,
+    d_model: usize,
+    total_steps: u64,
+}
+
+impl Schedule<'_> {
+    fn lr(&self, step: u64) -> f64 {
+        let c = self.config;
+        let base = match c.lr_schedule {
+            LrSchedule::Noam => noam(step, self.d_model, c.lr_init, c.warmup),
+            LrSchedule::Constant => c.lr_init,
+        };
+        base * cooldown_factor(step, self.total_steps, c.cooldown)
+    }
+}
+
+/// What the epochs of one fit share: the task, its optimiser and schedule.
+struct Fit<'a, T: Task> {
+    task: &'a mut T,
+    optim: ModuleOptimizer,
+    schedule: Schedule<'a>,
+    ad: &'a Device,
+    opts: &'a RunOptions,
+    steps_per_epoch: usize,
+    train_len: usize,
+    label: &'static str,
+}
+
+impl<T: Task> Fit<'_, T> {
+    /// The steps of epoch `state.epoch` with their progress bar: the model after them and the
+    /// sum of their losses, or no sum when `stop_after_steps` stopped the epoch.
+    fn epoch(
+        &mut self,
+        mut model: T::Model,
+        state: &mut RunState,
+        log: &mut TrainLog,
+    ) -> Result<(T::Model, Option<StepLoss>), TrainError> {
+        let cfg = self.schedule.config;
+        let epoch = state.epoch;
+        let order = epoch_order(cfg.seed, epoch, self.train_len);
+        let steps = self.steps_per_epoch;
+        let bar = epoch_bar(self.label, epoch, cfg.epochs, steps, self.opts.quiet);
+        let started = Instant::now();
+        let mut sum = StepLoss::default();
+        for chunk in order.chunks(cfg.batch_size) {
+            if self.opts.stop_after_steps.is_some_and(|s| state.step >= s) {
+                bar.abandon();
+                return Ok((model, None));
+            }
+            let step = state.step + 1;
+            let mut rng = step_rng(cfg.seed, step, self.ad);
+            let loss = self.task.step(&model, chunk, &mut rng, self.ad);
+            let lr = self.schedule.lr(step);
+            let l = StepLoss::of(&loss);
+            if !l.total.is_finite() {
+                return Err(TrainError::Diverged {
+                    step,
+                    loss: l.total as f32,
+                });
+            }
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = self.optim.step(lr, model, grads);
+            state.step = step;
+            self.task.after_update(&mut model, step, &mut rng);
+            sum.add(&l);
+            log.step(epoch, step, lr, &l)?;
+            let rate = bar.position() as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!("loss {:.4e} · {rate:.2} steps/s", l.total));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        Ok((model, Some(sum)))
+    }
+}
+
+/// The run's CSV log (`log.csv`, appended): a `step` row every `every` steps and an `epoch`
+/// row per epoch with the loss terms; epoch rows add the task's own columns, which step rows
+/// leave empty.
+struct TrainLog {
+    file: fs::File,
+    path: PathBuf,
+    every: u64,
+    empty: String,
+}
+
+impl TrainLog {
+    fn open(run: &RunDir, header: &str, every: u64) -> Result<Self, TrainError> {
+        let path = run.log();
+        let file = fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(|e| io(&path, e))?;
+        Ok(Self {
+            file,
+            path,
+            every: every.max(1),
+            empty: ",".repeat(header.split(',').count().saturating_sub(9)),
+        })
+    }
+
+    fn step(&mut self, epoch: usize, step: u64, lr: f64, l: &StepLoss) -> Result<(), TrainError> {
+        if !step.is_multiple_of(self.every) {
+            return Ok(());
+        }
+        writeln!(
+            self.file,
+            "step,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}{}",
+            l.total, l.top, l.bottom, l.expression, l.jaw, self.empty
+        )
+        .map_err(|e| io(&self.path, e))
+    }
+
+    /// The epoch's row (`mean`: the mean step losses), flushed.
+    fn epoch(
+        &mut self,
+        epoch: usize,
+        step: u64,
+        lr: f64,
+        mean: &StepLoss,
+        columns: &str,
+    ) -> Result<(), TrainError> {
+        writeln!(
+            self.file,
+            "epoch,{epoch},{step},{lr:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{columns}",
+            mean.total, mean.top, mean.bottom, mean.expression, mean.jaw
+        )
+        .map_err(|e| io(&self.path, e))?;
+        self.file.flush().map_err(|e| io(&self.path, e))
+    }
 }
 
 /// A `(1,)` tensor's value.
@@ -575,14 +666,6 @@ pub(crate) fn start_run(
         serde_json::to_string_pretty(cfg).expect("json").as_bytes(),
     )?;
     write_atomic(&run.log(), format!("{header}\n").as_bytes())
-}
-
-/// The run's log, for appending.
-pub(crate) fn open_log(run: &RunDir) -> Result<fs::File, TrainError> {
-    fs::OpenOptions::new()
-        .append(true)
-        .open(run.log())
-        .map_err(|e| io(&run.log(), e))
 }
 
 /// Refuses a recipe that cannot train.

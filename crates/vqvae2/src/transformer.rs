@@ -11,6 +11,51 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::blocks::{Mask, sinusoids};
 use crate::config::Stage1Config;
 
+/// The sizes of one [`Transformer`] stack: `layers` post-LN layers of width `d_model`
+/// (feed-forward `d_ff`, ReLU, dropout `dropout`) with `n_heads` heads.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TransformerConfig {
+    pub d_model: usize,
+    pub d_ff: usize,
+    pub n_heads: usize,
+    pub layers: usize,
+    pub dropout: f64,
+    /// Train through [`crate::fused`] (`Stage1Config::fused_attention`).
+    pub fused_attention: bool,
+}
+
+impl TransformerConfig {
+    /// Stage 1's width, feed-forward size, dropout and attention kernel with `layers` layers
+    /// of `n_heads` heads (stage 2 shares stage 1's width but has its own head count).
+    pub fn of(c: &Stage1Config, layers: usize, n_heads: usize) -> Self {
+        Self {
+            d_model: c.d_model,
+            d_ff: c.d_ff,
+            n_heads,
+            layers,
+            dropout: c.dropout,
+            fused_attention: c.fused_attention,
+        }
+    }
+
+    /// The stack (at least one layer).
+    pub fn init(&self, device: &Device) -> Transformer {
+        Transformer {
+            encoder: TransformerEncoderConfig::new(
+                self.d_model,
+                self.d_ff,
+                self.n_heads,
+                self.layers.max(1),
+            )
+            .with_dropout(self.dropout)
+            .with_norm_first(false)
+            .with_activation(ActivationConfig::Relu)
+            .init(device),
+            fused: self.fused_attention,
+        }
+    }
+}
+
 /// A transformer stack with sinusoidal positions and a key-padding mask.
 #[derive(Module, Debug)]
 pub struct Transformer {
@@ -20,19 +65,6 @@ pub struct Transformer {
 }
 
 impl Transformer {
-    /// `layers` post-LN layers of width `c.d_model` (feed-forward `c.d_ff`, ReLU, dropout
-    /// `c.dropout`) with `heads` heads.
-    pub fn new(c: &Stage1Config, layers: usize, heads: usize, device: &Device) -> Self {
-        Self {
-            encoder: TransformerEncoderConfig::new(c.d_model, c.d_ff, heads, layers.max(1))
-                .with_dropout(c.dropout)
-                .with_norm_first(false)
-                .with_activation(ActivationConfig::Relu)
-                .init(device),
-            fused: c.fused_attention,
-        }
-    }
-
     /// (B, T, d) → (B, T, d). On flex the attention is the fused host kernel
     /// ([`crate::fused`]: forward and backward, dropout inside); elsewhere burn's layer. The
     /// result equals burn's layer to float rounding (and, with dropout, in distribution).

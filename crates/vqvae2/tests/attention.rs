@@ -4,7 +4,7 @@
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use vqvae2::Stage1Config;
-use vqvae2::Transformer;
+use vqvae2::TransformerConfig;
 use vqvae2::blocks::Mask;
 
 mod common;
@@ -19,7 +19,7 @@ fn host_attention_matches_burn_with_padding() {
             d_ff: 2 * d,
             ..Stage1Config::tiny()
         };
-        let stack = Transformer::new(&c, 2, heads, &device).valid();
+        let stack = TransformerConfig::of(&c, 2, heads).init(&device).valid();
         let x = Tensor::<3>::random([2, 48, d], Distribution::Normal(0.0, 1.0), &device);
         let mask = Mask::new(&[48, 23], 48, &device);
         let fast = host(stack.forward(x.clone(), &mask));
@@ -56,7 +56,7 @@ fn host_stack_matches_burn_layers_with_trained_norms() {
             d_ff: 4 * d,
             ..Stage1Config::tiny()
         };
-        let mut stack = Transformer::new(&c, 3, heads, &device).valid();
+        let mut stack = TransformerConfig::of(&c, 3, heads).init(&device).valid();
         for layer in stack.encoder.layers.iter_mut() {
             for norm in [&mut layer.norm_1, &mut layer.norm_2] {
                 norm.gamma = Param::from_tensor(Tensor::random(
@@ -296,7 +296,7 @@ fn transformer_training_path_equals_burn_layer_without_dropout() {
         dropout: 0.0,
         ..Stage1Config::tiny()
     };
-    let stack = Transformer::new(&c, 2, 4, &device);
+    let stack = TransformerConfig::of(&c, 2, 4).init(&device);
     let x = Tensor::<3>::random([2, 32, 64], Distribution::Normal(0.0, 1.0), &device);
     let mask = Mask::new(&[32, 20], 32, &device);
     let fused = stack.forward(x.clone(), &mask);

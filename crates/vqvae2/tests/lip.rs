@@ -182,7 +182,8 @@ fn stage2_lip_weight_needs_a_stage1_with_the_metric() {
     };
     let plain = Stage1Config::tiny();
     let e = s2.validate(&plain).unwrap_err();
-    assert!(e.contains("w_lip"), "{e}");
+    assert_eq!(e, vqvae2::ConfigError::LipWithoutMetric(0.01));
+    assert!(e.to_string().contains("w_lip"), "{e}");
     let with = Stage1Config {
         w_lip: 0.01,
         ..plain

@@ -176,3 +176,43 @@ fn weights_of_another_size_are_refused_with_a_short_error() {
     let mut same = small.init(&device);
     vqvae2::loader::load_model_bytes(&mut same, bytes).unwrap();
 }
+
+/// A stage 1 written before the quantizer's EMA statistics and projection were modules of
+/// their own (`ema_count`, `ema_sum`, `proj_in`, `proj_out` beside the codebook; every run of
+/// `quick` has both) loads through the remapping table and gives the same outputs. Written by
+/// commit c7526a1's code on the tiny configuration with EMA and a 4-d lookup, seed 11, on a
+/// 2-core AMD EPYC (AVX2); on that machine the outputs are bit-identical.
+#[test]
+fn checkpoints_with_flat_quantizer_parts_load_and_give_the_same_outputs() {
+    let _g = seeded();
+    let device = Device::flex();
+    let expected: Value =
+        serde_json::from_slice(&std::fs::read(fixture("v2_tiny_outputs.json")).expect("fixture"))
+            .expect("json");
+    let c1: Stage1Config = serde_json::from_value(expected["stage1_config"].clone()).unwrap();
+    assert!(c1.ema_decay.is_some() && c1.code_dim == Some(4));
+    let bytes = std::fs::read(fixture("v2_tiny_stage1.bpk")).unwrap();
+    // The file holds the flat names (burnpack's header lists them as UTF-8).
+    let has = |name: &str| bytes.windows(name.len()).any(|w| w == name.as_bytes());
+    assert!(has("quantizers.top.ema_count") && has("quantizers.bottom.proj_in.weight"));
+    assert!(!has("projection"));
+    let mut s1 = c1.init(&device);
+    vqvae2::loader::load_model_bytes(&mut s1, bytes).expect("flat quantizer parts load");
+    let out = s1.forward(&batch(&device));
+    assert_close(
+        host(out.recon),
+        floats(&expected["stage1_recon"]),
+        "stage-1 recon",
+    );
+    assert_eq!(
+        host(out.bottom_codes.float()),
+        floats(&expected["stage1_bottom_codes"])
+    );
+    // The remapping is what loads the projection (a fresh model draws other weights).
+    let fresh = c1.init(&device);
+    let proj = |m: &vqvae2::Stage1| {
+        let p = m.quantizers.bottom.projection.as_ref().unwrap();
+        host(p.to_code.weight.val())
+    };
+    assert_ne!(proj(&s1), proj(&fresh));
+}

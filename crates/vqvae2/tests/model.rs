@@ -254,9 +254,10 @@ fn codebook_learning_resumes_exactly_and_keeps_the_codebook_off_the_gradient() {
     assert!(
         m.quantizers
             .bottom
-            .proj_in
+            .projection
             .as_ref()
             .unwrap()
+            .to_code
             .weight
             .grad(&grads)
             .is_some()

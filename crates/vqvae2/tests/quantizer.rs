@@ -99,15 +99,14 @@ fn ema_quantizer(codes: &[f32], counts: &[f32], device: &Device) -> vqvae2::quan
         TensorData::new(codes.to_vec(), [k, 1]),
         device,
     ));
-    q.ema_count = Some(Param::from_tensor(Tensor::from_data(
-        TensorData::new(counts.to_vec(), [k]),
-        device,
-    )));
     let sums: Vec<f32> = codes.iter().zip(counts).map(|(c, n)| c * n).collect();
-    q.ema_sum = Some(Param::from_tensor(Tensor::from_data(
-        TensorData::new(sums, [k, 1]),
-        device,
-    )));
+    q.ema = Some(vqvae2::quantizer::Ema {
+        count: Param::from_tensor(Tensor::from_data(
+            TensorData::new(counts.to_vec(), [k]),
+            device,
+        )),
+        sum: Param::from_tensor(Tensor::from_data(TensorData::new(sums, [k, 1]), device)),
+    });
     q
 }
 
@@ -127,7 +126,7 @@ fn ema_update_follows_the_vq_vae_2_formula() {
         (c[0] - 2.0).abs() < 1e-4 && (c[1] - 11.0).abs() < 1e-4,
         "{c:?}"
     );
-    let n = host(q.ema_count.as_ref().unwrap().val());
+    let n = host(q.ema.as_ref().unwrap().count.val());
     assert!(
         (n[0] - 1.5).abs() < 1e-6 && (n[1] - 1.0).abs() < 1e-6,
         "{n:?}"
@@ -228,12 +227,12 @@ fn ema_statistics_travel_in_a_checkpoint() {
     vqvae2::train::load_model_bytes(&mut fresh, bytes).unwrap();
     assert_eq!(host(fresh.codebook.val()), host(q.codebook.val()));
     assert_eq!(
-        host(fresh.ema_count.as_ref().unwrap().val()),
-        host(q.ema_count.as_ref().unwrap().val())
+        host(fresh.ema.as_ref().unwrap().count.val()),
+        host(q.ema.as_ref().unwrap().count.val())
     );
     assert_eq!(
-        host(fresh.ema_sum.as_ref().unwrap().val()),
-        host(q.ema_sum.as_ref().unwrap().val())
+        host(fresh.ema.as_ref().unwrap().sum.val()),
+        host(q.ema.as_ref().unwrap().sum.val())
     );
 }
 

@@ -482,5 +482,10 @@ fn guidance_interpolates_between_the_sentence_and_none() {
     // Guidance without text dropout is refused.
     c2.text_dropout = 0.0;
     c2.guidance = 2.0;
-    assert!(c2.validate(&c1).unwrap_err().contains("text_dropout"));
+    assert!(
+        c2.validate(&c1)
+            .unwrap_err()
+            .to_string()
+            .contains("text_dropout")
+    );
 }
