@@ -226,7 +226,6 @@ pub fn train_faceformer(
     clips: &Clips,
     device: &Device,
     opts: &RunOptions,
-    resume: bool,
 ) -> Result<RunState, TrainError> {
     config.validate().map_err(TrainError::Config)?;
     clips.check(config)?;
@@ -240,7 +239,7 @@ pub fn train_faceformer(
         clips,
         device,
     };
-    fit(run, &mut task, model, train_config, &ad, resume, opts)
+    fit(run, &mut task, model, train_config, &ad, opts)
 }
 
 /// Loads a trained FaceFormer (`last.bpk` or `best.bpk` of its run) on `device`.
@@ -480,7 +479,6 @@ impl<O: Objective> Task for ObjectiveTask<'_, O> {
 
 /// Trains (or resumes) `model` (freshly initialised on the autodiff device of `device`)
 /// against `objective` in `run`.
-#[allow(clippy::too_many_arguments)]
 pub fn fit_objective<O: Objective>(
     run: &RunDir,
     objective: O,
@@ -488,7 +486,6 @@ pub fn fit_objective<O: Objective>(
     train_config: &TrainConfig,
     clips: &Clips,
     device: &Device,
-    resume: bool,
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
     let ObjectiveInfo {
@@ -504,7 +501,7 @@ pub fn fit_objective<O: Objective>(
         clips,
         device,
     };
-    fit(run, &mut task, model, train_config, &ad, resume, opts)
+    fit(run, &mut task, model, train_config, &ad, opts)
 }
 
 /// Loads `model`'s weights (a module of the checkpoint's shape) from a `.bpk` checkpoint.

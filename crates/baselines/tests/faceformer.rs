@@ -291,7 +291,7 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
     let quiet = RunOptions::quiet();
     let dir = tempfile::tempdir().unwrap();
     let whole = RunDir::new(dir.path().join("whole"));
-    let state = train_faceformer(&whole, &c, &tc, &clips, &device, &quiet, false).unwrap();
+    let state = train_faceformer(&whole, &c, &tc, &clips, &device, &quiet).unwrap();
     assert_eq!(state.epoch, 6);
     let first_val = validate_faceformer(&c.init(&device), &clips, &device).unwrap();
     let trained = load_faceformer(&whole.last_model(), &c, &device).unwrap();
@@ -302,10 +302,10 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
     let split = RunDir::new(dir.path().join("split"));
     let stop = RunOptions {
         stop_after_steps: Some(9),
-        quiet: true,
+        ..RunOptions::quiet()
     };
-    train_faceformer(&split, &c, &tc, &clips, &device, &stop, false).unwrap();
-    train_faceformer(&split, &c, &tc, &clips, &device, &quiet, true).unwrap();
+    train_faceformer(&split, &c, &tc, &clips, &device, &stop).unwrap();
+    train_faceformer(&split, &c, &tc, &clips, &device, &quiet.resuming(true)).unwrap();
     let resumed = load_faceformer(&split.last_model(), &c, &device).unwrap();
     for ((name, a), (_, b)) in weights(&trained).iter().zip(weights(&resumed)) {
         assert_eq!(a, &b, "{name} differs after resume");
@@ -315,6 +315,7 @@ fn trains_through_the_shared_trainer_and_resumes_exactly() {
         feature_dim: 8,
         ..tiny(6, 1, 5)
     };
-    let e = train_faceformer(&whole, &other, &tc, &clips, &device, &quiet, true).unwrap_err();
+    let e =
+        train_faceformer(&whole, &other, &tc, &clips, &device, &quiet.resuming(true)).unwrap_err();
     assert!(e.to_string().contains("another FaceFormer"), "{e}");
 }

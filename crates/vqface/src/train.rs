@@ -419,12 +419,13 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
         );
     }
     let opts = RunOptions {
+        resume,
         quiet: a.quiet,
         ..RunOptions::default()
     };
     let s1 = RunDir::new(dir.join("stage1"));
     if stages[0] {
-        vqvae2::train::train_stage1(&s1, &cfg.stage1, &cfg.train1, &data, &device, resume, &opts)?;
+        vqvae2::train::train_stage1(&s1, &cfg.stage1, &cfg.train1, &data, &device, &opts)?;
         let png = crate::plot::loss_curve(&s1.root, "stage 1 loss")?;
         eprintln!(
             "stage 1: {} (log {}, curve {})",
@@ -437,17 +438,11 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
         let ckpt = checkpoint(&s1.root)?;
         let stage1 = vqvae2::train::load_stage1(&ckpt, &cfg.stage1, &device)?;
         let s2 = RunDir::new(dir.join("stage2"));
-        vqvae2::train::train_stage2(
-            &s2,
-            &cfg.stage1,
-            &stage1,
-            &cfg.stage2,
-            &cfg.train2,
-            &data,
-            &device,
-            resume,
-            &opts,
-        )?;
+        let frozen = vqvae2::train::FrozenStage1 {
+            config: &cfg.stage1,
+            model: &stage1,
+        };
+        vqvae2::train::train_stage2(&s2, frozen, &cfg.stage2, &cfg.train2, &data, &device, &opts)?;
         let png = crate::plot::loss_curve(&s2.root, "stage 2 loss")?;
         eprintln!(
             "stage 2: {} (frozen stage 1 from {}; curve {})",

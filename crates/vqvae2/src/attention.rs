@@ -289,25 +289,32 @@ pub fn attention(q: &[f32], k: &[f32], v: &[f32], dims: Dims, lengths: &[usize])
     forward(q, k, v, dims, lengths, Dropout::NONE).0
 }
 
+/// What the backward pass needs of the forward: its inputs `q`, `k`, `v` and its outputs, the
+/// context `out` and the log-sum-exp `lse`.
+#[derive(Debug, Clone, Copy)]
+pub struct Saved<'a> {
+    pub q: &'a [f32],
+    pub k: &'a [f32],
+    pub v: &'a [f32],
+    pub out: &'a [f32],
+    pub lse: &'a [f32],
+}
+
 /// Gradients `(dq, dk, dv)`, each `(B, T, H·dk)`, of a loss whose gradient with respect to the
-/// context is `dout`, given the forward's inputs, context `out` and log-sum-exp `lse`.
+/// context is `dout`, given what the forward saved.
 ///
 /// Per query row `i` (p = softmax row, m = dropout factors, D_i = dO_i · out_i):
 /// `dV_j += p_ij m_ij dO_i`, `ds_ij = p_ij (m_ij dO_i·v_j − D_i)`, `dQ_i = scale Σ_j ds_ij k_j`,
 /// `dK_j += scale ds_ij q_i`.
-#[allow(clippy::too_many_arguments)]
 pub fn backward(
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    out: &[f32],
-    lse: &[f32],
+    saved: Saved<'_>,
     dout: &[f32],
     dims: Dims,
     lengths: &[usize],
     drop: Dropout,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let [b, _, heads, _] = dims;
+    let Saved { q, k, v, out, lse } = saved;
     type Grads = (Vec<f32>, Vec<f32>, Vec<f32>);
     let args = Args {
         q,

@@ -41,9 +41,14 @@ impl Backward<Flex, 3> for FusedAttentionBackward {
     fn backward(self, ops: Ops<State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
         let s = ops.state;
         let dout = flex_host(&grads.consume::<Flex>(&ops.node));
-        let (dq, dk, dv) = attention::backward(
-            &s.q, &s.k, &s.v, &s.out, &s.lse, &dout, s.dims, &s.lengths, s.drop,
-        );
+        let saved = attention::Saved {
+            q: &s.q,
+            k: &s.k,
+            v: &s.v,
+            out: &s.out,
+            lse: &s.lse,
+        };
+        let (dq, dk, dv) = attention::backward(saved, &dout, s.dims, &s.lengths, s.drop);
         let [b, t, h, dkw] = s.dims;
         for (node, g) in ops.parents.into_iter().zip([dq, dk, dv]) {
             if let Some(node) = node {

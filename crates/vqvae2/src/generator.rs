@@ -362,18 +362,18 @@ impl Generator {
         }
     }
 
-    /// One window `[start, end)` of `n` items → `(n × len × 103)` row-major faces.
-    #[allow(clippy::too_many_arguments)]
+    /// One window of frames `frames` (its speech `chunk`) of `n` items → `(n × len × 103)`
+    /// row-major faces.
     fn window_faces(
         &self,
         chunk: &[f32],
-        len: usize,
+        frames: std::ops::Range<usize>,
         identity: &[f32],
         text: &StreamText,
-        start: usize,
         rngs: &mut [ChaCha8Rng],
         device: &Device,
     ) -> Vec<f32> {
+        let (start, len) = (frames.start, frames.len());
         let n = rngs.len();
         let dim = self.speech_dim;
         let repeat =
@@ -553,7 +553,7 @@ impl Stream {
             let rngs = &mut self.rngs;
             let (identity, text) = (&self.identity, &self.text);
             let face = crate::in_pool(|| {
-                generator.window_faces(chunk, len, identity, text, start, rngs, device)
+                generator.window_faces(chunk, start..start + len, identity, text, rngs, device)
             });
             // Accumulate into frames base.. (start >= base always: hop >= overlap).
             let need = stop - self.base;

@@ -10,6 +10,7 @@
 
 pub mod attention;
 pub mod blocks;
+pub mod checkpoint;
 pub mod config;
 pub mod encoder;
 pub mod fused;

@@ -205,6 +205,15 @@ fn quantize<R: Rng>(
     (q.quantize_with(z, indices, &valid, 0.0).q, idx)
 }
 
+/// What stage 2 is conditioned on: the identity, the sentence its encoder sees and the one the
+/// frozen decoder sees (they differ under text dropout), and the guidance scale, if any.
+struct Condition<'a> {
+    identity: &'a Tensor<2>,
+    encoder_text: &'a Text,
+    decoder_text: &'a Text,
+    guidance: Option<f64>,
+}
+
 impl Stage2 {
     /// Speech → codes → frozen decoder. `speech (B, T, D)`, lengths, identity, text →
     /// `(B, T, 103)`; with [`Stage2Config::guidance`] ≠ 1, the guided latents.
@@ -219,25 +228,31 @@ impl Stage2 {
     ) -> Stage2Output {
         let text = text.into();
         let guidance = (self.guidance != 1.0).then_some(self.guidance);
-        self.forward_with(
-            frozen, speech, lengths, identity, &text, &text, guidance, codes,
-        )
+        let cond = Condition {
+            identity,
+            encoder_text: &text,
+            decoder_text: &text,
+            guidance,
+        };
+        self.forward_with(frozen, speech, lengths, cond, codes)
     }
 
     /// [`Self::forward`] with the encoder's sentence apart from the decoder's (text dropout)
     /// and the guidance given.
-    #[allow(clippy::too_many_arguments)]
     fn forward_with<R: Rng>(
         &self,
         frozen: &Stage1,
         speech: Tensor<3>,
         lengths: &[usize],
-        identity: &Tensor<2>,
-        encoder_text: &Text,
-        decoder_text: &Text,
-        guidance: Option<f64>,
+        cond: Condition<'_>,
         mut codes: Codes<'_, R>,
     ) -> Stage2Output {
+        let Condition {
+            identity,
+            encoder_text,
+            decoder_text,
+            guidance,
+        } = cond;
         let [b, t, _] = speech.dims();
         let device = speech.device();
         let tp = Stage1::padded_len(t);
@@ -319,14 +334,17 @@ impl Stage2 {
             Some(k) => Text::Clip(b1.text.clone() * k),
             None => decoder_text.clone(),
         };
+        let cond = Condition {
+            identity: &b1.identity,
+            encoder_text: &encoder_text,
+            decoder_text: &decoder_text,
+            guidance: None,
+        };
         let out = self.forward_with::<rand_chacha::ChaCha8Rng>(
             frozen,
             batch.speech.clone(),
             &b1.lengths,
-            &b1.identity,
-            &encoder_text,
-            &decoder_text,
-            None,
+            cond,
             Codes::ArgMin,
         );
         let [bsz, t, _] = b1.face.dims();

@@ -455,7 +455,6 @@ pub fn train_stage1(
     train_config: &TrainConfig,
     data: &dyn Stage1Data,
     device: &Device,
-    resume: bool,
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
     model_config.validate()?;
@@ -478,7 +477,7 @@ pub fn train_stage1(
         step_bottom: Vec::new(),
         ema_rows: None,
     };
-    fit(run, &mut task, model, train_config, &ad, resume, opts)
+    fit(run, &mut task, model, train_config, &ad, opts)
 }
 
 /// Loads a stage-1 checkpoint into a model built from `config` on `device`.
@@ -615,19 +614,28 @@ impl Task for Stage2Task<'_> {
     }
 }
 
-/// Trains (or resumes) stage 2 in `run` against the frozen `stage1` (plain-device weights).
-#[allow(clippy::too_many_arguments)]
+/// A trained stage 1 (plain-device weights) with its configuration: what stage 2 learns the
+/// codes of, frozen.
+#[derive(Debug, Clone, Copy)]
+pub struct FrozenStage1<'a> {
+    pub config: &'a Stage1Config,
+    pub model: &'a Stage1,
+}
+
+/// Trains (or resumes) stage 2 in `run` against the frozen `stage1`.
 pub fn train_stage2(
     run: &RunDir,
-    stage1_config: &Stage1Config,
-    stage1: &Stage1,
+    stage1: FrozenStage1<'_>,
     config: &Stage2Config,
     train_config: &TrainConfig,
     data: &dyn Stage2Data,
     device: &Device,
-    resume: bool,
     opts: &RunOptions,
 ) -> Result<RunState, TrainError> {
+    let FrozenStage1 {
+        config: stage1_config,
+        model: stage1,
+    } = stage1;
     config.validate(stage1_config)?;
     let ad = device.clone().autodiff();
     let mut task = Stage2Task {
@@ -643,7 +651,7 @@ pub fn train_stage2(
     };
     ad.seed(train_config.seed);
     let model = config.init(stage1_config, &ad);
-    fit(run, &mut task, model, train_config, &ad, resume, opts)
+    fit(run, &mut task, model, train_config, &ad, opts)
 }
 
 /// Loads a stage-2 checkpoint into a model built from the configs.

@@ -249,17 +249,14 @@ fn fused_attention_gradient_matches_finite_differences() {
         };
         let (out, lse) =
             vqvae2::attention::forward(&x[..n], &x[n..2 * n], &x[2 * n..], dims, &lengths, drop);
-        let (dq, dkk, dv) = vqvae2::attention::backward(
-            &x[..n],
-            &x[n..2 * n],
-            &x[2 * n..],
-            &out,
-            &lse,
-            &w,
-            dims,
-            &lengths,
-            drop,
-        );
+        let saved = vqvae2::attention::Saved {
+            q: &x[..n],
+            k: &x[n..2 * n],
+            v: &x[2 * n..],
+            out: &out,
+            lse: &lse,
+        };
+        let (dq, dkk, dv) = vqvae2::attention::backward(saved, &w, dims, &lengths, drop);
         let analytic: Vec<f32> = [dq, dkk, dv].concat();
         let h = 1e-2f32;
         for i in 0..x.len() {

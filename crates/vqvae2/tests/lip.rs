@@ -162,7 +162,7 @@ fn training_with_the_lip_term_needs_the_data_s_metric() {
             metric,
         };
         let run = RunDir::new(dir.path().join(name));
-        train::train_stage1(&run, &c, &tc, &data, &Device::flex(), false, &quiet)
+        train::train_stage1(&run, &c, &tc, &data, &Device::flex(), &quiet)
     };
     let e = fit(None, "none").unwrap_err().to_string();
     assert!(e.contains("lip-vertex metric"), "{e}");

@@ -284,15 +284,16 @@ impl Resumed {
         let quiet = RunOptions::quiet();
         let stop = RunOptions {
             stop_after_steps: Some(5),
-            quiet: true,
+            ..RunOptions::quiet()
         };
         let whole_dir = tempfile::tempdir().unwrap();
         let whole = train_quietly(whole_dir.path(), c, tc, data);
         let stopped_dir = tempfile::tempdir().unwrap();
         let run = RunDir::new(stopped_dir.path());
-        let stopped = train::train_stage1(&run, c, tc, data, &device, false, &stop).unwrap();
+        let stopped = train::train_stage1(&run, c, tc, data, &device, &stop).unwrap();
         between(&run, &stopped);
-        let resumed = train::train_stage1(&run, c, tc, data, &device, true, &quiet).unwrap();
+        let resumed =
+            train::train_stage1(&run, c, tc, data, &device, &quiet.resuming(true)).unwrap();
         Self {
             whole_dir,
             stopped_dir,
@@ -311,7 +312,7 @@ fn train_quietly(
 ) -> train::RunState {
     let quiet = RunOptions::quiet();
     let run = RunDir::new(dir);
-    train::train_stage1(&run, c, tc, data, &Device::flex(), false, &quiet).unwrap()
+    train::train_stage1(&run, c, tc, data, &Device::flex(), &quiet).unwrap()
 }
 
 /// The error of a quiet stage-1 training that must fail.
@@ -323,7 +324,7 @@ fn train_error(
     resume: bool,
 ) -> String {
     let quiet = RunOptions::quiet();
-    train::train_stage1(run, c, tc, data, &Device::flex(), resume, &quiet)
+    train::train_stage1(run, c, tc, data, &Device::flex(), &quiet.resuming(resume))
         .unwrap_err()
         .to_string()
 }
@@ -452,7 +453,7 @@ fn resume_after_interruption_matches_an_uninterrupted_run() {
         .unwrap();
     std::fs::write(run.config(), saved.to_string()).unwrap();
     let quiet = RunOptions::quiet();
-    let again = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), true, &quiet);
+    let again = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), &quiet.resuming(true));
     assert_eq!(
         again.unwrap(),
         r.whole,

@@ -38,7 +38,6 @@ pub fn fit<O: Objective>(
         recipe,
         clips,
         &device,
-        resume,
-        &RunOptions::quiet(),
+        &RunOptions::quiet().resuming(resume),
     )
 }

@@ -391,8 +391,7 @@ impl Fit<'_> {
                     stage2,
                     self.clips,
                     self.device,
-                    self.opts,
-                    true,
+                    &self.opts.resuming(true),
                 )?;
             }
             BaselineKind::FaceDiffuser => {
@@ -480,8 +479,7 @@ impl Fit<'_> {
             recipe,
             self.clips,
             self.device,
-            true,
-            self.opts,
+            &self.opts.resuming(true),
         )?;
         Ok(())
     }
