@@ -36,7 +36,8 @@ pub struct EvalOptionArgs {
     /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2; at most 100).
     #[arg(long, default_value_t = 10)]
     samples: usize,
-    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy` (S, T, 103).
+    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy`, as `generate` writes
+    /// params.npy: (T, 103) for one sample, (S, T, 103) for more.
     #[arg(long)]
     save_samples: bool,
     /// Evaluate only the first N test clips.

@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use flame::FlameLayer;
-use flame::npy::NpyArray;
 
 use crate::bail;
 use crate::error::{Context, Result};
@@ -300,7 +299,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     })?;
     let g = service.generate(&checked, &source)?;
     drop(audio);
-    let written = out.write(g.samples.concat(), g.frames)?;
+    let written = out.write(&g.samples, g.frames)?;
     Ok(Generated {
         frames: g.frames,
         samples: a.samples,
@@ -337,17 +336,16 @@ impl Outputs<'_> {
 
     /// Writes every output the request asks for under `OUT` (`params.npy` last: its presence
     /// marks a complete generation); the paths written.
-    fn write(&self, params: Vec<f32>, frames: usize) -> Result<Vec<PathBuf>> {
+    fn write(&self, samples: &[Vec<f32>], frames: usize) -> Result<Vec<PathBuf>> {
         let a = self.a;
         std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
         clear_earlier_outputs(&a.out)?;
-        let per = frames * corpus::FRAME_DIM;
         let params_path = a.out.join("params.npy");
         let mut written = vec![params_path.clone()];
         if a.verts {
-            written.push(self.verts(&params, frames)?);
+            written.push(self.verts(samples, frames)?);
         }
-        let first = &params[..per];
+        let first = &samples[0];
         written.push(self.rig(first, frames)?);
         if a.obj {
             written.push(self.obj(first, frames)?);
@@ -362,16 +360,12 @@ impl Outputs<'_> {
         if a.video {
             written.push(self.video(first, frames)?);
         }
-        let pshape = match a.samples {
-            1 => vec![frames, corpus::FRAME_DIM],
-            s => vec![s, frames, corpus::FRAME_DIM],
-        };
-        NpyArray::from_f32(pshape, params).write(&params_path)?;
+        crate::service::write_params(&params_path, samples, frames)?;
         Ok(written)
     }
 
     /// `OUT/verts.npy`, streamed in chunks: memory does not grow with the audio's length.
-    fn verts(&self, params: &[f32], frames: usize) -> Result<PathBuf> {
+    fn verts(&self, samples: &[Vec<f32>], frames: usize) -> Result<PathBuf> {
         let v = self.model.n_verts;
         let vshape = match self.a.samples {
             1 => vec![frames, v, 3],
@@ -379,7 +373,7 @@ impl Outputs<'_> {
         };
         let path = self.a.out.join("verts.npy");
         let mut w = flame::npy::NpyStreamWriter::create(&path, vshape)?;
-        for sample in params.chunks_exact(frames * corpus::FRAME_DIM) {
+        for sample in samples {
             for chunk in self.chunks(sample, frames) {
                 w.push(&chunk?)?;
             }

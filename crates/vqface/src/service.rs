@@ -11,6 +11,7 @@ use text::TextEncoder;
 use vqvae2::{Generator, TextInput, TextKey};
 
 use corpus::Emotion;
+use flame::npy::NpyArray;
 
 use crate::bail;
 use crate::baselines::{Baseline, BaselineKind};
@@ -323,6 +324,19 @@ impl Service {
         }
         Ok(frames)
     }
+}
+
+/// Writes `samples` (each `frames` rows) to `path` as `generate` writes `params.npy`:
+/// `(T, D)` for one sample, `(S, T, D)` for more (`D`: 103 FLAME parameters, or a baseline's
+/// own width). `eval --save-samples` writes through it too.
+pub fn write_params(path: &Path, samples: &[Vec<f32>], frames: usize) -> Result<()> {
+    let width = samples.first().map_or(0, |s| s.len() / frames.max(1));
+    let shape = match samples.len() {
+        1 => vec![frames, width],
+        n => vec![n, frames, width],
+    };
+    NpyArray::from_f32(shape, samples.concat()).write(path)?;
+    Ok(())
 }
 
 /// The model that makes the face: vqface's generator, or a Table 1 baseline trained beside

@@ -141,12 +141,7 @@ fn clip_vertices(
         let d =
             (cx.run.join("eval_samples")).join(format!("{}-{}", model.kind, model.space.name()));
         std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
-        let width = gens[0].len() / t.max(1);
-        let shape = match gens.len() {
-            1 => vec![t, width],
-            n => vec![n, t, width],
-        };
-        NpyArray::from_f32(shape, gens.concat()).write(d.join(format!("{}.npy", meta.name)))?;
+        crate::service::write_params(&d.join(format!("{}.npy", meta.name)), &gens, t)?;
     }
     let gt = cx.decode(&data.faces[c], c)?;
     let mut verts = Vec::with_capacity(gens.len());

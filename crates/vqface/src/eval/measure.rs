@@ -346,7 +346,7 @@ impl<'c, 'a> PartRun<'c, 'a> {
                 .run
                 .join("eval_samples")
                 .join(format!("{}.npy", meta.name));
-            NpyArray::from_f32(vec![s, t, FRAME_DIM], samples.concat()).write(&path)?;
+            crate::service::write_params(&path, &samples, t)?;
         }
         let verts = (samples.iter())
             .map(|p| cx.decode(p, c))

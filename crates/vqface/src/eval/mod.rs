@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use corpus::batch::Span;
 use corpus::{FRAME_DIM, SplitKind};
 use flame::FlameLayer;
-use flame::npy::NpyArray;
 use metrics::{Evaluator, Report};
 use render::{Camera, Image, MeshRenderer, colormap};
 use serde::Serialize;
@@ -50,7 +49,8 @@ pub use tables::{sync_text, table_text};
 pub struct EvalOptions {
     /// Sampled generations per test clip (MEE, CE and Diversity need ≥ 2; at most 100).
     pub samples: usize,
-    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy` (S, T, 103).
+    /// Also write each clip's samples as `RUN/eval_samples/CLIP.npy`, as `generate` writes
+    /// params.npy: (T, 103) for one sample, (S, T, 103) for more.
     pub save_samples: bool,
     /// Evaluate only the first N test clips.
     pub max_clips: Option<usize>,
