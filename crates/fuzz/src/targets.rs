@@ -89,14 +89,24 @@ fn tokenizer_json() -> Vec<u8> {
     .into_bytes()
 }
 
-/// Every target.
+/// Every target: each file format and folder layout a user can hand the tools, seeded from
+/// the fixtures and shipped data that the loaders' own tests read.
 pub fn all() -> Result<Vec<Target>> {
     let root = repo_root();
+    let mut t = file_targets(&root)?;
+    t.push(hdf5_target(&root)?);
+    t.push(burnpack_target()?);
+    t.push(run_json_target()?);
+    t.extend(audio_targets(&root)?);
+    t.extend(corpus_targets(&root)?);
+    t.extend(tokenizer_targets(&root)?);
+    Ok(t)
+}
+
+/// Arrays (.npy, .npz), the FLAME model and mask files, and the speech models' folders.
+fn file_targets(root: &Path) -> Result<Vec<Target>> {
     let flame_fx = root.join("crates/flame/tests/fixtures");
     let speech_fx = root.join("crates/speech/tests/fixtures");
-    let text_fx = root.join("crates/text/tests/fixtures");
-    let corpus_fx = root.join("crates/corpus/tests/fixtures/emote");
-    let data = root.join("data");
     let mut t = Vec::new();
 
     // .npy: one array written by our own writer.
@@ -150,91 +160,101 @@ pub fn all() -> Result<Vec<Target>> {
     let whisper = |dir: &Path| done(speech::whisper::load(dir, &Device::flex()));
     let ct2 = speech_fx.join("whisper_tiny_ct2");
     t.push(folder_target("ctranslate2", &ct2, "model.bin", whisper)?);
-    // HDF5 through the 3DMEAD preparer: the first clip's file is replaced.
-    {
-        let dir = scratch()?;
-        copy_dir(&corpus_fx, dir.path())?;
-        // A clip the preparer accepts as it is (the fixture also holds deliberately bad ones).
-        let pristine = corpus::emote::prepare(
-            dir.path(),
-            &dir.path().join("mead"),
-            tempfile::tempdir()?.path(),
-            true,
-        )
-        .map_err(anyhow::Error::msg)?;
-        let h5 = hdf5_files(&dir.path().join("reconstructions"))?
-            .into_iter()
-            .find(|h| {
-                !pristine
-                    .skipped
-                    .iter()
-                    .any(|(p, _)| h.starts_with(p) || p.starts_with(h.parent().unwrap_or(h)))
-            })
-            .context("no good clip in the 3DMEAD fixture")?;
-        let seeds = vec![read(&h5)?];
-        let emote = dir.path().to_path_buf();
-        let mead = dir.path().join("mead");
-        let run: Parser = Arc::new(move |bytes: &[u8]| {
-            let _keep = &dir;
-            std::fs::write(&h5, bytes).map_err(err)?;
-            let out = tempfile::tempdir().map_err(err)?;
-            let report = corpus::emote::prepare(&emote, &mead, out.path(), true).map_err(err)?;
-            // Accepted only if the replaced clip itself was prepared.
-            if report
+    Ok(t)
+}
+
+/// HDF5 through the 3DMEAD preparer: the first good clip's file is replaced.
+fn hdf5_target(root: &Path) -> Result<Target> {
+    let corpus_fx = root.join("crates/corpus/tests/fixtures/emote");
+    let dir = scratch()?;
+    copy_dir(&corpus_fx, dir.path())?;
+    // A clip the preparer accepts as it is (the fixture also holds deliberately bad ones).
+    let pristine = corpus::emote::prepare(
+        dir.path(),
+        &dir.path().join("mead"),
+        tempfile::tempdir()?.path(),
+        true,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let h5 = hdf5_files(&dir.path().join("reconstructions"))?
+        .into_iter()
+        .find(|h| {
+            !pristine
                 .skipped
                 .iter()
-                .any(|(p, _)| h5.starts_with(p) || p.starts_with(h5.parent().unwrap_or(&h5)))
-            {
-                return Err("the clip was skipped".into());
-            }
-            Ok(())
-        });
-        t.push(Target {
-            name: "hdf5",
-            seeds,
-            run,
-        });
-    }
-    // Burnpack checkpoints of the tiny stage-1 model, from bytes.
-    {
-        let c = vqvae2::Stage1Config::tiny();
-        let seed =
-            vqvae2::train::model_bytes(&c.init(&Device::flex())).map_err(anyhow::Error::msg)?;
-        let run: Parser = Arc::new(move |bytes: &[u8]| {
-            let mut m = c.init(&Device::flex());
-            vqvae2::train::load_model_bytes(&mut m, bytes.to_vec())
-        });
-        t.push(Target {
-            name: "burnpack",
-            seeds: vec![seed],
-            run,
-        });
-    }
-    // Run files: state.json and the model / recipe configurations of config.json.
-    {
-        let state = serde_json::to_vec(&vqvae2::train::RunState::default())?;
-        let cfg = serde_json::to_vec(&serde_json::json!({
-            "model": vqvae2::Stage1Config::quick(),
-            "train": vqvae2::train::TrainConfig::default(),
-            "stage2": vqvae2::Stage2Config::default(),
-        }))?;
-        let run: Parser = Arc::new(|bytes: &[u8]| {
-            let _ = serde_json::from_slice::<vqvae2::train::RunState>(bytes);
-            let v: serde_json::Value = serde_json::from_slice(bytes).map_err(err)?;
-            if let Ok(c) = serde_json::from_value::<vqvae2::Stage1Config>(v["model"].clone()) {
-                // A configuration that parses is validated before anything is built.
-                c.validate().map_err(err)?;
-            }
-            let _ = serde_json::from_value::<vqvae2::train::TrainConfig>(v["train"].clone());
-            let _ = serde_json::from_value::<vqvae2::Stage2Config>(v["stage2"].clone());
-            Ok(())
-        });
-        t.push(Target {
-            name: "run-json",
-            seeds: vec![state, cfg],
-            run,
-        });
-    }
+                .any(|(p, _)| h.starts_with(p) || p.starts_with(h.parent().unwrap_or(h)))
+        })
+        .context("no good clip in the 3DMEAD fixture")?;
+    let seeds = vec![read(&h5)?];
+    let emote = dir.path().to_path_buf();
+    let mead = dir.path().join("mead");
+    let run: Parser = Arc::new(move |bytes: &[u8]| {
+        let _keep = &dir;
+        std::fs::write(&h5, bytes).map_err(err)?;
+        let out = tempfile::tempdir().map_err(err)?;
+        let report = corpus::emote::prepare(&emote, &mead, out.path(), true).map_err(err)?;
+        // Accepted only if the replaced clip itself was prepared.
+        if report
+            .skipped
+            .iter()
+            .any(|(p, _)| h5.starts_with(p) || p.starts_with(h5.parent().unwrap_or(&h5)))
+        {
+            return Err("the clip was skipped".into());
+        }
+        Ok(())
+    });
+    Ok(Target {
+        name: "hdf5",
+        seeds,
+        run,
+    })
+}
+
+/// Burnpack checkpoints of the tiny stage-1 model, from bytes.
+fn burnpack_target() -> Result<Target> {
+    let c = vqvae2::Stage1Config::tiny();
+    let seed = vqvae2::train::model_bytes(&c.init(&Device::flex())).map_err(anyhow::Error::msg)?;
+    let run: Parser = Arc::new(move |bytes: &[u8]| {
+        let mut m = c.init(&Device::flex());
+        vqvae2::train::load_model_bytes(&mut m, bytes.to_vec())
+    });
+    Ok(Target {
+        name: "burnpack",
+        seeds: vec![seed],
+        run,
+    })
+}
+
+/// Run files: state.json and the model / recipe configurations of config.json.
+fn run_json_target() -> Result<Target> {
+    let state = serde_json::to_vec(&vqvae2::train::RunState::default())?;
+    let cfg = serde_json::to_vec(&serde_json::json!({
+        "model": vqvae2::Stage1Config::quick(),
+        "train": vqvae2::train::TrainConfig::default(),
+        "stage2": vqvae2::Stage2Config::default(),
+    }))?;
+    let run: Parser = Arc::new(|bytes: &[u8]| {
+        let _ = serde_json::from_slice::<vqvae2::train::RunState>(bytes);
+        let v: serde_json::Value = serde_json::from_slice(bytes).map_err(err)?;
+        if let Ok(c) = serde_json::from_value::<vqvae2::Stage1Config>(v["model"].clone()) {
+            // A configuration that parses is validated before anything is built.
+            c.validate().map_err(err)?;
+        }
+        let _ = serde_json::from_value::<vqvae2::train::TrainConfig>(v["train"].clone());
+        let _ = serde_json::from_value::<vqvae2::Stage2Config>(v["stage2"].clone());
+        Ok(())
+    });
+    Ok(Target {
+        name: "run-json",
+        seeds: vec![state, cfg],
+        run,
+    })
+}
+
+/// Every audio container the loader reads.
+fn audio_targets(root: &Path) -> Result<Vec<Target>> {
+    let speech_fx = root.join("crates/speech/tests/fixtures");
+    let mut t = Vec::new();
     for (name, file) in [
         ("audio-wav", "tone_s16.wav"),
         ("audio-flac", "tone.flac"),
@@ -250,52 +270,63 @@ pub fn all() -> Result<Vec<Target>> {
             |p| done(speech::load_16k(p)),
         )?);
     }
-    // The corpus index and one clip's arrays.
-    {
-        let shipped = data.join("synthetic_talking_corpus");
-        let index = read(&shipped.join("index.json"))?;
-        let c = corpus::Corpus::open(&shipped).map_err(anyhow::Error::msg)?;
-        let meta = c.clips()[0].clone();
-        let dir = scratch()?;
-        let npz_seed = read(&corpus::store::npz_path(&shipped, &meta.name))?;
-        let root = dir.path().to_path_buf();
-        let index_path = root.join("index.json");
-        let run: Parser = Arc::new(move |bytes: &[u8]| {
-            let _keep = &dir;
-            std::fs::write(&index_path, bytes).map_err(err)?;
-            done(corpus::Corpus::open(&root))
-        });
-        t.push(Target {
-            name: "corpus-index",
-            seeds: vec![index],
-            run,
-        });
-        // The clip target reads its own copy of the corpus (the index target rewrites the
-        // first copy's index).
-        let clip_dir = scratch()?;
-        std::fs::create_dir_all(clip_dir.path().join("clips"))?;
-        std::fs::copy(
-            shipped.join("index.json"),
-            clip_dir.path().join("index.json"),
-        )?;
-        std::fs::copy(
-            corpus::store::meta_path(&shipped, &meta.name),
-            corpus::store::meta_path(clip_dir.path(), &meta.name),
-        )?;
-        let npz = corpus::store::npz_path(clip_dir.path(), &meta.name);
-        let clip_root = clip_dir.path().to_path_buf();
-        let run: Parser = Arc::new(move |bytes: &[u8]| {
-            let _keep = &clip_dir;
-            std::fs::write(&npz, bytes).map_err(err)?;
-            let c = corpus::Corpus::open(&clip_root).map_err(err)?;
-            done(c.load_face(&meta))
-        });
-        t.push(Target {
-            name: "corpus-clip",
-            seeds: vec![npz_seed],
-            run,
-        });
-    }
+    Ok(t)
+}
+
+/// The corpus index and one clip's arrays.
+fn corpus_targets(root: &Path) -> Result<Vec<Target>> {
+    let data = root.join("data");
+    let mut t = Vec::new();
+    let shipped = data.join("synthetic_talking_corpus");
+    let index = read(&shipped.join("index.json"))?;
+    let c = corpus::Corpus::open(&shipped).map_err(anyhow::Error::msg)?;
+    let meta = c.clips()[0].clone();
+    let dir = scratch()?;
+    let npz_seed = read(&corpus::store::npz_path(&shipped, &meta.name))?;
+    let root = dir.path().to_path_buf();
+    let index_path = root.join("index.json");
+    let run: Parser = Arc::new(move |bytes: &[u8]| {
+        let _keep = &dir;
+        std::fs::write(&index_path, bytes).map_err(err)?;
+        done(corpus::Corpus::open(&root))
+    });
+    t.push(Target {
+        name: "corpus-index",
+        seeds: vec![index],
+        run,
+    });
+    // The clip target reads its own copy of the corpus (the index target rewrites the
+    // first copy's index).
+    let clip_dir = scratch()?;
+    std::fs::create_dir_all(clip_dir.path().join("clips"))?;
+    std::fs::copy(
+        shipped.join("index.json"),
+        clip_dir.path().join("index.json"),
+    )?;
+    std::fs::copy(
+        corpus::store::meta_path(&shipped, &meta.name),
+        corpus::store::meta_path(clip_dir.path(), &meta.name),
+    )?;
+    let npz = corpus::store::npz_path(clip_dir.path(), &meta.name);
+    let clip_root = clip_dir.path().to_path_buf();
+    let run: Parser = Arc::new(move |bytes: &[u8]| {
+        let _keep = &clip_dir;
+        std::fs::write(&npz, bytes).map_err(err)?;
+        let c = corpus::Corpus::open(&clip_root).map_err(err)?;
+        done(c.load_face(&meta))
+    });
+    t.push(Target {
+        name: "corpus-clip",
+        seeds: vec![npz_seed],
+        run,
+    });
+    Ok(t)
+}
+
+/// The tokenizers: WordPiece's tokenizer.json and CLIP's BPE folder.
+fn tokenizer_targets(root: &Path) -> Result<Vec<Target>> {
+    let text_fx = root.join("crates/text/tests/fixtures");
+    let mut t = Vec::new();
     t.push(file_target(
         "tokenizer-json",
         vec![tokenizer_json()],

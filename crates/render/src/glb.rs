@@ -69,23 +69,9 @@ pub fn encode(
         return Err(bad("a face indexes past the vertices".into()));
     }
     let base = &verts[..v * 3];
-    let mut bin: Vec<u8> = Vec::new();
-    let mut views = Vec::new();
-    let mut accessors = Vec::new();
-    let mut push_view = |bin: &mut Vec<u8>, bytes: &[u8], target: u32| -> usize {
-        views.push(append_view(bin, bytes, target));
-        views.len() - 1
-    };
-    let (lo, hi) = crate::bounds(base);
-    let pv = push_view(&mut bin, &f32_bytes(base), 34962);
-    accessors.push(json!({"bufferView": pv, "componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}));
-    let idx: Vec<u8> = faces
-        .iter()
-        .flatten()
-        .flat_map(|i| i.to_le_bytes())
-        .collect();
-    let iv = push_view(&mut bin, &idx, 34963);
-    accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": faces.len() * 3, "type": "SCALAR"}));
+    let mut bin = Bin::default();
+    bin.vec3(base, 34962);
+    bin.indices(faces);
     let mut targets = Vec::new();
     for f in 0..frames {
         let delta: Vec<f32> = verts[f * v * 3..(f + 1) * v * 3]
@@ -93,31 +79,22 @@ pub fn encode(
             .zip(base)
             .map(|(a, b)| a - b)
             .collect();
-        let (lo, hi) = crate::bounds(&delta);
-        let dv = push_view(&mut bin, &f32_bytes(&delta), 34962);
-        accessors.push(json!({"bufferView": dv, "componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}));
-        targets.push(json!({"POSITION": accessors.len() - 1}));
+        targets.push(json!({"POSITION": bin.vec3(&delta, 34962)}));
     }
     // The animation: keyframe k at k / fps shows frame k (weight 1 on its target), linearly
     // blended between keys; a last key at frames / fps holds the last frame, so the clip lasts
     // exactly as long as the audio.
     let keys = frames + 1;
-    let times: Vec<f32> = (0..keys).map(|k| (k as f64 / fps) as f32).collect();
     let mut weights = vec![0.0f32; keys * frames];
     for k in 0..keys {
         weights[k * frames + k.min(frames - 1)] = 1.0;
     }
-    let tv = push_view(&mut bin, &f32_bytes(&times), 0);
-    accessors.push(
-        json!({"bufferView": tv, "componentType": 5126, "count": keys, "type": "SCALAR",
-                          "min": [times[0]], "max": [times[keys - 1]]}),
+    let time_accessor = bin.times(keys, fps);
+    let weight_accessor = bin.push(
+        &f32_bytes(&weights),
+        0,
+        json!({"componentType": 5126, "count": keys * frames, "type": "SCALAR"}),
     );
-    let time_accessor = accessors.len() - 1;
-    let wv = push_view(&mut bin, &f32_bytes(&weights), 0);
-    accessors.push(
-        json!({"bufferView": wv, "componentType": 5126, "count": keys * frames, "type": "SCALAR"}),
-    );
-    let weight_accessor = accessors.len() - 1;
     let gltf = json!({
         "animations": [{
             "name": "talking",
@@ -135,13 +112,13 @@ pub fn encode(
             "weights": vec![0.0; frames],
             "extras": {"targetNames": (0..frames).map(|i| format!("frame_{i}")).collect::<Vec<_>>()}
         }],
-        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.80, 0.68, 0.58, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.7}, "doubleSided": true}],
-        "buffers": [{"byteLength": bin.len()}],
-        "bufferViews": views,
-        "accessors": accessors,
+        "materials": [MATERIAL.clone()],
+        "buffers": [{"byteLength": bin.bytes.len()}],
+        "bufferViews": bin.views,
+        "accessors": bin.accessors,
         "extras": {"vqface": {"fps": fps, "frames": frames, "audio": audio}}
     });
-    container(&gltf, &bin)
+    container(&gltf, &bin.bytes)
 }
 
 /// Writes a `.glb` atomically.
@@ -156,8 +133,6 @@ pub fn write(
     write_bytes(path, &encode(verts, frames, faces, fps, audio)?)
 }
 
-/// A skinned mesh with morph targets: what [`encode_rig`] animates. Plain arrays, so this
-/// crate needs nothing of FLAME (`flame::rig::Rig` fills it).
 /// Appends `bytes` to the binary chunk (4-byte aligned) and returns its buffer view
 /// (`target` 0: none, e.g. animation data).
 fn append_view(bin: &mut Vec<u8>, bytes: &[u8], target: u32) -> serde_json::Value {
@@ -171,6 +146,8 @@ fn append_view(bin: &mut Vec<u8>, bytes: &[u8], target: u32) -> serde_json::Valu
     }
 }
 
+/// A skinned mesh with morph targets: what [`encode_rig`] animates. Plain arrays, so this
+/// crate needs nothing of FLAME (`flame::rig::Rig` fills it).
 pub struct SkinnedMesh<'a> {
     /// Base positions `V × 3`.
     pub base: &'a [f32],
@@ -206,94 +183,160 @@ pub fn encode_rig(
     anim: &RigAnimation,
     audio: Option<&str>,
 ) -> Result<Vec<u8>, RenderError> {
-    let bad = |reason: String| RenderError::Input {
-        what: "glb rig export".into(),
-        reason,
+    check_rig(mesh, anim)?;
+    let (j, m) = (mesh.joints.len(), mesh.targets.len());
+    let mut bin = Bin::default();
+    let pos = bin.vec3(mesh.base, 34962);
+    let ind = bin.indices(mesh.faces);
+    let mut attributes = skin_attributes(&mut bin, mesh);
+    attributes["POSITION"] = json!(pos);
+    let targets: Vec<_> = (mesh.targets.iter())
+        .map(|t| json!({"POSITION": bin.vec3(t, 34962)}))
+        .collect();
+    // Inverse bind matrices: translation by −J (the rest pose has no rotation), column-major.
+    let mut ibm = Vec::with_capacity(j * 16);
+    for p in mesh.joints {
+        ibm.extend_from_slice(&[
+            1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -p[0], -p[1], -p[2], 1.0,
+        ]);
+    }
+    let ibm_a = bin.push(
+        &f32_bytes(&ibm),
+        0,
+        json!({"componentType": 5126, "count": j, "type": "MAT4"}),
+    );
+    let (samplers, channels) = rig_animation(&mut bin, anim, m);
+    let (nodes, roots) = joint_nodes(mesh);
+    let mut scene_nodes = vec![0];
+    scene_nodes.extend(&roots);
+    let gltf = json!({
+        "asset": {"version": "2.0", "generator": "vqface"},
+        "scene": 0,
+        "scenes": [{"nodes": scene_nodes}],
+        "nodes": nodes,
+        "skins": [{"joints": (1..=j).collect::<Vec<_>>(), "inverseBindMatrices": ibm_a, "skeleton": roots[0]}],
+        "meshes": [{
+            "name": "face",
+            "primitives": [{"attributes": attributes, "indices": ind, "targets": targets, "material": 0}],
+            "weights": vec![0.0; m],
+            "extras": {"targetNames": mesh.target_names}
+        }],
+        "animations": [{"name": "talking", "samplers": samplers, "channels": channels}],
+        "materials": [MATERIAL.clone()],
+        "buffers": [{"byteLength": bin.bytes.len()}],
+        "bufferViews": bin.views,
+        "accessors": bin.accessors,
+        "extras": {"vqface": {"fps": anim.fps, "frames": anim.frames, "audio": audio, "rig": true}}
+    });
+    container(&gltf, &bin.bytes)
+}
+
+/// The skin material of both exports.
+static MATERIAL: std::sync::LazyLock<serde_json::Value> = std::sync::LazyLock::new(
+    || json!({"pbrMetallicRoughness": {"baseColorFactor": [0.80, 0.68, 0.58, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.7}, "doubleSided": true}),
+);
+
+/// Refuses a rig whose parts do not fit together, naming the first misfit.
+fn check_rig(mesh: &SkinnedMesh, anim: &RigAnimation) -> Result<(), RenderError> {
+    let bad = |reason: String| {
+        Err(RenderError::Input {
+            what: "glb rig export".into(),
+            reason,
+        })
     };
     let v = mesh.base.len() / 3;
     let j = mesh.joints.len();
     let m = mesh.targets.len();
     let frames = anim.frames;
     if v == 0 || mesh.base.len() != v * 3 {
-        return Err(bad(format!(
-            "{} base values is not (V, 3)",
-            mesh.base.len()
-        )));
+        return bad(format!("{} base values is not (V, 3)", mesh.base.len()));
     }
-    if mesh
-        .faces
-        .iter()
-        .any(|f| f.iter().any(|&i| i as usize >= v))
-    {
-        return Err(bad("a face indexes past the vertices".into()));
+    if (mesh.faces.iter()).any(|f| f.iter().any(|&i| i as usize >= v)) {
+        return bad("a face indexes past the vertices".into());
     }
     if mesh.targets.iter().any(|t| t.len() != v * 3) || mesh.target_names.len() != m {
-        return Err(bad("every morph target must be (V, 3) and named".into()));
+        return bad("every morph target must be (V, 3) and named".into());
     }
-    if j == 0
-        || mesh.parents.len() != j
-        || mesh.joint_names.len() != j
-        || mesh.weights.len() != v * j
-    {
-        return Err(bad(format!(
+    let sized = mesh.parents.len() == j && mesh.joint_names.len() == j;
+    if j == 0 || !sized || mesh.weights.len() != v * j {
+        return bad(format!(
             "{j} joints need {j} parents and names and {v} × {j} weights"
-        )));
+        ));
     }
-    if mesh
-        .parents
-        .iter()
-        .enumerate()
-        .any(|(i, p)| p.is_some_and(|p| p >= i))
-    {
-        return Err(bad("joint parents must come before their children".into()));
+    if (mesh.parents.iter().enumerate()).any(|(i, p)| p.is_some_and(|p| p >= i)) {
+        return bad("joint parents must come before their children".into());
     }
     if frames == 0 || !(anim.fps.is_finite() && anim.fps > 0.0) {
-        return Err(bad(format!("{frames} frames at {} fps", anim.fps)));
+        return bad(format!("{frames} frames at {} fps", anim.fps));
     }
     if anim.morph_weights.len() != frames * m {
-        return Err(bad(format!(
+        return bad(format!(
             "{} morph weights is not {frames} frames × {m} targets",
             anim.morph_weights.len()
-        )));
+        ));
     }
     for (joint, r) in &anim.rotations {
         if *joint >= j || r.len() != frames * 4 {
-            return Err(bad(format!(
+            return bad(format!(
                 "rotations of joint {joint}: need {frames} × 4 values"
-            )));
+            ));
         }
     }
-    let mut bin: Vec<u8> = Vec::new();
-    let mut views = Vec::new();
-    let mut accessors: Vec<serde_json::Value> = Vec::new();
-    let mut push = |bin: &mut Vec<u8>, bytes: &[u8], target: u32, accessor: serde_json::Value| {
-        views.push(append_view(bin, bytes, target));
-        let mut a = accessor;
-        a["bufferView"] = json!(views.len() - 1);
-        accessors.push(a);
-        accessors.len() - 1
-    };
-    let (lo, hi) = crate::bounds(mesh.base);
-    let pos = push(
-        &mut bin,
-        &f32_bytes(mesh.base),
-        34962,
-        json!({"componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}),
-    );
-    let idx: Vec<u8> = mesh
-        .faces
-        .iter()
-        .flatten()
-        .flat_map(|i| i.to_le_bytes())
-        .collect();
-    let ind = push(
-        &mut bin,
-        &idx,
-        34963,
-        json!({"componentType": 5125, "count": mesh.faces.len() * 3, "type": "SCALAR"}),
-    );
-    // Skin: joints in sets of four (JOINTS_n as unsigned shorts, WEIGHTS_n as floats).
-    let mut attributes = json!({"POSITION": pos});
+    Ok(())
+}
+
+/// The binary chunk under construction, with its buffer views and accessors.
+#[derive(Default)]
+struct Bin {
+    bytes: Vec<u8>,
+    views: Vec<serde_json::Value>,
+    accessors: Vec<serde_json::Value>,
+}
+
+impl Bin {
+    /// Appends `bytes` as a view (`target` 0: none) read by `accessor` (its `bufferView`
+    /// filled in); the accessor's index.
+    fn push(&mut self, bytes: &[u8], target: u32, mut accessor: serde_json::Value) -> usize {
+        self.views.push(append_view(&mut self.bytes, bytes, target));
+        accessor["bufferView"] = json!(self.views.len() - 1);
+        self.accessors.push(accessor);
+        self.accessors.len() - 1
+    }
+
+    /// `V × 3` floats as a VEC3 accessor with their bounds.
+    fn vec3(&mut self, values: &[f32], target: u32) -> usize {
+        let (lo, hi) = crate::bounds(values);
+        let count = values.len() / 3;
+        let accessor =
+            json!({"componentType": 5126, "count": count, "type": "VEC3", "min": lo, "max": hi});
+        self.push(&f32_bytes(values), target, accessor)
+    }
+
+    /// Triangle indices as unsigned ints.
+    fn indices(&mut self, faces: &[[u32; 3]]) -> usize {
+        let idx: Vec<u8> = faces
+            .iter()
+            .flatten()
+            .flat_map(|i| i.to_le_bytes())
+            .collect();
+        let accessor = json!({"componentType": 5125, "count": faces.len() * 3, "type": "SCALAR"});
+        self.push(&idx, 34963, accessor)
+    }
+
+    /// Key times `k / fps` for `keys` keys, with their bounds.
+    fn times(&mut self, keys: usize, fps: f64) -> usize {
+        let times: Vec<f32> = (0..keys).map(|k| (k as f64 / fps) as f32).collect();
+        let accessor = json!({"componentType": 5126, "count": keys, "type": "SCALAR",
+                              "min": [times[0]], "max": [times[keys - 1]]});
+        self.push(&f32_bytes(&times), 0, accessor)
+    }
+}
+
+/// The skin's vertex attributes: joints in sets of four (`JOINTS_n` as unsigned shorts,
+/// `WEIGHTS_n` as floats).
+fn skin_attributes(bin: &mut Bin, mesh: &SkinnedMesh) -> serde_json::Value {
+    let (v, j) = (mesh.base.len() / 3, mesh.joints.len());
+    let mut attributes = json!({});
     for set in 0..j.div_ceil(4) {
         let mut joints_b = Vec::with_capacity(v * 8);
         let mut weights_f = Vec::with_capacity(v * 4);
@@ -312,59 +355,28 @@ pub fn encode_rig(
                 weights_f.push(w);
             }
         }
-        let ja = push(
-            &mut bin,
-            &joints_b,
-            34962,
-            json!({"componentType": 5123, "count": v, "type": "VEC4"}),
-        );
-        let wa = push(
-            &mut bin,
-            &f32_bytes(&weights_f),
-            34962,
-            json!({"componentType": 5126, "count": v, "type": "VEC4"}),
-        );
+        let vec4 = |ty: u32| json!({"componentType": ty, "count": v, "type": "VEC4"});
+        let ja = bin.push(&joints_b, 34962, vec4(5123));
+        let wa = bin.push(&f32_bytes(&weights_f), 34962, vec4(5126));
         attributes[format!("JOINTS_{set}")] = json!(ja);
         attributes[format!("WEIGHTS_{set}")] = json!(wa);
     }
-    let mut targets = Vec::new();
-    for t in mesh.targets {
-        let (lo, hi) = crate::bounds(t);
-        let a = push(
-            &mut bin,
-            &f32_bytes(t),
-            34962,
-            json!({"componentType": 5126, "count": v, "type": "VEC3", "min": lo, "max": hi}),
-        );
-        targets.push(json!({"POSITION": a}));
-    }
-    // Inverse bind matrices: translation by −J (the rest pose has no rotation), column-major.
-    let mut ibm = Vec::with_capacity(j * 16);
-    for p in mesh.joints {
-        ibm.extend_from_slice(&[
-            1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -p[0], -p[1], -p[2], 1.0,
-        ]);
-    }
-    let ibm_a = push(
-        &mut bin,
-        &f32_bytes(&ibm),
-        0,
-        json!({"componentType": 5126, "count": j, "type": "MAT4"}),
-    );
-    // Animation keys: frame k at k / fps, and a last key holding the last frame.
+    attributes
+}
+
+/// The animation's samplers and channels: the morph weights on node 0 and each animated
+/// joint's rotation, keyed at `k / fps` with a last key holding the last frame.
+fn rig_animation(
+    bin: &mut Bin,
+    anim: &RigAnimation,
+    m: usize,
+) -> (Vec<serde_json::Value>, Vec<serde_json::Value>) {
+    let frames = anim.frames;
     let keys = frames + 1;
-    let times: Vec<f32> = (0..keys).map(|k| (k as f64 / anim.fps) as f32).collect();
-    let time_a = push(
-        &mut bin,
-        &f32_bytes(&times),
-        0,
-        json!({"componentType": 5126, "count": keys, "type": "SCALAR",
-               "min": [times[0]], "max": [times[keys - 1]]}),
-    );
+    let time_a = bin.times(keys, anim.fps);
     let mut weights = anim.morph_weights.to_vec();
     weights.extend_from_slice(&anim.morph_weights[(frames - 1) * m..]);
-    let weight_a = push(
-        &mut bin,
+    let weight_a = bin.push(
         &f32_bytes(&weights),
         0,
         json!({"componentType": 5126, "count": keys * m, "type": "SCALAR"}),
@@ -375,8 +387,7 @@ pub fn encode_rig(
     for (joint, r) in &anim.rotations {
         let mut q = r.to_vec();
         q.extend_from_slice(&r[(frames - 1) * 4..]);
-        let qa = push(
-            &mut bin,
+        let qa = bin.push(
             &f32_bytes(&q),
             0,
             json!({"componentType": 5126, "count": keys, "type": "VEC4"}),
@@ -384,7 +395,13 @@ pub fn encode_rig(
         samplers.push(json!({"input": time_a, "output": qa, "interpolation": "LINEAR"}));
         channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": joint + 1, "path": "rotation"}}));
     }
-    // Nodes: 0 the mesh, 1 + i joint i.
+    (samplers, channels)
+}
+
+/// The nodes (0 the mesh, 1 + i joint i, translated to its rest position relative to its
+/// parent) and the root joints' node indices.
+fn joint_nodes(mesh: &SkinnedMesh) -> (Vec<serde_json::Value>, Vec<usize>) {
+    let j = mesh.joints.len();
     let mut nodes = vec![json!({"mesh": 0, "skin": 0, "name": "face"})];
     for (i, p) in mesh.joints.iter().enumerate() {
         let rel = match mesh.parents[i] {
@@ -408,28 +425,7 @@ pub fn encode_rig(
         .filter(|&i| mesh.parents[i].is_none())
         .map(|i| i + 1)
         .collect();
-    let mut scene_nodes = vec![0];
-    scene_nodes.extend(&roots);
-    let gltf = json!({
-        "asset": {"version": "2.0", "generator": "vqface"},
-        "scene": 0,
-        "scenes": [{"nodes": scene_nodes}],
-        "nodes": nodes,
-        "skins": [{"joints": (1..=j).collect::<Vec<_>>(), "inverseBindMatrices": ibm_a, "skeleton": roots[0]}],
-        "meshes": [{
-            "name": "face",
-            "primitives": [{"attributes": attributes, "indices": ind, "targets": targets, "material": 0}],
-            "weights": vec![0.0; m],
-            "extras": {"targetNames": mesh.target_names}
-        }],
-        "animations": [{"name": "talking", "samplers": samplers, "channels": channels}],
-        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.80, 0.68, 0.58, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.7}, "doubleSided": true}],
-        "buffers": [{"byteLength": bin.len()}],
-        "bufferViews": views,
-        "accessors": accessors,
-        "extras": {"vqface": {"fps": anim.fps, "frames": frames, "audio": audio, "rig": true}}
-    });
-    container(&gltf, &bin)
+    (nodes, roots)
 }
 
 /// Writes bytes atomically (temporary file, then rename).

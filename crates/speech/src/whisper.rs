@@ -303,6 +303,48 @@ fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
     Ok(out)
 }
 
+/// Hugging Face name ← CTranslate2 name of the encoder's tensors outside the layers, copied
+/// as they are.
+const CT2_TOP: [(&str, &str); 7] = [
+    ("conv1.weight", "encoder/conv1/weight"),
+    ("conv1.bias", "encoder/conv1/bias"),
+    ("conv2.weight", "encoder/conv2/weight"),
+    ("conv2.bias", "encoder/conv2/bias"),
+    (
+        "embed_positions.weight",
+        "encoder/position_encodings/encodings",
+    ),
+    ("layer_norm.weight", "encoder/layer_norm/gamma"),
+    ("layer_norm.bias", "encoder/layer_norm/beta"),
+];
+
+/// The same for each layer's tensors (`layers.{i}.` ← `encoder/layer_{i}/`), the fused q/k/v
+/// projection apart.
+const CT2_LAYER: [(&str, &str); 10] = [
+    (
+        "self_attn_layer_norm.weight",
+        "self_attention/layer_norm/gamma",
+    ),
+    (
+        "self_attn_layer_norm.bias",
+        "self_attention/layer_norm/beta",
+    ),
+    ("final_layer_norm.weight", "ffn/layer_norm/gamma"),
+    ("final_layer_norm.bias", "ffn/layer_norm/beta"),
+    ("fc1.weight", "ffn/linear_0/weight"),
+    ("fc1.bias", "ffn/linear_0/bias"),
+    ("fc2.weight", "ffn/linear_1/weight"),
+    ("fc2.bias", "ffn/linear_1/bias"),
+    (
+        "self_attn.out_proj.weight",
+        "self_attention/linear_1/weight",
+    ),
+    ("self_attn.out_proj.bias", "self_attention/linear_1/bias"),
+];
+
+/// A converted tensor: Hugging Face name, shape, values.
+type HfTensor = (String, Vec<usize>, Vec<f32>);
+
 /// CTranslate2 encoder variables → Hugging Face names (fused q/k/v split), plus the config.
 fn ct2_to_hf(
     path: &Path,
@@ -312,9 +354,42 @@ fn ct2_to_hf(
         vars.get(n)
             .ok_or_else(|| werr(path, format!("missing variable {n}")))
     };
-    // Dimension `i` of variable `n`, or an error naming it when its rank is too low.
+    let config = ct2_config(path, vars)?;
+    let d = config.d_model;
+    let mut t: Vec<HfTensor> = Vec::new();
+    let copy = |name: String, src: &str| -> Result<HfTensor, EncoderError> {
+        let v = get(src)?;
+        Ok((name, v.dims.clone(), v.data.clone()))
+    };
+    for (name, src) in CT2_TOP {
+        t.push(copy(name.into(), src)?);
+    }
+    for i in 0..config.encoder_layers {
+        for (name, src) in CT2_LAYER {
+            t.push(copy(
+                format!("layers.{i}.{name}"),
+                &format!("encoder/layer_{i}/{src}"),
+            )?);
+        }
+        let p = format!("encoder/layer_{i}/self_attention/linear_0");
+        let qkv = get(&format!("{p}/weight"))?;
+        let qkv_b = get(&format!("{p}/bias"))?;
+        t.extend(split_qkv(path, &p, qkv, qkv_b, d, i)?);
+    }
+    let views = t.iter().map(|(n, d, v)| (n.as_str(), &d[..], &v[..]));
+    let bytes = formats::safetensors::write_f32(views).map_err(|e| werr(path, e))?;
+    Ok((config, bytes))
+}
+
+/// The encoder's sizes, read from the shapes of its CTranslate2 variables.
+fn ct2_config(
+    path: &Path,
+    vars: &BTreeMap<String, Ct2Tensor>,
+) -> Result<WhisperConfig, EncoderError> {
+    // Dimension `i` of variable `n`, or an error naming it when it is missing or its rank is
+    // too low.
     let dim = |n: &str, i: usize| -> Result<usize, EncoderError> {
-        let v = get(n)?;
+        let v = (vars.get(n)).ok_or_else(|| werr(path, format!("missing variable {n}")))?;
         v.dims.get(i).copied().ok_or_else(|| {
             werr(
                 path,
@@ -322,11 +397,8 @@ fn ct2_to_hf(
             )
         })
     };
-    let (d, mels) = (
-        dim("encoder/conv1/weight", 0)?,
-        dim("encoder/conv1/weight", 1)?,
-    );
-    let heads = get("encoder/num_heads")?
+    let heads = (vars.get("encoder/num_heads"))
+        .ok_or_else(|| werr(path, "missing variable encoder/num_heads"))?
         .data
         .first()
         .copied()
@@ -334,125 +406,49 @@ fn ct2_to_hf(
     let layers = (0..)
         .take_while(|i| vars.contains_key(&format!("encoder/layer_{i}/ffn/linear_0/weight")))
         .count();
-    let ffn = dim("encoder/layer_0/ffn/linear_0/weight", 0)?;
-    let positions = dim("encoder/position_encodings/encodings", 0)?;
-    let mut t: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
-    let put = |t: &mut Vec<(String, Vec<usize>, Vec<f32>)>,
-               name: &str,
-               src: &str|
-     -> Result<(), EncoderError> {
-        let v = get(src)?;
-        t.push((name.into(), v.dims.clone(), v.data.clone()));
-        Ok(())
-    };
-    for c in ["conv1", "conv2"] {
-        put(
-            &mut t,
-            &format!("{c}.weight"),
-            &format!("encoder/{c}/weight"),
-        )?;
-        put(&mut t, &format!("{c}.bias"), &format!("encoder/{c}/bias"))?;
-    }
-    put(
-        &mut t,
-        "embed_positions.weight",
-        "encoder/position_encodings/encodings",
-    )?;
-    put(&mut t, "layer_norm.weight", "encoder/layer_norm/gamma")?;
-    put(&mut t, "layer_norm.bias", "encoder/layer_norm/beta")?;
-    for i in 0..layers {
-        let p = format!("encoder/layer_{i}");
-        let h = format!("layers.{i}");
-        put(
-            &mut t,
-            &format!("{h}.self_attn_layer_norm.weight"),
-            &format!("{p}/self_attention/layer_norm/gamma"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.self_attn_layer_norm.bias"),
-            &format!("{p}/self_attention/layer_norm/beta"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.final_layer_norm.weight"),
-            &format!("{p}/ffn/layer_norm/gamma"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.final_layer_norm.bias"),
-            &format!("{p}/ffn/layer_norm/beta"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.fc1.weight"),
-            &format!("{p}/ffn/linear_0/weight"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.fc1.bias"),
-            &format!("{p}/ffn/linear_0/bias"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.fc2.weight"),
-            &format!("{p}/ffn/linear_1/weight"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.fc2.bias"),
-            &format!("{p}/ffn/linear_1/bias"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.self_attn.out_proj.weight"),
-            &format!("{p}/self_attention/linear_1/weight"),
-        )?;
-        put(
-            &mut t,
-            &format!("{h}.self_attn.out_proj.bias"),
-            &format!("{p}/self_attention/linear_1/bias"),
-        )?;
-        let qkv = get(&format!("{p}/self_attention/linear_0/weight"))?;
-        let qkv_b = get(&format!("{p}/self_attention/linear_0/bias"))?;
-        if qkv.dims != [3 * d, d] || qkv_b.dims != [3 * d] {
-            return Err(werr(
-                path,
-                format!(
-                    "{p}: fused q/k/v is {:?} with bias {:?}, want [{}, {d}] and [{}]",
-                    qkv.dims,
-                    qkv_b.dims,
-                    3 * d,
-                    3 * d
-                ),
-            ));
-        }
-        for (k, name) in ["q_proj", "k_proj", "v_proj"].iter().enumerate() {
-            t.push((
-                format!("{h}.self_attn.{name}.weight"),
-                vec![d, d],
-                qkv.data[k * d * d..(k + 1) * d * d].to_vec(),
-            ));
-            if *name != "k_proj" {
-                t.push((
-                    format!("{h}.self_attn.{name}.bias"),
-                    vec![d],
-                    qkv_b.data[k * d..(k + 1) * d].to_vec(),
-                ));
-            }
-        }
-    }
-    let config = WhisperConfig {
-        d_model: d,
+    Ok(WhisperConfig {
+        d_model: dim("encoder/conv1/weight", 0)?,
         encoder_layers: layers,
         encoder_attention_heads: heads,
-        encoder_ffn_dim: ffn,
-        num_mel_bins: mels,
-        max_source_positions: positions,
-    };
-    let views = t.iter().map(|(n, d, v)| (n.as_str(), &d[..], &v[..]));
-    let bytes = formats::safetensors::write_f32(views).map_err(|e| werr(path, e))?;
-    Ok((config, bytes))
+        encoder_ffn_dim: dim("encoder/layer_0/ffn/linear_0/weight", 0)?,
+        num_mel_bins: dim("encoder/conv1/weight", 1)?,
+        max_source_positions: dim("encoder/position_encodings/encodings", 0)?,
+    })
+}
+
+/// Layer `i`'s fused q/k/v projection `p` (`(3d, d)` with a `(3d,)` bias) as Hugging Face's
+/// three; `k_proj` has no bias there.
+fn split_qkv(
+    path: &Path,
+    p: &str,
+    qkv: &Ct2Tensor,
+    qkv_b: &Ct2Tensor,
+    d: usize,
+    i: usize,
+) -> Result<Vec<HfTensor>, EncoderError> {
+    if qkv.dims != [3 * d, d] || qkv_b.dims != [3 * d] {
+        return Err(werr(
+            path,
+            format!(
+                "{p}: fused q/k/v is {:?} with bias {:?}, want [{}, {d}] and [{}]",
+                qkv.dims,
+                qkv_b.dims,
+                3 * d,
+                3 * d
+            ),
+        ));
+    }
+    let mut t = Vec::new();
+    for (k, name) in ["q_proj", "k_proj", "v_proj"].iter().enumerate() {
+        let h = format!("layers.{i}.self_attn.{name}");
+        let w = qkv.data[k * d * d..(k + 1) * d * d].to_vec();
+        t.push((format!("{h}.weight"), vec![d, d], w));
+        if *name != "k_proj" {
+            let b = qkv_b.data[k * d..(k + 1) * d].to_vec();
+            t.push((format!("{h}.bias"), vec![d], b));
+        }
+    }
+    Ok(t)
 }
 
 /// Loads a Hugging Face or CTranslate2 Whisper folder.

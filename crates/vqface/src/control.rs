@@ -105,178 +105,272 @@ fn share(hits: usize, n: usize) -> f64 {
     }
 }
 
+/// Emotion and identity controllability of the run's generator on the test split: ridge
+/// classifiers fitted on the training split's ground truth judge the generated faces under
+/// each clip's own sentence, under every other emotion's sentence and under every other
+/// training subject's identity.
 pub fn measure(inp: &Inputs) -> Result<Controllability> {
-    let Inputs {
-        cfg,
-        data,
-        generator,
-        decode,
-        ..
-    } = *inp;
-    let clips = data.corpus.clips();
-    let subjects = &cfg.subjects;
-    let style_region: Vec<usize> = {
-        let mut r: Vec<usize> = inp.lips.iter().chain(inp.upper).copied().collect();
-        r.sort_unstable();
-        r.dedup();
-        r
-    };
-    let features = |verts: &[f32], c: usize| -> Result<(Vec<f64>, Vec<f64>)> {
-        let neutral = decode(&vec![0.0; FRAME_DIM], c)?;
-        Ok((
-            motion_features(verts, &neutral, inp.upper),
-            motion_features(verts, &neutral, &style_region),
-        ))
-    };
-    // Classifiers on the training split's ground truth.
-    let (mut fe, mut le, mut fs, mut ls) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for &c in &data.split.train {
-        let gt = decode(&data.faces[c], c)?;
-        let (e, s) = features(&gt, c)?;
-        fe.push(e);
-        le.push(clips[c].emotion.index());
-        if let Some(k) = subjects.iter().position(|x| *x == clips[c].subject) {
-            fs.push(s);
-            ls.push(k);
-        }
-    }
-    let emo = RidgeClassifier::fit(&fe, &le, Emotion::ALL.len(), RIDGE)
-        .context("fitting the emotion classifier")?;
-    let sub = RidgeClassifier::fit(&fs, &ls, subjects.len().max(1), RIDGE)
-        .context("fitting the subject classifier")?;
-
+    let features = Features::new(inp);
+    let classifiers = Classifiers::fit(inp, &features)?;
+    let cfg = inp.cfg;
     let (_, enc) =
         crate::encoders::text_encoder(cfg.text, cfg.text_weights.as_deref(), inp.device)?;
     let cache_path = inp.run.join("text_cache.json");
-    let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
-    let text_gen = TextGenerator::new(cfg.text_seed, false);
-    let new_eval = || {
-        Evaluator::new(
-            inp.template.to_vec(),
-            inp.lips.to_vec(),
-            inp.upper.to_vec(),
-            inp.seed,
-        )
+    let mut study = Study {
+        inp,
+        cache: text::EmbeddingCache::open(&cache_path, enc.as_ref())?,
+        enc,
+        text_gen: TextGenerator::new(cfg.text_seed, false),
+        features,
+        classifiers,
     };
-    let (mut e_own, mut e_eswap, mut e_sswap) = (new_eval()?, new_eval()?, new_eval()?);
-    let n_e = Emotion::ALL.len();
-    // Per emotion: [test clips, gt hits, own hits, swaps to it, swap hits].
-    let mut per_e = vec![[0usize; 5]; n_e];
-    let mut per_s = vec![[0usize; 5]; subjects.len()];
-    let (mut sub_eswap_hits, mut eswaps) = (0usize, 0usize);
-    let (mut emo_sswap_hits, mut sswaps) = (0usize, 0usize);
-    let test: Vec<usize> = data.split.test.clone();
+    let mut tally = Tally::new(inp)?;
+    let test: Vec<usize> = inp.data.split.test.clone();
     let bar = vqvae2::progress::counter(test.len(), "controllability", inp.quiet);
     for &c in &test {
-        let meta = &clips[c];
+        study.clip(c, &mut tally)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    study.cache.save(&cache_path)?;
+    tally.finish(&study)
+}
+
+/// What the classifiers see of a clip's vertices: per-vertex motion features of the upper
+/// face (emotion) and of the lips and upper face (subject), from the clip's neutral face.
+struct Features<'a> {
+    decode: &'a Decode<'a>,
+    upper: &'a [usize],
+    style_region: Vec<usize>,
+}
+
+impl<'a> Features<'a> {
+    fn new(inp: &Inputs<'a>) -> Self {
+        let mut r: Vec<usize> = inp.lips.iter().chain(inp.upper).copied().collect();
+        r.sort_unstable();
+        r.dedup();
+        Self {
+            decode: inp.decode,
+            upper: inp.upper,
+            style_region: r,
+        }
+    }
+
+    /// `(emotion features, subject features)` of vertices `verts` of clip `c`.
+    fn of(&self, verts: &[f32], c: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+        let neutral = (self.decode)(&vec![0.0; FRAME_DIM], c)?;
+        Ok((
+            motion_features(verts, &neutral, self.upper),
+            motion_features(verts, &neutral, &self.style_region),
+        ))
+    }
+}
+
+/// The emotion and subject classifiers, fitted on the training split's ground truth.
+struct Classifiers {
+    emo: RidgeClassifier,
+    sub: RidgeClassifier,
+    train_clips: usize,
+}
+
+impl Classifiers {
+    fn fit(inp: &Inputs, features: &Features) -> Result<Self> {
+        let (data, subjects) = (inp.data, &inp.cfg.subjects);
+        let clips = data.corpus.clips();
+        let (mut fe, mut le, mut fs, mut ls) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for &c in &data.split.train {
+            let gt = (inp.decode)(&data.faces[c], c)?;
+            let (e, s) = features.of(&gt, c)?;
+            fe.push(e);
+            le.push(clips[c].emotion.index());
+            if let Some(k) = subjects.iter().position(|x| *x == clips[c].subject) {
+                fs.push(s);
+                ls.push(k);
+            }
+        }
+        let emo = RidgeClassifier::fit(&fe, &le, Emotion::ALL.len(), RIDGE)
+            .context("fitting the emotion classifier")?;
+        let sub = RidgeClassifier::fit(&fs, &ls, subjects.len().max(1), RIDGE)
+            .context("fitting the subject classifier")?;
+        Ok(Self {
+            emo,
+            sub,
+            train_clips: fe.len(),
+        })
+    }
+}
+
+/// The study's fixed parts: inputs, the text encoder (and its cache) for the swapped
+/// sentences, and the classifiers.
+struct Study<'a> {
+    inp: &'a Inputs<'a>,
+    enc: Box<dyn text::TextEncoder>,
+    cache: text::EmbeddingCache,
+    text_gen: TextGenerator,
+    features: Features<'a>,
+    classifiers: Classifiers,
+}
+
+/// Counts and lip errors over the test clips. Per emotion and per subject: [test clips,
+/// ground-truth hits, own-sentence hits, swaps to it, swap hits].
+struct Tally {
+    per_e: Vec<[usize; 5]>,
+    per_s: Vec<[usize; 5]>,
+    sub_eswap_hits: usize,
+    eswaps: usize,
+    emo_sswap_hits: usize,
+    sswaps: usize,
+    e_own: Evaluator,
+    e_eswap: Evaluator,
+    e_sswap: Evaluator,
+}
+
+impl Tally {
+    fn new(inp: &Inputs) -> Result<Self> {
+        let new_eval = || {
+            Evaluator::new(
+                inp.template.to_vec(),
+                inp.lips.to_vec(),
+                inp.upper.to_vec(),
+                inp.seed,
+            )
+        };
+        Ok(Self {
+            per_e: vec![[0; 5]; Emotion::ALL.len()],
+            per_s: vec![[0; 5]; inp.cfg.subjects.len()],
+            sub_eswap_hits: 0,
+            eswaps: 0,
+            emo_sswap_hits: 0,
+            sswaps: 0,
+            e_own: new_eval()?,
+            e_eswap: new_eval()?,
+            e_sswap: new_eval()?,
+        })
+    }
+}
+
+impl Study<'_> {
+    /// Test clip `c` (skipped when its subject is not a training subject): the ground truth,
+    /// the clip's own sentence, every other emotion's sentence and every other subject.
+    fn clip(&mut self, c: usize, n: &mut Tally) -> Result<()> {
+        let (inp, data) = (self.inp, self.inp.data);
+        let meta = &data.corpus.clips()[c];
+        let subjects = &inp.cfg.subjects;
         let Some(k_sub) = subjects.iter().position(|x| *x == meta.subject) else {
-            bar.inc(1);
-            continue;
+            return Ok(());
         };
+        let (emo, sub) = (&self.classifiers.emo, &self.classifiers.sub);
         let k_emo = meta.emotion.index();
-        let t = data.frames[c];
-        let seed = pipeline::clip_seed(inp.seed, &meta.name);
-        let gt = decode(&data.faces[c], c)?;
-        let (ge, gs) = features(&gt, c)?;
-        per_e[k_emo][0] += 1;
-        per_s[k_sub][0] += 1;
-        per_e[k_emo][1] += usize::from(emo.predict(&ge) == k_emo);
-        per_s[k_sub][1] += usize::from(sub.predict(&gs) == k_sub);
-        let gen_one = |identity: &[f32], text: &[f32]| -> Result<Vec<f32>> {
-            let request = vqvae2::Request {
-                speech: &data.speech[c],
-                frames: t,
-                identity,
-                text: vqvae2::TextInput::Clip(text),
-            };
-            let s = generator
-                .generate(&request, 1, seed, inp.device)
-                .with_context(|| meta.name.clone())?;
-            decode(&s[0], c)
-        };
-        let own_id = pipeline::identity_vector(cfg, Some(&meta.subject));
-        let own = gen_one(&own_id, &data.text_variants[c][0])?;
-        e_own.add_clip(&gt, &[&own])?;
-        let (oe, os) = features(&own, c)?;
-        per_e[k_emo][2] += usize::from(emo.predict(&oe) == k_emo);
-        per_s[k_sub][2] += usize::from(sub.predict(&os) == k_sub);
+        let gt = (inp.decode)(&data.faces[c], c)?;
+        let (ge, gs) = self.features.of(&gt, c)?;
+        n.per_e[k_emo][0] += 1;
+        n.per_s[k_sub][0] += 1;
+        n.per_e[k_emo][1] += usize::from(emo.predict(&ge) == k_emo);
+        n.per_s[k_sub][1] += usize::from(sub.predict(&gs) == k_sub);
+        let own_id = pipeline::identity_vector(inp.cfg, Some(&meta.subject));
+        let own = self.generate(c, &own_id, &data.text_variants[c][0])?;
+        n.e_own.add_clip(&gt, &[&own])?;
+        let (oe, os) = self.features.of(&own, c)?;
+        n.per_e[k_emo][2] += usize::from(emo.predict(&oe) == k_emo);
+        n.per_s[k_sub][2] += usize::from(sub.predict(&os) == k_sub);
         // Emotion swaps: same audio and subject, another emotion's sentence.
         for target in Emotion::ALL {
             if target == meta.emotion {
                 continue;
             }
             let level = meta.intensity.clamp(1, *target.levels().end());
-            let sentence = text_gen.for_clip(&meta.name, meta.gender, target, level, 0);
-            let emb = cache.get(enc.as_ref(), &[sentence.as_str()], inp.device)?;
-            let v = gen_one(&own_id, &emb[0])?;
-            e_eswap.add_clip(&gt, &[&v])?;
-            let (ve, vs) = features(&v, c)?;
-            per_e[target.index()][3] += 1;
-            per_e[target.index()][4] += usize::from(emo.predict(&ve) == target.index());
-            sub_eswap_hits += usize::from(sub.predict(&vs) == k_sub);
-            eswaps += 1;
+            let sentence = (self.text_gen).for_clip(&meta.name, meta.gender, target, level, 0);
+            let emb = (self.cache).get(self.enc.as_ref(), &[sentence.as_str()], inp.device)?;
+            let v = self.generate(c, &own_id, &emb[0])?;
+            n.e_eswap.add_clip(&gt, &[&v])?;
+            let (ve, vs) = self.features.of(&v, c)?;
+            let (emo, sub) = (&self.classifiers.emo, &self.classifiers.sub);
+            n.per_e[target.index()][3] += 1;
+            n.per_e[target.index()][4] += usize::from(emo.predict(&ve) == target.index());
+            n.sub_eswap_hits += usize::from(sub.predict(&vs) == k_sub);
+            n.eswaps += 1;
         }
         // Identity swaps: same audio and sentence, another training subject's one-hot.
         for (k, other) in subjects.iter().enumerate() {
             if k == k_sub {
                 continue;
             }
-            let id = pipeline::identity_vector(cfg, Some(other));
-            let v = gen_one(&id, &data.text_variants[c][0])?;
-            e_sswap.add_clip(&gt, &[&v])?;
-            let (ve, vs) = features(&v, c)?;
-            per_s[k][3] += 1;
-            per_s[k][4] += usize::from(sub.predict(&vs) == k);
-            emo_sswap_hits += usize::from(emo.predict(&ve) == k_emo);
-            sswaps += 1;
+            let id = pipeline::identity_vector(inp.cfg, Some(other));
+            let v = self.generate(c, &id, &data.text_variants[c][0])?;
+            n.e_sswap.add_clip(&gt, &[&v])?;
+            let (ve, vs) = self.features.of(&v, c)?;
+            let (emo, sub) = (&self.classifiers.emo, &self.classifiers.sub);
+            n.per_s[k][3] += 1;
+            n.per_s[k][4] += usize::from(sub.predict(&vs) == k);
+            n.emo_sswap_hits += usize::from(emo.predict(&ve) == k_emo);
+            n.sswaps += 1;
         }
-        bar.inc(1);
+        Ok(())
     }
-    bar.finish_and_clear();
-    cache.save(&cache_path)?;
-    let sum = |rows: &[[usize; 5]], i: usize| rows.iter().map(|r| r[i]).sum::<usize>();
-    let n_test = sum(&per_e, 0);
-    Ok(Controllability {
-        synthetic: cfg.synthetic,
-        classifier: format!(
-            "ridge (dual form, λ = {RIDGE} · mean kernel diagonal) on standardised per-clip \
-             mean and std over time of each vertex coordinate's displacement from the clip's \
-             neutral face; emotion: {} upper-face vertices, subject: {} lip + upper-face \
-             vertices; fitted on the {} training clips' ground truth",
-            inp.upper.len(),
-            style_region.len(),
-            fe.len()
-        ),
-        train_clips: fe.len(),
-        test_clips: n_test,
-        emotion_ground_truth: share(sum(&per_e, 1), n_test),
-        emotion_own_sentence: share(sum(&per_e, 2), n_test),
-        emotion_swap_success: share(sum(&per_e, 4), sum(&per_e, 3)),
-        emotion_swaps: sum(&per_e, 3),
-        subject_ground_truth: share(sum(&per_s, 1), n_test),
-        subject_own_sentence: share(sum(&per_s, 2), n_test),
-        subject_under_emotion_swap: share(sub_eswap_hits, eswaps),
-        subject_swap_success: share(sum(&per_s, 4), sum(&per_s, 3)),
-        subject_swaps: sswaps,
-        emotion_under_subject_swap: share(emo_sswap_hits, sswaps),
-        lve_own: e_own.finish()?.lve,
-        lve_emotion_swap: e_eswap.finish()?.lve,
-        lve_subject_swap: if sswaps > 0 {
-            e_sswap.finish()?.lve
-        } else {
-            f64::NAN
-        },
-        per_emotion: Emotion::ALL
-            .iter()
-            .zip(&per_e)
-            .map(|(e, r)| ClassRow::new(e.name().into(), r))
-            .collect(),
-        per_subject: subjects
-            .iter()
-            .zip(&per_s)
-            .map(|(s, r)| ClassRow::new(s.clone(), r))
-            .collect(),
-    })
+
+    /// One sample of clip `c`'s audio with `identity` and sentence embedding `text`, seeded
+    /// per clip as `generate`, as vertices.
+    fn generate(&self, c: usize, identity: &[f32], text: &[f32]) -> Result<Vec<f32>> {
+        let (inp, data) = (self.inp, self.inp.data);
+        let meta = &data.corpus.clips()[c];
+        let request = vqvae2::Request {
+            speech: &data.speech[c],
+            frames: data.frames[c],
+            identity,
+            text: vqvae2::TextInput::Clip(text),
+        };
+        let seed = pipeline::clip_seed(inp.seed, &meta.name);
+        let s = (inp.generator)
+            .generate(&request, 1, seed, inp.device)
+            .with_context(|| meta.name.clone())?;
+        (inp.decode)(&s[0], c)
+    }
+}
+
+impl Tally {
+    /// The shares and lip errors.
+    fn finish(self, study: &Study) -> Result<Controllability> {
+        let (inp, n) = (study.inp, self);
+        let sum = |rows: &[[usize; 5]], i: usize| rows.iter().map(|r| r[i]).sum::<usize>();
+        let n_test = sum(&n.per_e, 0);
+        let train_clips = study.classifiers.train_clips;
+        Ok(Controllability {
+            synthetic: inp.cfg.synthetic,
+            classifier: format!(
+                "ridge (dual form, λ = {RIDGE} · mean kernel diagonal) on standardised \
+                 per-clip mean and std over time of each vertex coordinate's displacement from \
+                 the clip's neutral face; emotion: {} upper-face vertices, subject: {} lip + \
+                 upper-face vertices; fitted on the {train_clips} training clips' ground truth",
+                inp.upper.len(),
+                study.features.style_region.len(),
+            ),
+            train_clips,
+            test_clips: n_test,
+            emotion_ground_truth: share(sum(&n.per_e, 1), n_test),
+            emotion_own_sentence: share(sum(&n.per_e, 2), n_test),
+            emotion_swap_success: share(sum(&n.per_e, 4), sum(&n.per_e, 3)),
+            emotion_swaps: sum(&n.per_e, 3),
+            subject_ground_truth: share(sum(&n.per_s, 1), n_test),
+            subject_own_sentence: share(sum(&n.per_s, 2), n_test),
+            subject_under_emotion_swap: share(n.sub_eswap_hits, n.eswaps),
+            subject_swap_success: share(sum(&n.per_s, 4), sum(&n.per_s, 3)),
+            subject_swaps: n.sswaps,
+            emotion_under_subject_swap: share(n.emo_sswap_hits, n.sswaps),
+            lve_own: n.e_own.finish()?.lve,
+            lve_emotion_swap: n.e_eswap.finish()?.lve,
+            lve_subject_swap: if n.sswaps > 0 {
+                n.e_sswap.finish()?.lve
+            } else {
+                f64::NAN
+            },
+            per_emotion: (Emotion::ALL.iter().zip(&n.per_e))
+                .map(|(e, r)| ClassRow::new(e.name().into(), r))
+                .collect(),
+            per_subject: (inp.cfg.subjects.iter().zip(&n.per_s))
+                .map(|(s, r)| ClassRow::new(s.clone(), r))
+                .collect(),
+        })
+    }
 }
 
 fn pct(x: f64) -> String {
