@@ -98,6 +98,7 @@ pub fn load_pkl(path: &Path, opts: &LoadOptions) -> Result<FlameModel, FlameErro
     assemble(path, arrays, opts.n_shape)
 }
 
+/// The model from its seven arrays (in [`KEYS`] order), each checked against the others.
 fn assemble(
     path: &Path,
     arrays: Vec<NpyArray>,
@@ -112,114 +113,26 @@ fn assemble(
         kintree,
         faces,
     ]: [NpyArray; 7] = arrays.try_into().expect("seven arrays");
-    let bad_shape = |key: &str, expected: &str, got: &[usize]| FlameError::BadShape {
-        path: path.to_path_buf(),
-        key: key.into(),
-        expected: expected.into(),
-        got: got.to_vec(),
-    };
     let float = |key: &str, a: &NpyArray| {
         a.to_f32().ok_or_else(|| FlameError::Invalid {
             path: path.to_path_buf(),
             reason: format!("'{key}' is {}, expected numbers", a.dtype_name()),
         })
     };
-
-    if v_template.shape.len() != 2 || v_template.shape[1] != 3 {
-        return Err(bad_shape("v_template", "(V, 3)", &v_template.shape));
-    }
-    let v = v_template.shape[0];
-    if shapedirs.shape.len() != 3 || shapedirs.shape[0] != v || shapedirs.shape[1] != 3 {
-        return Err(bad_shape(
-            "shapedirs",
-            &format!("({v}, 3, K)"),
-            &shapedirs.shape,
-        ));
-    }
-    let k = shapedirs.shape[2];
-    if kintree.shape.len() != 2 || kintree.shape[0] != 2 {
-        return Err(bad_shape("kintree_table", "(2, J)", &kintree.shape));
-    }
-    let j = kintree.shape[1];
-    if j < 1 {
-        return Err(bad_shape(
-            "kintree_table",
-            "(2, J) with J ≥ 1",
-            &kintree.shape,
-        ));
-    }
-    let p = 9 * (j - 1);
-    if posedirs.shape != [v, 3, p] {
-        return Err(bad_shape(
-            "posedirs",
-            &format!("({v}, 3, {p})"),
-            &posedirs.shape,
-        ));
-    }
-    if j_reg.shape != [j, v] {
-        return Err(bad_shape(
-            "J_regressor",
-            &format!("({j}, {v})"),
-            &j_reg.shape,
-        ));
-    }
-    if weights.shape != [v, j] {
-        return Err(bad_shape("weights", &format!("({v}, {j})"), &weights.shape));
-    }
-    if faces.shape.len() != 2 || faces.shape[1] != 3 {
-        return Err(bad_shape("f", "(F, 3)", &faces.shape));
-    }
-
-    let n_shape = match n_shape {
-        Some(n) if n <= k => n,
-        Some(n) => {
-            return Err(FlameError::Invalid {
-                path: path.to_path_buf(),
-                reason: format!("n_shape {n} exceeds shapedirs' {k} components"),
-            });
-        }
-        None if k >= 300 => 300,
-        None => {
-            return Err(FlameError::Invalid {
-                path: path.to_path_buf(),
-                reason: format!(
-                    "shapedirs has {k} components: cannot tell how many are shape; \
-                     store 'n_shape' in the file or pass it"
-                ),
-            });
-        }
-    };
-
-    let tree = kintree.to_i64().ok_or_else(|| FlameError::Invalid {
-        path: path.to_path_buf(),
-        reason: "'kintree_table' is not integers".into(),
-    })?;
-    // Row 0 holds parents; the root's parent is -1 (or 2^32 − 1 when stored unsigned).
-    let parents = (0..j)
-        .map(|i| {
-            let p = tree[i];
-            if p < 0 || p as u64 == u32::MAX as u64 || p as usize >= j {
-                None
-            } else {
-                Some(p as usize)
-            }
-        })
-        .collect();
-    let fi = faces.to_i64().ok_or_else(|| FlameError::Invalid {
-        path: path.to_path_buf(),
-        reason: "'f' is not integers".into(),
-    })?;
-    if let Some(x) = fi.iter().find(|&&x| x < 0 || x as usize >= v) {
-        return Err(FlameError::Invalid {
-            path: path.to_path_buf(),
-            reason: format!("'f' has index {x}, outside 0..{v}"),
-        });
-    }
-    let faces = fi
-        .chunks_exact(3)
-        .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
-        .collect();
-
+    let sizes = Sizes::check(
+        path,
+        [
+            &v_template,
+            &shapedirs,
+            &posedirs,
+            &j_reg,
+            &weights,
+            &kintree,
+            &faces,
+        ],
+    )?;
+    let Sizes { v, k, j } = sizes;
+    let n_shape = shape_components(path, n_shape, k)?;
     let model = FlameModel {
         v_template: float("v_template", &v_template)?,
         shapedirs: float("shapedirs", &shapedirs)?,
@@ -228,14 +141,130 @@ fn assemble(
         posedirs: float("posedirs", &posedirs)?,
         j_regressor: float("J_regressor", &j_reg)?,
         weights: float("weights", &weights)?,
-        parents,
-        faces,
+        parents: parents(path, &kintree, j)?,
+        faces: triangles(path, &faces, v)?,
         n_verts: v,
         n_joints: j,
         source: path.display().to_string(),
     };
     model.validate(path)?;
     Ok(model)
+}
+
+/// The model's sizes: vertices `v`, blendshape components `k` (shape and expression), joints
+/// `j`.
+struct Sizes {
+    v: usize,
+    k: usize,
+    j: usize,
+}
+
+impl Sizes {
+    /// The sizes the arrays (in [`KEYS`] order) agree on, or the first that does not fit.
+    fn check(path: &Path, a: [&NpyArray; 7]) -> Result<Self, FlameError> {
+        let [
+            v_template,
+            shapedirs,
+            posedirs,
+            j_reg,
+            weights,
+            kintree,
+            faces,
+        ] = a;
+        let bad = |key: &str, expected: &str, got: &[usize]| {
+            Err(FlameError::BadShape {
+                path: path.to_path_buf(),
+                key: key.into(),
+                expected: expected.into(),
+                got: got.to_vec(),
+            })
+        };
+        if v_template.shape.len() != 2 || v_template.shape[1] != 3 {
+            return bad("v_template", "(V, 3)", &v_template.shape);
+        }
+        let v = v_template.shape[0];
+        let s = &shapedirs.shape;
+        if s.len() != 3 || s[0] != v || s[1] != 3 {
+            return bad("shapedirs", &format!("({v}, 3, K)"), s);
+        }
+        let k = s[2];
+        if kintree.shape.len() != 2 || kintree.shape[0] != 2 {
+            return bad("kintree_table", "(2, J)", &kintree.shape);
+        }
+        let j = kintree.shape[1];
+        if j < 1 {
+            return bad("kintree_table", "(2, J) with J ≥ 1", &kintree.shape);
+        }
+        let p = 9 * (j - 1);
+        if posedirs.shape != [v, 3, p] {
+            return bad("posedirs", &format!("({v}, 3, {p})"), &posedirs.shape);
+        }
+        if j_reg.shape != [j, v] {
+            return bad("J_regressor", &format!("({j}, {v})"), &j_reg.shape);
+        }
+        if weights.shape != [v, j] {
+            return bad("weights", &format!("({v}, {j})"), &weights.shape);
+        }
+        if faces.shape.len() != 2 || faces.shape[1] != 3 {
+            return bad("f", "(F, 3)", &faces.shape);
+        }
+        Ok(Self { v, k, j })
+    }
+}
+
+/// How many of the `k` components are shape: `n_shape` when given (at most `k`), else 300
+/// (FLAME's split) when there are that many.
+fn shape_components(path: &Path, n_shape: Option<usize>, k: usize) -> Result<usize, FlameError> {
+    let invalid = |reason: String| {
+        Err(FlameError::Invalid {
+            path: path.to_path_buf(),
+            reason,
+        })
+    };
+    match n_shape {
+        Some(n) if n <= k => Ok(n),
+        Some(n) => invalid(format!("n_shape {n} exceeds shapedirs' {k} components")),
+        None if k >= 300 => Ok(300),
+        None => invalid(format!(
+            "shapedirs has {k} components: cannot tell how many are shape; store 'n_shape' in \
+             the file or pass it"
+        )),
+    }
+}
+
+/// Each joint's parent from the kinematic tree's row 0; the root's parent is -1 (or
+/// 2^32 − 1 when stored unsigned).
+fn parents(path: &Path, kintree: &NpyArray, j: usize) -> Result<Vec<Option<usize>>, FlameError> {
+    let tree = kintree.to_i64().ok_or_else(|| FlameError::Invalid {
+        path: path.to_path_buf(),
+        reason: "'kintree_table' is not integers".into(),
+    })?;
+    Ok((0..j)
+        .map(|i| {
+            let p = tree[i];
+            if p < 0 || p as u64 == u32::MAX as u64 || p as usize >= j {
+                None
+            } else {
+                Some(p as usize)
+            }
+        })
+        .collect())
+}
+
+/// The triangles, every index a vertex (below `v`).
+fn triangles(path: &Path, faces: &NpyArray, v: usize) -> Result<Vec<[u32; 3]>, FlameError> {
+    let invalid = |reason: String| FlameError::Invalid {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let fi = (faces.to_i64()).ok_or_else(|| invalid("'f' is not integers".into()))?;
+    if let Some(x) = fi.iter().find(|&&x| x < 0 || x as usize >= v) {
+        return Err(invalid(format!("'f' has index {x}, outside 0..{v}")));
+    }
+    Ok(fi
+        .chunks_exact(3)
+        .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
+        .collect())
 }
 
 /// Writes a model as `.npz` in the layout [`load_npz`] reads (float32, with `n_shape`).

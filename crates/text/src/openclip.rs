@@ -33,18 +33,17 @@ fn write_safetensors(tensors: &BTreeMap<String, Raw>, source: &Path) -> Result<V
     formats::safetensors::write_f32(views).map_err(|e| file(source, e))
 }
 
-/// Loads an OpenCLIP folder's text tower. The tokenizer comes from `tokenizer.json`,
-/// `vocab.json` + `merges.txt`, or OpenAI's `bpe_simple_vocab_16e6.txt.gz` in the folder.
-pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
-    let cfg_path = dir.join("open_clip_config.json");
+/// The text tower's sizes from `open_clip_config.json` (`model_cfg.text_cfg`, with
+/// open_clip's defaults for what it leaves out).
+fn open_clip_config(cfg_path: &Path) -> Result<ClipTextConfig, LoadError> {
     let cfg: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&cfg_path).map_err(|e| file(&cfg_path, e))?)
-            .map_err(|e| file(&cfg_path, format!("not JSON: {e}")))?;
+        serde_json::from_slice(&std::fs::read(cfg_path).map_err(|e| file(cfg_path, e))?)
+            .map_err(|e| file(cfg_path, format!("not JSON: {e}")))?;
     let m = &cfg["model_cfg"];
     let t = &m["text_cfg"];
     let get = |v: &serde_json::Value, k: &str, d: u64| v[k].as_u64().unwrap_or(d) as usize;
     let width = get(t, "width", 512);
-    let config = ClipTextConfig {
+    Ok(ClipTextConfig {
         vocab_size: get(t, "vocab_size", 49408),
         hidden_size: width,
         intermediate_size: (t["mlp_ratio"].as_f64().unwrap_or(4.0) * width as f64).round() as usize,
@@ -54,12 +53,19 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
         layer_norm_eps: 1e-5,
         hidden_act: "quick_gelu".into(),
         projection_dim: get(m, "embed_dim", 512),
-    };
-    let wpath = dir.join("open_clip_model.safetensors");
-    let src = read_safetensors(&wpath)?;
+    })
+}
+
+/// open_clip's text-tower tensors (`wpath`) under Hugging Face's names: renamed, the
+/// projection transposed and each layer's fused q/k/v split.
+fn open_clip_to_hf(
+    wpath: &Path,
+    config: &ClipTextConfig,
+) -> Result<BTreeMap<String, Raw>, LoadError> {
+    let src = read_safetensors(wpath)?;
     let take = |name: &str| {
         src.get(name)
-            .ok_or_else(|| file(&wpath, format!("missing tensor {name}")))
+            .ok_or_else(|| file(wpath, format!("missing tensor {name}")))
     };
     let mut hf: BTreeMap<String, Raw> = BTreeMap::new();
     let copy = |r: &Raw| Raw {
@@ -81,22 +87,11 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
     ] {
         hf.insert(to.into(), copy(take(from)?));
     }
-    let proj = take("text_projection")?; // (width, embed_dim): x @ proj
-    let (r, c) = (proj.shape[0], proj.shape.get(1).copied().unwrap_or(1));
-    let mut tr = vec![0.0f32; r * c];
-    for i in 0..r {
-        for j in 0..c {
-            tr[j * r + i] = proj.data[i * c + j];
-        }
-    }
     hf.insert(
         "text_projection.weight".into(),
-        Raw {
-            shape: vec![c, r],
-            data: tr,
-        },
+        transposed(take("text_projection")?),
     );
-    let d = width;
+    let d = config.hidden_size;
     for i in 0..config.num_hidden_layers {
         let (o, k) = (
             format!("transformer.resblocks.{i}."),
@@ -106,7 +101,7 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
         let b = take(&format!("{o}attn.in_proj_bias"))?;
         if w.data.len() != 3 * d * d || b.data.len() != 3 * d {
             return Err(file(
-                &wpath,
+                wpath,
                 format!(
                     "{o}attn.in_proj has shape {:?}, expected ({}, {d})",
                     w.shape,
@@ -115,20 +110,18 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
             ));
         }
         for (n, name) in ["q", "k", "v"].iter().enumerate() {
+            let part = |r: &Raw, shape: Vec<usize>| {
+                let len: usize = shape.iter().product();
+                Raw {
+                    data: r.data[n * len..(n + 1) * len].to_vec(),
+                    shape,
+                }
+            };
             hf.insert(
                 format!("{k}self_attn.{name}_proj.weight"),
-                Raw {
-                    shape: vec![d, d],
-                    data: w.data[n * d * d..(n + 1) * d * d].to_vec(),
-                },
+                part(w, vec![d, d]),
             );
-            hf.insert(
-                format!("{k}self_attn.{name}_proj.bias"),
-                Raw {
-                    shape: vec![d],
-                    data: b.data[n * d..(n + 1) * d].to_vec(),
-                },
-            );
+            hf.insert(format!("{k}self_attn.{name}_proj.bias"), part(b, vec![d]));
         }
         for (a, bname) in [
             ("attn.out_proj", "self_attn.out_proj"),
@@ -145,6 +138,30 @@ pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
             }
         }
     }
+    Ok(hf)
+}
+
+/// `(width, embed_dim)` (open_clip's `x @ proj`) → `(embed_dim, width)` (a Linear's weight).
+fn transposed(proj: &Raw) -> Raw {
+    let (r, c) = (proj.shape[0], proj.shape.get(1).copied().unwrap_or(1));
+    let mut tr = vec![0.0f32; r * c];
+    for i in 0..r {
+        for j in 0..c {
+            tr[j * r + i] = proj.data[i * c + j];
+        }
+    }
+    Raw {
+        shape: vec![c, r],
+        data: tr,
+    }
+}
+
+/// Loads an OpenCLIP folder's text tower. The tokenizer comes from `tokenizer.json`,
+/// `vocab.json` + `merges.txt`, or OpenAI's `bpe_simple_vocab_16e6.txt.gz` in the folder.
+pub fn load_open_clip(dir: &Path, device: &Device) -> Result<Clip, LoadError> {
+    let config = open_clip_config(&dir.join("open_clip_config.json"))?;
+    let wpath = dir.join("open_clip_model.safetensors");
+    let hf = open_clip_to_hf(&wpath, &config)?;
     let mut model = config.init(device);
     let mut store = SafetensorsStore::from_bytes(Some(write_safetensors(&hf, &wpath)?))
         .with_from_adapter(PyTorchToBurnAdapter)

@@ -350,24 +350,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
         bail!("--epochs/--epochs2 0: train at least one epoch");
     }
     let (dir, mut cfg, resume) = match &a.resume {
-        Some(dir) => {
-            let mut cfg = RunConfig::read(&dir.join("run.json"))
-                .with_context(|| format!("{}: not a run directory", dir.display()))?;
-            // More epochs may be asked of a resumed run; nothing else changes.
-            a.apply_epochs(&mut cfg);
-            // Fewer epochs than a stage already trained would silently do nothing.
-            for (stage, want) in [("stage1", cfg.train1.epochs), ("stage2", cfg.train2.epochs)] {
-                let done = trained_epochs(&dir.join(stage));
-                if done > want {
-                    bail!(
-                        "{}: {stage} has already trained {done} epochs; --epochs {want} would not \
-                         continue it (ask for more than {done})",
-                        dir.display()
-                    );
-                }
-            }
-            (dir.clone(), cfg, true)
-        }
+        Some(dir) => (dir.clone(), resumed_config(a, dir)?, true),
         None => {
             let (dir, cfg) = new_run(a)?;
             (dir, cfg, false)
@@ -391,6 +374,53 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     write_run_json(&dir, &cfg)?;
     made.keep();
     let _lock = lock;
+    announce(&dir, &cfg, &data);
+    let opts = RunOptions {
+        resume,
+        quiet: a.quiet,
+        ..RunOptions::default()
+    };
+    train_stages(&dir, &cfg, &data, &device, stages, &opts)?;
+    // Training time for Table 1's speed column (accumulated over resumed calls).
+    let seconds =
+        crate::baselines::read_timing(&dir).unwrap_or(0.0) + started.elapsed().as_secs_f64();
+    crate::assets::write_file(
+        &dir.join("timing.json"),
+        &serde_json::to_vec_pretty(
+            &serde_json::json!({"train_seconds": seconds, "preset": cfg.preset}),
+        )?,
+    )?;
+    eprintln!(
+        "trained in {:.1} min; evaluate with `cargo run --release -p cli -- eval --table1 --run {}`",
+        started.elapsed().as_secs_f64() / 60.0,
+        dir.display()
+    );
+    Ok(dir)
+}
+
+/// The configuration of the run in `dir` to resume: its run.json with the request's epochs
+/// (more epochs may be asked of a resumed run; nothing else changes).
+fn resumed_config(a: &TrainRequest, dir: &Path) -> Result<RunConfig> {
+    let mut cfg = RunConfig::read(&dir.join("run.json"))
+        .with_context(|| format!("{}: not a run directory", dir.display()))?;
+    a.apply_epochs(&mut cfg);
+    // Fewer epochs than a stage already trained would silently do nothing.
+    for (stage, want) in [("stage1", cfg.train1.epochs), ("stage2", cfg.train2.epochs)] {
+        let done = trained_epochs(&dir.join(stage));
+        if done > want {
+            bail!(
+                "{}: {stage} has already trained {done} epochs; --epochs {want} would not \
+                 continue it (ask for more than {done})",
+                dir.display()
+            );
+        }
+    }
+    Ok(cfg)
+}
+
+/// Says on standard error what the run trains on (a synthetic corpus says so) and with which
+/// encoders, and the first training clip's sentence.
+fn announce(dir: &Path, cfg: &RunConfig, data: &Prepared) {
     let label = if cfg.synthetic {
         "SYNTHETIC corpus"
     } else {
@@ -418,14 +448,20 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             data.sentences[c]
         );
     }
-    let opts = RunOptions {
-        resume,
-        quiet: a.quiet,
-        ..RunOptions::default()
-    };
+}
+
+/// Stage 1 and/or stage 2 (`stages`) of the run in `dir`, each with its loss curve.
+fn train_stages(
+    dir: &Path,
+    cfg: &RunConfig,
+    data: &Prepared,
+    device: &burn::tensor::Device,
+    stages: [bool; 2],
+    opts: &RunOptions,
+) -> Result<()> {
     let s1 = RunDir::new(dir.join("stage1"));
     if stages[0] {
-        vqvae2::train::train_stage1(&s1, &cfg.stage1, &cfg.train1, &data, &device, &opts)?;
+        vqvae2::train::train_stage1(&s1, &cfg.stage1, &cfg.train1, data, device, opts)?;
         let png = crate::plot::loss_curve(&s1.root, "stage 1 loss")?;
         eprintln!(
             "stage 1: {} (log {}, curve {})",
@@ -436,13 +472,13 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     }
     if stages[1] {
         let ckpt = checkpoint(&s1.root)?;
-        let stage1 = vqvae2::train::load_stage1(&ckpt, &cfg.stage1, &device)?;
+        let stage1 = vqvae2::train::load_stage1(&ckpt, &cfg.stage1, device)?;
         let s2 = RunDir::new(dir.join("stage2"));
         let frozen = vqvae2::train::FrozenStage1 {
             config: &cfg.stage1,
             model: &stage1,
         };
-        vqvae2::train::train_stage2(&s2, frozen, &cfg.stage2, &cfg.train2, &data, &device, &opts)?;
+        vqvae2::train::train_stage2(&s2, frozen, &cfg.stage2, &cfg.train2, data, device, opts)?;
         let png = crate::plot::loss_curve(&s2.root, "stage 2 loss")?;
         eprintln!(
             "stage 2: {} (frozen stage 1 from {}; curve {})",
@@ -451,21 +487,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
             png.display()
         );
     }
-    // Training time for Table 1's speed column (accumulated over resumed calls).
-    let seconds =
-        crate::baselines::read_timing(&dir).unwrap_or(0.0) + started.elapsed().as_secs_f64();
-    crate::assets::write_file(
-        &dir.join("timing.json"),
-        &serde_json::to_vec_pretty(
-            &serde_json::json!({"train_seconds": seconds, "preset": cfg.preset}),
-        )?,
-    )?;
-    eprintln!(
-        "trained in {:.1} min; evaluate with `cargo run --release -p cli -- eval --table1 --run {}`",
-        started.elapsed().as_secs_f64() / 60.0,
-        dir.display()
-    );
-    Ok(dir)
+    Ok(())
 }
 
 /// `train --model NAME`: a baseline beside a vqface run (resumed when already started).
