@@ -295,102 +295,25 @@ impl Evaluator {
         gt: &[f32],
         samples: &[&[f32]],
     ) -> Result<ClipMetrics, MetricsError> {
-        let t = self.check("ground truth", gt)?;
-        if samples.is_empty() {
-            return Err(input("prediction", "no samples".into()));
-        }
-        for (i, s) in samples.iter().enumerate() {
-            let ts = self.check(&format!("prediction sample {i}"), s)?;
-            if ts != t {
-                return Err(input(
-                    &format!("prediction sample {i}"),
-                    format!("{ts} frames, ground truth has {t}"),
-                ));
-            }
-        }
-        let per = self.n_verts * 3;
+        let t = self.check_clip(gt, samples)?;
         let pred = samples[0];
-        let lip_max = |a: &[f32], b: &[f32]| {
-            self.lips
-                .iter()
-                .map(|&v| sq_dist(&a[v * 3..v * 3 + 3], &b[v * 3..v * 3 + 3]))
-                .fold(0.0f64, f64::max)
-        };
-        // Per frame: Σ_v ‖x − x̂‖, max_lip ‖x − x̂‖².
-        let per_frame: Vec<(f64, f64)> = (0..t)
-            .into_par_iter()
-            .map(|f| {
-                let (a, b) = (&gt[f * per..(f + 1) * per], &pred[f * per..(f + 1) * per]);
-                let ve: f64 = (0..self.n_verts)
-                    .map(|v| sq_dist(&a[v * 3..v * 3 + 3], &b[v * 3..v * 3 + 3]).sqrt())
-                    .sum();
-                (ve, lip_max(a, b))
-            })
-            .collect();
-        let sum_ve: f64 = per_frame.iter().map(|p| p.0).sum();
-        let sum_lve: f64 = per_frame.iter().map(|p| p.1).sum();
-
-        // FDD, sequence form: std over time of the squared displacement norm.
-        let motion_std = |x: &[f32]| {
-            let mut acc = 0.0;
-            for &v in &self.upper {
-                let tv = &self.template[v * 3..v * 3 + 3];
-                let d: Vec<f64> = (0..t)
-                    .map(|f| sq_dist(&x[f * per + v * 3..f * per + v * 3 + 3], tv))
-                    .collect();
-                acc += std(&d);
-            }
-            acc / self.upper.len() as f64
-        };
-        let fdd_sequence = motion_std(gt) - motion_std(pred);
-        // FDD, pooled form: moments of (x − template) per upper vertex and coordinate.
-        let mut moments = vec![[0.0f64; 4]; self.upper.len() * 3];
-        for f in 0..t {
-            for (ui, &v) in self.upper.iter().enumerate() {
-                for c in 0..3 {
-                    let tv = self.template[v * 3 + c] as f64;
-                    let g = gt[f * per + v * 3 + c] as f64 - tv;
-                    let p = pred[f * per + v * 3 + c] as f64 - tv;
-                    let m = &mut moments[ui * 3 + c];
-                    m[0] += g;
-                    m[1] += g * g;
-                    m[2] += p;
-                    m[3] += p * p;
-                }
-            }
-        }
-
+        let (sum_ve, sum_lve) = self.errors(gt, pred, t);
+        let fdd_sequence = self.motion_std(gt, t) - self.motion_std(pred, t);
+        let moments = self.fdd_moments(gt, pred, t);
         let s = samples.len();
         let (mut sum_mee, mut mee, mut ce, mut diversity) = (0.0, None, None, None);
         if s >= 2 {
-            // MEE: LVE against the mean of the samples.
-            sum_mee = (0..t)
-                .into_par_iter()
-                .map(|f| {
-                    let a = &gt[f * per..(f + 1) * per];
-                    self.lips
-                        .iter()
-                        .map(|&v| {
-                            let mut m = [0.0f64; 3];
-                            for smp in samples {
-                                for c in 0..3 {
-                                    m[c] += smp[f * per + v * 3 + c] as f64 / s as f64;
-                                }
-                            }
-                            (0..3)
-                                .map(|c| (a[v * 3 + c] as f64 - m[c]).powi(2))
-                                .sum::<f64>()
-                        })
-                        .fold(0.0f64, f64::max)
-                })
-                .sum();
+            sum_mee = self.sum_mee(gt, samples, t);
             mee = Some(sum_mee / t as f64);
             // CE: the best sample's clip LVE.
+            let per = self.n_verts * 3;
             ce = samples
                 .par_iter()
                 .map(|smp| {
                     (0..t)
-                        .map(|f| lip_max(&gt[f * per..(f + 1) * per], &smp[f * per..(f + 1) * per]))
+                        .map(|f| {
+                            self.lip_max(&gt[f * per..(f + 1) * per], &smp[f * per..(f + 1) * per])
+                        })
                         .sum::<f64>()
                         / t as f64
                 })
@@ -411,6 +334,112 @@ impl Evaluator {
             sum_mee,
             moments,
         })
+    }
+
+    /// The clip's frame count, when the ground truth and every sample are finite `(T, V, 3)`.
+    fn check_clip(&self, gt: &[f32], samples: &[&[f32]]) -> Result<usize, MetricsError> {
+        let t = self.check("ground truth", gt)?;
+        if samples.is_empty() {
+            return Err(input("prediction", "no samples".into()));
+        }
+        for (i, s) in samples.iter().enumerate() {
+            let ts = self.check(&format!("prediction sample {i}"), s)?;
+            if ts != t {
+                return Err(input(
+                    &format!("prediction sample {i}"),
+                    format!("{ts} frames, ground truth has {t}"),
+                ));
+            }
+        }
+        Ok(t)
+    }
+
+    /// The largest squared lip-vertex error of one frame.
+    fn lip_max(&self, a: &[f32], b: &[f32]) -> f64 {
+        self.lips
+            .iter()
+            .map(|&v| sq_dist(&a[v * 3..v * 3 + 3], &b[v * 3..v * 3 + 3]))
+            .fold(0.0f64, f64::max)
+    }
+
+    /// Over the frames: `(Σ_f Σ_v ‖x − x̂‖, Σ_f max_lip ‖x − x̂‖²)`.
+    fn errors(&self, gt: &[f32], pred: &[f32], t: usize) -> (f64, f64) {
+        let per = self.n_verts * 3;
+        let per_frame: Vec<(f64, f64)> = (0..t)
+            .into_par_iter()
+            .map(|f| {
+                let (a, b) = (&gt[f * per..(f + 1) * per], &pred[f * per..(f + 1) * per]);
+                let ve: f64 = (0..self.n_verts)
+                    .map(|v| sq_dist(&a[v * 3..v * 3 + 3], &b[v * 3..v * 3 + 3]).sqrt())
+                    .sum();
+                (ve, self.lip_max(a, b))
+            })
+            .collect();
+        let sum_ve: f64 = per_frame.iter().map(|p| p.0).sum();
+        let sum_lve: f64 = per_frame.iter().map(|p| p.1).sum();
+        (sum_ve, sum_lve)
+    }
+
+    /// FDD's sequence form, one side: the mean over upper-face vertices of the std over time
+    /// of the squared displacement norm from the template.
+    fn motion_std(&self, x: &[f32], t: usize) -> f64 {
+        let per = self.n_verts * 3;
+        let mut acc = 0.0;
+        for &v in &self.upper {
+            let tv = &self.template[v * 3..v * 3 + 3];
+            let d: Vec<f64> = (0..t)
+                .map(|f| sq_dist(&x[f * per + v * 3..f * per + v * 3 + 3], tv))
+                .collect();
+            acc += std(&d);
+        }
+        acc / self.upper.len() as f64
+    }
+
+    /// FDD's pooled form: per upper vertex and coordinate, Σ g, Σ g², Σ p, Σ p² of the
+    /// displacements from the template.
+    fn fdd_moments(&self, gt: &[f32], pred: &[f32], t: usize) -> Vec<[f64; 4]> {
+        let per = self.n_verts * 3;
+        let mut moments = vec![[0.0f64; 4]; self.upper.len() * 3];
+        for f in 0..t {
+            for (ui, &v) in self.upper.iter().enumerate() {
+                for c in 0..3 {
+                    let tv = self.template[v * 3 + c] as f64;
+                    let g = gt[f * per + v * 3 + c] as f64 - tv;
+                    let p = pred[f * per + v * 3 + c] as f64 - tv;
+                    let m = &mut moments[ui * 3 + c];
+                    m[0] += g;
+                    m[1] += g * g;
+                    m[2] += p;
+                    m[3] += p * p;
+                }
+            }
+        }
+        moments
+    }
+
+    /// MEE's sum over frames: the lip error against the mean of the samples.
+    fn sum_mee(&self, gt: &[f32], samples: &[&[f32]], t: usize) -> f64 {
+        let (per, s) = (self.n_verts * 3, samples.len());
+        (0..t)
+            .into_par_iter()
+            .map(|f| {
+                let a = &gt[f * per..(f + 1) * per];
+                self.lips
+                    .iter()
+                    .map(|&v| {
+                        let mut m = [0.0f64; 3];
+                        for smp in samples {
+                            for c in 0..3 {
+                                m[c] += smp[f * per + v * 3 + c] as f64 / s as f64;
+                            }
+                        }
+                        (0..3)
+                            .map(|c| (a[v * 3 + c] as f64 - m[c]).powi(2))
+                            .sum::<f64>()
+                    })
+                    .fold(0.0f64, f64::max)
+            })
+            .sum()
     }
 
     /// Computes one clip and adds it to the totals; returns its own metrics.

@@ -17,6 +17,88 @@ use crate::encoders::{feature_cache_dir, speech_encoder, text_encoder};
 use crate::error::{Context, Result};
 use crate::run::RunConfig;
 
+/// The clips' sentences and their embeddings (through the run's text cache).
+struct Texts {
+    /// Each clip's evaluation sentence (variant 0).
+    sentences: Vec<String>,
+    /// Every drawn sentence's embedding per clip.
+    variants: Vec<Vec<Vec<f32>>>,
+    dim: usize,
+}
+
+impl Texts {
+    fn encode(
+        cfg: &RunConfig,
+        metas: &[corpus::ClipMeta],
+        run_dir: &Path,
+        device: &Device,
+    ) -> Result<Self> {
+        // Variant 0 is the clip's sentence for validation, evaluation and the fixed setting.
+        let variants = cfg.text_variants.max(1);
+        let text_gen = TextGenerator::new(cfg.text_seed, variants > 1);
+        let all_sentences: Vec<String> = metas
+            .iter()
+            .flat_map(|m| {
+                (0..variants as u64)
+                    .map(|v| text_gen.for_clip(&m.name, m.gender, m.emotion, m.intensity, v))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let (_, enc) = text_encoder(cfg.text, cfg.text_weights.as_deref(), device)?;
+        let cache_path = run_dir.join("text_cache.json");
+        let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
+        let refs: Vec<&str> = all_sentences.iter().map(String::as_str).collect();
+        let embedded = cache.get(enc.as_ref(), &refs, device)?;
+        std::fs::create_dir_all(run_dir).ok();
+        cache.save(&cache_path)?;
+        Ok(Self {
+            sentences: all_sentences.iter().step_by(variants).cloned().collect(),
+            variants: embedded.chunks(variants).map(|c| c.to_vec()).collect(),
+            dim: enc.dim(),
+        })
+    }
+}
+
+/// Speech features of every clip (through the feature cache), clips in parallel: the encoders
+/// run mostly on one core each. Audio that does not match its clip's face frames is refused.
+fn speech_features(
+    corpus: &Corpus,
+    metas: &[corpus::ClipMeta],
+    enc: &dyn speech::SpeechEncoder,
+    quiet: bool,
+) -> Result<Vec<Vec<f32>>> {
+    use rayon::prelude::*;
+    let fc = FeatureCache::new(feature_cache_dir());
+    let bar = vqvae2::progress::counter(metas.len(), "speech features", quiet);
+    let speech = metas
+        .par_iter()
+        .map(|m| -> Result<Vec<f32>> {
+            let path = corpus.audio_path(m);
+            let audio = speech::audio::load(&path, corpus::SAMPLE_RATE)?;
+            // The corpus format stores exactly 640 samples per face frame; speech that does
+            // not match its faces would train on misaligned lips.
+            let want = m.frames * corpus::SAMPLES_PER_FRAME;
+            if audio.samples.len().abs_diff(want) >= corpus::SAMPLES_PER_FRAME {
+                bail!(
+                    "{}: {:.3} s of audio for {} face frames ({:.3} s); the corpus format needs \
+                     exactly {} samples per frame (run `corpus stats` on the corpus, and \
+                     prepare the clip again)",
+                    path.display(),
+                    audio.samples.len() as f64 / corpus::SAMPLE_RATE as f64,
+                    m.frames,
+                    m.frames as f64 / corpus::FPS as f64,
+                    corpus::SAMPLES_PER_FRAME
+                );
+            }
+            let f = fc.get(enc, &audio.samples, m.frames)?;
+            bar.inc(1);
+            Ok(f.data)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    bar.finish_and_clear();
+    Ok(speech)
+}
+
 /// The corpus in memory, ready for batching.
 pub struct Prepared {
     pub corpus: Corpus,
@@ -88,63 +170,14 @@ impl Prepared {
         }
         bar.finish_and_clear();
         let frames: Vec<usize> = metas.iter().map(|m| m.frames).collect();
-        // Variant 0 is the clip's sentence for validation, evaluation and the fixed setting.
-        let variants = cfg.text_variants.max(1);
-        let text_gen = TextGenerator::new(cfg.text_seed, variants > 1);
-        let all_sentences: Vec<String> = metas
-            .iter()
-            .flat_map(|m| {
-                (0..variants as u64)
-                    .map(|v| text_gen.for_clip(&m.name, m.gender, m.emotion, m.intensity, v))
-                    .collect::<Vec<_>>()
-            })
-            .collect();
-        let (_, enc) = text_encoder(cfg.text, cfg.text_weights.as_deref(), device)?;
-        let cache_path = run_dir.join("text_cache.json");
-        let mut cache = text::EmbeddingCache::open(&cache_path, enc.as_ref())?;
-        let refs: Vec<&str> = all_sentences.iter().map(String::as_str).collect();
-        let embedded = cache.get(enc.as_ref(), &refs, device)?;
-        let text_variants: Vec<Vec<Vec<f32>>> =
-            embedded.chunks(variants).map(|c| c.to_vec()).collect();
-        let sentences: Vec<String> = all_sentences.iter().step_by(variants).cloned().collect();
-        std::fs::create_dir_all(run_dir).ok();
-        cache.save(&cache_path)?;
-        let text_dim = enc.dim();
+        let texts = Texts::encode(cfg, &metas, run_dir, device)?;
         let (_, speech_enc) = speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), device)?;
         let speech_dim = speech_enc.dim();
-        let mut speech = Vec::new();
-        if with_speech {
-            use rayon::prelude::*;
-            let fc = FeatureCache::new(feature_cache_dir());
-            let bar = vqvae2::progress::counter(metas.len(), "speech features", quiet);
-            // Clips in parallel: the encoders run mostly on one core each.
-            speech = metas
-                .par_iter()
-                .map(|m| -> Result<Vec<f32>> {
-                    let path = corpus.audio_path(m);
-                    let audio = speech::audio::load(&path, corpus::SAMPLE_RATE)?;
-                    // The corpus format stores exactly 640 samples per face frame; speech
-                    // that does not match its faces would train on misaligned lips.
-                    let want = m.frames * corpus::SAMPLES_PER_FRAME;
-                    if audio.samples.len().abs_diff(want) >= corpus::SAMPLES_PER_FRAME {
-                        bail!(
-                            "{}: {:.3} s of audio for {} face frames ({:.3} s); the corpus format \
-                             needs exactly {} samples per frame (run `corpus stats` on the corpus, \
-                             and prepare the clip again)",
-                            path.display(),
-                            audio.samples.len() as f64 / corpus::SAMPLE_RATE as f64,
-                            m.frames,
-                            m.frames as f64 / corpus::FPS as f64,
-                            corpus::SAMPLES_PER_FRAME
-                        );
-                    }
-                    let f = fc.get(speech_enc.as_ref(), &audio.samples, m.frames)?;
-                    bar.inc(1);
-                    Ok(f.data)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            bar.finish_and_clear();
-        }
+        let speech = if with_speech {
+            speech_features(&corpus, &metas, speech_enc.as_ref(), quiet)?
+        } else {
+            Vec::new()
+        };
         // Re-index the corpus view to the used clips.
         let mut corpus = corpus;
         corpus.index.clips = metas;
@@ -155,11 +188,11 @@ impl Prepared {
             faces,
             shapes,
             frames,
-            sentences,
-            text_variants,
+            sentences: texts.sentences,
+            text_variants: texts.variants,
             speech,
             speech_dim,
-            text_dim,
+            text_dim: texts.dim,
             window: cfg.window,
             augment: [cfg.augment1, cfg.augment2],
             lip_metric: None,
