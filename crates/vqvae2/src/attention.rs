@@ -411,34 +411,7 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
         for qc in qb.iter_mut() {
             qc[rows..].fill(0.0);
         }
-        // Scores s_lj = Σ_c (scale q_lc) k_jc, lane l = query row i0 + l; four keys at a
-        // time, so four independent chains of adds hide the add latency (each score's sum
-        // still runs over c in order).
-        let mut quads = st.chunks_exact_mut(4);
-        for (j4, s4) in (&mut quads).enumerate() {
-            let j = 4 * j4;
-            let mut acc = [[0.0f32; LANES]; 4];
-            for (c, qc) in qb.iter().enumerate() {
-                let kc = &head.kt[c * n + j..c * n + j + 4];
-                for (a, &k) in acc.iter_mut().zip(kc) {
-                    for l in 0..LANES {
-                        a[l] = qc[l].mul_add(k, a[l]);
-                    }
-                }
-            }
-            s4.copy_from_slice(&acc);
-        }
-        let done = n / 4 * 4;
-        for (j, sj) in quads.into_remainder().iter_mut().enumerate() {
-            let mut acc = [0.0f32; LANES];
-            for (c, qc) in qb.iter().enumerate() {
-                let kc = head.kt[c * n + done + j];
-                for l in 0..LANES {
-                    acc[l] = qc[l].mul_add(kc, acc[l]);
-                }
-            }
-            *sj = acc;
-        }
+        block_scores(&mut st, &qb, &head.kt, n);
         let mut m = [f32::NEG_INFINITY; LANES];
         for sj in &st {
             for l in 0..LANES {
@@ -463,40 +436,86 @@ fn forward_task(a: &Args, task: usize) -> (Vec<f32>, Vec<f32>) {
                 }
             }
         }
-        // out_lc = Σ_j p_lj v_jc / total_l: eight dimensions at a time over the keys (eight
-        // independent chains of adds; each sum still runs over j in order), the rest one by one.
-        let mut c = 0;
-        while c < dk {
-            let w = if dk - c >= 8 { 8 } else { 1 };
-            let mut acc = [[0.0f32; LANES]; 8];
-            if w == 8 {
-                let vc: [&[f32]; 8] = std::array::from_fn(|u| &head.vt[(c + u) * n..][..n]);
-                // Every slice `n` long, so the indexing below needs no checks in the loop.
-                let st = &st[..n];
-                for (j, sj) in st.iter().enumerate() {
-                    for (a, vu) in acc.iter_mut().zip(&vc) {
-                        let v = vu[j];
-                        for l in 0..LANES {
-                            a[l] = sj[l].mul_add(v, a[l]);
-                        }
-                    }
-                }
-            } else {
-                for (sj, &v) in st.iter().zip(&head.vt[c * n..(c + 1) * n]) {
-                    for l in 0..LANES {
-                        acc[0][l] = sj[l].mul_add(v, acc[0][l]);
-                    }
-                }
-            }
-            for (u, a) in acc[..w].iter().enumerate() {
-                for l in 0..rows {
-                    out[(i0 + l) * dk + c + u] = a[l] * (1.0 / total[l]);
-                }
-            }
-            c += w;
-        }
+        block_context(&mut out[i0 * dk..], rows, dk, &st, &head.vt, &total);
     }
     (out, lse)
+}
+
+/// The scores of a block of query rows against every key, `st[j][l] = Σ_c qb[c][l] k_jc`
+/// (`kt`: the keys transposed, `dk × n`): four keys at a time, so four independent chains
+/// of adds hide the add latency (each score's sum still runs over c in order).
+#[inline(always)]
+fn block_scores(st: &mut [[f32; LANES]], qb: &[[f32; LANES]], kt: &[f32], n: usize) {
+    let mut quads = st.chunks_exact_mut(4);
+    for (j4, s4) in (&mut quads).enumerate() {
+        let j = 4 * j4;
+        let mut acc = [[0.0f32; LANES]; 4];
+        for (c, qc) in qb.iter().enumerate() {
+            let kc = &kt[c * n + j..c * n + j + 4];
+            for (a, &k) in acc.iter_mut().zip(kc) {
+                for l in 0..LANES {
+                    a[l] = qc[l].mul_add(k, a[l]);
+                }
+            }
+        }
+        s4.copy_from_slice(&acc);
+    }
+    let done = n / 4 * 4;
+    for (j, sj) in quads.into_remainder().iter_mut().enumerate() {
+        let mut acc = [0.0f32; LANES];
+        for (c, qc) in qb.iter().enumerate() {
+            let kc = kt[c * n + done + j];
+            for l in 0..LANES {
+                acc[l] = qc[l].mul_add(kc, acc[l]);
+            }
+        }
+        *sj = acc;
+    }
+}
+
+/// The context of a block's `rows` query rows, `out[l·dk + c] = Σ_j p_lj v_jc / total_l`
+/// (`vt`: the values transposed, `dk × n`): eight dimensions at a time over the keys (eight
+/// independent chains of adds; each sum still runs over j in order), the rest one by one.
+#[inline(always)]
+fn block_context(
+    out: &mut [f32],
+    rows: usize,
+    dk: usize,
+    st: &[[f32; LANES]],
+    vt: &[f32],
+    total: &[f32; LANES],
+) {
+    let n = st.len();
+    let mut c = 0;
+    while c < dk {
+        let w = if dk - c >= 8 { 8 } else { 1 };
+        let mut acc = [[0.0f32; LANES]; 8];
+        if w == 8 {
+            let vc: [&[f32]; 8] = std::array::from_fn(|u| &vt[(c + u) * n..][..n]);
+            // Every slice `n` long, so the indexing below needs no checks in the loop.
+            let st = &st[..n];
+            for (j, sj) in st.iter().enumerate() {
+                for (a, vu) in acc.iter_mut().zip(&vc) {
+                    let v = vu[j];
+                    for l in 0..LANES {
+                        a[l] = sj[l].mul_add(v, a[l]);
+                    }
+                }
+            }
+        } else {
+            for (sj, &v) in st.iter().zip(&vt[c * n..(c + 1) * n]) {
+                for l in 0..LANES {
+                    acc[0][l] = sj[l].mul_add(v, acc[0][l]);
+                }
+            }
+        }
+        for (u, a) in acc[..w].iter().enumerate() {
+            for l in 0..rows {
+                out[l * dk + c + u] = a[l] * (1.0 / total[l]);
+            }
+        }
+        c += w;
+    }
 }
 
 /// One (item, head) task of [`backward`]: its `(T, dk)` blocks of dQ, dK, dV.

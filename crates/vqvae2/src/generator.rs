@@ -507,6 +507,50 @@ impl Stream {
         if self.finished {
             return Ok(out);
         }
+        self.check_push(speech, dim, offset)?;
+        let available = offset + speech.len() / dim;
+        if end && available == 0 {
+            return Err(input("speech", "no frames".into()));
+        }
+        let (window, overlap) = (generator.window, generator.overlap);
+        let hop = window - overlap;
+        loop {
+            let start = self.next_start;
+            // A window that is not the clip's last needs a frame after it (offline: it is the
+            // last exactly when it reaches the clip's end).
+            let stop = if start + window < available {
+                start + window
+            } else if end {
+                available
+            } else {
+                break;
+            };
+            let last = stop >= available && end;
+            let len = stop - start;
+            let chunk = &speech[(start - offset) * dim..(stop - offset) * dim];
+            // On rayon's pool, as `generate` ([`crate::in_pool`]).
+            let rngs = &mut self.rngs;
+            let (identity, text) = (&self.identity, &self.text);
+            let face = crate::in_pool(|| {
+                generator.window_faces(chunk, start..start + len, identity, text, rngs, device)
+            });
+            self.accumulate(&face, start, len, overlap, last);
+            // Frames no later window reaches are final.
+            let final_end = if last { stop } else { start + hop };
+            self.emit(final_end, &mut out);
+            self.base = final_end;
+            if last {
+                self.finished = true;
+                break;
+            }
+            self.next_start += hop;
+        }
+        Ok(out)
+    }
+
+    /// Refuses features that are not whole `dim`-d frames, start after the frame the next
+    /// window needs, or are not finite.
+    fn check_push(&self, speech: &[f32], dim: usize, offset: usize) -> Result<(), GenerateError> {
         if !speech.len().is_multiple_of(dim) {
             return Err(input(
                 "speech",
@@ -528,86 +572,64 @@ impl Stream {
         if let Some(i) = speech.iter().position(|x| !x.is_finite()) {
             return Err(input("speech", format!("non-finite feature at {i}")));
         }
-        let available = offset + speech.len() / dim;
-        if end && available == 0 {
-            return Err(input("speech", "no frames".into()));
-        }
-        let (window, overlap) = (generator.window, generator.overlap);
-        let hop = window - overlap;
+        Ok(())
+    }
+
+    /// Adds window `start..start + len`'s faces (`(n × len × 103)`) to the running sums, with a
+    /// triangular cross-fade inside the overlaps and full weight elsewhere.
+    fn accumulate(&mut self, face: &[f32], start: usize, len: usize, overlap: usize, last: bool) {
         let fd = flame_dims::FRAME;
-        loop {
-            let start = self.next_start;
-            // A window that is not the clip's last needs a frame after it (offline: it is the
-            // last exactly when it reaches the clip's end).
-            let stop = if start + window < available {
-                start + window
-            } else if end {
-                available
-            } else {
-                break;
-            };
-            let last = stop >= available && end;
-            let len = stop - start;
-            let chunk = &speech[(start - offset) * dim..(stop - offset) * dim];
-            // On rayon's pool, as `generate` ([`crate::in_pool`]).
-            let rngs = &mut self.rngs;
-            let (identity, text) = (&self.identity, &self.text);
-            let face = crate::in_pool(|| {
-                generator.window_faces(chunk, start..start + len, identity, text, rngs, device)
-            });
-            // Accumulate into frames base.. (start >= base always: hop >= overlap).
-            let need = stop - self.base;
-            self.weight.resize(need, 0.0);
-            for a in &mut self.acc {
-                a.resize(need * fd, 0.0);
-            }
-            if self.acc.is_empty() {
-                self.acc = vec![vec![0.0; need * fd]; n];
-            }
-            for i in 0..len {
-                // Triangular cross-fade inside overlaps; full weight elsewhere.
-                let ramp_in = if start > 0 {
-                    ((i + 1) as f32 / (overlap + 1) as f32).min(1.0)
-                } else {
-                    1.0
-                };
-                let ramp_out = if !last {
-                    ((len - i) as f32 / (overlap + 1) as f32).min(1.0)
-                } else {
-                    1.0
-                };
-                let w = ramp_in.min(ramp_out);
-                let t = start + i - self.base;
-                self.weight[t] += w;
-                for (s, o) in self.acc.iter_mut().enumerate() {
-                    let src = &face[(s * len + i) * fd..(s * len + i + 1) * fd];
-                    for (dst, v) in o[t * fd..(t + 1) * fd].iter_mut().zip(src) {
-                        *dst += w * v;
-                    }
-                }
-            }
-            // Frames no later window reaches are final.
-            let final_end = if last { stop } else { start + hop };
-            let k = final_end - self.base;
-            for (o, a) in out.iter_mut().zip(&mut self.acc) {
-                for (t, w) in self.weight[..k].iter().enumerate() {
-                    let f = &mut a[t * fd..(t + 1) * fd];
-                    if *w != 1.0 {
-                        for v in f.iter_mut() {
-                            *v /= w.max(1e-12);
-                        }
-                    }
-                }
-                o.extend(a.drain(..k * fd));
-            }
-            self.weight.drain(..k);
-            self.base = final_end;
-            if last {
-                self.finished = true;
-                break;
-            }
-            self.next_start += hop;
+        let n = self.rngs.len();
+        let stop = start + len;
+        // Accumulate into frames base.. (start >= base always: hop >= overlap).
+        let need = stop - self.base;
+        self.weight.resize(need, 0.0);
+        for a in &mut self.acc {
+            a.resize(need * fd, 0.0);
         }
-        Ok(out)
+        if self.acc.is_empty() {
+            self.acc = vec![vec![0.0; need * fd]; n];
+        }
+        for i in 0..len {
+            // Triangular cross-fade inside overlaps; full weight elsewhere.
+            let ramp_in = if start > 0 {
+                ((i + 1) as f32 / (overlap + 1) as f32).min(1.0)
+            } else {
+                1.0
+            };
+            let ramp_out = if !last {
+                ((len - i) as f32 / (overlap + 1) as f32).min(1.0)
+            } else {
+                1.0
+            };
+            let w = ramp_in.min(ramp_out);
+            let t = start + i - self.base;
+            self.weight[t] += w;
+            for (s, o) in self.acc.iter_mut().enumerate() {
+                let src = &face[(s * len + i) * fd..(s * len + i + 1) * fd];
+                for (dst, v) in o[t * fd..(t + 1) * fd].iter_mut().zip(src) {
+                    *dst += w * v;
+                }
+            }
+        }
+    }
+
+    /// Moves the frames `base..final_end`, which no later window reaches, into `out` (per
+    /// sample, each frame divided by its weight).
+    fn emit(&mut self, final_end: usize, out: &mut [Vec<f32>]) {
+        let fd = flame_dims::FRAME;
+        let k = final_end - self.base;
+        for (o, a) in out.iter_mut().zip(&mut self.acc) {
+            for (t, w) in self.weight[..k].iter().enumerate() {
+                let f = &mut a[t * fd..(t + 1) * fd];
+                if *w != 1.0 {
+                    for v in f.iter_mut() {
+                        *v /= w.max(1e-12);
+                    }
+                }
+            }
+            o.extend(a.drain(..k * fd));
+        }
+        self.weight.drain(..k);
     }
 }
