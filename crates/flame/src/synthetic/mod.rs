@@ -327,30 +327,41 @@ impl Build {
     /// The faces of the lathe with the mouth slit open between the lips, and the mouth
     /// cavity behind it (its lower wall is the lower teeth line).
     fn cut_mouth(&mut self) {
+        let (slit, lower_of) = self.open_slit();
+        self.lathe_faces(&lower_of);
+        self.mouth_cavity(&slit, &lower_of);
+        remove_degenerate(&mut self.faces);
+        self.slit = slit;
+        self.lower_of = lower_of;
+    }
+
+    /// The mouth slit: the mouth row's columns inside the lips (corners included, shared),
+    /// and the mouth row with a lower-lip duplicate of each vertex between the corners.
+    fn open_slit(&mut self) -> (Vec<usize>, Vec<usize>) {
         let Build {
-            pos,
-            tags,
-            faces,
-            grid,
-            ..
+            pos, tags, grid, ..
         } = self;
-        let (mouth_row, bottom, n_rows) = (self.mouth_row, self.bottom, self.ys.len());
-        // Mouth slit: columns of the mouth row inside the lips get a lower-lip duplicate.
+        let mouth_row = self.mouth_row;
         let slit: Vec<usize> = (0..N_COLS)
             .filter(|&j| {
                 let p = pos[grid[mouth_row][j]];
                 p[2] > 0.0 && p[0].abs() < MOUTH_HALF_WIDTH
             })
             .collect();
-        let (j0, j1) = (slit[0], slit[slit.len() - 1]); // corners, shared
         let mut lower_of = grid[mouth_row].clone();
         for &j in &slit[1..slit.len() - 1] {
             lower_of[j] = pos.len();
             pos.push(pos[grid[mouth_row][j]]);
             tags.push(Tag::default());
         }
+        (slit, lower_of)
+    }
 
-        // Faces of the lathe.
+    /// The lathe's faces, the row below the mouth joined to the lower-lip duplicates
+    /// (`lower_of`), so the upper lip keeps the originals: the slit is open between them.
+    fn lathe_faces(&mut self, lower_of: &[usize]) {
+        let Build { faces, grid, .. } = self;
+        let (mouth_row, bottom, n_rows) = (self.mouth_row, self.bottom, self.ys.len());
         let f = |a: usize, b: usize, c: usize| [a as u32, b as u32, c as u32];
         for j in 0..N_COLS {
             let jn = (j + 1) % N_COLS;
@@ -358,7 +369,11 @@ impl Build {
             faces.push(f(bottom, grid[n_rows - 1][jn], grid[n_rows - 1][j]));
         }
         for i in 0..n_rows - 1 {
-            let top = if i == mouth_row { &lower_of } else { &grid[i] };
+            let top = if i == mouth_row {
+                lower_of
+            } else {
+                &grid[i][..]
+            };
             for j in 0..N_COLS {
                 let jn = (j + 1) % N_COLS;
                 let (a, b, c, d) = (top[j], top[jn], grid[i + 1][j], grid[i + 1][jn]);
@@ -366,46 +381,30 @@ impl Build {
                 faces.push(f(b, c, d));
             }
         }
-        // The loop (i == mouth_row) above used `lower_of` for the faces below the mouth row, so
-        // the upper lip keeps the originals: the slit is open between them.
+    }
 
-        // Mouth cavity: inner copies of the upper and lower lip edges, closed by a back wall.
+    /// The mouth cavity: inner copies of the upper and lower lip edges, closed by a back wall.
+    fn mouth_cavity(&mut self, slit: &[usize], lower_of: &[usize]) {
+        let mouth_row = self.mouth_row;
+        let edge = |b: &Build, j: usize| b.pos[b.grid[mouth_row][j]];
+        let (j0, j1) = (slit[0], slit[slit.len() - 1]); // corners, shared
         let corner_in = |p: [f64; 3]| [p[0] * 0.8, p[1], p[2] - 0.012];
-        let ci0 = pos.len();
-        pos.push(corner_in(pos[grid[mouth_row][j0]]));
-        tags.push(Tag {
-            cavity: 1,
-            ..Tag::default()
-        });
-        let ci1 = pos.len();
-        pos.push(corner_in(pos[grid[mouth_row][j1]]));
-        tags.push(Tag {
-            cavity: 1,
-            ..Tag::default()
-        });
+        let ci0 = self.cavity_vertex(corner_in(edge(self, j0)), 1);
+        let ci1 = self.cavity_vertex(corner_in(edge(self, j1)), 1);
         let mut upper_in = vec![ci0];
         let mut lower_in = vec![ci0];
         for &j in &slit[1..slit.len() - 1] {
-            let p = pos[grid[mouth_row][j]];
+            let p = edge(self, j);
             // The walls part less towards the corners: a rounded opening, not a box.
             let open = 0.004 * (1.0 - (p[0] / MOUTH_HALF_WIDTH).powi(2)).max(0.0).sqrt();
-            upper_in.push(pos.len());
-            pos.push([p[0] * 0.85, p[1] + open, p[2] - 0.010]);
-            tags.push(Tag {
-                cavity: 1,
-                ..Tag::default()
-            });
-            lower_in.push(pos.len());
-            pos.push([p[0] * 0.85, p[1] - open, p[2] - 0.010]);
-            tags.push(Tag {
-                cavity: 2,
-                ..Tag::default()
-            });
+            upper_in.push(self.cavity_vertex([p[0] * 0.85, p[1] + open, p[2] - 0.010], 1));
+            lower_in.push(self.cavity_vertex([p[0] * 0.85, p[1] - open, p[2] - 0.010], 2));
         }
         upper_in.push(ci1);
         lower_in.push(ci1);
-        let upper_edge: Vec<usize> = slit.iter().map(|&j| grid[mouth_row][j]).collect();
+        let upper_edge: Vec<usize> = slit.iter().map(|&j| self.grid[mouth_row][j]).collect();
         let lower_edge: Vec<usize> = slit.iter().map(|&j| lower_of[j]).collect();
+        let f = |a: usize, b: usize, c: usize| [a as u32, b as u32, c as u32];
         // Orientation: the outer faces use U_k→U_{k+1} above the slit and L_{k+1}→L_k below it, so
         // the cavity walls take the reverse edges; corners are shared, and the degenerate
         // triangles they produce are dropped.
@@ -414,17 +413,26 @@ impl Build {
             let quad =
                 |edge: &[usize], inner: &[usize]| (edge[k], edge[k + 1], inner[k], inner[k + 1]);
             let (u0, u1, ui0, ui1) = quad(&upper_edge, &upper_in);
-            faces.push(f(u1, u0, ui0));
-            faces.push(f(u1, ui0, ui1));
             let (l0, l1, li0, li1) = quad(&lower_edge, &lower_in);
-            faces.push(f(l0, l1, li0));
-            faces.push(f(li0, l1, li1));
-            faces.push(f(ui1, ui0, li0));
-            faces.push(f(ui1, li0, li1));
+            self.faces.extend([
+                f(u1, u0, ui0),
+                f(u1, ui0, ui1),
+                f(l0, l1, li0),
+                f(li0, l1, li1),
+                f(ui1, ui0, li0),
+                f(ui1, li0, li1),
+            ]);
         }
-        remove_degenerate(faces);
-        self.slit = slit;
-        self.lower_of = lower_of;
+    }
+
+    /// A vertex of the mouth cavity's wall `wall` (1 upper, 2 lower); its index.
+    fn cavity_vertex(&mut self, p: [f64; 3], wall: u8) -> usize {
+        self.pos.push(p);
+        self.tags.push(Tag {
+            cavity: wall,
+            ..Tag::default()
+        });
+        self.pos.len() - 1
     }
 
     /// Lip sides (upper +1, lower −1) and eye membership of every vertex.
