@@ -9,10 +9,10 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use rubato::{FftFixedIn, Resampler};
-use symphonia::core::audio::SampleBuffer;
-use symphonia::core::codecs::{CODEC_TYPE_NULL, DecoderOptions};
+use symphonia::core::audio::{AudioBufferRef, SampleBuffer};
+use symphonia::core::codecs::{CODEC_TYPE_NULL, Decoder, DecoderOptions};
 use symphonia::core::errors::Error as SymError;
-use symphonia::core::formats::FormatOptions;
+use symphonia::core::formats::{FormatOptions, FormatReader};
 use symphonia::core::io::MediaSourceStream;
 use symphonia::core::meta::MetadataOptions;
 use symphonia::core::probe::Hint;
@@ -216,24 +216,7 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         path: path.to_path_buf(),
         reason,
     };
-    let file = File::open(path).map_err(|error| AudioError::Io {
-        path: path.to_path_buf(),
-        error,
-    })?;
-    let mss = MediaSourceStream::new(Box::new(file), Default::default());
-    let mut hint = Hint::new();
-    if let Some(ext) = path.extension().and_then(|e| e.to_str()) {
-        hint.with_extension(ext);
-    }
-    let probed = symphonia::default::get_probe()
-        .format(
-            &hint,
-            mss,
-            &FormatOptions::default(),
-            &MetadataOptions::default(),
-        )
-        .map_err(|e| fmt_err(e.to_string()))?;
-    let mut format = probed.format;
+    let mut format = open_format(path)?;
     let track = format
         .tracks()
         .iter()
@@ -254,22 +237,7 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         .map_err(|e| fmt_err(e.to_string()))?;
     let mut stream: Option<Stream> = None;
     let mut buf: Option<SampleBuffer<f32>> = None;
-    loop {
-        let packet = match format.next_packet() {
-            Ok(p) => p,
-            Err(SymError::IoError(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => break,
-            Err(SymError::ResetRequired) => break,
-            Err(e) => return Err(fmt_err(format!("reading packets: {e}"))),
-        };
-        if packet.track_id() != track_id {
-            continue;
-        }
-        let decoded = match decoder.decode(&packet) {
-            Ok(d) => d,
-            // A damaged packet is skipped, as every player does.
-            Err(SymError::DecodeError(_)) => continue,
-            Err(e) => return Err(fmt_err(format!("decoding: {e}"))),
-        };
+    while let Some(decoded) = next_block(format.as_mut(), decoder.as_mut(), track_id, path)? {
         let spec = *decoded.spec();
         let channels = spec.channels.count();
         if buf
@@ -306,6 +274,64 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
             path: path.to_path_buf(),
         }),
     }
+}
+
+/// The file's container, probed (its extension as the hint).
+fn open_format(path: &Path) -> Result<Box<dyn FormatReader>, AudioError> {
+    let file = File::open(path).map_err(|error| AudioError::Io {
+        path: path.to_path_buf(),
+        error,
+    })?;
+    let mss = MediaSourceStream::new(Box::new(file), Default::default());
+    let mut hint = Hint::new();
+    if let Some(ext) = path.extension().and_then(|e| e.to_str()) {
+        hint.with_extension(ext);
+    }
+    let probed = symphonia::default::get_probe()
+        .format(
+            &hint,
+            mss,
+            &FormatOptions::default(),
+            &MetadataOptions::default(),
+        )
+        .map_err(|e| AudioError::Format {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+    Ok(probed.format)
+}
+
+/// The next decoded block of track `track_id`, or `None` at the end of the stream. A damaged
+/// packet is skipped, as every player does.
+fn next_block<'d>(
+    format: &mut dyn FormatReader,
+    decoder: &'d mut dyn Decoder,
+    track_id: u32,
+    path: &Path,
+) -> Result<Option<AudioBufferRef<'d>>, AudioError> {
+    let fmt_err = |reason: String| AudioError::Format {
+        path: path.to_path_buf(),
+        reason,
+    };
+    loop {
+        let packet = match format.next_packet() {
+            Ok(p) => p,
+            Err(SymError::IoError(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+                return Ok(None);
+            }
+            Err(SymError::ResetRequired) => return Ok(None),
+            Err(e) => return Err(fmt_err(format!("reading packets: {e}"))),
+        };
+        if packet.track_id() != track_id {
+            continue;
+        }
+        match decoder.decode(&packet) {
+            Ok(_) => break,
+            Err(SymError::DecodeError(_)) => continue,
+            Err(e) => return Err(fmt_err(format!("decoding: {e}"))),
+        }
+    }
+    Ok(Some(decoder.last_decoded()))
 }
 
 /// Downmixes interleaved input and resamples it in fixed chunks as it arrives.

@@ -58,99 +58,121 @@ fn tensor2(data: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(data, shape), device)
 }
 
+/// `(V·3) × n`, vertex-major rows → `n × (3·V)`, coordinate-major columns.
+fn to_coord_major(src: &[f32], v: usize, n: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; 3 * v * n];
+    for vi in 0..v {
+        for c in 0..3 {
+            let row = &src[(vi * 3 + c) * n..(vi * 3 + c + 1) * n];
+            for (k, &x) in row.iter().enumerate() {
+                out[k * 3 * v + c * v + vi] = x;
+            }
+        }
+    }
+    out
+}
+
+/// The joint regression of the template `(J·3)` and of each blendshape `(K × J·3)`, in f64
+/// for accuracy.
+fn regressed_joints(model: &FlameModel) -> (Vec<f32>, Vec<f64>) {
+    let (v, j) = (model.n_verts, model.n_joints);
+    let k = model.n_shape + model.n_expr;
+    let mut jt = vec![0.0f32; j * 3];
+    let mut jd = vec![0.0f64; k * j * 3];
+    for ji in 0..j {
+        let mut acc = [0.0f64; 3];
+        for vi in 0..v {
+            let w = model.j_regressor[ji * v + vi] as f64;
+            if w == 0.0 {
+                continue;
+            }
+            for c in 0..3 {
+                acc[c] += w * model.v_template[vi * 3 + c] as f64;
+                let row = &model.shapedirs[(vi * 3 + c) * k..(vi * 3 + c + 1) * k];
+                for (ki, &s) in row.iter().enumerate() {
+                    jd[ki * j * 3 + ji * 3 + c] += w * s as f64;
+                }
+            }
+        }
+        for c in 0..3 {
+            jt[ji * 3 + c] = acc[c] as f32;
+        }
+    }
+    (jt, jd)
+}
+
+/// The jaw-only fast path's data, when the model has it: a jaw joint with no joint below it
+/// and FLAME's expression components.
+fn jaw_only(
+    model: &FlameModel,
+    shapedirs_cm: &[f32],
+    posedirs_cm: &[f32],
+    jt: &[f32],
+    jd: &[f64],
+) -> Option<JawOnly> {
+    let (v, j) = (model.n_verts, model.n_joints);
+    let k = model.n_shape + model.n_expr;
+    let below_jaw = (0..j).any(|i| {
+        let mut p = model.parents[i];
+        while let Some(q) = p {
+            if q == JAW_JOINT {
+                return true;
+            }
+            p = model.parents[q];
+        }
+        false
+    });
+    if !(j > JAW_JOINT && model.n_expr >= EXPR_DIM && !below_jaw) {
+        return None;
+    }
+    let row = 3 * v;
+    let e0 = model.n_shape * row;
+    let p0 = (JAW_JOINT - 1) * 9 * row;
+    let mut dirs = shapedirs_cm[e0..e0 + EXPR_DIM * row].to_vec();
+    dirs.extend_from_slice(&posedirs_cm[p0..p0 + 9 * row]);
+    Some(JawOnly {
+        dirs,
+        weight_sum: (0..v)
+            .map(|vi| model.weights[vi * j..(vi + 1) * j].iter().sum())
+            .collect(),
+        jaw_weight: (0..v).map(|vi| model.weights[vi * j + JAW_JOINT]).collect(),
+        jaw_template: [
+            jt[JAW_JOINT * 3],
+            jt[JAW_JOINT * 3 + 1],
+            jt[JAW_JOINT * 3 + 2],
+        ],
+        template: to_coord_major(&model.v_template, v, 1),
+        shapedirs: shapedirs_cm[..model.n_shape * row].to_vec(),
+        jaw_dirs: (0..k)
+            .flat_map(|ki| (0..3).map(move |c| (ki, c)))
+            .map(|(ki, c)| jd[ki * j * 3 + JAW_JOINT * 3 + c] as f32)
+            .collect(),
+    })
+}
+
 impl FlameLayer {
     pub fn new(model: &FlameModel, device: &Device) -> Self {
         let (v, j) = (model.n_verts, model.n_joints);
         let k = model.n_shape + model.n_expr;
         let p = model.n_pose_basis();
-        // (V·3) × n, vertex-major rows → n × (3·V), coordinate-major columns.
-        let to_coord_major = |src: &[f32], n: usize| {
-            let mut out = vec![0.0f32; 3 * v * n];
-            for vi in 0..v {
-                for c in 0..3 {
-                    let row = &src[(vi * 3 + c) * n..(vi * 3 + c + 1) * n];
-                    for (k, &x) in row.iter().enumerate() {
-                        out[k * 3 * v + c * v + vi] = x;
-                    }
-                }
-            }
-            out
-        };
-        // Joint regression of template and blendshapes, in f64 for accuracy.
-        let mut jt = vec![0.0f32; j * 3];
-        let mut jd = vec![0.0f64; k * j * 3];
-        for ji in 0..j {
-            let mut acc = [0.0f64; 3];
-            for vi in 0..v {
-                let w = model.j_regressor[ji * v + vi] as f64;
-                if w == 0.0 {
-                    continue;
-                }
-                for c in 0..3 {
-                    acc[c] += w * model.v_template[vi * 3 + c] as f64;
-                    let row = &model.shapedirs[(vi * 3 + c) * k..(vi * 3 + c + 1) * k];
-                    for (ki, &s) in row.iter().enumerate() {
-                        jd[ki * j * 3 + ji * 3 + c] += w * s as f64;
-                    }
-                }
-            }
-            for c in 0..3 {
-                jt[ji * 3 + c] = acc[c] as f32;
+        let (jt, jd) = regressed_joints(model);
+        let posedirs_cm = to_coord_major(&model.posedirs, v, p);
+        let shapedirs_cm = to_coord_major(&model.shapedirs, v, k);
+        let jaw_only = jaw_only(model, &shapedirs_cm, &posedirs_cm, &jt, &jd);
+        let mut w = vec![0.0f32; j * v];
+        for vi in 0..v {
+            for ji in 0..j {
+                w[ji * v + vi] = model.weights[vi * j + ji];
             }
         }
-        let below_jaw = (0..j).any(|i| {
-            let mut p = model.parents[i];
-            while let Some(q) = p {
-                if q == JAW_JOINT {
-                    return true;
-                }
-                p = model.parents[q];
-            }
-            false
-        });
-        let posedirs_cm = to_coord_major(&model.posedirs, p);
-        let shapedirs_cm = to_coord_major(&model.shapedirs, k);
-        let jaw_only = (j > JAW_JOINT && model.n_expr >= EXPR_DIM && !below_jaw).then(|| {
-            let row = 3 * v;
-            let e0 = model.n_shape * row;
-            let p0 = (JAW_JOINT - 1) * 9 * row;
-            let mut dirs = shapedirs_cm[e0..e0 + EXPR_DIM * row].to_vec();
-            dirs.extend_from_slice(&posedirs_cm[p0..p0 + 9 * row]);
-            JawOnly {
-                dirs,
-                weight_sum: (0..v)
-                    .map(|vi| model.weights[vi * j..(vi + 1) * j].iter().sum())
-                    .collect(),
-                jaw_weight: (0..v).map(|vi| model.weights[vi * j + JAW_JOINT]).collect(),
-                jaw_template: [
-                    jt[JAW_JOINT * 3],
-                    jt[JAW_JOINT * 3 + 1],
-                    jt[JAW_JOINT * 3 + 2],
-                ],
-                template: to_coord_major(&model.v_template, 1),
-                shapedirs: shapedirs_cm[..model.n_shape * row].to_vec(),
-                jaw_dirs: (0..k)
-                    .flat_map(|ki| (0..3).map(move |c| (ki, c)))
-                    .map(|(ki, c)| jd[ki * j * 3 + JAW_JOINT * 3 + c] as f32)
-                    .collect(),
-            }
-        });
         Self {
             jaw_only,
-            template: tensor2(to_coord_major(&model.v_template, 1), [1, 3 * v], device),
+            template: tensor2(to_coord_major(&model.v_template, v, 1), [1, 3 * v], device),
             shapedirs: tensor2(shapedirs_cm, [k, 3 * v], device),
             posedirs: tensor2(posedirs_cm, [p, 3 * v], device),
             joints_template: tensor2(jt, [1, j * 3], device),
             joints_dirs: tensor2(jd.iter().map(|&x| x as f32).collect(), [k, j * 3], device),
-            weights: {
-                let mut w = vec![0.0f32; j * v];
-                for vi in 0..v {
-                    for ji in 0..j {
-                        w[ji * v + vi] = model.weights[vi * j + ji];
-                    }
-                }
-                Tensor::from_data(TensorData::new(w, [1, j, 1, v]), device)
-            },
+            weights: Tensor::from_data(TensorData::new(w, [1, j, 1, v]), device),
             parents: model.parents.clone(),
             n_shape: model.n_shape,
             n_expr: model.n_expr,
