@@ -287,29 +287,10 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         };
         return fail(&mut socket, busy).await;
     };
-    let (texts, start) = match read_start(&mut socket, &s).await {
-        Ok(Some(st)) => st,
-        Ok(None) => return,
-        Err(e) => return fail(&mut socket, e).await,
-    };
-    let mut up = Upload {
-        pending: Vec::new(),
-        received: 0,
-        ended: false,
-        keys: texts.clone(),
-    };
-    let job = StreamStart {
-        texts,
-        subject: start.subject,
-        seed: start.seed,
-    };
-    let mut session = match crate::api::submit(&s, |tx| Job::StreamStart(job, tx)).await {
-        Ok(sess) => Some(sess),
-        Err(e) => return fail(&mut socket, e).await,
-    };
-    if !send_json(&mut socket, serde_json::json!({"start": &s.info["stream"]})).await {
+    let Some((mut up, session, rig)) = open(&mut socket, &s).await else {
         return;
-    }
+    };
+    let mut session = Some(session);
     let mut live = match &s.livelink {
         Some((target, names)) => {
             match retarget::livelink::Live::new(target, names, corpus::FPS as f64) {
@@ -325,28 +306,13 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
         tokio::select! {
             r = async { inflight.as_mut().expect("in flight").await }, if inflight.is_some() => {
                 inflight = None;
-                let (sess, frames, blend) = match r {
-                    Ok((sess, Ok((frames, blend)))) => (sess, frames, blend),
-                    Ok((_, Err(e))) => return fail(&mut socket, e).await,
-                    Err(_) => return fail(&mut socket, ApiError::internal("the worker dropped the stream")).await,
+                let Ok(r) = r else {
+                    return fail(&mut socket, ApiError::internal("the worker dropped the stream")).await;
                 };
-                if !send_frames(&mut socket, &frames, start.rig, blend.as_deref()).await {
-                    return;
+                match deliver(&mut socket, r, rig, live.as_mut()).await {
+                    Some(sess) => session = Some(sess),
+                    None => return,
                 }
-                // Unreal's Live Link gets each frame as soon as it is final too.
-                if let (Some(l), Some(b)) = (live.as_mut(), blend.as_deref())
-                    && let Err(e) = l.push(b, sess.is_finished())
-                {
-                    return fail(&mut socket, ApiError::internal(e)).await;
-                }
-                if sess.is_finished() {
-                    let n = sess.emitted();
-                    let _ = send_json(&mut socket, serde_json::json!({"done": true, "frames": n})).await;
-                    let done = CloseFrame { code: 1000, reason: "done".into() };
-                    let _ = socket.send(Message::Close(Some(done))).await;
-                    return;
-                }
-                session = Some(sess);
             }
             m = next(&mut socket, &s), if !up.ended => {
                 match m.and_then(|m| up.take(m, &s)) {
@@ -358,6 +324,81 @@ async fn run(mut socket: WebSocket, s: Arc<State>) {
             _ = tokio::time::sleep(Duration::from_millis(5)), if retry => {}
         }
     }
+}
+
+/// The stream's start: its first message read, its session opened on a worker and the
+/// `start` answer sent; the upload state, the session and whether frames carry the rig.
+/// `None` when the stream ended (an error was sent, or the client left).
+async fn open(socket: &mut WebSocket, s: &State) -> Option<(Upload, Box<Session>, bool)> {
+    let (texts, start) = match read_start(socket, s).await {
+        Ok(Some(st)) => st,
+        Ok(None) => return None,
+        Err(e) => {
+            fail(socket, e).await;
+            return None;
+        }
+    };
+    let up = Upload {
+        pending: Vec::new(),
+        received: 0,
+        ended: false,
+        keys: texts.clone(),
+    };
+    let job = StreamStart {
+        texts,
+        subject: start.subject,
+        seed: start.seed,
+    };
+    let session = match crate::api::submit(s, |tx| Job::StreamStart(job, tx)).await {
+        Ok(sess) => sess,
+        Err(e) => {
+            fail(socket, e).await;
+            return None;
+        }
+    };
+    if !send_json(socket, serde_json::json!({"start": &s.info["stream"]})).await {
+        return None;
+    }
+    Some((up, session, start.rig))
+}
+
+/// Sends a worker's answer: the frames that became final (and to Live Link, if it is on),
+/// then `done` and a normal close once the clip has ended. The session back, or `None` when
+/// the stream is over (done, failed, or the client left).
+async fn deliver(
+    socket: &mut WebSocket,
+    (sess, r): Pushed,
+    rig: bool,
+    live: Option<&mut retarget::livelink::Live>,
+) -> Option<Box<Session>> {
+    let (frames, blend) = match r {
+        Ok(fb) => fb,
+        Err(e) => {
+            fail(socket, e).await;
+            return None;
+        }
+    };
+    if !send_frames(socket, &frames, rig, blend.as_deref()).await {
+        return None;
+    }
+    // Unreal's Live Link gets each frame as soon as it is final too.
+    if let (Some(l), Some(b)) = (live, blend.as_deref())
+        && let Err(e) = l.push(b, sess.is_finished())
+    {
+        fail(socket, ApiError::internal(e)).await;
+        return None;
+    }
+    if sess.is_finished() {
+        let n = sess.emitted();
+        let _ = send_json(socket, serde_json::json!({"done": true, "frames": n})).await;
+        let done = CloseFrame {
+            code: 1000,
+            reason: "done".into(),
+        };
+        let _ = socket.send(Message::Close(Some(done))).await;
+        return None;
+    }
+    Some(sess)
 }
 
 async fn send_frames(

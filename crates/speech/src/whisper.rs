@@ -255,40 +255,7 @@ fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
         let dtype = take(&mut o, 1)?[0];
         let nbytes = u32_(&mut o)? as usize;
         let raw = take(&mut o, nbytes)?;
-        let data: Vec<f32> = match dtype {
-            0 => raw
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
-                .collect(),
-            4 => raw
-                .chunks_exact(2)
-                .map(|c| half::f16::from_le_bytes(c.try_into().expect("2")).to_f32())
-                .collect(),
-            5 => raw
-                .chunks_exact(2)
-                .map(|c| half::bf16::from_le_bytes(c.try_into().expect("2")).to_f32())
-                .collect(),
-            2 => raw
-                .chunks_exact(2)
-                .map(|c| i16::from_le_bytes(c.try_into().expect("2")) as f32)
-                .collect(),
-            3 => raw
-                .chunks_exact(4)
-                .map(|c| i32::from_le_bytes(c.try_into().expect("4")) as f32)
-                .collect(),
-            1 => {
-                if name.starts_with("encoder/") && name.ends_with("weight") {
-                    return Err(werr(
-                        path,
-                        format!(
-                            "{name}: int8-quantised weights are not supported; convert with --quantization float16 or float32"
-                        ),
-                    ));
-                }
-                raw.iter().map(|&v| v as i8 as f32).collect()
-            }
-            d => return Err(bad(&format!("{name}: unknown dtype {d}"))),
-        };
+        let data = ct2_values(path, &name, dtype, raw)?;
         // What the rest reads is sliced by `dims`: they must describe the values exactly.
         let want = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
         if want != Some(data.len()) {
@@ -301,6 +268,51 @@ fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
         out.insert(name, Ct2Tensor { dims, data });
     }
     Ok(out)
+}
+
+/// Variable `name`'s raw bytes of CTranslate2 dtype `dtype` (0 f32, 1 i8, 2 i16, 3 i32,
+/// 4 f16, 5 bf16) as floats; int8-quantised encoder weights are refused.
+fn ct2_values(path: &Path, name: &str, dtype: u8, raw: &[u8]) -> Result<Vec<f32>, EncoderError> {
+    let values = match dtype {
+        0 => raw
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
+            .collect(),
+        4 => raw
+            .chunks_exact(2)
+            .map(|c| half::f16::from_le_bytes(c.try_into().expect("2")).to_f32())
+            .collect(),
+        5 => raw
+            .chunks_exact(2)
+            .map(|c| half::bf16::from_le_bytes(c.try_into().expect("2")).to_f32())
+            .collect(),
+        2 => raw
+            .chunks_exact(2)
+            .map(|c| i16::from_le_bytes(c.try_into().expect("2")) as f32)
+            .collect(),
+        3 => raw
+            .chunks_exact(4)
+            .map(|c| i32::from_le_bytes(c.try_into().expect("4")) as f32)
+            .collect(),
+        1 => {
+            if name.starts_with("encoder/") && name.ends_with("weight") {
+                return Err(werr(
+                    path,
+                    format!(
+                        "{name}: int8-quantised weights are not supported; convert with --quantization float16 or float32"
+                    ),
+                ));
+            }
+            raw.iter().map(|&v| v as i8 as f32).collect()
+        }
+        d => {
+            return Err(werr(
+                path,
+                format!("not a CTranslate2 model: {name}: unknown dtype {d}"),
+            ));
+        }
+    };
+    Ok(values)
 }
 
 /// Hugging Face name ← CTranslate2 name of the encoder's tensors outside the layers, copied
