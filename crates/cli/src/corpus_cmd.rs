@@ -150,6 +150,23 @@ fn read_sentences(path: &std::path::Path) -> Result<Vec<String>> {
 
 fn stats(dir: &std::path::Path) -> Result<()> {
     let c = Corpus::open(dir)?;
+    print_counts(dir, &c);
+    // Every clip's arrays are opened and checked against the index (not only counted).
+    let bad_faces = check_faces(&c);
+    let bad = check_audio(&c);
+    if bad_faces + bad > 0 {
+        bail!(
+            "{}: {} clip(s) with unreadable faces and {} with unreadable or misaligned audio (listed above)",
+            dir.display(),
+            bad_faces,
+            bad
+        );
+    }
+    Ok(())
+}
+
+/// Clips per subject and per emotion × intensity, and the total length.
+fn print_counts(dir: &std::path::Path, c: &Corpus) {
     let clips = c.clips();
     println!(
         "{}: {} clips{}",
@@ -184,19 +201,30 @@ fn stats(dir: &std::path::Path) -> Result<()> {
         frames as f64 / 25.0,
         frames as f64 / 25.0 / 60.0
     );
-    // Every clip's arrays are opened and checked against the index (not only counted).
-    let mut bad_faces = 0usize;
+}
+
+/// Opens every clip's face arrays against the index; how many fail (each listed).
+fn check_faces(c: &Corpus) -> usize {
+    let clips = c.clips();
+    let mut bad = 0usize;
     for m in clips {
         if let Err(e) = c.load_face(m) {
-            bad_faces += 1;
+            bad += 1;
             println!("  unreadable face: {e}");
         }
     }
-    let good = |bad: usize| format!("{}/{} clips", clips.len() - bad, clips.len());
     println!(
-        "faces: {} open with the frames and shape the index records",
-        good(bad_faces)
+        "faces: {}/{} clips open with the frames and shape the index records",
+        clips.len() - bad,
+        clips.len()
     );
+    bad
+}
+
+/// Decodes every clip's audio: how many are unreadable or not exactly 640 samples a face
+/// frame (each listed).
+fn check_audio(c: &Corpus) -> usize {
+    let clips = c.clips();
     let mut bad = 0usize;
     for m in clips {
         let path = c.audio_path(m);
@@ -219,16 +247,9 @@ fn stats(dir: &std::path::Path) -> Result<()> {
         }
     }
     println!(
-        "alignment: {} have exactly frames × 640 samples at 16 kHz",
-        good(bad)
+        "alignment: {}/{} clips have exactly frames × 640 samples at 16 kHz",
+        clips.len() - bad,
+        clips.len()
     );
-    if bad_faces + bad > 0 {
-        bail!(
-            "{}: {} clip(s) with unreadable faces and {} with unreadable or misaligned audio (listed above)",
-            dir.display(),
-            bad_faces,
-            bad
-        );
-    }
-    Ok(())
+    bad
 }

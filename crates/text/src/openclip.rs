@@ -56,6 +56,20 @@ fn open_clip_config(cfg_path: &Path) -> Result<ClipTextConfig, LoadError> {
     })
 }
 
+/// The tensors that only change their names: (Hugging Face's, open_clip's).
+const OPEN_CLIP_RENAMED: [(&str, &str); 4] = [
+    (
+        "text_model.embeddings.token_embedding.weight",
+        "token_embedding.weight",
+    ),
+    (
+        "text_model.embeddings.position_embedding.weight",
+        "positional_embedding",
+    ),
+    ("text_model.final_layer_norm.weight", "ln_final.weight"),
+    ("text_model.final_layer_norm.bias", "ln_final.bias"),
+];
+
 /// open_clip's text-tower tensors (`wpath`) under Hugging Face's names: renamed, the
 /// projection transposed and each layer's fused q/k/v split.
 fn open_clip_to_hf(
@@ -72,19 +86,7 @@ fn open_clip_to_hf(
         shape: r.shape.clone(),
         data: r.data.clone(),
     };
-    // The tensors that only change their names: (Hugging Face's, open_clip's).
-    for (to, from) in [
-        (
-            "text_model.embeddings.token_embedding.weight",
-            "token_embedding.weight",
-        ),
-        (
-            "text_model.embeddings.position_embedding.weight",
-            "positional_embedding",
-        ),
-        ("text_model.final_layer_norm.weight", "ln_final.weight"),
-        ("text_model.final_layer_norm.bias", "ln_final.bias"),
-    ] {
+    for (to, from) in OPEN_CLIP_RENAMED {
         hf.insert(to.into(), copy(take(from)?));
     }
     hf.insert(

@@ -113,50 +113,9 @@ impl Session {
         // One window at a time, each from a segment of audio fixed by the window alone
         // (FEATURE_CONTEXT frames before it to RIGHT_MARGIN frames past the frame after it),
         // so the frames do not depend on how the audio was cut into messages.
-        let (window, _) = service.generator.window();
-        let dim = service.generator.speech_dim();
         let mut params = Vec::new();
-        loop {
-            let next = self.stream.next_needed();
-            // A window that is not the last needs the frame after it (vqvae2::Stream::push)
-            // and RIGHT_MARGIN more, as whole frames of audio (`total_frames` rounds a half
-            // frame up: a segment cut there would depend on when the audio arrived).
-            let stop = next + window + 1;
-            let not_last = stop + RIGHT_MARGIN <= self.received / SAMPLES_PER_FRAME;
-            if !not_last && !end {
-                break;
-            }
-            let seg_first = next.saturating_sub(FEATURE_CONTEXT);
-            let seg_start = seg_first * SAMPLES_PER_FRAME - self.audio_base;
-            let (stop, seg_end) = if not_last {
-                (
-                    stop,
-                    (stop + RIGHT_MARGIN) * SAMPLES_PER_FRAME - self.audio_base,
-                )
-            } else {
-                (total_frames, self.audio.len())
-            };
-            let segment = &self.audio[seg_start..seg_end];
-            // The segment's own frame count, so that its frames keep the clip's 25 fps grid
-            // (asking for fewer would stretch them); then the frames the window uses.
-            let feats = service.features(segment, Service::frames_of(segment.len()), false)?;
-            let from = (next - seg_first) * dim;
-            let to = ((stop - seg_first) * dim).min(feats.len());
-            let out = self.stream.push(
-                &service.generator,
-                &feats[from..to],
-                next,
-                !not_last,
-                &service.device,
-            )?;
-            params.extend(out.into_iter().next().unwrap_or_default());
-            // Drop the audio no later window needs.
-            let keep_from =
-                self.stream.next_needed().saturating_sub(FEATURE_CONTEXT) * SAMPLES_PER_FRAME;
-            if keep_from > self.audio_base {
-                self.audio.drain(..keep_from - self.audio_base);
-                self.audio_base = keep_from;
-            }
+        while let Some(out) = self.next_window(service, total_frames, end)? {
+            params.extend(out);
             if self.stream.is_finished() {
                 break;
             }
@@ -166,5 +125,57 @@ impl Session {
             params,
             audio_samples: self.received,
         })
+    }
+
+    /// The next window, when its audio is all here (or `end` says no more comes): the first
+    /// sample's frames it made final; `None` when it must wait.
+    fn next_window(
+        &mut self,
+        service: &Service,
+        total_frames: usize,
+        end: bool,
+    ) -> Result<Option<Vec<f32>>> {
+        let (window, _) = service.generator.window();
+        let dim = service.generator.speech_dim();
+        let next = self.stream.next_needed();
+        // A window that is not the last needs the frame after it (vqvae2::Stream::push) and
+        // RIGHT_MARGIN more, as whole frames of audio (`total_frames` rounds a half frame up:
+        // a segment cut there would depend on when the audio arrived).
+        let stop = next + window + 1;
+        let not_last = stop + RIGHT_MARGIN <= self.received / SAMPLES_PER_FRAME;
+        if !not_last && !end {
+            return Ok(None);
+        }
+        let seg_first = next.saturating_sub(FEATURE_CONTEXT);
+        let seg_start = seg_first * SAMPLES_PER_FRAME - self.audio_base;
+        let (stop, seg_end) = if not_last {
+            (
+                stop,
+                (stop + RIGHT_MARGIN) * SAMPLES_PER_FRAME - self.audio_base,
+            )
+        } else {
+            (total_frames, self.audio.len())
+        };
+        let segment = &self.audio[seg_start..seg_end];
+        // The segment's own frame count, so that its frames keep the clip's 25 fps grid
+        // (asking for fewer would stretch them); then the frames the window uses.
+        let feats = service.features(segment, Service::frames_of(segment.len()), false)?;
+        let from = (next - seg_first) * dim;
+        let to = ((stop - seg_first) * dim).min(feats.len());
+        let out = self.stream.push(
+            &service.generator,
+            &feats[from..to],
+            next,
+            !not_last,
+            &service.device,
+        )?;
+        // Drop the audio no later window needs.
+        let keep_from =
+            self.stream.next_needed().saturating_sub(FEATURE_CONTEXT) * SAMPLES_PER_FRAME;
+        if keep_from > self.audio_base {
+            self.audio.drain(..keep_from - self.audio_base);
+            self.audio_base = keep_from;
+        }
+        Ok(Some(out.into_iter().next().unwrap_or_default()))
     }
 }

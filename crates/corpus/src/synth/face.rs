@@ -151,17 +151,9 @@ fn gaussian_smooth(x: &[f32], sigma: f32) -> Vec<f32> {
         .collect()
 }
 
-/// Face parameters `(frames, 103)` for an utterance with these phoneme times.
-pub fn face_track(
-    phonemes: &[Phoneme],
-    frames: usize,
-    emotion: Emotion,
-    level: u8,
-    style: &Style,
-    seed: u64,
-) -> Vec<f32> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    // 1. Viseme targets at frame centres.
+/// Per frame, the viseme targets (jaw, open, round, close, spread) of the phoneme sounding at
+/// the frame's centre: five channels of `frames` values.
+fn viseme_channels(phonemes: &[Phoneme], frames: usize) -> Vec<Vec<f32>> {
     let mut ch = vec![vec![0.0f32; frames]; 5];
     #[allow(clippy::needless_range_loop)]
     for t in 0..frames {
@@ -175,6 +167,45 @@ pub fn face_track(
             ch[c][t] = val;
         }
     }
+    ch
+}
+
+/// Blink times in seconds: the first 0.3–2.5 s in, then every 2–5 s.
+fn blink_times(rng: &mut ChaCha8Rng, frames: usize) -> Vec<f32> {
+    let mut blinks = Vec::new();
+    let mut next = rng.gen_range(0.3..2.5f32);
+    while next < frames as f32 / 25.0 {
+        blinks.push(next);
+        next += rng.gen_range(2.0..5.0);
+    }
+    blinks
+}
+
+/// Smooth noise on each active component: white noise smoothed over 3 frames, × 0.05.
+fn smooth_noise(rng: &mut ChaCha8Rng, frames: usize) -> Vec<Vec<f32>> {
+    (0..ACTIVE_COMPONENTS)
+        .map(|_| {
+            let white: Vec<f32> = (0..frames).map(|_| rng.gen_range(-1.0..1.0f32)).collect();
+            gaussian_smooth(&white, 3.0)
+                .into_iter()
+                .map(|v| v * 0.05)
+                .collect()
+        })
+        .collect()
+}
+
+/// Face parameters `(frames, 103)` for an utterance with these phoneme times.
+pub fn face_track(
+    phonemes: &[Phoneme],
+    frames: usize,
+    emotion: Emotion,
+    level: u8,
+    style: &Style,
+    seed: u64,
+) -> Vec<f32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // 1. Viseme targets at frame centres.
+    let ch = viseme_channels(phonemes, frames);
     // 2. Coarticulation.
     let close = gaussian_smooth(&ch[3], 0.6);
     let ch: Vec<Vec<f32>> = ch.iter().map(|c| gaussian_smooth(c, 1.2)).collect();
@@ -183,24 +214,10 @@ pub fn face_track(
     let gain = 1.0 + (gain - 1.0) * intensity_scale(level);
     let amp = style.amplitude * gain;
     let mut f = vec![0.0f32; frames * FRAME_DIM];
-    // Blinks.
-    let mut blinks = Vec::new();
-    let mut next = rng.gen_range(0.3..2.5f32);
-    while next < frames as f32 / 25.0 {
-        blinks.push(next);
-        next += rng.gen_range(2.0..5.0);
-    }
+    // Blinks, the breathing phase and (5.) the noise, drawn in this order.
+    let blinks = blink_times(&mut rng, frames);
     let phase = rng.gen_range(0.0..std::f32::consts::TAU);
-    // 5. Smooth noise: white noise smoothed over 3 frames.
-    let noise: Vec<Vec<f32>> = (0..ACTIVE_COMPONENTS)
-        .map(|_| {
-            let white: Vec<f32> = (0..frames).map(|_| rng.gen_range(-1.0..1.0f32)).collect();
-            gaussian_smooth(&white, 3.0)
-                .into_iter()
-                .map(|v| v * 0.05)
-                .collect()
-        })
-        .collect();
+    let noise = smooth_noise(&mut rng, frames);
     for t in 0..frames {
         let s = t as f32 / 25.0;
         let row = &mut f[t * FRAME_DIM..(t + 1) * FRAME_DIM];
