@@ -67,23 +67,15 @@ fn main() {
             words.next().and_then(|n| n.parse::<usize>().ok()),
         );
         let times: Vec<f64> = match (what, n) {
-            (Some("forward"), Some(n)) => (0..n)
-                .map(|_| {
-                    let t0 = Instant::now();
-                    let _ = stage1.forward(&b1).recon.into_data();
-                    t0.elapsed().as_secs_f64()
-                })
-                .collect(),
-            (Some("generate"), Some(n)) => (0..n)
-                .map(|_| {
-                    let t0 = Instant::now();
-                    if let Err(e) = generator.generate(&request, 1, 0, &device) {
-                        eprintln!("infer_timing: {e}");
-                        std::process::exit(1);
-                    }
-                    t0.elapsed().as_secs_f64()
-                })
-                .collect(),
+            (Some("forward"), Some(n)) => timed(n, || {
+                let _ = stage1.forward(&b1).recon.into_data();
+            }),
+            (Some("generate"), Some(n)) => timed(n, || {
+                if let Err(e) = generator.generate(&request, 1, 0, &device) {
+                    eprintln!("infer_timing: {e}");
+                    std::process::exit(1);
+                }
+            }),
             (Some("quit"), _) => break,
             _ => {
                 eprintln!(
@@ -97,4 +89,15 @@ fn main() {
             break;
         }
     }
+}
+
+/// The wall times of `n` calls of `f`, in seconds.
+fn timed(n: usize, mut f: impl FnMut()) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64()
+        })
+        .collect()
 }
