@@ -6,21 +6,11 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-/// `train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t`.
+#[path = "../../crates/server/tests/common/tiny.rs"]
+mod tiny;
+
 fn train(runs: &Path) -> PathBuf {
-    use vqface::encoders::{SpeechKind, TextKind};
-    let a = vqface::train::TrainRequest {
-        preset: vqvae2::Preset::Tiny,
-        max_clips: Some(30),
-        epochs: Some(1),
-        speech: SpeechKind::Logmel,
-        text: TextKind::Hashed,
-        name: Some("t".into()),
-        quiet: true,
-        runs: runs.to_path_buf(),
-        ..Default::default()
-    };
-    vqface::train::train(&a).unwrap()
+    vqface::train::train(&tiny::tiny_run(runs)).unwrap()
 }
 
 fn start(run: PathBuf) -> SocketAddr {

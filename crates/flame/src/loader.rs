@@ -104,51 +104,59 @@ fn assemble(
     arrays: Vec<NpyArray>,
     n_shape: Option<usize>,
 ) -> Result<FlameModel, FlameError> {
-    let [
-        v_template,
-        shapedirs,
-        posedirs,
-        j_reg,
-        weights,
-        kintree,
-        faces,
-    ]: [NpyArray; 7] = arrays.try_into().expect("seven arrays");
-    let float = |key: &str, a: &NpyArray| {
-        a.to_f32().ok_or_else(|| FlameError::Invalid {
+    let a = Arrays::new(arrays);
+    let float = |key: &str, x: &NpyArray| {
+        x.to_f32().ok_or_else(|| FlameError::Invalid {
             path: path.to_path_buf(),
-            reason: format!("'{key}' is {}, expected numbers", a.dtype_name()),
+            reason: format!("'{key}' is {}, expected numbers", x.dtype_name()),
         })
     };
-    let sizes = Sizes::check(
-        path,
-        [
-            &v_template,
-            &shapedirs,
-            &posedirs,
-            &j_reg,
-            &weights,
-            &kintree,
-            &faces,
-        ],
-    )?;
-    let Sizes { v, k, j } = sizes;
+    let Sizes { v, k, j } = Sizes::check(path, &a)?;
     let n_shape = shape_components(path, n_shape, k)?;
     let model = FlameModel {
-        v_template: float("v_template", &v_template)?,
-        shapedirs: float("shapedirs", &shapedirs)?,
+        v_template: float("v_template", &a.v_template)?,
+        shapedirs: float("shapedirs", &a.shapedirs)?,
         n_shape,
         n_expr: k - n_shape,
-        posedirs: float("posedirs", &posedirs)?,
-        j_regressor: float("J_regressor", &j_reg)?,
-        weights: float("weights", &weights)?,
-        parents: parents(path, &kintree, j)?,
-        faces: triangles(path, &faces, v)?,
+        posedirs: float("posedirs", &a.posedirs)?,
+        j_regressor: float("J_regressor", &a.j_reg)?,
+        weights: float("weights", &a.weights)?,
+        parents: parents(path, &a.kintree, j)?,
+        faces: triangles(path, &a.faces, v)?,
         n_verts: v,
         n_joints: j,
         source: path.display().to_string(),
     };
     model.validate(path)?;
     Ok(model)
+}
+
+/// A model's seven arrays, by their keys.
+struct Arrays {
+    v_template: NpyArray,
+    shapedirs: NpyArray,
+    posedirs: NpyArray,
+    j_reg: NpyArray,
+    weights: NpyArray,
+    kintree: NpyArray,
+    faces: NpyArray,
+}
+
+impl Arrays {
+    /// The arrays in [`KEYS`] order (the loaders read exactly those seven).
+    fn new(arrays: Vec<NpyArray>) -> Self {
+        let mut it = arrays.into_iter();
+        let mut next = || it.next().expect("seven arrays");
+        Self {
+            v_template: next(),
+            shapedirs: next(),
+            posedirs: next(),
+            j_reg: next(),
+            weights: next(),
+            kintree: next(),
+            faces: next(),
+        }
+    }
 }
 
 /// The model's sizes: vertices `v`, blendshape components `k` (shape and expression), joints
@@ -161,8 +169,8 @@ struct Sizes {
 
 impl Sizes {
     /// The sizes the arrays (in [`KEYS`] order) agree on, or the first that does not fit.
-    fn check(path: &Path, a: [&NpyArray; 7]) -> Result<Self, FlameError> {
-        let [
+    fn check(path: &Path, a: &Arrays) -> Result<Self, FlameError> {
+        let Arrays {
             v_template,
             shapedirs,
             posedirs,
@@ -170,7 +178,7 @@ impl Sizes {
             weights,
             kintree,
             faces,
-        ] = a;
+        } = a;
         let bad = |key: &str, expected: &str, got: &[usize]| {
             Err(FlameError::BadShape {
                 path: path.to_path_buf(),

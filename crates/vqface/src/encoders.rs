@@ -165,50 +165,55 @@ fn minilm_in(dir: &Path) -> bool {
 /// none, and `auto` given a folder without a Whisper model would fall back to it. (Runs are
 /// checked where their flags enter, so a run written before this check still loads.)
 pub fn check_speech_weights(flag: &str, kind: SpeechKind, weights: Option<&Path>) -> Result<()> {
-    let plain = Plain {
-        is_plain: kind == SpeechKind::Logmel,
-        is_auto: kind == SpeechKind::Auto,
-        name: "logmel",
-        found: whisper_in,
-        model: "Whisper model (model.bin or config.json)",
-    };
-    check_weights(flag, weights, plain)
+    let (plain, auto) = (kind == SpeechKind::Logmel, kind == SpeechKind::Auto);
+    check_weights(flag, weights, &LOGMEL, plain, auto)
 }
 
 /// As [`check_speech_weights`] for text encoder `kind`: `hashed` has no weights, and `auto`
 /// falls back to it without a MiniLM model in the folder.
 pub fn check_text_weights(flag: &str, kind: TextKind, weights: Option<&Path>) -> Result<()> {
-    let plain = Plain {
-        is_plain: kind == TextKind::Hashed,
-        is_auto: kind == TextKind::Auto,
-        name: "hashed",
-        found: minilm_in,
-        model: "MiniLM model (config.json)",
-    };
-    check_weights(flag, weights, plain)
+    let (plain, auto) = (kind == TextKind::Hashed, kind == TextKind::Auto);
+    check_weights(flag, weights, &HASHED, plain, auto)
 }
 
-/// The encoder without weights (`name`) that `auto` falls back to when `found` sees no
-/// `model` in the folder; whether the kind asked for is it, or `auto`.
+/// An encoder without weights (`name`) that `auto` falls back to when `found` sees no `model`
+/// in the folder.
 struct Plain {
-    is_plain: bool,
-    is_auto: bool,
     name: &'static str,
     found: fn(&Path) -> bool,
     model: &'static str,
 }
 
-/// The check of both.
-fn check_weights(flag: &str, weights: Option<&Path>, plain: Plain) -> Result<()> {
+const LOGMEL: Plain = Plain {
+    name: "logmel",
+    found: whisper_in,
+    model: "Whisper model (model.bin or config.json)",
+};
+
+const HASHED: Plain = Plain {
+    name: "hashed",
+    found: minilm_in,
+    model: "MiniLM model (config.json)",
+};
+
+/// The check of both: `is_plain` when the kind asked for is `plain` itself, `is_auto` when it
+/// is `auto`.
+fn check_weights(
+    flag: &str,
+    weights: Option<&Path>,
+    plain: &Plain,
+    is_plain: bool,
+    is_auto: bool,
+) -> Result<()> {
     let Some(w) = weights else { return Ok(()) };
-    if plain.is_plain {
+    if is_plain {
         bail!(
             "{flag} {}: not read by {} (it has no weights)",
             w.display(),
             plain.name
         );
     }
-    if plain.is_auto && !(plain.found)(w) {
+    if is_auto && !(plain.found)(w) {
         bail!(
             "{flag} {}: no {} there; auto would fall back to {}, which has no weights",
             w.display(),

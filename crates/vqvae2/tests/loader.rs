@@ -64,6 +64,19 @@ fn batch(device: &Device) -> Batch {
     }
 }
 
+/// Stage 1's reconstruction (to float rounding) and bottom codes (exactly) as the fixture's.
+fn assert_stage1(out: vqvae2::Stage1Output, expected: &Value) {
+    assert_close(
+        host(out.recon),
+        floats(&expected["stage1_recon"]),
+        "stage-1 recon",
+    );
+    assert_eq!(
+        host(out.bottom_codes.float()),
+        floats(&expected["stage1_bottom_codes"])
+    );
+}
+
 #[test]
 fn first_layout_checkpoints_load_and_give_the_same_outputs() {
     let _g = seeded();
@@ -82,17 +95,10 @@ fn first_layout_checkpoints_load_and_give_the_same_outputs() {
 
     let batch = batch(&device);
     let out = s1.forward(&batch);
+    let total = out.loss.total.clone();
+    assert_stage1(out, &expected);
     assert_close(
-        host(out.recon),
-        floats(&expected["stage1_recon"]),
-        "stage-1 recon",
-    );
-    assert_eq!(
-        host(out.bottom_codes.float()),
-        floats(&expected["stage1_bottom_codes"])
-    );
-    assert_close(
-        host(out.loss.total),
+        host(total),
         vec![expected["stage1_total"].as_f64().unwrap() as f32],
         "stage-1 loss",
     );
@@ -199,15 +205,7 @@ fn checkpoints_with_flat_quantizer_parts_load_and_give_the_same_outputs() {
     let mut s1 = c1.init(&device);
     vqvae2::loader::load_model_bytes(&mut s1, bytes).expect("flat quantizer parts load");
     let out = s1.forward(&batch(&device));
-    assert_close(
-        host(out.recon),
-        floats(&expected["stage1_recon"]),
-        "stage-1 recon",
-    );
-    assert_eq!(
-        host(out.bottom_codes.float()),
-        floats(&expected["stage1_bottom_codes"])
-    );
+    assert_stage1(out, &expected);
     // The remapping is what loads the projection (a fresh model draws other weights).
     let fresh = c1.init(&device);
     let proj = |m: &vqvae2::Stage1| {

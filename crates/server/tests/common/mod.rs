@@ -31,22 +31,8 @@ pub fn fixture() -> &'static Fixture {
     })
 }
 
-/// `train --preset tiny --max-clips 30 --epochs 1 --speech logmel --text hashed --name t
-/// --quiet --runs RUNS`.
-pub fn tiny_run(runs: &Path) -> vqface::train::TrainRequest {
-    use vqface::encoders::{SpeechKind, TextKind};
-    vqface::train::TrainRequest {
-        preset: vqvae2::Preset::Tiny,
-        max_clips: Some(30),
-        epochs: Some(1),
-        speech: SpeechKind::Logmel,
-        text: TextKind::Hashed,
-        name: Some("t".into()),
-        quiet: true,
-        runs: runs.to_path_buf(),
-        ..Default::default()
-    }
-}
+mod tiny;
+pub use tiny::tiny_run;
 
 /// Starts a server on a free port; returns its address.
 pub fn start(mut config: server::Config) -> SocketAddr {
