@@ -41,3 +41,10 @@ impl From<WindowArgs> for vqface::service::Windowing {
         }
     }
 }
+
+/// A flag group parsed from a command line, as the command would (tests).
+#[cfg(test)]
+pub fn parse<T: clap::Args + clap::FromArgMatches>(argv: &[&str]) -> T {
+    let m = T::augment_args(clap::Command::new("test")).get_matches_from(argv);
+    T::from_arg_matches(&m).expect("the flag group parses")
+}

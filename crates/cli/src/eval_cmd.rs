@@ -141,21 +141,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     use super::*;
-
-    #[derive(Parser)]
-    struct P {
-        #[command(flatten)]
-        a: EvalOptionArgs,
-    }
+    use crate::args::parse;
 
     /// The flags' defaults and the library's are one set of values.
     #[test]
     fn no_options_are_the_default_options() {
         assert_eq!(
-            EvalOptions::from(P::parse_from(["eval"]).a),
+            EvalOptions::from(parse::<EvalOptionArgs>(&["eval"])),
             EvalOptions::default()
         );
     }

@@ -127,15 +127,8 @@ pub fn run(a: GenerateArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     use super::*;
-
-    #[derive(Parser)]
-    struct P {
-        #[command(flatten)]
-        a: GenerateArgs,
-    }
+    use crate::args::parse;
 
     /// The flags' defaults and the library's are one set of values.
     #[test]
@@ -144,6 +137,6 @@ mod tests {
             "generate", "--audio", "a.wav", "--text", "A man.", "--out", "o",
         ];
         let want = GenerateRequest::new("a.wav".into(), vec!["A man.".into()], "o".into());
-        assert_eq!(GenerateRequest::from(P::parse_from(argv).a), want);
+        assert_eq!(GenerateRequest::from(parse::<GenerateArgs>(&argv)), want);
     }
 }

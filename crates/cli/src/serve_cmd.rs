@@ -122,20 +122,13 @@ pub fn run(a: ServeArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     use super::*;
-
-    #[derive(Parser)]
-    struct P {
-        #[command(flatten)]
-        a: ServeArgs,
-    }
+    use crate::args::parse;
 
     /// The flags' defaults and the library's are one set of values.
     #[test]
     fn only_a_run_is_the_default_config() {
-        let a = P::parse_from(["serve", "--run", "r"]).a;
+        let a = parse::<ServeArgs>(&["serve", "--run", "r"]);
         assert_eq!(server::Config::from(a), server::Config::for_run("r".into()));
     }
 }

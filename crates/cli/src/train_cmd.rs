@@ -155,22 +155,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     use super::*;
-
-    #[derive(Parser)]
-    struct P {
-        #[command(flatten)]
-        a: TrainArgs,
-    }
+    use crate::args::parse;
 
     /// The flags' defaults and the library's are one set of values.
     #[test]
     fn an_empty_command_line_is_the_default_request() {
-        let a = P::parse_from(["train"]).a;
+        let a = parse::<TrainArgs>(&["train"]);
         assert_eq!(TrainRequest::from(a), TrainRequest::default());
-        let a = P::parse_from(["train", "--split", "benchmark"]).a;
+        let a = parse::<TrainArgs>(&["train", "--split", "benchmark"]);
         assert_eq!(TrainRequest::from(a).split, Some(SplitKind::Benchmark));
     }
 }
