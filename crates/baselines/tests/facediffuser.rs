@@ -51,6 +51,42 @@ fn the_cosine_schedule_gives_the_spec_check_values() {
     assert_eq!(s.posterior_log_variance[0], s.posterior_log_variance[1]);
 }
 
+/// A DDPM step at t > 0 against the posterior computed here from the definitions (the cosine
+/// ᾱ of Nichol & Dhariwal, `β_t = 1 − ᾱ_t/ᾱ_{t−1}` clipped at 0.999):
+/// `x_{t−1} = β_t√ᾱ_{t−1}/(1−ᾱ_t)·x̂₀ + (1−ᾱ_{t−1})√α_t/(1−ᾱ_t)·x_t + √β̃_t·z`,
+/// `β̃_t = β_t(1−ᾱ_{t−1})/(1−ᾱ_t)`. (At t = 0 both samplers return x̂₀ whatever the
+/// coefficients, so the oracle test below cannot see a wrong one.)
+#[test]
+fn a_ddpm_step_is_the_posterior_of_the_definitions() {
+    let n = 1000;
+    let abar = |u: f64| {
+        ((u + 0.008) / 1.008 * std::f64::consts::FRAC_PI_2)
+            .cos()
+            .powi(2)
+    };
+    let betas: Vec<f64> = (0..n)
+        .map(|i| (1.0 - abar((i + 1) as f64 / n as f64) / abar(i as f64 / n as f64)).min(0.999))
+        .collect();
+    let cumulative = |t: usize| betas[..=t].iter().map(|b| 1.0 - b).product::<f64>();
+    let s = Schedule::cosine(n);
+    let d = Device::flex();
+    let fill = |v: f32| Tensor::<3>::from_data(TensorData::new(vec![v; 4], [1, 2, 2]), &d);
+    let (x_t, x0, z) = (0.8f64, -0.3f64, 0.6f64);
+    for t in [1usize, 250, 500, 998] {
+        let (ab, abp, beta) = (cumulative(t), cumulative(t - 1), betas[t]);
+        let c1 = beta * abp.sqrt() / (1.0 - ab);
+        let c2 = (1.0 - abp) * (1.0 - beta).sqrt() / (1.0 - ab);
+        let var = beta * (1.0 - abp) / (1.0 - ab);
+        let want = c1 * x0 + c2 * x_t + var.sqrt() * z;
+        let got = vqvae2::host(s.ddpm_step(fill(x_t as f32), fill(x0 as f32), t, fill(z as f32)));
+        assert!(
+            close(got[0] as f64, want, 1e-5),
+            "t = {t}: {} vs {want}",
+            got[0]
+        );
+    }
+}
+
 #[test]
 fn both_samplers_reach_x0_with_an_oracle_denoiser() {
     let s = Schedule::cosine(1000);

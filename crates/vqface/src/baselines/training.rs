@@ -514,15 +514,30 @@ pub fn read_timing(dir: &Path) -> Option<f64> {
     v.get("train_seconds")?.as_f64()
 }
 
-/// Whether baseline `kind` in `space` beside `run` has finished training (its last stage).
-pub fn is_trained(run: &Path, kind: BaselineKind, space: Space) -> bool {
+/// Whether baseline `kind` in `space` beside `run` has finished training (its last stage)
+/// with `preset`'s recipe. A folder trained with another preset is refused, naming both and
+/// how to train the one asked for: the folder holds one recipe, and a `quick` row must never
+/// stand in for a `paper` one.
+pub fn is_trained(run: &Path, kind: BaselineKind, space: Space, preset: Preset) -> Result<bool> {
     let d = dir(run, kind, space);
-    let cfg: Option<serde_json::Value> = std::fs::read(d.join("config.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok());
-    let epochs = cfg
-        .as_ref()
+    let read = |name: &str| -> Option<serde_json::Value> {
+        serde_json::from_slice(&std::fs::read(d.join(name)).ok()?).ok()
+    };
+    let trained_with = read("timing.json").and_then(|t| {
+        let p = t.get("preset")?.clone();
+        serde_json::from_value::<Preset>(p).ok()
+    });
+    if let Some(was) = trained_with
+        && was != preset
+    {
+        bail!(
+            "{}: trained with the {was} preset, not {preset}; remove the folder to train {preset} \
+             there, or ask for --baseline-preset {was}",
+            d.display()
+        );
+    }
+    let epochs = read("config.json")
         .and_then(|c| c["train"]["epochs"].as_u64())
         .unwrap_or(u64::MAX);
-    stage_done(&RunDir::new(&d), epochs as usize)
+    Ok(stage_done(&RunDir::new(&d), epochs as usize))
 }

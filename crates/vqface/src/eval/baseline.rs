@@ -52,10 +52,10 @@ pub(super) fn measure_baseline(
 
 /// Trains `kind` in `space` beside the run with `--baseline-preset` unless it is trained.
 fn train_if_missing(kind: BaselineKind, space: Space, cx: &EvalContext<'_>) -> Result<()> {
-    if crate::baselines::is_trained(cx.run, kind, space) {
+    let a = cx.a;
+    if crate::baselines::is_trained(cx.run, kind, space, a.baseline_preset)? {
         return Ok(());
     }
-    let a = cx.a;
     eprintln!(
         "training baseline {} beside {} ({} preset)",
         crate::baselines::label(kind, space),
