@@ -22,6 +22,10 @@ pub struct RunState {
     pub step: u64,
     pub best_val: Option<f64>,
     pub best_epoch: Option<usize>,
+    /// Validation stopped improving for the recipe's `patience` epochs: the run is over with
+    /// fewer epochs than its recipe's (absent in runs from before early stopping).
+    #[serde(default)]
+    pub stopped_early: bool,
     pub last_val: Option<f64>,
 }
 

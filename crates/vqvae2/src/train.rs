@@ -23,8 +23,8 @@ use crate::stage1::{Batch, Stage1};
 use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
 use crate::trainer::{EpochReport, Task, TaskInfo, fit, io};
 pub use crate::trainer::{
-    RunDir, RunLock, RunOptions, RunState, TrainConfig, TrainError, cooldown_factor, noam, scalar,
-    write_atomic,
+    LrSchedule, RunDir, RunLock, RunOptions, RunState, TrainConfig, TrainError, cooldown_factor,
+    noam, scalar, step_decay, stops_early, write_atomic,
 };
 
 /// Where the training data comes from. Implemented by the CLI over a corpus.

@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
@@ -76,14 +76,31 @@ pub struct TrainConfig {
     /// reference: under Noam alone the rate at the end of a short run is still ~40 % of its
     /// peak and validation loss wanders by ±5 % from epoch to epoch.
     pub cooldown: f64,
+    /// Adam's β₁ and β₂ (PyTorch's 0.9, 0.999; ProbTalk3D's 0.9, 0.98).
+    pub betas: [f64; 2],
+    /// Adam's ε (PyTorch's 1e-8; ProbTalk3D's 1e-9).
+    pub eps: f64,
+    /// Decoupled weight decay: `Some(λ)` trains with AdamW (CodeTalker's and ProbTalk3D's
+    /// motion priors: PyTorch's default 0.01), `None` with Adam.
+    pub weight_decay: Option<f64>,
+    /// Stop once validation has not improved for this many epochs (ProbTalk3D's early
+    /// stopping, patience 5); `None`: every epoch is trained.
+    pub patience: Option<usize>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// How the learning rate moves over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LrSchedule {
     #[default]
     Noam,
     Constant,
+    /// `lr_init · gamma^⌊epoch / every⌋` (PyTorch's StepLR stepped once an epoch; CodeTalker's
+    /// stage 1: ×0.5 every 20 epochs).
+    Step {
+        every: usize,
+        gamma: f64,
+    },
 }
 
 impl Default for TrainConfig {
@@ -100,7 +117,26 @@ impl Default for TrainConfig {
             kmeans_init: false,
             lr_schedule: LrSchedule::Noam,
             cooldown: 0.0,
+            betas: [0.9, 0.999],
+            eps: 1e-8,
+            weight_decay: None,
+            patience: None,
         }
+    }
+}
+
+/// StepLR's factor in epoch `epoch` (from 0): `gamma^⌊epoch / every⌋`.
+pub fn step_decay(epoch: usize, every: usize, gamma: f64) -> f64 {
+    gamma.powi((epoch / every.max(1)) as i32)
+}
+
+/// Whether a run stops early after epoch `epoch` (from 0): `patience` epochs have passed
+/// since the best validation, `best` (Lightning's EarlyStopping: it stops once `patience`
+/// epochs in a row did not improve).
+pub fn stops_early(patience: Option<usize>, epoch: usize, best: Option<usize>) -> bool {
+    match (patience, best) {
+        (Some(p), Some(b)) => epoch.saturating_sub(b) >= p,
+        _ => false,
     }
 }
 
@@ -345,6 +381,7 @@ fn fit_here<T: Task>(
         config: train_config,
         d_model: info.d_model,
         total_steps: (steps_per_epoch * train_config.epochs) as u64,
+        steps_per_epoch,
     };
     let mut fit = Fit {
         task,
@@ -356,7 +393,7 @@ fn fit_here<T: Task>(
         train_len: info.train_len,
         label: info.label,
     };
-    while state.epoch < train_config.epochs {
+    while state.epoch < train_config.epochs && !state.stopped_early {
         let epoch = state.epoch;
         let sum;
         (model, sum) = fit.epoch(model, &mut state, &mut log)?;
@@ -364,6 +401,13 @@ fn fit_here<T: Task>(
         let report = fit.task.end_epoch(&mut model, epoch);
         state.epoch = epoch + 1;
         state.last_val = report.val;
+        let improved = (report.val).is_some_and(|v| state.best_val.is_none_or(|b| v < b));
+        let best = if improved {
+            Some(epoch)
+        } else {
+            state.best_epoch
+        };
+        state.stopped_early = stops_early(train_config.patience, epoch, best);
         let mean = sum.divided(steps_per_epoch as f64);
         let lr = fit.schedule.lr(state.step);
         log.epoch(epoch, state.step, lr, &mean, &report.columns)?;
@@ -391,6 +435,7 @@ struct Schedule<'a> {
     config: &'a TrainConfig,
     d_model: usize,
     total_steps: u64,
+    steps_per_epoch: usize,
 }
 
 impl Schedule<'_> {
@@ -399,6 +444,10 @@ impl Schedule<'_> {
         let base = match c.lr_schedule {
             LrSchedule::Noam => noam(step, self.d_model, c.lr_init, c.warmup),
             LrSchedule::Constant => c.lr_init,
+            LrSchedule::Step { every, gamma } => {
+                let epoch = (step.max(1) - 1) as usize / self.steps_per_epoch.max(1);
+                c.lr_init * step_decay(epoch, every, gamma)
+            }
         };
         base * cooldown_factor(step, self.total_steps, c.cooldown)
     }
@@ -524,13 +573,26 @@ pub fn scalar(t: Tensor<1>) -> f64 {
     t.into_scalar::<f32>() as f64
 }
 
+/// The recipe's optimiser: Adam, or AdamW with its weight decay, with the recipe's betas and
+/// ε.
 pub(crate) fn adam(c: &TrainConfig) -> ModuleOptimizer {
-    AdamConfig::new()
-        .with_beta_1(0.9)
-        .with_beta_2(0.999)
-        .with_epsilon(1e-8)
-        .with_grad_clipping(c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32)))
-        .init()
+    let clip = c.grad_clip.map(|g| GradientClippingConfig::Norm(g as f32));
+    let ([b1, b2], eps) = (c.betas.map(|b| b as f32), c.eps as f32);
+    match c.weight_decay {
+        None => AdamConfig::new()
+            .with_beta_1(b1)
+            .with_beta_2(b2)
+            .with_epsilon(eps)
+            .with_grad_clipping(clip)
+            .init(),
+        Some(wd) => AdamWConfig::new()
+            .with_beta_1(b1)
+            .with_beta_2(b2)
+            .with_epsilon(eps)
+            .with_weight_decay(wd as f32)
+            .with_grad_clipping(clip)
+            .init(),
+    }
 }
 
 /// Refuses a recipe that cannot train.
@@ -546,6 +608,30 @@ pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), Trai
             "cooldown must be a share in [0, 1), not {}",
             c.cooldown
         )));
+    }
+    check_optimizer(c).map_err(TrainError::Config)
+}
+
+/// The optimiser's and the step schedule's ranges, each named.
+fn check_optimizer(c: &TrainConfig) -> Result<(), String> {
+    if c.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
+        return Err(format!("betas {:?} must lie in [0, 1)", c.betas));
+    }
+    if !(c.eps > 0.0 && c.eps.is_finite()) {
+        return Err(format!("eps {} must be positive", c.eps));
+    }
+    if let Some(wd) = c.weight_decay
+        && !(wd >= 0.0 && wd.is_finite())
+    {
+        return Err(format!("weight_decay {wd} must be ≥ 0"));
+    }
+    if let LrSchedule::Step { every, gamma } = c.lr_schedule
+        && (every == 0 || !(gamma > 0.0 && gamma <= 1.0))
+    {
+        return Err(format!(
+            "the step schedule needs every ≥ 1 epoch and gamma in (0, 1], not every {every}, \
+             gamma {gamma}"
+        ));
     }
     Ok(())
 }

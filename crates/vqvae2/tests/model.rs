@@ -6,7 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use vqvae2::stage1::Batch;
-use vqvae2::train::{self, RunDir, RunOptions, Stage1Data, TrainConfig};
+use vqvae2::train::{self, LrSchedule, RunDir, RunOptions, Stage1Data, TrainConfig};
 use vqvae2::{Stage1Config, Variant};
 
 mod common;
@@ -513,4 +513,123 @@ fn cooldown_takes_the_rate_linearly_towards_zero_over_the_last_steps() {
         let e = train_error(&run, &c, &tc, &data, false);
         assert!(e.contains("cooldown"), "{e}");
     }
+}
+
+#[test]
+fn the_step_schedule_halves_the_rate_every_few_epochs() {
+    let _rng = seeded();
+    let c = Stage1Config::tiny();
+    let data = Toy::new(&c, 4); // 2 steps per epoch
+    let dir = tempfile::tempdir().unwrap();
+    let tc = TrainConfig {
+        epochs: 5,
+        lr_init: 1e-3,
+        lr_schedule: LrSchedule::Step {
+            every: 2,
+            gamma: 0.5,
+        },
+        ..quick_train()
+    };
+    train_quietly(dir.path(), &c, &tc, &data);
+    // Epochs 0–1 at 1e-3, 2–3 at 5e-4, 4 at 2.5e-4, two steps each (PyTorch's StepLR
+    // stepped once an epoch).
+    let want = [
+        1e-3, 1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 5e-4, 2.5e-4, 2.5e-4,
+    ];
+    let lrs = step_column(dir.path(), 3);
+    assert_eq!(lrs.len(), want.len());
+    for (i, (lr, w)) in lrs.iter().zip(want).enumerate() {
+        assert!((lr - w).abs() <= 1e-9, "step {}: {lr} vs {w}", i + 1);
+    }
+    for bad in [
+        LrSchedule::Step {
+            every: 0,
+            gamma: 0.5,
+        },
+        LrSchedule::Step {
+            every: 2,
+            gamma: 1.5,
+        },
+    ] {
+        let tc = TrainConfig {
+            lr_schedule: bad,
+            ..quick_train()
+        };
+        let run = RunDir::new(dir.path().join("bad"));
+        let e = train_error(&run, &c, &tc, &data, false);
+        assert!(e.contains("step schedule"), "{e}");
+    }
+}
+
+#[test]
+fn early_stopping_ends_a_run_patience_epochs_after_its_best() {
+    let _rng = seeded();
+    let c = Stage1Config::tiny();
+    let data = Toy::new(&c, 2);
+    // A zero learning rate: the weights do not move, so validation soon stops improving;
+    // with patience 2 the run ends two epochs after its best, not at its cap of 10.
+    let tc = TrainConfig {
+        epochs: 10,
+        lr_init: 0.0,
+        lr_schedule: LrSchedule::Constant,
+        patience: Some(2),
+        ..quick_train()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let s = train_quietly(dir.path(), &c, &tc, &data);
+    let best = s.best_epoch.expect("a best epoch");
+    assert!(s.stopped_early && best <= 2, "{s:?}");
+    assert_eq!(s.epoch, best + 3, "{s:?}");
+    // Resumed, it stays stopped: no epoch is added.
+    let run = RunDir::new(dir.path());
+    let quiet = RunOptions::quiet().resuming(true);
+    let again = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), &quiet).unwrap();
+    assert_eq!(again, s);
+    // Without patience every epoch is trained.
+    assert!(!train::stops_early(None, 9, Some(0)));
+    assert!(train::stops_early(Some(5), 5, Some(0)) && !train::stops_early(Some(5), 4, Some(0)));
+}
+
+/// Σ w² over every float parameter of a module.
+struct SquaredNorm(f64);
+
+impl burn::module::ModuleVisitor for SquaredNorm {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        self.0 += host(param.val())
+            .iter()
+            .map(|x| (*x as f64).powi(2))
+            .sum::<f64>();
+    }
+}
+
+#[test]
+fn adamw_decays_the_weights_adam_does_not() {
+    let _rng = seeded();
+    let c = Stage1Config::tiny();
+    let data = Toy::new(&c, 2);
+    // A learning rate far too small to move the weights by their gradients in 3 steps: what
+    // changes them is AdamW's decoupled decay, −lr·λ·w per step.
+    let base = TrainConfig {
+        epochs: 3,
+        batch_size: 2,
+        lr_init: 1e-2,
+        lr_schedule: LrSchedule::Constant,
+        betas: [0.9, 0.98],
+        eps: 1e-9,
+        ..quick_train()
+    };
+    let norm = |tc: &TrainConfig| {
+        let dir = tempfile::tempdir().unwrap();
+        train_quietly(dir.path(), &c, tc, &data);
+        let m = train::load_stage1(&dir.path().join("last.bpk"), &c, &Device::flex()).unwrap();
+        let mut sq = SquaredNorm(0.0);
+        m.visit(&mut sq);
+        sq.0
+    };
+    let adam = norm(&base);
+    let adamw = norm(&TrainConfig {
+        weight_decay: Some(10.0),
+        ..base.clone()
+    });
+    assert!(adamw < 0.9 * adam, "AdamW ‖w‖² {adamw} vs Adam {adam}");
 }

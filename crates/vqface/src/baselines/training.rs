@@ -44,8 +44,10 @@ pub(super) fn motion_dim(space: Space, layer: &FlameLayer) -> usize {
 /// Where a vertex-space baseline's motion scale is kept.
 pub(super) const SCALE_FILE: &str = "motion_scale.json";
 
-/// Whether baseline `name` learns vertex offsets divided by their training RMS (`quick`'s
-/// fix for the vertex-space two-term and diffusion models, see [`recipe`]): CodeTalker's
+/// Whether baseline `kind` in `space` keeps a motion scale (`motion_scale.json`): what its
+/// vertex offsets are divided by in training and multiplied by in generation. `quick` and
+/// `tiny` scale them to unit RMS (the fix for the vertex-space two-term and diffusion models,
+/// see [`recipe`]); `paper` records 1, the references' own units. CodeTalker's
 /// stage-1 loss weighs an L1 on offsets of ~1 mm against a VQ term on unit-scale latents, and
 /// FaceDiffuser's unit noise would drown ~1 mm offsets at every step (ᾱ₀'s noise alone is
 /// 6 mm); scaled, both terms and the diffusion's signal-to-noise are what the references see on
@@ -93,9 +95,11 @@ pub(super) fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
     }
 }
 
-/// Each baseline's recipe. `paper` is the reference's (Adam, constant rates, one whole clip
-/// per step, BASELINES.md §1.4, §2.3/2.5, §3.5, §4.2/4.3; epochs as there, with ProbTalk3D's
-/// early stopping replaced by its epoch cap). `quick` fits the 2-core machine's 10-minute
+/// Each baseline's recipe. `paper` is the reference's, one whole clip per step (BASELINES.md
+/// §1.4, §2.3/2.5, §3.5, §4.2/4.3): Adam at constant rates, except CodeTalker's stage 1
+/// (AdamW, weight decay 0.01, ×0.5 every 20 epochs) and ProbTalk3D (betas 0.9/0.98, ε 1e-9,
+/// AdamW with decay 0.01 for its prior, early stopping with patience 5 under the 201-epoch
+/// cap). `quick` fits the 2-core machine's 10-minute
 /// budget per baseline: 8 clips a step (FaceFormer end-padded; the others as equal-length
 /// crops of at most 64 frames, since their stacks have no masks), larger constant rates for
 /// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
@@ -110,7 +114,17 @@ pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe
             constant(if vertices { 30 } else { 60 }, 8, 1e-3),
             None,
         ),
-        (CodeTalker, Preset::Paper) => (Some(constant(200, 1, 1e-4)), constant(100, 1, 1e-4), None),
+        (CodeTalker, Preset::Paper) => {
+            let prior = TrainConfig {
+                weight_decay: Some(0.01),
+                lr_schedule: LrSchedule::Step {
+                    every: 20,
+                    gamma: 0.5,
+                },
+                ..constant(200, 1, 1e-4)
+            };
+            (Some(prior), constant(100, 1, 1e-4), None)
+        }
         (CodeTalker, Preset::Quick) => {
             let e = if vertices { 10 } else { 30 };
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
@@ -122,7 +136,19 @@ pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe
             constant(if vertices { 16 } else { 60 }, 8, 1e-3),
             Some(32),
         ),
-        (ProbTalk3D, Preset::Paper) => (Some(constant(201, 1, 1e-4)), constant(201, 1, 1e-5), None),
+        (ProbTalk3D, Preset::Paper) => {
+            let probtalk = |epochs, lr| TrainConfig {
+                betas: [0.9, 0.98],
+                eps: 1e-9,
+                patience: Some(5),
+                ..constant(epochs, 1, lr)
+            };
+            let prior = TrainConfig {
+                weight_decay: Some(0.01),
+                ..probtalk(201, 1e-4)
+            };
+            (Some(prior), probtalk(201, 1e-5), None)
+        }
         (ProbTalk3D, Preset::Quick) => {
             (Some(constant(60, 8, 1e-3)), constant(30, 8, 3e-4), Some(64))
         }
@@ -273,7 +299,7 @@ pub fn train(
     let recipe = recipe(kind, preset, space);
     let started = Instant::now();
     let out = dir(at.run, kind, space);
-    let motion = training_motion(kind, space, at, &out)?;
+    let motion = training_motion(kind, space, preset, at, &out)?;
     let cond: Vec<Vec<f32>> = (at.data.corpus.clips().iter())
         .map(|m| {
             let id = identity_vector(at.cfg, Some(&m.subject));
@@ -329,6 +355,7 @@ pub fn train(
 pub(super) fn training_motion(
     kind: BaselineKind,
     space: Space,
+    preset: Preset,
     at: &Beside<'_>,
     out: &Path,
 ) -> Result<Vec<Vec<f32>>> {
@@ -340,22 +367,25 @@ pub(super) fn training_motion(
     if scales_motion(kind, space) {
         let scale = match read_scale(out) {
             Some(s) => s,
-            None => {
-                let s = rms(data.split.train.iter().map(|&c| &motion[c]));
-                std::fs::create_dir_all(out)
-                    .with_context(|| format!("creating {}", out.display()))?;
-                crate::assets::write_file(
-                    &out.join(SCALE_FILE),
-                    &serde_json::to_vec_pretty(&serde_json::json!({ "scale": s }))?,
-                )?;
-                s
-            }
+            // The references learn offsets in their own units.
+            None if preset == Preset::Paper => write_scale(out, 1.0)?,
+            None => write_scale(out, rms(data.split.train.iter().map(|&c| &motion[c])))?,
         };
         for m in &mut motion {
             m.iter_mut().for_each(|x| *x /= scale);
         }
     }
     Ok(motion)
+}
+
+/// Records `scale` as a baseline's motion scale in `out`; `scale`.
+fn write_scale(out: &Path, s: f32) -> Result<f32> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    crate::assets::write_file(
+        &out.join(SCALE_FILE),
+        &serde_json::to_vec_pretty(&serde_json::json!({ "scale": s }))?,
+    )?;
+    Ok(s)
 }
 
 /// What every stage's training shares: the clips, the device and the run options.
@@ -502,9 +532,8 @@ pub(super) fn params_of(space: Space) -> Params {
 pub(super) fn stage_done(dir: &RunDir, epochs: usize) -> bool {
     std::fs::read(dir.state())
         .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|v| v["epoch"].as_u64())
-        .is_some_and(|e| e >= epochs as u64)
+        .and_then(|b| serde_json::from_slice::<vqvae2::train::RunState>(&b).ok())
+        .is_some_and(|s| s.epoch >= epochs || s.stopped_early)
 }
 
 /// Training seconds a run directory's `timing.json` records.
@@ -540,4 +569,45 @@ pub fn is_trained(run: &Path, kind: BaselineKind, space: Space, preset: Preset) 
         .and_then(|c| c["train"]["epochs"].as_u64())
         .unwrap_or(u64::MAX);
     Ok(stage_done(&RunDir::new(&d), epochs as usize))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `paper` carries the references' optimisers and model selection (BASELINES.md §2.3,
+    /// §4.2, §4.3); `quick` keeps plain Adam at constant rates.
+    #[test]
+    fn paper_recipes_carry_the_references_optimisers() {
+        let ct = recipe(BaselineKind::CodeTalker, Preset::Paper, Space::Vertices);
+        let prior = ct.stage1.expect("CodeTalker's stage 1");
+        assert_eq!(prior.weight_decay, Some(0.01));
+        assert_eq!(
+            prior.lr_schedule,
+            LrSchedule::Step {
+                every: 20,
+                gamma: 0.5
+            }
+        );
+        assert_eq!(
+            (prior.epochs, prior.batch_size, prior.lr_init),
+            (200, 1, 1e-4)
+        );
+        assert_eq!(ct.stage2.weight_decay, None);
+        let pt = recipe(BaselineKind::ProbTalk3D, Preset::Paper, Space::Params53);
+        let prior = pt.stage1.expect("ProbTalk3D's prior");
+        for (stage, wd, lr) in [(&prior, Some(0.01), 1e-4), (&pt.stage2, None, 1e-5)] {
+            assert_eq!((stage.betas, stage.eps), ([0.9, 0.98], 1e-9));
+            assert_eq!((stage.weight_decay, stage.patience), (wd, Some(5)));
+            assert_eq!((stage.epochs, stage.lr_init), (201, lr));
+        }
+        for kind in BaselineKind::ALL {
+            let q = recipe(kind, Preset::Quick, Space::Params);
+            for s in q.stage1.iter().chain([&q.stage2]) {
+                assert_eq!((s.weight_decay, s.patience), (None, None), "{kind}");
+                assert_eq!(s.lr_schedule, LrSchedule::Constant, "{kind}");
+                assert_eq!((s.betas, s.eps), ([0.9, 0.999], 1e-8), "{kind}");
+            }
+        }
+    }
 }
