@@ -35,6 +35,11 @@ pub struct CodeTalkerConfig {
     /// as the reference does. The output is one full decode either way.
     #[serde(default)]
     pub feedback_window: Option<usize>,
+    /// The style embedding's initialisation: the reference's `nn.Embedding` draws N(0, 1)
+    /// (`true`); `false` is a Linear layer's U(±1/√n), about 10× smaller, which configurations
+    /// written before this field have.
+    #[serde(default)]
+    pub style_normal_init: bool,
 }
 
 impl CodeTalkerConfig {
@@ -64,6 +69,7 @@ impl CodeTalkerConfig {
             period: 25,
             dropout: 0.1,
             feedback_window: None,
+            style_normal_init: true,
             speech_dim,
             audio_ratio,
             n_ids,
@@ -81,14 +87,26 @@ impl CodeTalkerConfig {
         check_decoder(d, h, s, self.audio_ratio, self.period, self.dropout)
     }
 
+    /// The style embedding: a bias-free Linear on the identity one-hot, initialised as
+    /// [`Self::style_normal_init`] says.
+    fn style_layer(&self) -> LinearConfig {
+        let c = LinearConfig::new(self.n_ids.max(1), self.feature_dim).with_bias(false);
+        if self.style_normal_init {
+            c.with_initializer(Initializer::Normal {
+                mean: 0.0,
+                std: 1.0,
+            })
+        } else {
+            c
+        }
+    }
+
     pub fn init(&self, device: &Device) -> CodeTalker {
         let d = self.feature_dim;
         CodeTalker {
             audio_feature_map: LinearConfig::new(self.speech_dim, d).init(device),
             // An embedding indexed by the one-hot's argmax is a bias-free Linear on the one-hot.
-            learnable_style_emb: LinearConfig::new(self.n_ids.max(1), d)
-                .with_bias(false)
-                .init(device),
+            learnable_style_emb: self.style_layer().init(device),
             vertice_mapping: LinearConfig::new(self.motion_dim, d).init(device),
             transformer_decoder: (0..self.layers)
                 .map(|_| DecoderLayer::new(d, self.heads, self.dropout, device))

@@ -48,6 +48,11 @@ pub struct FaceDiffuserConfig {
     pub steps: usize,
     pub style_placement: StylePlacement,
     pub sampler: Sampler,
+    /// The GRU's initialisation: PyTorch's U(±1/√width) for every weight and bias (`true`,
+    /// the reference's); `false` is burn's Xavier normal, which configurations written before
+    /// this field have.
+    #[serde(default)]
+    pub gru_torch_init: bool,
 }
 
 impl FaceDiffuserConfig {
@@ -66,6 +71,23 @@ impl FaceDiffuserConfig {
             steps: 1000,
             style_placement: StylePlacement::Tokens,
             sampler: Sampler::Ddim { start: 99 },
+            gru_torch_init: true,
+        }
+    }
+
+    /// GRU layer `i`'s configuration, initialised as [`Self::gru_torch_init`] says.
+    fn gru_layer(&self, i: usize) -> GruConfig {
+        let input = if i == 0 {
+            3 * self.latent
+        } else {
+            self.gru_width
+        };
+        let c = GruConfig::new(input, self.gru_width, true);
+        if self.gru_torch_init {
+            let k = 1.0 / (self.gru_width as f64).sqrt();
+            c.with_initializer(Initializer::Uniform { min: -k, max: k })
+        } else {
+            c
         }
     }
 
@@ -118,10 +140,7 @@ impl FaceDiffuserConfig {
                 .init(device),
             norm: LayerNormConfig::new(3 * l).init(device),
             gru: (0..self.gru_layers)
-                .map(|i| {
-                    let input = if i == 0 { 3 * l } else { self.gru_width };
-                    GruConfig::new(input, self.gru_width, true).init(device)
-                })
+                .map(|i| self.gru_layer(i).init(device))
                 .collect(),
             gru_dropout: DropoutConfig::new(self.gru_dropout).init(),
             // Weights and bias 0 (§3.2 step 6): the first predictions are the template.

@@ -278,3 +278,34 @@ fn facediffuser_trains_with_exact_resume_and_learns() {
     );
     assert_eq!(s.epoch, 4);
 }
+
+/// The GRU starts as PyTorch's does, every weight and bias U(±1/√width) (burn's default is
+/// Xavier normal); configurations from before keep theirs.
+#[test]
+fn the_gru_is_initialised_as_pytorch_does() {
+    let _guard = seeded();
+    let device = Device::flex();
+    let c = FaceDiffuserConfig {
+        latent: 16,
+        gru_width: 64,
+        ..FaceDiffuserConfig::new(6, 1, 5, 30)
+    };
+    let m = c.init(&device);
+    let k = 1.0 / 8.0; // 1/√64
+    for layer in &m.gru {
+        for gate in [&layer.update_gate, &layer.reset_gate, &layer.new_gate] {
+            for lin in [&gate.input_transform, &gate.hidden_transform] {
+                let mut v = vqvae2::host(lin.weight.val());
+                v.extend(vqvae2::host(lin.bias.as_ref().expect("bias").val()));
+                assert!(v.iter().all(|x| x.abs() <= k), "outside ±1/√width");
+                let std = (v.iter().map(|x| x * x).sum::<f32>() / v.len() as f32).sqrt();
+                // U(−k, k): std k/√3.
+                assert!((std - k / 3f32.sqrt()).abs() < 0.1 * k, "std {std}");
+            }
+        }
+    }
+    let mut v = serde_json::to_value(&c).unwrap();
+    v.as_object_mut().unwrap().remove("gru_torch_init");
+    let old: FaceDiffuserConfig = serde_json::from_value(v).unwrap();
+    assert!(!old.gru_torch_init);
+}

@@ -463,3 +463,29 @@ fn bad_clips_are_named_before_training() {
     .to_string();
     assert!(err.contains("clip 3") && err.contains("speech"), "{err}");
 }
+
+/// CodeTalker's style embedding draws N(0, 1), as the reference's `nn.Embedding` does (a
+/// Linear's U(±1/√n) init is about 10× smaller); configurations from before keep theirs.
+#[test]
+fn codetalker_style_is_initialised_as_an_embedding() {
+    let _guard = seeded();
+    let device = Device::flex();
+    let std_of = |c: &CodeTalkerConfig| {
+        device.seed(3);
+        let w = vqvae2::host(c.init(&device).learnable_style_emb.weight.val());
+        let mean = w.iter().sum::<f32>() / w.len() as f32;
+        (w.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / w.len() as f32).sqrt()
+    };
+    let c = CodeTalkerConfig::new(4, 1, 8, 20);
+    let normal = std_of(&c);
+    assert!((normal - 1.0).abs() < 0.05, "N(0, 1) std {normal}");
+    let old: CodeTalkerConfig = {
+        let mut v = serde_json::to_value(&c).unwrap();
+        v.as_object_mut().unwrap().remove("style_normal_init");
+        serde_json::from_value(v).unwrap()
+    };
+    assert!(!old.style_normal_init);
+    // U(±1/√8): std 1/√24 ≈ 0.204.
+    let uniform = std_of(&old);
+    assert!((uniform - 24f32.powf(-0.5)).abs() < 0.02, "U std {uniform}");
+}

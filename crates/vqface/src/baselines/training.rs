@@ -216,6 +216,8 @@ pub fn codetalker_config(
         c.prior.code_width = c.prior.stack.hidden / 16;
         c.feature_dim = c.prior.stack.hidden;
         c.layers = c.prior.stack.layers;
+        // The style init `quick`'s published rows were measured with (docs/baselines.md).
+        c.style_normal_init = false;
     }
     c
 }
@@ -265,6 +267,8 @@ pub fn facediffuser_config(
     };
     c.latent = width;
     c.gru_width = width;
+    // The GRU init `quick`'s published rows were measured with (docs/baselines.md).
+    c.gru_torch_init = preset == Preset::Paper;
     c
 }
 
