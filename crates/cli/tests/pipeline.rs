@@ -521,6 +521,21 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             "{label}: {sp}"
         );
     }
+    // ProbTalk3D's own model is also scored on the 50 ψ it predicts; the synthetic corpus's
+    // faces move ψ[0:20] only, so here the two rows agree.
+    for part in ["", ", unseen voice"] {
+        let find = |m: String| rows.iter().find(|r| r["model"] == m.as_str()).cloned();
+        let all = find(format!("ProbTalk3D, 53 params{part}")).unwrap();
+        let own = find(format!("ProbTalk3D, 53 params, own ψ{part}"))
+            .unwrap_or_else(|| panic!("no own-ψ row{part}"));
+        assert!(
+            own["note"].as_str().unwrap().contains("ψ[50:100] set to 0"),
+            "{own}"
+        );
+        for k in ["mve", "lve", "mee", "ce"] {
+            assert_eq!(own[k], all[k], "{k}{part}");
+        }
+    }
     let sp = &rows.iter().find(|r| r["model"] == "vqface, full").unwrap()["speed"];
     assert!(sp["rtf"].as_f64().unwrap() > 0.0, "{sp}");
     // A second evaluation measures the trained baselines again without retraining them.

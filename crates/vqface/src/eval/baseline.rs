@@ -19,8 +19,12 @@ pub(super) fn measure_baseline(
     let samples = if model.stochastic() { cx.a.samples } else { 1 };
     let label = crate::baselines::label(kind, space);
     let (mut rows, mut sync) = (Vec::new(), Vec::new());
+    // ProbTalk3D's own model predicts ψ[0:50]: it is also scored on those alone.
+    let own_terms = (kind == BaselineKind::ProbTalk3D && space == Space::Params53)
+        .then_some(baselines::probtalk3d::Params::Reference53.expressions());
     for (part, clips) in &cx.parts {
         let mut e = cx.evaluator()?;
+        let mut e_own = cx.evaluator()?;
         let mut acc = SyncAcc::default();
         let bar =
             vqvae2::progress::counter(clips.len(), &format!("{label} on {part} clips"), cx.a.quiet);
@@ -29,6 +33,12 @@ pub(super) fn measure_baseline(
             let refs: Vec<&[f32]> = verts.iter().map(|v| v.as_slice()).collect();
             let name = &cx.data.corpus.clips()[c].name;
             e.add_clip(&gt, &refs).with_context(|| name.clone())?;
+            if let Some(n) = own_terms {
+                let gt_own = cx.decode(&first_expressions(&cx.data.faces[c], n), c)?;
+                e_own
+                    .add_clip(&gt_own, &refs)
+                    .with_context(|| name.clone())?;
+            }
             bar.inc(1);
         }
         bar.finish_and_clear();
@@ -36,16 +46,24 @@ pub(super) fn measure_baseline(
             // Lip sync reads the jaw parameter: a vertex-space model has none.
             sync.push(acc.summary(*part, &label));
         }
-        rows.push(measured(
-            RowKey {
-                source: RowSource::Baseline(kind, space),
-                part: *part,
-                seeds: Seeds::Own,
-            },
-            &cx.source(*part, clips.len(), samples),
-            &e.finish()?,
-            note.clone(),
-        ));
+        let key = |source| RowKey {
+            source,
+            part: *part,
+            seeds: Seeds::Own,
+        };
+        let source = cx.source(*part, clips.len(), samples);
+        let row = key(RowSource::Baseline(kind, space));
+        rows.push(measured(row, &source, &e.finish()?, note.clone()));
+        if let Some(n) = own_terms {
+            let own_note = format!(
+                "scored on the {n} expression components it predicts: the ground truth's \
+                 ψ[{n}:100] set to 0 (the row above, against all 100, has an error floor from \
+                 those it cannot predict); {}",
+                note.as_deref().unwrap_or_default()
+            );
+            let row = key(RowSource::BaselineOwnTerms(kind, space));
+            rows.push(measured(row, &source, &e_own.finish()?, Some(own_note)));
+        }
     }
     Ok((rows, sync, model))
 }
@@ -76,6 +94,15 @@ fn train_if_missing(kind: BaselineKind, space: Space, cx: &EvalContext<'_>) -> R
         t.dir.display()
     );
     Ok(())
+}
+
+/// Face parameters `(T, 103)` with every expression component from `n` on set to 0.
+fn first_expressions(face: &[f32], n: usize) -> Vec<f32> {
+    let mut f = face.to_vec();
+    for frame in f.chunks_exact_mut(FRAME_DIM) {
+        frame[n..flame::EXPR_DIM].fill(0.0);
+    }
+    f
 }
 
 /// The note of a baseline's rows: its section, representation, conditioning, recipe and
@@ -163,4 +190,21 @@ fn clip_vertices(
         });
     }
     Ok((gt, verts))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::first_expressions;
+
+    #[test]
+    fn only_the_expressions_from_n_on_are_cleared() {
+        let face: Vec<f32> = (0..2 * 103).map(|i| i as f32 + 1.0).collect();
+        let f = first_expressions(&face, 50);
+        for (t, frame) in f.chunks_exact(103).enumerate() {
+            let orig = &face[t * 103..(t + 1) * 103];
+            assert_eq!(&frame[..50], &orig[..50]);
+            assert!(frame[50..100].iter().all(|&x| x == 0.0));
+            assert_eq!(&frame[100..], &orig[100..], "the jaw is kept");
+        }
+    }
 }

@@ -46,6 +46,9 @@ pub enum RowSource {
     MeanFace,
     /// A Table 1 baseline trained beside the run, in one representation.
     Baseline(BaselineKind, Space),
+    /// The same, scored on the expression components it predicts (ProbTalk3D's ψ[0:50]: the
+    /// ground truth's others set to 0).
+    BaselineOwnTerms(BaselineKind, Space),
 }
 
 /// Which stage-2 seeds a row is measured under.
@@ -85,6 +88,9 @@ impl RowKey {
             RowSource::Stage1 => "stage-1 reconstruction".into(),
             RowSource::MeanFace => "mean face".into(),
             RowSource::Baseline(kind, space) => crate::baselines::label(kind, space),
+            RowSource::BaselineOwnTerms(kind, space) => {
+                format!("{}, own ψ", crate::baselines::label(kind, space))
+            }
         };
         let seeds = match self.seeds {
             Seeds::Own => String::new(),
