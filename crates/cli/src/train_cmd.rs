@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use corpus::SplitKind;
 use vqface::baselines::TrainSpace;
 use vqface::encoders::{SpeechKind, TextKind};
@@ -98,6 +98,10 @@ pub struct TrainArgs {
     window: usize,
     #[arg(long)]
     quiet: bool,
+    /// For a baseline: print its recipe at --preset beside the reference's (BASELINES.md),
+    /// item by item, differences marked, and train nothing.
+    #[arg(long)]
+    show_recipe: bool,
 }
 
 impl From<TrainArgs> for TrainRequest {
@@ -149,6 +153,17 @@ impl std::str::FromStr for SplitArg {
 }
 
 pub fn run(a: TrainArgs) -> Result<()> {
+    if a.show_recipe {
+        let ModelChoice::Baseline(kind) = a.model else {
+            bail!("--show-recipe is for a baseline's recipe (--model NAME)");
+        };
+        let space = a.space.of(kind);
+        print!(
+            "{}",
+            vqface::baselines::recipe_markdown(kind, a.preset, space)
+        );
+        return Ok(());
+    }
     vqface::train::train(&a.into())?;
     Ok(())
 }

@@ -41,10 +41,14 @@ use crate::run::{RunConfig, identity_vector};
 
 mod kind;
 mod model;
+mod recipe_table;
 mod training;
 
 pub use kind::*;
 pub use model::*;
+pub use recipe_table::{
+    DOCS_END, DOCS_START, RecipeRow, paper_recipes_markdown, recipe_markdown, recipe_table,
+};
 pub use training::*;
 
 /// The style vector of a clip: the identity one-hot ([`identity_vector`]), then for the emotion-conditioned

@@ -145,6 +145,7 @@ pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe
             };
             let prior = TrainConfig {
                 weight_decay: Some(0.01),
+                seed: 1234,
                 ..probtalk(201, 1e-4)
             };
             (Some(prior), probtalk(201, 1e-5), None)
