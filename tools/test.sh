@@ -16,6 +16,9 @@ esac
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release
+# The host kernels' portable path, forced (VQFACE_CPU, docs/speed.md): fused attention,
+# nearest-code search and the FLAME blend against their references.
+VQFACE_CPU=portable cargo test --workspace --release --test attention --test quantizer --test reference
 python3 tools/test_bench_report.py
 python3 tools/check_docs.py
 # The Python package: its wheel from this build, installed in a fresh venv, its pytest suite.

@@ -584,13 +584,12 @@ fn blend_frame(a: &BlendInputs, f: usize, v0: usize, off: [&[f32]; 3], dst: &mut
         unsafe fn v3(a: &BlendInputs, f: usize, v0: usize, off: [&[f32]; 3], dst: &mut [f32]) {
             blend_frame_body(a, f, v0, off, dst)
         }
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked on the line above.
-            return unsafe { v4(a, f, v0, off, dst) };
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
-            return unsafe { v3(a, f, v0, off, dst) };
+        match formats::cpu::level() {
+            // SAFETY: `level` never exceeds what the CPU has: AVX-512F, AVX2 and FMA here.
+            formats::cpu::Level::Avx512 => return unsafe { v4(a, f, v0, off, dst) },
+            // SAFETY: as above: AVX2 and FMA.
+            formats::cpu::Level::Avx2 => return unsafe { v3(a, f, v0, off, dst) },
+            formats::cpu::Level::Portable => {}
         }
     }
     blend_frame_body(a, f, v0, off, dst)

@@ -1,8 +1,10 @@
 //! Generic file formats the vqface crates share, with no model code: NumPy `.npy`/`.npz`
 //! ([`npy`]), a safe pickle reader for FLAME's `.pkl` ([`pickle`]), float safetensors
 //! ([`safetensors`]), Hugging Face weight folders and the message for weights that do not
-//! fit their model ([`weights`]), atomic writes and FNV-1a.
+//! fit their model ([`weights`]), atomic writes and FNV-1a; and which vector unit the host
+//! kernels use ([`cpu`]).
 
+pub mod cpu;
 pub mod npy;
 pub mod pickle;
 pub mod safetensors;

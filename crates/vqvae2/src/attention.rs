@@ -230,15 +230,12 @@ macro_rules! tuned {
             unsafe fn v3(a: &Args, task: usize) -> _ret_type!($body) {
                 $body(a, task)
             }
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked on the line above.
-                unsafe { v4($args, $task) }
-            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
-                unsafe { v3($args, $task) }
-            } else {
-                $body($args, $task)
+            match formats::cpu::level() {
+                // SAFETY: `level` never exceeds what the CPU has: AVX-512F, AVX2 and FMA here.
+                formats::cpu::Level::Avx512 => unsafe { v4($args, $task) },
+                // SAFETY: as above: AVX2 and FMA.
+                formats::cpu::Level::Avx2 => unsafe { v3($args, $task) },
+                formats::cpu::Level::Portable => $body($args, $task),
             }
         }
         #[cfg(not(target_arch = "x86_64"))]

@@ -16,17 +16,18 @@ use rayon::prelude::*;
 /// A nearest-code search over `(z, codebook, d)`: the arg-min code of each row.
 pub type Search = fn(&[f32], &[f32], usize) -> Vec<usize>;
 
-/// The searches this CPU can run, by name, the one [`nearest_host`] uses first; all give the
-/// same answer (the kernels sum in the same order; gemm may differ in the last bit, so rows
+/// The searches this CPU can run at [`formats::cpu::level`] (`VQFACE_CPU` may lower it), by
+/// name, the one [`nearest_host`] uses first; all give the same answer (the kernels sum in the same order; gemm may differ in the last bit, so rows
 /// whose two nearest codes are that close may go either way). Tests and benchmarks run each.
 pub fn searches() -> Vec<(&'static str, Search)> {
     let mut all: Vec<(&'static str, Search)> = Vec::new();
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") {
+        use formats::cpu::{Level, level};
+        if level() >= Level::Avx512 {
             all.push(("avx512", |z, c, d| search(z, c, d, avx512::nearest)));
         }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if level() >= Level::Avx2 {
             all.push(("avx2", |z, c, d| search(z, c, d, avx2::nearest)));
         }
     }
@@ -123,13 +124,12 @@ fn argmin_plus(row: &[f32], add: &[f32]) -> usize {
         unsafe fn v3(row: &[f32], add: &[f32]) -> usize {
             argmin_plus_body(row, add)
         }
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked on the line above.
-            return unsafe { v4(row, add) };
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA, checked on the line above.
-            return unsafe { v3(row, add) };
+        match formats::cpu::level() {
+            // SAFETY: `level` never exceeds what the CPU has: AVX-512F, AVX2 and FMA here.
+            formats::cpu::Level::Avx512 => return unsafe { v4(row, add) },
+            // SAFETY: as above: AVX2 and FMA.
+            formats::cpu::Level::Avx2 => return unsafe { v3(row, add) },
+            formats::cpu::Level::Portable => {}
         }
     }
     argmin_plus_body(row, add)
