@@ -6,8 +6,9 @@
 use std::path::PathBuf;
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
+use pyo3::exceptions::{PyFileNotFoundError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 use std::sync::Arc;
 use vqface::baselines::{Baseline, BaselineKind};
 use vqface::service::{Request, Source};
@@ -387,6 +388,50 @@ impl Model {
     }
 }
 
+/// `Model.generate`'s keyword arguments, each with its default. They are read from `**kwargs`
+/// (its `text_signature` shows them to `help()`), so that the method needs no more Rust
+/// parameters than it has positional ones; an unknown keyword is a `TypeError`, as Python's.
+struct GenerateOptions {
+    sample_rate: Option<u32>,
+    subject: Option<String>,
+    samples: usize,
+    seed: u64,
+    baseline: Option<String>,
+    emotion: Option<String>,
+}
+
+impl GenerateOptions {
+    fn from_kwargs(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let mut o = Self {
+            sample_rate: None,
+            subject: None,
+            samples: 1,
+            seed: 0,
+            baseline: None,
+            emotion: None,
+        };
+        let Some(kwargs) = kwargs else { return Ok(o) };
+        for (key, value) in kwargs.iter() {
+            let key: String = key.extract()?;
+            let named = |e: PyErr| PyTypeError::new_err(format!("generate() argument {key}: {e}"));
+            match key.as_str() {
+                "sample_rate" => o.sample_rate = value.extract().map_err(named)?,
+                "subject" => o.subject = value.extract().map_err(named)?,
+                "samples" => o.samples = value.extract().map_err(named)?,
+                "seed" => o.seed = value.extract().map_err(named)?,
+                "baseline" => o.baseline = value.extract().map_err(named)?,
+                "emotion" => o.emotion = value.extract().map_err(named)?,
+                _ => {
+                    return Err(PyTypeError::new_err(format!(
+                        "generate() got an unexpected keyword argument '{key}'"
+                    )));
+                }
+            }
+        }
+        Ok(o)
+    }
+}
+
 #[pymethods]
 impl Model {
     /// Opens the run folder `run_dir` and loads its generator and encoders; `flame`: the FLAME
@@ -418,21 +463,25 @@ impl Model {
     /// --emotion LABEL]` writes to `params.npy`. `baseline`: a Table 1 baseline trained beside
     /// the run (`faceformer`, `codetalker`, `facediffuser`, `probtalk3d`); `emotion`: an
     /// emotion-conditioned baseline's label `NAME` or `NAME:LEVEL`.
-    #[pyo3(signature = (audio, text, sample_rate=None, subject=None, samples=1, seed=0,
-                        baseline=None, emotion=None))]
-    #[allow(clippy::too_many_arguments)] // Python keyword arguments, each with its default
+    #[pyo3(
+        signature = (audio, text, **options),
+        text_signature = "(self, audio, text, *, sample_rate=None, subject=None, samples=1, seed=0, baseline=None, emotion=None)"
+    )]
     fn generate<'py>(
         &self,
-        py: Python<'py>,
         audio: &Bound<'py, PyAny>,
         text: Vec<String>,
-        sample_rate: Option<u32>,
-        subject: Option<String>,
-        samples: usize,
-        seed: u64,
-        baseline: Option<String>,
-        emotion: Option<String>,
+        options: Option<&Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, numpy::PyArrayDyn<f32>>> {
+        let py = audio.py();
+        let GenerateOptions {
+            sample_rate,
+            subject,
+            samples,
+            seed,
+            baseline,
+            emotion,
+        } = GenerateOptions::from_kwargs(options)?;
         if emotion.is_some() && baseline.is_none() {
             return Err(PyValueError::new_err(
                 "emotion= is the label of an emotion-conditioned baseline (facediffuser, \

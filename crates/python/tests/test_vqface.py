@@ -261,6 +261,14 @@ def test_bad_inputs_raise_with_the_rust_message(tmp_path, head, run):
         model.generate(AUDIO, ["calm@0", "angry@600"])
     with pytest.raises(ValueError, match="samples=0"):
         model.generate(AUDIO, ["A man."], samples=0)
+    # The keyword arguments: an unknown one, or one of the wrong type, is a TypeError naming it;
+    # help() shows them with their defaults.
+    with pytest.raises(TypeError, match="unexpected keyword argument 'sample'"):
+        model.generate(AUDIO, ["A man."], sample=2)
+    with pytest.raises(TypeError, match="argument seed"):
+        model.generate(AUDIO, ["A man."], seed="nine")
+    sig = vqface.Model.generate.__text_signature__
+    assert "samples=1" in sig and "baseline=None" in sig, sig
 
 
 def test_the_readme_example_runs(run):

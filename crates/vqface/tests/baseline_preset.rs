@@ -12,7 +12,12 @@ fn folder(run: &std::path::Path, epochs: u64, done: u64, preset: Option<&str>) {
     std::fs::create_dir_all(&d).unwrap();
     let cfg = serde_json::json!({"train": {"epochs": epochs}});
     std::fs::write(d.join("config.json"), cfg.to_string()).unwrap();
-    std::fs::write(d.join("state.json"), format!("{{\"epoch\": {done}}}")).unwrap();
+    let state = vqvae2::train::RunState {
+        epoch: done as usize,
+        step: 10 * done,
+        ..Default::default()
+    };
+    std::fs::write(d.join("state.json"), serde_json::to_vec(&state).unwrap()).unwrap();
     if let Some(p) = preset {
         let t = serde_json::json!({"train_seconds": 1.0, "preset": p, "space": "vertices"});
         std::fs::write(d.join("timing.json"), t.to_string()).unwrap();
@@ -41,6 +46,10 @@ fn a_baseline_counts_as_trained_only_for_its_own_preset() {
     // A folder from before timing.json recorded the preset: judged by its epochs alone.
     let old = tempfile::tempdir().unwrap();
     folder(old.path(), 3, 3, None);
+    // Its state.json is from before early stopping, too.
+    let state =
+        r#"{"epoch": 3, "step": 30, "best_val": null, "best_epoch": null, "last_val": null}"#;
+    std::fs::write(dir(old.path(), kind, space).join("state.json"), state).unwrap();
     assert!(is_trained(old.path(), kind, space, Preset::Paper).unwrap());
     // Nothing there: not trained.
     let none = tempfile::tempdir().unwrap();
