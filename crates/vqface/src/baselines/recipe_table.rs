@@ -8,6 +8,14 @@ use super::*;
 /// BASELINES.md's recipes, item by item (and the documented deviations).
 const REFERENCE: &str = include_str!("reference_recipes.json");
 
+/// [`REFERENCE`], parsed once.
+fn reference() -> &'static serde_json::Value {
+    static PARSED: std::sync::OnceLock<serde_json::Value> = std::sync::OnceLock::new();
+    PARSED.get_or_init(|| {
+        serde_json::from_str(REFERENCE).expect("reference_recipes.json is JSON (a test reads it)")
+    })
+}
+
 /// One item of a stage's recipe.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecipeRow {
@@ -68,8 +76,7 @@ fn items(t: &TrainConfig, crop: Option<usize>) -> Vec<(&'static str, String)> {
 
 /// `kind`'s recipe at `preset` (in `space`) beside the reference's, stage by stage.
 pub fn recipe_table(kind: BaselineKind, preset: Preset, space: Space) -> Vec<RecipeRow> {
-    let refs: serde_json::Value =
-        serde_json::from_str(REFERENCE).expect("reference_recipes.json is JSON (a test reads it)");
+    let refs = reference();
     let name = kind.to_string();
     let r = recipe(kind, preset, space);
     let stages = [("stage1", r.stage1.as_ref()), ("stage2", Some(&r.stage2))];
@@ -95,8 +102,7 @@ pub fn recipe_table(kind: BaselineKind, preset: Preset, space: Space) -> Vec<Rec
 
 /// The table as Markdown: each difference marked **≠**, with its reason when documented.
 pub fn recipe_markdown(kind: BaselineKind, preset: Preset, space: Space) -> String {
-    let reference: serde_json::Value =
-        serde_json::from_str(REFERENCE).expect("reference_recipes.json is JSON (a test reads it)");
+    let reference = reference();
     let mut out = format!(
         "{} at `{preset}` against BASELINES.md {}\n\n| stage | item | reference | ours | |\n|---|---|---|---|---|\n",
         kind.display_name(),
@@ -143,7 +149,7 @@ mod tests {
     /// item of the transcription is one the table compares.
     #[test]
     fn paper_recipes_are_the_references() {
-        let refs: serde_json::Value = serde_json::from_str(REFERENCE).unwrap();
+        let refs = reference();
         for kind in BaselineKind::ALL {
             let rows = recipe_table(kind, Preset::Paper, kind.reference_space());
             for r in &rows {

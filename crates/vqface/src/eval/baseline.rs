@@ -24,7 +24,7 @@ pub(super) fn measure_baseline(
         .then_some(baselines::probtalk3d::Params::Reference53.expressions());
     for (part, clips) in &cx.parts {
         let mut e = cx.evaluator()?;
-        let mut e_own = cx.evaluator()?;
+        let mut e_own = (own_terms.map(|n| cx.evaluator().map(|e| (n, e)))).transpose()?;
         let mut acc = SyncAcc::default();
         let bar =
             vqvae2::progress::counter(clips.len(), &format!("{label} on {part} clips"), cx.a.quiet);
@@ -33,8 +33,8 @@ pub(super) fn measure_baseline(
             let refs: Vec<&[f32]> = verts.iter().map(|v| v.as_slice()).collect();
             let name = &cx.data.corpus.clips()[c].name;
             e.add_clip(&gt, &refs).with_context(|| name.clone())?;
-            if let Some(n) = own_terms {
-                let gt_own = cx.decode(&first_expressions(&cx.data.faces[c], n), c)?;
+            if let Some((n, e_own)) = e_own.as_mut() {
+                let gt_own = cx.decode(&first_expressions(&cx.data.faces[c], *n), c)?;
                 e_own
                     .add_clip(&gt_own, &refs)
                     .with_context(|| name.clone())?;
@@ -54,7 +54,7 @@ pub(super) fn measure_baseline(
         let source = cx.source(*part, clips.len(), samples);
         let row = key(RowSource::Baseline(kind, space));
         rows.push(measured(row, &source, &e.finish()?, note.clone()));
-        if let Some(n) = own_terms {
+        if let Some((n, e_own)) = e_own {
             let own_note = format!(
                 "scored on the {n} expression components it predicts: the ground truth's \
                  ψ[{n}:100] set to 0 (the row above, against all 100, has an error floor from \
