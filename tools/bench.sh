@@ -16,6 +16,10 @@
 # on a shared host both sides' B = 1 times move by a third between the minutes criterion and
 # the reference script run in; with --json OUT that run goes to OUT's stem + -interleaved.json.
 #
+# Every sitting also runs the gemm_probe bench (burn's 2048² matmul) and prints a roofline: the
+# FLOPs of one call of each path (counted from the model's shapes by vqvae2::flops), the rate
+# achieved and its share of the probe's rate (JSON keys *_gflops, *_peak_share, gemm_2048_gflops).
+#
 # Criterion is the source of vqface's figures (its reports stay in $CARGO_TARGET_DIR/criterion).
 # The benches compared with PyTorch keep only clean calls by the reference script's own rule
 # (crates/vqvae2/benches/common/mod.rs), so both sides are measured alike on a shared host;
@@ -31,7 +35,7 @@ while [ $# -gt 0 ]; do
     --torch) TORCH="$2"; shift 2 ;;
     --only) ONLY="$2"; shift 2 ;;
     --native) NATIVE=1; shift ;;
-    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
     *) echo "bench.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -41,7 +45,8 @@ if [ -n "$NATIVE" ]; then
   export RUSTFLAGS="${RUSTFLAGS:+$RUSTFLAGS }-C target-cpu=native"
   export CARGO_TARGET_DIR="$CARGO_TARGET_DIR-native"
 fi
-benches=()
+# The matmul probe is the roofline's peak: measured in every sitting, beside the paths.
+benches=(--bench gemm_probe)
 for g in ${ONLY//,/ }; do
   case "$g" in
     stage1) benches+=(--bench stage1) ;;

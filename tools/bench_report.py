@@ -50,6 +50,43 @@ def torch_figures(path):
     return out, d.get("created_utc", "?"), d.get("env", {}).get("cpu", "?")
 
 
+def flops(path):
+    """FLOPs of one call, as the bench recorded them from the model's shapes (vqvae2::flops)."""
+    f = os.path.join(CRIT, path, "flops.json")
+    return json.load(open(f))["flops"] if os.path.exists(f) else None
+
+
+# The roofline: each path's achieved rate as a share of the matmul rate of this sitting
+# (burn's 2048² product), with issue 46's targets.
+ROOFLINE = [
+    ("stage1_train_step_b16_t256", "stage1_paper/train_step_b16_t256", 0.45),
+    ("stage1_forward_b1_t256", "stage1_paper/forward_b1_t256", 0.30),
+    ("stage2_generate_10s", "stage2_paper/generate_10s_one_window", 0.30),
+    ("codebook_lookup", "codebook_lookup/matmul_k256/16384", 0.60),
+    ("quick_train_step", "stage1_quick/train_step_b16_t256", None),
+]
+PROBE = "gemm_probe/matmul_2048"
+
+
+def roofline():
+    """{key_gflops, key_peak_share} per path measured in this sitting, and the printed rows."""
+    out, rows = {}, []
+    t, f = median_s(PROBE), flops(PROBE)
+    peak = f / t / 1e9 if t and f else None
+    out["gemm_2048_gflops"] = peak
+    for key, path, target in ROOFLINE:
+        t, f = median_s(path), flops(path)
+        if not (t and f):
+            continue
+        rate = f / t / 1e9
+        out["%s_gflops" % key] = rate
+        share = rate / peak if peak else None
+        if share is not None:
+            out["%s_peak_share" % key] = share
+        rows.append((key, f, rate, share, target))
+    return out, rows
+
+
 def gate(path):
     """The clean-call counts of a bench (benches/common/mod.rs), if it ran under the rule."""
     f = os.path.join(CRIT, path, "quiet_gate.json")
@@ -86,12 +123,26 @@ print("(both sides keep only the calls during which other processes and the hype
 print(" max(2 jiffies, 0.15 x the call's time) of CPU: the reference script's rule; VQFACE_BENCH_NO_WAIT=1 keeps all)")
 if not measured_together:
     print("(ratios against a stored reference move with the machine; run with --torch PYTHON for same-sitting ratios)")
+roof, roof_rows = roofline()
+print()
+print("roofline: FLOPs of one call counted from the model's shapes (vqvae2::flops), the rate achieved,")
+print("and its share of this sitting's matmul rate (burn flex, 2048 x 2048 x 2048: %s GFLOP/s)" % (
+    "%.1f" % roof["gemm_2048_gflops"] if roof["gemm_2048_gflops"] else "not measured (run the gemm_probe bench)"))
+print("%-32s %12s %10s %10s %8s" % ("path", "GFLOP/call", "GFLOP/s", "of peak", "target"))
+for key, f, rate, share, target in roof_rows:
+    verdict = ""
+    if share is not None and target is not None:
+        verdict = " met" if share >= target else " MISSED"
+    print("%-32s %12.3f %10.1f %10s %8s%s" % (
+        key, f / 1e9, rate, "%.0f%%" % (100 * share) if share is not None else "-",
+        "%.0f%%" % (100 * target) if target else "-", verdict))
 if OUT:
     doc = {
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "machine": platform.processor() or platform.machine(),
         "units": "seconds (medians) except codebook_lookup_gflops",
         **{k: v for k, v in ours.items()},
+        **roof,
         "quiet_gate": {k: v for k, v in gates.items() if v},
     }
     if measured_together:

@@ -183,6 +183,7 @@ fn load_wav(path: &Path, rate: u32) -> Result<Audio, String> {
     }
     let channels = spec.channels as usize;
     let mut stream = Stream::new(spec.sample_rate, rate, channels).map_err(|e| e.to_string())?;
+    stream.expect(reader.duration() as u64);
     let mut block = Vec::with_capacity(4096 * channels);
     macro_rules! pump {
         ($iter:expr, $scale:expr) => {
@@ -252,6 +253,9 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
             let mut s =
                 Stream::new(source_rate, rate, channels).map_err(|e| fmt_err(e.to_string()))?;
             s.limit = n_frames;
+            if let Some(n) = n_frames {
+                s.expect(n as u64);
+            }
             stream = Some(s);
         }
         let s = stream.as_mut().expect("stream was just made");
@@ -374,6 +378,20 @@ impl Stream {
             out: Vec::new(),
             resampler,
         })
+    }
+
+    /// Reserves the output for `input_frames` frames at the source rate (a header's count),
+    /// so an hour of speech is not grown by doubling (up to twice its 230 MB at 16 kHz, three
+    /// times while a growth copies). A count past a day is not trusted; a reservation the
+    /// system refuses is skipped (the vector then grows as it would have).
+    fn expect(&mut self, input_frames: u64) {
+        const DAY_S: u64 = 86_400;
+        if input_frames == 0 || input_frames > DAY_S * self.from as u64 {
+            return;
+        }
+        let out = input_frames as u128 * self.to as u128 / self.from as u128;
+        // The resampler's delay and its last block come on top before they are cut.
+        let _ = self.out.try_reserve_exact(out as usize + 8192);
     }
 
     fn push_interleaved(&mut self, data: &[f32]) -> Result<(), AudioError> {

@@ -127,6 +127,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         if let Some(md) = &t.control_markdown {
             println!("\n{md}");
         }
+        if let Some(s) = &t.measured.silence {
+            println!("\n{}", eval::silence_text(s));
+        }
     }
     if a.table2 {
         let t = eval::table2(&run, &a.variant_runs, &a.stage2_seeds, &options)?;

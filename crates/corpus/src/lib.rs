@@ -5,6 +5,7 @@
 pub mod batch;
 pub mod clip;
 pub mod emote;
+pub mod pauses;
 pub mod split;
 pub mod store;
 pub mod synth;

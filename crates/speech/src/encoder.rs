@@ -74,6 +74,11 @@ pub trait SpeechEncoder: Send + Sync {
     fn dim(&self) -> usize;
     /// Last hidden state at the encoder's own frame rate.
     fn encode(&self, audio: &[f32]) -> Result<Features, EncoderError>;
+    /// [`Self::encode`] interpolated to exactly `frames` frames (the face's); an encoder may
+    /// do it without holding the whole audio's features at its own rate, with the same values.
+    fn encode_frames(&self, audio: &[f32], frames: usize) -> Result<Features, EncoderError> {
+        Ok(self.encode(audio)?.to_frames(frames))
+    }
 }
 
 /// Log-mel without pretrained weights: Whisper's 80-bin log-mel at 100 Hz, four frames
@@ -157,7 +162,7 @@ impl FeatureCache {
         {
             return Ok(f);
         }
-        let feats = encoder.encode(audio)?.to_frames(frames);
+        let feats = encoder.encode_frames(audio, frames)?;
         write(&path, &feats).map_err(|e| EncoderError::Weights {
             path: path.clone(),
             reason: format!("cannot write feature cache: {e}"),
@@ -166,24 +171,33 @@ impl FeatureCache {
     }
 }
 
+// The cache files are read and written through a buffer, a row at a time, so an hour of
+// features (138 MB) is never held twice.
 fn read(path: &Path) -> Option<Features> {
-    let bytes = std::fs::read(path).ok()?;
-    if bytes.len() < 32 || &bytes[..8] != MAGIC {
+    use std::io::Read;
+    let file = std::fs::File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    let mut r = std::io::BufReader::new(file);
+    let mut head = [0u8; 32];
+    r.read_exact(&mut head).ok()?;
+    if &head[..8] != MAGIC {
         return None;
     }
-    let u = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
+    let u = |i: usize| u64::from_le_bytes(head[i..i + 8].try_into().expect("8 bytes"));
     let (frames, dim) = (u(8) as usize, u(16) as usize);
-    let fps = f64::from_le_bytes(bytes[24..32].try_into().expect("8 bytes"));
-    let body = &bytes[32..];
+    let fps = f64::from_le_bytes(head[24..32].try_into().expect("8 bytes"));
     // Checked: a damaged header's counts can multiply past `usize::MAX` and wrap to the
     // body's length.
-    if frames.checked_mul(dim).and_then(|n| n.checked_mul(4)) != Some(body.len()) {
+    let n = frames.checked_mul(dim)?;
+    if n.checked_mul(4).map(|b| b as u64) != len.checked_sub(32) {
         return None;
     }
-    let data = body
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-        .collect();
+    let mut data = Vec::with_capacity(n);
+    let mut word = [0u8; 4];
+    for _ in 0..n {
+        r.read_exact(&mut word).ok()?;
+        data.push(f32::from_le_bytes(word));
+    }
     Some(Features {
         data,
         frames,
@@ -193,18 +207,20 @@ fn read(path: &Path) -> Option<Features> {
 }
 
 fn write(path: &Path, f: &Features) -> std::io::Result<()> {
+    use std::io::Write;
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d)?;
     }
-    let mut bytes = Vec::with_capacity(32 + f.data.len() * 4);
-    bytes.extend_from_slice(MAGIC);
-    bytes.extend_from_slice(&(f.frames as u64).to_le_bytes());
-    bytes.extend_from_slice(&(f.dim as u64).to_le_bytes());
-    bytes.extend_from_slice(&f.fps.to_le_bytes());
-    for v in &f.data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    formats::write_atomic(path, &bytes)
+    formats::write_atomic_with(path, |w| {
+        w.write_all(MAGIC)?;
+        w.write_all(&(f.frames as u64).to_le_bytes())?;
+        w.write_all(&(f.dim as u64).to_le_bytes())?;
+        w.write_all(&f.fps.to_le_bytes())?;
+        for v in &f.data {
+            w.write_all(&v.to_le_bytes())?;
+        }
+        Ok(())
+    })
 }
 
 /// Refuses a configuration whose parameters could not fit in its weights file (at least one

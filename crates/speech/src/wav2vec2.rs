@@ -275,6 +275,11 @@ pub struct Attention {
     pub heads: usize,
 }
 
+/// Queries per block of [`Attention::forward`] past [`QUERY_BLOCK`] × 2 positions: Whisper's
+/// 1500-position window held `(heads, T, T)` scores and their softmax at once (about 190 MB
+/// of a 30 s window's peak for tiny.en); in blocks of 256 queries it holds a sixth of that.
+pub const QUERY_BLOCK: usize = 256;
+
 impl Attention {
     /// Unmasked multi-head self-attention (also Whisper's encoder's): (B, T, d) → (B, T, d)
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
@@ -283,11 +288,24 @@ impl Attention {
         let hd = d / h;
         let split = |y: Tensor<3>| y.reshape([b, t, h, hd]).swap_dims(1, 2);
         let q = split(self.q_proj.forward(x.clone()) * (hd as f64).powf(-0.5));
-        let k = split(self.k_proj.forward(x.clone()));
+        let kt = split(self.k_proj.forward(x.clone())).swap_dims(2, 3);
         let v = split(self.v_proj.forward(x));
-        let att = softmax(q.matmul(k.swap_dims(2, 3)), 3);
-        let o = att.matmul(v).swap_dims(1, 2).reshape([b, t, d]);
-        self.out_proj.forward(o)
+        let attend = |q: Tensor<4>| softmax(q.matmul(kt.clone()), 3).matmul(v.clone());
+        let o = if t <= 2 * QUERY_BLOCK {
+            attend(q)
+        } else {
+            let blocks = (0..t)
+                .step_by(QUERY_BLOCK)
+                .map(|s| {
+                    attend(
+                        q.clone()
+                            .slice([0..b, 0..h, s..(s + QUERY_BLOCK).min(t), 0..hd]),
+                    )
+                })
+                .collect();
+            Tensor::cat(blocks, 2)
+        };
+        self.out_proj.forward(o.swap_dims(1, 2).reshape([b, t, d]))
     }
 }
 

@@ -19,6 +19,7 @@ use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 
+use crate::align;
 use crate::encoder::{EncoderError, Features, SpeechEncoder};
 use crate::logmel;
 
@@ -255,6 +256,11 @@ fn read_ct2(path: &Path) -> Result<BTreeMap<String, Ct2Tensor>, EncoderError> {
         let dtype = take(&mut o, 1)?[0];
         let nbytes = u32_(&mut o)? as usize;
         let raw = take(&mut o, nbytes)?;
+        // Only the encoder is used: the decoder's variables (three quarters of tiny.en, 115 MB
+        // as floats) are skipped unread.
+        if !name.starts_with("encoder/") {
+            continue;
+        }
         let data = ct2_values(path, &name, dtype, raw)?;
         // What the rest reads is sliced by `dims`: they must describe the values exactly.
         let want = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
@@ -598,16 +604,68 @@ impl SpeechEncoder for Whisper {
             });
         }
         let total = audio.len() / spf;
-        let mut acc = vec![0.0f32; total * d];
-        let mut weight = vec![0.0f32; total];
+        let mut sink = Collect(Vec::with_capacity(total * d));
+        self.overlap_add(audio, &mut sink);
+        Ok(Features {
+            data: sink.0,
+            frames: total,
+            dim: d,
+            fps,
+        })
+    }
+
+    /// Past 30 s the 50 Hz features are interpolated to `frames` as the windows finish, so
+    /// only one window's span is held at 50 Hz (an hour at 50 Hz would be 276 MB beside the
+    /// 138 MB at 25 fps); the values are bit-identical to `encode(audio)?.to_frames(frames)`.
+    fn encode_frames(&self, audio: &[f32], frames: usize) -> Result<Features, EncoderError> {
+        if audio.len() <= WINDOW_SAMPLES {
+            return Ok(self.encode(audio)?.to_frames(frames));
+        }
+        let total = audio.len() / (2 * logmel::HOP);
+        let d = self.config.d_model;
+        let mut sink = align::Resampler::new(total, frames, d);
+        self.overlap_add(audio, &mut sink);
+        Ok(Features {
+            data: sink.finish(),
+            frames,
+            dim: d,
+            fps: 50.0 * frames as f64 / total as f64,
+        })
+    }
+}
+
+/// Collects finished frames as they are.
+struct Collect(Vec<f32>);
+
+impl align::FrameSink for Collect {
+    fn push(&mut self, frame: &[f32]) {
+        self.0.extend_from_slice(frame);
+    }
+}
+
+impl Whisper {
+    /// Audio longer than one window: 30 s windows every 25 s, each window's features ramped
+    /// in and out over the 5 s overlap, summed and divided by the summed ramps. Frames that no
+    /// later window reaches are finished and go to `sink` in order.
+    fn overlap_add(&self, audio: &[f32], sink: &mut dyn align::FrameSink) {
+        let d = self.config.d_model;
+        let spf = 2 * logmel::HOP; // samples per encoder frame
+        let total = audio.len() / spf;
         let hop = WINDOW_SAMPLES - OVERLAP_SAMPLES;
         let ramp = OVERLAP_SAMPLES / spf;
+        // Frames [base, base + weight.len()) are held.
+        let (mut base, mut acc, mut weight) = (0usize, Vec::<f32>::new(), Vec::<f32>::new());
         let mut start = 0;
         loop {
             let end = (start + WINDOW_SAMPLES).min(audio.len());
             let w = self.encode_window(&audio[start..end]);
             let f0 = start / spf;
             let n = (w.len() / d).min(total - f0);
+            let held = f0 + n - base;
+            if weight.len() < held {
+                weight.resize(held, 0.0);
+                acc.resize(held * d, 0.0);
+            }
             for i in 0..n {
                 let up = if start > 0 {
                     ((i + 1) as f32 / (ramp + 1) as f32).min(1.0)
@@ -620,27 +678,34 @@ impl SpeechEncoder for Whisper {
                     1.0
                 };
                 let wt = up.min(down);
-                weight[f0 + i] += wt;
+                let j = f0 + i - base;
+                weight[j] += wt;
                 for c in 0..d {
-                    acc[(f0 + i) * d + c] += wt * w[i * d + c];
+                    acc[j * d + c] += wt * w[i * d + c];
                 }
             }
-            if end >= audio.len() {
+            let last = end >= audio.len();
+            // The next window starts at frame (start + hop) / spf: everything before it is final.
+            let done = if last {
+                weight.len()
+            } else {
+                ((start + hop) / spf - base).min(weight.len())
+            };
+            for (j, w) in weight[..done].iter().enumerate() {
+                let w = w.max(1e-12);
+                let row = &mut acc[j * d..(j + 1) * d];
+                for v in row.iter_mut() {
+                    *v /= w;
+                }
+                sink.push(row);
+            }
+            acc.drain(..done * d);
+            weight.drain(..done);
+            base += done;
+            if last {
                 break;
             }
             start += hop;
         }
-        for (t, w) in weight.iter().enumerate() {
-            let w = w.max(1e-12);
-            for c in 0..d {
-                acc[t * d + c] /= w;
-            }
-        }
-        Ok(Features {
-            data: acc,
-            frames: total,
-            dim: d,
-            fps,
-        })
     }
 }

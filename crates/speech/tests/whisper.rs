@@ -331,3 +331,28 @@ fn weights_that_do_not_fit_their_configuration_are_refused_in_short() {
     );
     assert_eq!(e.matches("feed_forward").count(), 3, "{e}");
 }
+
+/// Past one window, `encode_frames` interpolates the overlap-added features as the windows
+/// finish (holding one window's span at 50 Hz, not the whole audio's): the values are those of
+/// `encode` then `to_frames`, bit for bit, for 25 fps, fewer and more frames.
+#[test]
+fn long_audio_to_face_frames_streams_with_the_same_values() {
+    let w = speech::whisper::load(&fixtures().join("whisper_tiny_ct2"), &Device::flex()).unwrap();
+    // 61.3 s: three windows (0–30, 25–55, 50–61.3 s).
+    let audio = utterance(61.3);
+    let whole = w.encode(&audio).unwrap();
+    assert_eq!(whole.frames, 3065);
+    for frames in [1532usize, 1000, 4000] {
+        let streamed = w.encode_frames(&audio, frames).unwrap();
+        let want = whole.to_frames(frames);
+        assert_eq!((streamed.frames, streamed.dim), (frames, 16));
+        assert_eq!(streamed.data, want.data, "{frames} frames");
+        assert_eq!(streamed.fps, want.fps);
+    }
+    // One window: the plain path.
+    let short = &audio[..160_000];
+    assert_eq!(
+        w.encode_frames(short, 250).unwrap(),
+        w.encode(short).unwrap().to_frames(250)
+    );
+}

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use corpus::batch::{Augment, FaceBatch, Span, eval_spans, resample};
+use corpus::pauses::{Pauses, pad_face};
 use corpus::{Corpus, FRAME_DIM, Identity, Split, TextGenerator};
 use rand_chacha::ChaCha8Rng;
 use speech::FeatureCache;
@@ -99,6 +100,62 @@ fn speech_features(
     Ok(speech)
 }
 
+/// A training clip's copy with pauses around its speech: frames added before and after, and
+/// the speech features of the whole copy.
+#[derive(Debug, Clone)]
+pub struct Paused {
+    pub lead: usize,
+    pub trail: usize,
+    pub speech: Vec<f32>,
+}
+
+/// The paused copies of the training clips `train`, their features through the cache, clips
+/// in parallel.
+fn paused_copies(
+    corpus: &Corpus,
+    train: &[usize],
+    pauses: &Pauses,
+    enc: &dyn speech::SpeechEncoder,
+    quiet: bool,
+) -> Result<Vec<(usize, Paused)>> {
+    use rayon::prelude::*;
+    let fc = FeatureCache::new(feature_cache_dir());
+    let bar = vqvae2::progress::counter(train.len(), "speech features of paused copies", quiet);
+    let out = train
+        .par_iter()
+        .map(|&c| -> Result<(usize, Paused)> {
+            let m = &corpus.clips()[c];
+            let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
+            // Whole frames, as the corpus stores them (checked when the clip's own features
+            // were computed).
+            let mut samples = audio.samples;
+            samples.resize(m.frames * corpus::SAMPLES_PER_FRAME, 0.0);
+            let copy = pauses.pad(&m.name, &samples);
+            let frames = copy.lead + m.frames + copy.trail;
+            let f = fc.get(enc, &copy.audio, frames)?;
+            bar.inc(1);
+            Ok((
+                c,
+                Paused {
+                    lead: copy.lead,
+                    trail: copy.trail,
+                    speech: f.data,
+                },
+            ))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+/// One drawn training item.
+struct Drawn<'a> {
+    clip: usize,
+    positions: Vec<f32>,
+    variant: usize,
+    paused: Option<&'a Paused>,
+}
+
 /// The corpus in memory, ready for batching.
 pub struct Prepared {
     pub corpus: Corpus,
@@ -117,6 +174,9 @@ pub struct Prepared {
     pub window: usize,
     /// Training augmentation of stage 1 and stage 2.
     pub augment: [Augment; 2],
+    /// Stage 2's paused copies ([`Prepared::add_pauses`]): per clip, none or its copy.
+    pub paused: Vec<Option<Paused>>,
+    pub pauses: Pauses,
     /// The lip-vertex metric of the corpus's FLAME model, for stage 1's lip term (set by the
     /// caller that knows the model: `None` after [`Prepared::load`]).
     pub lip_metric: Option<Vec<f32>>,
@@ -195,8 +255,31 @@ impl Prepared {
             text_dim: texts.dim,
             window: cfg.window,
             augment: [cfg.augment1, cfg.augment2],
+            paused: Vec::new(),
+            pauses: Pauses::default(),
             lip_metric: None,
         })
+    }
+
+    /// Stage 2's paused copies of the training clips, as `cfg.pauses` says (nothing when off):
+    /// computed once (the features are cached), drawn per item by [`Stage2Data::train_batch`].
+    pub fn add_pauses(&mut self, cfg: &RunConfig, device: &Device, quiet: bool) -> Result<()> {
+        self.pauses = cfg.pauses;
+        self.paused = vec![None; self.frames.len()];
+        if cfg.pauses.is_off() {
+            return Ok(());
+        }
+        let (_, enc) = speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), device)?;
+        for (c, p) in paused_copies(
+            &self.corpus,
+            &self.split.train,
+            &cfg.pauses,
+            enc.as_ref(),
+            quiet,
+        )? {
+            self.paused[c] = Some(p);
+        }
+        Ok(())
     }
 
     /// Identity one-hots and text embeddings of `clips`; `variants[i]` picks item i's sentence.
@@ -272,22 +355,41 @@ impl Prepared {
     }
 
     /// Training items: per item its clip, the source frame positions of its (augmented)
-    /// window, and which of its sentences it takes; all from `rng`, so a resumed run draws
-    /// the same.
+    /// window, which of its sentences it takes, and whether it is the clip's paused copy (for
+    /// stage 2 only, `with_speech`); all from `rng`, so a resumed run draws the same. Nothing
+    /// is drawn for pauses when they are off, so older runs draw as before.
     fn train_items(
         &self,
         items: &[usize],
         augment: &Augment,
+        with_speech: bool,
         rng: &mut ChaCha8Rng,
-    ) -> Vec<(usize, Vec<f32>, usize)> {
+    ) -> Vec<Drawn<'_>> {
         use rand::Rng;
         items
             .iter()
             .map(|&i| {
                 let c = self.split.train[i];
-                let positions = augment.positions(self.frames[c], self.window, rng);
+                let paused = match self.paused.get(c) {
+                    Some(Some(p))
+                        if with_speech
+                            && !self.pauses.is_off()
+                            && rng.gen_range(0.0..1.0) < self.pauses.share =>
+                    {
+                        Some(p)
+                    }
+                    _ => None,
+                };
+                let frames = self.frames[c] + paused.map_or(0, |p| p.lead + p.trail);
+                let positions = augment.positions(frames, self.window, rng);
                 let n = self.text_variants[c].len();
-                (c, positions, if n > 1 { rng.gen_range(0..n) } else { 0 })
+                let variant = if n > 1 { rng.gen_range(0..n) } else { 0 };
+                Drawn {
+                    clip: c,
+                    positions,
+                    variant,
+                    paused,
+                }
             })
             .collect()
     }
@@ -301,15 +403,24 @@ impl Prepared {
         rng: &mut ChaCha8Rng,
         device: &Device,
     ) -> (Batch, Vec<Vec<f32>>) {
-        let drawn = self.train_items(items, augment, rng);
+        let drawn = self.train_items(items, augment, with_speech, rng);
         let faces: Vec<Vec<f32>> = drawn
             .iter()
-            .map(|(c, p, _)| resample(&self.faces[*c], FRAME_DIM, p))
+            .map(|d| match d.paused {
+                Some(p) => {
+                    let face = pad_face(&self.faces[d.clip], p.lead, p.trail);
+                    resample(&face, FRAME_DIM, &d.positions)
+                }
+                None => resample(&self.faces[d.clip], FRAME_DIM, &d.positions),
+            })
             .collect();
         let speech: Vec<Vec<f32>> = if with_speech {
             drawn
                 .iter()
-                .map(|(c, p, _)| resample(&self.speech[*c], self.speech_dim, p))
+                .map(|d| {
+                    let src = d.paused.map_or(&self.speech[d.clip], |p| &p.speech);
+                    resample(src, self.speech_dim, &d.positions)
+                })
                 .collect()
         } else {
             Vec::new()
@@ -317,15 +428,15 @@ impl Prepared {
         let spans: Vec<Span> = drawn
             .iter()
             .enumerate()
-            .map(|(i, (_, p, _))| Span {
+            .map(|(i, d)| Span {
                 clip: i,
                 start: 0,
-                len: p.len(),
+                len: d.positions.len(),
             })
             .collect();
         let fb = FaceBatch::assemble(&spans, |i| &faces[i]);
-        let clips: Vec<usize> = drawn.iter().map(|d| d.0).collect();
-        let variants: Vec<usize> = drawn.iter().map(|d| d.2).collect();
+        let clips: Vec<usize> = drawn.iter().map(|d| d.clip).collect();
+        let variants: Vec<usize> = drawn.iter().map(|d| d.variant).collect();
         (self.face_batch(fb, &clips, Some(&variants), device), speech)
     }
 

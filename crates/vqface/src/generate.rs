@@ -297,8 +297,10 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         cached: true,
         strict_subject: false,
     })?;
-    let g = service.generate(&checked, &source)?;
+    let encoded = service.encode(&checked)?;
     drop(audio);
+    let g = service.generate_encoded(&encoded, &source)?;
+    drop(encoded);
     let written = out.write(&g.samples, g.frames)?;
     Ok(Generated {
         frames: g.frames,

@@ -55,6 +55,10 @@ pub struct RunConfig {
     /// Training augmentation of stage 2.
     #[serde(default)]
     pub augment2: Augment,
+    /// Stage 2's training items with pauses of silence or noise around their speech (off in
+    /// runs written before it existed).
+    #[serde(default)]
+    pub pauses: corpus::pauses::Pauses,
     /// The FLAME model and lip vertex list stage 1's lip-vertex term was computed from
     /// (`train --flame --lips`; `None`: the synthetic head's), so that runs made from this
     /// file (`--config`, Table 2's variants) use the same.
@@ -87,6 +91,7 @@ impl RunConfig {
         for (stage, a) in [(1, &self.augment1), (2, &self.augment2)] {
             a.validate().map_err(|e| format!("stage {stage}: {e}"))?;
         }
+        self.pauses.validate()?;
         for (stage, t) in [(1, &self.train1), (2, &self.train2)] {
             if !(0.0..1.0).contains(&t.cooldown) {
                 return Err(format!(

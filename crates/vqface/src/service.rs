@@ -248,7 +248,7 @@ impl Service {
                 frames,
             )?
         } else {
-            self.speech.encode(audio)?.to_frames(frames)
+            self.speech.encode_frames(audio, frames)?
         };
         Ok(feats.data)
     }
@@ -410,6 +410,16 @@ pub struct Checked<'a> {
     condition: Condition,
 }
 
+/// A checked request encoded: its speech features and what conditions the face, owned.
+pub struct Encoded {
+    feats: Vec<f32>,
+    pub frames: usize,
+    identity: Vec<f32>,
+    condition: Condition,
+    samples: usize,
+    seed: u64,
+}
+
 /// What one generation gave: `samples` sequences of `(frames, 103)` FLAME parameters.
 #[derive(Debug, Clone)]
 pub struct Generation {
@@ -444,21 +454,39 @@ impl Service {
     /// Generates a checked request with `source`: the one path of `cli generate`, the server
     /// and the Python package. Non-finite outputs are refused, naming the run.
     pub fn generate(&self, c: &Checked<'_>, source: &Source<'_>) -> Result<Generation> {
+        self.generate_encoded(&self.encode(c)?, source)
+    }
+
+    /// A checked request's speech features, with what the generation needs besides (the
+    /// audio is then no longer needed: `cli generate` frees an hour's 230 MB before
+    /// generating).
+    pub fn encode(&self, c: &Checked<'_>) -> Result<Encoded> {
         let r = &c.request;
-        let feats = self.features(r.audio, c.frames, r.cached)?;
+        Ok(Encoded {
+            feats: self.features(r.audio, c.frames, r.cached)?,
+            frames: c.frames,
+            identity: c.identity.clone(),
+            condition: c.condition.clone(),
+            samples: r.samples,
+            seed: r.seed,
+        })
+    }
+
+    /// [`Service::generate`] from the features [`Service::encode`] computed.
+    pub fn generate_encoded(&self, e: &Encoded, source: &Source<'_>) -> Result<Generation> {
         let started = std::time::Instant::now();
         let samples = match source {
             Source::Vqface => self.generate_features(
-                &feats,
-                c.frames,
-                &c.identity,
-                &c.condition,
-                r.samples,
-                r.seed,
+                &e.feats,
+                e.frames,
+                &e.identity,
+                &e.condition,
+                e.samples,
+                e.seed,
             )?,
             Source::Baseline { model, emotion } => {
-                let cond = crate::baselines::condition(model.kind, c.identity.clone(), *emotion);
-                model.generate(&feats, c.frames, &cond, r.samples, r.seed)?
+                let cond = crate::baselines::condition(model.kind, e.identity.clone(), *emotion);
+                model.generate(&e.feats, e.frames, &cond, e.samples, e.seed)?
             }
         };
         let generation_s = started.elapsed().as_secs_f64();
@@ -466,7 +494,7 @@ impl Service {
             check_finite(p, &self.run)?;
         }
         Ok(Generation {
-            frames: c.frames,
+            frames: e.frames,
             samples,
             generation_s,
         })

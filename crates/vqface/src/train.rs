@@ -279,6 +279,8 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
         train2,
         augment1,
         augment2,
+        // Off in every preset: README "Silence" (they did not make the face still on silence).
+        pauses: corpus::pauses::Pauses::default(),
         flame: a.flame.clone(),
         lips: a.lips.clone(),
     })
@@ -363,6 +365,9 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     // One training process per run directory, for as long as it trains.
     let lock = vqvae2::train::RunLock::acquire(&dir)?;
     let mut data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
+    if stages[1] {
+        data.add_pauses(&cfg, &device, a.quiet)?;
+    }
     if stages[0] && cfg.stage1.w_lip > 0.0 {
         data.lip_metric = Some(lip_metric(cfg.flame.as_deref(), cfg.lips.as_deref())?);
     }

@@ -38,6 +38,7 @@ fn config(augment: Augment) -> RunConfig {
         train2,
         augment1: augment,
         augment2: augment,
+        pauses: Default::default(),
         flame: None,
         lips: None,
     }
@@ -94,6 +95,66 @@ fn augmented_items_are_the_clip_resampled_with_speech_at_the_same_positions() {
         changed += usize::from(p.len() != data.frames[c] || p[0] != 0.0);
     }
     assert!(changed >= items.len() / 2, "only {changed} items augmented");
+}
+
+/// With pauses, a stage-2 item that takes its clip's paused copy is that copy: the face held at
+/// the clip's first frame for `lead` frames and at its last for `trail`, the copy's own speech
+/// at the same positions; stage 1's items never take one, and none is drawn when pauses are off.
+#[test]
+fn paused_items_are_the_clip_held_at_its_ends_with_the_copy_s_speech() {
+    use corpus::pauses::{Pauses, pad_face};
+    let device = Device::flex();
+    let mut data = prepared(Augment::default(), &device);
+    let items: Vec<usize> = (0..data.split.train.len().min(8)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let plain = Stage2Data::train_batch(&data, &items, &mut rng.clone(), &device);
+    data.pauses = Pauses {
+        share: 1.0,
+        ..Pauses::default()
+    };
+    data.paused = vec![None; data.frames.len()];
+    for (k, &c) in data.split.train.clone().iter().enumerate() {
+        let (lead, trail) = (k % 5, 2 * k % 7);
+        // "Speech" = the padded face, so alignment can be read off.
+        let speech = pad_face(&data.faces[c], lead, trail);
+        data.paused[c] = Some(vqface::dataset::Paused {
+            lead,
+            trail,
+            speech,
+        });
+    }
+    let b = Stage2Data::train_batch(&data, &items, &mut rng, &device);
+    let tp = b.stage1.face.dims()[1];
+    let (face, speech) = (host(b.stage1.face), host(b.speech));
+    assert_eq!(face, speech, "speech must follow the faces' positions");
+    for (k, &i) in items.iter().enumerate() {
+        let c = data.split.train[i];
+        let p = data.paused[c].as_ref().unwrap();
+        let t = data.frames[c];
+        assert_eq!(b.stage1.lengths[k], p.lead + t + p.trail);
+        let item = &face[k * tp * FRAME_DIM..];
+        for f in 0..p.lead {
+            assert_eq!(
+                &item[f * FRAME_DIM..][..FRAME_DIM],
+                &data.faces[c][..FRAME_DIM]
+            );
+        }
+        assert_eq!(
+            &item[p.lead * FRAME_DIM..][..t * FRAME_DIM],
+            &data.faces[c][..]
+        );
+        let last = &data.faces[c][(t - 1) * FRAME_DIM..];
+        for f in p.lead + t..p.lead + t + p.trail {
+            assert_eq!(&item[f * FRAME_DIM..][..FRAME_DIM], last);
+        }
+    }
+    // Stage 1 never takes a paused copy, and draws as without pauses.
+    let s1 = Stage1Data::train_batch(&data, &items, &mut ChaCha8Rng::seed_from_u64(3), &device);
+    assert_eq!(host(s1.face), host(plain.stage1.face));
+    // Off: the same items and draws as before pauses existed.
+    data.pauses.share = 0.0;
+    let off = Stage2Data::train_batch(&data, &items, &mut ChaCha8Rng::seed_from_u64(3), &device);
+    assert_eq!(host(off.speech), host(plain.speech));
 }
 
 #[test]
@@ -157,7 +218,17 @@ fn a_run_file_with_out_of_range_settings_is_refused_naming_the_file() {
         msg.contains("run.json") && msg.contains("train2.cooldown") && msg.contains("1.5"),
         "{msg}"
     );
-    // In range, it reads back as written.
+    let msg = refusal(&|c| c.pauses.share = -0.1);
+    assert!(
+        msg.contains("run.json") && msg.contains("pauses.share -0.1"),
+        "{msg}"
+    );
+    // In range, it reads back as written; a run.json written before pauses existed reads
+    // with them off.
+    let mut old = serde_json::to_value(config(Augment::default())).unwrap();
+    old.as_object_mut().unwrap().remove("pauses");
+    std::fs::write(&path, old.to_string()).unwrap();
+    assert!(RunConfig::read(&path).unwrap().pauses.is_off());
     let cfg = config(Augment {
         stretch: 0.15,
         shift: 7,

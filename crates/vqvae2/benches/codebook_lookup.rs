@@ -109,6 +109,7 @@ fn bench(cr: &mut Criterion) {
             g.throughput(Throughput::Elements(n as u64));
             g.bench_with_input(BenchmarkId::new(format!("matmul_k{k}"), n), &n, |b, _| {
                 let id = format!("codebook_lookup/matmul_k{k}/{n}");
+                common::record_flops(&id, vqvae2::flops::codebook_lookup(n, k, D));
                 common::iter(b, &id, || host(q.nearest(z.clone()).float()))
             });
             if n == 16384 {

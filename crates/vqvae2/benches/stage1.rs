@@ -28,6 +28,10 @@ fn bench(cr: &mut Criterion) {
     let device = Device::flex();
     let m = c.init(&device);
     let b1 = batch(&c, 1, 256, &device);
+    common::record_flops(
+        "stage1_paper/forward_b1_t256",
+        vqvae2::flops::stage1_forward(&c, 1, 256),
+    );
     g.bench_function("forward_b1_t256", |b| {
         common::iter(b, "stage1_paper/forward_b1_t256", || {
             m.forward(&b1).recon.into_data()
@@ -66,8 +70,10 @@ fn train_step(
     let mut model = c.init(ad);
     let mut optim = AdamConfig::new().init();
     let b16 = batch(c, 16, 256, ad);
+    let id = format!("{group}/train_step_b16_t256");
+    common::record_flops(&id, vqvae2::flops::stage1_train_step(c, 16, 256));
     g.bench_function("train_step_b16_t256", |b| {
-        common::iter(b, &format!("{group}/train_step_b16_t256"), || {
+        common::iter(b, &id, || {
             let out = model.forward(&b16);
             let grads = GradientsParams::from_grads(out.loss.total.backward(), &model);
             model = optim.step(1e-4, model.clone(), grads);

@@ -35,6 +35,11 @@ fn bench(cr: &mut Criterion) {
         Distribution::Normal(0.0, 0.3),
         &device,
     ));
+    // One window of 250 frames; the 64-frame windows are not counted.
+    common::record_flops(
+        "stage2_paper/generate_10s_one_window",
+        vqvae2::flops::generation(&c1, &c2, frames),
+    );
     let mut g = cr.benchmark_group("stage2_paper");
     g.sample_size(10);
     for (name, window, overlap) in [

@@ -121,12 +121,29 @@ pub fn to_channels(x: Tensor<3>) -> Tensor<3> {
     x.swap_dims(1, 2)
 }
 
-/// InstanceNorm1d with affine parameters whose statistics come from valid frames only.
+/// What the down and up blocks' norm takes its statistics over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NormOver {
+    /// Each channel over the window's valid frames: InstanceNorm1d, the paper's. A window
+    /// whose input hardly changes (a long silence) is normalised to full scale, and its mean
+    /// is removed: such a window decodes to the average face, moving.
+    #[default]
+    Time,
+    /// Each frame over its channels (a layer norm per frame, with the same per-channel `γ, β`):
+    /// no frame's value depends on the rest of the window. Not in the reference.
+    Frame,
+}
+
+/// InstanceNorm1d with affine parameters whose statistics come from valid frames only (or,
+/// with [`NormOver::Frame`], each frame's own statistics over its channels).
 #[derive(Module, Debug)]
 pub struct MaskedInstanceNorm {
     pub gamma: Param<Tensor<1>>,
     pub beta: Param<Tensor<1>>,
     pub eps: f64,
+    #[module(skip)]
+    pub over: NormOver,
 }
 
 impl MaskedInstanceNorm {
@@ -135,12 +152,20 @@ impl MaskedInstanceNorm {
             gamma: Param::from_tensor(Tensor::ones([channels], device)),
             beta: Param::from_tensor(Tensor::zeros([channels], device)),
             eps: 1e-5,
+            over: NormOver::Time,
         }
     }
 
     /// (B, C, T) → (B, C, T)
     pub fn forward(&self, x: Tensor<3>, mask: &Mask) -> Tensor<3> {
         let [_, c, _] = x.dims();
+        if self.over == NormOver::Frame {
+            let mean = x.clone().mean_dim(1); // (B, 1, T)
+            let centred = x - mean;
+            let var = centred.clone().square().mean_dim(1);
+            let y = centred / (var + self.eps).sqrt();
+            return y * self.gamma.val().reshape([1, c, 1]) + self.beta.val().reshape([1, c, 1]);
+        }
         let m = mask.valid.clone();
         let count = m.clone().sum_dim(2).clamp_min(1.0); // (B, 1, 1)
         let mean = (x.clone() * m.clone()).sum_dim(2) / count.clone();
@@ -390,6 +415,67 @@ impl Fusion {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The per-frame norm against numbers worked by hand, and the time norm beside it: the
+    /// frame `(1, 2, 3)` over its channels is `(−1.2247, 0, 1.2247)` (population variance 2/3)
+    /// before `γ, β`, the constant frame `(5, 5, 5)` is zeros; over time each channel `(a, 5)`
+    /// is `(−1, 1)`.
+    #[test]
+    fn the_frame_norm_normalises_each_frame_over_its_channels() {
+        let device = Device::flex();
+        let x = Tensor::<3>::from_data(
+            TensorData::new(vec![1.0f32, 5.0, 2.0, 5.0, 3.0, 5.0], [1, 3, 2]),
+            &device,
+        );
+        let mask = Mask::new(&[2], 2, &device);
+        let mut n = MaskedInstanceNorm::new(3, &device);
+        n.gamma = Param::from_tensor(Tensor::from_data([2.0f32, 1.0, 1.0], &device));
+        n.beta = Param::from_tensor(Tensor::from_data([0.5f32, 0.0, 0.0], &device));
+        let time: Vec<f32> = n
+            .forward(x.clone(), &mask)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        // Each channel (a, 5) over time: (−1, 1), then γ = (2, 1, 1), β = (0.5, 0, 0).
+        for (got, want) in time.iter().zip([-1.5f32, 2.5, -1.0, 1.0, -1.0, 1.0]) {
+            assert!((got - want).abs() < 1e-5, "{time:?}");
+        }
+        n.over = NormOver::Frame;
+        let frame: Vec<f32> = n.forward(x, &mask).into_data().try_to_vec::<f32>().unwrap();
+        let k = 1.0 / (2.0f32 / 3.0 + 1e-5).sqrt();
+        // Frame 0 is (1, 2, 3): (−k, 0, k); frame 1 is (5, 5, 5): all zero before γ, β.
+        let want = [2.0 * -k + 0.5, 0.5, 0.0, 0.0, k, 0.0];
+        for (got, want) in frame.iter().zip(want) {
+            assert!((got - want).abs() < 1e-5, "{frame:?}");
+        }
+    }
+
+    /// `Stage1Config::norm` reaches every down and up block of both stages.
+    #[test]
+    fn the_configured_norm_reaches_every_block() {
+        let device = Device::flex();
+        let c = crate::Stage1Config {
+            norm: NormOver::Frame,
+            ..crate::Stage1Config::tiny()
+        };
+        let s1 = c.init(&device);
+        let s2 = crate::Stage2Config::preset(crate::Preset::Tiny).init(&c, &device);
+        let mut seen = 0;
+        for e in [&s1.encoder, &s2.encoder] {
+            let mut norms: Vec<&MaskedInstanceNorm> = e.down.iter().map(|b| &b.norm).collect();
+            norms.extend(e.top.as_ref().map(|t| &t.down.norm));
+            norms.extend(e.bottom.up_top.as_ref().map(|u| &u.norm));
+            for n in norms {
+                assert_eq!(n.over, NormOver::Frame);
+                seen += 1;
+            }
+        }
+        for u in s1.decoder.up_top.iter().chain(&s1.decoder.up_bottom) {
+            assert_eq!(u.norm.over, NormOver::Frame);
+            seen += 1;
+        }
+        assert_eq!(seen, 2 * 5 + 7);
+    }
 
     /// The formula, written out, for every `(t, d)` asked for in turn: the table kept for one
     /// shape is never handed out for another, and a second call gives the same table.

@@ -120,6 +120,9 @@ pub struct Stage1Config {
     /// reference computation (same values, another dropout stream). Off flex burn's layer is
     /// used either way.
     pub fused_attention: bool,
+    /// What the down and up blocks' norm is taken over: `time` (InstanceNorm1d, the
+    /// reference) or `frame` (each frame over its channels; README "Silence").
+    pub norm: crate::blocks::NormOver,
 }
 
 /// Smallest per-dimension scale used by [`Stage1Config::normalize`] (parameter units:
@@ -155,6 +158,7 @@ impl Default for Stage1Config {
             fusion_unit_init: false,
             code_dim: None,
             fused_attention: true,
+            norm: crate::blocks::NormOver::Time,
         }
     }
 }
@@ -169,8 +173,9 @@ impl Stage1Config {
     /// the codebook learning that makes a few hundred steps enough (README "Codebook
     /// learning"; none of it is in the reference): EMA codebooks with dead-code restart, a
     /// 16-dimensional l2-normalised lookup, standardised face frames, fusions that start at
-    /// the identity, a weaker commitment (β = 0.02), and the lip-vertex term at 0.005 per mm²
-    /// (README "The lip-vertex term").
+    /// the identity, a weaker commitment (β = 0.02), the lip-vertex term at 0.005 per mm²
+    /// (README "The lip-vertex term"), and the down and up blocks' norm per frame instead of
+    /// over the window (README "Silence": stage-1 LVE 0.25× → 0.13× the mean face's).
     pub fn quick() -> Self {
         Self {
             d_model: 128,
@@ -186,6 +191,7 @@ impl Stage1Config {
             fusion_unit_init: true,
             code_dim: Some(16),
             w_lip: 0.005,
+            norm: crate::blocks::NormOver::Frame,
             ..Self::default()
         }
     }

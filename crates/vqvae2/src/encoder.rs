@@ -86,6 +86,19 @@ impl BottomLevel {
 }
 
 impl Encoder {
+    /// Every down and up block's norm takes its statistics over `over`.
+    pub fn set_norm(&mut self, over: crate::blocks::NormOver) {
+        for b in &mut self.down {
+            b.norm.over = over;
+        }
+        if let Some(t) = &mut self.top {
+            t.down.norm.over = over;
+        }
+        if let Some(u) = &mut self.bottom.up_top {
+            u.norm.over = over;
+        }
+    }
+
     /// Down path and top level: `x (B, c_in, T_p)` → `(F_bottom (B, d, T/8), z_top (B, T/16, d))`.
     pub fn top(
         &self,
@@ -160,6 +173,13 @@ pub struct Decoder {
 }
 
 impl Decoder {
+    /// Every up block's norm takes its statistics over `over`.
+    pub fn set_norm(&mut self, over: crate::blocks::NormOver) {
+        for u in self.up_top.iter_mut().chain(&mut self.up_bottom) {
+            u.norm.over = over;
+        }
+    }
+
     /// `Q_top (B, T/16, d)`, `Q_bottom (B, T/8, d)` → `(B, T_p, 103)` in the model's face space.
     pub fn forward(
         &self,

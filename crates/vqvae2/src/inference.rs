@@ -382,6 +382,7 @@ pub fn post_ln_stack(
 struct HostInstanceNorm {
     gamma_beta: Vec<f32>,
     eps: f32,
+    over: crate::blocks::NormOver,
 }
 
 impl HostInstanceNorm {
@@ -394,12 +395,16 @@ impl HostInstanceNorm {
                 .flat_map(|(&g, &b)| [g, b])
                 .collect(),
             eps: n.eps as f32,
+            over: n.over,
         })
     }
 
     /// The norm followed by LeakyReLU(0.2), in place on one item's `(C, T)`: statistics over
-    /// the first `len` frames, applied to all `T`.
+    /// the first `len` frames, applied to all `T` (or, per frame, over its channels).
     fn forward_leaky(&self, x: &mut [f32], t: usize, len: usize) {
+        if self.over == crate::blocks::NormOver::Frame {
+            return self.forward_leaky_frames(x, t);
+        }
         let eps = self.eps;
         for_chunk_pairs(x, &self.gamma_beta, (t, 2), |row, gb| {
             let valid = &row[..len];
@@ -412,6 +417,36 @@ impl HostInstanceNorm {
                 *v = if y < 0.0 { y * 0.2 } else { y };
             }
         });
+    }
+}
+
+impl HostInstanceNorm {
+    /// [`crate::blocks::NormOver::Frame`]: each of the `T` frames of `(C, T)` over its
+    /// channels, as burn's `mean_dim(1)` computes it (sums in channel order).
+    fn forward_leaky_frames(&self, x: &mut [f32], t: usize) {
+        let c = x.len() / t.max(1);
+        let (mut mean, mut var) = (vec![0.0f32; t], vec![0.0f32; t]);
+        for row in x.chunks_exact(t) {
+            for (m, v) in mean.iter_mut().zip(row) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= c as f32);
+        for row in x.chunks_exact(t) {
+            for ((s, v), m) in var.iter_mut().zip(row).zip(&mean) {
+                *s += (v - m) * (v - m);
+            }
+        }
+        let inv: Vec<f32> = var
+            .iter()
+            .map(|v| 1.0 / (v / c as f32 + self.eps).sqrt())
+            .collect();
+        for (row, gb) in x.chunks_exact_mut(t).zip(self.gamma_beta.chunks_exact(2)) {
+            for ((v, m), k) in row.iter_mut().zip(&mean).zip(&inv) {
+                let y = (*v - m) * k * gb[0] + gb[1];
+                *v = if y < 0.0 { y * 0.2 } else { y };
+            }
+        }
     }
 }
 

@@ -13,6 +13,7 @@ pub mod blocks;
 pub mod checkpoint;
 pub mod config;
 pub mod encoder;
+pub mod flops;
 pub mod fused;
 pub mod generator;
 pub mod inference;

@@ -140,7 +140,7 @@ impl Stage1Config {
         let q_top = top.then(|| quantizer(c.top_codes));
         let bottom = BottomLevel::new(d, top, fusion, || transformer(c.bottom_layers), device);
         let q_bottom = quantizer(c.bottom_codes);
-        let decoder = Decoder {
+        let mut decoder = Decoder {
             up_top: if top {
                 (0..4).map(|_| UpBlock::new(d, d, device)).collect()
             } else {
@@ -152,14 +152,17 @@ impl Stage1Config {
             transformer: transformer(c.decoder_layers),
             output: Conv1dConfig::new(d, c.face_dim, 3).init(device),
         };
+        decoder.set_norm(c.norm);
+        let mut encoder = Encoder {
+            down,
+            top: top_level,
+            bottom,
+        };
+        encoder.set_norm(c.norm);
         Stage1 {
             norm,
             lip,
-            encoder: Encoder {
-                down,
-                top: top_level,
-                bottom,
-            },
+            encoder,
             quantizers: Quantizers {
                 top: q_top,
                 bottom: q_bottom,

@@ -124,19 +124,16 @@ impl Stage2Config {
         let fusion = || s1.fusion(device);
         let transformer =
             |layers: usize| TransformerConfig::of(s1, layers, self.n_heads).init(device);
+        let speech_proj = LinearConfig::new(self.speech_dim, d).init(device);
+        let mut encoder = Encoder {
+            down: down_path(d, d, device),
+            top: top.then(|| TopLevel::new(d, fusion, || transformer(self.top_layers), device)),
+            bottom: BottomLevel::new(d, top, fusion, || transformer(self.bottom_layers), device),
+        };
+        encoder.set_norm(s1.norm);
         Stage2 {
-            speech_proj: LinearConfig::new(self.speech_dim, d).init(device),
-            encoder: Encoder {
-                down: down_path(d, d, device),
-                top: top.then(|| TopLevel::new(d, fusion, || transformer(self.top_layers), device)),
-                bottom: BottomLevel::new(
-                    d,
-                    top,
-                    fusion,
-                    || transformer(self.bottom_layers),
-                    device,
-                ),
-            },
+            speech_proj,
+            encoder,
             weights: self.weights,
             guidance: self.guidance,
         }

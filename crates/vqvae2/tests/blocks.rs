@@ -3,7 +3,7 @@
 
 use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
-use vqvae2::blocks::{DownBlock, Mask, UpBlock};
+use vqvae2::blocks::{DownBlock, Mask, NormOver, UpBlock};
 use vqvae2::quantizer::codebook_from;
 
 mod common;
@@ -135,12 +135,19 @@ fn tensor3(v: Vec<f32>, dims: [usize; 3], device: &Device) -> Tensor<3> {
 /// with learnt-looking norms: equal to burn's operations on every frame, padding included.
 #[test]
 fn host_conv_blocks_match_burn_on_a_padded_batch() {
+    for over in [NormOver::Time, NormOver::Frame] {
+        host_conv_blocks_match_burn(over);
+    }
+}
+
+fn host_conv_blocks_match_burn(over: NormOver) {
     let device = Device::flex();
     let (b, c, t) = (3, 96, 32);
     let lengths = [32, 19, 1];
     let mut down = DownBlock::new(c, c, &device);
     let mut up = UpBlock::new(c, c, &device);
     for (i, norm) in [&mut down.norm, &mut up.norm].into_iter().enumerate() {
+        norm.over = over;
         let g: Vec<f32> = noise(c, 10 + i as u64)
             .iter()
             .map(|v| 1.0 + 0.5 * v)
@@ -163,13 +170,13 @@ fn host_conv_blocks_match_burn_on_a_padded_batch() {
         down.forward(x.clone(), &mask),
         down.forward_reference(x.clone(), &mask),
     );
-    assert!(e < 1e-4, "down block: host against burn {e}");
+    assert!(e < 1e-4, "down block ({over:?}): host against burn {e}");
     let xh = tensor3(noise(b * c * t / 2, 2), [b, c, t / 2], &device);
     let e = worst(
         up.forward(xh.clone(), &half, &mask),
         up.forward_reference(xh, &half, &mask),
     );
-    assert!(e < 1e-4, "up block: host against burn {e}");
+    assert!(e < 1e-4, "up block ({over:?}): host against burn {e}");
     let conv = burn::nn::conv::Conv1dConfig::new(c, 7, 3).init(&device);
     let host_out = vqvae2::inference::output_conv(&conv, x.clone(), &mask).expect("on flex");
     let burn_out = conv.forward(vqvae2::blocks::replicate_pad(mask.fill_padding(x)));

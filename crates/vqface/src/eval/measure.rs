@@ -13,6 +13,8 @@ pub struct Measured {
     pub sync: Vec<SyncSummary>,
     pub codes: Vec<CodeSummary>,
     pub control: Option<crate::control::Controllability>,
+    /// Table 1's silence study (60 s of silence and of noise).
+    pub silence: Option<Silence>,
 }
 
 /// Index of the jaw opening (pitch) in a face frame, and of its yaw and roll.
@@ -204,6 +206,7 @@ pub(super) fn measure(
     if with_references {
         speeds_and_baselines(&cx, &mut out)?;
     }
+    let with_silence = control;
     let control = if control && !a.no_control && !cx.data.split.test.is_empty() {
         let decode = |p: &[f32], c: usize| cx.decode(p, c);
         Some(crate::control::measure(&crate::control::Inputs {
@@ -222,6 +225,7 @@ pub(super) fn measure(
     } else {
         None
     };
+    let silence = with_silence.then(|| silence(&cx)).transpose()?;
     Ok(Measured {
         rows: out.rows,
         motions,
@@ -230,6 +234,7 @@ pub(super) fn measure(
         sync: out.sync,
         codes: out.codes,
         control,
+        silence,
     })
 }
 

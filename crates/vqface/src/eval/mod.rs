@@ -24,6 +24,7 @@ mod figure;
 mod measure;
 mod published;
 mod rows;
+mod silence;
 mod speed;
 mod table2;
 mod tables;
@@ -35,11 +36,13 @@ use figure::*;
 use measure::*;
 use published::*;
 use rows::*;
+use silence::*;
 use speed::*;
 use tables::*;
 
 pub use measure::{ClipResult, CodeSummary, Measured, SyncSummary};
 pub use rows::{Part, Row, RowKey, RowSource, Seeds, Speed, find};
+pub use silence::{NOISE_DBFS, QUIET_SECONDS, Quiet, Silence, silence_text};
 pub use table2::{Table2, table2};
 pub use tables::{sync_text, table_text};
 
@@ -142,7 +145,7 @@ pub struct Table1 {
 }
 
 /// Table 1 of `run`: measures it, writes `table1.md/json`, `per_clip.json`, `lip_sync.json`,
-/// `controllability.md/json` and Figure 3 into the run directory.
+/// `controllability.md/json`, `silence.json` and Figure 3 into the run directory.
 pub fn table1(run: &Path, a: &EvalOptions) -> Result<Table1> {
     a.check()?;
     let m = measure(run, a, true, true)?;
@@ -169,6 +172,9 @@ pub fn table1(run: &Path, a: &EvalOptions) -> Result<Table1> {
         }
         None => None,
     };
+    if let Some(s) = &m.silence {
+        write("silence.json", serde_json::to_vec_pretty(s)?)?;
+    }
     figure3(run, &m, a.flame.as_deref())?;
     Ok(Table1 {
         rows,

@@ -70,7 +70,7 @@ pub(super) fn measure_speeds(cx: &EvalContext<'_>) -> Result<Speeds> {
     let frames = crate::service::Service::frames_of(n);
     let mut features = Vec::new();
     let encoder_s = timed(|| {
-        features = encoder.encode(&audio)?.to_frames(frames).data;
+        features = encoder.encode_frames(&audio, frames)?.data;
         Ok(())
     })?;
     let mut s = Speeds {

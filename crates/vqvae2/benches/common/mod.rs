@@ -164,3 +164,14 @@ fn write(id: &str, gate: &Gate) {
         let _ = std::fs::write(dir.join("quiet_gate.json"), text);
     }
 }
+
+/// Records the floating-point operations of one call of `id` (counted by [`vqvae2::flops`]
+/// from the model's shapes) as `criterion/GROUP/BENCH/flops.json`, for the roofline columns of
+/// `tools/bench_report.py`.
+pub fn record_flops(id: &str, flops: f64) {
+    let dir = report_dir(id);
+    if std::fs::create_dir_all(&dir).is_ok() {
+        let text = format!("{{\"flops\": {flops}}}\n");
+        let _ = std::fs::write(dir.join("flops.json"), text);
+    }
+}
