@@ -28,18 +28,24 @@ def flops(root, path, n):
     json.dump({"flops": n}, open(os.path.join(d, "flops.json"), "w"))
 
 
+def report(root, now):
+    """bench_report.py over `root` as the sitting that began a minute before `now`: its
+    output and the JSON it wrote."""
+    out = os.path.join(root, "out.json")
+    r = subprocess.run(
+        [sys.executable, os.path.join(HERE, "bench_report.py"), root, "", out, str(int(now - 60))],
+        capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return r, json.load(open(out))
+
+
 def main():
     with tempfile.TemporaryDirectory() as root:
         now = time.time()
         # An earlier sitting's stage-2 figure, and this sitting's stage-1 forward.
         estimate(root, "stage2_paper/generate_10s_one_window", 35e6, now - 3600)
         estimate(root, "stage1_paper/forward_b1_t256", 29e6, now)
-        out = os.path.join(root, "out.json")
-        r = subprocess.run(
-            [sys.executable, os.path.join(HERE, "bench_report.py"), root, "", out, str(int(now - 60))],
-            capture_output=True, text=True)
-        assert r.returncode == 0, r.stderr
-        doc = json.load(open(out))
+        r, doc = report(root, now)
         assert abs(doc["stage1_forward_b1_t256_s"] - 0.029) < 1e-12, doc
         assert doc["stage2_generate_10s_s"] is None, "an earlier sitting's figure was reported: %s" % doc
         line = next(l for l in r.stdout.splitlines() if l.startswith("stage-2 generation"))
@@ -57,12 +63,7 @@ def main():
         flops(root, "gemm_probe/matmul_2048", 2 * 2048 ** 3)
         estimate(root, "codebook_lookup/matmul_k256/16384", 20e6, now)
         flops(root, "codebook_lookup/matmul_k256/16384", 2 * 16384 * 256 * 256)
-        out = os.path.join(root, "out.json")
-        r = subprocess.run(
-            [sys.executable, os.path.join(HERE, "bench_report.py"), root, "", out, str(int(now - 60))],
-            capture_output=True, text=True)
-        assert r.returncode == 0, r.stderr
-        doc = json.load(open(out))
+        r, doc = report(root, now)
         peak = 2 * 2048 ** 3 / 0.143 / 1e9
         assert abs(doc["gemm_2048_gflops"] - peak) < 1e-9, doc
         assert abs(doc["stage1_forward_b1_t256_gflops"] - 2.6 / 0.029) < 1e-9, doc
