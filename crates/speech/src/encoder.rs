@@ -171,7 +171,7 @@ impl FeatureCache {
     }
 }
 
-// The cache files are read and written through a buffer, a row at a time, so an hour of
+// The cache files are read and written through a buffer (64 KiB at a time), so an hour of
 // features (138 MB) is never held twice.
 fn read(path: &Path) -> Option<Features> {
     use std::io::Read;
@@ -193,10 +193,15 @@ fn read(path: &Path) -> Option<Features> {
         return None;
     }
     let mut data = Vec::with_capacity(n);
-    let mut word = [0u8; 4];
-    for _ in 0..n {
-        r.read_exact(&mut word).ok()?;
-        data.push(f32::from_le_bytes(word));
+    let mut chunk = vec![0u8; 1 << 16];
+    while data.len() < n {
+        let bytes = &mut chunk[..((n - data.len()) * 4).min(1 << 16)];
+        r.read_exact(bytes).ok()?;
+        data.extend(
+            bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))),
+        );
     }
     Some(Features {
         data,
@@ -270,6 +275,22 @@ mod tests {
             std::fs::read_dir(dir.join("logmel-80x4")).unwrap().count(),
             2
         );
+    }
+
+    /// Features larger than the reader's 64 KiB buffer (and not a multiple of it) read back
+    /// exactly as written.
+    #[test]
+    fn a_cache_file_of_many_chunks_reads_back_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("entry.f32");
+        let f = Features {
+            data: (0..40_003 * 3).map(|i| (i as f32 * 0.731).sin() * 1e3).collect(),
+            frames: 40_003,
+            dim: 3,
+            fps: 25.0,
+        };
+        write(&path, &f).unwrap();
+        assert_eq!(read(&path), Some(f));
     }
 
     /// A cache file whose frame count times its width wraps to its body's length (2^62

@@ -418,9 +418,7 @@ impl HostInstanceNorm {
             }
         });
     }
-}
 
-impl HostInstanceNorm {
     /// [`crate::blocks::NormOver::Frame`]: each of the `T` frames of `(C, T)` over its
     /// channels, as burn's `mean_dim(1)` computes it (sums in channel order).
     fn forward_leaky_frames(&self, x: &mut [f32], t: usize) {
