@@ -284,7 +284,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("entry.f32");
         let f = Features {
-            data: (0..40_003 * 3).map(|i| (i as f32 * 0.731).sin() * 1e3).collect(),
+            data: (0..40_003 * 3)
+                .map(|i| (i as f32 * 0.731).sin() * 1e3)
+                .collect(),
             frames: 40_003,
             dim: 3,
             fps: 25.0,
