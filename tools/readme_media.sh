@@ -2,11 +2,11 @@
 # Renders the README's still and clip from a trained run (SYNTHETIC head and corpus):
 #   tools/readme_media.sh [RUN] (default: the newest run under runs/)
 # Audio: two test-split clips of MS01 (sentences 55 and 54, never trained on), concatenated.
-# Writes docs/media/happy_vs_sad.png (one frame, two sentences, same audio) and
+# Writes docs/media/happy_vs_sad.png (two sentences, same audio, beside their per-vertex
+# difference in mm, at the frame where the mean difference is largest; the still names it) and
 # docs/media/emotion_over_time.gif (keyed text: calm at 0 s, furious at 2.2 s).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python3 -c "import numpy" 2>/dev/null || { echo "tools/readme_media.sh needs NumPy to pick the still's frame: python3 -m pip install numpy" >&2; exit 1; }
 command -v ffmpeg >/dev/null || { echo "tools/readme_media.sh needs ffmpeg (tools/setup.sh installs it)" >&2; exit 1; }
 run=${1:-$(ls -dt runs/*/ | head -1)}
 tmp=$(mktemp -d)
@@ -23,16 +23,9 @@ for e in happy sad; do
 done
 cli generate --run "$run" --audio "$tmp/demo.wav" --text "A man feels calm.@0" --text "A man feels furious.@2.2" \
   --subject MS01 --out "$tmp/key" --verts
-# Frame 85 (3.4 s): the mouth is open on "store".
-python3 - "$tmp" <<'PY'
-import sys, numpy as np
-t = sys.argv[1]
-for e in ("happy", "sad"):
-    np.save(f"{t}/{e}85.npy", np.load(f"{t}/{e}/verts.npy")[85:86])
-PY
 mkdir -p docs/media
-cli render --verts "$tmp/happy85.npy" --compare "$tmp/sad85.npy" --labels "A man feels happy.,A man feels sad." \
-  --out docs/media/happy_vs_sad.png --size 448
+cli render --verts "$tmp/happy/verts.npy" --compare "$tmp/sad/verts.npy" --labels "A man feels happy.,A man feels sad." \
+  --difference --heatmap-frame largest --out docs/media/happy_vs_sad.png --size 512
 cli render --verts "$tmp/key/verts.npy" --frames-dir "$tmp/frames" --size 320
 ffmpeg -loglevel error -y -framerate 25 -i "$tmp/frames/frame_%05d.png" \
   -vf "fps=12.5,split[a][b];[a]palettegen=max_colors=64[p];[b][p]paletteuse=dither=bayer" docs/media/emotion_over_time.gif

@@ -17,6 +17,11 @@ pub struct EvalArgs {
     /// Print and write Table 2 (the four ablation variants; trains missing ones).
     #[arg(long)]
     table2: bool,
+    /// Measure how the jaw follows these recordings (real speech without 3D ground truth):
+    /// audio files or folders of them (.wav, .flac, .mp3, .ogg, .m4a; a folder's files in name
+    /// order). Writes RUN/recordings.json, .md and the frame strip recordings.png.
+    #[arg(long, num_args = 1..)]
+    recordings: Vec<PathBuf>,
     #[command(flatten)]
     run: RunArgs,
     /// For --table2: run directories of the variants (each run.json names its variant).
@@ -101,8 +106,8 @@ impl From<EvalOptionArgs> for EvalOptions {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    if !a.table1 && !a.table2 {
-        bail!("say what to evaluate: --table1 and/or --table2");
+    if !a.table1 && !a.table2 && a.recordings.is_empty() {
+        bail!("say what to evaluate: --table1, --table2 and/or --recordings FILE...");
     }
     // Each table's options without it would be taken and not used.
     let o = &a.options;
@@ -139,7 +144,47 @@ pub fn run(a: EvalArgs) -> Result<()> {
             println!("\n{s}");
         }
     }
+    if !a.recordings.is_empty() {
+        let files = audio_files(&a.recordings)?;
+        let r = eval::recordings(&run, &files, &options)?;
+        print!("\n{}", eval::recordings_text(&r));
+    }
     Ok(())
+}
+
+/// Audio extensions a folder given to --recordings is searched for.
+const AUDIO_EXTENSIONS: [&str; 6] = ["wav", "flac", "mp3", "ogg", "m4a", "mp4"];
+
+/// Files as given; a folder's audio files (by extension) in name order.
+fn audio_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for p in paths {
+        if !p.is_dir() {
+            if !p.is_file() {
+                bail!("--recordings {}: no such file or folder", p.display());
+            }
+            files.push(p.clone());
+            continue;
+        }
+        let entries = std::fs::read_dir(p)
+            .map_err(|e| anyhow::anyhow!("--recordings {}: {e}", p.display()))?;
+        let mut found: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|f| {
+                let ext = f.extension().and_then(|e| e.to_str()).unwrap_or("");
+                AUDIO_EXTENSIONS.contains(&ext.to_ascii_lowercase().as_str())
+            })
+            .collect();
+        if found.is_empty() {
+            bail!(
+                "--recordings {}: the folder has no audio files",
+                p.display()
+            );
+        }
+        found.sort();
+        files.extend(found);
+    }
+    Ok(files)
 }
 
 #[cfg(test)]

@@ -23,7 +23,13 @@ pub struct RenderArgs {
     /// Colour --verts by per-vertex error against this ground truth (T, V, 3).
     #[arg(long)]
     heatmap_gt: Option<PathBuf>,
-    /// With --heatmap-gt and a .png output: a frame index or `mean` (the sequence's mean error).
+    /// With exactly one --compare: a third panel, --verts' mesh coloured by the per-vertex
+    /// distance between the two (mm), e.g. one audio under two emotions.
+    #[arg(long)]
+    difference: bool,
+    /// With --heatmap-gt or --difference and a .png output: a frame index, `mean` (the mean
+    /// error on the mean frame) or `largest` (the frame whose mean per-vertex error or
+    /// difference is largest; the still says which frame it is).
     #[arg(long, default_value = "mean")]
     heatmap_frame: HeatmapFrame,
     /// Top of the heatmap scale in millimetres (default: the largest error).
@@ -84,9 +90,20 @@ fn check(a: &RenderArgs) -> Result<()> {
     if !(a.yaw.is_finite() && a.yaw.abs() <= 360.0) {
         bail!("--yaw {}: -360 to 360 degrees", a.yaw);
     }
+    if a.difference && (a.compare.len() != 1 || a.heatmap_gt.is_some()) {
+        bail!(
+            "--difference: needs exactly one --compare and no --heatmap-gt (it colours their difference)"
+        );
+    }
+    let heat = a.heatmap_gt.is_some() || a.difference;
+    if a.heatmap_frame != HeatmapFrame::Mean && !heat {
+        bail!("--heatmap-frame: not read without --heatmap-gt or --difference");
+    }
     if let Some(m) = a.heatmap_max_mm {
-        if a.heatmap_gt.is_none() {
-            bail!("--heatmap-max-mm: not read without --heatmap-gt (it is the heatmap's scale)");
+        if !heat {
+            bail!(
+                "--heatmap-max-mm: not read without --heatmap-gt or --difference (it is the heatmap's scale)"
+            );
         }
         if !(m.is_finite() && m > 0.0) {
             bail!("--heatmap-max-mm {m}: a positive number of millimetres");
@@ -153,6 +170,9 @@ pub fn run(a: RenderArgs) -> Result<()> {
     if let Some(p) = &a.heatmap_gt {
         let gt = Sequence::read(p, v)?;
         panels = panels.with_heatmap(&gt, a.heatmap_max_mm.map(|m| m / 1000.0))?;
+    }
+    if a.difference {
+        panels = panels.with_difference(a.heatmap_max_mm.map(|m| m / 1000.0))?;
     }
     if let Some(out) = &a.out {
         write_out(&a, &panels, out)?;

@@ -327,6 +327,24 @@ fn render_writes_frames_side_by_side_and_glb_and_checks_input() {
     assert_eq!(&png[1..4], b"PNG");
     let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
     assert_eq!(width, 128, "two 64-pixel panels");
+    // --difference: the two, then a third panel and the colour bar; the still names its frame.
+    let diff = dir.path().join("diff.png");
+    let flat = dir.path().join("flat.npy");
+    let mut p = vec![0.0f32; 4 * 103];
+    p.iter_mut().skip(100).step_by(103).for_each(|x| *x = 0.05);
+    NpyArray::from_f32(vec![4, 103], p).write(&params).unwrap();
+    cli_ok("flame --params {} --out {}", &[&params, &flat]);
+    cli_ok(
+        "render --verts {} --compare {} --difference --heatmap-frame largest --size 64 --out {}",
+        &[&verts, &flat, &diff],
+    );
+    let png = std::fs::read(&diff).unwrap();
+    let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
+    assert_eq!(
+        width,
+        3 * 64 + 144,
+        "two panels, their difference and the colour bar"
+    );
     let mp4 = dir.path().join("v.mp4");
     cli_ok("render --verts {} --size 64 --out {}", &[&verts, &mp4]);
     assert!(std::fs::metadata(&mp4).unwrap().len() > 0);
@@ -378,6 +396,12 @@ fn render_refuses_options_it_would_misdraw_or_not_use() {
             "--heatmap-max-mm",
         ),
         (vec!["--heatmap-max-mm", "5"], "--heatmap-gt"),
+        (vec!["--difference"], "exactly one --compare"),
+        (
+            vec!["--difference", "--compare", v, "--heatmap-gt", v],
+            "exactly one --compare",
+        ),
+        (vec!["--heatmap-frame", "largest"], "--heatmap-frame"),
         (
             vec!["--compare", v, "--compare", v, "--labels", "a,b"],
             "2 labels for 3 panels",

@@ -75,6 +75,73 @@ fn eval_sample(run: &Path, model: &str, name: &str) -> NpyArray {
     NpyArray::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// `eval --recordings` on a made-up "recording": a test clip's speech at 8 kHz with 0.8 s of
+/// silence before and after it. The jaw it measured is what `generate` gives for the same file,
+/// condition and seed, and the silences are found as pauses.
+fn recordings_follow_generate(run: &Path, clip: &serde_json::Value, dir: &Path) {
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus");
+    let flac = corpus.join(format!("audio/{}.flac", clip["clip"].as_str().unwrap()));
+    let speech = speech::load(&flac, 8000).unwrap().samples;
+    let wav = dir.join("take-1.wav");
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: 8000,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(&wav, spec).unwrap();
+    let pad = vec![0.0f32; 6400];
+    for x in pad.iter().chain(&speech).chain(&pad) {
+        w.write_sample((x * 32767.0) as i16).unwrap();
+    }
+    w.finalize().unwrap();
+    cli_line("eval --recordings {} --run {} --quiet", &[&wav, run]);
+    let rec = json(&run.join("recordings.json"));
+    assert!(run.join("recordings.md").is_file() && run.join("recordings.png").is_file());
+    let one = &rec["recordings"][0];
+    assert_eq!(rec["recordings"].as_array().unwrap().len(), 1);
+    let test_clips = rec["corpus_truth"]["sequences"].as_u64().unwrap();
+    assert!(test_clips > 0 && rec["corpus_generated"]["sequences"] == test_clips);
+    // 0.8 s = 20 frames each side, less 2 frames at each end of each pause.
+    let pauses = one["follow"]["pause_frames"].as_u64().unwrap();
+    assert!((32..=40).contains(&pauses), "{pauses} pause frames");
+    let frames = one["follow"]["frames"].as_u64().unwrap() as usize;
+    let seconds = one["seconds"].as_f64().unwrap();
+    assert_eq!(frames, (seconds * 25.0).round() as usize);
+    let seed = one["seed"].as_u64().unwrap().to_string();
+    let (text, subject) = (
+        one["text"].as_str().unwrap(),
+        one["subject"].as_str().unwrap(),
+    );
+    let out = dir.join("regen-recording");
+    cli(&[
+        "generate",
+        "--run",
+        s(run),
+        "--audio",
+        s(&wav),
+        "--text",
+        text,
+        "--subject",
+        subject,
+        "--seed",
+        &seed,
+        "--out",
+        s(&out),
+    ]);
+    let params = NpyArray::read(out.join("params.npy"))
+        .unwrap()
+        .to_f32()
+        .unwrap();
+    let jaw: Vec<f32> = params.chunks_exact(103).map(|f| f[100]).collect();
+    // The JSON holds the f32 jaw as f64; serde_json parses it back to within an f64 ulp,
+    // which rounds to the same f32.
+    let measured: Vec<f32> = (one["jaw"].as_array().unwrap().iter())
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect();
+    assert_eq!(jaw, measured, "eval --recordings and generate differ");
+}
+
 #[test]
 fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let runs = tempfile::tempdir().unwrap();
@@ -225,6 +292,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     for f in ["fig3_motion_mean.png", "fig3_motion_std.png"] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
+    recordings_follow_generate(&run, &per_clip[0], r);
 
     // Table 2 trains the three missing variants beside the run (same recipe) and measures all four.
     cli_line(

@@ -4,6 +4,7 @@
 
 pub mod batch;
 pub mod clip;
+pub mod degrade;
 pub mod emote;
 pub mod pauses;
 pub mod split;

@@ -59,7 +59,8 @@ pub fn with_colorbar(img: &Image, max_m: f32) -> Image {
 
 /// [`with_colorbar`] with another title under the bar (what the colours measure).
 pub fn with_colorbar_titled(img: &Image, max_m: f32, title: &str) -> Image {
-    let bar_w = 120;
+    // Wide enough for the title under the bar (it starts 16 px in).
+    let bar_w = 120.max(24 + Image::text_width(title, 1));
     let mut out = Image::new(img.width + bar_w, img.height, [255, 255, 255]);
     out.paste(img, 0, 0);
     let (top, bottom) = (30, img.height.saturating_sub(30));

@@ -1,6 +1,6 @@
 //! Vertex sequences drawn side by side — the first optionally coloured by its per-vertex
-//! error against a ground truth — as one still, PNG frames or an MP4: what `cli render`
-//! writes.
+//! error against a ground truth, or two sequences beside a third panel coloured by their
+//! per-vertex difference — as one still, PNG frames or an MP4: what `cli render` writes.
 
 use std::path::Path;
 
@@ -62,24 +62,27 @@ impl Sequence {
     }
 }
 
-/// Which frame a heatmap still shows: the sequence's mean error on its mean frame, or one
-/// frame.
+/// Which frame a heatmap still shows: the sequence's mean error on its mean frame, one
+/// frame, or the frame whose mean per-vertex error (or difference) is largest.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HeatmapFrame {
     Mean,
     Index(usize),
+    Largest,
 }
 
 impl std::str::FromStr for HeatmapFrame {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        if s == "mean" {
-            return Ok(HeatmapFrame::Mean);
+        match s {
+            "mean" => return Ok(HeatmapFrame::Mean),
+            "largest" => return Ok(HeatmapFrame::Largest),
+            _ => {}
         }
         s.parse()
             .map(HeatmapFrame::Index)
-            .map_err(|_| format!("{s:?}: a frame index or `mean`"))
+            .map_err(|_| format!("{s:?}: a frame index, `mean` or `largest`"))
     }
 }
 
@@ -91,6 +94,37 @@ struct Heat {
     /// The scale every frame is drawn on: the one asked for, else the largest error (found
     /// once, not per frame).
     max: f32,
+    /// Where the colours go: on the first panel (its error against a ground truth), or on a
+    /// panel of their own after the others, under this label (the first two's difference).
+    own_panel: Option<String>,
+}
+
+impl Heat {
+    fn new(errors: Vec<Vec<f32>>, max_m: Option<f32>, own_panel: Option<String>) -> Self {
+        let max = max_m.unwrap_or_else(|| {
+            (errors.iter().flatten().copied())
+                .fold(0.0f32, f32::max)
+                .max(1e-6)
+        });
+        Self {
+            errors,
+            fixed_max: max_m,
+            max,
+            own_panel,
+        }
+    }
+
+    /// The frame with the largest mean error (the first on ties) and that mean (m).
+    fn largest(&self) -> (usize, f32) {
+        let means = self
+            .errors
+            .iter()
+            .map(|e| e.iter().sum::<f32>() / e.len().max(1) as f32);
+        means.enumerate().fold(
+            (0, f32::NEG_INFINITY),
+            |b, (f, m)| if m > b.1 { (f, m) } else { b },
+        )
+    }
 }
 
 /// Sequences of equal length rendered side by side with one camera.
@@ -140,17 +174,31 @@ impl<'r> Panels<'r> {
         let errors: Vec<Vec<f32>> = (0..first.frames)
             .map(|f| colormap::vertex_errors(first.frame(f), gt.frame(f)))
             .collect();
-        let max = max_m.unwrap_or_else(|| {
-            (errors.iter().flatten().copied())
-                .fold(0.0f32, f32::max)
-                .max(1e-6)
-        });
-        self.heat = Some(Heat {
-            errors,
-            fixed_max: max_m,
-            max,
-        });
+        self.heat = Some(Heat::new(errors, max_m, None));
         Ok(self)
+    }
+
+    /// Adds a panel after the two sequences: the first's mesh coloured by the per-vertex
+    /// distance between the two, on a scale up to `max_m` metres (default: the largest).
+    pub fn with_difference(mut self, max_m: Option<f32>) -> Result<Self, RenderError> {
+        let [a, b] = &self.seqs[..] else {
+            return Err(RenderError::Input {
+                what: "difference panel".into(),
+                reason: format!("needs exactly two sequences, not {}", self.seqs.len()),
+            });
+        };
+        let errors: Vec<Vec<f32>> = (0..a.frames)
+            .map(|f| colormap::vertex_errors(a.frame(f), b.frame(f)))
+            .collect();
+        self.heat = Some(Heat::new(errors, max_m, Some("difference".into())));
+        self.labelled = true;
+        Ok(self)
+    }
+
+    /// With a heatmap, the frame whose mean per-vertex error (or difference) is largest, and
+    /// that mean in metres.
+    pub fn largest_frame(&self) -> Option<(usize, f32)> {
+        self.heat.as_ref().map(Heat::largest)
     }
 
     pub fn frames(&self) -> usize {
@@ -159,26 +207,35 @@ impl<'r> Panels<'r> {
 
     /// Frame `f` of every panel, labelled, with the heatmap's colour bar.
     pub fn draw(&self, f: usize) -> Result<Image, RenderError> {
-        let max = self.heat.as_ref().map(|h| h.max);
-        let mut panels = Vec::with_capacity(self.seqs.len());
+        let heat = self.heat.as_ref();
+        let on_first = heat.filter(|h| h.own_panel.is_none());
+        let mut panels = Vec::with_capacity(self.seqs.len() + 1);
+        let mut labels: Vec<&str> = self.labels.iter().map(String::as_str).collect();
         for (i, s) in self.seqs.iter().enumerate() {
-            let colors = match (&self.heat, max) {
-                (Some(h), Some(m)) if i == 0 => Some(colormap::colors(&h.errors[f], m)),
-                _ => None,
-            };
+            let colors = on_first
+                .filter(|_| i == 0)
+                .map(|h| colormap::colors(&h.errors[f], h.max));
             panels.push(
                 self.renderer
                     .render(s.frame(f), colors.as_deref(), &self.camera)?,
             );
         }
+        if let Some((h, label)) = heat.and_then(|h| h.own_panel.as_ref().map(|l| (h, l))) {
+            let colors = colormap::colors(&h.errors[f], h.max);
+            let first = self.seqs[0].frame(f);
+            panels.push(self.renderer.render(first, Some(&colors), &self.camera)?);
+            labels.push(label);
+        }
         let img = if self.labelled {
-            let labels: Vec<&str> = self.labels.iter().map(String::as_str).collect();
             Image::side_by_side(&panels, &labels)
         } else {
             panels.remove(0)
         };
-        Ok(match max {
-            Some(m) => colormap::with_colorbar(&img, m),
+        Ok(match heat {
+            Some(h) if h.own_panel.is_some() => {
+                colormap::with_colorbar_titled(&img, h.max, "difference (mm)")
+            }
+            Some(h) => colormap::with_colorbar(&img, h.max),
             None => img,
         })
     }
@@ -209,6 +266,26 @@ impl<'r> Panels<'r> {
                 reason: format!("the sequence has {frames} frames"),
             }),
             (_, HeatmapFrame::Index(f)) => self.draw(f),
+            (Some(h), HeatmapFrame::Largest) => {
+                let (f, mean) = h.largest();
+                let img = self.draw(f)?;
+                let peak = h.errors[f].iter().copied().fold(0.0f32, f32::max);
+                let note = format!(
+                    "frame {f}: the largest mean per-vertex {}, {} mm (max {} mm)",
+                    if h.own_panel.is_some() {
+                        "difference"
+                    } else {
+                        "error"
+                    },
+                    colormap::mm_label(mean * 1000.0),
+                    colormap::mm_label(peak * 1000.0)
+                );
+                Ok(with_caption(&img, &note))
+            }
+            (None, HeatmapFrame::Largest) => Err(RenderError::Input {
+                what: "heatmap frame largest".into(),
+                reason: "there is no heatmap to take the largest frame of".into(),
+            }),
             (None, HeatmapFrame::Mean) => self.draw(0),
         }
     }
@@ -239,6 +316,14 @@ impl<'r> Panels<'r> {
         video::write_video(out, fps, self.frames(), audio, &chunk, tick)?;
         Ok(())
     }
+}
+
+/// `img` above a line of text.
+fn with_caption(img: &Image, text: &str) -> Image {
+    let mut out = Image::new(img.width, img.height + 28, [255, 255, 255]);
+    out.paste(img, 0, 0);
+    out.text(8, img.height + 8, text, 1, [20, 20, 20]);
+    out
 }
 
 /// Refuses a sequence of another length than `first`'s, naming both.
@@ -297,6 +382,7 @@ mod tests {
     fn the_heatmap_frame_is_mean_or_an_index() {
         assert_eq!("mean".parse(), Ok(HeatmapFrame::Mean));
         assert_eq!("12".parse(), Ok(HeatmapFrame::Index(12)));
+        assert_eq!("largest".parse(), Ok(HeatmapFrame::Largest));
         assert!(
             "last"
                 .parse::<HeatmapFrame>()
@@ -353,5 +439,30 @@ mod tests {
             still(moving.clone(), &gt, HeatmapFrame::Mean)
                 != still(moving, &gt, HeatmapFrame::Index(0))
         );
+    }
+
+    #[test]
+    fn the_difference_panel_shows_the_frame_where_the_two_differ_most() {
+        let (r, cam) = renderer();
+        // b moves 3 mm along z a frame, a stays: frame f differs by 3f mm at every vertex.
+        let (a, b) = (square("a.npy", 4, 0.0), square("b.npy", 4, 0.003));
+        let p = Panels::new(&r, cam, vec![a.clone(), b], None)
+            .unwrap()
+            .with_difference(None)
+            .unwrap();
+        let (f, mean) = p.largest_frame().unwrap();
+        assert_eq!(f, 3);
+        assert!((mean - 0.009).abs() < 1e-7, "{mean}");
+        let still = p.still(HeatmapFrame::Largest).unwrap();
+        // Three panels of 32 px and the colour bar (144 px: its title is 15 characters); labels
+        // above, the caption below.
+        assert_eq!((still.width, still.height), (3 * 32 + 144, 28 + 32 + 28));
+        assert!(still == p.still(HeatmapFrame::Largest).unwrap());
+        assert!(still != p.still(HeatmapFrame::Index(0)).unwrap());
+        let one = Panels::new(&r, cam, vec![a], None).unwrap();
+        let e = one.with_difference(None).err().unwrap().to_string();
+        assert!(e.contains("exactly two sequences"), "{e}");
+        let plain = Panels::new(&r, cam, vec![square("c.npy", 2, 0.0)], None).unwrap();
+        assert!(plain.still(HeatmapFrame::Largest).is_err());
     }
 }

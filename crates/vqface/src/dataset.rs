@@ -5,6 +5,7 @@ use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use corpus::batch::{Augment, FaceBatch, Span, eval_spans, resample};
+use corpus::degrade::Degrade;
 use corpus::pauses::{Pauses, pad_face};
 use corpus::{Corpus, FRAME_DIM, Identity, Split, TextGenerator};
 use rand_chacha::ChaCha8Rng;
@@ -148,12 +149,47 @@ fn paused_copies(
     Ok(out)
 }
 
+/// The degraded copies of the training clips `train` (`corpus::degrade`), their features
+/// through the cache, clips in parallel.
+fn degraded_copies(
+    corpus: &Corpus,
+    train: &[usize],
+    degrade: &Degrade,
+    enc: &dyn speech::SpeechEncoder,
+    quiet: bool,
+) -> Result<Vec<(usize, Vec<Vec<f32>>)>> {
+    use rayon::prelude::*;
+    let fc = FeatureCache::new(feature_cache_dir());
+    let what = "speech features of degraded copies";
+    let bar = vqvae2::progress::counter(train.len() * degrade.copies, what, quiet);
+    let out = train
+        .par_iter()
+        .map(|&c| -> Result<(usize, Vec<Vec<f32>>)> {
+            let m = &corpus.clips()[c];
+            let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
+            let mut samples = audio.samples;
+            samples.resize(m.frames * corpus::SAMPLES_PER_FRAME, 0.0);
+            let mut copies = Vec::with_capacity(degrade.copies);
+            for k in 0..degrade.copies {
+                let (_, copy) = degrade.copy(&m.name, k, &samples);
+                copies.push(fc.get(enc, &copy, m.frames)?.data);
+                bar.inc(1);
+            }
+            Ok((c, copies))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    bar.finish_and_clear();
+    Ok(out)
+}
+
 /// One drawn training item.
 struct Drawn<'a> {
     clip: usize,
     positions: Vec<f32>,
     variant: usize,
     paused: Option<&'a Paused>,
+    /// The speech features of the degraded copy it takes, if it takes one.
+    degraded: Option<&'a [f32]>,
 }
 
 /// The corpus in memory, ready for batching.
@@ -177,6 +213,10 @@ pub struct Prepared {
     /// Stage 2's paused copies ([`Prepared::add_pauses`]): per clip, none or its copy.
     pub paused: Vec<Option<Paused>>,
     pub pauses: Pauses,
+    /// Stage 2's degraded copies ([`Prepared::add_degraded`]): per clip, its copies' features
+    /// (none when off).
+    pub degraded: Vec<Vec<Vec<f32>>>,
+    pub degrade: Degrade,
     /// The lip-vertex metric of the corpus's FLAME model, for stage 1's lip term (set by the
     /// caller that knows the model: `None` after [`Prepared::load`]).
     pub lip_metric: Option<Vec<f32>>,
@@ -257,6 +297,8 @@ impl Prepared {
             augment: [cfg.augment1, cfg.augment2],
             paused: Vec::new(),
             pauses: Pauses::default(),
+            degraded: Vec::new(),
+            degrade: Degrade::default(),
             lip_metric: None,
         })
     }
@@ -278,6 +320,23 @@ impl Prepared {
             quiet,
         )? {
             self.paused[c] = Some(p);
+        }
+        Ok(())
+    }
+
+    /// Stage 2's degraded copies of the training clips, as `cfg.degrade` says (nothing when
+    /// off): `cfg.degrade.copies` per clip, their features cached.
+    pub fn add_degraded(&mut self, cfg: &RunConfig, device: &Device, quiet: bool) -> Result<()> {
+        self.degrade = cfg.degrade;
+        self.degraded = vec![Vec::new(); self.frames.len()];
+        if cfg.degrade.is_off() {
+            return Ok(());
+        }
+        let (_, enc) = speech_encoder(cfg.speech, cfg.speech_weights.as_deref(), device)?;
+        let train = &self.split.train;
+        for (c, copies) in degraded_copies(&self.corpus, train, &cfg.degrade, enc.as_ref(), quiet)?
+        {
+            self.degraded[c] = copies;
         }
         Ok(())
     }
@@ -380,6 +439,17 @@ impl Prepared {
                     }
                     _ => None,
                 };
+                let degraded = match self.degraded.get(c) {
+                    Some(copies)
+                        if with_speech
+                            && paused.is_none()
+                            && !copies.is_empty()
+                            && rng.gen_range(0.0..1.0) < self.degrade.share =>
+                    {
+                        Some(copies[rng.gen_range(0..copies.len())].as_slice())
+                    }
+                    _ => None,
+                };
                 let frames = self.frames[c] + paused.map_or(0, |p| p.lead + p.trail);
                 let positions = augment.positions(frames, self.window, rng);
                 let n = self.text_variants[c].len();
@@ -389,6 +459,7 @@ impl Prepared {
                     positions,
                     variant,
                     paused,
+                    degraded,
                 }
             })
             .collect()
@@ -418,7 +489,11 @@ impl Prepared {
             drawn
                 .iter()
                 .map(|d| {
-                    let src = d.paused.map_or(&self.speech[d.clip], |p| &p.speech);
+                    let src = match (d.paused, d.degraded) {
+                        (Some(p), _) => &p.speech,
+                        (None, Some(copy)) => copy,
+                        (None, None) => &self.speech[d.clip],
+                    };
                     resample(src, self.speech_dim, &d.positions)
                 })
                 .collect()

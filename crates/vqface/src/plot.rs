@@ -90,20 +90,27 @@ pub fn plot(series: &[(&str, Vec<(f64, f64)>)], title: &str, path: &Path) -> Res
     for (k, (name, s)) in series.iter().enumerate() {
         let c = COLORS[k % COLORS.len()];
         img.text(w - m - 160, m + 14 * k, name, 1, c);
-        for pair in s.windows(2) {
-            let (ax, ay, bx, by) = (px(pair[0].0), py(pair[0].1), px(pair[1].0), py(pair[1].1));
-            let n = ((bx - ax).abs().max((by - ay).abs()) as usize).max(1);
-            for i in 0..=n {
-                let t = i as f64 / n as f64;
-                let (x, y) = (ax + (bx - ax) * t, ay + (by - ay) * t);
-                if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
-                    img.set(x as usize, y as usize, c);
-                }
-            }
-        }
+        let pixels: Vec<(f64, f64)> = s.iter().map(|p| (px(p.0), py(p.1))).collect();
+        polyline(&mut img, &pixels, c);
     }
     img.save_png(path)?;
     Ok(())
+}
+
+/// Joins points given in pixels with one-pixel lines; what falls outside `img` is left out.
+pub fn polyline(img: &mut Image, pts: &[(f64, f64)], c: [u8; 3]) {
+    let (w, h) = (img.width, img.height);
+    for pair in pts.windows(2) {
+        let ((ax, ay), (bx, by)) = (pair[0], pair[1]);
+        let n = ((bx - ax).abs().max((by - ay).abs()) as usize).max(1);
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            let (x, y) = (ax + (bx - ax) * t, ay + (by - ay) * t);
+            if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
+                img.set(x as usize, y as usize, c);
+            }
+        }
+    }
 }
 
 /// `loss.png` beside a stage's `log.csv`.

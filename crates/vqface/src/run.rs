@@ -59,6 +59,10 @@ pub struct RunConfig {
     /// runs written before it existed).
     #[serde(default)]
     pub pauses: corpus::pauses::Pauses,
+    /// Stage 2's training items on degraded copies of their speech (room, noise, band,
+    /// level; off in runs written before it existed).
+    #[serde(default)]
+    pub degrade: corpus::degrade::Degrade,
     /// The FLAME model and lip vertex list stage 1's lip-vertex term was computed from
     /// (`train --flame --lips`; `None`: the synthetic head's), so that runs made from this
     /// file (`--config`, Table 2's variants) use the same.
@@ -92,6 +96,7 @@ impl RunConfig {
             a.validate().map_err(|e| format!("stage {stage}: {e}"))?;
         }
         self.pauses.validate()?;
+        self.degrade.validate()?;
         for (stage, t) in [(1, &self.train1), (2, &self.train2)] {
             if !(0.0..1.0).contains(&t.cooldown) {
                 return Err(format!(

@@ -281,6 +281,7 @@ fn from_flags(a: &TrainRequest) -> Result<RunConfig> {
         augment2,
         // Off in every preset: README "Silence" (they did not make the face still on silence).
         pauses: corpus::pauses::Pauses::default(),
+        degrade: corpus::degrade::Degrade::default(),
         flame: a.flame.clone(),
         lips: a.lips.clone(),
     })
@@ -367,6 +368,7 @@ pub fn train(a: &TrainRequest) -> Result<PathBuf> {
     let mut data = Prepared::load(&cfg, &dir, &device, stages[1], a.quiet)?;
     if stages[1] {
         data.add_pauses(&cfg, &device, a.quiet)?;
+        data.add_degraded(&cfg, &device, a.quiet)?;
     }
     if stages[0] && cfg.stage1.w_lip > 0.0 {
         data.lip_metric = Some(lip_metric(cfg.flame.as_deref(), cfg.lips.as_deref())?);

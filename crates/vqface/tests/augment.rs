@@ -39,6 +39,7 @@ fn config(augment: Augment) -> RunConfig {
         augment1: augment,
         augment2: augment,
         pauses: Default::default(),
+        degrade: Default::default(),
         flame: None,
         lips: None,
     }
@@ -157,6 +158,55 @@ fn paused_items_are_the_clip_held_at_its_ends_with_the_copy_s_speech() {
     assert_eq!(host(off.speech), host(plain.speech));
 }
 
+/// With degraded copies, a stage-2 item that takes one has its clip's face and one of the
+/// clip's copies' speech at the same positions; none are drawn in stage 1 or when off; a
+/// paused item is never also degraded.
+#[test]
+fn degraded_items_take_one_of_their_clip_s_copies_at_the_clip_s_positions() {
+    use corpus::degrade::Degrade;
+    let device = Device::flex();
+    let mut data = prepared(Augment::default(), &device);
+    let items: Vec<usize> = (0..data.split.train.len().min(12)).collect();
+    let plain = Stage2Data::train_batch(&data, &items, &mut ChaCha8Rng::seed_from_u64(4), &device);
+    data.degrade = Degrade {
+        share: 1.0,
+        ..Degrade::default()
+    };
+    data.degraded = vec![Vec::new(); data.frames.len()];
+    for &c in &data.split.train.clone() {
+        // Copy k's "speech" is the face plus 1000 (k + 1): which copy was taken can be read off.
+        let copy = |k: usize| {
+            data.faces[c]
+                .iter()
+                .map(|x| x + 1000.0 * (k + 1) as f32)
+                .collect()
+        };
+        data.degraded[c] = vec![copy(0), copy(1)];
+    }
+    let b = Stage2Data::train_batch(&data, &items, &mut ChaCha8Rng::seed_from_u64(4), &device);
+    let tp = b.stage1.face.dims()[1];
+    let (face, speech) = (host(b.stage1.face), host(b.speech));
+    let mut taken = [0; 2];
+    for (k, &i) in items.iter().enumerate() {
+        let n = data.frames[data.split.train[i]] * FRAME_DIM;
+        let (f, s) = (
+            &face[k * tp * FRAME_DIM..][..n],
+            &speech[k * tp * FRAME_DIM..][..n],
+        );
+        let offset = s[0] - f[0];
+        let which = (offset / 1000.0).round() as usize - 1;
+        taken[which] += 1;
+        assert!(f.iter().zip(s).all(|(a, b)| (b - a - offset).abs() < 1e-3));
+    }
+    assert!(taken[0] > 0 && taken[1] > 0, "both copies drawn: {taken:?}");
+    assert_eq!(b.stage1.lengths, plain.stage1.lengths);
+    let s1 = Stage1Data::train_batch(&data, &items, &mut ChaCha8Rng::seed_from_u64(4), &device);
+    assert_eq!(host(s1.face), host(plain.stage1.face));
+    data.degrade.share = 0.0;
+    let off = Stage2Data::train_batch(&data, &items, &mut ChaCha8Rng::seed_from_u64(4), &device);
+    assert_eq!(host(off.speech), host(plain.speech));
+}
+
 #[test]
 fn without_augmentation_a_training_item_is_its_clip_exactly() {
     let device = Device::flex();
@@ -223,12 +273,19 @@ fn a_run_file_with_out_of_range_settings_is_refused_naming_the_file() {
         msg.contains("run.json") && msg.contains("pauses.share -0.1"),
         "{msg}"
     );
-    // In range, it reads back as written; a run.json written before pauses existed reads
-    // with them off.
+    let msg = refusal(&|c| c.degrade.copies = 9);
+    assert!(
+        msg.contains("run.json") && msg.contains("degrade.copies 9"),
+        "{msg}"
+    );
+    // In range, it reads back as written; a run.json written before pauses and degraded
+    // copies existed reads with them off.
     let mut old = serde_json::to_value(config(Augment::default())).unwrap();
     old.as_object_mut().unwrap().remove("pauses");
+    old.as_object_mut().unwrap().remove("degrade");
     std::fs::write(&path, old.to_string()).unwrap();
-    assert!(RunConfig::read(&path).unwrap().pauses.is_off());
+    let read = RunConfig::read(&path).unwrap();
+    assert!(read.pauses.is_off() && read.degrade.is_off());
     let cfg = config(Augment {
         stretch: 0.15,
         shift: 7,

@@ -23,9 +23,11 @@ mod context;
 mod figure;
 mod measure;
 mod published;
+mod recordings;
 mod rows;
 mod silence;
 mod speed;
+mod strip;
 mod table2;
 mod tables;
 
@@ -41,6 +43,9 @@ use speed::*;
 use tables::*;
 
 pub use measure::{ClipResult, CodeSummary, Measured, SyncSummary};
+pub use recordings::{
+    Follow, MAX_LAG, Recording, Recordings, Summary, follow, recordings_text, summary,
+};
 pub use rows::{Part, Row, RowKey, RowSource, Seeds, Speed, find};
 pub use silence::{NOISE_DBFS, QUIET_SECONDS, Quiet, Silence, silence_text};
 pub use table2::{Table2, table2};
@@ -181,4 +186,20 @@ pub fn table1(run: &Path, a: &EvalOptions) -> Result<Table1> {
         measured: m,
         control_markdown,
     })
+}
+
+/// The recordings study of `run` (real speech without 3D ground truth, [`recordings`]):
+/// writes `recordings.json`, `recordings.md` and the frame strip `recordings.png`.
+pub fn recordings(run: &Path, files: &[PathBuf], a: &EvalOptions) -> Result<Recordings> {
+    a.check()?;
+    let cx = EvalContext::load(run, a)?;
+    let r = recordings::measure_recordings(&cx, files)?;
+    let json = run.join("recordings.json");
+    crate::assets::write_file(&json, &serde_json::to_vec_pretty(&r)?)?;
+    crate::assets::write_file(&run.join("recordings.md"), recordings_text(&r).as_bytes())?;
+    eprintln!("wrote {} and recordings.md", json.display());
+    if let Some(i) = strip::pick(&r.recordings) {
+        strip::write_strip(&cx, &r.recordings[i], &run.join("recordings.png"))?;
+    }
+    Ok(r)
 }

@@ -65,12 +65,12 @@ fn quiet_inputs() -> Vec<(String, Vec<f32>)> {
 }
 
 /// The jaw opening channel of `(T, 103)` parameters.
-fn jaw(params: &[f32]) -> Vec<f64> {
+pub(super) fn jaw(params: &[f32]) -> Vec<f64> {
     metrics::sync::channel(params, FRAME_DIM, JAW_OPEN)
 }
 
 /// Clip `c`'s rest jaw: its ground truth's jaw opening at its last frame.
-fn rest_jaw(cx: &EvalContext<'_>, c: usize) -> f64 {
+pub(super) fn rest_jaw(cx: &EvalContext<'_>, c: usize) -> f64 {
     jaw(&cx.data.faces[c]).last().copied().unwrap_or(0.0)
 }
 
@@ -137,7 +137,25 @@ pub(super) fn silence(cx: &EvalContext<'_>) -> Result<Silence> {
 }
 
 /// The first sample for clip `c`'s condition on `speech` features, seeded as its clip.
-fn generate(cx: &EvalContext<'_>, c: usize, speech: &[f32], frames: usize) -> Result<Vec<f32>> {
+pub(super) fn generate(
+    cx: &EvalContext<'_>,
+    c: usize,
+    speech: &[f32],
+    frames: usize,
+) -> Result<Vec<f32>> {
+    let seed = pipeline::clip_seed(cx.a.seed, &cx.data.corpus.clips()[c].name);
+    generate_seeded(cx, c, speech, frames, seed)
+}
+
+/// The first sample for clip `c`'s condition (its subject and evaluation sentence) on
+/// `speech` features, from `seed`.
+pub(super) fn generate_seeded(
+    cx: &EvalContext<'_>,
+    c: usize,
+    speech: &[f32],
+    frames: usize,
+    seed: u64,
+) -> Result<Vec<f32>> {
     let meta = &cx.data.corpus.clips()[c];
     let ids = pipeline::identity_vector(&cx.cfg, Some(&meta.subject));
     let request = vqvae2::Request {
@@ -146,14 +164,13 @@ fn generate(cx: &EvalContext<'_>, c: usize, speech: &[f32], frames: usize) -> Re
         identity: &ids,
         text: vqvae2::TextInput::Clip(&cx.data.text_variants[c][0]),
     };
-    let seed = pipeline::clip_seed(cx.a.seed, &meta.name);
     let mut out = (cx.generator)
         .generate(&request, 1, seed, &cx.device)
         .with_context(|| meta.name.clone())?;
     Ok(out.swap_remove(0))
 }
 
-fn mean(x: &[f64]) -> f64 {
+pub(super) fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len().max(1) as f64
 }
 
