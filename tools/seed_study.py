@@ -35,16 +35,25 @@ def load(path):
         return json.load(f)
 
 
+# Table 1's row name of each variant (`vqface::eval::rows::variant_label`).
+VARIANT_ROWS = {"full": "full", "no-st": "without s,t", "no-qtop": "without Q_top",
+                "no-st-qtop": "without s,t,Q_top"}
+
+
 def measure(run):
     """One run's figures, from the files `eval --table1` wrote into it."""
     table = load(os.path.join(run, "table1.json"))
     row = {r["model"]: r for r in table}
-    model, stage1, mean = row["vqface, full"], row["stage-1 reconstruction"], row["mean face"]
+    cfg = load(os.path.join(run, "run.json"))
+    variant = cfg.get("stage1", {}).get("variant", "full")
+    name = "vqface, " + VARIANT_ROWS.get(variant, variant)
+    if name not in row:
+        sys.exit(f"seed_study: {run}/table1.json has no row {name!r} (run.json: variant {variant})")
+    model, stage1, mean = row[name], row["stage-1 reconstruction"], row["mean face"]
     sync = load(os.path.join(run, "lip_sync.json"))["sync"]
     jaw = next(s for s in sync if s["part"] == "test" and s["source"].startswith("vqface"))
     control = load(os.path.join(run, "controllability.json"))
     quiet = load(os.path.join(run, "silence.json"))["quiet"]
-    cfg = load(os.path.join(run, "run.json"))
     return {
         "run": run,
         "seeds": [cfg["train1"]["seed"], cfg["train2"]["seed"]],

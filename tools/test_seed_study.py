@@ -9,13 +9,15 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def run(root, name, seed, mve, lve, s1, jaw, swaps, silence):
+def run(root, name, seed, mve, lve, s1, jaw, swaps, silence, variant=None):
     d = os.path.join(root, name)
     os.makedirs(d)
     w = lambda f, v: json.dump(v, open(os.path.join(d, f), "w"))
+    label = {None: "full", "no-qtop": "without Q_top"}[variant]
     w("table1.json", [
         {"model": "paper, full", "mve": 1.0, "lve": 1.0, "diversity": 1.0},
-        {"model": "vqface, full", "mve": mve, "lve": lve, "diversity": 5e-5},
+        {"model": "vqface, full, unseen voice", "mve": 9.0, "lve": 9.0, "diversity": 5e-5},
+        {"model": f"vqface, {label}", "mve": mve, "lve": lve, "diversity": 5e-5},
         {"model": "stage-1 reconstruction", "mve": 1.0, "lve": s1, "diversity": None},
         {"model": "mean face", "mve": 8e-4, "lve": 4e-5, "diversity": None},
     ])
@@ -27,7 +29,10 @@ def run(root, name, seed, mve, lve, s1, jaw, swaps, silence):
     w("controllability.json", {"emotion_swap_success": swaps, "emotion_own_sentence": 0.9,
                                "subject_swap_success": 1.0})
     w("silence.json", {"quiet": [{"jaw_std_ratio": silence}, {"jaw_std_ratio": silence / 2}]})
-    w("run.json", {"train1": {"seed": seed}, "train2": {"seed": seed}})
+    cfg = {"train1": {"seed": seed}, "train2": {"seed": seed}}
+    if variant:
+        cfg["stage1"] = {"variant": variant}
+    w("run.json", cfg)
     return d
 
 
@@ -56,7 +61,19 @@ def main():
         md = open(out + ".md").read()
         assert "| **mean** |" in md and "model MVE ÷ mean face: mean ≤ 0.52, worst ≤ 0.52: MISSED" in md, md
         assert doc["machine"]["best_path"] in ("avx512", "avx2", "portable")
-    print("seed_study: mean and worst against hand values")
+        # A Table 2 variant's runs are read from their own row (once a KeyError).
+        c = run(root, "c", 11, 3.6e-4, 1.2e-5, 0.7e-5, 0.8, 0.7, 0.3, variant="no-qtop")
+        r = subprocess.run([sys.executable, os.path.join(HERE, "seed_study.py"), out + "q", c],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        q = json.load(open(out + "q.json"))["summary"]
+        assert abs(q["mve"]["mean"] - 0.45) < 1e-12, q["mve"]
+        # A table without the run's row is refused by name.
+        json.dump([{"model": "mean face", "mve": 1, "lve": 1}], open(os.path.join(c, "table1.json"), "w"))
+        r = subprocess.run([sys.executable, os.path.join(HERE, "seed_study.py"), out + "q", c],
+                           capture_output=True, text=True)
+        assert r.returncode != 0 and "no row 'vqface, without Q_top'" in r.stderr, r.stderr
+    print("seed_study: mean and worst against hand values, any variant")
 
 
 if __name__ == "__main__":

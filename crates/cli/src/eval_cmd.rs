@@ -22,6 +22,11 @@ pub struct EvalArgs {
     /// order). Writes RUN/recordings.json, .md and the frame strip recordings.png.
     #[arg(long, num_args = 1..)]
     recordings: Vec<PathBuf>,
+    /// What each codebook level carries: stage 1's codes of the ground truth against emotion,
+    /// intensity and subject, how long a code lasts, and the test clips decoded with a level
+    /// held at one code. Writes RUN/codes.json and codes.md.
+    #[arg(long)]
+    codes: bool,
     #[command(flatten)]
     run: RunArgs,
     /// For --table2: run directories of the variants (each run.json names its variant).
@@ -106,8 +111,8 @@ impl From<EvalOptionArgs> for EvalOptions {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    if !a.table1 && !a.table2 && a.recordings.is_empty() {
-        bail!("say what to evaluate: --table1, --table2 and/or --recordings FILE...");
+    if !a.table1 && !a.table2 && !a.codes && a.recordings.is_empty() {
+        bail!("say what to evaluate: --table1, --table2, --codes and/or --recordings FILE...");
     }
     // Each table's options without it would be taken and not used.
     let o = &a.options;
@@ -143,6 +148,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         if let Some(s) = &t.seeds_order {
             println!("\n{s}");
         }
+    }
+    if a.codes {
+        print!("\n{}", eval::levels_text(&eval::codes(&run, &options)?));
     }
     if !a.recordings.is_empty() {
         let files = audio_files(&a.recordings)?;

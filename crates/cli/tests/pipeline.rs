@@ -52,6 +52,21 @@ fn regenerate(run: &Path, clip: &serde_json::Value, extra: &[&str], out: &Path) 
     NpyArray::read(out.join("params.npy")).unwrap()
 }
 
+/// 16-bit PCM WAV of interleaved `samples`.
+fn write_wav(path: &Path, sample_rate: u32, channels: u16, samples: &[i16]) {
+    let spec = hound::WavSpec {
+        channels,
+        sample_rate,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(path, spec).unwrap();
+    for &v in samples {
+        w.write_sample(v).unwrap();
+    }
+    w.finalize().unwrap();
+}
+
 /// The JSON chunk of a binary glTF, after checking the container.
 fn glb_json(path: &Path) -> serde_json::Value {
     let b = std::fs::read(path).unwrap();
@@ -83,18 +98,11 @@ fn recordings_follow_generate(run: &Path, clip: &serde_json::Value, dir: &Path) 
     let flac = corpus.join(format!("audio/{}.flac", clip["clip"].as_str().unwrap()));
     let speech = speech::load(&flac, 8000).unwrap().samples;
     let wav = dir.join("take-1.wav");
-    let spec = hound::WavSpec {
-        channels: 1,
-        sample_rate: 8000,
-        bits_per_sample: 16,
-        sample_format: hound::SampleFormat::Int,
-    };
-    let mut w = hound::WavWriter::create(&wav, spec).unwrap();
     let pad = vec![0.0f32; 6400];
-    for x in pad.iter().chain(&speech).chain(&pad) {
-        w.write_sample((x * 32767.0) as i16).unwrap();
-    }
-    w.finalize().unwrap();
+    let take: Vec<i16> = (pad.iter().chain(&speech).chain(&pad))
+        .map(|x| (x * 32767.0) as i16)
+        .collect();
+    write_wav(&wav, 8000, 1, &take);
     cli_line("eval --recordings {} --run {} --quiet", &[&wav, run]);
     let rec = json(&run.join("recordings.json"));
     assert!(run.join("recordings.md").is_file() && run.join("recordings.png").is_file());
@@ -140,6 +148,39 @@ fn recordings_follow_generate(run: &Path, clip: &serde_json::Value, dir: &Path) 
         .map(|x| x.as_f64().unwrap() as f32)
         .collect();
     assert_eq!(jaw, measured, "eval --recordings and generate differ");
+}
+
+/// `eval --codes`: both levels against the three labels, and its intact reconstruction is
+/// Table 1's stage-1 reconstruction row, to the digit.
+fn codes_measure_the_stage1_reconstruction(run: &Path, rows: &[serde_json::Value]) {
+    cli_line("eval --codes --run {} --quiet", &[run]);
+    let c = json(&run.join("codes.json"));
+    let levels = c["levels"].as_array().unwrap();
+    let names: Vec<&str> = levels
+        .iter()
+        .map(|l| l["level"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["top", "bottom"]);
+    for l in levels {
+        let labels: Vec<&str> = (l["carried"].as_array().unwrap().iter())
+            .map(|x| x["label"].as_str().unwrap())
+            .collect();
+        assert_eq!(labels, ["emotion", "intensity", "subject"]);
+        for x in l["carried"].as_array().unwrap() {
+            let u = x["uncertainty"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&u), "{x}");
+        }
+        assert!(l["without"]["mve"].as_f64().unwrap() > 0.0);
+    }
+    let rec = rows
+        .iter()
+        .find(|r| r["model"] == "stage-1 reconstruction")
+        .unwrap();
+    let (a, b) = (
+        c["intact"]["mve"].as_f64().unwrap(),
+        rec["mve"].as_f64().unwrap(),
+    );
+    assert!((a - b).abs() <= 1e-12 * b, "intact {a}, Table 1 {b}");
 }
 
 #[test]
@@ -293,6 +334,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         assert!(run.join(f).is_file(), "missing {f}");
     }
     recordings_follow_generate(&run, &per_clip[0], r);
+    codes_measure_the_stage1_reconstruction(&run, rows);
 
     // Table 2 trains the three missing variants beside the run (same recipe) and measures all four.
     cli_line(
@@ -387,19 +429,11 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     // exercise decoding and resampling.
     let out = r.join("gen");
     let wav = r.join("speech.wav");
-    let spec = hound::WavSpec {
-        channels: 2,
-        sample_rate: 44_100,
-        bits_per_sample: 16,
-        sample_format: hound::SampleFormat::Int,
-    };
-    let mut w = hound::WavWriter::create(&wav, spec).unwrap();
-    for i in 0..(3.3 * 44_100.0) as usize {
-        let v = ((i as f32 * 0.05).sin() * 8000.0 * ((i / 4000) % 2) as f32) as i16;
-        w.write_sample(v).unwrap();
-        w.write_sample(v).unwrap();
-    }
-    w.finalize().unwrap();
+    let stereo: Vec<i16> = (0..(3.3 * 44_100.0) as usize)
+        .map(|i| ((i as f32 * 0.05).sin() * 8000.0 * ((i / 4000) % 2) as f32) as i16)
+        .flat_map(|v| [v, v])
+        .collect();
+    write_wav(&wav, 44_100, 2, &stereo);
     let o = cli(&[
         "generate",
         "--run",

@@ -19,6 +19,7 @@
 // Index loops read more clearly than iterator chains in the numeric kernels here.
 #![allow(clippy::needless_range_loop)]
 
+pub mod info;
 pub mod loudness;
 pub mod probe;
 pub mod sync;

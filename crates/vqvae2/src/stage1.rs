@@ -288,6 +288,41 @@ impl Stage1 {
         (e.z_top, e.z_bottom)
     }
 
+    /// The decoder on given codes: `top (B, T/16)` (ignored without the top level) and
+    /// `bottom (B, T/8)` at `batch`'s padded lengths → `(B, T, 103)`. With the arg-min codes of
+    /// [`Stage1::forward`] this is its reconstruction; with others it shows what a level carries
+    /// (one code everywhere: what is left without it).
+    pub fn decode_codes(
+        &self,
+        batch: &Batch,
+        top: Option<Tensor<2, Int>>,
+        bottom: Tensor<2, Int>,
+    ) -> Tensor<3> {
+        crate::in_pool(|| {
+            let [b, t, _] = batch.face.dims();
+            let device = batch.face.device();
+            let lengths: Vec<usize> = batch.lengths.iter().map(|&l| l.min(t)).collect();
+            let masks = Masks::new(&lengths, Self::padded_len(t), &device);
+            let look = |q: &Quantizer, codes: Tensor<2, Int>| {
+                let [n, k] = codes.dims();
+                let v = q.lookup(codes.reshape([n * k]));
+                let d = v.dims()[1];
+                v.reshape([n, k, d])
+            };
+            let q_top = match (&self.quantizers.top, top) {
+                (Some(q), Some(c)) => Some(look(q, c)),
+                _ => None,
+            };
+            let q_bottom = look(&self.quantizers.bottom, bottom);
+            let text = Text::Clip(batch.text.clone());
+            let y =
+                (self.decoder).forward(q_top.as_ref(), &q_bottom, &masks, &batch.identity, &text);
+            let recon = self.denormalize(y);
+            let fd = recon.dims()[2];
+            recon.slice([0..b, 0..t, 0..fd])
+        })
+    }
+
     /// Full pass with arg-min codes and the stage-1 loss (on rayon's pool: [`crate::in_pool`]).
     pub fn forward(&self, batch: &Batch) -> Stage1Output {
         crate::in_pool(|| self.forward_here(batch))

@@ -57,6 +57,39 @@ fn shapes_for_any_length_and_every_variant() {
     }
 }
 
+/// Decoding the forward pass's own arg-min codes gives its reconstruction; other codes give
+/// another face (what `eval --codes` ablates a level with).
+#[test]
+fn decoding_the_argmin_codes_is_the_reconstruction() {
+    let _rng = seeded();
+    let device = Device::flex();
+    for variant in [Variant::Full, Variant::NoQtop] {
+        let c = Stage1Config::tiny().with_variant(variant);
+        let m = c.init(&device);
+        let b = batch(&c, 2, 37, vec![37, 30], &device);
+        let out = m.forward(&b);
+        let again = m.decode_codes(&b, out.top_codes.clone(), out.bottom_codes.clone());
+        let (want, got) = (host(out.recon), host(again));
+        let diff = want
+            .iter()
+            .zip(&got)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(diff <= 1e-5, "{variant:?}: {diff}");
+        let zeros = out.bottom_codes.clone().zeros_like();
+        let other = host(m.decode_codes(&b, out.top_codes.clone(), zeros));
+        let moved = want
+            .iter()
+            .zip(&other)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(
+            moved > 1e-3,
+            "{variant:?}: one code everywhere changed nothing"
+        );
+    }
+}
+
 #[test]
 fn valid_frames_do_not_depend_on_padding() {
     let _rng = seeded();

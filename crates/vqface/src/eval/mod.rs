@@ -21,6 +21,7 @@ mod baseline;
 mod codes;
 mod context;
 mod figure;
+mod levels;
 mod measure;
 mod published;
 mod recordings;
@@ -42,6 +43,7 @@ use silence::*;
 use speed::*;
 use tables::*;
 
+pub use levels::{Carried, Level, Levels, SHUFFLES, levels_text};
 pub use measure::{ClipResult, CodeSummary, Measured, SyncSummary};
 pub use recordings::{
     Follow, MAX_LAG, Recording, Recordings, Summary, follow, recordings_text, summary,
@@ -202,4 +204,16 @@ pub fn recordings(run: &Path, files: &[PathBuf], a: &EvalOptions) -> Result<Reco
         strip::write_strip(&cx, &r.recordings[i], &run.join("recordings.png"))?;
     }
     Ok(r)
+}
+
+/// What each codebook level of `run` carries ([`levels`]): writes `codes.json` and `codes.md`.
+pub fn codes(run: &Path, a: &EvalOptions) -> Result<Levels> {
+    a.check()?;
+    let cx = EvalContext::load(run, a)?;
+    let l = levels::levels(&cx)?;
+    let json = run.join("codes.json");
+    crate::assets::write_file(&json, &serde_json::to_vec_pretty(&l)?)?;
+    crate::assets::write_file(&run.join("codes.md"), levels_text(&l).as_bytes())?;
+    eprintln!("wrote {} and codes.md", json.display());
+    Ok(l)
 }
