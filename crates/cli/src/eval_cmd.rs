@@ -129,6 +129,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let options = EvalOptions::from(a.options);
     options.check()?;
+    // Checked before the run is looked for and loaded.
+    let recordings = audio_files(&a.recordings)?;
     let run = vqface::run::RunChoice::from(a.run).resolve()?;
     if a.table1 {
         let t = eval::table1(&run, &options)?;
@@ -152,9 +154,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if a.codes {
         print!("\n{}", eval::levels_text(&eval::codes(&run, &options)?));
     }
-    if !a.recordings.is_empty() {
-        let files = audio_files(&a.recordings)?;
-        let r = eval::recordings(&run, &files, &options)?;
+    if !recordings.is_empty() {
+        let r = eval::recordings(&run, &recordings, &options)?;
         print!("\n{}", eval::recordings_text(&r));
     }
     Ok(())

@@ -834,6 +834,20 @@ fn generate_and_eval_fail_clearly_without_a_run() {
         err.contains("no run directory") || err.contains("no runs"),
         "{err}"
     );
+    // --recordings: a missing file, and a folder without audio, by name (before any run).
+    let empty = runs.path().join("no-audio");
+    std::fs::create_dir_all(&empty).unwrap();
+    std::fs::write(empty.join("notes.txt"), "not audio").unwrap();
+    for (arg, want) in [
+        (
+            Path::new("/nonexistent-take.wav"),
+            "/nonexistent-take.wav: no such file or folder",
+        ),
+        (empty.as_path(), "the folder has no audio files"),
+    ] {
+        let line = "eval --recordings {} --runs {}";
+        common::refused(&common::line_args(line, &[arg, runs.path()]), &[want]);
+    }
     let line = "generate --run {} --audio /nonexistent.wav --text A --out {}";
     common::refused(
         &common::line_args(line, &[runs.path(), runs.path()]),
