@@ -7,6 +7,7 @@ use common::s;
 use flame::npy::NpyArray;
 
 mod common;
+mod studies;
 
 /// [`cli`] with its arguments written as one command line (see [`common::line_args`]).
 fn cli_line(line: &str, paths: &[&Path]) -> std::process::Output {
@@ -52,21 +53,6 @@ fn regenerate(run: &Path, clip: &serde_json::Value, extra: &[&str], out: &Path) 
     NpyArray::read(out.join("params.npy")).unwrap()
 }
 
-/// 16-bit PCM WAV of interleaved `samples`.
-fn write_wav(path: &Path, sample_rate: u32, channels: u16, samples: &[i16]) {
-    let spec = hound::WavSpec {
-        channels,
-        sample_rate,
-        bits_per_sample: 16,
-        sample_format: hound::SampleFormat::Int,
-    };
-    let mut w = hound::WavWriter::create(path, spec).unwrap();
-    for &v in samples {
-        w.write_sample(v).unwrap();
-    }
-    w.finalize().unwrap();
-}
-
 /// The JSON chunk of a binary glTF, after checking the container.
 fn glb_json(path: &Path) -> serde_json::Value {
     let b = std::fs::read(path).unwrap();
@@ -88,99 +74,6 @@ fn eval_sample(run: &Path, model: &str, name: &str) -> NpyArray {
         .join(model)
         .join(format!("{name}.npy"));
     NpyArray::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-/// `eval --recordings` on a made-up "recording": a test clip's speech at 8 kHz with 0.8 s of
-/// silence before and after it. The jaw it measured is what `generate` gives for the same file,
-/// condition and seed, and the silences are found as pauses.
-fn recordings_follow_generate(run: &Path, clip: &serde_json::Value, dir: &Path) {
-    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/synthetic_talking_corpus");
-    let flac = corpus.join(format!("audio/{}.flac", clip["clip"].as_str().unwrap()));
-    let speech = speech::load(&flac, 8000).unwrap().samples;
-    let wav = dir.join("take-1.wav");
-    let pad = vec![0.0f32; 6400];
-    let take: Vec<i16> = (pad.iter().chain(&speech).chain(&pad))
-        .map(|x| (x * 32767.0) as i16)
-        .collect();
-    write_wav(&wav, 8000, 1, &take);
-    cli_line("eval --recordings {} --run {} --quiet", &[&wav, run]);
-    let rec = json(&run.join("recordings.json"));
-    assert!(run.join("recordings.md").is_file() && run.join("recordings.png").is_file());
-    let one = &rec["recordings"][0];
-    assert_eq!(rec["recordings"].as_array().unwrap().len(), 1);
-    let test_clips = rec["corpus_truth"]["sequences"].as_u64().unwrap();
-    assert!(test_clips > 0 && rec["corpus_generated"]["sequences"] == test_clips);
-    // 0.8 s = 20 frames each side, less 2 frames at each end of each pause.
-    let pauses = one["follow"]["pause_frames"].as_u64().unwrap();
-    assert!((32..=40).contains(&pauses), "{pauses} pause frames");
-    let frames = one["follow"]["frames"].as_u64().unwrap() as usize;
-    let seconds = one["seconds"].as_f64().unwrap();
-    assert_eq!(frames, (seconds * 25.0).round() as usize);
-    let seed = one["seed"].as_u64().unwrap().to_string();
-    let (text, subject) = (
-        one["text"].as_str().unwrap(),
-        one["subject"].as_str().unwrap(),
-    );
-    let out = dir.join("regen-recording");
-    cli(&[
-        "generate",
-        "--run",
-        s(run),
-        "--audio",
-        s(&wav),
-        "--text",
-        text,
-        "--subject",
-        subject,
-        "--seed",
-        &seed,
-        "--out",
-        s(&out),
-    ]);
-    let params = NpyArray::read(out.join("params.npy"))
-        .unwrap()
-        .to_f32()
-        .unwrap();
-    let jaw: Vec<f32> = params.chunks_exact(103).map(|f| f[100]).collect();
-    // The JSON holds the f32 jaw as f64; serde_json parses it back to within an f64 ulp,
-    // which rounds to the same f32.
-    let measured: Vec<f32> = (one["jaw"].as_array().unwrap().iter())
-        .map(|x| x.as_f64().unwrap() as f32)
-        .collect();
-    assert_eq!(jaw, measured, "eval --recordings and generate differ");
-}
-
-/// `eval --codes`: both levels against the three labels, and its intact reconstruction is
-/// Table 1's stage-1 reconstruction row, to the digit.
-fn codes_measure_the_stage1_reconstruction(run: &Path, rows: &[serde_json::Value]) {
-    cli_line("eval --codes --run {} --quiet", &[run]);
-    let c = json(&run.join("codes.json"));
-    let levels = c["levels"].as_array().unwrap();
-    let names: Vec<&str> = levels
-        .iter()
-        .map(|l| l["level"].as_str().unwrap())
-        .collect();
-    assert_eq!(names, ["top", "bottom"]);
-    for l in levels {
-        let labels: Vec<&str> = (l["carried"].as_array().unwrap().iter())
-            .map(|x| x["label"].as_str().unwrap())
-            .collect();
-        assert_eq!(labels, ["emotion", "intensity", "subject"]);
-        for x in l["carried"].as_array().unwrap() {
-            let u = x["uncertainty"].as_f64().unwrap();
-            assert!((0.0..=1.0).contains(&u), "{x}");
-        }
-        assert!(l["without"]["mve"].as_f64().unwrap() > 0.0);
-    }
-    let rec = rows
-        .iter()
-        .find(|r| r["model"] == "stage-1 reconstruction")
-        .unwrap();
-    let (a, b) = (
-        c["intact"]["mve"].as_f64().unwrap(),
-        rec["mve"].as_f64().unwrap(),
-    );
-    assert!((a - b).abs() <= 1e-12 * b, "intact {a}, Table 1 {b}");
 }
 
 #[test]
@@ -333,8 +226,8 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     for f in ["fig3_motion_mean.png", "fig3_motion_std.png"] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
-    recordings_follow_generate(&run, &per_clip[0], r);
-    codes_measure_the_stage1_reconstruction(&run, rows);
+    studies::recordings_follow_generate(&run, &per_clip[0], r);
+    studies::codes_measure_the_stage1_reconstruction(&run, rows);
 
     // Table 2 trains the three missing variants beside the run (same recipe) and measures all four.
     cli_line(
@@ -433,7 +326,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         .map(|i| ((i as f32 * 0.05).sin() * 8000.0 * ((i / 4000) % 2) as f32) as i16)
         .flat_map(|v| [v, v])
         .collect();
-    write_wav(&wav, 44_100, 2, &stereo);
+    common::write_wav(&wav, 44_100, 2, &stereo);
     let o = cli(&[
         "generate",
         "--run",

@@ -183,16 +183,16 @@ impl Recipe {
     /// room's response and the noise.
     pub fn apply(&self, audio: &[f32], rng: &mut impl Rng) -> Vec<f32> {
         let mut x: Vec<f64> = audio.iter().map(|&s| s as f64).collect();
-        let rms = rms(&x);
+        let level = rms(&x);
         if let Some((rt60, drr)) = self.reverb {
             x = reverberate(&x, &room(rt60, drr, rng));
             // The room changes the level; the gain below is the only change of level.
-            let r = crate::degrade::rms(&x).max(1e-12);
-            x.iter_mut().for_each(|s| *s *= rms / r);
+            let r = rms(&x).max(1e-12);
+            x.iter_mut().for_each(|s| *s *= level / r);
         }
         if let Some((colour, snr)) = self.noise {
             let n = noise(colour, x.len(), rng);
-            let scale = rms * 10f64.powf(-snr / 20.0) / crate::degrade::rms(&n).max(1e-12);
+            let scale = level * 10f64.powf(-snr / 20.0) / rms(&n).max(1e-12);
             x.iter_mut().zip(&n).for_each(|(s, v)| *s += v * scale);
         }
         band_limit(&mut x, self.band);

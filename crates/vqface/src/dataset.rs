@@ -110,6 +110,15 @@ pub struct Paused {
     pub speech: Vec<f32>,
 }
 
+/// Clip `m`'s audio at the corpus rate, whole frames long, as the corpus stores it (checked
+/// when the clip's own features were computed): what its training copies are made from.
+fn clip_samples(corpus: &Corpus, m: &corpus::ClipMeta) -> Result<Vec<f32>> {
+    let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
+    let mut samples = audio.samples;
+    samples.resize(m.frames * corpus::SAMPLES_PER_FRAME, 0.0);
+    Ok(samples)
+}
+
 /// The paused copies of the training clips `train`, their features through the cache, clips
 /// in parallel.
 fn paused_copies(
@@ -126,11 +135,7 @@ fn paused_copies(
         .par_iter()
         .map(|&c| -> Result<(usize, Paused)> {
             let m = &corpus.clips()[c];
-            let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
-            // Whole frames, as the corpus stores them (checked when the clip's own features
-            // were computed).
-            let mut samples = audio.samples;
-            samples.resize(m.frames * corpus::SAMPLES_PER_FRAME, 0.0);
+            let samples = clip_samples(corpus, m)?;
             let copy = pauses.pad(&m.name, &samples);
             let frames = copy.lead + m.frames + copy.trail;
             let f = fc.get(enc, &copy.audio, frames)?;
@@ -166,9 +171,7 @@ fn degraded_copies(
         .par_iter()
         .map(|&c| -> Result<(usize, Vec<Vec<f32>>)> {
             let m = &corpus.clips()[c];
-            let audio = speech::audio::load(&corpus.audio_path(m), corpus::SAMPLE_RATE)?;
-            let mut samples = audio.samples;
-            samples.resize(m.frames * corpus::SAMPLES_PER_FRAME, 0.0);
+            let samples = clip_samples(corpus, m)?;
             let mut copies = Vec::with_capacity(degrade.copies);
             for k in 0..degrade.copies {
                 let (_, copy) = degrade.copy(&m.name, k, &samples);

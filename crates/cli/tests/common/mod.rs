@@ -112,3 +112,18 @@ pub fn tiny_training(cache: &Path, runs: &Path, name: &str, epochs: usize) -> Co
     .env("VQFACE_CACHE_DIR", cache);
     c
 }
+
+/// 16-bit PCM WAV of interleaved `samples`.
+pub fn write_wav(path: &Path, sample_rate: u32, channels: u16, samples: &[i16]) {
+    let spec = hound::WavSpec {
+        channels,
+        sample_rate,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut w = hound::WavWriter::create(path, spec).unwrap();
+    for &v in samples {
+        w.write_sample(v).unwrap();
+    }
+    w.finalize().unwrap();
+}

@@ -3,6 +3,21 @@
 
 use super::*;
 
+/// One item's codes `(1, T / per)` over the positions its `t` frames reach.
+pub(super) fn code_list(
+    codes: burn::tensor::Tensor<2, burn::tensor::Int>,
+    t: usize,
+    per: usize,
+) -> Vec<usize> {
+    let v: Vec<i64> = (codes.into_data().convert::<i64>())
+        .try_into_vec::<i64>()
+        .unwrap_or_default();
+    v.into_iter()
+        .take(t.div_ceil(per))
+        .map(|x| x as usize)
+        .collect()
+}
+
 /// Code usage and distance gaps over one part (see [`CodeSummary`]).
 pub(super) struct CodeStats {
     pub(super) levels: Vec<(&'static str, usize)>,
@@ -33,21 +48,10 @@ impl CodeStats {
     }
 
     pub(super) fn add_stage1(&mut self, out: &vqvae2::stage1::Stage1Output, t: usize) {
-        let ints = |c: burn::tensor::Tensor<2, burn::tensor::Int>, per: usize| -> Vec<usize> {
-            let v: Vec<i64> = c
-                .into_data()
-                .convert::<i64>()
-                .try_into_vec::<i64>()
-                .unwrap_or_default();
-            v.into_iter()
-                .take(t.div_ceil(per))
-                .map(|x| x as usize)
-                .collect()
-        };
         if let Some(c) = out.top_codes.clone() {
-            self.stage1[0].extend(ints(c, 16));
+            self.stage1[0].extend(code_list(c, t, 16));
         }
-        self.stage1[1].extend(ints(out.bottom_codes.clone(), 8));
+        self.stage1[1].extend(code_list(out.bottom_codes.clone(), t, 8));
     }
 
     /// Stage 2's plain distances to every code at each position of the clip's first window.

@@ -69,18 +69,9 @@ fn stage1_pass(cx: &EvalContext<'_>, c: usize) -> (vqvae2::Batch, vqvae2::Stage1
 fn clip_codes(cx: &EvalContext<'_>, c: usize) -> [Vec<usize>; 2] {
     let t = cx.data.frames[c];
     let (_, out) = stage1_pass(cx, c);
-    let ints = |x: Tensor<2, Int>, per: usize| -> Vec<usize> {
-        let v: Vec<i64> = (x.into_data().convert::<i64>())
-            .try_into_vec::<i64>()
-            .unwrap_or_default();
-        v.into_iter()
-            .take(t.div_ceil(per))
-            .map(|k| k as usize)
-            .collect()
-    };
     [
-        out.top_codes.map(|x| ints(x, 16)).unwrap_or_default(),
-        ints(out.bottom_codes, 8),
+        (out.top_codes.map(|x| super::codes::code_list(x, t, 16))).unwrap_or_default(),
+        super::codes::code_list(out.bottom_codes, t, 8),
     ]
 }
 

@@ -47,6 +47,9 @@ pub struct Recording {
     pub follow: Follow,
     /// The generated jaw opening per frame (rad).
     pub jaw: Vec<f64>,
+    /// The generated parameters `(T, 103)`, kept for the frame strip (not written).
+    #[serde(skip)]
+    pub params: Vec<f32>,
 }
 
 /// A set of sequences' figures: means over the sequences, pause figures pooled over frames.
@@ -159,9 +162,8 @@ pub(super) fn measure_recordings(cx: &EvalContext<'_>, files: &[PathBuf]) -> Res
         let name = file.file_stem().map(|s| s.to_string_lossy().to_string());
         let name = name.unwrap_or_else(|| format!("recording{i}"));
         let seed = pipeline::clip_seed(cx.a.seed, &name);
-        let jaw = jaw(&super::silence::generate_seeded(
-            cx, c, &feats, frames, seed,
-        )?);
+        let params = super::silence::generate_seeded(cx, c, &feats, frames, seed)?;
+        let jaw = jaw(&params);
         let meta = &cx.data.corpus.clips()[c];
         recordings.push(Recording {
             file: file.clone(),
@@ -172,6 +174,7 @@ pub(super) fn measure_recordings(cx: &EvalContext<'_>, files: &[PathBuf]) -> Res
             seed,
             follow: follow(&jaw, &audio, rest_jaw(cx, c), &rule),
             jaw,
+            params,
         });
     }
     let g = summary(&recordings.iter().map(|r| &r.follow).collect::<Vec<_>>());
@@ -249,4 +252,39 @@ pub fn recordings_text(r: &Recordings) -> String {
         r.jaw_std_ratio
     );
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f(frames: usize, r: Option<f64>, lag: i64, std: f64, pauses: usize, gap: f64) -> Follow {
+        Follow {
+            frames,
+            envelope_r: r,
+            lag: r.map(|_| lag),
+            jaw_std: std,
+            pause_frames: pauses,
+            pause_gap: (pauses > 0).then_some(gap),
+            pause_at_rest: (pauses > 0).then_some(gap / 10.0),
+        }
+    }
+
+    /// r and std are means over sequences (a constant one has no r); the pause figures are
+    /// weighted by each sequence's pause frames; the lag is the median.
+    #[test]
+    fn the_summary_pools_pauses_by_frame_and_averages_the_rest() {
+        let a = f(50, Some(0.2), -1, 0.01, 2, 0.1);
+        let b = f(100, Some(0.6), 2, 0.03, 6, 0.3);
+        let c = f(25, None, 0, 0.02, 0, 0.0);
+        let s = summary(&[&a, &b, &c]);
+        assert_eq!((s.sequences, s.seconds), (3, 7.0));
+        assert!((s.envelope_r - 0.4).abs() < 1e-12);
+        assert!((s.jaw_std - 0.02).abs() < 1e-12);
+        assert_eq!(s.lag, 2.0);
+        assert_eq!(s.pause_frames, 8);
+        assert!((s.pause_gap.unwrap() - 0.25).abs() < 1e-12);
+        assert!((s.pause_at_rest.unwrap() - 0.025).abs() < 1e-12);
+        assert_eq!(summary(&[&c]).pause_gap, None);
+    }
 }

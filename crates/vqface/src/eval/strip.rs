@@ -11,6 +11,7 @@ const WINDOW: usize = 100;
 const FACES: usize = 10;
 const FACE_PX: usize = 176;
 const CHART_PX: usize = 200;
+const FPS: f64 = corpus::FPS as f64;
 
 /// The recording the strip shows: the one with the most pause frames among those at least a
 /// window long (else the longest).
@@ -38,26 +39,20 @@ pub(super) fn window_start(pause: &[bool]) -> usize {
         .unwrap_or(0)
 }
 
-/// Writes the strip of `rec` (regenerated: same condition and seed) to `path`.
+/// Writes the strip of `rec` (its generated parameters, decoded with its condition's shape)
+/// to `path`.
 pub(super) fn write_strip(cx: &EvalContext<'_>, rec: &Recording, path: &Path) -> Result<()> {
     let c = (cx.data.split.test.iter().copied())
         .find(|&c| cx.data.corpus.clips()[c].name == rec.condition)
         .ok_or_else(|| Error::msg(format!("{}: condition not in the split", rec.condition)))?;
     let audio = speech::load_16k(&rec.file)?.samples;
     let frames = rec.follow.frames;
-    let (_, enc) = crate::encoders::speech_encoder(
-        cx.cfg.speech,
-        cx.cfg.speech_weights.as_deref(),
-        &cx.device,
-    )?;
-    let feats = enc.encode_frames(&audio, frames)?.data;
-    let params = super::silence::generate_seeded(cx, c, &feats, frames, rec.seed)?;
     let rule = PauseRule::default();
     let db = loudness::frame_db(&audio, corpus::SAMPLE_RATE, corpus::FPS, frames);
     let pause = loudness::pauses(&db, &rule);
     let start = window_start(&pause);
     let end = (start + WINDOW).min(frames);
-    let verts = cx.decode(&params[start * FRAME_DIM..end * FRAME_DIM], c)?;
+    let verts = cx.decode(&rec.params[start * FRAME_DIM..end * FRAME_DIM], c)?;
     let img = compose(
         cx,
         &verts,
@@ -98,8 +93,8 @@ fn compose(
     let name = rec.file.file_name().unwrap_or_default().to_string_lossy();
     let title = format!(
         "{name}: {:.1}-{:.1} s, generated under \"{}\" ({}); pauses shaded",
-        start as f64 / 25.0,
-        (start + shown) as f64 / 25.0,
+        start as f64 / FPS,
+        (start + shown) as f64 / FPS,
         rec.text,
         rec.subject
     );
@@ -111,7 +106,7 @@ fn compose(
         let v3 = model.n_verts * 3;
         let face = renderer.render(&verts[f * v3..(f + 1) * v3], None, &cam)?;
         img.paste(&face, k * FACE_PX, title_px);
-        let label = format!("{:.2} s", (start + f) as f64 / 25.0);
+        let label = format!("{:.2} s", (start + f) as f64 / FPS);
         img.text(k * FACE_PX + 4, title_px + 4, &label, 1, [40, 40, 40]);
     }
     let y0 = title_px + FACE_PX + 8;
