@@ -86,6 +86,11 @@ pub struct EvalOptionArgs {
     /// 103-parameter port, rule 2) or `both`.
     #[arg(long, default_value = "reference")]
     baseline_space: SpaceChoice,
+    /// For --table1: every model over N seeds (the own one, then 7, 11, 13, …): vqface's
+    /// stage 2 retrained on its stage 1 (`RUN-s2seedN`), each baseline of --baselines trained
+    /// anew (`RUN/baselines/NAME-SPACE-seedN/`); each seed's rows and the mean ± std.
+    #[arg(long, default_value_t = 1)]
+    seeds: usize,
     #[arg(long)]
     quiet: bool,
 }
@@ -105,6 +110,7 @@ impl From<EvalOptionArgs> for EvalOptions {
             baseline_models: a.baseline_models,
             baseline_preset: a.baseline_preset,
             baseline_space: a.baseline_space,
+            seeds: a.seeds,
             quiet: a.quiet,
         }
     }
@@ -117,7 +123,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
     // Each table's options without it would be taken and not used.
     let o = &a.options;
     if !a.table1 {
-        let t1 = [("--baselines", o.baselines), ("--no-control", o.no_control)];
+        let t1 = [
+            ("--baselines", o.baselines),
+            ("--no-control", o.no_control),
+            ("--seeds", o.seeds != 1),
+        ];
         refuse_unread(&t1, "without --table1 (its options)")?;
     }
     if !a.table2 {

@@ -536,6 +536,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     // A second evaluation measures the trained baselines again without retraining them.
     eval_baselines();
     assert_eq!(all_trained(), before);
+    studies::table1_over_seeds(&run);
 
     // `generate --baseline faceformer` writes what eval measured for the clip, bit for bit
     // (the 103-parameter port; deterministic, so one sample, and the sentence is not used).
@@ -770,6 +771,7 @@ fn generate_and_eval_fail_clearly_without_a_run() {
         ),
         ("eval --table2 --baselines --runs {}", "--baselines"),
         ("eval --table2 --no-control --runs {}", "--no-control"),
+        ("eval --table2 --seeds 2 --runs {}", "--seeds"),
         (
             "eval --table1 --variant-runs {} --runs {}",
             "--variant-runs",
@@ -785,4 +787,9 @@ fn generate_and_eval_fail_clearly_without_a_run() {
         &common::line_args(line, &[runs.path()]),
         &["--stage2-seeds", "--table2"],
     );
+    for n in ["0", "11"] {
+        let line = format!("eval --table1 --seeds {n} --runs {{}}");
+        let want = format!("--seeds {n}: 1 to 10");
+        common::refused(&common::line_args(&line, &[runs.path()]), &[&want]);
+    }
 }

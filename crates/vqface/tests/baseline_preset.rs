@@ -30,8 +30,10 @@ fn a_baseline_counts_as_trained_only_for_its_own_preset() {
     let run = tmp.path();
     let (kind, space) = (BaselineKind::FaceFormer, Space::Vertices);
     folder(run, 3, 3, Some("quick"));
-    assert!(is_trained(run, kind, space, Preset::Quick).unwrap());
-    let e = is_trained(run, kind, space, Preset::Paper)
+    assert!(is_trained(run, kind, space, Preset::Quick, None).unwrap());
+    // Another training seed is another folder: not trained yet.
+    assert!(!is_trained(run, kind, space, Preset::Quick, Some(7)).unwrap());
+    let e = is_trained(run, kind, space, Preset::Paper, None)
         .unwrap_err()
         .to_string();
     assert!(
@@ -42,7 +44,7 @@ fn a_baseline_counts_as_trained_only_for_its_own_preset() {
     );
     // Unfinished: not trained (eval resumes it, and the resume refuses another recipe).
     folder(run, 3, 2, Some("quick"));
-    assert!(!is_trained(run, kind, space, Preset::Quick).unwrap());
+    assert!(!is_trained(run, kind, space, Preset::Quick, None).unwrap());
     // A folder from before timing.json recorded the preset: judged by its epochs alone.
     let old = tempfile::tempdir().unwrap();
     folder(old.path(), 3, 3, None);
@@ -50,8 +52,8 @@ fn a_baseline_counts_as_trained_only_for_its_own_preset() {
     let state =
         r#"{"epoch": 3, "step": 30, "best_val": null, "best_epoch": null, "last_val": null}"#;
     std::fs::write(dir(old.path(), kind, space).join("state.json"), state).unwrap();
-    assert!(is_trained(old.path(), kind, space, Preset::Paper).unwrap());
+    assert!(is_trained(old.path(), kind, space, Preset::Paper, None).unwrap());
     // Nothing there: not trained.
     let none = tempfile::tempdir().unwrap();
-    assert!(!is_trained(none.path(), kind, space, Preset::Quick).unwrap());
+    assert!(!is_trained(none.path(), kind, space, Preset::Quick, None).unwrap());
 }

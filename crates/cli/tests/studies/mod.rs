@@ -100,3 +100,86 @@ pub fn codes_measure_the_stage1_reconstruction(run: &Path, rows: &[serde_json::V
     );
     assert!((a - b).abs() <= 1e-12 * b, "intact {a}, Table 1 {b}");
 }
+
+/// `eval --table1 --seeds 2` with two baselines: vqface's stage 2 from seed 7 (Table 2's seed
+/// run, reused as it is), each baseline trained anew from seed 7 in its own folder; each
+/// seed's row, and the mean ± sample std of the two, checked by hand on every part.
+pub fn table1_over_seeds(run: &Path) {
+    let seeded = run.with_file_name(format!(
+        "{}-s2seed7",
+        run.file_name().unwrap().to_str().unwrap()
+    ));
+    let stage2 = std::fs::read(seeded.join("stage2/last.bpk")).expect("Table 2's seed-7 run");
+    cli_line(
+        "eval --table1 --baselines --baseline-preset tiny --baseline-models faceformer,facediffuser --seeds 2 --run {} --samples 2 --max-clips 2 --no-control --quiet",
+        &[run],
+    );
+    assert_eq!(
+        std::fs::read(seeded.join("stage2/last.bpk")).unwrap(),
+        stage2,
+        "the seed run is reused, not retrained"
+    );
+    let rows = json(&run.join("table1.json"));
+    let rows = rows.as_array().unwrap();
+    let row = |m: &str| {
+        rows.iter()
+            .find(|r| r["model"] == m)
+            .unwrap_or_else(|| panic!("no row {m}"))
+    };
+    let models = [
+        (
+            "vqface, full",
+            ", stage-2 seed 7",
+            ", mean of 2 stage-2 seeds",
+        ),
+        ("FaceFormer, vertex space", ", seed 7", ", mean of 2 seeds"),
+        (
+            "FaceDiffuser, vertex space",
+            ", seed 7",
+            ", mean of 2 seeds",
+        ),
+    ];
+    for (model, seed, mean) in models {
+        for part in ["", ", unseen voice"] {
+            let own = row(&format!("{model}{part}"));
+            let other = row(&format!("{model}{seed}{part}"));
+            let m = row(&format!("{model}{mean}{part}"));
+            let sampled = model != "FaceFormer, vertex space";
+            for k in ["mve", "lve", "mee"] {
+                if k == "mee" && !sampled {
+                    assert!(m[k].is_null() && m["spread"][k].is_null(), "{model}: {m}");
+                    continue;
+                }
+                let (a, b) = (own[k].as_f64().unwrap(), other[k].as_f64().unwrap());
+                assert!(a != b, "{model}{part} {k}: seed 7 trained another model");
+                let (mu, sd) = (m[k].as_f64().unwrap(), m["spread"][k].as_f64().unwrap());
+                assert!(
+                    (mu - (a + b) / 2.0).abs() <= 1e-12 * mu,
+                    "{model}{part} {k}"
+                );
+                let want = (a - b).abs() / 2f64.sqrt();
+                assert!(
+                    (sd - want).abs() <= 1e-9 * want,
+                    "{model}{part} {k}: {sd} {want}"
+                );
+            }
+            let own_seed = if model.starts_with("vqface") {
+                json(&run.join("run.json"))["train2"]["seed"].clone()
+            } else {
+                serde_json::json!(42)
+            };
+            assert_eq!(
+                m["spread"]["seeds"],
+                serde_json::json!([own_seed, 7]),
+                "{m}"
+            );
+        }
+    }
+    for name in ["faceformer", "facediffuser"] {
+        let d = run.join(format!("baselines/{name}-vertices-seed7"));
+        assert_eq!(json(&d.join("timing.json"))["seed"], 7, "{name}");
+        assert!(d.join("last.bpk").is_file());
+    }
+    let md = std::fs::read_to_string(run.join("table1.md")).unwrap();
+    assert!(md.contains("FaceFormer, vertex space, mean of 2 seeds |") && md.contains(" ± "));
+}

@@ -232,8 +232,16 @@ pub fn check_space(kind: BaselineKind, space: Space) -> Result<()> {
 
 /// Where baseline `kind` in `space` lives beside `run`.
 pub fn dir(run: &Path, kind: BaselineKind, space: Space) -> PathBuf {
+    seeded_dir(run, kind, space, None)
+}
+
+/// Where baseline `kind` in `space` trained from `seed` lives beside `run`: `None` is the
+/// recipe's own seeds (`NAME-SPACE/`), a seed of `eval --seeds` its own folder
+/// (`NAME-SPACE-seedN/`, every stage initialised and shuffled from N).
+pub fn seeded_dir(run: &Path, kind: BaselineKind, space: Space, seed: Option<u64>) -> PathBuf {
+    let seed = seed.map(|s| format!("-seed{s}")).unwrap_or_default();
     run.join("baselines")
-        .join(format!("{kind}-{}", space.name()))
+        .join(format!("{kind}-{}{seed}", space.name()))
 }
 
 /// The row name of a baseline.

@@ -104,7 +104,12 @@ pub fn for_generation(
     speech_dim: usize,
     device: &Device,
 ) -> Result<Baseline> {
-    Baseline::load(run, kind, kind.generation_space(), speech_dim, device)
+    Baseline::load(
+        run,
+        (kind, kind.generation_space(), None),
+        speech_dim,
+        device,
+    )
 }
 
 /// The emotion label an emotion-conditioned baseline generates with: `label` (`NAME` or

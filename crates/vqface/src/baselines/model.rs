@@ -92,17 +92,17 @@ pub(super) fn load_model(
 }
 
 impl Baseline {
-    /// Loads baseline `kind` in `space` of `run`, checking it takes `speech_dim`-wide
-    /// features (the run's). The sizes come from its config.json, whatever the preset was.
+    /// Loads baseline `kind` in `space` of `run`, trained from `seed` ([`seeded_dir`]),
+    /// checking it takes `speech_dim`-wide features (the run's). The sizes come from its
+    /// config.json, whatever the preset was.
     pub fn load(
         run: &Path,
-        kind: BaselineKind,
-        space: Space,
+        (kind, space, seed): (BaselineKind, Space, Option<u64>),
         speech_dim: usize,
         device: &Device,
     ) -> Result<Self> {
         check_space(kind, space)?;
-        let d = dir(run, kind, space);
+        let d = seeded_dir(run, kind, space, seed);
         let what = kind.display_name();
         if !d.join("config.json").is_file() {
             bail!(

@@ -84,6 +84,20 @@ pub(super) struct Recipe {
     pub(super) crop: Option<usize>,
 }
 
+impl Recipe {
+    /// The recipe with every stage seeded from `seed` (initialisation, data order, crops and
+    /// dropout); `None` keeps the recipe's own seeds.
+    pub(super) fn seeded(mut self, seed: Option<u64>) -> Self {
+        if let Some(s) = seed {
+            self.stage2.seed = s;
+            if let Some(p) = self.stage1.as_mut() {
+                p.seed = s;
+            }
+        }
+        self
+    }
+}
+
 pub(super) fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
     TrainConfig {
         epochs,
@@ -290,20 +304,22 @@ pub struct Beside<'a> {
     pub device: &'a Device,
 }
 
-/// Trains baseline `kind` in `space` beside a run, continuing a run already started there
-/// (exact resume; a two-stage model's prior in `stage1/`). Writes `timing.json` (wall-clock
-/// training seconds, accumulated over calls) and the loss curve.
+/// Trains baseline `kind` in `space` beside a run from `seed` (`None`: the recipe's own; see
+/// [`seeded_dir`]), continuing a run already started there (exact resume; a two-stage
+/// model's prior in `stage1/`). Writes `timing.json` (wall-clock training seconds,
+/// accumulated over calls, the preset and the seed) and the loss curve.
 pub fn train(
     kind: BaselineKind,
     space: Space,
     preset: Preset,
+    seed: Option<u64>,
     at: &Beside<'_>,
     quiet: bool,
 ) -> Result<Trained> {
     check_space(kind, space)?;
-    let recipe = recipe(kind, preset, space);
+    let recipe = recipe(kind, preset, space).seeded(seed);
     let started = Instant::now();
-    let out = dir(at.run, kind, space);
+    let out = seeded_dir(at.run, kind, space, seed);
     let motion = training_motion(kind, space, preset, at, &out)?;
     let cond: Vec<Vec<f32>> = (at.data.corpus.clips().iter())
         .map(|m| {
@@ -343,6 +359,7 @@ pub fn train(
             "train_seconds": previous + seconds,
             "preset": preset,
             "space": space.name(),
+            "seed": recipe.stage2.seed,
         }))?,
     )?;
     crate::plot::loss_curve(&out, &format!("{} loss", label(kind, space)))?;
@@ -548,12 +565,18 @@ pub fn read_timing(dir: &Path) -> Option<f64> {
     v.get("train_seconds")?.as_f64()
 }
 
-/// Whether baseline `kind` in `space` beside `run` has finished training (its last stage)
-/// with `preset`'s recipe. A folder trained with another preset is refused, naming both and
-/// how to train the one asked for: the folder holds one recipe, and a `quick` row must never
-/// stand in for a `paper` one.
-pub fn is_trained(run: &Path, kind: BaselineKind, space: Space, preset: Preset) -> Result<bool> {
-    let d = dir(run, kind, space);
+/// Whether baseline `kind` in `space` beside `run`, from `seed` ([`seeded_dir`]), has
+/// finished training (its last stage) with `preset`'s recipe. A folder trained with another
+/// preset is refused, naming both and how to train the one asked for: the folder holds one
+/// recipe, and a `quick` row must never stand in for a `paper` one.
+pub fn is_trained(
+    run: &Path,
+    kind: BaselineKind,
+    space: Space,
+    preset: Preset,
+    seed: Option<u64>,
+) -> Result<bool> {
+    let d = seeded_dir(run, kind, space, seed);
     let read = |name: &str| -> Option<serde_json::Value> {
         serde_json::from_slice(&std::fs::read(d.join(name)).ok()?).ok()
     };
@@ -567,6 +590,15 @@ pub fn is_trained(run: &Path, kind: BaselineKind, space: Space, preset: Preset) 
         bail!(
             "{}: trained with the {was} preset, not {preset}; remove the folder to train {preset} \
              there, or ask for --baseline-preset {was}",
+            d.display()
+        );
+    }
+    let seeded_with = read("timing.json").and_then(|t| t.get("seed")?.as_u64());
+    if let (Some(s), Some(was)) = (seed, seeded_with)
+        && was != s
+    {
+        bail!(
+            "{}: trained from seed {was}, not {s}; remove the folder to train seed {s} there",
             d.display()
         );
     }

@@ -3,21 +3,26 @@
 use super::*;
 use crate::baselines::{Baseline, Output};
 
+/// What names one trained baseline beside a run: its kind, representation and training seed
+/// (`None`: the recipe's own).
+pub(super) type Which = (BaselineKind, Space, Option<u64>);
+
 /// A baseline's rows (one per part), lip sync and the loaded model (for the speed column):
 /// trained beside the run first if missing, then generated per clip — one generation for a
 /// deterministic model (so no MEE, CE or Diversity, as in the paper), the run's number of
 /// samples (seeded per clip as vqface's) for a sampling one — decoded and measured exactly as
 /// the vqface rows are.
 pub(super) fn measure_baseline(
-    kind: BaselineKind,
-    space: Space,
+    which: Which,
     cx: &EvalContext<'_>,
 ) -> Result<(Vec<Row>, Vec<SyncSummary>, Baseline)> {
-    train_if_missing(kind, space, cx)?;
-    let model = Baseline::load(cx.run, kind, space, cx.data.speech_dim, &cx.device)?;
-    let note = Some(note(&model, cx));
+    let (kind, space, seed) = which;
+    train_if_missing(which, cx)?;
+    let model = Baseline::load(cx.run, which, cx.data.speech_dim, &cx.device)?;
+    let note = Some(note(&model, seed, cx));
     let samples = if model.stochastic() { cx.a.samples } else { 1 };
     let label = crate::baselines::label(kind, space);
+    let seeds = seed.map_or(Seeds::Own, Seeds::Training);
     let (mut rows, mut sync) = (Vec::new(), Vec::new());
     // ProbTalk3D's own model predicts ψ[0:50]: it is also scored on those alone.
     let own_terms = (kind == BaselineKind::ProbTalk3D && space == Space::Params53)
@@ -49,7 +54,7 @@ pub(super) fn measure_baseline(
         let key = |source| RowKey {
             source,
             part: *part,
-            seeds: Seeds::Own,
+            seeds,
         };
         let source = cx.source(*part, clips.len(), samples);
         let row = key(RowSource::Baseline(kind, space));
@@ -68,15 +73,16 @@ pub(super) fn measure_baseline(
     Ok((rows, sync, model))
 }
 
-/// Trains `kind` in `space` beside the run with `--baseline-preset` unless it is trained.
-fn train_if_missing(kind: BaselineKind, space: Space, cx: &EvalContext<'_>) -> Result<()> {
+/// Trains `which` beside the run with `--baseline-preset` unless it is trained.
+fn train_if_missing((kind, space, seed): Which, cx: &EvalContext<'_>) -> Result<()> {
     let a = cx.a;
-    if crate::baselines::is_trained(cx.run, kind, space, a.baseline_preset)? {
+    if crate::baselines::is_trained(cx.run, kind, space, a.baseline_preset, seed)? {
         return Ok(());
     }
     eprintln!(
-        "training baseline {} beside {} ({} preset)",
+        "training baseline {}{} beside {} ({} preset)",
         crate::baselines::label(kind, space),
+        seed.map(|s| format!(" from seed {s}")).unwrap_or_default(),
         cx.run.display(),
         a.baseline_preset
     );
@@ -87,7 +93,7 @@ fn train_if_missing(kind: BaselineKind, space: Space, cx: &EvalContext<'_>) -> R
         layer: &cx.layer,
         device: &cx.device,
     };
-    let t = crate::baselines::train(kind, space, a.baseline_preset, &beside, a.quiet)?;
+    let t = crate::baselines::train(kind, space, a.baseline_preset, seed, &beside, a.quiet)?;
     eprintln!(
         "{kind}: trained in {:.1} min ({})",
         t.seconds / 60.0,
@@ -107,9 +113,9 @@ fn first_expressions(face: &[f32], n: usize) -> Vec<f32> {
 
 /// The note of a baseline's rows: its section, representation, conditioning, recipe and
 /// sampling.
-fn note(model: &Baseline, cx: &EvalContext<'_>) -> String {
+fn note(model: &Baseline, seed: Option<u64>, cx: &EvalContext<'_>) -> String {
     let (kind, space) = (model.kind, model.space);
-    let dir = crate::baselines::dir(cx.run, kind, space);
+    let dir = crate::baselines::seeded_dir(cx.run, kind, space, seed);
     let minutes = crate::baselines::read_timing(&dir).map(|s| s / 60.0);
     let recipe: serde_json::Value = std::fs::read(dir.join("timing.json"))
         .ok()
@@ -133,10 +139,14 @@ fn note(model: &Baseline, cx: &EvalContext<'_>) -> String {
         "identity one-hot, no emotion input"
     };
     format!(
-        "baseline trained here: BASELINES.md {}, {representation}, on the run's speech features ({}, one audio key per frame), {conditions}, {} preset{}; {sampling}; the published row is on 3DMEAD with the reference's speech encoder",
+        "baseline trained here: BASELINES.md {}, {representation}, on the run's speech features ({}, one audio key per frame), {conditions}, {} preset{}{}; {sampling}; the published row is on 3DMEAD with the reference's speech encoder",
         kind.section(),
         cx.cfg.speech,
         recipe["preset"].as_str().unwrap_or("?"),
+        recipe["seed"]
+            .as_u64()
+            .map(|s| format!(", seed {s}"))
+            .unwrap_or_default(),
         minutes.map(|m| format!(", {m:.1} min")).unwrap_or_default(),
     )
 }

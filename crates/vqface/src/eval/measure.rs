@@ -264,10 +264,16 @@ fn speeds_and_baselines(cx: &EvalContext<'_>, out: &mut Collected) -> Result<()>
         .filter(|k| a.baseline_models.is_empty() || a.baseline_models.contains(k));
     for kind in kinds {
         for space in crate::baselines::spaces(kind, a.baseline_space) {
-            let (rows, sync, model) = measure_baseline(kind, space, cx)?;
+            let (rows, sync, model) = measure_baseline((kind, space, None), cx)?;
             let first = out.rows.len();
             out.rows.extend(rows);
             out.sync.extend(sync);
+            // More training seeds (`--seeds`): their rows; lip sync and speed of the own one.
+            let seeds = super::seeds::seeds_from(super::seeds::baseline_own_seed(), a.seeds);
+            for &s in &seeds[1..] {
+                out.rows
+                    .extend(measure_baseline((kind, space, Some(s)), cx)?.0);
+            }
             let minutes =
                 crate::baselines::read_timing(&crate::baselines::dir(cx.run, kind, space))
                     .map(|s| s / 60.0);

@@ -26,6 +26,7 @@ mod measure;
 mod published;
 mod recordings;
 mod rows;
+mod seeds;
 mod silence;
 mod speed;
 mod strip;
@@ -48,7 +49,8 @@ pub use measure::{ClipResult, CodeSummary, Measured, SyncSummary};
 pub use recordings::{
     Follow, MAX_LAG, Recording, Recordings, Summary, follow, recordings_text, summary,
 };
-pub use rows::{Part, Row, RowKey, RowSource, Seeds, Speed, find};
+pub use rows::{Part, Row, RowKey, RowSource, Seeds, Speed, Spread, find};
+pub use seeds::{EXTRA_SEEDS, MAX_SEEDS, seeds_from};
 pub use silence::{NOISE_DBFS, QUIET_SECONDS, Quiet, Silence, silence_text};
 pub use table2::{Table2, table2};
 pub use tables::{sync_text, table_text};
@@ -88,6 +90,10 @@ pub struct EvalOptions {
     /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
     /// 103-parameter port, rule 2) or `both`.
     pub baseline_space: crate::baselines::SpaceChoice,
+    /// Table 1 over this many seeds per model: vqface's stage 2 retrained on its stage 1
+    /// (`RUN-s2seedN`), each baseline trained anew (`RUN/baselines/NAME-SPACE-seedN/`), from
+    /// [`seeds_from`]; each seed's rows and the mean ± std.
+    pub seeds: usize,
     pub quiet: bool,
 }
 
@@ -106,6 +112,7 @@ impl Default for EvalOptions {
             baseline_models: Vec::new(),
             baseline_preset: vqvae2::Preset::Quick,
             baseline_space: crate::baselines::SpaceChoice::Reference,
+            seeds: 1,
             quiet: false,
         }
     }
@@ -118,6 +125,13 @@ impl EvalOptions {
             bail!(
                 "--samples {}: 1 to 100 per clip (MEE, CE and Diversity need at least 2)",
                 self.samples
+            );
+        }
+        if !(1..=MAX_SEEDS).contains(&self.seeds) {
+            bail!(
+                "--seeds {}: 1 to {MAX_SEEDS} seeds per model (the own one and {:?})",
+                self.seeds,
+                EXTRA_SEEDS
             );
         }
         if self.max_clips == Some(0) {
@@ -158,6 +172,16 @@ pub fn table1(run: &Path, a: &EvalOptions) -> Result<Table1> {
     let m = measure(run, a, true, true)?;
     let mut rows = published_table1();
     rows.extend(m.rows.iter().cloned());
+    if a.seeds > 1 {
+        let own = RunConfig::read(&run.join("run.json"))?.train2.seed;
+        let vqface_seeds = seeds_from(own, a.seeds);
+        for &s in &vqface_seeds[1..] {
+            rows.extend(seeds::stage2_seed_rows(run, s, a)?);
+        }
+        let baseline_seeds = seeds_from(seeds::baseline_own_seed(), a.seeds);
+        let means = seeds::mean_rows(&rows, &vqface_seeds, &baseline_seeds);
+        rows.extend(means);
+    }
     write_outputs(run, "table1", "Table 1", &rows)?;
     let write = |name: &str, bytes: Vec<u8>| -> Result<()> {
         let path = run.join(name);

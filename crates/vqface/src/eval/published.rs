@@ -26,6 +26,7 @@ fn published_fdd(model: &str, v: [Option<f64>; 6], note: Option<&str>, fdd_varia
         fdd_sequence: None,
         note: note.map(str::to_string),
         speed: None,
+        spread: None,
     }
 }
 

@@ -58,7 +58,10 @@ pub enum Seeds {
     Own,
     /// Stage 2 retrained from this seed on the run's stage 1.
     Stage2(u64),
-    /// The mean over this many stage-2 seeds, the run's own included.
+    /// A baseline trained from this seed (every stage).
+    Training(u64),
+    /// The mean over this many seeds, the run's own included (vqface: stage-2 seeds on its
+    /// stage 1; a baseline: training seeds).
     MeanOf(usize),
 }
 
@@ -92,10 +95,16 @@ impl RowKey {
                 format!("{}, own ψ", crate::baselines::label(kind, space))
             }
         };
+        let stage2 = if matches!(self.source, RowSource::Vqface(_)) {
+            "stage-2 "
+        } else {
+            ""
+        };
         let seeds = match self.seeds {
             Seeds::Own => String::new(),
             Seeds::Stage2(s) => format!(", stage-2 seed {s}"),
-            Seeds::MeanOf(k) => format!(", mean of {k} stage-2 seeds"),
+            Seeds::Training(s) => format!(", seed {s}"),
+            Seeds::MeanOf(k) => format!(", mean of {k} {stage2}seeds"),
         };
         format!("{model}{seeds}{}", self.part.suffix())
     }
@@ -131,6 +140,21 @@ pub struct Row {
     /// Generation and training speed on this machine (measured rows of the test part).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub speed: Option<Speed>,
+    /// A mean row's spread over its seeds (the metrics above are then the means).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spread: Option<Spread>,
+}
+
+/// The sample standard deviation (n − 1) of each metric over the seeds a mean row averages.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Spread {
+    pub seeds: Vec<u64>,
+    pub mve: Option<f64>,
+    pub lve: Option<f64>,
+    pub fdd: Option<f64>,
+    pub mee: Option<f64>,
+    pub ce: Option<f64>,
+    pub diversity: Option<f64>,
 }
 
 /// What a model costs here: real-time factor of generating 10 s of speech (generation time
@@ -157,6 +181,7 @@ pub(super) fn measured(key: RowKey, source: &str, r: &Report, note: Option<Strin
         fdd_sequence: Some(r.fdd_sequence),
         note,
         speed: None,
+        spread: None,
     }
 }
 
@@ -220,6 +245,23 @@ mod tests {
                 },
                 "vqface, without s,t,Q_top, mean of 3 stage-2 seeds",
             ),
+            (
+                RowKey {
+                    seeds: Seeds::Training(7),
+                    ..RowKey::test(RowSource::Baseline(
+                        BaselineKind::FaceFormer,
+                        Space::Vertices,
+                    ))
+                },
+                "FaceFormer, vertex space, seed 7",
+            ),
+            (
+                RowKey {
+                    seeds: Seeds::MeanOf(3),
+                    ..unseen(RowSource::Baseline(BaselineKind::CodeTalker, Space::Params))
+                },
+                "CodeTalker, 103-param port, mean of 3 seeds, unseen voice",
+            ),
         ];
         for (key, label) in cases {
             assert_eq!(key.label(), label);
@@ -240,6 +282,7 @@ mod tests {
                 fdd_sequence: None,
                 note: None,
                 speed: None,
+                spread: None,
             })
             .collect();
         for (k, label) in cases {

@@ -239,17 +239,14 @@ fn seed_rows(
         .with_context(|| format!("{}: no test row {name}", dir.display()))?;
     let mut rows = vec![own];
     for &seed in &seeds[1..] {
-        let seed_dir = stage2_seed_run(dir, seed, a.quiet)?;
-        let m = measure(&seed_dir, a, false, false)?;
-        let mut row = find(&m.rows, key)
-            .cloned()
-            .with_context(|| format!("{}: no test row {name}", seed_dir.display()))?;
         let seeded = RowKey {
             seeds: Seeds::Stage2(seed),
             ..key
         };
-        row.model = seeded.label();
-        row.key = Some(seeded);
+        let m = super::seeds::stage2_seed_rows(dir, seed, a)?;
+        let row = find(&m, seeded)
+            .cloned()
+            .with_context(|| format!("{}: no test row {}", dir.display(), seeded.label()))?;
         rows.push(row);
     }
     Ok(rows)
@@ -257,29 +254,11 @@ fn seed_rows(
 
 /// The mean of variant `v`'s rows over `seeds` (a metric missing under one seed is missing).
 fn mean_row(v: Variant, rows: &[Row], seeds: &[u64]) -> Row {
-    let mean = |get: Column| -> Option<f64> {
-        let vals: Option<Vec<f64>> = rows.iter().map(get).collect();
-        vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
-    };
     let key = RowKey {
         seeds: Seeds::MeanOf(seeds.len()),
         ..RowKey::test(RowSource::Vqface(v))
     };
-    Row {
-        model: key.label(),
-        key: Some(key),
-        source: format!("{}; mean over stage-2 seeds {seeds:?}", rows[0].source),
-        mve: mean(|r| r.mve),
-        lve: mean(|r| r.lve),
-        fdd: mean(|r| r.fdd),
-        mee: mean(|r| r.mee),
-        ce: mean(|r| r.ce),
-        diversity: mean(|r| r.diversity),
-        fdd_variant: rows[0].fdd_variant.clone(),
-        fdd_sequence: mean(|r| r.fdd_sequence),
-        note: None,
-        speed: None,
-    }
+    super::seeds::spread_row(key, rows, seeds)
 }
 
 /// The run `dir` with its stage 2 retrained from `seed` on its stage 1: a sibling

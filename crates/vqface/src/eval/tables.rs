@@ -94,6 +94,19 @@ pub(super) fn cell(v: Option<f64>) -> String {
     v.map(|x| format!("{x:.4e}")).unwrap_or_else(|| "–".into())
 }
 
+/// A row's MVE, LVE, FDD, MEE, CE and Diversity cells; a mean row's as `mean ± std`.
+pub(super) fn metric_cells(r: &Row) -> [String; 6] {
+    let values = [r.mve, r.lve, r.fdd, r.mee, r.ce, r.diversity];
+    let spread = r
+        .spread
+        .as_ref()
+        .map(|s| [s.mve, s.lve, s.fdd, s.mee, s.ce, s.diversity]);
+    std::array::from_fn(|i| match (values[i], spread.and_then(|s| s[i])) {
+        (Some(m), Some(sd)) => format!("{m:.3e} ± {sd:.1e}"),
+        (v, _) => cell(v),
+    })
+}
+
 pub(super) fn markdown(title: &str, rows: &[Row]) -> String {
     let mut s = format!(
         "## {title}\n\nSI units: MVE and Diversity in m; LVE, MEE and CE in m²; FDD in m when \
@@ -101,7 +114,8 @@ pub(super) fn markdown(title: &str, rows: &[Row]) -> String {
          names its variant, and measured rows give the per-sequence value too. Measured rows on \
          a SYNTHETIC corpus are not comparable with published 3DMEAD numbers. Speed (this \
          machine): real-time factor of generating 10 s of speech without / with the speech \
-         encoder, and training minutes.\n\n\
+         encoder, and training minutes. A row \"mean of K seeds\" gives each metric as mean ± \
+         sample std (n − 1) over the seeds its source names; each seed's row is in the JSON.\n\n\
          | model | MVE | LVE | FDD | FDD variant | FDD (sequence) | MEE | CE | Diversity | speed: RTF / with speech / train min | source |\n\
          |---|---|---|---|---|---|---|---|---|---|---|\n"
     );
@@ -111,17 +125,12 @@ pub(super) fn markdown(title: &str, rows: &[Row]) -> String {
             .as_deref()
             .map(|n| format!(" — {n}"))
             .unwrap_or_default();
+        let [mve, lve, fdd, mee, ce, diversity] = metric_cells(r);
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |\n",
+            "| {} | {mve} | {lve} | {fdd} | {} | {} | {mee} | {ce} | {diversity} | {} | {}{} |\n",
             r.model,
-            cell(r.mve),
-            cell(r.lve),
-            cell(r.fdd),
             r.fdd_variant,
             cell(r.fdd_sequence),
-            cell(r.mee),
-            cell(r.ce),
-            cell(r.diversity),
             speed_cell(r.speed),
             r.source,
             note
@@ -165,15 +174,16 @@ pub fn table_text(title: &str, rows: &[Row]) -> String {
         ],
     );
     for r in rows {
+        let [mve, lve, fdd, mee, ce, diversity] = metric_cells(r);
         t.row([
             r.model.clone(),
-            cell(r.mve),
-            cell(r.lve),
-            cell(r.fdd),
+            mve,
+            lve,
+            fdd,
             r.fdd_variant.clone(),
-            cell(r.mee),
-            cell(r.ce),
-            cell(r.diversity),
+            mee,
+            ce,
+            diversity,
             speed_cell(r.speed),
             String::new(),
             r.source.clone(),
@@ -201,7 +211,28 @@ pub(super) fn write_outputs(dir: &Path, stem: &str, title: &str, rows: &[Row]) -
 
 #[cfg(test)]
 mod text_table_tests {
-    use super::TextTable;
+    use super::*;
+
+    #[test]
+    fn a_mean_row_prints_mean_and_std_and_others_their_value() {
+        let mut r = published_table1().remove(0);
+        r.mve = Some(4.0e-4);
+        r.mee = None;
+        assert_eq!(metric_cells(&r)[0], "4.0000e-4");
+        r.spread = Some(Spread {
+            seeds: vec![42, 7],
+            mve: Some(1.24e-5),
+            lve: None,
+            fdd: None,
+            mee: Some(1.0),
+            ce: None,
+            diversity: None,
+        });
+        let c = metric_cells(&r);
+        assert_eq!(c[0], "4.000e-4 ± 1.2e-5");
+        assert_eq!(c[1], cell(r.lve), "no std: the value alone");
+        assert_eq!(c[3], "–", "no mean: nothing");
+    }
 
     #[test]
     fn cells_align_to_their_column_and_a_long_one_pushes_the_row_on() {
