@@ -69,12 +69,14 @@ pub struct EvalOptionArgs {
     /// Skip the controllability measurement of --table1 (emotion and identity swaps).
     #[arg(long)]
     no_control: bool,
-    /// Also measure the baselines (FaceFormer, CodeTalker, FaceDiffuser, ProbTalk3D) on the
-    /// same clips by the same protocol, training any that is missing beside the run
-    /// (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and speech features.
+    /// Also measure Table 1's baselines (FaceFormer, CodeTalker, the benchmark's emotion-less
+    /// B-FaceDiffuser, ProbTalk3D) on the same clips by the same protocol, training any that
+    /// is missing beside the run (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and
+    /// speech features.
     #[arg(long)]
     baselines: bool,
-    /// Only these baselines (comma-separated; default: all four).
+    /// Only these baselines (comma-separated; default: Table 1's four; `facediffuser` is
+    /// ProbTalk3D's emotion-conditioned FaceDiffuser).
     #[arg(long, value_delimiter = ',')]
     baseline_models: Vec<BaselineKind>,
     /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or

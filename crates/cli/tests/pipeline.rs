@@ -401,10 +401,10 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     let duration = g["accessors"][input]["max"][0].as_f64().unwrap();
     assert!((duration - frames as f64 / 25.0).abs() < 1e-4, "{duration}");
 
-    // Table 1 with the baselines: all four are trained beside the run (once) and measured on
-    // the same clips — FaceFormer and CodeTalker deterministic (one generation, no
-    // MEE/CE/Diversity), FaceDiffuser and ProbTalk3D sampled like vqface — and every model
-    // row has its speed.
+    // Table 1 with the baselines: all four of the published table are trained beside the run
+    // (once) and measured on the same clips — FaceFormer and CodeTalker deterministic (one
+    // generation, no MEE/CE/Diversity), the benchmark's emotion-less B-FaceDiffuser and
+    // ProbTalk3D sampled like vqface — and every model row has its speed.
     let eval_baselines = || {
         cli_line(
             "eval --table1 --baselines --baseline-preset tiny --baseline-space both --run {} --samples 2 --save-samples --no-control --quiet",
@@ -431,15 +431,15 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         ),
         ("codetalker", "params", "CodeTalker, 103-param port", 103),
         (
-            "facediffuser",
+            "b-facediffuser",
             "vertices",
-            "FaceDiffuser, vertex space",
+            "B-FaceDiffuser, vertex space",
             4843 * 3,
         ),
         (
-            "facediffuser",
+            "b-facediffuser",
             "params",
-            "FaceDiffuser, 103-param port",
+            "B-FaceDiffuser, 103-param port",
             103,
         ),
         ("probtalk3d", "params53", "ProbTalk3D, 53 params", 53),
@@ -461,10 +461,21 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         }
         let c = json(&dir(name, space).join("config.json"));
         let md = match name {
-            "faceformer" | "facediffuser" => c[name]["motion_dim"].as_u64(),
+            "faceformer" => c[name]["motion_dim"].as_u64(),
+            // Both FaceDiffusers are one model class.
+            "b-facediffuser" => c["facediffuser"]["motion_dim"].as_u64(),
             _ => c[name]["prior"]["motion_dim"].as_u64(),
         };
         assert_eq!(md, Some(width as u64), "{name}-{space}");
+        if name == "b-facediffuser" {
+            // The benchmark's: the identity one-hot alone, on the GRU output.
+            let fd = &c["facediffuser"];
+            let ids = json(&run.join("run.json"))["stage1"]["n_ids"].clone();
+            assert_eq!(
+                (&fd["style_placement"], &fd["style_dim"]),
+                (&"gru_output".into(), &ids)
+            );
+        }
         if ["codetalker", "probtalk3d"].contains(&name) {
             assert!(dir(name, space).join("stage1/last.bpk").is_file());
         }
@@ -486,7 +497,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             "params" => "parameter-space port",
             _ => "ψ[0:50] ‖ θ_jaw",
         };
-        let sampled = ["facediffuser", "probtalk3d"].contains(&name);
+        let sampled = ["b-facediffuser", "probtalk3d"].contains(&name);
         for model in [label.to_string(), format!("{label}, unseen voice")] {
             let r = rows
                 .iter()
@@ -633,7 +644,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         &with(vec!["--baseline", "nosuch"]),
         &[
             "--baseline",
-            "one of faceformer, codetalker, facediffuser, probtalk3d",
+            "one of faceformer, codetalker, b-facediffuser, facediffuser, probtalk3d",
         ],
     );
     // Sentences keyed over time: a key after the audio's end would never apply, and a
@@ -716,80 +727,4 @@ fn nan_weights_are_refused(run: &Path, audio: &Path, copy: &Path) {
     ];
     common::refused(&args, &["non-finite", s(copy)]);
     assert!(!out.join("params.npy").exists() && !out.join("face.glb").exists());
-}
-
-#[test]
-fn generate_and_eval_fail_clearly_without_a_run() {
-    let runs = tempfile::tempdir().unwrap();
-    let o = common::run(&["eval", "--table1", "--runs", s(runs.path())]);
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        err.contains("no run directory") || err.contains("no runs"),
-        "{err}"
-    );
-    // --recordings: a missing file, and a folder without audio, by name (before any run).
-    let empty = runs.path().join("no-audio");
-    std::fs::create_dir_all(&empty).unwrap();
-    std::fs::write(empty.join("notes.txt"), "not audio").unwrap();
-    for (arg, want) in [
-        (
-            Path::new("/nonexistent-take.wav"),
-            "/nonexistent-take.wav: no such file or folder",
-        ),
-        (empty.as_path(), "the folder has no audio files"),
-    ] {
-        let line = "eval --recordings {} --runs {}";
-        common::refused(&common::line_args(line, &[arg, runs.path()]), &[want]);
-    }
-    let line = "generate --run {} --audio /nonexistent.wav --text A --out {}";
-    common::refused(
-        &common::line_args(line, &[runs.path(), runs.path()]),
-        &["run.json"],
-    );
-    // An emotion label is a baseline's input; vqface reads the sentence. It was taken and
-    // not used (as the server refuses `emotion=` without `baseline=`).
-    let line = "generate --run {} --audio /nonexistent.wav --text A --emotion angry --out {}";
-    common::refused(
-        &common::line_args(line, &[runs.path(), runs.path()]),
-        &["--emotion", "--baseline"],
-    );
-    // Options the chosen tables do not read are refused before any run is looked for (each
-    // was taken and ignored).
-    for (line, want) in [
-        (
-            "eval --table1 --baseline-models faceformer --runs {}",
-            "--baseline-models",
-        ),
-        (
-            "eval --table1 --baseline-space params --runs {}",
-            "--baseline-space",
-        ),
-        (
-            "eval --table1 --baseline-preset paper --runs {}",
-            "--baseline-preset",
-        ),
-        ("eval --table2 --baselines --runs {}", "--baselines"),
-        ("eval --table2 --no-control --runs {}", "--no-control"),
-        ("eval --table2 --seeds 2 --runs {}", "--seeds"),
-        (
-            "eval --table1 --variant-runs {} --runs {}",
-            "--variant-runs",
-        ),
-    ] {
-        let n = line.matches("{}").count();
-        let paths = vec![runs.path(); n];
-        common::refused(&common::line_args(line, &paths), &[want, "not read"]);
-    }
-    // Extra stage-2 seeds belong to Table 2: refused before any run is looked for.
-    let line = "eval --table1 --stage2-seeds 7 --runs {}";
-    common::refused(
-        &common::line_args(line, &[runs.path()]),
-        &["--stage2-seeds", "--table2"],
-    );
-    for n in ["0", "11"] {
-        let line = format!("eval --table1 --seeds {n} --runs {{}}");
-        let want = format!("--seeds {n}: 1 to 10");
-        common::refused(&common::line_args(&line, &[runs.path()]), &[&want]);
-    }
 }

@@ -37,21 +37,38 @@ impl Space {
     }
 }
 
-/// Table 1's baselines, each built here from BASELINES.md.
+/// The baselines, each built here from BASELINES.md.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BaselineKind {
     FaceFormer,
     CodeTalker,
+    /// The benchmark's FaceDiffuser (§3.1 "B-FaceDiffuser"): identity one-hot only, style on
+    /// the GRU output, L = GRU 512, 100 epochs; the model of Table 1's published row.
+    #[serde(rename = "b-facediffuser")]
+    BFaceDiffuser,
+    /// ProbTalk3D's emotion-conditioned FaceDiffuser (§3.1): style = identity, emotion and
+    /// intensity on the audio tokens, L = GRU 256, 50 epochs.
     FaceDiffuser,
     ProbTalk3D,
 }
 
 impl BaselineKind {
-    pub const ALL: [BaselineKind; 4] = [
+    /// Every baseline built.
+    pub const ALL: [BaselineKind; 5] = [
         BaselineKind::FaceFormer,
         BaselineKind::CodeTalker,
+        BaselineKind::BFaceDiffuser,
         BaselineKind::FaceDiffuser,
+        BaselineKind::ProbTalk3D,
+    ];
+
+    /// Table 1's baselines as published (`eval --baselines` without `--baseline-models`):
+    /// FaceDiffuser's row is the benchmark's emotion-less B-FaceDiffuser.
+    pub const TABLE1: [BaselineKind; 4] = [
+        BaselineKind::FaceFormer,
+        BaselineKind::CodeTalker,
+        BaselineKind::BFaceDiffuser,
         BaselineKind::ProbTalk3D,
     ];
 
@@ -60,16 +77,18 @@ impl BaselineKind {
         match self {
             BaselineKind::FaceFormer => "faceformer",
             BaselineKind::CodeTalker => "codetalker",
+            BaselineKind::BFaceDiffuser => "b-facediffuser",
             BaselineKind::FaceDiffuser => "facediffuser",
             BaselineKind::ProbTalk3D => "probtalk3d",
         }
     }
 
-    /// The name its paper gives it.
+    /// The name its paper (or the benchmark, for B-FaceDiffuser) gives it.
     pub fn display_name(self) -> &'static str {
         match self {
             BaselineKind::FaceFormer => "FaceFormer",
             BaselineKind::CodeTalker => "CodeTalker",
+            BaselineKind::BFaceDiffuser => "B-FaceDiffuser",
             BaselineKind::FaceDiffuser => "FaceDiffuser",
             BaselineKind::ProbTalk3D => "ProbTalk3D",
         }
@@ -80,8 +99,17 @@ impl BaselineKind {
         match self {
             BaselineKind::FaceFormer => "§1",
             BaselineKind::CodeTalker => "§2",
-            BaselineKind::FaceDiffuser => "§3",
+            BaselineKind::BFaceDiffuser | BaselineKind::FaceDiffuser => "§3",
             BaselineKind::ProbTalk3D => "§4",
+        }
+    }
+
+    /// The key of its configuration in its folder's `config.json` (both FaceDiffusers are
+    /// one model class with two configurations).
+    pub fn config_key(self) -> &'static str {
+        match self {
+            BaselineKind::BFaceDiffuser => BaselineKind::FaceDiffuser.name(),
+            k => k.name(),
         }
     }
 
@@ -109,7 +137,7 @@ impl BaselineKind {
 
     /// Whether it samples (so it gets the run's number of samples and MEE/CE/Diversity).
     pub fn stochastic(self) -> bool {
-        self.takes_emotion()
+        self.takes_emotion() || self == BaselineKind::BFaceDiffuser
     }
 
     /// Whether it has a motion prior trained first (`stage1/` beside its model).

@@ -243,16 +243,22 @@ mod tests {
             let json = serde_json::to_string(&k).unwrap();
             assert_eq!(json, format!("\"{}\"", k.name()));
             assert_eq!(k.display_name().to_lowercase(), k.name());
+            assert_eq!(
+                BaselineKind::TABLE1.contains(&k),
+                k != BaselineKind::FaceDiffuser
+            );
             check_space(k, k.reference_space()).unwrap();
             check_space(k, k.generation_space()).unwrap();
         }
         let e = "talkshow".parse::<BaselineKind>().unwrap_err().to_string();
         assert!(
-            e.contains("one of faceformer, codetalker, facediffuser, probtalk3d"),
+            e.contains("one of faceformer, codetalker, b-facediffuser, facediffuser, probtalk3d"),
             "{e}"
         );
         assert!("FaceFormer".parse::<BaselineKind>().is_err());
         let sections: Vec<&str> = BaselineKind::ALL.map(BaselineKind::section).to_vec();
-        assert_eq!(sections, ["§1", "§2", "§3", "§4"]);
+        assert_eq!(sections, ["§1", "§2", "§3", "§3", "§4"]);
+        assert!(BaselineKind::BFaceDiffuser.stochastic());
+        assert!(!BaselineKind::BFaceDiffuser.takes_emotion());
     }
 }

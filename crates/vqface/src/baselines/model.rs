@@ -75,8 +75,8 @@ pub(super) fn load_model(
             let model = Model::CodeTalker(prior.valid(), m.valid());
             (model, c.speech_dim, c.n_ids.max(1))
         }
-        BaselineKind::FaceDiffuser => {
-            let c: FaceDiffuserConfig = read_config(d, kind.name(), what)?;
+        BaselineKind::BFaceDiffuser | BaselineKind::FaceDiffuser => {
+            let c: FaceDiffuserConfig = read_config(d, kind.config_key(), what)?;
             let m = load(c.init(device), &last, what)?;
             let (s, n) = (c.speech_dim, c.style_dim);
             (Model::FaceDiffuser(m.valid(), c), s, n)

@@ -55,7 +55,10 @@ pub(super) const SCALE_FILE: &str = "motion_scale.json";
 /// parameter spaces keep their units.
 pub(super) fn scales_motion(kind: BaselineKind, space: Space) -> bool {
     space == Space::Vertices
-        && matches!(kind, BaselineKind::CodeTalker | BaselineKind::FaceDiffuser)
+        && matches!(
+            kind,
+            BaselineKind::CodeTalker | BaselineKind::BFaceDiffuser | BaselineKind::FaceDiffuser
+        )
 }
 
 pub(super) fn read_scale(dir: &Path) -> Option<f32> {
@@ -119,7 +122,7 @@ pub(super) fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
 /// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
 /// FaceDiffuser's vertex offsets learnt at unit RMS ([`scales_motion`]; in every preset).
 pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe {
-    use BaselineKind::{CodeTalker, FaceDiffuser, FaceFormer, ProbTalk3D};
+    use BaselineKind::{BFaceDiffuser, CodeTalker, FaceDiffuser, FaceFormer, ProbTalk3D};
     let vertices = space == Space::Vertices;
     let r = match (kind, preset) {
         (FaceFormer, Preset::Paper) => (None, constant(100, 1, 1e-4), None),
@@ -144,8 +147,9 @@ pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
         }
         (FaceDiffuser, Preset::Paper) => (None, constant(50, 1, 1e-4), None),
+        (BFaceDiffuser, Preset::Paper) => (None, constant(100, 1, 1e-4), None),
         // The GRU runs frame by frame (autodiff per step): 32-frame crops.
-        (FaceDiffuser, Preset::Quick) => (
+        (FaceDiffuser | BFaceDiffuser, Preset::Quick) => (
             None,
             constant(if vertices { 16 } else { 60 }, 8, 1e-3),
             Some(32),
@@ -266,16 +270,32 @@ pub fn probtalk3d_config(
     c
 }
 
-/// FaceDiffuser's sizes (ProbTalk3D's 3DMEAD variant: style on the audio tokens, 1000 steps,
-/// DDIM from step 99): L = GRU 256 for `paper`, 128 for `quick`.
+/// FaceDiffuser's sizes, 1000 steps. ProbTalk3D's 3DMEAD variant ([`BaselineKind::FaceDiffuser`]):
+/// style on the audio tokens, DDIM from step 99, L = GRU 256 for `paper`. The benchmark's
+/// ([`BaselineKind::BFaceDiffuser`]): the identity one-hot on the GRU output, L = GRU 512 and
+/// DDPM over all steps for `paper`. `quick`: L = GRU 128 and DDIM from step 99 for both (a
+/// tenth of DDPM's denoiser calls per sample: the 2-core budget).
 pub fn facediffuser_config(
+    kind: BaselineKind,
     data: &Prepared,
     cfg: &RunConfig,
     preset: Preset,
     motion_dim: usize,
 ) -> FaceDiffuserConfig {
-    let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style_width(cfg), motion_dim);
+    let benchmark = kind == BaselineKind::BFaceDiffuser;
+    let style = match benchmark {
+        true => cfg.stage1.n_ids.max(1),
+        false => style_width(cfg),
+    };
+    let mut c = FaceDiffuserConfig::new(data.speech_dim, 1, style, motion_dim);
+    if benchmark {
+        c.style_placement = baselines::facediffuser::StylePlacement::GruOutput;
+        if preset == Preset::Paper {
+            c.sampler = baselines::diffusion::Sampler::Ddpm;
+        }
+    }
     let width = match preset {
+        Preset::Paper if benchmark => 512,
         Preset::Paper => 256,
         Preset::Quick => 128,
         Preset::Tiny => 16,
@@ -283,7 +303,8 @@ pub fn facediffuser_config(
     c.latent = width;
     c.gru_width = width;
     // The GRU init `quick`'s published rows were measured with (docs/baselines.md).
-    c.gru_torch_init = preset == Preset::Paper;
+    // (B-FaceDiffuser came after them: the reference's init at every preset.)
+    c.gru_torch_init = preset == Preset::Paper || benchmark;
     c
 }
 
@@ -446,8 +467,8 @@ impl Fit<'_> {
                     &self.opts.resuming(true),
                 )?;
             }
-            BaselineKind::FaceDiffuser => {
-                let config = facediffuser_config(data, cfg, preset, md);
+            BaselineKind::BFaceDiffuser | BaselineKind::FaceDiffuser => {
+                let config = facediffuser_config(kind, data, cfg, preset, md);
                 check(config.validate())?;
                 let model = config.init(self.seeded(stage2.seed));
                 let schedule = baselines::diffusion::Schedule::cosine(config.steps);

@@ -259,9 +259,12 @@ fn speeds_and_baselines(cx: &EvalContext<'_>, out: &mut Collected) -> Result<()>
     if !a.baselines {
         return Ok(());
     }
-    let kinds = BaselineKind::ALL
-        .into_iter()
-        .filter(|k| a.baseline_models.is_empty() || a.baseline_models.contains(k));
+    let kinds: Vec<BaselineKind> = match a.baseline_models.is_empty() {
+        true => BaselineKind::TABLE1.to_vec(),
+        false => (BaselineKind::ALL.into_iter())
+            .filter(|k| a.baseline_models.contains(k))
+            .collect(),
+    };
     for kind in kinds {
         for space in crate::baselines::spaces(kind, a.baseline_space) {
             let (rows, sync, model) = measure_baseline((kind, space, None), cx)?;

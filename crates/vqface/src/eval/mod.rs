@@ -77,11 +77,13 @@ pub struct EvalOptions {
     pub seed: u64,
     /// Skip the controllability measurement of --table1 (emotion and identity swaps).
     pub no_control: bool,
-    /// Also measure the baselines (FaceFormer, CodeTalker, FaceDiffuser, ProbTalk3D) on the
-    /// same clips by the same protocol, training any that is missing beside the run
-    /// (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and speech features.
+    /// Also measure Table 1's baselines (FaceFormer, CodeTalker, the benchmark's emotion-less
+    /// B-FaceDiffuser, ProbTalk3D) on the same clips by the same protocol, training any that
+    /// is missing beside the run (`RUN/baselines/NAME-SPACE/`) on the run's corpus, split and
+    /// speech features.
     pub baselines: bool,
-    /// Only these baselines (comma-separated; default: all four).
+    /// Only these baselines (comma-separated; default: Table 1's four; `facediffuser` is
+    /// ProbTalk3D's emotion-conditioned FaceDiffuser).
     pub baseline_models: Vec<crate::baselines::BaselineKind>,
     /// Recipe for baselines trained by --baselines: `quick` (fits the 2-core machine) or
     /// `paper` (the reference's).

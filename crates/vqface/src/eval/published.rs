@@ -60,7 +60,13 @@ pub(super) fn published_table1() -> Vec<Row> {
             ],
             not_built,
         ),
-        published("FaceDiffuser", [n, Some(4.887e-5), n, n, n, n], not_built),
+        published(
+            "FaceDiffuser",
+            [n, Some(4.887e-5), n, n, n, n],
+            Some(
+                "published number, of the benchmark's emotion-less configuration (BASELINES.md                  §3.1): `eval --table1 --baselines` trains and measures it here as B-FaceDiffuser",
+            ),
+        ),
         // ProbTalk3D publishes the per-sequence FDD.
         published_fdd(
             "ProbTalk3D",
