@@ -21,6 +21,7 @@ cargo test --workspace --release
 VQFACE_CPU=portable cargo test --workspace --release --test attention --test quantizer --test reference
 python3 tools/test_bench_report.py
 python3 tools/test_seed_study.py
+python3 tools/test_table1_seeds.py
 python3 tools/check_docs.py
 # The Python package: its wheel from this build, installed in a fresh venv, its pytest suite.
 bash tools/python_test.sh

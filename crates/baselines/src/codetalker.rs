@@ -202,6 +202,35 @@ impl CodeTalker {
         identity: Tensor<2>,
         frames: usize,
     ) -> Tensor<3> {
+        let mut nearest = |z| prior.quantizer.quantize(z).q;
+        self.generate_by(prior, speech, identity, frames, &mut nearest)
+    }
+
+    /// CodeTalker-ND's inference (§2.7 item 7), on a model trained as CodeTalker: the same
+    /// loop with every quantisation — the fed-back prefixes' and the output's — drawing each
+    /// face component's code from `softmax(−d²/τ)` over squared distances (frame-major rows,
+    /// the trained layout: sampling at inference only). `(1, frames, V)`.
+    pub fn generate_sampled(
+        &self,
+        prior: &MotionPrior,
+        (speech, identity): (Tensor<3>, Tensor<2>),
+        frames: usize,
+        tau: f64,
+        rng: &mut impl rand::Rng,
+    ) -> Tensor<3> {
+        let mut sampled = |z| prior.quantizer.quantize_sampled(z, tau, rng).q;
+        self.generate_by(prior, speech, identity, frames, &mut sampled)
+    }
+
+    /// The inference loop of [`Self::generate`] with `quantize` giving the quantised latent.
+    fn generate_by(
+        &self,
+        prior: &MotionPrior,
+        speech: Tensor<3>,
+        identity: Tensor<2>,
+        frames: usize,
+        quantize: &mut dyn FnMut(Tensor<3>) -> Tensor<3>,
+    ) -> Tensor<3> {
         let audio = self.audio_feature_map.forward(speech);
         let style = self.style(identity);
         let mut tokens = style.clone();
@@ -221,7 +250,7 @@ impl CodeTalker {
                     prefix
                 };
                 let n = prefix.dims()[1];
-                let decoded = prior.decode(prior.quantizer.quantize(prefix).q);
+                let decoded = prior.decode(quantize(prefix));
                 let last = decoded.narrow(1, n - 1, 1);
                 tokens = Tensor::cat(
                     vec![tokens, self.vertice_mapping.forward(last) + style.clone()],
@@ -231,9 +260,9 @@ impl CodeTalker {
             z = Some(zi);
         }
         match z {
-            Some(z) if frames > 1 => prior.decode(prior.quantizer.quantize(z).q),
+            Some(z) if frames > 1 => prior.decode(quantize(z)),
             Some(z) => {
-                let d = prior.decode(prior.quantizer.quantize(z.repeat_dim(1, 2)).q);
+                let d = prior.decode(quantize(z.repeat_dim(1, 2)));
                 d.narrow(1, 1, 1)
             }
             None => Tensor::zeros(

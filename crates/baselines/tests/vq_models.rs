@@ -402,6 +402,18 @@ fn codetalker_feedback_window_and_teacher_forcing_agree_where_they_must() {
     let approx = vqvae2::host(windowed.generate(&prior, speech.clone(), id.clone(), 9));
     assert!(max_abs_diff(&full, &approx) > 0.0);
 
+    // CodeTalker-ND: at a temperature far below any gap between codes every draw is the
+    // nearest code (the deterministic loop); warm, draws differ by seed and repeat with it.
+    let sampled = |tau: f64, seed: u64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let inputs = (speech.clone(), id.clone());
+        vqvae2::host(model.generate_sampled(&prior, inputs, 9, tau, &mut rng))
+    };
+    assert_eq!(sampled(1e-12, 1), full);
+    let (a, b) = (sampled(10.0, 1), sampled(10.0, 2));
+    assert_eq!(a, sampled(10.0, 1));
+    assert!(max_abs_diff(&a, &b) > 0.0 && max_abs_diff(&a, &full) > 0.0);
+
     // Stage 2 trains through the shared trainer against the frozen prior: the gradient
     // reaches the predictor (through the straight-through codes and the frozen decoder), not
     // the prior.

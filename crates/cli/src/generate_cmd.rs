@@ -69,15 +69,15 @@ pub struct GenerateArgs {
     livelink_fps: u32,
     /// Generate with a Table 1 baseline trained beside the run instead of vqface, in FLAME
     /// parameters: `probtalk3d` (its 53 scaled parameters, `RUN/baselines/probtalk3d-params53/`)
-    /// or the 103-parameter port of `faceformer`, `codetalker`, `b-facediffuser`,
-    /// `facediffuser` (`RUN/baselines/NAME-params/`), trained by `train --model NAME --space
-    /// …` or `eval --baselines`. FaceFormer, CodeTalker and B-FaceDiffuser have no emotion
-    /// input (the sentence is not used); FaceFormer and CodeTalker are deterministic;
-    /// FaceDiffuser and ProbTalk3D take the emotion and intensity the sentence's emotion
-    /// words name; the last three sample.
+    /// or the 103-parameter port of `faceformer`, `codetalker` (`codetalker-nd` samples its
+    /// codes), `b-facediffuser`, `facediffuser` (`RUN/baselines/NAME-params/`), trained by
+    /// `train --model NAME --space …` or `eval --baselines`. FaceFormer, CodeTalker(-ND) and
+    /// B-FaceDiffuser have no emotion input (the sentence is not used); FaceFormer and
+    /// CodeTalker are deterministic; FaceDiffuser and ProbTalk3D take the emotion and
+    /// intensity the sentence's emotion words name; the others sample.
     #[arg(
         long,
-        value_name = "faceformer|codetalker|b-facediffuser|facediffuser|probtalk3d"
+        value_name = "faceformer|codetalker|codetalker-nd|b-facediffuser|facediffuser|probtalk3d"
     )]
     baseline: Option<BaselineKind>,
     /// For an emotion-conditioned baseline: the emotion label `NAME` or `NAME:LEVEL` (level

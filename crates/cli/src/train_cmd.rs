@@ -13,7 +13,7 @@ use vqvae2::{Backend, Preset, Variant};
 #[derive(clap::Args, Clone, Debug)]
 pub struct TrainArgs {
     /// What to train: vqface, or a baseline of Table 1 beside a vqface run (faceformer,
-    /// codetalker, b-facediffuser, facediffuser, probtalk3d; on the run's corpus, split and speech features,
+    /// codetalker (codetalker-nd: the same model), b-facediffuser, facediffuser, probtalk3d; on the run's corpus, split and speech features,
     /// into RUN/baselines/NAME-SPACE/, with --preset quick or paper).
     #[arg(long, default_value = "vqface")]
     model: ModelChoice,

@@ -527,6 +527,20 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
             "{label}: {sp}"
         );
     }
+    // CodeTalker-ND samples CodeTalker's model (no folder of its own): MEE/CE/Diversity, and
+    // not CodeTalker's row.
+    assert!(!run.join("baselines/codetalker-nd-vertices").exists());
+    for space in ["vertex space", "103-param port"] {
+        let find = |m: &str| rows.iter().find(|r| r["model"] == m).unwrap();
+        let nd = find(&format!("CodeTalker-ND, {space}"));
+        let ct = find(&format!("CodeTalker, {space}"));
+        assert!(nd["mee"].as_f64().unwrap() > 0.0 && nd["diversity"].as_f64().unwrap() > 0.0);
+        assert!(
+            nd["note"].as_str().unwrap().contains("at inference only"),
+            "{nd}"
+        );
+        assert_ne!(nd["lve"], ct["lve"]);
+    }
     // ProbTalk3D's own model is also scored on the 50 ψ it predicts; the synthetic corpus's
     // faces move ψ[0:20] only, so here the two rows agree.
     for part in ["", ", unseen voice"] {
@@ -644,7 +658,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
         &with(vec!["--baseline", "nosuch"]),
         &[
             "--baseline",
-            "one of faceformer, codetalker, b-facediffuser, facediffuser, probtalk3d",
+            "one of faceformer, codetalker, codetalker-nd, b-facediffuser, facediffuser, probtalk3d",
         ],
     );
     // Sentences keyed over time: a key after the audio's end would never apply, and a

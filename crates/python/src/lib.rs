@@ -461,7 +461,7 @@ impl Model {
     /// sentence `text` (or keys `["A man feels calm.@0", …]`): exactly what `cli generate
     /// --audio AUDIO --text TEXT --subject SUBJECT --samples S --seed SEED [--baseline NAME
     /// --emotion LABEL]` writes to `params.npy`. `baseline`: a Table 1 baseline trained beside
-    /// the run (`faceformer`, `codetalker`, `b-facediffuser`, `facediffuser`,
+    /// the run (`faceformer`, `codetalker`, `codetalker-nd`, `b-facediffuser`, `facediffuser`,
     /// `probtalk3d`); `emotion`: an
     /// emotion-conditioned baseline's label `NAME` or `NAME:LEVEL`.
     #[pyo3(

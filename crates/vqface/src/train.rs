@@ -22,7 +22,7 @@ use crate::run::{RunConfig, augment_configs, checkpoint, train_configs};
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainRequest {
     /// What to train: vqface, or a baseline of Table 1 beside a vqface run (faceformer,
-    /// codetalker, b-facediffuser, facediffuser, probtalk3d; on the run's corpus, split and speech features,
+    /// codetalker (codetalker-nd: the same model), b-facediffuser, facediffuser, probtalk3d; on the run's corpus, split and speech features,
     /// into RUN/baselines/NAME-SPACE/, with --preset quick or paper).
     pub model: ModelChoice,
     /// For a baseline: the vqface run it is trained beside (default: the newest under --runs).

@@ -43,6 +43,11 @@ impl Space {
 pub enum BaselineKind {
     FaceFormer,
     CodeTalker,
+    /// The benchmark's stochastic CodeTalker (§2.7 item 7) as BASELINES.md allows it: the
+    /// CodeTalker model (its folder, trained once for both rows) with every face component's
+    /// code drawn from `softmax(−d²/τ)` at inference only, τ = 2 per 64 code values.
+    #[serde(rename = "codetalker-nd")]
+    CodeTalkerNd,
     /// The benchmark's FaceDiffuser (§3.1 "B-FaceDiffuser"): identity one-hot only, style on
     /// the GRU output, L = GRU 512, 100 epochs; the model of Table 1's published row.
     #[serde(rename = "b-facediffuser")]
@@ -55,19 +60,22 @@ pub enum BaselineKind {
 
 impl BaselineKind {
     /// Every baseline built.
-    pub const ALL: [BaselineKind; 5] = [
+    pub const ALL: [BaselineKind; 6] = [
         BaselineKind::FaceFormer,
         BaselineKind::CodeTalker,
+        BaselineKind::CodeTalkerNd,
         BaselineKind::BFaceDiffuser,
         BaselineKind::FaceDiffuser,
         BaselineKind::ProbTalk3D,
     ];
 
     /// Table 1's baselines as published (`eval --baselines` without `--baseline-models`):
-    /// FaceDiffuser's row is the benchmark's emotion-less B-FaceDiffuser.
-    pub const TABLE1: [BaselineKind; 4] = [
+    /// FaceDiffuser's row is the benchmark's emotion-less B-FaceDiffuser; CodeTalker's
+    /// published MEE/CE/Diversity need a sampling CodeTalker, CodeTalker-ND, beside it.
+    pub const TABLE1: [BaselineKind; 5] = [
         BaselineKind::FaceFormer,
         BaselineKind::CodeTalker,
+        BaselineKind::CodeTalkerNd,
         BaselineKind::BFaceDiffuser,
         BaselineKind::ProbTalk3D,
     ];
@@ -77,6 +85,7 @@ impl BaselineKind {
         match self {
             BaselineKind::FaceFormer => "faceformer",
             BaselineKind::CodeTalker => "codetalker",
+            BaselineKind::CodeTalkerNd => "codetalker-nd",
             BaselineKind::BFaceDiffuser => "b-facediffuser",
             BaselineKind::FaceDiffuser => "facediffuser",
             BaselineKind::ProbTalk3D => "probtalk3d",
@@ -88,6 +97,7 @@ impl BaselineKind {
         match self {
             BaselineKind::FaceFormer => "FaceFormer",
             BaselineKind::CodeTalker => "CodeTalker",
+            BaselineKind::CodeTalkerNd => "CodeTalker-ND",
             BaselineKind::BFaceDiffuser => "B-FaceDiffuser",
             BaselineKind::FaceDiffuser => "FaceDiffuser",
             BaselineKind::ProbTalk3D => "ProbTalk3D",
@@ -98,7 +108,7 @@ impl BaselineKind {
     pub fn section(self) -> &'static str {
         match self {
             BaselineKind::FaceFormer => "§1",
-            BaselineKind::CodeTalker => "§2",
+            BaselineKind::CodeTalker | BaselineKind::CodeTalkerNd => "§2",
             BaselineKind::BFaceDiffuser | BaselineKind::FaceDiffuser => "§3",
             BaselineKind::ProbTalk3D => "§4",
         }
@@ -109,7 +119,16 @@ impl BaselineKind {
     pub fn config_key(self) -> &'static str {
         match self {
             BaselineKind::BFaceDiffuser => BaselineKind::FaceDiffuser.name(),
-            k => k.name(),
+            k => k.trained_as().name(),
+        }
+    }
+
+    /// The model trained for it: CodeTalker-ND samples CodeTalker's trained model; every
+    /// other baseline is its own (folder, recipe, training).
+    pub fn trained_as(self) -> BaselineKind {
+        match self {
+            BaselineKind::CodeTalkerNd => BaselineKind::CodeTalker,
+            k => k,
         }
     }
 
@@ -137,12 +156,19 @@ impl BaselineKind {
 
     /// Whether it samples (so it gets the run's number of samples and MEE/CE/Diversity).
     pub fn stochastic(self) -> bool {
-        self.takes_emotion() || self == BaselineKind::BFaceDiffuser
+        self.takes_emotion()
+            || matches!(
+                self,
+                BaselineKind::BFaceDiffuser | BaselineKind::CodeTalkerNd
+            )
     }
 
     /// Whether it has a motion prior trained first (`stage1/` beside its model).
     pub fn has_prior(self) -> bool {
-        matches!(self, BaselineKind::CodeTalker | BaselineKind::ProbTalk3D)
+        matches!(
+            self.trained_as(),
+            BaselineKind::CodeTalker | BaselineKind::ProbTalk3D
+        )
     }
 
     /// Refuses more than one sample of a deterministic model (they would all be equal).
@@ -269,7 +295,7 @@ pub fn dir(run: &Path, kind: BaselineKind, space: Space) -> PathBuf {
 pub fn seeded_dir(run: &Path, kind: BaselineKind, space: Space, seed: Option<u64>) -> PathBuf {
     let seed = seed.map(|s| format!("-seed{s}")).unwrap_or_default();
     run.join("baselines")
-        .join(format!("{kind}-{}{seed}", space.name()))
+        .join(format!("{}-{}{seed}", kind.trained_as(), space.name()))
 }
 
 /// The row name of a baseline.

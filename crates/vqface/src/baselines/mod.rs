@@ -252,12 +252,20 @@ mod tests {
         }
         let e = "talkshow".parse::<BaselineKind>().unwrap_err().to_string();
         assert!(
-            e.contains("one of faceformer, codetalker, b-facediffuser, facediffuser, probtalk3d"),
+            e.contains("one of faceformer, codetalker, codetalker-nd, b-facediffuser, facediffuser, probtalk3d"),
             "{e}"
         );
         assert!("FaceFormer".parse::<BaselineKind>().is_err());
         let sections: Vec<&str> = BaselineKind::ALL.map(BaselineKind::section).to_vec();
-        assert_eq!(sections, ["§1", "§2", "§3", "§3", "§4"]);
+        assert_eq!(sections, ["§1", "§2", "§2", "§3", "§3", "§4"]);
+        // CodeTalker-ND samples CodeTalker's model, in its folder.
+        let nd = BaselineKind::CodeTalkerNd;
+        assert!(nd.stochastic() && nd.has_prior() && !nd.takes_emotion());
+        let run = Path::new("r");
+        assert_eq!(
+            dir(run, nd, Space::Params),
+            dir(run, BaselineKind::CodeTalker, Space::Params)
+        );
         assert!(BaselineKind::BFaceDiffuser.stochastic());
         assert!(!BaselineKind::BFaceDiffuser.takes_emotion());
     }

@@ -12,6 +12,11 @@ pub(super) enum Model {
     ProbTalk3D(MotionPrior, ProbTalk3D, ProbTalk3DConfig),
 }
 
+/// CodeTalker-ND's temperature over squared distances for codes of 64 values (§2.7 item 7);
+/// narrower codes (`quick`'s 8) get it in proportion, the sum of squares having fewer terms
+/// (as ProbTalk3D's τ per code value).
+pub const CODETALKER_ND_TAU: f64 = 2.0;
+
 /// What a baseline's generations are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {
@@ -68,8 +73,8 @@ pub(super) fn load_model(
                 .with_context(|| format!("loading {what} from {}", last.display()))?;
             (Model::FaceFormer(m.valid()), c.speech_dim, c.n_ids.max(1))
         }
-        BaselineKind::CodeTalker => {
-            let c: CodeTalkerConfig = read_config(d, kind.name(), what)?;
+        BaselineKind::CodeTalker | BaselineKind::CodeTalkerNd => {
+            let c: CodeTalkerConfig = read_config(d, kind.config_key(), what)?;
             let prior = load(c.prior.init(device), &prior_last, what)?;
             let m = load(c.init(device), &last, what)?;
             let model = Model::CodeTalker(prior.valid(), m.valid());
@@ -182,6 +187,16 @@ impl Baseline {
         let cond = Tensor::<2>::from_data(TensorData::new(cond, [1, self.cond_dim]), &self.device);
         let out = match &self.model {
             Model::FaceFormer(m) => vec![m.generate(speech, cond, frames)],
+            Model::CodeTalker(prior, m) if self.kind == BaselineKind::CodeTalkerNd => {
+                let tau = CODETALKER_ND_TAU * prior.quantizer.width() as f64 / 64.0;
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                (0..samples.max(1))
+                    .map(|_| {
+                        let inputs = (speech.clone(), cond.clone());
+                        vqvae2::host(m.generate_sampled(prior, inputs, frames, tau, &mut rng))
+                    })
+                    .collect()
+            }
             Model::CodeTalker(prior, m) => {
                 vec![vqvae2::host(m.generate(prior, speech, cond, frames))]
             }

@@ -136,6 +136,7 @@ pub const DOCS_END: &str = "<!-- end of the recipe tables -->";
 pub fn paper_recipes_markdown() -> String {
     BaselineKind::ALL
         .iter()
+        .filter(|k| k.trained_as() == **k)
         .map(|&k| recipe_markdown(k, Preset::Paper, k.reference_space()))
         .collect::<Vec<_>>()
         .join("\n")
@@ -150,7 +151,10 @@ mod tests {
     #[test]
     fn paper_recipes_are_the_references() {
         let refs = reference();
-        for kind in BaselineKind::ALL {
+        for kind in BaselineKind::ALL
+            .into_iter()
+            .filter(|k| k.trained_as() == *k)
+        {
             let rows = recipe_table(kind, Preset::Paper, kind.reference_space());
             for r in &rows {
                 assert!(!r.differs() || r.deviation.is_some(), "{kind} {r:?}");

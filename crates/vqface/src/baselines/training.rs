@@ -56,7 +56,7 @@ pub(super) const SCALE_FILE: &str = "motion_scale.json";
 pub(super) fn scales_motion(kind: BaselineKind, space: Space) -> bool {
     space == Space::Vertices
         && matches!(
-            kind,
+            kind.trained_as(),
             BaselineKind::CodeTalker | BaselineKind::BFaceDiffuser | BaselineKind::FaceDiffuser
         )
 }
@@ -122,7 +122,9 @@ pub(super) fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
 /// the fewer, larger steps, the epochs below (measured to fit), and CodeTalker's and
 /// FaceDiffuser's vertex offsets learnt at unit RMS ([`scales_motion`]; in every preset).
 pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe {
-    use BaselineKind::{BFaceDiffuser, CodeTalker, FaceDiffuser, FaceFormer, ProbTalk3D};
+    use BaselineKind::{
+        BFaceDiffuser, CodeTalker, CodeTalkerNd, FaceDiffuser, FaceFormer, ProbTalk3D,
+    };
     let vertices = space == Space::Vertices;
     let r = match (kind, preset) {
         (FaceFormer, Preset::Paper) => (None, constant(100, 1, 1e-4), None),
@@ -131,7 +133,7 @@ pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe
             constant(if vertices { 30 } else { 60 }, 8, 1e-3),
             None,
         ),
-        (CodeTalker, Preset::Paper) => {
+        (CodeTalker | CodeTalkerNd, Preset::Paper) => {
             let prior = TrainConfig {
                 weight_decay: Some(0.01),
                 lr_schedule: LrSchedule::Step {
@@ -142,7 +144,7 @@ pub(super) fn recipe(kind: BaselineKind, preset: Preset, space: Space) -> Recipe
             };
             (Some(prior), constant(100, 1, 1e-4), None)
         }
-        (CodeTalker, Preset::Quick) => {
+        (CodeTalker | CodeTalkerNd, Preset::Quick) => {
             let e = if vertices { 10 } else { 30 };
             (Some(constant(e, 8, 1e-3)), constant(e, 8, 1e-3), Some(64))
         }
@@ -338,6 +340,8 @@ pub fn train(
     quiet: bool,
 ) -> Result<Trained> {
     check_space(kind, space)?;
+    // CodeTalker-ND samples CodeTalker's model: training it is training that.
+    let kind = kind.trained_as();
     let recipe = recipe(kind, preset, space).seeded(seed);
     let started = Instant::now();
     let out = seeded_dir(at.run, kind, space, seed);
@@ -479,7 +483,7 @@ impl Fit<'_> {
                 };
                 self.run(&self.root, objective, model, stage2)?;
             }
-            BaselineKind::CodeTalker => {
+            BaselineKind::CodeTalker | BaselineKind::CodeTalkerNd => {
                 let c = codetalker_config(data, cfg, preset, md);
                 let frozen = self.prior(&c.prior, PriorLoss::CodeTalker)?;
                 check(c.validate())?;

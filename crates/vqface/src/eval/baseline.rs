@@ -128,7 +128,13 @@ fn note(model: &Baseline, seed: Option<u64>, cx: &EvalContext<'_>) -> String {
         Space::Params => "parameter-space port (§0.7 rule 2: 103 FLAME parameters)",
         Space::Params53 => "its reference representation (§4.1: ψ[0:50] ‖ θ_jaw, min–max scaled)",
     };
-    let sampling = if model.stochastic() {
+    let sampling = if kind == BaselineKind::CodeTalkerNd {
+        format!(
+            "CodeTalker's trained model with every face component's code drawn from              softmax(−d²/τ) at inference only (τ = {} per 64 code values, BASELINES.md §2.7              item 7), {} samples per clip",
+            crate::baselines::CODETALKER_ND_TAU,
+            cx.a.samples
+        )
+    } else if model.stochastic() {
         format!("{} samples per clip", cx.a.samples)
     } else {
         "deterministic: 1 generation per clip".to_string()

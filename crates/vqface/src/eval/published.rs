@@ -58,7 +58,11 @@ pub(super) fn published_table1() -> Vec<Row> {
                 Some(1.2713e-4),
                 Some(1.2901e-3),
             ],
-            not_built,
+            Some(
+                "published number; its MEE, CE and Diversity imply a sampling CodeTalker \
+                 (BASELINES.md §2.7 item 7): `eval --table1 --baselines` measures CodeTalker and \
+                 CodeTalker-ND here",
+            ),
         ),
         published(
             "FaceDiffuser",
