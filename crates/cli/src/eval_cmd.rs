@@ -88,6 +88,11 @@ pub struct EvalOptionArgs {
     /// 103-parameter port, rule 2) or `both`.
     #[arg(long, default_value = "reference")]
     baseline_space: SpaceChoice,
+    /// Train each missing baseline under this time budget for all its stages instead of its
+    /// recipe's epochs: minutes, or `run` (the run's own training time: equal budgets). Split
+    /// between a prior and its model as the recipe's epochs are; recorded in timing.json.
+    #[arg(long, value_name = "MINUTES|run")]
+    baseline_budget: Option<vqface::baselines::Budget>,
     /// For --table1: every model over N seeds (the own one, then 7, 11, 13, …): vqface's
     /// stage 2 retrained on its stage 1 (`RUN-s2seedN`), each baseline of --baselines trained
     /// anew (`RUN/baselines/NAME-SPACE-seedN/`); each seed's rows and the mean ± std.
@@ -112,6 +117,7 @@ impl From<EvalOptionArgs> for EvalOptions {
             baseline_models: a.baseline_models,
             baseline_preset: a.baseline_preset,
             baseline_space: a.baseline_space,
+            baseline_budget: a.baseline_budget,
             seeds: a.seeds,
             quiet: a.quiet,
         }

@@ -562,6 +562,7 @@ fn train_resume_eval_generate_on_the_synthetic_corpus() {
     eval_baselines();
     assert_eq!(all_trained(), before);
     studies::table1_over_seeds(&run);
+    studies::baselines_under_a_budget(&run);
 
     // `generate --baseline faceformer` writes what eval measured for the clip, bit for bit
     // (the 103-parameter port; deterministic, so one sample, and the sentence is not used).

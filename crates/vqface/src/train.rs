@@ -519,7 +519,8 @@ fn train_baseline(a: &TrainRequest, kind: BaselineKind) -> Result<PathBuf> {
         layer: &layer,
         device: &device,
     };
-    let t = crate::baselines::train(kind, space, a.preset, None, &beside, a.quiet)?;
+    use crate::baselines::Plan;
+    let t = crate::baselines::train(kind, space, &Plan::of(a.preset), &beside, a.quiet)?;
     eprintln!(
         "{}: trained in {:.1} min beside {} ({}); measure with `cargo run --release -p cli -- eval --table1 --baselines --baseline-models {} --baseline-space {} --run {}`",
         crate::baselines::label(kind, space),

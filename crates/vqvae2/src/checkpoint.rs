@@ -27,6 +27,9 @@ pub struct RunState {
     #[serde(default)]
     pub stopped_early: bool,
     pub last_val: Option<f64>,
+    /// The recipe's time budget ran out: the run is over with the epochs it reached.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub out_of_time: bool,
 }
 
 /// Options that are not part of the model's recipe.

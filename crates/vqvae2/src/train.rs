@@ -24,7 +24,7 @@ use crate::stage2::{Stage2, Stage2Batch, Stage2Config};
 use crate::trainer::{EpochReport, Task, TaskInfo, fit, io};
 pub use crate::trainer::{
     LrSchedule, RunDir, RunLock, RunOptions, RunState, TrainConfig, TrainError, cooldown_factor,
-    noam, scalar, step_decay, stops_early, write_atomic,
+    noam, out_of_time, scalar, step_decay, stops_early, write_atomic,
 };
 
 /// Where the training data comes from. Implemented by the CLI over a corpus.

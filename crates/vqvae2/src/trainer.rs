@@ -86,6 +86,12 @@ pub struct TrainConfig {
     /// Stop once validation has not improved for this many epochs (ProbTalk3D's early
     /// stopping, patience 5); `None`: every epoch is trained.
     pub patience: Option<usize>,
+    /// An equal-time budget (`eval --baseline-budget`): after an epoch, stop when one more of
+    /// this call's mean epoch would end past this many seconds of training in the call
+    /// (`state.json`'s `out_of_time`; the epochs reached are the run's). `None`: the epoch
+    /// count alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_budget_s: Option<f64>,
 }
 
 /// How the learning rate moves over a run.
@@ -121,8 +127,15 @@ impl Default for TrainConfig {
             eps: 1e-8,
             weight_decay: None,
             patience: None,
+            time_budget_s: None,
         }
     }
+}
+
+/// Whether a run with `budget` seconds stops after `epochs` epochs of this call took
+/// `seconds`: one more epoch of their mean would end past the budget.
+pub fn out_of_time(budget: Option<f64>, seconds: f64, epochs: usize) -> bool {
+    budget.is_some_and(|b| seconds + seconds / epochs.max(1) as f64 > b)
 }
 
 /// StepLR's factor in epoch `epoch` (from 0): `gamma^⌊epoch / every⌋`.
@@ -393,7 +406,9 @@ fn fit_here<T: Task>(
         train_len: info.train_len,
         label: info.label,
     };
-    while state.epoch < train_config.epochs && !state.stopped_early {
+    let started = std::time::Instant::now();
+    let first_epoch = state.epoch;
+    while state.epoch < train_config.epochs && !state.stopped_early && !state.out_of_time {
         let epoch = state.epoch;
         let sum;
         (model, sum) = fit.epoch(model, &mut state, &mut log)?;
@@ -408,6 +423,9 @@ fn fit_here<T: Task>(
             state.best_epoch
         };
         state.stopped_early = stops_early(train_config.patience, epoch, best);
+        let seconds = started.elapsed().as_secs_f64();
+        state.out_of_time =
+            out_of_time(train_config.time_budget_s, seconds, epoch + 1 - first_epoch);
         let mean = sum.divided(steps_per_epoch as f64);
         let lr = fit.schedule.lr(state.step);
         log.epoch(epoch, state.step, lr, &mean, &report.columns)?;
@@ -602,6 +620,13 @@ pub(crate) fn check_recipe(c: &TrainConfig, train_len: usize) -> Result<(), Trai
     }
     if train_len == 0 {
         return Err(TrainError::Config("no training clips".into()));
+    }
+    if let Some(b) = c.time_budget_s
+        && !(b > 0.0 && b.is_finite())
+    {
+        return Err(TrainError::Config(format!(
+            "time_budget_s {b} must be a positive number of seconds"
+        )));
     }
     if !(0.0..1.0).contains(&c.cooldown) {
         return Err(TrainError::Config(format!(

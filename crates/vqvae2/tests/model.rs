@@ -623,6 +623,52 @@ fn early_stopping_ends_a_run_patience_epochs_after_its_best() {
     assert!(train::stops_early(Some(5), 5, Some(0)) && !train::stops_early(Some(5), 4, Some(0)));
 }
 
+#[test]
+fn a_time_budget_ends_a_run_before_it_would_overrun() {
+    let _rng = seeded();
+    let c = Stage1Config::tiny();
+    let data = Toy::new(&c, 2);
+    // A budget of a few epochs' time under a cap the run cannot reach in it.
+    let probe = TrainConfig {
+        epochs: 2,
+        ..quick_train()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let t0 = std::time::Instant::now();
+    train_quietly(dir.path(), &c, &probe, &data);
+    let per_epoch = t0.elapsed().as_secs_f64() / 2.0;
+    let tc = TrainConfig {
+        epochs: 10_000,
+        time_budget_s: Some(6.0 * per_epoch),
+        ..quick_train()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let t0 = std::time::Instant::now();
+    let s = train_quietly(dir.path(), &c, &tc, &data);
+    let took = t0.elapsed().as_secs_f64();
+    assert!(s.out_of_time && !s.stopped_early, "{s:?}");
+    assert!((1..10_000).contains(&s.epoch), "{s:?}");
+    // It stops before its mean epoch would pass the budget, so within it (plus loading).
+    assert!(
+        took < 6.0 * per_epoch + 2.0 * per_epoch + 1.0,
+        "{took} s for {s:?}"
+    );
+    // Resumed, it stays stopped: no epoch is added.
+    let run = RunDir::new(dir.path());
+    let quiet = RunOptions::quiet().resuming(true);
+    let again = train::train_stage1(&run, &c, &tc, &data, &Device::flex(), &quiet).unwrap();
+    assert_eq!(again, s);
+    // The rule: one more mean epoch must fit.
+    assert!(train::out_of_time(Some(10.0), 8.5, 4) && !train::out_of_time(Some(10.0), 8.0, 8));
+    assert!(!train::out_of_time(None, 1e9, 1));
+    let bad = TrainConfig {
+        time_budget_s: Some(0.0),
+        ..quick_train()
+    };
+    let e = train_error(&RunDir::new(dir.path().join("bad")), &c, &bad, &data, false);
+    assert!(e.contains("time_budget_s 0"), "{e}");
+}
+
 /// Σ w² over every float parameter of a module.
 struct SquaredNorm(f64);
 

@@ -183,3 +183,53 @@ pub fn table1_over_seeds(run: &Path) {
     let md = std::fs::read_to_string(run.join("table1.md")).unwrap();
     assert!(md.contains("FaceFormer, vertex space, mean of 2 seeds |") && md.contains(" ± "));
 }
+
+/// `eval --baseline-budget`: a baseline trained under a time budget stops when one more epoch
+/// would not fit (its cap far off), records the budget, and a folder trained by its recipe's
+/// epochs is not taken for a budgeted one.
+pub fn baselines_under_a_budget(run: &Path) {
+    let line = "eval --table1 --baselines --baseline-preset tiny --baseline-models faceformer --baseline-budget 0.1 --run {} --samples 2 --max-clips 1 --no-control --quiet";
+    super::common::refused(
+        &super::common::line_args(line, &[run]),
+        &[
+            "faceformer-vertices",
+            "budget of its recipe's epochs, not 6 s",
+        ],
+    );
+    let copy = run.with_file_name("t-budget");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in ["run.json", "text_cache.json", "timing.json"] {
+        if run.join(f).is_file() {
+            std::fs::copy(run.join(f), copy.join(f)).unwrap();
+        }
+    }
+    for stage in ["stage1", "stage2"] {
+        std::fs::create_dir_all(copy.join(stage)).unwrap();
+        for e in std::fs::read_dir(run.join(stage)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), copy.join(stage).join(e.file_name())).unwrap();
+        }
+    }
+    cli_line(line, &[&copy]);
+    let d = copy.join("baselines/faceformer-vertices");
+    let timing = json(&d.join("timing.json"));
+    assert_eq!(timing["budget_seconds"], 6.0);
+    let state = json(&d.join("state.json"));
+    let epochs = state["epoch"].as_u64().unwrap();
+    assert!(state["out_of_time"] == true && epochs < 100, "{state}");
+    // The whole call (the clips' motion decoded first, then one stage): the budget, one more
+    // epoch at most, and the preparation (the trainer's own test bounds the loop tightly).
+    let took = timing["train_seconds"].as_f64().unwrap();
+    assert!(took < 30.0, "{took} s under a 6 s budget");
+    let rows = json(&copy.join("table1.json"));
+    let ff = (rows.as_array().unwrap().iter())
+        .find(|r| r["model"] == "FaceFormer, vertex space")
+        .unwrap();
+    assert!(
+        ff["note"]
+            .as_str()
+            .unwrap()
+            .contains("a time budget of 0.1 min"),
+        "{ff}"
+    );
+}

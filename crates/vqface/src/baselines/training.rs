@@ -99,6 +99,26 @@ impl Recipe {
         }
         self
     }
+
+    /// The recipe under a time budget of `seconds` for all stages: split between a prior and
+    /// its model in proportion to the recipe's epochs, each stage stopping when its share
+    /// runs out ([`TrainConfig::time_budget_s`]) under a cap of 50× its epochs (the rates of
+    /// `quick` are constant, so where a stage stops changes nothing else). `None` keeps it.
+    pub(super) fn within(mut self, seconds: Option<f64>) -> Self {
+        let Some(total) = seconds else { return self };
+        let e2 = self.stage2.epochs as f64;
+        let e1 = self.stage1.as_ref().map_or(0.0, |p| p.epochs as f64);
+        for (stage, e) in self
+            .stage1
+            .iter_mut()
+            .map(|p| (p, e1))
+            .chain([(&mut self.stage2, e2)])
+        {
+            stage.time_budget_s = Some(total * e / (e1 + e2));
+            stage.epochs *= 50;
+        }
+        self
+    }
 }
 
 pub(super) fn constant(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
@@ -327,22 +347,88 @@ pub struct Beside<'a> {
     pub device: &'a Device,
 }
 
-/// Trains baseline `kind` in `space` beside a run from `seed` (`None`: the recipe's own; see
-/// [`seeded_dir`]), continuing a run already started there (exact resume; a two-stage
-/// model's prior in `stage1/`). Writes `timing.json` (wall-clock training seconds,
-/// accumulated over calls, the preset and the seed) and the loss curve.
+/// How a baseline is trained: the preset's recipe, from a seed (`None`: the recipe's own;
+/// see [`seeded_dir`]), under a time budget or the recipe's epochs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plan {
+    pub preset: Preset,
+    pub seed: Option<u64>,
+    /// Training seconds for all stages together ([`Recipe::within`]); `None`: the recipe's
+    /// epochs.
+    pub budget_s: Option<f64>,
+}
+
+impl Plan {
+    /// The preset's recipe as it is.
+    pub fn of(preset: Preset) -> Self {
+        Self {
+            preset,
+            seed: None,
+            budget_s: None,
+        }
+    }
+}
+
+/// A time budget for training every stage of a baseline (`eval --baseline-budget`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Budget {
+    /// This many minutes.
+    Minutes(f64),
+    /// The vqface run's own training time (its `timing.json`): equal budgets.
+    Run,
+}
+
+impl Budget {
+    /// The budget in seconds beside `run`.
+    pub fn seconds(self, run: &Path) -> Result<f64> {
+        match self {
+            Budget::Minutes(m) => Ok(m * 60.0),
+            Budget::Run => {
+                let path = run.join("timing.json");
+                let v: serde_json::Value = std::fs::read(&path)
+                    .ok()
+                    .and_then(|b| serde_json::from_slice(&b).ok())
+                    .with_context(|| format!("{}: no training time to match", path.display()))?;
+                let s = v["train_seconds"].as_f64().filter(|s| *s > 0.0);
+                s.with_context(|| format!("{}: no positive train_seconds", path.display()))
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for Budget {
+    type Err = crate::Error;
+
+    /// `run` or a positive number of minutes.
+    fn from_str(s: &str) -> Result<Self> {
+        if s == "run" {
+            return Ok(Budget::Run);
+        }
+        match s.parse::<f64>() {
+            Ok(m) if m > 0.0 && m.is_finite() => Ok(Budget::Minutes(m)),
+            _ => bail!("{s:?}: minutes (a positive number) or `run` (the run's own training time)"),
+        }
+    }
+}
+
+/// Trains baseline `kind` in `space` beside a run as `plan` says, continuing a run already
+/// started there (exact resume; a two-stage model's prior in `stage1/`). Writes
+/// `timing.json` (wall-clock training seconds, accumulated over calls, the preset, the seed
+/// and the budget) and the loss curve.
 pub fn train(
     kind: BaselineKind,
     space: Space,
-    preset: Preset,
-    seed: Option<u64>,
+    plan: &Plan,
     at: &Beside<'_>,
     quiet: bool,
 ) -> Result<Trained> {
     check_space(kind, space)?;
     // CodeTalker-ND samples CodeTalker's model: training it is training that.
     let kind = kind.trained_as();
-    let recipe = recipe(kind, preset, space).seeded(seed);
+    let (preset, seed) = (plan.preset, plan.seed);
+    let recipe = recipe(kind, preset, space)
+        .seeded(seed)
+        .within(plan.budget_s);
     let started = Instant::now();
     let out = seeded_dir(at.run, kind, space, seed);
     let motion = training_motion(kind, space, preset, at, &out)?;
@@ -385,6 +471,7 @@ pub fn train(
             "preset": preset,
             "space": space.name(),
             "seed": recipe.stage2.seed,
+            "budget_seconds": plan.budget_s,
         }))?,
     )?;
     crate::plot::loss_curve(&out, &format!("{} loss", label(kind, space)))?;
@@ -580,7 +667,7 @@ pub(super) fn stage_done(dir: &RunDir, epochs: usize) -> bool {
     std::fs::read(dir.state())
         .ok()
         .and_then(|b| serde_json::from_slice::<vqvae2::train::RunState>(&b).ok())
-        .is_some_and(|s| s.epoch >= epochs || s.stopped_early)
+        .is_some_and(|s| s.epoch >= epochs || s.stopped_early || s.out_of_time)
 }
 
 /// Training seconds a run directory's `timing.json` records.
@@ -590,26 +677,30 @@ pub fn read_timing(dir: &Path) -> Option<f64> {
     v.get("train_seconds")?.as_f64()
 }
 
-/// Whether baseline `kind` in `space` beside `run`, from `seed` ([`seeded_dir`]), has
-/// finished training (its last stage) with `preset`'s recipe. A folder trained with another
-/// preset is refused, naming both and how to train the one asked for: the folder holds one
-/// recipe, and a `quick` row must never stand in for a `paper` one.
-pub fn is_trained(
-    run: &Path,
-    kind: BaselineKind,
-    space: Space,
-    preset: Preset,
-    seed: Option<u64>,
-) -> Result<bool> {
-    let d = seeded_dir(run, kind, space, seed);
+/// Whether baseline `kind` in `space` beside `run`, trained as `plan` says (its folder:
+/// [`seeded_dir`]), has finished training (its last stage). A folder trained with another
+/// preset, seed or budget is refused, naming both and how to train the one asked for: the
+/// folder holds one recipe, and a `quick` row must never stand in for a `paper` one.
+pub fn is_trained(run: &Path, kind: BaselineKind, space: Space, plan: &Plan) -> Result<bool> {
+    let d = seeded_dir(run, kind, space, plan.seed);
     let read = |name: &str| -> Option<serde_json::Value> {
         serde_json::from_slice(&std::fs::read(d.join(name)).ok()?).ok()
     };
-    let trained_with = read("timing.json").and_then(|t| {
-        let p = t.get("preset")?.clone();
-        serde_json::from_value::<Preset>(p).ok()
-    });
-    if let Some(was) = trained_with
+    if let Some(timing) = read("timing.json") {
+        check_recorded(&d, &timing, plan)?;
+    }
+    let epochs = read("config.json")
+        .and_then(|c| c["train"]["epochs"].as_u64())
+        .unwrap_or(u64::MAX);
+    Ok(stage_done(&RunDir::new(&d), epochs as usize))
+}
+
+/// Refuses a baseline folder `d` whose `timing.json` records another preset, seed or budget
+/// than `plan`'s (a record from before a field was written passes on it).
+fn check_recorded(d: &Path, timing: &serde_json::Value, plan: &Plan) -> Result<()> {
+    let preset = plan.preset;
+    let was = timing.get("preset").cloned();
+    if let Some(was) = was.and_then(|p| serde_json::from_value::<Preset>(p).ok())
         && was != preset
     {
         bail!(
@@ -618,8 +709,7 @@ pub fn is_trained(
             d.display()
         );
     }
-    let seeded_with = read("timing.json").and_then(|t| t.get("seed")?.as_u64());
-    if let (Some(s), Some(was)) = (seed, seeded_with)
+    if let (Some(s), Some(was)) = (plan.seed, timing.get("seed").and_then(|v| v.as_u64()))
         && was != s
     {
         bail!(
@@ -627,10 +717,20 @@ pub fn is_trained(
             d.display()
         );
     }
-    let epochs = read("config.json")
-        .and_then(|c| c["train"]["epochs"].as_u64())
-        .unwrap_or(u64::MAX);
-    Ok(stage_done(&RunDir::new(&d), epochs as usize))
+    let budget = timing.get("budget_seconds").map(|b| b.as_f64());
+    if let Some(was) = budget
+        && was != plan.budget_s
+    {
+        let say = |b: Option<f64>| b.map_or("its recipe's epochs".into(), |s| format!("{s:.0} s"));
+        bail!(
+            "{}: trained with a budget of {}, not {}; remove the folder to train it again \
+             (or ask for the budget it has)",
+            d.display(),
+            say(was),
+            say(plan.budget_s)
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

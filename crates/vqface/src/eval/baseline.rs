@@ -73,10 +73,16 @@ pub(super) fn measure_baseline(
     Ok((rows, sync, model))
 }
 
-/// Trains `which` beside the run with `--baseline-preset` unless it is trained.
+/// Trains `which` beside the run with `--baseline-preset` (and `--baseline-budget`) unless
+/// it is trained.
 fn train_if_missing((kind, space, seed): Which, cx: &EvalContext<'_>) -> Result<()> {
     let a = cx.a;
-    if crate::baselines::is_trained(cx.run, kind, space, a.baseline_preset, seed)? {
+    let plan = crate::baselines::Plan {
+        preset: a.baseline_preset,
+        seed,
+        budget_s: a.baseline_budget.map(|b| b.seconds(cx.run)).transpose()?,
+    };
+    if crate::baselines::is_trained(cx.run, kind, space, &plan)? {
         return Ok(());
     }
     eprintln!(
@@ -93,7 +99,7 @@ fn train_if_missing((kind, space, seed): Which, cx: &EvalContext<'_>) -> Result<
         layer: &cx.layer,
         device: &cx.device,
     };
-    let t = crate::baselines::train(kind, space, a.baseline_preset, seed, &beside, a.quiet)?;
+    let t = crate::baselines::train(kind, space, &plan, &beside, a.quiet)?;
     eprintln!(
         "{kind}: trained in {:.1} min ({})",
         t.seconds / 60.0,
@@ -145,13 +151,17 @@ fn note(model: &Baseline, seed: Option<u64>, cx: &EvalContext<'_>) -> String {
         "identity one-hot, no emotion input"
     };
     format!(
-        "baseline trained here: BASELINES.md {}, {representation}, on the run's speech features ({}, one audio key per frame), {conditions}, {} preset{}{}; {sampling}; the published row is on 3DMEAD with the reference's speech encoder",
+        "baseline trained here: BASELINES.md {}, {representation}, on the run's speech features ({}, one audio key per frame), {conditions}, {} preset{}{}{}; {sampling}; the published row is on 3DMEAD with the reference's speech encoder",
         kind.section(),
         cx.cfg.speech,
         recipe["preset"].as_str().unwrap_or("?"),
         recipe["seed"]
             .as_u64()
             .map(|s| format!(", seed {s}"))
+            .unwrap_or_default(),
+        recipe["budget_seconds"]
+            .as_f64()
+            .map(|s| format!(", a time budget of {:.1} min", s / 60.0))
             .unwrap_or_default(),
         minutes.map(|m| format!(", {m:.1} min")).unwrap_or_default(),
     )

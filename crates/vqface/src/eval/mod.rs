@@ -92,6 +92,9 @@ pub struct EvalOptions {
     /// rule 1: vertices, ProbTalk3D's 53 scaled parameters; alias `vertices`), `params` (the
     /// 103-parameter port, rule 2) or `both`.
     pub baseline_space: crate::baselines::SpaceChoice,
+    /// Train each missing baseline under this time budget for all its stages (minutes, or
+    /// `run`: the run's own training time, equal budgets) instead of its recipe's epochs.
+    pub baseline_budget: Option<crate::baselines::Budget>,
     /// Table 1 over this many seeds per model: vqface's stage 2 retrained on its stage 1
     /// (`RUN-s2seedN`), each baseline trained anew (`RUN/baselines/NAME-SPACE-seedN/`), from
     /// [`seeds_from`]; each seed's rows and the mean ± std.
@@ -114,6 +117,7 @@ impl Default for EvalOptions {
             baseline_models: Vec::new(),
             baseline_preset: vqvae2::Preset::Quick,
             baseline_space: crate::baselines::SpaceChoice::Reference,
+            baseline_budget: None,
             seeds: 1,
             quiet: false,
         }
@@ -151,6 +155,7 @@ impl EvalOptions {
                     self.baseline_preset != d.baseline_preset,
                 ),
                 ("--baseline-space", self.baseline_space != d.baseline_space),
+                ("--baseline-budget", self.baseline_budget.is_some()),
             ];
             crate::run::refuse_unread(&unread, "without --baselines")?;
         }
