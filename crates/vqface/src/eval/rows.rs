@@ -185,6 +185,27 @@ pub(super) fn measured(key: RowKey, source: &str, r: &Report, note: Option<Strin
     }
 }
 
+/// A row of `key` with no values (tests fill in what they need).
+#[cfg(test)]
+pub(super) fn blank(key: RowKey) -> Row {
+    Row {
+        model: key.label(),
+        key: Some(key),
+        source: String::new(),
+        mve: None,
+        lve: None,
+        fdd: None,
+        mee: None,
+        ce: None,
+        diversity: None,
+        fdd_variant: "pooled".into(),
+        fdd_sequence: None,
+        note: None,
+        speed: None,
+        spread: None,
+    }
+}
+
 pub(super) fn variant_label(v: Variant) -> &'static str {
     match v {
         Variant::Full => "full",
@@ -266,25 +287,7 @@ mod tests {
         for (key, label) in cases {
             assert_eq!(key.label(), label);
         }
-        let rows: Vec<Row> = cases
-            .iter()
-            .map(|(k, _)| Row {
-                model: k.label(),
-                key: Some(*k),
-                source: String::new(),
-                mve: None,
-                lve: None,
-                fdd: None,
-                mee: None,
-                ce: None,
-                diversity: None,
-                fdd_variant: "pooled".into(),
-                fdd_sequence: None,
-                note: None,
-                speed: None,
-                spread: None,
-            })
-            .collect();
+        let rows: Vec<Row> = cases.iter().map(|(k, _)| blank(*k)).collect();
         for (k, label) in cases {
             assert_eq!(find(&rows, k).map(|r| r.model.as_str()), Some(label));
         }

@@ -141,20 +141,10 @@ mod tests {
 
     fn row(key: RowKey, mve: f64, mee: Option<f64>) -> Row {
         Row {
-            model: key.label(),
-            key: Some(key),
-            source: "test split".into(),
             mve: Some(mve),
             lve: Some(2.0 * mve),
-            fdd: None,
             mee,
-            ce: None,
-            diversity: None,
-            fdd_variant: "pooled".into(),
-            fdd_sequence: None,
-            note: None,
-            speed: None,
-            spread: None,
+            ..super::super::rows::blank(key)
         }
     }
 
