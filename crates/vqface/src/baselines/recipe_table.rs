@@ -77,7 +77,7 @@ fn items(t: &TrainConfig, crop: Option<usize>) -> Vec<(&'static str, String)> {
 /// `kind`'s recipe at `preset` (in `space`) beside the reference's, stage by stage.
 pub fn recipe_table(kind: BaselineKind, preset: Preset, space: Space) -> Vec<RecipeRow> {
     let refs = reference();
-    let name = kind.to_string();
+    let name = kind.trained_as().to_string();
     let r = recipe(kind, preset, space);
     let stages = [("stage1", r.stage1.as_ref()), ("stage2", Some(&r.stage2))];
     let mut rows = Vec::new();
@@ -109,7 +109,7 @@ pub fn recipe_markdown(kind: BaselineKind, preset: Preset, space: Space) -> Stri
         kind.section()
     );
     for row in recipe_table(kind, preset, space) {
-        let section = reference[kind.to_string()][row.stage]["section"]
+        let section = reference[kind.trained_as().to_string()][row.stage]["section"]
             .as_str()
             .unwrap_or("");
         let mark = match (&row.deviation, row.differs()) {
@@ -177,6 +177,11 @@ mod tests {
                 }
             }
         }
+        // CodeTalker-ND is CodeTalker's training: its table is CodeTalker's.
+        let nd = recipe_table(BaselineKind::CodeTalkerNd, Preset::Paper, Space::Vertices);
+        let ct = recipe_table(BaselineKind::CodeTalker, Preset::Paper, Space::Vertices);
+        assert_eq!(nd, ct);
+        assert!(nd.iter().any(|r| r.reference.is_some()));
         // `quick` is not the reference's, and says so.
         let quick = recipe_markdown(BaselineKind::FaceFormer, Preset::Quick, Space::Vertices);
         assert!(
