@@ -42,8 +42,10 @@ fn every_glb_written_is_validator_clean() {
     let frames = 40;
     let p = motion(frames);
     let rig = dir.path().join("face.glb");
+    // `generate` writes its rig as it encodes it: the bytes the server sends.
     let bytes = vqface::assets::rig_glb(&m, &[], &p, frames, Some("clip.wav")).unwrap();
-    std::fs::write(&rig, bytes).unwrap();
+    vqface::assets::write_rig_glb(&rig, &m, &[], &p, frames, Some("clip.wav")).unwrap();
+    assert_eq!(std::fs::read(&rig).unwrap(), bytes);
     let neutral = dir.path().join("rig.glb");
     let zeros = vec![0.0f32; 103];
     std::fs::write(

@@ -5,8 +5,13 @@
 //! resampler (band-limited, anti-aliased), streaming packet by packet so that memory stays
 //! bounded by the output, not the decoded source.
 
+mod samples;
+
 use std::fs::File;
 use std::path::{Path, PathBuf};
+
+use samples::Sink;
+pub use samples::{Samples, Spooled};
 
 use rubato::{FftFixedIn, Resampler};
 use symphonia::core::audio::{AudioBufferRef, SampleBuffer};
@@ -37,6 +42,8 @@ pub enum AudioError {
     NonFinite { at_s: f64, value: f32 },
     #[error("resampling {from} Hz → {to} Hz failed: {reason}")]
     Resample { from: u32, to: u32, reason: String },
+    #[error("the decoded audio's temporary file: {0}")]
+    Spool(std::io::Error),
 }
 
 /// Mono samples in [−1, 1] and their rate.
@@ -54,6 +61,24 @@ impl Audio {
 
 /// Decodes `path` to mono at `rate` Hz.
 pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
+    Ok(Audio {
+        samples: decode(path, rate, Sink::Memory(Vec::new()))?.into_vec()?,
+        sample_rate: rate,
+    })
+}
+
+/// Decodes `path` to mono at `rate` Hz into a temporary file instead of memory: the same
+/// samples as [`load`], read back window by window ([`Samples`]).
+pub fn load_spooled(path: &Path, rate: u32) -> Result<Spooled, AudioError> {
+    decode(path, rate, Sink::temp_file()?)?.into_spooled(rate)
+}
+
+/// [`load_spooled`] at 16 kHz.
+pub fn load_16k_spooled(path: &Path) -> Result<Spooled, AudioError> {
+    load_spooled(path, SPEECH_RATE)
+}
+
+fn decode(path: &Path, rate: u32, sink: Sink) -> Result<Sink, AudioError> {
     let fmt_err = |reason: String| AudioError::Format {
         path: path.to_path_buf(),
         reason,
@@ -72,14 +97,14 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
     // A named pipe or `<(…)` can be read once only, and the decoders below open their file
     // more than once: such a stream is read to its end into a temporary file first.
     if let Some(spool) = spool_stream(path)? {
-        return load(spool.path(), rate).map_err(|e| rename_path(e, spool.path(), path));
+        return decode(spool.path(), rate, sink).map_err(|e| rename_path(e, spool.path(), path));
     }
     let is_wav = path
         .extension()
         .and_then(|e| e.to_str())
         .is_some_and(|e| e.eq_ignore_ascii_case("wav"));
-    let audio = if is_wav {
-        load_wav(path, rate).map_err(fmt_err)?
+    let out = if is_wav {
+        load_wav(path, rate, sink).map_err(fmt_err)?
     } else {
         if let Err(reason) = check_mp4_tables(path) {
             return Err(fmt_err(format!("malformed MP4: {reason}")));
@@ -87,7 +112,7 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         // symphonia 0.5 can panic on malformed containers (found by `crates/fuzz`: an MP4
         // `esds` atom without its ES descriptor unwraps a `None`); a bad file must be an error
         // naming it, not a crash.
-        catch_quietly(|| load_symphonia(path, rate)).map_err(|p| {
+        catch_quietly(|| load_symphonia(path, rate, sink)).map_err(|p| {
             let what = p
                 .downcast_ref::<&str>()
                 .map(|s| s.to_string())
@@ -96,12 +121,12 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
             fmt_err(format!("malformed file: the decoder failed ({what})"))
         })??
     };
-    if audio.samples.is_empty() {
+    if out.len() == 0 {
         return Err(AudioError::Empty {
             path: path.to_path_buf(),
         });
     }
-    Ok(audio)
+    Ok(out)
 }
 
 /// Reads `path` into a temporary file named by its content's container when it is not a
@@ -172,7 +197,7 @@ pub fn load_16k(path: &Path) -> Result<Audio, AudioError> {
     load(path, SPEECH_RATE)
 }
 
-fn load_wav(path: &Path, rate: u32) -> Result<Audio, String> {
+fn load_wav(path: &Path, rate: u32, sink: Sink) -> Result<Sink, String> {
     let mut reader = hound::WavReader::open(path).map_err(|e| e.to_string())?;
     let spec = reader.spec();
     if spec.sample_rate == 0 || spec.channels == 0 {
@@ -182,7 +207,8 @@ fn load_wav(path: &Path, rate: u32) -> Result<Audio, String> {
         ));
     }
     let channels = spec.channels as usize;
-    let mut stream = Stream::new(spec.sample_rate, rate, channels).map_err(|e| e.to_string())?;
+    let mut stream =
+        Stream::new(spec.sample_rate, rate, channels, sink).map_err(|e| e.to_string())?;
     stream.expect(reader.duration() as u64);
     let mut block = Vec::with_capacity(4096 * channels);
     macro_rules! pump {
@@ -212,7 +238,7 @@ fn load_wav(path: &Path, rate: u32) -> Result<Audio, String> {
 /// before it counts as truncated.
 const TRUNCATION_SLACK: usize = 4608;
 
-fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
+fn load_symphonia(path: &Path, rate: u32, sink: Sink) -> Result<Sink, AudioError> {
     let fmt_err = |reason: String| AudioError::Format {
         path: path.to_path_buf(),
         reason,
@@ -236,6 +262,7 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
     let mut decoder = symphonia::default::get_codecs()
         .make(&track.codec_params, &DecoderOptions::default())
         .map_err(|e| fmt_err(e.to_string()))?;
+    let mut sink = Some(sink);
     let mut stream: Option<Stream> = None;
     let mut buf: Option<SampleBuffer<f32>> = None;
     while let Some(decoded) = next_block(format.as_mut(), decoder.as_mut(), track_id, path)? {
@@ -249,9 +276,9 @@ fn load_symphonia(path: &Path, rate: u32) -> Result<Audio, AudioError> {
         }
         let b = buf.as_mut().expect("sample buffer was just made");
         b.copy_interleaved_ref(decoded);
-        if stream.is_none() {
-            let mut s =
-                Stream::new(source_rate, rate, channels).map_err(|e| fmt_err(e.to_string()))?;
+        if let Some(sink) = sink.take() {
+            let mut s = Stream::new(source_rate, rate, channels, sink)
+                .map_err(|e| fmt_err(e.to_string()))?;
             s.limit = n_frames;
             if let Some(n) = n_frames {
                 s.expect(n as u64);
@@ -348,13 +375,15 @@ struct Stream {
     received: usize,
     limit: Option<usize>,
     consumed: usize,
-    out: Vec<f32>,
+    out: Sink,
+    /// Output samples still to drop: the resampler's delay.
+    skip: usize,
     resampler: Option<FftFixedIn<f32>>,
 }
 
 impl Stream {
-    fn new(from: u32, to: u32, channels: usize) -> Result<Self, AudioError> {
-        let resampler = if from == to {
+    fn new(from: u32, to: u32, channels: usize, out: Sink) -> Result<Self, AudioError> {
+        let resampler: Option<FftFixedIn<f32>> = if from == to {
             None
         } else {
             Some(
@@ -375,7 +404,8 @@ impl Stream {
             received: 0,
             limit: None,
             consumed: 0,
-            out: Vec::new(),
+            out,
+            skip: resampler.as_ref().map_or(0, |r| r.output_delay()),
             resampler,
         })
     }
@@ -391,7 +421,7 @@ impl Stream {
         }
         let out = input_frames as u128 * self.to as u128 / self.from as u128;
         // The resampler's delay and its last block come on top before they are cut.
-        let _ = self.out.try_reserve_exact(out as usize + 8192);
+        self.out.reserve(out as usize + 8192);
     }
 
     fn push_interleaved(&mut self, data: &[f32]) -> Result<(), AudioError> {
@@ -426,7 +456,8 @@ impl Stream {
         };
         let Some(r) = self.resampler.as_mut() else {
             self.consumed += self.pending.len();
-            self.out.append(&mut self.pending);
+            self.out.extend(&self.pending)?;
+            self.pending.clear();
             return Ok(());
         };
         let mut start = 0;
@@ -434,7 +465,7 @@ impl Stream {
             let n = r.input_frames_next();
             let chunk = &self.pending[start..start + n];
             let res = r.process(&[chunk], None).map_err(err)?;
-            self.out.extend_from_slice(&res[0]);
+            emit(&mut self.out, &mut self.skip, &res[0])?;
             start += n;
         }
         self.consumed += start;
@@ -447,21 +478,20 @@ impl Stream {
             let res = r
                 .process_partial(Some(&[rest.as_slice()]), None)
                 .map_err(err)?;
-            self.out.extend_from_slice(&res[0]);
+            emit(&mut self.out, &mut self.skip, &res[0])?;
         }
         Ok(())
     }
 
-    fn finish(mut self) -> Result<Audio, AudioError> {
+    /// The output, exactly the input's length at the new rate (the filter's delay removed).
+    fn finish(mut self) -> Result<Sink, AudioError> {
         self.drain(true)?;
         let want = ((self.consumed as u128 * self.to as u128 + self.from as u128 / 2)
             / self.from as u128) as usize;
-        let mut out = self.out;
         if let Some(r) = self.resampler.as_mut() {
-            let delay = r.output_delay();
             // Flush the filter's tail with silence until the delayed output is complete.
             let (from, to) = (self.from, self.to);
-            while out.len() < delay + want {
+            while self.out.len() < want {
                 let res =
                     r.process_partial::<&[f32]>(None, None)
                         .map_err(|e| AudioError::Resample {
@@ -472,16 +502,19 @@ impl Stream {
                 if res[0].is_empty() {
                     break;
                 }
-                out.extend_from_slice(&res[0]);
+                emit(&mut self.out, &mut self.skip, &res[0])?;
             }
-            out.drain(..delay.min(out.len()));
         }
-        out.resize(want, 0.0);
-        Ok(Audio {
-            samples: out,
-            sample_rate: self.to,
-        })
+        self.out.resize(want)?;
+        Ok(self.out)
     }
+}
+
+/// Appends a resampled block to `out`, dropping what is left of the filter's delay first.
+fn emit(out: &mut Sink, skip: &mut usize, block: &[f32]) -> Result<(), AudioError> {
+    let k = (*skip).min(block.len());
+    *skip -= k;
+    out.extend(&block[k..])
 }
 
 /// Resamples a mono signal held in memory.
@@ -498,9 +531,9 @@ pub fn resample_interleaved(
     from: u32,
     to: u32,
 ) -> Result<Vec<f32>, AudioError> {
-    let mut s = Stream::new(from, to, channels)?;
+    let mut s = Stream::new(from, to, channels, Sink::Memory(Vec::new()))?;
     s.push_interleaved(samples)?;
-    Ok(s.finish()?.samples)
+    s.finish()?.into_vec()
 }
 
 /// Writes mono samples as a 16-bit PCM WAV file.

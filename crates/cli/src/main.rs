@@ -2,6 +2,7 @@
 
 mod args;
 mod corpus_cmd;
+mod device_cmd;
 mod eval_cmd;
 mod flame_cmd;
 mod generate_cmd;
@@ -53,6 +54,9 @@ enum Command {
     Corpus(corpus_cmd::CorpusArgs),
     /// Encode sentences with CLIP's text tower, MiniLM or the learned fallback: (N, D) float32.
     Text(text_cmd::TextArgs),
+    /// Stage 1's forward, a training step and 10 s of generation on a device (wgpu) against
+    /// the CPU: outputs compared within a tolerance, timings side by side.
+    DeviceCheck(device_cmd::DeviceCheckArgs),
 }
 
 /// Runs the command; an error is printed on one line, each cause once.
@@ -80,5 +84,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Serve(a) => serve_cmd::run(a),
         Command::Retarget(a) => retarget_cmd::run(a),
         Command::Train(a) => train_cmd::run(*a),
+        Command::DeviceCheck(a) => device_cmd::run(a),
     }
 }

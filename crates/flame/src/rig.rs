@@ -159,10 +159,17 @@ impl Rig {
     /// `(T, 4)`.
     pub fn animation(params: &[f32]) -> (Vec<f32>, Vec<f32>) {
         let frames = params.chunks_exact(FRAME_DIM);
-        (
-            frames.clone().flat_map(Self::frame_weights).collect(),
-            frames.flat_map(Self::frame_jaw).collect(),
-        )
+        // Reserved exactly: an hour's weights are 39 MB, which growing by doubling would hold
+        // up to twice.
+        let (mut weights, mut jaw) = (
+            Vec::with_capacity(frames.len() * (EXPR_DIM + 9)),
+            Vec::with_capacity(frames.len() * 4),
+        );
+        for f in frames {
+            weights.extend(Self::frame_weights(f));
+            jaw.extend(Self::frame_jaw(f));
+        }
+        (weights, jaw)
     }
 
     /// Checks a `(T, 103)` sequence for the rig: whole frames, finite values.

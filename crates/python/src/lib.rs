@@ -502,7 +502,7 @@ impl Model {
                     None => Source::Vqface,
                 };
                 let checked = self.service.check(Request {
-                    audio: &speech,
+                    audio: speech::Samples::Memory(&speech),
                     audio_name: &name,
                     texts: &texts,
                     subject: subject.as_deref(),

@@ -21,29 +21,46 @@ fn f32_bytes(p: &[f32]) -> Vec<u8> {
 
 /// The GLB container: header, JSON chunk (space-padded), BIN chunk.
 fn container(gltf: &serde_json::Value, bin: &[u8]) -> Result<Vec<u8>, RenderError> {
+    let (js, total) = json_chunk(gltf, bin.len())?;
+    let mut out = Vec::with_capacity(total);
+    write_chunks(&mut out, &js, total, bin).expect("writing to a vector cannot fail");
+    Ok(out)
+}
+
+/// The JSON chunk (space-padded) and the container's total length, checked to fit a .glb.
+fn json_chunk(gltf: &serde_json::Value, bin: usize) -> Result<(Vec<u8>, usize), RenderError> {
     let bad = |reason: String| RenderError::Input {
         what: "glb export".into(),
         reason,
     };
     let mut js = serde_json::to_vec(gltf).map_err(|e| bad(e.to_string()))?;
     pad4(&mut js, b' ');
-    let total = 12 + 8 + js.len() + 8 + bin.len();
+    let total = 12 + 8 + js.len() + 8 + bin;
     if total > u32::MAX as usize {
         return Err(bad(format!(
             "{total} bytes exceed the 4 GiB a .glb can hold"
         )));
     }
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&js);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(bin);
-    Ok(out)
+    Ok((js, total))
+}
+
+/// Header, JSON chunk and BIN chunk written to `w` as they are, so a file gets no copy of
+/// the binary chunk (an hour's rig is 48 MB).
+fn write_chunks(
+    w: &mut impl std::io::Write,
+    js: &[u8],
+    total: usize,
+    bin: &[u8],
+) -> std::io::Result<()> {
+    w.write_all(b"glTF")?;
+    w.write_all(&2u32.to_le_bytes())?;
+    w.write_all(&(total as u32).to_le_bytes())?;
+    w.write_all(&(js.len() as u32).to_le_bytes())?;
+    w.write_all(b"JSON")?;
+    w.write_all(js)?;
+    w.write_all(&(bin.len() as u32).to_le_bytes())?;
+    w.write_all(b"BIN\0")?;
+    w.write_all(bin)
 }
 
 /// Encodes `frames × V × 3` vertices with `faces` as GLB bytes.
@@ -183,6 +200,34 @@ pub fn encode_rig(
     anim: &RigAnimation,
     audio: Option<&str>,
 ) -> Result<Vec<u8>, RenderError> {
+    let (gltf, bin) = rig_gltf(mesh, anim, audio)?;
+    container(&gltf, &bin)
+}
+
+/// [`encode_rig`] written to `path` (atomically) as it is encoded, without the bytes of the
+/// whole file held beside its binary chunk.
+pub fn write_rig(
+    path: &Path,
+    mesh: &SkinnedMesh,
+    anim: &RigAnimation,
+    audio: Option<&str>,
+) -> Result<(), RenderError> {
+    let (gltf, bin) = rig_gltf(mesh, anim, audio)?;
+    let (js, total) = json_chunk(&gltf, bin.len())?;
+    formats::write_atomic_with(path, |w| write_chunks(w, &js, total, &bin)).map_err(|e| {
+        RenderError::Io {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        }
+    })
+}
+
+/// The rig's glTF document and its binary chunk.
+fn rig_gltf(
+    mesh: &SkinnedMesh,
+    anim: &RigAnimation,
+    audio: Option<&str>,
+) -> Result<(serde_json::Value, Vec<u8>), RenderError> {
     check_rig(mesh, anim)?;
     let (j, m) = (mesh.joints.len(), mesh.targets.len());
     let mut bin = Bin::default();
@@ -228,7 +273,7 @@ pub fn encode_rig(
         "accessors": bin.accessors,
         "extras": {"vqface": {"fps": anim.fps, "frames": anim.frames, "audio": audio, "rig": true}}
     });
-    container(&gltf, &bin.bytes)
+    Ok((gltf, bin.bytes))
 }
 
 /// The skin material of both exports.
@@ -298,6 +343,23 @@ impl Bin {
     /// filled in); the accessor's index.
     fn push(&mut self, bytes: &[u8], target: u32, mut accessor: serde_json::Value) -> usize {
         self.views.push(append_view(&mut self.bytes, bytes, target));
+        accessor["bufferView"] = json!(self.views.len() - 1);
+        self.accessors.push(accessor);
+        self.accessors.len() - 1
+    }
+
+    /// The floats of `parts`, one after another, as one view (no target) read by `accessor`:
+    /// written straight into the buffer, reserved first (no copy, no regrowth).
+    fn floats(&mut self, parts: &[&[f32]], mut accessor: serde_json::Value) -> usize {
+        let n: usize = parts.iter().map(|p| p.len() * 4).sum();
+        let offset = self.bytes.len();
+        self.bytes.reserve_exact(n + 3);
+        for p in parts {
+            self.bytes.extend(p.iter().flat_map(|x| x.to_le_bytes()));
+        }
+        pad4(&mut self.bytes, 0);
+        self.views
+            .push(json!({"buffer": 0, "byteOffset": offset, "byteLength": n}));
         accessor["bufferView"] = json!(self.views.len() - 1);
         self.accessors.push(accessor);
         self.accessors.len() - 1
@@ -374,22 +436,18 @@ fn rig_animation(
     let frames = anim.frames;
     let keys = frames + 1;
     let time_a = bin.times(keys, anim.fps);
-    let mut weights = anim.morph_weights.to_vec();
-    weights.extend_from_slice(&anim.morph_weights[(frames - 1) * m..]);
-    let weight_a = bin.push(
-        &f32_bytes(&weights),
-        0,
+    // The last frame once more (the key at the clip's end), written without a copy.
+    let weights = [anim.morph_weights, &anim.morph_weights[(frames - 1) * m..]];
+    let weight_a = bin.floats(
+        &weights,
         json!({"componentType": 5126, "count": keys * m, "type": "SCALAR"}),
     );
     let mut samplers =
         vec![json!({"input": time_a, "output": weight_a, "interpolation": "LINEAR"})];
     let mut channels = vec![json!({"sampler": 0, "target": {"node": 0, "path": "weights"}})];
     for (joint, r) in &anim.rotations {
-        let mut q = r.to_vec();
-        q.extend_from_slice(&r[(frames - 1) * 4..]);
-        let qa = bin.push(
-            &f32_bytes(&q),
-            0,
+        let qa = bin.floats(
+            &[r, &r[(frames - 1) * 4..]],
             json!({"componentType": 5126, "count": keys, "type": "VEC4"}),
         );
         samplers.push(json!({"input": time_a, "output": qa, "interpolation": "LINEAR"}));

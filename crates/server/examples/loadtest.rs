@@ -245,7 +245,9 @@ fn compute_mode(a: &Args) {
     let mut s = vqface::live::Session::new(&service, &ids, &cond, 0, usize::MAX).expect("s");
     let streamed = s.push(&service, &samples, true).expect("push").params;
     let frames = vqface::service::Service::frames_of(samples.len());
-    let feats = service.features(&samples, frames, false).expect("features");
+    let feats = service
+        .features(speech::Samples::Memory(&samples), frames, false)
+        .expect("features");
     let offline = service
         .generate_features(&feats, frames, &ids, &cond, 1, 0)
         .expect("offline")

@@ -317,7 +317,7 @@ impl Worker {
                 ),
             ));
         }
-        let frames = Service::check_audio(&audio, "the audio").map_err(ApiError::bad)?;
+        let frames = Service::check_audio(audio.len(), "the audio").map_err(ApiError::bad)?;
         self.check_answer_size(q, frames, g.max_response)?;
         let baseline = (q.baseline)
             .map(|kind| self.baseline(kind, q.samples))
@@ -329,7 +329,7 @@ impl Worker {
         };
         let checked = s
             .check(Request {
-                audio: &audio,
+                audio: speech::Samples::Memory(&audio),
                 audio_name: "the audio",
                 texts: &q.texts,
                 subject: q.subject.as_deref(),

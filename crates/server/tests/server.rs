@@ -352,7 +352,9 @@ fn streaming_matches_offline_generation_and_refuses_malformed_messages() {
         .condition(&[vqface::service::KeyedText::parse("A woman feels furious.").unwrap()])
         .unwrap();
     let ids = service.identity(None, true).unwrap();
-    let feats = service.features(&samples, frames, false).unwrap();
+    let feats = service
+        .features(speech::Samples::Memory(&samples), frames, false)
+        .unwrap();
     let offline = service
         .generate_features(&feats, frames, &ids, &cond, 1, 4)
         .unwrap()

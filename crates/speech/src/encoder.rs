@@ -2,6 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
+use ::audio::Samples;
+
 use crate::align;
 use crate::logmel;
 
@@ -53,6 +55,8 @@ pub enum EncoderError {
     Weights { path: PathBuf, reason: String },
     #[error("{0}")]
     Input(String),
+    #[error(transparent)]
+    Audio(#[from] ::audio::AudioError),
 }
 
 /// Turns a store's load report into an error naming the weights file when tensors are missing
@@ -78,6 +82,14 @@ pub trait SpeechEncoder: Send + Sync {
     /// do it without holding the whole audio's features at its own rate, with the same values.
     fn encode_frames(&self, audio: &[f32], frames: usize) -> Result<Features, EncoderError> {
         Ok(self.encode(audio)?.to_frames(frames))
+    }
+    /// [`Self::encode_frames`] of samples in memory or spooled to a file: an encoder may read
+    /// them window by window (Whisper does) instead of holding them whole; same values.
+    fn encode_samples(&self, audio: Samples<'_>, frames: usize) -> Result<Features, EncoderError> {
+        match audio {
+            Samples::Memory(a) => self.encode_frames(a, frames),
+            spooled => self.encode_frames(&spooled.to_vec()?, frames),
+        }
     }
 }
 
@@ -127,11 +139,18 @@ impl FeatureCache {
         Self { dir: dir.into() }
     }
 
-    fn path(&self, encoder: &str, audio: &[f32], frames: usize) -> PathBuf {
+    fn path(
+        &self,
+        encoder: &str,
+        audio: Samples<'_>,
+        frames: usize,
+    ) -> Result<PathBuf, EncoderError> {
         let mut hash = formats::Fnv1a::default();
-        for v in audio {
-            hash.update(&v.to_le_bytes());
-        }
+        audio.for_each_chunk(|chunk| {
+            for v in chunk {
+                hash.update(&v.to_le_bytes());
+            }
+        })?;
         let h = hash.finish();
         let safe: String = encoder
             .chars()
@@ -143,9 +162,10 @@ impl FeatureCache {
                 }
             })
             .collect();
-        self.dir
+        Ok(self
+            .dir
             .join(safe)
-            .join(format!("{h:016x}-{}-{frames}.f32", audio.len()))
+            .join(format!("{h:016x}-{}-{frames}.f32", audio.len())))
     }
 
     /// Cached features for `audio` aligned to `frames` face frames, computing them on a miss.
@@ -155,14 +175,24 @@ impl FeatureCache {
         audio: &[f32],
         frames: usize,
     ) -> Result<Features, EncoderError> {
-        let path = self.path(&encoder.id(), audio, frames);
+        self.get_samples(encoder, Samples::Memory(audio), frames)
+    }
+
+    /// [`Self::get`] of samples in memory or spooled to a file (the same cache entry).
+    pub fn get_samples(
+        &self,
+        encoder: &dyn SpeechEncoder,
+        audio: Samples<'_>,
+        frames: usize,
+    ) -> Result<Features, EncoderError> {
+        let path = self.path(&encoder.id(), audio, frames)?;
         if let Some(f) = read(&path)
             && f.frames == frames
             && f.dim == encoder.dim()
         {
             return Ok(f);
         }
-        let feats = encoder.encode_frames(audio, frames)?;
+        let feats = encoder.encode_samples(audio, frames)?;
         write(&path, &feats).map_err(|e| EncoderError::Weights {
             path: path.clone(),
             reason: format!("cannot write feature cache: {e}"),

@@ -12,5 +12,7 @@ pub mod whisper;
 
 /// Audio decoding lives in the [`audio`](::audio) crate (usable without the speech models).
 pub use ::audio;
-pub use ::audio::{Audio, AudioError, SPEECH_RATE, load, load_16k, resample};
+pub use ::audio::{
+    Audio, AudioError, SPEECH_RATE, Samples, Spooled, load, load_16k, load_16k_spooled, resample,
+};
 pub use encoder::{EncoderError, FeatureCache, Features, LogMelEncoder, SpeechEncoder};

@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use ::audio::Samples;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig, PaddingConfig1d};
@@ -605,7 +606,7 @@ impl SpeechEncoder for Whisper {
         }
         let total = audio.len() / spf;
         let mut sink = Collect(Vec::with_capacity(total * d));
-        self.overlap_add(audio, &mut sink);
+        self.overlap_add(Samples::Memory(audio), &mut sink)?;
         Ok(Features {
             data: sink.0,
             frames: total,
@@ -618,13 +619,19 @@ impl SpeechEncoder for Whisper {
     /// only one window's span is held at 50 Hz (an hour at 50 Hz would be 276 MB beside the
     /// 138 MB at 25 fps); the values are bit-identical to `encode(audio)?.to_frames(frames)`.
     fn encode_frames(&self, audio: &[f32], frames: usize) -> Result<Features, EncoderError> {
+        self.encode_samples(Samples::Memory(audio), frames)
+    }
+
+    /// Past 30 s a spooled file is read one window at a time: an hour's 230 MB of samples are
+    /// never held (`cli generate`); the values are those of the samples in memory.
+    fn encode_samples(&self, audio: Samples<'_>, frames: usize) -> Result<Features, EncoderError> {
         if audio.len() <= WINDOW_SAMPLES {
-            return Ok(self.encode(audio)?.to_frames(frames));
+            return Ok(self.encode(&audio.to_vec()?)?.to_frames(frames));
         }
         let total = audio.len() / (2 * logmel::HOP);
         let d = self.config.d_model;
         let mut sink = align::Resampler::new(total, frames, d);
-        self.overlap_add(audio, &mut sink);
+        self.overlap_add(audio, &mut sink)?;
         Ok(Features {
             data: sink.finish(),
             frames,
@@ -647,7 +654,11 @@ impl Whisper {
     /// Audio longer than one window: 30 s windows every 25 s, each window's features ramped
     /// in and out over the 5 s overlap, summed and divided by the summed ramps. Frames that no
     /// later window reaches are finished and go to `sink` in order.
-    fn overlap_add(&self, audio: &[f32], sink: &mut dyn align::FrameSink) {
+    fn overlap_add(
+        &self,
+        audio: Samples<'_>,
+        sink: &mut dyn align::FrameSink,
+    ) -> Result<(), EncoderError> {
         let d = self.config.d_model;
         let spf = 2 * logmel::HOP; // samples per encoder frame
         let total = audio.len() / spf;
@@ -655,10 +666,11 @@ impl Whisper {
         let ramp = OVERLAP_SAMPLES / spf;
         // Frames [base, base + weight.len()) are held.
         let (mut base, mut acc, mut weight) = (0usize, Vec::<f32>::new(), Vec::<f32>::new());
-        let mut start = 0;
+        let (mut start, mut window) = (0, Vec::with_capacity(WINDOW_SAMPLES));
         loop {
             let end = (start + WINDOW_SAMPLES).min(audio.len());
-            let w = self.encode_window(&audio[start..end]);
+            audio.read(start, end, &mut window)?;
+            let w = self.encode_window(&window);
             let f0 = start / spf;
             let n = (w.len() / d).min(total - f0);
             let held = f0 + n - base;
@@ -703,7 +715,7 @@ impl Whisper {
             weight.drain(..done);
             base += done;
             if last {
-                break;
+                return Ok(());
             }
             start += hop;
         }

@@ -286,3 +286,71 @@ fn a_named_pipe_decodes_like_the_file() {
         assert_eq!(piped, file, "{name}");
     }
 }
+
+/// `load_spooled` decodes into a temporary file what `load` decodes into memory: the same
+/// samples for every container, with and without resampling (the resampler's delay and the
+/// exact length are handled as the samples stream out), and read back window by window.
+#[test]
+fn spooled_decoding_gives_the_samples_of_decoding_into_memory() {
+    for name in [
+        "tone_s16.wav",
+        "tone_f32.wav",
+        "tone.flac",
+        "tone.mp3",
+        "tone.m4a",
+    ] {
+        for rate in [SPEECH_RATE, 44_100, 8_000] {
+            let whole = audio::load(&fx(name), rate).unwrap();
+            let spooled = audio::load_spooled(&fx(name), rate).unwrap();
+            assert_eq!(spooled.len(), whole.samples.len(), "{name} at {rate} Hz");
+            assert_eq!(spooled.samples().to_vec().unwrap(), whole.samples, "{name}");
+            let mut part = Vec::new();
+            spooled.samples().read(100, 400, &mut part).unwrap();
+            assert_eq!(part, whole.samples[100..400], "{name}: a window");
+        }
+    }
+}
+
+/// Longer than one read chunk (65,536 samples) and resampled from a stereo 44.1 kHz WAV:
+/// the chunks cover every sample once, in order, and a window across a chunk edge reads
+/// back exactly.
+#[test]
+fn spooled_samples_are_read_back_in_chunks_and_windows() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("long.wav");
+    let n = 44_100 * 5;
+    let stereo: Vec<f32> = (0..2 * n)
+        .map(|i| ((i / 2) as f32 * 0.013 + (i % 2) as f32).sin() * 0.4)
+        .collect();
+    let spec = hound::WavSpec {
+        channels: 2,
+        sample_rate: 44_100,
+        bits_per_sample: 32,
+        sample_format: hound::SampleFormat::Float,
+    };
+    let mut w = hound::WavWriter::create(&path, spec).unwrap();
+    for &s in &stereo {
+        w.write_sample(s).unwrap();
+    }
+    w.finalize().unwrap();
+    let whole = audio::load_16k(&path).unwrap().samples;
+    let spooled = audio::load_16k_spooled(&path).unwrap();
+    assert_eq!(whole.len(), 80_000);
+    let mut chunks = Vec::new();
+    let mut joined = Vec::new();
+    spooled
+        .samples()
+        .for_each_chunk(|c| {
+            chunks.push(c.len());
+            joined.extend_from_slice(c);
+        })
+        .unwrap();
+    assert_eq!(chunks, [65_536, 14_464]);
+    assert_eq!(joined, whole);
+    let mut window = Vec::new();
+    spooled.samples().read(65_000, 70_000, &mut window).unwrap();
+    assert_eq!(window, whole[65_000..70_000]);
+    // Clamped at the end, as a window past the last sample is.
+    spooled.samples().read(79_990, 90_000, &mut window).unwrap();
+    assert_eq!(window, whole[79_990..]);
+}

@@ -356,3 +356,52 @@ fn long_audio_to_face_frames_streams_with_the_same_values() {
         w.encode(short).unwrap().to_frames(250)
     );
 }
+
+/// Spooled to a file (`cli generate`), long audio is read one window at a time and gives the
+/// features of the same samples in memory, bit for bit, through the encoder and through the
+/// feature cache, whose entry both share.
+#[test]
+fn spooled_long_audio_gives_the_features_of_the_audio_in_memory() {
+    let w = speech::whisper::load(&fixtures().join("whisper_tiny_ct2"), &Device::flex()).unwrap();
+    let audio = utterance(61.3);
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("long.wav");
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: 16_000,
+        bits_per_sample: 32,
+        sample_format: hound::SampleFormat::Float,
+    };
+    let mut out = hound::WavWriter::create(&wav, spec).unwrap();
+    for &s in &audio {
+        out.write_sample(s).unwrap();
+    }
+    out.finalize().unwrap();
+    let spooled = speech::load_16k_spooled(&wav).unwrap();
+    assert_eq!(spooled.samples().to_vec().unwrap(), audio);
+    let want = w.encode_frames(&audio, 1532).unwrap();
+    assert_eq!(w.encode_samples(spooled.samples(), 1532).unwrap(), want);
+    let cache = speech::FeatureCache::new(dir.path().join("cache"));
+    assert_eq!(
+        cache.get_samples(&w, spooled.samples(), 1532).unwrap(),
+        want
+    );
+    let entries = |d: &Path| walk(d).len();
+    assert_eq!(entries(&dir.path().join("cache")), 1);
+    // The in-memory samples find the spooled run's entry (no second one is written).
+    assert_eq!(cache.get(&w, &audio, 1532).unwrap(), want);
+    assert_eq!(entries(&dir.path().join("cache")), 1);
+}
+
+fn walk(d: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(d).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

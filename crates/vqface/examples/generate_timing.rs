@@ -20,7 +20,7 @@ fn call(service: &Service, audio: &std::path::Path, text: &[String], samples: us
     let name = audio.display().to_string();
     let checked = service
         .check(Request {
-            audio: &speech,
+            audio: speech::Samples::Memory(&speech),
             audio_name: &name,
             texts: &texts,
             subject: None,

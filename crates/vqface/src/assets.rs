@@ -212,9 +212,8 @@ pub fn regions(
     ))
 }
 
-/// A FLAME rig as `.glb` bytes animated by a `(frames, 103)` parameter sequence: the
-/// expression components and the jaw's pose correctives as morph targets, the joints skinned,
-/// the animation as weights and a jaw rotation per frame (25 fps), with the audio's name.
+/// `params` `(frames, 103)` as a FLAME rig `.glb` (`generate`'s `face.glb`, the server's
+/// `format=glb`).
 pub fn rig_glb(
     model: &FlameModel,
     shape: &[f32],
@@ -222,9 +221,39 @@ pub fn rig_glb(
     frames: usize,
     audio: Option<&str>,
 ) -> Result<Vec<u8>> {
+    with_rig(model, shape, params, frames, |mesh, anim| {
+        render::glb::encode_rig(mesh, anim, audio)
+    })
+}
+
+/// [`rig_glb`] written to `path` as it is encoded (no copy of the file's bytes in memory).
+pub fn write_rig_glb(
+    path: &Path,
+    model: &FlameModel,
+    shape: &[f32],
+    params: &[f32],
+    frames: usize,
+    audio: Option<&str>,
+) -> Result<()> {
+    with_rig(model, shape, params, frames, |mesh, anim| {
+        render::glb::write_rig(path, mesh, anim, audio)
+    })
+}
+
+/// The rig of `model` with `shape` and the animation of `params`, given to `encode`.
+fn with_rig<T>(
+    model: &FlameModel,
+    shape: &[f32],
+    params: &[f32],
+    frames: usize,
+    encode: impl FnOnce(
+        &render::glb::SkinnedMesh,
+        &render::glb::RigAnimation,
+    ) -> std::result::Result<T, render::RenderError>,
+) -> Result<T> {
     let rig = flame::rig::Rig::new(model, shape)?;
     let (weights, jaw) = flame::rig::Rig::animation(params);
-    Ok(render::glb::encode_rig(
+    Ok(encode(
         &render::glb::SkinnedMesh {
             base: &rig.base,
             faces: &model.faces,
@@ -241,7 +270,6 @@ pub fn rig_glb(
             morph_weights: &weights,
             rotations: vec![(flame::model::JAW_JOINT, &jaw)],
         },
-        audio,
     )?)
 }
 

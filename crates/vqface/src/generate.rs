@@ -262,7 +262,7 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
     let texts = KeyedText::parse_all(&a.text)?;
     let livelink = livelink_target(a)?;
     let run = a.run.resolve()?;
-    let service = Service::load(&run, a.windowing)?;
+    let mut service = Service::load(&run, a.windowing)?;
     // A baseline is loaded (and checked) before any audio is encoded.
     let baseline = (a.baseline)
         .map(|kind| service.baseline(kind, a.samples))
@@ -286,10 +286,12 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         model,
         livelink,
     };
-    let audio = speech::load_16k(&a.audio)?.samples;
+    // Decoded into a temporary file, read by the speech encoder a window at a time: an
+    // hour's 230 MB of samples is not held in memory.
+    let audio = speech::load_16k_spooled(&a.audio)?;
     let name = a.audio.display().to_string();
     let checked = service.check(Request {
-        audio: &audio,
+        audio: audio.samples(),
         audio_name: &name,
         texts: &texts,
         subject: a.subject.as_deref(),
@@ -298,10 +300,15 @@ pub fn generate(a: &GenerateRequest) -> Result<Generated> {
         cached: true,
         strict_subject: false,
     })?;
+    // The sentences are encoded: the text encoder's memory goes before Whisper runs.
+    service.release_text_encoder();
     let encoded = service.encode(&checked)?;
     drop(audio);
     let g = service.generate_encoded(&encoded, &source)?;
-    drop(encoded);
+    // The models and the features are not needed for the outputs (an hour's rig is built
+    // beside its 37 MB of parameters): freed first.
+    drop((encoded, source));
+    drop((baseline, service));
     let written = out.write(&g.samples, g.frames)?;
     Ok(Generated {
         frames: g.frames,
@@ -391,8 +398,7 @@ impl Outputs<'_> {
     fn rig(&self, first: &[f32], frames: usize) -> Result<PathBuf> {
         let path = self.a.out.join("face.glb");
         let name = self.a.audio.file_name().and_then(|n| n.to_str());
-        let glb = crate::assets::rig_glb(&self.model, &self.shape, first, frames, name)?;
-        render::glb::write_bytes(&path, &glb)?;
+        crate::assets::write_rig_glb(&path, &self.model, &self.shape, first, frames, name)?;
         Ok(path)
     }
 

@@ -159,7 +159,11 @@ impl Session {
         let segment = &self.audio[seg_start..seg_end];
         // The segment's own frame count, so that its frames keep the clip's 25 fps grid
         // (asking for fewer would stretch them); then the frames the window uses.
-        let feats = service.features(segment, Service::frames_of(segment.len()), false)?;
+        let feats = service.features(
+            speech::Samples::Memory(segment),
+            Service::frames_of(segment.len()),
+            false,
+        )?;
         let from = (next - seg_first) * dim;
         let to = ((stop - seg_first) * dim).min(feats.len());
         let out = self.stream.push(

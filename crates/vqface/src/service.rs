@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use burn::tensor::Device;
-use speech::SpeechEncoder;
+use speech::{Samples, SpeechEncoder};
 use text::TextEncoder;
 use vqvae2::{Generator, TextInput, TextKey};
 
@@ -188,7 +188,8 @@ pub struct Service {
     pub speech_name: crate::encoders::SpeechKind,
     speech: Arc<dyn SpeechEncoder>,
     pub text_name: crate::encoders::TextKind,
-    text: Arc<dyn TextEncoder>,
+    /// `None` once released ([`Service::release_text_encoder`]).
+    text: Option<Arc<dyn TextEncoder>>,
 }
 
 impl Service {
@@ -211,7 +212,7 @@ impl Service {
             speech_name,
             speech: Arc::from(speech),
             text_name,
-            text: Arc::from(text),
+            text: Some(Arc::from(text)),
         })
     }
 
@@ -240,24 +241,34 @@ impl Service {
 
     /// Speech features `(frames, dim)` of 16 kHz audio; through the feature cache of
     /// `train`/`eval` when `cached` (what `cli generate` does), computed alike otherwise.
-    pub fn features(&self, audio: &[f32], frames: usize, cached: bool) -> Result<Vec<f32>> {
+    pub fn features(&self, audio: Samples<'_>, frames: usize, cached: bool) -> Result<Vec<f32>> {
         let feats = if cached {
-            speech::FeatureCache::new(feature_cache_dir()).get(
+            speech::FeatureCache::new(feature_cache_dir()).get_samples(
                 self.speech.as_ref(),
                 audio,
                 frames,
             )?
         } else {
-            self.speech.encode_frames(audio, frames)?
+            self.speech.encode_samples(audio, frames)?
         };
         Ok(feats.data)
+    }
+
+    /// Frees the text encoder (MiniLM: 91 MB) once the sentences are encoded, for a caller
+    /// that generates one request (`cli generate` on an hour of audio); [`Service::condition`]
+    /// then refuses.
+    pub fn release_text_encoder(&mut self) {
+        self.text = None;
     }
 
     /// The sentences' condition: one embedding, or keys at their frames (25 fps).
     pub fn condition(&self, texts: &[KeyedText]) -> Result<Condition> {
         check_texts(texts)?;
         let sentences: Vec<&str> = texts.iter().map(|t| t.text.as_str()).collect();
-        let emb = vqvae2::host(self.text.encode(&sentences, &self.device)?);
+        let text = self.text.as_ref().ok_or_else(|| {
+            Error::msg("the text encoder was released after this service's sentences were encoded")
+        })?;
+        let emb = vqvae2::host(text.encode(&sentences, &self.device)?);
         let d = emb.len() / sentences.len();
         if texts.len() == 1 {
             return Ok(Condition::Clip(emb));
@@ -317,8 +328,8 @@ impl Service {
     }
 
     /// Checks that the audio gives at least one face frame.
-    pub fn check_audio(audio: &[f32], name: &str) -> Result<usize> {
-        let frames = Self::frames_of(audio.len());
+    pub fn check_audio(samples: usize, name: &str) -> Result<usize> {
+        let frames = Self::frames_of(samples);
         if frames == 0 {
             bail!("{name}: shorter than one face frame (40 ms)");
         }
@@ -384,7 +395,8 @@ impl<'a> Source<'a> {
 /// One generation's inputs: 16 kHz mono speech and what conditions the face.
 #[derive(Debug, Clone, Copy)]
 pub struct Request<'a> {
-    pub audio: &'a [f32],
+    /// In memory, or spooled to a file (`cli generate`: an hour is 230 MB).
+    pub audio: Samples<'a>,
     /// The audio's name in error messages (its file, or "the audio").
     pub audio_name: &'a str,
     pub texts: &'a [KeyedText],
@@ -439,7 +451,7 @@ impl Service {
                 crate::generate::MAX_SAMPLES
             );
         }
-        let frames = Self::check_audio(r.audio, r.audio_name)?;
+        let frames = Self::check_audio(r.audio.len(), r.audio_name)?;
         check_key_times(r.texts, frames)?;
         let identity = self.identity(r.subject, r.strict_subject)?;
         let condition = self.condition(r.texts)?;
@@ -458,8 +470,7 @@ impl Service {
     }
 
     /// A checked request's speech features, with what the generation needs besides (the
-    /// audio is then no longer needed: `cli generate` frees an hour's 230 MB before
-    /// generating).
+    /// audio is then no longer needed).
     pub fn encode(&self, c: &Checked<'_>) -> Result<Encoded> {
         let r = &c.request;
         Ok(Encoded {

@@ -512,6 +512,12 @@ impl Stream {
         if end && available == 0 {
             return Err(input("speech", "no frames".into()));
         }
+        if end {
+            // Offline, or the stream's last push: every frame left is returned now (an hour's
+            // 37 MB is not grown by doubling).
+            let left = available.saturating_sub(self.base) * flame_dims::FRAME;
+            out.iter_mut().for_each(|o| o.reserve_exact(left));
+        }
         let (window, overlap) = (generator.window, generator.overlap);
         let hop = window - overlap;
         loop {

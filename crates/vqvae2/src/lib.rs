@@ -12,6 +12,7 @@ pub mod attention;
 pub mod blocks;
 pub mod checkpoint;
 pub mod config;
+pub mod device_check;
 pub mod encoder;
 pub mod flops;
 pub mod fused;

@@ -157,7 +157,8 @@ pub(super) fn measure_recordings(cx: &EvalContext<'_>, files: &[PathBuf]) -> Res
     for (i, file) in files.iter().enumerate() {
         let c = clips[i % clips.len()];
         let audio = speech::load_16k(file)?.samples;
-        let frames = crate::service::Service::check_audio(&audio, &file.display().to_string())?;
+        let frames =
+            crate::service::Service::check_audio(audio.len(), &file.display().to_string())?;
         let feats = enc.encode_frames(&audio, frames)?.data;
         let name = file.file_stem().map(|s| s.to_string_lossy().to_string());
         let name = name.unwrap_or_else(|| format!("recording{i}"));

@@ -1,0 +1,103 @@
+#!/usr/bin/env bash
+# The GPU check (docs/speed.md "GPU check"): stage 1's forward, one training step and 10 s of
+# generation on a GPU against the CPU, from the same weights and inputs; outputs compared
+# within a stated tolerance (`cli device-check`), timings side by side.
+#
+#   tools/gpu_check.sh --build       on a CPU machine: the release `cli` with burn's wgpu
+#                                    backend into gpu/ (gitignored; stripped, ~40 MiB), all the
+#                                    device machine needs: carry ["gpu"]
+#   tools/gpu_check.sh               on the GPU machine (no network, nothing built there):
+#                                    gpu/cli device-check --backend wgpu at the paper's size and
+#                                    at quick; reports into $OUT (or gpu/) as JSON; ≤ 8 minutes
+#   tools/gpu_check.sh --self-test   the same check on this CPU: flex against flex through the
+#                                    workspace's release build (every output must agree
+#                                    exactly), and that a build without wgpu refuses clearly
+#   tools/gpu_check.sh --self-test gpu/cli
+#                                    … through the wgpu build, and its wgpu path on whatever
+#                                    adapter the machine has (a software Vulkan such as Mesa's
+#                                    lavapipe on a CPU machine; skipped, said so, when none)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+GPU_TARGET="${CARGO_TARGET_DIR:-target}-gpu"
+
+# Runs one check and validates its JSON report: every path present, and with $2 = exact,
+# every difference zero.
+check() {
+  local cli=$1 exact=$2 json=$3
+  shift 3
+  "$cli" device-check --json "$json" "$@"
+  python3 - "$json" "$exact" <<'EOF'
+import json, sys
+report = json.load(open(sys.argv[1]))
+items = report["items"]
+assert len(items) == 3, f"expected 3 paths, got {len(items)}"
+for i in items:
+    c = i["comparison"]
+    if sys.argv[2] == "exact":
+        assert c["max_abs_diff"] == 0.0, f"{i['name']}: flex against itself differs by {c['max_abs_diff']}"
+        assert c["codes_agreeing"] in (None, 1.0), f"{i['name']}: codes differ"
+    assert i["ms_device"] > 0 and i["ms_cpu"] > 0, f"{i['name']}: no timing"
+print(f"{sys.argv[1]}: {len(items)} paths checked")
+EOF
+}
+
+self_test() {
+  local cli=${1:-}
+  local dir
+  dir=$(mktemp -d)
+  trap 'rm -rf "$dir"' RETURN
+  if [ -z "$cli" ]; then
+    cargo build --release -q -p cli
+    cli="${CARGO_TARGET_DIR:-target}/release/cli"
+    # A build without the wgpu feature must say how to get one, not panic.
+    if "$cli" device-check --backend wgpu --preset tiny --rounds 1 2> "$dir/err"; then
+      echo "gpu_check self-test: a build without wgpu passed a wgpu check" >&2
+      exit 1
+    fi
+    grep -q "rebuild with \`--features vqvae2/wgpu\`" "$dir/err"
+  fi
+  check "$cli" exact "$dir/flex.json" --backend flex --preset tiny --rounds 1
+  check "$cli" exact "$dir/flex-quick.json" --backend flex --preset quick --rounds 1
+  if [ "$cli" = gpu/cli ]; then
+    if command -v vulkaninfo > /dev/null && vulkaninfo --summary 2> /dev/null | grep -q deviceName; then
+      check "$cli" tolerance "$dir/wgpu.json" --backend wgpu --preset tiny --rounds 1
+    else
+      echo "gpu_check self-test: no Vulkan adapter here (apt install mesa-vulkan-drivers gives a software one): wgpu path not run"
+    fi
+  fi
+  echo "gpu_check self-test passed"
+}
+
+build() {
+  CARGO_TARGET_DIR="$GPU_TARGET" cargo build --release -p cli --features vqvae2/wgpu
+  mkdir -p gpu
+  cp "$GPU_TARGET/release/cli" gpu/cli
+  strip gpu/cli
+  {
+    echo "commit $(git rev-parse HEAD)$(git diff --quiet || echo ' (with uncommitted changes)')"
+    echo "built $(date -u +%FT%TZ) on $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)"
+  } > gpu/BUILD
+  du -h gpu/cli
+  echo "carry [\"gpu\"] and run: bash tools/gpu_check.sh"
+}
+
+on_device() {
+  [ -x gpu/cli ] || { echo "gpu_check: gpu/cli missing: run tools/gpu_check.sh --build on a CPU machine and carry gpu/" >&2; exit 1; }
+  local out=${OUT:-gpu}
+  mkdir -p "$out"
+  cat gpu/BUILD
+  nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2> /dev/null || echo "no nvidia-smi"
+  grep -m1 'model name' /proc/cpuinfo || true
+  local rc=0
+  timeout 300 bash -c "$(declare -f check); check gpu/cli tolerance '$out/gpu_check_paper.json' --backend wgpu --preset paper --rounds 5" || rc=$?
+  timeout 120 bash -c "$(declare -f check); check gpu/cli tolerance '$out/gpu_check_quick.json' --backend wgpu --preset quick --rounds 5" || rc=$?
+  echo "gpu_check: exit $rc (reports in $out)"
+  exit $rc
+}
+
+case "${1:-}" in
+  --build) build ;;
+  --self-test) self_test "${2:-}" ;;
+  "") on_device ;;
+  *) echo "gpu_check.sh: unknown argument $1 (expected --build, --self-test [CLI] or nothing)" >&2; exit 2 ;;
+esac
