@@ -4,21 +4,34 @@
 # within a stated tolerance (`cli device-check`), timings side by side.
 #
 #   tools/gpu_check.sh --build       on a CPU machine: the release `cli` with burn's wgpu
-#                                    backend into gpu/ (gitignored; stripped, ~40 MiB), all the
-#                                    device machine needs: carry ["gpu"]
+#                                    backend into gpu/cli.gz (gitignored; stripped 83 MB,
+#                                    gzipped 23 MB: the carry limit is 64 MiB), all the device
+#                                    machine needs: carry ["gpu"]
 #   tools/gpu_check.sh               on the GPU machine (no network, nothing built there):
 #                                    gpu/cli device-check --backend wgpu at the paper's size and
 #                                    at quick; reports into $OUT (or gpu/) as JSON; ≤ 8 minutes
 #   tools/gpu_check.sh --self-test   the same check on this CPU: flex against flex through the
 #                                    workspace's release build (every output must agree
 #                                    exactly), and that a build without wgpu refuses clearly
-#   tools/gpu_check.sh --self-test gpu/cli
+#   tools/gpu_check.sh --self-test gpu/cli.gz
 #                                    … through the wgpu build, and its wgpu path on whatever
 #                                    adapter the machine has (a software Vulkan such as Mesa's
 #                                    lavapipe on a CPU machine; skipped, said so, when none)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 GPU_TARGET="${CARGO_TARGET_DIR:-target}-gpu"
+# wgpu's Vulkan loader warns without it on a headless machine.
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+
+# The wgpu build unpacked into a temporary folder; prints the binary's path.
+unpack() {
+  local gz=$1 dir
+  [ -f "$gz" ] || { echo "gpu_check: $gz missing: run tools/gpu_check.sh --build on a CPU machine and carry gpu/" >&2; exit 1; }
+  dir=$(mktemp -d)
+  gunzip -c "$gz" > "$dir/cli"
+  chmod +x "$dir/cli"
+  echo "$dir/cli"
+}
 
 # Runs one check and validates its JSON report: every path present, and with $2 = exact,
 # every difference zero.
@@ -42,7 +55,7 @@ EOF
 }
 
 self_test() {
-  local cli=${1:-}
+  local cli=${1:-} wgpu=0
   local dir
   dir=$(mktemp -d)
   trap 'rm -rf "$dir"' RETURN
@@ -55,14 +68,17 @@ self_test() {
       exit 1
     fi
     grep -q "rebuild with \`--features vqvae2/wgpu\`" "$dir/err"
+  else
+    cli=$(unpack "$cli")
+    wgpu=1
   fi
   check "$cli" exact "$dir/flex.json" --backend flex --preset tiny --rounds 1
   check "$cli" exact "$dir/flex-quick.json" --backend flex --preset quick --rounds 1
-  if [ "$cli" = gpu/cli ]; then
+  if [ "$wgpu" = 1 ]; then
     if command -v vulkaninfo > /dev/null && vulkaninfo --summary 2> /dev/null | grep -q deviceName; then
       check "$cli" tolerance "$dir/wgpu.json" --backend wgpu --preset tiny --rounds 1
     else
-      echo "gpu_check self-test: no Vulkan adapter here (apt install mesa-vulkan-drivers gives a software one): wgpu path not run"
+      echo "gpu_check self-test: no Vulkan adapter here (apt install mesa-vulkan-drivers vulkan-tools gives a software one): wgpu path not run"
     fi
   fi
   echo "gpu_check self-test passed"
@@ -71,26 +87,28 @@ self_test() {
 build() {
   CARGO_TARGET_DIR="$GPU_TARGET" cargo build --release -p cli --features vqvae2/wgpu
   mkdir -p gpu
-  cp "$GPU_TARGET/release/cli" gpu/cli
-  strip gpu/cli
+  rm -f gpu/cli gpu/cli.gz
+  strip -o gpu/cli "$GPU_TARGET/release/cli"
+  gzip -9 gpu/cli
   {
     echo "commit $(git rev-parse HEAD)$(git diff --quiet || echo ' (with uncommitted changes)')"
     echo "built $(date -u +%FT%TZ) on $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)"
   } > gpu/BUILD
-  du -h gpu/cli
+  du -h gpu/cli.gz
   echo "carry [\"gpu\"] and run: bash tools/gpu_check.sh"
 }
 
 on_device() {
-  [ -x gpu/cli ] || { echo "gpu_check: gpu/cli missing: run tools/gpu_check.sh --build on a CPU machine and carry gpu/" >&2; exit 1; }
-  local out=${OUT:-gpu}
+  local cli out=${OUT:-gpu}
+  cli=$(unpack gpu/cli.gz)
   mkdir -p "$out"
   cat gpu/BUILD
   nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2> /dev/null || echo "no nvidia-smi"
   grep -m1 'model name' /proc/cpuinfo || true
+  echo "$(nproc) cores"
   local rc=0
-  timeout 300 bash -c "$(declare -f check); check gpu/cli tolerance '$out/gpu_check_paper.json' --backend wgpu --preset paper --rounds 5" || rc=$?
-  timeout 120 bash -c "$(declare -f check); check gpu/cli tolerance '$out/gpu_check_quick.json' --backend wgpu --preset quick --rounds 5" || rc=$?
+  timeout 300 bash -c "$(declare -f check); check '$cli' tolerance '$out/gpu_check_paper.json' --backend wgpu --preset paper --rounds 5" || rc=$?
+  timeout 120 bash -c "$(declare -f check); check '$cli' tolerance '$out/gpu_check_quick.json' --backend wgpu --preset quick --rounds 5" || rc=$?
   echo "gpu_check: exit $rc (reports in $out)"
   exit $rc
 }
@@ -99,5 +117,5 @@ case "${1:-}" in
   --build) build ;;
   --self-test) self_test "${2:-}" ;;
   "") on_device ;;
-  *) echo "gpu_check.sh: unknown argument $1 (expected --build, --self-test [CLI] or nothing)" >&2; exit 2 ;;
+  *) echo "gpu_check.sh: unknown argument $1 (expected --build, --self-test [gpu/cli.gz] or nothing)" >&2; exit 2 ;;
 esac

@@ -2,9 +2,10 @@
 # The test command: formatting, lints (warnings are errors) and the whole suite in release mode.
 #
 #   tools/test.sh          what CI runs
-#   tools/test.sh --full   … and then checks that the GPU build (`vqvae2/wgpu`) still compiles,
-#                          which CI's default run leaves out (it builds burn's wgpu backend,
-#                          several minutes on 2 cores, and no CI machine has a GPU to run it)
+#   tools/test.sh --full   … and then builds the GPU check's wgpu binary (tools/gpu_check.sh
+#                          --build: burn's wgpu backend, about 30 minutes on 2 cores, which
+#                          CI's default run leaves out) and runs its self-test, on a software
+#                          Vulkan adapter where one is installed (mesa-vulkan-drivers)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FULL=0
@@ -25,6 +26,10 @@ python3 tools/test_table1_seeds.py
 python3 tools/check_docs.py
 # The Python package: its wheel from this build, installed in a fresh venv, its pytest suite.
 bash tools/python_test.sh
+# The GPU check's logic on the CPU: flex against itself, and a build without wgpu refusing.
+bash tools/gpu_check.sh --self-test
 if [ "$FULL" = 1 ]; then
   cargo check --workspace --all-targets --release --features vqvae2/wgpu
+  bash tools/gpu_check.sh --build
+  bash tools/gpu_check.sh --self-test gpu/cli.gz
 fi
