@@ -33,8 +33,8 @@ unpack() {
   echo "$dir/cli"
 }
 
-# Runs one check and validates its JSON report: every path present, and with $2 = exact,
-# every difference zero.
+# Runs one check and validates its JSON report: every path present; with $2 = exact, every
+# difference zero; with $2 = device, a physical card (not a software adapter).
 check() {
   local cli=$1 exact=$2 json=$3
   shift 3
@@ -50,6 +50,9 @@ for i in items:
         assert c["max_abs_diff"] == 0.0, f"{i['name']}: flex against itself differs by {c['max_abs_diff']}"
         assert c["codes_agreeing"] in (None, 1.0), f"{i['name']}: codes differ"
     assert i["ms_device"] > 0 and i["ms_cpu"] > 0, f"{i['name']}: no timing"
+if sys.argv[2] == "device" and report["software"]:
+    sys.exit(f"{sys.argv[1]}: wgpu ran on {report['adapter']}, a software adapter: no GPU was "
+             "reached through Vulkan (a container without the driver's graphics capability?)")
 print(f"{sys.argv[1]}: {len(items)} paths checked")
 EOF
 }
@@ -77,6 +80,12 @@ self_test() {
   if [ "$wgpu" = 1 ]; then
     if command -v vulkaninfo > /dev/null && vulkaninfo --summary 2> /dev/null | grep -q deviceName; then
       check "$cli" tolerance "$dir/wgpu.json" --backend wgpu --preset tiny --rounds 1
+      # On a software adapter only, the device mode must refuse to call it a GPU.
+      if vulkaninfo --summary 2> /dev/null | grep -q "PHYSICAL_DEVICE_TYPE_CPU" &&
+        check "$cli" device "$dir/dev.json" --backend wgpu --preset tiny --rounds 1 > /dev/null 2>&1; then
+        echo "gpu_check self-test: a software adapter passed as a GPU" >&2
+        exit 1
+      fi
     else
       echo "gpu_check self-test: no Vulkan adapter here (apt install mesa-vulkan-drivers vulkan-tools gives a software one): wgpu path not run"
     fi
@@ -106,9 +115,11 @@ on_device() {
   nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2> /dev/null || echo "no nvidia-smi"
   grep -m1 'model name' /proc/cpuinfo || true
   echo "$(nproc) cores"
-  local rc=0
-  timeout 300 bash -c "$(declare -f check); check '$cli' tolerance '$out/gpu_check_paper.json' --backend wgpu --preset paper --rounds 5" || rc=$?
-  timeout 120 bash -c "$(declare -f check); check '$cli' tolerance '$out/gpu_check_quick.json' --backend wgpu --preset quick --rounds 5" || rc=$?
+  local rc=0 preset
+  # GPU_CHECK_PRESETS / GPU_CHECK_ROUNDS: a shorter run (the script's own test uses tiny).
+  for preset in ${GPU_CHECK_PRESETS:-paper quick}; do
+    timeout 300 bash -c "$(declare -f check); check '$cli' device '$out/gpu_check_$preset.json' --backend wgpu --preset $preset --rounds ${GPU_CHECK_ROUNDS:-5}" || rc=$?
+  done
   echo "gpu_check: exit $rc (reports in $out)"
   exit $rc
 }

@@ -70,6 +70,12 @@ pub struct Item {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Report {
     pub device: Backend,
+    /// What the backend runs on, as it names itself (`NVIDIA H100 80GB HBM3`, or Mesa's
+    /// `llvmpipe`), when it reports one.
+    pub adapter: Option<String>,
+    /// The adapter is no physical card (a software rasterizer or a CPU): its timings say
+    /// nothing about a GPU.
+    pub software: bool,
     pub config: CheckConfig,
     pub items: Vec<Item>,
 }
@@ -97,11 +103,34 @@ pub fn run(device: Backend, config: CheckConfig) -> Result<Report, String> {
         items.push(generation_item(&c1, &c2, &cpu, &dev, config)?);
         Ok(())
     })?;
+    let (adapter, software) = adapter(device, &dev);
     Ok(Report {
         device,
+        adapter,
+        software,
         config,
         items,
     })
+}
+
+/// The adapter's name and whether it is software; flex is the CPU.
+fn adapter(backend: Backend, device: &Device) -> (Option<String>, bool) {
+    match backend {
+        Backend::Flex => (Some("flex (CPU)".into()), true),
+        #[cfg(feature = "wgpu")]
+        Backend::Wgpu => match device.identity() {
+            Some(i) => (
+                Some(format!("{} ({})", i.name, i.fingerprint)),
+                i.physical.is_none(),
+            ),
+            None => (None, true),
+        },
+        #[cfg(not(feature = "wgpu"))]
+        Backend::Wgpu => {
+            let _ = device;
+            (None, true)
+        }
+    }
 }
 
 /// Compares `device` with `reference` (same length), relative to `reference`'s scale.
@@ -341,8 +370,16 @@ impl std::fmt::Display for Report {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "{} against flex (CPU), preset {}, median of {} rounds, seed {}; tolerance: max |diff| ≤ {REL_TOL:e} × max(1, max |cpu|), codes agreeing ≥ {:.0} %",
+            "{} on {}{} against flex (CPU), preset {}, median of {} rounds, seed {}; tolerance: max |diff| ≤ {REL_TOL:e} × max(1, max |cpu|), codes agreeing ≥ {:.0} %",
             self.device,
+            self.adapter
+                .as_deref()
+                .unwrap_or("an adapter that gives no name"),
+            if self.software && self.device != Backend::Flex {
+                " (SOFTWARE: no physical card; its timings say nothing about a GPU)"
+            } else {
+                ""
+            },
             self.config.preset,
             self.config.rounds,
             self.config.seed,

@@ -28,6 +28,7 @@ fn flex_against_itself_agrees_exactly_on_every_path() {
     }
     assert_eq!(report.items[0].comparison.codes_agreeing, Some(1.0));
     assert!(report.passed());
+    assert_eq!(report.adapter.as_deref(), Some("flex (CPU)"));
     let text = report.to_string();
     assert!(text.ends_with("passed"), "{text}");
 }
