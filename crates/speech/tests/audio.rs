@@ -1,6 +1,8 @@
 //! Decoding every container and sample format (fixtures from `tools/make_corpus_fixtures.py`)
 //! and the resampler's behaviour.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use speech::audio::{self, SPEECH_RATE};
@@ -224,20 +226,10 @@ fn a_table_count_in_a_box_cut_short_is_refused_too() {
     );
 }
 
-/// A float WAV whose samples are `samples`, written by hand (hound writes only finite data
-/// in its tests' spirit, but a file may hold anything).
+/// A 16 kHz mono float WAV (hound writes any value, NaN and ±Inf included: a file may hold
+/// anything).
 fn float_wav(path: &Path, samples: &[f32]) {
-    let spec = hound::WavSpec {
-        channels: 1,
-        sample_rate: 16_000,
-        bits_per_sample: 32,
-        sample_format: hound::SampleFormat::Float,
-    };
-    let mut w = hound::WavWriter::create(path, spec).unwrap();
-    for &s in samples {
-        w.write_sample(s).unwrap();
-    }
-    w.finalize().unwrap();
+    common::float_wav(path, 1, 16_000, samples);
 }
 
 /// NaN or ±Inf samples in a float file are refused with the file's name and where, not
@@ -322,17 +314,7 @@ fn spooled_samples_are_read_back_in_chunks_and_windows() {
     let stereo: Vec<f32> = (0..2 * n)
         .map(|i| ((i / 2) as f32 * 0.013 + (i % 2) as f32).sin() * 0.4)
         .collect();
-    let spec = hound::WavSpec {
-        channels: 2,
-        sample_rate: 44_100,
-        bits_per_sample: 32,
-        sample_format: hound::SampleFormat::Float,
-    };
-    let mut w = hound::WavWriter::create(&path, spec).unwrap();
-    for &s in &stereo {
-        w.write_sample(s).unwrap();
-    }
-    w.finalize().unwrap();
+    common::float_wav(&path, 2, 44_100, &stereo);
     let whole = audio::load_16k(&path).unwrap().samples;
     let spooled = audio::load_16k_spooled(&path).unwrap();
     assert_eq!(whole.len(), 80_000);

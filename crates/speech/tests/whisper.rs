@@ -366,17 +366,7 @@ fn spooled_long_audio_gives_the_features_of_the_audio_in_memory() {
     let audio = utterance(61.3);
     let dir = tempfile::tempdir().unwrap();
     let wav = dir.path().join("long.wav");
-    let spec = hound::WavSpec {
-        channels: 1,
-        sample_rate: 16_000,
-        bits_per_sample: 32,
-        sample_format: hound::SampleFormat::Float,
-    };
-    let mut out = hound::WavWriter::create(&wav, spec).unwrap();
-    for &s in &audio {
-        out.write_sample(s).unwrap();
-    }
-    out.finalize().unwrap();
+    common::float_wav(&wav, 1, 16_000, &audio);
     let spooled = speech::load_16k_spooled(&wav).unwrap();
     assert_eq!(spooled.samples().to_vec().unwrap(), audio);
     let want = w.encode_frames(&audio, 1532).unwrap();

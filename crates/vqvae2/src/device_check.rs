@@ -311,14 +311,7 @@ fn train_item(
         values.extend(floats(after)?);
         Ok((values, ms))
     };
-    let (reference, ms_cpu) = run(cpu)?;
-    let (values, ms_device) = run(dev)?;
-    Ok(Item {
-        name: "stage-1 training step B=16 T=256",
-        comparison: compare(&values, &reference),
-        ms_device,
-        ms_cpu,
-    })
+    on_both("stage-1 training step B=16 T=256", cpu, dev, run)
 }
 
 /// 10 s (250 frames) of generation with both stages at near-argmax sampling.
@@ -356,10 +349,20 @@ fn generation_item(
         let mut out = out.map_err(|e| e.to_string())?;
         Ok((out.remove(0), ms))
     };
+    on_both("generation 10 s (250 frames)", cpu, dev, run)
+}
+
+/// `run` on the CPU, then on the device: its float outputs compared, its timings kept.
+fn on_both(
+    name: &'static str,
+    cpu: &Device,
+    dev: &Device,
+    run: impl Fn(&Device) -> Result<(Vec<f32>, f64), String>,
+) -> Result<Item, String> {
     let (reference, ms_cpu) = run(cpu)?;
     let (values, ms_device) = run(dev)?;
     Ok(Item {
-        name: "generation 10 s (250 frames)",
+        name,
         comparison: compare(&values, &reference),
         ms_device,
         ms_cpu,

@@ -24,4 +24,20 @@ pub fn floats(x: &serde_json::Value) -> Vec<f32> {
         .collect()
 }
 
+#[allow(unused_imports)] // not every test file compares with a reference
 pub use testkit::max_abs_diff;
+
+/// A 32-bit float WAV of interleaved `samples` (`channels` of them a frame) at `rate`.
+pub fn float_wav(path: &Path, channels: u16, rate: u32, samples: &[f32]) {
+    let spec = hound::WavSpec {
+        channels,
+        sample_rate: rate,
+        bits_per_sample: 32,
+        sample_format: hound::SampleFormat::Float,
+    };
+    let mut w = hound::WavWriter::create(path, spec).unwrap();
+    for &s in samples {
+        w.write_sample(s).unwrap();
+    }
+    w.finalize().unwrap();
+}
