@@ -150,19 +150,6 @@ pub fn write(
     write_bytes(path, &encode(verts, frames, faces, fps, audio)?)
 }
 
-/// Appends `bytes` to the binary chunk (4-byte aligned) and returns its buffer view
-/// (`target` 0: none, e.g. animation data).
-fn append_view(bin: &mut Vec<u8>, bytes: &[u8], target: u32) -> serde_json::Value {
-    let offset = bin.len();
-    bin.extend_from_slice(bytes);
-    pad4(bin, 0);
-    if target == 0 {
-        json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len()})
-    } else {
-        json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target})
-    }
-}
-
 /// A skinned mesh with morph targets: what [`encode_rig`] animates. Plain arrays, so this
 /// crate needs nothing of FLAME (`flame::rig::Rig` fills it).
 pub struct SkinnedMesh<'a> {
@@ -339,30 +326,43 @@ struct Bin {
 }
 
 impl Bin {
-    /// Appends `bytes` as a view (`target` 0: none) read by `accessor` (its `bufferView`
-    /// filled in); the accessor's index.
-    fn push(&mut self, bytes: &[u8], target: u32, mut accessor: serde_json::Value) -> usize {
-        self.views.push(append_view(&mut self.bytes, bytes, target));
+    /// Appends what `write` writes as a view (`target` 0: none), 4-byte aligned, read by
+    /// `accessor` (its `bufferView` filled in); the accessor's index.
+    fn view(
+        &mut self,
+        target: u32,
+        mut accessor: serde_json::Value,
+        write: impl FnOnce(&mut Vec<u8>),
+    ) -> usize {
+        let offset = self.bytes.len();
+        write(&mut self.bytes);
+        let len = self.bytes.len() - offset;
+        pad4(&mut self.bytes, 0);
+        let mut view = json!({"buffer": 0, "byteOffset": offset, "byteLength": len});
+        if target != 0 {
+            view["target"] = json!(target);
+        }
+        self.views.push(view);
         accessor["bufferView"] = json!(self.views.len() - 1);
         self.accessors.push(accessor);
         self.accessors.len() - 1
     }
 
+    /// Appends `bytes` as a view read by `accessor`.
+    fn push(&mut self, bytes: &[u8], target: u32, accessor: serde_json::Value) -> usize {
+        self.view(target, accessor, |b| b.extend_from_slice(bytes))
+    }
+
     /// The floats of `parts`, one after another, as one view (no target) read by `accessor`:
     /// written straight into the buffer, reserved first (no copy, no regrowth).
-    fn floats(&mut self, parts: &[&[f32]], mut accessor: serde_json::Value) -> usize {
+    fn floats(&mut self, parts: &[&[f32]], accessor: serde_json::Value) -> usize {
         let n: usize = parts.iter().map(|p| p.len() * 4).sum();
-        let offset = self.bytes.len();
-        self.bytes.reserve_exact(n + 3);
-        for p in parts {
-            self.bytes.extend(p.iter().flat_map(|x| x.to_le_bytes()));
-        }
-        pad4(&mut self.bytes, 0);
-        self.views
-            .push(json!({"buffer": 0, "byteOffset": offset, "byteLength": n}));
-        accessor["bufferView"] = json!(self.views.len() - 1);
-        self.accessors.push(accessor);
-        self.accessors.len() - 1
+        self.view(0, accessor, |b| {
+            b.reserve_exact(n + 3);
+            for p in parts {
+                b.extend(p.iter().flat_map(|x| x.to_le_bytes()));
+            }
+        })
     }
 
     /// `V × 3` floats as a VEC3 accessor with their bounds.

@@ -242,15 +242,18 @@ fn ints<const D: usize>(t: Tensor<D, Int>) -> Result<Vec<i64>, String> {
         .map_err(|e| format!("{e:?}"))
 }
 
-/// A model initialised on the CPU with `seed`, its weights copied to `device`.
-fn stage1_on(c: &Stage1Config, seed: u64, device: &Device) -> Result<Stage1, String> {
+/// A model initialised by `init` on the CPU with `seed`, its weights copied to `device`.
+fn copied<M: Module>(init: impl Fn(&Device) -> M, seed: u64, device: &Device) -> Result<M, String> {
     let cpu = Device::flex();
     cpu.seed(seed);
-    let model = c.init(&cpu);
-    let bytes = crate::loader::model_bytes(&model)?;
-    let mut out = c.init(device);
+    let bytes = crate::loader::model_bytes(&init(&cpu))?;
+    let mut out = init(device);
     crate::loader::load_model_bytes(&mut out, bytes)?;
     Ok(out)
+}
+
+fn stage1_on(c: &Stage1Config, seed: u64, device: &Device) -> Result<Stage1, String> {
+    copied(|d| c.init(d), seed, device)
 }
 
 /// Stage 1's forward at B = 1, T = 256: the reconstruction and both levels' codes.
@@ -338,11 +341,7 @@ fn generation_item(
     };
     let run = |device: &Device| -> Result<(Vec<f32>, f64), String> {
         let stage1 = stage1_on(c1, k.seed, device)?.valid();
-        let cpu = Device::flex();
-        cpu.seed(k.seed ^ 3);
-        let bytes = crate::loader::model_bytes(&c2.init(c1, &cpu))?;
-        let mut stage2 = c2.init(c1, device);
-        crate::loader::load_model_bytes(&mut stage2, bytes)?;
+        let stage2 = copied(|d| c2.init(c1, d), k.seed ^ 3, device)?;
         let mut generator = Generator::new(stage1, stage2.valid(), c1, c2);
         generator.tau = CHECK_TAU;
         let (out, ms) = time_ms(k.rounds, || generator.generate(&request, 1, k.seed, device));
