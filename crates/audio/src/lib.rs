@@ -44,6 +44,11 @@ pub enum AudioError {
     Resample { from: u32, to: u32, reason: String },
     #[error("the decoded audio's temporary file: {0}")]
     Spool(std::io::Error),
+    #[error("{}: the temporary file its decoded samples go to: {source}", path.display())]
+    SpoolOf {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Mono samples in [−1, 1] and their rate.
@@ -70,7 +75,17 @@ pub fn load(path: &Path, rate: u32) -> Result<Audio, AudioError> {
 /// Decodes `path` to mono at `rate` Hz into a temporary file instead of memory: the same
 /// samples as [`load`], read back window by window ([`Samples`]).
 pub fn load_spooled(path: &Path, rate: u32) -> Result<Spooled, AudioError> {
-    decode(path, rate, Sink::temp_file()?)?.into_spooled(rate)
+    let name = |e| match e {
+        AudioError::Spool(source) => AudioError::SpoolOf {
+            path: path.to_path_buf(),
+            source,
+        },
+        e => e,
+    };
+    let sink = Sink::temp_file().map_err(name)?;
+    decode(path, rate, sink)
+        .and_then(|s| s.into_spooled(rate))
+        .map_err(name)
 }
 
 /// [`load_spooled`] at 16 kHz.
